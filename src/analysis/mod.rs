@@ -1,0 +1,11 @@
+//! Accuracy on known shapes (SPEC §8): analytic shapes with exact signed distance, their
+//! voxelization, the error of rendered hit points and normals against the true surface, and the
+//! least-squares calibration of the gray field's h term.
+
+mod accuracy;
+mod calibrate;
+mod shapes;
+
+pub use accuracy::{close_up_views, measure, ErrorStats, Measurement};
+pub use calibrate::{calibration_shapes, fit_h_term, HFit};
+pub use shapes::{voxelize, Shape};

@@ -1,0 +1,144 @@
+//! Analytic shapes in voxel index coordinates, with exact signed distance (negative inside).
+
+use crate::volume::Mask;
+use glam::{DMat4, DVec3};
+use std::path::Path;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shape {
+    Sphere { centre: DVec3, radius: f64 },
+    /// Axis along z.
+    Torus { centre: DVec3, major: f64, minor: f64 },
+    /// All points within `radius` of the segment `a`–`b`.
+    Capsule { a: DVec3, b: DVec3, radius: f64 },
+    /// A box of half-size `half` with its edges rounded by `radius` (the SDF of a rounded box).
+    RoundedBox { centre: DVec3, half: DVec3, radius: f64 },
+}
+
+impl Shape {
+    pub fn name(&self) -> String {
+        match self {
+            Shape::Sphere { radius, .. } => format!("sphere R{radius}"),
+            Shape::Torus { major, minor, .. } => format!("torus R{major} r{minor}"),
+            Shape::Capsule { radius, .. } => format!("capsule r{radius}"),
+            Shape::RoundedBox { radius, .. } => format!("rounded box r{radius}"),
+        }
+    }
+
+    /// Exact Euclidean signed distance (in voxels).
+    pub fn sdf(&self, p: DVec3) -> f64 {
+        match *self {
+            Shape::Sphere { centre, radius } => (p - centre).length() - radius,
+            Shape::Torus { centre, major, minor } => {
+                let q = p - centre;
+                let ring = (q.x * q.x + q.y * q.y).sqrt() - major;
+                (ring * ring + q.z * q.z).sqrt() - minor
+            }
+            Shape::Capsule { a, b, radius } => {
+                let ab = b - a;
+                let h = ((p - a).dot(ab) / ab.dot(ab)).clamp(0.0, 1.0);
+                (p - a - ab * h).length() - radius
+            }
+            Shape::RoundedBox { centre, half, radius } => {
+                let q = (p - centre).abs() - (half - DVec3::splat(radius));
+                q.max(DVec3::ZERO).length() + q.max_element().min(0.0) - radius
+            }
+        }
+    }
+
+    /// Unit outward normal at the closest surface point (the SDF's gradient), by central
+    /// differences of the exact SDF.
+    pub fn normal(&self, p: DVec3) -> DVec3 {
+        let h = 1e-5;
+        DVec3::new(
+            self.sdf(p + DVec3::X * h) - self.sdf(p - DVec3::X * h),
+            self.sdf(p + DVec3::Y * h) - self.sdf(p - DVec3::Y * h),
+            self.sdf(p + DVec3::Z * h) - self.sdf(p - DVec3::Z * h),
+        )
+        .normalize_or_zero()
+    }
+
+    /// Exact enclosed volume (voxels³).
+    pub fn volume(&self) -> f64 {
+        use std::f64::consts::PI;
+        match *self {
+            Shape::Sphere { radius, .. } => 4.0 / 3.0 * PI * radius.powi(3),
+            Shape::Torus { major, minor, .. } => 2.0 * PI * PI * major * minor * minor,
+            Shape::Capsule { a, b, radius } => {
+                PI * radius * radius * (a - b).length() + 4.0 / 3.0 * PI * radius.powi(3)
+            }
+            Shape::RoundedBox { half, radius, .. } => {
+                let c = half - DVec3::splat(radius);
+                let (x, y, z) = (2.0 * c.x, 2.0 * c.y, 2.0 * c.z);
+                x * y * z
+                    + 2.0 * radius * (x * y + y * z + x * z)
+                    + PI * radius * radius * (x + y + z)
+                    + 4.0 / 3.0 * PI * radius.powi(3)
+            }
+        }
+    }
+
+    /// Centre and a radius enclosing the shape.
+    pub fn bounds(&self) -> (DVec3, f64) {
+        match *self {
+            Shape::Sphere { centre, radius } => (centre, radius),
+            Shape::Torus { centre, major, minor } => (centre, major + minor),
+            Shape::Capsule { a, b, radius } => ((a + b) * 0.5, (a - b).length() * 0.5 + radius),
+            Shape::RoundedBox { centre, half, .. } => (centre, half.length()),
+        }
+    }
+
+    /// The shape a test volume's JSON sidecar describes (`shape`: sphere or torus, as in
+    /// `../shared/data`), or `None` if it describes none.
+    pub fn from_sidecar(json_path: &Path) -> Option<Shape> {
+        let text = std::fs::read_to_string(json_path).ok()?;
+        let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+        let c = v.get("centre_voxel_coords")?.as_array()?;
+        let centre = DVec3::new(c.first()?.as_f64()?, c.get(1)?.as_f64()?, c.get(2)?.as_f64()?);
+        match v.get("shape")?.as_str()? {
+            "sphere" => Some(Shape::Sphere { centre, radius: v.get("radius_voxels")?.as_f64()? }),
+            "torus" => Some(Shape::Torus {
+                centre,
+                major: v.get("major_radius_R_voxels")?.as_f64()?,
+                minor: v.get("minor_radius_r_voxels")?.as_f64()?,
+            }),
+            _ => None,
+        }
+    }
+}
+
+/// Voxelize a shape: a voxel is inside when its centre is (no partial volume). Identity affine.
+pub fn voxelize(shape: &Shape, dims: [usize; 3]) -> Mask {
+    Mask::from_fn(dims, DMat4::IDENTITY, |i, j, k| shape.sdf(DVec3::new(i as f64, j as f64, k as f64)) <= 0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sdf_hand_values() {
+        let s = Shape::Sphere { centre: DVec3::ZERO, radius: 2.0 };
+        assert_eq!(s.sdf(DVec3::new(3.0, 0.0, 0.0)), 1.0);
+        assert!((s.normal(DVec3::new(0.0, 5.0, 0.0)) - DVec3::Y).length() < 1e-8);
+        let t = Shape::Torus { centre: DVec3::ZERO, major: 5.0, minor: 1.0 };
+        assert!((t.sdf(DVec3::new(5.0, 0.0, 0.0)) + 1.0).abs() < 1e-12);
+        assert!((t.sdf(DVec3::new(0.0, 0.0, 0.0)) - (5.0 - 1.0)).abs() < 1e-12);
+        let b = Shape::RoundedBox { centre: DVec3::ZERO, half: DVec3::splat(3.0), radius: 1.0 };
+        assert!((b.sdf(DVec3::new(4.0, 0.0, 0.0)) - 1.0).abs() < 1e-12);
+        let c = Shape::Capsule { a: DVec3::ZERO, b: DVec3::X * 4.0, radius: 1.0 };
+        assert!((c.sdf(DVec3::new(2.0, 3.0, 0.0)) - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn voxel_count_matches_volume() {
+        let s = Shape::Sphere { centre: DVec3::new(15.3, 16.1, 15.7), radius: 9.2 };
+        let m = voxelize(&s, [32, 32, 32]);
+        let rel = (m.count_inside() as f64 - s.volume()).abs() / s.volume();
+        assert!(rel < 0.01, "{rel}");
+        let b = Shape::RoundedBox { centre: DVec3::splat(15.5), half: DVec3::new(9.0, 7.0, 5.0), radius: 2.0 };
+        let m = voxelize(&b, [32, 32, 32]);
+        let rel = (m.count_inside() as f64 - b.volume()).abs() / b.volume();
+        assert!(rel < 0.02, "{rel}");
+    }
+}

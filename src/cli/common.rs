@@ -1,0 +1,144 @@
+//! What several commands share: finding and loading the input, parsing vectors and sizes.
+
+use anyhow::{bail, Result};
+use glam::DVec3;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use tricast::field::{Field, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use tricast::volume::{self, Mask, MaskRule};
+
+/// The bundled default volume (the Stanford bunny, see assets/CREDITS.md).
+pub const DEFAULT_ASSET: &str = "assets/bunny_256.nii.gz";
+
+/// The input file, or the bundled default: looked up in the working directory, then in the
+/// source tree the binary was built from.
+pub fn input_path(file: Option<&Path>) -> Result<PathBuf> {
+    if let Some(f) = file {
+        return Ok(f.to_path_buf());
+    }
+    let here = PathBuf::from(DEFAULT_ASSET);
+    if here.exists() {
+        return Ok(here);
+    }
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_ASSET);
+    if built.exists() {
+        return Ok(built);
+    }
+    bail!("no input file given and the bundled default {DEFAULT_ASSET} was not found")
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct MaskArgs {
+    /// Use one label of a label map: inside is `value == N`.
+    #[arg(long, value_name = "N", conflicts_with = "threshold")]
+    pub label: Option<i64>,
+    /// Gray data: inside is `value > T`.
+    #[arg(long, value_name = "T")]
+    pub threshold: Option<f64>,
+}
+
+impl MaskArgs {
+    pub fn rule(&self) -> MaskRule {
+        match (self.label, self.threshold) {
+            (Some(l), _) => MaskRule::Label(l),
+            (None, Some(t)) => MaskRule::Threshold(t),
+            _ => MaskRule::NonZero,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FieldChoice {
+    /// Distance g combined with the neighbour count h (the paper's gray field).
+    Gray,
+    /// The raw mask as ±1/2.
+    Binary,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct FieldArgs {
+    /// Which field the surface is the zero set of.
+    #[arg(long, value_enum, default_value_t = FieldChoice::Gray)]
+    pub field: FieldChoice,
+    /// Weight of the neighbour-count term of the gray field (0 = pure distance).
+    #[arg(long, default_value_t = DEFAULT_H_WEIGHT)]
+    pub h_weight: f64,
+    /// Neighbour share (h/26) where the h term is zero.
+    #[arg(long, default_value_t = DEFAULT_H_OFFSET)]
+    pub h_offset: f64,
+}
+
+impl FieldArgs {
+    pub fn kind(&self) -> Result<FieldKind> {
+        if !self.h_weight.is_finite() || !self.h_offset.is_finite() {
+            bail!("--h-weight and --h-offset must be finite numbers");
+        }
+        Ok(match self.field {
+            FieldChoice::Gray => FieldKind::Gray { h_weight: self.h_weight, h_offset: self.h_offset },
+            FieldChoice::Binary => FieldKind::Binary,
+        })
+    }
+}
+
+/// Load a file and make its mask, timing each step on stderr.
+pub fn load_mask(path: &Path, rule: MaskRule, verbose: bool) -> Result<Mask> {
+    let t = Instant::now();
+    let vol = volume::load(path)?;
+    let mask = vol.mask(rule)?;
+    if verbose {
+        eprintln!(
+            "loaded {} ({}×{}×{}, {} inside) in {:.0} ms",
+            path.display(),
+            mask.dims[0],
+            mask.dims[1],
+            mask.dims[2],
+            mask.count_inside(),
+            t.elapsed().as_secs_f64() * 1e3
+        );
+    }
+    Ok(mask)
+}
+
+/// Preprocess a mask into a field; errors when no surface remains.
+pub fn make_field(mask: &Mask, kind: FieldKind, path: &Path, verbose: bool) -> Result<Field> {
+    let t = Instant::now();
+    let field = Field::from_mask(mask, kind);
+    if field.inside_bounds_world().is_none() {
+        bail!(
+            "{}: the mask has no surface left after preprocessing (only isolated voxels, which the gray field removes; try --field binary or --h-weight 0)",
+            path.display()
+        );
+    }
+    if verbose {
+        eprintln!("field ({}) in {:.0} ms", kind.name(), t.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(field)
+}
+
+/// Parse `X,Y,Z`.
+pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 3 {
+        return Err(format!("expected X,Y,Z, got {s:?}"));
+    }
+    let mut v = [0.0; 3];
+    for (i, p) in parts.iter().enumerate() {
+        v[i] = p.trim().parse::<f64>().map_err(|_| format!("not a number: {p:?}"))?;
+        if !v[i].is_finite() {
+            return Err(format!("not a finite number: {p:?}"));
+        }
+    }
+    Ok(DVec3::from_array(v))
+}
+
+/// Parse `WxH`.
+pub fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WxH, got {s:?}"))?;
+    let w: usize = w.trim().parse().map_err(|_| format!("bad width in {s:?}"))?;
+    let h: usize = h.trim().parse().map_err(|_| format!("bad height in {s:?}"))?;
+    if w == 0 || h == 0 || w > 16384 || h > 16384 {
+        return Err(format!("image size {w}x{h} must be between 1x1 and 16384x16384"));
+    }
+    Ok((w, h))
+}
+

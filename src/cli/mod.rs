@@ -1,0 +1,51 @@
+//! The `tricast` command line: one file per command, over the library.
+
+mod accuracy;
+mod common;
+mod figures;
+mod info;
+mod render;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "tricast", version, about = "Smooth surfaces from binary voxel volumes by tricubic ray casting")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a volume to PNG (the bundled bunny when no file is given).
+    Render(render::RenderArgs),
+    /// Print what a volume file holds: dims, spacing, affine, values, labels, mask statistics.
+    Info(info::InfoArgs),
+    /// Normal and position error on voxelized analytic shapes, per filter, field and normals.
+    Accuracy(accuracy::AccuracyArgs),
+    /// Fit the h-term weight and offset on voxelized analytic shapes.
+    Calibrate(accuracy::CalibrateArgs),
+    /// Write the paper's comparisons as PNG close-ups.
+    Figures(figures::FiguresArgs),
+}
+
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(a) => render::run(a),
+        Command::Info(a) => info::run(a),
+        Command::Accuracy(a) => accuracy::run(a),
+        Command::Calibrate(a) => accuracy::calibrate(a),
+        Command::Figures(a) => figures::run(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            // One line: the chain of causes.
+            let msg: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("tricast: error: {}", msg.join(": "));
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,152 @@
+//! `tricast render`: one frame to PNG (and optionally the G-buffer).
+
+use super::common::{input_path, load_mask, make_field, parse_size, parse_vec3, FieldArgs, MaskArgs};
+use anyhow::{Context, Result};
+use glam::DVec3;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+use tricast::cpu::CpuRenderer;
+use tricast::field::Field;
+use tricast::render::{write_gbuffer_npy, write_png, Camera, Filter, Mode, NormalMethod, RenderSettings};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The f64 reference renderer on the CPU.
+    Cpu,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct CameraArgs {
+    /// Eye position (world coordinates of the file's affine).
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub eye: Option<DVec3>,
+    /// Look-at point (world); default the centre of the mask.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub target: Option<DVec3>,
+    /// Up direction (world); default +z.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub up: Option<DVec3>,
+    /// Vertical field of view in degrees.
+    #[arg(long, default_value_t = 30.0)]
+    pub fov: f64,
+}
+
+impl CameraArgs {
+    /// The camera: as given, with the rest from a framing of the mask's bounds.
+    pub fn camera(&self, field: &Field, aspect: f64) -> Result<Camera> {
+        if !(self.fov > 0.1 && self.fov < 179.0) {
+            anyhow::bail!("--fov must be between 0.1 and 179 degrees");
+        }
+        let (lo, hi) = field.inside_bounds_world().context("the mask has no inside voxels")?;
+        let mut cam = Camera::framing(lo, hi, aspect);
+        cam.fov_y_deg = self.fov;
+        let framed = Camera::framing_from(lo, hi, aspect, cam.eye - cam.target, cam.up);
+        cam = Camera { fov_y_deg: self.fov, ..framed };
+        if let Some(t) = self.target {
+            let off = cam.eye - cam.target;
+            cam.target = t;
+            cam.eye = t + off;
+        }
+        if let Some(e) = self.eye {
+            cam.eye = e;
+        }
+        if let Some(u) = self.up {
+            cam.up = u;
+        }
+        if (cam.target - cam.eye).length() < 1e-12 {
+            anyhow::bail!("--eye and --target are the same point");
+        }
+        if (cam.target - cam.eye).normalize().cross(cam.up.normalize_or_zero()).length() < 1e-9 {
+            anyhow::bail!("--up is parallel to the viewing direction (or zero)");
+        }
+        Ok(cam)
+    }
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct ViewArgs {
+    /// Image size.
+    #[arg(long, value_parser = parse_size, default_value = "640x480")]
+    pub size: (usize, usize),
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    /// Interpolant.
+    #[arg(long, value_enum, default_value_t = Filter::Tricubic)]
+    pub filter: Filter,
+    /// Casting mode (SPEC §5).
+    #[arg(long, value_enum, default_value_t = Mode::Full)]
+    pub mode: Mode,
+    /// Normal method.
+    #[arg(long, value_enum, default_value_t = NormalMethod::Gradient)]
+    pub normals: NormalMethod,
+    #[command(flatten)]
+    pub field: FieldArgs,
+    #[command(flatten)]
+    pub mask: MaskArgs,
+}
+
+impl ViewArgs {
+    pub fn settings(&self, field: &Field) -> Result<RenderSettings> {
+        let (w, h) = self.size;
+        let mut s = RenderSettings::new(w, h, self.camera.camera(field, w as f64 / h as f64)?);
+        s.filter = self.filter;
+        s.mode = self.mode;
+        s.normals = self.normals;
+        Ok(s)
+    }
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct RenderArgs {
+    /// Volume file (.nii, .nii.gz, .raw/.json); default: the bundled bunny.
+    pub file: Option<PathBuf>,
+    /// Output PNG (replaced if it exists).
+    #[arg(short, long, default_value = "tricast.png")]
+    pub output: PathBuf,
+    /// Which renderer draws the image.
+    #[arg(long, value_enum, default_value_t = Backend::Cpu)]
+    pub backend: Backend,
+    /// Also write the G-buffer as NumPy float32 (H, W, 7): hit, point xyz, normal xyz (world).
+    #[arg(long, value_name = "OUT.npy")]
+    pub gbuffer: Option<PathBuf>,
+    #[command(flatten)]
+    pub view: ViewArgs,
+}
+
+pub fn run(a: RenderArgs) -> Result<ExitCode> {
+    let path = input_path(a.file.as_deref())?;
+    let mask = load_mask(&path, a.view.mask.rule(), true)?;
+    let field = make_field(&mask, a.view.field.kind()?, &path, true)?;
+    let settings = a.view.settings(&field)?;
+    let Backend::Cpu = a.backend;
+    let renderer = CpuRenderer::new(field);
+    let t = Instant::now();
+    let frame = renderer.render(&settings);
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    let c = settings.camera;
+    eprintln!(
+        "cpu reference: {}x{} {} {} {} normals in {:.0} ms ({} rays, {} hits); eye {:.4},{:.4},{:.4} target {:.4},{:.4},{:.4}",
+        settings.width,
+        settings.height,
+        settings.filter.name(),
+        settings.mode.name(),
+        settings.normals.name(),
+        ms,
+        frame.stats.rays_cast,
+        frame.hit_count(),
+        c.eye.x,
+        c.eye.y,
+        c.eye.z,
+        c.target.x,
+        c.target.y,
+        c.target.z
+    );
+    write_png(&a.output, frame.width, frame.height, &frame.rgba)?;
+    eprintln!("wrote {}", a.output.display());
+    if let Some(g) = &a.gbuffer {
+        write_gbuffer_npy(g, &frame)?;
+        eprintln!("wrote {}", g.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,191 @@
+//! Pass 1: one ray through the field — traversal, the case analysis and root finding (SPEC §4).
+
+use super::roots::{golden_section_min, newton_bracketed, MinSearch};
+use super::traverse::{clip_to_box, CellGrid, CellWalk};
+use crate::field::{cell_coefficients, CellCoefficients, Field};
+use crate::interp::{tricubic_gradient, tricubic_value, trilinear_gradient, trilinear_value};
+use crate::render::{Filter, RenderStats};
+use glam::DVec3;
+
+/// A hit found by casting: distance along the ray and the cell it lies in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayHit {
+    pub t: f64,
+    pub cell: [usize; 3],
+}
+
+/// Value of the chosen interpolant at a local cell point.
+#[inline]
+pub fn interp_value(filter: Filter, c: &CellCoefficients, p: DVec3) -> f64 {
+    match filter {
+        Filter::Tricubic => tricubic_value(c, p),
+        Filter::Trilinear => trilinear_value(c, p),
+    }
+}
+
+/// Value and gradient (field index coordinates) of the chosen interpolant at a local cell point.
+#[inline]
+pub fn interp_gradient(filter: Filter, c: &CellCoefficients, p: DVec3) -> (f64, DVec3) {
+    match filter {
+        Filter::Tricubic => tricubic_gradient(c, p),
+        Filter::Trilinear => trilinear_gradient(c, p),
+    }
+}
+
+/// The cell containing field-index point `p` (clamped to the grid) and `p` in its local frame.
+pub fn locate(field: &Field, p: DVec3) -> ([usize; 3], DVec3) {
+    let cd = field.cell_dims();
+    let mut cell = [0usize; 3];
+    for a in 0..3 {
+        cell[a] = (p[a].floor().max(0.0) as usize).min(cd[a] - 1);
+    }
+    let local = p - DVec3::new(cell[0] as f64, cell[1] as f64, cell[2] as f64);
+    (cell, local)
+}
+
+/// Casts rays through one field with one filter. `origin` and `dir` are in field index space;
+/// `dir` is the index-space image of a unit world direction, so `t` is world distance.
+pub struct RayCaster<'a> {
+    pub field: &'a Field,
+    pub grid: &'a CellGrid,
+    pub filter: Filter,
+    /// Constant-step sampling (in voxels) instead of the case analysis, for the baseline mode.
+    pub step: Option<f64>,
+}
+
+impl RayCaster<'_> {
+    /// Cast one ray; `hint` is a neighbouring ray's hit (ray-to-ray coherence).
+    pub fn cast(&self, origin: DVec3, dir: DVec3, hint: Option<RayHit>, stats: &mut RenderStats) -> Option<RayHit> {
+        stats.rays_cast += 1;
+        let hi = DVec3::new(
+            (self.field.dims[0] - 1) as f64,
+            (self.field.dims[1] - 1) as f64,
+            (self.field.dims[2] - 1) as f64,
+        );
+        let (t0, t1) = clip_to_box(origin, dir, DVec3::ZERO, hi)?;
+        // Which side the ray starts on: usually outside; inside when the eye is in the solid,
+        // and then the first crossing out is the surface seen.
+        let (c0, l0) = locate(self.field, origin + dir * t0);
+        let start_value = if self.grid.is_candidate(c0) {
+            stats.evaluations += 1;
+            interp_value(self.filter, &cell_coefficients(self.field, c0[0], c0[1], c0[2]), l0)
+        } else {
+            self.field.get(c0[0], c0[1], c0[2])
+        };
+        let sign = if start_value > 0.0 { 1.0 } else { -1.0 };
+        match self.step {
+            Some(step) => self.cast_steps(origin, dir, t0, t1, sign, step, stats),
+            None => self.cast_cases(origin, dir, t0, t1, sign, hint, stats),
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn cast_cases(
+        &self,
+        origin: DVec3,
+        dir: DVec3,
+        t0: f64,
+        t1: f64,
+        sign: f64,
+        hint: Option<RayHit>,
+        stats: &mut RenderStats,
+    ) -> Option<RayHit> {
+        let filter = self.filter;
+        // Tolerance in t for 1e-6 voxel along the ray.
+        let tol = 1e-6 / dir.length();
+        for (cell, t_in, t_out) in CellWalk::new(origin, dir, t0, t1, self.grid.dims) {
+            if !self.grid.is_candidate(cell) || t_out <= t_in {
+                continue;
+            }
+            stats.candidate_cells += 1;
+            let c = cell_coefficients(self.field, cell[0], cell[1], cell[2]);
+            let base = DVec3::new(cell[0] as f64, cell[1] as f64, cell[2] as f64);
+            let local = |t: f64| origin + dir * t - base;
+            let mut evals = 0u32;
+            let phi = |t: f64| sign * interp_value(filter, &c, local(t));
+            let phi_d = |t: f64| {
+                let (v, g) = interp_gradient(filter, &c, local(t));
+                (sign * v, sign * g.dot(dir))
+            };
+            let (f_in, d_in) = phi_d(t_in);
+            evals += 1;
+            if f_in <= 0.0 {
+                stats.evaluations += evals as u64;
+                return Some(RayHit { t: t_in, cell });
+            }
+            let f_out = phi(t_out);
+            evals += 1;
+            let guess = hint.filter(|h| h.cell == cell).map(|h| h.t);
+            let root = if f_out <= 0.0 {
+                // Case 1: a root is bracketed.
+                let (r, n) = newton_bracketed(phi_d, t_in, t_out, f_in, f_out, guess, tol);
+                evals += n;
+                Some(r)
+            } else if d_in >= 0.0 {
+                // Case 2: moving away from the surface.
+                None
+            } else {
+                // Case 3: approaching; look for the minimum, and a crossing on the way.
+                let (res, n) = golden_section_min(phi, t_in, t_out, 1e-4 * (t_out - t_in));
+                evals += n;
+                match res {
+                    MinSearch::Crossed { t, value } => {
+                        let (r, n) = newton_bracketed(phi_d, t_in, t, f_in, value, guess, tol);
+                        evals += n;
+                        Some(r)
+                    }
+                    MinSearch::Positive { .. } => None,
+                }
+            };
+            stats.evaluations += evals as u64;
+            if let Some(t) = root {
+                return Some(RayHit { t, cell });
+            }
+        }
+        None
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn cast_steps(
+        &self,
+        origin: DVec3,
+        dir: DVec3,
+        t0: f64,
+        t1: f64,
+        sign: f64,
+        step: f64,
+        stats: &mut RenderStats,
+    ) -> Option<RayHit> {
+        let dt = step / dir.length();
+        // The last sample taken, as long as the cells since then were all sampled.
+        let mut last: Option<(f64, f64)> = None;
+        for (cell, t_in, t_out) in CellWalk::new(origin, dir, t0, t1, self.grid.dims) {
+            if !self.grid.is_candidate(cell) {
+                last = None;
+                continue;
+            }
+            stats.candidate_cells += 1;
+            let c = cell_coefficients(self.field, cell[0], cell[1], cell[2]);
+            let base = DVec3::new(cell[0] as f64, cell[1] as f64, cell[2] as f64);
+            let mut n = ((t_in - t0) / dt).ceil();
+            loop {
+                let t = t0 + n * dt;
+                if t > t_out {
+                    break;
+                }
+                let v = sign * interp_value(self.filter, &c, origin + dir * t - base);
+                stats.evaluations += 1;
+                if v <= 0.0 {
+                    let t_hit = match last {
+                        Some((tp, vp)) => tp + (t - tp) * vp / (vp - v),
+                        None => t,
+                    };
+                    return Some(RayHit { t: t_hit, cell });
+                }
+                last = Some((t, v));
+                n += 1.0;
+            }
+        }
+        None
+    }
+}

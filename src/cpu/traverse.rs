@@ -1,0 +1,185 @@
+//! Cell traversal (SPEC §4): which cells can hold the surface, clipping a ray to the grid, and
+//! the 3D DDA over cells (Amanatides & Woo) in field index space.
+
+use crate::field::Field;
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Per-cell flag: can the surface pass through this cell? The paper's rule: not all 8 corner
+/// values share one sign (outside is `f > 0`).
+#[derive(Debug, Clone)]
+pub struct CellGrid {
+    pub dims: [usize; 3],
+    candidate: Vec<bool>,
+}
+
+impl CellGrid {
+    pub fn new(field: &Field) -> CellGrid {
+        let dims = field.cell_dims();
+        let mut candidate = vec![false; dims[0] * dims[1] * dims[2]];
+        candidate.par_chunks_mut(dims[0] * dims[1]).enumerate().for_each(|(k, slab)| {
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    let mut pos = 0;
+                    for n in 0..8 {
+                        if field.get(i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2)) > 0.0 {
+                            pos += 1;
+                        }
+                    }
+                    slab[i + dims[0] * j] = pos != 0 && pos != 8;
+                }
+            }
+        });
+        CellGrid { dims, candidate }
+    }
+
+    #[inline]
+    pub fn is_candidate(&self, c: [usize; 3]) -> bool {
+        self.candidate[c[0] + self.dims[0] * (c[1] + self.dims[1] * c[2])]
+    }
+
+    pub fn candidate_count(&self) -> usize {
+        self.candidate.iter().filter(|&&b| b).count()
+    }
+}
+
+/// The parameter interval `[t0, t1]` (t0 ≥ 0) where `origin + t·dir` lies in the box `[lo, hi]`.
+pub fn clip_to_box(origin: DVec3, dir: DVec3, lo: DVec3, hi: DVec3) -> Option<(f64, f64)> {
+    let mut t0: f64 = 0.0;
+    let mut t1 = f64::INFINITY;
+    for a in 0..3 {
+        if dir[a] == 0.0 {
+            if origin[a] < lo[a] || origin[a] > hi[a] {
+                return None;
+            }
+        } else {
+            let inv = 1.0 / dir[a];
+            let (mut ta, mut tb) = ((lo[a] - origin[a]) * inv, (hi[a] - origin[a]) * inv);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+        }
+    }
+    (t0 <= t1).then_some((t0, t1))
+}
+
+/// Iterator over the cells a ray segment passes, with the parameter interval inside each.
+#[derive(Debug, Clone)]
+pub struct CellWalk {
+    cell: [i64; 3],
+    step: [i64; 3],
+    t_max: [f64; 3],
+    t_delta: [f64; 3],
+    t: f64,
+    t_end: f64,
+    dims: [i64; 3],
+}
+
+impl CellWalk {
+    /// Walk the cells of a grid with `cell_dims` cells from `t_start` to `t_end` along the ray.
+    pub fn new(origin: DVec3, dir: DVec3, t_start: f64, t_end: f64, cell_dims: [usize; 3]) -> CellWalk {
+        let p = origin + dir * t_start;
+        let dims = [cell_dims[0] as i64, cell_dims[1] as i64, cell_dims[2] as i64];
+        let mut cell = [0i64; 3];
+        let mut step = [0i64; 3];
+        let mut t_max = [f64::INFINITY; 3];
+        let mut t_delta = [f64::INFINITY; 3];
+        for a in 0..3 {
+            cell[a] = (p[a].floor() as i64).clamp(0, dims[a] - 1);
+            if dir[a] > 0.0 {
+                step[a] = 1;
+                t_delta[a] = 1.0 / dir[a];
+                t_max[a] = t_start + ((cell[a] + 1) as f64 - p[a]) / dir[a];
+            } else if dir[a] < 0.0 {
+                step[a] = -1;
+                t_delta[a] = -1.0 / dir[a];
+                t_max[a] = t_start + (cell[a] as f64 - p[a]) / dir[a];
+            }
+        }
+        CellWalk { cell, step, t_max, t_delta, t: t_start, t_end, dims }
+    }
+}
+
+impl Iterator for CellWalk {
+    /// (cell, t_in, t_out)
+    type Item = ([usize; 3], f64, f64);
+
+    #[inline]
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.t >= self.t_end {
+            return None;
+        }
+        if (0..3).any(|a| self.cell[a] < 0 || self.cell[a] >= self.dims[a]) {
+            return None;
+        }
+        let a = if self.t_max[0] <= self.t_max[1] && self.t_max[0] <= self.t_max[2] {
+            0
+        } else if self.t_max[1] <= self.t_max[2] {
+            1
+        } else {
+            2
+        };
+        let t_in = self.t;
+        let t_out = self.t_max[a].min(self.t_end);
+        let here = [self.cell[0] as usize, self.cell[1] as usize, self.cell[2] as usize];
+        self.t = t_out;
+        self.cell[a] += self.step[a];
+        self.t_max[a] += self.t_delta[a];
+        Some((here, t_in, t_out.max(t_in)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn axis_parallel_ray() {
+        let cells: Vec<_> = CellWalk::new(DVec3::new(-1.0, 0.5, 0.5), DVec3::X, 1.0, 4.0, [3, 1, 1]).collect();
+        assert_eq!(cells.len(), 3);
+        assert_eq!(cells[0], ([0, 0, 0], 1.0, 2.0));
+        assert_eq!(cells[2], ([2, 0, 0], 3.0, 4.0));
+    }
+
+    #[test]
+    fn diagonal_ray_visits_connected_cells() {
+        let o = DVec3::new(0.1, 0.2, 0.3);
+        let d = DVec3::new(1.0, 0.7, 0.3).normalize();
+        let (t0, t1) = clip_to_box(o, d, DVec3::ZERO, DVec3::splat(8.0)).unwrap();
+        let cells: Vec<_> = CellWalk::new(o, d, t0, t1, [8, 8, 8]).collect();
+        for w in cells.windows(2) {
+            let (a, _, ta) = w[0];
+            let (b, tb, _) = w[1];
+            assert_eq!(ta, tb);
+            let dist: i64 = (0..3).map(|i| (a[i] as i64 - b[i] as i64).abs()).sum();
+            assert_eq!(dist, 1, "face-adjacent steps");
+        }
+        // Every sample point along the ray lies in the cell reported for it.
+        for &(c, ta, tb) in &cells {
+            let p = o + d * (0.5 * (ta + tb));
+            for a in 0..3 {
+                assert!(p[a] >= c[a] as f64 - 1e-9 && p[a] <= c[a] as f64 + 1.0 + 1e-9);
+            }
+        }
+        assert!((cells.last().unwrap().2 - t1).abs() < 1e-9);
+    }
+
+    #[test]
+    fn start_inside_a_cell_and_negative_direction() {
+        let cells: Vec<_> = CellWalk::new(DVec3::new(2.5, 1.5, 1.5), -DVec3::X, 0.0, 2.5, [4, 4, 4]).collect();
+        assert_eq!(cells.iter().map(|c| c.0[0]).collect::<Vec<_>>(), vec![2, 1, 0]);
+        assert_eq!(cells[0].1, 0.0);
+        assert_eq!(cells[0].2, 0.5);
+    }
+
+    #[test]
+    fn clipping() {
+        assert!(clip_to_box(DVec3::new(-1.0, 5.0, 0.5), DVec3::X, DVec3::ZERO, DVec3::ONE).is_none());
+        let (a, b) = clip_to_box(DVec3::new(0.5, 0.5, 0.5), DVec3::X, DVec3::ZERO, DVec3::ONE).unwrap();
+        assert_eq!((a, b), (0.0, 0.5));
+        let (a, b) = clip_to_box(DVec3::new(-2.0, 0.5, 0.5), DVec3::X, DVec3::ZERO, DVec3::ONE).unwrap();
+        assert_eq!((a, b), (2.0, 3.0));
+    }
+}

@@ -1,0 +1,123 @@
+//! The eight numbers per voxel the Hermite interpolant needs (SPEC §2): `f` and its central
+//! differences `f_x f_y f_z f_xy f_xz f_yz f_xyz`; mixed ones are differences of differences.
+//! At the outermost grid layer indices are clamped (one-sided differences).
+
+use super::Field;
+
+/// Derivative orders in storage order: (dx, dy, dz) for f, f_x, f_y, f_z, f_xy, f_xz, f_yz, f_xyz.
+pub const ORDERS: [[usize; 3]; 8] = [
+    [0, 0, 0],
+    [1, 0, 0],
+    [0, 1, 0],
+    [0, 0, 1],
+    [1, 1, 0],
+    [1, 0, 1],
+    [0, 1, 1],
+    [1, 1, 1],
+];
+
+/// The 8 values of the cell's 8 corners; corner `c` is at offset (c & 1, (c >> 1) & 1, c >> 2).
+pub type CellCoefficients = [[f64; 8]; 8];
+
+/// `[f, f_x, f_y, f_z, f_xy, f_xz, f_yz, f_xyz]` at voxel (i, j, k) by central differences.
+pub fn corner_derivatives(field: &Field, i: usize, j: usize, k: usize) -> [f64; 8] {
+    let (i, j, k) = (i as isize, j as isize, k as isize);
+    let f = |a: isize, b: isize, c: isize| field.get_clamped(i + a, j + b, k + c);
+    // Taps of the central difference (shift(+1) − shift(−1))/2, or the identity.
+    fn taps(differentiated: usize) -> &'static [(isize, f64)] {
+        if differentiated == 1 {
+            &[(-1, -0.5), (1, 0.5)]
+        } else {
+            &[(0, 1.0)]
+        }
+    }
+    let mut out = [0.0; 8];
+    for (slot, o) in ORDERS.iter().enumerate() {
+        let mut sum = 0.0;
+        for &(a, wa) in taps(o[0]) {
+            for &(b, wb) in taps(o[1]) {
+                for &(c, wc) in taps(o[2]) {
+                    sum += wa * wb * wc * f(a, b, c);
+                }
+            }
+        }
+        out[slot] = sum;
+    }
+    out
+}
+
+/// The 8 corners' derivative records of cell (i, j, k) (corners (i..=i+1, j..=j+1, k..=k+1)).
+pub fn cell_coefficients(field: &Field, i: usize, j: usize, k: usize) -> CellCoefficients {
+    let mut c = [[0.0; 8]; 8];
+    for (n, rec) in c.iter_mut().enumerate() {
+        *rec = corner_derivatives(field, i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2));
+    }
+    c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::FieldKind;
+    use glam::DMat4;
+
+    fn poly_field(p: impl Fn(f64, f64, f64) -> f64) -> Field {
+        let dims = [6, 6, 6];
+        let mut values = Vec::new();
+        for k in 0..6 {
+            for j in 0..6 {
+                for i in 0..6 {
+                    values.push(p(i as f64, j as f64, k as f64));
+                }
+            }
+        }
+        Field {
+            dims,
+            values,
+            affine: DMat4::IDENTITY,
+            kind: FieldKind::Binary,
+        }
+    }
+
+    #[test]
+    fn quadratic_derivatives_are_exact() {
+        // Central differences are exact for polynomials of degree <= 2 per axis.
+        let f = poly_field(|x, y, z| 1.0 + 2.0 * x - y + 0.5 * z + 3.0 * x * y - 2.0 * x * z + y * z + 0.25 * x * y * z + x * x);
+        let d = corner_derivatives(&f, 2, 3, 2);
+        let (x, y, z) = (2.0, 3.0, 2.0);
+        let want = [
+            1.0 + 2.0 * x - y + 0.5 * z + 3.0 * x * y - 2.0 * x * z + y * z + 0.25 * x * y * z + x * x,
+            2.0 + 3.0 * y - 2.0 * z + 0.25 * y * z + 2.0 * x,
+            -1.0 + 3.0 * x + z + 0.25 * x * z,
+            0.5 - 2.0 * x + y + 0.25 * x * y,
+            3.0 + 0.25 * z,
+            -2.0 + 0.25 * y,
+            1.0 + 0.25 * x,
+            0.25,
+        ];
+        for n in 0..8 {
+            assert!((d[n] - want[n]).abs() < 1e-12, "order {n}: {} vs {}", d[n], want[n]);
+        }
+    }
+
+    #[test]
+    fn hand_computed_stencil() {
+        // f = 1 at (3,3,3) only: f_x at (2,3,3) = +1/2, at (4,3,3) = −1/2; f_xy at (2,2,3) = 1/4.
+        let f = poly_field(|x, y, z| if (x, y, z) == (3.0, 3.0, 3.0) { 1.0 } else { 0.0 });
+        assert_eq!(corner_derivatives(&f, 2, 3, 3)[1], 0.5);
+        assert_eq!(corner_derivatives(&f, 4, 3, 3)[1], -0.5);
+        assert_eq!(corner_derivatives(&f, 2, 2, 3)[4], 0.25);
+        assert_eq!(corner_derivatives(&f, 4, 2, 3)[4], -0.25);
+        assert_eq!(corner_derivatives(&f, 2, 2, 2)[7], 0.125);
+        assert_eq!(corner_derivatives(&f, 4, 4, 4)[7], -0.125);
+        assert_eq!(corner_derivatives(&f, 3, 3, 3), [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn border_is_one_sided() {
+        let f = poly_field(|x, _, _| x * 2.0);
+        // At x = 0 the clamped stencil gives (f(1) − f(0))/2 = 1.
+        assert_eq!(corner_derivatives(&f, 0, 2, 2)[1], 1.0);
+        assert_eq!(corner_derivatives(&f, 3, 2, 2)[1], 2.0);
+    }
+}

@@ -1,0 +1,233 @@
+//! `g`: signed distance to the surface between inside and outside voxels (SPEC §2).
+//!
+//! Seeds: a voxel with a 26-neighbour of the opposite value gets half the (physical) distance to
+//! its closest such neighbour: 1/2, √2/2 or √3/2 for unit spacing. Propagation: the chamfer
+//! distance over 26-neighbour steps of physical length, by one forward and one backward raster
+//! sweep. On an obstacle-free lattice every shortest path can be reordered into its
+//! lexicographically-positive steps followed by its negative ones, so two sweeps are exact.
+//! Sign: + outside, − inside. Units: the smallest spacing is 1.
+
+use super::relative_spacing;
+use crate::volume::Mask;
+use rayon::prelude::*;
+
+/// The 13 neighbour offsets that come before a voxel in raster order (z slowest, x fastest),
+/// with their step lengths. The backward sweep uses their negations.
+fn half_neighbourhood(s: [f64; 3]) -> Vec<([i64; 3], f64)> {
+    let mut out = Vec::with_capacity(13);
+    for dk in -1i64..=1 {
+        for dj in -1i64..=1 {
+            for di in -1i64..=1 {
+                let before = dk < 0 || (dk == 0 && (dj < 0 || (dj == 0 && di < 0)));
+                if before {
+                    let len = ((di as f64 * s[0]).powi(2)
+                        + (dj as f64 * s[1]).powi(2)
+                        + (dk as f64 * s[2]).powi(2))
+                    .sqrt();
+                    out.push(([di, dj, dk], len));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Seed values: half the distance to the nearest opposite 26-neighbour, or +∞ where none is.
+pub fn seed_distance(mask: &Mask) -> Vec<f64> {
+    let [nx, ny, nz] = mask.dims;
+    let s = relative_spacing(mask);
+    let mut d = vec![f64::INFINITY; nx * ny * nz];
+    d.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
+        for j in 0..ny {
+            for i in 0..nx {
+                let me = mask.get(i, j, k);
+                let mut best = f64::INFINITY;
+                for dk in -1i64..=1 {
+                    for dj in -1i64..=1 {
+                        for di in -1i64..=1 {
+                            let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
+                            if a < 0
+                                || b < 0
+                                || c < 0
+                                || a as usize >= nx
+                                || b as usize >= ny
+                                || c as usize >= nz
+                            {
+                                continue; // beyond the grid: outside, but the pad makes it moot
+                            }
+                            if mask.get(a as usize, b as usize, c as usize) != me {
+                                let len = ((di as f64 * s[0]).powi(2)
+                                    + (dj as f64 * s[1]).powi(2)
+                                    + (dk as f64 * s[2]).powi(2))
+                                .sqrt();
+                                best = best.min(0.5 * len);
+                            }
+                        }
+                    }
+                }
+                slab[i + nx * j] = best;
+            }
+        }
+    });
+    d
+}
+
+/// Signed distance `g` for every voxel of the mask (+ outside, − inside).
+pub fn signed_distance(mask: &Mask) -> Vec<f64> {
+    let [nx, ny, nz] = mask.dims;
+    let s = relative_spacing(mask);
+    let mut d = seed_distance(mask);
+    let back = half_neighbourhood(s);
+    let idx = |i: i64, j: i64, k: i64| (i + nx as i64 * (j + ny as i64 * k)) as usize;
+    let inb = |i: i64, j: i64, k: i64| {
+        i >= 0 && j >= 0 && k >= 0 && (i as usize) < nx && (j as usize) < ny && (k as usize) < nz
+    };
+    // Forward sweep.
+    for k in 0..nz as i64 {
+        for j in 0..ny as i64 {
+            for i in 0..nx as i64 {
+                let mut best = d[idx(i, j, k)];
+                for &([di, dj, dk], len) in &back {
+                    let (a, b, c) = (i + di, j + dj, k + dk);
+                    if inb(a, b, c) {
+                        best = best.min(d[idx(a, b, c)] + len);
+                    }
+                }
+                d[idx(i, j, k)] = best;
+            }
+        }
+    }
+    // Backward sweep.
+    for k in (0..nz as i64).rev() {
+        for j in (0..ny as i64).rev() {
+            for i in (0..nx as i64).rev() {
+                let mut best = d[idx(i, j, k)];
+                for &([di, dj, dk], len) in &back {
+                    let (a, b, c) = (i - di, j - dj, k - dk);
+                    if inb(a, b, c) {
+                        best = best.min(d[idx(a, b, c)] + len);
+                    }
+                }
+                d[idx(i, j, k)] = best;
+            }
+        }
+    }
+    d.par_iter_mut()
+        .zip(mask.inside.par_iter())
+        .for_each(|(v, &inside)| {
+            if inside {
+                *v = -*v;
+            }
+        });
+    d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::{DMat4, DVec3};
+
+    const S2: f64 = std::f64::consts::SQRT_2;
+
+    #[test]
+    fn one_inside_voxel() {
+        let m = Mask::from_fn([7, 7, 7], DMat4::IDENTITY, |i, j, k| (i, j, k) == (3, 3, 3));
+        let g = signed_distance(&m);
+        assert_eq!(g[m.index(3, 3, 3)], -0.5);
+        assert_eq!(g[m.index(4, 3, 3)], 0.5);
+        assert!((g[m.index(4, 4, 3)] - S2 / 2.0).abs() < 1e-12);
+        assert!((g[m.index(4, 4, 4)] - 3f64.sqrt() / 2.0).abs() < 1e-12);
+        // Two steps out along x: seed 1/2 at (4,3,3) plus one step of 1.
+        assert!((g[m.index(5, 3, 3)] - 1.5).abs() < 1e-12);
+        // (5,5,3): from (4,4,3) (√2/2) plus a diagonal step √2.
+        assert!((g[m.index(5, 5, 3)] - 1.5 * S2).abs() < 1e-12);
+        // (6,4,3): from (4,3,3)? 0.5 + √2 + 1 vs (4,4,3) √2/2 + 2 -> min.
+        let want = (0.5 + S2 + 1.0f64).min(S2 / 2.0 + 2.0);
+        assert!((g[m.index(6, 4, 3)] - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn flat_wall_is_symmetric() {
+        // Inside for x < 4: the surface is the plane x = 3.5.
+        let m = Mask::from_fn([8, 6, 6], DMat4::IDENTITY, |i, _, _| i < 4);
+        let g = signed_distance(&m);
+        for (i, want) in [(1, -2.5), (2, -1.5), (3, -0.5), (4, 0.5), (5, 1.5), (6, 2.5)] {
+            assert!((g[m.index(i, 3, 3)] - want).abs() < 1e-12, "x={i}");
+        }
+    }
+
+    #[test]
+    fn block_2x2x2() {
+        let m = Mask::from_fn([8, 8, 8], DMat4::IDENTITY, |i, j, k| {
+            (3..5).contains(&i) && (3..5).contains(&j) && (3..5).contains(&k)
+        });
+        let g = signed_distance(&m);
+        // Every block voxel has a 6-adjacent outside voxel.
+        assert_eq!(g[m.index(3, 3, 3)], -0.5);
+        assert_eq!(g[m.index(4, 4, 4)], -0.5);
+        assert_eq!(g[m.index(2, 3, 3)], 0.5); // face neighbour
+        assert!((g[m.index(2, 2, 3)] - S2 / 2.0).abs() < 1e-12); // edge
+        assert!((g[m.index(2, 2, 2)] - 3f64.sqrt() / 2.0).abs() < 1e-12); // corner
+        assert!((g[m.index(1, 3, 3)] - 1.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn anisotropic_spacing_uses_physical_steps() {
+        // z spacing twice x/y: a wall normal to z has seeds at half the physical step (1.0).
+        let aff = DMat4::from_scale(DVec3::new(1.0, 1.0, 2.0));
+        let m = Mask::from_fn([5, 5, 8], aff, |_, _, k| k < 4);
+        let g = signed_distance(&m);
+        assert!((g[m.index(2, 2, 3)] + 1.0).abs() < 1e-12);
+        assert!((g[m.index(2, 2, 4)] - 1.0).abs() < 1e-12);
+        assert!((g[m.index(2, 2, 5)] - 3.0).abs() < 1e-12);
+        // A wall normal to x keeps unit steps.
+        let m = Mask::from_fn([8, 5, 5], aff, |i, _, _| i < 4);
+        let g = signed_distance(&m);
+        assert!((g[m.index(4, 2, 2)] - 0.5).abs() < 1e-12);
+        assert!((g[m.index(6, 2, 2)] - 2.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sweeps_match_dijkstra() {
+        // Irregular shape: compare the two-sweep result with a brute-force Bellman-Ford.
+        let m = Mask::from_fn([9, 8, 7], DMat4::IDENTITY, |i, j, k| {
+            let h = (i * 7 + j * 13 + k * 29) % 11;
+            h < 3 || (i + j) % 5 == 0 && k > 2
+        });
+        let g = signed_distance(&m);
+        let mut d = seed_distance(&m);
+        let [nx, ny, nz] = m.dims;
+        loop {
+            let mut changed = false;
+            for k in 0..nz as i64 {
+                for j in 0..ny as i64 {
+                    for i in 0..nx as i64 {
+                        for dk in -1i64..=1 {
+                            for dj in -1i64..=1 {
+                                for di in -1i64..=1 {
+                                    let (a, b, c) = (i + di, j + dj, k + dk);
+                                    if a < 0 || b < 0 || c < 0 || a >= nx as i64 || b >= ny as i64 || c >= nz as i64 {
+                                        continue;
+                                    }
+                                    let len = ((di * di + dj * dj + dk * dk) as f64).sqrt();
+                                    let from = d[m.index(a as usize, b as usize, c as usize)] + len;
+                                    let me = m.index(i as usize, j as usize, k as usize);
+                                    if from < d[me] - 1e-12 {
+                                        d[me] = from;
+                                        changed = true;
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        for (n, (&a, &b)) in g.iter().zip(&d).enumerate() {
+            assert!((a.abs() - b).abs() < 1e-9, "voxel {n}: {a} vs {b}");
+        }
+    }
+}

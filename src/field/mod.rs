@@ -1,0 +1,197 @@
+//! The scalar field the surface is the zero set of (SPEC §2): signed distance `g`, neighbour
+//! count `h`, their combination `f`, border padding, and the eight Hermite derivatives per voxel.
+//!
+//! The field lives on the *padded* grid: the mask is surrounded by [`PAD`] layers of outside
+//! voxels so a mask touching the volume border still gives a closed surface. Field index
+//! `p` is mask index `p - PAD`. Values are in units of the smallest voxel spacing ("voxels"),
+//! outside positive, inside negative.
+
+mod combine;
+mod derivatives;
+mod distance;
+mod neighbours;
+
+pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+pub use derivatives::{cell_coefficients, corner_derivatives, CellCoefficients, ORDERS};
+pub use distance::signed_distance;
+pub use neighbours::neighbour_count;
+
+use crate::volume::Mask;
+use glam::{DMat4, DVec3};
+
+/// Layers of outside voxels added on every side.
+pub const PAD: usize = 2;
+
+/// A preprocessed field on the padded grid, with the affine from field index to world.
+#[derive(Debug, Clone)]
+pub struct Field {
+    pub dims: [usize; 3],
+    pub values: Vec<f64>,
+    /// Field index -> world.
+    pub affine: DMat4,
+    pub kind: FieldKind,
+}
+
+impl Field {
+    /// Preprocess a mask into a field of the given kind.
+    pub fn from_mask(mask: &Mask, kind: FieldKind) -> Field {
+        let padded = pad_mask(mask, PAD);
+        let values = match kind {
+            FieldKind::Binary => padded
+                .inside
+                .iter()
+                .map(|&b| if b { -0.5 } else { 0.5 })
+                .collect(),
+            FieldKind::Gray { h_weight, h_offset } => {
+                let g = signed_distance(&padded);
+                let h = neighbour_count(&padded);
+                combine(&g, &h, h_weight, h_offset)
+            }
+        };
+        Field {
+            dims: padded.dims,
+            values,
+            affine: padded.affine,
+            kind,
+        }
+    }
+
+    #[inline]
+    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        i + self.dims[0] * (j + self.dims[1] * k)
+    }
+
+    #[inline]
+    pub fn get(&self, i: usize, j: usize, k: usize) -> f64 {
+        self.values[self.index(i, j, k)]
+    }
+
+    /// Value with indices clamped to the grid (one-sided differences at the outer layer).
+    #[inline]
+    pub fn get_clamped(&self, i: isize, j: isize, k: isize) -> f64 {
+        let c = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+        self.get(c(i, self.dims[0]), c(j, self.dims[1]), c(k, self.dims[2]))
+    }
+
+    /// Number of cells along each axis.
+    pub fn cell_dims(&self) -> [usize; 3] {
+        [self.dims[0] - 1, self.dims[1] - 1, self.dims[2] - 1]
+    }
+
+    /// World -> field index.
+    pub fn world_to_index(&self) -> DMat4 {
+        self.affine.inverse()
+    }
+
+    /// World position of a point given in field index coordinates.
+    pub fn to_world(&self, p: DVec3) -> DVec3 {
+        self.affine.transform_point3(p)
+    }
+
+    /// Convert an index-space gradient to a unit world-space normal (inverse transpose).
+    pub fn normal_to_world(&self, grad_index: DVec3) -> DVec3 {
+        let lin = glam::DMat3::from_mat4(self.affine);
+        (lin.inverse().transpose() * grad_index).normalize_or_zero()
+    }
+
+    /// Axis-aligned world bounds of the voxels inside the (unpadded) mask: (min, max).
+    pub fn inside_bounds_world(&self) -> Option<(DVec3, DVec3)> {
+        let mut lo = [usize::MAX; 3];
+        let mut hi = [0usize; 3];
+        let mut any = false;
+        for k in 0..self.dims[2] {
+            for j in 0..self.dims[1] {
+                for i in 0..self.dims[0] {
+                    if self.get(i, j, k) <= 0.0 {
+                        any = true;
+                        for (a, v) in [i, j, k].into_iter().enumerate() {
+                            lo[a] = lo[a].min(v);
+                            hi[a] = hi[a].max(v);
+                        }
+                    }
+                }
+            }
+        }
+        if !any {
+            return None;
+        }
+        let mut bmin = DVec3::splat(f64::INFINITY);
+        let mut bmax = DVec3::splat(f64::NEG_INFINITY);
+        for c in 0..8 {
+            let p = DVec3::new(
+                if c & 1 == 0 { lo[0] } else { hi[0] } as f64,
+                if c & 2 == 0 { lo[1] } else { hi[1] } as f64,
+                if c & 4 == 0 { lo[2] } else { hi[2] } as f64,
+            );
+            let w = self.to_world(p);
+            bmin = bmin.min(w);
+            bmax = bmax.max(w);
+        }
+        Some((bmin, bmax))
+    }
+}
+
+/// The mask surrounded by `pad` layers of outside voxels; the affine is shifted to match.
+pub fn pad_mask(mask: &Mask, pad: usize) -> Mask {
+    let [nx, ny, nz] = mask.dims;
+    let dims = [nx + 2 * pad, ny + 2 * pad, nz + 2 * pad];
+    let mut inside = vec![false; dims[0] * dims[1] * dims[2]];
+    for k in 0..nz {
+        for j in 0..ny {
+            let src = mask.index(0, j, k);
+            let dst = (pad) + dims[0] * ((j + pad) + dims[1] * (k + pad));
+            inside[dst..dst + nx].copy_from_slice(&mask.inside[src..src + nx]);
+        }
+    }
+    let shift = DMat4::from_translation(DVec3::splat(-(pad as f64)));
+    Mask {
+        dims,
+        inside,
+        affine: mask.affine * shift,
+    }
+}
+
+/// Spacing of each axis divided by the smallest: the field's step lengths in "voxels".
+pub fn relative_spacing(mask: &Mask) -> [f64; 3] {
+    let s = mask.spacing();
+    let m = s[0].min(s[1]).min(s[2]);
+    [s[0] / m, s[1] / m, s[2] / m]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn padding_keeps_world_positions() {
+        let aff = DMat4::from_scale_rotation_translation(
+            DVec3::new(0.5, 1.0, 2.0),
+            glam::DQuat::IDENTITY,
+            DVec3::new(10.0, -3.0, 1.0),
+        );
+        let m = Mask::from_fn([3, 4, 5], aff, |i, j, k| i == 1 && j == 2 && k == 3);
+        let p = pad_mask(&m, PAD);
+        assert_eq!(p.dims, [7, 8, 9]);
+        assert!(p.get(1 + PAD, 2 + PAD, 3 + PAD));
+        assert_eq!(p.count_inside(), 1);
+        let w0 = m.affine.transform_point3(DVec3::new(1.0, 2.0, 3.0));
+        let w1 = p.affine.transform_point3(DVec3::new(3.0, 4.0, 5.0));
+        assert!((w0 - w1).length() < 1e-12);
+    }
+
+    #[test]
+    fn mask_touching_border_gives_closed_surface() {
+        // Every voxel inside: after padding the field is negative inside, positive in the pad.
+        let m = Mask::from_fn([4, 4, 4], DMat4::IDENTITY, |_, _, _| true);
+        let f = Field::from_mask(&m, FieldKind::Binary);
+        assert!(f.get(PAD, PAD, PAD) < 0.0);
+        assert!(f.get(PAD - 1, PAD, PAD) > 0.0);
+        let f = Field::from_mask(&m, FieldKind::default());
+        assert!(f.get(0, 0, 0) > 0.0);
+        // (The gray field rounds the cube's corner voxels off; face voxels stay inside.)
+        // The surface lies halfway between the border voxel and the first pad voxel.
+        let a = f.get(PAD, PAD + 1, PAD + 1);
+        let b = f.get(PAD - 1, PAD + 1, PAD + 1);
+        assert!(a < 0.0 && b > 0.0);
+    }
+}

@@ -1,0 +1,14 @@
+//! tricast: smooth C1 surfaces from binary voxel volumes by tricubic ray casting
+//! (Kadosh, Cohen-Or & Yagel, IEEE TVCG 2003).
+//!
+//! Data flows one way: [`volume`] (files → masks) → [`field`] (g, h, f, derivatives) →
+//! [`interp`] (Hermite tricubic and trilinear, shared by both renderers) → [`render`] (camera and
+//! settings shared by the backends) → [`cpu`] (the f64 reference renderer) → [`analysis`]
+//! (accuracy on analytic shapes) → the `tricast` binary (`src/cli`).
+
+pub mod analysis;
+pub mod cpu;
+pub mod field;
+pub mod interp;
+pub mod render;
+pub mod volume;

@@ -1,0 +1,99 @@
+use glam::DVec3;
+
+/// A perspective pinhole camera in world coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Camera {
+    pub eye: DVec3,
+    pub target: DVec3,
+    pub up: DVec3,
+    /// Vertical field of view in degrees.
+    pub fov_y_deg: f64,
+}
+
+/// Default viewing direction (from the target towards the eye) and up vector for framing:
+/// slightly above and in front, with +z up (the RAS convention of medical volumes).
+const DEFAULT_VIEW: DVec3 = DVec3::new(0.55, -1.0, 0.45);
+const DEFAULT_UP: DVec3 = DVec3::Z;
+
+impl Camera {
+    /// Orthonormal basis: (forward, right, up).
+    pub fn basis(&self) -> (DVec3, DVec3, DVec3) {
+        let fwd = (self.target - self.eye).normalize();
+        let mut right = fwd.cross(self.up);
+        if right.length_squared() < 1e-20 {
+            right = fwd.any_orthonormal_vector();
+        }
+        let right = right.normalize();
+        let up = right.cross(fwd);
+        (fwd, right, up)
+    }
+
+    /// Unit world direction of the ray through the centre of pixel (px, py); row 0 is the top.
+    #[inline]
+    pub fn ray_dir(&self, basis: &(DVec3, DVec3, DVec3), px: f64, py: f64, w: usize, h: usize) -> DVec3 {
+        let (fwd, right, up) = *basis;
+        let tan = (self.fov_y_deg.to_radians() * 0.5).tan();
+        let aspect = w as f64 / h as f64;
+        let x = (2.0 * (px + 0.5) / w as f64 - 1.0) * tan * aspect;
+        let y = (1.0 - 2.0 * (py + 0.5) / h as f64) * tan;
+        (fwd + right * x + up * y).normalize()
+    }
+
+    /// World size of one pixel at distance `t` from the eye (vertical).
+    pub fn pixel_footprint(&self, t: f64, h: usize) -> f64 {
+        2.0 * t * (self.fov_y_deg.to_radians() * 0.5).tan() / h as f64
+    }
+
+    /// A camera that frames the axis-aligned box `(lo, hi)` from the default angle.
+    pub fn framing(lo: DVec3, hi: DVec3, aspect: f64) -> Camera {
+        Self::framing_from(lo, hi, aspect, DEFAULT_VIEW, DEFAULT_UP)
+    }
+
+    /// A camera looking at the box centre from direction `view` (target → eye), framing the box.
+    pub fn framing_from(lo: DVec3, hi: DVec3, aspect: f64, view: DVec3, up: DVec3) -> Camera {
+        let fov_y_deg: f64 = 30.0;
+        let centre = (lo + hi) * 0.5;
+        let radius = ((hi - lo) * 0.5).length().max(1e-9);
+        let half = (fov_y_deg.to_radians() * 0.5).tan().atan().min((fov_y_deg.to_radians() * 0.5 * aspect.min(1.0)).tan().atan());
+        let dist = radius / half.sin() * 1.02;
+        Camera {
+            eye: centre + view.normalize() * dist,
+            target: centre,
+            up,
+            fov_y_deg,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn centre_ray_points_at_target() {
+        let c = Camera { eye: DVec3::new(0.0, -10.0, 0.0), target: DVec3::ZERO, up: DVec3::Z, fov_y_deg: 40.0 };
+        let b = c.basis();
+        // Even size: the centre lies between pixels; average the four middle rays.
+        let d = (c.ray_dir(&b, 1.0, 1.0, 4, 4) + c.ray_dir(&b, 2.0, 2.0, 4, 4)).normalize();
+        assert!((d - DVec3::Y).length() < 1e-12);
+        // Row 0 is the top: its ray points up (+z).
+        assert!(c.ray_dir(&b, 1.5, 0.0, 4, 4).z > 0.0);
+        // Column 0 is the left: with forward +y and up +z, right is +x.
+        assert!(c.ray_dir(&b, 0.0, 1.5, 4, 4).x < 0.0);
+        // Top edge of the image is fov/2 above the axis.
+        let top = c.ray_dir(&b, 0.0, -0.5, 1, 1);
+        assert!((top.z.atan2(top.y).to_degrees() - 20.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn framing_contains_the_box() {
+        let (lo, hi) = (DVec3::new(-1.0, -2.0, -3.0), DVec3::new(4.0, 5.0, 6.0));
+        let c = Camera::framing(lo, hi, 1.0);
+        let (fwd, _, _) = c.basis();
+        let centre = (lo + hi) * 0.5;
+        assert!(((c.target - c.eye).normalize() - fwd).length() < 1e-12);
+        let r = ((hi - lo) * 0.5).length();
+        let half = (c.fov_y_deg.to_radians() * 0.5).tan().atan();
+        assert!((c.eye - centre).length() * half.sin() >= r);
+    }
+}

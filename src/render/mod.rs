@@ -1,0 +1,146 @@
+//! What both renderer backends share: the camera, the settings, the per-pixel hit buffer, the
+//! shading formula and the image / G-buffer outputs.
+
+mod camera;
+mod output;
+mod shading;
+
+pub use camera::Camera;
+pub use output::{gbuffer_npy_bytes, png_bytes, write_atomic, write_gbuffer_npy, write_png};
+pub use shading::{background, shade, Shading};
+
+use glam::DVec3;
+
+/// Which interpolant the surface is the zero set of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Filter {
+    Tricubic,
+    Trilinear,
+}
+
+/// How pixels are cast (SPEC §4–5, the paper's Table 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    /// Constant-step sampling along the ray (the baseline).
+    Step,
+    /// Every pixel cast with the case analysis and root finding.
+    Full,
+    /// Every other pixel (checkerboard) cast, the rest interpolated in object space.
+    HitInterp,
+    /// As `hit-interp`, and pixels on suspected silhouettes are cast.
+    HitInterpEdges,
+    /// One ray per 3×3 block, image-space cubic interpolation, silhouettes re-cast.
+    Coarse3,
+}
+
+/// How the shading normal is found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum NormalMethod {
+    /// From neighbouring pixels' hit points (the paper).
+    Image,
+    /// The analytic gradient of the interpolant at the hit point.
+    Gradient,
+}
+
+impl Filter {
+    pub fn name(self) -> &'static str {
+        match self {
+            Filter::Tricubic => "tricubic",
+            Filter::Trilinear => "trilinear",
+        }
+    }
+}
+
+impl Mode {
+    pub const ALL: [Mode; 5] = [Mode::Step, Mode::Full, Mode::HitInterp, Mode::HitInterpEdges, Mode::Coarse3];
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Step => "step",
+            Mode::Full => "full",
+            Mode::HitInterp => "hit-interp",
+            Mode::HitInterpEdges => "hit-interp-edges",
+            Mode::Coarse3 => "coarse3",
+        }
+    }
+}
+
+impl NormalMethod {
+    pub fn name(self) -> &'static str {
+        match self {
+            NormalMethod::Image => "image",
+            NormalMethod::Gradient => "gradient",
+        }
+    }
+}
+
+/// Everything that decides a frame besides the field.
+#[derive(Debug, Clone)]
+pub struct RenderSettings {
+    pub width: usize,
+    pub height: usize,
+    pub camera: Camera,
+    pub filter: Filter,
+    pub mode: Mode,
+    pub normals: NormalMethod,
+    pub shading: Shading,
+    /// Sample spacing of [`Mode::Step`], in voxels.
+    pub step_size: f64,
+}
+
+impl RenderSettings {
+    pub fn new(width: usize, height: usize, camera: Camera) -> Self {
+        RenderSettings {
+            width,
+            height,
+            camera,
+            filter: Filter::Tricubic,
+            mode: Mode::Full,
+            normals: NormalMethod::Gradient,
+            shading: Shading::default(),
+            step_size: 0.05,
+        }
+    }
+}
+
+/// A ray-surface intersection.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hit {
+    /// Distance from the eye along the unit world-space ray.
+    pub t: f64,
+    /// World position.
+    pub point: DVec3,
+}
+
+/// Counters for the benchmark table.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RenderStats {
+    pub rays_cast: u64,
+    pub evaluations: u64,
+    pub candidate_cells: u64,
+}
+
+impl std::ops::AddAssign for RenderStats {
+    fn add_assign(&mut self, o: Self) {
+        self.rays_cast += o.rays_cast;
+        self.evaluations += o.evaluations;
+        self.candidate_cells += o.candidate_cells;
+    }
+}
+
+/// A rendered frame: per pixel hit and unit world normal (outward), and the shaded colours.
+/// Row 0 is the top of the image.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    pub width: usize,
+    pub height: usize,
+    pub hits: Vec<Option<Hit>>,
+    pub normals: Vec<DVec3>,
+    pub rgba: Vec<[u8; 4]>,
+    pub stats: RenderStats,
+}
+
+impl Frame {
+    pub fn hit_count(&self) -> usize {
+        self.hits.iter().filter(|h| h.is_some()).count()
+    }
+}

@@ -1,0 +1,77 @@
+use super::{Volume, VolumeError};
+use glam::DMat4;
+
+/// How voxel values become inside/outside.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MaskRule {
+    /// `value > 0` (the default).
+    NonZero,
+    /// `value == label` (one label of a label map).
+    Label(i64),
+    /// `value > threshold` (gray data).
+    Threshold(f64),
+}
+
+/// A binary volume: `inside[i + nx*(j + ny*k)]`, with the affine of the volume it came from.
+#[derive(Debug, Clone)]
+pub struct Mask {
+    pub dims: [usize; 3],
+    pub inside: Vec<bool>,
+    pub affine: DMat4,
+}
+
+impl Mask {
+    #[inline]
+    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        i + self.dims[0] * (j + self.dims[1] * k)
+    }
+    #[inline]
+    pub fn get(&self, i: usize, j: usize, k: usize) -> bool {
+        self.inside[self.index(i, j, k)]
+    }
+    pub fn count_inside(&self) -> usize {
+        self.inside.iter().filter(|&&b| b).count()
+    }
+    pub fn spacing(&self) -> [f64; 3] {
+        super::spacing_of(&self.affine)
+    }
+    /// Build a mask from a closure over index coordinates (tests and analytic shapes).
+    pub fn from_fn(dims: [usize; 3], affine: DMat4, f: impl Fn(usize, usize, usize) -> bool) -> Mask {
+        let mut inside = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
+        for k in 0..dims[2] {
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    inside.push(f(i, j, k));
+                }
+            }
+        }
+        Mask { dims, inside, affine }
+    }
+}
+
+pub(super) fn make_mask(vol: &Volume, rule: MaskRule) -> Result<Mask, VolumeError> {
+    let n = vol.len();
+    let mut inside = Vec::with_capacity(n);
+    for i in 0..n {
+        let v = vol.voxels.get(i);
+        inside.push(match rule {
+            MaskRule::NonZero => v > 0.0,
+            MaskRule::Label(l) => v == l as f64,
+            MaskRule::Threshold(t) => v > t,
+        });
+    }
+    let mask = Mask {
+        dims: vol.dims,
+        inside,
+        affine: vol.affine,
+    };
+    if mask.count_inside() == 0 {
+        let what = match rule {
+            MaskRule::NonZero => "no voxel is > 0".to_string(),
+            MaskRule::Label(l) => format!("label {l} is not present"),
+            MaskRule::Threshold(t) => format!("no voxel is > {t}"),
+        };
+        return Err(VolumeError::new(&vol.source, format!("empty mask: {what}")));
+    }
+    Ok(mask)
+}

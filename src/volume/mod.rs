@@ -1,0 +1,133 @@
+//! Volumes in, masks out: file readers (NIfTI-1, raw + JSON sidecar), the voxel grid with its
+//! index-to-world affine, and the rules that turn values into a binary mask.
+//!
+//! Convention everywhere: index `[x, y, z]`, x fastest; voxel `(i, j, k)` has its centre at
+//! `affine * (i, j, k, 1)` in world coordinates.
+
+mod error;
+mod mask;
+mod nifti;
+mod raw;
+mod stats;
+
+pub use error::VolumeError;
+pub use mask::{Mask, MaskRule};
+pub use stats::VolumeInfo;
+
+use glam::{DMat4, DVec3};
+use std::path::{Path, PathBuf};
+
+/// Voxel values as stored in the file (no conversion, so label maps stay exact).
+#[derive(Debug, Clone)]
+pub enum Voxels {
+    U8(Vec<u8>),
+    I16(Vec<i16>),
+    U16(Vec<u16>),
+    I32(Vec<i32>),
+    F32(Vec<f32>),
+}
+
+impl Voxels {
+    pub fn len(&self) -> usize {
+        match self {
+            Voxels::U8(v) => v.len(),
+            Voxels::I16(v) => v.len(),
+            Voxels::U16(v) => v.len(),
+            Voxels::I32(v) => v.len(),
+            Voxels::F32(v) => v.len(),
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Value of voxel at linear index `i` (x fastest).
+    #[inline]
+    pub fn get(&self, i: usize) -> f64 {
+        match self {
+            Voxels::U8(v) => v[i] as f64,
+            Voxels::I16(v) => v[i] as f64,
+            Voxels::U16(v) => v[i] as f64,
+            Voxels::I32(v) => v[i] as f64,
+            Voxels::F32(v) => v[i] as f64,
+        }
+    }
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            Voxels::U8(_) => "uint8",
+            Voxels::I16(_) => "int16",
+            Voxels::U16(_) => "uint16",
+            Voxels::I32(_) => "int32",
+            Voxels::F32(_) => "float32",
+        }
+    }
+}
+
+/// A 3D grid of values with its voxel-index-to-world affine.
+#[derive(Debug, Clone)]
+pub struct Volume {
+    pub dims: [usize; 3],
+    pub voxels: Voxels,
+    /// Voxel index (i, j, k) -> world (x, y, z): centre of voxel (i, j, k).
+    pub affine: DMat4,
+    /// Where it came from (for messages).
+    pub source: PathBuf,
+}
+
+impl Volume {
+    /// Length of each index axis in world units (columns of the affine's linear part).
+    pub fn spacing(&self) -> [f64; 3] {
+        spacing_of(&self.affine)
+    }
+    pub fn len(&self) -> usize {
+        self.dims[0] * self.dims[1] * self.dims[2]
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    #[inline]
+    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        i + self.dims[0] * (j + self.dims[1] * k)
+    }
+    /// Turn values into a binary mask. Errors when no voxel is inside, or when every voxel is
+    /// inside and no surface remains after border padding is impossible (never: padding closes it),
+    /// so only the empty mask is an error here.
+    pub fn mask(&self, rule: MaskRule) -> Result<Mask, VolumeError> {
+        mask::make_mask(self, rule)
+    }
+}
+
+/// Lengths of the three columns of the affine's linear part.
+pub fn spacing_of(affine: &DMat4) -> [f64; 3] {
+    [
+        affine.x_axis.truncate().length(),
+        affine.y_axis.truncate().length(),
+        affine.z_axis.truncate().length(),
+    ]
+}
+
+/// World position of the centre of voxel `(i, j, k)` (fractional indices allowed).
+pub fn index_to_world(affine: &DMat4, p: DVec3) -> DVec3 {
+    affine.transform_point3(p)
+}
+
+/// Load a volume, choosing the reader by file name: `.nii`, `.nii.gz`, or `.json` / `.raw`
+/// (raw data with a JSON sidecar, as in `../shared/data`).
+pub fn load(path: &Path) -> Result<Volume, VolumeError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    if !path.exists() {
+        return Err(VolumeError::new(path, "no such file"));
+    }
+    if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+        nifti::read(path)
+    } else if name.ends_with(".json") || name.ends_with(".raw") {
+        raw::read(path)
+    } else {
+        Err(VolumeError::new(
+            path,
+            "unknown file type (expected .nii, .nii.gz, or .raw/.json with a JSON sidecar)",
+        ))
+    }
+}

@@ -1,0 +1,888 @@
+//! NIfTI-1 single-file reader (`.nii`, and gzip-compressed `.nii.gz`).
+//!
+//! Written defensively: every size is checked before anything is allocated, the decompressed
+//! stream is read through a bounded reader (so a gzip bomb costs at most the size the header
+//! claims), and every problem becomes a one-line [`VolumeError`] naming the file.
+//!
+//! Also home of the helpers the raw reader shares (data types, size limit, decoding, checks).
+
+use super::{Volume, VolumeError, Voxels};
+use flate2::read::MultiGzDecoder;
+use glam::{DMat3, DMat4, DVec3, DVec4};
+use std::fs::File;
+use std::io::{self, BufRead, BufReader, Read, Seek, SeekFrom};
+use std::path::Path;
+
+/// Largest voxel payload we agree to load (8 GiB).
+pub(super) const MAX_DATA_BYTES: u64 = 8 << 30;
+/// Length of a NIfTI-1 header.
+const HEADER_LEN: usize = 348;
+/// Largest `vox_offset` we follow (64 MiB: bigger extensions are not plausible, and skipping
+/// them in a gzip stream costs decompression time).
+const MAX_VOX_OFFSET: u64 = 64 << 20;
+/// Initial buffer for decompressed data; it grows with what actually arrives.
+const GZ_INITIAL_CAPACITY: usize = 64 << 20;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Endian {
+    Little,
+    Big,
+}
+
+/// On-disk element types we can read (some are converted on load, see [`decode`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum DType {
+    U8,
+    I8,
+    I16,
+    U16,
+    I32,
+    U32,
+    I64,
+    F32,
+    F64,
+}
+
+impl DType {
+    pub(super) fn size(self) -> usize {
+        match self {
+            DType::U8 | DType::I8 => 1,
+            DType::I16 | DType::U16 => 2,
+            DType::I32 | DType::U32 | DType::F32 => 4,
+            DType::I64 | DType::F64 => 8,
+        }
+    }
+
+    pub(super) fn name(self) -> &'static str {
+        match self {
+            DType::U8 => "uint8",
+            DType::I8 => "int8",
+            DType::I16 => "int16",
+            DType::U16 => "uint16",
+            DType::I32 => "int32",
+            DType::U32 => "uint32",
+            DType::I64 => "int64",
+            DType::F32 => "float32",
+            DType::F64 => "float64",
+        }
+    }
+
+    fn from_nifti_code(code: i16) -> Result<DType, String> {
+        Ok(match code {
+            2 => DType::U8,
+            4 => DType::I16,
+            8 => DType::I32,
+            16 => DType::F32,
+            64 => DType::F64,
+            256 => DType::I8,
+            512 => DType::U16,
+            768 => DType::U32,
+            1024 => DType::I64,
+            _ => {
+                return Err(format!(
+                    "unsupported NIfTI datatype {code} ({}); supported: uint8 (2), int16 (4), \
+                     int32 (8), float32 (16), uint16 (512), and int8 (256), float64 (64), \
+                     uint32 (768), int64 (1024) by conversion",
+                    nifti_type_name(code)
+                ))
+            }
+        })
+    }
+}
+
+fn nifti_type_name(code: i16) -> &'static str {
+    match code {
+        0 => "DT_UNKNOWN",
+        1 => "binary",
+        2 => "uint8",
+        4 => "int16",
+        8 => "int32",
+        16 => "float32",
+        32 => "complex64",
+        64 => "float64",
+        128 => "rgb24",
+        256 => "int8",
+        512 => "uint16",
+        768 => "uint32",
+        1024 => "int64",
+        1280 => "uint64",
+        1536 => "float128",
+        1792 => "complex128",
+        2048 => "complex256",
+        2304 => "rgba32",
+        _ => "not a NIfTI-1 datatype code",
+    }
+}
+
+/// Voxel count and byte size for `dims` of `item`-byte elements, refusing anything over
+/// [`MAX_DATA_BYTES`] (before any allocation).
+pub(super) fn checked_sizes(dims: [u64; 3], item: usize) -> Result<(usize, usize), String> {
+    let [a, b, c] = dims;
+    if a == 0 || b == 0 || c == 0 {
+        return Err(format!(
+            "invalid dimensions {a}x{b}x{c}: each must be at least 1"
+        ));
+    }
+    let count = (a as u128)
+        .checked_mul(b as u128)
+        .and_then(|ab| ab.checked_mul(c as u128));
+    let Some(count) = count else {
+        return Err(format!(
+            "dimensions {a}x{b}x{c} are too large (the voxel count overflows)"
+        ));
+    };
+    let bytes = count.saturating_mul(item as u128);
+    if bytes > MAX_DATA_BYTES as u128 {
+        return Err(format!(
+            "dimensions {a}x{b}x{c} ({count} voxels) are too large: {bytes} bytes of voxel \
+             data, the limit is {MAX_DATA_BYTES} bytes (8 GiB)"
+        ));
+    }
+    match (usize::try_from(count), usize::try_from(bytes)) {
+        (Ok(n), Ok(nb)) => Ok((n, nb)),
+        _ => Err(format!(
+            "dimensions {a}x{b}x{c} ({count} voxels) are too large for this platform"
+        )),
+    }
+}
+
+macro_rules! decode_as {
+    ($bytes:expr, $endian:expr, $t:ty, $n:literal) => {{
+        let it = $bytes.chunks_exact($n).map(|c| {
+            let mut a = [0u8; $n];
+            a.copy_from_slice(c);
+            match $endian {
+                Endian::Little => <$t>::from_le_bytes(a),
+                Endian::Big => <$t>::from_be_bytes(a),
+            }
+        });
+        it
+    }};
+}
+
+/// Bytes -> voxels. int8 becomes int16, uint32/int64 become int32 (only if every value fits),
+/// float64 becomes float32 (only if every finite value is within float32 range).
+pub(super) fn decode(bytes: &[u8], dtype: DType, endian: Endian) -> Result<Voxels, String> {
+    Ok(match dtype {
+        DType::U8 => Voxels::U8(bytes.to_vec()),
+        DType::I8 => Voxels::I16(bytes.iter().map(|&b| b as i8 as i16).collect()),
+        DType::I16 => Voxels::I16(decode_as!(bytes, endian, i16, 2).collect()),
+        DType::U16 => Voxels::U16(decode_as!(bytes, endian, u16, 2).collect()),
+        DType::I32 => Voxels::I32(decode_as!(bytes, endian, i32, 4).collect()),
+        DType::F32 => Voxels::F32(decode_as!(bytes, endian, f32, 4).collect()),
+        DType::U32 => {
+            let v: Option<Vec<i32>> = decode_as!(bytes, endian, u32, 4)
+                .map(|x| i32::try_from(x).ok())
+                .collect();
+            Voxels::I32(v.ok_or("uint32 data has values above the int32 range (unsupported)")?)
+        }
+        DType::I64 => {
+            let v: Option<Vec<i32>> = decode_as!(bytes, endian, i64, 8)
+                .map(|x| i32::try_from(x).ok())
+                .collect();
+            Voxels::I32(v.ok_or("int64 data has values outside the int32 range (unsupported)")?)
+        }
+        DType::F64 => {
+            let v: Option<Vec<f32>> = decode_as!(bytes, endian, f64, 8)
+                .map(|x| {
+                    if x.is_finite() && x.abs() > f32::MAX as f64 {
+                        None
+                    } else {
+                        Some(x as f32)
+                    }
+                })
+                .collect();
+            Voxels::F32(v.ok_or("float64 data has values beyond the float32 range")?)
+        }
+    })
+}
+
+/// Float data must be finite: NaN or infinite values have no inside/outside meaning.
+pub(super) fn check_finite(vox: &Voxels) -> Result<(), String> {
+    if let Voxels::F32(v) = vox {
+        let nan = v.iter().filter(|x| x.is_nan()).count();
+        if nan > 0 {
+            return Err(format!(
+                "voxel data contains NaN values ({nan} of {} voxels)",
+                v.len()
+            ));
+        }
+        let inf = v.iter().filter(|x| x.is_infinite()).count();
+        if inf > 0 {
+            return Err(format!(
+                "voxel data contains infinite values ({inf} of {} voxels)",
+                v.len()
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The affine must be finite with a non-singular linear part (and last row 0 0 0 1).
+pub(super) fn check_affine(m: &DMat4, what: &str) -> Result<(), String> {
+    if !m.is_finite() {
+        return Err(format!("{what} contains non-finite values"));
+    }
+    let r3 = m.row(3);
+    if r3 != DVec4::new(0.0, 0.0, 0.0, 1.0) {
+        return Err(format!(
+            "{what} has last row [{}, {}, {}, {}], expected [0, 0, 0, 1]",
+            r3.x, r3.y, r3.z, r3.w
+        ));
+    }
+    let lin = DMat3::from_mat4(*m);
+    let norms = [
+        lin.x_axis.length(),
+        lin.y_axis.length(),
+        lin.z_axis.length(),
+    ];
+    let scale = norms[0] * norms[1] * norms[2];
+    let det = lin.determinant();
+    if !scale.is_finite() || !det.is_finite() || scale <= 0.0 || det.abs() <= 1e-9 * scale {
+        return Err(format!(
+            "{what} is singular (linear part has determinant {det:e}, column lengths {}, {}, {})",
+            norms[0], norms[1], norms[2]
+        ));
+    }
+    Ok(())
+}
+
+/// Affine from NIfTI-1 qform parameters (method 2 of the standard): rotation from the unit
+/// quaternion (a, b, c, d) with a = sqrt(1 - b² - c² - d²), then scaling by the voxel sizes with
+/// the k axis flipped when `qfac` < 0, then the offset.
+pub(super) fn qform_affine(
+    quat: [f64; 3],
+    offset: [f64; 3],
+    pixdim: [f64; 3],
+    qfac: f64,
+) -> Result<DMat4, String> {
+    let [mut b, mut c, mut d] = quat;
+    if !(b.is_finite() && c.is_finite() && d.is_finite()) {
+        return Err(format!(
+            "qform quaternion ({b}, {c}, {d}) contains non-finite values"
+        ));
+    }
+    if !offset.iter().all(|x| x.is_finite()) {
+        return Err(format!(
+            "qform offset ({}, {}, {}) contains non-finite values",
+            offset[0], offset[1], offset[2]
+        ));
+    }
+    let s = b * b + c * c + d * d;
+    let a = if 1.0 - s < -1e-6 {
+        return Err(format!(
+            "qform quaternion ({b}, {c}, {d}) is not a unit quaternion (b²+c²+d² = {s} > 1)"
+        ));
+    } else if 1.0 - s < 1e-7 {
+        // 180° rotation: a = 0, renormalise (b, c, d) as nifti1_io does.
+        let n = s.sqrt();
+        b /= n;
+        c /= n;
+        d /= n;
+        0.0
+    } else {
+        (1.0 - s).sqrt()
+    };
+    let r = DMat3::from_cols(
+        DVec3::new(
+            a * a + b * b - c * c - d * d,
+            2.0 * (b * c + a * d),
+            2.0 * (b * d - a * c),
+        ),
+        DVec3::new(
+            2.0 * (b * c - a * d),
+            a * a + c * c - b * b - d * d,
+            2.0 * (c * d + a * b),
+        ),
+        DVec3::new(
+            2.0 * (b * d + a * c),
+            2.0 * (c * d - a * b),
+            a * a + d * d - c * c - b * b,
+        ),
+    );
+    let qfac = if qfac < 0.0 { -1.0 } else { 1.0 };
+    let scale = DMat3::from_diagonal(DVec3::new(pixdim[0], pixdim[1], qfac * pixdim[2]));
+    let lin = r * scale;
+    Ok(DMat4::from_cols(
+        lin.x_axis.extend(0.0),
+        lin.y_axis.extend(0.0),
+        lin.z_axis.extend(0.0),
+        DVec4::new(offset[0], offset[1], offset[2], 1.0),
+    ))
+}
+
+/// Affine from three rows of a 3x4 matrix.
+pub(super) fn affine_from_rows(rows: [[f64; 4]; 3]) -> DMat4 {
+    DMat4::from_cols_array_2d(&[rows[0], rows[1], rows[2], [0.0, 0.0, 0.0, 1.0]]).transpose()
+}
+
+/// The fields of a NIfTI-1 header this reader uses.
+#[derive(Debug, Clone)]
+struct Header {
+    endian: Endian,
+    dim: [i16; 8],
+    datatype: i16,
+    pixdim: [f32; 8],
+    vox_offset: f32,
+    scl_slope: f32,
+    scl_inter: f32,
+    qform_code: i16,
+    sform_code: i16,
+    quatern: [f32; 3],
+    qoffset: [f32; 3],
+    srow: [[f32; 4]; 3],
+}
+
+fn parse_header(h: &[u8; HEADER_LEN]) -> Result<Header, String> {
+    let le = i32::from_le_bytes([h[0], h[1], h[2], h[3]]);
+    let be = i32::from_be_bytes([h[0], h[1], h[2], h[3]]);
+    let endian = if le == 348 {
+        Endian::Little
+    } else if be == 348 {
+        Endian::Big
+    } else if le == 540 || be == 540 {
+        return Err("NIfTI-2 files are not supported (sizeof_hdr = 540); only NIfTI-1".into());
+    } else {
+        return Err(format!(
+            "not a NIfTI-1 file: sizeof_hdr is {le} (expected 348 in either byte order)"
+        ));
+    };
+    let magic = &h[344..348];
+    if &magic[..3] == b"ni1" {
+        return Err(
+            "header-only NIfTI-1 (magic 'ni1', a .hdr/.img pair) is not supported; use a \
+             single-file .nii or .nii.gz"
+                .into(),
+        );
+    }
+    if &magic[..3] != b"n+1" {
+        return Err(format!(
+            "not a NIfTI-1 file: magic is {:?} (expected \"n+1\")",
+            String::from_utf8_lossy(magic).trim_end_matches('\0')
+        ));
+    }
+    let i16_at = |o: usize| match endian {
+        Endian::Little => i16::from_le_bytes([h[o], h[o + 1]]),
+        Endian::Big => i16::from_be_bytes([h[o], h[o + 1]]),
+    };
+    let f32_at = |o: usize| {
+        let a = [h[o], h[o + 1], h[o + 2], h[o + 3]];
+        match endian {
+            Endian::Little => f32::from_le_bytes(a),
+            Endian::Big => f32::from_be_bytes(a),
+        }
+    };
+    let mut dim = [0i16; 8];
+    for (i, d) in dim.iter_mut().enumerate() {
+        *d = i16_at(40 + 2 * i);
+    }
+    let mut pixdim = [0f32; 8];
+    for (i, p) in pixdim.iter_mut().enumerate() {
+        *p = f32_at(76 + 4 * i);
+    }
+    let mut srow = [[0f32; 4]; 3];
+    for (r, row) in srow.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate() {
+            *v = f32_at(280 + 16 * r + 4 * c);
+        }
+    }
+    Ok(Header {
+        endian,
+        dim,
+        datatype: i16_at(70),
+        pixdim,
+        vox_offset: f32_at(108),
+        scl_slope: f32_at(112),
+        scl_inter: f32_at(116),
+        qform_code: i16_at(252),
+        sform_code: i16_at(254),
+        quatern: [f32_at(256), f32_at(260), f32_at(264)],
+        qoffset: [f32_at(268), f32_at(272), f32_at(276)],
+        srow,
+    })
+}
+
+/// Everything decided from the header, before reading any voxel data.
+#[derive(Debug)]
+struct Plan {
+    dims: [usize; 3],
+    dtype: DType,
+    endian: Endian,
+    nbytes: usize,
+    offset: u64,
+    affine: DMat4,
+    /// `Some((slope, inter))` when values must be scaled (to float32).
+    scaling: Option<(f64, f64)>,
+}
+
+fn plan(h: &Header) -> Result<Plan, String> {
+    let nd = h.dim[0];
+    if !(3..=7).contains(&nd) {
+        return Err(format!("dim[0] = {nd}: expected a 3D volume (dim[0] = 3)"));
+    }
+    let extra = &h.dim[4..=nd as usize];
+    if extra.iter().any(|&d| d != 1) {
+        return Err(format!(
+            "{nd}D data with dim[4..] = {extra:?}: only a single 3D volume is supported"
+        ));
+    }
+    let (a, b, c) = (h.dim[1], h.dim[2], h.dim[3]);
+    if a <= 0 || b <= 0 || c <= 0 {
+        return Err(format!(
+            "invalid dimensions {a}x{b}x{c}: each must be at least 1"
+        ));
+    }
+    let dtype = DType::from_nifti_code(h.datatype)?;
+    let (_, nbytes) = checked_sizes([a as u64, b as u64, c as u64], dtype.size())?;
+
+    let vo = h.vox_offset;
+    let offset = if vo == 0.0 {
+        // Some writers leave vox_offset at 0 in single files; the data then follows the
+        // 4-byte extension flag (nibabel applies the same fix).
+        352
+    } else if !vo.is_finite() || vo < HEADER_LEN as f32 || vo.fract() != 0.0 {
+        return Err(format!(
+            "invalid vox_offset {vo}: must be a whole number of bytes, at least 348"
+        ));
+    } else if vo as u64 > MAX_VOX_OFFSET {
+        return Err(format!("vox_offset {vo} is implausibly large"));
+    } else {
+        vo as u64
+    };
+
+    let pix = |what: &str| -> Result<[f64; 3], String> {
+        let p = [h.pixdim[1], h.pixdim[2], h.pixdim[3]];
+        if p.iter().all(|x| x.is_finite() && *x > 0.0) {
+            Ok(p.map(|x| x as f64))
+        } else {
+            Err(format!(
+                "invalid voxel size pixdim[1..3] = ({}, {}, {}) (needed for the {what}): each \
+                 must be finite and > 0",
+                p[0], p[1], p[2]
+            ))
+        }
+    };
+    let affine = if h.sform_code > 0 {
+        let rows = h.srow.map(|r| r.map(|x| x as f64));
+        let m = affine_from_rows(rows);
+        check_affine(&m, &format!("sform (sform_code {})", h.sform_code))?;
+        m
+    } else if h.qform_code > 0 {
+        let m = qform_affine(
+            h.quatern.map(|x| x as f64),
+            h.qoffset.map(|x| x as f64),
+            pix("qform")?,
+            h.pixdim[0] as f64,
+        )?;
+        check_affine(&m, &format!("qform (qform_code {})", h.qform_code))?;
+        m
+    } else {
+        let p = pix("scaling-only affine (no sform or qform)")?;
+        DMat4::from_diagonal(DVec4::new(p[0], p[1], p[2], 1.0))
+    };
+
+    let (slope, inter) = (h.scl_slope as f64, h.scl_inter as f64);
+    let scaling = if slope.is_nan() || slope == 0.0 || (slope == 1.0 && inter == 0.0) {
+        None
+    } else if !slope.is_finite() || !inter.is_finite() {
+        return Err(format!(
+            "invalid value scaling scl_slope = {slope}, scl_inter = {inter}"
+        ));
+    } else {
+        Some((slope, inter))
+    };
+
+    Ok(Plan {
+        dims: [a as usize, b as usize, c as usize],
+        dtype,
+        endian: h.endian,
+        nbytes,
+        offset,
+        affine,
+        scaling,
+    })
+}
+
+fn scale_voxels(vox: &Voxels, slope: f64, inter: f64) -> Result<Voxels, String> {
+    let n = vox.len();
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        let v = vox.get(i) * slope + inter;
+        if v.is_finite() && v.abs() > f32::MAX as f64 {
+            return Err(format!(
+                "scaled values (scl_slope {slope}, scl_inter {inter}) exceed the float32 range"
+            ));
+        }
+        out.push(v as f32);
+    }
+    Ok(Voxels::F32(out))
+}
+
+/// Read into `buf` until it is full or the stream ends; returns how many bytes arrived.
+fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match r.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(got)
+}
+
+fn io_msg(e: &io::Error, gz: bool) -> String {
+    if gz {
+        format!("gzip decompression failed: {e}")
+    } else {
+        format!("read error: {e}")
+    }
+}
+
+fn truncated(nbytes: usize, offset: u64, found: u64) -> String {
+    format!("truncated: expected {nbytes} bytes of voxel data after offset {offset}, found {found}")
+}
+
+/// Read a NIfTI-1 volume from a `.nii` or `.nii.gz` file (compression is detected from the
+/// content, not the name).
+pub fn read(path: &Path) -> Result<Volume, VolumeError> {
+    let (dims, voxels, affine) = read_inner(path).map_err(|m| VolumeError::new(path, m))?;
+    Ok(Volume {
+        dims,
+        voxels,
+        affine,
+        source: path.to_path_buf(),
+    })
+}
+
+type Parts = ([usize; 3], Voxels, DMat4);
+
+fn read_inner(path: &Path) -> Result<Parts, String> {
+    let file = File::open(path).map_err(|e| format!("cannot open: {e}"))?;
+    let meta = file.metadata().map_err(|e| format!("cannot stat: {e}"))?;
+    if meta.is_dir() {
+        return Err("is a directory, not a NIfTI file".into());
+    }
+    let mut br = BufReader::new(file);
+    let head = br.fill_buf().map_err(|e| io_msg(&e, false))?;
+    let gz = head.len() >= 2 && head[0] == 0x1f && head[1] == 0x8b;
+    if gz {
+        read_stream(MultiGzDecoder::new(br), None)
+    } else {
+        read_stream(br, Some(meta.len()))
+    }
+}
+
+/// `file_len` is `Some` for an uncompressed, seekable file (sizes are checked against it
+/// before allocating), `None` for a decompressed stream.
+fn read_stream<R: Read + MaybeSeek>(mut r: R, file_len: Option<u64>) -> Result<Parts, String> {
+    let gz = file_len.is_none();
+    let mut hdr = [0u8; HEADER_LEN];
+    let got = read_up_to(&mut r, &mut hdr).map_err(|e| io_msg(&e, gz))?;
+    if got < HEADER_LEN {
+        let what = if gz { " (after decompression)" } else { "" };
+        return Err(if got == 0 {
+            format!("empty file{what}: expected a 348-byte NIfTI-1 header")
+        } else {
+            format!("truncated header: expected 348 bytes, found {got}{what}")
+        });
+    }
+    let h = parse_header(&hdr)?;
+    let p = plan(&h)?;
+    let skip = p.offset - HEADER_LEN as u64;
+
+    let mut data = if let Some(len) = file_len {
+        let found = len.saturating_sub(p.offset);
+        if found < p.nbytes as u64 {
+            return Err(truncated(p.nbytes, p.offset, found));
+        }
+        r.seek_to(p.offset).map_err(|e| io_msg(&e, gz))?;
+        Vec::with_capacity(p.nbytes)
+    } else {
+        let skipped = io::copy(&mut (&mut r).take(skip), &mut io::sink());
+        match skipped {
+            Ok(n) if n == skip => {}
+            Ok(_) => return Err(truncated(p.nbytes, p.offset, 0)),
+            Err(e) if e.kind() == io::ErrorKind::UnexpectedEof => {
+                return Err(truncated(p.nbytes, p.offset, 0) + " (gzip stream ends early)")
+            }
+            Err(e) => return Err(io_msg(&e, gz)),
+        }
+        Vec::with_capacity(p.nbytes.min(GZ_INITIAL_CAPACITY))
+    };
+    // Bounded: never more than the header promised, whatever the stream holds.
+    match (&mut r).take(p.nbytes as u64).read_to_end(&mut data) {
+        Ok(_) => {}
+        Err(e) if e.kind() == io::ErrorKind::UnexpectedEof => {
+            return Err(truncated(p.nbytes, p.offset, data.len() as u64)
+                + if gz { " (gzip stream ends early)" } else { "" })
+        }
+        Err(e) => return Err(io_msg(&e, gz)),
+    }
+    if data.len() < p.nbytes {
+        return Err(truncated(p.nbytes, p.offset, data.len() as u64));
+    }
+    let mut voxels = decode(&data, p.dtype, p.endian)?;
+    drop(data);
+    if let Some((slope, inter)) = p.scaling {
+        voxels = scale_voxels(&voxels, slope, inter)?;
+    }
+    check_finite(&voxels)?;
+    Ok((p.dims, voxels, p.affine))
+}
+
+/// Seeking where the stream allows it (plain files), a no-op contract otherwise.
+trait MaybeSeek {
+    fn seek_to(&mut self, pos: u64) -> io::Result<()>;
+}
+
+impl MaybeSeek for BufReader<File> {
+    fn seek_to(&mut self, pos: u64) -> io::Result<()> {
+        self.seek(SeekFrom::Start(pos)).map(|_| ())
+    }
+}
+
+impl<R: Read> MaybeSeek for MultiGzDecoder<R> {
+    fn seek_to(&mut self, _pos: u64) -> io::Result<()> {
+        Err(io::Error::new(
+            io::ErrorKind::Unsupported,
+            "cannot seek in a gzip stream",
+        ))
+    }
+}
+
+#[cfg(test)]
+pub(super) mod tests {
+    use super::*;
+
+    /// A little- or big-endian NIfTI-1 header with identity sform, for building test files.
+    pub(crate) fn header(dims: [i16; 3], datatype: i16, bitpix: i16, endian: Endian) -> Vec<u8> {
+        let mut h = vec![0u8; 352];
+        let w16 = |h: &mut Vec<u8>, o: usize, v: i16| {
+            let b = match endian {
+                Endian::Little => v.to_le_bytes(),
+                Endian::Big => v.to_be_bytes(),
+            };
+            h[o..o + 2].copy_from_slice(&b);
+        };
+        let w32 = |h: &mut Vec<u8>, o: usize, v: i32| {
+            let b = match endian {
+                Endian::Little => v.to_le_bytes(),
+                Endian::Big => v.to_be_bytes(),
+            };
+            h[o..o + 4].copy_from_slice(&b);
+        };
+        let wf = |h: &mut Vec<u8>, o: usize, v: f32| {
+            let b = match endian {
+                Endian::Little => v.to_le_bytes(),
+                Endian::Big => v.to_be_bytes(),
+            };
+            h[o..o + 4].copy_from_slice(&b);
+        };
+        w32(&mut h, 0, 348);
+        w16(&mut h, 40, 3);
+        for (i, d) in dims.iter().enumerate() {
+            w16(&mut h, 42 + 2 * i, *d);
+        }
+        for i in 4..8 {
+            w16(&mut h, 40 + 2 * i, 1);
+        }
+        w16(&mut h, 70, datatype);
+        w16(&mut h, 72, bitpix);
+        for i in 0..4 {
+            wf(&mut h, 76 + 4 * i, 1.0);
+        }
+        wf(&mut h, 108, 352.0);
+        wf(&mut h, 112, 1.0);
+        w16(&mut h, 254, 1); // sform_code
+        wf(&mut h, 280, 1.0);
+        wf(&mut h, 280 + 16 + 4, 1.0);
+        wf(&mut h, 280 + 32 + 8, 1.0);
+        h[344..348].copy_from_slice(b"n+1\0");
+        h
+    }
+
+    fn put_f32(h: &mut [u8], o: usize, v: f32) {
+        h[o..o + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    fn put_i16(h: &mut [u8], o: usize, v: i16) {
+        h[o..o + 2].copy_from_slice(&v.to_le_bytes());
+    }
+
+    fn parse(bytes: &[u8]) -> Result<Parts, String> {
+        read_stream(io::Cursor::new(bytes.to_vec()), Some(bytes.len() as u64))
+    }
+
+    impl MaybeSeek for io::Cursor<Vec<u8>> {
+        fn seek_to(&mut self, pos: u64) -> io::Result<()> {
+            self.set_position(pos);
+            Ok(())
+        }
+    }
+
+    fn assert_mat(m: DMat4, rows: [[f64; 4]; 3]) {
+        let want = affine_from_rows(rows);
+        assert!(m.abs_diff_eq(want, 1e-6), "got {m:?}, want {want:?}");
+    }
+
+    #[test]
+    fn qform_identity() {
+        let m = qform_affine([0.0; 3], [1.0, 2.0, 3.0], [1.0, 1.0, 1.0], 1.0).unwrap();
+        assert_mat(m, [[1., 0., 0., 1.], [0., 1., 0., 2.], [0., 0., 1., 3.]]);
+    }
+
+    #[test]
+    fn qform_rotation_z90_qfac_minus1() {
+        // 90° about z: a = cos 45°, d = sin 45°. R = [[0,-1,0],[1,0,0],[0,0,1]];
+        // scaled by (2, 3, -4): columns (0,2,0), (-3,0,0), (0,0,-4).
+        let s = std::f64::consts::FRAC_1_SQRT_2;
+        let m = qform_affine([0.0, 0.0, s], [10.0, -20.0, 30.0], [2.0, 3.0, 4.0], -1.0).unwrap();
+        assert_mat(
+            m,
+            [[0., -3., 0., 10.], [2., 0., 0., -20.], [0., 0., -4., 30.]],
+        );
+    }
+
+    #[test]
+    fn qform_rotation_180_about_x() {
+        // b = 1 -> a = 0: 180° about x, y and z flip.
+        let m = qform_affine([1.0, 0.0, 0.0], [0.0; 3], [1.0, 1.0, 1.0], 1.0).unwrap();
+        assert_mat(m, [[1., 0., 0., 0.], [0., -1., 0., 0.], [0., 0., -1., 0.]]);
+    }
+
+    #[test]
+    fn qform_rejects_bad_quaternion() {
+        assert!(qform_affine([1.0, 1.0, 0.0], [0.0; 3], [1.0; 3], 1.0).is_err());
+        assert!(qform_affine([f64::NAN, 0.0, 0.0], [0.0; 3], [1.0; 3], 1.0).is_err());
+        assert!(qform_affine([0.0; 3], [f64::INFINITY, 0.0, 0.0], [1.0; 3], 1.0).is_err());
+    }
+
+    #[test]
+    fn sform_preferred_over_qform() {
+        let mut h = header([2, 2, 2], 2, 8, Endian::Little);
+        // qform: 90° about z, qfac 1, offsets 5,6,7.
+        put_i16(&mut h, 252, 1);
+        put_f32(&mut h, 264, std::f32::consts::FRAC_1_SQRT_2);
+        put_f32(&mut h, 268, 5.0);
+        put_f32(&mut h, 272, 6.0);
+        put_f32(&mut h, 276, 7.0);
+        // sform: diag(2,3,4) + (1,2,3)
+        let rows = [[2.0f32, 0., 0., 1.], [0., 3., 0., 2.], [0., 0., 4., 3.]];
+        for (r, row) in rows.iter().enumerate() {
+            for (c, v) in row.iter().enumerate() {
+                put_f32(&mut h, 280 + 16 * r + 4 * c, *v);
+            }
+        }
+        h.extend_from_slice(&[0u8; 8]);
+        let (_, _, m) = parse(&h).unwrap();
+        assert_mat(m, [[2., 0., 0., 1.], [0., 3., 0., 2.], [0., 0., 4., 3.]]);
+
+        // Same file with sform_code 0: the qform is used.
+        put_i16(&mut h, 254, 0);
+        let (_, _, m) = parse(&h).unwrap();
+        assert_mat(m, [[0., -1., 0., 5.], [1., 0., 0., 6.], [0., 0., 1., 7.]]);
+
+        // Neither: scaling only from pixdim.
+        put_i16(&mut h, 252, 0);
+        put_f32(&mut h, 80, 0.5);
+        let (_, _, m) = parse(&h).unwrap();
+        assert_mat(m, [[0.5, 0., 0., 0.], [0., 1., 0., 0.], [0., 0., 1., 0.]]);
+    }
+
+    #[test]
+    fn scl_slope_converts_to_f32() {
+        let mut h = header([2, 1, 1], 2, 8, Endian::Little);
+        put_f32(&mut h, 112, 2.0);
+        put_f32(&mut h, 116, -1.0);
+        h.extend_from_slice(&[3, 7]);
+        let (_, v, _) = parse(&h).unwrap();
+        match v {
+            Voxels::F32(v) => assert_eq!(v, vec![5.0, 13.0]),
+            other => panic!("expected F32, got {other:?}"),
+        }
+        // slope 0 or (1, 0): no scaling, type kept.
+        put_f32(&mut h, 112, 0.0);
+        let (_, v, _) = parse(&h).unwrap();
+        assert!(matches!(v, Voxels::U8(_)));
+    }
+
+    #[test]
+    fn big_endian_int16() {
+        let mut h = header([3, 1, 1], 4, 16, Endian::Big);
+        for v in [-2i16, 300, 7] {
+            h.extend_from_slice(&v.to_be_bytes());
+        }
+        let (dims, v, m) = parse(&h).unwrap();
+        assert_eq!(dims, [3, 1, 1]);
+        assert!(m.abs_diff_eq(DMat4::IDENTITY, 0.0));
+        match v {
+            Voxels::I16(v) => assert_eq!(v, vec![-2, 300, 7]),
+            other => panic!("expected I16, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn int8_and_float64_are_converted() {
+        let mut h = header([2, 1, 1], 256, 8, Endian::Little);
+        h.extend_from_slice(&[0xff, 5]);
+        let (_, v, _) = parse(&h).unwrap();
+        assert!(matches!(v, Voxels::I16(ref v) if v == &vec![-1, 5]));
+
+        let mut h = header([2, 1, 1], 64, 64, Endian::Little);
+        h.extend_from_slice(&1.5f64.to_le_bytes());
+        h.extend_from_slice(&(-2.0f64).to_le_bytes());
+        let (_, v, _) = parse(&h).unwrap();
+        assert!(matches!(v, Voxels::F32(ref v) if v == &vec![1.5, -2.0]));
+
+        let mut h = header([1, 1, 1], 64, 64, Endian::Little);
+        h.extend_from_slice(&1e300f64.to_le_bytes());
+        assert!(parse(&h).unwrap_err().contains("float32 range"));
+    }
+
+    #[test]
+    fn four_d_with_one_volume_is_accepted() {
+        let mut h = header([2, 1, 1], 2, 8, Endian::Little);
+        put_i16(&mut h, 40, 4);
+        h.extend_from_slice(&[1, 0]);
+        assert!(parse(&h).is_ok());
+        put_i16(&mut h, 48, 3); // dim[4] = 3
+        let e = parse(&h).unwrap_err();
+        assert!(e.contains("single 3D volume"), "{e}");
+        put_i16(&mut h, 40, 2);
+        assert!(parse(&h).unwrap_err().contains("dim[0] = 2"));
+    }
+
+    #[test]
+    fn nan_data_rejected() {
+        let mut h = header([2, 1, 1], 16, 32, Endian::Little);
+        h.extend_from_slice(&1.0f32.to_le_bytes());
+        h.extend_from_slice(&f32::NAN.to_le_bytes());
+        assert!(parse(&h).unwrap_err().contains("NaN"));
+    }
+
+    #[test]
+    fn sizes_are_checked() {
+        assert!(checked_sizes([0, 1, 1], 1).is_err());
+        let e = checked_sizes([32767, 32767, 32767], 4).unwrap_err();
+        assert!(
+            e.contains("32767x32767x32767") && e.contains("too large"),
+            "{e}"
+        );
+        assert!(checked_sizes([u64::MAX, u64::MAX, u64::MAX], 1).is_err());
+        assert_eq!(checked_sizes([2, 3, 4], 2).unwrap(), (24, 48));
+        assert!(checked_sizes([2048, 2048, 2048], 1).is_ok());
+        assert!(checked_sizes([2048, 2048, 2049], 1).is_err());
+    }
+
+    #[test]
+    fn singular_affines_rejected() {
+        let m = affine_from_rows([[1., 0., 0., 0.], [2., 0., 0., 0.], [0., 0., 1., 0.]]);
+        assert!(check_affine(&m, "sform").unwrap_err().contains("singular"));
+        let m = affine_from_rows([[f64::NAN, 0., 0., 0.], [0., 1., 0., 0.], [0., 0., 1., 0.]]);
+        assert!(check_affine(&m, "sform")
+            .unwrap_err()
+            .contains("non-finite"));
+        assert!(check_affine(&DMat4::IDENTITY, "x").is_ok());
+    }
+}
