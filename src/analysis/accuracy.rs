@@ -55,7 +55,11 @@ pub fn close_up_views(shape: &Shape) -> Vec<Camera> {
             let rho = (1.0 - z * z).sqrt();
             let dir = DVec3::new(rho * phi.cos(), rho * phi.sin(), z);
             let dist = 2.2 * r;
-            let up = if dir.z.abs() > 0.9 { DVec3::Y } else { DVec3::Z };
+            let up = if dir.z.abs() > 0.9 {
+                DVec3::Y
+            } else {
+                DVec3::Z
+            };
             Camera {
                 eye: centre + dir * dist,
                 target: centre,

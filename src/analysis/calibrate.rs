@@ -70,10 +70,21 @@ pub fn calibration_shapes() -> Vec<Shape> {
     let mut v = Vec::new();
     for (i, r) in [4.7, 6.1, 8.4, 12.9, 16.6, 21.2].into_iter().enumerate() {
         let o = 0.13 * i as f64;
-        v.push(Shape::Sphere { centre: DVec3::new(31.7 + o, 32.29 - o, 31.9 + 0.5 * o), radius: r });
+        v.push(Shape::Sphere {
+            centre: DVec3::new(31.7 + o, 32.29 - o, 31.9 + 0.5 * o),
+            radius: r,
+        });
     }
-    v.push(Shape::Torus { centre: DVec3::new(31.6, 32.4, 31.85), major: 14.2, minor: 5.3 });
-    v.push(Shape::Torus { centre: DVec3::new(32.35, 31.55, 32.1), major: 20.1, minor: 9.6 });
+    v.push(Shape::Torus {
+        centre: DVec3::new(31.6, 32.4, 31.85),
+        major: 14.2,
+        minor: 5.3,
+    });
+    v.push(Shape::Torus {
+        centre: DVec3::new(32.35, 31.55, 32.1),
+        major: 20.1,
+        minor: 9.6,
+    });
     v
 }
 
@@ -88,6 +99,9 @@ mod tests {
         // the calibration shapes and check the fit improves on pure g.
         let fit = fit_h_term(&calibration_shapes()[..3], [64, 64, 64]);
         assert!(fit.rms_fit < fit.rms_pure_g);
-        assert!(fit.h_weight > 0.5 && fit.h_offset > 0.3 && fit.h_offset < 0.9, "{fit:?}");
+        assert!(
+            fit.h_weight > 0.5 && fit.h_offset > 0.3 && fit.h_offset < 0.9,
+            "{fit:?}"
+        );
     }
 }

@@ -6,13 +6,28 @@ use std::path::Path;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Shape {
-    Sphere { centre: DVec3, radius: f64 },
+    Sphere {
+        centre: DVec3,
+        radius: f64,
+    },
     /// Axis along z.
-    Torus { centre: DVec3, major: f64, minor: f64 },
+    Torus {
+        centre: DVec3,
+        major: f64,
+        minor: f64,
+    },
     /// All points within `radius` of the segment `a`–`b`.
-    Capsule { a: DVec3, b: DVec3, radius: f64 },
+    Capsule {
+        a: DVec3,
+        b: DVec3,
+        radius: f64,
+    },
     /// A box of half-size `half` with its edges rounded by `radius` (the SDF of a rounded box).
-    RoundedBox { centre: DVec3, half: DVec3, radius: f64 },
+    RoundedBox {
+        centre: DVec3,
+        half: DVec3,
+        radius: f64,
+    },
 }
 
 impl Shape {
@@ -29,7 +44,11 @@ impl Shape {
     pub fn sdf(&self, p: DVec3) -> f64 {
         match *self {
             Shape::Sphere { centre, radius } => (p - centre).length() - radius,
-            Shape::Torus { centre, major, minor } => {
+            Shape::Torus {
+                centre,
+                major,
+                minor,
+            } => {
                 let q = p - centre;
                 let ring = (q.x * q.x + q.y * q.y).sqrt() - major;
                 (ring * ring + q.z * q.z).sqrt() - minor
@@ -39,7 +58,11 @@ impl Shape {
                 let h = ((p - a).dot(ab) / ab.dot(ab)).clamp(0.0, 1.0);
                 (p - a - ab * h).length() - radius
             }
-            Shape::RoundedBox { centre, half, radius } => {
+            Shape::RoundedBox {
+                centre,
+                half,
+                radius,
+            } => {
                 let q = (p - centre).abs() - (half - DVec3::splat(radius));
                 q.max(DVec3::ZERO).length() + q.max_element().min(0.0) - radius
             }
@@ -82,7 +105,11 @@ impl Shape {
     pub fn bounds(&self) -> (DVec3, f64) {
         match *self {
             Shape::Sphere { centre, radius } => (centre, radius),
-            Shape::Torus { centre, major, minor } => (centre, major + minor),
+            Shape::Torus {
+                centre,
+                major,
+                minor,
+            } => (centre, major + minor),
             Shape::Capsule { a, b, radius } => ((a + b) * 0.5, (a - b).length() * 0.5 + radius),
             Shape::RoundedBox { centre, half, .. } => (centre, half.length()),
         }
@@ -94,9 +121,16 @@ impl Shape {
         let text = std::fs::read_to_string(json_path).ok()?;
         let v: serde_json::Value = serde_json::from_str(&text).ok()?;
         let c = v.get("centre_voxel_coords")?.as_array()?;
-        let centre = DVec3::new(c.first()?.as_f64()?, c.get(1)?.as_f64()?, c.get(2)?.as_f64()?);
+        let centre = DVec3::new(
+            c.first()?.as_f64()?,
+            c.get(1)?.as_f64()?,
+            c.get(2)?.as_f64()?,
+        );
         match v.get("shape")?.as_str()? {
-            "sphere" => Some(Shape::Sphere { centre, radius: v.get("radius_voxels")?.as_f64()? }),
+            "sphere" => Some(Shape::Sphere {
+                centre,
+                radius: v.get("radius_voxels")?.as_f64()?,
+            }),
             "torus" => Some(Shape::Torus {
                 centre,
                 major: v.get("major_radius_R_voxels")?.as_f64()?,
@@ -109,7 +143,9 @@ impl Shape {
 
 /// Voxelize a shape: a voxel is inside when its centre is (no partial volume). Identity affine.
 pub fn voxelize(shape: &Shape, dims: [usize; 3]) -> Mask {
-    Mask::from_fn(dims, DMat4::IDENTITY, |i, j, k| shape.sdf(DVec3::new(i as f64, j as f64, k as f64)) <= 0.0)
+    Mask::from_fn(dims, DMat4::IDENTITY, |i, j, k| {
+        shape.sdf(DVec3::new(i as f64, j as f64, k as f64)) <= 0.0
+    })
 }
 
 #[cfg(test)]
@@ -118,25 +154,47 @@ mod tests {
 
     #[test]
     fn sdf_hand_values() {
-        let s = Shape::Sphere { centre: DVec3::ZERO, radius: 2.0 };
+        let s = Shape::Sphere {
+            centre: DVec3::ZERO,
+            radius: 2.0,
+        };
         assert_eq!(s.sdf(DVec3::new(3.0, 0.0, 0.0)), 1.0);
         assert!((s.normal(DVec3::new(0.0, 5.0, 0.0)) - DVec3::Y).length() < 1e-8);
-        let t = Shape::Torus { centre: DVec3::ZERO, major: 5.0, minor: 1.0 };
+        let t = Shape::Torus {
+            centre: DVec3::ZERO,
+            major: 5.0,
+            minor: 1.0,
+        };
         assert!((t.sdf(DVec3::new(5.0, 0.0, 0.0)) + 1.0).abs() < 1e-12);
         assert!((t.sdf(DVec3::new(0.0, 0.0, 0.0)) - (5.0 - 1.0)).abs() < 1e-12);
-        let b = Shape::RoundedBox { centre: DVec3::ZERO, half: DVec3::splat(3.0), radius: 1.0 };
+        let b = Shape::RoundedBox {
+            centre: DVec3::ZERO,
+            half: DVec3::splat(3.0),
+            radius: 1.0,
+        };
         assert!((b.sdf(DVec3::new(4.0, 0.0, 0.0)) - 1.0).abs() < 1e-12);
-        let c = Shape::Capsule { a: DVec3::ZERO, b: DVec3::X * 4.0, radius: 1.0 };
+        let c = Shape::Capsule {
+            a: DVec3::ZERO,
+            b: DVec3::X * 4.0,
+            radius: 1.0,
+        };
         assert!((c.sdf(DVec3::new(2.0, 3.0, 0.0)) - 2.0).abs() < 1e-12);
     }
 
     #[test]
     fn voxel_count_matches_volume() {
-        let s = Shape::Sphere { centre: DVec3::new(15.3, 16.1, 15.7), radius: 9.2 };
+        let s = Shape::Sphere {
+            centre: DVec3::new(15.3, 16.1, 15.7),
+            radius: 9.2,
+        };
         let m = voxelize(&s, [32, 32, 32]);
         let rel = (m.count_inside() as f64 - s.volume()).abs() / s.volume();
         assert!(rel < 0.01, "{rel}");
-        let b = Shape::RoundedBox { centre: DVec3::splat(15.5), half: DVec3::new(9.0, 7.0, 5.0), radius: 2.0 };
+        let b = Shape::RoundedBox {
+            centre: DVec3::splat(15.5),
+            half: DVec3::new(9.0, 7.0, 5.0),
+            radius: 2.0,
+        };
         let m = voxelize(&b, [32, 32, 32]);
         let rel = (m.count_inside() as f64 - b.volume()).abs() / b.volume();
         assert!(rel < 0.02, "{rel}");

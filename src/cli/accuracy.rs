@@ -32,32 +32,70 @@ pub struct CalibrateArgs {}
 
 fn default_files() -> Vec<PathBuf> {
     let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
-    ["analytic_sphere_64.nii.gz", "analytic_torus_64.nii.gz"].iter().map(|f| base.join(f)).collect()
+    ["analytic_sphere_64.nii.gz", "analytic_torus_64.nii.gz"]
+        .iter()
+        .map(|f| base.join(f))
+        .collect()
 }
 
 fn builtin_shapes() -> Vec<Shape> {
     vec![
-        Shape::Sphere { centre: DVec3::new(20.37, 19.81, 20.52), radius: 5.6 },
-        Shape::Capsule { a: DVec3::new(12.3, 14.7, 15.2), b: DVec3::new(37.6, 30.1, 26.9), radius: 4.35 },
-        Shape::RoundedBox { centre: DVec3::new(24.4, 23.7, 24.2), half: DVec3::new(13.1, 9.3, 7.4), radius: 3.2 },
+        Shape::Sphere {
+            centre: DVec3::new(20.37, 19.81, 20.52),
+            radius: 5.6,
+        },
+        Shape::Capsule {
+            a: DVec3::new(12.3, 14.7, 15.2),
+            b: DVec3::new(37.6, 30.1, 26.9),
+            radius: 4.35,
+        },
+        Shape::RoundedBox {
+            centre: DVec3::new(24.4, 23.7, 24.2),
+            half: DVec3::new(13.1, 9.3, 7.4),
+            radius: 3.2,
+        },
     ]
 }
 
 pub const FIELDS: [(&str, FieldKind); 3] = [
-    ("gray", FieldKind::Gray { h_weight: DEFAULT_H_WEIGHT, h_offset: DEFAULT_H_OFFSET }),
-    ("pure g", FieldKind::Gray { h_weight: 0.0, h_offset: 0.0 }),
+    (
+        "gray",
+        FieldKind::Gray {
+            h_weight: DEFAULT_H_WEIGHT,
+            h_offset: DEFAULT_H_OFFSET,
+        },
+    ),
+    (
+        "pure g",
+        FieldKind::Gray {
+            h_weight: 0.0,
+            h_offset: 0.0,
+        },
+    ),
     ("binary", FieldKind::Binary),
 ];
 
 pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
-    let files = if a.files.is_empty() { default_files() } else { a.files.clone() };
+    let files = if a.files.is_empty() {
+        default_files()
+    } else {
+        a.files.clone()
+    };
     let mut cases: Vec<(String, tricast::volume::Mask, Shape)> = Vec::new();
     for f in &files {
         let vol = volume::load(f)?;
         let json = sidecar(f);
-        let shape = Shape::from_sidecar(&json)
-            .with_context(|| format!("{}: no analytic shape described in {}", f.display(), json.display()))?;
-        let name = f.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        let shape = Shape::from_sidecar(&json).with_context(|| {
+            format!(
+                "{}: no analytic shape described in {}",
+                f.display(),
+                json.display()
+            )
+        })?;
+        let name = f
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
         cases.push((name, vol.mask(MaskRule::NonZero)?, shape));
     }
     if a.builtin {
@@ -87,7 +125,10 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
                         m.position.max,
                         m.normal.count
                     );
-                    if fname == "gray" && filter == Filter::Tricubic && normals == NormalMethod::Gradient {
+                    if fname == "gray"
+                        && filter == Filter::Tricubic
+                        && normals == NormalMethod::Gradient
+                    {
                         ok &= m.normal.mean <= 6.0 && m.position.mean <= 0.10;
                     }
                 }
@@ -104,16 +145,33 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
 /// `NAME.json` beside `NAME.nii.gz` / `NAME.nii` / `NAME.raw`.
 fn sidecar(f: &Path) -> PathBuf {
     let s = f.to_string_lossy();
-    let stem = s.strip_suffix(".nii.gz").or_else(|| s.strip_suffix(".nii")).or_else(|| s.strip_suffix(".raw")).unwrap_or(&s);
+    let stem = s
+        .strip_suffix(".nii.gz")
+        .or_else(|| s.strip_suffix(".nii"))
+        .or_else(|| s.strip_suffix(".raw"))
+        .unwrap_or(&s);
     PathBuf::from(format!("{stem}.json"))
 }
 
 pub fn calibrate(_a: CalibrateArgs) -> Result<ExitCode> {
     let shapes = calibration_shapes();
     let fit = fit_h_term(&shapes, [64, 64, 64]);
-    println!("shapes: {}", shapes.iter().map(|s| s.name()).collect::<Vec<_>>().join(", "));
+    println!(
+        "shapes: {}",
+        shapes
+            .iter()
+            .map(|s| s.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     println!("boundary voxels fitted: {}", fit.voxels);
-    println!("h_weight w = {:.3}, h_offset c = {:.3}", fit.h_weight, fit.h_offset);
-    println!("RMS of f − d: {:.4} voxel with the fit, {:.4} with pure g", fit.rms_fit, fit.rms_pure_g);
+    println!(
+        "h_weight w = {:.3}, h_offset c = {:.3}",
+        fit.h_weight, fit.h_offset
+    );
+    println!(
+        "RMS of f − d: {:.4} voxel with the fit, {:.4} with pure g",
+        fit.rms_fit, fit.rms_pure_g
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -74,7 +74,10 @@ impl FieldArgs {
             bail!("--h-weight and --h-offset must be finite numbers");
         }
         Ok(match self.field {
-            FieldChoice::Gray => FieldKind::Gray { h_weight: self.h_weight, h_offset: self.h_offset },
+            FieldChoice::Gray => FieldKind::Gray {
+                h_weight: self.h_weight,
+                h_offset: self.h_offset,
+            },
             FieldChoice::Binary => FieldKind::Binary,
         })
     }
@@ -110,7 +113,11 @@ pub fn make_field(mask: &Mask, kind: FieldKind, path: &Path, verbose: bool) -> R
         );
     }
     if verbose {
-        eprintln!("field ({}) in {:.0} ms", kind.name(), t.elapsed().as_secs_f64() * 1e3);
+        eprintln!(
+            "field ({}) in {:.0} ms",
+            kind.name(),
+            t.elapsed().as_secs_f64() * 1e3
+        );
     }
     Ok(field)
 }
@@ -123,7 +130,10 @@ pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
     }
     let mut v = [0.0; 3];
     for (i, p) in parts.iter().enumerate() {
-        v[i] = p.trim().parse::<f64>().map_err(|_| format!("not a number: {p:?}"))?;
+        v[i] = p
+            .trim()
+            .parse::<f64>()
+            .map_err(|_| format!("not a number: {p:?}"))?;
         if !v[i].is_finite() {
             return Err(format!("not a finite number: {p:?}"));
         }
@@ -133,12 +143,21 @@ pub fn parse_vec3(s: &str) -> Result<DVec3, String> {
 
 /// Parse `WxH`.
 pub fn parse_size(s: &str) -> Result<(usize, usize), String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WxH, got {s:?}"))?;
-    let w: usize = w.trim().parse().map_err(|_| format!("bad width in {s:?}"))?;
-    let h: usize = h.trim().parse().map_err(|_| format!("bad height in {s:?}"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WxH, got {s:?}"))?;
+    let w: usize = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad width in {s:?}"))?;
+    let h: usize = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad height in {s:?}"))?;
     if w == 0 || h == 0 || w > 16384 || h > 16384 {
-        return Err(format!("image size {w}x{h} must be between 1x1 and 16384x16384"));
+        return Err(format!(
+            "image size {w}x{h} must be between 1x1 and 16384x16384"
+        ));
     }
     Ok((w, h))
 }
-

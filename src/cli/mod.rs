@@ -10,7 +10,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "tricast", version, about = "Smooth surfaces from binary voxel volumes by tricubic ray casting")]
+#[command(
+    name = "tricast",
+    version,
+    about = "Smooth surfaces from binary voxel volumes by tricubic ray casting"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -1,6 +1,8 @@
 //! `tricast render`: one frame to PNG (and optionally the G-buffer).
 
-use super::common::{input_path, load_mask, make_field, parse_size, parse_vec3, FieldArgs, MaskArgs};
+use super::common::{
+    input_path, load_mask, make_field, parse_size, parse_vec3, FieldArgs, MaskArgs,
+};
 use anyhow::{Context, Result};
 use glam::DVec3;
 use std::path::PathBuf;
@@ -8,7 +10,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 use tricast::cpu::CpuRenderer;
 use tricast::field::Field;
-use tricast::render::{write_gbuffer_npy, write_png, Camera, Filter, Mode, NormalMethod, RenderSettings};
+use tricast::render::{
+    write_gbuffer_npy, write_png, Camera, Filter, Mode, NormalMethod, RenderSettings,
+};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
@@ -38,11 +42,16 @@ impl CameraArgs {
         if !(self.fov > 0.1 && self.fov < 179.0) {
             anyhow::bail!("--fov must be between 0.1 and 179 degrees");
         }
-        let (lo, hi) = field.inside_bounds_world().context("the mask has no inside voxels")?;
+        let (lo, hi) = field
+            .inside_bounds_world()
+            .context("the mask has no inside voxels")?;
         let mut cam = Camera::framing(lo, hi, aspect);
         cam.fov_y_deg = self.fov;
         let framed = Camera::framing_from(lo, hi, aspect, cam.eye - cam.target, cam.up);
-        cam = Camera { fov_y_deg: self.fov, ..framed };
+        cam = Camera {
+            fov_y_deg: self.fov,
+            ..framed
+        };
         if let Some(t) = self.target {
             let off = cam.eye - cam.target;
             cam.target = t;
@@ -57,7 +66,12 @@ impl CameraArgs {
         if (cam.target - cam.eye).length() < 1e-12 {
             anyhow::bail!("--eye and --target are the same point");
         }
-        if (cam.target - cam.eye).normalize().cross(cam.up.normalize_or_zero()).length() < 1e-9 {
+        if (cam.target - cam.eye)
+            .normalize()
+            .cross(cam.up.normalize_or_zero())
+            .length()
+            < 1e-9
+        {
             anyhow::bail!("--up is parallel to the viewing direction (or zero)");
         }
         Ok(cam)

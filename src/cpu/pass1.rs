@@ -55,7 +55,13 @@ pub struct RayCaster<'a> {
 
 impl RayCaster<'_> {
     /// Cast one ray; `hint` is a neighbouring ray's hit (ray-to-ray coherence).
-    pub fn cast(&self, origin: DVec3, dir: DVec3, hint: Option<RayHit>, stats: &mut RenderStats) -> Option<RayHit> {
+    pub fn cast(
+        &self,
+        origin: DVec3,
+        dir: DVec3,
+        hint: Option<RayHit>,
+        stats: &mut RenderStats,
+    ) -> Option<RayHit> {
         stats.rays_cast += 1;
         let hi = DVec3::new(
             (self.field.dims[0] - 1) as f64,
@@ -68,7 +74,11 @@ impl RayCaster<'_> {
         let (c0, l0) = locate(self.field, origin + dir * t0);
         let start_value = if self.grid.is_candidate(c0) {
             stats.evaluations += 1;
-            interp_value(self.filter, &cell_coefficients(self.field, c0[0], c0[1], c0[2]), l0)
+            interp_value(
+                self.filter,
+                &cell_coefficients(self.field, c0[0], c0[1], c0[2]),
+                l0,
+            )
         } else {
             self.field.get(c0[0], c0[1], c0[2])
         };

@@ -4,7 +4,9 @@
 use super::pass1::{interp_gradient, locate, RayCaster, RayHit};
 use super::traverse::CellGrid;
 use crate::field::{cell_coefficients, Field};
-use crate::render::{background, shade, Camera, Frame, Hit, Mode, NormalMethod, RenderSettings, RenderStats};
+use crate::render::{
+    background, shade, Camera, Frame, Hit, Mode, NormalMethod, RenderSettings, RenderStats,
+};
 use glam::{DMat4, DVec3};
 use rayon::prelude::*;
 
@@ -30,7 +32,8 @@ struct View {
 
 impl View {
     fn dir(&self, x: usize, y: usize) -> DVec3 {
-        self.camera.ray_dir(&self.basis, x as f64, y as f64, self.w, self.h)
+        self.camera
+            .ray_dir(&self.basis, x as f64, y as f64, self.w, self.h)
     }
     fn world_point(&self, x: usize, y: usize, t: f64) -> DVec3 {
         self.camera.eye + self.dir(x, y) * t
@@ -44,7 +47,7 @@ impl View {
 fn cast_first(mode: Mode, x: usize, y: usize, w: usize, h: usize) -> bool {
     match mode {
         Mode::Step | Mode::Full => true,
-        Mode::HitInterp | Mode::HitInterpEdges => (x + y) % 2 == 0,
+        Mode::HitInterp | Mode::HitInterpEdges => (x + y).is_multiple_of(2),
         Mode::Coarse3 => x == block_centre(x / 3, w) && y == block_centre(y / 3, h),
     }
 }
@@ -110,7 +113,10 @@ pub(super) fn render_frame(field: &Field, grid: &CellGrid, s: &RenderSettings) -
         .iter()
         .enumerate()
         .map(|(i, p)| match p {
-            Px::Hit(hh) => Some(Hit { t: hh.t, point: view.world_point(i % w, i / w, hh.t) }),
+            Px::Hit(hh) => Some(Hit {
+                t: hh.t,
+                point: view.world_point(i % w, i / w, hh.t),
+            }),
             _ => None,
         })
         .collect();
@@ -132,11 +138,17 @@ pub(super) fn render_frame(field: &Field, grid: &CellGrid, s: &RenderSettings) -
                     Fill::Point(p) => {
                         let d = view.dir(x, y);
                         let t = (p - view.camera.eye).dot(d);
-                        Some(Hit { t, point: view.camera.eye + d * t })
+                        Some(Hit {
+                            t,
+                            point: view.camera.eye + d * t,
+                        })
                     }
                     Fill::Miss => None,
                     Fill::Cast(hint) => match cast(x, y, hint, &mut st) {
-                        Px::Hit(hh) => Some(Hit { t: hh.t, point: view.world_point(x, y, hh.t) }),
+                        Px::Hit(hh) => Some(Hit {
+                            t: hh.t,
+                            point: view.world_point(x, y, hh.t),
+                        }),
                         _ => None,
                     },
                 };
@@ -179,12 +191,25 @@ pub(super) fn render_frame(field: &Field, grid: &CellGrid, s: &RenderSettings) -
         rgba.push(c);
         stats.evaluations += e;
     }
-    Frame { width: w, height: h, hits, normals, rgba, stats }
+    Frame {
+        width: w,
+        height: h,
+        hits,
+        normals,
+        rgba,
+        stats,
+    }
 }
 
 /// Unit outward world normal from the interpolant's gradient at a world point; if the gradient
 /// vanishes, the normal faces the eye.
-pub fn gradient_normal(field: &Field, filter: crate::render::Filter, to_index: &DMat4, p: DVec3, dir: DVec3) -> DVec3 {
+pub fn gradient_normal(
+    field: &Field,
+    filter: crate::render::Filter,
+    to_index: &DMat4,
+    p: DVec3,
+    dir: DVec3,
+) -> DVec3 {
     let (cell, local) = locate(field, to_index.transform_point3(p));
     let c = cell_coefficients(field, cell[0], cell[1], cell[2]);
     let (_, g) = interp_gradient(filter, &c, local);
@@ -200,7 +225,15 @@ pub fn gradient_normal(field: &Field, filter: crate::render::Filter, to_index: &
 /// hit points that lie on the same surface (not too far), are not too close and not collinear;
 /// the valid pairs among the four 4-neighbour pairs are averaged, each turned to face the eye.
 /// `None` when no pair qualifies (the caller falls back to the gradient).
-pub fn image_space_normal(hits: &[Option<Hit>], w: usize, h: usize, x: usize, y: usize, dir: DVec3, footprint: f64) -> Option<DVec3> {
+pub fn image_space_normal(
+    hits: &[Option<Hit>],
+    w: usize,
+    h: usize,
+    x: usize,
+    y: usize,
+    dir: DVec3,
+    footprint: f64,
+) -> Option<DVec3> {
     let p0 = hits[y * w + x]?.point;
     let far = EDGE_FACTOR * footprint;
     let near = 1e-3 * footprint;
@@ -261,7 +294,10 @@ fn checker_interpolate(view: &View, px: &[Px], x: usize, y: usize, edges: bool) 
     let mean = pts.iter().copied().sum::<DVec3>() / pts.len() as f64;
     if edges {
         let far = EDGE_FACTOR * 2.0 * view.footprint((mean - view.camera.eye).length());
-        let spread = pts.iter().flat_map(|a| pts.iter().map(move |b| (*a - *b).length())).fold(0.0, f64::max);
+        let spread = pts
+            .iter()
+            .flat_map(|a| pts.iter().map(move |b| (*a - *b).length()))
+            .fold(0.0, f64::max);
         if misses > 0 || spread > far {
             return Fill::Cast(hint);
         }
@@ -339,24 +375,29 @@ fn coarse_interpolate(view: &View, px: &[Px], x: usize, y: usize) -> Fill {
     {
         return Fill::Cast(hint);
     }
-    let mut smooth = true;
-    for j in 0..4 {
-        for i in 0..3 {
-            smooth &= continuous(grid[j][i], grid[j][i + 1]) && continuous(grid[i][j], grid[i + 1][j]);
-        }
-    }
+    // Every horizontally and vertically adjacent pair of the 16 centres on one surface.
+    let smooth = (0..4).all(|j| {
+        (0..3).all(|i| {
+            continuous(grid[j][i], grid[j][i + 1]) && continuous(grid[i][j], grid[i + 1][j])
+        })
+    });
     if smooth {
         let (wx, wy) = (catmull_rom(sx), catmull_rom(sy));
         let mut p = DVec3::ZERO;
-        for j in 0..4 {
-            for i in 0..4 {
-                p += grid[j][i].unwrap_or(DVec3::ZERO) * (wx[i] * wy[j]);
+        for (row, wyj) in grid.iter().zip(wy) {
+            for (g, wxi) in row.iter().zip(wx) {
+                p += g.unwrap_or(DVec3::ZERO) * (wxi * wyj);
             }
         }
         return Fill::Point(p);
     }
     let lerp = |a: DVec3, b: DVec3, t: f64| a + (b - a) * t;
-    let (a, b, c, d) = (grid[1][1].unwrap_or_default(), grid[1][2].unwrap_or_default(), grid[2][1].unwrap_or_default(), grid[2][2].unwrap_or_default());
+    let (a, b, c, d) = (
+        grid[1][1].unwrap_or_default(),
+        grid[1][2].unwrap_or_default(),
+        grid[2][1].unwrap_or_default(),
+        grid[2][2].unwrap_or_default(),
+    );
     Fill::Point(lerp(lerp(a, b, sx), lerp(c, d, sx), sy))
 }
 
@@ -382,14 +423,22 @@ mod tests {
         // Hit points on the plane z = 0 seen from +z: the normal is +z.
         let (w, h) = (3, 3);
         let hits: Vec<Option<Hit>> = (0..9)
-            .map(|i| Some(Hit { t: 1.0, point: DVec3::new((i % 3) as f64 * 0.1, -((i / 3) as f64) * 0.1, 0.0) }))
+            .map(|i| {
+                Some(Hit {
+                    t: 1.0,
+                    point: DVec3::new((i % 3) as f64 * 0.1, -((i / 3) as f64) * 0.1, 0.0),
+                })
+            })
             .collect();
         let n = image_space_normal(&hits, w, h, 1, 1, -DVec3::Z, 0.1).unwrap();
         assert!((n - DVec3::Z).length() < 1e-12);
         // A far neighbour (another surface) is ignored; with all four gone there is no normal.
         let mut hits2 = hits.clone();
         for i in [1, 3, 5, 7] {
-            hits2[i] = Some(Hit { t: 9.0, point: DVec3::new(0.0, 0.0, -5.0) });
+            hits2[i] = Some(Hit {
+                t: 9.0,
+                point: DVec3::new(0.0, 0.0, -5.0),
+            });
         }
         assert!(image_space_normal(&hits2, w, h, 1, 1, -DVec3::Z, 0.1).is_none());
     }

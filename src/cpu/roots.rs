@@ -44,7 +44,11 @@ pub fn newton_bracketed(
             return (if v > 0.0 { b } else { x }, evals);
         }
         let newton = x - v / d;
-        let next = if d != 0.0 && newton > a && newton < b { newton } else { 0.5 * (a + b) };
+        let next = if d != 0.0 && newton > a && newton < b {
+            newton
+        } else {
+            0.5 * (a + b)
+        };
         if (next - x).abs() <= 0.25 * tol {
             return (next, evals);
         }
@@ -64,7 +68,12 @@ pub enum MinSearch {
 
 /// Golden-section search for the minimum of `f` on `[a, b]`, to tolerance `tol`; stops early
 /// when a sample is ≤ 0. Returns the outcome and the number of evaluations.
-pub fn golden_section_min(mut f: impl FnMut(f64) -> f64, mut a: f64, mut b: f64, tol: f64) -> (MinSearch, u32) {
+pub fn golden_section_min(
+    mut f: impl FnMut(f64) -> f64,
+    mut a: f64,
+    mut b: f64,
+    tol: f64,
+) -> (MinSearch, u32) {
     let mut c = b - INV_PHI * (b - a);
     let mut d = a + INV_PHI * (b - a);
     let (mut fc, mut fd) = (f(c), f(d));

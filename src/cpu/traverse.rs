@@ -17,19 +17,22 @@ impl CellGrid {
     pub fn new(field: &Field) -> CellGrid {
         let dims = field.cell_dims();
         let mut candidate = vec![false; dims[0] * dims[1] * dims[2]];
-        candidate.par_chunks_mut(dims[0] * dims[1]).enumerate().for_each(|(k, slab)| {
-            for j in 0..dims[1] {
-                for i in 0..dims[0] {
-                    let mut pos = 0;
-                    for n in 0..8 {
-                        if field.get(i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2)) > 0.0 {
-                            pos += 1;
+        candidate
+            .par_chunks_mut(dims[0] * dims[1])
+            .enumerate()
+            .for_each(|(k, slab)| {
+                for j in 0..dims[1] {
+                    for i in 0..dims[0] {
+                        let mut pos = 0;
+                        for n in 0..8 {
+                            if field.get(i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2)) > 0.0 {
+                                pos += 1;
+                            }
                         }
+                        slab[i + dims[0] * j] = pos != 0 && pos != 8;
                     }
-                    slab[i + dims[0] * j] = pos != 0 && pos != 8;
                 }
-            }
-        });
+            });
         CellGrid { dims, candidate }
     }
 
@@ -79,9 +82,19 @@ pub struct CellWalk {
 
 impl CellWalk {
     /// Walk the cells of a grid with `cell_dims` cells from `t_start` to `t_end` along the ray.
-    pub fn new(origin: DVec3, dir: DVec3, t_start: f64, t_end: f64, cell_dims: [usize; 3]) -> CellWalk {
+    pub fn new(
+        origin: DVec3,
+        dir: DVec3,
+        t_start: f64,
+        t_end: f64,
+        cell_dims: [usize; 3],
+    ) -> CellWalk {
         let p = origin + dir * t_start;
-        let dims = [cell_dims[0] as i64, cell_dims[1] as i64, cell_dims[2] as i64];
+        let dims = [
+            cell_dims[0] as i64,
+            cell_dims[1] as i64,
+            cell_dims[2] as i64,
+        ];
         let mut cell = [0i64; 3];
         let mut step = [0i64; 3];
         let mut t_max = [f64::INFINITY; 3];
@@ -98,7 +111,15 @@ impl CellWalk {
                 t_max[a] = t_start + (cell[a] as f64 - p[a]) / dir[a];
             }
         }
-        CellWalk { cell, step, t_max, t_delta, t: t_start, t_end, dims }
+        CellWalk {
+            cell,
+            step,
+            t_max,
+            t_delta,
+            t: t_start,
+            t_end,
+            dims,
+        }
     }
 }
 
@@ -123,7 +144,11 @@ impl Iterator for CellWalk {
         };
         let t_in = self.t;
         let t_out = self.t_max[a].min(self.t_end);
-        let here = [self.cell[0] as usize, self.cell[1] as usize, self.cell[2] as usize];
+        let here = [
+            self.cell[0] as usize,
+            self.cell[1] as usize,
+            self.cell[2] as usize,
+        ];
         self.t = t_out;
         self.cell[a] += self.step[a];
         self.t_max[a] += self.t_delta[a];
@@ -137,7 +162,8 @@ mod tests {
 
     #[test]
     fn axis_parallel_ray() {
-        let cells: Vec<_> = CellWalk::new(DVec3::new(-1.0, 0.5, 0.5), DVec3::X, 1.0, 4.0, [3, 1, 1]).collect();
+        let cells: Vec<_> =
+            CellWalk::new(DVec3::new(-1.0, 0.5, 0.5), DVec3::X, 1.0, 4.0, [3, 1, 1]).collect();
         assert_eq!(cells.len(), 3);
         assert_eq!(cells[0], ([0, 0, 0], 1.0, 2.0));
         assert_eq!(cells[2], ([2, 0, 0], 3.0, 4.0));
@@ -168,18 +194,35 @@ mod tests {
 
     #[test]
     fn start_inside_a_cell_and_negative_direction() {
-        let cells: Vec<_> = CellWalk::new(DVec3::new(2.5, 1.5, 1.5), -DVec3::X, 0.0, 2.5, [4, 4, 4]).collect();
-        assert_eq!(cells.iter().map(|c| c.0[0]).collect::<Vec<_>>(), vec![2, 1, 0]);
+        let cells: Vec<_> =
+            CellWalk::new(DVec3::new(2.5, 1.5, 1.5), -DVec3::X, 0.0, 2.5, [4, 4, 4]).collect();
+        assert_eq!(
+            cells.iter().map(|c| c.0[0]).collect::<Vec<_>>(),
+            vec![2, 1, 0]
+        );
         assert_eq!(cells[0].1, 0.0);
         assert_eq!(cells[0].2, 0.5);
     }
 
     #[test]
     fn clipping() {
-        assert!(clip_to_box(DVec3::new(-1.0, 5.0, 0.5), DVec3::X, DVec3::ZERO, DVec3::ONE).is_none());
-        let (a, b) = clip_to_box(DVec3::new(0.5, 0.5, 0.5), DVec3::X, DVec3::ZERO, DVec3::ONE).unwrap();
+        assert!(clip_to_box(
+            DVec3::new(-1.0, 5.0, 0.5),
+            DVec3::X,
+            DVec3::ZERO,
+            DVec3::ONE
+        )
+        .is_none());
+        let (a, b) =
+            clip_to_box(DVec3::new(0.5, 0.5, 0.5), DVec3::X, DVec3::ZERO, DVec3::ONE).unwrap();
         assert_eq!((a, b), (0.0, 0.5));
-        let (a, b) = clip_to_box(DVec3::new(-2.0, 0.5, 0.5), DVec3::X, DVec3::ZERO, DVec3::ONE).unwrap();
+        let (a, b) = clip_to_box(
+            DVec3::new(-2.0, 0.5, 0.5),
+            DVec3::X,
+            DVec3::ZERO,
+            DVec3::ONE,
+        )
+        .unwrap();
         assert_eq!((a, b), (2.0, 3.0));
     }
 }

@@ -62,7 +62,10 @@ mod tests {
         // A lone inside voxel in empty space and a lone outside voxel in a solid block.
         let m = Mask::from_fn([9, 9, 9], DMat4::IDENTITY, |i, j, k| (i, j, k) == (4, 4, 4));
         let f = Field::from_mask(&m, FieldKind::default());
-        assert!(f.values.iter().all(|&v| v > 0.0), "a lone inside voxel must vanish");
+        assert!(
+            f.values.iter().all(|&v| v > 0.0),
+            "a lone inside voxel must vanish"
+        );
         let m = Mask::from_fn([9, 9, 9], DMat4::IDENTITY, |i, j, k| (i, j, k) != (4, 4, 4));
         let f = Field::from_mask(&m, FieldKind::default());
         let p = PAD + 4;

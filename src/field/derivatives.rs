@@ -82,11 +82,19 @@ mod tests {
     #[test]
     fn quadratic_derivatives_are_exact() {
         // Central differences are exact for polynomials of degree <= 2 per axis.
-        let f = poly_field(|x, y, z| 1.0 + 2.0 * x - y + 0.5 * z + 3.0 * x * y - 2.0 * x * z + y * z + 0.25 * x * y * z + x * x);
+        let f = poly_field(|x, y, z| {
+            1.0 + 2.0 * x - y + 0.5 * z + 3.0 * x * y - 2.0 * x * z
+                + y * z
+                + 0.25 * x * y * z
+                + x * x
+        });
         let d = corner_derivatives(&f, 2, 3, 2);
         let (x, y, z) = (2.0, 3.0, 2.0);
         let want = [
-            1.0 + 2.0 * x - y + 0.5 * z + 3.0 * x * y - 2.0 * x * z + y * z + 0.25 * x * y * z + x * x,
+            1.0 + 2.0 * x - y + 0.5 * z + 3.0 * x * y - 2.0 * x * z
+                + y * z
+                + 0.25 * x * y * z
+                + x * x,
             2.0 + 3.0 * y - 2.0 * z + 0.25 * y * z + 2.0 * x,
             -1.0 + 3.0 * x + z + 0.25 * x * z,
             0.5 - 2.0 * x + y + 0.25 * x * y,
@@ -96,21 +104,35 @@ mod tests {
             0.25,
         ];
         for n in 0..8 {
-            assert!((d[n] - want[n]).abs() < 1e-12, "order {n}: {} vs {}", d[n], want[n]);
+            assert!(
+                (d[n] - want[n]).abs() < 1e-12,
+                "order {n}: {} vs {}",
+                d[n],
+                want[n]
+            );
         }
     }
 
     #[test]
     fn hand_computed_stencil() {
         // f = 1 at (3,3,3) only: f_x at (2,3,3) = +1/2, at (4,3,3) = −1/2; f_xy at (2,2,3) = 1/4.
-        let f = poly_field(|x, y, z| if (x, y, z) == (3.0, 3.0, 3.0) { 1.0 } else { 0.0 });
+        let f = poly_field(|x, y, z| {
+            if (x, y, z) == (3.0, 3.0, 3.0) {
+                1.0
+            } else {
+                0.0
+            }
+        });
         assert_eq!(corner_derivatives(&f, 2, 3, 3)[1], 0.5);
         assert_eq!(corner_derivatives(&f, 4, 3, 3)[1], -0.5);
         assert_eq!(corner_derivatives(&f, 2, 2, 3)[4], 0.25);
         assert_eq!(corner_derivatives(&f, 4, 2, 3)[4], -0.25);
         assert_eq!(corner_derivatives(&f, 2, 2, 2)[7], 0.125);
         assert_eq!(corner_derivatives(&f, 4, 4, 4)[7], -0.125);
-        assert_eq!(corner_derivatives(&f, 3, 3, 3), [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(
+            corner_derivatives(&f, 3, 3, 3),
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        );
     }
 
     #[test]

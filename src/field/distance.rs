@@ -151,7 +151,14 @@ mod tests {
         // Inside for x < 4: the surface is the plane x = 3.5.
         let m = Mask::from_fn([8, 6, 6], DMat4::IDENTITY, |i, _, _| i < 4);
         let g = signed_distance(&m);
-        for (i, want) in [(1, -2.5), (2, -1.5), (3, -0.5), (4, 0.5), (5, 1.5), (6, 2.5)] {
+        for (i, want) in [
+            (1, -2.5),
+            (2, -1.5),
+            (3, -0.5),
+            (4, 0.5),
+            (5, 1.5),
+            (6, 2.5),
+        ] {
             assert!((g[m.index(i, 3, 3)] - want).abs() < 1e-12, "x={i}");
         }
     }
@@ -206,7 +213,13 @@ mod tests {
                             for dj in -1i64..=1 {
                                 for di in -1i64..=1 {
                                     let (a, b, c) = (i + di, j + dj, k + dk);
-                                    if a < 0 || b < 0 || c < 0 || a >= nx as i64 || b >= ny as i64 || c >= nz as i64 {
+                                    if a < 0
+                                        || b < 0
+                                        || c < 0
+                                        || a >= nx as i64
+                                        || b >= ny as i64
+                                        || c >= nz as i64
+                                    {
                                         continue;
                                     }
                                     let len = ((di * di + dj * dj + dk * dk) as f64).sqrt();

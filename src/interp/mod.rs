@@ -4,5 +4,7 @@
 mod tricubic;
 mod trilinear;
 
-pub use tricubic::{hermite_weights, hermite_weights_derivative, tricubic_gradient, tricubic_value};
+pub use tricubic::{
+    hermite_weights, hermite_weights_derivative, tricubic_gradient, tricubic_value,
+};
 pub use trilinear::{trilinear_gradient, trilinear_value};

@@ -27,7 +27,12 @@ pub fn hermite_weights_derivative(t: f64) -> [[f64; 2]; 2] {
 }
 
 #[inline]
-fn tensor_sum(c: &CellCoefficients, wx: &[[f64; 2]; 2], wy: &[[f64; 2]; 2], wz: &[[f64; 2]; 2]) -> f64 {
+fn tensor_sum(
+    c: &CellCoefficients,
+    wx: &[[f64; 2]; 2],
+    wy: &[[f64; 2]; 2],
+    wz: &[[f64; 2]; 2],
+) -> f64 {
     let mut sum = 0.0;
     for (n, rec) in c.iter().enumerate() {
         let (a, b, d) = (n & 1, (n >> 1) & 1, n >> 2);
@@ -41,13 +46,22 @@ fn tensor_sum(c: &CellCoefficients, wx: &[[f64; 2]; 2], wy: &[[f64; 2]; 2], wz: 
 /// Value of the tricubic Hermite interpolant at local point `p`.
 #[inline]
 pub fn tricubic_value(c: &CellCoefficients, p: DVec3) -> f64 {
-    tensor_sum(c, &hermite_weights(p.x), &hermite_weights(p.y), &hermite_weights(p.z))
+    tensor_sum(
+        c,
+        &hermite_weights(p.x),
+        &hermite_weights(p.y),
+        &hermite_weights(p.z),
+    )
 }
 
 /// Value and gradient (with respect to local = field index coordinates) at `p`.
 #[inline]
 pub fn tricubic_gradient(c: &CellCoefficients, p: DVec3) -> (f64, DVec3) {
-    let (wx, wy, wz) = (hermite_weights(p.x), hermite_weights(p.y), hermite_weights(p.z));
+    let (wx, wy, wz) = (
+        hermite_weights(p.x),
+        hermite_weights(p.y),
+        hermite_weights(p.z),
+    );
     let (dx, dy, dz) = (
         hermite_weights_derivative(p.x),
         hermite_weights_derivative(p.y),
@@ -73,7 +87,10 @@ mod tests {
     struct Lcg(u64);
     impl Lcg {
         fn next(&mut self) -> f64 {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         }
     }
@@ -103,7 +120,10 @@ mod tests {
         for i in 0..4 {
             for j in 0..4 {
                 for k in 0..4 {
-                    s += a[i + 4 * j + 16 * k] * term(i, d[0], p.x) * term(j, d[1], p.y) * term(k, d[2], p.z);
+                    s += a[i + 4 * j + 16 * k]
+                        * term(i, d[0], p.x)
+                        * term(j, d[1], p.y)
+                        * term(k, d[2], p.z);
                 }
             }
         }
@@ -138,7 +158,11 @@ mod tests {
             let a = random_tricubic(&mut rng);
             let c = exact_coefficients(&a);
             for _ in 0..20 {
-                let p = DVec3::new(rng.next() * 0.5 + 0.5, rng.next() * 0.5 + 0.5, rng.next() * 0.5 + 0.5);
+                let p = DVec3::new(
+                    rng.next() * 0.5 + 0.5,
+                    rng.next() * 0.5 + 0.5,
+                    rng.next() * 0.5 + 0.5,
+                );
                 let (v, g) = tricubic_gradient(&c, p);
                 assert!((v - poly_eval(&a, p, [0, 0, 0])).abs() < 1e-12);
                 assert!((tricubic_value(&c, p) - v).abs() < 1e-14);
@@ -188,7 +212,11 @@ mod tests {
         }
         let h = 1e-6;
         for _ in 0..50 {
-            let p = DVec3::new(rng.next() * 0.4 + 0.5, rng.next() * 0.4 + 0.5, rng.next() * 0.4 + 0.5);
+            let p = DVec3::new(
+                rng.next() * 0.4 + 0.5,
+                rng.next() * 0.4 + 0.5,
+                rng.next() * 0.4 + 0.5,
+            );
             let (_, g) = tricubic_gradient(&c, p);
             for axis in 0..3 {
                 let mut e = DVec3::ZERO;
@@ -206,7 +234,12 @@ mod tests {
         let mut rng = Lcg(5);
         let dims = [5, 5, 5];
         let values: Vec<f64> = (0..125).map(|_| rng.next()).collect();
-        let field = Field { dims, values, affine: DMat4::IDENTITY, kind: FieldKind::Binary };
+        let field = Field {
+            dims,
+            values,
+            affine: DMat4::IDENTITY,
+            kind: FieldKind::Binary,
+        };
         let left = cell_coefficients(&field, 1, 1, 1);
         let right = cell_coefficients(&field, 2, 1, 1);
         let above = cell_coefficients(&field, 1, 2, 1);

@@ -30,7 +30,14 @@ impl Camera {
 
     /// Unit world direction of the ray through the centre of pixel (px, py); row 0 is the top.
     #[inline]
-    pub fn ray_dir(&self, basis: &(DVec3, DVec3, DVec3), px: f64, py: f64, w: usize, h: usize) -> DVec3 {
+    pub fn ray_dir(
+        &self,
+        basis: &(DVec3, DVec3, DVec3),
+        px: f64,
+        py: f64,
+        w: usize,
+        h: usize,
+    ) -> DVec3 {
         let (fwd, right, up) = *basis;
         let tan = (self.fov_y_deg.to_radians() * 0.5).tan();
         let aspect = w as f64 / h as f64;
@@ -54,7 +61,11 @@ impl Camera {
         let fov_y_deg: f64 = 30.0;
         let centre = (lo + hi) * 0.5;
         let radius = ((hi - lo) * 0.5).length().max(1e-9);
-        let half = (fov_y_deg.to_radians() * 0.5).tan().atan().min((fov_y_deg.to_radians() * 0.5 * aspect.min(1.0)).tan().atan());
+        let half = (fov_y_deg.to_radians() * 0.5).tan().atan().min(
+            (fov_y_deg.to_radians() * 0.5 * aspect.min(1.0))
+                .tan()
+                .atan(),
+        );
         let dist = radius / half.sin() * 1.02;
         Camera {
             eye: centre + view.normalize() * dist,
@@ -71,7 +82,12 @@ mod tests {
 
     #[test]
     fn centre_ray_points_at_target() {
-        let c = Camera { eye: DVec3::new(0.0, -10.0, 0.0), target: DVec3::ZERO, up: DVec3::Z, fov_y_deg: 40.0 };
+        let c = Camera {
+            eye: DVec3::new(0.0, -10.0, 0.0),
+            target: DVec3::ZERO,
+            up: DVec3::Z,
+            fov_y_deg: 40.0,
+        };
         let b = c.basis();
         // Even size: the centre lies between pixels; average the four middle rays.
         let d = (c.ray_dir(&b, 1.0, 1.0, 4, 4) + c.ray_dir(&b, 2.0, 2.0, 4, 4)).normalize();

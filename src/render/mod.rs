@@ -52,7 +52,13 @@ impl Filter {
 }
 
 impl Mode {
-    pub const ALL: [Mode; 5] = [Mode::Step, Mode::Full, Mode::HitInterp, Mode::HitInterpEdges, Mode::Coarse3];
+    pub const ALL: [Mode; 5] = [
+        Mode::Step,
+        Mode::Full,
+        Mode::HitInterp,
+        Mode::HitInterpEdges,
+        Mode::Coarse3,
+    ];
     pub fn name(self) -> &'static str {
         match self {
             Mode::Step => "step",

@@ -8,8 +8,14 @@ use std::path::Path;
 
 /// Write `bytes` to `path` through a temporary file in the same directory and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().context("output path has no file name")?.to_string_lossy();
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .context("output path has no file name")?
+        .to_string_lossy();
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let result = (|| -> Result<()> {
         let mut f = std::fs::File::create(&tmp)
@@ -95,7 +101,13 @@ mod tests {
         let frame = Frame {
             width: 2,
             height: 1,
-            hits: vec![Some(Hit { t: 1.0, point: DVec3::new(1.0, 2.0, 3.0) }), None],
+            hits: vec![
+                Some(Hit {
+                    t: 1.0,
+                    point: DVec3::new(1.0, 2.0, 3.0),
+                }),
+                None,
+            ],
             normals: vec![DVec3::Z, DVec3::ZERO],
             rgba: vec![[0; 4]; 2],
             stats: RenderStats::default(),
@@ -122,7 +134,11 @@ mod tests {
         write_atomic(&p, b"one").unwrap();
         write_atomic(&p, b"two").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
-        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "no temporary file left");
+        assert_eq!(
+            std::fs::read_dir(&dir).unwrap().count(),
+            1,
+            "no temporary file left"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -34,11 +34,15 @@ pub fn shade(s: &Shading, n: DVec3, dir: DVec3) -> [u8; 4] {
     let l = s.light_dir.map(|d| d.normalize()).unwrap_or(v);
     let diff = n.dot(l).max(0.0);
     let r = 2.0 * n.dot(l) * n - l;
-    let spec = if diff > 0.0 { r.dot(v).max(0.0).powf(s.shininess) } else { 0.0 };
+    let spec = if diff > 0.0 {
+        r.dot(v).max(0.0).powf(s.shininess)
+    } else {
+        0.0
+    };
     let mut out = [0u8; 4];
-    for c in 0..3 {
-        let x = s.colour[c] * (s.ambient + s.diffuse * diff) + s.specular * spec;
-        out[c] = (x.clamp(0.0, 1.0) * 255.0).round() as u8;
+    for (o, c) in out.iter_mut().zip(s.colour) {
+        let x = c * (s.ambient + s.diffuse * diff) + s.specular * spec;
+        *o = (x.clamp(0.0, 1.0) * 255.0).round() as u8;
     }
     out[3] = 255;
     out
@@ -47,7 +51,12 @@ pub fn shade(s: &Shading, n: DVec3, dir: DVec3) -> [u8; 4] {
 /// The background as a pixel.
 pub fn background(s: &Shading) -> [u8; 4] {
     let b = |x: f64| (x.clamp(0.0, 1.0) * 255.0).round() as u8;
-    [b(s.background[0]), b(s.background[1]), b(s.background[2]), 255]
+    [
+        b(s.background[0]),
+        b(s.background[1]),
+        b(s.background[2]),
+        255,
+    ]
 }
 
 #[cfg(test)]

@@ -36,7 +36,11 @@ impl Mask {
         super::spacing_of(&self.affine)
     }
     /// Build a mask from a closure over index coordinates (tests and analytic shapes).
-    pub fn from_fn(dims: [usize; 3], affine: DMat4, f: impl Fn(usize, usize, usize) -> bool) -> Mask {
+    pub fn from_fn(
+        dims: [usize; 3],
+        affine: DMat4,
+        f: impl Fn(usize, usize, usize) -> bool,
+    ) -> Mask {
         let mut inside = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
         for k in 0..dims[2] {
             for j in 0..dims[1] {
@@ -45,7 +49,11 @@ impl Mask {
                 }
             }
         }
-        Mask { dims, inside, affine }
+        Mask {
+            dims,
+            inside,
+            affine,
+        }
     }
 }
 
