@@ -1,6 +1,7 @@
 //! The `tricast` command line: one file per command, over the library.
 
 mod accuracy;
+mod bench;
 mod common;
 mod figures;
 mod info;
@@ -32,6 +33,8 @@ enum Command {
     Calibrate(accuracy::CalibrateArgs),
     /// Write the paper's comparisons as PNG close-ups.
     Figures(figures::FiguresArgs),
+    /// Time every mode per backend: a table like the paper's Table 1.
+    Bench(bench::BenchArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -42,6 +45,7 @@ pub fn main() -> ExitCode {
         Command::Accuracy(a) => accuracy::run(a),
         Command::Calibrate(a) => accuracy::calibrate(a),
         Command::Figures(a) => figures::run(a),
+        Command::Bench(a) => bench::run(a),
     };
     match result {
         Ok(code) => code,

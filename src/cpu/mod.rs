@@ -11,7 +11,8 @@ pub use pass2::{image_space_normal, EDGE_FACTOR};
 pub use traverse::CellGrid;
 
 use crate::field::Field;
-use crate::render::{Frame, RenderSettings};
+use crate::render::{Frame, RenderSettings, Renderer};
+use std::time::Instant;
 
 /// The CPU reference renderer over one preprocessed field.
 pub struct CpuRenderer {
@@ -27,6 +28,18 @@ impl CpuRenderer {
 
     /// Render one frame.
     pub fn render(&self, settings: &RenderSettings) -> Frame {
-        pass2::render_frame(&self.field, &self.grid, settings)
+        let t = Instant::now();
+        let mut frame = pass2::render_frame(&self.field, &self.grid, settings);
+        frame.timings.push(("frame", t.elapsed().as_secs_f64() * 1e3));
+        frame
+    }
+}
+
+impl Renderer for CpuRenderer {
+    fn name(&self) -> String {
+        format!("cpu reference (f64, {} threads)", rayon::current_num_threads())
+    }
+    fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame> {
+        Ok(CpuRenderer::render(self, settings))
     }
 }

@@ -198,6 +198,7 @@ pub(super) fn render_frame(field: &Field, grid: &CellGrid, s: &RenderSettings) -
         normals,
         rgba,
         stats,
+        timings: Vec::new(),
     }
 }
 

@@ -143,6 +143,15 @@ pub struct Frame {
     pub normals: Vec<DVec3>,
     pub rgba: Vec<[u8; 4]>,
     pub stats: RenderStats,
+    /// Time of each pass in milliseconds, as measured by the backend (GPU timestamps on the GPU).
+    pub timings: Vec<(&'static str, f64)>,
+}
+
+/// A backend that draws frames of one preprocessed field: the CPU reference or the GPU.
+pub trait Renderer {
+    /// What draws the image, e.g. "cpu reference" or the GPU's device name.
+    fn name(&self) -> String;
+    fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame>;
 }
 
 impl Frame {

@@ -111,6 +111,7 @@ mod tests {
             normals: vec![DVec3::Z, DVec3::ZERO],
             rgba: vec![[0; 4]; 2],
             stats: RenderStats::default(),
+            timings: Vec::new(),
         };
         let b = gbuffer_npy_bytes(&frame);
         assert_eq!(&b[..6], b"\x93NUMPY");
