@@ -9,6 +9,7 @@
 pub mod analysis;
 pub mod cpu;
 pub mod field;
+pub mod gpu;
 pub mod interp;
 pub mod render;
 pub mod volume;

@@ -1,8 +1,267 @@
-//! `tricast bench` (being written).
+//! `tricast bench`: time every casting mode per backend and image size, as a Markdown table
+//! like the paper's Table 1.
+
+use super::common::{input_path, load_mask, make_field, parse_size, FieldArgs, MaskArgs};
+use super::render::CameraArgs;
 use anyhow::Result;
+use glam::DVec3;
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant;
+use tricast::cpu::CpuRenderer;
+use tricast::field::Field;
+use tricast::render::{Filter, Mode, NormalMethod, RenderSettings, RenderStats, Renderer};
+
+/// The backends `bench` can time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackendName {
+    /// The f64 reference renderer on the CPU.
+    Cpu,
+}
+
+impl BackendName {
+    fn label(self) -> &'static str {
+        match self {
+            BackendName::Cpu => "cpu",
+        }
+    }
+}
+
 #[derive(Debug, Clone, clap::Args)]
-pub struct BenchArgs {}
-pub fn run(_a: BenchArgs) -> Result<ExitCode> {
-    anyhow::bail!("not yet")
+pub struct BenchArgs {
+    /// Volume file (.nii, .nii.gz, .raw/.json); default: the bundled bunny.
+    pub file: Option<PathBuf>,
+    /// Image size; may be given several times [default: 300x300 and 1024x768].
+    #[arg(long = "size", value_name = "WxH", value_parser = parse_size)]
+    pub sizes: Vec<(usize, usize)>,
+    /// Timed frames per row (after 2 warm-up frames); the table shows their median.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+    pub frames: u32,
+    /// Backends to time; may be given several times.
+    #[arg(long = "backend", value_enum, default_values_t = [BackendName::Cpu])]
+    pub backends: Vec<BackendName>,
+    /// Interpolant.
+    #[arg(long, value_enum, default_value_t = Filter::Tricubic)]
+    pub filter: Filter,
+    /// Normal method.
+    #[arg(long, value_enum, default_value_t = NormalMethod::Gradient)]
+    pub normals: NormalMethod,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    #[command(flatten)]
+    pub field: FieldArgs,
+    #[command(flatten)]
+    pub mask: MaskArgs,
+}
+
+const DEFAULT_SIZES: [(usize, usize); 2] = [(300, 300), (1024, 768)];
+const WARM_UP: usize = 2;
+
+/// The renderers for the named backends, each over its own copy of the field.
+fn backends(field: &Field, names: &[BackendName]) -> Result<Vec<Box<dyn Renderer>>> {
+    names
+        .iter()
+        .map(|name| -> Result<Box<dyn Renderer>> {
+            Ok(match name {
+                BackendName::Cpu => Box::new(CpuRenderer::new(field.clone())),
+            })
+        })
+        .collect()
+}
+
+/// Median of a list of values (the mean of the two middle ones for an even count; NaN if empty).
+fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => v[n / 2],
+        _ => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Share of pixels whose RGB differs by more than 2/255 from `reference`, and the largest
+/// per-channel difference.
+fn image_diff(rgba: &[[u8; 4]], reference: &[[u8; 4]]) -> (f64, u8) {
+    let per_pixel = rgba
+        .iter()
+        .zip(reference)
+        .map(|(a, b)| (0..3).map(|c| a[c].abs_diff(b[c])).max().unwrap_or(0));
+    let (mut over, mut max) = (0usize, 0u8);
+    for d in per_pixel {
+        over += usize::from(d > 2);
+        max = max.max(d);
+    }
+    (over as f64 / rgba.len().max(1) as f64, max)
+}
+
+/// The CPU model named in /proc/cpuinfo, if there is one.
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, m)| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".to_string())
+}
+
+/// One mode's timings on one backend and size.
+struct Row {
+    mode: Mode,
+    ms: f64,
+    stats: RenderStats,
+    rgba: Vec<[u8; 4]>,
+}
+
+pub fn run(a: BenchArgs) -> Result<ExitCode> {
+    let path = input_path(a.file.as_deref())?;
+    let mask = load_mask(&path, a.mask.rule(), false)?;
+    let kind = a.field.kind()?;
+    let field = make_field(&mask, kind, &path, false)?;
+    let prep: Vec<f64> = (0..3)
+        .map(|_| {
+            let t = Instant::now();
+            drop(CpuRenderer::new(Field::from_mask(&mask, kind)));
+            ms_since(t)
+        })
+        .collect();
+    let sizes = if a.sizes.is_empty() {
+        DEFAULT_SIZES.to_vec()
+    } else {
+        a.sizes.clone()
+    };
+    let mut renderers = backends(&field, &a.backends)?;
+
+    let [nx, ny, nz] = mask.dims;
+    println!("input: {} ({nx}×{ny}×{nz})", path.display());
+    println!(
+        "field: {}, filter {}, {} normals; preprocessing (field + CPU grid) {:.1} ms (median of 3)",
+        kind.name(),
+        a.filter.name(),
+        a.normals.name(),
+        median(&prep)
+    );
+    println!(
+        "machine: {}, {} threads",
+        cpu_model(),
+        rayon::current_num_threads()
+    );
+    for (name, r) in a.backends.iter().zip(&renderers) {
+        println!("backend {}: {}", name.label(), r.name());
+    }
+    let mut cameras = Vec::new();
+    for &(w, h) in &sizes {
+        let c = a.camera.camera(&field, w as f64 / h as f64)?;
+        let v = |p: DVec3| format!("{:.3},{:.3},{:.3}", p.x, p.y, p.z);
+        println!(
+            "camera {w}x{h}: eye {} target {} up {} fov {}°",
+            v(c.eye),
+            v(c.target),
+            v(c.up),
+            c.fov_y_deg
+        );
+        cameras.push(c);
+    }
+    println!(
+        "{WARM_UP} warm-up frames, then the median of {} timed frames\n",
+        a.frames
+    );
+    println!(
+        "| backend | size | mode | ms/frame (median) | Mrays/s | pixels cast % | {} evals / pixel | image diff vs full |",
+        a.filter.name()
+    );
+    println!("|---|---|---|---:|---:|---:|---:|---|");
+
+    for (name, renderer) in a.backends.iter().zip(renderers.iter_mut()) {
+        for (&(w, h), &camera) in sizes.iter().zip(&cameras) {
+            let mut rows = Vec::new();
+            for mode in Mode::ALL {
+                let mut s = RenderSettings::new(w, h, camera);
+                s.filter = a.filter;
+                s.normals = a.normals;
+                s.mode = mode;
+                for _ in 0..WARM_UP {
+                    renderer.render(&s)?;
+                }
+                let mut times = Vec::new();
+                let mut frame = None;
+                for _ in 0..a.frames {
+                    let t = Instant::now();
+                    let f = renderer.render(&s)?;
+                    times.push(ms_since(t));
+                    frame = Some(f);
+                }
+                let frame = frame.ok_or_else(|| anyhow::anyhow!("--frames must be at least 1"))?;
+                rows.push(Row {
+                    mode,
+                    ms: median(&times),
+                    stats: frame.stats,
+                    rgba: frame.rgba,
+                });
+            }
+            let full = rows.iter().find(|r| r.mode == Mode::Full).map(|r| &r.rgba);
+            let pixels = (w * h) as f64;
+            for r in &rows {
+                let diff = match full {
+                    Some(_) if r.mode == Mode::Full => "reference".to_string(),
+                    Some(f) => {
+                        let (share, max) = image_diff(&r.rgba, f);
+                        format!("{:.2}% (max {max})", share * 100.0)
+                    }
+                    None => "—".to_string(),
+                };
+                println!(
+                    "| {} | {w}x{h} | {} | {:.2} | {:.2} | {:.1} | {:.1} | {diff} |",
+                    name.label(),
+                    r.mode.name(),
+                    r.ms,
+                    r.stats.rays_cast as f64 / (r.ms * 1e3),
+                    100.0 * r.stats.rays_cast as f64 / pixels,
+                    r.stats.evaluations as f64 / pixels,
+                );
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_odd_even_empty() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert_eq!(median(&[7.0]), 7.0);
+        assert_eq!(median(&[5.0, f64::INFINITY, 1.0]), 5.0);
+        assert!(median(&[]).is_nan());
+    }
+
+    #[test]
+    fn diff_counts_pixels_over_two_levels() {
+        let a = [
+            [10, 10, 10, 255],
+            [10, 10, 10, 255],
+            [0, 0, 0, 255],
+            [9, 9, 9, 0],
+        ];
+        let b = [
+            [12, 10, 10, 255],
+            [10, 13, 10, 255],
+            [0, 0, 90, 255],
+            [9, 9, 9, 255],
+        ];
+        let (share, max) = image_diff(&a, &b);
+        assert_eq!(share, 0.5);
+        assert_eq!(max, 90);
+    }
 }

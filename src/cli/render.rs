@@ -10,14 +10,47 @@ use std::process::ExitCode;
 use std::time::Instant;
 use tricast::cpu::CpuRenderer;
 use tricast::field::Field;
+use tricast::gpu::{validation_from_env, GpuOptions, GpuRenderer};
+use tricast::render::Renderer;
 use tricast::render::{
     write_gbuffer_npy, write_png, Camera, Filter, Mode, NormalMethod, RenderSettings,
 };
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
+    /// The Vulkan compute renderer (f32).
+    Gpu,
     /// The f64 reference renderer on the CPU.
     Cpu,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct BackendArgs {
+    /// Which renderer draws the image.
+    #[arg(long, value_enum, default_value_t = Backend::Gpu)]
+    pub backend: Backend,
+    /// Vulkan device: index or name substring (see `tricast devices`); default: the best one.
+    #[arg(long, value_name = "NAME|INDEX")]
+    pub device: Option<String>,
+}
+
+/// The renderer for a field: the CPU reference or the GPU (with the validation layer when
+/// `TRICAST_VALIDATION=1`).
+pub fn make_renderer(field: Field, backend: Backend, device: Option<&str>) -> Result<Box<dyn Renderer>> {
+    Ok(match backend {
+        Backend::Cpu => Box::new(CpuRenderer::new(field)),
+        Backend::Gpu => {
+            let opts = GpuOptions { device: device.map(str::to_string), validation: validation_from_env() };
+            let r = GpuRenderer::new(&field, &opts)?;
+            eprintln!(
+                "device: {} ({}), field bricks {:.1} MiB",
+                r.ctx.info.name,
+                r.ctx.info.kind_name(),
+                r.field_bytes as f64 / 1048576.0
+            );
+            Box::new(r)
+        }
+    })
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -118,9 +151,8 @@ pub struct RenderArgs {
     /// Output PNG (replaced if it exists).
     #[arg(short, long, default_value = "tricast.png")]
     pub output: PathBuf,
-    /// Which renderer draws the image.
-    #[arg(long, value_enum, default_value_t = Backend::Cpu)]
-    pub backend: Backend,
+    #[command(flatten)]
+    pub backend: BackendArgs,
     /// Also write the G-buffer as NumPy float32 (H, W, 7): hit, point xyz, normal xyz (world).
     #[arg(long, value_name = "OUT.npy")]
     pub gbuffer: Option<PathBuf>,
@@ -133,20 +165,22 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
     let mask = load_mask(&path, a.view.mask.rule(), true)?;
     let field = make_field(&mask, a.view.field.kind()?, &path, true)?;
     let settings = a.view.settings(&field)?;
-    let Backend::Cpu = a.backend;
-    let renderer = CpuRenderer::new(field);
+    let mut renderer = make_renderer(field, a.backend.backend, a.backend.device.as_deref())?;
     let t = Instant::now();
-    let frame = renderer.render(&settings);
+    let frame = renderer.render(&settings)?;
     let ms = t.elapsed().as_secs_f64() * 1e3;
     let c = settings.camera;
+    let passes: Vec<String> = frame.timings.iter().map(|(n, t)| format!("{n} {t:.1} ms")).collect();
     eprintln!(
-        "cpu reference: {}x{} {} {} {} normals in {:.0} ms ({} rays, {} hits); eye {:.4},{:.4},{:.4} target {:.4},{:.4},{:.4}",
+        "{}: {}x{} {} {} {} normals in {:.0} ms [{}] ({} rays, {} hits); eye {:.4},{:.4},{:.4} target {:.4},{:.4},{:.4}",
+        renderer.name(),
         settings.width,
         settings.height,
         settings.filter.name(),
         settings.mode.name(),
         settings.normals.name(),
         ms,
+        passes.join(", "),
         frame.stats.rays_cast,
         frame.hit_count(),
         c.eye.x,

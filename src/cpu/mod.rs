@@ -30,14 +30,19 @@ impl CpuRenderer {
     pub fn render(&self, settings: &RenderSettings) -> Frame {
         let t = Instant::now();
         let mut frame = pass2::render_frame(&self.field, &self.grid, settings);
-        frame.timings.push(("frame", t.elapsed().as_secs_f64() * 1e3));
+        frame
+            .timings
+            .push(("frame", t.elapsed().as_secs_f64() * 1e3));
         frame
     }
 }
 
 impl Renderer for CpuRenderer {
     fn name(&self) -> String {
-        format!("cpu reference (f64, {} threads)", rayon::current_num_threads())
+        format!(
+            "cpu reference (f64, {} threads)",
+            rayon::current_num_threads()
+        )
     }
     fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame> {
         Ok(CpuRenderer::render(self, settings))

@@ -9,6 +9,7 @@
 mod combine;
 mod derivatives;
 mod distance;
+pub mod gpu_layout;
 mod neighbours;
 
 pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};

@@ -1,0 +1,515 @@
+// Shared by every pass: parameters, bindings, field access, the interpolants as polynomials along
+// a ray, root finding and traversal. Each function has a CPU twin of the same name (src/gpu/mirror.rs
+// or src/cpu), and tests pin them together. build.rs prepends this file to each stage.
+
+struct Params {
+    eye_world: vec4<f32>,
+    eye_index: vec4<f32>,
+    // Camera basis in world space; right and up are pre-scaled by tan(fov/2)·aspect and tan(fov/2).
+    cam_fwd: vec4<f32>,
+    cam_right: vec4<f32>,
+    cam_up: vec4<f32>,
+    // Columns of the world -> field-index linear map.
+    w2i_x: vec4<f32>,
+    w2i_y: vec4<f32>,
+    w2i_z: vec4<f32>,
+    // Field voxels (padded) xyz; w = cells per brick edge.
+    field_dims: vec4<u32>,
+    // Bricks per axis xyz; w = number of pixels.
+    brick_dims: vec4<u32>,
+    // width, height, mode, ikind
+    image: vec4<u32>,
+    // normals (0 image, 1 gradient), unused...
+    flags: vec4<u32>,
+    // step size (voxels), edge factor, pixel footprint per unit t, headlight (1) or fixed light (0)
+    misc: vec4<f32>,
+    light: vec4<f32>,
+    // ambient, diffuse, specular, shininess
+    material: vec4<f32>,
+    colour: vec4<f32>,
+    background: vec4<f32>,
+}
+
+@group(0) @binding(0) var<uniform> P: Params;
+// Per brick: its slot in the pool, or EMPTY_OUT / EMPTY_IN when it holds no candidate cell.
+@group(0) @binding(1) var<storage, read> brick_table: array<u32>;
+// Per slot: the APRON³ field values around the brick's cells (voxels -1 ..= BRICK + 1).
+@group(0) @binding(2) var<storage, read> brick_values: array<f32>;
+// Per slot: BRICK³ candidate bits (the paper's rule: corner signs differ).
+@group(0) @binding(3) var<storage, read> brick_cells: array<u32>;
+// Per pixel after pass 1: t ≥ 0 hit, MISS, or NOT_CAST.
+@group(0) @binding(4) var<storage, read_write> hits: array<f32>;
+// Per pixel after the fill pass: world hit point, w = 1 hit / 0 miss.
+@group(0) @binding(5) var<storage, read_write> points: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read_write> normals: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read_write> rgba: array<u32>;
+// rays cast, interpolant evaluations, candidate cells
+@group(0) @binding(8) var<storage, read_write> counters: array<atomic<u32>>;
+
+const BRICK: u32 = 8u;
+const APRON: u32 = 11u;
+const BRICK_VALUES: u32 = 1331u;
+const EMPTY_OUT: u32 = 0xffffffffu;
+const EMPTY_IN: u32 = 0xfffffffeu;
+const MISS: f32 = -1.0;
+const NOT_CAST: f32 = -2.0;
+const MODE_STEP: u32 = 0u;
+const MODE_FULL: u32 = 1u;
+const MODE_HIT_INTERP: u32 = 2u;
+const MODE_HIT_INTERP_EDGES: u32 = 3u;
+const MODE_COARSE3: u32 = 4u;
+const FILTER_TRICUBIC: u32 = 0u;
+const INV_PHI: f32 = 0.618034;
+
+// ---- camera -------------------------------------------------------------------------------
+
+fn ray_dir(x: u32, y: u32) -> vec3<f32> {
+    let w = f32(P.image.x);
+    let h = f32(P.image.y);
+    let sx = 2.0 * (f32(x) + 0.5) / w - 1.0;
+    let sy = 1.0 - 2.0 * (f32(y) + 0.5) / h;
+    return normalize(P.cam_fwd.xyz + P.cam_right.xyz * sx + P.cam_up.xyz * sy);
+}
+
+fn to_index_vector(v: vec3<f32>) -> vec3<f32> {
+    return P.w2i_x.xyz * v.x + P.w2i_y.xyz * v.y + P.w2i_z.xyz * v.z;
+}
+
+fn to_index_point(p: vec3<f32>) -> vec3<f32> {
+    return P.eye_index.xyz + to_index_vector(p - P.eye_world.xyz);
+}
+
+// ---- field access -------------------------------------------------------------------------
+
+fn cell_dims() -> vec3<u32> {
+    return P.field_dims.xyz - vec3<u32>(1u);
+}
+
+fn brick_slot(cell: vec3<u32>) -> u32 {
+    let b = cell / BRICK;
+    return brick_table[b.x + P.brick_dims.x * (b.y + P.brick_dims.y * b.z)];
+}
+
+fn is_candidate(slot: u32, cell: vec3<u32>) -> bool {
+    let l = cell % BRICK;
+    let n = l.x + BRICK * (l.y + BRICK * l.z);
+    return (brick_cells[slot * 16u + (n >> 5u)] & (1u << (n & 31u))) != 0u;
+}
+
+// Field value of voxel cell + o, o in -1 ..= 2 per axis, from the cell's brick.
+fn brick_value(slot: u32, cell: vec3<u32>, o: vec3<i32>) -> f32 {
+    let q = vec3<u32>(vec3<i32>(cell % BRICK) + o + vec3<i32>(1));
+    return brick_values[slot * BRICK_VALUES + q.x + APRON * (q.y + APRON * q.z)];
+}
+
+// The 4×4×4 field values around a cell: s[i + 4j + 16k] is voxel cell + (i-1, j-1, k-1).
+fn cell_samples(slot: u32, cell: vec3<u32>) -> array<f32, 64> {
+    var s: array<f32, 64>;
+    let base = slot * BRICK_VALUES;
+    let l = cell % BRICK;
+    for (var k = 0u; k < 4u; k += 1u) {
+        for (var j = 0u; j < 4u; j += 1u) {
+            let row = base + l.x + APRON * ((l.y + j) + APRON * (l.z + k));
+            for (var i = 0u; i < 4u; i += 1u) {
+                s[i + 4u * j + 16u * k] = brick_values[row + i];
+            }
+        }
+    }
+    return s;
+}
+
+// ---- interpolants -------------------------------------------------------------------------
+// The tricubic Hermite interpolant with central-difference derivatives equals the tensor-product
+// Catmull-Rom spline of the 4×4×4 samples; trilinear uses the middle two samples per axis.
+
+// Weights of the four samples (offsets -1..2) along one axis, each a cubic in s for the
+// coordinate x(s) = x0 + dx·s: component m is the coefficient of s^m.
+fn axis_weights(ikind: u32, x0: f32, dx: f32) -> array<vec4<f32>, 4> {
+    let x1 = vec4<f32>(x0, dx, 0.0, 0.0);
+    let x2 = vec4<f32>(x0 * x0, 2.0 * x0 * dx, dx * dx, 0.0);
+    let x3 = vec4<f32>(x0 * x0 * x0, 3.0 * x0 * x0 * dx, 3.0 * x0 * dx * dx, dx * dx * dx);
+    let one = vec4<f32>(1.0, 0.0, 0.0, 0.0);
+    var w: array<vec4<f32>, 4>;
+    if ikind == FILTER_TRICUBIC {
+        w[0] = -0.5 * x1 + x2 - 0.5 * x3;
+        w[1] = one - 2.5 * x2 + 1.5 * x3;
+        w[2] = 0.5 * x1 + 2.0 * x2 - 1.5 * x3;
+        w[3] = -0.5 * x2 + 0.5 * x3;
+    } else {
+        w[0] = vec4<f32>(0.0);
+        w[1] = one - x1;
+        w[2] = x1;
+        w[3] = vec4<f32>(0.0);
+    }
+    return w;
+}
+
+// The interpolant along the segment p(s) = a + (b - a)·s, s in [0, 1], of one cell (local
+// coordinates): a polynomial of degree ≤ 9 in s, coefficients lowest first.
+fn ray_polynomial(samples: array<f32, 64>, ikind: u32, a: vec3<f32>, b: vec3<f32>) -> array<f32, 10> {
+    var s = samples;
+    let wx = axis_weights(ikind, a.x, b.x - a.x);
+    let wy = axis_weights(ikind, a.y, b.y - a.y);
+    let wz = axis_weights(ikind, a.z, b.z - a.z);
+    var c: array<f32, 10>;
+    for (var k = 0u; k < 4u; k += 1u) {
+        var h: array<f32, 7>;
+        for (var j = 0u; j < 4u; j += 1u) {
+            let n = 4u * j + 16u * k;
+            let g = wx[0] * s[n] + wx[1] * s[n + 1u] + wx[2] * s[n + 2u] + wx[3] * s[n + 3u];
+            let q = wy[j];
+            h[0] += q.x * g.x;
+            h[1] += q.x * g.y + q.y * g.x;
+            h[2] += q.x * g.z + q.y * g.y + q.z * g.x;
+            h[3] += q.x * g.w + q.y * g.z + q.z * g.y + q.w * g.x;
+            h[4] += q.y * g.w + q.z * g.z + q.w * g.y;
+            h[5] += q.z * g.w + q.w * g.z;
+            h[6] += q.w * g.w;
+        }
+        let r = wz[k];
+        for (var m = 0u; m < 7u; m += 1u) {
+            c[m] += r.x * h[m];
+            c[m + 1u] += r.y * h[m];
+            c[m + 2u] += r.z * h[m];
+            c[m + 3u] += r.w * h[m];
+        }
+    }
+    return c;
+}
+
+// Value (x) and derivative (y) of the polynomial at s, by Horner's rule.
+fn poly_value_slope(coef: array<f32, 10>, s: f32) -> vec2<f32> {
+    var c = coef;
+    var v = c[9];
+    var d = 0.0;
+    for (var m = 8; m >= 0; m -= 1) {
+        d = d * s + v;
+        v = v * s + c[m];
+    }
+    return vec2<f32>(v, d);
+}
+
+// Value and gradient (field index coordinates) of the interpolant at local point p of a cell.
+fn interp_gradient(samples: array<f32, 64>, ikind: u32, p: vec3<f32>) -> vec4<f32> {
+    var s = samples;
+    // Weights at p (coefficient 0) and their derivatives (coefficient 1), from the same polynomials.
+    let wx = axis_weights(ikind, p.x, 1.0);
+    let wy = axis_weights(ikind, p.y, 1.0);
+    let wz = axis_weights(ikind, p.z, 1.0);
+    var out = vec4<f32>(0.0);
+    for (var k = 0u; k < 4u; k += 1u) {
+        let z = vec2<f32>(wz[k].x, poly_slope_at_zero(wz[k]));
+        for (var j = 0u; j < 4u; j += 1u) {
+            let y = vec2<f32>(wy[j].x, poly_slope_at_zero(wy[j]));
+            for (var i = 0u; i < 4u; i += 1u) {
+                let x = vec2<f32>(wx[i].x, poly_slope_at_zero(wx[i]));
+                let f = s[i + 4u * j + 16u * k];
+                out += f * vec4<f32>(x.x * y.x * z.x, x.y * y.x * z.x, x.x * y.y * z.x, x.x * y.x * z.y);
+            }
+        }
+    }
+    return out;
+}
+
+// d/ds at s = 0 of a cubic whose argument moves with unit speed: its s¹ coefficient.
+fn poly_slope_at_zero(w: vec4<f32>) -> f32 {
+    return w.y;
+}
+
+// ---- root finding (CPU twins: src/cpu/roots.rs) ------------------------------------------
+
+// Newton-Raphson in the bracket [a, b] with f(a) > 0 >= f(b), safeguarded by bisection.
+fn newton_bracketed(coef: array<f32, 10>, a0: f32, b0: f32, fa: f32, fb: f32) -> f32 {
+    var a = a0;
+    var b = b0;
+    var x = a + (b - a) * fa / (fa - fb);
+    if !(x > a && x < b) {
+        x = 0.5 * (a + b);
+    }
+    for (var it = 0; it < 40; it += 1) {
+        let vd = poly_value_slope(coef, x);
+        if vd.x == 0.0 {
+            return x;
+        }
+        if vd.x > 0.0 {
+            a = x;
+        } else {
+            b = x;
+        }
+        if b - a <= 1e-6 {
+            return select(x, b, vd.x > 0.0);
+        }
+        var next = x - vd.x / vd.y;
+        if !(vd.y != 0.0 && next > a && next < b) {
+            next = 0.5 * (a + b);
+        }
+        if abs(next - x) <= 2.5e-7 {
+            return next;
+        }
+        x = next;
+    }
+    return 0.5 * (a + b);
+}
+
+// Golden-section search for the minimum on [0, 1]; returns the first sample found <= 0 as
+// (s, value), or (-1, min) when the minimum stays positive.
+fn golden_section_min(coef: array<f32, 10>) -> vec2<f32> {
+    var a = 0.0;
+    var b = 1.0;
+    var c = b - INV_PHI * (b - a);
+    var d = a + INV_PHI * (b - a);
+    var fc = poly_value_slope(coef, c).x;
+    var fd = poly_value_slope(coef, d).x;
+    for (var it = 0; it < 40; it += 1) {
+        if fc <= 0.0 {
+            return vec2<f32>(c, fc);
+        }
+        if fd <= 0.0 {
+            return vec2<f32>(d, fd);
+        }
+        if b - a <= 1e-4 {
+            break;
+        }
+        if fc < fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - INV_PHI * (b - a);
+            fc = poly_value_slope(coef, c).x;
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + INV_PHI * (b - a);
+            fd = poly_value_slope(coef, d).x;
+        }
+    }
+    return vec2<f32>(-1.0, min(fc, fd));
+}
+
+// The case analysis of SPEC §4 on one cell's polynomial (already multiplied by the side sign):
+// the root's s in [0, 1], or -1.
+fn root_in_cell(coef: array<f32, 10>) -> f32 {
+    let vin = poly_value_slope(coef, 0.0);
+    if vin.x <= 0.0 {
+        return 0.0;
+    }
+    let fout = poly_value_slope(coef, 1.0).x;
+    if fout <= 0.0 {
+        return newton_bracketed(coef, 0.0, 1.0, vin.x, fout);
+    }
+    if vin.y >= 0.0 {
+        return -1.0;
+    }
+    let m = golden_section_min(coef);
+    if m.x < 0.0 {
+        return -1.0;
+    }
+    return newton_bracketed(coef, 0.0, m.x, vin.x, m.y);
+}
+
+// ---- traversal ----------------------------------------------------------------------------
+
+// [t0, t1] where o + t·d lies in the box [0, hi], t0 >= 0; t0 > t1 when it misses.
+fn clip_to_box(o: vec3<f32>, d: vec3<f32>, hi: vec3<f32>) -> vec2<f32> {
+    var t0 = 0.0;
+    var t1 = 3.0e38;
+    for (var a = 0; a < 3; a += 1) {
+        if d[a] == 0.0 {
+            if o[a] < 0.0 || o[a] > hi[a] {
+                return vec2<f32>(1.0, 0.0);
+            }
+        } else {
+            let inv = 1.0 / d[a];
+            let ta = (0.0 - o[a]) * inv;
+            let tb = (hi[a] - o[a]) * inv;
+            t0 = max(t0, min(ta, tb));
+            t1 = min(t1, max(ta, tb));
+        }
+    }
+    return vec2<f32>(t0, t1);
+}
+
+struct Walk {
+    cell: vec3<i32>,
+    step: vec3<i32>,
+    t_max: vec3<f32>,
+    t_delta: vec3<f32>,
+}
+
+// DDA set-up over a grid of cells of edge `size` starting at parameter t, cell clamped to [lo, hi].
+fn walk_start(o: vec3<f32>, d: vec3<f32>, t: f32, size: f32, lo: vec3<i32>, hi: vec3<i32>) -> Walk {
+    var w: Walk;
+    let p = (o + d * t) / size;
+    w.cell = clamp(vec3<i32>(floor(p)), lo, hi);
+    for (var a = 0; a < 3; a += 1) {
+        if d[a] > 0.0 {
+            w.step[a] = 1;
+            w.t_delta[a] = size / d[a];
+            w.t_max[a] = t + (f32(w.cell[a] + 1) - p[a]) * size / d[a];
+        } else if d[a] < 0.0 {
+            w.step[a] = -1;
+            w.t_delta[a] = -size / d[a];
+            w.t_max[a] = t + (f32(w.cell[a]) - p[a]) * size / d[a];
+        } else {
+            w.step[a] = 0;
+            w.t_delta[a] = 3.0e38;
+            w.t_max[a] = 3.0e38;
+        }
+    }
+    return w;
+}
+
+fn walk_axis(w: Walk) -> i32 {
+    if w.t_max.x <= w.t_max.y && w.t_max.x <= w.t_max.z {
+        return 0;
+    }
+    if w.t_max.y <= w.t_max.z {
+        return 1;
+    }
+    return 2;
+}
+
+// Sign of the field where the ray starts (+1 outside, -1 inside).
+fn start_sign(o: vec3<f32>, d: vec3<f32>, t0: f32) -> f32 {
+    let p = o + d * t0;
+    let cell = vec3<u32>(clamp(vec3<i32>(floor(p)), vec3<i32>(0), vec3<i32>(cell_dims()) - vec3<i32>(1)));
+    let slot = brick_slot(cell);
+    if slot == EMPTY_OUT {
+        return 1.0;
+    }
+    if slot == EMPTY_IN {
+        return -1.0;
+    }
+    var v = brick_value(slot, cell, vec3<i32>(0));
+    if is_candidate(slot, cell) {
+        let local = p - vec3<f32>(cell);
+        v = interp_gradient(cell_samples(slot, cell), P.image.w, local).x;
+        atomicAdd(&counters[1], 1u);
+    }
+    return select(-1.0, 1.0, v > 0.0);
+}
+
+// Cast one ray (field index space; t is world distance): the hit's t, or MISS.
+fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
+    atomicAdd(&counters[0], 1u);
+    let cd = cell_dims();
+    let range = clip_to_box(o, d, vec3<f32>(P.field_dims.xyz - vec3<u32>(1u)));
+    if range.x > range.y {
+        return MISS;
+    }
+    let t0 = range.x;
+    let t1 = range.y;
+    let sign = start_sign(o, d, t0);
+    let ikind = P.image.w;
+    let step_mode = P.image.z == MODE_STEP;
+    let dt = P.misc.x / length(d);
+    var last_t = -1.0;
+    var last_v = 0.0;
+    var evals = 0u;
+    var cands = 0u;
+    let bhi = vec3<i32>(P.brick_dims.xyz) - vec3<i32>(1);
+    var bw = walk_start(o, d, t0, f32(BRICK), vec3<i32>(0), bhi);
+    var tb = t0;
+    var result = MISS;
+    for (var guard = 0; guard < 4096; guard += 1) {
+        if tb >= t1 || any(bw.cell < vec3<i32>(0)) || any(bw.cell > bhi) {
+            break;
+        }
+        let ba = walk_axis(bw);
+        let tb_out = min(bw.t_max[ba], t1);
+        let bcell = vec3<u32>(bw.cell);
+        let slot = brick_table[bcell.x + P.brick_dims.x * (bcell.y + P.brick_dims.y * bcell.z)];
+        if slot < EMPTY_IN {
+            let lo = bw.cell * i32(BRICK);
+            let hi = min(lo + vec3<i32>(i32(BRICK) - 1), vec3<i32>(cd) - vec3<i32>(1));
+            var cw = walk_start(o, d, tb, 1.0, lo, hi);
+            var tc = tb;
+            for (var g2 = 0; g2 < 64; g2 += 1) {
+                if tc >= tb_out || any(cw.cell < lo) || any(cw.cell > hi) {
+                    break;
+                }
+                let ca = walk_axis(cw);
+                let tc_out = min(cw.t_max[ca], tb_out);
+                let cell = vec3<u32>(cw.cell);
+                if tc_out > tc && is_candidate(slot, cell) {
+                    cands += 1u;
+                    let samples = cell_samples(slot, cell);
+                    let base = vec3<f32>(cell);
+                    if step_mode {
+                        var n = ceil((tc - t0) / dt);
+                        for (var g3 = 0; g3 < 4096; g3 += 1) {
+                            let t = t0 + n * dt;
+                            if t > tc_out {
+                                break;
+                            }
+                            let v = sign * interp_gradient(samples, ikind, o + d * t - base).x;
+                            evals += 1u;
+                            if v <= 0.0 {
+                                result = t;
+                                if last_t >= 0.0 {
+                                    result = last_t + (t - last_t) * last_v / (last_v - v);
+                                }
+                                break;
+                            }
+                            last_t = t;
+                            last_v = v;
+                            n += 1.0;
+                        }
+                    } else {
+                        var coef = ray_polynomial(samples, ikind, o + d * tc - base, o + d * tc_out - base);
+                        for (var m = 0; m < 10; m += 1) {
+                            coef[m] *= sign;
+                        }
+                        evals += 1u;
+                        let s = root_in_cell(coef);
+                        if s >= 0.0 {
+                            result = tc + s * (tc_out - tc);
+                        }
+                    }
+                    if result >= 0.0 {
+                        break;
+                    }
+                } else {
+                    last_t = -1.0;
+                }
+                tc = tc_out;
+                cw.cell[ca] += cw.step[ca];
+                cw.t_max[ca] += cw.t_delta[ca];
+            }
+        } else {
+            last_t = -1.0;
+        }
+        if result >= 0.0 {
+            break;
+        }
+        tb = tb_out;
+        bw.cell[ba] += bw.step[ba];
+        bw.t_max[ba] += bw.t_delta[ba];
+    }
+    atomicAdd(&counters[1], evals);
+    atomicAdd(&counters[2], cands);
+    return result;
+}
+
+fn cast_pixel(x: u32, y: u32) -> f32 {
+    return cast_ray(P.eye_index.xyz, to_index_vector(ray_dir(x, y)));
+}
+
+fn block_centre(b: u32, n: u32) -> u32 {
+    return min(3u * b + 1u, n - 1u);
+}
+
+fn cast_first(mode: u32, x: u32, y: u32) -> bool {
+    if mode == MODE_STEP || mode == MODE_FULL {
+        return true;
+    }
+    if mode == MODE_HIT_INTERP || mode == MODE_HIT_INTERP_EDGES {
+        return (x + y) % 2u == 0u;
+    }
+    return x == block_centre(x / 3u, P.image.x) && y == block_centre(y / 3u, P.image.y);
+}
+
+fn footprint(t: f32) -> f32 {
+    return t * P.misc.z;
+}

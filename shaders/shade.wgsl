@@ -1,0 +1,101 @@
+// Pass 2b: normals (image-space or gradient) and Phong shading.
+// CPU twins: image_space_normal, gradient_normal in src/cpu/pass2.rs; shade in src/render/shading.rs.
+
+fn image_space_normal(x: u32, y: u32, dir: vec3<f32>, fp: f32) -> vec3<f32> {
+    let p0 = points[x + P.image.x * y].xyz;
+    let far = P.misc.y * fp;
+    let near = 1e-3 * fp;
+    var nb: array<vec4<f32>, 4>;
+    let offs = array<vec2<i32>, 4>(vec2<i32>(1, 0), vec2<i32>(0, -1), vec2<i32>(-1, 0), vec2<i32>(0, 1));
+    for (var q = 0; q < 4; q += 1) {
+        let xx = i32(x) + offs[q].x;
+        let yy = i32(y) + offs[q].y;
+        nb[q] = vec4<f32>(0.0);
+        if xx < 0 || yy < 0 || xx >= i32(P.image.x) || yy >= i32(P.image.y) {
+            continue;
+        }
+        let p = points[u32(xx) + P.image.x * u32(yy)];
+        let l = length(p.xyz - p0);
+        if p.w > 0.0 && l > near && l < far {
+            nb[q] = vec4<f32>(p.xyz - p0, 1.0);
+        }
+    }
+    var sum = vec3<f32>(0.0);
+    for (var q = 0; q < 4; q += 1) {
+        let a = nb[q];
+        let b = nb[(q + 1) % 4];
+        if a.w > 0.0 && b.w > 0.0 {
+            let c = cross(a.xyz, b.xyz);
+            if length(c) > 0.17 * length(a.xyz) * length(b.xyz) {
+                let cn = normalize(c);
+                sum += select(cn, -cn, dot(cn, dir) > 0.0);
+            }
+        }
+    }
+    if length(sum) > 1e-12 {
+        return normalize(sum);
+    }
+    return vec3<f32>(0.0);
+}
+
+fn gradient_normal(p_world: vec3<f32>, dir: vec3<f32>) -> vec3<f32> {
+    let p = to_index_point(p_world);
+    let cell = vec3<u32>(clamp(vec3<i32>(floor(p)), vec3<i32>(0), vec3<i32>(cell_dims()) - vec3<i32>(1)));
+    let slot = brick_slot(cell);
+    if slot >= EMPTY_IN {
+        return -dir;
+    }
+    atomicAdd(&counters[1], 1u);
+    let g = interp_gradient(cell_samples(slot, cell), P.image.w, p - vec3<f32>(cell)).yzw;
+    // World normal = (world->index linear)ᵀ · index gradient.
+    let n = vec3<f32>(dot(P.w2i_x.xyz, g), dot(P.w2i_y.xyz, g), dot(P.w2i_z.xyz, g));
+    if length(n) == 0.0 {
+        return -dir;
+    }
+    return normalize(n);
+}
+
+fn pack_colour(c: vec3<f32>) -> u32 {
+    let q = vec3<u32>(round(clamp(c, vec3<f32>(0.0), vec3<f32>(1.0)) * 255.0));
+    return q.x | (q.y << 8u) | (q.z << 16u) | (255u << 24u);
+}
+
+fn shade(n_in: vec3<f32>, dir: vec3<f32>) -> vec3<f32> {
+    let v = -dir;
+    let n = select(n_in, -n_in, dot(n_in, v) < 0.0);
+    var l = v;
+    if P.misc.w == 0.0 {
+        l = normalize(P.light.xyz);
+    }
+    let diff = max(dot(n, l), 0.0);
+    let r = 2.0 * dot(n, l) * n - l;
+    var spec = 0.0;
+    if diff > 0.0 {
+        spec = pow(max(dot(r, v), 0.0), P.material.w);
+    }
+    return P.colour.xyz * (P.material.x + P.material.y * diff) + vec3<f32>(P.material.z * spec);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    if id.x >= P.image.x || id.y >= P.image.y {
+        return;
+    }
+    let i = id.x + P.image.x * id.y;
+    let p = points[i];
+    if p.w == 0.0 {
+        normals[i] = vec4<f32>(0.0);
+        rgba[i] = pack_colour(P.background.xyz);
+        return;
+    }
+    let dir = ray_dir(id.x, id.y);
+    var n = vec3<f32>(0.0);
+    if P.flags.x == 0u {
+        n = image_space_normal(id.x, id.y, dir, footprint(length(p.xyz - P.eye_world.xyz)));
+    }
+    if length(n) == 0.0 {
+        n = gradient_normal(p.xyz, dir);
+    }
+    normals[i] = vec4<f32>(n, 0.0);
+    rgba[i] = pack_colour(shade(n, dir));
+}

@@ -1,0 +1,17 @@
+//! The Vulkan compute renderer: the field's brick layout in storage buffers; pass 1 casts the
+//! rays, pass 2 fills skipped pixels (hit interpolation, edge re-casts), then normals and
+//! shading. The Vulkan plumbing (`context`, `buffer`) is kept apart from the technique
+//! (`renderer`, `params`, and the shaders in `shaders/`).
+
+mod buffer;
+mod context;
+mod params;
+mod renderer;
+
+pub use context::{list_devices, DeviceInfo, GpuContext, GpuOptions};
+pub use renderer::GpuRenderer;
+
+/// Is the validation layer requested by the environment (`TRICAST_VALIDATION=1`)?
+pub fn validation_from_env() -> bool {
+    std::env::var("TRICAST_VALIDATION").map(|v| v == "1").unwrap_or(false)
+}

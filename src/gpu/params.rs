@@ -1,0 +1,107 @@
+//! The uniform block of `shaders/common.wgsl` (`Params`), laid out as std140 vec4s.
+
+use crate::render::{Filter, Mode, NormalMethod, RenderSettings};
+use glam::{DMat4, DVec3};
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct Params {
+    pub eye_world: [f32; 4],
+    pub eye_index: [f32; 4],
+    pub cam_fwd: [f32; 4],
+    pub cam_right: [f32; 4],
+    pub cam_up: [f32; 4],
+    pub w2i_x: [f32; 4],
+    pub w2i_y: [f32; 4],
+    pub w2i_z: [f32; 4],
+    pub field_dims: [u32; 4],
+    pub brick_dims: [u32; 4],
+    pub image: [u32; 4],
+    pub flags: [u32; 4],
+    pub misc: [f32; 4],
+    pub light: [f32; 4],
+    pub material: [f32; 4],
+    pub colour: [f32; 4],
+    pub background: [f32; 4],
+}
+
+fn v4(v: DVec3, w: f32) -> [f32; 4] {
+    [v.x as f32, v.y as f32, v.z as f32, w]
+}
+
+pub fn mode_code(m: Mode) -> u32 {
+    match m {
+        Mode::Step => 0,
+        Mode::Full => 1,
+        Mode::HitInterp => 2,
+        Mode::HitInterpEdges => 3,
+        Mode::Coarse3 => 4,
+    }
+}
+
+impl Params {
+    pub fn new(s: &RenderSettings, world_to_index: &DMat4, field_dims: [usize; 3], brick_dims: [usize; 3]) -> Params {
+        let cam = s.camera;
+        let (fwd, right, up) = cam.basis();
+        let tan = (cam.fov_y_deg.to_radians() * 0.5).tan();
+        let aspect = s.width as f64 / s.height as f64;
+        let lin = glam::DMat3::from_mat4(*world_to_index);
+        let sh = s.shading;
+        Params {
+            eye_world: v4(cam.eye, 1.0),
+            eye_index: v4(world_to_index.transform_point3(cam.eye), 1.0),
+            cam_fwd: v4(fwd, 0.0),
+            cam_right: v4(right * tan * aspect, 0.0),
+            cam_up: v4(up * tan, 0.0),
+            w2i_x: v4(lin.x_axis, 0.0),
+            w2i_y: v4(lin.y_axis, 0.0),
+            w2i_z: v4(lin.z_axis, 0.0),
+            field_dims: [field_dims[0] as u32, field_dims[1] as u32, field_dims[2] as u32, 0],
+            brick_dims: [brick_dims[0] as u32, brick_dims[1] as u32, brick_dims[2] as u32, (s.width * s.height) as u32],
+            image: [
+                s.width as u32,
+                s.height as u32,
+                mode_code(s.mode),
+                match s.filter {
+                    Filter::Tricubic => 0,
+                    Filter::Trilinear => 1,
+                },
+            ],
+            flags: [
+                match s.normals {
+                    NormalMethod::Image => 0,
+                    NormalMethod::Gradient => 1,
+                },
+                0,
+                0,
+                0,
+            ],
+            misc: [
+                s.step_size as f32,
+                crate::cpu::EDGE_FACTOR as f32,
+                (2.0 * tan / s.height as f64) as f32,
+                if sh.light_dir.is_none() { 1.0 } else { 0.0 },
+            ],
+            light: v4(sh.light_dir.unwrap_or(DVec3::Z), 0.0),
+            material: [sh.ambient as f32, sh.diffuse as f32, sh.specular as f32, sh.shininess as f32],
+            colour: [sh.colour[0] as f32, sh.colour[1] as f32, sh.colour[2] as f32, 1.0],
+            background: [sh.background[0] as f32, sh.background[1] as f32, sh.background[2] as f32, 1.0],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn std140_size() {
+        // 17 vec4s; the WGSL struct has the same members in the same order.
+        assert_eq!(std::mem::size_of::<Params>(), 17 * 16);
+        let wgsl = include_str!("../../shaders/common.wgsl");
+        let start = wgsl.find("struct Params {").unwrap();
+        let body = &wgsl[start..start + wgsl[start..].find('}').unwrap()];
+        let members = body.lines().filter(|l| l.trim_start().split(':').count() == 2 && l.contains("vec4")).count();
+        assert_eq!(members, 17);
+    }
+}

@@ -1,0 +1,358 @@
+//! The GPU backend: uploads the brick layout once, then records the three passes per frame.
+
+use super::buffer::Buffer;
+use super::context::{GpuContext, GpuOptions};
+use super::params::Params;
+use crate::field::gpu_layout::BrickLayout;
+use crate::field::Field;
+use crate::render::{Frame, Hit, RenderSettings, RenderStats, Renderer};
+use anyhow::{bail, Context, Result};
+use ash::vk;
+use glam::{DMat4, DVec3};
+use gpu_allocator::MemoryLocation;
+use std::time::Instant;
+
+const STAGES: [(&str, &[u8]); 3] = [
+    ("pass 1 (cast)", include_bytes!(concat!(env!("OUT_DIR"), "/raycast.spv"))),
+    ("pass 2a (fill)", include_bytes!(concat!(env!("OUT_DIR"), "/fill.spv"))),
+    ("pass 2b (shade)", include_bytes!(concat!(env!("OUT_DIR"), "/shade.spv"))),
+];
+const BINDINGS: u32 = 9;
+
+struct FrameBuffers {
+    width: usize,
+    height: usize,
+    hits: Buffer,
+    points: Buffer,
+    normals: Buffer,
+    rgba: Buffer,
+    counters: Buffer,
+}
+
+pub struct GpuRenderer {
+    table: Buffer,
+    values: Buffer,
+    cells: Buffer,
+    uniform: Buffer,
+    frame: Option<FrameBuffers>,
+    set_layout: vk::DescriptorSetLayout,
+    pipeline_layout: vk::PipelineLayout,
+    pipelines: Vec<vk::Pipeline>,
+    descriptor_pool: vk::DescriptorPool,
+    descriptor_set: vk::DescriptorSet,
+    command_pool: vk::CommandPool,
+    command_buffer: vk::CommandBuffer,
+    fence: vk::Fence,
+    query_pool: vk::QueryPool,
+    field_dims: [usize; 3],
+    brick_dims: [usize; 3],
+    world_to_index: DMat4,
+    /// Bytes of the field on the device.
+    pub field_bytes: usize,
+    pub ctx: GpuContext,
+}
+
+impl GpuRenderer {
+    /// Open the device and upload the field's brick layout.
+    pub fn new(field: &Field, opts: &GpuOptions) -> Result<GpuRenderer> {
+        let ctx = GpuContext::new(opts)?;
+        let layout = BrickLayout::new(field);
+        Self::with_layout(ctx, field, &layout)
+    }
+
+    pub fn with_layout(ctx: GpuContext, field: &Field, layout: &BrickLayout) -> Result<GpuRenderer> {
+        let max = ctx.info.max_storage_buffer_range;
+        let value_bytes = (layout.values.len() * 4) as u64;
+        if value_bytes > max || (layout.table.len() * 4) as u64 > max {
+            bail!(
+                "volume too large for the device {}: the field needs {:.0} MiB of bricks in one binding, the device binds at most {:.0} MiB",
+                ctx.info.name,
+                value_bytes as f64 / 1048576.0,
+                max as f64 / 1048576.0
+            );
+        }
+        let dev = &ctx.device;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        let table = upload(&ctx, "brick table", bytemuck::cast_slice(&layout.table))?;
+        let values = upload(&ctx, "brick values", bytemuck::cast_slice(&layout.values))?;
+        let cells = upload(&ctx, "brick cells", bytemuck::cast_slice(&layout.cells))?;
+        let uniform = Buffer::new(&ctx, "params", std::mem::size_of::<Params>() as u64, vk::BufferUsageFlags::UNIFORM_BUFFER, MemoryLocation::CpuToGpu)?;
+        let _ = storage;
+
+        let bindings: Vec<vk::DescriptorSetLayoutBinding> = (0..BINDINGS)
+            .map(|b| {
+                vk::DescriptorSetLayoutBinding::default()
+                    .binding(b)
+                    .descriptor_type(if b == 0 { vk::DescriptorType::UNIFORM_BUFFER } else { vk::DescriptorType::STORAGE_BUFFER })
+                    .descriptor_count(1)
+                    .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            })
+            .collect();
+        // SAFETY (this block): plain object creation on a live device with valid create infos.
+        unsafe {
+            let set_layout = dev.create_descriptor_set_layout(&vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings), None)?;
+            let layouts = [set_layout];
+            let pipeline_layout = dev.create_pipeline_layout(&vk::PipelineLayoutCreateInfo::default().set_layouts(&layouts), None)?;
+            let mut pipelines = Vec::new();
+            for (name, spv) in STAGES {
+                let code = ash::util::read_spv(&mut std::io::Cursor::new(spv)).context("reading embedded SPIR-V")?;
+                let module = dev.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&code), None)?;
+                let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(c"main");
+                let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(pipeline_layout)];
+                let p = dev.create_compute_pipelines(vk::PipelineCache::null(), &info, None).map_err(|(_, e)| anyhow::anyhow!("creating pipeline {name}: {e}"));
+                dev.destroy_shader_module(module, None);
+                pipelines.push(p?[0]);
+            }
+            let sizes = [
+                vk::DescriptorPoolSize { ty: vk::DescriptorType::UNIFORM_BUFFER, descriptor_count: 1 },
+                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: BINDINGS - 1 },
+            ];
+            let descriptor_pool = dev.create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None)?;
+            let descriptor_set = dev.allocate_descriptor_sets(&vk::DescriptorSetAllocateInfo::default().descriptor_pool(descriptor_pool).set_layouts(&layouts))?[0];
+            let command_pool = dev.create_command_pool(
+                &vk::CommandPoolCreateInfo::default().queue_family_index(ctx.queue_family).flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
+                None,
+            )?;
+            let command_buffer = dev.allocate_command_buffers(
+                &vk::CommandBufferAllocateInfo::default().command_pool(command_pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1),
+            )?[0];
+            let fence = dev.create_fence(&vk::FenceCreateInfo::default(), None)?;
+            let query_pool = dev.create_query_pool(&vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(4), None)?;
+            Ok(GpuRenderer {
+                table,
+                values,
+                cells,
+                uniform,
+                frame: None,
+                set_layout,
+                pipeline_layout,
+                pipelines,
+                descriptor_pool,
+                descriptor_set,
+                command_pool,
+                command_buffer,
+                fence,
+                query_pool,
+                field_dims: field.dims,
+                brick_dims: layout.brick_dims,
+                world_to_index: field.world_to_index(),
+                field_bytes: layout.bytes(),
+                ctx,
+            })
+        }
+    }
+
+    fn ensure_frame_buffers(&mut self, w: usize, h: usize) -> Result<()> {
+        if self.frame.as_ref().is_some_and(|f| f.width == w && f.height == h) {
+            return Ok(());
+        }
+        if let Some(mut old) = self.frame.take() {
+            for b in [&mut old.hits, &mut old.points, &mut old.normals, &mut old.rgba, &mut old.counters] {
+                b.destroy(&self.ctx);
+            }
+        }
+        let n = (w * h) as u64;
+        let ctx = &self.ctx;
+        let st = vk::BufferUsageFlags::STORAGE_BUFFER;
+        let f = FrameBuffers {
+            width: w,
+            height: h,
+            hits: Buffer::new(ctx, "hits", 4 * n, st, MemoryLocation::GpuOnly)?,
+            points: Buffer::new(ctx, "points", 16 * n, st, MemoryLocation::GpuToCpu)?,
+            normals: Buffer::new(ctx, "normals", 16 * n, st, MemoryLocation::GpuToCpu)?,
+            rgba: Buffer::new(ctx, "rgba", 4 * n, st, MemoryLocation::GpuToCpu)?,
+            counters: Buffer::new(ctx, "counters", 16, st | vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?,
+        };
+        let bufs = [&self.uniform, &self.table, &self.values, &self.cells, &f.hits, &f.points, &f.normals, &f.rgba, &f.counters];
+        let infos: Vec<[vk::DescriptorBufferInfo; 1]> =
+            bufs.iter().map(|b| [vk::DescriptorBufferInfo { buffer: b.raw, offset: 0, range: vk::WHOLE_SIZE }]).collect();
+        let writes: Vec<vk::WriteDescriptorSet> = infos
+            .iter()
+            .enumerate()
+            .map(|(i, info)| {
+                vk::WriteDescriptorSet::default()
+                    .dst_set(self.descriptor_set)
+                    .dst_binding(i as u32)
+                    .descriptor_type(if i == 0 { vk::DescriptorType::UNIFORM_BUFFER } else { vk::DescriptorType::STORAGE_BUFFER })
+                    .buffer_info(info)
+            })
+            .collect();
+        // SAFETY: the set is not in use (every frame waits for its fence).
+        unsafe { self.ctx.device.update_descriptor_sets(&writes, &[]) };
+        self.frame = Some(f);
+        Ok(())
+    }
+
+    fn record(&self, w: usize, h: usize) -> Result<()> {
+        let dev = &self.ctx.device;
+        let cb = self.command_buffer;
+        let f = self.frame.as_ref().context("frame buffers")?;
+        let groups = (w.div_ceil(8) as u32, h.div_ceil(8) as u32);
+        let barrier = |src: vk::AccessFlags, dst: vk::AccessFlags, src_stage, dst_stage| {
+            let mb = [vk::MemoryBarrier::default().src_access_mask(src).dst_access_mask(dst)];
+            // SAFETY: recording into a buffer in the recording state.
+            unsafe { dev.cmd_pipeline_barrier(cb, src_stage, dst_stage, vk::DependencyFlags::empty(), &mb, &[], &[]) };
+        };
+        let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
+        // SAFETY: all handles are live; the command buffer is reset and not pending.
+        unsafe {
+            dev.reset_command_buffer(cb, vk::CommandBufferResetFlags::empty())?;
+            dev.begin_command_buffer(cb, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))?;
+            dev.cmd_reset_query_pool(cb, self.query_pool, 0, 4);
+            dev.cmd_fill_buffer(cb, f.counters.raw, 0, vk::WHOLE_SIZE, 0);
+            barrier(vk::AccessFlags::TRANSFER_WRITE, vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE, vk::PipelineStageFlags::TRANSFER, compute);
+            dev.cmd_bind_descriptor_sets(cb, vk::PipelineBindPoint::COMPUTE, self.pipeline_layout, 0, &[self.descriptor_set], &[]);
+            dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::TOP_OF_PIPE, self.query_pool, 0);
+            for (i, p) in self.pipelines.iter().enumerate() {
+                if i > 0 {
+                    barrier(vk::AccessFlags::SHADER_WRITE, vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE, compute, compute);
+                }
+                dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, *p);
+                dev.cmd_dispatch(cb, groups.0, groups.1, 1);
+                dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.query_pool, i as u32 + 1);
+            }
+            barrier(vk::AccessFlags::SHADER_WRITE, vk::AccessFlags::HOST_READ, compute, vk::PipelineStageFlags::HOST);
+            dev.end_command_buffer(cb)?;
+        }
+        Ok(())
+    }
+
+    fn submit_and_wait(&self) -> Result<()> {
+        let dev = &self.ctx.device;
+        let cbs = [self.command_buffer];
+        // SAFETY: the command buffer is fully recorded; the fence is unsignalled.
+        unsafe {
+            dev.queue_submit(self.ctx.queue, &[vk::SubmitInfo::default().command_buffers(&cbs)], self.fence)?;
+            dev.wait_for_fences(&[self.fence], true, u64::MAX)?;
+            dev.reset_fences(&[self.fence])?;
+        }
+        Ok(())
+    }
+
+    fn pass_times(&self) -> Option<[f64; 3]> {
+        let period = self.ctx.timestamp_period?;
+        let mut ts = [0u64; 4];
+        // SAFETY: the queries were written by the finished submission.
+        unsafe {
+            self.ctx
+                .device
+                .get_query_pool_results(self.query_pool, 0, &mut ts, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT)
+                .ok()?;
+        }
+        let ms = |a: usize| (ts[a + 1].wrapping_sub(ts[a])) as f64 * period * 1e-6;
+        Some([ms(0), ms(1), ms(2)])
+    }
+}
+
+/// A device-local buffer filled through a staging buffer.
+fn upload(ctx: &GpuContext, name: &str, data: &[u8]) -> Result<Buffer> {
+    let dst = Buffer::new(
+        ctx,
+        name,
+        data.len() as u64,
+        vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
+        MemoryLocation::GpuOnly,
+    )?;
+    let mut staging = Buffer::with_data(ctx, "staging", data, vk::BufferUsageFlags::TRANSFER_SRC)?;
+    let dev = &ctx.device;
+    // SAFETY: one-shot command buffer, waited on before anything is freed.
+    unsafe {
+        let pool = dev.create_command_pool(&vk::CommandPoolCreateInfo::default().queue_family_index(ctx.queue_family), None)?;
+        let cb = dev.allocate_command_buffers(
+            &vk::CommandBufferAllocateInfo::default().command_pool(pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1),
+        )?[0];
+        dev.begin_command_buffer(cb, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))?;
+        dev.cmd_copy_buffer(cb, staging.raw, dst.raw, &[vk::BufferCopy { src_offset: 0, dst_offset: 0, size: staging.size.min(dst.size) }]);
+        let mb = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::TRANSFER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_READ)];
+        dev.cmd_pipeline_barrier(cb, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER, vk::DependencyFlags::empty(), &mb, &[], &[]);
+        dev.end_command_buffer(cb)?;
+        let fence = dev.create_fence(&vk::FenceCreateInfo::default(), None)?;
+        let cbs = [cb];
+        dev.queue_submit(ctx.queue, &[vk::SubmitInfo::default().command_buffers(&cbs)], fence)?;
+        dev.wait_for_fences(&[fence], true, u64::MAX)?;
+        dev.destroy_fence(fence, None);
+        dev.destroy_command_pool(pool, None);
+    }
+    staging.destroy(ctx);
+    Ok(dst)
+}
+
+impl Renderer for GpuRenderer {
+    fn name(&self) -> String {
+        format!("gpu: {} ({})", self.ctx.info.name, self.ctx.info.kind_name())
+    }
+
+    fn render(&mut self, s: &RenderSettings) -> Result<Frame> {
+        let (w, h) = (s.width, s.height);
+        if w * h > u32::MAX as usize / 16 {
+            bail!("image {w}x{h} is too large for the GPU backend");
+        }
+        let t = Instant::now();
+        self.ensure_frame_buffers(w, h)?;
+        let params = Params::new(s, &self.world_to_index, self.field_dims, self.brick_dims);
+        self.uniform.write(bytemuck::bytes_of(&params))?;
+        self.record(w, h)?;
+        self.submit_and_wait()?;
+        self.ctx.check_validation()?;
+        let f = self.frame.as_ref().context("frame buffers")?;
+        let points: &[[f32; 4]] = bytemuck::cast_slice(&f.points.read()?[..16 * w * h]);
+        let normals: &[[f32; 4]] = bytemuck::cast_slice(&f.normals.read()?[..16 * w * h]);
+        let rgba: &[[u8; 4]] = bytemuck::cast_slice(&f.rgba.read()?[..4 * w * h]);
+        let counters: &[u32] = bytemuck::cast_slice(&f.counters.read()?[..12]);
+        let eye = s.camera.eye;
+        let hits = points
+            .iter()
+            .map(|p| {
+                (p[3] > 0.0).then(|| {
+                    let point = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                    Hit { t: (point - eye).length(), point }
+                })
+            })
+            .collect();
+        let normals = normals.iter().map(|n| DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();
+        let mut timings = Vec::new();
+        if let Some(ms) = self.pass_times() {
+            for (i, (name, _)) in STAGES.iter().enumerate() {
+                timings.push((*name, ms[i]));
+            }
+        }
+        timings.push(("frame", t.elapsed().as_secs_f64() * 1e3));
+        Ok(Frame {
+            width: w,
+            height: h,
+            hits,
+            normals,
+            rgba: rgba.to_vec(),
+            stats: RenderStats { rays_cast: counters[0] as u64, evaluations: counters[1] as u64, candidate_cells: counters[2] as u64 },
+            timings,
+        })
+    }
+}
+
+impl Drop for GpuRenderer {
+    fn drop(&mut self) {
+        let ctx = &self.ctx;
+        // SAFETY: wait for the device, then destroy what this renderer created; the context
+        // (declared last) is dropped after this.
+        unsafe {
+            let _ = ctx.device.device_wait_idle();
+            if let Some(mut f) = self.frame.take() {
+                for b in [&mut f.hits, &mut f.points, &mut f.normals, &mut f.rgba, &mut f.counters] {
+                    b.destroy(ctx);
+                }
+            }
+            for b in [&mut self.table, &mut self.values, &mut self.cells, &mut self.uniform] {
+                b.destroy(ctx);
+            }
+            ctx.device.destroy_query_pool(self.query_pool, None);
+            ctx.device.destroy_fence(self.fence, None);
+            ctx.device.destroy_command_pool(self.command_pool, None);
+            ctx.device.destroy_descriptor_pool(self.descriptor_pool, None);
+            for p in &self.pipelines {
+                ctx.device.destroy_pipeline(*p, None);
+            }
+            ctx.device.destroy_pipeline_layout(self.pipeline_layout, None);
+            ctx.device.destroy_descriptor_set_layout(self.set_layout, None);
+        }
+    }
+}
