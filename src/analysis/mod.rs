@@ -4,8 +4,12 @@
 
 mod accuracy;
 mod calibrate;
+mod compare;
 mod shapes;
 
 pub use accuracy::{close_up_views, measure, ErrorStats, Measurement};
 pub use calibrate::{calibration_shapes, fit_h_term, HFit};
+pub use compare::{
+    frame_diff, FrameDiff, MAX_MEAN_HIT_DIFF, MIN_COLOUR_AGREEMENT, MIN_HIT_AGREEMENT,
+};
 pub use shapes::{voxelize, Shape};

@@ -3,6 +3,8 @@
 mod accuracy;
 mod bench;
 mod common;
+mod compare;
+mod devices;
 mod figures;
 mod info;
 mod render;
@@ -33,6 +35,10 @@ enum Command {
     Calibrate(accuracy::CalibrateArgs),
     /// Write the paper's comparisons as PNG close-ups.
     Figures(figures::FiguresArgs),
+    /// Render with the GPU and the CPU reference and report how far apart they are.
+    Compare(compare::CompareArgs),
+    /// List the Vulkan devices.
+    Devices,
     /// Time every mode per backend: a table like the paper's Table 1.
     Bench(bench::BenchArgs),
 }
@@ -46,6 +52,8 @@ pub fn main() -> ExitCode {
         Command::Calibrate(a) => accuracy::calibrate(a),
         Command::Figures(a) => figures::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Compare(a) => compare::run(a),
+        Command::Devices => devices::run(),
     };
     match result {
         Ok(code) => code,

@@ -36,11 +36,18 @@ pub struct BackendArgs {
 
 /// The renderer for a field: the CPU reference or the GPU (with the validation layer when
 /// `TRICAST_VALIDATION=1`).
-pub fn make_renderer(field: Field, backend: Backend, device: Option<&str>) -> Result<Box<dyn Renderer>> {
+pub fn make_renderer(
+    field: Field,
+    backend: Backend,
+    device: Option<&str>,
+) -> Result<Box<dyn Renderer>> {
     Ok(match backend {
         Backend::Cpu => Box::new(CpuRenderer::new(field)),
         Backend::Gpu => {
-            let opts = GpuOptions { device: device.map(str::to_string), validation: validation_from_env() };
+            let opts = GpuOptions {
+                device: device.map(str::to_string),
+                validation: validation_from_env(),
+            };
             let r = GpuRenderer::new(&field, &opts)?;
             eprintln!(
                 "device: {} ({}), field bricks {:.1} MiB",
@@ -170,7 +177,11 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
     let frame = renderer.render(&settings)?;
     let ms = t.elapsed().as_secs_f64() * 1e3;
     let c = settings.camera;
-    let passes: Vec<String> = frame.timings.iter().map(|(n, t)| format!("{n} {t:.1} ms")).collect();
+    let passes: Vec<String> = frame
+        .timings
+        .iter()
+        .map(|(n, t)| format!("{n} {t:.1} ms"))
+        .collect();
     eprintln!(
         "{}: {}x{} {} {} {} normals in {:.0} ms [{}] ({} rays, {} hits); eye {:.4},{:.4},{:.4} target {:.4},{:.4},{:.4}",
         renderer.name(),

@@ -40,7 +40,11 @@ fn is_candidate(field: &Field, i: usize, j: usize, k: usize) -> bool {
 impl BrickLayout {
     pub fn new(field: &Field) -> BrickLayout {
         let cd = field.cell_dims();
-        let bd = [cd[0].div_ceil(BRICK), cd[1].div_ceil(BRICK), cd[2].div_ceil(BRICK)];
+        let bd = [
+            cd[0].div_ceil(BRICK),
+            cd[1].div_ceil(BRICK),
+            cd[2].div_ceil(BRICK),
+        ];
         let nb = bd[0] * bd[1] * bd[2];
         // Which bricks hold a candidate cell within one cell of them (so a hit point that
         // rounds into a neighbouring cell still finds its stencil).
@@ -58,7 +62,11 @@ impl BrickLayout {
                             for di in -1i64..=1 {
                                 let c = [i as i64 + di, j as i64 + dj, k as i64 + dk];
                                 if (0..3).all(|a| c[a] >= 0 && c[a] < cd[a] as i64) {
-                                    let b = [c[0] as usize / BRICK, c[1] as usize / BRICK, c[2] as usize / BRICK];
+                                    let b = [
+                                        c[0] as usize / BRICK,
+                                        c[1] as usize / BRICK,
+                                        c[2] as usize / BRICK,
+                                    ];
                                     near[b[0] + bd[0] * (b[1] + bd[1] * b[2])] = true;
                                 }
                             }
@@ -98,7 +106,11 @@ impl BrickLayout {
                         for ly in 0..BRICK {
                             for lx in 0..BRICK {
                                 let c = [origin[0] + lx, origin[1] + ly, origin[2] + lz];
-                                if c[0] < cd[0] && c[1] < cd[1] && c[2] < cd[2] && any_cand[c[0] + cd[0] * (c[1] + cd[1] * c[2])] {
+                                if c[0] < cd[0]
+                                    && c[1] < cd[1]
+                                    && c[2] < cd[2]
+                                    && any_cand[c[0] + cd[0] * (c[1] + cd[1] * c[2])]
+                                {
                                     let n = lx + BRICK * (ly + BRICK * lz);
                                     bits[n / 32] |= 1 << (n % 32);
                                 }
@@ -109,7 +121,12 @@ impl BrickLayout {
                 }
             }
         }
-        BrickLayout { brick_dims: bd, table, values, cells }
+        BrickLayout {
+            brick_dims: bd,
+            table,
+            values,
+            cells,
+        }
     }
 
     pub fn slots(&self) -> usize {
@@ -179,7 +196,8 @@ mod tests {
                     if s.is_none() {
                         // An unstored brick is uniform and marked with its sign.
                         let b = [i / BRICK, j / BRICK, k / BRICK];
-                        let t = layout.table[b[0] + layout.brick_dims[0] * (b[1] + layout.brick_dims[1] * b[2])];
+                        let t = layout.table
+                            [b[0] + layout.brick_dims[0] * (b[1] + layout.brick_dims[1] * b[2])];
                         assert_eq!(t == EMPTY_IN, f.get(i, j, k) <= 0.0);
                     }
                 }

@@ -14,11 +14,21 @@ pub struct Buffer {
 
 impl Buffer {
     /// A buffer of `size` bytes (at least 16) in `location`.
-    pub fn new(ctx: &GpuContext, name: &str, size: u64, usage: vk::BufferUsageFlags, location: MemoryLocation) -> Result<Buffer> {
+    pub fn new(
+        ctx: &GpuContext,
+        name: &str,
+        size: u64,
+        usage: vk::BufferUsageFlags,
+        location: MemoryLocation,
+    ) -> Result<Buffer> {
         let size = size.max(16);
-        let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
+        let info = vk::BufferCreateInfo::default()
+            .size(size)
+            .usage(usage)
+            .sharing_mode(vk::SharingMode::EXCLUSIVE);
         // SAFETY: valid create info.
-        let raw = unsafe { ctx.device.create_buffer(&info, None) }.with_context(|| format!("creating buffer {name}"))?;
+        let raw = unsafe { ctx.device.create_buffer(&info, None) }
+            .with_context(|| format!("creating buffer {name}"))?;
         // SAFETY: raw is a live buffer.
         let requirements = unsafe { ctx.device.get_buffer_memory_requirements(raw) };
         let alloc = ctx
@@ -41,13 +51,31 @@ impl Buffer {
             }
         };
         // SAFETY: the allocation satisfies the requirements.
-        unsafe { ctx.device.bind_buffer_memory(raw, allocation.memory(), allocation.offset()) }?;
-        Ok(Buffer { raw, size, allocation: Some(allocation) })
+        unsafe {
+            ctx.device
+                .bind_buffer_memory(raw, allocation.memory(), allocation.offset())
+        }?;
+        Ok(Buffer {
+            raw,
+            size,
+            allocation: Some(allocation),
+        })
     }
 
     /// A host-visible buffer holding `data`.
-    pub fn with_data(ctx: &GpuContext, name: &str, data: &[u8], usage: vk::BufferUsageFlags) -> Result<Buffer> {
-        let mut b = Buffer::new(ctx, name, data.len() as u64, usage, MemoryLocation::CpuToGpu)?;
+    pub fn with_data(
+        ctx: &GpuContext,
+        name: &str,
+        data: &[u8],
+        usage: vk::BufferUsageFlags,
+    ) -> Result<Buffer> {
+        let mut b = Buffer::new(
+            ctx,
+            name,
+            data.len() as u64,
+            usage,
+            MemoryLocation::CpuToGpu,
+        )?;
         b.write(data)?;
         Ok(b)
     }
@@ -63,7 +91,10 @@ impl Buffer {
     }
 
     pub fn read(&self) -> Result<&[u8]> {
-        self.allocation.as_ref().and_then(|a| a.mapped_slice()).context("buffer is not host visible")
+        self.allocation
+            .as_ref()
+            .and_then(|a| a.mapped_slice())
+            .context("buffer is not host visible")
     }
 
     pub fn destroy(&mut self, ctx: &GpuContext) {

@@ -55,7 +55,9 @@ unsafe extern "system" fn debug_callback(
     let msg = if data.is_null() || (*data).p_message.is_null() {
         "(no message)".to_string()
     } else {
-        CStr::from_ptr((*data).p_message).to_string_lossy().into_owned()
+        CStr::from_ptr((*data).p_message)
+            .to_string_lossy()
+            .into_owned()
     };
     if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) {
         let v = &*(user as *const Validation);
@@ -100,7 +102,9 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance
     if validation {
         // SAFETY: plain enumeration.
         let available = unsafe { entry.enumerate_instance_layer_properties() }?;
-        let has = available.iter().any(|l| l.layer_name_as_c_str().ok() == Some(VALIDATION_LAYER));
+        let has = available
+            .iter()
+            .any(|l| l.layer_name_as_c_str().ok() == Some(VALIDATION_LAYER));
         if !has {
             bail!("the Vulkan validation layer was requested but is not installed (on Debian/Ubuntu: apt-get install vulkan-validationlayers)");
         }
@@ -113,21 +117,27 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance
         .enabled_extension_names(&exts);
     // SAFETY: valid create info; pointers live through the call.
     unsafe { entry.create_instance(&info, None) }.map_err(|e| match e {
-        vk::Result::ERROR_INCOMPATIBLE_DRIVER | vk::Result::ERROR_INITIALIZATION_FAILED => anyhow!(NO_DRIVER),
+        vk::Result::ERROR_INCOMPATIBLE_DRIVER | vk::Result::ERROR_INITIALIZATION_FAILED => {
+            anyhow!(NO_DRIVER)
+        }
         e => anyhow!("vkCreateInstance failed: {e}"),
     })
 }
 
 fn device_infos(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, DeviceInfo)>> {
     // SAFETY: enumeration on a live instance.
-    let devices = unsafe { instance.enumerate_physical_devices() }.context("enumerating Vulkan devices")?;
+    let devices =
+        unsafe { instance.enumerate_physical_devices() }.context("enumerating Vulkan devices")?;
     Ok(devices
         .into_iter()
         .enumerate()
         .map(|(index, pd)| {
             // SAFETY: pd comes from this instance.
             let p = unsafe { instance.get_physical_device_properties(pd) };
-            let name = p.device_name_as_c_str().map(|c| c.to_string_lossy().into_owned()).unwrap_or_default();
+            let name = p
+                .device_name_as_c_str()
+                .map(|c| c.to_string_lossy().into_owned())
+                .unwrap_or_default();
             let v = p.api_version;
             (
                 pd,
@@ -135,7 +145,12 @@ fn device_infos(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, Dev
                     index,
                     name,
                     kind: p.device_type,
-                    api_version: format!("{}.{}.{}", vk::api_version_major(v), vk::api_version_minor(v), vk::api_version_patch(v)),
+                    api_version: format!(
+                        "{}.{}.{}",
+                        vk::api_version_major(v),
+                        vk::api_version_minor(v),
+                        vk::api_version_patch(v)
+                    ),
                     max_storage_buffer_range: p.limits.max_storage_buffer_range as u64,
                 },
             )
@@ -167,11 +182,17 @@ impl GpuContext {
     pub fn new(opts: &GpuOptions) -> Result<GpuContext> {
         let entry = load_entry()?;
         let instance = create_instance(&entry, opts.validation)?;
-        let validation = Box::new(Validation { errors: AtomicU32::new(0), first: Mutex::new(None) });
+        let validation = Box::new(Validation {
+            errors: AtomicU32::new(0),
+            first: Mutex::new(None),
+        });
         let debug = if opts.validation {
             let du = ash::ext::debug_utils::Instance::new(&entry, &instance);
             let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-                .message_severity(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING)
+                .message_severity(
+                    vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                        | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING,
+                )
                 .message_type(
                     vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
                         | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
@@ -191,16 +212,32 @@ impl GpuContext {
         }
         let chosen = match &opts.device {
             Some(sel) => {
-                let by_index = sel.parse::<usize>().ok().and_then(|i| infos.iter().find(|(_, d)| d.index == i));
+                let by_index = sel
+                    .parse::<usize>()
+                    .ok()
+                    .and_then(|i| infos.iter().find(|(_, d)| d.index == i));
                 let lower = sel.to_lowercase();
                 by_index
-                    .or_else(|| infos.iter().find(|(_, d)| d.name.to_lowercase().contains(&lower)))
+                    .or_else(|| {
+                        infos
+                            .iter()
+                            .find(|(_, d)| d.name.to_lowercase().contains(&lower))
+                    })
                     .with_context(|| {
-                        let names: Vec<String> = infos.iter().map(|(_, d)| format!("{}: {}", d.index, d.name)).collect();
-                        format!("no Vulkan device matches {sel:?} (devices: {})", names.join(", "))
+                        let names: Vec<String> = infos
+                            .iter()
+                            .map(|(_, d)| format!("{}: {}", d.index, d.name))
+                            .collect();
+                        format!(
+                            "no Vulkan device matches {sel:?} (devices: {})",
+                            names.join(", ")
+                        )
                     })?
             }
-            None => infos.iter().min_by_key(|(_, d)| (rank(d.kind), d.index)).context("no device")?,
+            None => infos
+                .iter()
+                .min_by_key(|(_, d)| (rank(d.kind), d.index))
+                .context("no device")?,
         };
         let (physical, info) = chosen.clone();
         // SAFETY: physical comes from this instance.
@@ -213,12 +250,16 @@ impl GpuContext {
         let queue_family = qf as u32;
         // SAFETY: as above.
         let limits = unsafe { instance.get_physical_device_properties(physical) }.limits;
-        let timestamp_period = (qprops.timestamp_valid_bits > 0).then_some(limits.timestamp_period as f64);
+        let timestamp_period =
+            (qprops.timestamp_valid_bits > 0).then_some(limits.timestamp_period as f64);
         let prio = [1.0f32];
-        let qinfo = [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&prio)];
+        let qinfo = [vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(queue_family)
+            .queue_priorities(&prio)];
         let dinfo = vk::DeviceCreateInfo::default().queue_create_infos(&qinfo);
         // SAFETY: valid create info for this physical device.
-        let device = unsafe { instance.create_device(physical, &dinfo, None) }.context("vkCreateDevice failed")?;
+        let device = unsafe { instance.create_device(physical, &dinfo, None) }
+            .context("vkCreateDevice failed")?;
         // SAFETY: family and index 0 exist.
         let queue = unsafe { device.get_device_queue(queue_family, 0) };
         let allocator = Allocator::new(&AllocatorCreateDesc {
@@ -254,7 +295,13 @@ impl GpuContext {
     pub fn check_validation(&self) -> Result<()> {
         let n = self.validation_errors();
         if n > 0 {
-            let first = self.validation.first.lock().ok().and_then(|f| f.clone()).unwrap_or_default();
+            let first = self
+                .validation
+                .first
+                .lock()
+                .ok()
+                .and_then(|f| f.clone())
+                .unwrap_or_default();
             bail!("{n} Vulkan validation error(s); first: {first}");
         }
         Ok(())

@@ -13,5 +13,7 @@ pub use renderer::GpuRenderer;
 
 /// Is the validation layer requested by the environment (`TRICAST_VALIDATION=1`)?
 pub fn validation_from_env() -> bool {
-    std::env::var("TRICAST_VALIDATION").map(|v| v == "1").unwrap_or(false)
+    std::env::var("TRICAST_VALIDATION")
+        .map(|v| v == "1")
+        .unwrap_or(false)
 }

@@ -40,7 +40,12 @@ pub fn mode_code(m: Mode) -> u32 {
 }
 
 impl Params {
-    pub fn new(s: &RenderSettings, world_to_index: &DMat4, field_dims: [usize; 3], brick_dims: [usize; 3]) -> Params {
+    pub fn new(
+        s: &RenderSettings,
+        world_to_index: &DMat4,
+        field_dims: [usize; 3],
+        brick_dims: [usize; 3],
+    ) -> Params {
         let cam = s.camera;
         let (fwd, right, up) = cam.basis();
         let tan = (cam.fov_y_deg.to_radians() * 0.5).tan();
@@ -56,8 +61,18 @@ impl Params {
             w2i_x: v4(lin.x_axis, 0.0),
             w2i_y: v4(lin.y_axis, 0.0),
             w2i_z: v4(lin.z_axis, 0.0),
-            field_dims: [field_dims[0] as u32, field_dims[1] as u32, field_dims[2] as u32, 0],
-            brick_dims: [brick_dims[0] as u32, brick_dims[1] as u32, brick_dims[2] as u32, (s.width * s.height) as u32],
+            field_dims: [
+                field_dims[0] as u32,
+                field_dims[1] as u32,
+                field_dims[2] as u32,
+                0,
+            ],
+            brick_dims: [
+                brick_dims[0] as u32,
+                brick_dims[1] as u32,
+                brick_dims[2] as u32,
+                (s.width * s.height) as u32,
+            ],
             image: [
                 s.width as u32,
                 s.height as u32,
@@ -83,9 +98,24 @@ impl Params {
                 if sh.light_dir.is_none() { 1.0 } else { 0.0 },
             ],
             light: v4(sh.light_dir.unwrap_or(DVec3::Z), 0.0),
-            material: [sh.ambient as f32, sh.diffuse as f32, sh.specular as f32, sh.shininess as f32],
-            colour: [sh.colour[0] as f32, sh.colour[1] as f32, sh.colour[2] as f32, 1.0],
-            background: [sh.background[0] as f32, sh.background[1] as f32, sh.background[2] as f32, 1.0],
+            material: [
+                sh.ambient as f32,
+                sh.diffuse as f32,
+                sh.specular as f32,
+                sh.shininess as f32,
+            ],
+            colour: [
+                sh.colour[0] as f32,
+                sh.colour[1] as f32,
+                sh.colour[2] as f32,
+                1.0,
+            ],
+            background: [
+                sh.background[0] as f32,
+                sh.background[1] as f32,
+                sh.background[2] as f32,
+                1.0,
+            ],
         }
     }
 }
@@ -101,7 +131,10 @@ mod tests {
         let wgsl = include_str!("../../shaders/common.wgsl");
         let start = wgsl.find("struct Params {").unwrap();
         let body = &wgsl[start..start + wgsl[start..].find('}').unwrap()];
-        let members = body.lines().filter(|l| l.trim_start().split(':').count() == 2 && l.contains("vec4")).count();
+        let members = body
+            .lines()
+            .filter(|l| l.trim_start().split(':').count() == 2 && l.contains("vec4"))
+            .count();
         assert_eq!(members, 17);
     }
 }

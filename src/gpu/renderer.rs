@@ -13,9 +13,18 @@ use gpu_allocator::MemoryLocation;
 use std::time::Instant;
 
 const STAGES: [(&str, &[u8]); 3] = [
-    ("pass 1 (cast)", include_bytes!(concat!(env!("OUT_DIR"), "/raycast.spv"))),
-    ("pass 2a (fill)", include_bytes!(concat!(env!("OUT_DIR"), "/fill.spv"))),
-    ("pass 2b (shade)", include_bytes!(concat!(env!("OUT_DIR"), "/shade.spv"))),
+    (
+        "pass 1 (cast)",
+        include_bytes!(concat!(env!("OUT_DIR"), "/raycast.spv")),
+    ),
+    (
+        "pass 2a (fill)",
+        include_bytes!(concat!(env!("OUT_DIR"), "/fill.spv")),
+    ),
+    (
+        "pass 2b (shade)",
+        include_bytes!(concat!(env!("OUT_DIR"), "/shade.spv")),
+    ),
 ];
 const BINDINGS: u32 = 9;
 
@@ -60,7 +69,11 @@ impl GpuRenderer {
         Self::with_layout(ctx, field, &layout)
     }
 
-    pub fn with_layout(ctx: GpuContext, field: &Field, layout: &BrickLayout) -> Result<GpuRenderer> {
+    pub fn with_layout(
+        ctx: GpuContext,
+        field: &Field,
+        layout: &BrickLayout,
+    ) -> Result<GpuRenderer> {
         let max = ctx.info.max_storage_buffer_range;
         let value_bytes = (layout.values.len() * 4) as u64;
         if value_bytes > max || (layout.table.len() * 4) as u64 > max {
@@ -76,48 +89,100 @@ impl GpuRenderer {
         let table = upload(&ctx, "brick table", bytemuck::cast_slice(&layout.table))?;
         let values = upload(&ctx, "brick values", bytemuck::cast_slice(&layout.values))?;
         let cells = upload(&ctx, "brick cells", bytemuck::cast_slice(&layout.cells))?;
-        let uniform = Buffer::new(&ctx, "params", std::mem::size_of::<Params>() as u64, vk::BufferUsageFlags::UNIFORM_BUFFER, MemoryLocation::CpuToGpu)?;
+        let uniform = Buffer::new(
+            &ctx,
+            "params",
+            std::mem::size_of::<Params>() as u64,
+            vk::BufferUsageFlags::UNIFORM_BUFFER,
+            MemoryLocation::CpuToGpu,
+        )?;
         let _ = storage;
 
         let bindings: Vec<vk::DescriptorSetLayoutBinding> = (0..BINDINGS)
             .map(|b| {
                 vk::DescriptorSetLayoutBinding::default()
                     .binding(b)
-                    .descriptor_type(if b == 0 { vk::DescriptorType::UNIFORM_BUFFER } else { vk::DescriptorType::STORAGE_BUFFER })
+                    .descriptor_type(if b == 0 {
+                        vk::DescriptorType::UNIFORM_BUFFER
+                    } else {
+                        vk::DescriptorType::STORAGE_BUFFER
+                    })
                     .descriptor_count(1)
                     .stage_flags(vk::ShaderStageFlags::COMPUTE)
             })
             .collect();
         // SAFETY (this block): plain object creation on a live device with valid create infos.
         unsafe {
-            let set_layout = dev.create_descriptor_set_layout(&vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings), None)?;
+            let set_layout = dev.create_descriptor_set_layout(
+                &vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings),
+                None,
+            )?;
             let layouts = [set_layout];
-            let pipeline_layout = dev.create_pipeline_layout(&vk::PipelineLayoutCreateInfo::default().set_layouts(&layouts), None)?;
+            let pipeline_layout = dev.create_pipeline_layout(
+                &vk::PipelineLayoutCreateInfo::default().set_layouts(&layouts),
+                None,
+            )?;
             let mut pipelines = Vec::new();
             for (name, spv) in STAGES {
-                let code = ash::util::read_spv(&mut std::io::Cursor::new(spv)).context("reading embedded SPIR-V")?;
-                let module = dev.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&code), None)?;
-                let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(c"main");
-                let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(pipeline_layout)];
-                let p = dev.create_compute_pipelines(vk::PipelineCache::null(), &info, None).map_err(|(_, e)| anyhow::anyhow!("creating pipeline {name}: {e}"));
+                let code = ash::util::read_spv(&mut std::io::Cursor::new(spv))
+                    .context("reading embedded SPIR-V")?;
+                let module = dev.create_shader_module(
+                    &vk::ShaderModuleCreateInfo::default().code(&code),
+                    None,
+                )?;
+                let stage = vk::PipelineShaderStageCreateInfo::default()
+                    .stage(vk::ShaderStageFlags::COMPUTE)
+                    .module(module)
+                    .name(c"main");
+                let info = [vk::ComputePipelineCreateInfo::default()
+                    .stage(stage)
+                    .layout(pipeline_layout)];
+                let p = dev
+                    .create_compute_pipelines(vk::PipelineCache::null(), &info, None)
+                    .map_err(|(_, e)| anyhow::anyhow!("creating pipeline {name}: {e}"));
                 dev.destroy_shader_module(module, None);
                 pipelines.push(p?[0]);
             }
             let sizes = [
-                vk::DescriptorPoolSize { ty: vk::DescriptorType::UNIFORM_BUFFER, descriptor_count: 1 },
-                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: BINDINGS - 1 },
+                vk::DescriptorPoolSize {
+                    ty: vk::DescriptorType::UNIFORM_BUFFER,
+                    descriptor_count: 1,
+                },
+                vk::DescriptorPoolSize {
+                    ty: vk::DescriptorType::STORAGE_BUFFER,
+                    descriptor_count: BINDINGS - 1,
+                },
             ];
-            let descriptor_pool = dev.create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None)?;
-            let descriptor_set = dev.allocate_descriptor_sets(&vk::DescriptorSetAllocateInfo::default().descriptor_pool(descriptor_pool).set_layouts(&layouts))?[0];
+            let descriptor_pool = dev.create_descriptor_pool(
+                &vk::DescriptorPoolCreateInfo::default()
+                    .max_sets(1)
+                    .pool_sizes(&sizes),
+                None,
+            )?;
+            let descriptor_set = dev.allocate_descriptor_sets(
+                &vk::DescriptorSetAllocateInfo::default()
+                    .descriptor_pool(descriptor_pool)
+                    .set_layouts(&layouts),
+            )?[0];
             let command_pool = dev.create_command_pool(
-                &vk::CommandPoolCreateInfo::default().queue_family_index(ctx.queue_family).flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
+                &vk::CommandPoolCreateInfo::default()
+                    .queue_family_index(ctx.queue_family)
+                    .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
                 None,
             )?;
             let command_buffer = dev.allocate_command_buffers(
-                &vk::CommandBufferAllocateInfo::default().command_pool(command_pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1),
+                &vk::CommandBufferAllocateInfo::default()
+                    .command_pool(command_pool)
+                    .level(vk::CommandBufferLevel::PRIMARY)
+                    .command_buffer_count(1),
             )?[0];
             let fence = dev.create_fence(&vk::FenceCreateInfo::default(), None)?;
-            let query_pool = dev.create_query_pool(&vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(4), None)?;
+            let query_pool = dev.create_query_pool(
+                &vk::QueryPoolCreateInfo::default()
+                    .query_type(vk::QueryType::TIMESTAMP)
+                    .query_count(4),
+                None,
+            )?;
             Ok(GpuRenderer {
                 table,
                 values,
@@ -143,11 +208,21 @@ impl GpuRenderer {
     }
 
     fn ensure_frame_buffers(&mut self, w: usize, h: usize) -> Result<()> {
-        if self.frame.as_ref().is_some_and(|f| f.width == w && f.height == h) {
+        if self
+            .frame
+            .as_ref()
+            .is_some_and(|f| f.width == w && f.height == h)
+        {
             return Ok(());
         }
         if let Some(mut old) = self.frame.take() {
-            for b in [&mut old.hits, &mut old.points, &mut old.normals, &mut old.rgba, &mut old.counters] {
+            for b in [
+                &mut old.hits,
+                &mut old.points,
+                &mut old.normals,
+                &mut old.rgba,
+                &mut old.counters,
+            ] {
                 b.destroy(&self.ctx);
             }
         }
@@ -161,11 +236,35 @@ impl GpuRenderer {
             points: Buffer::new(ctx, "points", 16 * n, st, MemoryLocation::GpuToCpu)?,
             normals: Buffer::new(ctx, "normals", 16 * n, st, MemoryLocation::GpuToCpu)?,
             rgba: Buffer::new(ctx, "rgba", 4 * n, st, MemoryLocation::GpuToCpu)?,
-            counters: Buffer::new(ctx, "counters", 16, st | vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?,
+            counters: Buffer::new(
+                ctx,
+                "counters",
+                16,
+                st | vk::BufferUsageFlags::TRANSFER_DST,
+                MemoryLocation::GpuToCpu,
+            )?,
         };
-        let bufs = [&self.uniform, &self.table, &self.values, &self.cells, &f.hits, &f.points, &f.normals, &f.rgba, &f.counters];
-        let infos: Vec<[vk::DescriptorBufferInfo; 1]> =
-            bufs.iter().map(|b| [vk::DescriptorBufferInfo { buffer: b.raw, offset: 0, range: vk::WHOLE_SIZE }]).collect();
+        let bufs = [
+            &self.uniform,
+            &self.table,
+            &self.values,
+            &self.cells,
+            &f.hits,
+            &f.points,
+            &f.normals,
+            &f.rgba,
+            &f.counters,
+        ];
+        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = bufs
+            .iter()
+            .map(|b| {
+                [vk::DescriptorBufferInfo {
+                    buffer: b.raw,
+                    offset: 0,
+                    range: vk::WHOLE_SIZE,
+                }]
+            })
+            .collect();
         let writes: Vec<vk::WriteDescriptorSet> = infos
             .iter()
             .enumerate()
@@ -173,7 +272,11 @@ impl GpuRenderer {
                 vk::WriteDescriptorSet::default()
                     .dst_set(self.descriptor_set)
                     .dst_binding(i as u32)
-                    .descriptor_type(if i == 0 { vk::DescriptorType::UNIFORM_BUFFER } else { vk::DescriptorType::STORAGE_BUFFER })
+                    .descriptor_type(if i == 0 {
+                        vk::DescriptorType::UNIFORM_BUFFER
+                    } else {
+                        vk::DescriptorType::STORAGE_BUFFER
+                    })
                     .buffer_info(info)
             })
             .collect();
@@ -189,29 +292,72 @@ impl GpuRenderer {
         let f = self.frame.as_ref().context("frame buffers")?;
         let groups = (w.div_ceil(8) as u32, h.div_ceil(8) as u32);
         let barrier = |src: vk::AccessFlags, dst: vk::AccessFlags, src_stage, dst_stage| {
-            let mb = [vk::MemoryBarrier::default().src_access_mask(src).dst_access_mask(dst)];
+            let mb = [vk::MemoryBarrier::default()
+                .src_access_mask(src)
+                .dst_access_mask(dst)];
             // SAFETY: recording into a buffer in the recording state.
-            unsafe { dev.cmd_pipeline_barrier(cb, src_stage, dst_stage, vk::DependencyFlags::empty(), &mb, &[], &[]) };
+            unsafe {
+                dev.cmd_pipeline_barrier(
+                    cb,
+                    src_stage,
+                    dst_stage,
+                    vk::DependencyFlags::empty(),
+                    &mb,
+                    &[],
+                    &[],
+                )
+            };
         };
         let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
         // SAFETY: all handles are live; the command buffer is reset and not pending.
         unsafe {
             dev.reset_command_buffer(cb, vk::CommandBufferResetFlags::empty())?;
-            dev.begin_command_buffer(cb, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))?;
+            dev.begin_command_buffer(
+                cb,
+                &vk::CommandBufferBeginInfo::default()
+                    .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+            )?;
             dev.cmd_reset_query_pool(cb, self.query_pool, 0, 4);
             dev.cmd_fill_buffer(cb, f.counters.raw, 0, vk::WHOLE_SIZE, 0);
-            barrier(vk::AccessFlags::TRANSFER_WRITE, vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE, vk::PipelineStageFlags::TRANSFER, compute);
-            dev.cmd_bind_descriptor_sets(cb, vk::PipelineBindPoint::COMPUTE, self.pipeline_layout, 0, &[self.descriptor_set], &[]);
+            barrier(
+                vk::AccessFlags::TRANSFER_WRITE,
+                vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
+                vk::PipelineStageFlags::TRANSFER,
+                compute,
+            );
+            dev.cmd_bind_descriptor_sets(
+                cb,
+                vk::PipelineBindPoint::COMPUTE,
+                self.pipeline_layout,
+                0,
+                &[self.descriptor_set],
+                &[],
+            );
             dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::TOP_OF_PIPE, self.query_pool, 0);
             for (i, p) in self.pipelines.iter().enumerate() {
                 if i > 0 {
-                    barrier(vk::AccessFlags::SHADER_WRITE, vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE, compute, compute);
+                    barrier(
+                        vk::AccessFlags::SHADER_WRITE,
+                        vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
+                        compute,
+                        compute,
+                    );
                 }
                 dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, *p);
                 dev.cmd_dispatch(cb, groups.0, groups.1, 1);
-                dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.query_pool, i as u32 + 1);
+                dev.cmd_write_timestamp(
+                    cb,
+                    vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                    self.query_pool,
+                    i as u32 + 1,
+                );
             }
-            barrier(vk::AccessFlags::SHADER_WRITE, vk::AccessFlags::HOST_READ, compute, vk::PipelineStageFlags::HOST);
+            barrier(
+                vk::AccessFlags::SHADER_WRITE,
+                vk::AccessFlags::HOST_READ,
+                compute,
+                vk::PipelineStageFlags::HOST,
+            );
             dev.end_command_buffer(cb)?;
         }
         Ok(())
@@ -222,7 +368,11 @@ impl GpuRenderer {
         let cbs = [self.command_buffer];
         // SAFETY: the command buffer is fully recorded; the fence is unsignalled.
         unsafe {
-            dev.queue_submit(self.ctx.queue, &[vk::SubmitInfo::default().command_buffers(&cbs)], self.fence)?;
+            dev.queue_submit(
+                self.ctx.queue,
+                &[vk::SubmitInfo::default().command_buffers(&cbs)],
+                self.fence,
+            )?;
             dev.wait_for_fences(&[self.fence], true, u64::MAX)?;
             dev.reset_fences(&[self.fence])?;
         }
@@ -236,7 +386,12 @@ impl GpuRenderer {
         unsafe {
             self.ctx
                 .device
-                .get_query_pool_results(self.query_pool, 0, &mut ts, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT)
+                .get_query_pool_results(
+                    self.query_pool,
+                    0,
+                    &mut ts,
+                    vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
+                )
                 .ok()?;
         }
         let ms = |a: usize| (ts[a + 1].wrapping_sub(ts[a])) as f64 * period * 1e-6;
@@ -257,18 +412,51 @@ fn upload(ctx: &GpuContext, name: &str, data: &[u8]) -> Result<Buffer> {
     let dev = &ctx.device;
     // SAFETY: one-shot command buffer, waited on before anything is freed.
     unsafe {
-        let pool = dev.create_command_pool(&vk::CommandPoolCreateInfo::default().queue_family_index(ctx.queue_family), None)?;
+        let pool = dev.create_command_pool(
+            &vk::CommandPoolCreateInfo::default().queue_family_index(ctx.queue_family),
+            None,
+        )?;
         let cb = dev.allocate_command_buffers(
-            &vk::CommandBufferAllocateInfo::default().command_pool(pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1),
+            &vk::CommandBufferAllocateInfo::default()
+                .command_pool(pool)
+                .level(vk::CommandBufferLevel::PRIMARY)
+                .command_buffer_count(1),
         )?[0];
-        dev.begin_command_buffer(cb, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))?;
-        dev.cmd_copy_buffer(cb, staging.raw, dst.raw, &[vk::BufferCopy { src_offset: 0, dst_offset: 0, size: staging.size.min(dst.size) }]);
-        let mb = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::TRANSFER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_READ)];
-        dev.cmd_pipeline_barrier(cb, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER, vk::DependencyFlags::empty(), &mb, &[], &[]);
+        dev.begin_command_buffer(
+            cb,
+            &vk::CommandBufferBeginInfo::default()
+                .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+        )?;
+        dev.cmd_copy_buffer(
+            cb,
+            staging.raw,
+            dst.raw,
+            &[vk::BufferCopy {
+                src_offset: 0,
+                dst_offset: 0,
+                size: staging.size.min(dst.size),
+            }],
+        );
+        let mb = [vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
+            .dst_access_mask(vk::AccessFlags::SHADER_READ)];
+        dev.cmd_pipeline_barrier(
+            cb,
+            vk::PipelineStageFlags::TRANSFER,
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::DependencyFlags::empty(),
+            &mb,
+            &[],
+            &[],
+        );
         dev.end_command_buffer(cb)?;
         let fence = dev.create_fence(&vk::FenceCreateInfo::default(), None)?;
         let cbs = [cb];
-        dev.queue_submit(ctx.queue, &[vk::SubmitInfo::default().command_buffers(&cbs)], fence)?;
+        dev.queue_submit(
+            ctx.queue,
+            &[vk::SubmitInfo::default().command_buffers(&cbs)],
+            fence,
+        )?;
         dev.wait_for_fences(&[fence], true, u64::MAX)?;
         dev.destroy_fence(fence, None);
         dev.destroy_command_pool(pool, None);
@@ -279,7 +467,11 @@ fn upload(ctx: &GpuContext, name: &str, data: &[u8]) -> Result<Buffer> {
 
 impl Renderer for GpuRenderer {
     fn name(&self) -> String {
-        format!("gpu: {} ({})", self.ctx.info.name, self.ctx.info.kind_name())
+        format!(
+            "gpu: {} ({})",
+            self.ctx.info.name,
+            self.ctx.info.kind_name()
+        )
     }
 
     fn render(&mut self, s: &RenderSettings) -> Result<Frame> {
@@ -305,11 +497,17 @@ impl Renderer for GpuRenderer {
             .map(|p| {
                 (p[3] > 0.0).then(|| {
                     let point = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                    Hit { t: (point - eye).length(), point }
+                    Hit {
+                        t: (point - eye).length(),
+                        point,
+                    }
                 })
             })
             .collect();
-        let normals = normals.iter().map(|n| DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();
+        let normals = normals
+            .iter()
+            .map(|n| DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
+            .collect();
         let mut timings = Vec::new();
         if let Some(ms) = self.pass_times() {
             for (i, (name, _)) in STAGES.iter().enumerate() {
@@ -323,7 +521,11 @@ impl Renderer for GpuRenderer {
             hits,
             normals,
             rgba: rgba.to_vec(),
-            stats: RenderStats { rays_cast: counters[0] as u64, evaluations: counters[1] as u64, candidate_cells: counters[2] as u64 },
+            stats: RenderStats {
+                rays_cast: counters[0] as u64,
+                evaluations: counters[1] as u64,
+                candidate_cells: counters[2] as u64,
+            },
             timings,
         })
     }
@@ -337,22 +539,36 @@ impl Drop for GpuRenderer {
         unsafe {
             let _ = ctx.device.device_wait_idle();
             if let Some(mut f) = self.frame.take() {
-                for b in [&mut f.hits, &mut f.points, &mut f.normals, &mut f.rgba, &mut f.counters] {
+                for b in [
+                    &mut f.hits,
+                    &mut f.points,
+                    &mut f.normals,
+                    &mut f.rgba,
+                    &mut f.counters,
+                ] {
                     b.destroy(ctx);
                 }
             }
-            for b in [&mut self.table, &mut self.values, &mut self.cells, &mut self.uniform] {
+            for b in [
+                &mut self.table,
+                &mut self.values,
+                &mut self.cells,
+                &mut self.uniform,
+            ] {
                 b.destroy(ctx);
             }
             ctx.device.destroy_query_pool(self.query_pool, None);
             ctx.device.destroy_fence(self.fence, None);
             ctx.device.destroy_command_pool(self.command_pool, None);
-            ctx.device.destroy_descriptor_pool(self.descriptor_pool, None);
+            ctx.device
+                .destroy_descriptor_pool(self.descriptor_pool, None);
             for p in &self.pipelines {
                 ctx.device.destroy_pipeline(*p, None);
             }
-            ctx.device.destroy_pipeline_layout(self.pipeline_layout, None);
-            ctx.device.destroy_descriptor_set_layout(self.set_layout, None);
+            ctx.device
+                .destroy_pipeline_layout(self.pipeline_layout, None);
+            ctx.device
+                .destroy_descriptor_set_layout(self.set_layout, None);
         }
     }
 }

@@ -13,15 +13,21 @@ use glam::DVec3;
 pub fn axis_weights(filter: Filter, x0: f64, dx: f64) -> [[f64; 4]; 4] {
     let x1 = [x0, dx, 0.0, 0.0];
     let x2 = [x0 * x0, 2.0 * x0 * dx, dx * dx, 0.0];
-    let x3 = [x0 * x0 * x0, 3.0 * x0 * x0 * dx, 3.0 * x0 * dx * dx, dx * dx * dx];
+    let x3 = [
+        x0 * x0 * x0,
+        3.0 * x0 * x0 * dx,
+        3.0 * x0 * dx * dx,
+        dx * dx * dx,
+    ];
     let one = [1.0, 0.0, 0.0, 0.0];
-    let comb = |a: f64, p: [f64; 4], b: f64, q: [f64; 4], c: f64, r: [f64; 4], d: f64, s: [f64; 4]| {
-        let mut o = [0.0; 4];
-        for m in 0..4 {
-            o[m] = a * p[m] + b * q[m] + c * r[m] + d * s[m];
-        }
-        o
-    };
+    let comb =
+        |a: f64, p: [f64; 4], b: f64, q: [f64; 4], c: f64, r: [f64; 4], d: f64, s: [f64; 4]| {
+            let mut o = [0.0; 4];
+            for m in 0..4 {
+                o[m] = a * p[m] + b * q[m] + c * r[m] + d * s[m];
+            }
+            o
+        };
     match filter {
         Filter::Tricubic => [
             comb(0.0, one, -0.5, x1, 1.0, x2, -0.5, x3),
@@ -29,7 +35,12 @@ pub fn axis_weights(filter: Filter, x0: f64, dx: f64) -> [[f64; 4]; 4] {
             comb(0.0, one, 0.5, x1, 2.0, x2, -1.5, x3),
             comb(0.0, one, 0.0, x1, -0.5, x2, 0.5, x3),
         ],
-        Filter::Trilinear => [[0.0; 4], comb(1.0, one, -1.0, x1, 0.0, x2, 0.0, x3), x1, [0.0; 4]],
+        Filter::Trilinear => [
+            [0.0; 4],
+            comb(1.0, one, -1.0, x1, 0.0, x2, 0.0, x3),
+            x1,
+            [0.0; 4],
+        ],
     }
 }
 
@@ -89,11 +100,18 @@ mod tests {
         let mut seed = 17u64;
         let values: Vec<f64> = (0..216)
             .map(|_| {
-                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
             })
             .collect();
-        let field = Field { dims, values, affine: DMat4::IDENTITY, kind: FieldKind::Binary };
+        let field = Field {
+            dims,
+            values,
+            affine: DMat4::IDENTITY,
+            kind: FieldKind::Binary,
+        };
         // Cells at the border too (clamped stencils).
         for cell in [[2usize, 2usize, 1usize], [0, 0, 0], [4, 3, 4]] {
             let mut samples = [0.0; 64];
@@ -118,7 +136,8 @@ mod tests {
                     let (v, d) = poly_value_slope(&poly, s);
                     assert!((v - want).abs() < 1e-12, "{filter:?} s={s}: {v} vs {want}");
                     let h = 1e-6;
-                    let fd = (poly_value_slope(&poly, s + h).0 - poly_value_slope(&poly, s - h).0) / (2.0 * h);
+                    let fd = (poly_value_slope(&poly, s + h).0 - poly_value_slope(&poly, s - h).0)
+                        / (2.0 * h);
                     assert!((d - fd).abs() < 1e-6);
                 }
             }

@@ -1,0 +1,89 @@
+//! `tricast compare`: the same frame from the GPU and the CPU reference, and how far apart they
+//! are (SPEC §7). Exits 1 past the thresholds below.
+
+use super::common::{input_path, load_mask, make_field};
+use super::render::{make_renderer, Backend, ViewArgs};
+use anyhow::Result;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use tricast::analysis::{frame_diff, MAX_MEAN_HIT_DIFF, MIN_COLOUR_AGREEMENT, MIN_HIT_AGREEMENT};
+use tricast::render::{write_png, Frame};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct CompareArgs {
+    /// Volume file; default: the bundled bunny.
+    pub file: Option<PathBuf>,
+    /// Write a difference image: red where only one backend hit, gray levels ×16 elsewhere.
+    #[arg(long, value_name = "DIFF.png")]
+    pub diff: Option<PathBuf>,
+    /// Vulkan device: index or name substring.
+    #[arg(long, value_name = "NAME|INDEX")]
+    pub device: Option<String>,
+    #[command(flatten)]
+    pub view: ViewArgs,
+}
+
+fn diff_image(a: &Frame, b: &Frame) -> Vec<[u8; 4]> {
+    a.rgba
+        .iter()
+        .zip(&b.rgba)
+        .zip(a.hits.iter().zip(&b.hits))
+        .map(|((ca, cb), (ha, hb))| {
+            if ha.is_some() != hb.is_some() {
+                return [255, 0, 0, 255];
+            }
+            let d = (0..3).map(|c| ca[c].abs_diff(cb[c])).max().unwrap_or(0);
+            let g = (d as u32 * 16).min(255) as u8;
+            [g, g, g, 255]
+        })
+        .collect()
+}
+
+pub fn run(a: CompareArgs) -> Result<ExitCode> {
+    let path = input_path(a.file.as_deref())?;
+    let mask = load_mask(&path, a.view.mask.rule(), true)?;
+    let field = make_field(&mask, a.view.field.kind()?, &path, true)?;
+    let settings = a.view.settings(&field)?;
+    let to_index = field.world_to_index();
+    let mut gpu = make_renderer(field.clone(), Backend::Gpu, a.device.as_deref())?;
+    let mut cpu = make_renderer(field, Backend::Cpu, None)?;
+    let g = gpu.render(&settings)?;
+    let c = cpu.render(&settings)?;
+    let d = frame_diff(&g, &c, &to_index);
+    println!("input:            {}", path.display());
+    println!(
+        "settings:         {}x{} {} {} {} normals",
+        settings.width,
+        settings.height,
+        settings.filter.name(),
+        settings.mode.name(),
+        settings.normals.name()
+    );
+    println!("backends:         {} vs {}", gpu.name(), cpu.name());
+    println!(
+        "hit/miss agree:   {:.4} % of pixels (threshold {} %)",
+        100.0 * d.hit_agreement,
+        100.0 * MIN_HIT_AGREEMENT
+    );
+    println!(
+        "hit point diff:   mean {:.2e} voxel (threshold {MAX_MEAN_HIT_DIFF}), max {:.2e} voxel",
+        d.mean_hit_diff, d.max_hit_diff
+    );
+    println!(
+        "colour:           {:.4} % of pixels within 2/255 (threshold {} %), max {}/255",
+        100.0 * d.colour_agreement,
+        100.0 * MIN_COLOUR_AGREEMENT,
+        d.max_colour_diff
+    );
+    if let Some(p) = &a.diff {
+        write_png(p, g.width, g.height, &diff_image(&g, &c))?;
+        println!("wrote {}", p.display());
+    }
+    if d.passes() {
+        println!("agreement: ok");
+        Ok(ExitCode::SUCCESS)
+    } else {
+        println!("agreement: FAILED");
+        Ok(ExitCode::from(1))
+    }
+}
