@@ -84,8 +84,11 @@ fn check_png(path: &Path, w: u32, h: u32) {
 fn render_default_volume_writes_png() {
     let s = Scratch::new("render_default");
     let png = s.path("out.png");
+    // The CPU backend: these tests must not need a Vulkan device (tests/gpu.rs covers the GPU).
     let out = tricast(&[
         "render".as_ref(),
+        "--backend".as_ref(),
+        "cpu".as_ref(),
         "--size".as_ref(),
         "80x60".as_ref(),
         "-o".as_ref(),
@@ -102,6 +105,8 @@ fn render_writes_png_and_gbuffer() {
     let out = tricast(&[
         "render".as_ref(),
         data("tests/data/analytic_sphere_64.nii.gz").as_ref(),
+        "--backend".as_ref(),
+        "cpu".as_ref(),
         "--size".as_ref(),
         "48x32".as_ref(),
         "-o".as_ref(),

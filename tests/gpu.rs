@@ -1,0 +1,204 @@
+//! GPU tests: the Vulkan backend against the CPU reference, with the Khronos validation layer on
+//! (a validation error fails the test). Without a Vulkan device these tests FAIL, unless
+//! `TRICAST_SKIP_GPU=1` is set, and then each says it was skipped.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use tricast::analysis::frame_diff;
+use tricast::cpu::CpuRenderer;
+use tricast::field::{Field, FieldKind};
+use tricast::gpu::{GpuOptions, GpuRenderer};
+use tricast::render::{Camera, Filter, Mode, NormalMethod, RenderSettings, Renderer};
+use tricast::volume::{self, MaskRule};
+
+fn skip() -> bool {
+    if std::env::var("TRICAST_SKIP_GPU").as_deref() == Ok("1") {
+        eprintln!("GPU TEST SKIPPED: TRICAST_SKIP_GPU=1 is set");
+        return true;
+    }
+    false
+}
+
+fn data(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(name)
+}
+
+fn field_of(path: &str, kind: FieldKind) -> Field {
+    let vol = volume::load(&data(path)).expect("load");
+    Field::from_mask(&vol.mask(MaskRule::NonZero).expect("mask"), kind)
+}
+
+fn gpu(field: &Field) -> GpuRenderer {
+    GpuRenderer::new(field, &GpuOptions { device: None, validation: true })
+        .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)")
+}
+
+fn framed(field: &Field, size: usize) -> RenderSettings {
+    let (lo, hi) = field.inside_bounds_world().expect("inside");
+    RenderSettings::new(size, size, Camera::framing(lo, hi, 1.0))
+}
+
+/// Every mode, both filters, both fields and both normal methods agree with the reference.
+#[test]
+fn gpu_matches_cpu_on_the_analytic_shapes() {
+    if skip() {
+        return;
+    }
+    for file in [
+        "tests/data/analytic_sphere_64.nii.gz",
+        "tests/data/analytic_torus_64.nii.gz",
+    ] {
+        for kind in [FieldKind::default(), FieldKind::Binary] {
+            let field = field_of(file, kind);
+            let mut g = gpu(&field);
+            let cpu = CpuRenderer::new(field.clone());
+            let to_index = field.world_to_index();
+            for mode in Mode::ALL {
+                for (filter, normals) in [
+                    (Filter::Tricubic, NormalMethod::Gradient),
+                    (Filter::Trilinear, NormalMethod::Image),
+                ] {
+                    let mut s = framed(&field, 96);
+                    s.mode = mode;
+                    s.filter = filter;
+                    s.normals = normals;
+                    let a = g.render(&s).expect("gpu frame");
+                    let b = cpu.render(&s);
+                    let d = frame_diff(&a, &b, &to_index);
+                    assert!(
+                        d.passes(),
+                        "{file} {} {} {} {}: {d:?}",
+                        kind.name(),
+                        mode.name(),
+                        filter.name(),
+                        normals.name()
+                    );
+                    assert!(a.hit_count() > 1000);
+                    // The same pixels are cast (the counters come from the shader).
+                    if mode == Mode::Full || mode == Mode::Step {
+                        assert_eq!(a.stats.rays_cast, (96 * 96) as u64);
+                    }
+                }
+            }
+            assert_eq!(g.ctx.validation_errors(), 0);
+        }
+    }
+}
+
+/// The G-buffer from the GPU: world hit points on the true sphere and outward unit normals.
+#[test]
+fn gpu_gbuffer_is_in_world_coordinates() {
+    if skip() {
+        return;
+    }
+    let field = field_of("tests/data/analytic_sphere_64.nii.gz", FieldKind::default());
+    let mut g = gpu(&field);
+    let f = g.render(&framed(&field, 64)).expect("frame");
+    let centre = glam::DVec3::new(32.17, 31.62, 32.41);
+    let mut n = 0;
+    for (h, nrm) in f.hits.iter().zip(&f.normals) {
+        if let Some(h) = h {
+            let r = h.point - centre;
+            assert!((r.length() - 10.3).abs() < 0.5, "{}", r.length());
+            assert!((nrm.length() - 1.0).abs() < 1e-3);
+            assert!(nrm.dot(r.normalize()) > 0.8);
+            n += 1;
+        }
+    }
+    assert!(n > 500);
+}
+
+/// A camera inside the volume (fly-through) and a mask touching the border.
+#[test]
+fn gpu_eye_inside_and_border_mask() {
+    if skip() {
+        return;
+    }
+    let field = field_of("tests/data/analytic_torus_64.nii.gz", FieldKind::default());
+    let mut g = gpu(&field);
+    let cpu = CpuRenderer::new(field.clone());
+    // In the hole of the torus, looking at the tube.
+    let cam = Camera {
+        eye: glam::DVec3::new(32.2, 31.8, 32.4),
+        target: glam::DVec3::new(50.6, 31.8, 32.4),
+        up: glam::DVec3::Z,
+        fov_y_deg: 60.0,
+    };
+    let s = RenderSettings::new(64, 48, cam);
+    let (a, b) = (g.render(&s).expect("frame"), cpu.render(&s));
+    assert!(frame_diff(&a, &b, &field.world_to_index()).passes());
+    assert!(a.hit_count() > 64 * 48 / 2);
+    // The atlas touches the volume border (z = 0).
+    let field = field_of("tests/data/dk_atlas_labels_1mm.nii.gz", FieldKind::Binary);
+    let mut g = gpu(&field);
+    let cpu = CpuRenderer::new(field.clone());
+    let (lo, hi) = field.inside_bounds_world().expect("inside");
+    let below = Camera::framing_from(lo, hi, 1.0, -glam::DVec3::Z, glam::DVec3::Y);
+    let s = RenderSettings::new(64, 64, below);
+    let (a, b) = (g.render(&s).expect("frame"), cpu.render(&s));
+    assert!(frame_diff(&a, &b, &field.world_to_index()).passes());
+    assert!(a.hit_count() > 1000);
+    assert_eq!(g.ctx.validation_errors(), 0);
+}
+
+/// `tricast compare` on the shared volumes, every mode, on the default device with validation.
+#[test]
+fn compare_command_on_real_volumes() {
+    if skip() {
+        return;
+    }
+    let files = [
+        "tests/data/analytic_sphere_64.nii.gz",
+        "tests/data/analytic_torus_64.nii.gz",
+        "assets/bunny_256.nii.gz",
+        "tests/data/mni152_brain_mask_1mm.nii.gz",
+    ];
+    for file in files {
+        for mode in Mode::ALL {
+            let out = Command::new(env!("CARGO_BIN_EXE_tricast"))
+                .args([
+                    "compare",
+                    &data(file).to_string_lossy(),
+                    "--size",
+                    "160x120",
+                    "--mode",
+                    mode.name(),
+                ])
+                .env("TRICAST_VALIDATION", "1")
+                .output()
+                .expect("run tricast");
+            let stdout = String::from_utf8_lossy(&out.stdout);
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(
+                out.status.success(),
+                "{file} {}:\n{stdout}\n{stderr}",
+                mode.name()
+            );
+            assert!(stdout.contains("agreement: ok"));
+            assert!(!stderr.contains("validation"), "{stderr}");
+        }
+    }
+}
+
+/// The default render (no file) uses the GPU and says which device drew it.
+#[test]
+fn render_reports_device_and_pass_times() {
+    if skip() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("tricast-gpu-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("tmp");
+    let png = dir.join("default.png");
+    let out = Command::new(env!("CARGO_BIN_EXE_tricast"))
+        .args(["render", "-o", &png.to_string_lossy(), "--size", "120x90"])
+        .env("TRICAST_VALIDATION", "1")
+        .output()
+        .expect("run tricast");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("device: "), "{stderr}");
+    assert!(stderr.contains("pass 1 (cast)"), "{stderr}");
+    let img = image::open(&png).expect("png").to_rgba8();
+    assert_eq!(img.dimensions(), (120, 90));
+    std::fs::remove_dir_all(&dir).ok();
+}
