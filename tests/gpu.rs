@@ -133,7 +133,7 @@ fn gpu_eye_inside_and_border_mask() {
     let mut g = gpu(&field);
     let cpu = CpuRenderer::new(field.clone());
     let (lo, hi) = field.inside_bounds_world().expect("inside");
-    let below = Camera::framing_from(lo, hi, 1.0, -glam::DVec3::Z, glam::DVec3::Y);
+    let below = Camera::framing_from(lo, hi, 1.0, -glam::DVec3::Z, glam::DVec3::Y, 30.0);
     let s = RenderSettings::new(64, 64, below);
     let (a, b) = (g.render(&s).expect("frame"), cpu.render(&s));
     assert!(frame_diff(&a, &b, &field.world_to_index()).passes());

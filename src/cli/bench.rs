@@ -2,7 +2,7 @@
 //! like the paper's Table 1.
 
 use super::common::{input_path, load_mask, make_field, parse_size, FieldArgs, MaskArgs};
-use super::render::CameraArgs;
+use super::render::{make_renderer, Backend, CameraArgs, BUNNY_VIEW};
 use anyhow::Result;
 use glam::DVec3;
 use std::path::PathBuf;
@@ -10,23 +10,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 use tricast::cpu::CpuRenderer;
 use tricast::field::Field;
-use tricast::render::{Filter, Mode, NormalMethod, RenderSettings, RenderStats, Renderer};
+use tricast::render::{Filter, Mode, NormalMethod, RenderSettings, RenderStats};
 
 /// The backends `bench` can time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum BackendName {
-    /// The f64 reference renderer on the CPU.
-    Cpu,
-}
-
-impl BackendName {
-    fn label(self) -> &'static str {
-        match self {
-            BackendName::Cpu => "cpu",
-        }
-    }
-}
-
 #[derive(Debug, Clone, clap::Args)]
 pub struct BenchArgs {
     /// Volume file (.nii, .nii.gz, .raw/.json); default: the bundled bunny.
@@ -38,8 +24,11 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
     pub frames: u32,
     /// Backends to time; may be given several times.
-    #[arg(long = "backend", value_enum, default_values_t = [BackendName::Cpu])]
-    pub backends: Vec<BackendName>,
+    #[arg(long = "backend", value_enum, default_values_t = [Backend::Gpu, Backend::Cpu])]
+    pub backends: Vec<Backend>,
+    /// Vulkan device: index or name substring.
+    #[arg(long, value_name = "NAME|INDEX")]
+    pub device: Option<String>,
     /// Interpolant.
     #[arg(long, value_enum, default_value_t = Filter::Tricubic)]
     pub filter: Filter,
@@ -58,17 +47,6 @@ const DEFAULT_SIZES: [(usize, usize); 2] = [(300, 300), (1024, 768)];
 const WARM_UP: usize = 2;
 
 /// The renderers for the named backends, each over its own copy of the field.
-fn backends(field: &Field, names: &[BackendName]) -> Result<Vec<Box<dyn Renderer>>> {
-    names
-        .iter()
-        .map(|name| -> Result<Box<dyn Renderer>> {
-            Ok(match name {
-                BackendName::Cpu => Box::new(CpuRenderer::new(field.clone())),
-            })
-        })
-        .collect()
-}
-
 /// Median of a list of values (the mean of the two middle ones for an even count; NaN if empty).
 fn median(values: &[f64]) -> f64 {
     let mut v = values.to_vec();
@@ -117,12 +95,24 @@ fn cpu_model() -> String {
 struct Row {
     mode: Mode,
     ms: f64,
+    pass_ms: f64,
     stats: RenderStats,
     rgba: Vec<[u8; 4]>,
 }
 
+fn label(b: Backend) -> &'static str {
+    match b {
+        Backend::Gpu => "gpu",
+        Backend::Cpu => "cpu",
+    }
+}
+
 pub fn run(a: BenchArgs) -> Result<ExitCode> {
     let path = input_path(a.file.as_deref())?;
+    let mut a = a;
+    if a.file.is_none() {
+        a.camera.preset = Some(BUNNY_VIEW);
+    }
     let mask = load_mask(&path, a.mask.rule(), false)?;
     let kind = a.field.kind()?;
     let field = make_field(&mask, kind, &path, false)?;
@@ -138,7 +128,11 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     } else {
         a.sizes.clone()
     };
-    let mut renderers = backends(&field, &a.backends)?;
+    let mut renderers = a
+        .backends
+        .iter()
+        .map(|&b| make_renderer(field.clone(), b, a.device.as_deref()))
+        .collect::<Result<Vec<_>>>()?;
 
     let [nx, ny, nz] = mask.dims;
     println!("input: {} ({nx}×{ny}×{nz})", path.display());
@@ -155,7 +149,7 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
         rayon::current_num_threads()
     );
     for (name, r) in a.backends.iter().zip(&renderers) {
-        println!("backend {}: {}", name.label(), r.name());
+        println!("backend {}: {}", label(*name), r.name());
     }
     let mut cameras = Vec::new();
     for &(w, h) in &sizes {
@@ -175,10 +169,10 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
         a.frames
     );
     println!(
-        "| backend | size | mode | ms/frame (median) | Mrays/s | pixels cast % | {} evals / pixel | image diff vs full |",
+        "| backend | size | mode | ms/frame (median) | GPU passes ms | Mrays/s | pixels cast % | {} evals / pixel | image diff vs full |",
         a.filter.name()
     );
-    println!("|---|---|---|---:|---:|---:|---:|---|");
+    println!("|---|---|---|---:|---:|---:|---:|---:|---|");
 
     for (name, renderer) in a.backends.iter().zip(renderers.iter_mut()) {
         for (&(w, h), &camera) in sizes.iter().zip(&cameras) {
@@ -192,17 +186,29 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
                     renderer.render(&s)?;
                 }
                 let mut times = Vec::new();
+                let mut pass_times = Vec::new();
                 let mut frame = None;
                 for _ in 0..a.frames {
                     let t = Instant::now();
                     let f = renderer.render(&s)?;
                     times.push(ms_since(t));
+                    pass_times.push(
+                        f.timings
+                            .iter()
+                            .filter(|(n, _)| *n != "frame")
+                            .map(|(_, t)| t)
+                            .sum::<f64>(),
+                    );
+                    if std::env::var("TRICAST_BENCH_PASSES").is_ok() {
+                        eprintln!("{} {:?}", mode.name(), f.timings);
+                    }
                     frame = Some(f);
                 }
                 let frame = frame.ok_or_else(|| anyhow::anyhow!("--frames must be at least 1"))?;
                 rows.push(Row {
                     mode,
                     ms: median(&times),
+                    pass_ms: median(&pass_times),
                     stats: frame.stats,
                     rgba: frame.rgba,
                 });
@@ -219,10 +225,15 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
                     None => "—".to_string(),
                 };
                 println!(
-                    "| {} | {w}x{h} | {} | {:.2} | {:.2} | {:.1} | {:.1} | {diff} |",
-                    name.label(),
+                    "| {} | {w}x{h} | {} | {:.2} | {} | {:.2} | {:.1} | {:.1} | {diff} |",
+                    label(*name),
                     r.mode.name(),
                     r.ms,
+                    if r.pass_ms > 0.0 {
+                        format!("{:.2}", r.pass_ms)
+                    } else {
+                        "—".into()
+                    },
                     r.stats.rays_cast as f64 / (r.ms * 1e3),
                     100.0 * r.stats.rays_cast as f64 / pixels,
                     r.stats.evaluations as f64 / pixels,

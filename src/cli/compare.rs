@@ -41,6 +41,10 @@ fn diff_image(a: &Frame, b: &Frame) -> Vec<[u8; 4]> {
 
 pub fn run(a: CompareArgs) -> Result<ExitCode> {
     let path = input_path(a.file.as_deref())?;
+    let mut a = a;
+    if a.file.is_none() {
+        a.view.camera.preset = Some(super::render::BUNNY_VIEW);
+    }
     let mask = load_mask(&path, a.view.mask.rule(), true)?;
     let field = make_field(&mask, a.view.field.kind()?, &path, true)?;
     let settings = a.view.settings(&field)?;

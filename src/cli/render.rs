@@ -74,7 +74,15 @@ pub struct CameraArgs {
     /// Vertical field of view in degrees.
     #[arg(long, default_value_t = 30.0)]
     pub fov: f64,
+    /// Default viewing direction (target → eye) and up, when the input has a known one.
+    #[arg(skip)]
+    pub preset: Option<(DVec3, DVec3)>,
 }
+
+/// The bundled bunny is y-up and faces +z.
+pub const BUNNY_VIEW: (DVec3, DVec3) = (DVec3::new(0.35, 0.2, 1.0), DVec3::Y);
+/// Everything else: RAS, +z up, seen from the front-right and a little above.
+pub const DEFAULT_VIEW: (DVec3, DVec3) = (DVec3::new(0.55, -1.0, 0.45), DVec3::Z);
 
 impl CameraArgs {
     /// The camera: as given, with the rest from a framing of the mask's bounds.
@@ -85,13 +93,8 @@ impl CameraArgs {
         let (lo, hi) = field
             .inside_bounds_world()
             .context("the mask has no inside voxels")?;
-        let mut cam = Camera::framing(lo, hi, aspect);
-        cam.fov_y_deg = self.fov;
-        let framed = Camera::framing_from(lo, hi, aspect, cam.eye - cam.target, cam.up);
-        cam = Camera {
-            fov_y_deg: self.fov,
-            ..framed
-        };
+        let (view, up) = self.preset.unwrap_or(DEFAULT_VIEW);
+        let mut cam = Camera::framing_from(lo, hi, aspect, view, self.up.unwrap_or(up), self.fov);
         if let Some(t) = self.target {
             let off = cam.eye - cam.target;
             cam.target = t;
@@ -169,6 +172,10 @@ pub struct RenderArgs {
 
 pub fn run(a: RenderArgs) -> Result<ExitCode> {
     let path = input_path(a.file.as_deref())?;
+    let mut a = a;
+    if a.file.is_none() {
+        a.view.camera.preset = Some(BUNNY_VIEW);
+    }
     let mask = load_mask(&path, a.view.mask.rule(), true)?;
     let field = make_field(&mask, a.view.field.kind()?, &path, true)?;
     let settings = a.view.settings(&field)?;

@@ -53,20 +53,25 @@ impl Camera {
 
     /// A camera that frames the axis-aligned box `(lo, hi)` from the default angle.
     pub fn framing(lo: DVec3, hi: DVec3, aspect: f64) -> Camera {
-        Self::framing_from(lo, hi, aspect, DEFAULT_VIEW, DEFAULT_UP)
+        Self::framing_from(lo, hi, aspect, DEFAULT_VIEW, DEFAULT_UP, 30.0)
     }
 
-    /// A camera looking at the box centre from direction `view` (target → eye), framing the box.
-    pub fn framing_from(lo: DVec3, hi: DVec3, aspect: f64, view: DVec3, up: DVec3) -> Camera {
-        let fov_y_deg: f64 = 30.0;
+    /// A camera looking at the box centre from direction `view` (target → eye), near enough
+    /// that the box's bounding sphere, shrunk a little (boxes are rarely full to their corners),
+    /// fills the narrower side of the image.
+    pub fn framing_from(
+        lo: DVec3,
+        hi: DVec3,
+        aspect: f64,
+        view: DVec3,
+        up: DVec3,
+        fov_y_deg: f64,
+    ) -> Camera {
         let centre = (lo + hi) * 0.5;
-        let radius = ((hi - lo) * 0.5).length().max(1e-9);
-        let half = (fov_y_deg.to_radians() * 0.5).tan().atan().min(
-            (fov_y_deg.to_radians() * 0.5 * aspect.min(1.0))
-                .tan()
-                .atan(),
-        );
-        let dist = radius / half.sin() * 1.02;
+        let radius = 0.85 * ((hi - lo) * 0.5).length().max(1e-9);
+        let half_y = fov_y_deg.to_radians() * 0.5;
+        let half_x = (half_y.tan() * aspect).atan();
+        let dist = radius / half_y.min(half_x).sin();
         Camera {
             eye: centre + view.normalize() * dist,
             target: centre,
@@ -108,8 +113,8 @@ mod tests {
         let (fwd, _, _) = c.basis();
         let centre = (lo + hi) * 0.5;
         assert!(((c.target - c.eye).normalize() - fwd).length() < 1e-12);
-        let r = ((hi - lo) * 0.5).length();
-        let half = (c.fov_y_deg.to_radians() * 0.5).tan().atan();
-        assert!((c.eye - centre).length() * half.sin() >= r);
+        let r = 0.85 * ((hi - lo) * 0.5).length();
+        let half = c.fov_y_deg.to_radians() * 0.5;
+        assert!((c.eye - centre).length() * half.sin() >= r - 1e-9);
     }
 }
