@@ -34,6 +34,9 @@ fn main() {
         };
         let options = naga::back::spv::Options {
             lang_version: (1, 1),
+            // Our loops all have small static bounds or explicit guards; naga's extra loop
+            // counters would keep the driver from unrolling them.
+            force_loop_bounding: false,
             ..Default::default()
         };
         let pipeline = naga::back::spv::PipelineOptions {

@@ -310,24 +310,22 @@ fn root_in_cell(coef: array<f32, 10>) -> f32 {
 
 // ---- traversal ----------------------------------------------------------------------------
 
+const BIG: f32 = 3.0e38;
+
 // [t0, t1] where o + t·d lies in the box [0, hi], t0 >= 0; t0 > t1 when it misses.
+// Branch-free slab test (SIMD lanes stay together).
 fn clip_to_box(o: vec3<f32>, d: vec3<f32>, hi: vec3<f32>) -> vec2<f32> {
-    var t0 = 0.0;
-    var t1 = 3.0e38;
-    for (var a = 0; a < 3; a += 1) {
-        if d[a] == 0.0 {
-            if o[a] < 0.0 || o[a] > hi[a] {
-                return vec2<f32>(1.0, 0.0);
-            }
-        } else {
-            let inv = 1.0 / d[a];
-            let ta = (0.0 - o[a]) * inv;
-            let tb = (hi[a] - o[a]) * inv;
-            t0 = max(t0, min(ta, tb));
-            t1 = min(t1, max(ta, tb));
-        }
+    let moving = d != vec3<f32>(0.0);
+    let inv = 1.0 / select(vec3<f32>(1.0), d, moving);
+    let ta = (vec3<f32>(0.0) - o) * inv;
+    let tb = (hi - o) * inv;
+    let lo_t = select(vec3<f32>(-BIG), min(ta, tb), moving);
+    let hi_t = select(vec3<f32>(BIG), max(ta, tb), moving);
+    let outside = !moving & ((o < vec3<f32>(0.0)) | (o > hi));
+    if any(outside) {
+        return vec2<f32>(1.0, 0.0);
     }
-    return vec2<f32>(t0, t1);
+    return vec2<f32>(max(0.0, max(lo_t.x, max(lo_t.y, lo_t.z))), min(hi_t.x, min(hi_t.y, hi_t.z)));
 }
 
 struct Walk {
@@ -337,37 +335,40 @@ struct Walk {
     t_delta: vec3<f32>,
 }
 
-// DDA set-up over a grid of cells of edge `size` starting at parameter t, cell clamped to [lo, hi].
+// DDA set-up (Amanatides & Woo) over a grid of cells of edge `size`, starting at parameter t,
+// the first cell clamped to [lo, hi]. Vector form: no per-axis branches or dynamic indexing.
 fn walk_start(o: vec3<f32>, d: vec3<f32>, t: f32, size: f32, lo: vec3<i32>, hi: vec3<i32>) -> Walk {
     var w: Walk;
     let p = (o + d * t) / size;
     w.cell = clamp(vec3<i32>(floor(p)), lo, hi);
-    for (var a = 0; a < 3; a += 1) {
-        if d[a] > 0.0 {
-            w.step[a] = 1;
-            w.t_delta[a] = size / d[a];
-            w.t_max[a] = t + (f32(w.cell[a] + 1) - p[a]) * size / d[a];
-        } else if d[a] < 0.0 {
-            w.step[a] = -1;
-            w.t_delta[a] = -size / d[a];
-            w.t_max[a] = t + (f32(w.cell[a]) - p[a]) * size / d[a];
-        } else {
-            w.step[a] = 0;
-            w.t_delta[a] = 3.0e38;
-            w.t_max[a] = 3.0e38;
-        }
-    }
+    let pos = d > vec3<f32>(0.0);
+    let moving = d != vec3<f32>(0.0);
+    w.step = select(select(vec3<i32>(0), vec3<i32>(-1), d < vec3<f32>(0.0)), vec3<i32>(1), pos);
+    let dd = select(vec3<f32>(1.0), d, moving);
+    w.t_delta = select(vec3<f32>(BIG), size / abs(dd), moving);
+    let next = vec3<f32>(w.cell + select(vec3<i32>(0), vec3<i32>(1), pos));
+    w.t_max = select(vec3<f32>(BIG), vec3<f32>(t) + (next - p) * size / dd, moving);
     return w;
 }
 
-fn walk_axis(w: Walk) -> i32 {
-    if w.t_max.x <= w.t_max.y && w.t_max.x <= w.t_max.z {
-        return 0;
-    }
-    if w.t_max.y <= w.t_max.z {
-        return 1;
-    }
-    return 2;
+// The axis the walk leaves the current cell by (the smallest t_max; x before y before z).
+fn walk_mask(w: Walk) -> vec3<bool> {
+    let m = w.t_max;
+    let mx = m.x <= m.y && m.x <= m.z;
+    let my = !mx && m.y <= m.z;
+    return vec3<bool>(mx, my, !mx && !my);
+}
+
+fn walk_exit(w: Walk) -> f32 {
+    return min(w.t_max.x, min(w.t_max.y, w.t_max.z));
+}
+
+fn walk_advance(w: Walk) -> Walk {
+    var n = w;
+    let m = walk_mask(w);
+    n.cell = w.cell + select(vec3<i32>(0), w.step, m);
+    n.t_max = w.t_max + select(vec3<f32>(0.0), w.t_delta, m);
+    return n;
 }
 
 // Sign of the field where the ray starts (+1 outside, -1 inside).
@@ -416,8 +417,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
         if tb >= t1 || any(bw.cell < vec3<i32>(0)) || any(bw.cell > bhi) {
             break;
         }
-        let ba = walk_axis(bw);
-        let tb_out = min(bw.t_max[ba], t1);
+        let tb_out = min(walk_exit(bw), t1);
         let bcell = vec3<u32>(bw.cell);
         let slot = brick_table[bcell.x + P.brick_dims.x * (bcell.y + P.brick_dims.y * bcell.z)];
         if slot < EMPTY_IN {
@@ -429,8 +429,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
                 if tc >= tb_out || any(cw.cell < lo) || any(cw.cell > hi) {
                     break;
                 }
-                let ca = walk_axis(cw);
-                let tc_out = min(cw.t_max[ca], tb_out);
+                let tc_out = min(walk_exit(cw), tb_out);
                 let cell = vec3<u32>(cw.cell);
                 if tc_out > tc && is_candidate(slot, cell) {
                     cands += 1u;
@@ -474,8 +473,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
                     last_t = -1.0;
                 }
                 tc = tc_out;
-                cw.cell[ca] += cw.step[ca];
-                cw.t_max[ca] += cw.t_delta[ca];
+                cw = walk_advance(cw);
             }
         } else {
             last_t = -1.0;
@@ -484,8 +482,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
             break;
         }
         tb = tb_out;
-        bw.cell[ba] += bw.step[ba];
-        bw.t_max[ba] += bw.t_delta[ba];
+        bw = walk_advance(bw);
     }
     atomicAdd(&counters[1], evals);
     atomicAdd(&counters[2], cands);

@@ -26,6 +26,9 @@ pub struct BenchArgs {
     /// Backends to time; may be given several times.
     #[arg(long = "backend", value_enum, default_values_t = [Backend::Gpu, Backend::Cpu])]
     pub backends: Vec<Backend>,
+    /// Modes to time; may be given several times [default: all].
+    #[arg(long = "mode", value_enum)]
+    pub modes: Vec<Mode>,
     /// Vulkan device: index or name substring.
     #[arg(long, value_name = "NAME|INDEX")]
     pub device: Option<String>,
@@ -177,7 +180,8 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     for (name, renderer) in a.backends.iter().zip(renderers.iter_mut()) {
         for (&(w, h), &camera) in sizes.iter().zip(&cameras) {
             let mut rows = Vec::new();
-            for mode in Mode::ALL {
+            let modes = if a.modes.is_empty() { Mode::ALL.to_vec() } else { a.modes.clone() };
+            for &mode in &modes {
                 let mut s = RenderSettings::new(w, h, camera);
                 s.filter = a.filter;
                 s.normals = a.normals;
@@ -200,7 +204,7 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
                             .sum::<f64>(),
                     );
                     if std::env::var("TRICAST_BENCH_PASSES").is_ok() {
-                        eprintln!("{} {:?}", mode.name(), f.timings);
+                        eprintln!("{} {:?} {:?}", mode.name(), f.timings, f.stats);
                     }
                     frame = Some(f);
                 }
