@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-const STAGES: [&str; 3] = ["raycast", "fill", "shade"];
+const STAGES: [&str; 4] = ["raycast", "fill", "recast", "shade"];
 
 fn main() {
     let out = std::env::var("OUT_DIR").expect("OUT_DIR");

@@ -43,8 +43,12 @@ struct Params {
 @group(0) @binding(5) var<storage, read_write> points: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read_write> normals: array<vec4<f32>>;
 @group(0) @binding(7) var<storage, read_write> rgba: array<u32>;
-// rays cast, interpolant evaluations, candidate cells
+// rays cast, interpolant evaluations, candidate cells, pixels to re-cast
 @group(0) @binding(8) var<storage, read_write> counters: array<atomic<u32>>;
+// Pixels the fill pass found on suspected edges, cast by the re-cast pass.
+@group(0) @binding(9) var<storage, read_write> recast_list: array<u32>;
+// Workgroup counts of the re-cast dispatch (x, 1, 1), raised by the fill pass.
+@group(0) @binding(10) var<storage, read_write> recast_groups: array<atomic<u32>>;
 
 const BRICK: u32 = 8u;
 const APRON: u32 = 11u;
@@ -391,10 +395,46 @@ fn start_sign(o: vec3<f32>, d: vec3<f32>, t0: f32) -> f32 {
     return select(-1.0, 1.0, v > 0.0);
 }
 
+// Constant-step sampling state carried across cells (the baseline mode).
+struct Steps {
+    last_t: f32,
+    last_v: f32,
+    hit: f32,
+    evals: u32,
+}
+
+// Constant-step sampling inside one candidate cell: samples at t0 + n·dt in [tc, tc_out].
+fn step_cell(st: Steps, samples: array<f32, 64>, base: vec3<f32>, o: vec3<f32>, d: vec3<f32>, t0: f32, dt: f32,
+             tc: f32, tc_out: f32, sign: f32) -> Steps {
+    var r = st;
+    var n = ceil((tc - t0) / dt);
+    for (var g = 0; g < 4096; g += 1) {
+        let t = t0 + n * dt;
+        if t > tc_out {
+            break;
+        }
+        let v = sign * interp_gradient(samples, P.image.w, o + d * t - base).x;
+        r.evals += 1u;
+        if v <= 0.0 {
+            r.hit = t;
+            if r.last_t >= 0.0 {
+                r.hit = r.last_t + (t - r.last_t) * r.last_v / (r.last_v - v);
+            }
+            return r;
+        }
+        r.last_t = t;
+        r.last_v = v;
+        n += 1.0;
+    }
+    return r;
+}
+
 // Cast one ray (field index space; t is world distance): the hit's t, or MISS.
+// One flat loop in which every iteration is one step, over a brick or over a cell, so that
+// neighbouring invocations (SIMD lanes) stay on the same kind of work.
 fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     atomicAdd(&counters[0], 1u);
-    let cd = cell_dims();
+    let cd = vec3<i32>(cell_dims());
     let range = clip_to_box(o, d, vec3<f32>(P.field_dims.xyz - vec3<u32>(1u)));
     if range.x > range.y {
         return MISS;
@@ -402,89 +442,80 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     let t0 = range.x;
     let t1 = range.y;
     let sign = start_sign(o, d, t0);
-    let ikind = P.image.w;
     let step_mode = P.image.z == MODE_STEP;
+    var steps = Steps(-1.0, 0.0, MISS, 0u);
     let dt = P.misc.x / length(d);
-    var last_t = -1.0;
-    var last_v = 0.0;
     var evals = 0u;
     var cands = 0u;
     let bhi = vec3<i32>(P.brick_dims.xyz) - vec3<i32>(1);
     var bw = walk_start(o, d, t0, f32(BRICK), vec3<i32>(0), bhi);
-    var tb = t0;
+    var cw = bw;
+    var in_brick = false;
+    var slot = EMPTY_OUT;
+    var lo = vec3<i32>(0);
+    var hi = vec3<i32>(0);
+    var t = t0;
     var result = MISS;
-    for (var guard = 0; guard < 4096; guard += 1) {
-        if tb >= t1 || any(bw.cell < vec3<i32>(0)) || any(bw.cell > bhi) {
+    for (var guard = 0; guard < 65536; guard += 1) {
+        if t >= t1 {
             break;
         }
-        let tb_out = min(walk_exit(bw), t1);
-        let bcell = vec3<u32>(bw.cell);
-        let slot = brick_table[bcell.x + P.brick_dims.x * (bcell.y + P.brick_dims.y * bcell.z)];
-        if slot < EMPTY_IN {
-            let lo = bw.cell * i32(BRICK);
-            let hi = min(lo + vec3<i32>(i32(BRICK) - 1), vec3<i32>(cd) - vec3<i32>(1));
-            var cw = walk_start(o, d, tb, 1.0, lo, hi);
-            var tc = tb;
-            for (var g2 = 0; g2 < 64; g2 += 1) {
-                if tc >= tb_out || any(cw.cell < lo) || any(cw.cell > hi) {
-                    break;
-                }
-                let tc_out = min(walk_exit(cw), tb_out);
-                let cell = vec3<u32>(cw.cell);
-                if tc_out > tc && is_candidate(slot, cell) {
-                    cands += 1u;
-                    let samples = cell_samples(slot, cell);
-                    let base = vec3<f32>(cell);
-                    if step_mode {
-                        var n = ceil((tc - t0) / dt);
-                        for (var g3 = 0; g3 < 4096; g3 += 1) {
-                            let t = t0 + n * dt;
-                            if t > tc_out {
-                                break;
-                            }
-                            let v = sign * interp_gradient(samples, ikind, o + d * t - base).x;
-                            evals += 1u;
-                            if v <= 0.0 {
-                                result = t;
-                                if last_t >= 0.0 {
-                                    result = last_t + (t - last_t) * last_v / (last_v - v);
-                                }
-                                break;
-                            }
-                            last_t = t;
-                            last_v = v;
-                            n += 1.0;
-                        }
-                    } else {
-                        var coef = ray_polynomial(samples, ikind, o + d * tc - base, o + d * tc_out - base);
-                        for (var m = 0; m < 10; m += 1) {
-                            coef[m] *= sign;
-                        }
-                        evals += 1u;
-                        let s = root_in_cell(coef);
-                        if s >= 0.0 {
-                            result = tc + s * (tc_out - tc);
-                        }
-                    }
-                    if result >= 0.0 {
+        if in_brick {
+            if any(cw.cell < lo) || any(cw.cell > hi) {
+                // Left the brick: continue with the brick walk.
+                in_brick = false;
+                t = min(walk_exit(bw), t1);
+                bw = walk_advance(bw);
+                continue;
+            }
+            let tc_out = min(walk_exit(cw), t1);
+            let cell = vec3<u32>(cw.cell);
+            if tc_out > t && is_candidate(slot, cell) {
+                cands += 1u;
+                let samples = cell_samples(slot, cell);
+                let base = vec3<f32>(cell);
+                if step_mode {
+                    steps = step_cell(steps, samples, base, o, d, t0, dt, t, tc_out, sign);
+                    if steps.hit >= 0.0 {
+                        result = steps.hit;
                         break;
                     }
                 } else {
-                    last_t = -1.0;
+                    var coef = ray_polynomial(samples, P.image.w, o + d * t - base, o + d * tc_out - base);
+                    for (var m = 0; m < 10; m += 1) {
+                        coef[m] *= sign;
+                    }
+                    evals += 1u;
+                    let s = root_in_cell(coef);
+                    if s >= 0.0 {
+                        result = t + s * (tc_out - t);
+                        break;
+                    }
                 }
-                tc = tc_out;
-                cw = walk_advance(cw);
+            } else {
+                steps.last_t = -1.0;
             }
+            t = tc_out;
+            cw = walk_advance(cw);
         } else {
-            last_t = -1.0;
+            if any(bw.cell < vec3<i32>(0)) || any(bw.cell > bhi) {
+                break;
+            }
+            let b = vec3<u32>(bw.cell);
+            slot = brick_table[b.x + P.brick_dims.x * (b.y + P.brick_dims.y * b.z)];
+            if slot < EMPTY_IN {
+                in_brick = true;
+                lo = bw.cell * i32(BRICK);
+                hi = min(lo + vec3<i32>(i32(BRICK) - 1), cd - vec3<i32>(1));
+                cw = walk_start(o, d, t, 1.0, lo, hi);
+            } else {
+                steps.last_t = -1.0;
+                t = min(walk_exit(bw), t1);
+                bw = walk_advance(bw);
+            }
         }
-        if result >= 0.0 {
-            break;
-        }
-        tb = tb_out;
-        bw = walk_advance(bw);
     }
-    atomicAdd(&counters[1], evals);
+    atomicAdd(&counters[1], evals + steps.evals);
     atomicAdd(&counters[2], cands);
     return result;
 }
@@ -505,6 +536,24 @@ fn cast_first(mode: u32, x: u32, y: u32) -> bool {
         return (x + y) % 2u == 0u;
     }
     return x == block_centre(x / 3u, P.image.x) && y == block_centre(y / 3u, P.image.y);
+}
+
+const RECAST_GROUP: u32 = 64u;
+
+fn world_point(x: u32, y: u32, t: f32) -> vec3<f32> {
+    return P.eye_world.xyz + ray_dir(x, y) * t;
+}
+
+// Cast pixel (x, y) and store its pass-1 result and its world hit point.
+fn cast_and_store(x: u32, y: u32) {
+    let i = x + P.image.x * y;
+    let t = cast_pixel(x, y);
+    hits[i] = t;
+    if t >= 0.0 {
+        points[i] = vec4<f32>(world_point(x, y, t), 1.0);
+    } else {
+        points[i] = vec4<f32>(0.0);
+    }
 }
 
 fn footprint(t: f32) -> f32 {

@@ -1,10 +1,6 @@
 // Pass 2a: the pixels pass 1 skipped get an object-space interpolation of their neighbours' hit
-// points, or a ray of their own where an edge is suspected. Writes every pixel's world hit point.
+// points; where an edge is suspected they are queued for the re-cast pass.
 // CPU twins: checker_interpolate, coarse_interpolate in src/cpu/pass2.rs.
-
-fn world_point(x: u32, y: u32, t: f32) -> vec3<f32> {
-    return P.eye_world.xyz + ray_dir(x, y) * t;
-}
 
 // Fill outcome: w = 1 point (xyz), w = 0 miss, w = 2 cast.
 fn checker_interpolate(x: u32, y: u32, edges: bool) -> vec4<f32> {
@@ -133,30 +129,26 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
         return;
     }
     let i = id.x + P.image.x * id.y;
-    var t = hits[i];
-    if t == NOT_CAST {
-        var fill: vec4<f32>;
-        if P.image.z == MODE_COARSE3 {
-            fill = coarse_interpolate(id.x, id.y);
-        } else {
-            fill = checker_interpolate(id.x, id.y, P.image.z == MODE_HIT_INTERP_EDGES);
-        }
-        if fill.w == 1.0 {
-            // Onto this pixel's own ray.
-            let d = ray_dir(id.x, id.y);
-            let tt = dot(fill.xyz - P.eye_world.xyz, d);
-            points[i] = vec4<f32>(P.eye_world.xyz + d * tt, 1.0);
-            return;
-        }
-        if fill.w == 0.0 {
-            points[i] = vec4<f32>(0.0);
-            return;
-        }
-        t = cast_pixel(id.x, id.y);
+    if hits[i] != NOT_CAST {
+        return;
     }
-    if t >= 0.0 {
-        points[i] = vec4<f32>(world_point(id.x, id.y, t), 1.0);
+    var fill: vec4<f32>;
+    if P.image.z == MODE_COARSE3 {
+        fill = coarse_interpolate(id.x, id.y);
     } else {
+        fill = checker_interpolate(id.x, id.y, P.image.z == MODE_HIT_INTERP_EDGES);
+    }
+    if fill.w == 1.0 {
+        // Onto this pixel's own ray.
+        let d = ray_dir(id.x, id.y);
+        let tt = dot(fill.xyz - P.eye_world.xyz, d);
+        points[i] = vec4<f32>(P.eye_world.xyz + d * tt, 1.0);
+    } else if fill.w == 0.0 {
         points[i] = vec4<f32>(0.0);
+    } else {
+        // A suspected edge: queue the pixel for the re-cast pass.
+        let k = atomicAdd(&counters[3], 1u);
+        recast_list[k] = i;
+        atomicMax(&recast_groups[0], k / RECAST_GROUP + 1u);
     }
 }

@@ -1,14 +1,23 @@
-// Pass 1: the pixels the mode casts.
+// Pass 1: the pixels the mode casts. The dispatch covers only those pixels (every pixel; every
+// other pixel of each row, alternating by row; or the 3×3 block centres), so neighbouring
+// invocations do the same kind of work. The rest stay NOT_CAST (the buffer is cleared so).
 
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
-    if id.x >= P.image.x || id.y >= P.image.y {
+    let mode = P.image.z;
+    var x = id.x;
+    var y = id.y;
+    if mode == MODE_HIT_INTERP || mode == MODE_HIT_INTERP_EDGES {
+        x = 2u * id.x + (id.y & 1u);
+    } else if mode == MODE_COARSE3 {
+        if id.x >= (P.image.x + 2u) / 3u || id.y >= (P.image.y + 2u) / 3u {
+            return;
+        }
+        x = block_centre(id.x, P.image.x);
+        y = block_centre(id.y, P.image.y);
+    }
+    if x >= P.image.x || y >= P.image.y {
         return;
     }
-    let i = id.x + P.image.x * id.y;
-    if cast_first(P.image.z, id.x, id.y) {
-        hits[i] = cast_pixel(id.x, id.y);
-    } else {
-        hits[i] = NOT_CAST;
-    }
+    cast_and_store(x, y);
 }

@@ -1,4 +1,4 @@
-// Pass 2b: normals (image-space or gradient) and Phong shading.
+// Pass 2c: normals (image-space or gradient) and Phong shading.
 // CPU twins: image_space_normal, gradient_normal in src/cpu/pass2.rs; shade in src/render/shading.rs.
 
 fn image_space_normal(x: u32, y: u32, dir: vec3<f32>, fp: f32) -> vec3<f32> {

@@ -208,6 +208,9 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
                     }
                     frame = Some(f);
                 }
+                if std::env::var("TRICAST_BENCH_PASSES").is_ok() {
+                    eprintln!("{} min {:.1} ms", mode.name(), times.iter().cloned().fold(f64::INFINITY, f64::min));
+                }
                 let frame = frame.ok_or_else(|| anyhow::anyhow!("--frames must be at least 1"))?;
                 rows.push(Row {
                     mode,

@@ -5,28 +5,23 @@ use super::context::{GpuContext, GpuOptions};
 use super::params::Params;
 use crate::field::gpu_layout::BrickLayout;
 use crate::field::Field;
-use crate::render::{Frame, Hit, RenderSettings, RenderStats, Renderer};
+use crate::render::{Frame, Hit, Mode, RenderSettings, RenderStats, Renderer};
 use anyhow::{bail, Context, Result};
 use ash::vk;
 use glam::{DMat4, DVec3};
 use gpu_allocator::MemoryLocation;
 use std::time::Instant;
 
-const STAGES: [(&str, &[u8]); 3] = [
-    (
-        "pass 1 (cast)",
-        include_bytes!(concat!(env!("OUT_DIR"), "/raycast.spv")),
-    ),
-    (
-        "pass 2a (fill)",
-        include_bytes!(concat!(env!("OUT_DIR"), "/fill.spv")),
-    ),
-    (
-        "pass 2b (shade)",
-        include_bytes!(concat!(env!("OUT_DIR"), "/shade.spv")),
-    ),
+const STAGES: [(&str, &[u8]); 4] = [
+    ("pass 1 (cast)", include_bytes!(concat!(env!("OUT_DIR"), "/raycast.spv"))),
+    ("pass 2a (fill)", include_bytes!(concat!(env!("OUT_DIR"), "/fill.spv"))),
+    ("pass 2b (re-cast)", include_bytes!(concat!(env!("OUT_DIR"), "/recast.spv"))),
+    ("pass 2c (shade)", include_bytes!(concat!(env!("OUT_DIR"), "/shade.spv"))),
 ];
-const BINDINGS: u32 = 9;
+const BINDINGS: u32 = 11;
+const TIMESTAMPS: u32 = STAGES.len() as u32 + 1;
+/// The f32 bit pattern of the shader's NOT_CAST (−2.0).
+const NOT_CAST_BITS: u32 = 0xC000_0000;
 
 struct FrameBuffers {
     width: usize,
@@ -36,6 +31,8 @@ struct FrameBuffers {
     normals: Buffer,
     rgba: Buffer,
     counters: Buffer,
+    recast_list: Buffer,
+    recast_groups: Buffer,
 }
 
 pub struct GpuRenderer {
@@ -59,6 +56,32 @@ pub struct GpuRenderer {
     /// Bytes of the field on the device.
     pub field_bytes: usize,
     pub ctx: GpuContext,
+}
+
+impl FrameBuffers {
+    fn destroy(&mut self, ctx: &GpuContext) {
+        for b in [
+            &mut self.hits,
+            &mut self.points,
+            &mut self.normals,
+            &mut self.rgba,
+            &mut self.counters,
+            &mut self.recast_list,
+            &mut self.recast_groups,
+        ] {
+            b.destroy(ctx);
+        }
+    }
+}
+
+/// Workgroups of pass 1 for a mode: only the pixels it casts.
+fn cast_groups(mode: Mode, w: usize, h: usize) -> (u32, u32) {
+    let (gw, gh) = match mode {
+        Mode::Step | Mode::Full => (w, h),
+        Mode::HitInterp | Mode::HitInterpEdges => (w.div_ceil(2), h),
+        Mode::Coarse3 => (w.div_ceil(3), h.div_ceil(3)),
+    };
+    (gw.div_ceil(8) as u32, gh.div_ceil(8) as u32)
 }
 
 impl GpuRenderer {
@@ -180,7 +203,7 @@ impl GpuRenderer {
             let query_pool = dev.create_query_pool(
                 &vk::QueryPoolCreateInfo::default()
                     .query_type(vk::QueryType::TIMESTAMP)
-                    .query_count(4),
+                    .query_count(TIMESTAMPS),
                 None,
             )?;
             Ok(GpuRenderer {
@@ -216,15 +239,7 @@ impl GpuRenderer {
             return Ok(());
         }
         if let Some(mut old) = self.frame.take() {
-            for b in [
-                &mut old.hits,
-                &mut old.points,
-                &mut old.normals,
-                &mut old.rgba,
-                &mut old.counters,
-            ] {
-                b.destroy(&self.ctx);
-            }
+            old.destroy(&self.ctx);
         }
         let n = (w * h) as u64;
         let ctx = &self.ctx;
@@ -232,7 +247,7 @@ impl GpuRenderer {
         let f = FrameBuffers {
             width: w,
             height: h,
-            hits: Buffer::new(ctx, "hits", 4 * n, st, MemoryLocation::GpuOnly)?,
+            hits: Buffer::new(ctx, "hits", 4 * n, st | vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuOnly)?,
             points: Buffer::new(ctx, "points", 16 * n, st, MemoryLocation::GpuToCpu)?,
             normals: Buffer::new(ctx, "normals", 16 * n, st, MemoryLocation::GpuToCpu)?,
             rgba: Buffer::new(ctx, "rgba", 4 * n, st, MemoryLocation::GpuToCpu)?,
@@ -242,6 +257,14 @@ impl GpuRenderer {
                 16,
                 st | vk::BufferUsageFlags::TRANSFER_DST,
                 MemoryLocation::GpuToCpu,
+            )?,
+            recast_list: Buffer::new(ctx, "recast list", 4 * n, st, MemoryLocation::GpuOnly)?,
+            recast_groups: Buffer::new(
+                ctx,
+                "recast groups",
+                16,
+                st | vk::BufferUsageFlags::INDIRECT_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
+                MemoryLocation::GpuOnly,
             )?,
         };
         let bufs = [
@@ -254,6 +277,8 @@ impl GpuRenderer {
             &f.normals,
             &f.rgba,
             &f.counters,
+            &f.recast_list,
+            &f.recast_groups,
         ];
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = bufs
             .iter()
@@ -286,78 +311,57 @@ impl GpuRenderer {
         Ok(())
     }
 
-    fn record(&self, w: usize, h: usize) -> Result<()> {
+    fn record(&self, w: usize, h: usize, mode: Mode) -> Result<()> {
         let dev = &self.ctx.device;
         let cb = self.command_buffer;
         let f = self.frame.as_ref().context("frame buffers")?;
-        let groups = (w.div_ceil(8) as u32, h.div_ceil(8) as u32);
+        let full_grid = (w.div_ceil(8) as u32, h.div_ceil(8) as u32);
         let barrier = |src: vk::AccessFlags, dst: vk::AccessFlags, src_stage, dst_stage| {
-            let mb = [vk::MemoryBarrier::default()
-                .src_access_mask(src)
-                .dst_access_mask(dst)];
+            let mb = [vk::MemoryBarrier::default().src_access_mask(src).dst_access_mask(dst)];
             // SAFETY: recording into a buffer in the recording state.
-            unsafe {
-                dev.cmd_pipeline_barrier(
-                    cb,
-                    src_stage,
-                    dst_stage,
-                    vk::DependencyFlags::empty(),
-                    &mb,
-                    &[],
-                    &[],
-                )
-            };
+            unsafe { dev.cmd_pipeline_barrier(cb, src_stage, dst_stage, vk::DependencyFlags::empty(), &mb, &[], &[]) };
         };
         let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
+        let rw = vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE;
+        let interpolates = !matches!(mode, Mode::Full | Mode::Step);
         // SAFETY: all handles are live; the command buffer is reset and not pending.
         unsafe {
             dev.reset_command_buffer(cb, vk::CommandBufferResetFlags::empty())?;
-            dev.begin_command_buffer(
-                cb,
-                &vk::CommandBufferBeginInfo::default()
-                    .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
-            )?;
-            dev.cmd_reset_query_pool(cb, self.query_pool, 0, 4);
+            dev.begin_command_buffer(cb, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))?;
+            dev.cmd_reset_query_pool(cb, self.query_pool, 0, TIMESTAMPS);
             dev.cmd_fill_buffer(cb, f.counters.raw, 0, vk::WHOLE_SIZE, 0);
-            barrier(
-                vk::AccessFlags::TRANSFER_WRITE,
-                vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
-                vk::PipelineStageFlags::TRANSFER,
-                compute,
-            );
-            dev.cmd_bind_descriptor_sets(
-                cb,
-                vk::PipelineBindPoint::COMPUTE,
-                self.pipeline_layout,
-                0,
-                &[self.descriptor_set],
-                &[],
-            );
+            dev.cmd_fill_buffer(cb, f.hits.raw, 0, vk::WHOLE_SIZE, NOT_CAST_BITS);
+            dev.cmd_update_buffer(cb, f.recast_groups.raw, 0, bytemuck::cast_slice(&[0u32, 1, 1, 0]));
+            barrier(vk::AccessFlags::TRANSFER_WRITE, rw, vk::PipelineStageFlags::TRANSFER, compute);
+            dev.cmd_bind_descriptor_sets(cb, vk::PipelineBindPoint::COMPUTE, self.pipeline_layout, 0, &[self.descriptor_set], &[]);
             dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::TOP_OF_PIPE, self.query_pool, 0);
-            for (i, p) in self.pipelines.iter().enumerate() {
-                if i > 0 {
-                    barrier(
-                        vk::AccessFlags::SHADER_WRITE,
-                        vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
-                        compute,
-                        compute,
-                    );
-                }
-                dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, *p);
-                dev.cmd_dispatch(cb, groups.0, groups.1, 1);
-                dev.cmd_write_timestamp(
-                    cb,
-                    vk::PipelineStageFlags::BOTTOM_OF_PIPE,
-                    self.query_pool,
-                    i as u32 + 1,
-                );
+            let [cast, fill, recast, shade] = [self.pipelines[0], self.pipelines[1], self.pipelines[2], self.pipelines[3]];
+            let groups = cast_groups(mode, w, h);
+            dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, cast);
+            dev.cmd_dispatch(cb, groups.0, groups.1, 1);
+            dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.query_pool, 1);
+            if interpolates {
+                barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
+                dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, fill);
+                dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1);
             }
-            barrier(
-                vk::AccessFlags::SHADER_WRITE,
-                vk::AccessFlags::HOST_READ,
-                compute,
-                vk::PipelineStageFlags::HOST,
-            );
+            dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.query_pool, 2);
+            if interpolates {
+                barrier(
+                    vk::AccessFlags::SHADER_WRITE,
+                    rw | vk::AccessFlags::INDIRECT_COMMAND_READ,
+                    compute,
+                    compute | vk::PipelineStageFlags::DRAW_INDIRECT,
+                );
+                dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, recast);
+                dev.cmd_dispatch_indirect(cb, f.recast_groups.raw, 0);
+            }
+            dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.query_pool, 3);
+            barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
+            dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, shade);
+            dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1);
+            dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.query_pool, 4);
+            barrier(vk::AccessFlags::SHADER_WRITE, vk::AccessFlags::HOST_READ, compute, vk::PipelineStageFlags::HOST);
             dev.end_command_buffer(cb)?;
         }
         Ok(())
@@ -379,9 +383,9 @@ impl GpuRenderer {
         Ok(())
     }
 
-    fn pass_times(&self) -> Option<[f64; 3]> {
+    fn pass_times(&self) -> Option<[f64; STAGES.len()]> {
         let period = self.ctx.timestamp_period?;
-        let mut ts = [0u64; 4];
+        let mut ts = [0u64; TIMESTAMPS as usize];
         // SAFETY: the queries were written by the finished submission.
         unsafe {
             self.ctx
@@ -395,7 +399,7 @@ impl GpuRenderer {
                 .ok()?;
         }
         let ms = |a: usize| (ts[a + 1].wrapping_sub(ts[a])) as f64 * period * 1e-6;
-        Some([ms(0), ms(1), ms(2)])
+        Some([ms(0), ms(1), ms(2), ms(3)])
     }
 }
 
@@ -483,7 +487,7 @@ impl Renderer for GpuRenderer {
         self.ensure_frame_buffers(w, h)?;
         let params = Params::new(s, &self.world_to_index, self.field_dims, self.brick_dims);
         self.uniform.write(bytemuck::bytes_of(&params))?;
-        self.record(w, h)?;
+        self.record(w, h, s.mode)?;
         self.submit_and_wait()?;
         self.ctx.check_validation()?;
         let f = self.frame.as_ref().context("frame buffers")?;
@@ -539,15 +543,7 @@ impl Drop for GpuRenderer {
         unsafe {
             let _ = ctx.device.device_wait_idle();
             if let Some(mut f) = self.frame.take() {
-                for b in [
-                    &mut f.hits,
-                    &mut f.points,
-                    &mut f.normals,
-                    &mut f.rgba,
-                    &mut f.counters,
-                ] {
-                    b.destroy(ctx);
-                }
+                f.destroy(ctx);
             }
             for b in [
                 &mut self.table,

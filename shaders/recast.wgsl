@@ -1,0 +1,10 @@
+// Pass 2b: cast the pixels the fill pass queued (suspected silhouettes), packed densely.
+
+@compute @workgroup_size(64, 1, 1)
+fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    if id.x >= atomicLoad(&counters[3]) {
+        return;
+    }
+    let i = recast_list[id.x];
+    cast_and_store(i % P.image.x, i / P.image.x);
+}
