@@ -178,7 +178,6 @@ fn bad_size_fails_without_panic() {
 }
 
 #[test]
-#[ignore = "argument errors are printed by clap (src/cli/mod.rs, Cli::parse): three lines starting `error: invalid value`, not one `tricast: error:` line"]
 fn bad_size_gives_one_line_error() {
     let s = Scratch::new("bad_size_line");
     let png = s.path("never.png");

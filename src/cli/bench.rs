@@ -180,7 +180,11 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     for (name, renderer) in a.backends.iter().zip(renderers.iter_mut()) {
         for (&(w, h), &camera) in sizes.iter().zip(&cameras) {
             let mut rows = Vec::new();
-            let modes = if a.modes.is_empty() { Mode::ALL.to_vec() } else { a.modes.clone() };
+            let modes = if a.modes.is_empty() {
+                Mode::ALL.to_vec()
+            } else {
+                a.modes.clone()
+            };
             for &mode in &modes {
                 let mut s = RenderSettings::new(w, h, camera);
                 s.filter = a.filter;
@@ -209,7 +213,11 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
                     frame = Some(f);
                 }
                 if std::env::var("TRICAST_BENCH_PASSES").is_ok() {
-                    eprintln!("{} min {:.1} ms", mode.name(), times.iter().cloned().fold(f64::INFINITY, f64::min));
+                    eprintln!(
+                        "{} min {:.1} ms",
+                        mode.name(),
+                        times.iter().cloned().fold(f64::INFINITY, f64::min)
+                    );
                 }
                 let frame = frame.ok_or_else(|| anyhow::anyhow!("--frames must be at least 1"))?;
                 rows.push(Row {

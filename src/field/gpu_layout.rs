@@ -184,13 +184,13 @@ mod tests {
                     if cand {
                         candidates += 1;
                         let s = s.expect("a candidate cell's brick is stored");
-                        for n in 0..64 {
+                        for (n, &got) in s.iter().enumerate() {
                             let want = f.get_clamped(
                                 i as isize + (n % 4) as isize - 1,
                                 j as isize + ((n / 4) % 4) as isize - 1,
                                 k as isize + (n / 16) as isize - 1,
                             );
-                            assert_eq!(s[n], want as f32 as f64);
+                            assert_eq!(got, want as f32 as f64);
                         }
                     }
                     if s.is_none() {

@@ -13,10 +13,22 @@ use gpu_allocator::MemoryLocation;
 use std::time::Instant;
 
 const STAGES: [(&str, &[u8]); 4] = [
-    ("pass 1 (cast)", include_bytes!(concat!(env!("OUT_DIR"), "/raycast.spv"))),
-    ("pass 2a (fill)", include_bytes!(concat!(env!("OUT_DIR"), "/fill.spv"))),
-    ("pass 2b (re-cast)", include_bytes!(concat!(env!("OUT_DIR"), "/recast.spv"))),
-    ("pass 2c (shade)", include_bytes!(concat!(env!("OUT_DIR"), "/shade.spv"))),
+    (
+        "pass 1 (cast)",
+        include_bytes!(concat!(env!("OUT_DIR"), "/raycast.spv")),
+    ),
+    (
+        "pass 2a (fill)",
+        include_bytes!(concat!(env!("OUT_DIR"), "/fill.spv")),
+    ),
+    (
+        "pass 2b (re-cast)",
+        include_bytes!(concat!(env!("OUT_DIR"), "/recast.spv")),
+    ),
+    (
+        "pass 2c (shade)",
+        include_bytes!(concat!(env!("OUT_DIR"), "/shade.spv")),
+    ),
 ];
 const BINDINGS: u32 = 11;
 const TIMESTAMPS: u32 = STAGES.len() as u32 + 1;
@@ -247,7 +259,13 @@ impl GpuRenderer {
         let f = FrameBuffers {
             width: w,
             height: h,
-            hits: Buffer::new(ctx, "hits", 4 * n, st | vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuOnly)?,
+            hits: Buffer::new(
+                ctx,
+                "hits",
+                4 * n,
+                st | vk::BufferUsageFlags::TRANSFER_DST,
+                MemoryLocation::GpuOnly,
+            )?,
             points: Buffer::new(ctx, "points", 16 * n, st, MemoryLocation::GpuToCpu)?,
             normals: Buffer::new(ctx, "normals", 16 * n, st, MemoryLocation::GpuToCpu)?,
             rgba: Buffer::new(ctx, "rgba", 4 * n, st, MemoryLocation::GpuToCpu)?,
@@ -317,9 +335,21 @@ impl GpuRenderer {
         let f = self.frame.as_ref().context("frame buffers")?;
         let full_grid = (w.div_ceil(8) as u32, h.div_ceil(8) as u32);
         let barrier = |src: vk::AccessFlags, dst: vk::AccessFlags, src_stage, dst_stage| {
-            let mb = [vk::MemoryBarrier::default().src_access_mask(src).dst_access_mask(dst)];
+            let mb = [vk::MemoryBarrier::default()
+                .src_access_mask(src)
+                .dst_access_mask(dst)];
             // SAFETY: recording into a buffer in the recording state.
-            unsafe { dev.cmd_pipeline_barrier(cb, src_stage, dst_stage, vk::DependencyFlags::empty(), &mb, &[], &[]) };
+            unsafe {
+                dev.cmd_pipeline_barrier(
+                    cb,
+                    src_stage,
+                    dst_stage,
+                    vk::DependencyFlags::empty(),
+                    &mb,
+                    &[],
+                    &[],
+                )
+            };
         };
         let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
         let rw = vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE;
@@ -327,25 +357,61 @@ impl GpuRenderer {
         // SAFETY: all handles are live; the command buffer is reset and not pending.
         unsafe {
             dev.reset_command_buffer(cb, vk::CommandBufferResetFlags::empty())?;
-            dev.begin_command_buffer(cb, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))?;
+            dev.begin_command_buffer(
+                cb,
+                &vk::CommandBufferBeginInfo::default()
+                    .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+            )?;
             dev.cmd_reset_query_pool(cb, self.query_pool, 0, TIMESTAMPS);
             dev.cmd_fill_buffer(cb, f.counters.raw, 0, vk::WHOLE_SIZE, 0);
             dev.cmd_fill_buffer(cb, f.hits.raw, 0, vk::WHOLE_SIZE, NOT_CAST_BITS);
-            dev.cmd_update_buffer(cb, f.recast_groups.raw, 0, bytemuck::cast_slice(&[0u32, 1, 1, 0]));
-            barrier(vk::AccessFlags::TRANSFER_WRITE, rw, vk::PipelineStageFlags::TRANSFER, compute);
-            dev.cmd_bind_descriptor_sets(cb, vk::PipelineBindPoint::COMPUTE, self.pipeline_layout, 0, &[self.descriptor_set], &[]);
+            dev.cmd_update_buffer(
+                cb,
+                f.recast_groups.raw,
+                0,
+                bytemuck::cast_slice(&[0u32, 1, 1, 0]),
+            );
+            barrier(
+                vk::AccessFlags::TRANSFER_WRITE,
+                rw,
+                vk::PipelineStageFlags::TRANSFER,
+                compute,
+            );
+            dev.cmd_bind_descriptor_sets(
+                cb,
+                vk::PipelineBindPoint::COMPUTE,
+                self.pipeline_layout,
+                0,
+                &[self.descriptor_set],
+                &[],
+            );
             dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::TOP_OF_PIPE, self.query_pool, 0);
-            let [cast, fill, recast, shade] = [self.pipelines[0], self.pipelines[1], self.pipelines[2], self.pipelines[3]];
+            let [cast, fill, recast, shade] = [
+                self.pipelines[0],
+                self.pipelines[1],
+                self.pipelines[2],
+                self.pipelines[3],
+            ];
             let groups = cast_groups(mode, w, h);
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, cast);
             dev.cmd_dispatch(cb, groups.0, groups.1, 1);
-            dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.query_pool, 1);
+            dev.cmd_write_timestamp(
+                cb,
+                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                self.query_pool,
+                1,
+            );
             if interpolates {
                 barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
                 dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, fill);
                 dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1);
             }
-            dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.query_pool, 2);
+            dev.cmd_write_timestamp(
+                cb,
+                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                self.query_pool,
+                2,
+            );
             if interpolates {
                 barrier(
                     vk::AccessFlags::SHADER_WRITE,
@@ -356,12 +422,27 @@ impl GpuRenderer {
                 dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, recast);
                 dev.cmd_dispatch_indirect(cb, f.recast_groups.raw, 0);
             }
-            dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.query_pool, 3);
+            dev.cmd_write_timestamp(
+                cb,
+                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                self.query_pool,
+                3,
+            );
             barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, shade);
             dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1);
-            dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.query_pool, 4);
-            barrier(vk::AccessFlags::SHADER_WRITE, vk::AccessFlags::HOST_READ, compute, vk::PipelineStageFlags::HOST);
+            dev.cmd_write_timestamp(
+                cb,
+                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                self.query_pool,
+                4,
+            );
+            barrier(
+                vk::AccessFlags::SHADER_WRITE,
+                vk::AccessFlags::HOST_READ,
+                compute,
+                vk::PipelineStageFlags::HOST,
+            );
             dev.end_command_buffer(cb)?;
         }
         Ok(())

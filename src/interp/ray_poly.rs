@@ -46,6 +46,8 @@ pub fn axis_weights(filter: Filter, x0: f64, dx: f64) -> [[f64; 4]; 4] {
 
 /// The interpolant along p(s) = a + (b − a)·s (local cell coordinates) as polynomial
 /// coefficients, lowest first. `samples[i + 4j + 16k]` is voxel cell + (i−1, j−1, k−1).
+// Index loops on purpose: the same index arithmetic as the shader.
+#[allow(clippy::needless_range_loop)]
 pub fn ray_polynomial(samples: &[f64; 64], filter: Filter, a: DVec3, b: DVec3) -> [f64; 10] {
     let wx = axis_weights(filter, a.x, b.x - a.x);
     let wy = axis_weights(filter, a.y, b.y - a.y);
@@ -115,8 +117,8 @@ mod tests {
         // Cells at the border too (clamped stencils).
         for cell in [[2usize, 2usize, 1usize], [0, 0, 0], [4, 3, 4]] {
             let mut samples = [0.0; 64];
-            for n in 0..64 {
-                samples[n] = field.get_clamped(
+            for (n, v) in samples.iter_mut().enumerate() {
+                *v = field.get_clamped(
                     cell[0] as isize + (n % 4) as isize - 1,
                     cell[1] as isize + ((n / 4) % 4) as isize - 1,
                     cell[2] as isize + (n / 16) as isize - 1,
