@@ -31,7 +31,8 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> P: Params;
-// Per brick: its slot in the pool, or EMPTY_OUT / EMPTY_IN when it holds no candidate cell.
+// Per brick: its slot in the pool, or EMPTY (| INSIDE) | the chessboard distance in bricks to the
+// nearest stored brick, when it holds no candidate cell.
 @group(0) @binding(1) var<storage, read> brick_table: array<u32>;
 // Per slot: the APRON³ field values around the brick's cells (voxels -1 ..= BRICK + 1).
 @group(0) @binding(2) var<storage, read> brick_values: array<f32>;
@@ -53,8 +54,9 @@ struct Params {
 const BRICK: u32 = 8u;
 const APRON: u32 = 11u;
 const BRICK_VALUES: u32 = 1331u;
-const EMPTY_OUT: u32 = 0xffffffffu;
-const EMPTY_IN: u32 = 0xfffffffeu;
+const EMPTY: u32 = 0x80000000u;
+const INSIDE: u32 = 0x40000000u;
+const DISTANCE_MASK: u32 = 0xffu;
 const MISS: f32 = -1.0;
 const NOT_CAST: f32 = -2.0;
 const MODE_STEP: u32 = 0u;
@@ -380,11 +382,8 @@ fn start_sign(o: vec3<f32>, d: vec3<f32>, t0: f32) -> f32 {
     let p = o + d * t0;
     let cell = vec3<u32>(clamp(vec3<i32>(floor(p)), vec3<i32>(0), vec3<i32>(cell_dims()) - vec3<i32>(1)));
     let slot = brick_slot(cell);
-    if slot == EMPTY_OUT {
-        return 1.0;
-    }
-    if slot == EMPTY_IN {
-        return -1.0;
+    if (slot & EMPTY) != 0u {
+        return select(1.0, -1.0, (slot & INSIDE) != 0u);
     }
     var v = brick_value(slot, cell, vec3<i32>(0));
     if is_candidate(slot, cell) {
@@ -451,7 +450,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     var bw = walk_start(o, d, t0, f32(BRICK), vec3<i32>(0), bhi);
     var cw = bw;
     var in_brick = false;
-    var slot = EMPTY_OUT;
+    var slot = EMPTY;
     var lo = vec3<i32>(0);
     var hi = vec3<i32>(0);
     var t = t0;
@@ -503,15 +502,31 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
             }
             let b = vec3<u32>(bw.cell);
             slot = brick_table[b.x + P.brick_dims.x * (b.y + P.brick_dims.y * b.z)];
-            if slot < EMPTY_IN {
+            if (slot & EMPTY) == 0u {
                 in_brick = true;
                 lo = bw.cell * i32(BRICK);
                 hi = min(lo + vec3<i32>(i32(BRICK) - 1), cd - vec3<i32>(1));
                 cw = walk_start(o, d, t, 1.0, lo, hi);
             } else {
+                // Empty: skip the whole cube of empty bricks around this one (its distance k says
+                // every brick within k - 1 is empty), or else one brick.
                 steps.last_t = -1.0;
-                t = min(walk_exit(bw), t1);
-                bw = walk_advance(bw);
+                let k = i32(slot & DISTANCE_MASK);
+                let t_step = min(walk_exit(bw), t1);
+                var t_skip = t_step;
+                if k >= 2 {
+                    let face = select(bw.cell - vec3<i32>(k - 1), bw.cell + vec3<i32>(k), d > vec3<f32>(0.0));
+                    let moving = d != vec3<f32>(0.0);
+                    let tt = select(vec3<f32>(BIG), (vec3<f32>(face) * f32(BRICK) - o) / select(vec3<f32>(1.0), d, moving), moving);
+                    t_skip = min(min(tt.x, min(tt.y, tt.z)), t1);
+                }
+                if t_skip > t_step {
+                    t = t_skip;
+                    bw = walk_start(o, d, t, f32(BRICK), vec3<i32>(0), bhi);
+                } else {
+                    t = t_step;
+                    bw = walk_advance(bw);
+                }
             }
         }
     }

@@ -42,7 +42,7 @@ fn gradient_normal(p_world: vec3<f32>, dir: vec3<f32>) -> vec3<f32> {
     let p = to_index_point(p_world);
     let cell = vec3<u32>(clamp(vec3<i32>(floor(p)), vec3<i32>(0), vec3<i32>(cell_dims()) - vec3<i32>(1)));
     let slot = brick_slot(cell);
-    if slot >= EMPTY_IN {
+    if (slot & EMPTY) != 0u {
         return -dir;
     }
     atomicAdd(&counters[1], 1u);

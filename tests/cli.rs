@@ -237,6 +237,8 @@ fn bench_prints_every_mode() {
         "64x48",
         "--frames",
         "2",
+        "--backend",
+        "cpu",
     ]));
     let rows: Vec<&str> = out.lines().filter(|l| l.starts_with('|')).collect();
     assert!(

@@ -12,13 +12,17 @@ pub const BRICK: usize = 8;
 pub const APRON: usize = BRICK + 3;
 pub const BRICK_VALUES: usize = APRON * APRON * APRON;
 pub const BRICK_BITS_WORDS: usize = BRICK * BRICK * BRICK / 32;
-pub const EMPTY_OUT: u32 = u32::MAX;
-pub const EMPTY_IN: u32 = u32::MAX - 1;
+/// A brick-table entry with this bit is not stored: uniformly outside, or inside with [`INSIDE`].
+/// Its low 8 bits hold the chessboard distance (in bricks, ≤ 255) to the nearest stored brick, so
+/// traversal can skip the whole empty cube around it at once.
+pub const EMPTY: u32 = 0x8000_0000;
+pub const INSIDE: u32 = 0x4000_0000;
+pub const DISTANCE_MASK: u32 = 0xff;
 
 #[derive(Debug, Clone)]
 pub struct BrickLayout {
     pub brick_dims: [usize; 3],
-    /// Per brick (x fastest): slot index, or [`EMPTY_OUT`] / [`EMPTY_IN`].
+    /// Per brick (x fastest): slot index, or [`EMPTY`] (| [`INSIDE`]) | distance.
     pub table: Vec<u32>,
     /// Per slot: `BRICK_VALUES` values, x fastest.
     pub values: Vec<f32>,
@@ -76,7 +80,7 @@ impl BrickLayout {
             }
         }
         let slots = near.iter().filter(|&&b| b).count();
-        let mut table = vec![EMPTY_OUT; nb];
+        let mut table = vec![EMPTY; nb];
         let mut values = Vec::with_capacity(slots * BRICK_VALUES);
         let mut cells = Vec::with_capacity(slots * BRICK_BITS_WORDS);
         for bk in 0..bd[2] {
@@ -86,7 +90,7 @@ impl BrickLayout {
                     let origin = [bi * BRICK, bj * BRICK, bk * BRICK];
                     if !near[b] {
                         let inside = field.get(origin[0], origin[1], origin[2]) <= 0.0;
-                        table[b] = if inside { EMPTY_IN } else { EMPTY_OUT };
+                        table[b] = if inside { EMPTY | INSIDE } else { EMPTY };
                         continue;
                     }
                     table[b] = (values.len() / BRICK_VALUES) as u32;
@@ -121,6 +125,12 @@ impl BrickLayout {
                 }
             }
         }
+        let dist = chessboard_distance(&near, bd);
+        for (t, d) in table.iter_mut().zip(dist) {
+            if *t & EMPTY != 0 {
+                *t |= d.min(DISTANCE_MASK);
+            }
+        }
         BrickLayout {
             brick_dims: bd,
             table,
@@ -143,7 +153,7 @@ impl BrickLayout {
     pub fn cell_samples(&self, c: [usize; 3]) -> Option<[f64; 64]> {
         let b = [c[0] / BRICK, c[1] / BRICK, c[2] / BRICK];
         let slot = self.table[b[0] + self.brick_dims[0] * (b[1] + self.brick_dims[1] * b[2])];
-        if slot >= EMPTY_IN {
+        if slot & EMPTY != 0 {
             return None;
         }
         let l = [c[0] % BRICK, c[1] % BRICK, c[2] % BRICK];
@@ -158,6 +168,49 @@ impl BrickLayout {
         }
         Some(s)
     }
+}
+
+/// Chessboard distance (in bricks) from every brick to the nearest `true` one, by a forward and a
+/// backward raster sweep over the 26-neighbourhood (exact for this metric).
+pub fn chessboard_distance(occupied: &[bool], dims: [usize; 3]) -> Vec<u32> {
+    let far = u32::MAX / 2;
+    let mut d: Vec<u32> = occupied.iter().map(|&o| if o { 0 } else { far }).collect();
+    let idx = |i: i64, j: i64, k: i64| (i + dims[0] as i64 * (j + dims[1] as i64 * k)) as usize;
+    let inb = |i: i64, j: i64, k: i64| {
+        i >= 0 && j >= 0 && k >= 0 && i < dims[0] as i64 && j < dims[1] as i64 && k < dims[2] as i64
+    };
+    for pass in 0..2 {
+        let sweep: Vec<i64> = (0..(dims[0] * dims[1] * dims[2]) as i64).collect();
+        let order: Box<dyn Iterator<Item = &i64>> = if pass == 0 {
+            Box::new(sweep.iter())
+        } else {
+            Box::new(sweep.iter().rev())
+        };
+        for &n in order {
+            let (i, j, k) = (
+                n % dims[0] as i64,
+                (n / dims[0] as i64) % dims[1] as i64,
+                n / (dims[0] * dims[1]) as i64,
+            );
+            let mut best = d[n as usize];
+            for dk in -1..=1 {
+                for dj in -1..=1 {
+                    for di in -1..=1 {
+                        // Only neighbours already swept in this direction.
+                        let before = (dk, dj, di) < (0, 0, 0);
+                        if (pass == 0) != before || (di, dj, dk) == (0, 0, 0) {
+                            continue;
+                        }
+                        if inb(i + di, j + dj, k + dk) {
+                            best = best.min(d[idx(i + di, j + dj, k + dk)] + 1);
+                        }
+                    }
+                }
+            }
+            d[n as usize] = best;
+        }
+    }
+    d
 }
 
 #[cfg(test)]
@@ -198,12 +251,39 @@ mod tests {
                         let b = [i / BRICK, j / BRICK, k / BRICK];
                         let t = layout.table
                             [b[0] + layout.brick_dims[0] * (b[1] + layout.brick_dims[1] * b[2])];
-                        assert_eq!(t == EMPTY_IN, f.get(i, j, k) <= 0.0);
+                        assert_eq!(t & INSIDE != 0, f.get(i, j, k) <= 0.0);
                     }
                 }
             }
         }
         assert!(candidates > 100);
+        // Every empty brick's distance is the chessboard distance to the nearest stored one.
+        let bd = layout.brick_dims;
+        let stored: Vec<[i64; 3]> = (0..layout.table.len())
+            .filter(|&b| layout.table[b] & EMPTY == 0)
+            .map(|b| {
+                [
+                    (b % bd[0]) as i64,
+                    ((b / bd[0]) % bd[1]) as i64,
+                    (b / (bd[0] * bd[1])) as i64,
+                ]
+            })
+            .collect();
+        for (b, &t) in layout.table.iter().enumerate() {
+            if t & EMPTY != 0 {
+                let p = [
+                    (b % bd[0]) as i64,
+                    ((b / bd[0]) % bd[1]) as i64,
+                    (b / (bd[0] * bd[1])) as i64,
+                ];
+                let want = stored
+                    .iter()
+                    .map(|q| (0..3).map(|a| (p[a] - q[a]).abs()).max().unwrap_or(0))
+                    .min()
+                    .unwrap_or(255);
+                assert_eq!((t & DISTANCE_MASK) as i64, want.min(255));
+            }
+        }
         assert!(layout.slots() < layout.table.len());
     }
 }
