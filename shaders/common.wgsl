@@ -51,9 +51,11 @@ struct Params {
 // Workgroup counts of the re-cast dispatch (x, 1, 1), raised by the fill pass.
 @group(0) @binding(10) var<storage, read_write> recast_groups: array<atomic<u32>>;
 
+// Pinned to src/field/gpu_layout.rs by a test.
 const BRICK: u32 = 8u;
 const APRON: u32 = 11u;
 const BRICK_VALUES: u32 = 1331u;
+const BRICK_BITS_WORDS: u32 = 16u;
 const EMPTY: u32 = 0x80000000u;
 const INSIDE: u32 = 0x40000000u;
 const DISTANCE_MASK: u32 = 0xffu;
@@ -99,7 +101,7 @@ fn brick_slot(cell: vec3<u32>) -> u32 {
 fn is_candidate(slot: u32, cell: vec3<u32>) -> bool {
     let l = cell % BRICK;
     let n = l.x + BRICK * (l.y + BRICK * l.z);
-    return (brick_cells[slot * 16u + (n >> 5u)] & (1u << (n & 31u))) != 0u;
+    return (brick_cells[slot * BRICK_BITS_WORDS + (n >> 5u)] & (1u << (n & 31u))) != 0u;
 }
 
 // Field value of voxel cell + o, o in -1 ..= 2 per axis, from the cell's brick.

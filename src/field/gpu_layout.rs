@@ -216,6 +216,21 @@ pub fn chessboard_distance(occupied: &[bool], dims: [usize; 3]) -> Vec<u32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shader_constants_match() {
+        let wgsl = include_str!("../../shaders/common.wgsl");
+        for (name, value) in [
+            ("BRICK", BRICK),
+            ("APRON", APRON),
+            ("BRICK_VALUES", BRICK_VALUES),
+            ("BRICK_BITS_WORDS", BRICK_BITS_WORDS),
+        ] {
+            assert!(wgsl.contains(&format!("const {name}: u32 = {value}u;")), "{name} = {value} in common.wgsl");
+        }
+        assert!(wgsl.contains(&format!("const EMPTY: u32 = 0x{EMPTY:08x}u;")));
+        assert!(wgsl.contains(&format!("const INSIDE: u32 = 0x{INSIDE:08x}u;")));
+    }
     use crate::field::FieldKind;
     use crate::volume::Mask;
     use glam::{DMat4, DVec3};
