@@ -26,6 +26,9 @@ pub struct BenchArgs {
     /// Backends to time; may be given several times.
     #[arg(long = "backend", value_enum, default_values_t = [Backend::Gpu, Backend::Cpu])]
     pub backends: Vec<Backend>,
+    /// Also print the median time of each GPU pass.
+    #[arg(long)]
+    pub passes: bool,
     /// Modes to time; may be given several times [default: all].
     #[arg(long = "mode", value_enum)]
     pub modes: Vec<Mode>,
@@ -177,6 +180,7 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     );
     println!("|---|---|---|---:|---:|---:|---:|---:|---|");
 
+    let mut pass_lines = Vec::new();
     for (name, renderer) in a.backends.iter().zip(renderers.iter_mut()) {
         for (&(w, h), &camera) in sizes.iter().zip(&cameras) {
             let mut rows = Vec::new();
@@ -195,29 +199,39 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
                 }
                 let mut times = Vec::new();
                 let mut pass_times = Vec::new();
+                // Per pass (GPU timestamps): name and the times of each frame.
+                let mut passes: Vec<(&'static str, Vec<f64>)> = Vec::new();
                 let mut frame = None;
                 for _ in 0..a.frames {
                     let t = Instant::now();
                     let f = renderer.render(&s)?;
                     times.push(ms_since(t));
-                    pass_times.push(
-                        f.timings
-                            .iter()
-                            .filter(|(n, _)| *n != "frame")
-                            .map(|(_, t)| t)
-                            .sum::<f64>(),
-                    );
-                    if std::env::var("TRICAST_BENCH_PASSES").is_ok() {
-                        eprintln!("{} {:?} {:?}", mode.name(), f.timings, f.stats);
+                    let gpu: Vec<(&'static str, f64)> = f
+                        .timings
+                        .iter()
+                        .copied()
+                        .filter(|(n, _)| *n != "frame")
+                        .collect();
+                    pass_times.push(gpu.iter().map(|(_, t)| t).sum::<f64>());
+                    for (k, (name, t)) in gpu.into_iter().enumerate() {
+                        if passes.len() <= k {
+                            passes.push((name, Vec::new()));
+                        }
+                        passes[k].1.push(t);
                     }
                     frame = Some(f);
                 }
-                if std::env::var("TRICAST_BENCH_PASSES").is_ok() {
-                    eprintln!(
-                        "{} min {:.1} ms",
+                if a.passes && !passes.is_empty() {
+                    let list: Vec<String> = passes
+                        .iter()
+                        .map(|(n, t)| format!("{n} {:.2}", median(t)))
+                        .collect();
+                    pass_lines.push(format!(
+                        "{} {w}x{h} {}: {} ms (medians)",
+                        label(*name),
                         mode.name(),
-                        times.iter().cloned().fold(f64::INFINITY, f64::min)
-                    );
+                        list.join(", ")
+                    ));
                 }
                 let frame = frame.ok_or_else(|| anyhow::anyhow!("--frames must be at least 1"))?;
                 rows.push(Row {
@@ -254,6 +268,12 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
                     r.stats.evaluations as f64 / pixels,
                 );
             }
+        }
+    }
+    if !pass_lines.is_empty() {
+        println!();
+        for l in pass_lines {
+            println!("{l}");
         }
     }
     Ok(ExitCode::SUCCESS)

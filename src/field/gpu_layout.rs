@@ -226,7 +226,10 @@ mod tests {
             ("BRICK_VALUES", BRICK_VALUES),
             ("BRICK_BITS_WORDS", BRICK_BITS_WORDS),
         ] {
-            assert!(wgsl.contains(&format!("const {name}: u32 = {value}u;")), "{name} = {value} in common.wgsl");
+            assert!(
+                wgsl.contains(&format!("const {name}: u32 = {value}u;")),
+                "{name} = {value} in common.wgsl"
+            );
         }
         assert!(wgsl.contains(&format!("const EMPTY: u32 = 0x{EMPTY:08x}u;")));
         assert!(wgsl.contains(&format!("const INSIDE: u32 = 0x{INSIDE:08x}u;")));

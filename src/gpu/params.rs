@@ -87,10 +87,7 @@ impl Params {
                     NormalMethod::Image => 0,
                     NormalMethod::Gradient => 1,
                 },
-                std::env::var("TRICAST_EXP")
-                    .ok()
-                    .and_then(|v| v.parse().ok())
-                    .unwrap_or(0),
+                0,
                 0,
                 0,
             ],
