@@ -15,13 +15,13 @@ fn checker_interpolate(x: u32, y: u32, edges: bool) -> vec4<f32> {
         if xx < 0 || yy < 0 || xx >= i32(P.image.x) || yy >= i32(P.image.y) {
             continue;
         }
-        let t = hits[u32(xx) + P.image.x * u32(yy)];
-        if t >= 0.0 {
-            let p = world_point(u32(xx), u32(yy), t);
-            pts[n] = p;
-            sum += p;
+        // The four 4-neighbours were cast by pass 1, which stored their world points.
+        let q = points[u32(xx) + P.image.x * u32(yy)];
+        if q.w > 0.0 {
+            pts[n] = q.xyz;
+            sum += q.xyz;
             n += 1u;
-        } else if t == MISS {
+        } else {
             misses += 1u;
         }
     }
@@ -64,27 +64,19 @@ fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
     let sx = fx - f32(bx);
     let sy = fy - f32(by);
     var g: array<vec4<f32>, 16>;
-    var any_hit = false;
     for (var j = 0; j < 4; j += 1) {
         for (var i = 0; i < 4; i += 1) {
             let cx = u32(clamp(bx - 1 + i, 0, nbx - 1));
             let cy = u32(clamp(by - 1 + j, 0, nby - 1));
             let px = block_centre(cx, w);
             let py = block_centre(cy, h);
-            let t = hits[px + w * py];
-            if t >= 0.0 {
-                g[i + 4 * j] = vec4<f32>(world_point(px, py, t), 1.0);
-                any_hit = true;
-            } else {
-                g[i + 4 * j] = vec4<f32>(0.0);
-            }
+            // Block centres were cast by pass 1, which stored their world points.
+            g[i + 4 * j] = points[px + w * py];
         }
     }
     let inner_hits = u32(g[5].w > 0.0) + u32(g[6].w > 0.0) + u32(g[9].w > 0.0) + u32(g[10].w > 0.0);
     if inner_hits == 0u {
-        if any_hit {
-            return vec4<f32>(0.0, 0.0, 0.0, 2.0);
-        }
+        // All four nearest centres missed: background.
         return vec4<f32>(0.0);
     }
     if inner_hits < 4u {

@@ -354,10 +354,8 @@ fn coarse_interpolate(view: &View, px: &[Px], x: usize, y: usize) -> Fill {
     let inner: Vec<Option<DVec3>> = vec![grid[1][1], grid[1][2], grid[2][1], grid[2][2]];
     let inner_hits = inner.iter().flatten().count();
     if inner_hits == 0 {
-        // All four nearest centres missed: background (unless a farther centre hit: a
-        // silhouette may cross this pixel).
-        let any = grid.iter().flatten().any(|p| p.is_some());
-        return if any { Fill::Cast(hint) } else { Fill::Miss };
+        // All four nearest centres missed: background.
+        return Fill::Miss;
     }
     if inner_hits < 4 {
         return Fill::Cast(hint);
