@@ -53,6 +53,8 @@ pub enum FieldChoice {
     Gray,
     /// The raw mask as ±1/2.
     Binary,
+    /// The sign-constrained smooth field (minimal curvature subject to the mask's signs).
+    Smooth,
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -79,6 +81,9 @@ impl FieldArgs {
                 h_offset: self.h_offset,
             },
             FieldChoice::Binary => FieldKind::Binary,
+            FieldChoice::Smooth => FieldKind::Smooth {
+                margin: tricast::field::smooth::DEFAULT_MARGIN,
+            },
         })
     }
 }

@@ -22,6 +22,9 @@ pub enum FieldKind {
     Binary,
     /// Distance `g` combined with the neighbour count `h` (the paper's Fig. 5b).
     Gray { h_weight: f64, h_offset: f64 },
+    /// The sign-constrained smooth field (`field::smooth`): minimal curvature energy subject to
+    /// f ≤ −margin at inside and f ≥ +margin at outside voxel centres.
+    Smooth { margin: f64 },
 }
 
 impl Default for FieldKind {
@@ -38,6 +41,7 @@ impl FieldKind {
         match self {
             FieldKind::Binary => "binary",
             FieldKind::Gray { .. } => "gray",
+            FieldKind::Smooth { .. } => "smooth",
         }
     }
 }

@@ -11,6 +11,7 @@ mod derivatives;
 mod distance;
 pub mod gpu_layout;
 mod neighbours;
+pub mod smooth;
 
 pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 pub use derivatives::{cell_coefficients, corner_derivatives, CellCoefficients, ORDERS};
@@ -48,6 +49,7 @@ impl Field {
                 let h = neighbour_count(&padded);
                 combine(&g, &h, h_weight, h_offset)
             }
+            FieldKind::Smooth { margin } => smooth::smooth_field(&padded, margin),
         };
         Field {
             dims: padded.dims,
