@@ -255,3 +255,30 @@ fn bench_prints_every_mode() {
     assert_eq!(rows.len(), 2 + 5, "{out}");
     assert!(out.contains("machine:") && out.contains("camera"), "{out}");
 }
+
+/// Without a Vulkan driver the GPU backend names the package to install, and the CPU backend
+/// still renders.
+#[test]
+fn no_vulkan_driver_gives_a_clear_error() {
+    let dir = std::env::temp_dir().join(format!("tricast-nodriver-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("tmp");
+    let png = dir.join("x.png");
+    let run = |backend: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_tricast"))
+            .args(["render", &data("tests/data/analytic_sphere_64.nii.gz"), "--size", "32x24", "--backend", backend, "-o"])
+            .arg(&png)
+            .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+            .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+            .output()
+            .expect("run tricast")
+    };
+    let gpu = run("gpu");
+    let stderr = String::from_utf8_lossy(&gpu.stderr);
+    assert!(!gpu.status.success());
+    assert!(stderr.contains("mesa-vulkan-drivers") && stderr.contains("--backend cpu"), "{stderr}");
+    assert!(!stderr.contains("panicked"));
+    let cpu = run("cpu");
+    assert!(cpu.status.success(), "{}", String::from_utf8_lossy(&cpu.stderr));
+    assert!(png.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
