@@ -457,80 +457,94 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     var hi = vec3<i32>(0);
     var t = t0;
     var result = MISS;
-    for (var guard = 0; guard < 65536; guard += 1) {
-        if t >= t1 {
-            break;
-        }
-        if in_brick {
-            if any(cw.cell < lo) || any(cw.cell > hi) {
-                // Left the brick: continue with the brick walk.
-                in_brick = false;
-                t = min(walk_exit(bw), t1);
-                bw = walk_advance(bw);
-                continue;
-            }
-            let tc_out = min(walk_exit(cw), t1);
-            let cell = vec3<u32>(cw.cell);
-            if tc_out > t && is_candidate(slot, cell) {
-                cands += 1u;
-                let samples = cell_samples(slot, cell);
-                let base = vec3<f32>(cell);
-                if step_mode {
-                    steps = step_cell(steps, samples, base, o, d, t0, dt, t, tc_out, sign);
-                    if steps.hit >= 0.0 {
-                        result = steps.hit;
-                        break;
-                    }
-                } else {
-                    var coef = ray_polynomial(samples, P.image.w, o + d * t - base, o + d * tc_out - base);
-                    for (var m = 0; m < 10; m += 1) {
-                        coef[m] *= sign;
-                    }
-                    evals += 1u;
-                    let s = root_in_cell(coef);
-                    if s >= 0.0 {
-                        result = t + s * (tc_out - t);
-                        break;
-                    }
-                }
-            } else {
-                steps.last_t = -1.0;
-            }
-            t = tc_out;
-            cw = walk_advance(cw);
-        } else {
-            if any(bw.cell < vec3<i32>(0)) || any(bw.cell > bhi) {
+    // Outer loop: one candidate cell per iteration. Inner loop: cheap traversal steps (over a brick
+    // or a cell) until the next candidate cell, kept small so it stays in registers.
+    for (var visit = 0; visit < 65536; visit += 1) {
+        var found = false;
+        var tc_out = t;
+        for (var guard = 0; guard < 65536; guard += 1) {
+            if t >= t1 {
                 break;
             }
-            let b = vec3<u32>(bw.cell);
-            slot = brick_table[b.x + P.brick_dims.x * (b.y + P.brick_dims.y * b.z)];
-            if (slot & EMPTY) == 0u {
-                in_brick = true;
-                lo = bw.cell * i32(BRICK);
-                hi = min(lo + vec3<i32>(i32(BRICK) - 1), cd - vec3<i32>(1));
-                cw = walk_start(o, d, t, 1.0, lo, hi);
-            } else {
-                // Empty: skip the whole cube of empty bricks around this one (its distance k says
-                // every brick within k - 1 is empty), or else one brick.
-                steps.last_t = -1.0;
-                let k = i32(slot & DISTANCE_MASK);
-                let t_step = min(walk_exit(bw), t1);
-                var t_skip = t_step;
-                if k >= 2 {
-                    let face = select(bw.cell - vec3<i32>(k - 1), bw.cell + vec3<i32>(k), d > vec3<f32>(0.0));
-                    let moving = d != vec3<f32>(0.0);
-                    let tt = select(vec3<f32>(BIG), (vec3<f32>(face) * f32(BRICK) - o) / select(vec3<f32>(1.0), d, moving), moving);
-                    t_skip = min(min(tt.x, min(tt.y, tt.z)), t1);
-                }
-                if t_skip > t_step {
-                    t = t_skip;
-                    bw = walk_start(o, d, t, f32(BRICK), vec3<i32>(0), bhi);
-                } else {
-                    t = t_step;
+            if in_brick {
+                if any(cw.cell < lo) || any(cw.cell > hi) {
+                    // Left the brick: continue with the brick walk.
+                    in_brick = false;
+                    t = min(walk_exit(bw), t1);
                     bw = walk_advance(bw);
+                    continue;
+                }
+                tc_out = min(walk_exit(cw), t1);
+                if tc_out > t && is_candidate(slot, vec3<u32>(cw.cell)) {
+                    found = true;
+                    break;
+                }
+                steps.last_t = -1.0;
+                t = tc_out;
+                cw = walk_advance(cw);
+            } else {
+                if any(bw.cell < vec3<i32>(0)) || any(bw.cell > bhi) {
+                    t = t1;
+                    break;
+                }
+                let b = vec3<u32>(bw.cell);
+                slot = brick_table[b.x + P.brick_dims.x * (b.y + P.brick_dims.y * b.z)];
+                if (slot & EMPTY) == 0u {
+                    in_brick = true;
+                    lo = bw.cell * i32(BRICK);
+                    hi = min(lo + vec3<i32>(i32(BRICK) - 1), cd - vec3<i32>(1));
+                    cw = walk_start(o, d, t, 1.0, lo, hi);
+                } else {
+                    // Empty: skip the whole cube of empty bricks around this one (its distance k
+                    // says every brick within k - 1 is empty), or else one brick.
+                    steps.last_t = -1.0;
+                    let k = i32(slot & DISTANCE_MASK);
+                    let t_step = min(walk_exit(bw), t1);
+                    var t_skip = t_step;
+                    if k >= 2 {
+                        let face = select(bw.cell - vec3<i32>(k - 1), bw.cell + vec3<i32>(k), d > vec3<f32>(0.0));
+                        let moving = d != vec3<f32>(0.0);
+                        let tt = select(vec3<f32>(BIG), (vec3<f32>(face) * f32(BRICK) - o) / select(vec3<f32>(1.0), d, moving), moving);
+                        t_skip = min(min(tt.x, min(tt.y, tt.z)), t1);
+                    }
+                    if t_skip > t_step {
+                        t = t_skip;
+                        bw = walk_start(o, d, t, f32(BRICK), vec3<i32>(0), bhi);
+                    } else {
+                        t = t_step;
+                        bw = walk_advance(bw);
+                    }
                 }
             }
         }
+        if !found {
+            break;
+        }
+        // The candidate cell [t, tc_out]: the case analysis (or constant steps).
+        cands += 1u;
+        let cell = vec3<u32>(cw.cell);
+        let samples = cell_samples(slot, cell);
+        let base = vec3<f32>(cell);
+        if step_mode {
+            steps = step_cell(steps, samples, base, o, d, t0, dt, t, tc_out, sign);
+            if steps.hit >= 0.0 {
+                result = steps.hit;
+                break;
+            }
+        } else {
+            var coef = ray_polynomial(samples, P.image.w, o + d * t - base, o + d * tc_out - base);
+            for (var m = 0; m < 10; m += 1) {
+                coef[m] *= sign;
+            }
+            evals += 1u;
+            let s = root_in_cell(coef);
+            if s >= 0.0 {
+                result = t + s * (tc_out - t);
+                break;
+            }
+        }
+        t = tc_out;
+        cw = walk_advance(cw);
     }
     atomicAdd(&counters[1], evals + steps.evals);
     atomicAdd(&counters[2], cands);

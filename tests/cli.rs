@@ -265,7 +265,15 @@ fn no_vulkan_driver_gives_a_clear_error() {
     let png = dir.join("x.png");
     let run = |backend: &str| {
         std::process::Command::new(env!("CARGO_BIN_EXE_tricast"))
-            .args(["render", &data("tests/data/analytic_sphere_64.nii.gz"), "--size", "32x24", "--backend", backend, "-o"])
+            .args([
+                "render",
+                &data("tests/data/analytic_sphere_64.nii.gz"),
+                "--size",
+                "32x24",
+                "--backend",
+                backend,
+                "-o",
+            ])
             .arg(&png)
             .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
             .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
@@ -275,10 +283,17 @@ fn no_vulkan_driver_gives_a_clear_error() {
     let gpu = run("gpu");
     let stderr = String::from_utf8_lossy(&gpu.stderr);
     assert!(!gpu.status.success());
-    assert!(stderr.contains("mesa-vulkan-drivers") && stderr.contains("--backend cpu"), "{stderr}");
+    assert!(
+        stderr.contains("mesa-vulkan-drivers") && stderr.contains("--backend cpu"),
+        "{stderr}"
+    );
     assert!(!stderr.contains("panicked"));
     let cpu = run("cpu");
-    assert!(cpu.status.success(), "{}", String::from_utf8_lossy(&cpu.stderr));
+    assert!(
+        cpu.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cpu.stderr)
+    );
     assert!(png.exists());
     std::fs::remove_dir_all(&dir).ok();
 }
