@@ -200,21 +200,25 @@ fn poly_value_slope(coef: array<f32, 10>, s: f32) -> vec2<f32> {
 // Value and gradient (field index coordinates) of the interpolant at local point p of a cell.
 fn interp_gradient(samples: array<f32, 64>, ikind: u32, p: vec3<f32>) -> vec4<f32> {
     var s = samples;
-    // Weights at p (coefficient 0) and their derivatives (coefficient 1), from the same polynomials.
+    // Weights at p (the s⁰ coefficients) and their derivatives (the s¹ coefficients).
     let wx = axis_weights(ikind, p.x, 1.0);
     let wy = axis_weights(ikind, p.y, 1.0);
     let wz = axis_weights(ikind, p.z, 1.0);
+    let xv = vec4<f32>(wx[0].x, wx[1].x, wx[2].x, wx[3].x);
+    let xd = vec4<f32>(wx[0].y, wx[1].y, wx[2].y, wx[3].y);
+    let yv = vec4<f32>(wy[0].x, wy[1].x, wy[2].x, wy[3].x);
+    let yd = vec4<f32>(wy[0].y, wy[1].y, wy[2].y, wy[3].y);
+    // Separable contraction: x within each row, then y within each plane, then z.
     var out = vec4<f32>(0.0);
     for (var k = 0u; k < 4u; k += 1u) {
-        let z = vec2<f32>(wz[k].x, poly_slope_at_zero(wz[k]));
+        var plane = vec3<f32>(0.0); // value, d/dx, d/dy
         for (var j = 0u; j < 4u; j += 1u) {
-            let y = vec2<f32>(wy[j].x, poly_slope_at_zero(wy[j]));
-            for (var i = 0u; i < 4u; i += 1u) {
-                let x = vec2<f32>(wx[i].x, poly_slope_at_zero(wx[i]));
-                let f = s[i + 4u * j + 16u * k];
-                out += f * vec4<f32>(x.x * y.x * z.x, x.y * y.x * z.x, x.x * y.y * z.x, x.x * y.x * z.y);
-            }
+            let n = 4u * j + 16u * k;
+            let r = vec4<f32>(s[n], s[n + 1u], s[n + 2u], s[n + 3u]);
+            let a = dot(xv, r);
+            plane += vec3<f32>(yv[j] * a, yv[j] * dot(xd, r), yd[j] * a);
         }
+        out += vec4<f32>(wz[k].x * plane, wz[k].y * plane.x);
     }
     return out;
 }
