@@ -5,8 +5,7 @@ use crate::field::Field;
 use glam::DVec3;
 use rayon::prelude::*;
 
-/// Per-cell flag: can the surface pass through this cell? The paper's rule: not all 8 corner
-/// values share one sign (outside is `f > 0`).
+/// Per-cell flag: can the surface pass through this cell ([`Field::is_candidate_cell`])?
 #[derive(Debug, Clone)]
 pub struct CellGrid {
     pub dims: [usize; 3],

@@ -30,17 +30,6 @@ pub struct BrickLayout {
     pub cells: Vec<u32>,
 }
 
-/// Is cell (i, j, k) a candidate: do its 8 corner values not all share one sign?
-fn is_candidate(field: &Field, i: usize, j: usize, k: usize) -> bool {
-    let mut pos = 0;
-    for n in 0..8 {
-        if field.get(i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2)) > 0.0 {
-            pos += 1;
-        }
-    }
-    pos != 0 && pos != 8
-}
-
 impl BrickLayout {
     pub fn new(field: &Field) -> BrickLayout {
         let cd = field.cell_dims();
@@ -57,7 +46,7 @@ impl BrickLayout {
         for k in 0..cd[2] {
             for j in 0..cd[1] {
                 for i in 0..cd[0] {
-                    if !is_candidate(field, i, j, k) {
+                    if !field.is_candidate_cell(i, j, k) {
                         continue;
                     }
                     any_cand[i + cd[0] * (j + cd[1] * k)] = true;
@@ -250,7 +239,7 @@ mod tests {
         for k in 0..cd[2] {
             for j in 0..cd[1] {
                 for i in 0..cd[0] {
-                    let cand = is_candidate(&f, i, j, k);
+                    let cand = f.is_candidate_cell(i, j, k);
                     let s = layout.cell_samples([i, j, k]);
                     if cand {
                         candidates += 1;

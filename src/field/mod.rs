@@ -76,6 +76,18 @@ impl Field {
         self.get(c(i, self.dims[0]), c(j, self.dims[1]), c(k, self.dims[2]))
     }
 
+    /// Can the surface pass through cell (i, j, k)? The paper's rule: its 8 corner values do not
+    /// all share one sign (outside is `f > 0`). Both renderers skip every other cell.
+    pub fn is_candidate_cell(&self, i: usize, j: usize, k: usize) -> bool {
+        let mut outside = 0;
+        for n in 0..8 {
+            if self.get(i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2)) > 0.0 {
+                outside += 1;
+            }
+        }
+        outside != 0 && outside != 8
+    }
+
     /// Number of cells along each axis.
     pub fn cell_dims(&self) -> [usize; 3] {
         [self.dims[0] - 1, self.dims[1] - 1, self.dims[2] - 1]
