@@ -202,3 +202,27 @@ fn render_reports_device_and_pass_times() {
     assert_eq!(img.dimensions(), (120, 90));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A field whose bricks exceed the device's largest storage binding is refused with a clear
+/// message before anything is uploaded.
+#[test]
+fn too_large_for_the_device_is_refused() {
+    if skip() {
+        return;
+    }
+    let field = field_of("tests/data/analytic_sphere_64.nii.gz", FieldKind::default());
+    let ctx = tricast::gpu::GpuContext::new(&GpuOptions {
+        device: None,
+        validation: true,
+    })
+    .expect("device");
+    let max = ctx.info.max_storage_buffer_range as usize;
+    let mut layout = tricast::field::gpu_layout::BrickLayout::new(&field);
+    let slots = max / (4 * tricast::field::gpu_layout::BRICK_VALUES) + 1;
+    layout.values = vec![0.0; slots * tricast::field::gpu_layout::BRICK_VALUES];
+    let err = match GpuRenderer::with_layout(ctx, &field, &layout) {
+        Ok(_) => panic!("a layout over the binding limit must be refused"),
+        Err(e) => e.to_string(),
+    };
+    assert!(err.contains("too large for the device"), "{err}");
+}
