@@ -1,12 +1,18 @@
-//! Volumes in, masks out: file readers (NIfTI-1, raw + JSON sidecar), the voxel grid with its
-//! index-to-world affine, and the rules that turn values into a binary mask.
+//! Volumes in, masks out: file readers (NIfTI-1, NRRD, MetaImage, NumPy `.npy`, raw + JSON
+//! sidecar), the voxel grid with its index-to-world affine, and the rules that turn values into
+//! a binary mask.
 //!
 //! Convention everywhere: index `[x, y, z]`, x fastest; voxel `(i, j, k)` has its centre at
-//! `affine * (i, j, k, 1)` in world coordinates.
+//! `affine * (i, j, k, 1)` in world coordinates. The world frame is NIfTI's RAS: readers of
+//! formats whose world is LPS (NRRD and MetaImage as Slicer and ITK write them) convert it,
+//! RAS = diag(-1, -1, 1) · LPS.
 
 mod error;
 mod mask;
+mod metaimage;
 mod nifti;
+mod npy;
+mod nrrd;
 mod raw;
 mod stats;
 
@@ -110,8 +116,9 @@ pub fn index_to_world(affine: &DMat4, p: DVec3) -> DVec3 {
     affine.transform_point3(p)
 }
 
-/// Load a volume, choosing the reader by file name: `.nii`, `.nii.gz`, or `.json` / `.raw`
-/// (raw data with a JSON sidecar, as in `../shared/data`).
+/// Load a volume, choosing the reader by file name: `.nii`, `.nii.gz`; `.nrrd`, `.nhdr`
+/// (NRRD, e.g. Slicer's `.seg.nrrd`); `.mha`, `.mhd` (MetaImage); `.npy` (NumPy); or `.json` /
+/// `.raw` (raw data with a JSON sidecar, as in `../shared/data`).
 pub fn load(path: &Path) -> Result<Volume, VolumeError> {
     let name = path
         .file_name()
@@ -122,12 +129,19 @@ pub fn load(path: &Path) -> Result<Volume, VolumeError> {
     }
     if name.ends_with(".nii") || name.ends_with(".nii.gz") {
         nifti::read(path)
+    } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        nrrd::read(path)
+    } else if name.ends_with(".mha") || name.ends_with(".mhd") {
+        metaimage::read(path)
+    } else if name.ends_with(".npy") {
+        npy::read(path)
     } else if name.ends_with(".json") || name.ends_with(".raw") {
         raw::read(path)
     } else {
         Err(VolumeError::new(
             path,
-            "unknown file type (expected .nii, .nii.gz, or .raw/.json with a JSON sidecar)",
+            "unknown file type (expected .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, or \
+             .raw/.json with a JSON sidecar)",
         ))
     }
 }
