@@ -15,7 +15,7 @@ use tricast::render::{Filter, Mode, NormalMethod, RenderSettings, RenderStats};
 /// The backends `bench` can time.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BenchArgs {
-    /// Volume file (.nii, .nii.gz, .raw/.json); default: the bundled bunny.
+    /// Volume file (.nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, .raw/.json); default: the bundled bunny.
     pub file: Option<PathBuf>,
     /// Image size; may be given several times [default: 300x300 and 1024x768].
     #[arg(long = "size", value_name = "WxH", value_parser = parse_size)]

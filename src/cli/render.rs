@@ -156,7 +156,7 @@ impl ViewArgs {
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct RenderArgs {
-    /// Volume file (.nii, .nii.gz, .raw/.json); default: the bundled bunny.
+    /// Volume file (.nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, .raw/.json); default: the bundled bunny.
     pub file: Option<PathBuf>,
     /// Output PNG (replaced if it exists).
     #[arg(short, long, default_value = "tricast.png")]
