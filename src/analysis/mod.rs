@@ -1,11 +1,14 @@
 //! Accuracy on known shapes (SPEC §8): analytic shapes with exact signed distance, their
-//! voxelization, the error of rendered hit points and normals against the true surface, and the
-//! least-squares calibration of the gray field's h term.
+//! voxelization, the error of rendered hit points and normals against the true surface, the
+//! enclosed volume and sign consistency of a field, thin structures, and the least-squares
+//! calibration of the gray field's h term.
 
 mod accuracy;
 mod calibrate;
 mod compare;
 mod shapes;
+mod thin;
+mod volume;
 
 pub use accuracy::{close_up_views, measure, ErrorStats, Measurement};
 pub use calibrate::{calibration_shapes, fit_h_term, HFit};
@@ -13,3 +16,5 @@ pub use compare::{
     frame_diff, FrameDiff, MAX_MEAN_HIT_DIFF, MIN_COLOUR_AGREEMENT, MIN_HIT_AGREEMENT,
 };
 pub use shapes::{voxelize, Shape};
+pub use thin::{measure_thin, thin_cases, RayProbe, ThinCase, ThinKind, ThinMeasure};
+pub use volume::{enclosed_volume, sign_consistency, SignConsistency};

@@ -28,6 +28,19 @@ pub enum Shape {
         half: DVec3,
         radius: f64,
     },
+    /// A box with sharp edges and faces along the orthonormal `axes`, of half-size `half` along
+    /// each (a plate when one half-size is small).
+    OrientedBox {
+        centre: DVec3,
+        axes: [DVec3; 3],
+        half: DVec3,
+    },
+    /// The union of two disjoint spheres of one radius.
+    TwoSpheres {
+        a: DVec3,
+        b: DVec3,
+        radius: f64,
+    },
 }
 
 impl Shape {
@@ -37,6 +50,15 @@ impl Shape {
             Shape::Torus { major, minor, .. } => format!("torus R{major} r{minor}"),
             Shape::Capsule { radius, .. } => format!("capsule r{radius}"),
             Shape::RoundedBox { radius, .. } => format!("rounded box r{radius}"),
+            Shape::OrientedBox { half, .. } => {
+                format!("box {}x{}x{}", 2.0 * half.x, 2.0 * half.y, 2.0 * half.z)
+            }
+            Shape::TwoSpheres { a, b, radius } => {
+                format!(
+                    "two spheres R{radius} gap {:.2}",
+                    (b - a).length() - 2.0 * radius
+                )
+            }
         }
     }
 
@@ -65,6 +87,15 @@ impl Shape {
             } => {
                 let q = (p - centre).abs() - (half - DVec3::splat(radius));
                 q.max(DVec3::ZERO).length() + q.max_element().min(0.0) - radius
+            }
+            Shape::OrientedBox { centre, axes, half } => {
+                let r = p - centre;
+                let local = DVec3::new(r.dot(axes[0]), r.dot(axes[1]), r.dot(axes[2]));
+                let q = local.abs() - half;
+                q.max(DVec3::ZERO).length() + q.max_element().min(0.0)
+            }
+            Shape::TwoSpheres { a, b, radius } => {
+                ((p - a).length() - radius).min((p - b).length() - radius)
             }
         }
     }
@@ -98,6 +129,8 @@ impl Shape {
                     + PI * radius * radius * (x + y + z)
                     + 4.0 / 3.0 * PI * radius.powi(3)
             }
+            Shape::OrientedBox { half, .. } => 8.0 * half.x * half.y * half.z,
+            Shape::TwoSpheres { radius, .. } => 2.0 * 4.0 / 3.0 * PI * radius.powi(3),
         }
     }
 
@@ -112,6 +145,8 @@ impl Shape {
             } => (centre, major + minor),
             Shape::Capsule { a, b, radius } => ((a + b) * 0.5, (a - b).length() * 0.5 + radius),
             Shape::RoundedBox { centre, half, .. } => (centre, half.length()),
+            Shape::OrientedBox { centre, half, .. } => (centre, half.length()),
+            Shape::TwoSpheres { a, b, radius } => ((a + b) * 0.5, (a - b).length() * 0.5 + radius),
         }
     }
 

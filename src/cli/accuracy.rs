@@ -4,8 +4,12 @@ use anyhow::{Context, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use tricast::analysis::{calibration_shapes, close_up_views, fit_h_term, measure, voxelize, Shape};
+use tricast::analysis::{
+    calibration_shapes, close_up_views, enclosed_volume, fit_h_term, measure, measure_thin,
+    sign_consistency, thin_cases, voxelize, Shape, ThinKind,
+};
 use tricast::cpu::CpuRenderer;
+use tricast::field::smooth::DEFAULT_MARGIN;
 use tricast::field::{Field, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 use tricast::render::{Filter, NormalMethod};
 use tricast::volume::{self, MaskRule};
@@ -21,8 +25,18 @@ pub struct AccuracyArgs {
     /// Also run the built-in shapes (capsule, rounded box, small sphere).
     #[arg(long)]
     pub builtin: bool,
-    /// Exit non-zero unless tricubic + gray + gradient normals reach the bar on every shape:
-    /// mean normal error ≤ 6° and mean position error ≤ 0.10 voxel.
+    /// Leave out the thin-structure table (plates, rods, a sharp cube, two spheres almost
+    /// touching).
+    #[arg(long)]
+    pub no_thin: bool,
+    /// Sign-count samples per cell along each axis for the enclosed volume.
+    #[arg(long, default_value_t = 6)]
+    pub volume_samples: usize,
+    /// Exit non-zero unless, with tricubic + gradient normals on every shape, the gray field has
+    /// mean normal error ≤ 6° and mean position error ≤ 0.10 voxel, and the smooth field
+    /// ≤ 0.6°, ≤ 0.025 voxel, enclosed volume within ±0.5 % of the true one and every voxel
+    /// centre with the mask's sign; and unless the smooth field keeps ≥ 99 % of the rays
+    /// through the one-voxel plate crossing it twice.
     #[arg(long)]
     pub check: bool,
 }
@@ -57,7 +71,13 @@ fn builtin_shapes() -> Vec<Shape> {
     ]
 }
 
-pub const FIELDS: [(&str, FieldKind); 3] = [
+pub const FIELDS: [(&str, FieldKind); 4] = [
+    (
+        "smooth",
+        FieldKind::Smooth {
+            margin: DEFAULT_MARGIN,
+        },
+    ),
     (
         "gray",
         FieldKind::Gray {
@@ -103,18 +123,24 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
             cases.push((s.name(), voxelize(&s, [48, 48, 48]), s));
         }
     }
-    println!("| shape | field | filter | normals | normal error mean / p95 / max (°) | position error mean / p95 / max (voxel) | points |");
-    println!("|---|---|---|---|---|---|---|");
-    let mut ok = true;
+    println!(
+        "| shape | field | filter | normals | normal error mean / p95 / max (°) | position error mean / p95 / max (voxel) | points | volume error | sign consistency |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let mut failures: Vec<String> = Vec::new();
     for (name, mask, shape) in &cases {
         let views = close_up_views(shape);
+        let true_volume = exact_volume(shape, name, &files);
         for (fname, kind) in FIELDS {
             let renderer = CpuRenderer::new(Field::from_mask(mask, kind));
+            let signs = sign_consistency(&renderer.field, mask);
             for filter in [Filter::Tricubic, Filter::Trilinear] {
+                let volume = enclosed_volume(&renderer.field, filter, a.volume_samples);
+                let volume_error = (volume - true_volume) / true_volume;
                 for normals in [NormalMethod::Gradient, NormalMethod::Image] {
                     let m = measure(&renderer, shape, &views, a.size, filter, normals);
                     println!(
-                        "| {name} | {fname} | {} | {} | {:.2} / {:.2} / {:.1} | {:.3} / {:.3} / {:.3} | {} |",
+                        "| {name} | {fname} | {} | {} | {:.2} / {:.2} / {:.1} | {:.3} / {:.3} / {:.3} | {} | {:+.2} % | {} |",
                         filter.name(),
                         normals.name(),
                         m.normal.mean,
@@ -123,23 +149,117 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
                         m.position.mean,
                         m.position.p95,
                         m.position.max,
-                        m.normal.count
+                        m.normal.count,
+                        100.0 * volume_error,
+                        sign_text(signs.inconsistent, signs.boundary_share()),
                     );
-                    if fname == "gray"
-                        && filter == Filter::Tricubic
-                        && normals == NormalMethod::Gradient
+                    if filter != Filter::Tricubic || normals != NormalMethod::Gradient {
+                        continue;
+                    }
+                    if fname == "gray" && !(m.normal.mean <= 6.0 && m.position.mean <= 0.10) {
+                        failures.push(format!("{name}: gray"));
+                    }
+                    if fname == "smooth"
+                        && !(m.normal.mean <= 0.6
+                            && m.position.mean <= 0.025
+                            && volume_error.abs() <= 0.005
+                            && signs.inconsistent == 0)
                     {
-                        ok &= m.normal.mean <= 6.0 && m.position.mean <= 0.10;
+                        failures.push(format!("{name}: smooth"));
                     }
                 }
             }
         }
     }
-    if a.check && !ok {
-        eprintln!("tricast: accuracy bar not met (tricubic + gray + gradient: mean normal ≤ 6°, mean position ≤ 0.10 voxel)");
+    if !a.no_thin {
+        failures.extend(thin_table(a.volume_samples.min(4)));
+    }
+    if a.check && !failures.is_empty() {
+        eprintln!(
+            "tricast: accuracy bar not met ({}): tricubic + gradient normals, gray ≤ 6° / ≤ 0.10 voxel; smooth ≤ 0.6° / ≤ 0.025 voxel / volume ±0.5 % / every voxel centre signed as the mask / plate closed on ≥ 99 % of rays",
+            failures.join(", ")
+        );
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `N wrong` or `100 %`-style text for the sign consistency column.
+fn sign_text(inconsistent: usize, boundary_share: f64) -> String {
+    if inconsistent == 0 {
+        "100 %".to_string()
+    } else {
+        format!(
+            "{:.1} % of boundary voxels ({inconsistent} wrong)",
+            100.0 * boundary_share
+        )
+    }
+}
+
+/// The true enclosed volume: the sidecar's `exact_volume_voxels` where the shape came from a
+/// file that has one, else the shape's own formula.
+fn exact_volume(shape: &Shape, name: &str, files: &[PathBuf]) -> f64 {
+    files
+        .iter()
+        .find(|f| f.file_name().is_some_and(|n| n.to_string_lossy() == name))
+        .and_then(|f| std::fs::read_to_string(sidecar(f)).ok())
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v.get("exact_volume_voxels")?.as_f64())
+        .unwrap_or_else(|| shape.volume())
+}
+
+/// The thin-structure table (issue 6): for every field and filter, whether the structure
+/// stays closed (plates, rods) or apart (two spheres), its rendered size, its volume and the
+/// sign consistency. Returns the failed checks.
+fn thin_table(volume_samples: usize) -> Vec<String> {
+    println!();
+    println!("Thin structures: closed = share of rays through the structure that cross its surface twice (plates, rods) or that leave one sphere and enter the other (the gap stays open); size = rendered thickness (plates), radius (rods), gap (spheres) or how far the surface stays behind the sharp edges (cube).");
+    println!();
+    println!(
+        "| structure | field | filter | closed | size (true) | volume error | sign consistency |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let mut failures = Vec::new();
+    for case in thin_cases() {
+        let mask = voxelize(&case.shape, case.dims);
+        for (fname, kind) in FIELDS {
+            let renderer = CpuRenderer::new(Field::from_mask(&mask, kind));
+            let signs = sign_consistency(&renderer.field, &mask);
+            for filter in [Filter::Tricubic, Filter::Trilinear] {
+                let t = measure_thin(&renderer, &case, filter);
+                let volume = enclosed_volume(&renderer.field, filter, volume_samples);
+                let true_volume = case.shape.volume();
+                let what = match case.kind {
+                    ThinKind::Plate => "thickness",
+                    ThinKind::Rod => "radius",
+                    ThinKind::Gap => "gap",
+                    ThinKind::Cube => "edge retreat",
+                };
+                let size = if t.size.is_nan() {
+                    "—".to_string()
+                } else {
+                    format!("{:.2}", t.size)
+                };
+                println!(
+                    "| {} | {fname} | {} | {:.1} % | {what} {size} ({:.2}) | {:+.1} % | {} |",
+                    case.name,
+                    filter.name(),
+                    100.0 * t.closed,
+                    t.true_size,
+                    100.0 * (volume - true_volume) / true_volume,
+                    sign_text(signs.inconsistent, signs.boundary_share()),
+                );
+                if fname == "smooth"
+                    && filter == Filter::Tricubic
+                    && case.name == "plate 1 voxel"
+                    && t.closed < 0.99
+                {
+                    failures.push(format!("{}: smooth not closed", case.name));
+                }
+            }
+        }
+    }
+    failures
 }
 
 /// `NAME.json` beside `NAME.nii.gz` / `NAME.nii` / `NAME.raw`.

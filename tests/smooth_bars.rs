@@ -1,0 +1,78 @@
+//! Issue 6's bars for the sign-constrained smooth field on the shared analytic volumes:
+//! tricubic + gradient normals in close-up views, enclosed volume and sign consistency.
+
+use std::path::Path;
+use tricast::analysis::{close_up_views, enclosed_volume, measure, sign_consistency, Shape};
+use tricast::cpu::CpuRenderer;
+use tricast::field::{smooth::DEFAULT_MARGIN, Field, FieldKind};
+use tricast::render::{Filter, NormalMethod};
+use tricast::volume::{self, MaskRule};
+
+fn check(name: &str) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let mask = volume::load(&dir.join(format!("{name}.nii.gz")))
+        .expect("load")
+        .mask(MaskRule::NonZero)
+        .expect("mask");
+    let json = dir.join(format!("{name}.json"));
+    let shape = Shape::from_sidecar(&json).expect("shape");
+    let exact: f64 =
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&json).expect("json"))
+            .expect("json")["exact_volume_voxels"]
+            .as_f64()
+            .expect("exact volume");
+    let field = Field::from_mask(
+        &mask,
+        FieldKind::Smooth {
+            margin: DEFAULT_MARGIN,
+        },
+    );
+    // Every voxel centre keeps the mask's sign.
+    let signs = sign_consistency(&field, &mask);
+    assert_eq!(signs.share(), 1.0, "{name}: {signs:?}");
+    // Enclosed volume of the tricubic interpolant within ±0.5 % of the true volume.
+    let vol = enclosed_volume(&field, Filter::Tricubic, 3);
+    let rel = (vol - exact) / exact;
+    assert!(
+        rel.abs() <= 0.005,
+        "{name}: volume {vol:.1} vs {exact:.1} ({:+.3} %)",
+        100.0 * rel
+    );
+    // Normals and positions in close-up views.
+    let renderer = CpuRenderer::new(field);
+    let m = measure(
+        &renderer,
+        &shape,
+        &close_up_views(&shape),
+        100,
+        Filter::Tricubic,
+        NormalMethod::Gradient,
+    );
+    eprintln!(
+        "{name}: normal {:.3}° / p95 {:.3}°, position {:.4} voxel, volume {:+.3} %",
+        m.normal.mean,
+        m.normal.p95,
+        m.position.mean,
+        100.0 * rel
+    );
+    assert!(
+        m.normal.mean <= 0.6,
+        "{name}: mean normal error {:.3}°",
+        m.normal.mean
+    );
+    assert!(
+        m.position.mean <= 0.025,
+        "{name}: mean position error {:.4} voxel",
+        m.position.mean
+    );
+}
+
+#[test]
+fn smooth_field_bars_on_the_sphere() {
+    check("analytic_sphere_64");
+}
+
+#[test]
+fn smooth_field_bars_on_the_torus() {
+    check("analytic_torus_64");
+}
