@@ -223,11 +223,6 @@ fn interp_gradient(samples: array<f32, 64>, ikind: u32, p: vec3<f32>) -> vec4<f3
     return out;
 }
 
-// d/ds at s = 0 of a cubic whose argument moves with unit speed: its s¹ coefficient.
-fn poly_slope_at_zero(w: vec4<f32>) -> f32 {
-    return w.y;
-}
-
 // ---- root finding (CPU twins: src/cpu/roots.rs) ------------------------------------------
 
 // Newton-Raphson in the bracket [a, b] with f(a) > 0 >= f(b), safeguarded by bisection.
@@ -561,16 +556,6 @@ fn cast_pixel(x: u32, y: u32) -> f32 {
 
 fn block_centre(b: u32, n: u32) -> u32 {
     return min(3u * b + 1u, n - 1u);
-}
-
-fn cast_first(mode: u32, x: u32, y: u32) -> bool {
-    if mode == MODE_STEP || mode == MODE_FULL {
-        return true;
-    }
-    if mode == MODE_HIT_INTERP || mode == MODE_HIT_INTERP_EDGES {
-        return (x + y) % 2u == 0u;
-    }
-    return x == block_centre(x / 3u, P.image.x) && y == block_centre(y / 3u, P.image.y);
 }
 
 const RECAST_GROUP: u32 = 64u;

@@ -519,7 +519,7 @@ fn scale_voxels(vox: &Voxels, slope: f64, inter: f64) -> Result<Voxels, String> 
 }
 
 /// Read into `buf` until it is full or the stream ends; returns how many bytes arrived.
-fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
+pub(super) fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
     let mut got = 0;
     while got < buf.len() {
         match r.read(&mut buf[got..]) {

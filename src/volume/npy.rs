@@ -26,14 +26,14 @@
 //! `spacing` ([sx, sy, sz], in the x, y, z order above); its optional `dims` must match.
 
 use super::nifti::{
-    affine_from_rows, check_affine, check_finite, checked_sizes, decode, DType, Endian,
+    affine_from_rows, check_affine, check_finite, checked_sizes, decode, read_up_to, DType, Endian,
 };
 use super::nrrd::{read_payload, short, Compression, Payload, Start};
 use super::{Volume, VolumeError, Voxels};
 use glam::{DMat4, DVec4};
 use serde_json::Value;
 use std::fs::File;
-use std::io::{self, Read, Seek, SeekFrom};
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
 const MAGIC: &[u8; 6] = b"\x93NUMPY";
@@ -413,19 +413,6 @@ fn read_header(path: &Path) -> Result<(Header, u64), String> {
         body.iter().map(|&b| b as char).collect() // latin-1
     };
     Ok((parse_header_dict(&text)?, data_offset))
-}
-
-fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
-    let mut got = 0;
-    while got < buf.len() {
-        match r.read(&mut buf[got..]) {
-            Ok(0) => break,
-            Ok(n) => got += n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(got)
 }
 
 /// The affine from `NAME.json`, if it exists.
