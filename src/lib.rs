@@ -12,4 +12,5 @@ pub mod field;
 pub mod gpu;
 pub mod interp;
 pub mod render;
+pub mod view;
 pub mod volume;

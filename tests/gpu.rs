@@ -211,11 +211,13 @@ fn too_large_for_the_device_is_refused() {
         return;
     }
     let field = field_of("tests/data/analytic_sphere_64.nii.gz", FieldKind::default());
-    let ctx = tricast::gpu::GpuContext::new(&GpuOptions {
-        device: None,
-        validation: true,
-    })
-    .expect("device");
+    let ctx = std::sync::Arc::new(
+        tricast::gpu::GpuContext::new(&GpuOptions {
+            device: None,
+            validation: true,
+        })
+        .expect("device"),
+    );
     let max = ctx.info.max_storage_buffer_range as usize;
     let mut layout = tricast::field::gpu_layout::BrickLayout::new(&field);
     let slots = max / (4 * tricast::field::gpu_layout::BRICK_VALUES) + 1;

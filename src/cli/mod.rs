@@ -8,6 +8,7 @@ mod devices;
 mod figures;
 mod info;
 mod render;
+mod view;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -27,6 +28,8 @@ struct Cli {
 enum Command {
     /// Render a volume to PNG (the bundled bunny when no file is given).
     Render(render::RenderArgs),
+    /// Open the interactive viewer: orbit, fly, change the field and shading live.
+    View(view::ViewArgs),
     /// Print what a volume file holds: dims, spacing, affine, values, labels, mask statistics.
     Info(info::InfoArgs),
     /// Normal and position error on voxelized analytic shapes, per filter, field and normals.
@@ -63,6 +66,7 @@ pub fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Render(a) => render::run(a),
+        Command::View(a) => view::run(a),
         Command::Info(a) => info::run(a),
         Command::Accuracy(a) => accuracy::run(a),
         Command::Calibrate(a) => accuracy::calibrate(a),

@@ -4,6 +4,7 @@
 use anyhow::{anyhow, bail, Context, Result};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+use raw_window_handle::{RawDisplayHandle, RawWindowHandle};
 use std::ffi::{c_void, CStr};
 use std::mem::ManuallyDrop;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -72,9 +73,23 @@ unsafe extern "system" fn debug_callback(
     vk::FALSE
 }
 
-/// An open device with one compute queue.
+/// A window surface the device presents to (the viewer's).
+pub struct Presentation {
+    pub surface_loader: ash::khr::surface::Instance,
+    pub surface: vk::SurfaceKHR,
+}
+
+/// The native window a context is opened for: its surface is made before the device is chosen,
+/// so that the chosen queue can present to it.
+#[derive(Clone, Copy)]
+pub struct WindowHandles {
+    pub display: RawDisplayHandle,
+    pub window: RawWindowHandle,
+}
+
+/// An open device with one queue (compute; also graphics and present when opened for a window).
 pub struct GpuContext {
-    _entry: ash::Entry,
+    pub entry: ash::Entry,
     pub instance: ash::Instance,
     debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
     validation: Box<Validation>,
@@ -86,6 +101,8 @@ pub struct GpuContext {
     pub info: DeviceInfo,
     /// Nanoseconds per timestamp tick, or `None` if the queue has no timestamps.
     pub timestamp_period: Option<f64>,
+    /// The window surface, when opened with [`GpuContext::for_window`].
+    pub presentation: Option<Presentation>,
 }
 
 fn load_entry() -> Result<ash::Entry> {
@@ -93,12 +110,16 @@ fn load_entry() -> Result<ash::Entry> {
     unsafe { ash::Entry::load() }.map_err(|_| anyhow!(NO_DRIVER))
 }
 
-fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
+fn create_instance(
+    entry: &ash::Entry,
+    validation: bool,
+    extra_extensions: &[*const std::ffi::c_char],
+) -> Result<ash::Instance> {
     let app = vk::ApplicationInfo::default()
         .application_name(c"tricast")
         .api_version(vk::API_VERSION_1_1);
     let mut layers = Vec::new();
-    let mut exts = Vec::new();
+    let mut exts = extra_extensions.to_vec();
     if validation {
         // SAFETY: plain enumeration.
         let available = unsafe { entry.enumerate_instance_layer_properties() }?;
@@ -161,7 +182,7 @@ fn device_infos(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, Dev
 /// The Vulkan devices present, in the loader's order.
 pub fn list_devices() -> Result<Vec<DeviceInfo>> {
     let entry = load_entry()?;
-    let instance = create_instance(&entry, false)?;
+    let instance = create_instance(&entry, false, &[])?;
     let infos = device_infos(&instance);
     // SAFETY: nothing else uses the instance.
     unsafe { instance.destroy_instance(None) };
@@ -179,9 +200,40 @@ fn rank(kind: vk::PhysicalDeviceType) -> u32 {
 }
 
 impl GpuContext {
+    /// A compute-only context.
     pub fn new(opts: &GpuOptions) -> Result<GpuContext> {
+        Self::open(opts, None)
+    }
+
+    /// A context whose queue does compute, graphics and presentation to `window`.
+    pub fn for_window(opts: &GpuOptions, window: WindowHandles) -> Result<GpuContext> {
+        Self::open(opts, Some(window))
+    }
+
+    fn open(opts: &GpuOptions, window: Option<WindowHandles>) -> Result<GpuContext> {
         let entry = load_entry()?;
-        let instance = create_instance(&entry, opts.validation)?;
+        let surface_exts = match window {
+            Some(w) => ash_window::enumerate_required_extensions(w.display)
+                .context("this window system has no Vulkan surface support")?
+                .to_vec(),
+            None => Vec::new(),
+        };
+        let instance = create_instance(&entry, opts.validation, &surface_exts)?;
+        let presentation = match window {
+            Some(w) => {
+                // SAFETY: the handles come from a live window that outlives the context (the
+                // viewer drops the context first).
+                let surface = unsafe {
+                    ash_window::create_surface(&entry, &instance, w.display, w.window, None)
+                }
+                .context("creating the window surface")?;
+                Some(Presentation {
+                    surface_loader: ash::khr::surface::Instance::new(&entry, &instance),
+                    surface,
+                })
+            }
+            None => None,
+        };
         let validation = Box::new(Validation {
             errors: AtomicU32::new(0),
             first: Mutex::new(None),
@@ -242,11 +294,35 @@ impl GpuContext {
         let (physical, info) = chosen.clone();
         // SAFETY: physical comes from this instance.
         let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
+        let needed = if presentation.is_some() {
+            vk::QueueFlags::COMPUTE | vk::QueueFlags::GRAPHICS
+        } else {
+            vk::QueueFlags::COMPUTE
+        };
         let (qf, qprops) = families
             .iter()
             .enumerate()
-            .find(|(_, f)| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
-            .with_context(|| format!("device {} has no compute queue", info.name))?;
+            .find(|(i, f)| {
+                f.queue_flags.contains(needed)
+                    && presentation.as_ref().is_none_or(|p| {
+                        // SAFETY: valid family index, surface of this instance.
+                        unsafe {
+                            p.surface_loader
+                                .get_physical_device_surface_support(physical, *i as u32, p.surface)
+                        }
+                        .unwrap_or(false)
+                    })
+            })
+            .with_context(|| {
+                if presentation.is_some() {
+                    format!(
+                        "device {} has no queue that computes, draws and presents to this window",
+                        info.name
+                    )
+                } else {
+                    format!("device {} has no compute queue", info.name)
+                }
+            })?;
         let queue_family = qf as u32;
         // SAFETY: as above.
         let limits = unsafe { instance.get_physical_device_properties(physical) }.limits;
@@ -256,7 +332,14 @@ impl GpuContext {
         let qinfo = [vk::DeviceQueueCreateInfo::default()
             .queue_family_index(queue_family)
             .queue_priorities(&prio)];
-        let dinfo = vk::DeviceCreateInfo::default().queue_create_infos(&qinfo);
+        let device_exts = if presentation.is_some() {
+            vec![ash::khr::swapchain::NAME.as_ptr()]
+        } else {
+            Vec::new()
+        };
+        let dinfo = vk::DeviceCreateInfo::default()
+            .queue_create_infos(&qinfo)
+            .enabled_extension_names(&device_exts);
         // SAFETY: valid create info for this physical device.
         let device = unsafe { instance.create_device(physical, &dinfo, None) }
             .context("vkCreateDevice failed")?;
@@ -272,7 +355,7 @@ impl GpuContext {
         })
         .context("creating the GPU memory allocator")?;
         Ok(GpuContext {
-            _entry: entry,
+            entry,
             instance,
             debug,
             validation,
@@ -283,6 +366,7 @@ impl GpuContext {
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
             info,
             timestamp_period,
+            presentation,
         })
     }
 
@@ -316,6 +400,9 @@ impl Drop for GpuContext {
             let _ = self.device.device_wait_idle();
             ManuallyDrop::drop(&mut self.allocator);
             self.device.destroy_device(None);
+            if let Some(p) = self.presentation.take() {
+                p.surface_loader.destroy_surface(p.surface, None);
+            }
             if let Some((du, m)) = self.debug.take() {
                 du.destroy_debug_utils_messenger(m, None);
             }

@@ -3,13 +3,14 @@
 //! shading. The Vulkan plumbing (`context`, `buffer`) is kept apart from the technique
 //! (`renderer`, `params`, and the shaders in `shaders/`).
 
-mod buffer;
+pub mod buffer;
 mod context;
 mod params;
 mod renderer;
 
-pub use context::{list_devices, DeviceInfo, GpuContext, GpuOptions};
-pub use renderer::GpuRenderer;
+pub use buffer::Buffer;
+pub use context::{list_devices, DeviceInfo, GpuContext, GpuOptions, Presentation, WindowHandles};
+pub use renderer::{FrameReport, GpuRenderer};
 
 /// Is the validation layer requested by the environment (`TRICAST_VALIDATION=1`)?
 pub fn validation_from_env() -> bool {

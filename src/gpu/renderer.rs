@@ -10,6 +10,7 @@ use anyhow::{bail, Context, Result};
 use ash::vk;
 use glam::{DMat4, DVec3};
 use gpu_allocator::MemoryLocation;
+use std::sync::Arc;
 use std::time::Instant;
 
 const STAGES: [(&str, &[u8]); 4] = [
@@ -47,10 +48,71 @@ struct FrameBuffers {
     recast_groups: Buffer,
 }
 
-pub struct GpuRenderer {
+/// The field on the device: the brick table, the brick values and the candidate-cell bits.
+struct FieldBuffers {
     table: Buffer,
     values: Buffer,
     cells: Buffer,
+    field_dims: [usize; 3],
+    brick_dims: [usize; 3],
+    world_to_index: DMat4,
+}
+
+impl FieldBuffers {
+    fn upload(ctx: &GpuContext, field: &Field, layout: &BrickLayout) -> Result<FieldBuffers> {
+        let max = ctx.info.max_storage_buffer_range;
+        let value_bytes = (layout.values.len() * 4) as u64;
+        if value_bytes > max || (layout.table.len() * 4) as u64 > max {
+            bail!(
+                "volume too large for the device {}: the field needs {:.0} MiB of bricks in one binding, the device binds at most {:.0} MiB",
+                ctx.info.name,
+                value_bytes as f64 / 1048576.0,
+                max as f64 / 1048576.0
+            );
+        }
+        let mut table = upload(ctx, "brick table", bytemuck::cast_slice(&layout.table))?;
+        let mut values = match upload(ctx, "brick values", bytemuck::cast_slice(&layout.values)) {
+            Ok(v) => v,
+            Err(e) => {
+                table.destroy(ctx);
+                return Err(e);
+            }
+        };
+        let cells = match upload(ctx, "brick cells", bytemuck::cast_slice(&layout.cells)) {
+            Ok(c) => c,
+            Err(e) => {
+                table.destroy(ctx);
+                values.destroy(ctx);
+                return Err(e);
+            }
+        };
+        Ok(FieldBuffers {
+            table,
+            values,
+            cells,
+            field_dims: field.dims,
+            brick_dims: layout.brick_dims,
+            world_to_index: field.world_to_index(),
+        })
+    }
+
+    fn destroy(&mut self, ctx: &GpuContext) {
+        for b in [&mut self.table, &mut self.values, &mut self.cells] {
+            b.destroy(ctx);
+        }
+    }
+}
+
+/// What one finished frame measured, without reading the per-pixel buffers back.
+#[derive(Debug, Clone, Default)]
+pub struct FrameReport {
+    pub stats: RenderStats,
+    /// GPU time per pass in milliseconds (empty when the queue has no timestamps).
+    pub pass_ms: Vec<(&'static str, f64)>,
+}
+
+pub struct GpuRenderer {
+    field: FieldBuffers,
     uniform: Buffer,
     frame: Option<FrameBuffers>,
     set_layout: vk::DescriptorSetLayout,
@@ -62,12 +124,11 @@ pub struct GpuRenderer {
     command_buffer: vk::CommandBuffer,
     fence: vk::Fence,
     query_pool: vk::QueryPool,
-    field_dims: [usize; 3],
-    brick_dims: [usize; 3],
-    world_to_index: DMat4,
+    /// A frame has been submitted and its fence not yet consumed by [`GpuRenderer::finish`].
+    in_flight: bool,
     /// Bytes of the field on the device.
     pub field_bytes: usize,
-    pub ctx: GpuContext,
+    pub ctx: Arc<GpuContext>,
 }
 
 impl FrameBuffers {
@@ -99,31 +160,19 @@ fn cast_groups(mode: Mode, w: usize, h: usize) -> (u32, u32) {
 impl GpuRenderer {
     /// Open the device and upload the field's brick layout.
     pub fn new(field: &Field, opts: &GpuOptions) -> Result<GpuRenderer> {
-        let ctx = GpuContext::new(opts)?;
+        let ctx = Arc::new(GpuContext::new(opts)?);
         let layout = BrickLayout::new(field);
         Self::with_layout(ctx, field, &layout)
     }
 
+    /// A renderer on an open context (the viewer shares its context with the window).
     pub fn with_layout(
-        ctx: GpuContext,
+        ctx: Arc<GpuContext>,
         field: &Field,
         layout: &BrickLayout,
     ) -> Result<GpuRenderer> {
-        let max = ctx.info.max_storage_buffer_range;
-        let value_bytes = (layout.values.len() * 4) as u64;
-        if value_bytes > max || (layout.table.len() * 4) as u64 > max {
-            bail!(
-                "volume too large for the device {}: the field needs {:.0} MiB of bricks in one binding, the device binds at most {:.0} MiB",
-                ctx.info.name,
-                value_bytes as f64 / 1048576.0,
-                max as f64 / 1048576.0
-            );
-        }
+        let field_buffers = FieldBuffers::upload(&ctx, field, layout)?;
         let dev = &ctx.device;
-        let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
-        let table = upload(&ctx, "brick table", bytemuck::cast_slice(&layout.table))?;
-        let values = upload(&ctx, "brick values", bytemuck::cast_slice(&layout.values))?;
-        let cells = upload(&ctx, "brick cells", bytemuck::cast_slice(&layout.cells))?;
         let uniform = Buffer::new(
             &ctx,
             "params",
@@ -131,7 +180,6 @@ impl GpuRenderer {
             vk::BufferUsageFlags::UNIFORM_BUFFER,
             MemoryLocation::CpuToGpu,
         )?;
-        let _ = storage;
 
         let bindings: Vec<vk::DescriptorSetLayoutBinding> = (0..BINDINGS)
             .map(|b| {
@@ -219,9 +267,7 @@ impl GpuRenderer {
                 None,
             )?;
             Ok(GpuRenderer {
-                table,
-                values,
-                cells,
+                field: field_buffers,
                 uniform,
                 frame: None,
                 set_layout,
@@ -233,9 +279,7 @@ impl GpuRenderer {
                 command_buffer,
                 fence,
                 query_pool,
-                field_dims: field.dims,
-                brick_dims: layout.brick_dims,
-                world_to_index: field.world_to_index(),
+                in_flight: false,
                 field_bytes: layout.bytes(),
                 ctx,
             })
@@ -268,7 +312,13 @@ impl GpuRenderer {
             )?,
             points: Buffer::new(ctx, "points", 16 * n, st, MemoryLocation::GpuToCpu)?,
             normals: Buffer::new(ctx, "normals", 16 * n, st, MemoryLocation::GpuToCpu)?,
-            rgba: Buffer::new(ctx, "rgba", 4 * n, st, MemoryLocation::GpuToCpu)?,
+            rgba: Buffer::new(
+                ctx,
+                "rgba",
+                4 * n,
+                st | vk::BufferUsageFlags::TRANSFER_SRC,
+                MemoryLocation::GpuToCpu,
+            )?,
             counters: Buffer::new(
                 ctx,
                 "counters",
@@ -287,9 +337,9 @@ impl GpuRenderer {
         };
         let bufs = [
             &self.uniform,
-            &self.table,
-            &self.values,
-            &self.cells,
+            &self.field.table,
+            &self.field.values,
+            &self.field.cells,
             &f.hits,
             &f.points,
             &f.normals,
@@ -448,18 +498,99 @@ impl GpuRenderer {
         Ok(())
     }
 
-    fn submit_and_wait(&self) -> Result<()> {
-        let dev = &self.ctx.device;
+    /// Record and submit a frame without waiting for it; [`GpuRenderer::is_done`] polls it and
+    /// [`GpuRenderer::finish`] collects it. One frame at a time.
+    pub fn submit(&mut self, s: &RenderSettings) -> Result<()> {
+        if self.in_flight {
+            bail!("a frame is already in flight");
+        }
+        let (w, h) = (s.width, s.height);
+        if w == 0 || h == 0 || w * h > u32::MAX as usize / 16 {
+            bail!("image {w}x{h} is not a size the GPU backend can draw");
+        }
+        self.ensure_frame_buffers(w, h)?;
+        let f = &self.field;
+        let params = Params::new(s, &f.world_to_index, f.field_dims, f.brick_dims);
+        self.uniform.write(bytemuck::bytes_of(&params))?;
+        self.record(w, h, s.mode)?;
         let cbs = [self.command_buffer];
-        // SAFETY: the command buffer is fully recorded; the fence is unsignalled.
+        // SAFETY: the command buffer is fully recorded; the fence is unsignalled (reset by
+        // `finish` or never used).
         unsafe {
-            dev.queue_submit(
+            self.ctx.device.queue_submit(
                 self.ctx.queue,
                 &[vk::SubmitInfo::default().command_buffers(&cbs)],
                 self.fence,
             )?;
-            dev.wait_for_fences(&[self.fence], true, u64::MAX)?;
-            dev.reset_fences(&[self.fence])?;
+        }
+        self.in_flight = true;
+        Ok(())
+    }
+
+    /// Has the submitted frame finished? (False when none is in flight.)
+    pub fn is_done(&self) -> Result<bool> {
+        if !self.in_flight {
+            return Ok(false);
+        }
+        // SAFETY: the fence belongs to this device.
+        Ok(unsafe { self.ctx.device.get_fence_status(self.fence) }?)
+    }
+
+    pub fn in_flight(&self) -> bool {
+        self.in_flight
+    }
+
+    /// Wait for the submitted frame and collect its counters and pass times.
+    pub fn finish(&mut self) -> Result<FrameReport> {
+        if !self.in_flight {
+            bail!("no frame in flight");
+        }
+        // SAFETY: the fence was submitted with the frame.
+        unsafe {
+            self.ctx
+                .device
+                .wait_for_fences(&[self.fence], true, u64::MAX)?;
+            self.ctx.device.reset_fences(&[self.fence])?;
+        }
+        self.in_flight = false;
+        self.ctx.check_validation()?;
+        let f = self.frame.as_ref().context("frame buffers")?;
+        let counters: &[u32] = bytemuck::cast_slice(&f.counters.read()?[..12]);
+        let stats = RenderStats {
+            rays_cast: counters[0] as u64,
+            evaluations: counters[1] as u64,
+            candidate_cells: counters[2] as u64,
+        };
+        let mut pass_ms = Vec::new();
+        if let Some(ms) = self.pass_times() {
+            for (i, (name, _)) in STAGES.iter().enumerate() {
+                pass_ms.push((*name, ms[i]));
+            }
+        }
+        Ok(FrameReport { stats, pass_ms })
+    }
+
+    /// The shaded image of the last finished frame on the device: RGBA8, row 0 at the top, with
+    /// its width and height (for copying into an image without a read-back).
+    pub fn rgba_buffer(&self) -> Option<(vk::Buffer, usize, usize)> {
+        self.frame.as_ref().map(|f| (f.rgba.raw, f.width, f.height))
+    }
+
+    /// Replace the field (a new mask, field kind or h weight) keeping the pipelines. Waits for
+    /// the device; the old field is freed only once the new one is uploaded.
+    pub fn replace_field(&mut self, field: &Field, layout: &BrickLayout) -> Result<()> {
+        if self.in_flight {
+            self.finish()?;
+        }
+        let new = FieldBuffers::upload(&self.ctx, field, layout)?;
+        // SAFETY: no frame is in flight; wait for anything else queued that reads the buffers.
+        unsafe { self.ctx.device.queue_wait_idle(self.ctx.queue) }?;
+        let mut old = std::mem::replace(&mut self.field, new);
+        old.destroy(&self.ctx);
+        self.field_bytes = layout.bytes();
+        // Re-point the descriptors at the new buffers (frame buffers are rebuilt on demand).
+        if let Some(mut f) = self.frame.take() {
+            f.destroy(&self.ctx);
         }
         Ok(())
     }
@@ -561,21 +692,16 @@ impl Renderer for GpuRenderer {
 
     fn render(&mut self, s: &RenderSettings) -> Result<Frame> {
         let (w, h) = (s.width, s.height);
-        if w * h > u32::MAX as usize / 16 {
-            bail!("image {w}x{h} is too large for the GPU backend");
-        }
         let t = Instant::now();
-        self.ensure_frame_buffers(w, h)?;
-        let params = Params::new(s, &self.world_to_index, self.field_dims, self.brick_dims);
-        self.uniform.write(bytemuck::bytes_of(&params))?;
-        self.record(w, h, s.mode)?;
-        self.submit_and_wait()?;
-        self.ctx.check_validation()?;
+        if self.in_flight {
+            self.finish()?;
+        }
+        self.submit(s)?;
+        let report = self.finish()?;
         let f = self.frame.as_ref().context("frame buffers")?;
         let points: &[[f32; 4]] = bytemuck::cast_slice(&f.points.read()?[..16 * w * h]);
         let normals: &[[f32; 4]] = bytemuck::cast_slice(&f.normals.read()?[..16 * w * h]);
         let rgba: &[[u8; 4]] = bytemuck::cast_slice(&f.rgba.read()?[..4 * w * h]);
-        let counters: &[u32] = bytemuck::cast_slice(&f.counters.read()?[..12]);
         let eye = s.camera.eye;
         let hits = points
             .iter()
@@ -593,12 +719,7 @@ impl Renderer for GpuRenderer {
             .iter()
             .map(|n| DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
             .collect();
-        let mut timings = Vec::new();
-        if let Some(ms) = self.pass_times() {
-            for (i, (name, _)) in STAGES.iter().enumerate() {
-                timings.push((*name, ms[i]));
-            }
-        }
+        let mut timings = report.pass_ms;
         timings.push(("frame", t.elapsed().as_secs_f64() * 1e3));
         Ok(Frame {
             width: w,
@@ -606,11 +727,7 @@ impl Renderer for GpuRenderer {
             hits,
             normals,
             rgba: rgba.to_vec(),
-            stats: RenderStats {
-                rays_cast: counters[0] as u64,
-                evaluations: counters[1] as u64,
-                candidate_cells: counters[2] as u64,
-            },
+            stats: report.stats,
             timings,
         })
     }
@@ -626,14 +743,8 @@ impl Drop for GpuRenderer {
             if let Some(mut f) = self.frame.take() {
                 f.destroy(ctx);
             }
-            for b in [
-                &mut self.table,
-                &mut self.values,
-                &mut self.cells,
-                &mut self.uniform,
-            ] {
-                b.destroy(ctx);
-            }
+            self.field.destroy(ctx);
+            self.uniform.destroy(ctx);
             ctx.device.destroy_query_pool(self.query_pool, None);
             ctx.device.destroy_fence(self.fence, None);
             ctx.device.destroy_command_pool(self.command_pool, None);

@@ -1,0 +1,105 @@
+//! `tricast view`: the interactive window (see `tricast::view`).
+
+use super::common::{input_path, parse_size, FieldChoice, MaskArgs};
+use super::render::{BUNNY_VIEW, DEFAULT_VIEW};
+use anyhow::{bail, Result};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use tricast::field::{DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use tricast::gpu::{validation_from_env, GpuOptions};
+use tricast::render::{Filter, Mode, NormalMethod};
+use tricast::view::panel::{self, Controls};
+use tricast::view::{self, ViewOptions};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct ViewArgs {
+    /// Volume file; default: the bundled bunny.
+    pub file: Option<PathBuf>,
+    /// Window size in pixels.
+    #[arg(long, value_parser = parse_size, default_value = "1280x800")]
+    pub size: (usize, usize),
+    /// Field: the smooth one is computed in the background while the gray one is shown.
+    #[arg(long, value_enum, default_value_t = FieldChoice::Smooth)]
+    pub field: FieldChoice,
+    /// Weight of the neighbour-count term of the gray field.
+    #[arg(long, default_value_t = DEFAULT_H_WEIGHT)]
+    pub h_weight: f64,
+    /// Neighbour share (h/26) where the h term is zero.
+    #[arg(long, default_value_t = DEFAULT_H_OFFSET)]
+    pub h_offset: f64,
+    /// Interpolant.
+    #[arg(long, value_enum, default_value_t = Filter::Tricubic)]
+    pub filter: Filter,
+    /// Mode of the full-quality frame drawn when the camera rests.
+    #[arg(long, value_enum, default_value_t = Mode::Full)]
+    pub mode: Mode,
+    /// Mode while the camera moves (progressive refinement).
+    #[arg(long, value_enum, default_value_t = Mode::Coarse3)]
+    pub moving_mode: Mode,
+    /// Normal method.
+    #[arg(long, value_enum, default_value_t = NormalMethod::Gradient)]
+    pub normals: NormalMethod,
+    #[command(flatten)]
+    pub mask: MaskArgs,
+    /// Vulkan device: index or name substring (see `tricast devices`).
+    #[arg(long, value_name = "NAME|INDEX")]
+    pub device: Option<String>,
+    /// Automated run: draw N frames once the field is ready (the last at full quality), then exit.
+    #[arg(long, value_name = "N")]
+    pub frames: Option<u64>,
+    /// With --frames: save the window's contents (panel included) as PNG at the end (replaced if it exists).
+    #[arg(long, value_name = "OUT.png", requires = "frames")]
+    pub screenshot: Option<PathBuf>,
+    /// With --frames: orbit the camera by this many degrees per frame.
+    #[arg(
+        long,
+        value_name = "DEG_PER_FRAME",
+        default_value_t = 0.0,
+        allow_hyphen_values = true
+    )]
+    pub orbit: f64,
+}
+
+pub fn run(a: ViewArgs) -> Result<ExitCode> {
+    let path = input_path(a.file.as_deref())?;
+    if !a.h_weight.is_finite() || !a.h_offset.is_finite() || !a.orbit.is_finite() {
+        bail!("--h-weight, --h-offset and --orbit must be finite numbers");
+    }
+    if a.frames == Some(0) {
+        bail!("--frames must be at least 1");
+    }
+    let controls = Controls {
+        field: match a.field {
+            FieldChoice::Gray => panel::FieldChoice::Gray,
+            FieldChoice::Binary => panel::FieldChoice::Binary,
+            FieldChoice::Smooth => panel::FieldChoice::Smooth,
+        },
+        h_weight: a.h_weight,
+        h_offset: a.h_offset,
+        filter: a.filter,
+        normals: a.normals,
+        resting_mode: a.mode,
+        moving_mode: a.moving_mode,
+        ..Controls::default()
+    };
+    let opts = ViewOptions {
+        path,
+        rule: a.mask.rule(),
+        controls,
+        gpu: GpuOptions {
+            device: a.device,
+            validation: validation_from_env(),
+        },
+        size: (a.size.0 as u32, a.size.1 as u32),
+        home_view: if a.file.is_none() {
+            BUNNY_VIEW
+        } else {
+            DEFAULT_VIEW
+        },
+        frames: a.frames,
+        screenshot: a.screenshot,
+        orbit_per_frame: a.orbit,
+    };
+    view::run(opts)?;
+    Ok(ExitCode::SUCCESS)
+}

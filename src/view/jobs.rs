@@ -1,0 +1,300 @@
+//! Loading and preprocessing off the event loop: each request runs on its own thread and
+//! reports back through a channel; a newer request makes older ones stale (their results are
+//! dropped, and they stop at the next stage boundary).
+
+use crate::field::gpu_layout::BrickLayout;
+use crate::field::{Field, FieldKind};
+use crate::volume::{self, Mask, MaskRule, VolumeInfo};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{channel, Receiver, Sender};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// A field ready to upload, with its brick layout.
+pub struct Prepared {
+    pub field: Arc<Field>,
+    pub layout: BrickLayout,
+    pub seconds: f64,
+}
+
+pub enum Event {
+    /// A file was read and masked.
+    Opened {
+        path: PathBuf,
+        info: Box<VolumeInfo>,
+        mask: Arc<Mask>,
+    },
+    /// A field of `kind` is ready. `last` is false when a better one follows (the fast field
+    /// shown while the smooth one is computed).
+    Field {
+        kind: FieldKind,
+        prepared: Box<Prepared>,
+        last: bool,
+    },
+    Failed(String),
+}
+
+/// What is being worked on, for the panel.
+#[derive(Debug, Clone, Default)]
+pub struct Status {
+    pub stage: Option<String>,
+    pub since: Option<Instant>,
+}
+
+pub struct Jobs {
+    generation: Arc<AtomicU64>,
+    sender: Sender<(u64, Event)>,
+    receiver: Receiver<(u64, Event)>,
+    status: Arc<Mutex<Status>>,
+    /// Requests still running.
+    running: Arc<AtomicU64>,
+}
+
+impl Default for Jobs {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The cheap field shown first when `kind` takes long to compute.
+fn preview_kind(kind: FieldKind) -> Option<FieldKind> {
+    match kind {
+        FieldKind::Smooth { .. } => Some(FieldKind::default()),
+        _ => None,
+    }
+}
+
+impl Jobs {
+    pub fn new() -> Jobs {
+        let (sender, receiver) = channel();
+        Jobs {
+            generation: Arc::new(AtomicU64::new(0)),
+            sender,
+            receiver,
+            status: Arc::new(Mutex::new(Status::default())),
+            running: Arc::new(AtomicU64::new(0)),
+        }
+    }
+
+    pub fn status(&self) -> Status {
+        self.status.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+
+    pub fn busy(&self) -> bool {
+        self.running.load(Ordering::SeqCst) > 0
+    }
+
+    /// Make every running request stale (on close, or before a new request).
+    pub fn cancel(&self) -> u64 {
+        self.generation.fetch_add(1, Ordering::SeqCst) + 1
+    }
+
+    /// Events of the current generation that arrived since the last call.
+    pub fn poll(&self) -> Vec<Event> {
+        let current = self.generation.load(Ordering::SeqCst);
+        self.receiver
+            .try_iter()
+            .filter(|(g, _)| *g == current)
+            .map(|(_, e)| e)
+            .collect()
+    }
+
+    fn spawn(&self, work: impl FnOnce(&Worker) -> Result<(), String> + Send + 'static) {
+        let generation = self.cancel();
+        let worker = Worker {
+            generation,
+            current: self.generation.clone(),
+            sender: self.sender.clone(),
+            status: self.status.clone(),
+        };
+        let running = self.running.clone();
+        running.fetch_add(1, Ordering::SeqCst);
+        std::thread::spawn(move || {
+            if let Err(e) = work(&worker) {
+                if !worker.stale() {
+                    worker.send(Event::Failed(e));
+                }
+            }
+            if !worker.stale() {
+                worker.set_stage(None);
+            }
+            running.fetch_sub(1, Ordering::SeqCst);
+        });
+    }
+
+    /// Read `path`, mask it with `rule`, then preprocess `kind` (after a quick preview field).
+    pub fn open(&self, path: PathBuf, rule: MaskRule, kind: FieldKind) {
+        self.spawn(move |w| {
+            w.set_stage(Some(format!("reading {}", path.display())));
+            let vol = volume::load(&path).map_err(|e| e.to_string())?;
+            w.check()?;
+            w.set_stage(Some("masking".into()));
+            let mask = Arc::new(vol.mask(rule).map_err(|e| e.to_string())?);
+            let info = Box::new(VolumeInfo::of(&vol, rule));
+            drop(vol);
+            w.send(Event::Opened {
+                path,
+                info,
+                mask: mask.clone(),
+            });
+            w.check()?;
+            prepare_fields(w, &mask, kind)
+        });
+    }
+
+    /// Preprocess a new field of the open mask.
+    pub fn field(&self, mask: Arc<Mask>, kind: FieldKind, preview_first: bool) {
+        self.spawn(move |w| {
+            if preview_first {
+                prepare_fields(w, &mask, kind)
+            } else {
+                let p = prepare(w, &mask, kind)?;
+                w.send(Event::Field {
+                    kind,
+                    prepared: Box::new(p),
+                    last: true,
+                });
+                Ok(())
+            }
+        });
+    }
+}
+
+fn prepare_fields(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<(), String> {
+    if let Some(preview) = preview_kind(kind) {
+        let p = prepare(w, mask, preview)?;
+        w.send(Event::Field {
+            kind: preview,
+            prepared: Box::new(p),
+            last: false,
+        });
+    }
+    let p = prepare(w, mask, kind)?;
+    w.send(Event::Field {
+        kind,
+        prepared: Box::new(p),
+        last: true,
+    });
+    Ok(())
+}
+
+fn prepare(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<Prepared, String> {
+    w.check()?;
+    let t = Instant::now();
+    w.set_stage(Some(format!("preprocessing the {} field", kind.name())));
+    let field = Field::from_mask(mask, kind);
+    w.check()?;
+    if field.inside_bounds_world().is_none() {
+        return Err(format!(
+            "the mask has no surface left after preprocessing the {} field (only isolated voxels?)",
+            kind.name()
+        ));
+    }
+    w.set_stage(Some("building bricks".into()));
+    let layout = BrickLayout::new(&field);
+    w.check()?;
+    Ok(Prepared {
+        field: Arc::new(field),
+        layout,
+        seconds: t.elapsed().as_secs_f64(),
+    })
+}
+
+struct Worker {
+    generation: u64,
+    current: Arc<AtomicU64>,
+    sender: Sender<(u64, Event)>,
+    status: Arc<Mutex<Status>>,
+}
+
+impl Worker {
+    fn stale(&self) -> bool {
+        self.current.load(Ordering::SeqCst) != self.generation
+    }
+
+    fn check(&self) -> Result<(), String> {
+        if self.stale() {
+            Err("superseded".into())
+        } else {
+            Ok(())
+        }
+    }
+
+    fn send(&self, e: Event) {
+        // The viewer may have closed: nothing to do then.
+        let _ = self.sender.send((self.generation, e));
+    }
+
+    fn set_stage(&self, stage: Option<String>) {
+        if let Ok(mut s) = self.status.lock() {
+            s.since = stage.as_ref().map(|_| Instant::now());
+            s.stage = stage;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    fn wait_for(jobs: &Jobs, n: usize, seconds: u64) -> Vec<Event> {
+        let mut out = Vec::new();
+        let t = Instant::now();
+        while out.len() < n && t.elapsed() < Duration::from_secs(seconds) {
+            out.extend(jobs.poll());
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        out
+    }
+
+    #[test]
+    fn open_reports_the_mask_then_the_fields() {
+        let jobs = Jobs::new();
+        jobs.open(
+            "tests/data/analytic_sphere_64.nii.gz".into(),
+            MaskRule::NonZero,
+            FieldKind::default(),
+        );
+        let events = wait_for(&jobs, 2, 60);
+        assert!(matches!(events[0], Event::Opened { .. }));
+        match &events[1] {
+            Event::Field { kind, last, .. } => {
+                assert_eq!(*kind, FieldKind::default());
+                assert!(*last);
+            }
+            _ => panic!("expected a field"),
+        }
+        let t = Instant::now();
+        while jobs.busy() && t.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(!jobs.busy());
+        assert!(jobs.status().stage.is_none());
+    }
+
+    #[test]
+    fn a_bad_file_is_reported_and_a_newer_request_wins() {
+        let jobs = Jobs::new();
+        jobs.open(
+            "tests/data/no_such_file.nii".into(),
+            MaskRule::NonZero,
+            FieldKind::default(),
+        );
+        let events = wait_for(&jobs, 1, 60);
+        match &events[0] {
+            Event::Failed(msg) => assert!(msg.contains("no_such_file"), "{msg}"),
+            _ => panic!("expected a failure"),
+        }
+        // A stale request's results never arrive.
+        jobs.open(
+            "tests/data/analytic_sphere_64.nii.gz".into(),
+            MaskRule::NonZero,
+            FieldKind::default(),
+        );
+        jobs.cancel();
+        std::thread::sleep(Duration::from_millis(300));
+        assert!(wait_for(&jobs, 1, 2).is_empty());
+    }
+}

@@ -1,0 +1,371 @@
+//! The egui side panel: what the user can change (field, filter, modes, normals, shading,
+//! camera, screenshot, file) and what they can read (volume, device, field, timings, fps).
+
+use super::controls::Navigation;
+use super::refine::Quality;
+use crate::field::{FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use crate::render::{Filter, Mode, NormalMethod, Shading};
+use crate::volume::VolumeInfo;
+use egui::{ComboBox, Slider, Ui};
+
+/// The field the user asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FieldChoice {
+    Gray,
+    Smooth,
+    Binary,
+}
+
+impl FieldChoice {
+    pub fn of(kind: FieldKind) -> FieldChoice {
+        match kind {
+            FieldKind::Binary => FieldChoice::Binary,
+            FieldKind::Gray { .. } => FieldChoice::Gray,
+            FieldKind::Smooth { .. } => FieldChoice::Smooth,
+        }
+    }
+    fn label(self) -> &'static str {
+        match self {
+            FieldChoice::Gray => "gray (g + h, fast)",
+            FieldChoice::Smooth => "smooth (sign-constrained)",
+            FieldChoice::Binary => "binary (±0.5)",
+        }
+    }
+}
+
+/// Axis-aligned preset views: direction from the target to the eye, with a name in RAS terms.
+pub const PRESETS: [(&str, [f64; 3]); 6] = [
+    ("+x right", [1.0, 0.0, 0.0]),
+    ("−x left", [-1.0, 0.0, 0.0]),
+    ("+y front", [0.0, 1.0, 0.0]),
+    ("−y back", [0.0, -1.0, 0.0]),
+    ("+z top", [0.0, 0.0, 1.0]),
+    ("−z bottom", [0.0, 0.0, -1.0]),
+];
+
+pub const SHORTCUTS: &[(&str, &str)] = &[
+    ("drag", "orbit (fly: look around)"),
+    ("right/middle drag", "pan"),
+    ("wheel", "zoom (fly: step forward)"),
+    ("F", "toggle orbit / fly"),
+    ("W A S D", "fly forward, left, back, right"),
+    ("Q E", "fly down, up"),
+    ("Shift", "fly 4× faster"),
+    ("R", "reset the camera"),
+    ("1 … 6", "preset views (+x −x +y −y +z −z)"),
+    ("P", "screenshot"),
+];
+
+/// The settings the panel edits.
+#[derive(Debug, Clone)]
+pub struct Controls {
+    pub field: FieldChoice,
+    pub h_weight: f64,
+    pub h_offset: f64,
+    pub filter: Filter,
+    pub normals: NormalMethod,
+    pub progressive: bool,
+    pub moving_mode: Mode,
+    pub resting_mode: Mode,
+    pub shading: Shading,
+    pub headlight: bool,
+    /// Light direction relative to the camera, degrees (azimuth to the right, elevation up).
+    pub light_azimuth: f64,
+    pub light_elevation: f64,
+    pub fov: f64,
+    pub navigation: Navigation,
+    pub screenshot_size: (u32, u32),
+    pub open_path: String,
+}
+
+impl Default for Controls {
+    fn default() -> Self {
+        Controls {
+            field: FieldChoice::Smooth,
+            h_weight: DEFAULT_H_WEIGHT,
+            h_offset: DEFAULT_H_OFFSET,
+            filter: Filter::Tricubic,
+            normals: NormalMethod::Gradient,
+            progressive: true,
+            moving_mode: Mode::Coarse3,
+            resting_mode: Mode::Full,
+            shading: Shading::default(),
+            headlight: false,
+            light_azimuth: -30.0,
+            light_elevation: 35.0,
+            fov: 30.0,
+            navigation: Navigation::Orbit,
+            screenshot_size: (1280, 960),
+            open_path: String::new(),
+        }
+    }
+}
+
+impl Controls {
+    /// The field kind these controls ask for.
+    pub fn field_kind(&self) -> FieldKind {
+        match self.field {
+            FieldChoice::Gray => FieldKind::Gray {
+                h_weight: self.h_weight,
+                h_offset: self.h_offset,
+            },
+            FieldChoice::Smooth => FieldKind::Smooth {
+                margin: crate::field::smooth::DEFAULT_MARGIN,
+            },
+            FieldChoice::Binary => FieldKind::Binary,
+        }
+    }
+}
+
+/// What the panel shows besides the controls.
+pub struct Readout<'a> {
+    pub file: Option<&'a str>,
+    pub info: Option<&'a VolumeInfo>,
+    pub device: &'a str,
+    pub field_on_gpu: Option<(FieldKind, f64, usize)>,
+    pub working: Option<(String, f64)>,
+    pub error: Option<&'a str>,
+    pub on_screen: Option<(Quality, (u32, u32))>,
+    pub pass_ms: &'a [(&'static str, f64)],
+    pub fps: f64,
+    pub last_screenshot: Option<&'a str>,
+    pub view_size: (u32, u32),
+}
+
+/// What the user asked for in this frame besides setting changes.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Requests {
+    pub refield: bool,
+    pub reset_camera: bool,
+    pub preset: Option<usize>,
+    pub screenshot: bool,
+    pub open: Option<String>,
+    /// Some setting that changes the image changed.
+    pub changed: bool,
+}
+
+fn mode_combo(ui: &mut Ui, id: &str, label: &str, mode: &mut Mode) -> bool {
+    let mut changed = false;
+    ComboBox::from_id_salt(id)
+        .selected_text(mode.name())
+        .show_ui(ui, |ui| {
+            for m in Mode::ALL {
+                changed |= ui.selectable_value(mode, m, m.name()).changed();
+            }
+        });
+    ui.label(label);
+    changed
+}
+
+pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
+    let mut q = Requests::default();
+    egui::ScrollArea::vertical().show(ui, |ui| {
+        ui.heading("tricast");
+        ui.label(r.file.unwrap_or("no file"));
+        if let Some(e) = r.error {
+            ui.colored_label(egui::Color32::from_rgb(255, 110, 90), e);
+        }
+        if let Some((stage, secs)) = &r.working {
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label(format!("{stage} … {secs:.1} s"));
+            });
+        }
+
+        ui.collapsing("Volume", |ui| {
+            if let Some(i) = r.info {
+                ui.label(format!(
+                    "{}×{}×{} {}, spacing {:.3}×{:.3}×{:.3}",
+                    i.dims[0],
+                    i.dims[1],
+                    i.dims[2],
+                    i.dtype,
+                    i.spacing[0],
+                    i.spacing[1],
+                    i.spacing[2]
+                ));
+                ui.label(format!(
+                    "inside {} voxels ({:.1} %), surface voxels {}",
+                    i.inside,
+                    100.0 * i.inside_fraction,
+                    i.surface_voxels
+                ));
+                if i.labels().len() > 2 {
+                    ui.label(format!("{} distinct values (labels)", i.labels().len()));
+                }
+            }
+            ui.label(format!("device: {}", r.device));
+            if let Some((kind, secs, bytes)) = r.field_on_gpu {
+                ui.label(format!(
+                    "on the GPU: {} field, {:.1} MiB, made in {:.1} s",
+                    kind.name(),
+                    bytes as f64 / 1048576.0,
+                    secs
+                ));
+            }
+        });
+
+        ui.separator();
+        ui.label("Field");
+        let before = c.field;
+        ComboBox::from_id_salt("field")
+            .selected_text(c.field.label())
+            .show_ui(ui, |ui| {
+                for f in [FieldChoice::Smooth, FieldChoice::Gray, FieldChoice::Binary] {
+                    ui.selectable_value(&mut c.field, f, f.label());
+                }
+            });
+        q.refield |= c.field != before;
+        if c.field == FieldChoice::Gray {
+            // Re-preprocess only when the slider is let go: dragging must stay smooth.
+            let w = ui.add(Slider::new(&mut c.h_weight, 0.0..=4.0).text("h weight"));
+            let o = ui.add(Slider::new(&mut c.h_offset, 0.0..=1.0).text("h offset"));
+            q.refield |= w.drag_stopped() || o.drag_stopped();
+            q.refield |= (w.changed() && !w.dragged()) || (o.changed() && !o.dragged());
+        }
+
+        ui.separator();
+        ui.label("Rendering");
+        ui.horizontal(|ui| {
+            for f in [Filter::Tricubic, Filter::Trilinear] {
+                q.changed |= ui.selectable_value(&mut c.filter, f, f.name()).changed();
+            }
+        });
+        ui.horizontal(|ui| {
+            ui.label("normals");
+            for n in [NormalMethod::Gradient, NormalMethod::Image] {
+                q.changed |= ui.selectable_value(&mut c.normals, n, n.name()).changed();
+            }
+        });
+        ui.horizontal(|ui| {
+            q.changed |= mode_combo(ui, "resting", "at rest", &mut c.resting_mode);
+        });
+        q.changed |= ui
+            .checkbox(&mut c.progressive, "progressive refinement")
+            .changed();
+        if c.progressive {
+            ui.horizontal(|ui| {
+                q.changed |= mode_combo(ui, "moving", "while moving", &mut c.moving_mode);
+            });
+        }
+
+        ui.separator();
+        ui.label("Light and material");
+        q.changed |= ui.checkbox(&mut c.headlight, "headlight").changed();
+        if !c.headlight {
+            q.changed |= ui
+                .add(Slider::new(&mut c.light_azimuth, -180.0..=180.0).text("light azimuth"))
+                .changed();
+            q.changed |= ui
+                .add(Slider::new(&mut c.light_elevation, -90.0..=90.0).text("light elevation"))
+                .changed();
+        }
+        let s = &mut c.shading;
+        q.changed |= ui
+            .add(Slider::new(&mut s.ambient, 0.0..=1.0).text("ambient"))
+            .changed();
+        q.changed |= ui
+            .add(Slider::new(&mut s.diffuse, 0.0..=1.0).text("diffuse"))
+            .changed();
+        q.changed |= ui
+            .add(Slider::new(&mut s.specular, 0.0..=1.0).text("specular"))
+            .changed();
+        q.changed |= ui
+            .add(Slider::new(&mut s.shininess, 1.0..=200.0).text("shininess"))
+            .changed();
+        ui.horizontal(|ui| {
+            q.changed |= colour_edit(ui, &mut s.colour);
+            ui.label("surface");
+            q.changed |= colour_edit(ui, &mut s.background);
+            ui.label("background");
+        });
+
+        ui.separator();
+        ui.label("Camera");
+        ui.horizontal(|ui| {
+            ui.selectable_value(&mut c.navigation, Navigation::Orbit, "orbit");
+            ui.selectable_value(&mut c.navigation, Navigation::Fly, "fly");
+            q.reset_camera |= ui.button("reset").clicked();
+        });
+        ui.horizontal_wrapped(|ui| {
+            for (i, (name, _)) in PRESETS.iter().enumerate() {
+                if ui.button(*name).clicked() {
+                    q.preset = Some(i);
+                }
+            }
+        });
+        q.changed |= ui
+            .add(Slider::new(&mut c.fov, 5.0..=120.0).text("field of view °"))
+            .changed();
+
+        ui.separator();
+        ui.label("Frame");
+        if let Some((quality, (w, h))) = r.on_screen {
+            ui.label(format!(
+                "on screen: {} at {}×{} ({:.0} %)",
+                quality.mode.name(),
+                w,
+                h,
+                quality.scale * 100.0
+            ));
+        }
+        let total: f64 = r.pass_ms.iter().map(|(_, ms)| ms).sum();
+        for (name, ms) in r.pass_ms {
+            ui.label(format!("{name}: {ms:.1} ms"));
+        }
+        ui.label(format!(
+            "GPU {total:.1} ms per frame, window {:.0} fps",
+            r.fps
+        ));
+
+        ui.separator();
+        ui.horizontal(|ui| {
+            ui.label("screenshot");
+            let mut w = c.screenshot_size.0;
+            let mut h = c.screenshot_size.1;
+            ui.add(egui::DragValue::new(&mut w).range(16..=8192));
+            ui.label("×");
+            ui.add(egui::DragValue::new(&mut h).range(16..=8192));
+            c.screenshot_size = (w, h);
+        });
+        ui.horizontal(|ui| {
+            if ui.button("view size").clicked() {
+                c.screenshot_size = r.view_size;
+            }
+            q.screenshot |= ui.button("save PNG").clicked();
+        });
+        if let Some(p) = r.last_screenshot {
+            ui.label(p);
+        }
+
+        ui.separator();
+        ui.label("Open a file (or drop one on the window)");
+        ui.horizontal(|ui| {
+            ui.text_edit_singleline(&mut c.open_path);
+            if ui.button("open").clicked() && !c.open_path.trim().is_empty() {
+                q.open = Some(c.open_path.trim().to_string());
+            }
+        });
+
+        ui.collapsing("Shortcuts", |ui| {
+            egui::Grid::new("keys").show(ui, |ui| {
+                for (k, what) in SHORTCUTS {
+                    ui.label(*k);
+                    ui.label(*what);
+                    ui.end_row();
+                }
+            });
+        });
+    });
+    q
+}
+
+/// Edit a display colour (the shading's colours are display values, as egui's sRGB bytes).
+fn colour_edit(ui: &mut Ui, rgb: &mut [f64; 3]) -> bool {
+    let mut c = rgb.map(|x| (x.clamp(0.0, 1.0) * 255.0).round() as u8);
+    let changed = ui.color_edit_button_srgb(&mut c).changed();
+    if changed {
+        *rgb = c.map(|x| x as f64 / 255.0);
+    }
+    changed
+}
