@@ -58,6 +58,9 @@ pub struct ViewArgs {
         allow_hyphen_values = true
     )]
     pub orbit: f64,
+    /// With --frames: resize, shrink, minimize and restore the window while drawing.
+    #[arg(long, hide = true, requires = "frames")]
+    pub exercise_window: bool,
 }
 
 pub fn run(a: ViewArgs) -> Result<ExitCode> {
@@ -99,6 +102,7 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
         frames: a.frames,
         screenshot: a.screenshot,
         orbit_per_frame: a.orbit,
+        exercise_window: a.exercise_window,
     };
     view::run(opts)?;
     Ok(ExitCode::SUCCESS)

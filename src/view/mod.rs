@@ -54,6 +54,9 @@ pub struct ViewOptions {
     pub screenshot: Option<PathBuf>,
     /// Degrees of orbit per automated frame.
     pub orbit_per_frame: f64,
+    /// Automated run: resize, shrink to a tiny size, minimize and restore the window while
+    /// drawing (the robustness check).
+    pub exercise_window: bool,
 }
 
 /// Open the window and run until it is closed (or the automated frames are done).
@@ -197,8 +200,13 @@ struct Running {
 
     // Automation.
     frames_left: Option<u64>,
+    frames_total: u64,
     screenshot: Option<PathBuf>,
     orbit_per_frame: f64,
+    exercise_window: bool,
+    initial_size: (u32, u32),
+    /// Resident memory after the first tenth of the automated frames, in bytes.
+    rss_early: Option<u64>,
 
     window: Arc<Window>,
 }
@@ -339,8 +347,12 @@ impl Running {
             last_screenshot: None,
             device_name,
             frames_left: o.frames,
+            frames_total: o.frames.unwrap_or(0),
             screenshot: o.screenshot.clone(),
             orbit_per_frame: o.orbit_per_frame,
+            exercise_window: o.exercise_window,
+            initial_size: o.size,
+            rss_early: None,
             window,
         })
     }
@@ -501,6 +513,10 @@ impl Running {
                     self.changed();
                 }
                 Event::Failed(msg) => {
+                    if self.automated() {
+                        // Nothing will ever be drawn: fail instead of waiting.
+                        return Err(anyhow!(msg));
+                    }
                     eprintln!("tricast: error: {msg}");
                     self.error = Some(msg);
                     self.scene.improving = false;
@@ -982,7 +998,23 @@ impl Running {
         if automated {
             let left = self.frames_left.map(|n| n.saturating_sub(1)).unwrap_or(0);
             self.frames_left = Some(left);
+            let done = self.frames_total - left;
+            if done == (self.frames_total / 10).max(1) {
+                self.rss_early = resident_bytes();
+            }
+            if self.exercise_window && left > 1 {
+                self.exercise(done);
+            }
             if left == 0 {
+                if let (Some(early), Some(now)) = (self.rss_early, resident_bytes()) {
+                    eprintln!(
+                        "memory: {:.1} MiB resident after {} frames, {:.1} MiB after {}",
+                        early as f64 / 1048576.0,
+                        (self.frames_total / 10).max(1),
+                        now as f64 / 1048576.0,
+                        self.frames_total
+                    );
+                }
                 if let Some(path) = self.screenshot.clone() {
                     let rgba = self.presenter.take_capture(extent)?;
                     save_rgba(&path, extent.width, extent.height, &rgba)?;
@@ -1008,6 +1040,28 @@ impl Running {
     fn presenter_pool(&self) -> ash::vk::CommandPool {
         self.presenter.command_pool()
     }
+
+    /// One step of the window exercise: sizes from tiny to large, minimize and restore.
+    fn exercise(&mut self, frame: u64) {
+        let (w, h) = self.initial_size;
+        let size = |w: u32, h: u32| winit::dpi::PhysicalSize::new(w, h);
+        match frame % 8 {
+            1 => drop(self.window.request_inner_size(size(64, 64))),
+            2 => drop(self.window.request_inner_size(size(420, 90))),
+            3 => drop(self.window.request_inner_size(size(w + 200, h + 120))),
+            4 => self.window.set_minimized(true),
+            5 => self.window.set_minimized(false),
+            6 => drop(self.window.request_inner_size(size(333, 777))),
+            _ => drop(self.window.request_inner_size(size(w, h))),
+        }
+    }
+}
+
+/// This process's resident memory (Linux), in bytes.
+fn resident_bytes() -> Option<u64> {
+    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
+    let pages: u64 = statm.split_whitespace().nth(1)?.parse().ok()?;
+    Some(pages * 4096)
 }
 
 fn save_rgba(path: &Path, w: u32, h: u32, rgba: &[u8]) -> Result<()> {

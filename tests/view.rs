@@ -1,0 +1,197 @@
+//! The interactive viewer, automated: `tricast view --frames N --screenshot` on lavapipe with the
+//! validation layer, under the X display in `DISPLAY` or a private Xvfb started here. Without a
+//! display server or a Vulkan device these tests FAIL, unless `TRICAST_SKIP_GPU=1` is set.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn skip() -> bool {
+    if std::env::var("TRICAST_SKIP_GPU").as_deref() == Ok("1") {
+        eprintln!("VIEWER TEST SKIPPED: TRICAST_SKIP_GPU=1 is set");
+        return true;
+    }
+    false
+}
+
+/// An X server for one test: the caller's `DISPLAY`, or a fresh Xvfb on a free display number.
+struct Display {
+    name: String,
+    server: Option<Child>,
+}
+
+impl Drop for Display {
+    fn drop(&mut self) {
+        if let Some(mut s) = self.server.take() {
+            let _ = s.kill();
+            let _ = s.wait();
+        }
+    }
+}
+
+fn display() -> Display {
+    if let Ok(d) = std::env::var("DISPLAY") {
+        if !d.is_empty() {
+            return Display {
+                name: d,
+                server: None,
+            };
+        }
+    }
+    // Display numbers by process id and a per-process counter, so parallel tests and runs
+    // don't collide.
+    static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    for _ in 0..20u32 {
+        let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let n = 100 + (std::process::id() % 500) * 40 + k;
+        if Path::new(&format!("/tmp/.X11-unix/X{n}")).exists() {
+            continue;
+        }
+        let child = Command::new("Xvfb")
+            .args([format!(":{n}").as_str(), "-screen", "0", "1600x1200x24", "-nolisten", "tcp"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("no DISPLAY and Xvfb is not installed (apt-get install xvfb), or set TRICAST_SKIP_GPU=1");
+        let socket = format!("/tmp/.X11-unix/X{n}");
+        let t = Instant::now();
+        while !Path::new(&socket).exists() && t.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        if Path::new(&socket).exists() {
+            return Display {
+                name: format!(":{n}"),
+                server: Some(child),
+            };
+        }
+        let mut child = child;
+        let _ = child.kill();
+    }
+    panic!("could not start Xvfb");
+}
+
+fn out_dir() -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("view");
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn view(display: &Display, args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_tricast"))
+        .arg("view")
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("DISPLAY", &display.name)
+        .env("TRICAST_VALIDATION", "1")
+        .output()
+        .expect("run tricast");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    (out.status.success(), stderr)
+}
+
+fn luma(p: &image::Rgba<u8>) -> f64 {
+    0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64
+}
+
+#[test]
+fn screenshot_holds_the_shaded_surface_and_the_panel() {
+    if skip() {
+        return;
+    }
+    let d = display();
+    let shot = out_dir().join("sphere.png");
+    let _ = std::fs::remove_file(&shot);
+    let (ok, stderr) = view(
+        &d,
+        &[
+            "tests/data/analytic_sphere_64.nii.gz",
+            "--frames",
+            "8",
+            "--orbit",
+            "4",
+            "--size",
+            "900x600",
+            "--screenshot",
+            shot.to_str().unwrap(),
+        ],
+    );
+    assert!(ok, "tricast view failed:\n{stderr}");
+    assert!(!stderr.contains("validation error"), "{stderr}");
+    // The smooth field (the viewer's default) was swapped in before the frames were counted.
+    let img = image::open(&shot).expect("screenshot").to_rgba8();
+    assert_eq!((img.width(), img.height()), (900, 600));
+
+    // The panel on the left: egui's dark panel with light text on it.
+    let panel: Vec<f64> = (0..250)
+        .flat_map(|x| (0..600).map(move |y| (x, y)))
+        .map(|(x, y)| luma(img.get_pixel(x, y)))
+        .collect();
+    let dark = panel.iter().filter(|&&l| l < 60.0).count() as f64 / panel.len() as f64;
+    let text = panel.iter().filter(|&&l| l > 140.0).count() as f64 / panel.len() as f64;
+    assert!(dark > 0.6, "panel not dark: {dark}");
+    assert!(text > 0.01, "no text on the panel: {text}");
+
+    // The view on the right: a shaded surface over the background, with a range of shades.
+    let bg = img.get_pixel(img.width() - 2, 2);
+    let view: Vec<&image::Rgba<u8>> = (400..900)
+        .flat_map(|x| (0..600).map(move |y| (x, y)))
+        .map(|(x, y)| img.get_pixel(x, y))
+        .collect();
+    let surface: Vec<f64> = view
+        .iter()
+        .filter(|p| (luma(p) - luma(bg)).abs() > 30.0)
+        .map(|p| luma(p))
+        .collect();
+    let share = surface.len() as f64 / view.len() as f64;
+    assert!(share > 0.2, "too little surface on screen: {share}");
+    let mean = surface.iter().sum::<f64>() / surface.len() as f64;
+    let sd =
+        (surface.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / surface.len() as f64).sqrt();
+    assert!(sd > 15.0, "surface is flat, not shaded: sd {sd}");
+    assert!(stderr.contains("last frame: full"), "{stderr}");
+}
+
+#[test]
+fn window_survives_resizes_tiny_sizes_and_minimizing() {
+    if skip() {
+        return;
+    }
+    let d = display();
+    let shot = out_dir().join("exercise.png");
+    let _ = std::fs::remove_file(&shot);
+    let (ok, stderr) = view(
+        &d,
+        &[
+            "assets/bunny_64.nii.gz",
+            "--field",
+            "gray",
+            "--frames",
+            "26",
+            "--orbit",
+            "7",
+            "--size",
+            "640x420",
+            "--exercise-window",
+            "--screenshot",
+            shot.to_str().unwrap(),
+        ],
+    );
+    assert!(ok, "tricast view failed:\n{stderr}");
+    assert!(!stderr.contains("validation error"), "{stderr}");
+    assert!(image::open(&shot).is_ok(), "no screenshot");
+}
+
+#[test]
+fn a_broken_file_is_a_clear_error_not_a_hang() {
+    if skip() {
+        return;
+    }
+    let d = display();
+    let bad = out_dir().join("broken.nii");
+    std::fs::write(&bad, b"not a nifti file at all").unwrap();
+    let t = Instant::now();
+    let (ok, stderr) = view(&d, &[bad.to_str().unwrap(), "--frames", "3"]);
+    assert!(!ok, "a broken file must fail");
+    assert!(stderr.contains("tricast: error:"), "{stderr}");
+    assert!(t.elapsed() < Duration::from_secs(60));
+}
