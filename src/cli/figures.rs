@@ -50,6 +50,9 @@ const GRAY: FieldKind = FieldKind::Gray {
     h_weight: tricast::field::DEFAULT_H_WEIGHT,
     h_offset: tricast::field::DEFAULT_H_OFFSET,
 };
+const SMOOTH: FieldKind = FieldKind::Smooth {
+    margin: tricast::field::smooth::DEFAULT_MARGIN,
+};
 const PURE_G: FieldKind = FieldKind::Gray {
     h_weight: 0.0,
     h_offset: 0.0,
@@ -99,6 +102,8 @@ pub fn run(a: FiguresArgs) -> Result<ExitCode> {
                     Gradient,
                 ),
                 fig("bunny64_tricubic_pure_g", PURE_G, Tricubic, Full, Gradient),
+                fig("bunny64_tricubic_smooth", SMOOTH, Tricubic, Full, Gradient),
+                fig("bunny64_trilinear_smooth", SMOOTH, Trilinear, Full, Gradient),
                 fig(
                     "bunny64_tricubic_gray_image_normals",
                     GRAY,
