@@ -19,7 +19,7 @@ struct Params {
     brick_dims: vec4<u32>,
     // width, height, mode, ikind
     image: vec4<u32>,
-    // normals (0 image, 1 gradient), unused...
+    // normals (0 image, 1 gradient), labels (1 on), bits per label index (8 or 16), unused
     flags: vec4<u32>,
     // step size (voxels), edge factor, pixel footprint per unit t, headlight (1) or fixed light (0)
     misc: vec4<f32>,

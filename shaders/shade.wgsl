@@ -1,5 +1,64 @@
-// Pass 2c: normals (image-space or gradient) and Phong shading.
-// CPU twins: image_space_normal, gradient_normal in src/cpu/pass2.rs; shade in src/render/shading.rs.
+// Pass 2c: normals (image-space or gradient), labels and Phong shading.
+// CPU twins: image_space_normal, gradient_normal, hit_label in src/cpu/pass2.rs; shade in
+// src/render/shading.rs; label_rule in src/field/labels.rs.
+
+// Labels (P.flags.y = 1): per stored brick the palette indices of its APRON³ voxels, P.flags.z
+// (8 or 16) bits each, packed into u32s (src/field/gpu_layout.rs, LabelBricks); and the colour
+// of each palette index (index 0: a hit with no selected voxel around it).
+@group(0) @binding(11) var<storage, read> label_bricks: array<u32>;
+@group(0) @binding(12) var<storage, read> palette: array<vec4<f32>>;
+
+// Palette index of voxel v read from the brick of `cell` (0 beyond its apron).
+// CPU twin: LabelBricks::label_from_cell.
+fn brick_label(slot: u32, cell: vec3<u32>, v: vec3<i32>) -> u32 {
+    let d = v - vec3<i32>(cell - cell % BRICK) + vec3<i32>(1);
+    if any(d < vec3<i32>(0)) || any(d >= vec3<i32>(i32(APRON))) {
+        return 0u;
+    }
+    let q = u32(d.x) + APRON * (u32(d.y) + APRON * u32(d.z));
+    let bits = P.flags.z;
+    let per_word = 32u / bits;
+    let words = (BRICK_VALUES * bits + 31u) / 32u;
+    let w = label_bricks[slot * words + q / per_word];
+    return (w >> ((q % per_word) * bits)) & ((1u << bits) - 1u);
+}
+
+// The label rule at a world hit point, with the interpolant's index-space gradient as the
+// outward normal: the voxel nearest to q = p - n/2, else the nearest selected of the 8 around q.
+fn hit_label(p_world: vec3<f32>) -> u32 {
+    let p = to_index_point(p_world);
+    let cell = vec3<u32>(clamp(vec3<i32>(floor(p)), vec3<i32>(0), vec3<i32>(cell_dims()) - vec3<i32>(1)));
+    let slot = brick_slot(cell);
+    if (slot & EMPTY) != 0u {
+        return 0u;
+    }
+    let g = interp_gradient(cell_samples(slot, cell), P.image.w, p - vec3<f32>(cell)).yzw;
+    var n = vec3<f32>(0.0);
+    if length(g) > 0.0 {
+        n = normalize(g);
+    }
+    let q = p - 0.5 * n;
+    let nearest = brick_label(slot, cell, vec3<i32>(floor(q + vec3<f32>(0.5))));
+    if nearest != 0u {
+        return nearest;
+    }
+    let b = vec3<i32>(floor(q));
+    var best_d = 1e30;
+    var best = 0u;
+    for (var c = 0u; c < 8u; c += 1u) {
+        let v = b + vec3<i32>(i32(c & 1u), i32((c >> 1u) & 1u), i32(c >> 2u));
+        let l = brick_label(slot, cell, v);
+        if l != 0u {
+            let dv = vec3<f32>(v) - q;
+            let d = dot(dv, dv);
+            if d < best_d {
+                best_d = d;
+                best = l;
+            }
+        }
+    }
+    return best;
+}
 
 fn image_space_normal(x: u32, y: u32, dir: vec3<f32>, fp: f32) -> vec3<f32> {
     let p0 = points[x + P.image.x * y].xyz;
@@ -60,7 +119,7 @@ fn pack_colour(c: vec3<f32>) -> u32 {
     return q.x | (q.y << 8u) | (q.z << 16u) | (255u << 24u);
 }
 
-fn shade(n_in: vec3<f32>, dir: vec3<f32>) -> vec3<f32> {
+fn shade(n_in: vec3<f32>, dir: vec3<f32>, base: vec3<f32>) -> vec3<f32> {
     let v = -dir;
     let n = select(n_in, -n_in, dot(n_in, v) < 0.0);
     var l = v;
@@ -73,7 +132,7 @@ fn shade(n_in: vec3<f32>, dir: vec3<f32>) -> vec3<f32> {
     if diff > 0.0 {
         spec = pow(max(dot(r, v), 0.0), P.material.w);
     }
-    return P.colour.xyz * (P.material.x + P.material.y * diff) + vec3<f32>(P.material.z * spec);
+    return base * (P.material.x + P.material.y * diff) + vec3<f32>(P.material.z * spec);
 }
 
 @compute @workgroup_size(8, 8, 1)
@@ -96,6 +155,13 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     if length(n) == 0.0 {
         n = gradient_normal(p.xyz, dir);
     }
-    normals[i] = vec4<f32>(n, 0.0);
-    rgba[i] = pack_colour(shade(n, dir));
+    var base = P.colour.xyz;
+    var label = 0u;
+    if P.flags.y != 0u {
+        label = hit_label(p.xyz);
+        base = palette[label].xyz;
+    }
+    // w: the palette index, read back as the pixel's label.
+    normals[i] = vec4<f32>(n, f32(label));
+    rgba[i] = pack_colour(shade(n, dir, base));
 }

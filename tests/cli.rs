@@ -120,8 +120,8 @@ fn render_writes_png_and_gbuffer() {
     assert_eq!(&b[..6], b"\x93NUMPY");
     let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
     let header = text(&b[10..10 + hl]);
-    assert!(header.contains("'shape': (32, 48, 7)"), "{header}");
-    assert_eq!(b.len(), 10 + hl + 32 * 48 * 7 * 4);
+    assert!(header.contains("'shape': (32, 48, 8)"), "{header}");
+    assert_eq!(b.len(), 10 + hl + 32 * 48 * 8 * 4);
 }
 
 #[test]

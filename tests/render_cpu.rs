@@ -216,12 +216,12 @@ fn gbuffer_file_holds_points_and_outward_normals_top_row_first() {
     write_gbuffer_npy(&path, &frame).expect("write gbuffer");
     let (shape, data) = read_npy(&path);
     std::fs::remove_dir_all(&dir).expect("clean up");
-    assert_eq!(shape, vec![h, w, 7]);
+    assert_eq!(shape, vec![h, w, 8]);
     let mut hit_rows = Vec::new();
     let mut errors = Vec::new();
     for y in 0..h {
         for x in 0..w {
-            let px = &data[(y * w + x) * 7..(y * w + x + 1) * 7];
+            let px = &data[(y * w + x) * 8..(y * w + x + 1) * 8];
             assert!(px[0] == 0.0 || px[0] == 1.0, "hit flag {}", px[0]);
             assert_eq!(px[0] == 1.0, frame.hits[y * w + x].is_some());
             if px[0] == 0.0 {

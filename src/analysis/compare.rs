@@ -18,6 +18,9 @@ pub struct FrameDiff {
     pub max_hit_diff: f64,
     pub colour_agreement: f64,
     pub max_colour_diff: u8,
+    /// Share of the pixels both frames hit where their labels agree (frames with labels only;
+    /// reported, not thresholded: the label colours are part of the colour check).
+    pub label_agreement: Option<f64>,
 }
 
 /// Compare frames; `to_index` measures hit-point distances in voxels.
@@ -47,7 +50,20 @@ pub fn frame_diff(a: &Frame, b: &Frame, to_index: &glam::DMat4) -> FrameDiff {
             close += 1;
         }
     }
+    let label_agreement = (!a.labels.is_empty() && !b.labels.is_empty()).then(|| {
+        let (mut same, mut both) = (0usize, 0usize);
+        for i in 0..a.hits.len().min(b.hits.len()) {
+            if a.hits[i].is_some() && b.hits[i].is_some() {
+                both += 1;
+                if a.labels.get(i) == b.labels.get(i) {
+                    same += 1;
+                }
+            }
+        }
+        same as f64 / both.max(1) as f64
+    });
     FrameDiff {
+        label_agreement,
         hit_agreement: agree as f64 / n,
         mean_hit_diff: if both > 0 { sum / both as f64 } else { 0.0 },
         max_hit_diff: max,

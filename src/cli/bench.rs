@@ -1,8 +1,8 @@
 //! `tricast bench`: time every casting mode per backend and image size, as a Markdown table
 //! like the paper's Table 1.
 
-use super::common::{input_path, load_mask, make_field, parse_size, FieldArgs, MaskArgs};
-use super::render::{make_renderer, Backend, CameraArgs, BUNNY_VIEW};
+use super::common::{input_path, load_input, make_field, parse_size, FieldArgs, MaskArgs};
+use super::render::{make_labelled_renderer, Backend, CameraArgs, BUNNY_VIEW};
 use anyhow::Result;
 use glam::DVec3;
 use std::path::PathBuf;
@@ -119,7 +119,8 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     if a.file.is_none() {
         a.camera.preset = Some(BUNNY_VIEW);
     }
-    let mask = load_mask(&path, a.mask.rule(), false)?;
+    let input = load_input(&path, &a.mask, false)?;
+    let mask = input.mask;
     let kind = a.field.kind()?;
     let field = make_field(&mask, kind, &path, false)?;
     let prep: Vec<f64> = (0..3)
@@ -137,7 +138,9 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     let mut renderers = a
         .backends
         .iter()
-        .map(|&b| make_renderer(field.clone(), b, a.device.as_deref()))
+        .map(|&b| {
+            make_labelled_renderer(field.clone(), input.labels.clone(), b, a.device.as_deref())
+        })
         .collect::<Result<Vec<_>>>()?;
 
     let [nx, ny, nz] = mask.dims;

@@ -4,8 +4,9 @@ use anyhow::{bail, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use tricast::field::{Field, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
-use tricast::volume::{self, Mask, MaskRule};
+use tricast::field::{Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use tricast::render::Shading;
+use tricast::volume::{self, format_runs, LabelSet, Mask, MaskRule};
 
 /// The bundled default volume (the Stanford bunny, see assets/CREDITS.md).
 pub const DEFAULT_ASSET: &str = "assets/bunny_256.nii.gz";
@@ -29,9 +30,17 @@ pub fn input_path(file: Option<&Path>) -> Result<PathBuf> {
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct MaskArgs {
-    /// Use one label of a label map: inside is `value == N`.
-    #[arg(long, value_name = "N", conflicts_with = "threshold")]
+    /// Use one label of a label map: inside is `value == N` (the same as `--labels N`).
+    #[arg(long, value_name = "N", conflicts_with_all = ["threshold", "labels"])]
     pub label: Option<i64>,
+    /// Label map: the surface of the union of these labels (`all`, or e.g. `3,17`), each hit
+    /// coloured by its label.
+    #[arg(long, value_name = "all|L1,L2,...", conflicts_with = "threshold")]
+    pub labels: Option<LabelSet>,
+    /// Label colours from a FreeSurfer / Slicer LUT or an ITK-SNAP label file (labels it lacks
+    /// get the default palette).
+    #[arg(long, value_name = "FILE")]
+    pub colors: Option<PathBuf>,
     /// Gray data: inside is `value > T`.
     #[arg(long, value_name = "T")]
     pub threshold: Option<f64>,
@@ -45,6 +54,79 @@ impl MaskArgs {
             _ => MaskRule::NonZero,
         }
     }
+
+    /// The labels that colour the surface, when a label map is asked for.
+    pub fn label_set(&self) -> Option<LabelSet> {
+        match (&self.labels, self.label) {
+            (Some(set), _) => Some(set.clone()),
+            (None, Some(l)) => Some(LabelSet::List(vec![l])),
+            _ => None,
+        }
+    }
+}
+
+/// What a command renders: the mask, and the labels colouring its surface when asked for.
+pub struct Input {
+    pub mask: Mask,
+    pub labels: Option<FieldLabels>,
+}
+
+/// Load a file and make its mask (or its label map, with `--labels`/`--label`), timing each
+/// step on stderr. A colour table is read first, so a broken one fails fast.
+pub fn load_input(path: &Path, args: &MaskArgs, verbose: bool) -> Result<Input> {
+    let Some(set) = args.label_set() else {
+        if args.colors.is_some() {
+            bail!("--colors needs --labels (or --label)");
+        }
+        return Ok(Input {
+            mask: load_mask(path, args.rule(), verbose)?,
+            labels: None,
+        });
+    };
+    let table = match &args.colors {
+        Some(c) => Some(volume::read_colour_table(c)?),
+        None => None,
+    };
+    let t = Instant::now();
+    let vol = volume::load(path)?;
+    let map = vol.label_map(&set)?;
+    let mask = map.mask(vol.affine);
+    drop(vol);
+    let colours = volume::palette_for(&map, table.as_ref(), Shading::default().colour);
+    if verbose {
+        let selected = &map.values[1..];
+        let from_table = table.as_ref().map_or(0, |t| {
+            selected
+                .iter()
+                .filter(|v| t.entries.contains_key(v))
+                .count()
+        });
+        eprintln!(
+            "loaded {} ({}×{}×{}), {} label{} ({}), {} voxels inside, in {:.0} ms; colours: {}",
+            path.display(),
+            mask.dims[0],
+            mask.dims[1],
+            mask.dims[2],
+            selected.len(),
+            if selected.len() == 1 { "" } else { "s" },
+            format_runs(selected, 6),
+            mask.dims.iter().product::<usize>() - map.counts[0],
+            t.elapsed().as_secs_f64() * 1e3,
+            match &args.colors {
+                Some(c) => format!(
+                    "{} ({from_table} of {} labels; the rest from the default palette)",
+                    c.display(),
+                    selected.len()
+                ),
+                None => "default palette".into(),
+            }
+        );
+    }
+    let labels = FieldLabels::new(map, colours).map_err(anyhow::Error::msg)?;
+    Ok(Input {
+        mask,
+        labels: Some(labels),
+    })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

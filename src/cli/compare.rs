@@ -1,8 +1,8 @@
 //! `tricast compare`: the same frame from the GPU and the CPU reference, and how far apart they
 //! are (SPEC §7). Exits 1 past the thresholds below.
 
-use super::common::{input_path, load_mask, make_field};
-use super::render::{make_renderer, Backend, ViewArgs};
+use super::common::{input_path, load_input, make_field};
+use super::render::{make_labelled_renderer, Backend, ViewArgs};
 use anyhow::Result;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -45,12 +45,18 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
     if a.file.is_none() {
         a.view.camera.preset = Some(super::render::BUNNY_VIEW);
     }
-    let mask = load_mask(&path, a.view.mask.rule(), true)?;
-    let field = make_field(&mask, a.view.field.kind()?, &path, true)?;
+    let input = load_input(&path, &a.view.mask, true)?;
+    let field = make_field(&input.mask, a.view.field.kind()?, &path, true)?;
+    drop(input.mask);
     let settings = a.view.settings(&field)?;
     let to_index = field.world_to_index();
-    let mut gpu = make_renderer(field.clone(), Backend::Gpu, a.device.as_deref())?;
-    let mut cpu = make_renderer(field, Backend::Cpu, None)?;
+    let mut gpu = make_labelled_renderer(
+        field.clone(),
+        input.labels.clone(),
+        Backend::Gpu,
+        a.device.as_deref(),
+    )?;
+    let mut cpu = make_labelled_renderer(field, input.labels, Backend::Cpu, None)?;
     let g = gpu.render(&settings)?;
     let c = cpu.render(&settings)?;
     let d = frame_diff(&g, &c, &to_index);
@@ -79,6 +85,12 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
         100.0 * MIN_COLOUR_AGREEMENT,
         d.max_colour_diff
     );
+    if let Some(l) = d.label_agreement {
+        println!(
+            "labels:           {:.4} % of pixels hit by both have the same label",
+            100.0 * l
+        );
+    }
     if let Some(p) = &a.diff {
         write_png(p, g.width, g.height, &diff_image(&g, &c))?;
         println!("wrote {}", p.display());

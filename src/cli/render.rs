@@ -1,7 +1,7 @@
 //! `tricast render`: one frame to PNG (and optionally the G-buffer).
 
 use super::common::{
-    input_path, load_mask, make_field, parse_size, parse_vec3, FieldArgs, MaskArgs,
+    input_path, load_input, make_field, parse_size, parse_vec3, FieldArgs, MaskArgs,
 };
 use anyhow::{Context, Result};
 use glam::DVec3;
@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 use tricast::cpu::CpuRenderer;
-use tricast::field::Field;
+use tricast::field::{Field, FieldLabels};
 use tricast::gpu::{validation_from_env, GpuOptions, GpuRenderer};
 use tricast::render::Renderer;
 use tricast::render::{
@@ -41,16 +41,31 @@ pub fn make_renderer(
     backend: Backend,
     device: Option<&str>,
 ) -> Result<Box<dyn Renderer>> {
+    make_labelled_renderer(field, None, backend, device)
+}
+
+/// [`make_renderer`], colouring hits by their labels when `labels` is given.
+pub fn make_labelled_renderer(
+    field: Field,
+    labels: Option<FieldLabels>,
+    backend: Backend,
+    device: Option<&str>,
+) -> Result<Box<dyn Renderer>> {
     Ok(match backend {
-        Backend::Cpu => Box::new(CpuRenderer::new(field)),
+        Backend::Cpu => Box::new(CpuRenderer::with_labels(field, labels)),
         Backend::Gpu => {
             let opts = GpuOptions {
                 device: device.map(str::to_string),
                 validation: validation_from_env(),
             };
-            let r = GpuRenderer::new(&field, &opts)?;
+            let r = GpuRenderer::with_labels(&field, labels.as_ref(), &opts)?;
+            let label_bricks = if labels.is_some() {
+                format!(", label bricks {:.1} MiB", r.label_bytes as f64 / 1048576.0)
+            } else {
+                String::new()
+            };
             eprintln!(
-                "device: {} ({}), field bricks {:.1} MiB",
+                "device: {} ({}), field bricks {:.1} MiB{label_bricks}",
                 r.ctx.info.name,
                 r.ctx.info.kind_name(),
                 r.field_bytes as f64 / 1048576.0
@@ -163,7 +178,8 @@ pub struct RenderArgs {
     pub output: PathBuf,
     #[command(flatten)]
     pub backend: BackendArgs,
-    /// Also write the G-buffer as NumPy float32 (H, W, 7): hit, point xyz, normal xyz (world).
+    /// Also write the G-buffer as NumPy float32 (H, W, 8): hit, point xyz, normal xyz (world),
+    /// label (0 without labels).
     #[arg(long, value_name = "OUT.npy")]
     pub gbuffer: Option<PathBuf>,
     #[command(flatten)]
@@ -176,10 +192,16 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
     if a.file.is_none() {
         a.view.camera.preset = Some(BUNNY_VIEW);
     }
-    let mask = load_mask(&path, a.view.mask.rule(), true)?;
-    let field = make_field(&mask, a.view.field.kind()?, &path, true)?;
+    let input = load_input(&path, &a.view.mask, true)?;
+    let field = make_field(&input.mask, a.view.field.kind()?, &path, true)?;
+    drop(input.mask);
     let settings = a.view.settings(&field)?;
-    let mut renderer = make_renderer(field, a.backend.backend, a.backend.device.as_deref())?;
+    let mut renderer = make_labelled_renderer(
+        field,
+        input.labels,
+        a.backend.backend,
+        a.backend.device.as_deref(),
+    )?;
     let t = Instant::now();
     let frame = renderer.render(&settings)?;
     let ms = t.elapsed().as_secs_f64() * 1e3;

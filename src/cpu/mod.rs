@@ -10,7 +10,7 @@ pub use pass1::{interp_gradient, interp_value, locate, RayCaster, RayHit};
 pub use pass2::{image_space_normal, EDGE_FACTOR};
 pub use traverse::CellGrid;
 
-use crate::field::Field;
+use crate::field::{Field, FieldLabels};
 use crate::render::{Frame, RenderSettings, Renderer};
 use std::time::Instant;
 
@@ -18,18 +18,33 @@ use std::time::Instant;
 pub struct CpuRenderer {
     pub field: Field,
     pub grid: CellGrid,
+    /// When set, every hit is coloured by its label (`field::labels`).
+    pub labels: Option<FieldLabels>,
 }
 
 impl CpuRenderer {
     pub fn new(field: Field) -> CpuRenderer {
         let grid = CellGrid::new(&field);
-        CpuRenderer { field, grid }
+        CpuRenderer {
+            field,
+            grid,
+            labels: None,
+        }
+    }
+
+    /// A renderer that colours each hit by its label.
+    pub fn with_labels(field: Field, labels: Option<FieldLabels>) -> CpuRenderer {
+        CpuRenderer {
+            labels,
+            ..CpuRenderer::new(field)
+        }
     }
 
     /// Render one frame.
     pub fn render(&self, settings: &RenderSettings) -> Frame {
         let t = Instant::now();
-        let mut frame = pass2::render_frame(&self.field, &self.grid, settings);
+        let mut frame =
+            pass2::render_frame(&self.field, &self.grid, self.labels.as_ref(), settings);
         frame
             .timings
             .push(("frame", t.elapsed().as_secs_f64() * 1e3));

@@ -3,7 +3,7 @@
 
 use super::pass1::{interp_gradient, locate, RayCaster, RayHit};
 use super::traverse::CellGrid;
-use crate::field::{cell_coefficients, Field};
+use crate::field::{cell_coefficients, Field, FieldLabels};
 use crate::render::{
     background, shade, Camera, Frame, Hit, Mode, NormalMethod, RenderSettings, RenderStats,
 };
@@ -57,7 +57,12 @@ fn block_centre(b: usize, n: usize) -> usize {
     (3 * b + 1).min(n - 1)
 }
 
-pub(super) fn render_frame(field: &Field, grid: &CellGrid, s: &RenderSettings) -> Frame {
+pub(super) fn render_frame(
+    field: &Field,
+    grid: &CellGrid,
+    labels: Option<&FieldLabels>,
+    s: &RenderSettings,
+) -> Frame {
     let (w, h) = (s.width, s.height);
     let to_index = field.world_to_index();
     let view = View {
@@ -164,13 +169,13 @@ pub(super) fn render_frame(field: &Field, grid: &CellGrid, s: &RenderSettings) -
             .collect();
     }
 
-    // Normals and shading.
-    let shaded: Vec<(DVec3, [u8; 4], u64)> = (0..w * h)
+    // Normals, labels and shading.
+    let shaded: Vec<(DVec3, [u8; 4], u64, i64)> = (0..w * h)
         .into_par_iter()
         .map(|i| {
             let (x, y) = (i % w, i / w);
             let Some(hit) = hits[i] else {
-                return (DVec3::ZERO, background(&s.shading), 0);
+                return (DVec3::ZERO, background(&s.shading), 0, 0);
             };
             let dir = view.dir(x, y);
             let (mut n, mut evals) = (None, 0);
@@ -181,15 +186,25 @@ pub(super) fn render_frame(field: &Field, grid: &CellGrid, s: &RenderSettings) -
                 evals += 1;
                 gradient_normal(field, s.filter, &view.to_index, hit.point, dir)
             });
-            (n, shade(&s.shading, n, dir), evals)
+            let (mut shading, mut label) = (s.shading, 0);
+            if let Some(l) = labels {
+                let index = hit_label(field, l, s.filter, &view.to_index, hit.point);
+                shading.colour = l.colours[index as usize];
+                label = l.map.value_of(index);
+            }
+            (n, shade(&shading, n, dir), evals, label)
         })
         .collect();
     let mut normals = Vec::with_capacity(w * h);
     let mut rgba = Vec::with_capacity(w * h);
-    for (n, c, e) in shaded {
+    let mut pixel_labels = Vec::with_capacity(if labels.is_some() { w * h } else { 0 });
+    for (n, c, e, l) in shaded {
         normals.push(n);
         rgba.push(c);
         stats.evaluations += e;
+        if labels.is_some() {
+            pixel_labels.push(l);
+        }
     }
     Frame {
         width: w,
@@ -197,9 +212,27 @@ pub(super) fn render_frame(field: &Field, grid: &CellGrid, s: &RenderSettings) -
         hits,
         normals,
         rgba,
+        labels: pixel_labels,
         stats,
         timings: Vec::new(),
     }
+}
+
+/// Palette index of the label at a world hit point: [`FieldLabels::hit_label`] with the
+/// interpolant's index-space gradient as the outward normal (whatever the shading normal is,
+/// so image-space normals, which face the eye, do not flip it). Not counted in the statistics.
+pub fn hit_label(
+    field: &Field,
+    labels: &FieldLabels,
+    filter: crate::render::Filter,
+    to_index: &DMat4,
+    p: DVec3,
+) -> u16 {
+    let pi = to_index.transform_point3(p);
+    let (cell, local) = locate(field, pi);
+    let c = cell_coefficients(field, cell[0], cell[1], cell[2]);
+    let (_, g) = interp_gradient(filter, &c, local);
+    labels.hit_label(pi, g.normalize_or_zero())
 }
 
 /// Unit outward world normal from the interpolant's gradient at a world point; if the gradient

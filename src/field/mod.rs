@@ -10,12 +10,14 @@ mod combine;
 mod derivatives;
 mod distance;
 pub mod gpu_layout;
+pub mod labels;
 mod neighbours;
 pub mod smooth;
 
 pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 pub use derivatives::{cell_coefficients, corner_derivatives, CellCoefficients, ORDERS};
 pub use distance::signed_distance;
+pub use labels::{label_rule, FieldLabels};
 pub use neighbours::neighbour_count;
 
 use crate::volume::Mask;

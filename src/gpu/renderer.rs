@@ -3,8 +3,8 @@
 use super::buffer::Buffer;
 use super::context::{GpuContext, GpuOptions};
 use super::params::Params;
-use crate::field::gpu_layout::BrickLayout;
-use crate::field::Field;
+use crate::field::gpu_layout::{BrickLayout, LabelBricks};
+use crate::field::{Field, FieldLabels};
 use crate::render::{Frame, Hit, Mode, RenderSettings, RenderStats, Renderer};
 use anyhow::{bail, Context, Result};
 use ash::vk;
@@ -30,7 +30,7 @@ const STAGES: [(&str, &[u8]); 4] = [
         include_bytes!(concat!(env!("OUT_DIR"), "/shade.spv")),
     ),
 ];
-const BINDINGS: u32 = 11;
+const BINDINGS: u32 = 13;
 const TIMESTAMPS: u32 = STAGES.len() as u32 + 1;
 /// The f32 bit pattern of the shader's NOT_CAST (−2.0).
 const NOT_CAST_BITS: u32 = 0xC000_0000;
@@ -52,6 +52,12 @@ pub struct GpuRenderer {
     values: Buffer,
     cells: Buffer,
     uniform: Buffer,
+    /// Packed label indices per brick and the palette (16-byte placeholders without labels).
+    label_bricks: Buffer,
+    palette: Buffer,
+    /// Label value per palette index, and bits per index, when rendering with labels.
+    label_values: Option<Vec<i64>>,
+    label_bits: u32,
     frame: Option<FrameBuffers>,
     set_layout: vk::DescriptorSetLayout,
     pipeline_layout: vk::PipelineLayout,
@@ -67,6 +73,8 @@ pub struct GpuRenderer {
     world_to_index: DMat4,
     /// Bytes of the field on the device.
     pub field_bytes: usize,
+    /// Bytes of the label bricks on the device (0 without labels).
+    pub label_bytes: usize,
     pub ctx: GpuContext,
 }
 
@@ -99,15 +107,33 @@ fn cast_groups(mode: Mode, w: usize, h: usize) -> (u32, u32) {
 impl GpuRenderer {
     /// Open the device and upload the field's brick layout.
     pub fn new(field: &Field, opts: &GpuOptions) -> Result<GpuRenderer> {
+        Self::with_labels(field, None, opts)
+    }
+
+    /// Open the device and upload the field, and the labels that colour its hits when given.
+    pub fn with_labels(
+        field: &Field,
+        labels: Option<&FieldLabels>,
+        opts: &GpuOptions,
+    ) -> Result<GpuRenderer> {
         let ctx = GpuContext::new(opts)?;
         let layout = BrickLayout::new(field);
-        Self::with_layout(ctx, field, &layout)
+        Self::with_layout_and_labels(ctx, field, &layout, labels)
     }
 
     pub fn with_layout(
         ctx: GpuContext,
         field: &Field,
         layout: &BrickLayout,
+    ) -> Result<GpuRenderer> {
+        Self::with_layout_and_labels(ctx, field, layout, None)
+    }
+
+    pub fn with_layout_and_labels(
+        ctx: GpuContext,
+        field: &Field,
+        layout: &BrickLayout,
+        labels: Option<&FieldLabels>,
     ) -> Result<GpuRenderer> {
         let max = ctx.info.max_storage_buffer_range;
         let value_bytes = (layout.values.len() * 4) as u64;
@@ -119,11 +145,40 @@ impl GpuRenderer {
                 max as f64 / 1048576.0
             );
         }
+        let label_bricks = labels.map(|l| LabelBricks::new(layout, l));
+        if let Some(lb) = &label_bricks {
+            if lb.bytes() as u64 > max {
+                bail!(
+                    "volume too large for the device {}: the labels need {:.0} MiB of bricks in one binding, the device binds at most {:.0} MiB",
+                    ctx.info.name,
+                    lb.bytes() as f64 / 1048576.0,
+                    max as f64 / 1048576.0
+                );
+            }
+        }
         let dev = &ctx.device;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
         let table = upload(&ctx, "brick table", bytemuck::cast_slice(&layout.table))?;
         let values = upload(&ctx, "brick values", bytemuck::cast_slice(&layout.values))?;
         let cells = upload(&ctx, "brick cells", bytemuck::cast_slice(&layout.cells))?;
+        let placeholder = [0u32; 4];
+        let label_words: &[u32] = match &label_bricks {
+            Some(lb) if !lb.words.is_empty() => &lb.words,
+            _ => &placeholder,
+        };
+        let label_buffer = upload(&ctx, "label bricks", bytemuck::cast_slice(label_words))?;
+        let mut colours: Vec<[f32; 4]> = labels
+            .map(|l| {
+                l.colours
+                    .iter()
+                    .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32, 1.0])
+                    .collect()
+            })
+            .unwrap_or_default();
+        if colours.is_empty() {
+            colours.push([0.0; 4]);
+        }
+        let palette = upload(&ctx, "palette", bytemuck::cast_slice(&colours))?;
         let uniform = Buffer::new(
             &ctx,
             "params",
@@ -223,6 +278,10 @@ impl GpuRenderer {
                 values,
                 cells,
                 uniform,
+                label_bricks: label_buffer,
+                palette,
+                label_values: labels.map(|l| l.map.values.clone()),
+                label_bits: label_bricks.as_ref().map_or(8, |lb| lb.bits),
                 frame: None,
                 set_layout,
                 pipeline_layout,
@@ -237,6 +296,7 @@ impl GpuRenderer {
                 brick_dims: layout.brick_dims,
                 world_to_index: field.world_to_index(),
                 field_bytes: layout.bytes(),
+                label_bytes: label_bricks.as_ref().map_or(0, |lb| lb.bytes()),
                 ctx,
             })
         }
@@ -297,6 +357,8 @@ impl GpuRenderer {
             &f.counters,
             &f.recast_list,
             &f.recast_groups,
+            &self.label_bricks,
+            &self.palette,
         ];
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = bufs
             .iter()
@@ -566,7 +628,11 @@ impl Renderer for GpuRenderer {
         }
         let t = Instant::now();
         self.ensure_frame_buffers(w, h)?;
-        let params = Params::new(s, &self.world_to_index, self.field_dims, self.brick_dims);
+        let mut params = Params::new(s, &self.world_to_index, self.field_dims, self.brick_dims);
+        if self.label_values.is_some() {
+            params.flags[1] = 1;
+            params.flags[2] = self.label_bits;
+        }
         self.uniform.write(bytemuck::bytes_of(&params))?;
         self.record(w, h, s.mode)?;
         self.submit_and_wait()?;
@@ -577,7 +643,7 @@ impl Renderer for GpuRenderer {
         let rgba: &[[u8; 4]] = bytemuck::cast_slice(&f.rgba.read()?[..4 * w * h]);
         let counters: &[u32] = bytemuck::cast_slice(&f.counters.read()?[..12]);
         let eye = s.camera.eye;
-        let hits = points
+        let hits: Vec<Option<Hit>> = points
             .iter()
             .map(|p| {
                 (p[3] > 0.0).then(|| {
@@ -589,6 +655,17 @@ impl Renderer for GpuRenderer {
                 })
             })
             .collect();
+        let labels = match &self.label_values {
+            Some(values) => normals
+                .iter()
+                .zip(&hits)
+                .map(|(n, h): (&[f32; 4], &Option<Hit>)| match h {
+                    Some(_) => values.get(n[3] as usize).copied().unwrap_or(0),
+                    None => 0,
+                })
+                .collect(),
+            None => Vec::new(),
+        };
         let normals = normals
             .iter()
             .map(|n| DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
@@ -606,6 +683,7 @@ impl Renderer for GpuRenderer {
             hits,
             normals,
             rgba: rgba.to_vec(),
+            labels,
             stats: RenderStats {
                 rays_cast: counters[0] as u64,
                 evaluations: counters[1] as u64,
@@ -631,6 +709,8 @@ impl Drop for GpuRenderer {
                 &mut self.values,
                 &mut self.cells,
                 &mut self.uniform,
+                &mut self.label_bricks,
+                &mut self.palette,
             ] {
                 b.destroy(ctx);
             }

@@ -6,7 +6,9 @@ mod output;
 mod shading;
 
 pub use camera::Camera;
-pub use output::{gbuffer_npy_bytes, png_bytes, write_atomic, write_gbuffer_npy, write_png};
+pub use output::{
+    gbuffer_npy_bytes, png_bytes, write_atomic, write_gbuffer_npy, write_png, GBUFFER_CHANNELS,
+};
 pub use shading::{background, shade, Shading};
 
 use glam::DVec3;
@@ -142,6 +144,9 @@ pub struct Frame {
     pub hits: Vec<Option<Hit>>,
     pub normals: Vec<DVec3>,
     pub rgba: Vec<[u8; 4]>,
+    /// Per pixel the label value of the hit (0 for a miss) when the frame was rendered with
+    /// labels; empty otherwise.
+    pub labels: Vec<i64>,
     pub stats: RenderStats,
     /// Time of each pass in milliseconds, as measured by the backend (GPU timestamps on the GPU).
     pub timings: Vec<(&'static str, f64)>,

@@ -50,24 +50,29 @@ pub fn write_png(path: &Path, width: usize, height: usize, rgba: &[[u8; 4]]) -> 
     write_atomic(path, &png_bytes(width, height, rgba)?)
 }
 
-/// NumPy `.npy` float32 array of shape (H, W, 7): hit, point x y z (world), unit outward normal
-/// x y z (world); row 0 is the top of the image.
+/// Channels per G-buffer pixel.
+pub const GBUFFER_CHANNELS: usize = 8;
+
+/// NumPy `.npy` float32 array of shape (H, W, 8): hit, point x y z (world), unit outward normal
+/// x y z (world), label value (0 for a miss or a frame rendered without labels; exact up to
+/// 2^24); row 0 is the top of the image.
 pub fn gbuffer_npy_bytes(frame: &Frame) -> Vec<u8> {
     let header = format!(
-        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}, 7), }}",
+        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}, {GBUFFER_CHANNELS}), }}",
         frame.height, frame.width
     );
     // Magic (6) + version (2) + header length (2) + header, padded with spaces to a multiple of 64.
     let unpadded = 10 + header.len() + 1;
     let pad = (64 - unpadded % 64) % 64;
-    let mut out = Vec::with_capacity(unpadded + pad + frame.hits.len() * 28);
+    let mut out = Vec::with_capacity(unpadded + pad + frame.hits.len() * 4 * GBUFFER_CHANNELS);
     out.extend_from_slice(b"\x93NUMPY\x01\x00");
     out.extend_from_slice(&((header.len() + pad + 1) as u16).to_le_bytes());
     out.extend_from_slice(header.as_bytes());
     out.extend(std::iter::repeat_n(b' ', pad));
     out.push(b'\n');
-    for (hit, n) in frame.hits.iter().zip(&frame.normals) {
-        let rec: [f32; 7] = match hit {
+    for (i, (hit, n)) in frame.hits.iter().zip(&frame.normals).enumerate() {
+        let label = frame.labels.get(i).copied().unwrap_or(0) as f32;
+        let rec: [f32; GBUFFER_CHANNELS] = match hit {
             Some(h) => [
                 1.0,
                 h.point.x as f32,
@@ -76,8 +81,9 @@ pub fn gbuffer_npy_bytes(frame: &Frame) -> Vec<u8> {
                 n.x as f32,
                 n.y as f32,
                 n.z as f32,
+                label,
             ],
-            None => [0.0; 7],
+            None => [0.0; GBUFFER_CHANNELS],
         };
         for v in rec {
             out.extend_from_slice(&v.to_le_bytes());
@@ -110,6 +116,7 @@ mod tests {
             ],
             normals: vec![DVec3::Z, DVec3::ZERO],
             rgba: vec![[0; 4]; 2],
+            labels: vec![17, 0],
             stats: RenderStats::default(),
             timings: Vec::new(),
         };
@@ -119,12 +126,15 @@ mod tests {
         assert_eq!((10 + hl) % 64, 0);
         assert_eq!(b[10 + hl - 1], b'\n');
         let header = std::str::from_utf8(&b[10..10 + hl]).unwrap();
-        assert!(header.contains("'shape': (1, 2, 7)"));
+        assert!(header.contains("'shape': (1, 2, 8)"));
         let data = &b[10 + hl..];
-        assert_eq!(data.len(), 2 * 7 * 4);
+        assert_eq!(data.len(), 2 * 8 * 4);
         let f = |i: usize| f32::from_le_bytes(data[i * 4..i * 4 + 4].try_into().unwrap());
-        assert_eq!([f(0), f(1), f(2), f(3), f(6)], [1.0, 1.0, 2.0, 3.0, 1.0]);
-        assert_eq!(f(7), 0.0);
+        assert_eq!(
+            [f(0), f(1), f(2), f(3), f(6), f(7)],
+            [1.0, 1.0, 2.0, 3.0, 1.0, 17.0]
+        );
+        assert_eq!(f(8), 0.0);
     }
 
     #[test]

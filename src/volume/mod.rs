@@ -1,6 +1,6 @@
 //! Volumes in, masks out: file readers (NIfTI-1, NRRD, MetaImage, NumPy `.npy`, raw + JSON
 //! sidecar), the voxel grid with its index-to-world affine, and the rules that turn values into
-//! a binary mask.
+//! a binary mask; label maps and their colours.
 //!
 //! Convention everywhere: index `[x, y, z]`, x fastest; voxel `(i, j, k)` has its centre at
 //! `affine * (i, j, k, 1)` in world coordinates. The world frame is NIfTI's RAS: readers of
@@ -8,16 +8,22 @@
 //! RAS = diag(-1, -1, 1) · LPS.
 
 mod error;
+mod labels;
 mod mask;
 mod metaimage;
 mod nifti;
 mod npy;
 mod nrrd;
+mod palette;
 mod raw;
 mod stats;
 
 pub use error::VolumeError;
+pub use labels::{format_runs, value_counts, LabelMap, LabelSet, MAX_SELECTED_LABELS};
 pub use mask::{Mask, MaskRule};
+pub use palette::{
+    default_colour, hsv_to_rgb, palette_for, parse_colour_table, read_colour_table, ColourTable,
+};
 pub use stats::VolumeInfo;
 
 use glam::{DMat4, DVec3};
@@ -99,6 +105,11 @@ impl Volume {
     /// so only the empty mask is an error here.
     pub fn mask(&self, rule: MaskRule) -> Result<Mask, VolumeError> {
         mask::make_mask(self, rule)
+    }
+    /// The label of every voxel for a selection of labels: its mask is the union of the
+    /// selected labels. Errors when a requested label is absent or the values are not integers.
+    pub fn label_map(&self, set: &LabelSet) -> Result<LabelMap, VolumeError> {
+        labels::make_label_map(self, set)
     }
 }
 
