@@ -226,3 +226,68 @@ fn too_large_for_the_device_is_refused() {
     };
     assert!(err.contains("too large for the device"), "{err}");
 }
+
+/// Label maps: the atlas with every label, each coloured by its label; the GPU's label rule
+/// (reading the label bricks) agrees with the CPU's (reading the dense map), so the colours
+/// pass the compare thresholds in every mode, for both normal methods, with 8- and 16-bit label
+/// packing.
+#[test]
+fn gpu_labels_match_cpu_on_the_atlas() {
+    if skip() {
+        return;
+    }
+    use tricast::field::FieldLabels;
+    use tricast::volume::{palette_for, LabelSet};
+    let vol = volume::load(&data("tests/data/dk_atlas_labels_1mm.nii.gz")).expect("load");
+    for set in ["all", "3,17"] {
+        let map = vol
+            .label_map(&set.parse::<LabelSet>().expect("set"))
+            .expect("labels");
+        let mask = map.mask(vol.affine);
+        let field = Field::from_mask(&mask, FieldKind::default());
+        let colours = palette_for(&map, None, [0.9, 0.9, 0.9]);
+        let mut labels = FieldLabels::new(map, colours).expect("labels");
+        if set == "3,17" {
+            // Pad the palette past 255 entries: the 16-bit packing, same geometry and labels.
+            labels.map.values.resize(300, 0);
+            labels.colours.resize(300, [0.0; 3]);
+        }
+        let mut g = GpuRenderer::with_labels(
+            &field,
+            Some(&labels),
+            &GpuOptions {
+                device: None,
+                validation: true,
+            },
+        )
+        .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");
+        let cpu = CpuRenderer::with_labels(field.clone(), Some(labels.clone()));
+        let to_index = field.world_to_index();
+        for mode in Mode::ALL {
+            for normals in [NormalMethod::Gradient, NormalMethod::Image] {
+                let mut s = framed(&field, 112);
+                s.mode = mode;
+                s.normals = normals;
+                let a = g.render(&s).expect("gpu frame");
+                let b = cpu.render(&s);
+                let d = frame_diff(&a, &b, &to_index);
+                let what = format!("--labels {set} {} {}: {d:?}", mode.name(), normals.name());
+                assert!(d.passes(), "{what}");
+                assert!(d.label_agreement.expect("labelled frames") > 0.99, "{what}");
+                assert!(a.hit_count() > 1500, "{what}: {} hits", a.hit_count());
+                let distinct: std::collections::BTreeSet<i64> =
+                    a.labels.iter().copied().filter(|&l| l != 0).collect();
+                if set == "all" {
+                    assert!(distinct.len() >= 10, "{what}: {distinct:?}");
+                } else {
+                    assert_eq!(
+                        distinct.into_iter().collect::<Vec<_>>(),
+                        vec![3, 17],
+                        "{what}"
+                    );
+                }
+            }
+        }
+        assert_eq!(g.ctx.validation_errors(), 0);
+    }
+}

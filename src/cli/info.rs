@@ -4,7 +4,7 @@ use super::common::MaskArgs;
 use anyhow::Result;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use tricast::volume::{self, VolumeInfo};
+use tricast::volume::{self, format_runs, VolumeInfo};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct InfoArgs {
@@ -16,6 +16,30 @@ pub struct InfoArgs {
 
 pub fn run(a: InfoArgs) -> Result<ExitCode> {
     let vol = volume::load(&a.file)?;
-    print!("{}", VolumeInfo::of(&vol, a.mask.rule()));
+    let info = VolumeInfo::of(&vol, a.mask.rule()).to_string();
+    print!("{info}");
+    if !info.ends_with('\n') {
+        println!();
+    }
+    // With --labels: what the selection holds, in the terms of the label list above.
+    if let Some(set) = &a.mask.labels {
+        let map = vol.label_map(set)?;
+        let selected = &map.values[1..];
+        println!(
+            "selection:  --labels {}: {} label{} ({}), {} voxels inside",
+            match set {
+                volume::LabelSet::All => "all".to_string(),
+                volume::LabelSet::List(l) => l
+                    .iter()
+                    .map(|v| v.to_string())
+                    .collect::<Vec<_>>()
+                    .join(","),
+            },
+            selected.len(),
+            if selected.len() == 1 { "" } else { "s" },
+            format_runs(selected, 8),
+            map.index.len() - map.counts[0]
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
