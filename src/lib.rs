@@ -11,5 +11,6 @@ pub mod cpu;
 pub mod field;
 pub mod gpu;
 pub mod interp;
+pub mod progress;
 pub mod render;
 pub mod volume;

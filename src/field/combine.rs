@@ -48,7 +48,8 @@ impl FieldKind {
 
 /// Combine distance and neighbour count voxel by voxel.
 pub fn combine(g: &[f64], h: &[u8], h_weight: f64, h_offset: f64) -> Vec<f64> {
-    g.iter()
+    use rayon::prelude::*;
+    g.par_iter()
         .zip(h)
         .map(|(&g, &h)| g + h_weight * g.signum() * (h as f64 / 26.0 - h_offset))
         .collect()

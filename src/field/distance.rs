@@ -8,6 +8,7 @@
 //! Sign: + outside, − inside. Units: the smallest spacing is 1.
 
 use super::relative_spacing;
+use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
 use rayon::prelude::*;
 
@@ -33,83 +34,115 @@ fn half_neighbourhood(s: [f64; 3]) -> Vec<([i64; 3], f64)> {
 }
 
 /// Seed values: half the distance to the nearest opposite 26-neighbour, or +∞ where none is.
-pub fn seed_distance(mask: &Mask) -> Vec<f64> {
+#[cfg(test)]
+fn seed_distance(mask: &Mask) -> Vec<f64> {
+    match seed_distance_with(mask, &NoProgress) {
+        Ok(d) => d,
+        Err(Cancelled) => unreachable!("NoProgress never cancels"),
+    }
+}
+
+fn seed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, Cancelled> {
     let [nx, ny, nz] = mask.dims;
     let s = relative_spacing(mask);
     let mut d = vec![f64::INFINITY; nx * ny * nz];
-    d.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
-        for j in 0..ny {
-            for i in 0..nx {
-                let me = mask.get(i, j, k);
-                let mut best = f64::INFINITY;
-                for dk in -1i64..=1 {
-                    for dj in -1i64..=1 {
-                        for di in -1i64..=1 {
-                            let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
-                            if a < 0
-                                || b < 0
-                                || c < 0
-                                || a as usize >= nx
-                                || b as usize >= ny
-                                || c as usize >= nz
-                            {
-                                continue; // beyond the grid: outside, but the pad makes it moot
-                            }
-                            if mask.get(a as usize, b as usize, c as usize) != me {
-                                let len = ((di as f64 * s[0]).powi(2)
-                                    + (dj as f64 * s[1]).powi(2)
-                                    + (dk as f64 * s[2]).powi(2))
-                                .sqrt();
-                                best = best.min(0.5 * len);
+    p.stage("distance seeds", nz as u64);
+    d.par_chunks_mut(nx * ny)
+        .enumerate()
+        .try_for_each(|(k, slab)| {
+            check(p)?;
+            for j in 0..ny {
+                for i in 0..nx {
+                    let me = mask.get(i, j, k);
+                    let mut best = f64::INFINITY;
+                    for dk in -1i64..=1 {
+                        for dj in -1i64..=1 {
+                            for di in -1i64..=1 {
+                                let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
+                                if a < 0
+                                    || b < 0
+                                    || c < 0
+                                    || a as usize >= nx
+                                    || b as usize >= ny
+                                    || c as usize >= nz
+                                {
+                                    continue; // beyond the grid: outside, but the pad makes it moot
+                                }
+                                if mask.get(a as usize, b as usize, c as usize) != me {
+                                    let len = ((di as f64 * s[0]).powi(2)
+                                        + (dj as f64 * s[1]).powi(2)
+                                        + (dk as f64 * s[2]).powi(2))
+                                    .sqrt();
+                                    best = best.min(0.5 * len);
+                                }
                             }
                         }
                     }
+                    slab[i + nx * j] = best;
                 }
-                slab[i + nx * j] = best;
             }
-        }
-    });
-    d
+            p.advance(1);
+            Ok(())
+        })?;
+    Ok(d)
 }
 
 /// Signed distance `g` for every voxel of the mask (+ outside, − inside).
 pub fn signed_distance(mask: &Mask) -> Vec<f64> {
+    match signed_distance_with(mask, &NoProgress) {
+        Ok(d) => d,
+        Err(Cancelled) => unreachable!("NoProgress never cancels"),
+    }
+}
+
+/// [`signed_distance`] with progress (per slab of seeds, per wavefront of the sweeps) and
+/// cancellation.
+///
+/// The sweeps run in parallel by wavefronts of x-rows: in the forward sweep row `(j, k)` reads
+/// rows `(j−1, k)` and `(j−1..=j+1, k−1)` only (and itself, left to right), so all rows with the
+/// same `j + 2k` are independent once the smaller wavefronts are done. Each row is updated
+/// from the finished rows exactly as the raster sweep would, so the result is bit-identical
+/// to the sequential sweep (pinned by a test).
+pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, Cancelled> {
     let [nx, ny, nz] = mask.dims;
     let s = relative_spacing(mask);
-    let mut d = seed_distance(mask);
+    let mut d = seed_distance_with(mask, p)?;
     let back = half_neighbourhood(s);
-    let idx = |i: i64, j: i64, k: i64| (i + nx as i64 * (j + ny as i64 * k)) as usize;
-    let inb = |i: i64, j: i64, k: i64| {
-        i >= 0 && j >= 0 && k >= 0 && (i as usize) < nx && (j as usize) < ny && (k as usize) < nz
-    };
-    // Forward sweep.
-    for k in 0..nz as i64 {
-        for j in 0..ny as i64 {
-            for i in 0..nx as i64 {
-                let mut best = d[idx(i, j, k)];
-                for &([di, dj, dk], len) in &back {
-                    let (a, b, c) = (i + di, j + dj, k + dk);
-                    if inb(a, b, c) {
-                        best = best.min(d[idx(a, b, c)] + len);
-                    }
-                }
-                d[idx(i, j, k)] = best;
+    let fronts = ny + 2 * nz - 2;
+    p.stage("distance sweeps", 2 * fronts as u64);
+    for forward in [true, false] {
+        let offsets: Vec<([i64; 3], f64)> = if forward {
+            back.clone()
+        } else {
+            back.iter()
+                .map(|&([a, b, c], l)| ([-a, -b, -c], l))
+                .collect()
+        };
+        for t in 0..fronts {
+            check(p)?;
+            // Rows (j, k) of this wavefront, in the sweep's own coordinates (jj, kk) with
+            // jj + 2 kk = t.
+            let rows: Vec<(usize, usize)> = (0..nz)
+                .filter_map(|kk| {
+                    let jj = t.checked_sub(2 * kk)?;
+                    (jj < ny).then(|| {
+                        if forward {
+                            (jj, kk)
+                        } else {
+                            (ny - 1 - jj, nz - 1 - kk)
+                        }
+                    })
+                })
+                .collect();
+            let updated: Vec<Vec<f64>> = rows
+                .par_iter()
+                .map(|&(j, k)| sweep_row(&d, [nx, ny, nz], j, k, &offsets, forward))
+                .collect();
+            for (&(j, k), row) in rows.iter().zip(updated) {
+                let at = nx * (j + ny * k);
+                d[at..at + nx].copy_from_slice(&row);
             }
-        }
-    }
-    // Backward sweep.
-    for k in (0..nz as i64).rev() {
-        for j in (0..ny as i64).rev() {
-            for i in (0..nx as i64).rev() {
-                let mut best = d[idx(i, j, k)];
-                for &([di, dj, dk], len) in &back {
-                    let (a, b, c) = (i - di, j - dj, k - dk);
-                    if inb(a, b, c) {
-                        best = best.min(d[idx(a, b, c)] + len);
-                    }
-                }
-                d[idx(i, j, k)] = best;
-            }
+            p.advance(1);
         }
     }
     d.par_iter_mut()
@@ -119,6 +152,81 @@ pub fn signed_distance(mask: &Mask) -> Vec<f64> {
                 *v = -*v;
             }
         });
+    Ok(d)
+}
+
+/// One x-row of a chamfer sweep: the row's new values from the finished rows of `d`, left to
+/// right (forward) or right to left (backward).
+fn sweep_row(
+    d: &[f64],
+    dims: [usize; 3],
+    j: usize,
+    k: usize,
+    offsets: &[([i64; 3], f64)],
+    forward: bool,
+) -> Vec<f64> {
+    let [nx, ny, nz] = dims;
+    let at = nx * (j + ny * k);
+    let mut row = d[at..at + nx].to_vec();
+    let (j, k) = (j as i64, k as i64);
+    for step in 0..nx {
+        let i = if forward { step } else { nx - 1 - step } as i64;
+        let mut best = row[i as usize];
+        for &([di, dj, dk], len) in offsets {
+            let (a, b, c) = (i + di, j + dj, k + dk);
+            if a < 0 || b < 0 || c < 0 || a >= nx as i64 || b >= ny as i64 || c >= nz as i64 {
+                continue;
+            }
+            let v = if dj == 0 && dk == 0 {
+                row[a as usize]
+            } else {
+                d[(a + nx as i64 * (b + ny as i64 * c)) as usize]
+            };
+            best = best.min(v + len);
+        }
+        row[i as usize] = best;
+    }
+    row
+}
+
+/// The plain raster sweeps (forward, then backward), unsigned: the reference the wavefront
+/// version is tested against.
+#[cfg(test)]
+fn sequential_sweeps(mask: &Mask) -> Vec<f64> {
+    let [nx, ny, nz] = mask.dims;
+    let s = relative_spacing(mask);
+    let mut d = seed_distance(mask);
+    let back = half_neighbourhood(s);
+    let idx = |i: i64, j: i64, k: i64| (i + nx as i64 * (j + ny as i64 * k)) as usize;
+    let inb = |i: i64, j: i64, k: i64| {
+        i >= 0 && j >= 0 && k >= 0 && (i as usize) < nx && (j as usize) < ny && (k as usize) < nz
+    };
+    for k in 0..nz as i64 {
+        for j in 0..ny as i64 {
+            for i in 0..nx as i64 {
+                let mut best = d[idx(i, j, k)];
+                for &([di, dj, dk], len) in &back {
+                    if inb(i + di, j + dj, k + dk) {
+                        best = best.min(d[idx(i + di, j + dj, k + dk)] + len);
+                    }
+                }
+                d[idx(i, j, k)] = best;
+            }
+        }
+    }
+    for k in (0..nz as i64).rev() {
+        for j in (0..ny as i64).rev() {
+            for i in (0..nx as i64).rev() {
+                let mut best = d[idx(i, j, k)];
+                for &([di, dj, dk], len) in &back {
+                    if inb(i - di, j - dj, k - dk) {
+                        best = best.min(d[idx(i - di, j - dj, k - dk)] + len);
+                    }
+                }
+                d[idx(i, j, k)] = best;
+            }
+        }
+    }
     d
 }
 
@@ -192,6 +300,43 @@ mod tests {
         let g = signed_distance(&m);
         assert!((g[m.index(4, 2, 2)] - 0.5).abs() < 1e-12);
         assert!((g[m.index(6, 2, 2)] - 2.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn wavefront_sweeps_equal_the_sequential_sweeps_bit_for_bit() {
+        use crate::progress::testing::Recorder;
+        let aff = DMat4::from_scale(DVec3::new(0.8, 1.1, 2.3));
+        for dims in [[23, 17, 11], [1, 9, 4], [12, 1, 1], [5, 31, 2]] {
+            let m = Mask::from_fn(dims, aff, |i, j, k| {
+                let h = (i * 7 + j * 13 + k * 29) % 11;
+                h < 3 || (i + 2 * j) % 7 == 0 && k > 0
+            });
+            let want = sequential_sweeps(&m);
+            let rec = Recorder::new(None);
+            let got = signed_distance_with(&m, &rec).unwrap();
+            for (n, (&a, &b)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(a.abs().to_bits(), b.to_bits(), "{dims:?} voxel {n}");
+            }
+            let st = rec.stages();
+            assert_eq!(
+                st[0],
+                ("distance seeds".into(), dims[2] as u64, dims[2] as u64)
+            );
+            let fronts = (dims[1] + 2 * dims[2] - 2) as u64;
+            assert_eq!(st[1], ("distance sweeps".into(), 2 * fronts, 2 * fronts));
+        }
+    }
+
+    #[test]
+    fn distance_stops_when_cancelled() {
+        use crate::progress::testing::Recorder;
+        let m = Mask::from_fn([20, 20, 20], DMat4::IDENTITY, |i, _, _| i < 9);
+        let rec = Recorder::new(Some(25));
+        assert_eq!(signed_distance_with(&m, &rec), Err(Cancelled));
+        // It stopped in the sweeps, soon after the 25th unit (20 seed slabs + 5 wavefronts).
+        let st = rec.stages();
+        assert_eq!(st.len(), 2);
+        assert!(st[1].2 <= 6, "{st:?}");
     }
 
     #[test]

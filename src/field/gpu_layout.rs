@@ -7,6 +7,7 @@
 //! which the shader evaluates directly (see `interp::ray_poly`).
 
 use super::{Field, FieldLabels};
+use crate::progress::{check, Cancelled, NoProgress, Progress};
 use rayon::prelude::*;
 
 pub const BRICK: usize = 8;
@@ -33,6 +34,15 @@ pub struct BrickLayout {
 
 impl BrickLayout {
     pub fn new(field: &Field) -> BrickLayout {
+        match BrickLayout::new_with(field, &NoProgress) {
+            Ok(l) => l,
+            Err(Cancelled) => unreachable!("NoProgress never cancels"),
+        }
+    }
+
+    /// [`BrickLayout::new`] with progress and cancellation; every step runs in parallel
+    /// (cells by z-slab, bricks, slots).
+    pub fn new_with(field: &Field, p: &dyn Progress) -> Result<BrickLayout, Cancelled> {
         let cd = field.cell_dims();
         let bd = [
             cd[0].div_ceil(BRICK),
@@ -40,93 +50,106 @@ impl BrickLayout {
             cd[2].div_ceil(BRICK),
         ];
         let nb = bd[0] * bd[1] * bd[2];
-        // Which bricks hold a candidate cell within one cell of them (so a hit point that
-        // rounds into a neighbouring cell still finds its stencil).
-        let mut near = vec![false; nb];
+        p.stage("brick layout: candidate cells", cd[2] as u64);
         let mut any_cand = vec![false; cd[0] * cd[1] * cd[2]];
-        for k in 0..cd[2] {
-            for j in 0..cd[1] {
-                for i in 0..cd[0] {
-                    if !field.is_candidate_cell(i, j, k) {
-                        continue;
-                    }
-                    any_cand[i + cd[0] * (j + cd[1] * k)] = true;
-                    for dk in -1i64..=1 {
-                        for dj in -1i64..=1 {
-                            for di in -1i64..=1 {
-                                let c = [i as i64 + di, j as i64 + dj, k as i64 + dk];
-                                if (0..3).all(|a| c[a] >= 0 && c[a] < cd[a] as i64) {
-                                    let b = [
-                                        c[0] as usize / BRICK,
-                                        c[1] as usize / BRICK,
-                                        c[2] as usize / BRICK,
-                                    ];
-                                    near[b[0] + bd[0] * (b[1] + bd[1] * b[2])] = true;
-                                }
-                            }
-                        }
+        any_cand
+            .par_chunks_mut(cd[0] * cd[1])
+            .enumerate()
+            .try_for_each(|(k, slab)| {
+                check(p)?;
+                for j in 0..cd[1] {
+                    for i in 0..cd[0] {
+                        slab[i + cd[0] * j] = field.is_candidate_cell(i, j, k);
                     }
                 }
-            }
-        }
-        let slots = near.iter().filter(|&&b| b).count();
+                p.advance(1);
+                Ok(())
+            })?;
+        // A brick is stored when a candidate cell lies within one cell of its cells (so a hit
+        // point that rounds into a neighbouring cell still finds its stencil).
+        check(p)?;
+        let near: Vec<bool> = (0..nb)
+            .into_par_iter()
+            .map(|b| {
+                let bc = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])];
+                let lo: [usize; 3] = std::array::from_fn(|a| (bc[a] * BRICK).saturating_sub(1));
+                let hi: [usize; 3] =
+                    std::array::from_fn(|a| (bc[a] * BRICK + BRICK).min(cd[a] - 1));
+                (lo[2]..=hi[2]).any(|k| {
+                    (lo[1]..=hi[1]).any(|j| {
+                        let row = cd[0] * (j + cd[1] * k);
+                        any_cand[row + lo[0]..=row + hi[0]].iter().any(|&c| c)
+                    })
+                })
+            })
+            .collect();
         let mut table = vec![EMPTY; nb];
-        let mut values = Vec::with_capacity(slots * BRICK_VALUES);
-        let mut cells = Vec::with_capacity(slots * BRICK_BITS_WORDS);
-        for bk in 0..bd[2] {
-            for bj in 0..bd[1] {
-                for bi in 0..bd[0] {
-                    let b = bi + bd[0] * (bj + bd[1] * bk);
-                    let origin = [bi * BRICK, bj * BRICK, bk * BRICK];
-                    if !near[b] {
-                        let inside = field.get(origin[0], origin[1], origin[2]) <= 0.0;
-                        table[b] = if inside { EMPTY | INSIDE } else { EMPTY };
-                        continue;
-                    }
-                    table[b] = (values.len() / BRICK_VALUES) as u32;
-                    for qz in 0..APRON {
-                        for qy in 0..APRON {
-                            for qx in 0..APRON {
-                                values.push(field.get_clamped(
-                                    (origin[0] + qx) as isize - 1,
-                                    (origin[1] + qy) as isize - 1,
-                                    (origin[2] + qz) as isize - 1,
-                                ) as f32);
-                            }
-                        }
-                    }
-                    let mut bits = [0u32; BRICK_BITS_WORDS];
-                    for lz in 0..BRICK {
-                        for ly in 0..BRICK {
-                            for lx in 0..BRICK {
-                                let c = [origin[0] + lx, origin[1] + ly, origin[2] + lz];
-                                if c[0] < cd[0]
-                                    && c[1] < cd[1]
-                                    && c[2] < cd[2]
-                                    && any_cand[c[0] + cd[0] * (c[1] + cd[1] * c[2])]
-                                {
-                                    let n = lx + BRICK * (ly + BRICK * lz);
-                                    bits[n / 32] |= 1 << (n % 32);
-                                }
-                            }
-                        }
-                    }
-                    cells.extend_from_slice(&bits);
-                }
+        let mut origins = Vec::new();
+        for (b, t) in table.iter_mut().enumerate() {
+            let origin = [
+                (b % bd[0]) * BRICK,
+                ((b / bd[0]) % bd[1]) * BRICK,
+                (b / (bd[0] * bd[1])) * BRICK,
+            ];
+            if near[b] {
+                *t = origins.len() as u32;
+                origins.push(origin);
+            } else if field.get(origin[0], origin[1], origin[2]) <= 0.0 {
+                *t = EMPTY | INSIDE;
             }
         }
+        let slots = origins.len();
+        p.stage("brick layout: bricks", slots as u64);
+        let mut values = vec![0f32; slots * BRICK_VALUES];
+        let mut cells = vec![0u32; slots * BRICK_BITS_WORDS];
+        values
+            .par_chunks_mut(BRICK_VALUES)
+            .zip(cells.par_chunks_mut(BRICK_BITS_WORDS))
+            .zip(origins.par_iter())
+            .try_for_each(|((vals, bits), origin)| {
+                check(p)?;
+                for qz in 0..APRON {
+                    for qy in 0..APRON {
+                        for qx in 0..APRON {
+                            vals[qx + APRON * (qy + APRON * qz)] = field.get_clamped(
+                                (origin[0] + qx) as isize - 1,
+                                (origin[1] + qy) as isize - 1,
+                                (origin[2] + qz) as isize - 1,
+                            )
+                                as f32;
+                        }
+                    }
+                }
+                for lz in 0..BRICK {
+                    for ly in 0..BRICK {
+                        for lx in 0..BRICK {
+                            let c = [origin[0] + lx, origin[1] + ly, origin[2] + lz];
+                            if c[0] < cd[0]
+                                && c[1] < cd[1]
+                                && c[2] < cd[2]
+                                && any_cand[c[0] + cd[0] * (c[1] + cd[1] * c[2])]
+                            {
+                                let n = lx + BRICK * (ly + BRICK * lz);
+                                bits[n / 32] |= 1 << (n % 32);
+                            }
+                        }
+                    }
+                }
+                p.advance(1);
+                Ok(())
+            })?;
         let dist = chessboard_distance(&near, bd);
         for (t, d) in table.iter_mut().zip(dist) {
             if *t & EMPTY != 0 {
                 *t |= d.min(DISTANCE_MASK);
             }
         }
-        BrickLayout {
+        Ok(BrickLayout {
             brick_dims: bd,
             table,
             values,
             cells,
-        }
+        })
     }
 
     pub fn slots(&self) -> usize {

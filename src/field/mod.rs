@@ -16,12 +16,14 @@ pub mod smooth;
 
 pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 pub use derivatives::{cell_coefficients, corner_derivatives, CellCoefficients, ORDERS};
-pub use distance::signed_distance;
+pub use distance::{signed_distance, signed_distance_with};
 pub use labels::{label_rule, FieldLabels};
-pub use neighbours::neighbour_count;
+pub use neighbours::{neighbour_count, neighbour_count_with};
 
+use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
 use glam::{DMat4, DVec3};
+use rayon::prelude::*;
 
 /// Layers of outside voxels added on every side.
 pub const PAD: usize = 2;
@@ -39,26 +41,47 @@ pub struct Field {
 impl Field {
     /// Preprocess a mask into a field of the given kind.
     pub fn from_mask(mask: &Mask, kind: FieldKind) -> Field {
+        match Field::from_mask_with(mask, kind, &NoProgress) {
+            Ok(f) => f,
+            Err(Cancelled) => unreachable!("NoProgress never cancels"),
+        }
+    }
+
+    /// [`Field::from_mask`] reporting each stage to `progress` and stopping early when it
+    /// asks to cancel.
+    pub fn from_mask_with(
+        mask: &Mask,
+        kind: FieldKind,
+        progress: &dyn Progress,
+    ) -> Result<Field, Cancelled> {
+        check(progress)?;
         let padded = pad_mask(mask, PAD);
         let values = match kind {
             FieldKind::Binary => padded
                 .inside
-                .iter()
+                .par_iter()
                 .map(|&b| if b { -0.5 } else { 0.5 })
                 .collect(),
             FieldKind::Gray { h_weight, h_offset } => {
-                let g = signed_distance(&padded);
-                let h = neighbour_count(&padded);
+                let g = distance::signed_distance_with(&padded, progress)?;
+                let h = neighbours::neighbour_count_with(&padded, progress)?;
+                check(progress)?;
                 combine(&g, &h, h_weight, h_offset)
             }
-            FieldKind::Smooth { margin } => smooth::smooth_field(&padded, margin),
+            FieldKind::Smooth { margin } => {
+                let opts = smooth::SmoothOptions {
+                    margin,
+                    ..smooth::SmoothOptions::default()
+                };
+                smooth::smooth_field_progress(&padded, &opts, progress)?.0
+            }
         };
-        Field {
+        Ok(Field {
             dims: padded.dims,
             values,
             affine: padded.affine,
             kind,
-        }
+        })
     }
 
     #[inline]
@@ -153,13 +176,19 @@ pub fn pad_mask(mask: &Mask, pad: usize) -> Mask {
     let [nx, ny, nz] = mask.dims;
     let dims = [nx + 2 * pad, ny + 2 * pad, nz + 2 * pad];
     let mut inside = vec![false; dims[0] * dims[1] * dims[2]];
-    for k in 0..nz {
-        for j in 0..ny {
-            let src = mask.index(0, j, k);
-            let dst = (pad) + dims[0] * ((j + pad) + dims[1] * (k + pad));
-            inside[dst..dst + nx].copy_from_slice(&mask.inside[src..src + nx]);
-        }
-    }
+    // z-slabs of the padded grid in parallel; slab k + pad holds mask slab k.
+    inside
+        .par_chunks_mut(dims[0] * dims[1])
+        .enumerate()
+        .filter(|(kp, _)| (pad..pad + nz).contains(kp))
+        .for_each(|(kp, slab)| {
+            let k = kp - pad;
+            for j in 0..ny {
+                let src = mask.index(0, j, k);
+                let dst = pad + dims[0] * (j + pad);
+                slab[dst..dst + nx].copy_from_slice(&mask.inside[src..src + nx]);
+            }
+        });
     let shift = DMat4::from_translation(DVec3::splat(-(pad as f64)));
     Mask {
         dims,
@@ -194,6 +223,53 @@ mod tests {
         let w0 = m.affine.transform_point3(DVec3::new(1.0, 2.0, 3.0));
         let w1 = p.affine.transform_point3(DVec3::new(3.0, 4.0, 5.0));
         assert!((w0 - w1).length() < 1e-12);
+    }
+
+    #[test]
+    fn from_mask_with_reports_every_stage_and_cancels() {
+        use crate::progress::testing::Recorder;
+        let m = Mask::from_fn([18, 16, 14], DMat4::IDENTITY, |i, j, k| {
+            (DVec3::new(i as f64, j as f64, k as f64) - DVec3::new(8.6, 7.7, 6.9)).length() < 5.2
+        });
+        let rec = Recorder::new(None);
+        let f = Field::from_mask_with(&m, FieldKind::default(), &rec).unwrap();
+        assert_eq!(f.values, Field::from_mask(&m, FieldKind::default()).values);
+        let names: Vec<String> = rec.stages().into_iter().map(|s| s.0).collect();
+        assert_eq!(
+            names,
+            ["distance seeds", "distance sweeps", "neighbour count"]
+        );
+        for (name, total, done) in rec.stages() {
+            assert_eq!(total, done, "{name}");
+        }
+        // The smooth field reports its solves; cancelled inside the first one, it stops.
+        let kind = FieldKind::Smooth {
+            margin: smooth::DEFAULT_MARGIN,
+        };
+        let rec = Recorder::new(None);
+        Field::from_mask_with(&m, kind, &rec).unwrap();
+        let st = rec.stages();
+        let solves = st
+            .iter()
+            .filter(|s| s.0.starts_with("smooth field: solve"))
+            .count();
+        assert_eq!(solves, smooth::DEFAULT_ROUNDS + 1);
+        let before_solve: u64 = st
+            .iter()
+            .take_while(|s| !s.0.contains("solve"))
+            .map(|s| s.2)
+            .sum();
+        let rec = Recorder::new(Some(before_solve + 3));
+        assert_eq!(
+            Field::from_mask_with(&m, kind, &rec).unwrap_err(),
+            Cancelled
+        );
+        let last = rec.stages().pop().unwrap();
+        assert_eq!((last.0.as_str(), last.2), ("smooth field: solve 1/5", 3));
+        // The brick layout too.
+        let rec = Recorder::new(Some(2));
+        assert!(gpu_layout::BrickLayout::new_with(&f, &rec).is_err());
+        assert!(rec.stages()[0].2 <= 3);
     }
 
     #[test]

@@ -39,8 +39,9 @@
 //! Values are in voxels (smallest spacing), negative inside; every voxel centre keeps the mask's
 //! sign, at least `margin` from zero.
 
-use super::{relative_spacing, signed_distance};
+use super::{relative_spacing, signed_distance_with};
 use crate::interp::{hermite_weights, hermite_weights_derivative};
+use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -156,9 +157,24 @@ pub fn smooth_field(mask: &Mask, margin: f64) -> Vec<f64> {
 
 /// [`smooth_field`] with every setting exposed, and a report of what the solver did.
 pub fn smooth_field_with(mask: &Mask, opts: &SmoothOptions) -> (Vec<f64>, SmoothReport) {
+    match smooth_field_progress(mask, opts, &NoProgress) {
+        Ok(r) => r,
+        Err(Cancelled) => unreachable!("NoProgress never cancels"),
+    }
+}
+
+/// [`smooth_field_with`] reporting its stages (distance, band, one stage per solve with the
+/// iteration cap as its total) and stopping within one iteration of a cancel.
+pub fn smooth_field_progress(
+    mask: &Mask,
+    opts: &SmoothOptions,
+    progress: &dyn Progress,
+) -> Result<(Vec<f64>, SmoothReport), Cancelled> {
     let t_all = Instant::now();
-    let mut out = signed_distance(mask);
+    let mut out = signed_distance_with(mask, progress)?;
+    progress.stage("smooth field: band", 0);
     let band = Band::new(mask, &out, opts.band, opts.thin_weight);
+    check(progress)?;
     let mut report = SmoothReport {
         band_voxels: band.n_unknown,
         region_voxels: band.len(),
@@ -179,7 +195,7 @@ pub fn smooth_field_with(mask: &Mask, opts: &SmoothOptions) -> (Vec<f64>, Smooth
     if band.n_unknown == 0 {
         band.write(&f, &fixed, &mut out);
         report.seconds = t_all.elapsed().as_secs_f64();
-        return (out, report);
+        return Ok((out, report));
     }
 
     let mut shift = 0.0;
@@ -191,7 +207,11 @@ pub fn smooth_field_with(mask: &Mask, opts: &SmoothOptions) -> (Vec<f64>, Smooth
         } else {
             opts.intermediate_tolerance
         };
-        let mut rr = solve(&band, &fixed, &mut f, m, tol, opts.max_iterations);
+        progress.stage(
+            &format!("smooth field: solve {}/{}", round + 1, opts.rounds + 1),
+            opts.max_iterations as u64,
+        );
+        let mut rr = solve(&band, &fixed, &mut f, m, tol, opts.max_iterations, progress)?;
         rr.shift = shift;
         report.solve_seconds += t.elapsed().as_secs_f64();
         let tb = Instant::now();
@@ -214,7 +234,7 @@ pub fn smooth_field_with(mask: &Mask, opts: &SmoothOptions) -> (Vec<f64>, Smooth
     }
     band.write(&f, &fixed, &mut out);
     report.seconds = t_all.elapsed().as_secs_f64();
-    (out, report)
+    Ok((out, report))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1209,7 +1229,8 @@ fn solve(
     m: f64,
     tol: f64,
     max_iter: usize,
-) -> RoundReport {
+    progress: &dyn Progress,
+) -> Result<RoundReport, Cancelled> {
     let n = band.n_unknown;
     f.par_iter_mut().enumerate().for_each(|(u, v)| {
         let sg = band.sigma(u);
@@ -1249,6 +1270,8 @@ fn solve(
         if stats.0 <= tol || rr.iterations >= max_iter {
             break;
         }
+        check(progress)?;
+        progress.advance(1);
         rr.iterations += 1;
         since_refresh += 1;
         if since_refresh >= 100 {
@@ -1306,13 +1329,13 @@ fn solve(
         .into_par_iter()
         .filter(|&u| band.sigma(u) * f[u] <= m)
         .count();
-    rr
+    Ok(rr)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::field::pad_mask;
+    use crate::field::{pad_mask, signed_distance};
     use glam::DMat4;
 
     fn wall() -> Mask {
@@ -1417,7 +1440,7 @@ mod tests {
         let m = DEFAULT_MARGIN;
         let fixed = band.shifted(&d, 0.0, m);
         let mut f = fixed[..band.n_unknown].to_vec();
-        let rr = solve(&band, &fixed, &mut f, m, 1e-9, 20_000);
+        let rr = solve(&band, &fixed, &mut f, m, 1e-9, 20_000, &NoProgress).unwrap();
         assert!(rr.projected_gradient <= 1e-9, "{rr:?}");
         assert!(rr.max_violation <= 0.0);
         assert!(rr.energy < 0.5 * rr.initial_energy, "{rr:?}");
