@@ -119,9 +119,9 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     if a.file.is_none() {
         a.camera.preset = Some(BUNNY_VIEW);
     }
-    let input = load_input(&path, &a.mask, false)?;
-    let mask = input.mask;
     let kind = a.field.kind()?;
+    let input = load_input(&path, &a.mask, kind, false)?;
+    let mask = input.mask;
     let field = make_field(&mask, kind, &path, false)?;
     let prep: Vec<f64> = (0..3)
         .map(|_| {

@@ -4,7 +4,7 @@ use anyhow::{bail, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use tricast::field::{Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use tricast::field::{memory, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 use tricast::render::Shading;
 use tricast::volume::{self, format_runs, LabelSet, Mask, MaskRule};
 
@@ -73,25 +73,56 @@ pub struct Input {
 
 /// Load a file and make its mask (or its label map, with `--labels`/`--label`), timing each
 /// step on stderr. A colour table is read first, so a broken one fails fast.
-pub fn load_input(path: &Path, args: &MaskArgs, verbose: bool) -> Result<Input> {
-    let Some(set) = args.label_set() else {
-        if args.colors.is_some() {
-            bail!("--colors needs --labels (or --label)");
-        }
-        return Ok(Input {
-            mask: load_mask(path, args.rule(), verbose)?,
-            labels: None,
-        });
-    };
+///
+/// The memory the preprocessing into `kind` will need is checked as soon as the header gives
+/// the size (before the voxel data is allocated), and again with the surface size for the
+/// smooth field; see `field::memory`.
+pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) -> Result<Input> {
+    let set = args.label_set();
+    if set.is_none() && args.colors.is_some() {
+        bail!("--colors needs --labels (or --label)");
+    }
     let table = match &args.colors {
         Some(c) => Some(volume::read_colour_table(c)?),
         None => None,
     };
     let t = Instant::now();
-    let vol = volume::load(path)?;
+    let labelled = set.is_some();
+    let item = std::rc::Rc::new(std::cell::Cell::new(1usize));
+    let item_seen = item.clone();
+    let vol = volume::load_checked(path, move |dims, bytes| {
+        item_seen.set(bytes);
+        memory::check_preprocessing(dims, bytes, kind, labelled, None)
+    })?;
+    let check_surface = |mask: &Mask| -> Result<()> {
+        if matches!(kind, FieldKind::Smooth { .. }) {
+            let surface = memory::surface_voxels(mask);
+            memory::check_preprocessing(mask.dims, item.get(), kind, labelled, Some(surface))
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        }
+        Ok(())
+    };
+    let Some(set) = set else {
+        let mask = vol.mask(args.rule())?;
+        drop(vol);
+        check_surface(&mask)?;
+        if verbose {
+            eprintln!(
+                "loaded {} ({}×{}×{}, {} inside) in {:.0} ms",
+                path.display(),
+                mask.dims[0],
+                mask.dims[1],
+                mask.dims[2],
+                mask.count_inside(),
+                t.elapsed().as_secs_f64() * 1e3
+            );
+        }
+        return Ok(Input { mask, labels: None });
+    };
     let map = vol.label_map(&set)?;
     let mask = map.mask(vol.affine);
     drop(vol);
+    check_surface(&mask)?;
     let colours = volume::palette_for(&map, table.as_ref(), Shading::default().colour);
     if verbose {
         let selected = &map.values[1..];
@@ -170,7 +201,9 @@ impl FieldArgs {
     }
 }
 
-/// Load a file and make its mask, timing each step on stderr.
+/// Load a file and make its mask, timing each step on stderr. (The render, compare and bench
+/// commands use [`load_input`], which also makes label maps and checks the memory needed.)
+#[allow(dead_code)]
 pub fn load_mask(path: &Path, rule: MaskRule, verbose: bool) -> Result<Mask> {
     let t = Instant::now();
     let vol = volume::load(path)?;
@@ -192,7 +225,9 @@ pub fn load_mask(path: &Path, rule: MaskRule, verbose: bool) -> Result<Mask> {
 /// Preprocess a mask into a field; errors when no surface remains.
 pub fn make_field(mask: &Mask, kind: FieldKind, path: &Path, verbose: bool) -> Result<Field> {
     let t = Instant::now();
-    let field = Field::from_mask(mask, kind);
+    let bars = super::progress::Bars::stderr();
+    let field = Field::from_mask_with(mask, kind, &bars)?;
+    drop(bars);
     if field.inside_bounds_world().is_none() {
         bail!(
             "{}: the mask has no surface left after preprocessing (only isolated voxels, which the gray field removes; try --field binary or --h-weight 0)",

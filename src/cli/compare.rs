@@ -45,8 +45,9 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
     if a.file.is_none() {
         a.view.camera.preset = Some(super::render::BUNNY_VIEW);
     }
-    let input = load_input(&path, &a.view.mask, true)?;
-    let field = make_field(&input.mask, a.view.field.kind()?, &path, true)?;
+    let kind = a.view.field.kind()?;
+    let input = load_input(&path, &a.view.mask, kind, true)?;
+    let field = make_field(&input.mask, kind, &path, true)?;
     drop(input.mask);
     let settings = a.view.settings(&field)?;
     let to_index = field.world_to_index();

@@ -7,6 +7,8 @@ mod compare;
 mod devices;
 mod figures;
 mod info;
+mod make_blob;
+mod progress;
 mod render;
 
 use clap::{Parser, Subcommand};
@@ -41,6 +43,9 @@ enum Command {
     Devices,
     /// Time every mode per backend: a table like the paper's Table 1.
     Bench(bench::BenchArgs),
+    /// Write an N³ blobby test mask (for the preprocessing benchmarks).
+    #[command(hide = true)]
+    MakeBlob(make_blob::MakeBlobArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -70,6 +75,7 @@ pub fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Devices => devices::run(),
+        Command::MakeBlob(a) => make_blob::run(a),
     };
     match result {
         Ok(code) => code,

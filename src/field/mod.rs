@@ -11,6 +11,7 @@ mod derivatives;
 mod distance;
 pub mod gpu_layout;
 pub mod labels;
+pub mod memory;
 mod neighbours;
 pub mod smooth;
 

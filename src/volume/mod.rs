@@ -127,6 +127,36 @@ pub fn index_to_world(affine: &DMat4, p: DVec3) -> DVec3 {
     affine.transform_point3(p)
 }
 
+thread_local! {
+    /// The size check of [`load_checked`] while it runs on this thread.
+    static SIZE_CHECK: std::cell::RefCell<Option<SizeCheck>> = const { std::cell::RefCell::new(None) };
+}
+
+type SizeCheck = Box<dyn Fn([usize; 3], usize) -> Result<(), String>>;
+
+/// [`load`], calling `check(dims, bytes per voxel)` as soon as the header has given the size,
+/// before the voxel data is read or allocated; its error refuses the file. (The readers reach
+/// it through their shared size check, `nifti::checked_sizes`, on the calling thread.)
+pub fn load_checked(
+    path: &Path,
+    check: impl Fn([usize; 3], usize) -> Result<(), String> + 'static,
+) -> Result<Volume, VolumeError> {
+    struct Reset;
+    impl Drop for Reset {
+        fn drop(&mut self) {
+            SIZE_CHECK.with(|c| *c.borrow_mut() = None);
+        }
+    }
+    SIZE_CHECK.with(|c| *c.borrow_mut() = Some(Box::new(check)));
+    let _reset = Reset;
+    load(path)
+}
+
+/// The check [`load_checked`] installed, if any.
+pub(crate) fn size_check(dims: [usize; 3], item: usize) -> Result<(), String> {
+    SIZE_CHECK.with(|c| c.borrow().as_ref().map_or(Ok(()), |f| f(dims, item)))
+}
+
 /// Load a volume, choosing the reader by file name: `.nii`, `.nii.gz`; `.nrrd`, `.nhdr`
 /// (NRRD, e.g. Slicer's `.seg.nrrd`); `.mha`, `.mhd` (MetaImage); `.npy` (NumPy); or `.json` /
 /// `.raw` (raw data with a JSON sidecar, as in `../shared/data`).

@@ -139,7 +139,10 @@ pub(super) fn checked_sizes(dims: [u64; 3], item: usize) -> Result<(usize, usize
         ));
     }
     match (usize::try_from(count), usize::try_from(bytes)) {
-        (Ok(n), Ok(nb)) => Ok((n, nb)),
+        (Ok(n), Ok(nb)) => {
+            super::size_check([a as usize, b as usize, c as usize], item)?;
+            Ok((n, nb))
+        }
         _ => Err(format!(
             "dimensions {a}x{b}x{c} ({count} voxels) are too large for this platform"
         )),

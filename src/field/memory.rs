@@ -1,0 +1,213 @@
+//! Will it fit? An estimate of the peak memory of loading and preprocessing a volume, checked
+//! against the memory available (Linux `MemAvailable`, or `TRICAST_MEMORY_LIMIT_MB`), so a
+//! volume too large is refused with a clear message before any large allocation.
+//!
+//! The estimate counts the big arrays of each phase (`N` = voxels of the padded grid, `M` =
+//! voxels of the file): loading holds the file's bytes and the decoded voxels; the mask phase the
+//! voxels, the mask and the label map; preprocessing the mask, the padded mask and the field's
+//! own arrays — binary `8N` (f64 values), gray `17N` (g, h, f), smooth `14N` (g, the band's
+//! level and index maps) plus its band, which is proportional to the surface
+//! ([`SMOOTH_BYTES_PER_SURFACE_VOXEL`], measured). After preprocessing only the field (`8N`)
+//! and the renderer's much smaller structures remain.
+
+use super::{FieldKind, PAD};
+
+/// Environment variable that caps the memory the estimate is checked against (MiB): for
+/// tests, and for machines whose `MemAvailable` is not the real limit (containers).
+pub const MEMORY_LIMIT_ENV: &str = "TRICAST_MEMORY_LIMIT_MB";
+
+/// Bytes of the smooth field's band arrays per surface voxel (inside voxel with an outside
+/// 6-neighbour): the band (|g| ≤ 3 plus a two-voxel rim) holds about 10 voxels per surface voxel,
+/// each with its region index, six neighbour indices, flags and about ten f64 solver vectors.
+/// Measured as peak RSS minus the dense arrays on bunny_256 and the 256³/512³ blobs
+/// (BENCHMARKS.md), rounded up.
+pub const SMOOTH_BYTES_PER_SURFACE_VOXEL: u64 = 1400;
+
+/// Peak bytes of loading a `dims` volume of `item`-byte voxels and preprocessing it into a
+/// field of `kind`; `labels` when a label map is made too; `surface_voxels` when known (the
+/// smooth field's band is counted only then).
+pub fn preprocessing_peak(
+    dims: [usize; 3],
+    item: usize,
+    kind: FieldKind,
+    labels: bool,
+    surface_voxels: Option<usize>,
+) -> u64 {
+    let m = dims.iter().map(|&d| d as u64).product::<u64>();
+    let n = dims.iter().map(|&d| (d + 2 * PAD) as u64).product::<u64>();
+    let item = item.max(1) as u64;
+    let label_map = if labels { 2 * m } else { 0 };
+    let load = 2 * m * item;
+    let mask = m * item + m + label_map;
+    let field = m
+        + label_map
+        + n
+        + match kind {
+            FieldKind::Binary => 8 * n,
+            FieldKind::Gray { .. } => 17 * n,
+            FieldKind::Smooth { .. } => {
+                14 * n + surface_voxels.map_or(0, |s| s as u64 * SMOOTH_BYTES_PER_SURFACE_VOXEL)
+            }
+        };
+    load.max(mask).max(field)
+}
+
+/// Inside voxels with an outside 6-neighbour (or on the grid border): what the smooth field's
+/// band grows with. z-slabs in parallel.
+pub fn surface_voxels(mask: &crate::volume::Mask) -> usize {
+    use rayon::prelude::*;
+    let [nx, ny, nz] = mask.dims;
+    (0..nz)
+        .into_par_iter()
+        .map(|k| {
+            let mut n = 0;
+            for j in 0..ny {
+                for i in 0..nx {
+                    if !mask.get(i, j, k) {
+                        continue;
+                    }
+                    let border =
+                        i == 0 || j == 0 || k == 0 || i + 1 == nx || j + 1 == ny || k + 1 == nz;
+                    if border
+                        || !mask.get(i - 1, j, k)
+                        || !mask.get(i + 1, j, k)
+                        || !mask.get(i, j - 1, k)
+                        || !mask.get(i, j + 1, k)
+                        || !mask.get(i, j, k - 1)
+                        || !mask.get(i, j, k + 1)
+                    {
+                        n += 1;
+                    }
+                }
+            }
+            n
+        })
+        .sum()
+}
+
+/// Refuse a preprocessing that cannot fit: the smooth field indexes its padded grid with
+/// 32 bits, and the [`preprocessing_peak`] must fit into the [`available_memory`].
+pub fn check_preprocessing(
+    dims: [usize; 3],
+    item: usize,
+    kind: FieldKind,
+    labels: bool,
+    surface_voxels: Option<usize>,
+) -> Result<(), String> {
+    let [a, b, c] = dims;
+    let n: u128 = dims.iter().map(|&d| (d + 2 * PAD) as u128).product();
+    if matches!(kind, FieldKind::Smooth { .. }) && n >= u32::MAX as u128 {
+        return Err(format!(
+            "{a}×{b}×{c} voxels are too many for the smooth field (it indexes its grid with \
+             32 bits); use --field gray"
+        ));
+    }
+    let need = preprocessing_peak(dims, item, kind, labels, surface_voxels);
+    let what = format!("{a}×{b}×{c} voxels with the {} field", kind.name());
+    check_fits(need, available_memory()?, &what).map_err(|e| {
+        if matches!(kind, FieldKind::Smooth { .. }) {
+            let gray = preprocessing_peak(dims, item, FieldKind::default(), labels, None);
+            format!(
+                "{e}; the gray field (--field gray) needs about {}",
+                human_bytes(gray)
+            )
+        } else {
+            e
+        }
+    })
+}
+
+/// The memory available to this process and where the figure comes from: the
+/// [`MEMORY_LIMIT_ENV`] variable, else `MemAvailable` of `/proc/meminfo`; `None` where
+/// neither is known (other operating systems: no check).
+pub fn available_memory() -> Result<Option<(u64, String)>, String> {
+    if let Ok(v) = std::env::var(MEMORY_LIMIT_ENV) {
+        let mb: u64 = v
+            .trim()
+            .parse()
+            .map_err(|_| format!("{MEMORY_LIMIT_ENV}={v:?} is not a whole number of MiB"))?;
+        return Ok(Some((mb << 20, format!("{MEMORY_LIMIT_ENV}={mb}"))));
+    }
+    Ok(std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| mem_available(&t))
+        .map(|b| (b, "MemAvailable".to_string())))
+}
+
+/// `MemAvailable` of a `/proc/meminfo` text, in bytes.
+fn mem_available(meminfo: &str) -> Option<u64> {
+    let line = meminfo.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Bytes in binary units for messages: `1.5 GiB`, `600 MiB`.
+pub fn human_bytes(b: u64) -> String {
+    let gib = b as f64 / (1u64 << 30) as f64;
+    if gib >= 1.0 {
+        format!("{gib:.1} GiB")
+    } else {
+        format!("{:.0} MiB", b as f64 / (1u64 << 20) as f64)
+    }
+}
+
+/// `Ok` when `need` bytes fit into `available` (`None`: unknown, always fits); else the
+/// message: `what` needs about X, only Y available (source).
+pub fn check_fits(need: u64, available: Option<(u64, String)>, what: &str) -> Result<(), String> {
+    match available {
+        Some((avail, source)) if need > avail => Err(format!(
+            "{what} needs about {} of memory, more than the {} available ({source})",
+            human_bytes(need),
+            human_bytes(avail)
+        )),
+        _ => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn peak_by_phase_and_kind() {
+        // 10³ of uint8: M = 1000, N = 14³ = 2744.
+        let (m, n) = (1000u64, 2744u64);
+        let gray = preprocessing_peak([10, 10, 10], 1, FieldKind::default(), false, None);
+        assert_eq!(gray, m + n + 17 * n);
+        let bin = preprocessing_peak([10, 10, 10], 1, FieldKind::Binary, true, None);
+        assert_eq!(bin, m + 2 * m + n + 8 * n);
+        let smooth = FieldKind::Smooth { margin: 0.03 };
+        let s0 = preprocessing_peak([10, 10, 10], 1, smooth, false, None);
+        assert_eq!(s0, m + n + 14 * n);
+        let s1 = preprocessing_peak([10, 10, 10], 1, smooth, false, Some(100));
+        assert_eq!(s1, s0 + 100 * SMOOTH_BYTES_PER_SURFACE_VOXEL);
+        // A flat 1000×1000×1 float32 slab: loading (file bytes + decoded, 2·4·10⁶) is below
+        // the binary field's phase (10⁶ + 9·1004·1004·5 ≈ 4.6e7: padding dominates).
+        let b = preprocessing_peak([1000, 1000, 1], 4, FieldKind::Binary, false, None);
+        assert_eq!(b, 1_000_000 + 1004 * 1004 * 5 * 9);
+        // Huge but within the reader's cap: 2000³ uint8 → 8e9 voxels, ≈ 18 bytes each.
+        let h = preprocessing_peak([2000, 2000, 2000], 1, FieldKind::default(), false, None);
+        assert!(h > 18 * 8_000_000_000 && h < 19 * 8_000_000_000);
+    }
+
+    #[test]
+    fn meminfo_and_messages() {
+        let text = "MemTotal:       24567890 kB\nMemFree:  100 kB\nMemAvailable:   20000000 kB\n";
+        assert_eq!(mem_available(text), Some(20_000_000 * 1024));
+        assert_eq!(mem_available("MemTotal: 5 kB\n"), None);
+        assert_eq!(human_bytes(3 << 29), "1.5 GiB");
+        assert_eq!(human_bytes(600 << 20), "600 MiB");
+        assert!(check_fits(10, None, "x").is_ok());
+        assert!(check_fits(10, Some((10, "test".into())), "x").is_ok());
+        let e = check_fits(
+            3 << 30,
+            Some((1 << 30, "MemAvailable".into())),
+            "a 1000³ volume",
+        )
+        .unwrap_err();
+        assert_eq!(
+            e,
+            "a 1000³ volume needs about 3.0 GiB of memory, more than the 1.0 GiB available (MemAvailable)"
+        );
+    }
+}

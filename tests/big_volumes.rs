@@ -1,0 +1,166 @@
+//! Big volumes: sizes that cannot fit in memory are refused with one clear line before any
+//! large allocation (`field::memory`, `TRICAST_MEMORY_LIMIT_MB`), and the progress display
+//! keeps a non-terminal stderr free of bar noise.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn tricast(args: &[&str], limit_mb: Option<&str>) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_tricast"));
+    c.args(args).current_dir(root());
+    match limit_mb {
+        Some(l) => c.env("TRICAST_MEMORY_LIMIT_MB", l),
+        None => c.env_remove("TRICAST_MEMORY_LIMIT_MB"),
+    };
+    c.output().expect("run tricast")
+}
+
+#[track_caller]
+fn one_line_error(out: &Output, contains: &[&str]) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.starts_with("tricast: error: "), "{err}");
+    for c in contains {
+        assert!(err.contains(c), "{c:?} missing in: {err}");
+    }
+}
+
+/// A NIfTI-1 header (uint8, unit spacing) claiming `dims`, followed by no voxel data.
+fn nifti_header(dims: [i16; 3]) -> Vec<u8> {
+    let mut h = vec![0u8; 352];
+    h[0..4].copy_from_slice(&348i32.to_le_bytes());
+    let dim = [3i16, dims[0], dims[1], dims[2], 1, 1, 1, 1];
+    for (n, d) in dim.iter().enumerate() {
+        h[40 + 2 * n..42 + 2 * n].copy_from_slice(&d.to_le_bytes());
+    }
+    h[70..72].copy_from_slice(&2i16.to_le_bytes()); // uint8
+    h[72..74].copy_from_slice(&8i16.to_le_bytes());
+    for n in 0..8 {
+        h[76 + 4 * n..80 + 4 * n].copy_from_slice(&1f32.to_le_bytes());
+    }
+    h[108..112].copy_from_slice(&352f32.to_le_bytes());
+    h[344..348].copy_from_slice(b"n+1\0");
+    h
+}
+
+#[test]
+fn a_huge_header_within_the_reader_cap_is_refused_before_reading() {
+    let dir = std::env::temp_dir().join(format!("tricast_big_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("tmp");
+    // 2000³ uint8 = 8.0e9 bytes: under the readers' 8 GiB cap, far over 1 GiB.
+    for (name, bytes) in [
+        ("huge.nii", nifti_header([2000, 2000, 2000])),
+        ("huge.nii.gz", {
+            use std::io::Write;
+            let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+            e.write_all(&nifti_header([2000, 2000, 2000])).expect("gz");
+            e.finish().expect("gz")
+        }),
+    ] {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).expect("write");
+        let p = path.to_string_lossy().into_owned();
+        let t = Instant::now();
+        let out = tricast(
+            &["render", &p, "-o", "never.png", "--backend", "cpu"],
+            Some("1024"),
+        );
+        assert!(t.elapsed() < Duration::from_secs(5), "refused at once");
+        one_line_error(
+            &out,
+            &[
+                &p,
+                "2000×2000×2000 voxels with the gray field needs about 142.4 GiB of memory, more than the 1.0 GiB available (TRICAST_MEMORY_LIMIT_MB=1024)",
+            ],
+        );
+        // The same without the variable: this machine's MemAvailable is far below 142 GiB.
+        let out = tricast(&["render", &p, "-o", "never.png", "--backend", "cpu"], None);
+        one_line_error(&out, &[&p, "available (MemAvailable)"]);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(!root().join("never.png").exists());
+}
+
+#[test]
+fn a_small_fake_limit_refuses_and_a_large_one_passes() {
+    let sphere = "tests/data/analytic_sphere_64.nii.gz";
+    let args = |field: &'static str| {
+        vec![
+            "render",
+            sphere,
+            "--backend",
+            "cpu",
+            "--size",
+            "24x24",
+            "--field",
+            field,
+            "-o",
+        ]
+    };
+    let dir = std::env::temp_dir().join(format!("tricast_limit_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("tmp");
+    let png = dir.join("ok.png").to_string_lossy().into_owned();
+    let run = |field, limit| {
+        let mut a = args(field);
+        a.push(&png);
+        tricast(&a, Some(limit))
+    };
+    // 64³ gray: about 5.9 MB (68³ padded voxels × 18 bytes + the mask).
+    one_line_error(
+        &run("gray", "1"),
+        &[sphere, "needs about 6 MiB", "1 MiB available"],
+    );
+    assert!(run("gray", "100").status.success());
+    // Smooth: its dense arrays (≈ 5.0 MB) pass the header check, its band does not: refused
+    // after the mask, with the gray field offered.
+    one_line_error(
+        &run("smooth", "6"),
+        &[
+            sphere,
+            "with the smooth field needs about",
+            "the gray field (--field gray) needs about 6 MiB",
+        ],
+    );
+    let bad = run("gray", "lots");
+    one_line_error(
+        &bad,
+        &["TRICAST_MEMORY_LIMIT_MB=\"lots\" is not a whole number"],
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn progress_bars_stay_off_a_piped_stderr() {
+    // The brain mask's gray field takes most of a second: long enough for a bar on a terminal.
+    let dir = std::env::temp_dir().join(format!("tricast_bars_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("tmp");
+    let png = dir.join("b.png").to_string_lossy().into_owned();
+    let out = tricast(
+        &[
+            "render",
+            "tests/data/mni152_brain_mask_1mm.nii.gz",
+            "--backend",
+            "cpu",
+            "--size",
+            "32x32",
+            "-o",
+            &png,
+        ],
+        None,
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        !err.contains('\r') && !err.contains("\x1b[") && !err.contains("=>"),
+        "{err}"
+    );
+    // loaded, field, renderer, wrote: nothing else.
+    assert_eq!(err.lines().count(), 4, "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
