@@ -266,3 +266,85 @@ fn label_errors_are_one_line() {
     expect_one_line_error(&out, &["--threshold"]);
     assert!(!Path::new(&png).exists());
 }
+
+/// A 3D Slicer segmentation (`.seg.nrrd`) brings its segment colours (`SegmentN_Color`,
+/// `SegmentN_LabelValue`), used when no `--colors` is given.
+#[test]
+fn slicer_segment_colours_are_used() {
+    let s = Scratch::new("seg");
+    let n = 24usize;
+    let mut header = format!(
+        "NRRD0004\ntype: unsigned char\ndimension: 3\nspace: left-posterior-superior\n\
+         sizes: {n} {n} {n}\nspace directions: (1,0,0) (0,1,0) (0,0,1)\n\
+         kinds: domain domain domain\nencoding: raw\nspace origin: (0,0,0)\n"
+    );
+    header += "Segment0_Color:=1 0 0\nSegment0_LabelValue:=1\nSegment0_Name:=left\n";
+    header += "Segment1_Color:=0.2 0.4 1\nSegment1_LabelValue:=7\nSegment1_Name:=right\n\n";
+    let mut bytes = header.into_bytes();
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let inside = (5..19).contains(&i) && (5..19).contains(&j) && (5..19).contains(&k);
+                bytes.push(if !inside {
+                    0
+                } else if i < 12 {
+                    1
+                } else {
+                    7
+                });
+            }
+        }
+    }
+    let seg = s.path("two.seg.nrrd");
+    std::fs::write(&seg, bytes).expect("write");
+    let (png, npy) = (s.path("seg.png"), s.path("seg.npy"));
+    let out = tricast(&[
+        "render",
+        &seg,
+        "--labels",
+        "all",
+        "--backend",
+        "cpu",
+        "--size",
+        "96x96",
+        "-o",
+        &png,
+        "--gbuffer",
+        &npy,
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("colours: the segment colours of the file (2 of 2 labels"),
+        "{err}"
+    );
+    let img = image::open(&png).expect("png").to_rgb8();
+    let (_, w, px) = read_gbuffer(&npy);
+    let mut by_label: BTreeMap<i64, Vec<[u8; 3]>> = BTreeMap::new();
+    for (i, &(hit, l)) in px.iter().enumerate() {
+        if hit {
+            by_label
+                .entry(l)
+                .or_default()
+                .push(img.get_pixel((i % w) as u32, (i / w) as u32).0);
+        }
+    }
+    assert_eq!(by_label.keys().copied().collect::<Vec<_>>(), vec![1, 7]);
+    assert!(dist(chroma(&by_label[&1]), unit([1.0, 0.0, 0.0])) < 0.12);
+    assert!(dist(chroma(&by_label[&7]), unit([0.2, 0.4, 1.0])) < 0.12);
+    // A bad colour in the header is a clear error.
+    let text = std::fs::read(&seg).expect("read");
+    let bad = String::from_utf8_lossy(&text).replacen(
+        "Segment0_Color:=1 0 0",
+        "Segment0_Color:=1 0 9",
+        1,
+    );
+    let bad_path = s.path("bad.seg.nrrd");
+    std::fs::write(&bad_path, bad.as_bytes()).ok();
+    // (The lossy round trip keeps the header; the voxel bytes are all < 128.)
+    let out = tricast(&["render", &bad_path, "--labels", "all", "-o", &png]);
+    expect_one_line_error(
+        &out,
+        &["Segment0_Color:=1 0 9: expected three numbers in 0..1"],
+    );
+}

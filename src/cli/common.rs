@@ -82,9 +82,18 @@ pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) 
     if set.is_none() && args.colors.is_some() {
         bail!("--colors needs --labels (or --label)");
     }
-    let table = match &args.colors {
-        Some(c) => Some(volume::read_colour_table(c)?),
-        None => None,
+    let is_nrrd = {
+        let name = path.to_string_lossy().to_ascii_lowercase();
+        name.ends_with(".nrrd") || name.ends_with(".nhdr")
+    };
+    // --colors, else a Slicer segmentation's own segment colours, else the default palette.
+    let (table, colour_source) = match &args.colors {
+        Some(c) => (Some(volume::read_colour_table(c)?), c.display().to_string()),
+        None if set.is_some() && is_nrrd => match volume::segment_colours(path)? {
+            Some(t) => (Some(t), "the segment colours of the file".to_string()),
+            None => (None, String::new()),
+        },
+        None => (None, String::new()),
     };
     let t = Instant::now();
     let labelled = set.is_some();
@@ -143,13 +152,13 @@ pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) 
             format_runs(selected, 6),
             mask.dims.iter().product::<usize>() - map.counts[0],
             t.elapsed().as_secs_f64() * 1e3,
-            match &args.colors {
-                Some(c) => format!(
-                    "{} ({from_table} of {} labels; the rest from the default palette)",
-                    c.display(),
+            if table.is_some() {
+                format!(
+                    "{colour_source} ({from_table} of {} labels; the rest from the default palette)",
                     selected.len()
-                ),
-                None => "default palette".into(),
+                )
+            } else {
+                "default palette".into()
             }
         );
     }

@@ -46,6 +46,14 @@ impl FieldKind {
     }
 }
 
+/// [`combine`] in place: `g` becomes `f` (saves the preprocessing peak a second f64 grid).
+pub fn combine_in_place(g: &mut [f64], h: &[u8], h_weight: f64, h_offset: f64) {
+    use rayon::prelude::*;
+    g.par_iter_mut().zip(h).for_each(|(g, &h)| {
+        *g += h_weight * g.signum() * (h as f64 / 26.0 - h_offset);
+    });
+}
+
 /// Combine distance and neighbour count voxel by voxel.
 pub fn combine(g: &[f64], h: &[u8], h_weight: f64, h_offset: f64) -> Vec<f64> {
     use rayon::prelude::*;
@@ -99,6 +107,9 @@ mod tests {
         let h = [26, 17, 9, 26];
         assert_eq!(combine(&g, &h, 0.0, 0.7), g.to_vec());
         let f = combine(&g, &h, 1.0, 0.5);
+        let mut in_place = g.to_vec();
+        combine_in_place(&mut in_place, &h, 1.0, 0.5);
+        assert_eq!(in_place, f);
         assert!((f[0] - (-1.5 - 0.5)).abs() < 1e-12);
         assert!((f[2] - (0.5 + (9.0 / 26.0 - 0.5))).abs() < 1e-12);
     }

@@ -64,10 +64,11 @@ impl Field {
                 .map(|&b| if b { -0.5 } else { 0.5 })
                 .collect(),
             FieldKind::Gray { h_weight, h_offset } => {
-                let g = distance::signed_distance_with(&padded, progress)?;
+                let mut g = distance::signed_distance_with(&padded, progress)?;
                 let h = neighbours::neighbour_count_with(&padded, progress)?;
                 check(progress)?;
-                combine(&g, &h, h_weight, h_offset)
+                combine::combine_in_place(&mut g, &h, h_weight, h_offset);
+                g
             }
             FieldKind::Smooth { margin } => {
                 let opts = smooth::SmoothOptions {

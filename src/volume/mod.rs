@@ -21,6 +21,7 @@ mod stats;
 pub use error::VolumeError;
 pub use labels::{format_runs, value_counts, LabelMap, LabelSet, MAX_SELECTED_LABELS};
 pub use mask::{Mask, MaskRule};
+pub use nrrd::segment_colours;
 pub use palette::{
     default_colour, hsv_to_rgb, palette_for, parse_colour_table, read_colour_table, ColourTable,
 };

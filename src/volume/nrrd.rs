@@ -32,10 +32,10 @@
 //! a gzip bomb costs no more than an honest file of that size).
 
 use super::nifti::{check_affine, check_finite, checked_sizes, decode, DType, Endian};
-use super::{Volume, VolumeError, Voxels};
+use super::{ColourTable, Volume, VolumeError, Voxels};
 use flate2::bufread::{MultiGzDecoder, ZlibDecoder};
 use glam::{DMat4, DVec3, DVec4};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{self, BufRead, BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
@@ -379,6 +379,8 @@ const FIELDS: &[(&str, &str)] = &[
 #[derive(Debug)]
 struct Header {
     fields: HashMap<&'static str, String>,
+    /// `key:=value` pairs (Slicer's segment metadata), in order.
+    key_values: Vec<(String, String)>,
     /// Offset just after the blank line that ends the header; `None` when the header runs to
     /// the end of the file (a detached header).
     data_offset: Option<u64>,
@@ -418,6 +420,7 @@ fn read_header(file: File) -> Result<Header, String> {
         ));
     }
     let mut fields: HashMap<&'static str, String> = HashMap::new();
+    let mut key_values = Vec::new();
     let data_offset = loop {
         let Some(line) = lines.next_line()? else {
             break None;
@@ -431,8 +434,13 @@ fn read_header(file: File) -> Result<Header, String> {
         }
         let colon = line.find(':');
         let kv = line.find(":=");
-        if kv.is_some() && kv == colon {
-            continue; // key:=value pair (Slicer's segment metadata): not needed
+        if let (Some(k), true) = (kv, kv == colon) {
+            // key:=value pair (Slicer's segment metadata): kept for the label colours.
+            key_values.push((
+                line[..k].trim().to_string(),
+                line[k + 2..].trim().to_string(),
+            ));
+            continue;
         }
         let Some(c) = colon else {
             return Err(format!(
@@ -458,8 +466,62 @@ fn read_header(file: File) -> Result<Header, String> {
     };
     Ok(Header {
         fields,
+        key_values,
         data_offset,
     })
+}
+
+/// The label colours of a 3D Slicer segmentation (`.seg.nrrd`): per segment N its
+/// `SegmentN_LabelValue`, `SegmentN_Color` (three numbers in 0..1) and `SegmentN_Name`.
+/// `None` when the header has no segment colours. Layered segmentations (several segments on
+/// one label value in different layers) keep the first colour of each label value.
+pub fn segment_colours(path: &Path) -> Result<Option<ColourTable>, VolumeError> {
+    let herr = |m: String| VolumeError::new(path, m);
+    let file = File::open(path).map_err(|e| herr(format!("cannot open: {e}")))?;
+    let h = read_header(file).map_err(herr)?;
+    let mut segments: BTreeMap<u64, (Option<i64>, Option<[f64; 3]>, String)> = BTreeMap::new();
+    for (k, v) in &h.key_values {
+        let Some(rest) = k.strip_prefix("Segment") else {
+            continue;
+        };
+        let Some((num, what)) = rest.split_once('_') else {
+            continue;
+        };
+        let Ok(num) = num.parse::<u64>() else {
+            continue;
+        };
+        let e = segments.entry(num).or_insert((None, None, String::new()));
+        match what {
+            "LabelValue" => {
+                e.0 =
+                    Some(v.parse().map_err(|_| {
+                        herr(format!("{k}:={v}: the label value is not an integer"))
+                    })?)
+            }
+            "Color" => {
+                let c: Vec<f64> = v
+                    .split_whitespace()
+                    .map(|x| x.parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| herr(format!("{k}:={v}: expected three numbers")))?;
+                if c.len() != 3 || c.iter().any(|x| !(0.0..=1.0).contains(x)) {
+                    return Err(herr(format!("{k}:={v}: expected three numbers in 0..1")));
+                }
+                e.1 = Some([c[0], c[1], c[2]]);
+            }
+            "Name" => e.2 = v.clone(),
+            _ => {}
+        }
+    }
+    let mut table = ColourTable::default();
+    for (num, (value, colour, name)) in segments {
+        if let Some(c) = colour {
+            // Slicer writes LabelValue since 4.11; older files number segments from 1.
+            let value = value.unwrap_or(num as i64 + 1);
+            table.entries.entry(value).or_insert((c, name));
+        }
+    }
+    Ok((!table.entries.is_empty()).then_some(table))
 }
 
 fn parse_type(v: &str) -> Result<DType, String> {
