@@ -76,10 +76,10 @@ fn a_huge_header_within_the_reader_cap_is_refused_before_reading() {
             &out,
             &[
                 &p,
-                "2000×2000×2000 voxels with the gray field needs about 82.4 GiB of memory, more than the 1.0 GiB available (TRICAST_MEMORY_LIMIT_MB=1024)",
+                "2000×2000×2000 voxels with the gray field needs about 89.9 GiB of memory, more than the 1.0 GiB available (TRICAST_MEMORY_LIMIT_MB=1024)",
             ],
         );
-        // The same without the variable: this machine's MemAvailable is far below 82 GiB.
+        // The same without the variable: this machine's MemAvailable is far below 89 GiB.
         let out = tricast(&["render", &p, "-o", "never.png", "--backend", "cpu"], None);
         one_line_error(&out, &[&p, "available (MemAvailable)"]);
     }
@@ -111,10 +111,10 @@ fn a_small_fake_limit_refuses_and_a_large_one_passes() {
         a.push(&png);
         tricast(&a, Some(limit))
     };
-    // 64³ gray: about 3.4 MB (68³ padded voxels × 10 bytes + the mask).
+    // 64³ gray: about 3.7 MB (68³ padded voxels × 11 bytes + the mask).
     one_line_error(
         &run("gray", "1"),
-        &[sphere, "needs about 3 MiB", "1 MiB available"],
+        &[sphere, "needs about 4 MiB", "1 MiB available"],
     );
     assert!(run("gray", "100").status.success());
     // Smooth: its dense arrays (≈ 5.0 MB) pass the header check, its band does not: refused
@@ -124,7 +124,7 @@ fn a_small_fake_limit_refuses_and_a_large_one_passes() {
         &[
             sphere,
             "with the smooth field needs about",
-            "the gray field (--field gray) needs about 3 MiB",
+            "the gray field (--field gray) needs about 4 MiB",
         ],
     );
     let bad = run("gray", "lots");

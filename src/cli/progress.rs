@@ -1,6 +1,7 @@
 //! The CLI's progress display: an indicatif bar on stderr for each stage of the library's
 //! work (`tricast::progress`) that runs longer than half a second, and only when stderr is a
-//! terminal (so piped output and the tests' stderr stay free of bar noise).
+//! terminal (so piped output and the tests' stderr stay free of bar noise). With
+//! `TRICAST_STAGE_TIMES=1` each stage's wall time is printed when it ends (for BENCHMARKS.md).
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
@@ -12,6 +13,7 @@ use tricast::progress::Progress;
 const SHOW_AFTER: Duration = Duration::from_millis(500);
 
 struct Stage {
+    name: String,
     bar: ProgressBar,
     started: Instant,
     shown: bool,
@@ -19,6 +21,7 @@ struct Stage {
 
 pub struct Bars {
     enabled: bool,
+    times: bool,
     current: Mutex<Option<Stage>>,
 }
 
@@ -27,13 +30,21 @@ impl Bars {
     pub fn stderr() -> Bars {
         Bars {
             enabled: std::io::stderr().is_terminal(),
+            times: std::env::var("TRICAST_STAGE_TIMES").as_deref() == Ok("1"),
             current: Mutex::new(None),
         }
     }
 
-    fn finish(stage: Option<Stage>) {
+    fn finish(&self, stage: Option<Stage>) {
         if let Some(s) = stage {
             s.bar.finish_and_clear();
+            if self.times {
+                eprintln!(
+                    "stage {}: {:.0} ms",
+                    s.name,
+                    s.started.elapsed().as_secs_f64() * 1e3
+                );
+            }
         }
     }
 }
@@ -41,14 +52,15 @@ impl Bars {
 impl Drop for Bars {
     fn drop(&mut self) {
         if let Ok(mut c) = self.current.lock() {
-            Bars::finish(c.take());
+            let last = c.take();
+            self.finish(last);
         }
     }
 }
 
 impl Progress for Bars {
     fn stage(&self, name: &str, total: u64) {
-        if !self.enabled {
+        if !self.enabled && !self.times {
             return;
         }
         let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::hidden());
@@ -62,11 +74,13 @@ impl Progress for Bars {
         }
         bar.set_message(name.to_string());
         if let Ok(mut c) = self.current.lock() {
-            Bars::finish(c.replace(Stage {
+            let previous = c.replace(Stage {
+                name: name.to_string(),
                 bar,
                 started: Instant::now(),
                 shown: false,
-            }));
+            });
+            self.finish(previous);
         }
     }
 
@@ -77,7 +91,7 @@ impl Progress for Bars {
         if let Ok(mut c) = self.current.lock() {
             if let Some(s) = c.as_mut() {
                 s.bar.inc(n);
-                if !s.shown && s.started.elapsed() >= SHOW_AFTER {
+                if self.enabled && !s.shown && s.started.elapsed() >= SHOW_AFTER {
                     s.bar.set_draw_target(ProgressDrawTarget::stderr());
                     s.bar.enable_steady_tick(Duration::from_millis(200));
                     s.shown = true;

@@ -7,6 +7,7 @@
 //! lexicographically-positive steps followed by its negative ones, so two sweeps are exact.
 //! Sign: + outside, − inside. Units: the smallest spacing is 1.
 
+use super::neighbours::box_counts;
 use super::relative_spacing;
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
@@ -42,11 +43,15 @@ fn seed_distance(mask: &Mask) -> Vec<f64> {
     }
 }
 
+/// Seeds, z-slabs in parallel. Only voxels whose 3×3×3 box is mixed ([`box_counts`]: an
+/// inside voxel with an outside voxel around it, or the reverse) can have an opposite
+/// neighbour; the exact minimum is computed for those alone.
 fn seed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, Cancelled> {
     let [nx, ny, nz] = mask.dims;
     let s = relative_spacing(mask);
+    p.stage("distance seeds", 4 * nz as u64);
+    let boxes = box_counts(mask, p)?;
     let mut d = vec![f64::INFINITY; nx * ny * nz];
-    p.stage("distance seeds", nz as u64);
     d.par_chunks_mut(nx * ny)
         .enumerate()
         .try_for_each(|(k, slab)| {
@@ -54,6 +59,10 @@ fn seed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, Cancell
             for j in 0..ny {
                 for i in 0..nx {
                     let me = mask.get(i, j, k);
+                    let b = boxes[i + nx * (j + ny * k)];
+                    if (me && b == 27) || (!me && b == 0) {
+                        continue; // no opposite voxel around: stays +∞
+                    }
                     let mut best = f64::INFINITY;
                     for dk in -1i64..=1 {
                         for dj in -1i64..=1 {
@@ -155,8 +164,12 @@ pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, C
     Ok(d)
 }
 
+/// A finished neighbour row and the (di, step length) pairs read from it.
+type NeighbourRow<'a> = (&'a [f64], Vec<(i64, f64)>);
+
 /// One x-row of a chamfer sweep: the row's new values from the finished rows of `d`, left to
-/// right (forward) or right to left (backward).
+/// right (forward) or right to left (backward). The neighbour rows are sliced once per row, so
+/// the inner loop only checks `i ± 1`.
 fn sweep_row(
     d: &[f64],
     dims: [usize; 3],
@@ -168,23 +181,46 @@ fn sweep_row(
     let [nx, ny, nz] = dims;
     let at = nx * (j + ny * k);
     let mut row = d[at..at + nx].to_vec();
-    let (j, k) = (j as i64, k as i64);
-    for step in 0..nx {
-        let i = if forward { step } else { nx - 1 - step } as i64;
-        let mut best = row[i as usize];
-        for &([di, dj, dk], len) in offsets {
-            let (a, b, c) = (i + di, j + dj, k + dk);
-            if a < 0 || b < 0 || c < 0 || a >= nx as i64 || b >= ny as i64 || c >= nz as i64 {
-                continue;
-            }
-            let v = if dj == 0 && dk == 0 {
-                row[a as usize]
-            } else {
-                d[(a + nx as i64 * (b + ny as i64 * c)) as usize]
-            };
-            best = best.min(v + len);
+    // The row's own predecessor (same j, k), and the other rows' (slice, [(di, len)]).
+    let mut own: Vec<(i64, f64)> = Vec::new();
+    let mut others: Vec<NeighbourRow> = Vec::new();
+    for &([di, dj, dk], len) in offsets {
+        if dj == 0 && dk == 0 {
+            own.push((di, len));
+            continue;
         }
-        row[i as usize] = best;
+        let (b, c) = (j as i64 + dj, k as i64 + dk);
+        if b < 0 || c < 0 || b >= ny as i64 || c >= nz as i64 {
+            continue;
+        }
+        let start = nx * (b as usize + ny * c as usize);
+        let r = &d[start..start + nx];
+        match others
+            .iter_mut()
+            .find(|(o, _)| std::ptr::eq(o.as_ptr(), r.as_ptr()))
+        {
+            Some((_, list)) => list.push((di, len)),
+            None => others.push((r, vec![(di, len)])),
+        }
+    }
+    for step in 0..nx {
+        let i = if forward { step } else { nx - 1 - step };
+        let mut best = row[i];
+        for &(di, len) in &own {
+            let a = i as i64 + di;
+            if a >= 0 && a < nx as i64 {
+                best = best.min(row[a as usize] + len);
+            }
+        }
+        for (r, list) in &others {
+            for &(di, len) in list {
+                let a = i as i64 + di;
+                if a >= 0 && a < nx as i64 {
+                    best = best.min(r[a as usize] + len);
+                }
+            }
+        }
+        row[i] = best;
     }
     row
 }
@@ -318,10 +354,8 @@ mod tests {
                 assert_eq!(a.abs().to_bits(), b.to_bits(), "{dims:?} voxel {n}");
             }
             let st = rec.stages();
-            assert_eq!(
-                st[0],
-                ("distance seeds".into(), dims[2] as u64, dims[2] as u64)
-            );
+            let seeds = 4 * dims[2] as u64;
+            assert_eq!(st[0], ("distance seeds".into(), seeds, seeds));
             let fronts = (dims[1] + 2 * dims[2] - 2) as u64;
             assert_eq!(st[1], ("distance sweeps".into(), 2 * fronts, 2 * fronts));
         }
@@ -333,9 +367,14 @@ mod tests {
         let m = Mask::from_fn([20, 20, 20], DMat4::IDENTITY, |i, _, _| i < 9);
         let rec = Recorder::new(Some(25));
         assert_eq!(signed_distance_with(&m, &rec), Err(Cancelled));
-        // It stopped in the sweeps, soon after the 25th unit (20 seed slabs + 5 wavefronts).
+        // It stopped in the seeds (80 units), soon after the 25th unit.
         let st = rec.stages();
-        assert_eq!(st.len(), 2);
+        assert_eq!(st.len(), 1);
+        assert!(st[0].2 <= 27, "{st:?}");
+        let rec = Recorder::new(Some(85));
+        assert_eq!(signed_distance_with(&m, &rec), Err(Cancelled));
+        let st = rec.stages();
+        assert_eq!(st.len(), 2, "stopped in the sweeps");
         assert!(st[1].2 <= 6, "{st:?}");
     }
 

@@ -5,7 +5,7 @@
 //! The estimate counts the big arrays of each phase (`N` = voxels of the padded grid, `M` =
 //! voxels of the file): loading holds the file's bytes and the decoded voxels; the mask phase the
 //! voxels, the mask and the label map; preprocessing the mask, the padded mask and the field's
-//! own arrays — binary `8N` (f64 values), gray `9N` (g, h; f replaces g), smooth `14N` (g, the band's
+//! own arrays — binary `8N` (f64 values), gray `10N` (g, h and the box counts they come from; f replaces g), smooth `14N` (g, the band's
 //! level and index maps) plus its band, which is proportional to the surface
 //! ([`SMOOTH_BYTES_PER_SURFACE_VOXEL`], measured). After preprocessing only the field (`8N`)
 //! and the renderer's much smaller structures remain.
@@ -44,7 +44,7 @@ pub fn preprocessing_peak(
         + n
         + match kind {
             FieldKind::Binary => 8 * n,
-            FieldKind::Gray { .. } => 9 * n,
+            FieldKind::Gray { .. } => 10 * n,
             FieldKind::Smooth { .. } => {
                 14 * n + surface_voxels.map_or(0, |s| s as u64 * SMOOTH_BYTES_PER_SURFACE_VOXEL)
             }
@@ -173,7 +173,7 @@ mod tests {
         // 10³ of uint8: M = 1000, N = 14³ = 2744.
         let (m, n) = (1000u64, 2744u64);
         let gray = preprocessing_peak([10, 10, 10], 1, FieldKind::default(), false, None);
-        assert_eq!(gray, m + n + 9 * n);
+        assert_eq!(gray, m + n + 10 * n);
         let bin = preprocessing_peak([10, 10, 10], 1, FieldKind::Binary, true, None);
         assert_eq!(bin, m + 2 * m + n + 8 * n);
         let smooth = FieldKind::Smooth { margin: 0.03 };
@@ -185,9 +185,9 @@ mod tests {
         // the binary field's phase (10⁶ + 9·1004·1004·5 ≈ 4.6e7: padding dominates).
         let b = preprocessing_peak([1000, 1000, 1], 4, FieldKind::Binary, false, None);
         assert_eq!(b, 1_000_000 + 1004 * 1004 * 5 * 9);
-        // Huge but within the reader's cap: 2000³ uint8 → 8e9 voxels, ≈ 11 bytes each.
+        // Huge but within the reader's cap: 2000³ uint8 → 8e9 voxels, ≈ 12 bytes each.
         let h = preprocessing_peak([2000, 2000, 2000], 1, FieldKind::default(), false, None);
-        assert!(h > 11 * 8_000_000_000 && h < 12 * 8_000_000_000);
+        assert!(h > 12 * 8_000_000_000 && h < 13 * 8_000_000_000);
     }
 
     #[test]

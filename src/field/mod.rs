@@ -12,7 +12,7 @@ mod distance;
 pub mod gpu_layout;
 pub mod labels;
 pub mod memory;
-mod neighbours;
+pub(crate) mod neighbours;
 pub mod smooth;
 
 pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};

@@ -1,5 +1,9 @@
 //! `h`: the number of 26-neighbours with the same binary value (0..=26). Voxels beyond the grid
 //! count as outside.
+//!
+//! Computed from [`box_counts`], the number of inside voxels in each 3×3×3 box, by three
+//! separable passes (x, y, z) instead of 26 lookups per voxel: `h = box − 1` inside and
+//! `26 − box` outside.
 
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
@@ -12,45 +16,82 @@ pub fn neighbour_count(mask: &Mask) -> Vec<u8> {
     }
 }
 
-/// [`neighbour_count`], z-slabs in parallel, with progress per slab and cancellation.
-pub fn neighbour_count_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<u8>, Cancelled> {
+/// Inside voxels in the 3×3×3 box around each voxel (itself included, beyond the grid
+/// counting as outside): 0..=27. Three separable passes, z-slabs in parallel; progress in
+/// slabs (3 per z-slab).
+pub fn box_counts(mask: &Mask, p: &dyn Progress) -> Result<Vec<u8>, Cancelled> {
     let [nx, ny, nz] = mask.dims;
-    let mut h = vec![0u8; nx * ny * nz];
-    p.stage("neighbour count", nz as u64);
-    h.par_chunks_mut(nx * ny)
+    let slab = nx * ny;
+    let mut a = vec![0u8; nx * ny * nz];
+    // x: a = m[i−1] + m[i] + m[i+1].
+    a.par_chunks_mut(slab)
         .enumerate()
-        .try_for_each(|(k, slab)| {
+        .try_for_each(|(k, out)| {
             check(p)?;
             for j in 0..ny {
+                let row = &mask.inside[slab * k + nx * j..slab * k + nx * (j + 1)];
+                let o = &mut out[nx * j..nx * (j + 1)];
                 for i in 0..nx {
-                    let me = mask.get(i, j, k);
-                    let mut count = 0u8;
-                    for dk in -1i64..=1 {
-                        for dj in -1i64..=1 {
-                            for di in -1i64..=1 {
-                                if di == 0 && dj == 0 && dk == 0 {
-                                    continue;
-                                }
-                                let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
-                                let inside = a >= 0
-                                    && b >= 0
-                                    && c >= 0
-                                    && (a as usize) < nx
-                                    && (b as usize) < ny
-                                    && (c as usize) < nz
-                                    && mask.get(a as usize, b as usize, c as usize);
-                                if inside == me {
-                                    count += 1;
-                                }
-                            }
-                        }
+                    let mut s = row[i] as u8;
+                    if i > 0 {
+                        s += row[i - 1] as u8;
                     }
-                    slab[i + nx * j] = count;
+                    if i + 1 < nx {
+                        s += row[i + 1] as u8;
+                    }
+                    o[i] = s;
                 }
             }
             p.advance(1);
             Ok(())
         })?;
+    // y: b = a[j−1] + a[j] + a[j+1], within each slab.
+    let mut b = vec![0u8; nx * ny * nz];
+    b.par_chunks_mut(slab)
+        .zip(a.par_chunks(slab))
+        .try_for_each(|(out, src)| {
+            check(p)?;
+            for j in 0..ny {
+                for i in 0..nx {
+                    let mut s = src[i + nx * j];
+                    if j > 0 {
+                        s += src[i + nx * (j - 1)];
+                    }
+                    if j + 1 < ny {
+                        s += src[i + nx * (j + 1)];
+                    }
+                    out[i + nx * j] = s;
+                }
+            }
+            p.advance(1);
+            Ok(())
+        })?;
+    // z: a = b[k−1] + b[k] + b[k+1].
+    a.par_chunks_mut(slab)
+        .enumerate()
+        .try_for_each(|(k, out)| {
+            check(p)?;
+            out.copy_from_slice(&b[slab * k..slab * (k + 1)]);
+            for kk in [k.wrapping_sub(1), k + 1] {
+                if kk < nz {
+                    for (o, &v) in out.iter_mut().zip(&b[slab * kk..slab * (kk + 1)]) {
+                        *o += v;
+                    }
+                }
+            }
+            p.advance(1);
+            Ok(())
+        })?;
+    Ok(a)
+}
+
+/// [`neighbour_count`] with progress and cancellation.
+pub fn neighbour_count_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<u8>, Cancelled> {
+    p.stage("neighbour count", 3 * mask.dims[2] as u64);
+    let mut h = box_counts(mask, p)?;
+    h.par_iter_mut()
+        .zip(mask.inside.par_iter())
+        .for_each(|(c, &inside)| *c = if inside { *c - 1 } else { 26 - *c });
     Ok(h)
 }
 
@@ -59,6 +100,40 @@ mod tests {
     use super::*;
     use glam::DMat4;
 
+    /// 26 lookups per voxel: the definition.
+    fn brute_force(mask: &Mask) -> Vec<u8> {
+        let [nx, ny, nz] = mask.dims;
+        let mut h = Vec::with_capacity(nx * ny * nz);
+        for k in 0..nz as i64 {
+            for j in 0..ny as i64 {
+                for i in 0..nx as i64 {
+                    let me = mask.get(i as usize, j as usize, k as usize);
+                    let mut count = 0u8;
+                    for dk in -1..=1 {
+                        for dj in -1..=1 {
+                            for di in -1..=1 {
+                                if (di, dj, dk) == (0, 0, 0) {
+                                    continue;
+                                }
+                                let (a, b, c) = (i + di, j + dj, k + dk);
+                                let inside = a >= 0
+                                    && b >= 0
+                                    && c >= 0
+                                    && a < nx as i64
+                                    && b < ny as i64
+                                    && c < nz as i64
+                                    && mask.get(a as usize, b as usize, c as usize);
+                                count += (inside == me) as u8;
+                            }
+                        }
+                    }
+                    h.push(count);
+                }
+            }
+        }
+        h
+    }
+
     #[test]
     fn lone_voxel_and_block() {
         let m = Mask::from_fn([5, 5, 5], DMat4::IDENTITY, |i, j, k| (i, j, k) == (2, 2, 2));
@@ -66,5 +141,19 @@ mod tests {
         assert_eq!(h[m.index(2, 2, 2)], 0);
         assert_eq!(h[m.index(1, 1, 1)], 25); // outside, one inside neighbour
         assert_eq!(h[m.index(0, 0, 0)], 26); // beyond the grid counts as outside
+        let full = Mask::from_fn([3, 3, 3], DMat4::IDENTITY, |_, _, _| true);
+        let h = neighbour_count(&full);
+        assert_eq!(h[full.index(1, 1, 1)], 26);
+        assert_eq!(h[full.index(0, 0, 0)], 7); // a corner: 7 neighbours in the grid
+    }
+
+    #[test]
+    fn separable_counts_equal_the_definition() {
+        for dims in [[13, 9, 7], [1, 1, 1], [1, 6, 5], [8, 1, 3], [4, 4, 1]] {
+            let m = Mask::from_fn(dims, DMat4::IDENTITY, |i, j, k| {
+                (i * 7 + j * 13 + k * 29) % 5 < 2 || i == 0
+            });
+            assert_eq!(neighbour_count(&m), brute_force(&m), "{dims:?}");
+        }
     }
 }

@@ -479,7 +479,9 @@ pub fn segment_colours(path: &Path) -> Result<Option<ColourTable>, VolumeError> 
     let herr = |m: String| VolumeError::new(path, m);
     let file = File::open(path).map_err(|e| herr(format!("cannot open: {e}")))?;
     let h = read_header(file).map_err(herr)?;
-    let mut segments: BTreeMap<u64, (Option<i64>, Option<[f64; 3]>, String)> = BTreeMap::new();
+    // Segment number -> (label value, colour, name).
+    type Segment = (Option<i64>, Option<[f64; 3]>, String);
+    let mut segments: BTreeMap<u64, Segment> = BTreeMap::new();
     for (k, v) in &h.key_values {
         let Some(rest) = k.strip_prefix("Segment") else {
             continue;
