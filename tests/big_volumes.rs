@@ -76,7 +76,7 @@ fn a_huge_header_within_the_reader_cap_is_refused_before_reading() {
             &out,
             &[
                 &p,
-                "2000×2000×2000 voxels with the gray field needs about 89.9 GiB of memory, more than the 1.0 GiB available (TRICAST_MEMORY_LIMIT_MB=1024)",
+                "2000×2000×2000 voxels with the gray field needs about 89.9 GiB of memory, more than the 1.00 GiB available (TRICAST_MEMORY_LIMIT_MB=1024)",
             ],
         );
         // The same without the variable: this machine's MemAvailable is far below 89 GiB.

@@ -141,11 +141,13 @@ fn mem_available(meminfo: &str) -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// Bytes in binary units for messages: `1.5 GiB`, `600 MiB`.
+/// Bytes in binary units for messages: `12.5 GiB`, `1.50 GiB`, `600 MiB`.
 pub fn human_bytes(b: u64) -> String {
     let gib = b as f64 / (1u64 << 30) as f64;
-    if gib >= 1.0 {
+    if gib >= 10.0 {
         format!("{gib:.1} GiB")
+    } else if gib >= 1.0 {
+        format!("{gib:.2} GiB")
     } else {
         format!("{:.0} MiB", b as f64 / (1u64 << 20) as f64)
     }
@@ -195,7 +197,8 @@ mod tests {
         let text = "MemTotal:       24567890 kB\nMemFree:  100 kB\nMemAvailable:   20000000 kB\n";
         assert_eq!(mem_available(text), Some(20_000_000 * 1024));
         assert_eq!(mem_available("MemTotal: 5 kB\n"), None);
-        assert_eq!(human_bytes(3 << 29), "1.5 GiB");
+        assert_eq!(human_bytes(3 << 29), "1.50 GiB");
+        assert_eq!(human_bytes(25 << 29), "12.5 GiB");
         assert_eq!(human_bytes(600 << 20), "600 MiB");
         assert!(check_fits(10, None, "x").is_ok());
         assert!(check_fits(10, Some((10, "test".into())), "x").is_ok());
@@ -207,7 +210,7 @@ mod tests {
         .unwrap_err();
         assert_eq!(
             e,
-            "a 1000³ volume needs about 3.0 GiB of memory, more than the 1.0 GiB available (MemAvailable)"
+            "a 1000³ volume needs about 3.00 GiB of memory, more than the 1.00 GiB available (MemAvailable)"
         );
     }
 }
