@@ -11,6 +11,7 @@ pub mod cpu;
 pub mod field;
 pub mod gpu;
 pub mod interp;
+pub mod progress;
 pub mod render;
 pub mod view;
 pub mod volume;

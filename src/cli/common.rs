@@ -4,8 +4,9 @@ use anyhow::{bail, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use tricast::field::{Field, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
-use tricast::volume::{self, Mask, MaskRule};
+use tricast::field::{memory, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use tricast::render::Shading;
+use tricast::volume::{self, format_runs, LabelSet, Mask, MaskRule};
 
 /// The bundled default volume (the Stanford bunny, see assets/CREDITS.md).
 pub const DEFAULT_ASSET: &str = "assets/bunny_256.nii.gz";
@@ -29,9 +30,17 @@ pub fn input_path(file: Option<&Path>) -> Result<PathBuf> {
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct MaskArgs {
-    /// Use one label of a label map: inside is `value == N`.
-    #[arg(long, value_name = "N", conflicts_with = "threshold")]
+    /// Use one label of a label map: inside is `value == N` (the same as `--labels N`).
+    #[arg(long, value_name = "N", conflicts_with_all = ["threshold", "labels"])]
     pub label: Option<i64>,
+    /// Label map: the surface of the union of these labels (`all`, or e.g. `3,17`), each hit
+    /// coloured by its label.
+    #[arg(long, value_name = "all|L1,L2,...", conflicts_with = "threshold")]
+    pub labels: Option<LabelSet>,
+    /// Label colours from a FreeSurfer / Slicer LUT or an ITK-SNAP label file (labels it lacks
+    /// get the default palette).
+    #[arg(long, value_name = "FILE")]
+    pub colors: Option<PathBuf>,
     /// Gray data: inside is `value > T`.
     #[arg(long, value_name = "T")]
     pub threshold: Option<f64>,
@@ -45,6 +54,119 @@ impl MaskArgs {
             _ => MaskRule::NonZero,
         }
     }
+
+    /// The labels that colour the surface, when a label map is asked for.
+    pub fn label_set(&self) -> Option<LabelSet> {
+        match (&self.labels, self.label) {
+            (Some(set), _) => Some(set.clone()),
+            (None, Some(l)) => Some(LabelSet::List(vec![l])),
+            _ => None,
+        }
+    }
+}
+
+/// What a command renders: the mask, and the labels colouring its surface when asked for.
+pub struct Input {
+    pub mask: Mask,
+    pub labels: Option<FieldLabels>,
+}
+
+/// Load a file and make its mask (or its label map, with `--labels`/`--label`), timing each
+/// step on stderr. A colour table is read first, so a broken one fails fast.
+///
+/// The memory the preprocessing into `kind` will need is checked as soon as the header gives
+/// the size (before the voxel data is allocated), and again with the surface size for the
+/// smooth field; see `field::memory`.
+pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) -> Result<Input> {
+    let set = args.label_set();
+    if set.is_none() && args.colors.is_some() {
+        bail!("--colors needs --labels (or --label)");
+    }
+    let is_nrrd = {
+        let name = path.to_string_lossy().to_ascii_lowercase();
+        name.ends_with(".nrrd") || name.ends_with(".nhdr")
+    };
+    // --colors, else a Slicer segmentation's own segment colours, else the default palette.
+    let (table, colour_source) = match &args.colors {
+        Some(c) => (Some(volume::read_colour_table(c)?), c.display().to_string()),
+        None if set.is_some() && is_nrrd => match volume::segment_colours(path)? {
+            Some(t) => (Some(t), "the segment colours of the file".to_string()),
+            None => (None, String::new()),
+        },
+        None => (None, String::new()),
+    };
+    let t = Instant::now();
+    let labelled = set.is_some();
+    let item = std::rc::Rc::new(std::cell::Cell::new(1usize));
+    let item_seen = item.clone();
+    let vol = volume::load_checked(path, move |dims, bytes| {
+        item_seen.set(bytes);
+        memory::check_preprocessing(dims, bytes, kind, labelled, None)
+    })?;
+    let check_surface = |mask: &Mask| -> Result<()> {
+        if matches!(kind, FieldKind::Smooth { .. }) {
+            let surface = memory::surface_voxels(mask);
+            memory::check_preprocessing(mask.dims, item.get(), kind, labelled, Some(surface))
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        }
+        Ok(())
+    };
+    let Some(set) = set else {
+        let mask = vol.mask(args.rule())?;
+        drop(vol);
+        check_surface(&mask)?;
+        if verbose {
+            eprintln!(
+                "loaded {} ({}×{}×{}, {} inside) in {:.0} ms",
+                path.display(),
+                mask.dims[0],
+                mask.dims[1],
+                mask.dims[2],
+                mask.count_inside(),
+                t.elapsed().as_secs_f64() * 1e3
+            );
+        }
+        return Ok(Input { mask, labels: None });
+    };
+    let map = vol.label_map(&set)?;
+    let mask = map.mask(vol.affine);
+    drop(vol);
+    check_surface(&mask)?;
+    let colours = volume::palette_for(&map, table.as_ref(), Shading::default().colour);
+    if verbose {
+        let selected = &map.values[1..];
+        let from_table = table.as_ref().map_or(0, |t| {
+            selected
+                .iter()
+                .filter(|v| t.entries.contains_key(v))
+                .count()
+        });
+        eprintln!(
+            "loaded {} ({}×{}×{}), {} label{} ({}), {} voxels inside, in {:.0} ms; colours: {}",
+            path.display(),
+            mask.dims[0],
+            mask.dims[1],
+            mask.dims[2],
+            selected.len(),
+            if selected.len() == 1 { "" } else { "s" },
+            format_runs(selected, 6),
+            mask.dims.iter().product::<usize>() - map.counts[0],
+            t.elapsed().as_secs_f64() * 1e3,
+            if table.is_some() {
+                format!(
+                    "{colour_source} ({from_table} of {} labels; the rest from the default palette)",
+                    selected.len()
+                )
+            } else {
+                "default palette".into()
+            }
+        );
+    }
+    let labels = FieldLabels::new(map, colours).map_err(anyhow::Error::msg)?;
+    Ok(Input {
+        mask,
+        labels: Some(labels),
+    })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -88,7 +210,9 @@ impl FieldArgs {
     }
 }
 
-/// Load a file and make its mask, timing each step on stderr.
+/// Load a file and make its mask, timing each step on stderr. (The render, compare and bench
+/// commands use [`load_input`], which also makes label maps and checks the memory needed.)
+#[allow(dead_code)]
 pub fn load_mask(path: &Path, rule: MaskRule, verbose: bool) -> Result<Mask> {
     let t = Instant::now();
     let vol = volume::load(path)?;
@@ -110,7 +234,9 @@ pub fn load_mask(path: &Path, rule: MaskRule, verbose: bool) -> Result<Mask> {
 /// Preprocess a mask into a field; errors when no surface remains.
 pub fn make_field(mask: &Mask, kind: FieldKind, path: &Path, verbose: bool) -> Result<Field> {
     let t = Instant::now();
-    let field = Field::from_mask(mask, kind);
+    let bars = super::progress::Bars::stderr();
+    let field = Field::from_mask_with(mask, kind, &bars)?;
+    drop(bars);
     if field.inside_bounds_world().is_none() {
         bail!(
             "{}: the mask has no surface left after preprocessing (only isolated voxels, which the gray field removes; try --field binary or --h-weight 0)",

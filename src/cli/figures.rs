@@ -103,7 +103,13 @@ pub fn run(a: FiguresArgs) -> Result<ExitCode> {
                 ),
                 fig("bunny64_tricubic_pure_g", PURE_G, Tricubic, Full, Gradient),
                 fig("bunny64_tricubic_smooth", SMOOTH, Tricubic, Full, Gradient),
-                fig("bunny64_trilinear_smooth", SMOOTH, Trilinear, Full, Gradient),
+                fig(
+                    "bunny64_trilinear_smooth",
+                    SMOOTH,
+                    Trilinear,
+                    Full,
+                    Gradient,
+                ),
                 fig(
                     "bunny64_tricubic_gray_image_normals",
                     GRAY,

@@ -88,6 +88,7 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
     let opts = ViewOptions {
         path,
         rule: a.mask.rule(),
+        labels: a.mask.label_set(),
         controls,
         gpu: GpuOptions {
             device: a.device,

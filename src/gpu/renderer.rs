@@ -3,8 +3,8 @@
 use super::buffer::Buffer;
 use super::context::{GpuContext, GpuOptions};
 use super::params::Params;
-use crate::field::gpu_layout::BrickLayout;
-use crate::field::Field;
+use crate::field::gpu_layout::{BrickLayout, LabelBricks};
+use crate::field::{Field, FieldLabels};
 use crate::render::{Frame, Hit, Mode, RenderSettings, RenderStats, Renderer};
 use anyhow::{bail, Context, Result};
 use ash::vk;
@@ -31,7 +31,7 @@ const STAGES: [(&str, &[u8]); 4] = [
         include_bytes!(concat!(env!("OUT_DIR"), "/shade.spv")),
     ),
 ];
-const BINDINGS: u32 = 11;
+const BINDINGS: u32 = 13;
 const TIMESTAMPS: u32 = STAGES.len() as u32 + 1;
 /// The f32 bit pattern of the shader's NOT_CAST (−2.0).
 const NOT_CAST_BITS: u32 = 0xC000_0000;
@@ -48,18 +48,31 @@ struct FrameBuffers {
     recast_groups: Buffer,
 }
 
-/// The field on the device: the brick table, the brick values and the candidate-cell bits.
+/// The field on the device: the brick table, the brick values and the candidate-cell bits, and
+/// the labels that colour the hits.
 struct FieldBuffers {
     table: Buffer,
     values: Buffer,
     cells: Buffer,
+    /// Packed label indices per brick and the palette (16-byte placeholders without labels).
+    label_bricks: Buffer,
+    palette: Buffer,
+    /// Label value per palette index, and bits per index, when rendering with labels.
+    label_values: Option<Vec<i64>>,
+    label_bits: u32,
+    label_bytes: usize,
     field_dims: [usize; 3],
     brick_dims: [usize; 3],
     world_to_index: DMat4,
 }
 
 impl FieldBuffers {
-    fn upload(ctx: &GpuContext, field: &Field, layout: &BrickLayout) -> Result<FieldBuffers> {
+    fn upload(
+        ctx: &GpuContext,
+        field: &Field,
+        layout: &BrickLayout,
+        labels: Option<&FieldLabels>,
+    ) -> Result<FieldBuffers> {
         let max = ctx.info.max_storage_buffer_range;
         let value_bytes = (layout.values.len() * 4) as u64;
         if value_bytes > max || (layout.table.len() * 4) as u64 > max {
@@ -70,26 +83,64 @@ impl FieldBuffers {
                 max as f64 / 1048576.0
             );
         }
-        let mut table = upload(ctx, "brick table", bytemuck::cast_slice(&layout.table))?;
-        let mut values = match upload(ctx, "brick values", bytemuck::cast_slice(&layout.values)) {
-            Ok(v) => v,
-            Err(e) => {
-                table.destroy(ctx);
-                return Err(e);
+        let label_bricks = labels.map(|l| LabelBricks::new(layout, l));
+        if let Some(lb) = &label_bricks {
+            if lb.bytes() as u64 > max {
+                bail!(
+                    "volume too large for the device {}: the labels need {:.0} MiB of bricks in one binding, the device binds at most {:.0} MiB",
+                    ctx.info.name,
+                    lb.bytes() as f64 / 1048576.0,
+                    max as f64 / 1048576.0
+                );
             }
+        }
+        let placeholder = [0u32; 4];
+        let label_words: &[u32] = match &label_bricks {
+            Some(lb) if !lb.words.is_empty() => &lb.words,
+            _ => &placeholder,
         };
-        let cells = match upload(ctx, "brick cells", bytemuck::cast_slice(&layout.cells)) {
-            Ok(c) => c,
-            Err(e) => {
-                table.destroy(ctx);
-                values.destroy(ctx);
-                return Err(e);
+        let mut colours: Vec<[f32; 4]> = labels
+            .map(|l| {
+                l.colours
+                    .iter()
+                    .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32, 1.0])
+                    .collect()
+            })
+            .unwrap_or_default();
+        if colours.is_empty() {
+            colours.push([0.0; 4]);
+        }
+        let contents: [(&str, &[u8]); 5] = [
+            ("brick table", bytemuck::cast_slice(&layout.table)),
+            ("brick values", bytemuck::cast_slice(&layout.values)),
+            ("brick cells", bytemuck::cast_slice(&layout.cells)),
+            ("label bricks", bytemuck::cast_slice(label_words)),
+            ("palette", bytemuck::cast_slice(&colours)),
+        ];
+        let mut buffers = Vec::with_capacity(contents.len());
+        for (name, data) in contents {
+            match upload(ctx, name, data) {
+                Ok(b) => buffers.push(b),
+                Err(e) => {
+                    // Free what was uploaded before the failure.
+                    for mut b in buffers {
+                        b.destroy(ctx);
+                    }
+                    return Err(e);
+                }
             }
-        };
+        }
+        let mut it = buffers.into_iter();
+        let mut next = || it.next().context("uploaded buffers");
         Ok(FieldBuffers {
-            table,
-            values,
-            cells,
+            table: next()?,
+            values: next()?,
+            cells: next()?,
+            label_bricks: next()?,
+            palette: next()?,
+            label_values: labels.map(|l| l.map.values.clone()),
+            label_bits: label_bricks.as_ref().map_or(8, |lb| lb.bits),
+            label_bytes: label_bricks.as_ref().map_or(0, |lb| lb.bytes()),
             field_dims: field.dims,
             brick_dims: layout.brick_dims,
             world_to_index: field.world_to_index(),
@@ -97,7 +148,13 @@ impl FieldBuffers {
     }
 
     fn destroy(&mut self, ctx: &GpuContext) {
-        for b in [&mut self.table, &mut self.values, &mut self.cells] {
+        for b in [
+            &mut self.table,
+            &mut self.values,
+            &mut self.cells,
+            &mut self.label_bricks,
+            &mut self.palette,
+        ] {
             b.destroy(ctx);
         }
     }
@@ -128,6 +185,8 @@ pub struct GpuRenderer {
     in_flight: bool,
     /// Bytes of the field on the device.
     pub field_bytes: usize,
+    /// Bytes of the label bricks on the device (0 without labels).
+    pub label_bytes: usize,
     pub ctx: Arc<GpuContext>,
 }
 
@@ -160,9 +219,18 @@ fn cast_groups(mode: Mode, w: usize, h: usize) -> (u32, u32) {
 impl GpuRenderer {
     /// Open the device and upload the field's brick layout.
     pub fn new(field: &Field, opts: &GpuOptions) -> Result<GpuRenderer> {
+        Self::with_labels(field, None, opts)
+    }
+
+    /// Open the device and upload the field, and the labels that colour its hits when given.
+    pub fn with_labels(
+        field: &Field,
+        labels: Option<&FieldLabels>,
+        opts: &GpuOptions,
+    ) -> Result<GpuRenderer> {
         let ctx = Arc::new(GpuContext::new(opts)?);
         let layout = BrickLayout::new(field);
-        Self::with_layout(ctx, field, &layout)
+        Self::with_layout_and_labels(ctx, field, &layout, labels)
     }
 
     /// A renderer on an open context (the viewer shares its context with the window).
@@ -171,7 +239,18 @@ impl GpuRenderer {
         field: &Field,
         layout: &BrickLayout,
     ) -> Result<GpuRenderer> {
-        let field_buffers = FieldBuffers::upload(&ctx, field, layout)?;
+        Self::with_layout_and_labels(ctx, field, layout, None)
+    }
+
+    /// A renderer on an open context, with the labels that colour the hits when given.
+    pub fn with_layout_and_labels(
+        ctx: Arc<GpuContext>,
+        field: &Field,
+        layout: &BrickLayout,
+        labels: Option<&FieldLabels>,
+    ) -> Result<GpuRenderer> {
+        let field_buffers = FieldBuffers::upload(&ctx, field, layout, labels)?;
+        let label_bytes = field_buffers.label_bytes;
         let dev = &ctx.device;
         let uniform = Buffer::new(
             &ctx,
@@ -281,6 +360,7 @@ impl GpuRenderer {
                 query_pool,
                 in_flight: false,
                 field_bytes: layout.bytes(),
+                label_bytes,
                 ctx,
             })
         }
@@ -347,6 +427,8 @@ impl GpuRenderer {
             &f.counters,
             &f.recast_list,
             &f.recast_groups,
+            &self.field.label_bricks,
+            &self.field.palette,
         ];
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = bufs
             .iter()
@@ -510,7 +592,11 @@ impl GpuRenderer {
         }
         self.ensure_frame_buffers(w, h)?;
         let f = &self.field;
-        let params = Params::new(s, &f.world_to_index, f.field_dims, f.brick_dims);
+        let mut params = Params::new(s, &f.world_to_index, f.field_dims, f.brick_dims);
+        if f.label_values.is_some() {
+            params.flags[1] = 1;
+            params.flags[2] = f.label_bits;
+        }
         self.uniform.write(bytemuck::bytes_of(&params))?;
         self.record(w, h, s.mode)?;
         let cbs = [self.command_buffer];
@@ -578,16 +664,22 @@ impl GpuRenderer {
 
     /// Replace the field (a new mask, field kind or h weight) keeping the pipelines. Waits for
     /// the device; the old field is freed only once the new one is uploaded.
-    pub fn replace_field(&mut self, field: &Field, layout: &BrickLayout) -> Result<()> {
+    pub fn replace_field(
+        &mut self,
+        field: &Field,
+        layout: &BrickLayout,
+        labels: Option<&FieldLabels>,
+    ) -> Result<()> {
         if self.in_flight {
             self.finish()?;
         }
-        let new = FieldBuffers::upload(&self.ctx, field, layout)?;
+        let new = FieldBuffers::upload(&self.ctx, field, layout, labels)?;
         // SAFETY: no frame is in flight; wait for anything else queued that reads the buffers.
         unsafe { self.ctx.device.queue_wait_idle(self.ctx.queue) }?;
         let mut old = std::mem::replace(&mut self.field, new);
         old.destroy(&self.ctx);
         self.field_bytes = layout.bytes();
+        self.label_bytes = self.field.label_bytes;
         // Re-point the descriptors at the new buffers (frame buffers are rebuilt on demand).
         if let Some(mut f) = self.frame.take() {
             f.destroy(&self.ctx);
@@ -703,7 +795,7 @@ impl Renderer for GpuRenderer {
         let normals: &[[f32; 4]] = bytemuck::cast_slice(&f.normals.read()?[..16 * w * h]);
         let rgba: &[[u8; 4]] = bytemuck::cast_slice(&f.rgba.read()?[..4 * w * h]);
         let eye = s.camera.eye;
-        let hits = points
+        let hits: Vec<Option<Hit>> = points
             .iter()
             .map(|p| {
                 (p[3] > 0.0).then(|| {
@@ -715,6 +807,17 @@ impl Renderer for GpuRenderer {
                 })
             })
             .collect();
+        let labels = match &self.field.label_values {
+            Some(values) => normals
+                .iter()
+                .zip(&hits)
+                .map(|(n, h): (&[f32; 4], &Option<Hit>)| match h {
+                    Some(_) => values.get(n[3] as usize).copied().unwrap_or(0),
+                    None => 0,
+                })
+                .collect(),
+            None => Vec::new(),
+        };
         let normals = normals
             .iter()
             .map(|n| DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
@@ -727,6 +830,7 @@ impl Renderer for GpuRenderer {
             hits,
             normals,
             rgba: rgba.to_vec(),
+            labels,
             stats: report.stats,
             timings,
         })

@@ -3,8 +3,9 @@
 //! dropped, and they stop at the next stage boundary).
 
 use crate::field::gpu_layout::BrickLayout;
-use crate::field::{Field, FieldKind};
-use crate::volume::{self, Mask, MaskRule, VolumeInfo};
+use crate::field::{Field, FieldKind, FieldLabels};
+use crate::render::Shading;
+use crate::volume::{self, LabelSet, Mask, MaskRule, VolumeInfo};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
@@ -24,6 +25,8 @@ pub enum Event {
         path: PathBuf,
         info: Box<VolumeInfo>,
         mask: Arc<Mask>,
+        /// The label map and colours, when the volume is shown as labels.
+        labels: Option<Arc<FieldLabels>>,
     },
     /// A field of `kind` is ready. `last` is false when a better one follows (the fast field
     /// shown while the smooth one is computed).
@@ -123,20 +126,32 @@ impl Jobs {
         });
     }
 
-    /// Read `path`, mask it with `rule`, then preprocess `kind` (after a quick preview field).
-    pub fn open(&self, path: PathBuf, rule: MaskRule, kind: FieldKind) {
+    /// Read `path`, mask it with `rule` (or make the union of `labels`, each coloured), then
+    /// preprocess `kind` (after a quick preview field).
+    pub fn open(&self, path: PathBuf, rule: MaskRule, labels: Option<LabelSet>, kind: FieldKind) {
         self.spawn(move |w| {
             w.set_stage(Some(format!("reading {}", path.display())));
             let vol = volume::load(&path).map_err(|e| e.to_string())?;
             w.check()?;
             w.set_stage(Some("masking".into()));
-            let mask = Arc::new(vol.mask(rule).map_err(|e| e.to_string())?);
             let info = Box::new(VolumeInfo::of(&vol, rule));
+            let (mask, labels) = match &labels {
+                None => (vol.mask(rule).map_err(|e| e.to_string())?, None),
+                Some(set) => {
+                    let map = vol.label_map(set).map_err(|e| e.to_string())?;
+                    let mask = map.mask(vol.affine);
+                    let colours = volume::palette_for(&map, None, Shading::default().colour);
+                    let labels = FieldLabels::new(map, colours)?;
+                    (mask, Some(Arc::new(labels)))
+                }
+            };
+            let mask = Arc::new(mask);
             drop(vol);
             w.send(Event::Opened {
                 path,
                 info,
                 mask: mask.clone(),
+                labels,
             });
             w.check()?;
             prepare_fields(w, &mask, kind)
@@ -255,6 +270,7 @@ mod tests {
         jobs.open(
             "tests/data/analytic_sphere_64.nii.gz".into(),
             MaskRule::NonZero,
+            None,
             FieldKind::default(),
         );
         let events = wait_for(&jobs, 2, 60);
@@ -275,11 +291,34 @@ mod tests {
     }
 
     #[test]
+    fn labels_come_with_their_colours() {
+        let jobs = Jobs::new();
+        jobs.open(
+            "tests/data/dk_atlas_labels_1mm.nii.gz".into(),
+            MaskRule::NonZero,
+            Some(LabelSet::List(vec![3, 17])),
+            FieldKind::default(),
+        );
+        let events = wait_for(&jobs, 1, 60);
+        match &events[0] {
+            Event::Opened { labels, .. } => {
+                let l = labels.as_ref().expect("labels");
+                assert_eq!(l.map.values, vec![0, 3, 17]);
+                assert_eq!(l.colours.len(), 3);
+                assert_ne!(l.colours[1], l.colours[2]);
+            }
+            _ => panic!("expected the opened volume"),
+        }
+        jobs.cancel();
+    }
+
+    #[test]
     fn a_bad_file_is_reported_and_a_newer_request_wins() {
         let jobs = Jobs::new();
         jobs.open(
             "tests/data/no_such_file.nii".into(),
             MaskRule::NonZero,
+            None,
             FieldKind::default(),
         );
         let events = wait_for(&jobs, 1, 60);
@@ -291,6 +330,7 @@ mod tests {
         jobs.open(
             "tests/data/analytic_sphere_64.nii.gz".into(),
             MaskRule::NonZero,
+            None,
             FieldKind::default(),
         );
         jobs.cancel();

@@ -16,9 +16,10 @@ mod present;
 pub mod refine;
 
 use crate::field::Field;
+use crate::field::FieldLabels;
 use crate::gpu::{GpuContext, GpuOptions, GpuRenderer, WindowHandles};
 use crate::render::{write_png, Camera, RenderSettings, Renderer};
-use crate::volume::{Mask, MaskRule, VolumeInfo};
+use crate::volume::{LabelSet, Mask, MaskRule, VolumeInfo};
 use anyhow::{anyhow, Context, Result};
 use controls::{Motion, Navigation, ViewCamera};
 use display::DisplayImage;
@@ -42,6 +43,8 @@ use winit::window::{Window, WindowId};
 pub struct ViewOptions {
     pub path: PathBuf,
     pub rule: MaskRule,
+    /// Show these labels of a label map, each in its colour (`None`: the mask of `rule`).
+    pub labels: Option<LabelSet>,
     pub controls: Controls,
     pub gpu: GpuOptions,
     /// Initial window size in physical pixels.
@@ -154,6 +157,11 @@ struct Scene {
     path: Option<PathBuf>,
     info: Option<Box<VolumeInfo>>,
     mask: Option<Arc<Mask>>,
+    /// The label map and colours of a labelled view.
+    labels: Option<Arc<FieldLabels>>,
+    /// The labels shown (None: the mask rule).
+    label_set: Option<LabelSet>,
+    rule: MaskRule,
     /// The field on the GPU (for the fly speed), its kind and preprocessing time.
     field: Option<(Arc<Field>, crate::field::FieldKind, f64)>,
     /// A better field is still being computed.
@@ -299,7 +307,12 @@ impl Running {
             Some(4096),
         );
         let jobs = Jobs::new();
-        jobs.open(o.path.clone(), o.rule, o.controls.field_kind());
+        jobs.open(
+            o.path.clone(),
+            o.rule,
+            o.labels.clone(),
+            o.controls.field_kind(),
+        );
         let device_name = format!("{} ({})", ctx.info.name, ctx.info.kind_name());
         eprintln!("device: {device_name}");
         let placeholder = Camera {
@@ -324,6 +337,9 @@ impl Running {
                 path: Some(o.path.clone()),
                 info: None,
                 mask: None,
+                labels: None,
+                label_set: o.labels.clone(),
+                rule: o.rule,
                 field: None,
                 improving: true,
             },
@@ -475,11 +491,21 @@ impl Running {
     fn apply_job_events(&mut self) -> Result<()> {
         for e in self.jobs.poll() {
             match e {
-                Event::Opened { path, info, mask } => {
+                Event::Opened {
+                    path,
+                    info,
+                    mask,
+                    labels,
+                } => {
+                    let label_set = self.scene.label_set.clone();
+                    let rule = self.scene.rule;
                     self.scene = Scene {
                         path: Some(path),
                         info: Some(info),
                         mask: Some(mask),
+                        labels,
+                        label_set,
+                        rule,
                         field: None,
                         improving: true,
                     };
@@ -491,13 +517,15 @@ impl Running {
                     prepared,
                     last,
                 } => {
+                    let labels = self.scene.labels.as_deref();
                     match self.renderer.as_mut() {
-                        Some(r) => r.replace_field(&prepared.field, &prepared.layout)?,
+                        Some(r) => r.replace_field(&prepared.field, &prepared.layout, labels)?,
                         None => {
-                            self.renderer = Some(GpuRenderer::with_layout(
+                            self.renderer = Some(GpuRenderer::with_layout_and_labels(
                                 self.ctx.clone(),
                                 &prepared.field,
                                 &prepared.layout,
+                                labels,
                             )?)
                         }
                     }
@@ -573,11 +601,26 @@ impl Running {
         }
     }
 
+    /// Open a file: a label map (more than one nonzero value) shows all its labels.
     fn open(&mut self, path: PathBuf) {
         self.error = None;
         self.scene.improving = true;
+        self.scene.rule = MaskRule::NonZero;
+        self.scene.label_set = None;
         self.jobs
-            .open(path, MaskRule::NonZero, self.controls.field_kind());
+            .open(path, MaskRule::NonZero, None, self.controls.field_kind());
+    }
+
+    /// Show another selection of labels of the open file (re-reads it in the background).
+    fn show_labels(&mut self, set: Option<LabelSet>) {
+        let Some(path) = self.scene.path.clone() else {
+            return;
+        };
+        self.error = None;
+        self.scene.improving = true;
+        self.scene.label_set = set.clone();
+        self.jobs
+            .open(path, self.scene.rule, set, self.controls.field_kind());
     }
 
     /// Save a full-quality render of the current view at the panel's screenshot size, under a
@@ -723,6 +766,19 @@ impl Running {
         let error = self.error.clone();
         let last_screenshot = self.last_screenshot.clone();
         let info = self.scene.info.clone();
+        let shown_labels = self.scene.label_set.clone();
+        let label_colours: Vec<(i64, [f64; 3])> = self
+            .scene
+            .labels
+            .as_ref()
+            .map(|l| {
+                l.map.values[1..]
+                    .iter()
+                    .copied()
+                    .zip(l.colours[1..].iter().copied())
+                    .collect()
+            })
+            .unwrap_or_default();
         let device = self.device_name.clone();
         let improving = self.scene.improving;
         let texture = self.display_texture;
@@ -743,6 +799,8 @@ impl Running {
                 fps,
                 last_screenshot: last_screenshot.as_deref(),
                 view_size,
+                shown_labels: shown_labels.as_ref(),
+                label_colours: &label_colours,
             };
             egui::Panel::left("panel")
                 .default_size(300.0)
@@ -845,6 +903,9 @@ impl Running {
         }
         if let Some(p) = q.open {
             self.open(PathBuf::from(p));
+        }
+        if let Some(set) = q.labels {
+            self.show_labels(set);
         }
         if q.screenshot {
             if let Err(e) = self.save_screenshot() {

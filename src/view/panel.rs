@@ -5,7 +5,7 @@ use super::controls::Navigation;
 use super::refine::Quality;
 use crate::field::{FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 use crate::render::{Filter, Mode, NormalMethod, Shading};
-use crate::volume::VolumeInfo;
+use crate::volume::{LabelSet, VolumeInfo};
 use egui::{ComboBox, Slider, Ui};
 
 /// The field the user asked for.
@@ -76,6 +76,8 @@ pub struct Controls {
     pub navigation: Navigation,
     pub screenshot_size: (u32, u32),
     pub open_path: String,
+    /// Labels ticked in the label picker (applied with its button).
+    pub picked_labels: Vec<i64>,
 }
 
 impl Default for Controls {
@@ -97,6 +99,7 @@ impl Default for Controls {
             navigation: Navigation::Orbit,
             screenshot_size: (1280, 960),
             open_path: String::new(),
+            picked_labels: Vec::new(),
         }
     }
 }
@@ -130,6 +133,9 @@ pub struct Readout<'a> {
     pub fps: f64,
     pub last_screenshot: Option<&'a str>,
     pub view_size: (u32, u32),
+    /// The label selection on screen, and each shown label's colour.
+    pub shown_labels: Option<&'a LabelSet>,
+    pub label_colours: &'a [(i64, [f64; 3])],
 }
 
 /// What the user asked for in this frame besides setting changes.
@@ -140,6 +146,8 @@ pub struct Requests {
     pub preset: Option<usize>,
     pub screenshot: bool,
     pub open: Option<String>,
+    /// Show these labels (`Some(None)`: back to the plain mask).
+    pub labels: Option<Option<LabelSet>>,
     /// Some setting that changes the image changed.
     pub changed: bool,
 }
@@ -204,6 +212,20 @@ pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
                 ));
             }
         });
+
+        if let Some(i) = r.info {
+            let values: Vec<(i64, usize)> = i
+                .labels()
+                .iter()
+                .copied()
+                .filter(|(v, _)| *v != 0)
+                .collect();
+            if values.len() > 1 {
+                ui.collapsing(format!("Labels ({})", values.len()), |ui| {
+                    label_picker(ui, c, r, &values, &mut q);
+                });
+            }
+        }
 
         ui.separator();
         ui.label("Field");
@@ -358,6 +380,72 @@ pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
         });
     });
     q
+}
+
+/// Tick labels to show, each in its colour; "show" re-reads the file with that selection.
+fn label_picker(
+    ui: &mut Ui,
+    c: &mut Controls,
+    r: &Readout,
+    values: &[(i64, usize)],
+    q: &mut Requests,
+) {
+    ui.label(match r.shown_labels {
+        None => "showing: the mask (every nonzero voxel, one colour)".to_string(),
+        Some(LabelSet::All) => "showing: every label, each in its colour".to_string(),
+        Some(LabelSet::List(l)) => format!("showing: {} label(s)", l.len()),
+    });
+    ui.horizontal(|ui| {
+        if ui.button("all labels").clicked() {
+            q.labels = Some(Some(LabelSet::All));
+        }
+        if ui.button("plain mask").clicked() {
+            q.labels = Some(None);
+        }
+        if ui.button("clear ticks").clicked() {
+            c.picked_labels.clear();
+        }
+    });
+    egui::ScrollArea::vertical()
+        .id_salt("labels")
+        .max_height(180.0)
+        .show(ui, |ui| {
+            for (v, count) in values {
+                let mut on = c.picked_labels.contains(v);
+                ui.horizontal(|ui| {
+                    if let Some((_, rgb)) = r.label_colours.iter().find(|(l, _)| l == v) {
+                        let col = egui::Color32::from_rgb(
+                            (rgb[0] * 255.0) as u8,
+                            (rgb[1] * 255.0) as u8,
+                            (rgb[2] * 255.0) as u8,
+                        );
+                        let (rect, _) =
+                            ui.allocate_exact_size(egui::vec2(12.0, 12.0), egui::Sense::hover());
+                        ui.painter().rect_filled(rect, 2.0, col);
+                    }
+                    if ui
+                        .checkbox(&mut on, format!("{v} ({count} voxels)"))
+                        .changed()
+                    {
+                        if on {
+                            c.picked_labels.push(*v);
+                            c.picked_labels.sort_unstable();
+                        } else {
+                            c.picked_labels.retain(|x| x != v);
+                        }
+                    }
+                });
+            }
+        });
+    if ui
+        .add_enabled(
+            !c.picked_labels.is_empty(),
+            egui::Button::new("show ticked labels"),
+        )
+        .clicked()
+    {
+        q.labels = Some(Some(LabelSet::List(c.picked_labels.clone())));
+    }
 }
 
 /// Edit a display colour (the shading's colours are display values, as egui's sRGB bytes).

@@ -1,6 +1,6 @@
 //! Volumes in, masks out: file readers (NIfTI-1, NRRD, MetaImage, NumPy `.npy`, raw + JSON
 //! sidecar), the voxel grid with its index-to-world affine, and the rules that turn values into
-//! a binary mask.
+//! a binary mask; label maps and their colours.
 //!
 //! Convention everywhere: index `[x, y, z]`, x fastest; voxel `(i, j, k)` has its centre at
 //! `affine * (i, j, k, 1)` in world coordinates. The world frame is NIfTI's RAS: readers of
@@ -8,16 +8,23 @@
 //! RAS = diag(-1, -1, 1) · LPS.
 
 mod error;
+mod labels;
 mod mask;
 mod metaimage;
 mod nifti;
 mod npy;
 mod nrrd;
+mod palette;
 mod raw;
 mod stats;
 
 pub use error::VolumeError;
+pub use labels::{format_runs, value_counts, LabelMap, LabelSet, MAX_SELECTED_LABELS};
 pub use mask::{Mask, MaskRule};
+pub use nrrd::segment_colours;
+pub use palette::{
+    default_colour, hsv_to_rgb, palette_for, parse_colour_table, read_colour_table, ColourTable,
+};
 pub use stats::VolumeInfo;
 
 use glam::{DMat4, DVec3};
@@ -100,6 +107,11 @@ impl Volume {
     pub fn mask(&self, rule: MaskRule) -> Result<Mask, VolumeError> {
         mask::make_mask(self, rule)
     }
+    /// The label of every voxel for a selection of labels: its mask is the union of the
+    /// selected labels. Errors when a requested label is absent or the values are not integers.
+    pub fn label_map(&self, set: &LabelSet) -> Result<LabelMap, VolumeError> {
+        labels::make_label_map(self, set)
+    }
 }
 
 /// Lengths of the three columns of the affine's linear part.
@@ -114,6 +126,36 @@ pub fn spacing_of(affine: &DMat4) -> [f64; 3] {
 /// World position of the centre of voxel `(i, j, k)` (fractional indices allowed).
 pub fn index_to_world(affine: &DMat4, p: DVec3) -> DVec3 {
     affine.transform_point3(p)
+}
+
+thread_local! {
+    /// The size check of [`load_checked`] while it runs on this thread.
+    static SIZE_CHECK: std::cell::RefCell<Option<SizeCheck>> = const { std::cell::RefCell::new(None) };
+}
+
+type SizeCheck = Box<dyn Fn([usize; 3], usize) -> Result<(), String>>;
+
+/// [`load`], calling `check(dims, bytes per voxel)` as soon as the header has given the size,
+/// before the voxel data is read or allocated; its error refuses the file. (The readers reach
+/// it through their shared size check, `nifti::checked_sizes`, on the calling thread.)
+pub fn load_checked(
+    path: &Path,
+    check: impl Fn([usize; 3], usize) -> Result<(), String> + 'static,
+) -> Result<Volume, VolumeError> {
+    struct Reset;
+    impl Drop for Reset {
+        fn drop(&mut self) {
+            SIZE_CHECK.with(|c| *c.borrow_mut() = None);
+        }
+    }
+    SIZE_CHECK.with(|c| *c.borrow_mut() = Some(Box::new(check)));
+    let _reset = Reset;
+    load(path)
+}
+
+/// The check [`load_checked`] installed, if any.
+pub(crate) fn size_check(dims: [usize; 3], item: usize) -> Result<(), String> {
+    SIZE_CHECK.with(|c| c.borrow().as_ref().map_or(Ok(()), |f| f(dims, item)))
 }
 
 /// Load a volume, choosing the reader by file name: `.nii`, `.nii.gz`; `.nrrd`, `.nhdr`
