@@ -1,9 +1,10 @@
 //! Loading and preprocessing off the event loop: each request runs on its own thread and
 //! reports back through a channel; a newer request makes older ones stale (their results are
-//! dropped, and they stop at the next stage boundary).
+//! dropped, and the library's long loops stop through [`Progress::cancelled`]).
 
 use crate::field::gpu_layout::BrickLayout;
-use crate::field::{Field, FieldKind, FieldLabels};
+use crate::field::{memory, Field, FieldKind, FieldLabels};
+use crate::progress::Progress;
 use crate::render::Shading;
 use crate::volume::{self, LabelSet, Mask, MaskRule, VolumeInfo};
 use std::path::PathBuf;
@@ -43,6 +44,16 @@ pub enum Event {
 pub struct Status {
     pub stage: Option<String>,
     pub since: Option<Instant>,
+    /// Units of the stage done and its total (0: unknown).
+    pub done: u64,
+    pub total: u64,
+}
+
+impl Status {
+    /// Share of the current stage done, when its total is known.
+    pub fn fraction(&self) -> Option<f64> {
+        (self.total > 0).then(|| (self.done as f64 / self.total as f64).min(1.0))
+    }
 }
 
 pub struct Jobs {
@@ -120,7 +131,7 @@ impl Jobs {
                 }
             }
             if !worker.stale() {
-                worker.set_stage(None);
+                worker.set_stage(None, 0);
             }
             running.fetch_sub(1, Ordering::SeqCst);
         });
@@ -129,11 +140,16 @@ impl Jobs {
     /// Read `path`, mask it with `rule` (or make the union of `labels`, each coloured), then
     /// preprocess `kind` (after a quick preview field).
     pub fn open(&self, path: PathBuf, rule: MaskRule, labels: Option<LabelSet>, kind: FieldKind) {
+        let labelled = labels.is_some();
         self.spawn(move |w| {
-            w.set_stage(Some(format!("reading {}", path.display())));
-            let vol = volume::load(&path).map_err(|e| e.to_string())?;
+            w.set_stage(Some(format!("reading {}", path.display())), 0);
+            // Refuse what cannot be preprocessed in memory before the reader allocates it.
+            let vol = volume::load_checked(&path, move |dims, item| {
+                memory::check_preprocessing(dims, item, kind, labelled, None)
+            })
+            .map_err(|e| e.to_string())?;
             w.check()?;
-            w.set_stage(Some("masking".into()));
+            w.set_stage(Some("masking".into()), 0);
             let info = Box::new(VolumeInfo::of(&vol, rule));
             let (mask, labels) = match &labels {
                 None => (vol.mask(rule).map_err(|e| e.to_string())?, None),
@@ -197,18 +213,19 @@ fn prepare_fields(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<(), String
 fn prepare(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<Prepared, String> {
     w.check()?;
     let t = Instant::now();
-    w.set_stage(Some(format!("preprocessing the {} field", kind.name())));
-    let field = Field::from_mask(mask, kind);
-    w.check()?;
+    if matches!(kind, FieldKind::Smooth { .. }) {
+        let surface = memory::surface_voxels(mask);
+        memory::check_preprocessing(mask.dims, 1, kind, false, Some(surface))?;
+    }
+    let stale = |_| "superseded".to_string();
+    let field = Field::from_mask_with(mask, kind, w).map_err(stale)?;
     if field.inside_bounds_world().is_none() {
         return Err(format!(
             "the mask has no surface left after preprocessing the {} field (only isolated voxels?)",
             kind.name()
         ));
     }
-    w.set_stage(Some("building bricks".into()));
-    let layout = BrickLayout::new(&field);
-    w.check()?;
+    let layout = BrickLayout::new_with(&field, w).map_err(stale)?;
     Ok(Prepared {
         field: Arc::new(field),
         layout,
@@ -241,11 +258,33 @@ impl Worker {
         let _ = self.sender.send((self.generation, e));
     }
 
-    fn set_stage(&self, stage: Option<String>) {
+    fn set_stage(&self, stage: Option<String>, total: u64) {
         if let Ok(mut s) = self.status.lock() {
             s.since = stage.as_ref().map(|_| Instant::now());
             s.stage = stage;
+            s.done = 0;
+            s.total = total;
         }
+    }
+}
+
+/// The library's long loops report to the panel's status and stop once the request is stale.
+impl Progress for Worker {
+    fn stage(&self, name: &str, total: u64) {
+        if !self.stale() {
+            self.set_stage(Some(name.to_string()), total);
+        }
+    }
+    fn advance(&self, n: u64) {
+        if self.stale() {
+            return;
+        }
+        if let Ok(mut s) = self.status.lock() {
+            s.done += n;
+        }
+    }
+    fn cancelled(&self) -> bool {
+        self.stale()
     }
 }
 
@@ -310,6 +349,43 @@ mod tests {
             _ => panic!("expected the opened volume"),
         }
         jobs.cancel();
+    }
+
+    #[test]
+    fn cancelling_stops_the_smooth_field_inside_its_solver() {
+        // bunny_256's smooth field takes 16 s or more here; after the gray preview arrives, a
+        // cancel must end the request within a few seconds, and report a stage on the way.
+        let jobs = Jobs::new();
+        jobs.open(
+            "assets/bunny_256.nii.gz".into(),
+            MaskRule::NonZero,
+            None,
+            FieldKind::Smooth {
+                margin: crate::field::smooth::DEFAULT_MARGIN,
+            },
+        );
+        let events = wait_for(&jobs, 2, 120);
+        assert!(
+            matches!(events.get(1), Some(Event::Field { last: false, .. })),
+            "expected the gray preview first"
+        );
+        std::thread::sleep(Duration::from_millis(300));
+        let status = jobs.status();
+        assert!(
+            status.stage.is_some(),
+            "no stage reported during the smooth field"
+        );
+        let t = Instant::now();
+        jobs.cancel();
+        while jobs.busy() && t.elapsed() < Duration::from_secs(30) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert!(!jobs.busy());
+        assert!(
+            t.elapsed() < Duration::from_secs(5),
+            "cancel took {:?}",
+            t.elapsed()
+        );
     }
 
     #[test]

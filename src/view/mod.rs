@@ -726,14 +726,13 @@ impl Running {
     fn run_ui(&mut self) -> (egui::FullOutput, panel::Requests) {
         let raw = self.egui_state.take_egui_input(&self.window);
         let ctx = self.egui_ctx.clone();
-        let working = self.jobs.status().stage.map(|s| {
-            let secs = self
-                .jobs
-                .status()
+        let status = self.jobs.status();
+        let working = status.stage.clone().map(|stage| {
+            let secs = status
                 .since
                 .map(|t| t.elapsed().as_secs_f64())
                 .unwrap_or(0.0);
-            (s, secs)
+            (stage, secs, status.fraction())
         });
         let file = self.scene.path.as_ref().map(|p| p.display().to_string());
         let fps = if self.presents.len() > 1 {

@@ -126,7 +126,8 @@ pub struct Readout<'a> {
     pub info: Option<&'a VolumeInfo>,
     pub device: &'a str,
     pub field_on_gpu: Option<(FieldKind, f64, usize)>,
-    pub working: Option<(String, f64)>,
+    /// The background stage, seconds in it, and the share done when known.
+    pub working: Option<(String, f64, Option<f64>)>,
     pub error: Option<&'a str>,
     pub on_screen: Option<(Quality, (u32, u32))>,
     pub pass_ms: &'a [(&'static str, f64)],
@@ -173,11 +174,14 @@ pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
         if let Some(e) = r.error {
             ui.colored_label(egui::Color32::from_rgb(255, 110, 90), e);
         }
-        if let Some((stage, secs)) = &r.working {
+        if let Some((stage, secs, fraction)) = &r.working {
             ui.horizontal(|ui| {
                 ui.spinner();
                 ui.label(format!("{stage} … {secs:.1} s"));
             });
+            if let Some(f) = fraction {
+                ui.add(egui::ProgressBar::new(*f as f32).show_percentage());
+            }
         }
 
         ui.collapsing("Volume", |ui| {
