@@ -239,24 +239,18 @@ pub fn surface_distance(field: &Field, p: DVec3) -> f64 {
         (field.dims[2] - 1) as f64,
     );
     let c = q.clamp(DVec3::ZERO, hi);
-    let spacing = crate::volume::spacing_of(&field.affine);
-    let voxel = spacing.iter().copied().fold(f64::INFINITY, f64::min);
     let outside = (field.to_world(c) - p).length();
-    let (i, j, k) = (
-        (c.x.floor() as usize).min(field.dims[0].saturating_sub(2)),
-        (c.y.floor() as usize).min(field.dims[1].saturating_sub(2)),
-        (c.z.floor() as usize).min(field.dims[2].saturating_sub(2)),
-    );
-    let (fx, fy, fz) = (c.x - i as f64, c.y - j as f64, c.z - k as f64);
-    let mut v = 0.0;
-    for (dk, wz) in [(0, 1.0 - fz), (1, fz)] {
-        for (dj, wy) in [(0, 1.0 - fy), (1, fy)] {
-            for (di, wx) in [(0, 1.0 - fx), (1, fx)] {
-                v += wx * wy * wz * field.get(i + di, j + dj, k + dk);
-            }
-        }
-    }
-    v.abs() * voxel + outside
+    let (cell, local) = crate::cpu::locate(field, c);
+    let corners = crate::field::cell_coefficients(field, cell[0], cell[1], cell[2]);
+    crate::interp::trilinear_value(&corners, local).abs() * voxel_size(field) + outside
+}
+
+/// The smallest voxel spacing: the world length of the field's unit.
+fn voxel_size(field: &Field) -> f64 {
+    crate::volume::spacing_of(&field.affine)
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min)
 }
 
 impl Running {
@@ -709,13 +703,9 @@ impl Running {
         if !m.is_idle() {
             if let Some((field, _, _)) = self.scene.field.as_ref() {
                 let d = surface_distance(field, self.camera.eye);
-                let voxel = crate::volume::spacing_of(&field.affine)
-                    .iter()
-                    .copied()
-                    .fold(f64::INFINITY, f64::min);
                 self.camera.navigation = Navigation::Fly;
                 self.controls.navigation = Navigation::Fly;
-                self.camera.fly(&m, dt, d, 0.5 * voxel);
+                self.camera.fly(&m, dt, d, 0.5 * voxel_size(field));
                 self.changed();
             }
         }
