@@ -370,6 +370,32 @@ impl GpuContext {
         })
     }
 
+    /// A command pool on the queue's family with one primary command buffer that can be reset
+    /// and re-recorded (the caller destroys the pool, which frees the buffer).
+    pub fn command_buffer(&self) -> Result<(vk::CommandPool, vk::CommandBuffer)> {
+        // SAFETY: object creation on a live device with valid create infos.
+        unsafe {
+            let pool = self.device.create_command_pool(
+                &vk::CommandPoolCreateInfo::default()
+                    .queue_family_index(self.queue_family)
+                    .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
+                None,
+            )?;
+            match self.device.allocate_command_buffers(
+                &vk::CommandBufferAllocateInfo::default()
+                    .command_pool(pool)
+                    .level(vk::CommandBufferLevel::PRIMARY)
+                    .command_buffer_count(1),
+            ) {
+                Ok(cbs) => Ok((pool, cbs[0])),
+                Err(e) => {
+                    self.device.destroy_command_pool(pool, None);
+                    Err(e.into())
+                }
+            }
+        }
+    }
+
     /// Number of validation errors reported so far.
     pub fn validation_errors(&self) -> u32 {
         self.validation.errors.load(Ordering::SeqCst)

@@ -326,18 +326,7 @@ impl GpuRenderer {
                     .descriptor_pool(descriptor_pool)
                     .set_layouts(&layouts),
             )?[0];
-            let command_pool = dev.create_command_pool(
-                &vk::CommandPoolCreateInfo::default()
-                    .queue_family_index(ctx.queue_family)
-                    .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
-                None,
-            )?;
-            let command_buffer = dev.allocate_command_buffers(
-                &vk::CommandBufferAllocateInfo::default()
-                    .command_pool(command_pool)
-                    .level(vk::CommandBufferLevel::PRIMARY)
-                    .command_buffer_count(1),
-            )?[0];
+            let (command_pool, command_buffer) = ctx.command_buffer()?;
             let fence = dev.create_fence(&vk::FenceCreateInfo::default(), None)?;
             let query_pool = dev.create_query_pool(
                 &vk::QueryPoolCreateInfo::default()
@@ -720,16 +709,7 @@ fn upload(ctx: &GpuContext, name: &str, data: &[u8]) -> Result<Buffer> {
     let dev = &ctx.device;
     // SAFETY: one-shot command buffer, waited on before anything is freed.
     unsafe {
-        let pool = dev.create_command_pool(
-            &vk::CommandPoolCreateInfo::default().queue_family_index(ctx.queue_family),
-            None,
-        )?;
-        let cb = dev.allocate_command_buffers(
-            &vk::CommandBufferAllocateInfo::default()
-                .command_pool(pool)
-                .level(vk::CommandBufferLevel::PRIMARY)
-                .command_buffer_count(1),
-        )?[0];
+        let (pool, cb) = ctx.command_buffer()?;
         dev.begin_command_buffer(
             cb,
             &vk::CommandBufferBeginInfo::default()

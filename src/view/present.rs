@@ -104,18 +104,7 @@ impl Presenter {
                     .dependencies(&dependency),
                 None,
             )?;
-            let command_pool = dev.create_command_pool(
-                &vk::CommandPoolCreateInfo::default()
-                    .queue_family_index(ctx.queue_family)
-                    .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
-                None,
-            )?;
-            let command_buffer = dev.allocate_command_buffers(
-                &vk::CommandBufferAllocateInfo::default()
-                    .command_pool(command_pool)
-                    .level(vk::CommandBufferLevel::PRIMARY)
-                    .command_buffer_count(1),
-            )?[0];
+            let (command_pool, command_buffer) = ctx.command_buffer()?;
             let image_available =
                 dev.create_semaphore(&vk::SemaphoreCreateInfo::default(), None)?;
             let fence = dev.create_fence(
