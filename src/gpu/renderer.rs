@@ -513,26 +513,24 @@ impl GpuRenderer {
                 self.pipelines[2],
                 self.pipelines[3],
             ];
+            let end_of_pass = |query: u32| {
+                dev.cmd_write_timestamp(
+                    cb,
+                    vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                    self.query_pool,
+                    query,
+                )
+            };
             let groups = cast_groups(mode, w, h);
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, cast);
             dev.cmd_dispatch(cb, groups.0, groups.1, 1);
-            dev.cmd_write_timestamp(
-                cb,
-                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
-                self.query_pool,
-                1,
-            );
+            end_of_pass(1);
             if interpolates {
                 barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
                 dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, fill);
                 dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1);
             }
-            dev.cmd_write_timestamp(
-                cb,
-                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
-                self.query_pool,
-                2,
-            );
+            end_of_pass(2);
             if interpolates {
                 barrier(
                     vk::AccessFlags::SHADER_WRITE,
@@ -543,21 +541,11 @@ impl GpuRenderer {
                 dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, recast);
                 dev.cmd_dispatch_indirect(cb, f.recast_groups.raw, 0);
             }
-            dev.cmd_write_timestamp(
-                cb,
-                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
-                self.query_pool,
-                3,
-            );
+            end_of_pass(3);
             barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, shade);
             dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1);
-            dev.cmd_write_timestamp(
-                cb,
-                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
-                self.query_pool,
-                4,
-            );
+            end_of_pass(4);
             barrier(
                 vk::AccessFlags::SHADER_WRITE,
                 vk::AccessFlags::HOST_READ,

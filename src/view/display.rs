@@ -149,6 +149,25 @@ impl DisplayImage {
         };
     }
 
+    /// After a transfer into the image: make it readable by egui's fragment shader.
+    fn readable_after_transfer(&self, cb: vk::CommandBuffer) {
+        self.barrier(
+            cb,
+            (
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            ),
+            (
+                vk::AccessFlags::TRANSFER_WRITE,
+                vk::AccessFlags::SHADER_READ,
+            ),
+            (
+                vk::PipelineStageFlags::TRANSFER,
+                vk::PipelineStageFlags::FRAGMENT_SHADER,
+            ),
+        );
+    }
+
     /// Commands before the frame's render pass: on first use, clear to `clear` and make the
     /// image readable by the fragment shader.
     pub fn prepare(&mut self, cb: vk::CommandBuffer, clear: [f32; 4]) {
@@ -177,21 +196,7 @@ impl DisplayImage {
                 &[colour_range()],
             )
         };
-        self.barrier(
-            cb,
-            (
-                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
-            ),
-            (
-                vk::AccessFlags::TRANSFER_WRITE,
-                vk::AccessFlags::SHADER_READ,
-            ),
-            (
-                vk::PipelineStageFlags::TRANSFER,
-                vk::PipelineStageFlags::FRAGMENT_SHADER,
-            ),
-        );
+        self.readable_after_transfer(cb);
         self.fresh = false;
     }
 
@@ -251,21 +256,7 @@ impl DisplayImage {
                     })],
             )
         };
-        self.barrier(
-            cb,
-            (
-                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
-            ),
-            (
-                vk::AccessFlags::TRANSFER_WRITE,
-                vk::AccessFlags::SHADER_READ,
-            ),
-            (
-                vk::PipelineStageFlags::TRANSFER,
-                vk::PipelineStageFlags::FRAGMENT_SHADER,
-            ),
-        );
+        self.readable_after_transfer(cb);
         self.content = (w, h);
     }
 

@@ -491,18 +491,14 @@ impl Running {
                     mask,
                     labels,
                 } => {
-                    let label_set = self.scene.label_set.clone();
-                    let rule = self.scene.rule;
-                    self.scene = Scene {
-                        path: Some(path),
-                        info: Some(info),
-                        mask: Some(mask),
-                        labels,
-                        label_set,
-                        rule,
-                        field: None,
-                        improving: true,
-                    };
+                    // The selection (rule, label set) stays: it is what was asked for.
+                    let sc = &mut self.scene;
+                    sc.path = Some(path);
+                    sc.info = Some(info);
+                    sc.mask = Some(mask);
+                    sc.labels = labels;
+                    sc.field = None;
+                    sc.improving = true;
                     self.home = None;
                     self.error = None;
                 }
