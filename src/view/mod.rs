@@ -447,6 +447,25 @@ impl Running {
         s
     }
 
+    /// Submit the wanted render if it is not the last one submitted, no render is in flight
+    /// and none waits to be shown; only one whose size differs from the last (`resized`), or
+    /// only one of the same size (its frame buffers are reused while a copy may read them).
+    fn submit_wanted(&mut self, resized: bool) -> Result<()> {
+        let Some(d) = self.desired() else {
+            return Ok(());
+        };
+        let idle = self.renderer.as_ref().is_some_and(|r| !r.in_flight());
+        let same_size = self.submitted.map(|s| s.size) == Some(d.size);
+        if idle
+            && self.pending_upload.is_none()
+            && self.submitted != Some(d)
+            && same_size != resized
+        {
+            self.submit(d)?;
+        }
+        Ok(())
+    }
+
     fn submit(&mut self, key: FrameKey) -> Result<()> {
         let settings = self.settings(&key);
         if let Some(r) = self.renderer.as_mut() {
@@ -747,24 +766,6 @@ impl Running {
         let view_size = self.view_px;
         let mut requests = panel::Requests::default();
         let mut controls = self.controls.clone();
-        let pass_ms = self.pass_ms.clone();
-        let error = self.error.clone();
-        let last_screenshot = self.last_screenshot.clone();
-        let info = self.scene.info.clone();
-        let shown_labels = self.scene.label_set.clone();
-        let label_colours: Vec<(i64, [f64; 3])> = self
-            .scene
-            .labels
-            .as_ref()
-            .map(|l| {
-                l.map.values[1..]
-                    .iter()
-                    .copied()
-                    .zip(l.colours[1..].iter().copied())
-                    .collect()
-            })
-            .unwrap_or_default();
-        let device = self.device_name.clone();
         let improving = self.scene.improving;
         let texture = self.display_texture;
         let uv = self.display.uv();
@@ -772,20 +773,21 @@ impl Running {
         let mut view_rect = egui::Rect::NOTHING;
         let mut drag = (egui::Vec2::ZERO, egui::Vec2::ZERO, 0.0f32);
         let output = ctx.run_ui(raw, |ui| {
+            // The panel reads the state in place (only `controls` is edited, as a copy).
             let readout = Readout {
                 file: file.as_deref(),
-                info: info.as_deref(),
-                device: &device,
+                info: self.scene.info.as_deref(),
+                device: &self.device_name,
                 field_on_gpu,
                 working: working.clone(),
-                error: error.as_deref(),
+                error: self.error.as_deref(),
                 on_screen,
-                pass_ms: &pass_ms,
+                pass_ms: &self.pass_ms,
                 fps,
-                last_screenshot: last_screenshot.as_deref(),
+                last_screenshot: self.last_screenshot.as_deref(),
                 view_size,
-                shown_labels: shown_labels.as_ref(),
-                label_colours: &label_colours,
+                shown_labels: self.scene.label_set.as_ref(),
+                labels: self.scene.labels.as_deref(),
             };
             egui::Panel::left("panel")
                 .default_size(300.0)
@@ -971,15 +973,7 @@ impl Running {
         } else {
             self.collect(false)?;
             // A new size reallocates the frame buffers: do that now, while nothing reads them.
-            if let (Some(d), None) = (self.desired(), self.pending_upload) {
-                let idle = self.renderer.as_ref().is_some_and(|r| !r.in_flight());
-                if idle
-                    && self.submitted.map(|s| s.size) != Some(d.size)
-                    && self.submitted != Some(d)
-                {
-                    self.submit(d)?;
-                }
-            }
+            self.submit_wanted(true)?;
         }
 
         // Copy a finished render into the display image first: the panel drawn below shows
@@ -1031,15 +1025,7 @@ impl Running {
         self.handle_requests(requests)?;
         // Queue the next render behind this window frame (same size: no reallocation).
         if !automated {
-            if let (Some(d), None) = (self.desired(), self.pending_upload) {
-                let idle = self.renderer.as_ref().is_some_and(|r| !r.in_flight());
-                if idle
-                    && self.submitted != Some(d)
-                    && self.submitted.map(|s| s.size) == Some(d.size)
-                {
-                    self.submit(d)?;
-                }
-            }
+            self.submit_wanted(false)?;
         }
         if automated {
             let left = self.frames_left.map(|n| n.saturating_sub(1)).unwrap_or(0);

@@ -3,7 +3,7 @@
 
 use super::controls::Navigation;
 use super::refine::Quality;
-use crate::field::{FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use crate::field::{FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 use crate::render::{Filter, Mode, NormalMethod, Shading};
 use crate::volume::{LabelSet, VolumeInfo};
 use egui::{ComboBox, Slider, Ui};
@@ -134,9 +134,9 @@ pub struct Readout<'a> {
     pub fps: f64,
     pub last_screenshot: Option<&'a str>,
     pub view_size: (u32, u32),
-    /// The label selection on screen, and each shown label's colour.
+    /// The label selection on screen, and the shown labels with their colours.
     pub shown_labels: Option<&'a LabelSet>,
-    pub label_colours: &'a [(i64, [f64; 3])],
+    pub labels: Option<&'a FieldLabels>,
 }
 
 /// What the user asked for in this frame besides setting changes.
@@ -417,7 +417,11 @@ fn label_picker(
             for (v, count) in values {
                 let mut on = c.picked_labels.contains(v);
                 ui.horizontal(|ui| {
-                    if let Some((_, rgb)) = r.label_colours.iter().find(|(l, _)| l == v) {
+                    let colour = r.labels.and_then(|l| {
+                        let i = l.map.values.iter().position(|x| x == v)?;
+                        l.colours.get(i)
+                    });
+                    if let Some(rgb) = colour {
                         let col = egui::Color32::from_rgb(
                             (rgb[0] * 255.0) as u8,
                             (rgb[1] * 255.0) as u8,
