@@ -30,7 +30,9 @@ struct Params {
     background: vec4<f32>,
 }
 
-@group(0) @binding(0) var<uniform> P: Params;
+// A storage buffer, not a uniform: lavapipe would inline uniform values and compile a shader
+// variant for every frame's parameters (see src/gpu/params.rs).
+@group(0) @binding(0) var<storage, read> P: Params;
 // Per brick: its slot in the pool, or EMPTY (| INSIDE) | the chessboard distance in bricks to the
 // nearest stored brick, when it holds no candidate cell.
 @group(0) @binding(1) var<storage, read> brick_table: array<u32>;

@@ -77,12 +77,16 @@ fn out_dir() -> PathBuf {
 }
 
 fn view(display: &Display, args: &[&str]) -> (bool, String) {
+    view_with(display, args, true)
+}
+
+fn view_with(display: &Display, args: &[&str], validation: bool) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_tricast"))
         .arg("view")
         .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .env("DISPLAY", &display.name)
-        .env("TRICAST_VALIDATION", "1")
+        .env("TRICAST_VALIDATION", if validation { "1" } else { "0" })
         .output()
         .expect("run tricast");
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
@@ -179,6 +183,46 @@ fn window_survives_resizes_tiny_sizes_and_minimizing() {
     assert!(ok, "tricast view failed:\n{stderr}");
     assert!(!stderr.contains("validation error"), "{stderr}");
     assert!(image::open(&shot).is_ok(), "no screenshot");
+}
+
+#[test]
+fn memory_stays_flat_over_many_frames() {
+    if skip() {
+        return;
+    }
+    // Without the validation layer (it keeps its own per-submission records); the other tests
+    // run with it. Every frame moves the camera, so each is a new render with new parameters.
+    let d = display();
+    let (ok, stderr) = view_with(
+        &d,
+        &[
+            "tests/data/analytic_sphere_64.nii.gz",
+            "--field",
+            "gray",
+            "--frames",
+            "400",
+            "--orbit",
+            "1",
+            "--size",
+            "420x260",
+        ],
+        false,
+    );
+    assert!(ok, "tricast view failed:\n{stderr}");
+    // "memory: A MiB resident after 40 frames, B MiB after 400"
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("memory:"))
+        .unwrap_or_else(|| panic!("no memory line:\n{stderr}"));
+    let mib: Vec<f64> = line
+        .split_whitespace()
+        .filter_map(|w| w.parse::<f64>().ok())
+        .collect();
+    let (early, late) = (mib[0], mib[2]);
+    assert!(
+        late - early < 16.0,
+        "resident memory grew from {early} to {late} MiB over 360 frames: {line}"
+    );
 }
 
 #[test]

@@ -1,4 +1,8 @@
-//! The uniform block of `shaders/common.wgsl` (`Params`), laid out as std140 vec4s.
+//! The per-frame parameter block of `shaders/common.wgsl` (`Params`), 17 vec4s (the same layout
+//! in std140 and std430). It is bound as a read-only storage buffer, not a uniform buffer:
+//! lavapipe (Mesa 22.3) inlines uniform-buffer values into the shaders and keeps a compiled
+//! variant per set of values, so a uniform block that changes every frame made memory grow by
+//! about 1.3 MiB per dispatch (measured; see BENCHMARKS.md).
 
 use crate::render::{Filter, Mode, NormalMethod, RenderSettings};
 use glam::{DMat4, DVec3};
@@ -125,7 +129,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn std140_size() {
+    fn vec4_layout_size() {
         // 17 vec4s; the WGSL struct has the same members in the same order.
         assert_eq!(std::mem::size_of::<Params>(), 17 * 16);
         let wgsl = include_str!("../../shaders/common.wgsl");

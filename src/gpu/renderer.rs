@@ -170,7 +170,7 @@ pub struct FrameReport {
 
 pub struct GpuRenderer {
     field: FieldBuffers,
-    uniform: Buffer,
+    params_buffer: Buffer,
     frame: Option<FrameBuffers>,
     set_layout: vk::DescriptorSetLayout,
     pipeline_layout: vk::PipelineLayout,
@@ -252,11 +252,11 @@ impl GpuRenderer {
         let field_buffers = FieldBuffers::upload(&ctx, field, layout, labels)?;
         let label_bytes = field_buffers.label_bytes;
         let dev = &ctx.device;
-        let uniform = Buffer::new(
+        let params_buffer = Buffer::new(
             &ctx,
             "params",
             std::mem::size_of::<Params>() as u64,
-            vk::BufferUsageFlags::UNIFORM_BUFFER,
+            vk::BufferUsageFlags::STORAGE_BUFFER,
             MemoryLocation::CpuToGpu,
         )?;
 
@@ -264,11 +264,7 @@ impl GpuRenderer {
             .map(|b| {
                 vk::DescriptorSetLayoutBinding::default()
                     .binding(b)
-                    .descriptor_type(if b == 0 {
-                        vk::DescriptorType::UNIFORM_BUFFER
-                    } else {
-                        vk::DescriptorType::STORAGE_BUFFER
-                    })
+                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
                     .descriptor_count(1)
                     .stage_flags(vk::ShaderStageFlags::COMPUTE)
             })
@@ -305,16 +301,10 @@ impl GpuRenderer {
                 dev.destroy_shader_module(module, None);
                 pipelines.push(p?[0]);
             }
-            let sizes = [
-                vk::DescriptorPoolSize {
-                    ty: vk::DescriptorType::UNIFORM_BUFFER,
-                    descriptor_count: 1,
-                },
-                vk::DescriptorPoolSize {
-                    ty: vk::DescriptorType::STORAGE_BUFFER,
-                    descriptor_count: BINDINGS - 1,
-                },
-            ];
+            let sizes = [vk::DescriptorPoolSize {
+                ty: vk::DescriptorType::STORAGE_BUFFER,
+                descriptor_count: BINDINGS,
+            }];
             let descriptor_pool = dev.create_descriptor_pool(
                 &vk::DescriptorPoolCreateInfo::default()
                     .max_sets(1)
@@ -336,7 +326,7 @@ impl GpuRenderer {
             )?;
             Ok(GpuRenderer {
                 field: field_buffers,
-                uniform,
+                params_buffer,
                 frame: None,
                 set_layout,
                 pipeline_layout,
@@ -405,7 +395,7 @@ impl GpuRenderer {
             )?,
         };
         let bufs = [
-            &self.uniform,
+            &self.params_buffer,
             &self.field.table,
             &self.field.values,
             &self.field.cells,
@@ -436,11 +426,7 @@ impl GpuRenderer {
                 vk::WriteDescriptorSet::default()
                     .dst_set(self.descriptor_set)
                     .dst_binding(i as u32)
-                    .descriptor_type(if i == 0 {
-                        vk::DescriptorType::UNIFORM_BUFFER
-                    } else {
-                        vk::DescriptorType::STORAGE_BUFFER
-                    })
+                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
                     .buffer_info(info)
             })
             .collect();
@@ -574,7 +560,7 @@ impl GpuRenderer {
             params.flags[1] = 1;
             params.flags[2] = f.label_bits;
         }
-        self.uniform.write(bytemuck::bytes_of(&params))?;
+        self.params_buffer.write(bytemuck::bytes_of(&params))?;
         self.record(w, h, s.mode)?;
         let cbs = [self.command_buffer];
         // SAFETY: the command buffer is fully recorded; the fence is unsignalled (reset by
@@ -816,7 +802,7 @@ impl Drop for GpuRenderer {
                 f.destroy(ctx);
             }
             self.field.destroy(ctx);
-            self.uniform.destroy(ctx);
+            self.params_buffer.destroy(ctx);
             ctx.device.destroy_query_pool(self.query_pool, None);
             ctx.device.destroy_fence(self.fence, None);
             ctx.device.destroy_command_pool(self.command_pool, None);
