@@ -6,7 +6,7 @@
 //! valid headers), each of which must give a one-line error naming the file, or a valid volume,
 //! never a panic or a hang.
 
-use flate2::write::{DeflateEncoder, GzEncoder, ZlibEncoder};
+use flate2::write::{DeflateEncoder, ZlibEncoder};
 use flate2::Compression;
 use glam::{DMat3, DVec3};
 use std::io::Write;
@@ -14,28 +14,15 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tricast::volume::{load, Volume, Voxels};
 
-const N: usize = 64;
+mod common;
+use common::{expect_err, gzip, root, write};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// A fresh, empty scratch directory unique to this process and test.
+/// A fresh, empty scratch directory for one test of this file.
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "tricast_volume_formats_{}_{name}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("create scratch dir");
-    d
+    common::scratch("volume_formats", name)
 }
 
-fn write(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, bytes).expect("write test file");
-    p
-}
+const N: usize = 64;
 
 /// Replace the contents of `p` in place. Unlike `fs::write` (which truncates to zero first),
 /// this does not make ext4 flush the file to disk on close, which would make the loops below
@@ -50,12 +37,6 @@ fn overwrite(p: &Path, bytes: &[u8]) {
         .expect("open test file");
     f.write_all_at(bytes, 0).expect("write test file");
     f.set_len(bytes.len() as u64).expect("resize test file");
-}
-
-fn gzip(bytes: &[u8]) -> Vec<u8> {
-    let mut e = GzEncoder::new(Vec::new(), Compression::default());
-    e.write_all(bytes).expect("gzip");
-    e.finish().expect("gzip")
 }
 
 fn zlib(bytes: &[u8]) -> Vec<u8> {
@@ -73,30 +54,6 @@ fn sphere() -> Vec<u8> {
     let b = std::fs::read(root().join("tests/data/analytic_sphere_64.raw")).expect("read sphere");
     assert_eq!(b.len(), N * N * N);
     b
-}
-
-/// Expect an error whose message names `path` and is one line; returns the message.
-#[track_caller]
-fn expect_err(path: &Path, what: &str) -> String {
-    match load(path) {
-        Ok(v) => panic!(
-            "{what}: expected an error for {}, got dims {:?}",
-            path.display(),
-            v.dims
-        ),
-        Err(e) => {
-            let msg = e.to_string();
-            assert!(
-                msg.contains(&path.display().to_string()),
-                "{what}: message does not name the file: {msg}"
-            );
-            assert!(
-                !msg.contains('\n'),
-                "{what}: message is not one line: {msg}"
-            );
-            msg
-        }
-    }
 }
 
 /// Expect an error containing `want`.

@@ -10,19 +10,12 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tricast::volume::{load, MaskRule, Volume, VolumeInfo, Voxels};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+mod common;
+use common::{expect_err, gzip, root, write};
 
-/// A fresh, empty scratch directory unique to this process and test.
+/// A fresh, empty scratch directory for one test of this file.
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "tricast_volume_readers_{}_{name}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("create scratch dir");
-    d
+    common::scratch("volume_readers", name)
 }
 
 fn data_files() -> Vec<PathBuf> {
@@ -44,36 +37,6 @@ fn sidecar_of(nii_gz: &Path) -> Value {
     let json = PathBuf::from(s.trim_end_matches(".nii.gz").to_string() + ".json");
     serde_json::from_str(&std::fs::read_to_string(&json).expect("read sidecar"))
         .expect("parse sidecar")
-}
-
-fn gzip(bytes: &[u8]) -> Vec<u8> {
-    let mut e = GzEncoder::new(Vec::new(), Compression::fast());
-    e.write_all(bytes).expect("gzip");
-    e.finish().expect("gzip")
-}
-
-/// Expect an error whose message names `path`; returns the message.
-#[track_caller]
-fn expect_err(path: &Path, what: &str) -> String {
-    match load(path) {
-        Ok(v) => panic!(
-            "{what}: expected an error for {}, got dims {:?}",
-            path.display(),
-            v.dims
-        ),
-        Err(e) => {
-            let msg = e.to_string();
-            assert!(
-                msg.contains(&path.display().to_string()),
-                "{what}: message does not name the file: {msg}"
-            );
-            assert!(
-                !msg.contains('\n'),
-                "{what}: message is not one line: {msg}"
-            );
-            msg
-        }
-    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -128,12 +91,6 @@ fn small_nii() -> Vec<u8> {
         }
     }
     f
-}
-
-fn write(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, bytes).expect("write test file");
-    p
 }
 
 // ---------------------------------------------------------------------------------------------
