@@ -31,7 +31,7 @@
 //! world; ITK derives it from `TransformMatrix` when writing and ignores it when reading, and so
 //! does this reader (its value is not checked).
 
-use super::nifti::{check_affine, check_finite, checked_sizes, decode, DType, Endian};
+use super::nifti::{check_affine, checked_sizes, volume_from_payload, DType, Endian};
 use super::nrrd::{
     affine_in_ras, parse_f64, read_payload, short, single_data_file, Compression, Frame,
     HeaderLines, Payload, Start,
@@ -411,15 +411,7 @@ pub fn read(path: &Path) -> Result<Volume, VolumeError> {
         Some(d) => VolumeError::new(path, format!("data file {}: {m}", d.display())),
         None => VolumeError::new(path, m),
     })?;
-    let voxels = decode(&data, p.dtype, p.endian).map_err(herr)?;
-    drop(data);
-    check_finite(&voxels).map_err(herr)?;
-    Ok(Volume {
-        dims: p.dims,
-        voxels,
-        affine: p.affine,
-        source: path.to_path_buf(),
-    })
+    volume_from_payload(path, p.dims, p.affine, data, p.dtype, p.endian).map_err(herr)
 }
 
 #[cfg(test)]

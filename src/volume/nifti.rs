@@ -201,6 +201,27 @@ pub(super) fn decode(bytes: &[u8], dtype: DType, endian: Endian) -> Result<Voxel
 }
 
 /// Float data must be finite: NaN or infinite values have no inside/outside meaning.
+/// The volume of a reader's raw payload: decoded (the bytes are freed as soon as they are),
+/// checked for NaN and infinity.
+pub(super) fn volume_from_payload(
+    path: &Path,
+    dims: [usize; 3],
+    affine: DMat4,
+    data: Vec<u8>,
+    dtype: DType,
+    endian: Endian,
+) -> Result<Volume, String> {
+    let voxels = decode(&data, dtype, endian)?;
+    drop(data);
+    check_finite(&voxels)?;
+    Ok(Volume {
+        dims,
+        voxels,
+        affine,
+        source: path.to_path_buf(),
+    })
+}
+
 pub(super) fn check_finite(vox: &Voxels) -> Result<(), String> {
     if let Voxels::F32(v) = vox {
         let nan = v.iter().filter(|x| x.is_nan()).count();

@@ -31,8 +31,8 @@
 //! allocation; a compressed stream is decompressed only up to the size the header promises, so
 //! a gzip bomb costs no more than an honest file of that size).
 
-use super::nifti::{check_affine, check_finite, checked_sizes, decode, DType, Endian};
-use super::{ColourTable, Volume, VolumeError, Voxels};
+use super::nifti::{check_affine, checked_sizes, volume_from_payload, DType, Endian};
+use super::{ColourTable, Volume, VolumeError};
 use flate2::bufread::{MultiGzDecoder, ZlibDecoder};
 use glam::{DMat4, DVec3, DVec4};
 use std::collections::{BTreeMap, HashMap};
@@ -1015,15 +1015,7 @@ pub fn read(path: &Path) -> Result<Volume, VolumeError> {
         p.payload.start = Start::At(offset);
     }
     let data = read_payload(&data_path, &p.payload).map_err(derr)?;
-    let voxels: Voxels = decode(&data, p.dtype, p.endian).map_err(herr)?;
-    drop(data);
-    check_finite(&voxels).map_err(herr)?;
-    Ok(Volume {
-        dims: p.dims,
-        voxels,
-        affine: p.affine,
-        source: path.to_path_buf(),
-    })
+    volume_from_payload(path, p.dims, p.affine, data, p.dtype, p.endian).map_err(herr)
 }
 
 #[cfg(test)]
