@@ -36,8 +36,9 @@ struct Params {
 // Per brick: its slot in the pool, or EMPTY (| INSIDE) | the chessboard distance in bricks to the
 // nearest stored brick, when it holds no candidate cell.
 @group(0) @binding(1) var<storage, read> brick_table: array<u32>;
-// Per slot: the APRON³ field values around the brick's cells (voxels -1 ..= BRICK + 1).
-@group(0) @binding(2) var<storage, read> brick_values: array<f32>;
+// Per slot: the APRON³ field values around the brick's cells (voxels -1 ..= BRICK + 1), x rows
+// padded to ROW values so that slots and rows start on vec4 boundaries.
+@group(0) @binding(2) var<storage, read> brick_values: array<vec4<f32>>;
 // Per slot: BRICK³ candidate bits (the paper's rule: corner signs differ).
 @group(0) @binding(3) var<storage, read> brick_cells: array<u32>;
 // Per pixel after pass 1: t ≥ 0 hit, MISS, or NOT_CAST.
@@ -56,7 +57,9 @@ struct Params {
 // Pinned to src/field/gpu_layout.rs by a test.
 const BRICK: u32 = 8u;
 const APRON: u32 = 11u;
-const BRICK_VALUES: u32 = 1331u;
+const ROW: u32 = 12u;
+const BRICK_VALUES: u32 = 1452u;
+const APRON_VOXELS: u32 = 1331u;
 const BRICK_BITS_WORDS: u32 = 16u;
 const EMPTY: u32 = 0x80000000u;
 const INSIDE: u32 = 0x40000000u;
@@ -109,20 +112,35 @@ fn is_candidate(slot: u32, cell: vec3<u32>) -> bool {
 // Field value of voxel cell + o, o in -1 ..= 2 per axis, from the cell's brick.
 fn brick_value(slot: u32, cell: vec3<u32>, o: vec3<i32>) -> f32 {
     let q = vec3<u32>(vec3<i32>(cell % BRICK) + o + vec3<i32>(1));
-    return brick_values[slot * BRICK_VALUES + q.x + APRON * (q.y + APRON * q.z)];
+    let n = slot * BRICK_VALUES + q.x + ROW * (q.y + APRON * q.z);
+    return brick_values[n / 4u][n % 4u];
 }
 
 // The 4×4×4 field values around a cell: s[i + 4j + 16k] is voxel cell + (i-1, j-1, k-1).
 fn cell_samples(slot: u32, cell: vec3<u32>) -> array<f32, 64> {
     var s: array<f32, 64>;
-    let base = slot * BRICK_VALUES;
     let l = cell % BRICK;
+    // Row starts are multiples of 4 values; the stencil row begins l.x values in, so it lies in
+    // the vec4s (l.x / 4) and (l.x / 4 + 1) of the row: two loads, then a shift by l.x % 4.
+    let first = slot * (BRICK_VALUES / 4u) + l.x / 4u;
+    let shift = l.x % 4u;
     for (var k = 0u; k < 4u; k += 1u) {
         for (var j = 0u; j < 4u; j += 1u) {
-            let row = base + l.x + APRON * ((l.y + j) + APRON * (l.z + k));
-            for (var i = 0u; i < 4u; i += 1u) {
-                s[i + 4u * j + 16u * k] = brick_values[row + i];
+            let v = first + (ROW / 4u) * ((l.y + j) + APRON * (l.z + k));
+            let a = brick_values[v];
+            let b = brick_values[v + 1u];
+            var r: vec4<f32>;
+            switch shift {
+                case 0u: { r = a; }
+                case 1u: { r = vec4<f32>(a.yzw, b.x); }
+                case 2u: { r = vec4<f32>(a.zw, b.xy); }
+                default: { r = vec4<f32>(a.w, b.xyz); }
             }
+            let o = 4u * j + 16u * k;
+            s[o] = r.x;
+            s[o + 1u] = r.y;
+            s[o + 2u] = r.z;
+            s[o + 3u] = r.w;
         }
     }
     return s;

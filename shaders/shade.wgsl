@@ -18,7 +18,7 @@ fn brick_label(slot: u32, cell: vec3<u32>, v: vec3<i32>) -> u32 {
     let q = u32(d.x) + APRON * (u32(d.y) + APRON * u32(d.z));
     let bits = P.flags.z;
     let per_word = 32u / bits;
-    let words = (BRICK_VALUES * bits + 31u) / 32u;
+    let words = (APRON_VOXELS * bits + 31u) / 32u;
     let w = label_bricks[slot * words + q / per_word];
     return (w >> ((q % per_word) * bits)) & ((1u << bits) - 1u);
 }

@@ -12,7 +12,14 @@ use rayon::prelude::*;
 
 pub const BRICK: usize = 8;
 pub const APRON: usize = BRICK + 3;
-pub const BRICK_VALUES: usize = APRON * APRON * APRON;
+/// Stored length of an x row of the apron: APRON rounded up to whole vec4s, so every brick and
+/// every row starts on a 16-byte boundary and the shader reads a 4-sample stencil row with two
+/// vec4 loads instead of four scalar ones (lavapipe is bound by storage loads).
+pub const ROW: usize = APRON.div_ceil(4) * 4;
+/// Stored values per brick (rows padded to [`ROW`]).
+pub const BRICK_VALUES: usize = ROW * APRON * APRON;
+/// Voxels of a brick's apron (the labels are stored without row padding).
+pub const APRON_VOXELS: usize = APRON * APRON * APRON;
 pub const BRICK_BITS_WORDS: usize = BRICK * BRICK * BRICK / 32;
 /// A brick-table entry with this bit is not stored: uniformly outside, or inside with [`INSIDE`].
 /// Its low 8 bits hold the chessboard distance (in bricks, ≤ 255) to the nearest stored brick, so
@@ -26,7 +33,8 @@ pub struct BrickLayout {
     pub brick_dims: [usize; 3],
     /// Per brick (x fastest): slot index, or [`EMPTY`] (| [`INSIDE`]) | distance.
     pub table: Vec<u32>,
-    /// Per slot: `BRICK_VALUES` values, x fastest.
+    /// Per slot: `BRICK_VALUES` values, x fastest, rows of [`ROW`] (the last `ROW − APRON`
+    /// of each row unused).
     pub values: Vec<f32>,
     /// Per slot: `BRICK_BITS_WORDS` words of candidate bits, cell `x + 8(y + 8z)`.
     pub cells: Vec<u32>,
@@ -111,7 +119,7 @@ impl BrickLayout {
                 for qz in 0..APRON {
                     for qy in 0..APRON {
                         for qx in 0..APRON {
-                            vals[qx + APRON * (qy + APRON * qz)] = field.get_clamped(
+                            vals[qx + ROW * (qy + APRON * qz)] = field.get_clamped(
                                 (origin[0] + qx) as isize - 1,
                                 (origin[1] + qy) as isize - 1,
                                 (origin[2] + qz) as isize - 1,
@@ -174,7 +182,7 @@ impl BrickLayout {
         for k in 0..4 {
             for j in 0..4 {
                 for i in 0..4 {
-                    let q = (l[0] + i) + APRON * ((l[1] + j) + APRON * (l[2] + k));
+                    let q = (l[0] + i) + ROW * ((l[1] + j) + APRON * (l[2] + k));
                     s[i + 4 * j + 16 * k] = self.values[slot as usize * BRICK_VALUES + q] as f64;
                 }
             }
@@ -202,7 +210,7 @@ impl LabelBricks {
         } else {
             16
         };
-        let words_per_slot = (BRICK_VALUES * bits as usize).div_ceil(32);
+        let words_per_slot = (APRON_VOXELS * bits as usize).div_ceil(32);
         let bd = layout.brick_dims;
         let mut origins = vec![[0i64; 3]; layout.slots()];
         for (b, &t) in layout.table.iter().enumerate() {
@@ -220,7 +228,7 @@ impl LabelBricks {
             .par_chunks_mut(words_per_slot)
             .zip(origins.par_iter())
             .for_each(|(out, o)| {
-                for q in 0..BRICK_VALUES {
+                for q in 0..APRON_VOXELS {
                     let (qx, qy, qz) = (q % APRON, (q / APRON) % APRON, q / (APRON * APRON));
                     let v = [
                         o[0] + qx as i64 - 1,
@@ -317,7 +325,9 @@ mod tests {
         for (name, value) in [
             ("BRICK", BRICK),
             ("APRON", APRON),
+            ("ROW", ROW),
             ("BRICK_VALUES", BRICK_VALUES),
+            ("APRON_VOXELS", APRON_VOXELS),
             ("BRICK_BITS_WORDS", BRICK_BITS_WORDS),
         ] {
             assert!(
