@@ -116,9 +116,10 @@ fn brick_value(slot: u32, cell: vec3<u32>, o: vec3<i32>) -> f32 {
     return brick_values[n / 4u][n % 4u];
 }
 
-// The 4×4×4 field values around a cell: s[i + 4j + 16k] is voxel cell + (i-1, j-1, k-1).
-fn cell_samples(slot: u32, cell: vec3<u32>) -> array<f32, 64> {
-    var s: array<f32, 64>;
+// The 4×4×4 field values around a cell, one x row per vec4: s[j + 4k][i] is voxel
+// cell + (i-1, j-1, k-1) (the CPU twin's flat s[i + 4j + 16k]).
+fn cell_samples(slot: u32, cell: vec3<u32>) -> array<vec4<f32>, 16> {
+    var s: array<vec4<f32>, 16>;
     let l = cell % BRICK;
     // Row starts are multiples of 4 values; the stencil row begins l.x values in, so it lies in
     // the vec4s (l.x / 4) and (l.x / 4 + 1) of the row: two loads, then a shift by l.x % 4.
@@ -136,11 +137,7 @@ fn cell_samples(slot: u32, cell: vec3<u32>) -> array<f32, 64> {
                 case 2u: { r = vec4<f32>(a.zw, b.xy); }
                 default: { r = vec4<f32>(a.w, b.xyz); }
             }
-            let o = 4u * j + 16u * k;
-            s[o] = r.x;
-            s[o + 1u] = r.y;
-            s[o + 2u] = r.z;
-            s[o + 3u] = r.w;
+            s[j + 4u * k] = r;
         }
     }
     return s;
@@ -174,7 +171,7 @@ fn axis_weights(ikind: u32, x0: f32, dx: f32) -> array<vec4<f32>, 4> {
 
 // The interpolant along the segment p(s) = a + (b - a)·s, s in [0, 1], of one cell (local
 // coordinates): a polynomial of degree ≤ 9 in s, coefficients lowest first.
-fn ray_polynomial(samples: array<f32, 64>, ikind: u32, a: vec3<f32>, b: vec3<f32>) -> array<f32, 10> {
+fn ray_polynomial(samples: array<vec4<f32>, 16>, ikind: u32, a: vec3<f32>, b: vec3<f32>) -> array<f32, 10> {
     var s = samples;
     let wx = axis_weights(ikind, a.x, b.x - a.x);
     let wy = axis_weights(ikind, a.y, b.y - a.y);
@@ -183,8 +180,8 @@ fn ray_polynomial(samples: array<f32, 64>, ikind: u32, a: vec3<f32>, b: vec3<f32
     for (var k = 0u; k < 4u; k += 1u) {
         var h: array<f32, 7>;
         for (var j = 0u; j < 4u; j += 1u) {
-            let n = 4u * j + 16u * k;
-            let g = wx[0] * s[n] + wx[1] * s[n + 1u] + wx[2] * s[n + 2u] + wx[3] * s[n + 3u];
+            let row = s[j + 4u * k];
+            let g = wx[0] * row.x + wx[1] * row.y + wx[2] * row.z + wx[3] * row.w;
             let q = wy[j];
             h[0] += q.x * g.x;
             h[1] += q.x * g.y + q.y * g.x;
@@ -218,7 +215,7 @@ fn poly_value_slope(coef: array<f32, 10>, s: f32) -> vec2<f32> {
 }
 
 // Value and gradient (field index coordinates) of the interpolant at local point p of a cell.
-fn interp_gradient(samples: array<f32, 64>, ikind: u32, p: vec3<f32>) -> vec4<f32> {
+fn interp_gradient(samples: array<vec4<f32>, 16>, ikind: u32, p: vec3<f32>) -> vec4<f32> {
     var s = samples;
     // Weights at p (the s⁰ coefficients) and their derivatives (the s¹ coefficients).
     let wx = axis_weights(ikind, p.x, 1.0);
@@ -233,8 +230,7 @@ fn interp_gradient(samples: array<f32, 64>, ikind: u32, p: vec3<f32>) -> vec4<f3
     for (var k = 0u; k < 4u; k += 1u) {
         var plane = vec3<f32>(0.0); // value, d/dx, d/dy
         for (var j = 0u; j < 4u; j += 1u) {
-            let n = 4u * j + 16u * k;
-            let r = vec4<f32>(s[n], s[n + 1u], s[n + 2u], s[n + 3u]);
+            let r = s[j + 4u * k];
             let a = dot(xv, r);
             plane += vec3<f32>(yv[j] * a, yv[j] * dot(xd, r), yd[j] * a);
         }
@@ -424,7 +420,7 @@ struct Steps {
 }
 
 // Constant-step sampling inside one candidate cell: samples at t0 + n·dt in [tc, tc_out].
-fn step_cell(st: Steps, samples: array<f32, 64>, base: vec3<f32>, o: vec3<f32>, d: vec3<f32>, t0: f32, dt: f32,
+fn step_cell(st: Steps, samples: array<vec4<f32>, 16>, base: vec3<f32>, o: vec3<f32>, d: vec3<f32>, t0: f32, dt: f32,
              tc: f32, tc_out: f32, sign: f32) -> Steps {
     var r = st;
     var n = ceil((tc - t0) / dt);
