@@ -141,6 +141,52 @@ fn gpu_eye_inside_and_border_mask() {
     assert_eq!(g.ctx.validation_errors(), 0);
 }
 
+/// Flying up to the surface: with the eye a twentieth of a voxel outside it, and just inside
+/// the object, every pixel still hits (no near plane clips anything) and the GPU agrees with
+/// the reference.
+#[test]
+fn gpu_close_up_a_hair_from_the_surface() {
+    if skip() {
+        return;
+    }
+    let field = field_of("tests/data/analytic_sphere_64.nii.gz", FieldKind::default());
+    let mut g = gpu(&field);
+    let cpu = CpuRenderer::new(field.clone());
+    let (lo, hi) = field.inside_bounds_world().expect("inside");
+    let centre = (lo + hi) * 0.5;
+    // Where the surface is along +x: one ray from far out.
+    let far = Camera {
+        eye: centre + glam::DVec3::X * 60.0,
+        target: centre,
+        up: glam::DVec3::Z,
+        fov_y_deg: 1.0,
+    };
+    let probe = cpu.render(&RenderSettings::new(1, 1, far));
+    let surface = probe.hits[0].expect("the probe ray hits").point;
+    for (offset, what) in [(0.05, "outside"), (-0.3, "inside")] {
+        let eye = surface + glam::DVec3::X * offset;
+        let cam = Camera {
+            eye,
+            target: eye - glam::DVec3::X,
+            up: glam::DVec3::Z,
+            fov_y_deg: 60.0,
+        };
+        let mut s = RenderSettings::new(48, 48, cam);
+        if offset < 0.0 {
+            // From inside, look outwards.
+            s.camera.target = eye + glam::DVec3::X;
+        }
+        let (a, b) = (g.render(&s).expect("frame"), cpu.render(&s));
+        let d = frame_diff(&a, &b, &field.world_to_index());
+        assert!(d.passes(), "{what}: {d:?}");
+        assert_eq!(a.hit_count(), 48 * 48, "{what}: pixels without a hit");
+        // The centre pixel's hit is right in front of the eye.
+        let c = a.hits[24 * 48 + 24].expect("centre hit");
+        assert!(c.t < 1.0, "{what}: centre hit {} away", c.t);
+    }
+    assert_eq!(g.ctx.validation_errors(), 0);
+}
+
 /// `tricast compare` on the shared volumes, every mode, on the default device with validation.
 #[test]
 fn compare_command_on_real_volumes() {
