@@ -1,14 +1,13 @@
 //! `tricast view`: the interactive window (see `tricast::view`).
 
 use super::common::{input_path, parse_size, FieldChoice, MaskArgs};
-use super::render::{BUNNY_VIEW, DEFAULT_VIEW};
 use anyhow::{bail, Result};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use tricast::field::{DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 use tricast::gpu::{validation_from_env, GpuOptions};
 use tricast::render::{Filter, Mode, NormalMethod};
-use tricast::view::panel::{self, Controls};
+use tricast::view::panel::{self, Controls, UpAxis};
 use tricast::view::{self, ViewOptions};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -39,6 +38,9 @@ pub struct ViewArgs {
     /// Normal method.
     #[arg(long, value_enum, default_value_t = NormalMethod::Gradient)]
     pub normals: NormalMethod,
+    /// World axis that points up on screen (medical volumes: z; the bundled bunny: y).
+    #[arg(long, value_enum)]
+    pub up: Option<Up>,
     #[command(flatten)]
     pub mask: MaskArgs,
     /// Vulkan device: index or name substring (see `tricast devices`).
@@ -63,6 +65,13 @@ pub struct ViewArgs {
     pub exercise_window: bool,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Up {
+    X,
+    Y,
+    Z,
+}
+
 pub fn run(a: ViewArgs) -> Result<ExitCode> {
     let path = input_path(a.file.as_deref())?;
     if !a.h_weight.is_finite() || !a.h_offset.is_finite() || !a.orbit.is_finite() {
@@ -83,6 +92,12 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
         normals: a.normals,
         resting_mode: a.mode,
         moving_mode: a.moving_mode,
+        // The bundled bunny is y-up; everything else defaults to RAS, z up.
+        up: match (a.up, a.file.is_none()) {
+            (Some(Up::X), _) => UpAxis::X,
+            (Some(Up::Y), _) | (None, true) => UpAxis::Y,
+            (Some(Up::Z), _) | (None, false) => UpAxis::Z,
+        },
         ..Controls::default()
     };
     let opts = ViewOptions {
@@ -95,11 +110,6 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
             validation: validation_from_env(),
         },
         size: (a.size.0 as u32, a.size.1 as u32),
-        home_view: if a.file.is_none() {
-            BUNNY_VIEW
-        } else {
-            DEFAULT_VIEW
-        },
         frames: a.frames,
         screenshot: a.screenshot,
         orbit_per_frame: a.orbit,

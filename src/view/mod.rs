@@ -49,8 +49,6 @@ pub struct ViewOptions {
     pub gpu: GpuOptions,
     /// Initial window size in physical pixels.
     pub size: (u32, u32),
-    /// Home view: direction from the target to the eye, and up.
-    pub home_view: (DVec3, DVec3),
     /// Automated run: draw this many frames once the final field is on the GPU, then exit.
     pub frames: Option<u64>,
     /// Save the window's contents (panel included) after the last automated frame.
@@ -185,7 +183,6 @@ struct Running {
     controls: Controls,
     camera: ViewCamera,
     home: Option<ViewCamera>,
-    home_view: (DVec3, DVec3),
     refinement: Refinement,
     /// Bumped by every change that alters the image.
     version: u64,
@@ -340,7 +337,6 @@ impl Running {
             controls: o.controls.clone(),
             camera: ViewCamera::from_camera(&placeholder),
             home: None,
-            home_view: o.home_view,
             refinement: Refinement::default(),
             version: 0,
             last_change: now,
@@ -568,8 +564,15 @@ impl Running {
             return;
         };
         let aspect = self.view_px.0 as f64 / self.view_px.1.max(1) as f64;
-        let (view, up) = self.home_view;
-        let cam = Camera::framing_from(lo, hi, aspect, view, up, self.controls.fov);
+        let up = self.controls.up;
+        let cam = Camera::framing_from(
+            lo,
+            hi,
+            aspect,
+            up.home_view(),
+            up.vector(),
+            self.controls.fov,
+        );
         let mut v = ViewCamera::from_camera(&cam);
         v.navigation = self.controls.navigation;
         self.home = Some(v);
@@ -584,7 +587,7 @@ impl Running {
             return;
         };
         let dir = DVec3::from_array(panel::PRESETS[i].1);
-        let mut up = self.home_view.1;
+        let mut up = self.controls.up.vector();
         if dir.cross(up).length() < 1e-6 {
             up = if up.z.abs() > 0.5 { DVec3::Y } else { DVec3::Z };
         }
@@ -878,10 +881,9 @@ impl Running {
             self.refield();
         }
         if q.reset_camera {
-            if let Some(h) = self.home {
-                self.camera = h;
-                self.camera.navigation = self.controls.navigation;
-                self.camera.fov_y_deg = self.controls.fov;
+            // Re-framed, as the up axis or the field of view may have changed.
+            if let Some(field) = self.scene.field.as_ref().map(|f| f.0.clone()) {
+                self.home_camera(&field);
                 self.changed();
             }
         }

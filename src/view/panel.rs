@@ -43,6 +43,45 @@ pub const PRESETS: [(&str, [f64; 3]); 6] = [
     ("−z bottom", [0.0, 0.0, -1.0]),
 ];
 
+/// The world axis that points up on screen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UpAxis {
+    X,
+    Y,
+    Z,
+}
+
+impl UpAxis {
+    pub fn vector(self) -> glam::DVec3 {
+        match self {
+            UpAxis::X => glam::DVec3::X,
+            UpAxis::Y => glam::DVec3::Y,
+            UpAxis::Z => glam::DVec3::Z,
+        }
+    }
+
+    /// The home viewing direction (target → eye) for this up axis: the RAS default (front
+    /// right, a little above, for +z up) turned so that +z goes to this axis.
+    pub fn home_view(self) -> glam::DVec3 {
+        let v = glam::DVec3::new(0.55, -1.0, 0.45);
+        match self {
+            UpAxis::Z => v,
+            // x→x, y→−z, z→y
+            UpAxis::Y => glam::DVec3::new(v.x, v.z, -v.y),
+            // x→y, y→z, z→x
+            UpAxis::X => glam::DVec3::new(v.z, v.x, v.y),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            UpAxis::X => "+x",
+            UpAxis::Y => "+y",
+            UpAxis::Z => "+z",
+        }
+    }
+}
+
 pub const SHORTCUTS: &[(&str, &str)] = &[
     ("drag", "orbit (fly: look around)"),
     ("right/middle drag", "pan"),
@@ -73,6 +112,8 @@ pub struct Controls {
     pub light_azimuth: f64,
     pub light_elevation: f64,
     pub fov: f64,
+    /// Which world axis is up (medical volumes: +z; many models: +y).
+    pub up: UpAxis,
     pub navigation: Navigation,
     pub screenshot_size: (u32, u32),
     pub open_path: String,
@@ -96,6 +137,7 @@ impl Default for Controls {
             light_azimuth: -30.0,
             light_elevation: 35.0,
             fov: 30.0,
+            up: UpAxis::Z,
             navigation: Navigation::Orbit,
             screenshot_size: (1280, 960),
             open_path: String::new(),
@@ -313,6 +355,14 @@ pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
             ui.selectable_value(&mut c.navigation, Navigation::Fly, "fly");
             q.reset_camera |= ui.button("reset").clicked();
         });
+        ui.horizontal(|ui| {
+            ui.label("up");
+            for a in [UpAxis::X, UpAxis::Y, UpAxis::Z] {
+                if ui.selectable_value(&mut c.up, a, a.name()).changed() {
+                    q.reset_camera = true;
+                }
+            }
+        });
         ui.horizontal_wrapped(|ui| {
             for (i, (name, _)) in PRESETS.iter().enumerate() {
                 if ui.button(*name).clicked() {
@@ -464,4 +514,24 @@ fn colour_edit(ui: &mut Ui, rgb: &mut [f64; 3]) -> bool {
         *rgb = c.map(|x| x as f64 / 255.0);
     }
     changed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn home_views_look_from_a_little_above_for_every_up_axis() {
+        for a in [UpAxis::X, UpAxis::Y, UpAxis::Z] {
+            let v = a.home_view().normalize();
+            let up = a.vector();
+            // A little above the horizon, never along the up axis.
+            let elevation = v.dot(up).asin().to_degrees();
+            assert!(elevation > 10.0 && elevation < 40.0, "{a:?}: {elevation}");
+            // The same view up to the rotation: the same elevation for every axis.
+            let z = UpAxis::Z.home_view().normalize().dot(glam::DVec3::Z);
+            assert!((v.dot(up) - z).abs() < 1e-12);
+        }
+        assert_eq!(UpAxis::Z.home_view(), glam::DVec3::new(0.55, -1.0, 0.45));
+    }
 }
