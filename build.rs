@@ -1,16 +1,76 @@
-//! Compiles each shader stage (shaders/common.wgsl + shaders/STAGE.wgsl) to SPIR-V with naga.
-//! A shader error fails the build with naga's message.
+//! Compiles each shader stage (shaders/common.wgsl + shaders/STAGE.wgsl) to SPIR-V with naga, once
+//! per combination of the pipeline constants the stage depends on (`override MODE`, `FILTER`,
+//! `NORMALS`, `LABELS` in common.wgsl), and writes the table of variants that src/gpu/shaders.rs
+//! includes. A shader error fails the build with naga's message.
+//!
+//! Why variants and not one module with runtime flags: lavapipe (Mesa 22.3) runs both sides of
+//! every branch whose condition is not a compile-time constant, masking the lanes, so an unused
+//! path (labels, the other mode's fill) costs as much as a used one. With the choice made a
+//! constant, the driver's compiler drops the dead paths.
 
+use std::fmt::Write as _;
 use std::path::Path;
 
-const STAGES: [&str; 4] = ["raycast", "fill", "recast", "shade"];
+/// Stage, and the values of each pipeline constant it is compiled for (empty: not used).
+struct Stage {
+    name: &'static str,
+    modes: &'static [u32],
+    filters: &'static [u32],
+    normals: &'static [u32],
+    labels: &'static [u32],
+}
+
+/// The modes that interpolate (hit-interp, hit-interp-edges, coarse3) are the only ones that
+/// run the fill and re-cast passes.
+const STAGES: [Stage; 4] = [
+    Stage {
+        name: "raycast",
+        modes: &[0, 1, 2, 3, 4],
+        filters: &[0, 1],
+        normals: &[],
+        labels: &[],
+    },
+    Stage {
+        name: "fill",
+        modes: &[2, 3, 4],
+        filters: &[],
+        normals: &[],
+        labels: &[],
+    },
+    Stage {
+        name: "recast",
+        modes: &[2, 3, 4],
+        filters: &[0, 1],
+        normals: &[],
+        labels: &[],
+    },
+    Stage {
+        name: "shade",
+        modes: &[],
+        filters: &[0, 1],
+        normals: &[0, 1],
+        labels: &[0, 1],
+    },
+];
+
+/// `u32::MAX` in the table: the stage does not depend on that constant.
+const ANY: u32 = u32::MAX;
+
+fn values(v: &'static [u32]) -> Vec<Option<u32>> {
+    if v.is_empty() {
+        vec![None]
+    } else {
+        v.iter().map(|&x| Some(x)).collect()
+    }
+}
 
 fn main() {
     let out = std::env::var("OUT_DIR").expect("OUT_DIR");
     println!("cargo:rerun-if-changed=shaders/common.wgsl");
     let common = std::fs::read_to_string("shaders/common.wgsl").expect("read shaders/common.wgsl");
-    for stage in STAGES {
-        let path = format!("shaders/{stage}.wgsl");
+    let mut table = String::from("&[\n");
+    for (index, stage) in STAGES.iter().enumerate() {
+        let path = format!("shaders/{}.wgsl", stage.name);
         println!("cargo:rerun-if-changed={path}");
         let source = common.clone() + "\n" + &std::fs::read_to_string(&path).expect("read shader");
         // Messages give lines of the concatenation; say where the stage's own lines begin.
@@ -18,10 +78,9 @@ fn main() {
             "shaders/common.wgsl + {path} (lines after {} are {path})",
             common.lines().count() + 1
         );
-        let path = label;
         let module = match naga::front::wgsl::parse_str(&source) {
             Ok(m) => m,
-            Err(e) => panic!("\n{}", e.emit_to_string_with_path(&source, &path)),
+            Err(e) => panic!("\n{}", e.emit_to_string_with_path(&source, &label)),
         };
         let info = match naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),
@@ -30,22 +89,64 @@ fn main() {
         .validate(&module)
         {
             Ok(i) => i,
-            Err(e) => panic!("\n{}", e.emit_to_string_with_path(&source, &path)),
+            Err(e) => panic!("\n{}", e.emit_to_string_with_path(&source, &label)),
         };
-        let options = naga::back::spv::Options {
-            lang_version: (1, 1),
-            // Our loops all have small static bounds or explicit guards; naga's extra loop
-            // counters would keep the driver from unrolling them.
-            force_loop_bounding: false,
-            ..Default::default()
-        };
-        let pipeline = naga::back::spv::PipelineOptions {
-            shader_stage: naga::ShaderStage::Compute,
-            entry_point: "main".into(),
-        };
-        let words = naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
-            .unwrap_or_else(|e| panic!("{path}: SPIR-V output failed: {e}"));
-        let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-        std::fs::write(Path::new(&out).join(format!("{stage}.spv")), bytes).expect("write spv");
+        for mode in values(stage.modes) {
+            for filter in values(stage.filters) {
+                for normals in values(stage.normals) {
+                    for labels in values(stage.labels) {
+                        let mut constants = naga::back::PipelineConstants::default();
+                        let mut file = stage.name.to_string();
+                        for (name, value) in [
+                            ("MODE", mode),
+                            ("FILTER", filter),
+                            ("NORMALS", normals),
+                            ("LABELS", labels),
+                        ] {
+                            if let Some(v) = value {
+                                constants.insert(name.to_string(), v as f64);
+                                write!(file, "-{}{v}", &name[..1].to_lowercase()).unwrap();
+                            }
+                        }
+                        let (module, info) = naga::back::pipeline_constants::process_overrides(
+                            &module,
+                            &info,
+                            Some((naga::ShaderStage::Compute, "main")),
+                            &constants,
+                        )
+                        .unwrap_or_else(|e| panic!("{label} ({file}): pipeline constants: {e}"));
+                        let options = naga::back::spv::Options {
+                            lang_version: (1, 1),
+                            // Our loops all have small static bounds or explicit guards; naga's
+                            // extra loop counters would keep the driver from unrolling them.
+                            force_loop_bounding: false,
+                            ..Default::default()
+                        };
+                        let pipeline = naga::back::spv::PipelineOptions {
+                            shader_stage: naga::ShaderStage::Compute,
+                            entry_point: "main".into(),
+                        };
+                        let words =
+                            naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
+                                .unwrap_or_else(|e| panic!("{file}: SPIR-V output failed: {e}"));
+                        let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+                        std::fs::write(Path::new(&out).join(format!("{file}.spv")), bytes)
+                            .expect("write spv");
+                        writeln!(
+                            table,
+                            "    ShaderVariant {{ stage: {index}, mode: {}, filter: {}, normals: {}, labels: {}, \
+                             spirv: include_bytes!(concat!(env!(\"OUT_DIR\"), \"/{file}.spv\")) }},",
+                            mode.unwrap_or(ANY),
+                            filter.unwrap_or(ANY),
+                            normals.unwrap_or(ANY),
+                            labels.unwrap_or(ANY),
+                        )
+                        .unwrap();
+                    }
+                }
+            }
+        }
     }
+    table.push_str("]\n");
+    std::fs::write(Path::new(&out).join("shader_variants.rs"), table).expect("write table");
 }

@@ -17,9 +17,10 @@ struct Params {
     field_dims: vec4<u32>,
     // Bricks per axis xyz; w = number of pixels.
     brick_dims: vec4<u32>,
-    // width, height, mode, ikind
+    // width, height, mode, filter (the shaders use the pipeline constants MODE and FILTER)
     image: vec4<u32>,
-    // normals (0 image, 1 gradient), labels (1 on), bits per label index (8 or 16), unused
+    // normals (0 image, 1 gradient), labels (1 on) (the shaders use the pipeline constants
+    // NORMALS and LABELS), bits per label index (8 or 16), unused
     flags: vec4<u32>,
     // step size (voxels), edge factor, pixel footprint per unit t, headlight (1) or fixed light (0)
     misc: vec4<f32>,
@@ -73,6 +74,15 @@ const MODE_HIT_INTERP_EDGES: u32 = 3u;
 const MODE_COARSE3: u32 = 4u;
 const FILTER_TRICUBIC: u32 = 0u;
 const INV_PHI: f32 = 0.618034;
+
+// Pipeline constants: build.rs compiles each stage once per combination it uses, so that the
+// driver drops the paths not taken (lavapipe would otherwise run every branch, masked).
+// MODE: MODE_* above; FILTER: FILTER_TRICUBIC or 1 (trilinear); NORMALS: 0 image-space,
+// 1 gradient; LABELS: colour hits by label.
+override MODE: u32 = MODE_FULL;
+override FILTER: u32 = FILTER_TRICUBIC;
+override NORMALS: u32 = 1u;
+override LABELS: bool = false;
 
 // ---- camera -------------------------------------------------------------------------------
 
@@ -405,7 +415,7 @@ fn start_sign(o: vec3<f32>, d: vec3<f32>, t0: f32) -> f32 {
     var v = brick_value(slot, cell, vec3<i32>(0));
     if is_candidate(slot, cell) {
         let local = p - vec3<f32>(cell);
-        v = interp_gradient(cell_samples(slot, cell), P.image.w, local).x;
+        v = interp_gradient(cell_samples(slot, cell), FILTER, local).x;
         atomicAdd(&counters[1], 1u);
     }
     return select(-1.0, 1.0, v > 0.0);
@@ -429,7 +439,7 @@ fn step_cell(st: Steps, samples: array<vec4<f32>, 16>, base: vec3<f32>, o: vec3<
         if t > tc_out {
             break;
         }
-        let v = sign * interp_gradient(samples, P.image.w, o + d * t - base).x;
+        let v = sign * interp_gradient(samples, FILTER, o + d * t - base).x;
         r.evals += 1u;
         if v <= 0.0 {
             r.hit = t;
@@ -458,7 +468,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     let t0 = range.x;
     let t1 = range.y;
     let sign = start_sign(o, d, t0);
-    let step_mode = P.image.z == MODE_STEP;
+    let step_mode = MODE == MODE_STEP;
     var steps = Steps(-1.0, 0.0, MISS, 0u);
     let dt = P.misc.x / length(d);
     var evals = 0u;
@@ -547,7 +557,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
                 break;
             }
         } else {
-            var coef = ray_polynomial(samples, P.image.w, o + d * t - base, o + d * tc_out - base);
+            var coef = ray_polynomial(samples, FILTER, o + d * t - base, o + d * tc_out - base);
             for (var m = 0; m < 10; m += 1) {
                 coef[m] *= sign;
             }

@@ -125,10 +125,10 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
         return;
     }
     var fill: vec4<f32>;
-    if P.image.z == MODE_COARSE3 {
+    if MODE == MODE_COARSE3 {
         fill = coarse_interpolate(id.x, id.y);
     } else {
-        fill = checker_interpolate(id.x, id.y, P.image.z == MODE_HIT_INTERP_EDGES);
+        fill = checker_interpolate(id.x, id.y, MODE == MODE_HIT_INTERP_EDGES);
     }
     if fill.w == 1.0 {
         // Onto this pixel's own ray.

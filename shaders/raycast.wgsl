@@ -4,7 +4,7 @@
 
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
-    let mode = P.image.z;
+    let mode = MODE;
     var x = id.x;
     var y = id.y;
     if mode == MODE_HIT_INTERP || mode == MODE_HIT_INTERP_EDGES {

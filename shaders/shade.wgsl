@@ -2,7 +2,7 @@
 // CPU twins: image_space_normal, gradient_normal, hit_label in src/cpu/pass2.rs; shade in
 // src/render/shading.rs; label_rule in src/field/labels.rs.
 
-// Labels (P.flags.y = 1): per stored brick the palette indices of its APRON³ voxels, P.flags.z
+// Labels (LABELS): per stored brick the palette indices of its APRON³ voxels, P.flags.z
 // (8 or 16) bits each, packed into u32s (src/field/gpu_layout.rs, LabelBricks); and the colour
 // of each palette index (index 0: a hit with no selected voxel around it).
 @group(0) @binding(11) var<storage, read> label_bricks: array<u32>;
@@ -32,7 +32,7 @@ fn hit_label(p_world: vec3<f32>) -> u32 {
     if (slot & EMPTY) != 0u {
         return 0u;
     }
-    let g = interp_gradient(cell_samples(slot, cell), P.image.w, p - vec3<f32>(cell)).yzw;
+    let g = interp_gradient(cell_samples(slot, cell), FILTER, p - vec3<f32>(cell)).yzw;
     var n = vec3<f32>(0.0);
     if length(g) > 0.0 {
         n = normalize(g);
@@ -105,7 +105,7 @@ fn gradient_normal(p_world: vec3<f32>, dir: vec3<f32>) -> vec3<f32> {
         return -dir;
     }
     atomicAdd(&counters[1], 1u);
-    let g = interp_gradient(cell_samples(slot, cell), P.image.w, p - vec3<f32>(cell)).yzw;
+    let g = interp_gradient(cell_samples(slot, cell), FILTER, p - vec3<f32>(cell)).yzw;
     // World normal = (world->index linear)ᵀ · index gradient.
     let n = vec3<f32>(dot(P.w2i_x.xyz, g), dot(P.w2i_y.xyz, g), dot(P.w2i_z.xyz, g));
     if length(n) == 0.0 {
@@ -149,7 +149,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     }
     let dir = ray_dir(id.x, id.y);
     var n = vec3<f32>(0.0);
-    if P.flags.x == 0u {
+    if NORMALS == 0u {
         n = image_space_normal(id.x, id.y, dir, footprint(length(p.xyz - P.eye_world.xyz)));
     }
     if length(n) == 0.0 {
@@ -157,7 +157,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     }
     var base = P.colour.xyz;
     var label = 0u;
-    if P.flags.y != 0u {
+    if LABELS {
         label = hit_label(p.xyz);
         base = palette[label].xyz;
     }

@@ -7,6 +7,7 @@ pub mod buffer;
 mod context;
 mod params;
 mod renderer;
+mod shaders;
 
 pub use buffer::Buffer;
 pub use context::{list_devices, DeviceInfo, GpuContext, GpuOptions, Presentation, WindowHandles};

@@ -4,7 +4,8 @@
 //! variant per set of values, so a uniform block that changes every frame made memory grow by
 //! about 1.3 MiB per dispatch (measured; see BENCHMARKS.md).
 
-use crate::render::{Filter, Mode, NormalMethod, RenderSettings};
+use super::shaders::{filter_code, mode_code, normals_code};
+use crate::render::RenderSettings;
 use glam::{DMat4, DVec3};
 
 #[repr(C)]
@@ -31,16 +32,6 @@ pub struct Params {
 
 fn v4(v: DVec3, w: f32) -> [f32; 4] {
     [v.x as f32, v.y as f32, v.z as f32, w]
-}
-
-pub fn mode_code(m: Mode) -> u32 {
-    match m {
-        Mode::Step => 0,
-        Mode::Full => 1,
-        Mode::HitInterp => 2,
-        Mode::HitInterpEdges => 3,
-        Mode::Coarse3 => 4,
-    }
 }
 
 impl Params {
@@ -81,20 +72,9 @@ impl Params {
                 s.width as u32,
                 s.height as u32,
                 mode_code(s.mode),
-                match s.filter {
-                    Filter::Tricubic => 0,
-                    Filter::Trilinear => 1,
-                },
+                filter_code(s.filter),
             ],
-            flags: [
-                match s.normals {
-                    NormalMethod::Image => 0,
-                    NormalMethod::Gradient => 1,
-                },
-                0,
-                0,
-                0,
-            ],
+            flags: [normals_code(s.normals), 0, 0, 0],
             misc: [
                 s.step_size as f32,
                 crate::cpu::EDGE_FACTOR as f32,

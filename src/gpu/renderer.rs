@@ -3,6 +3,9 @@
 use super::buffer::Buffer;
 use super::context::{GpuContext, GpuOptions};
 use super::params::Params;
+use super::shaders::{
+    variant_index, VariantKey, CAST, FILL, RECAST, SHADE, SHADER_VARIANTS, STAGE_NAMES,
+};
 use crate::field::gpu_layout::{BrickLayout, LabelBricks};
 use crate::field::{Field, FieldLabels};
 use crate::render::{Frame, Hit, Mode, RenderSettings, RenderStats, Renderer};
@@ -10,29 +13,12 @@ use anyhow::{bail, Context, Result};
 use ash::vk;
 use glam::{DMat4, DVec3};
 use gpu_allocator::MemoryLocation;
+use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-const STAGES: [(&str, &[u8]); 4] = [
-    (
-        "pass 1 (cast)",
-        include_bytes!(concat!(env!("OUT_DIR"), "/raycast.spv")),
-    ),
-    (
-        "pass 2a (fill)",
-        include_bytes!(concat!(env!("OUT_DIR"), "/fill.spv")),
-    ),
-    (
-        "pass 2b (re-cast)",
-        include_bytes!(concat!(env!("OUT_DIR"), "/recast.spv")),
-    ),
-    (
-        "pass 2c (shade)",
-        include_bytes!(concat!(env!("OUT_DIR"), "/shade.spv")),
-    ),
-];
 const BINDINGS: u32 = 13;
-const TIMESTAMPS: u32 = STAGES.len() as u32 + 1;
+const TIMESTAMPS: u32 = STAGE_NAMES.len() as u32 + 1;
 /// The f32 bit pattern of the shader's NOT_CAST (−2.0).
 const NOT_CAST_BITS: u32 = 0xC000_0000;
 
@@ -174,7 +160,8 @@ pub struct GpuRenderer {
     frame: Option<FrameBuffers>,
     set_layout: vk::DescriptorSetLayout,
     pipeline_layout: vk::PipelineLayout,
-    pipelines: Vec<vk::Pipeline>,
+    /// Compiled on first use, by index in [`SHADER_VARIANTS`].
+    pipelines: HashMap<usize, vk::Pipeline>,
     descriptor_pool: vk::DescriptorPool,
     descriptor_set: vk::DescriptorSet,
     command_pool: vk::CommandPool,
@@ -280,27 +267,6 @@ impl GpuRenderer {
                 &vk::PipelineLayoutCreateInfo::default().set_layouts(&layouts),
                 None,
             )?;
-            let mut pipelines = Vec::new();
-            for (name, spv) in STAGES {
-                let code = ash::util::read_spv(&mut std::io::Cursor::new(spv))
-                    .context("reading embedded SPIR-V")?;
-                let module = dev.create_shader_module(
-                    &vk::ShaderModuleCreateInfo::default().code(&code),
-                    None,
-                )?;
-                let stage = vk::PipelineShaderStageCreateInfo::default()
-                    .stage(vk::ShaderStageFlags::COMPUTE)
-                    .module(module)
-                    .name(c"main");
-                let info = [vk::ComputePipelineCreateInfo::default()
-                    .stage(stage)
-                    .layout(pipeline_layout)];
-                let p = dev
-                    .create_compute_pipelines(vk::PipelineCache::null(), &info, None)
-                    .map_err(|(_, e)| anyhow::anyhow!("creating pipeline {name}: {e}"));
-                dev.destroy_shader_module(module, None);
-                pipelines.push(p?[0]);
-            }
             let sizes = [vk::DescriptorPoolSize {
                 ty: vk::DescriptorType::STORAGE_BUFFER,
                 descriptor_count: BINDINGS,
@@ -330,7 +296,7 @@ impl GpuRenderer {
                 frame: None,
                 set_layout,
                 pipeline_layout,
-                pipelines,
+                pipelines: HashMap::new(),
                 descriptor_pool,
                 descriptor_set,
                 command_pool,
@@ -436,7 +402,47 @@ impl GpuRenderer {
         Ok(())
     }
 
-    fn record(&self, w: usize, h: usize, mode: Mode) -> Result<()> {
+    /// The pipeline of `stage` for the frame's constants, compiled the first time it is asked for.
+    fn pipeline(&mut self, stage: usize, key: VariantKey) -> Result<vk::Pipeline> {
+        let index = variant_index(stage, key)
+            .with_context(|| format!("no {} shader for {key:?}", STAGE_NAMES[stage]))?;
+        if let Some(p) = self.pipelines.get(&index) {
+            return Ok(*p);
+        }
+        let dev = &self.ctx.device;
+        let code = ash::util::read_spv(&mut std::io::Cursor::new(SHADER_VARIANTS[index].spirv))
+            .context("reading embedded SPIR-V")?;
+        // SAFETY: object creation on a live device with valid create infos; the module is
+        // destroyed once the pipeline holds it.
+        let pipeline = unsafe {
+            let module =
+                dev.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&code), None)?;
+            let stage_info = vk::PipelineShaderStageCreateInfo::default()
+                .stage(vk::ShaderStageFlags::COMPUTE)
+                .module(module)
+                .name(c"main");
+            let info = [vk::ComputePipelineCreateInfo::default()
+                .stage(stage_info)
+                .layout(self.pipeline_layout)];
+            let p = dev
+                .create_compute_pipelines(vk::PipelineCache::null(), &info, None)
+                .map_err(|(_, e)| anyhow::anyhow!("creating pipeline {}: {e}", STAGE_NAMES[stage]));
+            dev.destroy_shader_module(module, None);
+            p?[0]
+        };
+        self.pipelines.insert(index, pipeline);
+        Ok(pipeline)
+    }
+
+    fn record(&mut self, w: usize, h: usize, mode: Mode, key: VariantKey) -> Result<()> {
+        let interpolates = !matches!(mode, Mode::Full | Mode::Step);
+        let cast = self.pipeline(CAST, key)?;
+        let shade = self.pipeline(SHADE, key)?;
+        let (fill, recast) = if interpolates {
+            (self.pipeline(FILL, key)?, self.pipeline(RECAST, key)?)
+        } else {
+            (vk::Pipeline::null(), vk::Pipeline::null())
+        };
         let dev = &self.ctx.device;
         let cb = self.command_buffer;
         let f = self.frame.as_ref().context("frame buffers")?;
@@ -460,7 +466,6 @@ impl GpuRenderer {
         };
         let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
         let rw = vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE;
-        let interpolates = !matches!(mode, Mode::Full | Mode::Step);
         // SAFETY: all handles are live; the command buffer is reset and not pending.
         unsafe {
             dev.reset_command_buffer(cb, vk::CommandBufferResetFlags::empty())?;
@@ -493,12 +498,6 @@ impl GpuRenderer {
                 &[],
             );
             dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::TOP_OF_PIPE, self.query_pool, 0);
-            let [cast, fill, recast, shade] = [
-                self.pipelines[0],
-                self.pipelines[1],
-                self.pipelines[2],
-                self.pipelines[3],
-            ];
             let end_of_pass = |query: u32| {
                 dev.cmd_write_timestamp(
                     cb,
@@ -561,7 +560,8 @@ impl GpuRenderer {
             params.flags[2] = f.label_bits;
         }
         self.params_buffer.write(bytemuck::bytes_of(&params))?;
-        self.record(w, h, s.mode)?;
+        let key = VariantKey::new(s.mode, s.filter, s.normals, f.label_values.is_some());
+        self.record(w, h, s.mode, key)?;
         let cbs = [self.command_buffer];
         // SAFETY: the command buffer is fully recorded; the fence is unsignalled (reset by
         // `finish` or never used).
@@ -612,7 +612,7 @@ impl GpuRenderer {
         };
         let mut pass_ms = Vec::new();
         if let Some(ms) = self.pass_times() {
-            for (i, (name, _)) in STAGES.iter().enumerate() {
+            for (i, name) in STAGE_NAMES.iter().enumerate() {
                 pass_ms.push((*name, ms[i]));
             }
         }
@@ -650,7 +650,7 @@ impl GpuRenderer {
         Ok(())
     }
 
-    fn pass_times(&self) -> Option<[f64; STAGES.len()]> {
+    fn pass_times(&self) -> Option<[f64; STAGE_NAMES.len()]> {
         let period = self.ctx.timestamp_period?;
         let mut ts = [0u64; TIMESTAMPS as usize];
         // SAFETY: the queries were written by the finished submission.
@@ -808,7 +808,7 @@ impl Drop for GpuRenderer {
             ctx.device.destroy_command_pool(self.command_pool, None);
             ctx.device
                 .destroy_descriptor_pool(self.descriptor_pool, None);
-            for p in &self.pipelines {
+            for p in self.pipelines.values() {
                 ctx.device.destroy_pipeline(*p, None);
             }
             ctx.device
