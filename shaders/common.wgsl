@@ -126,31 +126,40 @@ fn brick_value(slot: u32, cell: vec3<u32>, o: vec3<i32>) -> f32 {
     return brick_values[n / 4u][n % 4u];
 }
 
+// One stencil row: the 4 values from `first` (the row's first vec4) shifted by `shift` values.
+// Row starts are multiples of 4 values; a stencil row lies in two consecutive vec4s.
+fn stencil_row(first: u32, shift: u32) -> vec4<f32> {
+    let a = brick_values[first];
+    let b = brick_values[first + 1u];
+    switch shift {
+        case 0u: { return a; }
+        case 1u: { return vec4<f32>(a.yzw, b.x); }
+        case 2u: { return vec4<f32>(a.zw, b.xy); }
+        default: { return vec4<f32>(a.w, b.xyz); }
+    }
+}
+
 // The 4×4×4 field values around a cell, one x row per vec4: s[j + 4k][i] is voxel
 // cell + (i-1, j-1, k-1) (the CPU twin's flat s[i + 4j + 16k]).
+// Written out row by row: lavapipe runs dynamically indexed private arrays as per-lane loops,
+// so every stencil index in these functions is a constant.
 fn cell_samples(slot: u32, cell: vec3<u32>) -> array<vec4<f32>, 16> {
-    var s: array<vec4<f32>, 16>;
     let l = cell % BRICK;
-    // Row starts are multiples of 4 values; the stencil row begins l.x values in, so it lies in
-    // the vec4s (l.x / 4) and (l.x / 4 + 1) of the row: two loads, then a shift by l.x % 4.
-    let first = slot * (BRICK_VALUES / 4u) + l.x / 4u;
     let shift = l.x % 4u;
-    for (var k = 0u; k < 4u; k += 1u) {
-        for (var j = 0u; j < 4u; j += 1u) {
-            let v = first + (ROW / 4u) * ((l.y + j) + APRON * (l.z + k));
-            let a = brick_values[v];
-            let b = brick_values[v + 1u];
-            var r: vec4<f32>;
-            switch shift {
-                case 0u: { r = a; }
-                case 1u: { r = vec4<f32>(a.yzw, b.x); }
-                case 2u: { r = vec4<f32>(a.zw, b.xy); }
-                default: { r = vec4<f32>(a.w, b.xyz); }
-            }
-            s[j + 4u * k] = r;
-        }
-    }
-    return s;
+    // vec4 index of row (j, k) = base + 3 j + 33 k (ROW / 4 = 3 vec4s per row, APRON rows).
+    let base = slot * (BRICK_VALUES / 4u) + l.x / 4u + (ROW / 4u) * (l.y + APRON * l.z);
+    let ry = ROW / 4u;
+    let rz = (ROW / 4u) * APRON;
+    return array<vec4<f32>, 16>(
+        stencil_row(base, shift), stencil_row(base + ry, shift),
+        stencil_row(base + 2u * ry, shift), stencil_row(base + 3u * ry, shift),
+        stencil_row(base + rz, shift), stencil_row(base + rz + ry, shift),
+        stencil_row(base + rz + 2u * ry, shift), stencil_row(base + rz + 3u * ry, shift),
+        stencil_row(base + 2u * rz, shift), stencil_row(base + 2u * rz + ry, shift),
+        stencil_row(base + 2u * rz + 2u * ry, shift), stencil_row(base + 2u * rz + 3u * ry, shift),
+        stencil_row(base + 3u * rz, shift), stencil_row(base + 3u * rz + ry, shift),
+        stencil_row(base + 3u * rz + 2u * ry, shift), stencil_row(base + 3u * rz + 3u * ry, shift),
+    );
 }
 
 // ---- interpolants -------------------------------------------------------------------------
@@ -164,69 +173,116 @@ fn axis_weights(ikind: u32, x0: f32, dx: f32) -> array<vec4<f32>, 4> {
     let x2 = vec4<f32>(x0 * x0, 2.0 * x0 * dx, dx * dx, 0.0);
     let x3 = vec4<f32>(x0 * x0 * x0, 3.0 * x0 * x0 * dx, 3.0 * x0 * dx * dx, dx * dx * dx);
     let one = vec4<f32>(1.0, 0.0, 0.0, 0.0);
-    var w: array<vec4<f32>, 4>;
     if ikind == FILTER_TRICUBIC {
-        w[0] = -0.5 * x1 + x2 - 0.5 * x3;
-        w[1] = one - 2.5 * x2 + 1.5 * x3;
-        w[2] = 0.5 * x1 + 2.0 * x2 - 1.5 * x3;
-        w[3] = -0.5 * x2 + 0.5 * x3;
-    } else {
-        w[0] = vec4<f32>(0.0);
-        w[1] = one - x1;
-        w[2] = x1;
-        w[3] = vec4<f32>(0.0);
+        return array<vec4<f32>, 4>(
+            -0.5 * x1 + x2 - 0.5 * x3,
+            one - 2.5 * x2 + 1.5 * x3,
+            0.5 * x1 + 2.0 * x2 - 1.5 * x3,
+            -0.5 * x2 + 0.5 * x3,
+        );
     }
-    return w;
+    return array<vec4<f32>, 4>(vec4<f32>(0.0), one - x1, x1, vec4<f32>(0.0));
+}
+
+// A polynomial of degree ≤ 9 in s, coefficients lowest first: c0 holds s⁰..s³, c1 s⁴..s⁷,
+// c2.xy s⁸, s⁹ (the CPU twin's [f64; 10]). Vectors, not an array: no dynamic indexing.
+struct RayPoly {
+    c0: vec4<f32>,
+    c1: vec4<f32>,
+    c2: vec4<f32>,
+}
+
+// A polynomial of degree ≤ 6: lo holds s⁰..s³, hi s⁴..s⁶.
+struct Sextic {
+    lo: vec4<f32>,
+    hi: vec4<f32>,
+}
+
+// The cubic sum_i w[i](s)·row[i] (coefficients lowest first).
+fn row_cubic(w: array<vec4<f32>, 4>, row: vec4<f32>) -> vec4<f32> {
+    return w[0] * row.x + w[1] * row.y + w[2] * row.z + w[3] * row.w;
+}
+
+// acc + q·g for cubics q and g.
+fn add_cubic_product(acc: Sextic, q: vec4<f32>, g: vec4<f32>) -> Sextic {
+    var r = acc;
+    r.lo += q.x * g + vec4<f32>(0.0, q.y * g.xyz) + vec4<f32>(0.0, 0.0, q.z * g.xy)
+        + vec4<f32>(0.0, 0.0, 0.0, q.w * g.x);
+    r.hi += vec4<f32>(q.y * g.w, 0.0, 0.0, 0.0) + vec4<f32>(q.z * g.zw, 0.0, 0.0)
+        + vec4<f32>(q.w * g.yzw, 0.0);
+    return r;
+}
+
+// acc + r·h for a cubic r and a sextic h.
+fn add_sextic_product(acc: RayPoly, r: vec4<f32>, h: Sextic) -> RayPoly {
+    var p = acc;
+    p.c0 += r.x * h.lo + vec4<f32>(0.0, r.y * h.lo.xyz) + vec4<f32>(0.0, 0.0, r.z * h.lo.xy)
+        + vec4<f32>(0.0, 0.0, 0.0, r.w * h.lo.x);
+    p.c1 += r.x * h.hi + r.y * vec4<f32>(h.lo.w, h.hi.xyz) + r.z * vec4<f32>(h.lo.zw, h.hi.xy)
+        + r.w * vec4<f32>(h.lo.yzw, h.hi.x);
+    p.c2 += vec4<f32>(r.z * h.hi.z + r.w * h.hi.y, r.w * h.hi.z, 0.0, 0.0);
+    return p;
+}
+
+// One z plane of the stencil (rows r0..r3 at y offsets -1..2) contracted along x and y.
+fn plane_polynomial(wx: array<vec4<f32>, 4>, wy: array<vec4<f32>, 4>, r0: vec4<f32>, r1: vec4<f32>,
+                    r2: vec4<f32>, r3: vec4<f32>) -> Sextic {
+    var h = Sextic(vec4<f32>(0.0), vec4<f32>(0.0));
+    h = add_cubic_product(h, wy[0], row_cubic(wx, r0));
+    h = add_cubic_product(h, wy[1], row_cubic(wx, r1));
+    h = add_cubic_product(h, wy[2], row_cubic(wx, r2));
+    h = add_cubic_product(h, wy[3], row_cubic(wx, r3));
+    return h;
 }
 
 // The interpolant along the segment p(s) = a + (b - a)·s, s in [0, 1], of one cell (local
-// coordinates): a polynomial of degree ≤ 9 in s, coefficients lowest first.
-fn ray_polynomial(samples: array<vec4<f32>, 16>, ikind: u32, a: vec3<f32>, b: vec3<f32>) -> array<f32, 10> {
-    var s = samples;
+// coordinates): a polynomial of degree ≤ 9 in s.
+fn ray_polynomial(samples: array<vec4<f32>, 16>, ikind: u32, a: vec3<f32>, b: vec3<f32>) -> RayPoly {
+    let s = samples;
     let wx = axis_weights(ikind, a.x, b.x - a.x);
     let wy = axis_weights(ikind, a.y, b.y - a.y);
     let wz = axis_weights(ikind, a.z, b.z - a.z);
-    var c: array<f32, 10>;
-    for (var k = 0u; k < 4u; k += 1u) {
-        var h: array<f32, 7>;
-        for (var j = 0u; j < 4u; j += 1u) {
-            let row = s[j + 4u * k];
-            let g = wx[0] * row.x + wx[1] * row.y + wx[2] * row.z + wx[3] * row.w;
-            let q = wy[j];
-            h[0] += q.x * g.x;
-            h[1] += q.x * g.y + q.y * g.x;
-            h[2] += q.x * g.z + q.y * g.y + q.z * g.x;
-            h[3] += q.x * g.w + q.y * g.z + q.z * g.y + q.w * g.x;
-            h[4] += q.y * g.w + q.z * g.z + q.w * g.y;
-            h[5] += q.z * g.w + q.w * g.z;
-            h[6] += q.w * g.w;
-        }
-        let r = wz[k];
-        for (var m = 0u; m < 7u; m += 1u) {
-            c[m] += r.x * h[m];
-            c[m + 1u] += r.y * h[m];
-            c[m + 2u] += r.z * h[m];
-            c[m + 3u] += r.w * h[m];
-        }
-    }
+    var c = RayPoly(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    c = add_sextic_product(c, wz[0], plane_polynomial(wx, wy, s[0], s[1], s[2], s[3]));
+    c = add_sextic_product(c, wz[1], plane_polynomial(wx, wy, s[4], s[5], s[6], s[7]));
+    c = add_sextic_product(c, wz[2], plane_polynomial(wx, wy, s[8], s[9], s[10], s[11]));
+    c = add_sextic_product(c, wz[3], plane_polynomial(wx, wy, s[12], s[13], s[14], s[15]));
     return c;
 }
 
+// The polynomial times a sign.
+fn scaled_poly(p: RayPoly, k: f32) -> RayPoly {
+    return RayPoly(p.c0 * k, p.c1 * k, p.c2 * k);
+}
+
 // Value (x) and derivative (y) of the polynomial at s, by Horner's rule.
-fn poly_value_slope(coef: array<f32, 10>, s: f32) -> vec2<f32> {
-    var c = coef;
-    var v = c[9];
+fn poly_value_slope(p: RayPoly, s: f32) -> vec2<f32> {
+    var v = p.c2.y;
     var d = 0.0;
-    for (var m = 8; m >= 0; m -= 1) {
-        d = d * s + v;
-        v = v * s + c[m];
-    }
+    d = d * s + v; v = v * s + p.c2.x;
+    d = d * s + v; v = v * s + p.c1.w;
+    d = d * s + v; v = v * s + p.c1.z;
+    d = d * s + v; v = v * s + p.c1.y;
+    d = d * s + v; v = v * s + p.c1.x;
+    d = d * s + v; v = v * s + p.c0.w;
+    d = d * s + v; v = v * s + p.c0.z;
+    d = d * s + v; v = v * s + p.c0.y;
+    d = d * s + v; v = v * s + p.c0.x;
     return vec2<f32>(v, d);
+}
+
+// Value, d/dx and d/dy of one z plane at the point whose x weights are xv (value) and xd
+// (derivative) and y weights yv, yd.
+fn plane_gradient(xv: vec4<f32>, xd: vec4<f32>, yv: vec4<f32>, yd: vec4<f32>, r0: vec4<f32>,
+                  r1: vec4<f32>, r2: vec4<f32>, r3: vec4<f32>) -> vec3<f32> {
+    let a = vec4<f32>(dot(xv, r0), dot(xv, r1), dot(xv, r2), dot(xv, r3));
+    let ad = vec4<f32>(dot(xd, r0), dot(xd, r1), dot(xd, r2), dot(xd, r3));
+    return vec3<f32>(dot(yv, a), dot(yv, ad), dot(yd, a));
 }
 
 // Value and gradient (field index coordinates) of the interpolant at local point p of a cell.
 fn interp_gradient(samples: array<vec4<f32>, 16>, ikind: u32, p: vec3<f32>) -> vec4<f32> {
-    var s = samples;
+    let s = samples;
     // Weights at p (the s⁰ coefficients) and their derivatives (the s¹ coefficients).
     let wx = axis_weights(ikind, p.x, 1.0);
     let wy = axis_weights(ikind, p.y, 1.0);
@@ -236,23 +292,18 @@ fn interp_gradient(samples: array<vec4<f32>, 16>, ikind: u32, p: vec3<f32>) -> v
     let yv = vec4<f32>(wy[0].x, wy[1].x, wy[2].x, wy[3].x);
     let yd = vec4<f32>(wy[0].y, wy[1].y, wy[2].y, wy[3].y);
     // Separable contraction: x within each row, then y within each plane, then z.
-    var out = vec4<f32>(0.0);
-    for (var k = 0u; k < 4u; k += 1u) {
-        var plane = vec3<f32>(0.0); // value, d/dx, d/dy
-        for (var j = 0u; j < 4u; j += 1u) {
-            let r = s[j + 4u * k];
-            let a = dot(xv, r);
-            plane += vec3<f32>(yv[j] * a, yv[j] * dot(xd, r), yd[j] * a);
-        }
-        out += vec4<f32>(wz[k].x * plane, wz[k].y * plane.x);
-    }
-    return out;
+    let p0 = plane_gradient(xv, xd, yv, yd, s[0], s[1], s[2], s[3]);
+    let p1 = plane_gradient(xv, xd, yv, yd, s[4], s[5], s[6], s[7]);
+    let p2 = plane_gradient(xv, xd, yv, yd, s[8], s[9], s[10], s[11]);
+    let p3 = plane_gradient(xv, xd, yv, yd, s[12], s[13], s[14], s[15]);
+    return vec4<f32>(wz[0].x * p0 + wz[1].x * p1 + wz[2].x * p2 + wz[3].x * p3,
+                     wz[0].y * p0.x + wz[1].y * p1.x + wz[2].y * p2.x + wz[3].y * p3.x);
 }
 
 // ---- root finding (CPU twins: src/cpu/roots.rs) ------------------------------------------
 
 // Newton-Raphson in the bracket [a, b] with f(a) > 0 >= f(b), safeguarded by bisection.
-fn newton_bracketed(coef: array<f32, 10>, a0: f32, b0: f32, fa: f32, fb: f32) -> f32 {
+fn newton_bracketed(coef: RayPoly, a0: f32, b0: f32, fa: f32, fb: f32) -> f32 {
     var a = a0;
     var b = b0;
     var x = a + (b - a) * fa / (fa - fb);
@@ -286,7 +337,7 @@ fn newton_bracketed(coef: array<f32, 10>, a0: f32, b0: f32, fa: f32, fb: f32) ->
 
 // Golden-section search for the minimum on [0, 1]; returns the first sample found <= 0 as
 // (s, value), or (-1, min) when the minimum stays positive.
-fn golden_section_min(coef: array<f32, 10>) -> vec2<f32> {
+fn golden_section_min(coef: RayPoly) -> vec2<f32> {
     var a = 0.0;
     var b = 1.0;
     var c = b - INV_PHI * (b - a);
@@ -322,7 +373,7 @@ fn golden_section_min(coef: array<f32, 10>) -> vec2<f32> {
 
 // The case analysis of SPEC §4 on one cell's polynomial (already multiplied by the side sign):
 // the root's s in [0, 1], or -1.
-fn root_in_cell(coef: array<f32, 10>) -> f32 {
+fn root_in_cell(coef: RayPoly) -> f32 {
     let vin = poly_value_slope(coef, 0.0);
     if vin.x <= 0.0 {
         return 0.0;
@@ -557,10 +608,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
                 break;
             }
         } else {
-            var coef = ray_polynomial(samples, FILTER, o + d * t - base, o + d * tc_out - base);
-            for (var m = 0; m < 10; m += 1) {
-                coef[m] *= sign;
-            }
+            let coef = scaled_poly(ray_polynomial(samples, FILTER, o + d * t - base, o + d * tc_out - base), sign);
             evals += 1u;
             let s = root_in_cell(coef);
             if s >= 0.0 {
