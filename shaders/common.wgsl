@@ -34,6 +34,9 @@ struct Params {
 // A storage buffer, not a uniform: lavapipe would inline uniform values and compile a shader
 // variant for every frame's parameters (see src/gpu/params.rs).
 @group(0) @binding(0) var<storage, read> P: Params;
+// Each entry point copies P here first: lavapipe runs every storage-buffer load as a loop over
+// the SIMD lanes, so P is read once per invocation rather than at every use.
+var<private> Q: Params;
 // Per brick: its slot in the pool, or EMPTY (| INSIDE) | the chessboard distance in bricks to the
 // nearest stored brick, when it holds no candidate cell.
 @group(0) @binding(1) var<storage, read> brick_table: array<u32>;
@@ -87,30 +90,30 @@ override LABELS: bool = false;
 // ---- camera -------------------------------------------------------------------------------
 
 fn ray_dir(x: u32, y: u32) -> vec3<f32> {
-    let w = f32(P.image.x);
-    let h = f32(P.image.y);
+    let w = f32(Q.image.x);
+    let h = f32(Q.image.y);
     let sx = 2.0 * (f32(x) + 0.5) / w - 1.0;
     let sy = 1.0 - 2.0 * (f32(y) + 0.5) / h;
-    return normalize(P.cam_fwd.xyz + P.cam_right.xyz * sx + P.cam_up.xyz * sy);
+    return normalize(Q.cam_fwd.xyz + Q.cam_right.xyz * sx + Q.cam_up.xyz * sy);
 }
 
 fn to_index_vector(v: vec3<f32>) -> vec3<f32> {
-    return P.w2i_x.xyz * v.x + P.w2i_y.xyz * v.y + P.w2i_z.xyz * v.z;
+    return Q.w2i_x.xyz * v.x + Q.w2i_y.xyz * v.y + Q.w2i_z.xyz * v.z;
 }
 
 fn to_index_point(p: vec3<f32>) -> vec3<f32> {
-    return P.eye_index.xyz + to_index_vector(p - P.eye_world.xyz);
+    return Q.eye_index.xyz + to_index_vector(p - Q.eye_world.xyz);
 }
 
 // ---- field access -------------------------------------------------------------------------
 
 fn cell_dims() -> vec3<u32> {
-    return P.field_dims.xyz - vec3<u32>(1u);
+    return Q.field_dims.xyz - vec3<u32>(1u);
 }
 
 fn brick_slot(cell: vec3<u32>) -> u32 {
     let b = cell / BRICK;
-    return brick_table[b.x + P.brick_dims.x * (b.y + P.brick_dims.y * b.z)];
+    return brick_table[b.x + Q.brick_dims.x * (b.y + Q.brick_dims.y * b.z)];
 }
 
 fn is_candidate(slot: u32, cell: vec3<u32>) -> bool {
@@ -512,7 +515,7 @@ fn step_cell(st: Steps, samples: array<vec4<f32>, 16>, base: vec3<f32>, o: vec3<
 fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     atomicAdd(&counters[0], 1u);
     let cd = vec3<i32>(cell_dims());
-    let range = clip_to_box(o, d, vec3<f32>(P.field_dims.xyz - vec3<u32>(1u)));
+    let range = clip_to_box(o, d, vec3<f32>(Q.field_dims.xyz - vec3<u32>(1u)));
     if range.x > range.y {
         return MISS;
     }
@@ -521,10 +524,10 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     let sign = start_sign(o, d, t0);
     let step_mode = MODE == MODE_STEP;
     var steps = Steps(-1.0, 0.0, MISS, 0u);
-    let dt = P.misc.x / length(d);
+    let dt = Q.misc.x / length(d);
     var evals = 0u;
     var cands = 0u;
-    let bhi = vec3<i32>(P.brick_dims.xyz) - vec3<i32>(1);
+    let bhi = vec3<i32>(Q.brick_dims.xyz) - vec3<i32>(1);
     var bw = walk_start(o, d, t0, f32(BRICK), vec3<i32>(0), bhi);
     var cw = bw;
     var in_brick = false;
@@ -564,7 +567,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
                     break;
                 }
                 let b = vec3<u32>(bw.cell);
-                slot = brick_table[b.x + P.brick_dims.x * (b.y + P.brick_dims.y * b.z)];
+                slot = brick_table[b.x + Q.brick_dims.x * (b.y + Q.brick_dims.y * b.z)];
                 if (slot & EMPTY) == 0u {
                     in_brick = true;
                     lo = bw.cell * i32(BRICK);
@@ -625,7 +628,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
 }
 
 fn cast_pixel(x: u32, y: u32) -> f32 {
-    return cast_ray(P.eye_index.xyz, to_index_vector(ray_dir(x, y)));
+    return cast_ray(Q.eye_index.xyz, to_index_vector(ray_dir(x, y)));
 }
 
 fn block_centre(b: u32, n: u32) -> u32 {
@@ -635,12 +638,12 @@ fn block_centre(b: u32, n: u32) -> u32 {
 const RECAST_GROUP: u32 = 64u;
 
 fn world_point(x: u32, y: u32, t: f32) -> vec3<f32> {
-    return P.eye_world.xyz + ray_dir(x, y) * t;
+    return Q.eye_world.xyz + ray_dir(x, y) * t;
 }
 
 // Cast pixel (x, y) and store its pass-1 result and its world hit point.
 fn cast_and_store(x: u32, y: u32) {
-    let i = x + P.image.x * y;
+    let i = x + Q.image.x * y;
     let t = cast_pixel(x, y);
     hits[i] = t;
     if t >= 0.0 {
@@ -651,5 +654,5 @@ fn cast_and_store(x: u32, y: u32) {
 }
 
 fn footprint(t: f32) -> f32 {
-    return t * P.misc.z;
+    return t * Q.misc.z;
 }

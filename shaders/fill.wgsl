@@ -12,11 +12,11 @@ fn checker_interpolate(x: u32, y: u32, edges: bool) -> vec4<f32> {
     for (var q = 0; q < 4; q += 1) {
         let xx = i32(x) + offs[q].x;
         let yy = i32(y) + offs[q].y;
-        if xx < 0 || yy < 0 || xx >= i32(P.image.x) || yy >= i32(P.image.y) {
+        if xx < 0 || yy < 0 || xx >= i32(Q.image.x) || yy >= i32(Q.image.y) {
             continue;
         }
         // The four 4-neighbours were cast by pass 1, which stored their world points.
-        let q = points[u32(xx) + P.image.x * u32(yy)];
+        let q = points[u32(xx) + Q.image.x * u32(yy)];
         if q.w > 0.0 {
             pts[n] = q.xyz;
             sum += q.xyz;
@@ -30,7 +30,7 @@ fn checker_interpolate(x: u32, y: u32, edges: bool) -> vec4<f32> {
     }
     let mean = sum / f32(n);
     if edges {
-        let far = P.misc.y * 2.0 * footprint(length(mean - P.eye_world.xyz));
+        let far = Q.misc.y * 2.0 * footprint(length(mean - Q.eye_world.xyz));
         var spread = 0.0;
         for (var a = 0u; a < n; a += 1u) {
             for (var b = 0u; b < n; b += 1u) {
@@ -53,8 +53,8 @@ fn catmull_rom(s: f32) -> vec4<f32> {
 }
 
 fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
-    let w = P.image.x;
-    let h = P.image.y;
+    let w = Q.image.x;
+    let h = Q.image.y;
     let nbx = i32((w + 2u) / 3u);
     let nby = i32((h + 2u) / 3u);
     let fx = (f32(x) - 1.0) / 3.0;
@@ -83,7 +83,7 @@ fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
         return vec4<f32>(0.0, 0.0, 0.0, 2.0);
     }
     let mean = (g[5].xyz + g[6].xyz + g[9].xyz + g[10].xyz) * 0.25;
-    let far = P.misc.y * 3.0 * footprint(length(mean - P.eye_world.xyz));
+    let far = Q.misc.y * 3.0 * footprint(length(mean - Q.eye_world.xyz));
     if !(continuous(g[5], g[6], far) && continuous(g[9], g[10], far) && continuous(g[5], g[9], far)
         && continuous(g[6], g[10], far)) {
         return vec4<f32>(0.0, 0.0, 0.0, 2.0);
@@ -117,10 +117,11 @@ fn continuous(a: vec4<f32>, b: vec4<f32>, far: f32) -> bool {
 
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
-    if id.x >= P.image.x || id.y >= P.image.y {
+    Q = P;
+    if id.x >= Q.image.x || id.y >= Q.image.y {
         return;
     }
-    let i = id.x + P.image.x * id.y;
+    let i = id.x + Q.image.x * id.y;
     if hits[i] != NOT_CAST {
         return;
     }
@@ -133,8 +134,8 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     if fill.w == 1.0 {
         // Onto this pixel's own ray.
         let d = ray_dir(id.x, id.y);
-        let tt = dot(fill.xyz - P.eye_world.xyz, d);
-        points[i] = vec4<f32>(P.eye_world.xyz + d * tt, 1.0);
+        let tt = dot(fill.xyz - Q.eye_world.xyz, d);
+        points[i] = vec4<f32>(Q.eye_world.xyz + d * tt, 1.0);
     } else if fill.w == 0.0 {
         points[i] = vec4<f32>(0.0);
     } else {

@@ -4,19 +4,20 @@
 
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    Q = P;
     let mode = MODE;
     var x = id.x;
     var y = id.y;
     if mode == MODE_HIT_INTERP || mode == MODE_HIT_INTERP_EDGES {
         x = 2u * id.x + (id.y & 1u);
     } else if mode == MODE_COARSE3 {
-        if id.x >= (P.image.x + 2u) / 3u || id.y >= (P.image.y + 2u) / 3u {
+        if id.x >= (Q.image.x + 2u) / 3u || id.y >= (Q.image.y + 2u) / 3u {
             return;
         }
-        x = block_centre(id.x, P.image.x);
-        y = block_centre(id.y, P.image.y);
+        x = block_centre(id.x, Q.image.x);
+        y = block_centre(id.y, Q.image.y);
     }
-    if x >= P.image.x || y >= P.image.y {
+    if x >= Q.image.x || y >= Q.image.y {
         return;
     }
     cast_and_store(x, y);

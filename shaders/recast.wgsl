@@ -2,9 +2,10 @@
 
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    Q = P;
     if id.x >= atomicLoad(&counters[3]) {
         return;
     }
     let i = recast_list[id.x];
-    cast_and_store(i % P.image.x, i / P.image.x);
+    cast_and_store(i % Q.image.x, i / Q.image.x);
 }

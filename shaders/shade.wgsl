@@ -2,7 +2,7 @@
 // CPU twins: image_space_normal, gradient_normal, hit_label in src/cpu/pass2.rs; shade in
 // src/render/shading.rs; label_rule in src/field/labels.rs.
 
-// Labels (LABELS): per stored brick the palette indices of its APRON³ voxels, P.flags.z
+// Labels (LABELS): per stored brick the palette indices of its APRON³ voxels, Q.flags.z
 // (8 or 16) bits each, packed into u32s (src/field/gpu_layout.rs, LabelBricks); and the colour
 // of each palette index (index 0: a hit with no selected voxel around it).
 @group(0) @binding(11) var<storage, read> label_bricks: array<u32>;
@@ -16,7 +16,7 @@ fn brick_label(slot: u32, cell: vec3<u32>, v: vec3<i32>) -> u32 {
         return 0u;
     }
     let q = u32(d.x) + APRON * (u32(d.y) + APRON * u32(d.z));
-    let bits = P.flags.z;
+    let bits = Q.flags.z;
     let per_word = 32u / bits;
     let words = (APRON_VOXELS * bits + 31u) / 32u;
     let w = label_bricks[slot * words + q / per_word];
@@ -61,8 +61,8 @@ fn hit_label(p_world: vec3<f32>) -> u32 {
 }
 
 fn image_space_normal(x: u32, y: u32, dir: vec3<f32>, fp: f32) -> vec3<f32> {
-    let p0 = points[x + P.image.x * y].xyz;
-    let far = P.misc.y * fp;
+    let p0 = points[x + Q.image.x * y].xyz;
+    let far = Q.misc.y * fp;
     let near = 1e-3 * fp;
     var nb: array<vec4<f32>, 4>;
     let offs = array<vec2<i32>, 4>(vec2<i32>(1, 0), vec2<i32>(0, -1), vec2<i32>(-1, 0), vec2<i32>(0, 1));
@@ -70,10 +70,10 @@ fn image_space_normal(x: u32, y: u32, dir: vec3<f32>, fp: f32) -> vec3<f32> {
         let xx = i32(x) + offs[q].x;
         let yy = i32(y) + offs[q].y;
         nb[q] = vec4<f32>(0.0);
-        if xx < 0 || yy < 0 || xx >= i32(P.image.x) || yy >= i32(P.image.y) {
+        if xx < 0 || yy < 0 || xx >= i32(Q.image.x) || yy >= i32(Q.image.y) {
             continue;
         }
-        let p = points[u32(xx) + P.image.x * u32(yy)];
+        let p = points[u32(xx) + Q.image.x * u32(yy)];
         let l = length(p.xyz - p0);
         if p.w > 0.0 && l > near && l < far {
             nb[q] = vec4<f32>(p.xyz - p0, 1.0);
@@ -107,7 +107,7 @@ fn gradient_normal(p_world: vec3<f32>, dir: vec3<f32>) -> vec3<f32> {
     atomicAdd(&counters[1], 1u);
     let g = interp_gradient(cell_samples(slot, cell), FILTER, p - vec3<f32>(cell)).yzw;
     // World normal = (world->index linear)ᵀ · index gradient.
-    let n = vec3<f32>(dot(P.w2i_x.xyz, g), dot(P.w2i_y.xyz, g), dot(P.w2i_z.xyz, g));
+    let n = vec3<f32>(dot(Q.w2i_x.xyz, g), dot(Q.w2i_y.xyz, g), dot(Q.w2i_z.xyz, g));
     if length(n) == 0.0 {
         return -dir;
     }
@@ -123,39 +123,40 @@ fn shade(n_in: vec3<f32>, dir: vec3<f32>, base: vec3<f32>) -> vec3<f32> {
     let v = -dir;
     let n = select(n_in, -n_in, dot(n_in, v) < 0.0);
     var l = v;
-    if P.misc.w == 0.0 {
-        l = normalize(P.light.xyz);
+    if Q.misc.w == 0.0 {
+        l = normalize(Q.light.xyz);
     }
     let diff = max(dot(n, l), 0.0);
     let r = 2.0 * dot(n, l) * n - l;
     var spec = 0.0;
     if diff > 0.0 {
-        spec = pow(max(dot(r, v), 0.0), P.material.w);
+        spec = pow(max(dot(r, v), 0.0), Q.material.w);
     }
-    return base * (P.material.x + P.material.y * diff) + vec3<f32>(P.material.z * spec);
+    return base * (Q.material.x + Q.material.y * diff) + vec3<f32>(Q.material.z * spec);
 }
 
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
-    if id.x >= P.image.x || id.y >= P.image.y {
+    Q = P;
+    if id.x >= Q.image.x || id.y >= Q.image.y {
         return;
     }
-    let i = id.x + P.image.x * id.y;
+    let i = id.x + Q.image.x * id.y;
     let p = points[i];
     if p.w == 0.0 {
         normals[i] = vec4<f32>(0.0);
-        rgba[i] = pack_colour(P.background.xyz);
+        rgba[i] = pack_colour(Q.background.xyz);
         return;
     }
     let dir = ray_dir(id.x, id.y);
     var n = vec3<f32>(0.0);
     if NORMALS == 0u {
-        n = image_space_normal(id.x, id.y, dir, footprint(length(p.xyz - P.eye_world.xyz)));
+        n = image_space_normal(id.x, id.y, dir, footprint(length(p.xyz - Q.eye_world.xyz)));
     }
     if length(n) == 0.0 {
         n = gradient_normal(p.xyz, dir);
     }
-    var base = P.colour.xyz;
+    var base = Q.colour.xyz;
     var label = 0u;
     if LABELS {
         label = hit_label(p.xyz);
