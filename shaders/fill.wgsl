@@ -2,42 +2,42 @@
 // points; where an edge is suspected they are queued for the re-cast pass.
 // CPU twins: checker_interpolate, coarse_interpolate in src/cpu/pass2.rs.
 
-// Fill outcome: w = 1 point (xyz), w = 0 miss, w = 2 cast.
+// Written without dynamically indexed arrays or loops over neighbours: lavapipe runs those as
+// per-lane loops. Fill outcome: w = 1 point (xyz), w = 0 miss, w = 2 cast.
+
+// Pass 1's stored point of pixel (xx, yy): w = 1 hit, 0 miss, -1 outside the image.
+fn neighbour_point(xx: i32, yy: i32) -> vec4<f32> {
+    let inside = xx >= 0 && yy >= 0 && xx < i32(Q.image.x) && yy < i32(Q.image.y);
+    let cx = u32(clamp(xx, 0, i32(Q.image.x) - 1));
+    let cy = u32(clamp(yy, 0, i32(Q.image.y) - 1));
+    let q = points[cx + Q.image.x * cy];
+    return vec4<f32>(q.xyz, select(-1.0, select(0.0, 1.0, q.w > 0.0), inside));
+}
+
+// Distance between two neighbours when both hit, else 0.
+fn hit_distance(a: vec4<f32>, b: vec4<f32>) -> f32 {
+    return select(0.0, length(a.xyz - b.xyz), a.w > 0.0 && b.w > 0.0);
+}
+
 fn checker_interpolate(x: u32, y: u32, edges: bool) -> vec4<f32> {
-    var sum = vec3<f32>(0.0);
-    var pts: array<vec3<f32>, 4>;
-    var n = 0u;
-    var misses = 0u;
-    let offs = array<vec2<i32>, 4>(vec2<i32>(1, 0), vec2<i32>(-1, 0), vec2<i32>(0, 1), vec2<i32>(0, -1));
-    for (var q = 0; q < 4; q += 1) {
-        let xx = i32(x) + offs[q].x;
-        let yy = i32(y) + offs[q].y;
-        if xx < 0 || yy < 0 || xx >= i32(Q.image.x) || yy >= i32(Q.image.y) {
-            continue;
-        }
-        // The four 4-neighbours were cast by pass 1, which stored their world points.
-        let q = points[u32(xx) + Q.image.x * u32(yy)];
-        if q.w > 0.0 {
-            pts[n] = q.xyz;
-            sum += q.xyz;
-            n += 1u;
-        } else {
-            misses += 1u;
-        }
-    }
-    if n == 0u {
+    // The four 4-neighbours were cast by pass 1, which stored their world points.
+    let a = neighbour_point(i32(x) + 1, i32(y));
+    let b = neighbour_point(i32(x) - 1, i32(y));
+    let c = neighbour_point(i32(x), i32(y) + 1);
+    let d = neighbour_point(i32(x), i32(y) - 1);
+    let hit = vec4<f32>(vec4<bool>(a.w > 0.0, b.w > 0.0, c.w > 0.0, d.w > 0.0));
+    let miss = vec4<f32>(vec4<bool>(a.w == 0.0, b.w == 0.0, c.w == 0.0, d.w == 0.0));
+    let n = dot(hit, vec4<f32>(1.0));
+    let misses = dot(miss, vec4<f32>(1.0));
+    if n == 0.0 {
         return vec4<f32>(0.0);
     }
-    let mean = sum / f32(n);
+    let mean = (a.xyz * hit.x + b.xyz * hit.y + c.xyz * hit.z + d.xyz * hit.w) / n;
     if edges {
         let far = Q.misc.y * 2.0 * footprint(length(mean - Q.eye_world.xyz));
-        var spread = 0.0;
-        for (var a = 0u; a < n; a += 1u) {
-            for (var b = 0u; b < n; b += 1u) {
-                spread = max(spread, length(pts[a] - pts[b]));
-            }
-        }
-        if misses > 0u || spread > far {
+        let spread = max(max(max(hit_distance(a, b), hit_distance(a, c)), max(hit_distance(a, d), hit_distance(b, c))),
+                         max(hit_distance(b, d), hit_distance(c, d)));
+        if misses > 0.0 || spread > far {
             return vec4<f32>(0.0, 0.0, 0.0, 2.0);
         }
     } else if misses > n {
@@ -52,6 +52,24 @@ fn catmull_rom(s: f32) -> vec4<f32> {
     return 0.5 * vec4<f32>(-s3 + 2.0 * s2 - s, 3.0 * s3 - 5.0 * s2 + 2.0, -3.0 * s3 + 4.0 * s2 + s, s3 - s2);
 }
 
+// Pass 1's stored point of the block centre at block column px, row py (pixel coordinates).
+fn centre_point(px: u32, py: u32) -> vec4<f32> {
+    return points[px + Q.image.x * py];
+}
+
+fn continuous(a: vec4<f32>, b: vec4<f32>, far: f32) -> bool {
+    return a.w > 0.0 && b.w > 0.0 && length(a.xyz - b.xyz) <= far;
+}
+
+// The four points of a row (or column) continuous, pairwise neighbours.
+fn continuous_line(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>, far: f32) -> bool {
+    return continuous(a, b, far) && continuous(b, c, far) && continuous(c, d, far);
+}
+
+fn weighted_row(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>, w: vec4<f32>) -> vec3<f32> {
+    return a.xyz * w.x + b.xyz * w.y + c.xyz * w.z + d.xyz * w.w;
+}
+
 fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
     let w = Q.image.x;
     let h = Q.image.y;
@@ -63,18 +81,29 @@ fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
     let by = i32(floor(fy));
     let sx = fx - f32(bx);
     let sy = fy - f32(by);
-    var g: array<vec4<f32>, 16>;
-    for (var j = 0; j < 4; j += 1) {
-        for (var i = 0; i < 4; i += 1) {
-            let cx = u32(clamp(bx - 1 + i, 0, nbx - 1));
-            let cy = u32(clamp(by - 1 + j, 0, nby - 1));
-            let px = block_centre(cx, w);
-            let py = block_centre(cy, h);
-            // Block centres were cast by pass 1, which stored their world points.
-            g[i + 4 * j] = points[px + w * py];
-        }
-    }
-    let inner_hits = u32(g[5].w > 0.0) + u32(g[6].w > 0.0) + u32(g[9].w > 0.0) + u32(g[10].w > 0.0);
+    // Pixel columns and rows of the 4×4 block centres around the pixel (clamped to the image).
+    let cx = vec4<u32>(clamp(vec4<i32>(bx) + vec4<i32>(-1, 0, 1, 2), vec4<i32>(0), vec4<i32>(nbx - 1)));
+    let cy = vec4<u32>(clamp(vec4<i32>(by) + vec4<i32>(-1, 0, 1, 2), vec4<i32>(0), vec4<i32>(nby - 1)));
+    let px = min(3u * cx + vec4<u32>(1u), vec4<u32>(w - 1u));
+    let py = min(3u * cy + vec4<u32>(1u), vec4<u32>(h - 1u));
+    // g{i}{j}: centre i along x, j along y. Block centres were cast by pass 1.
+    let g00 = centre_point(px.x, py.x);
+    let g10 = centre_point(px.y, py.x);
+    let g20 = centre_point(px.z, py.x);
+    let g30 = centre_point(px.w, py.x);
+    let g01 = centre_point(px.x, py.y);
+    let g11 = centre_point(px.y, py.y);
+    let g21 = centre_point(px.z, py.y);
+    let g31 = centre_point(px.w, py.y);
+    let g02 = centre_point(px.x, py.z);
+    let g12 = centre_point(px.y, py.z);
+    let g22 = centre_point(px.z, py.z);
+    let g32 = centre_point(px.w, py.z);
+    let g03 = centre_point(px.x, py.w);
+    let g13 = centre_point(px.y, py.w);
+    let g23 = centre_point(px.z, py.w);
+    let g33 = centre_point(px.w, py.w);
+    let inner_hits = u32(g11.w > 0.0) + u32(g21.w > 0.0) + u32(g12.w > 0.0) + u32(g22.w > 0.0);
     if inner_hits == 0u {
         // All four nearest centres missed: background.
         return vec4<f32>(0.0);
@@ -82,37 +111,26 @@ fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
     if inner_hits < 4u {
         return vec4<f32>(0.0, 0.0, 0.0, 2.0);
     }
-    let mean = (g[5].xyz + g[6].xyz + g[9].xyz + g[10].xyz) * 0.25;
+    let mean = (g11.xyz + g21.xyz + g12.xyz + g22.xyz) * 0.25;
     let far = Q.misc.y * 3.0 * footprint(length(mean - Q.eye_world.xyz));
-    if !(continuous(g[5], g[6], far) && continuous(g[9], g[10], far) && continuous(g[5], g[9], far)
-        && continuous(g[6], g[10], far)) {
+    if !(continuous(g11, g21, far) && continuous(g12, g22, far) && continuous(g11, g12, far)
+        && continuous(g21, g22, far)) {
         return vec4<f32>(0.0, 0.0, 0.0, 2.0);
     }
-    var all_close = true;
-    for (var j = 0; j < 4; j += 1) {
-        for (var i = 0; i < 3; i += 1) {
-            all_close = all_close && continuous(g[i + 4 * j], g[i + 1 + 4 * j], far)
-                && continuous(g[j + 4 * i], g[j + 4 * (i + 1)], far);
-        }
-    }
+    let all_close = continuous_line(g00, g10, g20, g30, far) && continuous_line(g01, g11, g21, g31, far)
+        && continuous_line(g02, g12, g22, g32, far) && continuous_line(g03, g13, g23, g33, far)
+        && continuous_line(g00, g01, g02, g03, far) && continuous_line(g10, g11, g12, g13, far)
+        && continuous_line(g20, g21, g22, g23, far) && continuous_line(g30, g31, g32, g33, far);
     if all_close {
         let wx = catmull_rom(sx);
         let wy = catmull_rom(sy);
-        var p = vec3<f32>(0.0);
-        for (var j = 0; j < 4; j += 1) {
-            for (var i = 0; i < 4; i += 1) {
-                p += g[i + 4 * j].xyz * (wx[i] * wy[j]);
-            }
-        }
+        let p = weighted_row(g00, g10, g20, g30, wx) * wy.x + weighted_row(g01, g11, g21, g31, wx) * wy.y
+            + weighted_row(g02, g12, g22, g32, wx) * wy.z + weighted_row(g03, g13, g23, g33, wx) * wy.w;
         return vec4<f32>(p, 1.0);
     }
-    let top = mix(g[5].xyz, g[6].xyz, sx);
-    let bottom = mix(g[9].xyz, g[10].xyz, sx);
+    let top = mix(g11.xyz, g21.xyz, sx);
+    let bottom = mix(g12.xyz, g22.xyz, sx);
     return vec4<f32>(mix(top, bottom, sy), 1.0);
-}
-
-fn continuous(a: vec4<f32>, b: vec4<f32>, far: f32) -> bool {
-    return a.w > 0.0 && b.w > 0.0 && length(a.xyz - b.xyz) <= far;
 }
 
 @compute @workgroup_size(8, 8, 1)
