@@ -86,23 +86,13 @@ fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
     let cy = vec4<u32>(clamp(vec4<i32>(by) + vec4<i32>(-1, 0, 1, 2), vec4<i32>(0), vec4<i32>(nby - 1)));
     let px = min(3u * cx + vec4<u32>(1u), vec4<u32>(w - 1u));
     let py = min(3u * cy + vec4<u32>(1u), vec4<u32>(h - 1u));
-    // g{i}{j}: centre i along x, j along y. Block centres were cast by pass 1.
-    let g00 = centre_point(px.x, py.x);
-    let g10 = centre_point(px.y, py.x);
-    let g20 = centre_point(px.z, py.x);
-    let g30 = centre_point(px.w, py.x);
-    let g01 = centre_point(px.x, py.y);
+    // g{i}{j}: centre i along x, j along y. Block centres were cast by pass 1. The four nearest
+    // first: most pixels stop at them (background, or an edge to re-cast), and lanes that have
+    // stopped skip the other twelve loads.
     let g11 = centre_point(px.y, py.y);
     let g21 = centre_point(px.z, py.y);
-    let g31 = centre_point(px.w, py.y);
-    let g02 = centre_point(px.x, py.z);
     let g12 = centre_point(px.y, py.z);
     let g22 = centre_point(px.z, py.z);
-    let g32 = centre_point(px.w, py.z);
-    let g03 = centre_point(px.x, py.w);
-    let g13 = centre_point(px.y, py.w);
-    let g23 = centre_point(px.z, py.w);
-    let g33 = centre_point(px.w, py.w);
     let inner_hits = u32(g11.w > 0.0) + u32(g21.w > 0.0) + u32(g12.w > 0.0) + u32(g22.w > 0.0);
     if inner_hits == 0u {
         // All four nearest centres missed: background.
@@ -117,6 +107,18 @@ fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
         && continuous(g21, g22, far)) {
         return vec4<f32>(0.0, 0.0, 0.0, 2.0);
     }
+    let g00 = centre_point(px.x, py.x);
+    let g10 = centre_point(px.y, py.x);
+    let g20 = centre_point(px.z, py.x);
+    let g30 = centre_point(px.w, py.x);
+    let g01 = centre_point(px.x, py.y);
+    let g31 = centre_point(px.w, py.y);
+    let g02 = centre_point(px.x, py.z);
+    let g32 = centre_point(px.w, py.z);
+    let g03 = centre_point(px.x, py.w);
+    let g13 = centre_point(px.y, py.w);
+    let g23 = centre_point(px.z, py.w);
+    let g33 = centre_point(px.w, py.w);
     let all_close = continuous_line(g00, g10, g20, g30, far) && continuous_line(g01, g11, g21, g31, far)
         && continuous_line(g02, g12, g22, g32, far) && continuous_line(g03, g13, g23, g33, far)
         && continuous_line(g00, g01, g02, g03, far) && continuous_line(g10, g11, g12, g13, far)
