@@ -60,37 +60,40 @@ fn hit_label(p_world: vec3<f32>) -> u32 {
     return best;
 }
 
+// The offset from p0 to the stored point of pixel (xx, yy), w = 1 when it is a usable
+// neighbour (a hit, not too near, not too far), else w = 0.
+fn neighbour_offset(xx: i32, yy: i32, p0: vec3<f32>, near: f32, far: f32) -> vec4<f32> {
+    let inside = xx >= 0 && yy >= 0 && xx < i32(Q.image.x) && yy < i32(Q.image.y);
+    let cx = u32(clamp(xx, 0, i32(Q.image.x) - 1));
+    let cy = u32(clamp(yy, 0, i32(Q.image.y) - 1));
+    let p = points[cx + Q.image.x * cy];
+    let l = length(p.xyz - p0);
+    return vec4<f32>(p.xyz - p0, select(0.0, 1.0, inside && p.w > 0.0 && l > near && l < far));
+}
+
+// The cross product of two neighbour offsets, turned toward the viewer, when both are usable
+// and not nearly parallel; else zero.
+fn corner_normal(a: vec4<f32>, b: vec4<f32>, dir: vec3<f32>) -> vec3<f32> {
+    let c = cross(a.xyz, b.xyz);
+    if a.w > 0.0 && b.w > 0.0 && length(c) > 0.17 * length(a.xyz) * length(b.xyz) {
+        let cn = normalize(c);
+        return select(cn, -cn, dot(cn, dir) > 0.0);
+    }
+    return vec3<f32>(0.0);
+}
+
+// Written without arrays or loops over the neighbours (lavapipe runs those per lane).
 fn image_space_normal(x: u32, y: u32, dir: vec3<f32>, fp: f32) -> vec3<f32> {
     let p0 = points[x + Q.image.x * y].xyz;
     let far = Q.misc.y * fp;
     let near = 1e-3 * fp;
-    var nb: array<vec4<f32>, 4>;
-    let offs = array<vec2<i32>, 4>(vec2<i32>(1, 0), vec2<i32>(0, -1), vec2<i32>(-1, 0), vec2<i32>(0, 1));
-    for (var q = 0; q < 4; q += 1) {
-        let xx = i32(x) + offs[q].x;
-        let yy = i32(y) + offs[q].y;
-        nb[q] = vec4<f32>(0.0);
-        if xx < 0 || yy < 0 || xx >= i32(Q.image.x) || yy >= i32(Q.image.y) {
-            continue;
-        }
-        let p = points[u32(xx) + Q.image.x * u32(yy)];
-        let l = length(p.xyz - p0);
-        if p.w > 0.0 && l > near && l < far {
-            nb[q] = vec4<f32>(p.xyz - p0, 1.0);
-        }
-    }
-    var sum = vec3<f32>(0.0);
-    for (var q = 0; q < 4; q += 1) {
-        let a = nb[q];
-        let b = nb[(q + 1) % 4];
-        if a.w > 0.0 && b.w > 0.0 {
-            let c = cross(a.xyz, b.xyz);
-            if length(c) > 0.17 * length(a.xyz) * length(b.xyz) {
-                let cn = normalize(c);
-                sum += select(cn, -cn, dot(cn, dir) > 0.0);
-            }
-        }
-    }
+    // Right, up (y - 1), left, down, in the order the corners pair them.
+    let n0 = neighbour_offset(i32(x) + 1, i32(y), p0, near, far);
+    let n1 = neighbour_offset(i32(x), i32(y) - 1, p0, near, far);
+    let n2 = neighbour_offset(i32(x) - 1, i32(y), p0, near, far);
+    let n3 = neighbour_offset(i32(x), i32(y) + 1, p0, near, far);
+    let sum = corner_normal(n0, n1, dir) + corner_normal(n1, n2, dir) + corner_normal(n2, n3, dir)
+        + corner_normal(n3, n0, dir);
     if length(sum) > 1e-12 {
         return normalize(sum);
     }
