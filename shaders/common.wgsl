@@ -40,9 +40,10 @@ var<private> Q: Params;
 // Per brick: its slot in the pool, or EMPTY (| INSIDE) | the chessboard distance in bricks to the
 // nearest stored brick, when it holds no candidate cell.
 @group(0) @binding(1) var<storage, read> brick_table: array<u32>;
-// Per slot: the APRON³ field values around the brick's cells (voxels -1 ..= BRICK + 1), x rows
-// padded to ROW values so that slots and rows start on vec4 boundaries.
-@group(0) @binding(2) var<storage, read> brick_values: array<vec4<f32>>;
+// Per slot: the APRON³ field values around the brick's cells (voxels -1 ..= BRICK + 1) as half
+// floats, two per word; each x row two vec4<u32> halves, values 0..=7 and values 4..=11, so that
+// any stencil row lies in one of them (src/field/gpu_layout.rs).
+@group(0) @binding(2) var<storage, read> brick_values: array<vec4<u32>>;
 // Per slot: BRICK³ candidate bits (the paper's rule: corner signs differ).
 @group(0) @binding(3) var<storage, read> brick_cells: array<u32>;
 // Per pixel after pass 1: t ≥ 0 hit, MISS, or NOT_CAST.
@@ -61,8 +62,8 @@ var<private> Q: Params;
 // Pinned to src/field/gpu_layout.rs by a test.
 const BRICK: u32 = 8u;
 const APRON: u32 = 11u;
-const ROW: u32 = 12u;
-const BRICK_VALUES: u32 = 1452u;
+const ROW_WORDS: u32 = 8u;
+const BRICK_WORDS: u32 = 968u;
 const APRON_VOXELS: u32 = 1331u;
 const BRICK_BITS_WORDS: u32 = 16u;
 const EMPTY: u32 = 0x80000000u;
@@ -122,46 +123,58 @@ fn is_candidate(slot: u32, cell: vec3<u32>) -> bool {
     return (brick_cells[slot * BRICK_BITS_WORDS + (n >> 5u)] & (1u << (n & 31u))) != 0u;
 }
 
+// The vec4<u32> index where the stored row (y, z) of a slot's apron begins.
+fn row_start(slot: u32, y: u32, z: u32) -> u32 {
+    return slot * (BRICK_WORDS / 4u) + (ROW_WORDS / 4u) * (y + APRON * z);
+}
+
 // Field value of voxel cell + o, o in -1 ..= 2 per axis, from the cell's brick.
 fn brick_value(slot: u32, cell: vec3<u32>, o: vec3<i32>) -> f32 {
     let q = vec3<u32>(vec3<i32>(cell % BRICK) + o + vec3<i32>(1));
-    let n = slot * BRICK_VALUES + q.x + ROW * (q.y + APRON * q.z);
-    return brick_values[n / 4u][n % 4u];
+    let half = select(0u, 1u, q.x >= 8u);
+    let i = q.x - 4u * half;
+    let w = brick_values[row_start(slot, q.y, q.z) + half];
+    let pair = unpack2x16float(select(select(w.x, w.y, i >= 2u), select(w.z, w.w, i >= 6u), i >= 4u));
+    return select(pair.x, pair.y, (i & 1u) == 1u);
 }
 
-// One stencil row: the 4 values from `first` (the row's first vec4) shifted by `shift` values.
-// Row starts are multiples of 4 values; a stencil row lies in two consecutive vec4s.
-fn stencil_row(first: u32, shift: u32) -> vec4<f32> {
-    let a = brick_values[first];
-    let b = brick_values[first + 1u];
-    switch shift {
-        case 0u: { return a; }
-        case 1u: { return vec4<f32>(a.yzw, b.x); }
-        case 2u: { return vec4<f32>(a.zw, b.xy); }
-        default: { return vec4<f32>(a.w, b.xyz); }
+// One stencil row, values first ..= first + 3 of the eight half floats in w (first = 0..4).
+fn stencil_row(w: vec4<u32>, first: u32) -> vec4<f32> {
+    let a = unpack2x16float(w.x);
+    let b = unpack2x16float(w.y);
+    let c = unpack2x16float(w.z);
+    let d = unpack2x16float(w.w);
+    switch first {
+        case 0u: { return vec4<f32>(a, b); }
+        case 1u: { return vec4<f32>(a.y, b, c.x); }
+        case 2u: { return vec4<f32>(b, c); }
+        case 3u: { return vec4<f32>(b.y, c, d.x); }
+        default: { return vec4<f32>(c, d); }
     }
 }
 
 // The 4×4×4 field values around a cell, one x row per vec4: s[j + 4k][i] is voxel
-// cell + (i-1, j-1, k-1) (the CPU twin's flat s[i + 4j + 16k]).
-// Written out row by row: lavapipe runs dynamically indexed private arrays as per-lane loops,
-// so every stencil index in these functions is a constant.
+// cell + (i-1, j-1, k-1) (the CPU twin's flat s[i + 4j + 16k]). One load per row: the row half
+// that holds the stencil's four values. Written out row by row: lavapipe runs dynamically
+// indexed private arrays as per-lane loops, so every stencil index here is a constant.
 fn cell_samples(slot: u32, cell: vec3<u32>) -> array<vec4<f32>, 16> {
     let l = cell % BRICK;
-    let shift = l.x % 4u;
-    // vec4 index of row (j, k) = base + 3 j + 33 k (ROW / 4 = 3 vec4s per row, APRON rows).
-    let base = slot * (BRICK_VALUES / 4u) + l.x / 4u + (ROW / 4u) * (l.y + APRON * l.z);
-    let ry = ROW / 4u;
-    let rz = (ROW / 4u) * APRON;
+    let half = select(0u, 1u, l.x > 4u);
+    let f = l.x - 4u * half;
+    let base = row_start(slot, l.y, l.z) + half;
+    let ry = ROW_WORDS / 4u;
+    let rz = (ROW_WORDS / 4u) * APRON;
     return array<vec4<f32>, 16>(
-        stencil_row(base, shift), stencil_row(base + ry, shift),
-        stencil_row(base + 2u * ry, shift), stencil_row(base + 3u * ry, shift),
-        stencil_row(base + rz, shift), stencil_row(base + rz + ry, shift),
-        stencil_row(base + rz + 2u * ry, shift), stencil_row(base + rz + 3u * ry, shift),
-        stencil_row(base + 2u * rz, shift), stencil_row(base + 2u * rz + ry, shift),
-        stencil_row(base + 2u * rz + 2u * ry, shift), stencil_row(base + 2u * rz + 3u * ry, shift),
-        stencil_row(base + 3u * rz, shift), stencil_row(base + 3u * rz + ry, shift),
-        stencil_row(base + 3u * rz + 2u * ry, shift), stencil_row(base + 3u * rz + 3u * ry, shift),
+        stencil_row(brick_values[base], f), stencil_row(brick_values[base + ry], f),
+        stencil_row(brick_values[base + 2u * ry], f), stencil_row(brick_values[base + 3u * ry], f),
+        stencil_row(brick_values[base + rz], f), stencil_row(brick_values[base + rz + ry], f),
+        stencil_row(brick_values[base + rz + 2u * ry], f), stencil_row(brick_values[base + rz + 3u * ry], f),
+        stencil_row(brick_values[base + 2u * rz], f), stencil_row(brick_values[base + 2u * rz + ry], f),
+        stencil_row(brick_values[base + 2u * rz + 2u * ry], f),
+        stencil_row(brick_values[base + 2u * rz + 3u * ry], f),
+        stencil_row(brick_values[base + 3u * rz], f), stencil_row(brick_values[base + 3u * rz + ry], f),
+        stencil_row(brick_values[base + 3u * rz + 2u * ry], f),
+        stencil_row(brick_values[base + 3u * rz + 3u * ry], f),
     );
 }
 

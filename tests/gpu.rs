@@ -266,8 +266,8 @@ fn too_large_for_the_device_is_refused() {
     );
     let max = ctx.info.max_storage_buffer_range as usize;
     let mut layout = tricast::field::gpu_layout::BrickLayout::new(&field);
-    let slots = max / (4 * tricast::field::gpu_layout::BRICK_VALUES) + 1;
-    layout.values = vec![0.0; slots * tricast::field::gpu_layout::BRICK_VALUES];
+    let slots = max / (4 * tricast::field::gpu_layout::BRICK_WORDS) + 1;
+    layout.values = vec![0; slots * tricast::field::gpu_layout::BRICK_WORDS];
     let err = match GpuRenderer::with_layout(ctx, &field, &layout) {
         Ok(_) => panic!("a layout over the binding limit must be refused"),
         Err(e) => e.to_string(),

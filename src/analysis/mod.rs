@@ -13,7 +13,8 @@ mod volume;
 pub use accuracy::{close_up_views, measure, ErrorStats, Measurement};
 pub use calibrate::{calibration_shapes, fit_h_term, HFit};
 pub use compare::{
-    frame_diff, FrameDiff, MAX_MEAN_HIT_DIFF, MIN_COLOUR_AGREEMENT, MIN_HIT_AGREEMENT,
+    frame_diff, FrameDiff, HIT_TOLERANCE, MIN_COLOUR_AGREEMENT, MIN_HIT_AGREEMENT,
+    MIN_HIT_POINT_AGREEMENT,
 };
 pub use shapes::{voxelize, Shape};
 pub use thin::{measure_thin, thin_cases, RayProbe, ThinCase, ThinKind, ThinMeasure};

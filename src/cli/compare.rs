@@ -6,7 +6,9 @@ use super::render::{make_labelled_renderer, Backend, ViewArgs};
 use anyhow::Result;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use tricast::analysis::{frame_diff, MAX_MEAN_HIT_DIFF, MIN_COLOUR_AGREEMENT, MIN_HIT_AGREEMENT};
+use tricast::analysis::{
+    frame_diff, HIT_TOLERANCE, MIN_COLOUR_AGREEMENT, MIN_HIT_AGREEMENT, MIN_HIT_POINT_AGREEMENT,
+};
 use tricast::render::{write_png, Frame};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -77,8 +79,11 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
         100.0 * MIN_HIT_AGREEMENT
     );
     println!(
-        "hit point diff:   mean {:.2e} voxel (threshold {MAX_MEAN_HIT_DIFF}), max {:.2e} voxel",
-        d.mean_hit_diff, d.max_hit_diff
+        "hit point diff:   {:.4} % of common hits within {HIT_TOLERANCE} voxel (threshold {} %); mean {:.2e}, max {:.2e} voxel",
+        100.0 * d.hit_point_agreement,
+        100.0 * MIN_HIT_POINT_AGREEMENT,
+        d.mean_hit_diff,
+        d.max_hit_diff
     );
     println!(
         "colour:           {:.4} % of pixels within 2/255 (threshold {} %), max {}/255",

@@ -1,7 +1,8 @@
 //! The field as the GPU reads it: sparse bricks (NanoVDB-like). The grid of cells is cut into
 //! bricks of `BRICK³` cells; only bricks near a candidate cell (corner signs differ) are stored,
 //! each with the `APRON³` voxel values its cells' 4×4×4 stencils read (voxels −1 ..= BRICK+1,
-//! clamped at the grid border), plus one candidate bit per cell. Every other brick is marked
+//! clamped at the grid border) as 16-bit floats, plus one candidate bit per cell. Every other
+//! brick is marked
 //! uniformly outside or inside, and traversal skips it whole. The derivatives are not stored:
 //! the Hermite interpolant with central differences is the Catmull–Rom spline of the stencil,
 //! which the shader evaluates directly (see `interp::ray_poly`).
@@ -12,12 +13,14 @@ use rayon::prelude::*;
 
 pub const BRICK: usize = 8;
 pub const APRON: usize = BRICK + 3;
-/// Stored length of an x row of the apron: APRON rounded up to whole vec4s, so every brick and
-/// every row starts on a 16-byte boundary and the shader reads a 4-sample stencil row with two
-/// vec4 loads instead of four scalar ones (lavapipe is bound by storage loads).
-pub const ROW: usize = APRON.div_ceil(4) * 4;
-/// Stored values per brick (rows padded to [`ROW`]).
-pub const BRICK_VALUES: usize = ROW * APRON * APRON;
+/// Words (u32, two f16 values each) of one stored x row of the apron: two 16-byte halves, the
+/// first holding values 0..=7 and the second values 4..=11 (value 11, past the apron, repeats
+/// value 10). Any 4-sample stencil row (values l..l+3, l = 0..=7) lies inside one half, so the
+/// shader reads it with a single `vec4<u32>` load: lavapipe pays per load instruction, not per
+/// component.
+pub const ROW_WORDS: usize = 8;
+/// Stored words per brick.
+pub const BRICK_WORDS: usize = ROW_WORDS * APRON * APRON;
 /// Voxels of a brick's apron (the labels are stored without row padding).
 pub const APRON_VOXELS: usize = APRON * APRON * APRON;
 pub const BRICK_BITS_WORDS: usize = BRICK * BRICK * BRICK / 32;
@@ -33,9 +36,10 @@ pub struct BrickLayout {
     pub brick_dims: [usize; 3],
     /// Per brick (x fastest): slot index, or [`EMPTY`] (| [`INSIDE`]) | distance.
     pub table: Vec<u32>,
-    /// Per slot: `BRICK_VALUES` values, x fastest, rows of [`ROW`] (the last `ROW − APRON`
-    /// of each row unused).
-    pub values: Vec<f32>,
+    /// Per slot: `BRICK_WORDS` words, rows of [`ROW_WORDS`] (see there), y then z; each word
+    /// two IEEE half floats, the lower-indexed value in the low 16 bits (WGSL's
+    /// `unpack2x16float`).
+    pub values: Vec<u32>,
     /// Per slot: `BRICK_BITS_WORDS` words of candidate bits, cell `x + 8(y + 8z)`.
     pub cells: Vec<u32>,
 }
@@ -108,24 +112,26 @@ impl BrickLayout {
         }
         let slots = origins.len();
         p.stage("brick layout: bricks", slots as u64);
-        let mut values = vec![0f32; slots * BRICK_VALUES];
+        let mut values = vec![0u32; slots * BRICK_WORDS];
         let mut cells = vec![0u32; slots * BRICK_BITS_WORDS];
         values
-            .par_chunks_mut(BRICK_VALUES)
+            .par_chunks_mut(BRICK_WORDS)
             .zip(cells.par_chunks_mut(BRICK_BITS_WORDS))
             .zip(origins.par_iter())
             .try_for_each(|((vals, bits), origin)| {
                 check(p)?;
                 for qz in 0..APRON {
                     for qy in 0..APRON {
-                        for qx in 0..APRON {
-                            vals[qx + ROW * (qy + APRON * qz)] = field.get_clamped(
+                        let mut row = [0.0f64; APRON];
+                        for (qx, v) in row.iter_mut().enumerate() {
+                            *v = field.get_clamped(
                                 (origin[0] + qx) as isize - 1,
                                 (origin[1] + qy) as isize - 1,
                                 (origin[2] + qz) as isize - 1,
-                            )
-                                as f32;
+                            );
                         }
+                        let start = ROW_WORDS * (qy + APRON * qz);
+                        vals[start..start + ROW_WORDS].copy_from_slice(&pack_row(&row));
                     }
                 }
                 for lz in 0..BRICK {
@@ -161,7 +167,7 @@ impl BrickLayout {
     }
 
     pub fn slots(&self) -> usize {
-        self.values.len() / BRICK_VALUES
+        self.values.len() / BRICK_WORDS
     }
 
     /// Bytes the GPU holds for the field.
@@ -179,16 +185,50 @@ impl BrickLayout {
         }
         let l = [c[0] % BRICK, c[1] % BRICK, c[2] % BRICK];
         let mut s = [0.0; 64];
+        // The half of the row that holds values l.x ..= l.x + 3, as the shader picks it.
+        let half = if l[0] > 4 { 1 } else { 0 };
+        let first = l[0] - 4 * half;
         for k in 0..4 {
             for j in 0..4 {
+                let row =
+                    slot as usize * BRICK_WORDS + ROW_WORDS * ((l[1] + j) + APRON * (l[2] + k));
+                let words = &self.values[row + 4 * half..row + 4 * half + 4];
                 for i in 0..4 {
-                    let q = (l[0] + i) + ROW * ((l[1] + j) + APRON * (l[2] + k));
-                    s[i + 4 * j + 16 * k] = self.values[slot as usize * BRICK_VALUES + q] as f64;
+                    s[i + 4 * j + 16 * k] = half_value(words, first + i);
                 }
             }
         }
         Some(s)
     }
+}
+
+/// The f32 → f16 rounding of the stored values (round to nearest even, as the GPU's
+/// `unpack2x16float` reads them back exactly).
+pub fn to_half(v: f64) -> half::f16 {
+    half::f16::from_f64(v)
+}
+
+fn pack_pair(a: f64, b: f64) -> u32 {
+    to_half(a).to_bits() as u32 | (to_half(b).to_bits() as u32) << 16
+}
+
+/// One apron row as stored: words 0..4 hold values 0..=7, words 4..8 values 4..=11 (value 11
+/// repeats value 10).
+fn pack_row(row: &[f64; APRON]) -> [u32; ROW_WORDS] {
+    let v = |i: usize| row[i.min(APRON - 1)];
+    let mut w = [0u32; ROW_WORDS];
+    for (h, first) in [(0, 0), (1, 4)] {
+        for k in 0..4 {
+            w[4 * h + k] = pack_pair(v(first + 2 * k), v(first + 2 * k + 1));
+        }
+    }
+    w
+}
+
+/// Value `i` (0..8) of the eight half floats in four words.
+fn half_value(words: &[u32], i: usize) -> f64 {
+    let bits = (words[i / 2] >> (16 * (i % 2))) as u16;
+    half::f16::from_bits(bits).to_f64()
 }
 
 /// The labels as the GPU reads them: per stored brick the palette indices of the same `APRON³`
@@ -325,8 +365,8 @@ mod tests {
         for (name, value) in [
             ("BRICK", BRICK),
             ("APRON", APRON),
-            ("ROW", ROW),
-            ("BRICK_VALUES", BRICK_VALUES),
+            ("ROW_WORDS", ROW_WORDS),
+            ("BRICK_WORDS", BRICK_WORDS),
             ("APRON_VOXELS", APRON_VOXELS),
             ("BRICK_BITS_WORDS", BRICK_BITS_WORDS),
         ] {
@@ -440,7 +480,9 @@ mod tests {
                                 j as isize + ((n / 4) % 4) as isize - 1,
                                 k as isize + (n / 16) as isize - 1,
                             );
-                            assert_eq!(got, want as f32 as f64);
+                            assert_eq!(got, to_half(want).to_f64());
+                            // Half precision: 11 significant bits.
+                            assert!((got - want).abs() <= want.abs() * 4.9e-4 + 6e-8);
                         }
                     }
                     if s.is_none() {
