@@ -23,19 +23,41 @@ fn brick_label(slot: u32, cell: vec3<u32>, v: vec3<i32>) -> u32 {
     return (w >> ((q % per_word) * bits)) & ((1u << bits) - 1u);
 }
 
-// The label rule at a world hit point, with the interpolant's index-space gradient as the
-// outward normal: the voxel nearest to q = p - n/2, else the nearest selected of the 8 around q.
-fn hit_label(p_world: vec3<f32>) -> u32 {
-    let p = to_index_point(p_world);
-    let cell = vec3<u32>(clamp(vec3<i32>(floor(p)), vec3<i32>(0), vec3<i32>(cell_dims()) - vec3<i32>(1)));
-    let slot = brick_slot(cell);
-    if (slot & EMPTY) != 0u {
+// The interpolant's gradient at a hit, found once for the normal and the label.
+struct HitGradient {
+    // The hit in field index coordinates, its cell and the cell's slot (EMPTY: not stored).
+    p: vec3<f32>,
+    cell: vec3<u32>,
+    slot: u32,
+    // Index-space gradient (zero when the brick is not stored).
+    g: vec3<f32>,
+}
+
+fn hit_gradient(p_world: vec3<f32>) -> HitGradient {
+    var h: HitGradient;
+    h.p = to_index_point(p_world);
+    h.cell = vec3<u32>(clamp(vec3<i32>(floor(h.p)), vec3<i32>(0), vec3<i32>(cell_dims()) - vec3<i32>(1)));
+    h.slot = brick_slot(h.cell);
+    h.g = vec3<f32>(0.0);
+    if (h.slot & EMPTY) == 0u {
+        atomicAdd(&counters[1], 1u);
+        h.g = interp_gradient(cell_samples(h.slot, h.cell), FILTER, h.p - vec3<f32>(h.cell)).yzw;
+    }
+    return h;
+}
+
+// The label rule at a hit, with the interpolant's index-space gradient as the outward normal:
+// the voxel nearest to q = p - n/2, else the nearest selected of the 8 around q.
+fn hit_label(h: HitGradient) -> u32 {
+    if (h.slot & EMPTY) != 0u {
         return 0u;
     }
-    let g = interp_gradient(cell_samples(slot, cell), FILTER, p - vec3<f32>(cell)).yzw;
+    let slot = h.slot;
+    let cell = h.cell;
+    let p = h.p;
     var n = vec3<f32>(0.0);
-    if length(g) > 0.0 {
-        n = normalize(g);
+    if length(h.g) > 0.0 {
+        n = normalize(h.g);
     }
     let q = p - 0.5 * n;
     let nearest = brick_label(slot, cell, vec3<i32>(floor(q + vec3<f32>(0.5))));
@@ -100,18 +122,11 @@ fn image_space_normal(x: u32, y: u32, dir: vec3<f32>, fp: f32) -> vec3<f32> {
     return vec3<f32>(0.0);
 }
 
-fn gradient_normal(p_world: vec3<f32>, dir: vec3<f32>) -> vec3<f32> {
-    let p = to_index_point(p_world);
-    let cell = vec3<u32>(clamp(vec3<i32>(floor(p)), vec3<i32>(0), vec3<i32>(cell_dims()) - vec3<i32>(1)));
-    let slot = brick_slot(cell);
-    if (slot & EMPTY) != 0u {
-        return -dir;
-    }
-    atomicAdd(&counters[1], 1u);
-    let g = interp_gradient(cell_samples(slot, cell), FILTER, p - vec3<f32>(cell)).yzw;
+fn gradient_normal(h: HitGradient, dir: vec3<f32>) -> vec3<f32> {
     // World normal = (world->index linear)ᵀ · index gradient.
+    let g = h.g;
     let n = vec3<f32>(dot(Q.w2i_x.xyz, g), dot(Q.w2i_y.xyz, g), dot(Q.w2i_z.xyz, g));
-    if length(n) == 0.0 {
+    if (h.slot & EMPTY) != 0u || length(n) == 0.0 {
         return -dir;
     }
     return normalize(n);
@@ -156,13 +171,20 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     if NORMALS == 0u {
         n = image_space_normal(id.x, id.y, dir, footprint(length(p.xyz - Q.eye_world.xyz)));
     }
+    // The gradient once, for the normal (gradient normals, or image-space ones that found no
+    // usable neighbours) and for the label.
+    var h: HitGradient;
+    h.slot = EMPTY;
+    if LABELS || length(n) == 0.0 {
+        h = hit_gradient(p.xyz);
+    }
     if length(n) == 0.0 {
-        n = gradient_normal(p.xyz, dir);
+        n = gradient_normal(h, dir);
     }
     var base = Q.colour.xyz;
     var label = 0u;
     if LABELS {
-        label = hit_label(p.xyz);
+        label = hit_label(h);
         base = palette[label].xyz;
     }
     // w: the palette index, read back as the pixel's label.
