@@ -99,10 +99,16 @@ pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) 
     let labelled = set.is_some();
     let item = std::rc::Rc::new(std::cell::Cell::new(1usize));
     let item_seen = item.clone();
-    let vol = volume::load_checked(path, move |dims, bytes| {
-        item_seen.set(bytes);
-        memory::check_preprocessing(dims, bytes, kind, labelled, None)
-    })?;
+    let reading = super::progress::Bars::stderr();
+    let vol = volume::load_with(
+        path,
+        move |dims, bytes| {
+            item_seen.set(bytes);
+            memory::check_preprocessing(dims, bytes, kind, labelled, None)
+        },
+        &reading,
+    )?;
+    drop(reading);
     let check_surface = |mask: &Mask| -> Result<()> {
         if matches!(kind, FieldKind::Smooth { .. }) {
             let surface = memory::surface_voxels(mask);

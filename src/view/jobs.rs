@@ -144,9 +144,11 @@ impl Jobs {
         self.spawn(move |w| {
             w.set_stage(Some(format!("reading {}", path.display())), 0);
             // Refuse what cannot be preprocessed in memory before the reader allocates it.
-            let vol = volume::load_checked(&path, move |dims, item| {
-                memory::check_preprocessing(dims, item, kind, labelled, None)
-            })
+            let vol = volume::load_with(
+                &path,
+                move |dims, item| memory::check_preprocessing(dims, item, kind, labelled, None),
+                w,
+            )
             .map_err(|e| e.to_string())?;
             w.check()?;
             w.set_stage(Some("masking".into()), 0);

@@ -37,6 +37,7 @@ use super::nrrd::{
     HeaderLines, Payload, Start,
 };
 use super::{Volume, VolumeError};
+use crate::progress::Progress;
 use glam::{DMat4, DVec3};
 use std::collections::HashMap;
 use std::fs::File;
@@ -395,7 +396,7 @@ fn plan(h: &Header, header_path: &Path) -> Result<Plan, String> {
 }
 
 /// Read a MetaImage volume from a `.mha` or `.mhd` file.
-pub fn read(path: &Path) -> Result<Volume, VolumeError> {
+pub fn read(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
     let herr = |m: String| VolumeError::new(path, m);
     let file = File::open(path).map_err(|e| herr(format!("cannot open: {e}")))?;
     let meta = file
@@ -407,7 +408,7 @@ pub fn read(path: &Path) -> Result<Volume, VolumeError> {
     let h = read_header(file).map_err(herr)?;
     let p = plan(&h, path).map_err(herr)?;
     let data_path = p.data_file.clone().unwrap_or_else(|| path.to_path_buf());
-    let data = read_payload(&data_path, &p.payload).map_err(|m| match &p.data_file {
+    let data = read_payload(&data_path, &p.payload, progress).map_err(|m| match &p.data_file {
         Some(d) => VolumeError::new(path, format!("data file {}: {m}", d.display())),
         None => VolumeError::new(path, m),
     })?;

@@ -27,7 +27,9 @@ pub use palette::{
 };
 pub use stats::VolumeInfo;
 
+use crate::progress::{NoProgress, Progress};
 use glam::{DMat4, DVec3};
+use std::io::{self, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 /// Voxel values as stored in the file (no conversion, so label maps stay exact).
@@ -142,6 +144,17 @@ pub fn load_checked(
     path: &Path,
     check: impl Fn([usize; 3], usize) -> Result<(), String> + 'static,
 ) -> Result<Volume, VolumeError> {
+    load_with(path, check, &NoProgress)
+}
+
+/// [`load_checked`], reporting the reading of the voxel data to `progress` as a stage
+/// "reading NAME" in bytes of the file (compressed bytes for a compressed file); a cancel stops
+/// the read with an error.
+pub fn load_with(
+    path: &Path,
+    check: impl Fn([usize; 3], usize) -> Result<(), String> + 'static,
+    progress: &dyn Progress,
+) -> Result<Volume, VolumeError> {
     struct Reset;
     impl Drop for Reset {
         fn drop(&mut self) {
@@ -150,7 +163,7 @@ pub fn load_checked(
     }
     SIZE_CHECK.with(|c| *c.borrow_mut() = Some(Box::new(check)));
     let _reset = Reset;
-    load(path)
+    load_reporting(path, progress)
 }
 
 /// The check [`load_checked`] installed, if any.
@@ -162,6 +175,10 @@ pub(crate) fn size_check(dims: [usize; 3], item: usize) -> Result<(), String> {
 /// (NRRD, e.g. Slicer's `.seg.nrrd`); `.mha`, `.mhd` (MetaImage); `.npy` (NumPy); or `.json` /
 /// `.raw` (raw data with a JSON sidecar, as in `../shared/data`).
 pub fn load(path: &Path) -> Result<Volume, VolumeError> {
+    load_reporting(path, &NoProgress)
+}
+
+fn load_reporting(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().to_lowercase())
@@ -170,20 +187,99 @@ pub fn load(path: &Path) -> Result<Volume, VolumeError> {
         return Err(VolumeError::new(path, "no such file"));
     }
     if name.ends_with(".nii") || name.ends_with(".nii.gz") {
-        nifti::read(path)
+        nifti::read(path, progress)
     } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
-        nrrd::read(path)
+        nrrd::read(path, progress)
     } else if name.ends_with(".mha") || name.ends_with(".mhd") {
-        metaimage::read(path)
+        metaimage::read(path, progress)
     } else if name.ends_with(".npy") {
-        npy::read(path)
+        npy::read(path, progress)
     } else if name.ends_with(".json") || name.ends_with(".raw") {
-        raw::read(path)
+        raw::read(path, progress)
     } else {
         Err(VolumeError::new(
             path,
             "unknown file type (expected .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, or \
              .raw/.json with a JSON sidecar)",
         ))
+    }
+}
+
+/// A data file's reader that reports the bytes read to a [`Progress`] (one stage, the file's
+/// length as its total) and fails with "cancelled" once the receiver cancels.
+pub(crate) struct ProgressReader<'p, R> {
+    inner: R,
+    progress: &'p dyn Progress,
+}
+
+impl<'p, R> ProgressReader<'p, R> {
+    pub(crate) fn new(inner: R, path: &Path, total: u64, progress: &'p dyn Progress) -> Self {
+        let name = path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        progress.stage(&format!("reading {name}"), total);
+        ProgressReader { inner, progress }
+    }
+}
+
+impl<R: Read> Read for ProgressReader<'_, R> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        if self.progress.cancelled() {
+            return Err(io::Error::other("cancelled"));
+        }
+        let n = self.inner.read(buf)?;
+        self.progress.advance(n as u64);
+        Ok(n)
+    }
+}
+
+impl<R: Seek> Seek for ProgressReader<'_, R> {
+    fn seek(&mut self, pos: SeekFrom) -> io::Result<u64> {
+        self.inner.seek(pos)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::testing::Recorder;
+
+    fn data(name: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data")
+            .join(name)
+    }
+
+    #[test]
+    fn reading_reports_the_file_bytes_and_stops_on_cancel() {
+        for name in ["analytic_sphere_64.nii.gz", "analytic_sphere_64.json"] {
+            let path = data(name);
+            let r = Recorder::new(None);
+            let v = load_with(&path, |_, _| Ok(()), &r).expect("reads");
+            assert_eq!(v.dims, [64, 64, 64]);
+            let stages = r.stages();
+            assert_eq!(stages.len(), 1, "{stages:?}");
+            let (stage, total, done) = &stages[0];
+            assert!(stage.starts_with("reading analytic_sphere_64"), "{stage}");
+            // The whole data file, in bytes of the file (compressed for .nii.gz).
+            let file = if name.ends_with(".json") {
+                path.with_extension("raw")
+            } else {
+                path.clone()
+            };
+            let len = std::fs::metadata(&file).unwrap().len();
+            assert_eq!(*total, len, "{name}");
+            assert!(
+                *done >= len * 9 / 10 && *done <= len,
+                "{name}: {done} of {len}"
+            );
+            // A receiver that cancels: a clear error, no volume.
+            let r = Recorder::new(Some(0));
+            match load_with(&path, |_, _| Ok(()), &r) {
+                Ok(_) => panic!("{name}: read although cancelled"),
+                Err(e) => assert!(e.to_string().contains("cancelled"), "{e}"),
+            }
+        }
     }
 }

@@ -6,7 +6,9 @@
 //!
 //! Also home of the helpers the raw reader shares (data types, size limit, decoding, checks).
 
+use super::ProgressReader;
 use super::{Volume, VolumeError, Voxels};
+use crate::progress::Progress;
 use flate2::read::MultiGzDecoder;
 use glam::{DMat3, DMat4, DVec3, DVec4};
 use std::fs::File;
@@ -570,8 +572,9 @@ fn truncated(nbytes: usize, offset: u64, found: u64) -> String {
 
 /// Read a NIfTI-1 volume from a `.nii` or `.nii.gz` file (compression is detected from the
 /// content, not the name).
-pub fn read(path: &Path) -> Result<Volume, VolumeError> {
-    let (dims, voxels, affine) = read_inner(path).map_err(|m| VolumeError::new(path, m))?;
+pub fn read(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
+    let (dims, voxels, affine) =
+        read_inner(path, progress).map_err(|m| VolumeError::new(path, m))?;
     Ok(Volume {
         dims,
         voxels,
@@ -582,13 +585,13 @@ pub fn read(path: &Path) -> Result<Volume, VolumeError> {
 
 type Parts = ([usize; 3], Voxels, DMat4);
 
-fn read_inner(path: &Path) -> Result<Parts, String> {
+fn read_inner(path: &Path, progress: &dyn Progress) -> Result<Parts, String> {
     let file = File::open(path).map_err(|e| format!("cannot open: {e}"))?;
     let meta = file.metadata().map_err(|e| format!("cannot stat: {e}"))?;
     if meta.is_dir() {
         return Err("is a directory, not a NIfTI file".into());
     }
-    let mut br = BufReader::new(file);
+    let mut br = BufReader::new(ProgressReader::new(file, path, meta.len(), progress));
     let head = br.fill_buf().map_err(|e| io_msg(&e, false))?;
     let gz = head.len() >= 2 && head[0] == 0x1f && head[1] == 0x8b;
     if gz {
@@ -661,7 +664,7 @@ trait MaybeSeek {
     fn seek_to(&mut self, pos: u64) -> io::Result<()>;
 }
 
-impl MaybeSeek for BufReader<File> {
+impl<R: Read + Seek> MaybeSeek for BufReader<R> {
     fn seek_to(&mut self, pos: u64) -> io::Result<()> {
         self.seek(SeekFrom::Start(pos)).map(|_| ())
     }

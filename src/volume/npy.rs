@@ -30,6 +30,7 @@ use super::nifti::{
 };
 use super::nrrd::{read_payload, short, Compression, Payload, Start};
 use super::{Volume, VolumeError, Voxels};
+use crate::progress::Progress;
 use glam::{DMat4, DVec4};
 use serde_json::Value;
 use std::fs::File;
@@ -472,7 +473,7 @@ fn sidecar_affine(json: &Path, dims: [u64; 3]) -> Result<Option<DMat4>, String> 
 }
 
 /// Read a NumPy `.npy` volume (see the module doc for the axis order).
-pub fn read(path: &Path) -> Result<Volume, VolumeError> {
+pub fn read(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
     let err = |m: String| VolumeError::new(path, m);
     let (h, offset) = read_header(path).map_err(err)?;
     let dims64 = dims_of(&h.shape, h.fortran).map_err(err)?;
@@ -491,6 +492,7 @@ pub fn read(path: &Path) -> Result<Volume, VolumeError> {
             nbytes,
             exact: true,
         },
+        progress,
     )
     .map_err(err)?;
     let mut voxels = decode(&data, h.dtype, h.endian).map_err(err)?;

@@ -32,7 +32,9 @@
 //! a gzip bomb costs no more than an honest file of that size).
 
 use super::nifti::{check_affine, checked_sizes, volume_from_payload, DType, Endian};
+use super::ProgressReader;
 use super::{ColourTable, Volume, VolumeError};
+use crate::progress::Progress;
 use flate2::bufread::{MultiGzDecoder, ZlibDecoder};
 use glam::{DMat4, DVec3, DVec4};
 use std::collections::{BTreeMap, HashMap};
@@ -154,7 +156,11 @@ fn truncated(nbytes: usize, offset: u64, found: u64) -> String {
 
 /// Read the voxel bytes `p` describes from `path`. Uncompressed sizes are checked against the
 /// file length before allocating; a compressed stream is decompressed only up to `p.nbytes`.
-pub(super) fn read_payload(path: &Path, p: &Payload) -> Result<Vec<u8>, String> {
+pub(super) fn read_payload(
+    path: &Path,
+    p: &Payload,
+    progress: &dyn Progress,
+) -> Result<Vec<u8>, String> {
     let file = File::open(path).map_err(|e| format!("cannot open: {e}"))?;
     let meta = file.metadata().map_err(|e| format!("cannot stat: {e}"))?;
     if meta.is_dir() {
@@ -185,7 +191,7 @@ pub(super) fn read_payload(path: &Path, p: &Payload) -> Result<Vec<u8>, String> 
         );
     }
     let avail = len - start;
-    let mut r = BufReader::new(file);
+    let mut r = BufReader::new(ProgressReader::new(file, path, len, progress));
     r.seek(SeekFrom::Start(start))
         .map_err(|e| format!("read error: {e}"))?;
 
@@ -991,7 +997,7 @@ fn skip_lines(path: &Path, start: u64, n: u64) -> Result<u64, String> {
 }
 
 /// Read a NRRD volume from a `.nrrd` or `.nhdr` file.
-pub fn read(path: &Path) -> Result<Volume, VolumeError> {
+pub fn read(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
     let herr = |m: String| VolumeError::new(path, m);
     let file = File::open(path).map_err(|e| herr(format!("cannot open: {e}")))?;
     let meta = file
@@ -1014,7 +1020,7 @@ pub fn read(path: &Path) -> Result<Volume, VolumeError> {
             .ok_or_else(|| derr(format!("byte skip {} is too large", p.byte_skip)))?;
         p.payload.start = Start::At(offset);
     }
-    let data = read_payload(&data_path, &p.payload).map_err(derr)?;
+    let data = read_payload(&data_path, &p.payload, progress).map_err(derr)?;
     volume_from_payload(path, p.dims, p.affine, data, p.dtype, p.endian).map_err(herr)
 }
 

@@ -8,7 +8,9 @@
 use super::nifti::{
     affine_from_rows, check_affine, check_finite, checked_sizes, decode, DType, Endian,
 };
+use super::ProgressReader;
 use super::{Volume, VolumeError};
+use crate::progress::Progress;
 use glam::{DMat4, DVec4};
 use serde_json::{Map, Value};
 use std::fs::File;
@@ -25,7 +27,7 @@ fn has_ext(p: &Path, ext: &str) -> bool {
 }
 
 /// Read a raw volume given either its `.json` sidecar or its `.raw` data file.
-pub fn read(path: &Path) -> Result<Volume, VolumeError> {
+pub fn read(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
     let given_raw = !has_ext(path, "json");
     let json_path = if given_raw {
         let j = path.with_extension("json");
@@ -51,7 +53,7 @@ pub fn read(path: &Path) -> Result<Volume, VolumeError> {
         side.file.clone()
     };
     let rerr = |m: String| VolumeError::new(&raw_path, m);
-    let voxels = read_raw(&raw_path, &side).map_err(rerr)?;
+    let voxels = read_raw(&raw_path, &side, progress).map_err(rerr)?;
     Ok(Volume {
         dims: side.dims,
         voxels,
@@ -207,8 +209,12 @@ fn parse_fields(obj: &Map<String, Value>, json_path: &Path) -> Result<Sidecar, S
     })
 }
 
-fn read_raw(raw_path: &Path, side: &Sidecar) -> Result<super::Voxels, String> {
-    let mut f = File::open(raw_path).map_err(|e| format!("cannot open raw data file: {e}"))?;
+fn read_raw(
+    raw_path: &Path,
+    side: &Sidecar,
+    progress: &dyn Progress,
+) -> Result<super::Voxels, String> {
+    let f = File::open(raw_path).map_err(|e| format!("cannot open raw data file: {e}"))?;
     let meta = f
         .metadata()
         .map_err(|e| format!("cannot stat raw data file: {e}"))?;
@@ -225,7 +231,8 @@ fn read_raw(raw_path: &Path, side: &Sidecar) -> Result<super::Voxels, String> {
         ));
     }
     let mut data = vec![0u8; side.nbytes];
-    f.read_exact(&mut data)
+    ProgressReader::new(f, raw_path, meta.len(), progress)
+        .read_exact(&mut data)
         .map_err(|e| format!("cannot read raw data file: {e}"))?;
     let voxels = decode(&data, side.dtype, side.endian)?;
     check_finite(&voxels)?;
