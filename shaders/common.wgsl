@@ -1,6 +1,7 @@
 // Shared by every pass: parameters, bindings, field access, the interpolants as polynomials along
-// a ray, root finding and traversal. Each function has a CPU twin of the same name (src/gpu/mirror.rs
-// or src/cpu), and tests pin them together. build.rs prepends this file to each stage.
+// a ray, root finding and traversal. A function with a CPU twin has its name (src/cpu, src/interp,
+// src/field, src/render); the test in src/gpu/shaders.rs lists every shader function as a twin,
+// with the file of the twin, or as GPU-only, with why. build.rs prepends this file to each stage.
 
 struct Params {
     eye_world: vec4<f32>,

@@ -1,6 +1,6 @@
 //! Pass 1: one ray through the field — traversal, the case analysis and root finding (SPEC §4).
 
-use super::roots::{golden_section_min, newton_bracketed, MinSearch};
+use super::roots::root_in_cell;
 use super::traverse::{clip_to_box, CellGrid, CellWalk};
 use crate::field::{cell_coefficients, CellCoefficients, Field};
 use crate::interp::{tricubic_gradient, tricubic_value, trilinear_gradient, trilinear_value};
@@ -54,8 +54,9 @@ pub struct RayCaster<'a> {
 }
 
 impl RayCaster<'_> {
-    /// Cast one ray; `hint` is a neighbouring ray's hit (ray-to-ray coherence).
-    pub fn cast(
+    /// Cast one ray; `hint` is a neighbouring ray's hit (ray-to-ray coherence). GPU twin:
+    /// `cast_ray` (which walks bricks, then cells; this walks the cells of the candidate grid).
+    pub fn cast_ray(
         &self,
         origin: DVec3,
         dir: DVec3,
@@ -69,9 +70,17 @@ impl RayCaster<'_> {
             (self.field.dims[2] - 1) as f64,
         );
         let (t0, t1) = clip_to_box(origin, dir, DVec3::ZERO, hi)?;
-        // Which side the ray starts on: usually outside; inside when the eye is in the solid,
-        // and then the first crossing out is the surface seen.
-        let (c0, l0) = locate(self.field, origin + dir * t0);
+        let sign = self.start_sign(origin + dir * t0, stats);
+        match self.step {
+            Some(step) => self.cast_steps(origin, dir, t0, t1, sign, step, stats),
+            None => self.cast_cases(origin, dir, t0, t1, sign, hint, stats),
+        }
+    }
+
+    /// Which side the ray starts on, +1 outside or −1 inside: usually outside; inside when the
+    /// eye is in the solid, and then the first crossing out is the surface seen.
+    fn start_sign(&self, p: DVec3, stats: &mut RenderStats) -> f64 {
+        let (c0, l0) = locate(self.field, p);
         let start_value = if self.grid.is_candidate(c0) {
             stats.evaluations += 1;
             interp_value(
@@ -82,10 +91,10 @@ impl RayCaster<'_> {
         } else {
             self.field.get(c0[0], c0[1], c0[2])
         };
-        let sign = if start_value > 0.0 { 1.0 } else { -1.0 };
-        match self.step {
-            Some(step) => self.cast_steps(origin, dir, t0, t1, sign, step, stats),
-            None => self.cast_cases(origin, dir, t0, t1, sign, hint, stats),
+        if start_value > 0.0 {
+            1.0
+        } else {
+            -1.0
         }
     }
 
@@ -111,42 +120,15 @@ impl RayCaster<'_> {
             let c = cell_coefficients(self.field, cell[0], cell[1], cell[2]);
             let base = DVec3::new(cell[0] as f64, cell[1] as f64, cell[2] as f64);
             let local = |t: f64| origin + dir * t - base;
-            let mut evals = 0u32;
             let phi = |t: f64| sign * interp_value(filter, &c, local(t));
             let phi_d = |t: f64| {
                 let (v, g) = interp_gradient(filter, &c, local(t));
                 (sign * v, sign * g.dot(dir))
             };
             let (f_in, d_in) = phi_d(t_in);
-            evals += 1;
-            if f_in <= 0.0 {
-                stats.evaluations += evals as u64;
-                return Some(RayHit { t: t_in, cell });
-            }
-            let f_out = phi(t_out);
-            evals += 1;
             let guess = hint.filter(|h| h.cell == cell).map(|h| h.t);
-            let root = if f_out <= 0.0 {
-                // Case 1: a root is bracketed.
-                let (r, n) = newton_bracketed(phi_d, t_in, t_out, f_in, f_out, guess, tol);
-                evals += n;
-                Some(r)
-            } else if d_in >= 0.0 {
-                // Case 2: moving away from the surface.
-                None
-            } else {
-                // Case 3: approaching; look for the minimum, and a crossing on the way.
-                let (res, n) = golden_section_min(phi, t_in, t_out, 1e-4 * (t_out - t_in));
-                evals += n;
-                match res {
-                    MinSearch::Crossed { t, value } => {
-                        let (r, n) = newton_bracketed(phi_d, t_in, t, f_in, value, guess, tol);
-                        evals += n;
-                        Some(r)
-                    }
-                    MinSearch::Positive { .. } => None,
-                }
-            };
+            let (root, n) = root_in_cell(phi, phi_d, t_in, t_out, f_in, d_in, guess, tol);
+            let evals = 1 + n;
             stats.evaluations += evals as u64;
             if let Some(t) = root {
                 return Some(RayHit { t, cell });
@@ -177,25 +159,46 @@ impl RayCaster<'_> {
             stats.candidate_cells += 1;
             let c = cell_coefficients(self.field, cell[0], cell[1], cell[2]);
             let base = DVec3::new(cell[0] as f64, cell[1] as f64, cell[2] as f64);
-            let mut n = ((t_in - t0) / dt).ceil();
-            loop {
-                let t = t0 + n * dt;
-                if t > t_out {
-                    break;
-                }
-                let v = sign * interp_value(self.filter, &c, origin + dir * t - base);
-                stats.evaluations += 1;
-                if v <= 0.0 {
-                    let t_hit = match last {
-                        Some((tp, vp)) => tp + (t - tp) * vp / (vp - v),
-                        None => t,
-                    };
-                    return Some(RayHit { t: t_hit, cell });
-                }
-                last = Some((t, v));
-                n += 1.0;
+            let ray = (origin, dir, t0, dt, sign);
+            if let Some(t) = self.step_cell(&c, base, ray, t_in, t_out, &mut last, stats) {
+                return Some(RayHit { t, cell });
             }
         }
         None
+    }
+
+    /// Constant-step sampling inside one candidate cell: the samples t0 + n·dt in
+    /// [t_in, t_out] of `ray` = (origin, dir, t0, dt, sign); `last` is the previous sample while
+    /// the cells since it were all sampled, so a crossing between cells is interpolated.
+    /// GPU twin: `step_cell`.
+    #[allow(clippy::too_many_arguments)]
+    fn step_cell(
+        &self,
+        c: &CellCoefficients,
+        base: DVec3,
+        ray: (DVec3, DVec3, f64, f64, f64),
+        t_in: f64,
+        t_out: f64,
+        last: &mut Option<(f64, f64)>,
+        stats: &mut RenderStats,
+    ) -> Option<f64> {
+        let (origin, dir, t0, dt, sign) = ray;
+        let mut n = ((t_in - t0) / dt).ceil();
+        loop {
+            let t = t0 + n * dt;
+            if t > t_out {
+                return None;
+            }
+            let v = sign * interp_value(self.filter, c, origin + dir * t - base);
+            stats.evaluations += 1;
+            if v <= 0.0 {
+                return Some(match *last {
+                    Some((tp, vp)) => tp + (t - tp) * vp / (vp - v),
+                    None => t,
+                });
+            }
+            *last = Some((t, v));
+            n += 1.0;
+        }
     }
 }

@@ -81,7 +81,7 @@ pub(super) fn render_frame(
     };
     let cast = |x: usize, y: usize, hint: Option<RayHit>, stats: &mut RenderStats| -> Px {
         let d = view.to_index.transform_vector3(view.dir(x, y));
-        match caster.cast(view.origin, d, hint, stats) {
+        match caster.cast_ray(view.origin, d, hint, stats) {
             Some(hit) => Px::Hit(hit),
             None => Px::Miss,
         }

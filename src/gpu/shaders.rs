@@ -132,3 +132,140 @@ mod tests {
         assert_ne!(SHADER_VARIANTS[a].spirv, SHADER_VARIANTS[b].spirv);
     }
 }
+
+#[cfg(test)]
+mod twins {
+    //! One source of truth for the math: every function of the shaders either has a CPU twin of
+    //! the same name (listed with the file that holds it) or is listed as GPU-only, with why.
+
+    const SHADERS: [&str; 5] = [
+        include_str!("../../shaders/common.wgsl"),
+        include_str!("../../shaders/raycast.wgsl"),
+        include_str!("../../shaders/fill.wgsl"),
+        include_str!("../../shaders/recast.wgsl"),
+        include_str!("../../shaders/shade.wgsl"),
+    ];
+
+    /// (WGSL function, the Rust source that holds the CPU twin of the same name).
+    const TWINS: [(&str, &str); 26] = [
+        ("axis_weights", include_str!("../interp/ray_poly.rs")),
+        ("ray_polynomial", include_str!("../interp/ray_poly.rs")),
+        ("poly_value_slope", include_str!("../interp/ray_poly.rs")),
+        ("cell_samples", include_str!("../field/gpu_layout.rs")),
+        ("cell_dims", include_str!("../field/mod.rs")),
+        ("interp_gradient", include_str!("../cpu/pass1.rs")),
+        ("cast_ray", include_str!("../cpu/pass1.rs")),
+        ("start_sign", include_str!("../cpu/pass1.rs")),
+        ("step_cell", include_str!("../cpu/pass1.rs")),
+        ("newton_bracketed", include_str!("../cpu/roots.rs")),
+        ("golden_section_min", include_str!("../cpu/roots.rs")),
+        ("root_in_cell", include_str!("../cpu/roots.rs")),
+        ("clip_to_box", include_str!("../cpu/traverse.rs")),
+        ("is_candidate", include_str!("../cpu/traverse.rs")),
+        ("ray_dir", include_str!("../render/camera.rs")),
+        ("block_centre", include_str!("../cpu/pass2.rs")),
+        ("world_point", include_str!("../cpu/pass2.rs")),
+        ("footprint", include_str!("../cpu/pass2.rs")),
+        ("catmull_rom", include_str!("../cpu/pass2.rs")),
+        ("checker_interpolate", include_str!("../cpu/pass2.rs")),
+        ("coarse_interpolate", include_str!("../cpu/pass2.rs")),
+        ("image_space_normal", include_str!("../cpu/pass2.rs")),
+        ("gradient_normal", include_str!("../cpu/pass2.rs")),
+        ("hit_label", include_str!("../cpu/pass2.rs")),
+        ("shade", include_str!("../render/shading.rs")),
+        ("main", include_str!("../main.rs")),
+    ];
+
+    /// Functions only the GPU has, and why.
+    const GPU_ONLY: [(&str, &str); 29] = [
+        (
+            "walk_start",
+            "the brick-then-cell DDA; the CPU walks cells (traverse::CellWalk)",
+        ),
+        ("walk_mask", "the brick-then-cell DDA"),
+        ("walk_exit", "the brick-then-cell DDA"),
+        ("walk_advance", "the brick-then-cell DDA"),
+        (
+            "brick_slot",
+            "brick layout access; the CPU reads the dense field",
+        ),
+        ("brick_value", "brick layout access"),
+        (
+            "brick_label",
+            "brick layout access (CPU twin: LabelBricks::label_from_cell)",
+        ),
+        ("row_start", "brick layout access"),
+        ("stencil_row", "half-float unpacking of a stored row"),
+        (
+            "row_cubic",
+            "a loop body of ray_polynomial, written out for lavapipe",
+        ),
+        ("add_cubic_product", "a loop body of ray_polynomial"),
+        ("add_sextic_product", "a loop body of ray_polynomial"),
+        ("plane_polynomial", "a loop body of ray_polynomial"),
+        ("scaled_poly", "the sign product of the case analysis"),
+        ("plane_gradient", "a loop body of interp_gradient"),
+        ("neighbour_point", "a loop body of checker_interpolate"),
+        ("hit_distance", "a loop body of checker_interpolate"),
+        ("centre_point", "a loop body of coarse_interpolate"),
+        ("continuous", "a loop body of coarse_interpolate"),
+        ("continuous_line", "a loop body of coarse_interpolate"),
+        ("weighted_row", "a loop body of coarse_interpolate"),
+        ("neighbour_offset", "a loop body of image_space_normal"),
+        ("corner_normal", "a loop body of image_space_normal"),
+        (
+            "hit_gradient",
+            "the gradient shared by gradient_normal and hit_label",
+        ),
+        ("to_index_point", "world → index (the CPU uses the DMat4)"),
+        ("to_index_vector", "world → index (the CPU uses the DMat4)"),
+        ("cast_pixel", "dispatch glue: a pixel's ray"),
+        (
+            "cast_and_store",
+            "dispatch glue: a pixel's ray into the buffers",
+        ),
+        ("pack_colour", "RGBA8 packing (the CPU frame holds [u8; 4])"),
+    ];
+
+    fn wgsl_functions() -> Vec<String> {
+        let mut names: Vec<String> = SHADERS
+            .iter()
+            .flat_map(|src| src.lines())
+            .filter_map(|l| l.strip_prefix("fn "))
+            .filter_map(|rest| rest.split('(').next())
+            .map(str::to_string)
+            .collect();
+        names.sort();
+        names.dedup();
+        names
+    }
+
+    #[test]
+    fn every_shader_function_has_a_cpu_twin_or_a_reason() {
+        let names = wgsl_functions();
+        assert!(names.len() > 40, "{names:?}");
+        for name in &names {
+            let twin = TWINS.iter().find(|(n, _)| n == name);
+            let gpu_only = GPU_ONLY.iter().any(|(n, _)| n == name);
+            assert!(
+                twin.is_some() != gpu_only,
+                "shader function {name}: list it once, as a twin or as GPU-only"
+            );
+            if let Some((_, rust)) = twin {
+                let found = rust.lines().any(|l| {
+                    let l = l.trim_start();
+                    let l = l.strip_prefix("pub ").unwrap_or(l);
+                    let l = l.strip_prefix("pub(crate) ").unwrap_or(l);
+                    l.starts_with(&format!("fn {name}(")) || l.starts_with(&format!("fn {name}<"))
+                });
+                assert!(found, "{name}: no `fn {name}` in its CPU twin's file");
+            }
+        }
+        for (n, _) in TWINS.iter().chain(GPU_ONLY.iter()) {
+            assert!(
+                names.iter().any(|x| x == n),
+                "{n} is listed but no shader has it"
+            );
+        }
+    }
+}
