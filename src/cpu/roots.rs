@@ -107,6 +107,47 @@ pub fn golden_section_min(
     (MinSearch::Positive { t, value }, evals)
 }
 
+/// The case analysis of SPEC §4 on one candidate cell `[t_in, t_out]` of a ray. `phi` is the
+/// interpolant along the ray times the sign of the side the ray starts on (so the surface is
+/// where it falls to ≤ 0), `phi_d` its value and derivative in t; `f_in`, `d_in` are `phi_d(t_in)`.
+/// Returns the root (t_in itself when the ray enters at or past the surface) or `None`, and the
+/// evaluations it took. GPU twin: `root_in_cell` in shaders/common.wgsl (on the cell's ray
+/// polynomial in s ∈ [0, 1]).
+#[allow(clippy::too_many_arguments)]
+pub fn root_in_cell(
+    mut phi: impl FnMut(f64) -> f64,
+    phi_d: impl FnMut(f64) -> (f64, f64),
+    t_in: f64,
+    t_out: f64,
+    f_in: f64,
+    d_in: f64,
+    guess: Option<f64>,
+    tol: f64,
+) -> (Option<f64>, u32) {
+    if f_in <= 0.0 {
+        return (Some(t_in), 0);
+    }
+    let f_out = phi(t_out);
+    if f_out <= 0.0 {
+        // Case 1: a root is bracketed.
+        let (r, n) = newton_bracketed(phi_d, t_in, t_out, f_in, f_out, guess, tol);
+        return (Some(r), 1 + n);
+    }
+    if d_in >= 0.0 {
+        // Case 2: moving away from the surface.
+        return (None, 1);
+    }
+    // Case 3: approaching; look for the minimum, and a crossing on the way.
+    let (res, n) = golden_section_min(&mut phi, t_in, t_out, 1e-4 * (t_out - t_in));
+    match res {
+        MinSearch::Crossed { t, value } => {
+            let (r, m) = newton_bracketed(phi_d, t_in, t, f_in, value, guess, tol);
+            (Some(r), 1 + n + m)
+        }
+        MinSearch::Positive { .. } => (None, 1 + n),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -172,46 +213,5 @@ mod tests {
             MinSearch::Crossed { t, value } => assert!(value <= 0.0 && (t - 0.6).abs() <= 0.1),
             _ => panic!("expected a crossing"),
         }
-    }
-}
-
-/// The case analysis of SPEC §4 on one candidate cell `[t_in, t_out]` of a ray. `phi` is the
-/// interpolant along the ray times the sign of the side the ray starts on (so the surface is
-/// where it falls to ≤ 0), `phi_d` its value and derivative in t; `f_in`, `d_in` are `phi_d(t_in)`.
-/// Returns the root (t_in itself when the ray enters at or past the surface) or `None`, and the
-/// evaluations it took. GPU twin: `root_in_cell` in shaders/common.wgsl (on the cell's ray
-/// polynomial in s ∈ [0, 1]).
-#[allow(clippy::too_many_arguments)]
-pub fn root_in_cell(
-    mut phi: impl FnMut(f64) -> f64,
-    phi_d: impl FnMut(f64) -> (f64, f64),
-    t_in: f64,
-    t_out: f64,
-    f_in: f64,
-    d_in: f64,
-    guess: Option<f64>,
-    tol: f64,
-) -> (Option<f64>, u32) {
-    if f_in <= 0.0 {
-        return (Some(t_in), 0);
-    }
-    let f_out = phi(t_out);
-    if f_out <= 0.0 {
-        // Case 1: a root is bracketed.
-        let (r, n) = newton_bracketed(phi_d, t_in, t_out, f_in, f_out, guess, tol);
-        return (Some(r), 1 + n);
-    }
-    if d_in >= 0.0 {
-        // Case 2: moving away from the surface.
-        return (None, 1);
-    }
-    // Case 3: approaching; look for the minimum, and a crossing on the way.
-    let (res, n) = golden_section_min(&mut phi, t_in, t_out, 1e-4 * (t_out - t_in));
-    match res {
-        MinSearch::Crossed { t, value } => {
-            let (r, m) = newton_bracketed(phi_d, t_in, t, f_in, value, guess, tol);
-            (Some(r), 1 + n + m)
-        }
-        MinSearch::Positive { .. } => (None, 1 + n),
     }
 }
