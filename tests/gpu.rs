@@ -38,7 +38,7 @@ fn framed(field: &Field, size: usize) -> RenderSettings {
     RenderSettings::new(size, size, Camera::framing(lo, hi, 1.0))
 }
 
-/// Every mode, both filters, both fields and both normal methods agree with the reference.
+/// Every mode, both filters, the three fields and both normal methods agree with the reference.
 #[test]
 fn gpu_matches_cpu_on_the_analytic_shapes() {
     if skip() {
@@ -48,7 +48,10 @@ fn gpu_matches_cpu_on_the_analytic_shapes() {
         "tests/data/analytic_sphere_64.nii.gz",
         "tests/data/analytic_torus_64.nii.gz",
     ] {
-        for kind in [FieldKind::default(), FieldKind::Binary] {
+        let smooth = FieldKind::Smooth {
+            margin: tricast::field::smooth::DEFAULT_MARGIN,
+        };
+        for kind in [FieldKind::default(), FieldKind::Binary, smooth] {
             let field = field_of(file, kind);
             let mut g = gpu(&field);
             let cpu = CpuRenderer::new(field.clone());
