@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use tricast::analysis::frame_diff;
+use tricast::analysis::{frame_diff, HIT_TOLERANCE};
 use tricast::cpu::CpuRenderer;
 use tricast::field::{Field, FieldKind};
 use tricast::gpu::{GpuOptions, GpuRenderer};
@@ -77,9 +77,11 @@ fn gpu_matches_cpu_on_the_analytic_shapes() {
                         normals.name()
                     );
                     assert!(a.hit_count() > 1000);
-                    // The same pixels are cast (the counters come from the shader).
+                    // The same pixels are cast (the counters come from the shader); without
+                    // interpolation there is no per-pixel decision to flip, so the mean holds too.
                     if mode == Mode::Full || mode == Mode::Step {
                         assert_eq!(a.stats.rays_cast, (96 * 96) as u64);
+                        assert!(d.mean_hit_diff <= HIT_TOLERANCE, "{file}: {d:?}");
                     }
                 }
             }
