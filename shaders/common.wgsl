@@ -18,10 +18,10 @@ struct Params {
     field_dims: vec4<u32>,
     // Bricks per axis xyz; w = number of pixels.
     brick_dims: vec4<u32>,
-    // width, height, mode, filter (the shaders use the pipeline constants MODE and FILTER)
+    // width, height, unused, unused (mode and filter are the pipeline constants MODE, FILTER)
     image: vec4<u32>,
-    // normals (0 image, 1 gradient), labels (1 on) (the shaders use the pipeline constants
-    // NORMALS and LABELS), bits per label index (8 or 16), unused
+    // unused, unused, bits per label index (8 or 16), unused (normals and labels are the
+    // pipeline constants NORMALS, LABELS)
     flags: vec4<u32>,
     // step size (voxels), edge factor, pixel footprint per unit t, headlight (1) or fixed light (0)
     misc: vec4<f32>,

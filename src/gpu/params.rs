@@ -4,7 +4,6 @@
 //! variant per set of values, so a uniform block that changes every frame made memory grow by
 //! about 1.3 MiB per dispatch (measured; see BENCHMARKS.md).
 
-use super::shaders::{filter_code, mode_code, normals_code};
 use crate::render::RenderSettings;
 use glam::{DMat4, DVec3};
 
@@ -68,13 +67,10 @@ impl Params {
                 brick_dims[2] as u32,
                 (s.width * s.height) as u32,
             ],
-            image: [
-                s.width as u32,
-                s.height as u32,
-                mode_code(s.mode),
-                filter_code(s.filter),
-            ],
-            flags: [normals_code(s.normals), 0, 0, 0],
+            // The mode, filter, normals and labels are pipeline constants (shaders.rs), not
+            // parameters.
+            image: [s.width as u32, s.height as u32, 0, 0],
+            flags: [0, 0, 0, 0],
             misc: [
                 s.step_size as f32,
                 crate::cpu::EDGE_FACTOR as f32,

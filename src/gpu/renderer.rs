@@ -556,7 +556,6 @@ impl GpuRenderer {
         let f = &self.field;
         let mut params = Params::new(s, &f.world_to_index, f.field_dims, f.brick_dims);
         if f.label_values.is_some() {
-            params.flags[1] = 1;
             params.flags[2] = f.label_bits;
         }
         self.params_buffer.write(bytemuck::bytes_of(&params))?;
