@@ -216,27 +216,6 @@ impl FieldArgs {
     }
 }
 
-/// Load a file and make its mask, timing each step on stderr. (The render, compare and bench
-/// commands use [`load_input`], which also makes label maps and checks the memory needed.)
-#[allow(dead_code)]
-pub fn load_mask(path: &Path, rule: MaskRule, verbose: bool) -> Result<Mask> {
-    let t = Instant::now();
-    let vol = volume::load(path)?;
-    let mask = vol.mask(rule)?;
-    if verbose {
-        eprintln!(
-            "loaded {} ({}×{}×{}, {} inside) in {:.0} ms",
-            path.display(),
-            mask.dims[0],
-            mask.dims[1],
-            mask.dims[2],
-            mask.count_inside(),
-            t.elapsed().as_secs_f64() * 1e3
-        );
-    }
-    Ok(mask)
-}
-
 /// Preprocess a mask into a field; errors when no surface remains.
 pub fn make_field(mask: &Mask, kind: FieldKind, path: &Path, verbose: bool) -> Result<Field> {
     let t = Instant::now();
