@@ -667,6 +667,16 @@ fn cast_and_store(x: u32, y: u32) {
     }
 }
 
+// The stored point of pixel (xx, yy), as the fill and shade passes read their neighbours:
+// w = 1 hit, 0 miss, -1 outside the image.
+fn neighbour_point(xx: i32, yy: i32) -> vec4<f32> {
+    let inside = xx >= 0 && yy >= 0 && xx < i32(Q.image.x) && yy < i32(Q.image.y);
+    let cx = u32(clamp(xx, 0, i32(Q.image.x) - 1));
+    let cy = u32(clamp(yy, 0, i32(Q.image.y) - 1));
+    let q = points[cx + Q.image.x * cy];
+    return vec4<f32>(q.xyz, select(-1.0, select(0.0, 1.0, q.w > 0.0), inside));
+}
+
 fn footprint(t: f32) -> f32 {
     return t * Q.misc.z;
 }

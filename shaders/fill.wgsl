@@ -5,15 +5,6 @@
 // Written without dynamically indexed arrays or loops over neighbours: lavapipe runs those as
 // per-lane loops. Fill outcome: w = 1 point (xyz), w = 0 miss, w = 2 cast.
 
-// Pass 1's stored point of pixel (xx, yy): w = 1 hit, 0 miss, -1 outside the image.
-fn neighbour_point(xx: i32, yy: i32) -> vec4<f32> {
-    let inside = xx >= 0 && yy >= 0 && xx < i32(Q.image.x) && yy < i32(Q.image.y);
-    let cx = u32(clamp(xx, 0, i32(Q.image.x) - 1));
-    let cy = u32(clamp(yy, 0, i32(Q.image.y) - 1));
-    let q = points[cx + Q.image.x * cy];
-    return vec4<f32>(q.xyz, select(-1.0, select(0.0, 1.0, q.w > 0.0), inside));
-}
-
 // Distance between two neighbours when both hit, else 0.
 fn hit_distance(a: vec4<f32>, b: vec4<f32>) -> f32 {
     return select(0.0, length(a.xyz - b.xyz), a.w > 0.0 && b.w > 0.0);

@@ -85,12 +85,9 @@ fn hit_label(h: HitGradient) -> u32 {
 // The offset from p0 to the stored point of pixel (xx, yy), w = 1 when it is a usable
 // neighbour (a hit, not too near, not too far), else w = 0.
 fn neighbour_offset(xx: i32, yy: i32, p0: vec3<f32>, near: f32, far: f32) -> vec4<f32> {
-    let inside = xx >= 0 && yy >= 0 && xx < i32(Q.image.x) && yy < i32(Q.image.y);
-    let cx = u32(clamp(xx, 0, i32(Q.image.x) - 1));
-    let cy = u32(clamp(yy, 0, i32(Q.image.y) - 1));
-    let p = points[cx + Q.image.x * cy];
+    let p = neighbour_point(xx, yy);
     let l = length(p.xyz - p0);
-    return vec4<f32>(p.xyz - p0, select(0.0, 1.0, inside && p.w > 0.0 && l > near && l < far));
+    return vec4<f32>(p.xyz - p0, select(0.0, 1.0, p.w > 0.0 && l > near && l < far));
 }
 
 // The cross product of two neighbour offsets, turned toward the viewer, when both are usable

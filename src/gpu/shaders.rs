@@ -205,7 +205,10 @@ mod twins {
         ("plane_polynomial", "a loop body of ray_polynomial"),
         ("scaled_poly", "the sign product of the case analysis"),
         ("plane_gradient", "a loop body of interp_gradient"),
-        ("neighbour_point", "a loop body of checker_interpolate"),
+        (
+            "neighbour_point",
+            "a neighbour read (fill and image normals)",
+        ),
         ("hit_distance", "a loop body of checker_interpolate"),
         ("centre_point", "a loop body of coarse_interpolate"),
         ("continuous", "a loop body of coarse_interpolate"),
