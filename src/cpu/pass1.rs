@@ -128,8 +128,7 @@ impl RayCaster<'_> {
             let (f_in, d_in) = phi_d(t_in);
             let guess = hint.filter(|h| h.cell == cell).map(|h| h.t);
             let (root, n) = root_in_cell(phi, phi_d, t_in, t_out, f_in, d_in, guess, tol);
-            let evals = 1 + n;
-            stats.evaluations += evals as u64;
+            stats.evaluations += 1 + n as u64;
             if let Some(t) = root {
                 return Some(RayHit { t, cell });
             }

@@ -2,8 +2,7 @@
 //! bricks of `BRICK³` cells; only bricks near a candidate cell (corner signs differ) are stored,
 //! each with the `APRON³` voxel values its cells' 4×4×4 stencils read (voxels −1 ..= BRICK+1,
 //! clamped at the grid border) as 16-bit floats, plus one candidate bit per cell. Every other
-//! brick is marked
-//! uniformly outside or inside, and traversal skips it whole. The derivatives are not stored:
+//! brick is marked uniformly outside or inside, and traversal skips it whole. The derivatives are not stored:
 //! the Hermite interpolant with central differences is the Catmull–Rom spline of the stencil,
 //! which the shader evaluates directly (see `interp::ray_poly`).
 
