@@ -7,6 +7,7 @@
 //! lexicographically-positive steps followed by its negative ones, so two sweeps are exact.
 //! Sign: + outside, − inside. Units: the smallest spacing is 1.
 
+use super::blocks::ActiveBlocks;
 use super::neighbours::box_counts;
 use super::relative_spacing;
 use crate::progress::{check, Cancelled, NoProgress, Progress};
@@ -63,31 +64,7 @@ fn seed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, Cancell
                     if (me && b == 27) || (!me && b == 0) {
                         continue; // no opposite voxel around: stays +∞
                     }
-                    let mut best = f64::INFINITY;
-                    for dk in -1i64..=1 {
-                        for dj in -1i64..=1 {
-                            for di in -1i64..=1 {
-                                let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
-                                if a < 0
-                                    || b < 0
-                                    || c < 0
-                                    || a as usize >= nx
-                                    || b as usize >= ny
-                                    || c as usize >= nz
-                                {
-                                    continue; // beyond the grid: outside, but the pad makes it moot
-                                }
-                                if mask.get(a as usize, b as usize, c as usize) != me {
-                                    let len = ((di as f64 * s[0]).powi(2)
-                                        + (dj as f64 * s[1]).powi(2)
-                                        + (dk as f64 * s[2]).powi(2))
-                                    .sqrt();
-                                    best = best.min(0.5 * len);
-                                }
-                            }
-                        }
-                    }
-                    slab[i + nx * j] = best;
+                    slab[i + nx * j] = seed_at(mask, s, i, j, k);
                 }
             }
             p.advance(1);
@@ -113,10 +90,102 @@ pub fn signed_distance(mask: &Mask) -> Vec<f64> {
 /// from the finished rows exactly as the raster sweep would, so the result is bit-identical
 /// to the sequential sweep (pinned by a test).
 pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, Cancelled> {
+    let nx = mask.dims[0];
+    let mut d = seed_distance_with(mask, p)?;
+    sweeps(&mut d, mask, p, &|_, _| vec![(0, nx)])?;
+    d.par_iter_mut()
+        .zip(mask.inside.par_iter())
+        .for_each(|(v, &inside)| {
+            if inside {
+                *v = -*v;
+            }
+        });
+    Ok(d)
+}
+
+/// [`signed_distance`] computed on the active blocks only, clamped: `sign · min(|g|, cap)`,
+/// equal to the whole-grid distance clamped the same way (pinned by a test) when
+/// `blocks.reach ≥ cap`. Why that holds: a chamfer path of length ≤ cap takes at most `cap`
+/// steps (every step is at least the smallest spacing, 1), so it stays within `cap` voxels
+/// (chessboard) of its seed, inside the active blocks; the voxels outside them hold `cap` and
+/// can only offer longer paths.
+pub fn signed_distance_sparse(
+    mask: &Mask,
+    blocks: &ActiveBlocks,
+    cap: f64,
+    p: &dyn Progress,
+) -> Result<Vec<f64>, Cancelled> {
+    debug_assert!(blocks.reach as f64 >= cap.floor());
     let [nx, ny, nz] = mask.dims;
     let s = relative_spacing(mask);
-    let mut d = seed_distance_with(mask, p)?;
-    let back = half_neighbourhood(s);
+    p.stage("distance seeds", nz as u64);
+    let mut d = vec![cap; nx * ny * nz];
+    d.par_chunks_mut(nx * ny)
+        .enumerate()
+        .try_for_each(|(k, slab)| {
+            check(p)?;
+            for j in 0..ny {
+                for (start, end) in blocks.row_runs(j, k) {
+                    for i in start..end {
+                        slab[i + nx * j] = seed_at(mask, s, i, j, k);
+                    }
+                }
+            }
+            p.advance(1);
+            Ok(())
+        })?;
+    sweeps(&mut d, mask, p, &|j, k| blocks.row_runs(j, k))?;
+    d.par_iter_mut()
+        .zip(mask.inside.par_iter())
+        .for_each(|(v, &inside)| {
+            let a = v.min(cap);
+            *v = if inside { -a } else { a };
+        });
+    Ok(d)
+}
+
+/// Half the physical distance from voxel (i, j, k) to its nearest 26-neighbour of the other
+/// value, or +∞ where it has none.
+fn seed_at(mask: &Mask, s: [f64; 3], i: usize, j: usize, k: usize) -> f64 {
+    let [nx, ny, nz] = mask.dims;
+    let me = mask.get(i, j, k);
+    let mut best = f64::INFINITY;
+    for dk in -1i64..=1 {
+        for dj in -1i64..=1 {
+            for di in -1i64..=1 {
+                let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
+                if a < 0
+                    || b < 0
+                    || c < 0
+                    || a as usize >= nx
+                    || b as usize >= ny
+                    || c as usize >= nz
+                {
+                    continue; // beyond the grid: outside, but the pad makes it moot
+                }
+                if mask.get(a as usize, b as usize, c as usize) != me {
+                    let len = ((di as f64 * s[0]).powi(2)
+                        + (dj as f64 * s[1]).powi(2)
+                        + (dk as f64 * s[2]).powi(2))
+                    .sqrt();
+                    best = best.min(0.5 * len);
+                }
+            }
+        }
+    }
+    best
+}
+
+/// The forward and backward chamfer sweeps over the x-ranges `runs(j, k)` of every row (the
+/// other voxels are read, never written), by wavefronts of rows.
+fn sweeps(
+    d: &mut [f64],
+    mask: &Mask,
+    p: &dyn Progress,
+    runs: &(dyn Fn(usize, usize) -> Vec<(usize, usize)> + Sync),
+) -> Result<(), Cancelled> {
+    let [nx, ny, nz] = mask.dims;
+    let back = half_neighbourhood(relative_spacing(mask));
     let fronts = ny + 2 * nz - 2;
     p.stage("distance sweeps", 2 * fronts as u64);
     for forward in [true, false] {
@@ -143,25 +212,25 @@ pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, C
                     })
                 })
                 .collect();
-            let updated: Vec<Vec<f64>> = rows
+            let d_ref = &*d;
+            let updated: Vec<Option<Vec<f64>>> = rows
                 .par_iter()
-                .map(|&(j, k)| sweep_row(&d, [nx, ny, nz], j, k, &offsets, forward))
+                .map(|&(j, k)| {
+                    let r = runs(j, k);
+                    (!r.is_empty())
+                        .then(|| sweep_row(d_ref, [nx, ny, nz], j, k, &offsets, forward, &r))
+                })
                 .collect();
             for (&(j, k), row) in rows.iter().zip(updated) {
-                let at = nx * (j + ny * k);
-                d[at..at + nx].copy_from_slice(&row);
+                if let Some(row) = row {
+                    let at = nx * (j + ny * k);
+                    d[at..at + nx].copy_from_slice(&row);
+                }
             }
             p.advance(1);
         }
     }
-    d.par_iter_mut()
-        .zip(mask.inside.par_iter())
-        .for_each(|(v, &inside)| {
-            if inside {
-                *v = -*v;
-            }
-        });
-    Ok(d)
+    Ok(())
 }
 
 /// A finished neighbour row and the (di, step length) pairs read from it.
@@ -177,6 +246,7 @@ fn sweep_row(
     k: usize,
     offsets: &[([i64; 3], f64)],
     forward: bool,
+    runs: &[(usize, usize)],
 ) -> Vec<f64> {
     let [nx, ny, nz] = dims;
     let at = nx * (j + ny * k);
@@ -203,24 +273,31 @@ fn sweep_row(
             None => others.push((r, vec![(di, len)])),
         }
     }
-    for step in 0..nx {
-        let i = if forward { step } else { nx - 1 - step };
-        let mut best = row[i];
-        for &(di, len) in &own {
-            let a = i as i64 + di;
-            if a >= 0 && a < nx as i64 {
-                best = best.min(row[a as usize] + len);
-            }
-        }
-        for (r, list) in &others {
-            for &(di, len) in list {
+    for r in 0..runs.len() {
+        let (start, end) = runs[if forward { r } else { runs.len() - 1 - r }];
+        for step in 0..end - start {
+            let i = if forward {
+                start + step
+            } else {
+                end - 1 - step
+            };
+            let mut best = row[i];
+            for &(di, len) in &own {
                 let a = i as i64 + di;
                 if a >= 0 && a < nx as i64 {
-                    best = best.min(r[a as usize] + len);
+                    best = best.min(row[a as usize] + len);
                 }
             }
+            for (r, list) in &others {
+                for &(di, len) in list {
+                    let a = i as i64 + di;
+                    if a >= 0 && a < nx as i64 {
+                        best = best.min(r[a as usize] + len);
+                    }
+                }
+            }
+            row[i] = best;
         }
-        row[i] = best;
     }
     row
 }
@@ -358,6 +435,35 @@ mod tests {
             assert_eq!(st[0], ("distance seeds".into(), seeds, seeds));
             let fronts = (dims[1] + 2 * dims[2] - 2) as u64;
             assert_eq!(st[1], ("distance sweeps".into(), 2 * fronts, 2 * fronts));
+        }
+    }
+
+    #[test]
+    fn sparse_distance_is_the_whole_grid_distance_clamped() {
+        // A tilted torus, a thin plate and a lone voxel, isotropic and anisotropic.
+        let shape = |i: usize, j: usize, k: usize| {
+            let p = DVec3::new(i as f64, j as f64, k as f64);
+            let q = p - DVec3::new(21.3, 19.7, 18.4);
+            let (a, b) = (q.x * 0.9 + q.z * 0.43, q.y);
+            let ring = ((a * a + b * b).sqrt() - 11.0).hypot(q.z * 0.9 - q.x * 0.43);
+            ring < 4.2 || (k == 36 && (4..30).contains(&i)) || (i, j, k) == (40, 3, 3)
+        };
+        for spacing in [DVec3::ONE, DVec3::new(0.8, 1.0, 2.1)] {
+            let m = Mask::from_fn([45, 42, 40], DMat4::from_scale(spacing), shape);
+            let dense = signed_distance(&m);
+            for cap in [3.0f64, 6.06] {
+                let blocks = ActiveBlocks::new(&m, cap.ceil() as usize);
+                let sparse = signed_distance_sparse(&m, &blocks, cap, &NoProgress).unwrap();
+                assert!(blocks.count() < blocks.active.len(), "every block active");
+                for (v, (&a, &b)) in dense.iter().zip(&sparse).enumerate() {
+                    let want = a.signum() * a.abs().min(cap);
+                    assert_eq!(
+                        want.to_bits(),
+                        b.to_bits(),
+                        "voxel {v}: {a} → {b}, cap {cap}"
+                    );
+                }
+            }
         }
     }
 

@@ -6,6 +6,7 @@
 //! `p` is mask index `p - PAD`. Values are in units of the smallest voxel spacing ("voxels"),
 //! outside positive, inside negative.
 
+pub mod blocks;
 mod combine;
 mod derivatives;
 mod distance;
@@ -17,7 +18,7 @@ pub mod smooth;
 
 pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 pub use derivatives::{cell_coefficients, corner_derivatives, CellCoefficients, ORDERS};
-pub use distance::{signed_distance, signed_distance_with};
+pub use distance::{signed_distance, signed_distance_sparse, signed_distance_with};
 pub use labels::{label_rule, FieldLabels};
 pub use neighbours::{neighbour_count, neighbour_count_with};
 

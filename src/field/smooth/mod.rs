@@ -81,6 +81,9 @@ pub struct SmoothOptions {
     pub thin_weight: f64,
     /// Iteration cap per solve.
     pub max_iterations: usize,
+    /// Iteration cap of the earlier solves (their zero set only feeds the next round's
+    /// boundary, and each round starts from the last one's solution).
+    pub intermediate_iterations: usize,
 }
 
 impl Default for SmoothOptions {
@@ -94,6 +97,7 @@ impl Default for SmoothOptions {
             intermediate_tolerance: 5e-4,
             thin_weight: DEFAULT_THIN_WEIGHT,
             max_iterations: 5000,
+            intermediate_iterations: 5000,
         }
     }
 }
@@ -175,6 +179,7 @@ pub fn smooth_field_progress(
     progress.stage("smooth field: band", 0);
     let band = Band::new(mask, &out, opts.band, opts.thin_weight);
     check(progress)?;
+
     let mut report = SmoothReport {
         band_voxels: band.n_unknown,
         region_voxels: band.len(),
@@ -202,16 +207,16 @@ pub fn smooth_field_progress(
     for round in 0..=opts.rounds {
         let t = Instant::now();
         let last = round == opts.rounds;
-        let tol = if last {
-            opts.tolerance
+        let (tol, cap) = if last {
+            (opts.tolerance, opts.max_iterations)
         } else {
-            opts.intermediate_tolerance
+            (opts.intermediate_tolerance, opts.intermediate_iterations)
         };
         progress.stage(
             &format!("smooth field: solve {}/{}", round + 1, opts.rounds + 1),
-            opts.max_iterations as u64,
+            cap as u64,
         );
-        let mut rr = solve(&band, &fixed, &mut f, m, tol, opts.max_iterations, progress)?;
+        let mut rr = solve(&band, &fixed, &mut f, m, tol, cap, progress)?;
         rr.shift = shift;
         report.solve_seconds += t.elapsed().as_secs_f64();
         let tb = Instant::now();
@@ -266,7 +271,8 @@ struct Band {
     index: Vec<u32>,
     n_unknown: usize,
     n_term: usize,
-    /// For each unknown, bit k set when neighbour k has the other mask value (a boundary edge).
+    /// For each unknown, bit k set when neighbour k has the other mask value (a boundary edge)
+    /// and the edge term there has a nonzero weight.
     edges: Vec<u8>,
     /// Thinness of each unknown in [0, 1]: 1 where the structure on its side is at most about
     /// one voxel thick (see [`thinness`]).
@@ -390,6 +396,27 @@ impl Band {
                 }
             })
             .collect();
+        // Keep only the edges whose term has a weight: on smooth shapes none, so the operator
+        // skips the edge term there.
+        let weight = |a: usize, b: usize| {
+            let tb = if b < n_unknown { thin[b] } else { 0.0 };
+            thin[a].max(tb)
+        };
+        let edges: Vec<u8> = (0..n_unknown)
+            .into_par_iter()
+            .map(|u| {
+                if lambda == 0.0 {
+                    return 0;
+                }
+                let mut b = edges[u];
+                for (k, &w) in nb[u].iter().enumerate() {
+                    if b & (1 << k) != 0 && weight(u, w as usize) == 0.0 {
+                        b &= !(1 << k);
+                    }
+                }
+                b
+            })
+            .collect();
         Band {
             dims,
             s,
@@ -467,7 +494,7 @@ impl Band {
 
     /// `(Δᵀq)_u` for an unknown `u` (Δ is symmetric; every neighbour of a band voxel is a term
     /// voxel).
-    #[inline]
+    #[inline(always)]
     fn laplacian_at(&self, q: &[f64], u: usize) -> f64 {
         let (w, nb) = (self.w, &self.nb[u]);
         let at = |n: u32| q[n as usize];
@@ -535,32 +562,65 @@ impl Band {
         f: &[f64],
         m: f64,
     ) -> [f64; 4] {
-        y.par_chunks_mut(CHUNK)
+        let parts: Vec<[f64; 4]> = y
+            .par_chunks_mut(CHUNK)
             .zip(g.par_chunks(CHUNK))
             .enumerate()
             .map(|(c, (chunk, gc))| {
+                let base = c * CHUNK;
+                // Four lanes with constant indices (the inner loop unrolls), so the sums stay
+                // in registers.
                 let mut r = [[0.0f64; 4]; 4];
-                for (o, (out, &gv)) in chunk.iter_mut().zip(gc).enumerate() {
-                    let u = c * CHUNK + o;
-                    let mut v = self.laplacian_at(q, u);
-                    if self.edges[u] != 0 {
-                        v += self.edge_term(u, x);
+                let quads = chunk.len() / 4 * 4;
+                for o in (0..quads).step_by(4) {
+                    for l in 0..4 {
+                        let t = self.laplacian_t_one(base + o + l, q, x, gc[o + l], f, m);
+                        chunk[o + l] = t[0];
+                        for (a, v) in r[l].iter_mut().zip(&t[1..]) {
+                            *a += v;
+                        }
                     }
-                    *out = v;
-                    let xv = x[u];
-                    let l = o & 3;
-                    r[0][l] += xv * v;
-                    r[1][l] += gv * xv;
-                    let free = self.sigma(u) * f[u] > m;
-                    r[2][l] += if free { gv * v } else { 0.0 };
-                    r[3][l] += if free { v * v } else { 0.0 };
                 }
-                r.map(|a| (a[0] + a[1]) + (a[2] + a[3]))
+                for o in quads..chunk.len() {
+                    let t = self.laplacian_t_one(base + o, q, x, gc[o], f, m);
+                    chunk[o] = t[0];
+                    for (a, v) in r[0].iter_mut().zip(&t[1..]) {
+                        *a += v;
+                    }
+                }
+                std::array::from_fn(|k| (r[0][k] + r[1][k]) + (r[2][k] + r[3][k]))
             })
-            .reduce(
-                || [0.0; 4],
-                |a, b| [a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]],
-            )
+            .collect();
+        // Summed in chunk order: the same result whatever the thread count.
+        parts
+            .iter()
+            .fold([0.0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]))
+    }
+
+    /// One entry of [`Band::laplacian_t`]: `y_u` and its four products.
+    #[inline(always)]
+    fn laplacian_t_one(
+        &self,
+        u: usize,
+        q: &[f64],
+        x: &[f64],
+        gv: f64,
+        f: &[f64],
+        m: f64,
+    ) -> [f64; 5] {
+        let mut v = self.laplacian_at(q, u);
+        if self.edges[u] != 0 {
+            v += self.edge_term(u, x);
+        }
+        let xv = x[u];
+        let free = self.sigma(u) * f[u] > m;
+        [
+            v,
+            xv * v,
+            gv * xv,
+            if free { gv * v } else { 0.0 },
+            if free { v * v } else { 0.0 },
+        ]
     }
 
     /// `λ Σ_k (x_u + x_k)` over the boundary edges of unknown `u`: the gradient of the edge term.
@@ -1100,29 +1160,28 @@ impl Mprgp<'_> {
     fn stats(&self) -> Stats {
         let (band, m, inv_abar) = (self.band, self.m, self.inv_abar);
         let (f, g, ap) = (&*self.f, &self.g, &self.ap);
-        f.par_chunks(CHUNK)
+        let parts: Vec<Stats> = f
+            .par_chunks(CHUNK)
             .zip(g.par_chunks(CHUNK))
             .zip(ap.par_chunks(CHUNK))
             .zip(band.inside.par_chunks(CHUNK))
             .map(|(((fc, gc), ac), ic)| {
                 let mut acc = Lanes::new(m, inv_abar);
-                let body = |o: usize, l: usize, acc: &mut Lanes| {
-                    let sg = if ic[o] { -1.0 } else { 1.0 };
-                    acc.add(l, sg, fc[o], gc[o], ac[o]);
-                };
                 let (len, quads) = (fc.len(), fc.len() / 4 * 4);
                 for o in (0..quads).step_by(4) {
-                    body(o, 0, &mut acc);
-                    body(o + 1, 1, &mut acc);
-                    body(o + 2, 2, &mut acc);
-                    body(o + 3, 3, &mut acc);
+                    for l in 0..4 {
+                        let sg = if ic[o + l] { -1.0 } else { 1.0 };
+                        acc.add(l, sg, fc[o + l], gc[o + l], ac[o + l]);
+                    }
                 }
                 for o in quads..len {
-                    body(o, 0, &mut acc);
+                    let sg = if ic[o] { -1.0 } else { 1.0 };
+                    acc.add(0, sg, fc[o], gc[o], ac[o]);
                 }
                 acc.total()
             })
-            .reduce(|| NO_STATS, merge)
+            .collect();
+        parts.into_iter().fold(NO_STATS, merge)
     }
 
     /// `ap = A p`, with `(pᵀAp, gᵀp, (gᵀAp)_free, (‖Ap‖²)_free)`.
@@ -1157,7 +1216,7 @@ impl Mprgp<'_> {
     fn step(&mut self, alpha: f64, beta: Option<f64>) -> (Stats, bool) {
         let (band, m, inv_abar) = (self.band, self.m, self.inv_abar);
         let ap = &self.ap;
-        let (stats, clamped) = self
+        let parts: Vec<(Stats, Vec<(u32, f64)>)> = self
             .f
             .par_chunks_mut(CHUNK)
             .zip(self.g.par_chunks_mut(CHUNK))
@@ -1168,53 +1227,109 @@ impl Mprgp<'_> {
                 let mut clamped: Vec<(u32, f64)> = Vec::new();
                 let base = c * CHUNK;
                 let len = fc.len();
-                let (ac, ic) = (&ap[base..base + len], &band.inside[base..base + len]);
-                let (gc, pc) = (&mut gc[..len], &mut pc[..len]);
-                let mut body = |o: usize, l: usize, acc: &mut Lanes| {
-                    let sg = if ic[o] { -1.0 } else { 1.0 };
-                    let pv = pc[o];
-                    let nf = fc[o] - alpha * pv;
-                    let fv = if sg * nf - m < SNAP && pv != 0.0 {
-                        clamped.push(((base + o) as u32, sg * m - nf));
-                        sg * m
-                    } else {
-                        nf
-                    };
-                    fc[o] = fv;
-                    let gv = gc[o] - alpha * ac[o];
-                    gc[o] = gv;
-                    acc.add(l, sg, fv, gv, ac[o]);
-                    if let Some(b) = beta {
-                        pc[o] = if sg * fv > m { gv - b * pv } else { 0.0 };
-                    }
+                let mut chunk = StepChunk {
+                    f: fc,
+                    g: &mut gc[..len],
+                    p: &mut pc[..len],
+                    ap: &ap[base..base + len],
+                    inside: &band.inside[base..base + len],
+                    alpha,
+                    beta,
+                    m,
                 };
-                // Four lanes with constant indices, so the accumulators stay in registers.
+                // Four lanes with constant indices (the inner loop unrolls), so the
+                // accumulators stay in registers.
                 let quads = len / 4 * 4;
                 for o in (0..quads).step_by(4) {
-                    body(o, 0, &mut acc);
-                    body(o + 1, 1, &mut acc);
-                    body(o + 2, 2, &mut acc);
-                    body(o + 3, 3, &mut acc);
+                    for l in 0..4 {
+                        if let Some(r) = chunk.entry(o + l, l, &mut acc) {
+                            clamped.push(((base + o + l) as u32, r));
+                        }
+                    }
                 }
                 for o in quads..len {
-                    body(o, 0, &mut acc);
+                    if let Some(r) = chunk.entry(o, 0, &mut acc) {
+                        clamped.push(((base + o) as u32, r));
+                    }
                 }
                 (acc.total(), clamped)
             })
-            .reduce(
-                || (NO_STATS, Vec::new()),
-                |mut a, mut b| {
-                    a.1.append(&mut b.1);
-                    (merge(a.0, b.0), a.1)
-                },
-            );
-        if clamped.is_empty() {
+            .collect();
+        // In chunk order: the same result whatever the thread count.
+        let stats = parts.iter().fold(NO_STATS, |a, p| merge(a, p.0));
+        let count: usize = parts.iter().map(|p| p.1.len()).sum();
+        if count == 0 {
             return (stats, false);
         }
-        for &(u, r) in &clamped {
-            band.add_column(u as usize, r, &mut self.g);
+        if count < band.n_unknown / 64 {
+            for (_, clamped) in &parts {
+                for &(u, r) in clamped {
+                    band.add_column(u as usize, r, &mut self.g);
+                }
+            }
+        } else {
+            // Many columns: one application of the operator to the sparse correction, in
+            // parallel, costs less than the columns one by one.
+            let mut r = vec![0.0; band.len()];
+            for (_, clamped) in &parts {
+                for &(u, v) in clamped {
+                    r[u as usize] = v;
+                }
+            }
+            band.laplacian(&r, &mut self.q);
+            let q = &self.q;
+            self.g
+                .par_chunks_mut(CHUNK)
+                .enumerate()
+                .for_each(|(c, chunk)| {
+                    for (o, out) in chunk.iter_mut().enumerate() {
+                        let u = c * CHUNK + o;
+                        *out += band.laplacian_at(q, u) + band.edge_term(u, &r);
+                    }
+                });
+            self.matvecs += 1;
         }
         (stats, true)
+    }
+}
+
+/// One chunk of [`Mprgp::step`]'s vectors.
+struct StepChunk<'a> {
+    f: &'a mut [f64],
+    g: &'a mut [f64],
+    p: &'a mut [f64],
+    ap: &'a [f64],
+    inside: &'a [bool],
+    alpha: f64,
+    beta: Option<f64>,
+    m: f64,
+}
+
+impl StepChunk<'_> {
+    /// Step entry `o` (accumulated in lane `l`); the projection correction `sg m − (f − α p)`
+    /// when the step was clamped onto the bound.
+    #[inline(always)]
+    fn entry(&mut self, o: usize, l: usize, acc: &mut Lanes) -> Option<f64> {
+        let (alpha, m) = (self.alpha, self.m);
+        let sg = if self.inside[o] { -1.0 } else { 1.0 };
+        let pv = self.p[o];
+        let nf = self.f[o] - alpha * pv;
+        let mut clamped = None;
+        let fv = if sg * nf - m < SNAP && pv != 0.0 {
+            clamped = Some(sg * m - nf);
+            sg * m
+        } else {
+            nf
+        };
+        self.f[o] = fv;
+        let av = self.ap[o];
+        let gv = self.g[o] - alpha * av;
+        self.g[o] = gv;
+        acc.add(l, sg, fv, gv, av);
+        if let Some(b) = self.beta {
+            self.p[o] = if sg * fv > m { gv - b * pv } else { 0.0 };
+        }
+        clamped
     }
 }
 
