@@ -116,13 +116,19 @@ fn block_coords(b: usize, bd: [usize; 3]) -> [usize; 3] {
     [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])]
 }
 
-/// Are the voxels of block `c` and their 26-neighbours not all equal?
+/// Are the voxels of block `c` and their 26-neighbours not all equal (beyond the grid counting
+/// as outside)?
 fn is_mixed(mask: &Mask, c: [usize; 3]) -> bool {
     let [nx, ny, nz] = mask.dims;
     let lo = |a: usize| (c[a] * BLOCK).saturating_sub(1);
     let hi = |a: usize, n: usize| ((c[a] + 1) * BLOCK + 1).min(n);
     let (x0, x1) = (lo(0), hi(0, nx));
     let first = mask.inside[x0 + nx * (lo(1) + ny * lo(2))];
+    // Beyond the grid counts as outside: an inside voxel on the border has outside neighbours.
+    let border = (0..3).any(|a| c[a] == 0 || (c[a] + 1) * BLOCK >= mask.dims[a]);
+    if border && first {
+        return true;
+    }
     for k in lo(2)..hi(2, nz) {
         for j in lo(1)..hi(1, ny) {
             let row = nx * (j + ny * k);

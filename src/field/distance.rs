@@ -9,6 +9,8 @@
 
 use super::blocks::ActiveBlocks;
 use super::neighbours::box_counts;
+#[cfg(test)]
+use super::neighbours::box_counts_sparse;
 use super::relative_spacing;
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
@@ -103,7 +105,8 @@ pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, C
     Ok(d)
 }
 
-/// [`signed_distance`] computed on the active blocks only, clamped: `sign · min(|g|, cap)`,
+/// [`signed_distance`] computed on the active blocks only (`boxes`: the mask's box counts
+/// there, [`super::neighbours::box_counts_sparse`]), clamped: `sign · min(|g|, cap)`,
 /// equal to the whole-grid distance clamped the same way (pinned by a test) when
 /// `blocks.reach ≥ cap`. Why that holds: a chamfer path of length ≤ cap takes at most `cap`
 /// steps (every step is at least the smallest spacing, 1), so it stays within `cap` voxels
@@ -112,6 +115,7 @@ pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, C
 pub fn signed_distance_sparse(
     mask: &Mask,
     blocks: &ActiveBlocks,
+    boxes: &[u8],
     cap: f64,
     p: &dyn Progress,
 ) -> Result<Vec<f64>, Cancelled> {
@@ -127,7 +131,13 @@ pub fn signed_distance_sparse(
             for j in 0..ny {
                 for (start, end) in blocks.row_runs(j, k) {
                     for i in start..end {
-                        slab[i + nx * j] = seed_at(mask, s, i, j, k);
+                        let b = boxes[i + nx * (j + ny * k)];
+                        // Only a mixed box holds an opposite neighbour.
+                        slab[i + nx * j] = if b == 0 || b == 27 {
+                            f64::INFINITY
+                        } else {
+                            seed_at(mask, s, i, j, k)
+                        };
                     }
                 }
             }
@@ -273,6 +283,25 @@ fn sweep_row(
             None => others.push((r, vec![(di, len)])),
         }
     }
+    // The other rows are finished: their terms for every voxel of the runs first (no
+    // dependency between voxels, so the loops vectorise), then the row's own predecessor in
+    // sweep order. min is exact, so the order of the terms does not change the result.
+    let n = nx as i64;
+    for &(start, end) in runs {
+        for (r, list) in &others {
+            for &(di, len) in list {
+                let lo = (start as i64).max(-di) as usize;
+                let hi = (end as i64).min(n - di).max(lo as i64) as usize;
+                let src = &r[(lo as i64 + di) as usize..(hi as i64 + di) as usize];
+                for (v, &o) in row[lo..hi].iter_mut().zip(src) {
+                    let c = o + len;
+                    if c < *v {
+                        *v = c;
+                    }
+                }
+            }
+        }
+    }
     for r in 0..runs.len() {
         let (start, end) = runs[if forward { r } else { runs.len() - 1 - r }];
         for step in 0..end - start {
@@ -284,15 +313,10 @@ fn sweep_row(
             let mut best = row[i];
             for &(di, len) in &own {
                 let a = i as i64 + di;
-                if a >= 0 && a < nx as i64 {
-                    best = best.min(row[a as usize] + len);
-                }
-            }
-            for (r, list) in &others {
-                for &(di, len) in list {
-                    let a = i as i64 + di;
-                    if a >= 0 && a < nx as i64 {
-                        best = best.min(r[a as usize] + len);
+                if a >= 0 && a < n {
+                    let c = row[a as usize] + len;
+                    if c < best {
+                        best = c;
                     }
                 }
             }
@@ -453,7 +477,8 @@ mod tests {
             let dense = signed_distance(&m);
             for cap in [3.0f64, 6.06] {
                 let blocks = ActiveBlocks::new(&m, cap.ceil() as usize);
-                let sparse = signed_distance_sparse(&m, &blocks, cap, &NoProgress).unwrap();
+                let boxes = box_counts_sparse(&m, &blocks, &NoProgress).unwrap();
+                let sparse = signed_distance_sparse(&m, &blocks, &boxes, cap, &NoProgress).unwrap();
                 assert!(blocks.count() < blocks.active.len(), "every block active");
                 for (v, (&a, &b)) in dense.iter().zip(&sparse).enumerate() {
                     let want = a.signum() * a.abs().min(cap);

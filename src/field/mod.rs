@@ -20,15 +20,30 @@ pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 pub use derivatives::{cell_coefficients, corner_derivatives, CellCoefficients, ORDERS};
 pub use distance::{signed_distance, signed_distance_sparse, signed_distance_with};
 pub use labels::{label_rule, FieldLabels};
-pub use neighbours::{neighbour_count, neighbour_count_with};
+pub use neighbours::{
+    box_counts_sparse, neighbour_count, neighbour_count_from_boxes, neighbour_count_with,
+};
 
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
+use blocks::ActiveBlocks;
 use glam::{DMat4, DVec3};
 use rayon::prelude::*;
 
 /// Layers of outside voxels added on every side.
 pub const PAD: usize = 2;
+
+/// How far (voxels of the smallest spacing) the preprocessing computes distances: `g` is exact
+/// up to this and clamped to it beyond (there only its sign matters). The renderers read field
+/// values in the 4×4×4 stencils of the cells the surface can cross and of their neighbours
+/// (rounding at cell faces, image-space normals): voxels within 3 steps of a voxel that has an
+/// opposite neighbour, so at most `½|s| + 3|s|` away (`s` the relative spacing). The smooth
+/// field also needs its band (`band`, voxels) exact.
+pub fn distance_cap(mask: &Mask, band: f64) -> f64 {
+    let s = relative_spacing(mask);
+    let step = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
+    (3.5 * step).max(band + 1.0)
+}
 
 /// A preprocessed field on the padded grid, with the affine from field index to world.
 #[derive(Debug, Clone)]
@@ -65,8 +80,13 @@ impl Field {
                 .map(|&b| if b { -0.5 } else { 0.5 })
                 .collect(),
             FieldKind::Gray { h_weight, h_offset } => {
-                let mut g = distance::signed_distance_with(&padded, progress)?;
-                let h = neighbours::neighbour_count_with(&padded, progress)?;
+                let cap = distance_cap(&padded, 0.0);
+                let blocks = ActiveBlocks::new(&padded, cap.ceil() as usize);
+                check(progress)?;
+                let boxes = neighbours::box_counts_sparse(&padded, &blocks, progress)?;
+                let mut g =
+                    distance::signed_distance_sparse(&padded, &blocks, &boxes, cap, progress)?;
+                let h = neighbours::neighbour_count_from_boxes(boxes, &padded);
                 check(progress)?;
                 combine::combine_in_place(&mut g, &h, h_weight, h_offset);
                 g
@@ -238,10 +258,7 @@ mod tests {
         let f = Field::from_mask_with(&m, FieldKind::default(), &rec).unwrap();
         assert_eq!(f.values, Field::from_mask(&m, FieldKind::default()).values);
         let names: Vec<String> = rec.stages().into_iter().map(|s| s.0).collect();
-        assert_eq!(
-            names,
-            ["distance seeds", "distance sweeps", "neighbour count"]
-        );
+        assert_eq!(names, ["box counts", "distance seeds", "distance sweeps"]);
         for (name, total, done) in rec.stages() {
             assert_eq!(total, done, "{name}");
         }

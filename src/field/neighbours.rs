@@ -5,6 +5,7 @@
 //! separable passes (x, y, z) instead of 26 lookups per voxel: `h = box − 1` inside and
 //! `26 − box` outside.
 
+use super::blocks::ActiveBlocks;
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
 use rayon::prelude::*;
@@ -88,11 +89,60 @@ pub fn box_counts(mask: &Mask, p: &dyn Progress) -> Result<Vec<u8>, Cancelled> {
 /// [`neighbour_count`] with progress and cancellation.
 pub fn neighbour_count_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<u8>, Cancelled> {
     p.stage("neighbour count", 3 * mask.dims[2] as u64);
-    let mut h = box_counts(mask, p)?;
-    h.par_iter_mut()
+    Ok(neighbour_count_from_boxes(box_counts(mask, p)?, mask))
+}
+
+/// [`box_counts`] on the active blocks only; elsewhere 27 inside and 0 outside (a voxel
+/// outside them has a uniform neighbourhood, the grid's outside counting as outside), so equal
+/// to the whole-grid counts everywhere (pinned by a test). Per row run, the nine neighbour rows
+/// are added as slices (vectorised), never the whole grid.
+pub fn box_counts_sparse(
+    mask: &Mask,
+    blocks: &ActiveBlocks,
+    p: &dyn Progress,
+) -> Result<Vec<u8>, Cancelled> {
+    let [nx, ny, nz] = mask.dims;
+    p.stage("box counts", nz as u64);
+    let mut counts: Vec<u8> = mask.inside.par_iter().map(|&v| 27 * u8::from(v)).collect();
+    counts
+        .par_chunks_mut(nx * ny)
+        .enumerate()
+        .try_for_each(|(k, slab)| {
+            check(p)?;
+            for j in 0..ny {
+                for (start, end) in blocks.row_runs(j, k) {
+                    let out = &mut slab[nx * j + start..nx * j + end];
+                    out.iter_mut().for_each(|c| *c = 0);
+                    for c in k.saturating_sub(1)..(k + 2).min(nz) {
+                        for b in j.saturating_sub(1)..(j + 2).min(ny) {
+                            let row = &mask.inside[nx * (b + ny * c)..nx * (b + ny * c + 1)];
+                            for di in [-1i64, 0, 1] {
+                                let lo = (start as i64).max(-di) as usize;
+                                let hi = (end as i64).min(nx as i64 - di) as usize;
+                                let src =
+                                    &row[(lo as i64 + di) as usize..(hi as i64 + di) as usize];
+                                for (o, &v) in out[lo - start..hi - start].iter_mut().zip(src) {
+                                    *o += u8::from(v);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            p.advance(1);
+            Ok(())
+        })?;
+    Ok(counts)
+}
+
+/// `h` from the box counts: the box minus the voxel itself inside, the box's outside voxels
+/// outside.
+pub fn neighbour_count_from_boxes(mut boxes: Vec<u8>, mask: &Mask) -> Vec<u8> {
+    boxes
+        .par_iter_mut()
         .zip(mask.inside.par_iter())
         .for_each(|(c, &inside)| *c = if inside { *c - 1 } else { 26 - *c });
-    Ok(h)
+    boxes
 }
 
 #[cfg(test)]
@@ -154,6 +204,35 @@ mod tests {
                 (i * 7 + j * 13 + k * 29) % 5 < 2 || i == 0
             });
             assert_eq!(neighbour_count(&m), brute_force(&m), "{dims:?}");
+        }
+    }
+
+    #[test]
+    fn sparse_box_counts_equal_the_whole_grid_counts() {
+        // A ball well inside a 40³ grid, one touching its border, and scattered voxels.
+        let cases: [fn(usize, usize, usize) -> bool; 3] = [
+            |i, j, k| {
+                (i as f64 - 20.2)
+                    .hypot(j as f64 - 19.6)
+                    .hypot(k as f64 - 21.0)
+                    < 6.3
+            },
+            |i, j, k| {
+                (i as f64 - 2.0)
+                    .hypot(j as f64 - 19.6)
+                    .hypot(k as f64 - 21.0)
+                    < 9.0
+            },
+            |i, j, k| (i * 7 + j * 13 + k * 29) % 97 == 0,
+        ];
+        for (n, f) in cases.iter().enumerate() {
+            let m = Mask::from_fn([40, 40, 40], DMat4::IDENTITY, f);
+            let blocks = ActiveBlocks::new(&m, 3);
+            let sparse = box_counts_sparse(&m, &blocks, &NoProgress).unwrap();
+            assert_eq!(sparse, box_counts(&m, &NoProgress).unwrap(), "case {n}");
+            if n == 0 {
+                assert!(blocks.count() < blocks.active.len());
+            }
         }
     }
 }

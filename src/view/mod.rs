@@ -227,7 +227,8 @@ fn clear_colour(s: &crate::render::Shading) -> [f32; 4] {
 
 /// Distance from a world point to the field's surface, in world units: the field value there
 /// (in voxels of the smallest spacing) where the point is inside the grid, plus the distance to
-/// the grid outside it.
+/// the grid outside it. The field is exact near the surface and clamped at
+/// [`crate::field::distance_cap`] beyond, so far from the surface this is a lower bound.
 pub fn surface_distance(field: &Field, p: DVec3) -> f64 {
     let q = field.world_to_index().transform_point3(p);
     let hi = DVec3::new(
@@ -1130,8 +1131,11 @@ mod tests {
         let field = Field::from_mask(&mask, FieldKind::default());
         let (lo, hi) = field.inside_bounds_world().unwrap();
         let centre = (lo + hi) * 0.5;
+        // The field holds distances up to its cap (≈ 6 voxels) and the cap beyond, so deep
+        // inside the distance reads as the cap: a lower bound, which is what fly speed needs.
         let at_centre = surface_distance(&field, centre);
-        assert!((at_centre - r).abs() < 1.0, "{at_centre}");
+        let cap = crate::field::distance_cap(&mask, 0.0);
+        assert!(at_centre >= cap - 0.5 && at_centre < r, "{at_centre}");
         let on_surface = surface_distance(&field, centre + DVec3::X * r);
         assert!(on_surface < 0.5, "{on_surface}");
         let far = surface_distance(&field, centre + DVec3::X * 100.0);

@@ -39,7 +39,8 @@
 //! Values are in voxels (smallest spacing), negative inside; every voxel centre keeps the mask's
 //! sign, at least `margin` from zero.
 
-use super::{relative_spacing, signed_distance_with};
+use super::blocks::ActiveBlocks;
+use super::{box_counts_sparse, distance_cap, relative_spacing, signed_distance_sparse};
 use crate::interp::{hermite_weights, hermite_weights_derivative};
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
@@ -175,7 +176,12 @@ pub fn smooth_field_progress(
     progress: &dyn Progress,
 ) -> Result<(Vec<f64>, SmoothReport), Cancelled> {
     let t_all = Instant::now();
-    let mut out = signed_distance_with(mask, progress)?;
+    let cap = distance_cap(mask, opts.band);
+    let blocks = ActiveBlocks::new(mask, cap.ceil() as usize);
+    check(progress)?;
+    let boxes = box_counts_sparse(mask, &blocks, progress)?;
+    let mut out = signed_distance_sparse(mask, &blocks, &boxes, cap, progress)?;
+    drop(boxes);
     progress.stage("smooth field: band", 0);
     let band = Band::new(mask, &out, opts.band, opts.thin_weight);
     check(progress)?;
@@ -296,6 +302,13 @@ impl Band {
         let interior = |i: usize, j: usize, k: usize, r: usize| {
             i >= r && j >= r && k >= r && i + r < nx && j + r < ny && k + r < nz
         };
+        // The region lies within `half_width + 2` voxels of the surface's seeds: only the
+        // active blocks are visited.
+        let blocks = ActiveBlocks::new(mask, half_width.ceil() as usize + 2);
+        let runs: Vec<Vec<(usize, usize)>> = (0..ny * nz)
+            .into_par_iter()
+            .map(|r| blocks.row_runs(r % ny, r / ny))
+            .collect();
         // level: 0 unknown, 1 term, 2 rim, 3 not in the region.
         let mut level = vec![3u8; n];
         level
@@ -303,48 +316,65 @@ impl Band {
             .enumerate()
             .for_each(|(k, slab)| {
                 for j in 0..ny {
-                    for i in 0..nx {
-                        let v = i + nx * (j + ny * k);
-                        if g[v].abs() <= half_width && interior(i, j, k, 2) {
-                            slab[i + nx * j] = 0;
+                    for &(start, end) in &runs[j + ny * k] {
+                        for i in start..end {
+                            let v = i + nx * (j + ny * k);
+                            if g[v].abs() <= half_width && interior(i, j, k, 2) {
+                                slab[i + nx * j] = 0;
+                            }
                         }
                     }
                 }
             });
         for l in 1..=2u8 {
-            let prev = level.clone();
-            level
-                .par_chunks_mut(nx * ny)
-                .enumerate()
-                .for_each(|(k, slab)| {
+            let level_ref = &level;
+            let grow: Vec<Vec<u32>> = (0..nz)
+                .into_par_iter()
+                .map(|k| {
+                    let mut out = Vec::new();
                     for j in 0..ny {
-                        for i in 0..nx {
-                            let c = &mut slab[i + nx * j];
-                            if *c != 3 {
-                                continue;
-                            }
-                            let v = i + nx * (j + ny * k);
-                            let hit = (i > 0 && prev[v - 1] == l - 1)
-                                || (i + 1 < nx && prev[v + 1] == l - 1)
-                                || (j > 0 && prev[v - nx] == l - 1)
-                                || (j + 1 < ny && prev[v + nx] == l - 1)
-                                || (k > 0 && prev[v - nx * ny] == l - 1)
-                                || (k + 1 < nz && prev[v + nx * ny] == l - 1);
-                            if hit {
-                                *c = l;
+                        for &(start, end) in &runs[j + ny * k] {
+                            for i in start..end {
+                                let v = i + nx * (j + ny * k);
+                                if level_ref[v] != 3 {
+                                    continue;
+                                }
+                                let prev = |w: usize| level_ref[w] == l - 1;
+                                let hit = (i > 0 && prev(v - 1))
+                                    || (i + 1 < nx && prev(v + 1))
+                                    || (j > 0 && prev(v - nx))
+                                    || (j + 1 < ny && prev(v + nx))
+                                    || (k > 0 && prev(v - nx * ny))
+                                    || (k + 1 < nz && prev(v + nx * ny));
+                                if hit {
+                                    out.push(v as u32);
+                                }
                             }
                         }
                     }
-                });
+                    out
+                })
+                .collect();
+            for v in grow.into_iter().flatten() {
+                level[v as usize] = l;
+            }
         }
         let group = |l: u8| -> Vec<u32> {
             (0..nz)
                 .into_par_iter()
                 .map(|k| {
-                    (k * nx * ny..(k + 1) * nx * ny)
-                        .filter(|&v| level[v] == l)
-                        .map(|v| v as u32)
-                        .collect::<Vec<u32>>()
+                    let mut out = Vec::new();
+                    for j in 0..ny {
+                        for &(start, end) in &runs[j + ny * k] {
+                            let row = nx * (j + ny * k);
+                            out.extend(
+                                (row + start..row + end)
+                                    .filter(|&v| level[v] == l)
+                                    .map(|v| v as u32),
+                            );
+                        }
+                    }
+                    out
                 })
                 .collect::<Vec<_>>()
                 .concat()
