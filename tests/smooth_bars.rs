@@ -1,4 +1,4 @@
-//! Issue 6's bars for the sign-constrained smooth field on the shared analytic volumes:
+//! The bars for (issue 6, tightened by issue 11) the sign-constrained smooth field on the shared analytic volumes:
 //! tricubic + gradient normals in close-up views, enclosed volume and sign consistency.
 
 use std::path::Path;
@@ -30,11 +30,11 @@ fn check(name: &str) {
     // Every voxel centre keeps the mask's sign.
     let signs = sign_consistency(&field, &mask);
     assert_eq!(signs.share(), 1.0, "{name}: {signs:?}");
-    // Enclosed volume of the tricubic interpolant within ±0.5 % of the true volume.
+    // Enclosed volume of the tricubic interpolant within ±0.3 % of the true volume.
     let vol = enclosed_volume(&field, Filter::Tricubic, 3);
     let rel = (vol - exact) / exact;
     assert!(
-        rel.abs() <= 0.005,
+        rel.abs() <= 0.003,
         "{name}: volume {vol:.1} vs {exact:.1} ({:+.3} %)",
         100.0 * rel
     );
@@ -56,12 +56,12 @@ fn check(name: &str) {
         100.0 * rel
     );
     assert!(
-        m.normal.mean <= 0.6,
+        m.normal.mean <= 0.5,
         "{name}: mean normal error {:.3}°",
         m.normal.mean
     );
     assert!(
-        m.position.mean <= 0.025,
+        m.position.mean <= 0.02,
         "{name}: mean position error {:.4} voxel",
         m.position.mean
     );

@@ -247,3 +247,61 @@ fn bunny_256_preprocessing_time() {
     }
     assert!(secs <= 30.0, "{secs:.1} s");
 }
+
+#[test]
+fn the_same_field_whatever_the_thread_count() {
+    // The solver sums in chunk order and the distance is exact arithmetic: 1 and 2 threads
+    // give the same field bit for bit (the torus: expansions, proportioning and the volume
+    // rounds all run).
+    let (mask, _, _) = load("tests/data/analytic_torus_64.nii.gz");
+    let with = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| Field::from_mask(&mask, SMOOTH).values)
+    };
+    let (one, two) = (with(1), with(2));
+    let differ = one
+        .iter()
+        .zip(&two)
+        .filter(|(a, b)| a.to_bits() != b.to_bits())
+        .count();
+    assert_eq!(differ, 0, "{differ} voxels differ between 1 and 2 threads");
+}
+
+#[test]
+fn the_sparse_path_equals_the_whole_grid_reference() {
+    // Distance and band on the active blocks only, against both over the whole grid: the
+    // same values wherever the field is not clamped (the band, its rim and the stencils the
+    // renderers read), so the same zero set; beyond, the same sign.
+    for file in [
+        "tests/data/analytic_torus_64.nii.gz",
+        "assets/bunny_64.nii.gz",
+    ] {
+        let mask = volume::load(&root().join(file))
+            .expect("load volume")
+            .mask(MaskRule::NonZero)
+            .expect("mask");
+        let padded = pad_mask(&mask, PAD);
+        let sparse = smooth_field_with(&padded, &SmoothOptions::default());
+        let reference = smooth_field_with(
+            &padded,
+            &SmoothOptions {
+                whole_grid: true,
+                ..SmoothOptions::default()
+            },
+        );
+        assert_eq!(sparse.1.band_voxels, reference.1.band_voxels, "{file}");
+        let cap = tricast::field::distance_cap(&padded, SmoothOptions::default().band);
+        let mut compared = 0;
+        for (v, (a, b)) in sparse.0.iter().zip(&reference.0).enumerate() {
+            assert_eq!(a.signum(), b.signum(), "{file}: voxel {v}");
+            if b.abs() < cap {
+                assert!((a - b).abs() <= 1e-12, "{file}: voxel {v}: {a} vs {b}");
+                compared += 1;
+            }
+        }
+        assert!(compared > sparse.1.region_voxels, "{file}: {compared}");
+    }
+}

@@ -40,7 +40,9 @@
 //! sign, at least `margin` from zero.
 
 use super::blocks::ActiveBlocks;
-use super::{box_counts_sparse, distance_cap, relative_spacing, signed_distance_sparse};
+use super::{
+    box_counts_sparse, distance_cap, relative_spacing, signed_distance_sparse, signed_distance_with,
+};
 use crate::interp::{hermite_weights, hermite_weights_derivative};
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
@@ -82,6 +84,9 @@ pub struct SmoothOptions {
     pub thin_weight: f64,
     /// Iteration cap per solve.
     pub max_iterations: usize,
+    /// Compute the distance and the band over the whole grid (the reference the sparse path,
+    /// which visits only the active blocks near the surface, is tested against).
+    pub whole_grid: bool,
     /// Iteration cap of the earlier solves (their zero set only feeds the next round's
     /// boundary, and each round starts from the last one's solution).
     pub intermediate_iterations: usize,
@@ -94,11 +99,12 @@ impl Default for SmoothOptions {
             band: DEFAULT_BAND,
             rounds: DEFAULT_ROUNDS,
             volume_matching: true,
-            tolerance: 2e-6,
+            tolerance: 5e-5,
             intermediate_tolerance: 5e-4,
             thin_weight: DEFAULT_THIN_WEIGHT,
             max_iterations: 5000,
-            intermediate_iterations: 5000,
+            intermediate_iterations: 60,
+            whole_grid: false,
         }
     }
 }
@@ -176,14 +182,17 @@ pub fn smooth_field_progress(
     progress: &dyn Progress,
 ) -> Result<(Vec<f64>, SmoothReport), Cancelled> {
     let t_all = Instant::now();
-    let cap = distance_cap(mask, opts.band);
-    let blocks = ActiveBlocks::new(mask, cap.ceil() as usize);
-    check(progress)?;
-    let boxes = box_counts_sparse(mask, &blocks, progress)?;
-    let mut out = signed_distance_sparse(mask, &blocks, &boxes, cap, progress)?;
-    drop(boxes);
+    let mut out = if opts.whole_grid {
+        signed_distance_with(mask, progress)?
+    } else {
+        let cap = distance_cap(mask, opts.band);
+        let blocks = ActiveBlocks::new(mask, cap.ceil() as usize);
+        check(progress)?;
+        let boxes = box_counts_sparse(mask, &blocks, progress)?;
+        signed_distance_sparse(mask, &blocks, &boxes, cap, progress)?
+    };
     progress.stage("smooth field: band", 0);
-    let band = Band::new(mask, &out, opts.band, opts.thin_weight);
+    let band = Band::new(mask, &out, opts.band, opts.thin_weight, opts.whole_grid);
     check(progress)?;
 
     let mut report = SmoothReport {
@@ -288,7 +297,7 @@ struct Band {
 }
 
 impl Band {
-    fn new(mask: &Mask, g: &[f64], half_width: f64, lambda: f64) -> Band {
+    fn new(mask: &Mask, g: &[f64], half_width: f64, lambda: f64, whole_grid: bool) -> Band {
         let dims = mask.dims;
         let [nx, ny, nz] = dims;
         let n = nx * ny * nz;
@@ -304,7 +313,12 @@ impl Band {
         };
         // The region lies within `half_width + 2` voxels of the surface's seeds: only the
         // active blocks are visited.
-        let blocks = ActiveBlocks::new(mask, half_width.ceil() as usize + 2);
+        let reach = if whole_grid {
+            nx.max(ny).max(nz)
+        } else {
+            half_width.ceil() as usize + 2
+        };
+        let blocks = ActiveBlocks::new(mask, reach);
         let runs: Vec<Vec<(usize, usize)>> = (0..ny * nz)
             .into_par_iter()
             .map(|r| blocks.row_runs(r % ny, r / ny))
@@ -1494,7 +1508,7 @@ mod tests {
     fn face_distances_of_a_wall_are_exact() {
         let m = wall();
         let g = signed_distance(&m);
-        let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT);
+        let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, false);
         let faces = face_samples(&band, &m);
         let near = band.nearest_samples(&faces, None);
         let d = band.signed_distances(&faces, &near);
@@ -1518,7 +1532,7 @@ mod tests {
             2,
         );
         let g = signed_distance(&m);
-        let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT);
+        let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, false);
         let faces = face_samples(&band, &m);
         let near = band.nearest_samples(&faces, None);
         let d = band.signed_distances(&faces, &near);
@@ -1552,7 +1566,7 @@ mod tests {
             2,
         );
         let g = signed_distance(&m);
-        let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT);
+        let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, false);
         let faces = face_samples(&band, &m);
         let near = band.nearest_samples(&faces, None);
         let d = band.signed_distances(&faces, &near);
