@@ -8,6 +8,7 @@ mod devices;
 mod figures;
 mod info;
 mod make_blob;
+mod prep_bench;
 mod progress;
 mod render;
 mod view;
@@ -46,6 +47,8 @@ enum Command {
     Devices,
     /// Time every mode per backend: a table like the paper's Table 1.
     Bench(bench::BenchArgs),
+    /// Time the preprocessing (median of runs, peak memory, stages): BENCHMARKS.md's table.
+    BenchPreprocess(prep_bench::PrepBenchArgs),
     /// Write an N³ blobby test mask (for the preprocessing benchmarks).
     #[command(hide = true)]
     MakeBlob(make_blob::MakeBlobArgs),
@@ -79,6 +82,7 @@ pub fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Devices => devices::run(),
+        Command::BenchPreprocess(a) => prep_bench::run(a),
         Command::MakeBlob(a) => make_blob::run(a),
     };
     match result {
