@@ -71,10 +71,19 @@ impl Default for Jobs {
     }
 }
 
-/// The cheap field shown first when `kind` takes long to compute.
-fn preview_kind(kind: FieldKind) -> Option<FieldKind> {
+/// Longest wait (seconds) for the smooth field before something is shown: beyond it the gray
+/// field (a second or less) is shown first.
+const PREVIEW_AFTER_SECONDS: f64 = 2.0;
+
+/// The cheap field shown first when `kind` would take long to compute for `mask`.
+fn preview_kind(kind: FieldKind, mask: &Mask) -> Option<FieldKind> {
     match kind {
-        FieldKind::Smooth { .. } => Some(FieldKind::default()),
+        FieldKind::Smooth { .. } => {
+            let surface = crate::field::memory::surface_voxels(mask);
+            let threads = rayon::current_num_threads();
+            (crate::field::smooth::expected_seconds(surface, threads) > PREVIEW_AFTER_SECONDS)
+                .then(FieldKind::default)
+        }
         _ => None,
     }
 }
@@ -195,7 +204,7 @@ impl Jobs {
 }
 
 fn prepare_fields(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<(), String> {
-    if let Some(preview) = preview_kind(kind) {
+    if let Some(preview) = preview_kind(kind, mask) {
         let p = prepare(w, mask, preview)?;
         w.send(Event::Field {
             kind: preview,
@@ -329,6 +338,26 @@ mod tests {
         }
         assert!(!jobs.busy());
         assert!(jobs.status().stage.is_none());
+    }
+
+    #[test]
+    fn a_small_mask_gets_its_smooth_field_without_a_gray_preview() {
+        // The shared sphere's smooth field takes a fraction of a second: no preview first.
+        let jobs = Jobs::new();
+        let smooth = FieldKind::Smooth {
+            margin: crate::field::smooth::DEFAULT_MARGIN,
+        };
+        jobs.open(
+            "tests/data/analytic_sphere_64.nii.gz".into(),
+            MaskRule::NonZero,
+            None,
+            smooth,
+        );
+        let events = wait_for(&jobs, 2, 60);
+        match &events[1] {
+            Event::Field { kind, last, .. } => assert!(*kind == smooth && *last),
+            _ => panic!("expected the smooth field"),
+        }
     }
 
     #[test]

@@ -63,6 +63,18 @@ pub const MAX_SHIFT: f64 = 0.25;
 /// Default weight of the edge term on thin structures.
 pub const DEFAULT_THIN_WEIGHT: f64 = 1.0;
 
+/// Core-seconds of the smooth field per surface voxel, measured with `tricast bench-preprocess`
+/// on bunny_256, the MNI brain mask, the atlas and a 512³ blob (BENCHMARKS.md, 2-core VM):
+/// 0.10–0.20 ms; the upper end.
+const CORE_SECONDS_PER_SURFACE_VOXEL: f64 = 1.9e-4;
+
+/// A rough forecast of the smooth field's preprocessing time for a mask with `surface_voxels`
+/// (inside voxels with an outside 6-neighbour) on `threads` cores: what the viewer uses to
+/// decide whether to show the gray field first.
+pub fn expected_seconds(surface_voxels: usize, threads: usize) -> f64 {
+    surface_voxels as f64 * CORE_SECONDS_PER_SURFACE_VOXEL / threads.max(1) as f64
+}
+
 /// Settings of the smooth field.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SmoothOptions {
