@@ -256,7 +256,14 @@ pub fn smooth_field_progress(
                 shift += VOLUME_GAIN * (rr.volume - report.target_volume) * cell_volume / rr.area;
                 shift = shift.clamp(-MAX_SHIFT, MAX_SHIFT);
             }
-            nearest = band.nearest_samples(&samples, Some(&nearest));
+            // The first round moves the samples from the voxel faces to the interpolant's
+            // crossings (and gives them normals): find the nearest ones again. Later rounds
+            // move them by small fractions of a voxel along the same edges: keep the
+            // assignment (sphere 0.466° against 0.476° with the search every round, and
+            // a third of the boundary time on bunny_256).
+            if round == 0 {
+                nearest = band.nearest_samples(&samples, Some(&nearest));
+            }
             dist = band.signed_distances(&samples, &nearest);
             fixed = band.shifted(&dist, shift, m);
         }
