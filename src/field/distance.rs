@@ -123,7 +123,8 @@ pub fn signed_distance_sparse(
     let [nx, ny, nz] = mask.dims;
     let s = relative_spacing(mask);
     p.stage("distance seeds", nz as u64);
-    let mut d = vec![cap; nx * ny * nz];
+    // Filled in parallel: at 1024³ this is 8.6 GB, and the page faults dominate the stage.
+    let mut d: Vec<f64> = (0..nx * ny * nz).into_par_iter().map(|_| cap).collect();
     d.par_chunks_mut(nx * ny)
         .enumerate()
         .try_for_each(|(k, slab)| {
