@@ -22,7 +22,8 @@ pub struct AccuracyArgs {
     /// Image size of each of the six close-up views (square).
     #[arg(long, default_value_t = 200)]
     pub size: usize,
-    /// Also run the built-in shapes (capsule, rounded box, small sphere).
+    /// Also run the built-in shapes (small sphere, capsule, rounded box, thin tubes of radius
+    /// 3.2 and 2.2).
     #[arg(long)]
     pub builtin: bool,
     /// Leave out the thin-structure table (plates, rods, a sharp cube, two spheres almost
@@ -67,6 +68,17 @@ fn builtin_shapes() -> Vec<Shape> {
             centre: DVec3::new(24.4, 23.7, 24.2),
             half: DVec3::new(13.1, 9.3, 7.4),
             radius: 3.2,
+        },
+        // Thin tubes (vessels, airways, nerves are 2–5 voxels across), off the grid.
+        Shape::Capsule {
+            a: DVec3::new(11.7, 13.2, 14.9),
+            b: DVec3::new(36.8, 31.4, 27.3),
+            radius: 3.2,
+        },
+        Shape::Capsule {
+            a: DVec3::new(11.4, 13.6, 15.3),
+            b: DVec3::new(36.2, 31.9, 26.6),
+            radius: 2.2,
         },
     ]
 }
