@@ -92,7 +92,7 @@ pub fn neighbour_count_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<u8>, Ca
     Ok(neighbour_count_from_boxes(box_counts(mask, p)?, mask))
 }
 
-/// [`box_counts`] on the active blocks only; elsewhere 27 inside and 0 outside (a voxel
+/// The box counts on the active blocks only; elsewhere 27 inside and 0 outside (a voxel
 /// outside them has a uniform neighbourhood, the grid's outside counting as outside), so equal
 /// to the whole-grid counts everywhere (pinned by a test). Per row run, the nine neighbour rows
 /// are added as slices (vectorised), never the whole grid.

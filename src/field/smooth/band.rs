@@ -1,0 +1,667 @@
+//! The smooth field's band: its voxels and their neighbours, the operator (Laplacian, its
+//! transpose, the edge term of thin structures), the closest-point propagation of the surface
+//! samples and the boundary values they give. Units as in the parent module.
+
+use super::samples::Sample;
+use crate::field::blocks::ActiveBlocks;
+use crate::field::relative_spacing;
+use crate::volume::Mask;
+use glam::DVec3;
+use rayon::prelude::*;
+
+// ---------------------------------------------------------------------------------------------
+// The band.
+
+pub(super) const NONE: u32 = u32::MAX;
+pub(super) const CHUNK: usize = 4096;
+
+/// The region `U = B ⊕ 2` (6-neighbour dilations of the band). Region indices run over the
+/// unknowns `B` first, then the rest of the term voxels `T = B ⊕ 1` (whose Laplacian enters the
+/// energy), then the rim `U \ T`, each group in raster order; so `u < n_unknown` is an unknown and
+/// `u < n_term` a term voxel.
+pub(super) struct Band {
+    pub(super) dims: [usize; 3],
+    /// Relative spacing (smallest = 1).
+    pub(super) s: [f64; 3],
+    /// `1/s_a²`.
+    pub(super) w: [f64; 3],
+    /// `2 Σ w_a`: the centre weight of the Laplacian.
+    pub(super) c0: f64,
+    /// Voxel index of each region voxel.
+    pub(super) voxel: Vec<u32>,
+    /// The mask's value at each region voxel.
+    pub(super) inside: Vec<bool>,
+    /// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of the term voxels (all in
+    /// the region).
+    pub(super) nb: Vec<[u32; 6]>,
+    /// Voxel index -> region index (NONE outside).
+    pub(super) index: Vec<u32>,
+    pub(super) n_unknown: usize,
+    pub(super) n_term: usize,
+    /// For each unknown, bit k set when neighbour k has the other mask value (a boundary edge)
+    /// and the edge term there has a nonzero weight.
+    pub(super) edges: Vec<u8>,
+    /// Thinness of each unknown in [0, 1]: 1 where the structure on its side is at most about
+    /// one voxel thick (see [`thinness`]).
+    pub(super) thin: Vec<f32>,
+    /// Weight of the edge term `λ max(thin_a, thin_b) (f_a + f_b)²` at the boundary edges.
+    pub(super) lambda: f64,
+}
+
+impl Band {
+    pub(super) fn new(
+        mask: &Mask,
+        g: &[f64],
+        half_width: f64,
+        lambda: f64,
+        whole_grid: bool,
+    ) -> Band {
+        let dims = mask.dims;
+        let [nx, ny, nz] = dims;
+        let n = nx * ny * nz;
+        assert!(n < NONE as usize, "volume too large for the smooth field");
+        let s = relative_spacing(mask);
+        let w = [
+            1.0 / (s[0] * s[0]),
+            1.0 / (s[1] * s[1]),
+            1.0 / (s[2] * s[2]),
+        ];
+        let interior = |i: usize, j: usize, k: usize, r: usize| {
+            i >= r && j >= r && k >= r && i + r < nx && j + r < ny && k + r < nz
+        };
+        // The region lies within `half_width + 2` voxels of the surface's seeds: only the
+        // active blocks are visited.
+        let reach = if whole_grid {
+            nx.max(ny).max(nz)
+        } else {
+            half_width.ceil() as usize + 2
+        };
+        let blocks = ActiveBlocks::new(mask, reach);
+        let runs: Vec<Vec<(usize, usize)>> = (0..ny * nz)
+            .into_par_iter()
+            .map(|r| blocks.row_runs(r % ny, r / ny))
+            .collect();
+        // level: 0 unknown, 1 term, 2 rim, 3 not in the region.
+        let mut level = vec![3u8; n];
+        level
+            .par_chunks_mut(nx * ny)
+            .enumerate()
+            .for_each(|(k, slab)| {
+                for j in 0..ny {
+                    for &(start, end) in &runs[j + ny * k] {
+                        for i in start..end {
+                            let v = i + nx * (j + ny * k);
+                            if g[v].abs() <= half_width && interior(i, j, k, 2) {
+                                slab[i + nx * j] = 0;
+                            }
+                        }
+                    }
+                }
+            });
+        for l in 1..=2u8 {
+            let level_ref = &level;
+            let grow: Vec<Vec<u32>> = (0..nz)
+                .into_par_iter()
+                .map(|k| {
+                    let mut out = Vec::new();
+                    for j in 0..ny {
+                        for &(start, end) in &runs[j + ny * k] {
+                            for i in start..end {
+                                let v = i + nx * (j + ny * k);
+                                if level_ref[v] != 3 {
+                                    continue;
+                                }
+                                let prev = |w: usize| level_ref[w] == l - 1;
+                                let hit = (i > 0 && prev(v - 1))
+                                    || (i + 1 < nx && prev(v + 1))
+                                    || (j > 0 && prev(v - nx))
+                                    || (j + 1 < ny && prev(v + nx))
+                                    || (k > 0 && prev(v - nx * ny))
+                                    || (k + 1 < nz && prev(v + nx * ny));
+                                if hit {
+                                    out.push(v as u32);
+                                }
+                            }
+                        }
+                    }
+                    out
+                })
+                .collect();
+            for v in grow.into_iter().flatten() {
+                level[v as usize] = l;
+            }
+        }
+        let group = |l: u8| -> Vec<u32> {
+            (0..nz)
+                .into_par_iter()
+                .map(|k| {
+                    let mut out = Vec::new();
+                    for j in 0..ny {
+                        for &(start, end) in &runs[j + ny * k] {
+                            let row = nx * (j + ny * k);
+                            out.extend(
+                                (row + start..row + end)
+                                    .filter(|&v| level[v] == l)
+                                    .map(|v| v as u32),
+                            );
+                        }
+                    }
+                    out
+                })
+                .collect::<Vec<_>>()
+                .concat()
+        };
+        let (g0, g1, g2) = (group(0), group(1), group(2));
+        let n_unknown = g0.len();
+        let n_term = n_unknown + g1.len();
+        let voxel = [g0, g1, g2].concat();
+        drop(level);
+        let mut index = vec![NONE; n];
+        for (u, &v) in voxel.iter().enumerate() {
+            index[v as usize] = u as u32;
+        }
+        let inside: Vec<bool> = voxel.par_iter().map(|&v| mask.inside[v as usize]).collect();
+        let nb: Vec<[u32; 6]> = voxel[..n_term]
+            .par_iter()
+            .map(|&v| {
+                // Term voxels are at least one voxel from the grid border.
+                let v = v as usize;
+                [
+                    index[v - 1],
+                    index[v + 1],
+                    index[v - nx],
+                    index[v + nx],
+                    index[v - nx * ny],
+                    index[v + nx * ny],
+                ]
+            })
+            .collect();
+        let edges: Vec<u8> = (0..n_unknown)
+            .into_par_iter()
+            .map(|u| {
+                let mut b = 0u8;
+                for (k, &w) in nb[u].iter().enumerate() {
+                    if inside[w as usize] != inside[u] {
+                        b |= 1 << k;
+                    }
+                }
+                b
+            })
+            .collect();
+        let thin: Vec<f32> = (0..n_unknown)
+            .into_par_iter()
+            .map(|u| {
+                if edges[u] == 0 {
+                    0.0
+                } else {
+                    thinness(mask, g, voxel[u] as usize) as f32
+                }
+            })
+            .collect();
+        // Keep only the edges whose term has a weight: on smooth shapes none, so the operator
+        // skips the edge term there.
+        let weight = |a: usize, b: usize| {
+            let tb = if b < n_unknown { thin[b] } else { 0.0 };
+            thin[a].max(tb)
+        };
+        let edges: Vec<u8> = (0..n_unknown)
+            .into_par_iter()
+            .map(|u| {
+                if lambda == 0.0 {
+                    return 0;
+                }
+                let mut b = edges[u];
+                for (k, &w) in nb[u].iter().enumerate() {
+                    if b & (1 << k) != 0 && weight(u, w as usize) == 0.0 {
+                        b &= !(1 << k);
+                    }
+                }
+                b
+            })
+            .collect();
+        Band {
+            dims,
+            s,
+            w,
+            c0: 2.0 * (w[0] + w[1] + w[2]),
+            voxel,
+            inside,
+            nb,
+            index,
+            n_unknown,
+            n_term,
+            edges,
+            thin,
+            lambda,
+        }
+    }
+
+    pub(super) fn len(&self) -> usize {
+        self.voxel.len()
+    }
+
+    #[inline]
+    pub(super) fn sigma(&self, u: usize) -> f64 {
+        if self.inside[u] {
+            -1.0
+        } else {
+            1.0
+        }
+    }
+
+    #[inline]
+    pub(super) fn coords(&self, u: usize) -> [usize; 3] {
+        let v = self.voxel[u] as usize;
+        let [nx, ny, _] = self.dims;
+        [v % nx, (v / nx) % ny, v / (nx * ny)]
+    }
+
+    /// Physical position (smallest spacing = 1) of region voxel `u`.
+    #[inline]
+    pub(super) fn position(&self, u: usize) -> DVec3 {
+        let c = self.coords(u);
+        DVec3::new(
+            c[0] as f64 * self.s[0],
+            c[1] as f64 * self.s[1],
+            c[2] as f64 * self.s[2],
+        )
+    }
+
+    /// Write the region's values (`f` on the band, `fixed` elsewhere) into the dense field.
+    pub(super) fn write(&self, f: &[f64], fixed: &[f64], out: &mut [f64]) {
+        for (u, &v) in self.voxel.iter().enumerate() {
+            out[v as usize] = if u < self.n_unknown { f[u] } else { fixed[u] };
+        }
+    }
+
+    /// `q = Δx` at the term voxels; `x` covers the whole region (the fixed values or zeros
+    /// off the band).
+    pub(super) fn laplacian(&self, x: &[f64], q: &mut [f64]) {
+        let (w, c0) = (self.w, self.c0);
+        let x = &x[..self.len()];
+        q.par_chunks_mut(CHUNK)
+            .zip(self.nb.par_chunks(CHUNK))
+            .enumerate()
+            .for_each(|(c, (chunk, nbs))| {
+                for (o, (out, nb)) in chunk.iter_mut().zip(nbs).enumerate() {
+                    let u = c * CHUNK + o;
+                    let at = |n: u32| x[n as usize];
+                    *out = w[0] * (at(nb[0]) + at(nb[1]))
+                        + w[1] * (at(nb[2]) + at(nb[3]))
+                        + w[2] * (at(nb[4]) + at(nb[5]))
+                        - c0 * x[u];
+                }
+            });
+    }
+
+    /// `(Δᵀq)_u` for an unknown `u` (Δ is symmetric; every neighbour of a band voxel is a term
+    /// voxel).
+    #[inline(always)]
+    pub(super) fn laplacian_at(&self, q: &[f64], u: usize) -> f64 {
+        let (w, nb) = (self.w, &self.nb[u]);
+        let at = |n: u32| q[n as usize];
+        w[0] * (at(nb[0]) + at(nb[1]))
+            + w[1] * (at(nb[2]) + at(nb[3]))
+            + w[2] * (at(nb[4]) + at(nb[5]))
+            - self.c0 * q[u]
+    }
+
+    /// `g += c A e_i` restricted to the band: column `i` of the Hessian, by the two Laplacian
+    /// stencils and the edge term.
+    pub(super) fn add_column(&self, i: usize, c: f64, g: &mut [f64]) {
+        let (w, c0, nu) = (self.w, self.c0, self.n_unknown);
+        // Δ e_i at the term voxels t = i and its neighbours, then Δᵀ of that on the band.
+        let mut terms = [(i, -c0); 7];
+        for k in 0..6 {
+            terms[k + 1] = (self.nb[i][k] as usize, w[k / 2]);
+        }
+        for &(t, lt) in &terms {
+            if t < nu {
+                g[t] += c * lt * -c0;
+            }
+            for k in 0..6 {
+                let j = self.nb[t][k] as usize;
+                if j < nu {
+                    g[j] += c * lt * w[k / 2];
+                }
+            }
+        }
+        let e = self.edges[i];
+        if e != 0 && self.lambda != 0.0 {
+            for k in 0..6 {
+                if e & (1 << k) != 0 {
+                    let j = self.nb[i][k] as usize;
+                    let lw = self.lambda * self.edge_weight(i, j);
+                    g[i] += c * lw;
+                    if j < nu {
+                        g[j] += c * lw;
+                    }
+                }
+            }
+        }
+    }
+
+    /// A bound on ‖A‖: (2 c0)² for Δ² (Gershgorin on Δ, squared) plus 12 λ for the edge term.
+    pub(super) fn norm_bound(&self) -> f64 {
+        (2.0 * self.c0).powi(2) + 12.0 * self.lambda
+    }
+
+    /// `x` on the band followed by `tail` off it.
+    pub(super) fn extend(&self, x: &[f64], tail: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        out.extend_from_slice(&x[..self.n_unknown]);
+        out.extend_from_slice(&tail[self.n_unknown..]);
+    }
+
+    /// `y = Δᵀq` (+ the edge term of `x`) on the band, with `(xᵀy, gᵀx, gᵀy, yᵀy)` of the
+    /// direction `x`, the last two over the free entries (slack `σf − m > 0`) only.
+    pub(super) fn laplacian_t(
+        &self,
+        q: &[f64],
+        y: &mut [f64],
+        x: &[f64],
+        g: &[f64],
+        f: &[f64],
+        m: f64,
+    ) -> [f64; 4] {
+        let parts: Vec<[f64; 4]> = y
+            .par_chunks_mut(CHUNK)
+            .zip(g.par_chunks(CHUNK))
+            .enumerate()
+            .map(|(c, (chunk, gc))| {
+                let base = c * CHUNK;
+                // Four lanes with constant indices (the inner loop unrolls), so the sums stay
+                // in registers.
+                let mut r = [[0.0f64; 4]; 4];
+                let quads = chunk.len() / 4 * 4;
+                for o in (0..quads).step_by(4) {
+                    for l in 0..4 {
+                        let t = self.laplacian_t_one(base + o + l, q, x, gc[o + l], f, m);
+                        chunk[o + l] = t[0];
+                        for (a, v) in r[l].iter_mut().zip(&t[1..]) {
+                            *a += v;
+                        }
+                    }
+                }
+                for o in quads..chunk.len() {
+                    let t = self.laplacian_t_one(base + o, q, x, gc[o], f, m);
+                    chunk[o] = t[0];
+                    for (a, v) in r[0].iter_mut().zip(&t[1..]) {
+                        *a += v;
+                    }
+                }
+                std::array::from_fn(|k| (r[0][k] + r[1][k]) + (r[2][k] + r[3][k]))
+            })
+            .collect();
+        // Summed in chunk order: the same result whatever the thread count.
+        parts
+            .iter()
+            .fold([0.0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]))
+    }
+
+    /// One entry of [`Band::laplacian_t`]: `y_u` and its four products.
+    #[inline(always)]
+    pub(super) fn laplacian_t_one(
+        &self,
+        u: usize,
+        q: &[f64],
+        x: &[f64],
+        gv: f64,
+        f: &[f64],
+        m: f64,
+    ) -> [f64; 5] {
+        let mut v = self.laplacian_at(q, u);
+        if self.edges[u] != 0 {
+            v += self.edge_term(u, x);
+        }
+        let xv = x[u];
+        let free = self.sigma(u) * f[u] > m;
+        [
+            v,
+            xv * v,
+            gv * xv,
+            if free { gv * v } else { 0.0 },
+            if free { v * v } else { 0.0 },
+        ]
+    }
+
+    /// `λ Σ_k (x_u + x_k)` over the boundary edges of unknown `u`: the gradient of the edge term.
+    #[inline]
+    pub(super) fn edge_term(&self, u: usize, x: &[f64]) -> f64 {
+        let e = self.edges[u];
+        if e == 0 || self.lambda == 0.0 {
+            return 0.0;
+        }
+        let mut sum = 0.0;
+        for k in 0..6 {
+            if e & (1 << k) != 0 {
+                let w = self.nb[u][k] as usize;
+                sum += self.edge_weight(u, w) * (x[u] + x[w]);
+            }
+        }
+        self.lambda * sum
+    }
+
+    /// `max(thin_a, thin_b)` of a boundary edge.
+    #[inline]
+    pub(super) fn edge_weight(&self, a: usize, b: usize) -> f64 {
+        let tb = if b < self.n_unknown {
+            self.thin[b]
+        } else {
+            0.0
+        };
+        self.thin[a].max(tb) as f64
+    }
+
+    /// Energy `Σ_T (Δf)² + λ Σ_edges (f_a + f_b)²`.
+    pub(super) fn energy(&self, f: &[f64], fixed: &[f64], q: &mut [f64]) -> f64 {
+        let mut x = Vec::with_capacity(self.len());
+        self.extend(f, fixed, &mut x);
+        self.laplacian(&x, q);
+        let smooth: f64 = q.par_iter().map(|v| v * v).sum();
+        let edges: f64 = (0..self.n_unknown)
+            .into_par_iter()
+            .filter(|&u| self.inside[u])
+            .map(|u| {
+                let mut s = 0.0;
+                for k in 0..6 {
+                    if self.edges[u] & (1 << k) != 0 {
+                        let w = self.nb[u][k] as usize;
+                        let t = x[u] + x[w];
+                        s += self.edge_weight(u, w) * t * t;
+                    }
+                }
+                s
+            })
+            .sum();
+        smooth + self.lambda * edges
+    }
+
+    /// For every region voxel, the sample closest to it (Euclidean, physical units), by
+    /// closest-point propagation over the 26-neighbourhood from the samples' edge endpoints.
+    pub(super) fn nearest_samples(&self, samples: &[Sample], start: Option<&[u32]>) -> Vec<u32> {
+        let n = self.len();
+        let (mut near, mut best) = match start {
+            // The samples of the last round sit on the same edges: start from its answer.
+            Some(prev) => {
+                let near = prev.to_vec();
+                let best = (0..n)
+                    .into_par_iter()
+                    .map(|u| match near[u] {
+                        NONE => f64::INFINITY,
+                        id => (self.position(u) - samples[id as usize].pos).length_squared(),
+                    })
+                    .collect();
+                (near, best)
+            }
+            None => (vec![NONE; n], vec![f64::INFINITY; n]),
+        };
+        for (id, smp) in samples.iter().enumerate() {
+            for &u in &smp.ends {
+                if u == NONE {
+                    continue;
+                }
+                let u = u as usize;
+                let d = (self.position(u) - smp.pos).length_squared();
+                if d < best[u] {
+                    best[u] = d;
+                    near[u] = id as u32;
+                }
+            }
+        }
+        let [nx, ny, nz] = self.dims;
+        // The region indices of the 26 neighbours of region voxel u (NONE where outside).
+        let neighbours = |u: usize| {
+            let c = self.coords(u);
+            let mut out = [NONE; 26];
+            let mut k = 0;
+            for dk in -1i64..=1 {
+                for dj in -1i64..=1 {
+                    for di in -1i64..=1 {
+                        if (di, dj, dk) == (0, 0, 0) {
+                            continue;
+                        }
+                        let (a, b, e) = (c[0] as i64 + di, c[1] as i64 + dj, c[2] as i64 + dk);
+                        if a >= 0
+                            && b >= 0
+                            && e >= 0
+                            && a < nx as i64
+                            && b < ny as i64
+                            && e < nz as i64
+                        {
+                            out[k] = self.index[a as usize + nx * (b as usize + ny * e as usize)];
+                        }
+                        k += 1;
+                    }
+                }
+            }
+            out
+        };
+        // The best of a voxel's own candidate and its neighbours' (None: no better one).
+        let pull = |u: usize, near: &[u32], best: &[f64]| -> Option<(u32, u32, f64)> {
+            let p = self.position(u);
+            let (mut id, mut d) = (near[u], best[u]);
+            for w in neighbours(u) {
+                if w == NONE {
+                    continue;
+                }
+                let cand = near[w as usize];
+                if cand == NONE || cand == id {
+                    continue;
+                }
+                let dc = (p - samples[cand as usize].pos).length_squared();
+                if dc < d {
+                    d = dc;
+                    id = cand;
+                }
+            }
+            (id != near[u]).then_some((u as u32, id, d))
+        };
+        // Propagate until nothing changes: full parallel passes while much changes, then only
+        // the neighbours of what changed.
+        let mut changed: Option<Vec<u32>> = None;
+        let mut dirty = vec![false; n];
+        for _ in 0..64 {
+            let updates: Vec<(u32, u32, f64)> = match &changed {
+                Some(list) if list.len() < n / 16 => {
+                    let mut todo: Vec<u32> = Vec::new();
+                    for &w in list {
+                        for u in neighbours(w as usize) {
+                            if u != NONE && !dirty[u as usize] {
+                                dirty[u as usize] = true;
+                                todo.push(u);
+                            }
+                        }
+                    }
+                    for &u in &todo {
+                        dirty[u as usize] = false;
+                    }
+                    todo.par_iter()
+                        .filter_map(|&u| pull(u as usize, &near, &best))
+                        .collect()
+                }
+                _ => (0..n)
+                    .into_par_iter()
+                    .filter_map(|u| pull(u, &near, &best))
+                    .collect(),
+            };
+            if updates.is_empty() {
+                break;
+            }
+            let mut list = Vec::with_capacity(updates.len());
+            for (u, id, d) in updates {
+                near[u as usize] = id;
+                best[u as usize] = d;
+                list.push(u);
+            }
+            changed = Some(list);
+        }
+        near
+    }
+
+    /// Values from distances: `d + shift`, with the mask's sign and at least `margin` in size
+    /// (off the band: the fixed values; on it: a feasible starting point).
+    pub(super) fn shifted(&self, dist: &[f64], shift: f64, margin: f64) -> Vec<f64> {
+        (0..self.len())
+            .into_par_iter()
+            .map(|u| {
+                let sg = self.sigma(u);
+                sg * (sg * (dist[u] + shift)).max(margin)
+            })
+            .collect()
+    }
+
+    /// The signed distance of every region voxel to its nearest sample: to the sample's tangent
+    /// plane where it has a normal (and the plane is not far off the direction to the sample),
+    /// else to the point; with the mask's sign.
+    pub(super) fn signed_distances(&self, samples: &[Sample], near: &[u32]) -> Vec<f64> {
+        (0..self.len())
+            .into_par_iter()
+            .map(|u| {
+                let sg = self.sigma(u);
+                let id = near[u];
+                if id == NONE {
+                    return sg * 1e3;
+                }
+                let smp = &samples[id as usize];
+                let r = self.position(u) - smp.pos;
+                let pp = r.length();
+                if smp.normal != DVec3::ZERO {
+                    let pl = r.dot(smp.normal);
+                    if pl * sg > 0.5 * pp {
+                        return pl;
+                    }
+                }
+                sg * pp
+            })
+            .collect()
+    }
+}
+
+/// How thin the structure on voxel `v`'s side of the surface is, in [0, 1]: from the deepest
+/// same-side voxel (|g|) in its 5×5×5 neighbourhood: 1 up to [`THIN_DEPTH`], 0 from
+/// [`THICK_DEPTH`] on, linear between. A boundary voxel of anything thicker than about two
+/// voxels has a neighbour of depth ≥ 1.5 on its side; one of a one-voxel plate, of a rod of
+/// radius ≈ 1 or of a one-voxel gap has none.
+pub(super) fn thinness(mask: &Mask, g: &[f64], v: usize) -> f64 {
+    let [nx, ny, nz] = mask.dims;
+    let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
+    let me = mask.inside[v];
+    let mut deepest: f64 = 0.0;
+    for c in k.saturating_sub(2)..(k + 3).min(nz) {
+        for b in j.saturating_sub(2)..(j + 3).min(ny) {
+            for a in i.saturating_sub(2)..(i + 3).min(nx) {
+                let w = a + nx * (b + ny * c);
+                if mask.inside[w] == me {
+                    deepest = deepest.max(g[w].abs());
+                }
+            }
+        }
+    }
+    ((THICK_DEPTH - deepest) / (THICK_DEPTH - THIN_DEPTH)).clamp(0.0, 1.0)
+}
+
+/// Depth (voxels) up to which a structure counts as thin.
+pub(super) const THIN_DEPTH: f64 = 1.0;
+/// Depth from which it counts as thick.
+pub(super) const THICK_DEPTH: f64 = 1.5;

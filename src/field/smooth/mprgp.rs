@@ -1,0 +1,415 @@
+//! The bound-constrained QP of the smooth field on its band, solved by MPRGP.
+
+use super::band::{Band, CHUNK};
+use super::RoundReport;
+use crate::progress::{check, Cancelled, Progress};
+use rayon::prelude::*;
+
+// ---------------------------------------------------------------------------------------------
+// The bound-constrained QP: min ½ fᵀAf − bᵀf over the band with σf ≥ m, where A is the
+// Hessian of ½E on the band (Δ² restricted to it, plus the edge term) and b comes from the
+// fixed values.
+
+/// What the solver steers by, in the z = σf variables: φ is the gradient on the free set, β the
+/// chopped gradient on the active set (the part that would leave the bound), φ̃ the free gradient
+/// reduced to the steps the bounds allow.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Stats {
+    /// ‖gᴾ‖∞: the largest entry of the projected gradient (the stopping test).
+    pub(super) projected_gradient: f64,
+    /// ‖β‖².
+    pub(super) chopped_sq: f64,
+    /// φ̃ᵀφ (with ‖β‖², the proportioning test).
+    pub(super) reduced_free: f64,
+}
+
+pub(super) const NO_STATS: Stats = Stats {
+    projected_gradient: 0.0,
+    chopped_sq: 0.0,
+    reduced_free: 0.0,
+};
+
+pub(super) fn merge(a: Stats, b: Stats) -> Stats {
+    Stats {
+        projected_gradient: a.projected_gradient.max(b.projected_gradient),
+        chopped_sq: a.chopped_sq + b.chopped_sq,
+        reduced_free: a.reduced_free + b.reduced_free,
+    }
+}
+
+/// [`Stats`] accumulated in four interleaved lanes (independent dependency chains).
+#[derive(Clone, Copy)]
+pub(super) struct Lanes {
+    pub(super) a: [[f64; 4]; 3],
+    pub(super) m: f64,
+    pub(super) inv_abar: f64,
+}
+
+impl Lanes {
+    /// Add one entry (value, gradient) with sign `sg` to lane `l`.
+    #[inline(always)]
+    pub(super) fn add(&mut self, l: usize, sg: f64, f: f64, g: f64) {
+        let slack = sg * f - self.m;
+        let gz = sg * g;
+        let free = slack > 0.0;
+        let chopped = !free && gz < 0.0;
+        let inv_abar = self.inv_abar;
+        let a = &mut self.a;
+        let ga = if free || chopped { g.abs() } else { 0.0 };
+        if ga > a[0][l] {
+            a[0][l] = ga;
+        }
+        let reduced = slack * inv_abar;
+        let gm = if gz < reduced { gz } else { reduced };
+        a[1][l] += if chopped { g * g } else { 0.0 };
+        a[2][l] += if free { gz * gm } else { 0.0 };
+    }
+
+    pub(super) fn new(m: f64, inv_abar: f64) -> Lanes {
+        Lanes {
+            a: [[0.0; 4]; 3],
+            m,
+            inv_abar,
+        }
+    }
+
+    pub(super) fn total(&self) -> Stats {
+        let a = &self.a;
+        Stats {
+            projected_gradient: a[0][0].max(a[0][1]).max(a[0][2].max(a[0][3])),
+            chopped_sq: (a[1][0] + a[1][1]) + (a[1][2] + a[1][3]),
+            reduced_free: (a[2][0] + a[2][1]) + (a[2][2] + a[2][3]),
+        }
+    }
+}
+
+/// A step that ends this close to a bound lands on it.
+pub(super) const SNAP: f64 = 1e-12;
+
+/// The state of MPRGP on one band.
+pub(super) struct Mprgp<'a> {
+    pub(super) band: &'a Band,
+    pub(super) fixed: &'a [f64],
+    pub(super) m: f64,
+    /// 1/ᾱ, ᾱ ≤ 2/‖A‖ the step of the projected gradient step (for the reduced gradient φ̃).
+    pub(super) inv_abar: f64,
+    pub(super) f: &'a mut [f64],
+    pub(super) g: Vec<f64>,
+    /// The direction, over the whole region (zero off the band).
+    pub(super) p: Vec<f64>,
+    pub(super) ap: Vec<f64>,
+    /// `f` followed by the fixed values.
+    pub(super) fx: Vec<f64>,
+    /// Δ of something at the term voxels.
+    pub(super) q: Vec<f64>,
+    pub(super) matvecs: usize,
+}
+
+impl Mprgp<'_> {
+    /// `g = Af − b` from scratch, and the stats.
+    pub(super) fn refresh_gradient(&mut self) -> Stats {
+        self.band.extend(self.f, self.fixed, &mut self.fx);
+        self.band.laplacian(&self.fx, &mut self.q);
+        let band = self.band;
+        let (q, fx) = (&self.q, &self.fx);
+        self.g
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(c, chunk)| {
+                for (o, out) in chunk.iter_mut().enumerate() {
+                    let u = c * CHUNK + o;
+                    *out = band.laplacian_at(q, u) + band.edge_term(u, fx);
+                }
+            });
+        self.matvecs += 1;
+        self.stats()
+    }
+
+    pub(super) fn stats(&self) -> Stats {
+        let (band, m, inv_abar) = (self.band, self.m, self.inv_abar);
+        let (f, g) = (&*self.f, &self.g);
+        let parts: Vec<Stats> = f
+            .par_chunks(CHUNK)
+            .zip(g.par_chunks(CHUNK))
+            .zip(band.inside.par_chunks(CHUNK))
+            .map(|((fc, gc), ic)| {
+                let mut acc = Lanes::new(m, inv_abar);
+                let (len, quads) = (fc.len(), fc.len() / 4 * 4);
+                for o in (0..quads).step_by(4) {
+                    for l in 0..4 {
+                        let sg = if ic[o + l] { -1.0 } else { 1.0 };
+                        acc.add(l, sg, fc[o + l], gc[o + l]);
+                    }
+                }
+                for o in quads..len {
+                    let sg = if ic[o] { -1.0 } else { 1.0 };
+                    acc.add(0, sg, fc[o], gc[o]);
+                }
+                acc.total()
+            })
+            .collect();
+        parts.into_iter().fold(NO_STATS, merge)
+    }
+
+    /// `ap = A p`, with `(pᵀAp, gᵀp, (gᵀAp)_free, (‖Ap‖²)_free)`.
+    pub(super) fn apply(&mut self) -> [f64; 4] {
+        self.band.laplacian(&self.p, &mut self.q);
+        self.matvecs += 1;
+        self.band
+            .laplacian_t(&self.q, &mut self.ap, &self.p, &self.g, self.f, self.m)
+    }
+
+    /// p = φ − β p on the free set, 0 on the active set (β = 0: restart).
+    pub(super) fn conjugate(&mut self, beta: f64) {
+        let (band, m) = (self.band, self.m);
+        let (f, g) = (&*self.f, &self.g);
+        self.p[..band.n_unknown]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(u, pv)| {
+                let sg = band.sigma(u);
+                *pv = if sg * f[u] > m {
+                    g[u] - beta * *pv
+                } else {
+                    0.0
+                };
+            });
+    }
+
+    /// The projected step `f ← P(f − α p)`, `g ← g − α Ap + A r` with `r` the (sparse)
+    /// projection correction, and with `beta` the next direction `p ← φ − β p` (0 on the active
+    /// set). Returns the stats after (taken before the sparse correction of `g` when a bound was
+    /// hit: then approximate) and whether a bound was hit.
+    pub(super) fn step(&mut self, alpha: f64, beta: Option<f64>) -> (Stats, bool) {
+        let (band, m, inv_abar) = (self.band, self.m, self.inv_abar);
+        let ap = &self.ap;
+        let parts: Vec<(Stats, Vec<(u32, f64)>)> = self
+            .f
+            .par_chunks_mut(CHUNK)
+            .zip(self.g.par_chunks_mut(CHUNK))
+            .zip(self.p[..band.n_unknown].par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, ((fc, gc), pc))| {
+                let mut acc = Lanes::new(m, inv_abar);
+                let mut clamped: Vec<(u32, f64)> = Vec::new();
+                let base = c * CHUNK;
+                let len = fc.len();
+                let mut chunk = StepChunk {
+                    f: fc,
+                    g: &mut gc[..len],
+                    p: &mut pc[..len],
+                    ap: &ap[base..base + len],
+                    inside: &band.inside[base..base + len],
+                    alpha,
+                    beta,
+                    m,
+                };
+                // Four lanes with constant indices (the inner loop unrolls), so the
+                // accumulators stay in registers.
+                let quads = len / 4 * 4;
+                for o in (0..quads).step_by(4) {
+                    for l in 0..4 {
+                        if let Some(r) = chunk.entry(o + l, l, &mut acc) {
+                            clamped.push(((base + o + l) as u32, r));
+                        }
+                    }
+                }
+                for o in quads..len {
+                    if let Some(r) = chunk.entry(o, 0, &mut acc) {
+                        clamped.push(((base + o) as u32, r));
+                    }
+                }
+                (acc.total(), clamped)
+            })
+            .collect();
+        // In chunk order: the same result whatever the thread count.
+        let stats = parts.iter().fold(NO_STATS, |a, p| merge(a, p.0));
+        let count: usize = parts.iter().map(|p| p.1.len()).sum();
+        if count == 0 {
+            return (stats, false);
+        }
+        if count < band.n_unknown / 64 {
+            for (_, clamped) in &parts {
+                for &(u, r) in clamped {
+                    band.add_column(u as usize, r, &mut self.g);
+                }
+            }
+        } else {
+            // Many columns: one application of the operator to the sparse correction, in
+            // parallel, costs less than the columns one by one.
+            let mut r = vec![0.0; band.len()];
+            for (_, clamped) in &parts {
+                for &(u, v) in clamped {
+                    r[u as usize] = v;
+                }
+            }
+            band.laplacian(&r, &mut self.q);
+            let q = &self.q;
+            self.g
+                .par_chunks_mut(CHUNK)
+                .enumerate()
+                .for_each(|(c, chunk)| {
+                    for (o, out) in chunk.iter_mut().enumerate() {
+                        let u = c * CHUNK + o;
+                        *out += band.laplacian_at(q, u) + band.edge_term(u, &r);
+                    }
+                });
+            self.matvecs += 1;
+        }
+        (stats, true)
+    }
+}
+
+/// One chunk of [`Mprgp::step`]'s vectors.
+pub(super) struct StepChunk<'a> {
+    pub(super) f: &'a mut [f64],
+    pub(super) g: &'a mut [f64],
+    pub(super) p: &'a mut [f64],
+    pub(super) ap: &'a [f64],
+    pub(super) inside: &'a [bool],
+    pub(super) alpha: f64,
+    pub(super) beta: Option<f64>,
+    pub(super) m: f64,
+}
+
+impl StepChunk<'_> {
+    /// Step entry `o` (accumulated in lane `l`); the projection correction `sg m − (f − α p)`
+    /// when the step was clamped onto the bound.
+    #[inline(always)]
+    pub(super) fn entry(&mut self, o: usize, l: usize, acc: &mut Lanes) -> Option<f64> {
+        let (alpha, m) = (self.alpha, self.m);
+        let sg = if self.inside[o] { -1.0 } else { 1.0 };
+        let pv = self.p[o];
+        let nf = self.f[o] - alpha * pv;
+        let mut clamped = None;
+        let fv = if sg * nf - m < SNAP && pv != 0.0 {
+            clamped = Some(sg * m - nf);
+            sg * m
+        } else {
+            nf
+        };
+        self.f[o] = fv;
+        let av = self.ap[o];
+        let gv = self.g[o] - alpha * av;
+        self.g[o] = gv;
+        acc.add(l, sg, fv, gv);
+        if let Some(b) = self.beta {
+            self.p[o] = if sg * fv > m { gv - b * pv } else { 0.0 };
+        }
+        clamped
+    }
+}
+
+/// Solve the QP by MPRGP from `f` (projected onto the constraints first); `f` holds the
+/// solution on return. The expansion step is the projected CG step (its projection is sparse,
+/// so the gradient is updated column by column), after which the conjugate direction is kept
+/// within the new face.
+pub(super) fn solve(
+    band: &Band,
+    fixed: &[f64],
+    f: &mut [f64],
+    m: f64,
+    tol: f64,
+    max_iter: usize,
+    progress: &dyn Progress,
+) -> Result<RoundReport, Cancelled> {
+    let n = band.n_unknown;
+    f.par_iter_mut().enumerate().for_each(|(u, v)| {
+        let sg = band.sigma(u);
+        if sg * *v < m {
+            *v = sg * m;
+        }
+    });
+    let mut st = Mprgp {
+        band,
+        fixed,
+        m,
+        inv_abar: band.norm_bound() / 1.9,
+        f,
+        g: vec![0.0; n],
+        p: vec![0.0; band.len()],
+        ap: vec![0.0; n],
+        fx: Vec::with_capacity(band.len()),
+        q: vec![0.0; band.n_term],
+        matvecs: 0,
+    };
+    let mut rr = RoundReport {
+        initial_energy: band.energy(st.f, fixed, &mut st.q),
+        ..RoundReport::default()
+    };
+    // Proportioning threshold Γ².
+    let gamma2 = 1.0;
+    let mut stats = st.refresh_gradient();
+    st.conjugate(0.0);
+    let mut since_refresh = 0;
+    let mut exact = true;
+    loop {
+        if stats.projected_gradient <= tol && !exact {
+            // The stats after a step that hit a bound are approximate: confirm.
+            stats = st.stats();
+        }
+        rr.projected_gradient = stats.projected_gradient;
+        if stats.projected_gradient <= tol || rr.iterations >= max_iter {
+            break;
+        }
+        check(progress)?;
+        progress.advance(1);
+        rr.iterations += 1;
+        since_refresh += 1;
+        if since_refresh >= 100 {
+            // Guard against drift of the recurrences.
+            stats = st.refresh_gradient();
+            st.conjugate(0.0);
+            since_refresh = 0;
+            exact = true;
+            continue;
+        }
+        if stats.chopped_sq <= gamma2 * stats.reduced_free {
+            // CG step (projected when it would cross a bound: the expansion); the next
+            // direction's β = φ₊ᵀAp / pᵀAp with φ₊ = φ − α Ap on the free set.
+            let [pap, gp, gap, apap] = st.apply();
+            if pap <= 0.0 {
+                break;
+            }
+            let alpha = gp / pap;
+            let (s, hit) = st.step(alpha, Some((gap - alpha * apap) / pap));
+            stats = s;
+            exact = !hit;
+            rr.expansions += usize::from(hit);
+        } else {
+            // Proportioning: release constraints along the chopped gradient β.
+            {
+                let (band, mm) = (st.band, st.m);
+                let (fv, gv) = (&*st.f, &st.g);
+                st.p[..n].par_iter_mut().enumerate().for_each(|(u, pv)| {
+                    let sg = band.sigma(u);
+                    *pv = if sg * fv[u] <= mm && sg * gv[u] < 0.0 {
+                        gv[u]
+                    } else {
+                        0.0
+                    };
+                });
+            }
+            let [pap, gp, _, _] = st.apply();
+            if pap <= 0.0 {
+                break;
+            }
+            st.step(gp / pap, None);
+            st.conjugate(0.0);
+            stats = st.stats();
+            exact = true;
+        }
+    }
+    rr.matvecs = st.matvecs;
+    let f = st.f;
+    rr.energy = band.energy(f, fixed, &mut st.q);
+    rr.max_violation = (0..n)
+        .into_par_iter()
+        .map(|u| m - band.sigma(u) * f[u])
+        .reduce(|| f64::NEG_INFINITY, f64::max);
+    rr.active = (0..n)
+        .into_par_iter()
+        .filter(|&u| band.sigma(u) * f[u] <= m)
+        .count();
+    Ok(rr)
+}

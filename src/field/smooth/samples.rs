@@ -1,0 +1,201 @@
+//! Samples of the surface on the grid edges between inside and outside voxels: the voxel faces
+//! (round 0) or the tricubic interpolant's roots with its gradient, and what they measure (area,
+//! the enclosed volume along the grid lines).
+
+use super::band::{Band, NONE};
+use crate::interp::{hermite_weights, hermite_weights_derivative};
+use crate::volume::Mask;
+use glam::DVec3;
+use rayon::prelude::*;
+
+// ---------------------------------------------------------------------------------------------
+// Samples of the surface on grid edges.
+
+/// A point of the surface on a grid edge between an inside and an outside voxel.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Sample {
+    /// Physical position (smallest spacing = 1).
+    pub(super) pos: DVec3,
+    /// Physical unit normal (outward), or zero when unknown.
+    pub(super) normal: DVec3,
+    /// Region indices of the edge's two voxels.
+    pub(super) ends: [u32; 2],
+    /// The edge's axis.
+    pub(super) axis: u8,
+}
+
+/// Every edge of the grid between an inside and an outside voxel whose voxels are both in the
+/// region, as (lower voxel, axis).
+pub(super) fn boundary_edges(band: &Band, mask: &Mask) -> Vec<(usize, usize)> {
+    let [nx, ny, _] = band.dims;
+    let stride = [1, nx, nx * ny];
+    (0..band.len())
+        .into_par_iter()
+        .flat_map_iter(|u| {
+            let v = band.voxel[u] as usize;
+            let c = band.coords(u);
+            (0..3).filter_map(move |a| {
+                if c[a] + 1 >= band.dims[a] {
+                    return None;
+                }
+                let w = v + stride[a];
+                (mask.inside[v] != mask.inside[w] && band.index[w] != NONE).then_some((v, a))
+            })
+        })
+        .collect()
+}
+
+/// Round 0: the centres of the faces between inside and outside voxels, without normals.
+pub(super) fn face_samples(band: &Band, mask: &Mask) -> Vec<Sample> {
+    let [nx, ny, _] = band.dims;
+    let stride = [1, nx, nx * ny];
+    boundary_edges(band, mask)
+        .into_par_iter()
+        .map(|(v, a)| {
+            let u = band.index[v];
+            let mut pos = band.position(u as usize);
+            pos[a] += 0.5 * band.s[a];
+            Sample {
+                pos,
+                normal: DVec3::ZERO,
+                ends: [u, band.index[v + stride[a]]],
+                axis: a as u8,
+            }
+        })
+        .collect()
+}
+
+/// The zero of the tricubic interpolant on every boundary edge, with its gradient there. On a
+/// grid edge the interpolant is the cubic Hermite of the two end values and central-difference
+/// derivatives; its cross derivatives are Hermite interpolations of the first and mixed
+/// differences.
+pub(super) fn edge_samples(band: &Band, mask: &Mask, f: &[f64]) -> Vec<Sample> {
+    let [nx, ny, nz] = band.dims;
+    let stride = [1, nx, nx * ny];
+    let n = [nx, ny, nz];
+    boundary_edges(band, mask)
+        .into_par_iter()
+        .map(|(v, a)| {
+            let u = band.index[v] as usize;
+            let c = band.coords(u);
+            let sa = stride[a];
+            let w = v + sa;
+            // The stencil reaches one voxel beyond both ends along the edge and across it; at
+            // the grid border take the linear crossing, without a normal.
+            if (0..3).any(|b| c[b] == 0 || c[b] + 1 + usize::from(b == a) >= n[b]) {
+                let mut pos = band.position(u);
+                pos[a] += f[v] / (f[v] - f[w]) * band.s[a];
+                return Sample {
+                    pos,
+                    normal: DVec3::ZERO,
+                    ends: [u as u32, band.index[w]],
+                    axis: a as u8,
+                };
+            }
+            let d1 = |x: usize, st: usize| 0.5 * (f[x + st] - f[x - st]);
+            let (fa, fb) = (f[v], f[w]);
+            let (da, db) = (d1(v, sa), d1(w, sa));
+            let h = |t: f64| {
+                let hw = hermite_weights(t);
+                hw[0][0] * fa + hw[1][0] * fb + hw[0][1] * da + hw[1][1] * db
+            };
+            let hd = |t: f64| {
+                let hw = hermite_weights_derivative(t);
+                hw[0][0] * fa + hw[1][0] * fb + hw[0][1] * da + hw[1][1] * db
+            };
+            let t = bracketed_root(h, hd, fa, fb);
+            let hw = hermite_weights(t);
+            let mut grad = [0.0; 3];
+            grad[a] = hd(t);
+            for (b, gb) in grad.iter_mut().enumerate() {
+                if b == a {
+                    continue;
+                }
+                let sb = stride[b];
+                let mixed = |x: usize| {
+                    0.25 * ((f[x + sa + sb] - f[x + sa - sb]) - (f[x - sa + sb] - f[x - sa - sb]))
+                };
+                *gb = hw[0][0] * d1(v, sb)
+                    + hw[1][0] * d1(w, sb)
+                    + hw[0][1] * mixed(v)
+                    + hw[1][1] * mixed(w);
+            }
+            let s = band.s;
+            let gp = DVec3::new(grad[0] / s[0], grad[1] / s[1], grad[2] / s[2]);
+            let mut pos = band.position(u);
+            pos[a] += t * s[a];
+            Sample {
+                pos,
+                normal: gp.normalize_or_zero(),
+                ends: [u as u32, band.index[w]],
+                axis: a as u8,
+            }
+        })
+        .collect()
+}
+
+/// The root in [0, 1] of `h` with `h(0) = f0` and `h(1) = f1` of opposite signs: Newton steps
+/// kept inside the bracket, bisection when a step leaves it.
+pub(super) fn bracketed_root(
+    h: impl Fn(f64) -> f64,
+    hd: impl Fn(f64) -> f64,
+    f0: f64,
+    f1: f64,
+) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    let neg_at_lo = f0 < 0.0;
+    let mut t = f0 / (f0 - f1);
+    for _ in 0..60 {
+        let v = h(t);
+        if v == 0.0 {
+            return t;
+        }
+        if (v < 0.0) == neg_at_lo {
+            lo = t;
+        } else {
+            hi = t;
+        }
+        let d = hd(t);
+        let mut next = if d != 0.0 { t - v / d } else { f64::NAN };
+        if !(next > lo && next < hi) {
+            next = 0.5 * (lo + hi);
+        }
+        if (next - t).abs() < 1e-13 || hi - lo < 1e-13 {
+            return next;
+        }
+        t = next;
+    }
+    t
+}
+
+/// Surface area from the boundary edges: an edge along axis `a` stands for the dual face of area
+/// `s_b s_c`, which the surface crosses with the projected share `|n_a|`.
+pub(super) fn area(samples: &[Sample], s: [f64; 3]) -> f64 {
+    samples
+        .par_iter()
+        .map(|smp| {
+            let a = smp.axis as usize;
+            smp.normal[a].abs() * s[(a + 1) % 3] * s[(a + 2) % 3]
+        })
+        .sum()
+}
+
+/// Enclosed volume minus the inside voxel count (physical units), measured along the grid lines:
+/// along a line of axis `a` the mask's inside runs end at the edge midpoints and the surface's at
+/// its crossings, so each crossing adds its outward offset from the midpoint times the dual face
+/// `s_b s_c`. The mean over the three axes.
+pub(super) fn line_volume_excess(samples: &[Sample], band: &Band, mask: &Mask) -> f64 {
+    let s = band.s;
+    samples
+        .par_iter()
+        .map(|smp| {
+            let a = smp.axis as usize;
+            let u = smp.ends[0] as usize;
+            let t = smp.pos[a] / s[a] - band.coords(u)[a] as f64;
+            let exit = mask.inside[band.voxel[u] as usize];
+            let offset = if exit { t - 0.5 } else { 0.5 - t } * s[a];
+            offset * s[(a + 1) % 3] * s[(a + 2) % 3]
+        })
+        .sum::<f64>()
+        / 3.0
+}

@@ -1,0 +1,184 @@
+use super::band::*;
+use super::mprgp::*;
+use super::samples::*;
+use super::*;
+use crate::field::{pad_mask, signed_distance};
+use glam::{DMat4, DVec3};
+
+fn wall() -> Mask {
+    pad_mask(
+        &Mask::from_fn([16, 12, 12], DMat4::IDENTITY, |i, _, _| i >= 8),
+        2,
+    )
+}
+
+#[test]
+fn face_distances_of_a_wall_are_exact() {
+    let m = wall();
+    let g = signed_distance(&m);
+    let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, false);
+    let faces = face_samples(&band, &m);
+    let near = band.nearest_samples(&faces, None);
+    let d = band.signed_distances(&faces, &near);
+    for (u, &du) in d.iter().enumerate().skip(band.n_unknown) {
+        let c = band.coords(u);
+        if c[0] > 13 || (c[1] as f64 - 7.5).abs() > 1.0 || (c[2] as f64 - 7.5).abs() > 1.0 {
+            continue; // nearer the faces at the volume border or the far side
+        }
+        // The wall is at padded x = 9.5.
+        let want = 9.5 - c[0] as f64;
+        assert!((du - want).abs() < 1e-9, "{c:?}: {du} vs {want}");
+    }
+}
+
+#[test]
+fn face_distances_of_a_block_match_the_chamfer_distance_near_faces() {
+    let m = pad_mask(
+        &Mask::from_fn([40, 40, 40], DMat4::IDENTITY, |i, j, k| {
+            (12..30).contains(&i) && (11..29).contains(&j) && (11..29).contains(&k)
+        }),
+        2,
+    );
+    let g = signed_distance(&m);
+    let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, false);
+    let faces = face_samples(&band, &m);
+    let near = band.nearest_samples(&faces, None);
+    let d = band.signed_distances(&faces, &near);
+    // Off the band (|g| > 3, next to the faces' middles or the edges), chamfer and Euclidean
+    // distances agree to a few percent.
+    for (u, &du) in d.iter().enumerate().skip(band.n_unknown) {
+        let gv = g[band.voxel[u] as usize];
+        assert!((du - gv).abs() <= 0.1 * gv.abs() + 0.05, "{du} vs {gv}");
+    }
+}
+
+#[test]
+fn edge_root_of_a_cubic() {
+    // h(t) = (t − 0.3)(1 + t²): a Hermite cubic with h(0) = −0.3, h(1) = 1.4.
+    let h = |t: f64| (t - 0.3) * (1.0 + t * t);
+    let hd = |t: f64| 1.0 + 3.0 * t * t - 0.6 * t;
+    let t = bracketed_root(h, hd, h(0.0), h(1.0));
+    assert!((t - 0.3).abs() < 1e-12, "{t}");
+    // A linear one from the other side.
+    let t = bracketed_root(|t| 0.25 - t, |_| -1.0, 0.25, -0.75);
+    assert!((t - 0.25).abs() < 1e-12);
+}
+
+/// A small band around a sphere of radius 4.5 in a 16³ grid.
+fn small_case() -> (Mask, Band, Vec<f64>) {
+    let m = pad_mask(
+        &Mask::from_fn([16, 16, 16], DMat4::IDENTITY, |i, j, k| {
+            let d = DVec3::new(i as f64, j as f64, k as f64) - DVec3::new(7.6, 7.3, 7.9);
+            d.length() <= 4.5
+        }),
+        2,
+    );
+    let g = signed_distance(&m);
+    let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, false);
+    let faces = face_samples(&band, &m);
+    let near = band.nearest_samples(&faces, None);
+    let d = band.signed_distances(&faces, &near);
+    (m, band, d)
+}
+
+#[test]
+fn sparse_columns_match_the_operator() {
+    let (_, band, _) = small_case();
+    let n = band.n_unknown;
+    let mut q = vec![0.0; band.n_term];
+    for i in [0, n / 3, n / 2, n - 1] {
+        let mut e = vec![0.0; band.len()];
+        e[i] = 1.0;
+        band.laplacian(&e, &mut q);
+        let mut y = vec![0.0; n];
+        let zeros = vec![0.0; n];
+        band.laplacian_t(&q, &mut y, &e, &zeros, &zeros, 0.0);
+        let mut col = vec![0.0; n];
+        band.add_column(i, 1.0, &mut col);
+        for j in 0..n {
+            assert!((y[j] - col[j]).abs() < 1e-12, "column {i}, row {j}");
+        }
+    }
+}
+
+#[test]
+fn solver_keeps_the_constraints_and_reaches_the_optimum() {
+    let (_, band, d) = small_case();
+    let m = DEFAULT_MARGIN;
+    let fixed = band.shifted(&d, 0.0, m);
+    let mut f = fixed[..band.n_unknown].to_vec();
+    let rr = solve(&band, &fixed, &mut f, m, 1e-9, 20_000, &NoProgress).unwrap();
+    assert!(rr.projected_gradient <= 1e-9, "{rr:?}");
+    assert!(rr.max_violation <= 0.0);
+    assert!(rr.energy < 0.5 * rr.initial_energy, "{rr:?}");
+    assert!(rr.active > 0);
+    // Plain projected gradient descent from the same start reaches the same energy.
+    let mut h = fixed[..band.n_unknown].to_vec();
+    let mut q = vec![0.0; band.n_term];
+    let mut x = Vec::new();
+    let step = 1.0 / band.norm_bound();
+    let zeros = vec![0.0; band.n_unknown];
+    let mut grad = vec![0.0; band.n_unknown];
+    for _ in 0..60_000 {
+        band.extend(&h, &fixed, &mut x);
+        band.laplacian(&x, &mut q);
+        band.laplacian_t(&q, &mut grad, &x, &zeros, &zeros, 0.0);
+        for u in 0..band.n_unknown {
+            let sg = band.sigma(u);
+            let v = h[u] - step * grad[u];
+            h[u] = if sg * v < m { sg * m } else { v };
+        }
+    }
+    let e_pg = band.energy(&h, &fixed, &mut q);
+    assert!(
+        (e_pg - rr.energy).abs() <= 1e-6 * rr.energy && rr.energy <= e_pg * (1.0 + 1e-9),
+        "MPRGP {} vs projected gradient {e_pg}",
+        rr.energy
+    );
+}
+
+#[test]
+fn thin_plates_are_thin_and_spheres_are_not() {
+    let plate = pad_mask(
+        &Mask::from_fn([20, 20, 9], DMat4::IDENTITY, |i, j, k| {
+            k == 4 && (3..17).contains(&i) && (3..17).contains(&j)
+        }),
+        2,
+    );
+    let g = signed_distance(&plate);
+    let v = plate.index(12, 12, 6);
+    assert!(plate.inside[v]);
+    assert_eq!(thinness(&plate, &g, v), 1.0);
+    // The outside next to it is not thin.
+    assert_eq!(thinness(&plate, &g, plate.index(12, 12, 7)), 0.0);
+    let (m, band, _) = small_case();
+    let g = signed_distance(&m);
+    for u in 0..band.n_unknown {
+        assert_eq!(thinness(&m, &g, band.voxel[u] as usize), 0.0);
+    }
+}
+
+#[test]
+fn line_volume_of_the_voxel_faces_is_the_voxel_count() {
+    let (m, band, _) = small_case();
+    let faces = face_samples(&band, &m);
+    assert!(line_volume_excess(&faces, &band, &m).abs() < 1e-9);
+    // Moving every crossing outward by δ adds δ · (the dual faces' area) / 3 per axis.
+    let delta = 0.1;
+    let moved: Vec<Sample> = faces
+        .iter()
+        .map(|smp| {
+            let mut s = *smp;
+            let a = s.axis as usize;
+            let outward = if m.inside[band.voxel[s.ends[0] as usize] as usize] {
+                1.0
+            } else {
+                -1.0
+            };
+            s.pos[a] += outward * delta;
+            s
+        })
+        .collect();
+    let want = delta * faces.len() as f64 / 3.0;
+    assert!((line_volume_excess(&moved, &band, &m) - want).abs() < 1e-9);
+}
