@@ -305,3 +305,58 @@ fn the_sparse_path_equals_the_whole_grid_reference() {
         assert!(compared > sparse.1.region_voxels, "{file}: {compared}");
     }
 }
+
+#[test]
+fn thin_tubes_no_longer_shrink() {
+    // Off-grid tubes thinner than the band (the accuracy suite's built-in r 3.2 and r 2.2):
+    // with the ridge of their inside fixed (`band::is_ridge`) they keep their volume. Before:
+    // r 3.2 at 3.41° / −5.8 %, r 2.2 at 5.06° / −12.1 % (now 2.62° / +1.7 %, 3.77° / +5.0 %).
+    let tubes = [
+        (
+            DVec3::new(11.7, 13.2, 14.9),
+            DVec3::new(36.8, 31.4, 27.3),
+            3.2,
+            3.0,
+            0.03,
+        ),
+        (
+            DVec3::new(11.4, 13.6, 15.3),
+            DVec3::new(36.2, 31.9, 26.6),
+            2.2,
+            4.2,
+            0.07,
+        ),
+    ];
+    for (a, b, radius, max_normal, max_volume) in tubes {
+        let shape = Shape::Capsule { a, b, radius };
+        let mask = voxelize(&shape, [48, 48, 48]);
+        let field = Field::from_mask(&mask, SMOOTH);
+        let rel = (enclosed_volume(&field, Filter::Tricubic, 6) - shape.volume()) / shape.volume();
+        let r = CpuRenderer::new(field);
+        let views = close_up_views(&shape);
+        let m = measure(
+            &r,
+            &shape,
+            &views,
+            120,
+            Filter::Tricubic,
+            NormalMethod::Gradient,
+        );
+        println!(
+            "tube r {radius}: normal {:.2}°, position {:.3} voxel, volume {:+.2} %",
+            m.normal.mean,
+            m.position.mean,
+            100.0 * rel
+        );
+        assert!(
+            rel.abs() <= max_volume,
+            "r {radius}: volume {:+.2} %",
+            100.0 * rel
+        );
+        assert!(
+            m.normal.mean <= max_normal,
+            "r {radius}: {:.2}°",
+            m.normal.mean
+        );
+    }
+}

@@ -91,7 +91,10 @@ impl Band {
                     for &(start, end) in &runs[j + ny * k] {
                         for i in start..end {
                             let v = i + nx * (j + ny * k);
-                            if g[v].abs() <= half_width && interior(i, j, k, 2) {
+                            if g[v].abs() <= half_width
+                                && interior(i, j, k, 2)
+                                && !is_ridge(mask, g, i, j, k)
+                            {
                                 slab[i + nx * j] = 0;
                             }
                         }
@@ -659,6 +662,36 @@ pub(super) fn thinness(mask: &Mask, g: &[f64], v: usize) -> f64 {
         }
     }
     ((THICK_DEPTH - deepest) / (THICK_DEPTH - THIN_DEPTH)).clamp(0.0, 1.0)
+}
+
+/// Depth (voxels) from which a local maximum of the depth is kept fixed (see [`is_ridge`]).
+const RIDGE_DEPTH: f64 = 1.5;
+
+/// Is interior voxel (i, j, k) on the ridge of its side: at least [`RIDGE_DEPTH`] deep and no
+/// 26-neighbour on its side deeper? In a structure thinner than the band (a tube of radius
+/// 2–3) the band would otherwise hold the whole inside, with nothing fixed there but the
+/// signs, and the least-curvature field would hug the inside voxel centres; fixed like the rim,
+/// at the distance to the surface samples, the ridge anchors the inside as the rim does in
+/// thicker shapes.
+fn is_ridge(mask: &Mask, g: &[f64], i: usize, j: usize, k: usize) -> bool {
+    let [nx, ny, _] = mask.dims;
+    let v = i + nx * (j + ny * k);
+    let depth = g[v].abs();
+    if depth < RIDGE_DEPTH {
+        return false;
+    }
+    let me = mask.inside[v];
+    for c in k - 1..=k + 1 {
+        for b in j - 1..=j + 1 {
+            for a in i - 1..=i + 1 {
+                let w = a + nx * (b + ny * c);
+                if w != v && mask.inside[w] == me && g[w].abs() > depth {
+                    return false;
+                }
+            }
+        }
+    }
+    true
 }
 
 /// Depth (voxels) up to which a structure counts as thin.
