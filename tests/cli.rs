@@ -297,3 +297,36 @@ fn no_vulkan_driver_gives_a_clear_error() {
     assert!(png.exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn bench_preprocess_prints_a_row_per_field_with_its_stages() {
+    let out = tricast(&[
+        "bench-preprocess",
+        &data("tests/data/analytic_sphere_64.nii.gz"),
+        "--runs",
+        "2",
+        "--field",
+        "gray,smooth",
+    ]);
+    let stdout = expect_success(&out);
+    let rows: Vec<Vec<&str>> = stdout
+        .lines()
+        .filter(|l| l.starts_with("| analytic_sphere_64"))
+        .map(|l| l.split('|').map(str::trim).collect())
+        .collect();
+    assert_eq!(rows.len(), 2, "{stdout}");
+    for (row, field) in rows.iter().zip(["gray", "smooth"]) {
+        // | name | dims | surface | field | median | fastest | peak | stages |
+        assert_eq!(row[2], "64×64×64", "{stdout}");
+        assert_eq!(row[4], field, "{stdout}");
+        let median: f64 = row[5].parse().expect("median seconds");
+        let fastest: f64 = row[6].parse().expect("fastest seconds");
+        assert!(fastest > 0.0 && fastest <= median, "{stdout}");
+        assert!(row[8].contains("distance sweeps"), "{stdout}");
+    }
+    assert!(rows[1][8].contains("smooth field: solve 5/5"), "{stdout}");
+    // A bad field name is one line and exit status 2.
+    let out = tricast(&["bench-preprocess", "--field", "grey"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("unknown field 'grey'"));
+}
