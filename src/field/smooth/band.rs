@@ -2,6 +2,7 @@
 //! transpose, the edge term of thin structures), the closest-point propagation of the surface
 //! samples and the boundary values they give. Units as in the parent module.
 
+use super::region_index::RegionIndex;
 use super::samples::Sample;
 use crate::field::blocks::ActiveBlocks;
 use crate::field::relative_spacing;
@@ -35,7 +36,7 @@ pub(super) struct Band {
     /// the region).
     pub(super) nb: Vec<[u32; 6]>,
     /// Voxel index -> region index (NONE outside).
-    pub(super) index: Vec<u32>,
+    pub(super) index: RegionIndex,
     pub(super) n_unknown: usize,
     pub(super) n_term: usize,
     /// For each unknown, bit k set when neighbour k has the other mask value (a boundary edge)
@@ -159,9 +160,9 @@ impl Band {
         let n_term = n_unknown + g1.len();
         let voxel = [g0, g1, g2].concat();
         drop(level);
-        let mut index = vec![NONE; n];
+        let mut index = RegionIndex::new(&blocks);
         for (u, &v) in voxel.iter().enumerate() {
-            index[v as usize] = u as u32;
+            index.set(v as usize, u as u32);
         }
         let inside: Vec<bool> = voxel.par_iter().map(|&v| mask.inside[v as usize]).collect();
         let nb: Vec<[u32; 6]> = voxel[..n_term]
@@ -532,7 +533,7 @@ impl Band {
                             && b < ny as i64
                             && e < nz as i64
                         {
-                            out[k] = self.index[a as usize + nx * (b as usize + ny * e as usize)];
+                            out[k] = self.index.at(a as usize, b as usize, e as usize);
                         }
                         k += 1;
                     }

@@ -50,6 +50,7 @@
 
 mod band;
 mod mprgp;
+mod region_index;
 mod samples;
 
 use super::blocks::ActiveBlocks;

@@ -1,0 +1,122 @@
+//! Voxel index → region index of the smooth field's band, stored per active block (`BLOCK`³
+//! entries for each block that can hold region voxels) instead of as a grid of its own: its memory
+//! grows with the surface. Indexing with a voxel index outside the stored blocks gives `NONE`.
+
+use super::band::NONE;
+use crate::field::blocks::{ActiveBlocks, BLOCK};
+
+pub(super) struct RegionIndex {
+    dims: [usize; 3],
+    block_dims: [usize; 3],
+    /// Per block: its slot in `entries`, or `NONE`.
+    slot: Vec<u32>,
+    /// `BLOCK³` entries per slot, x fastest.
+    entries: Vec<u32>,
+}
+
+/// What indexing returns outside the stored blocks.
+static MISSING: u32 = NONE;
+
+impl RegionIndex {
+    /// Empty (every entry `NONE`), with room in the active blocks of `blocks`.
+    pub(super) fn new(blocks: &ActiveBlocks) -> RegionIndex {
+        let mut slot = vec![NONE; blocks.active.len()];
+        let mut n = 0u32;
+        for (s, &a) in slot.iter_mut().zip(&blocks.active) {
+            if a {
+                *s = n;
+                n += 1;
+            }
+        }
+        RegionIndex {
+            dims: blocks.dims,
+            block_dims: blocks.block_dims,
+            slot,
+            entries: vec![NONE; n as usize * BLOCK * BLOCK * BLOCK],
+        }
+    }
+
+    /// Where voxel `v`'s entry is stored, if its block is.
+    #[inline]
+    fn entry(&self, v: usize) -> Option<usize> {
+        let [nx, ny, _] = self.dims;
+        self.entry_at(v % nx, (v / nx) % ny, v / (nx * ny))
+    }
+
+    /// The region index of voxel (i, j, k) (`NONE` outside the region).
+    #[inline]
+    pub(super) fn at(&self, i: usize, j: usize, k: usize) -> u32 {
+        self.entry_at(i, j, k).map_or(NONE, |e| self.entries[e])
+    }
+
+    #[inline]
+    fn entry_at(&self, i: usize, j: usize, k: usize) -> Option<usize> {
+        let bd = self.block_dims;
+        let b = i / BLOCK + bd[0] * (j / BLOCK + bd[1] * (k / BLOCK));
+        match self.slot[b] {
+            NONE => None,
+            s => {
+                let local = i % BLOCK + BLOCK * (j % BLOCK + BLOCK * (k % BLOCK));
+                Some(s as usize * BLOCK * BLOCK * BLOCK + local)
+            }
+        }
+    }
+
+    /// Record that voxel `v` is region voxel `u`.
+    ///
+    /// # Panics
+    /// When `v`'s block is not stored: the band is built inside the active blocks.
+    pub(super) fn set(&mut self, v: usize, u: u32) {
+        let e = self
+            .entry(v)
+            .expect("region voxel outside the active blocks");
+        self.entries[e] = u;
+    }
+}
+
+impl std::ops::Index<usize> for RegionIndex {
+    type Output = u32;
+
+    #[inline]
+    fn index(&self, v: usize) -> &u32 {
+        match self.entry(v) {
+            Some(e) => &self.entries[e],
+            None => &MISSING,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::volume::Mask;
+    use glam::DMat4;
+
+    #[test]
+    fn entries_round_trip_and_missing_blocks_read_none() {
+        let m = Mask::from_fn([30, 21, 17], DMat4::IDENTITY, |i, j, k| {
+            (i as f64 - 9.0).hypot(j as f64 - 9.0).hypot(k as f64 - 8.0) < 4.0
+        });
+        let blocks = ActiveBlocks::new(&m, 2);
+        let mut idx = RegionIndex::new(&blocks);
+        let [nx, ny, _] = m.dims;
+        let mut set = Vec::new();
+        for k in 4..13 {
+            for j in 5..14 {
+                for i in 5..14 {
+                    let v = i + nx * (j + ny * k);
+                    idx.set(v, set.len() as u32);
+                    set.push(v);
+                }
+            }
+        }
+        for (u, &v) in set.iter().enumerate() {
+            assert_eq!(idx[v], u as u32);
+            assert_eq!(idx.at(v % nx, (v / nx) % ny, v / (nx * ny)), u as u32);
+        }
+        // Unset voxels of a stored block, and voxels of blocks that are not stored.
+        assert_eq!(idx[0], NONE);
+        assert!(!blocks.contains(29, 20, 16));
+        assert_eq!(idx[29 + nx * (20 + ny * 16)], NONE);
+    }
+}
