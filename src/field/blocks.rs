@@ -64,6 +64,18 @@ impl ActiveBlocks {
         }
     }
 
+    /// Every block active, with a reach spanning the grid: the whole-grid reference.
+    pub fn all(mask: &Mask) -> ActiveBlocks {
+        let dims = mask.dims;
+        let block_dims: [usize; 3] = std::array::from_fn(|a| dims[a].div_ceil(BLOCK));
+        ActiveBlocks {
+            dims,
+            block_dims,
+            active: vec![true; block_dims.iter().product()],
+            reach: dims.iter().copied().max().unwrap_or(0),
+        }
+    }
+
     /// Is voxel (i, j, k) in an active block?
     #[inline]
     pub fn contains(&self, i: usize, j: usize, k: usize) -> bool {
@@ -179,5 +191,9 @@ mod tests {
     fn a_uniform_mask_has_no_active_block() {
         let m = Mask::from_fn([20, 9, 17], DMat4::IDENTITY, |_, _, _| false);
         assert_eq!(ActiveBlocks::new(&m, 8).count(), 0);
+        let all = ActiveBlocks::all(&m);
+        assert_eq!(all.count(), 3 * 2 * 3);
+        assert_eq!(all.voxels(), 20 * 9 * 17);
+        assert_eq!(all.row_runs(4, 16), vec![(0, 20)]);
     }
 }

@@ -45,10 +45,12 @@
 //! Values are in voxels (smallest spacing), negative inside; every voxel centre keeps the mask's
 //! sign, at least `margin` from zero.
 //!
-//! Files: `band` (the band, its operator, closest samples and boundary values), `samples` (the
-//! surface on the grid edges, area and volume), `mprgp` (the solver); this file the rounds.
+//! Files: `band` (the band and its operator), `boundary` (nearest samples and the boundary
+//! values), `samples` (the surface on the grid edges, area and volume), `region_index`,
+//! `mprgp` (the solver); this file the rounds.
 
 mod band;
+mod boundary;
 mod mprgp;
 mod region_index;
 mod samples;
@@ -206,17 +208,23 @@ pub fn smooth_field_progress(
     progress: &dyn Progress,
 ) -> Result<(Vec<f64>, SmoothReport), Cancelled> {
     let t_all = Instant::now();
-    let mut out = if opts.whole_grid {
-        signed_distance_with(mask, progress)?
+    // The distance's active blocks reach `cap` ≥ band + 1 voxels; the band's region needs
+    // band + 2 (its rim), so they are made to reach both.
+    let cap = distance_cap(mask, opts.band);
+    let reach = (cap.ceil() as usize).max(opts.band.ceil() as usize + 2);
+    let (mut out, blocks) = if opts.whole_grid {
+        let g = signed_distance_with(mask, progress)?;
+        (g, ActiveBlocks::all(mask))
     } else {
-        let cap = distance_cap(mask, opts.band);
-        let blocks = ActiveBlocks::new(mask, cap.ceil() as usize);
+        let blocks = ActiveBlocks::new(mask, reach);
         check(progress)?;
         let boxes = box_counts_sparse(mask, &blocks, progress)?;
-        signed_distance_sparse(mask, &blocks, &boxes, cap, progress)?
+        let g = signed_distance_sparse(mask, &blocks, &boxes, cap, progress)?;
+        (g, blocks)
     };
     progress.stage("smooth field: band", 0);
-    let band = Band::new(mask, &out, opts.band, opts.thin_weight, opts.whole_grid);
+    let band = Band::new(mask, &out, opts.band, opts.thin_weight, &blocks);
+    drop(blocks);
     check(progress)?;
 
     let mut report = SmoothReport {

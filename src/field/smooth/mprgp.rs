@@ -224,39 +224,14 @@ impl Mprgp<'_> {
             .collect();
         // In chunk order: the same result whatever the thread count.
         let stats = parts.iter().fold(NO_STATS, |a, p| merge(a, p.0));
-        let count: usize = parts.iter().map(|p| p.1.len()).sum();
-        if count == 0 {
-            return (stats, false);
-        }
-        if count < band.n_unknown / 64 {
-            for (_, clamped) in &parts {
-                for &(u, r) in clamped {
-                    band.add_column(u as usize, r, &mut self.g);
-                }
+        let mut hit = false;
+        for (_, clamped) in &parts {
+            for &(u, r) in clamped {
+                band.add_column(u as usize, r, &mut self.g);
+                hit = true;
             }
-        } else {
-            // Many columns: one application of the operator to the sparse correction, in
-            // parallel, costs less than the columns one by one.
-            let mut r = vec![0.0; band.len()];
-            for (_, clamped) in &parts {
-                for &(u, v) in clamped {
-                    r[u as usize] = v;
-                }
-            }
-            band.laplacian(&r, &mut self.q);
-            let q = &self.q;
-            self.g
-                .par_chunks_mut(CHUNK)
-                .enumerate()
-                .for_each(|(c, chunk)| {
-                    for (o, out) in chunk.iter_mut().enumerate() {
-                        let u = c * CHUNK + o;
-                        *out += band.laplacian_at(q, u) + band.edge_term(u, &r);
-                    }
-                });
-            self.matvecs += 1;
         }
-        (stats, true)
+        (stats, hit)
     }
 }
 

@@ -2,6 +2,7 @@ use super::band::*;
 use super::mprgp::*;
 use super::samples::*;
 use super::*;
+use crate::field::blocks::ActiveBlocks;
 use crate::field::{pad_mask, signed_distance};
 use glam::{DMat4, DVec3};
 
@@ -12,14 +13,27 @@ fn wall() -> Mask {
     )
 }
 
+/// The chamfer distance, the band and its round-0 boundary values (distances to the voxel
+/// faces) of a padded mask.
+fn face_distances(m: &Mask) -> (Vec<f64>, Band, Vec<f64>) {
+    let g = signed_distance(m);
+    let band = Band::new(
+        m,
+        &g,
+        DEFAULT_BAND,
+        DEFAULT_THIN_WEIGHT,
+        &ActiveBlocks::all(m),
+    );
+    let faces = face_samples(&band, m);
+    let near = band.nearest_samples(&faces, None);
+    let d = band.signed_distances(&faces, &near);
+    (g, band, d)
+}
+
 #[test]
 fn face_distances_of_a_wall_are_exact() {
     let m = wall();
-    let g = signed_distance(&m);
-    let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, false);
-    let faces = face_samples(&band, &m);
-    let near = band.nearest_samples(&faces, None);
-    let d = band.signed_distances(&faces, &near);
+    let (_, band, d) = face_distances(&m);
     for (u, &du) in d.iter().enumerate().skip(band.n_unknown) {
         let c = band.coords(u);
         if c[0] > 13 || (c[1] as f64 - 7.5).abs() > 1.0 || (c[2] as f64 - 7.5).abs() > 1.0 {
@@ -39,11 +53,7 @@ fn face_distances_of_a_block_match_the_chamfer_distance_near_faces() {
         }),
         2,
     );
-    let g = signed_distance(&m);
-    let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, false);
-    let faces = face_samples(&band, &m);
-    let near = band.nearest_samples(&faces, None);
-    let d = band.signed_distances(&faces, &near);
+    let (g, band, d) = face_distances(&m);
     // Off the band (|g| > 3, next to the faces' middles or the edges), chamfer and Euclidean
     // distances agree to a few percent.
     for (u, &du) in d.iter().enumerate().skip(band.n_unknown) {
@@ -73,11 +83,7 @@ fn small_case() -> (Mask, Band, Vec<f64>) {
         }),
         2,
     );
-    let g = signed_distance(&m);
-    let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, false);
-    let faces = face_samples(&band, &m);
-    let near = band.nearest_samples(&faces, None);
-    let d = band.signed_distances(&faces, &near);
+    let (_, band, d) = face_distances(&m);
     (m, band, d)
 }
 
