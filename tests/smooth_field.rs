@@ -89,7 +89,13 @@ fn sphere_and_torus_meet_the_bars() {
 fn solver_keeps_the_constraints_and_lowers_the_energy() {
     let (mask, _, _) = load("tests/data/analytic_torus_64.nii.gz");
     let padded = pad_mask(&mask, PAD);
-    let opts = SmoothOptions::default();
+    // The default stops the last solve after as many iterations as the earlier ones (the bars
+    // of tests/smooth_bars.rs hold either way); here it runs to a tight tolerance.
+    let opts = SmoothOptions {
+        tolerance: 5e-5,
+        max_iterations: 5000,
+        ..SmoothOptions::default()
+    };
     let (values, report) = smooth_field_with(&padded, &opts);
     assert_eq!(report.rounds.len(), opts.rounds + 1);
     assert!(report.band_voxels > 10_000 && report.region_voxels > report.band_voxels);

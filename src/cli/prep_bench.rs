@@ -23,6 +23,10 @@ pub struct PrepBenchArgs {
     /// Runs per input and field (the table shows the median).
     #[arg(long, default_value_t = 3)]
     pub runs: usize,
+    /// Also print the smooth field's solver report (one row per solve: iterations, operator
+    /// applications, time, volume and shift) for each input, from one extra run.
+    #[arg(long)]
+    pub solver: bool,
     #[command(flatten)]
     pub mask: MaskArgs,
 }
@@ -164,6 +168,42 @@ pub fn run(args: PrepBenchArgs) -> Result<ExitCode> {
                 stages.join(", ")
             );
         }
+        if args.solver {
+            solver_report(&name, &mask);
+        }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The smooth field's solver report of one run on `mask` (padded as `Field` pads it).
+fn solver_report(name: &str, mask: &tricast::volume::Mask) {
+    let padded = tricast::field::pad_mask(mask, tricast::field::PAD);
+    let opts = tricast::field::smooth::SmoothOptions::default();
+    let (_, r) = tricast::field::smooth::smooth_field_with(&padded, &opts);
+    println!();
+    println!(
+        "{name}: {} unknowns, {} with the rim; setup {:.0} ms, solves {:.0} ms, boundary values {:.0} ms, total {:.0} ms",
+        r.band_voxels,
+        r.region_voxels,
+        r.setup_seconds * 1e3,
+        r.solve_seconds * 1e3,
+        r.boundary_seconds * 1e3,
+        r.seconds * 1e3
+    );
+    println!("| solve | iterations | expansions | operator applications | ms | at bound | volume error % | shift |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for (i, rr) in r.rounds.iter().enumerate() {
+        println!(
+            "| {} | {} | {} | {} | {:.0} | {} | {:+.3} | {:+.4} |",
+            i + 1,
+            rr.iterations,
+            rr.expansions,
+            rr.matvecs,
+            rr.seconds * 1e3,
+            rr.active,
+            100.0 * (rr.volume - r.target_volume) / r.target_volume.max(1.0),
+            rr.shift
+        );
+    }
+    println!();
 }

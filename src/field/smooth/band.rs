@@ -1,8 +1,10 @@
-//! The smooth field's band: its voxels and their neighbours, the operator (Laplacian, its
-//! transpose, the edge term of thin structures), the closest-point propagation of the surface
-//! samples and the boundary values they give. Units as in the parent module.
+//! The smooth field's band: its voxels (unknowns, term voxels, rim), the thin structures' edge
+//! terms, the operator's columns found through the region index (the sparse gradient update and
+//! the reference of `stencil`, which applies the operator) and the energy. Units as in the
+//! parent module.
 
 use super::region_index::RegionIndex;
+use super::stencil::{Dots, EdgeTerm, Scratch, Stencil};
 use crate::field::blocks::ActiveBlocks;
 use crate::field::relative_spacing;
 use crate::volume::Mask;
@@ -31,21 +33,17 @@ pub(super) struct Band {
     pub(super) voxel: Vec<u32>,
     /// The mask's value at each region voxel.
     pub(super) inside: Vec<bool>,
-    /// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of the term voxels (all in
-    /// the region).
-    pub(super) nb: Vec<[u32; 6]>,
     /// Voxel index -> region index (NONE outside).
     pub(super) index: RegionIndex,
     pub(super) n_unknown: usize,
     pub(super) n_term: usize,
-    /// For each unknown, bit k set when neighbour k has the other mask value (a boundary edge)
-    /// and the edge term there has a nonzero weight.
-    pub(super) edges: Vec<u8>,
-    /// Thinness of each unknown in [0, 1]: 1 where the structure on its side is at most about
-    /// one voxel thick (see [`thinness`]).
-    pub(super) thin: Vec<f32>,
-    /// Weight of the edge term `λ max(thin_a, thin_b) (f_a + f_b)²` at the boundary edges.
+    /// The edge terms `λ max(thin_a, thin_b) (f_a + f_b)²` of the boundary edges of thin
+    /// structures (thinness: see [`thinness`]), by unknown, neighbours as region indices.
+    pub(super) edge_terms: Vec<EdgeTerm>,
+    /// λ.
     pub(super) lambda: f64,
+    /// The operator's layout.
+    pub(super) stencil: Stencil,
 }
 
 impl Band {
@@ -162,26 +160,23 @@ impl Band {
             index.set(v as usize, u as u32);
         }
         let inside: Vec<bool> = voxel.par_iter().map(|&v| mask.inside[v as usize]).collect();
-        let nb: Vec<[u32; 6]> = voxel[..n_term]
-            .par_iter()
-            .map(|&v| {
-                // Term voxels are at least one voxel from the grid border.
-                let v = v as usize;
-                [
-                    index[v - 1],
-                    index[v + 1],
-                    index[v - nx],
-                    index[v + nx],
-                    index[v - nx * ny],
-                    index[v + nx * ny],
-                ]
-            })
-            .collect();
+        // Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of a term voxel (all in
+        // the region; term voxels are at least one voxel from the grid border).
+        let neighbours = |v: usize| {
+            [
+                index[v - 1],
+                index[v + 1],
+                index[v - nx],
+                index[v + nx],
+                index[v - nx * ny],
+                index[v + nx * ny],
+            ]
+        };
         let edges: Vec<u8> = (0..n_unknown)
             .into_par_iter()
             .map(|u| {
                 let mut b = 0u8;
-                for (k, &w) in nb[u].iter().enumerate() {
+                for (k, &w) in neighbours(voxel[u] as usize).iter().enumerate() {
                     if inside[w as usize] != inside[u] {
                         b |= 1 << k;
                     }
@@ -203,23 +198,30 @@ impl Band {
         // skips the edge term there.
         let weight = |a: usize, b: usize| {
             let tb = if b < n_unknown { thin[b] } else { 0.0 };
-            thin[a].max(tb)
+            thin[a].max(tb) as f64
         };
-        let edges: Vec<u8> = (0..n_unknown)
+        let edge_terms: Vec<EdgeTerm> = (0..n_unknown)
             .into_par_iter()
-            .map(|u| {
-                if lambda == 0.0 {
-                    return 0;
-                }
-                let mut b = edges[u];
-                for (k, &w) in nb[u].iter().enumerate() {
-                    if b & (1 << k) != 0 && weight(u, w as usize) == 0.0 {
-                        b &= !(1 << k);
+            .filter(|&u| lambda != 0.0 && edges[u] != 0)
+            .filter_map(|u| {
+                let nbs = neighbours(voxel[u] as usize);
+                let weights: [f64; 6] = std::array::from_fn(|k| {
+                    if edges[u] & (1 << k) != 0 {
+                        lambda * weight(u, nbs[k] as usize)
+                    } else {
+                        0.0
                     }
-                }
-                b
+                });
+                weights.iter().any(|&w| w != 0.0).then_some(EdgeTerm {
+                    compact: u as u32,
+                    raster: 0,
+                    neighbours: nbs,
+                    weights,
+                    inside: inside[u],
+                })
             })
             .collect();
+        let stencil = Stencil::new(dims, &voxel, n_unknown, n_term, w, edge_terms.clone());
         Band {
             dims,
             s,
@@ -227,13 +229,12 @@ impl Band {
             c0: 2.0 * (w[0] + w[1] + w[2]),
             voxel,
             inside,
-            nb,
             index,
             n_unknown,
             n_term,
-            edges,
-            thin,
+            edge_terms,
             lambda,
+            stencil,
         }
     }
 
@@ -275,64 +276,49 @@ impl Band {
         }
     }
 
-    /// `q = Δx` at the term voxels; `x` covers the whole region (the fixed values or zeros
-    /// off the band).
-    pub(super) fn laplacian(&self, x: &[f64], q: &mut [f64]) {
-        let (w, c0) = (self.w, self.c0);
-        let x = &x[..self.len()];
-        q.par_chunks_mut(CHUNK)
-            .zip(self.nb.par_chunks(CHUNK))
-            .enumerate()
-            .for_each(|(c, (chunk, nbs))| {
-                for (o, (out, nb)) in chunk.iter_mut().zip(nbs).enumerate() {
-                    let u = c * CHUNK + o;
-                    let at = |n: u32| x[n as usize];
-                    *out = w[0] * (at(nb[0]) + at(nb[1]))
-                        + w[1] * (at(nb[2]) + at(nb[3]))
-                        + w[2] * (at(nb[4]) + at(nb[5]))
-                        - c0 * x[u];
-                }
-            });
-    }
-
-    /// `(Δᵀq)_u` for an unknown `u` (Δ is symmetric; every neighbour of a band voxel is a term
-    /// voxel).
-    #[inline(always)]
-    pub(super) fn laplacian_at(&self, q: &[f64], u: usize) -> f64 {
-        let (w, nb) = (self.w, &self.nb[u]);
-        let at = |n: u32| q[n as usize];
-        w[0] * (at(nb[0]) + at(nb[1]))
-            + w[1] * (at(nb[2]) + at(nb[3]))
-            + w[2] * (at(nb[4]) + at(nb[5]))
-            - self.c0 * q[u]
+    /// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of term voxel `u`.
+    pub(super) fn neighbours(&self, u: usize) -> [usize; 6] {
+        let v = self.voxel[u] as usize;
+        let [nx, ny, _] = self.dims;
+        let stride = [1, nx, nx * ny];
+        std::array::from_fn(|k| {
+            let st = stride[k / 2];
+            self.index[if k % 2 == 0 { v - st } else { v + st }] as usize
+        })
     }
 
     /// `g += c A e_i` restricted to the band: column `i` of the Hessian, by the two Laplacian
-    /// stencils and the edge term.
+    /// stencils and the edge term (found through the region index: the reference the fast
+    /// operator of [`Stencil`] is tested against, and the solver's sparse gradient update).
     pub(super) fn add_column(&self, i: usize, c: f64, g: &mut [f64]) {
         let (w, c0, nu) = (self.w, self.c0, self.n_unknown);
         // Δ e_i at the term voxels t = i and its neighbours, then Δᵀ of that on the band.
         let mut terms = [(i, -c0); 7];
-        for k in 0..6 {
-            terms[k + 1] = (self.nb[i][k] as usize, w[k / 2]);
+        for (k, nb) in self.neighbours(i).into_iter().enumerate() {
+            terms[k + 1] = (nb, w[k / 2]);
         }
         for &(t, lt) in &terms {
             if t < nu {
                 g[t] += c * lt * -c0;
             }
-            for k in 0..6 {
-                let j = self.nb[t][k] as usize;
+            if t >= self.n_term {
+                continue;
+            }
+            for (k, j) in self.neighbours(t).into_iter().enumerate() {
                 if j < nu {
                     g[j] += c * lt * w[k / 2];
                 }
             }
         }
-        let e = self.edges[i];
-        if e != 0 && self.lambda != 0.0 {
+        if let Ok(e) = self
+            .edge_terms
+            .binary_search_by_key(&(i as u32), |e| e.compact)
+        {
+            let e = &self.edge_terms[e];
             for k in 0..6 {
-                if e & (1 << k) != 0 {
-                    let j = self.nb[i][k] as usize;
-                    let lw = self.lambda * self.edge_weight(i, j);
+                let lw = e.weights[k];
+                if lw != 0.0 {
+                    let j = e.neighbours[k] as usize;
                     g[i] += c * lw;
                     if j < nu {
                         g[j] += c * lw;
@@ -347,135 +333,35 @@ impl Band {
         (2.0 * self.c0).powi(2) + 12.0 * self.lambda
     }
 
-    /// `x` on the band followed by `tail` off it.
-    pub(super) fn extend(&self, x: &[f64], tail: &[f64], out: &mut Vec<f64>) {
-        out.clear();
-        out.extend_from_slice(&x[..self.n_unknown]);
-        out.extend_from_slice(&tail[self.n_unknown..]);
+    /// `g = A f − b`: the gradient of ½E at the unknowns `f` with the fixed values `fixed`.
+    pub(super) fn gradient(&self, f: &[f64], fixed: &[f64], g: &mut [f64], sc: &mut Scratch) {
+        self.stencil
+            .gather_full(f, fixed, self.n_unknown, &mut sc.x);
+        self.stencil.laplacian(&sc.x, &mut sc.q);
+        self.stencil.laplacian_t(&sc.q, &sc.x, g, None);
     }
 
-    /// `y = Δᵀq` (+ the edge term of `x`) on the band, with `(xᵀy, gᵀx, gᵀy, yᵀy)` of the
-    /// direction `x`, the last two over the free entries (slack `σf − m > 0`) only.
-    pub(super) fn laplacian_t(
+    /// `y = A p` for a direction `p` on the unknowns, with `(pᵀy, gᵀp, (gᵀy)_free,
+    /// (yᵀy)_free)`. `sc` holds directions only (zero off the unknowns).
+    pub(super) fn apply(
         &self,
-        q: &[f64],
+        p: &[f64],
         y: &mut [f64],
-        x: &[f64],
-        g: &[f64],
-        f: &[f64],
-        m: f64,
+        sc: &mut Scratch,
+        dots: &Dots,
     ) -> [f64; 4] {
-        let parts: Vec<[f64; 4]> = y
-            .par_chunks_mut(CHUNK)
-            .zip(g.par_chunks(CHUNK))
-            .enumerate()
-            .map(|(c, (chunk, gc))| {
-                let base = c * CHUNK;
-                // Four lanes with constant indices (the inner loop unrolls), so the sums stay
-                // in registers.
-                let mut r = [[0.0f64; 4]; 4];
-                let quads = chunk.len() / 4 * 4;
-                for o in (0..quads).step_by(4) {
-                    for l in 0..4 {
-                        let t = self.laplacian_t_one(base + o + l, q, x, gc[o + l], f, m);
-                        chunk[o + l] = t[0];
-                        for (a, v) in r[l].iter_mut().zip(&t[1..]) {
-                            *a += v;
-                        }
-                    }
-                }
-                for o in quads..chunk.len() {
-                    let t = self.laplacian_t_one(base + o, q, x, gc[o], f, m);
-                    chunk[o] = t[0];
-                    for (a, v) in r[0].iter_mut().zip(&t[1..]) {
-                        *a += v;
-                    }
-                }
-                std::array::from_fn(|k| (r[0][k] + r[1][k]) + (r[2][k] + r[3][k]))
-            })
-            .collect();
-        // Summed in chunk order: the same result whatever the thread count.
-        parts
-            .iter()
-            .fold([0.0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]))
-    }
-
-    /// One entry of [`Band::laplacian_t`]: `y_u` and its four products.
-    #[inline(always)]
-    pub(super) fn laplacian_t_one(
-        &self,
-        u: usize,
-        q: &[f64],
-        x: &[f64],
-        gv: f64,
-        f: &[f64],
-        m: f64,
-    ) -> [f64; 5] {
-        let mut v = self.laplacian_at(q, u);
-        if self.edges[u] != 0 {
-            v += self.edge_term(u, x);
-        }
-        let xv = x[u];
-        let free = self.sigma(u) * f[u] > m;
-        [
-            v,
-            xv * v,
-            gv * xv,
-            if free { gv * v } else { 0.0 },
-            if free { v * v } else { 0.0 },
-        ]
-    }
-
-    /// `λ Σ_k (x_u + x_k)` over the boundary edges of unknown `u`: the gradient of the edge term.
-    #[inline]
-    pub(super) fn edge_term(&self, u: usize, x: &[f64]) -> f64 {
-        let e = self.edges[u];
-        if e == 0 || self.lambda == 0.0 {
-            return 0.0;
-        }
-        let mut sum = 0.0;
-        for k in 0..6 {
-            if e & (1 << k) != 0 {
-                let w = self.nb[u][k] as usize;
-                sum += self.edge_weight(u, w) * (x[u] + x[w]);
-            }
-        }
-        self.lambda * sum
-    }
-
-    /// `max(thin_a, thin_b)` of a boundary edge.
-    #[inline]
-    pub(super) fn edge_weight(&self, a: usize, b: usize) -> f64 {
-        let tb = if b < self.n_unknown {
-            self.thin[b]
-        } else {
-            0.0
-        };
-        self.thin[a].max(tb) as f64
+        self.stencil.scatter(p, &mut sc.x);
+        self.stencil.laplacian(&sc.x, &mut sc.q);
+        self.stencil.laplacian_t(&sc.q, &sc.x, y, Some((p, dots)))
     }
 
     /// Energy `Σ_T (Δf)² + λ Σ_edges (f_a + f_b)²`.
-    pub(super) fn energy(&self, f: &[f64], fixed: &[f64], q: &mut [f64]) -> f64 {
-        let mut x = Vec::with_capacity(self.len());
-        self.extend(f, fixed, &mut x);
-        self.laplacian(&x, q);
-        let smooth: f64 = q.par_iter().map(|v| v * v).sum();
-        let edges: f64 = (0..self.n_unknown)
-            .into_par_iter()
-            .filter(|&u| self.inside[u])
-            .map(|u| {
-                let mut s = 0.0;
-                for k in 0..6 {
-                    if self.edges[u] & (1 << k) != 0 {
-                        let w = self.nb[u][k] as usize;
-                        let t = x[u] + x[w];
-                        s += self.edge_weight(u, w) * t * t;
-                    }
-                }
-                s
-            })
-            .sum();
-        smooth + self.lambda * edges
+    pub(super) fn energy(&self, f: &[f64], fixed: &[f64]) -> f64 {
+        let mut sc = self.stencil.scratch();
+        self.stencil
+            .gather_full(f, fixed, self.n_unknown, &mut sc.x);
+        self.stencil.laplacian(&sc.x, &mut sc.q);
+        self.stencil.energy(&sc.x, &sc.q)
     }
 }
 

@@ -6,6 +6,7 @@ use super::band::{Band, NONE};
 use super::samples::Sample;
 use glam::DVec3;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 impl Band {
     /// For every region voxel, the sample closest to it (Euclidean, physical units), by
@@ -88,30 +89,35 @@ impl Band {
             }
             (id != near[u]).then_some((u as u32, id, d))
         };
-        // Propagate until nothing changes: full parallel passes while much changes, then only
-        // the neighbours of what changed.
-        let mut changed: Option<Vec<u32>> = None;
-        let mut dirty = vec![false; n];
+        // Propagate until nothing changes. Without a start, from the seeds outwards: each pass
+        // re-pulls only the neighbours of what changed in the last (a wavefront). With one, a
+        // full pass first (every sample moved a little), then the same.
+        let seeds: Vec<u32> = (0..n as u32)
+            .into_par_iter()
+            .filter(|&u| near[u as usize] != NONE)
+            .collect();
+        let mut changed: Option<Vec<u32>> = start.is_none().then_some(seeds);
+        let dirty: Vec<AtomicBool> = (0..n).map(|_| AtomicBool::new(false)).collect();
         for _ in 0..64 {
             let updates: Vec<(u32, u32, f64)> = match &changed {
-                Some(list) if list.len() < n / 16 => {
-                    let mut todo: Vec<u32> = Vec::new();
-                    for &w in list {
-                        for u in neighbours(w as usize) {
-                            if u != NONE && !dirty[u as usize] {
-                                dirty[u as usize] = true;
-                                todo.push(u);
-                            }
-                        }
-                    }
-                    for &u in &todo {
-                        dirty[u as usize] = false;
-                    }
+                Some(list) => {
+                    // Each neighbour once (the claim on `dirty` decides which task takes it; the
+                    // pulls read the last pass's state, so the result does not depend on it).
+                    let todo: Vec<u32> = list
+                        .par_iter()
+                        .flat_map_iter(|&w| {
+                            neighbours(w as usize).into_iter().filter(|&u| {
+                                u != NONE && !dirty[u as usize].swap(true, Ordering::Relaxed)
+                            })
+                        })
+                        .collect();
+                    todo.par_iter()
+                        .for_each(|&u| dirty[u as usize].store(false, Ordering::Relaxed));
                     todo.par_iter()
                         .filter_map(|&u| pull(u as usize, &near, &best))
                         .collect()
                 }
-                _ => (0..n)
+                None => (0..n)
                     .into_par_iter()
                     .filter_map(|u| pull(u, &near, &best))
                     .collect(),

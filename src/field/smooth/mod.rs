@@ -28,9 +28,10 @@
 //!   preconditioner: one along grid lines across the band was measured and dropped (the slow
 //!   modes vary along the surface; BENCHMARKS.md).
 //! - **Where it works**: the distance and the band are computed on the blocks near the surface
-//!   (`field::blocks`); `g` is exact up to [`super::distance_cap`] and clamped beyond. The
-//!   earlier solves stop after [`SmoothOptions::intermediate_iterations`]: their zero set only
-//!   feeds the next round's boundary.
+//!   (`field::blocks`); `g` is exact up to [`super::distance_cap`] and clamped beyond. Every
+//!   solve stops after 60 iterations or at a projected gradient of 5e-4: the earlier ones only
+//!   feed the next round's boundary, and solving the last one to 5e-5 (another 90 iterations
+//!   on bunny_256) changes the bars' figures by less than 0.003° (BENCHMARKS.md).
 //! - **Boundary values and volume matching**: the rim starts as the Euclidean distance to the
 //!   faces between inside and outside voxels (closest-point propagation). Then, for
 //!   [`DEFAULT_ROUNDS`] rounds, it becomes the signed distance to the current zero set (the roots
@@ -45,15 +46,17 @@
 //! Values are in voxels (smallest spacing), negative inside; every voxel centre keeps the mask's
 //! sign, at least `margin` from zero.
 //!
-//! Files: `band` (the band and its operator), `boundary` (nearest samples and the boundary
-//! values), `samples` (the surface on the grid edges, area and volume), `region_index`,
-//! `mprgp` (the solver); this file the rounds.
+//! Files: `band` (the band, the operator's columns), `stencil` (the operator in a run layout
+//! that vectorises), `boundary` (nearest samples and the boundary values), `samples` (the
+//! surface on the grid edges, area and volume), `region_index`, `mprgp` (the solver); this
+//! file the rounds.
 
 mod band;
 mod boundary;
 mod mprgp;
 mod region_index;
 mod samples;
+mod stencil;
 
 use super::blocks::ActiveBlocks;
 use super::{box_counts_sparse, distance_cap, signed_distance_sparse, signed_distance_with};
@@ -125,10 +128,10 @@ impl Default for SmoothOptions {
             band: DEFAULT_BAND,
             rounds: DEFAULT_ROUNDS,
             volume_matching: true,
-            tolerance: 5e-5,
+            tolerance: 5e-4,
             intermediate_tolerance: 5e-4,
             thin_weight: DEFAULT_THIN_WEIGHT,
-            max_iterations: 5000,
+            max_iterations: 60,
             intermediate_iterations: 60,
             whole_grid: false,
         }

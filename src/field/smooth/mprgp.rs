@@ -1,6 +1,7 @@
 //! The bound-constrained QP of the smooth field on its band, solved by MPRGP.
 
 use super::band::{Band, CHUNK};
+use super::stencil::{Dots, Scratch};
 use super::RoundReport;
 use crate::progress::{check, Cancelled, Progress};
 use rayon::prelude::*;
@@ -49,17 +50,16 @@ impl Lanes {
     /// Add one entry (value, gradient) with sign `sg` to lane `l`.
     #[inline(always)]
     pub(super) fn add(&mut self, l: usize, sg: f64, f: f64, g: f64) {
+        // Selects only, no branches: whether an entry is free or chopped follows the surface,
+        // which the branch predictor cannot.
         let slack = sg * f - self.m;
         let gz = sg * g;
         let free = slack > 0.0;
-        let chopped = !free && gz < 0.0;
-        let inv_abar = self.inv_abar;
+        let chopped = !free & (gz < 0.0);
         let a = &mut self.a;
-        let ga = if free || chopped { g.abs() } else { 0.0 };
-        if ga > a[0][l] {
-            a[0][l] = ga;
-        }
-        let reduced = slack * inv_abar;
+        let ga = if free | chopped { g.abs() } else { 0.0 };
+        a[0][l] = if ga > a[0][l] { ga } else { a[0][l] };
+        let reduced = slack * self.inv_abar;
         let gm = if gz < reduced { gz } else { reduced };
         a[1][l] += if chopped { g * g } else { 0.0 };
         a[2][l] += if free { gz * gm } else { 0.0 };
@@ -95,32 +95,20 @@ pub(super) struct Mprgp<'a> {
     pub(super) inv_abar: f64,
     pub(super) f: &'a mut [f64],
     pub(super) g: Vec<f64>,
-    /// The direction, over the whole region (zero off the band).
+    /// The direction.
     pub(super) p: Vec<f64>,
     pub(super) ap: Vec<f64>,
-    /// `f` followed by the fixed values.
-    pub(super) fx: Vec<f64>,
-    /// Δ of something at the term voxels.
-    pub(super) q: Vec<f64>,
+    /// The operator's scratch for the gradient (with the fixed values) and for directions.
+    pub(super) full: Scratch,
+    pub(super) dir: Scratch,
     pub(super) matvecs: usize,
 }
 
 impl Mprgp<'_> {
     /// `g = Af − b` from scratch, and the stats.
     pub(super) fn refresh_gradient(&mut self) -> Stats {
-        self.band.extend(self.f, self.fixed, &mut self.fx);
-        self.band.laplacian(&self.fx, &mut self.q);
-        let band = self.band;
-        let (q, fx) = (&self.q, &self.fx);
-        self.g
-            .par_chunks_mut(CHUNK)
-            .enumerate()
-            .for_each(|(c, chunk)| {
-                for (o, out) in chunk.iter_mut().enumerate() {
-                    let u = c * CHUNK + o;
-                    *out = band.laplacian_at(q, u) + band.edge_term(u, fx);
-                }
-            });
+        self.band
+            .gradient(self.f, self.fixed, &mut self.g, &mut self.full);
         self.matvecs += 1;
         self.stats()
     }
@@ -153,27 +141,28 @@ impl Mprgp<'_> {
 
     /// `ap = A p`, with `(pᵀAp, gᵀp, (gᵀAp)_free, (‖Ap‖²)_free)`.
     pub(super) fn apply(&mut self) -> [f64; 4] {
-        self.band.laplacian(&self.p, &mut self.q);
         self.matvecs += 1;
-        self.band
-            .laplacian_t(&self.q, &mut self.ap, &self.p, &self.g, self.f, self.m)
+        let dots = Dots {
+            g: &self.g,
+            f: self.f,
+            inside: &self.band.inside[..self.band.n_unknown],
+            m: self.m,
+        };
+        self.band.apply(&self.p, &mut self.ap, &mut self.dir, &dots)
     }
 
     /// p = φ − β p on the free set, 0 on the active set (β = 0: restart).
     pub(super) fn conjugate(&mut self, beta: f64) {
         let (band, m) = (self.band, self.m);
         let (f, g) = (&*self.f, &self.g);
-        self.p[..band.n_unknown]
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(u, pv)| {
-                let sg = band.sigma(u);
-                *pv = if sg * f[u] > m {
-                    g[u] - beta * *pv
-                } else {
-                    0.0
-                };
-            });
+        self.p.par_iter_mut().enumerate().for_each(|(u, pv)| {
+            let sg = band.sigma(u);
+            *pv = if sg * f[u] > m {
+                g[u] - beta * *pv
+            } else {
+                0.0
+            };
+        });
     }
 
     /// The projected step `f ← P(f − α p)`, `g ← g − α Ap + A r` with `r` the (sparse)
@@ -182,43 +171,49 @@ impl Mprgp<'_> {
     /// hit: then approximate) and whether a bound was hit.
     pub(super) fn step(&mut self, alpha: f64, beta: Option<f64>) -> (Stats, bool) {
         let (band, m, inv_abar) = (self.band, self.m, self.inv_abar);
-        let ap = &self.ap;
         let parts: Vec<(Stats, Vec<(u32, f64)>)> = self
             .f
             .par_chunks_mut(CHUNK)
             .zip(self.g.par_chunks_mut(CHUNK))
-            .zip(self.p[..band.n_unknown].par_chunks_mut(CHUNK))
+            .zip(self.p.par_chunks_mut(CHUNK))
+            .zip(self.ap.par_chunks_mut(CHUNK))
             .enumerate()
-            .map(|(c, ((fc, gc), pc))| {
+            .map(|(c, (((fc, gc), pc), apc))| {
                 let mut acc = Lanes::new(m, inv_abar);
-                let mut clamped: Vec<(u32, f64)> = Vec::new();
                 let base = c * CHUNK;
                 let len = fc.len();
                 let mut chunk = StepChunk {
                     f: fc,
                     g: &mut gc[..len],
                     p: &mut pc[..len],
-                    ap: &ap[base..base + len],
+                    ap: &mut apc[..len],
                     inside: &band.inside[base..base + len],
                     alpha,
-                    beta,
+                    beta: beta.unwrap_or(0.0),
+                    keep_direction: beta.is_none(),
                     m,
                 };
                 // Four lanes with constant indices (the inner loop unrolls), so the
-                // accumulators stay in registers.
+                // accumulators stay in registers; no branch in the loop.
                 let quads = len / 4 * 4;
+                let mut clamps = 0;
                 for o in (0..quads).step_by(4) {
                     for l in 0..4 {
-                        if let Some(r) = chunk.entry(o + l, l, &mut acc) {
-                            clamped.push(((base + o + l) as u32, r));
-                        }
+                        clamps += chunk.entry(o + l, l, &mut acc);
                     }
                 }
                 for o in quads..len {
-                    if let Some(r) = chunk.entry(o, 0, &mut acc) {
-                        clamped.push(((base + o) as u32, r));
-                    }
+                    clamps += chunk.entry(o, 0, &mut acc);
                 }
+                // The few clamped entries left their correction in `ap`.
+                let clamped: Vec<(u32, f64)> = if clamps == 0 {
+                    Vec::new()
+                } else {
+                    (0..len)
+                        .filter(|&o| chunk.ap[o] != 0.0)
+                        .map(|o| ((base + o) as u32, chunk.ap[o]))
+                        .collect()
+                };
                 (acc.total(), clamped)
             })
             .collect();
@@ -240,38 +235,39 @@ pub(super) struct StepChunk<'a> {
     pub(super) f: &'a mut [f64],
     pub(super) g: &'a mut [f64],
     pub(super) p: &'a mut [f64],
-    pub(super) ap: &'a [f64],
+    /// `A p` on entry; the projection corrections on return (0 where not clamped).
+    pub(super) ap: &'a mut [f64],
     pub(super) inside: &'a [bool],
     pub(super) alpha: f64,
-    pub(super) beta: Option<f64>,
+    /// The next direction `p ← φ − β p`, unless `keep_direction`.
+    pub(super) beta: f64,
+    pub(super) keep_direction: bool,
     pub(super) m: f64,
 }
 
 impl StepChunk<'_> {
-    /// Step entry `o` (accumulated in lane `l`); the projection correction `sg m − (f − α p)`
-    /// when the step was clamped onto the bound.
+    /// Step entry `o` (accumulated in lane `l`); 1 when the step was clamped onto the bound,
+    /// with the projection correction `sg m − (f − α p)` left in `ap[o]`.
     #[inline(always)]
-    pub(super) fn entry(&mut self, o: usize, l: usize, acc: &mut Lanes) -> Option<f64> {
+    pub(super) fn entry(&mut self, o: usize, l: usize, acc: &mut Lanes) -> u32 {
         let (alpha, m) = (self.alpha, self.m);
         let sg = if self.inside[o] { -1.0 } else { 1.0 };
         let pv = self.p[o];
         let nf = self.f[o] - alpha * pv;
-        let mut clamped = None;
-        let fv = if sg * nf - m < SNAP && pv != 0.0 {
-            clamped = Some(sg * m - nf);
-            sg * m
-        } else {
-            nf
-        };
+        let clamp = (sg * nf - m < SNAP) & (pv != 0.0);
+        let fv = if clamp { sg * m } else { nf };
         self.f[o] = fv;
-        let av = self.ap[o];
-        let gv = self.g[o] - alpha * av;
+        let gv = self.g[o] - alpha * self.ap[o];
         self.g[o] = gv;
         acc.add(l, sg, fv, gv);
-        if let Some(b) = self.beta {
-            self.p[o] = if sg * fv > m { gv - b * pv } else { 0.0 };
-        }
-        clamped
+        let next = if sg * fv > m {
+            gv - self.beta * pv
+        } else {
+            0.0
+        };
+        self.p[o] = if self.keep_direction { pv } else { next };
+        self.ap[o] = if clamp { sg * m - nf } else { 0.0 };
+        u32::from(clamp)
     }
 }
 
@@ -302,14 +298,14 @@ pub(super) fn solve(
         inv_abar: band.norm_bound() / 1.9,
         f,
         g: vec![0.0; n],
-        p: vec![0.0; band.len()],
+        p: vec![0.0; n],
         ap: vec![0.0; n],
-        fx: Vec::with_capacity(band.len()),
-        q: vec![0.0; band.n_term],
+        full: band.stencil.scratch(),
+        dir: band.stencil.scratch(),
         matvecs: 0,
     };
     let mut rr = RoundReport {
-        initial_energy: band.energy(st.f, fixed, &mut st.q),
+        initial_energy: band.energy(st.f, fixed),
         ..RoundReport::default()
     };
     // Proportioning threshold Γ².
@@ -377,7 +373,7 @@ pub(super) fn solve(
     }
     rr.matvecs = st.matvecs;
     let f = st.f;
-    rr.energy = band.energy(f, fixed, &mut st.q);
+    rr.energy = band.energy(f, fixed);
     rr.max_violation = (0..n)
         .into_par_iter()
         .map(|u| m - band.sigma(u) * f[u])

@@ -1,6 +1,7 @@
 use super::band::*;
 use super::mprgp::*;
 use super::samples::*;
+use super::stencil::Dots;
 use super::*;
 use crate::field::blocks::ActiveBlocks;
 use crate::field::{pad_mask, signed_distance};
@@ -89,22 +90,54 @@ fn small_case() -> (Mask, Band, Vec<f64>) {
 
 #[test]
 fn sparse_columns_match_the_operator() {
-    let (_, band, _) = small_case();
-    let n = band.n_unknown;
-    let mut q = vec![0.0; band.n_term];
-    for i in [0, n / 3, n / 2, n - 1] {
-        let mut e = vec![0.0; band.len()];
-        e[i] = 1.0;
-        band.laplacian(&e, &mut q);
-        let mut y = vec![0.0; n];
+    // The run-layout operator of `stencil` against the columns found through the region index.
+    for case in [small_case().1, thin_case()] {
+        let band = case;
+        let n = band.n_unknown;
+        let mut sc = band.stencil.scratch();
         let zeros = vec![0.0; n];
-        band.laplacian_t(&q, &mut y, &e, &zeros, &zeros, 0.0);
-        let mut col = vec![0.0; n];
-        band.add_column(i, 1.0, &mut col);
-        for j in 0..n {
-            assert!((y[j] - col[j]).abs() < 1e-12, "column {i}, row {j}");
+        let inside = &band.inside[..n];
+        let dots = Dots {
+            g: &zeros,
+            f: &zeros,
+            inside,
+            m: 0.0,
+        };
+        // Columns across the band and, where there are any, of unknowns with an edge term.
+        let mut columns = vec![0, n / 3, n / 2, n - 1];
+        columns.extend(
+            band.edge_terms
+                .iter()
+                .step_by(7)
+                .map(|e| e.compact as usize),
+        );
+        for i in columns {
+            let mut e = vec![0.0; n];
+            e[i] = 1.0;
+            let mut y = vec![0.0; n];
+            sc.x.iter_mut().for_each(|v| *v = 0.0);
+            band.apply(&e, &mut y, &mut sc, &dots);
+            let mut col = vec![0.0; n];
+            band.add_column(i, 1.0, &mut col);
+            for j in 0..n {
+                assert!((y[j] - col[j]).abs() < 1e-12, "column {i}, row {j}");
+            }
         }
     }
+}
+
+/// A band with thin structures (a one-voxel plate and a rod), so the edge term is in the operator.
+fn thin_case() -> Band {
+    let m = pad_mask(
+        &Mask::from_fn([18, 18, 18], DMat4::IDENTITY, |i, j, k| {
+            (k == 5 && (3..15).contains(&i) && (3..15).contains(&j))
+                || (i == 9 && j == 12 && (7..16).contains(&k))
+        }),
+        2,
+    );
+    let band = face_distances(&m).1;
+    assert!(!band.edge_terms.is_empty());
+    band
 }
 
 #[test]
@@ -120,22 +153,18 @@ fn solver_keeps_the_constraints_and_reaches_the_optimum() {
     assert!(rr.active > 0);
     // Plain projected gradient descent from the same start reaches the same energy.
     let mut h = fixed[..band.n_unknown].to_vec();
-    let mut q = vec![0.0; band.n_term];
-    let mut x = Vec::new();
+    let mut sc = band.stencil.scratch();
     let step = 1.0 / band.norm_bound();
-    let zeros = vec![0.0; band.n_unknown];
     let mut grad = vec![0.0; band.n_unknown];
     for _ in 0..60_000 {
-        band.extend(&h, &fixed, &mut x);
-        band.laplacian(&x, &mut q);
-        band.laplacian_t(&q, &mut grad, &x, &zeros, &zeros, 0.0);
+        band.gradient(&h, &fixed, &mut grad, &mut sc);
         for u in 0..band.n_unknown {
             let sg = band.sigma(u);
             let v = h[u] - step * grad[u];
             h[u] = if sg * v < m { sg * m } else { v };
         }
     }
-    let e_pg = band.energy(&h, &fixed, &mut q);
+    let e_pg = band.energy(&h, &fixed);
     assert!(
         (e_pg - rr.energy).abs() <= 1e-6 * rr.energy && rr.energy <= e_pg * (1.0 + 1e-9),
         "MPRGP {} vs projected gradient {e_pg}",
@@ -187,4 +216,69 @@ fn line_volume_of_the_voxel_faces_is_the_voxel_count() {
         .collect();
     let want = delta * faces.len() as f64 / 3.0;
     assert!((line_volume_excess(&moved, &band, &m) - want).abs() < 1e-9);
+}
+
+/// Time per call of the solver's kernels on the bundled bunny_256 (minimum of 20 calls, ms):
+/// a benchmark, not a check. `cargo test --release --lib kernel_times -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn kernel_times() {
+    use crate::volume::MaskRule;
+    use std::time::Instant;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/bunny_256.nii.gz");
+    let mask = crate::volume::load(&path)
+        .expect("bunny")
+        .mask(MaskRule::NonZero)
+        .expect("mask");
+    let m = pad_mask(&mask, crate::field::PAD);
+    let g = signed_distance(&m);
+    let blocks = ActiveBlocks::new(&m, 7);
+    let t = Instant::now();
+    let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, &blocks);
+    println!("band: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
+    let t = Instant::now();
+    let faces = face_samples(&band, &m);
+    let near = band.nearest_samples(&faces, None);
+    println!("nearest samples: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
+    let d = band.signed_distances(&faces, &near);
+    let fixed = band.shifted(&d, 0.0, DEFAULT_MARGIN);
+    let mut f = fixed[..band.n_unknown].to_vec();
+    let n = band.n_unknown;
+    let mut st = Mprgp {
+        band: &band,
+        fixed: &fixed,
+        m: DEFAULT_MARGIN,
+        inv_abar: band.norm_bound() / 1.9,
+        f: &mut f,
+        g: vec![0.0; n],
+        p: vec![0.0; n],
+        ap: vec![0.0; n],
+        full: band.stencil.scratch(),
+        dir: band.stencil.scratch(),
+        matvecs: 0,
+    };
+    let time = |name: &str, st: &mut Mprgp, k: &dyn Fn(&mut Mprgp)| {
+        let mut best = f64::INFINITY;
+        for _ in 0..20 {
+            let t = Instant::now();
+            k(st);
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        println!("{name}: {:.2} ms", best * 1e3);
+    };
+    st.refresh_gradient();
+    st.conjugate(0.0);
+    time("gradient", &mut st, &|st| {
+        st.refresh_gradient();
+    });
+    time("apply", &mut st, &|st| {
+        st.apply();
+    });
+    time("stats", &mut st, &|st| {
+        st.stats();
+    });
+    time("conjugate", &mut st, &|st| st.conjugate(0.5));
+    time("step", &mut st, &|st| {
+        st.step(1e-9, Some(0.5));
+    });
 }

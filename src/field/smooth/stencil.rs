@@ -1,0 +1,422 @@
+//! The smooth field's operator on its band, laid out for speed: the region's voxels in raster
+//! order, cut into runs along x whose ±y and ±z neighbours sit at fixed offsets, so the
+//! Laplacian is a few contiguous slices added per run (no neighbour index per voxel; the loops
+//! vectorise). The band keeps its grouped order (unknowns, term voxels, rim) for everything
+//! else; this layout is only what the operator reads and writes. Units as in the parent module.
+//!
+//! Why the offsets are constant along a run: every 6-neighbour of a term voxel lies in the
+//! region, so the voxels next to a run of term voxels in the row above (or below, or the
+//! neighbouring slices) are consecutive voxels of the region, and consecutive in raster order.
+//! The same holds for runs of unknowns, whose neighbours are term voxels.
+
+use super::band::CHUNK;
+use std::ops::Range;
+
+/// A run of consecutive region voxels along x.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Run {
+    /// Raster index of its first voxel.
+    pub(super) raster: u32,
+    /// Index of its first voxel among the unknowns (runs of unknowns only).
+    pub(super) compact: u32,
+    pub(super) len: u32,
+    /// Raster offsets of the −y, +y, −z, +z neighbours.
+    pub(super) offsets: [i32; 4],
+}
+
+/// Runs processed together (one parallel task; the sums are added in chunk order, so the
+/// result does not depend on the thread count), and the part of the output they own.
+#[derive(Debug, Clone)]
+struct Chunk {
+    runs: Range<usize>,
+    out: Range<usize>,
+    /// The raster range its runs lie in (the chunks' ranges tile the raster order).
+    raster: Range<usize>,
+}
+
+/// The edge term `λ w (x_a + x_b)²` of one unknown: its raster index, the raster indices of its
+/// 6 neighbours and the weight `λ max(thin_a, thin_b)` of each (0 where there is no term).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct EdgeTerm {
+    pub(super) compact: u32,
+    pub(super) raster: u32,
+    pub(super) neighbours: [u32; 6],
+    pub(super) weights: [f64; 6],
+    /// The unknown is inside (each edge's energy is counted once, from its inside end).
+    pub(super) inside: bool,
+}
+
+/// What the operator's products need of the solver's state (see [`Stencil::laplacian_t`]).
+pub(super) struct Dots<'a> {
+    pub(super) g: &'a [f64],
+    pub(super) f: &'a [f64],
+    pub(super) inside: &'a [bool],
+    pub(super) m: f64,
+}
+
+/// The operator's layout.
+pub(super) struct Stencil {
+    /// Region voxels.
+    pub(super) raster_len: usize,
+    /// Raster index of each region voxel, in the band's grouped order.
+    pub(super) raster_of: Vec<u32>,
+    term_runs: Vec<Run>,
+    term_chunks: Vec<Chunk>,
+    unknown_runs: Vec<Run>,
+    unknown_chunks: Vec<Chunk>,
+    /// Sorted by `compact`.
+    edges: Vec<EdgeTerm>,
+    w: [f64; 3],
+    c0: f64,
+}
+
+/// Scratch vectors in raster order.
+pub(super) struct Scratch {
+    /// The operand (zero off the unknowns when it is a direction).
+    pub(super) x: Vec<f64>,
+    /// Its Laplacian at the term voxels (zero elsewhere).
+    pub(super) q: Vec<f64>,
+}
+
+impl Stencil {
+    /// `voxel`: the band's region voxels in grouped order (`n_unknown` unknowns, then term
+    /// voxels up to `n_term`, then the rim); `edges` with `compact` and `neighbours` as grouped
+    /// indices (turned into raster indices here).
+    pub(super) fn new(
+        dims: [usize; 3],
+        voxel: &[u32],
+        n_unknown: usize,
+        n_term: usize,
+        w: [f64; 3],
+        edges: Vec<EdgeTerm>,
+    ) -> Stencil {
+        let [nx, ny, _] = dims;
+        let n = voxel.len();
+        // Region voxels in raster order, with their class (0 unknown, 1 term, 2 rim) and their
+        // index among the unknowns.
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        order.sort_unstable_by_key(|&u| voxel[u as usize]);
+        let mut raster_of = vec![0u32; n];
+        for (r, &u) in order.iter().enumerate() {
+            raster_of[u as usize] = r as u32;
+        }
+        let class = |r: usize| {
+            let u = order[r] as usize;
+            if u < n_unknown {
+                0
+            } else if u < n_term {
+                1
+            } else {
+                2
+            }
+        };
+        let vox = |r: usize| voxel[order[r] as usize] as usize;
+        // Raster index of voxel `v` of the region (binary search in raster order).
+        let sorted: Vec<u32> = order.iter().map(|&u| voxel[u as usize]).collect();
+        let raster = |v: usize| -> i64 {
+            match sorted.binary_search(&(v as u32)) {
+                Ok(r) => r as i64,
+                Err(_) => unreachable!("a stencil neighbour outside the region"),
+            }
+        };
+        let runs_of = |max_class: u8| -> Vec<Run> {
+            let mut runs = Vec::new();
+            let mut r = 0;
+            while r < n {
+                if class(r) > max_class {
+                    r += 1;
+                    continue;
+                }
+                let start = r;
+                while r + 1 < n && class(r + 1) <= max_class && vox(r + 1) == vox(r) + 1 {
+                    r += 1;
+                }
+                r += 1;
+                let v = vox(start);
+                let s = start as i64;
+                runs.push(Run {
+                    raster: start as u32,
+                    compact: if max_class == 0 {
+                        order[start]
+                    } else {
+                        u32::MAX
+                    },
+                    len: (r - start) as u32,
+                    offsets: [
+                        (raster(v - nx) - s) as i32,
+                        (raster(v + nx) - s) as i32,
+                        (raster(v - nx * ny) - s) as i32,
+                        (raster(v + nx * ny) - s) as i32,
+                    ],
+                });
+            }
+            runs
+        };
+        let term_runs = runs_of(1);
+        let unknown_runs = runs_of(0);
+        let term_chunks = chunks(&term_runs, |run| run.raster as usize, n, n);
+        let unknown_chunks = chunks(&unknown_runs, |run| run.compact as usize, n_unknown, n);
+        let mut edges = edges;
+        edges.sort_unstable_by_key(|e| e.compact);
+        for e in &mut edges {
+            e.raster = raster_of[e.compact as usize];
+            for nb in &mut e.neighbours {
+                *nb = raster_of[*nb as usize];
+            }
+        }
+        Stencil {
+            raster_len: n,
+            raster_of,
+            term_runs,
+            term_chunks,
+            unknown_runs,
+            unknown_chunks,
+            edges,
+            w,
+            c0: 2.0 * (w[0] + w[1] + w[2]),
+        }
+    }
+
+    pub(super) fn scratch(&self) -> Scratch {
+        Scratch {
+            x: vec![0.0; self.raster_len],
+            q: vec![0.0; self.raster_len],
+        }
+    }
+
+    /// Write the unknowns `p` into raster vector `x` (its other entries untouched).
+    pub(super) fn scatter(&self, p: &[f64], x: &mut [f64]) {
+        use rayon::prelude::*;
+        let mut parts = Vec::with_capacity(self.unknown_chunks.len());
+        let mut rest = x;
+        for c in &self.unknown_chunks {
+            let (head, tail) = rest.split_at_mut(c.raster.len());
+            parts.push(head);
+            rest = tail;
+        }
+        self.unknown_chunks
+            .par_iter()
+            .zip(parts)
+            .for_each(|(chunk, out)| {
+                for run in &self.unknown_runs[chunk.runs.clone()] {
+                    let (r, c, len) = (run.raster as usize, run.compact as usize, run.len as usize);
+                    let r = r - chunk.raster.start;
+                    out[r..r + len].copy_from_slice(&p[c..c + len]);
+                }
+            });
+    }
+
+    /// `x` in raster order from the unknowns `f` and the fixed values `fixed` (grouped order,
+    /// read off the unknowns).
+    pub(super) fn gather_full(&self, f: &[f64], fixed: &[f64], n_unknown: usize, x: &mut [f64]) {
+        for (u, &r) in self.raster_of.iter().enumerate().skip(n_unknown) {
+            x[r as usize] = fixed[u];
+        }
+        self.scatter(f, x);
+    }
+
+    /// `q = Δx` at the term voxels.
+    pub(super) fn laplacian(&self, x: &[f64], q: &mut [f64]) {
+        use rayon::prelude::*;
+        let (w, c0) = (self.w, self.c0);
+        let outs = split_by(q, &self.term_chunks);
+        self.term_chunks
+            .par_iter()
+            .zip(outs)
+            .for_each(|(chunk, out)| {
+                let base = chunk.out.start;
+                for run in &self.term_runs[chunk.runs.clone()] {
+                    let r = run.raster as usize;
+                    let dst = &mut out[r - base..r - base + run.len as usize];
+                    laplacian_run(x, r, run, w, c0, dst);
+                }
+            });
+    }
+
+    /// `y = Δᵀq` (plus the edge term of `x`, raster order) on the unknowns. With `dots`, also
+    /// `(pᵀy, gᵀp, (gᵀy)_free, (yᵀy)_free)` for the direction `p` (the unknowns of `x`), the last
+    /// two over the free entries (slack `σf − m > 0`) only; summed per chunk in chunk order.
+    pub(super) fn laplacian_t(
+        &self,
+        q: &[f64],
+        x: &[f64],
+        y: &mut [f64],
+        p: Option<(&[f64], &Dots)>,
+    ) -> [f64; 4] {
+        use rayon::prelude::*;
+        let (w, c0) = (self.w, self.c0);
+        let outs = split_by(y, &self.unknown_chunks);
+        let parts: Vec<[f64; 4]> = self
+            .unknown_chunks
+            .par_iter()
+            .zip(outs)
+            .map(|(chunk, out)| {
+                let base = chunk.out.start;
+                for run in &self.unknown_runs[chunk.runs.clone()] {
+                    let c = run.compact as usize - base;
+                    let dst = &mut out[c..c + run.len as usize];
+                    laplacian_run(q, run.raster as usize, run, w, c0, dst);
+                }
+                let from = self
+                    .edges
+                    .partition_point(|e| (e.compact as usize) < chunk.out.start);
+                for e in self.edges[from..]
+                    .iter()
+                    .take_while(|e| (e.compact as usize) < chunk.out.end)
+                {
+                    let xa = x[e.raster as usize];
+                    let mut sum = 0.0;
+                    for k in 0..6 {
+                        if e.weights[k] != 0.0 {
+                            sum += e.weights[k] * (xa + x[e.neighbours[k] as usize]);
+                        }
+                    }
+                    out[e.compact as usize - base] += sum;
+                }
+                match p {
+                    Some((p, dots)) => chunk_dots(out, base, p, dots),
+                    None => [0.0; 4],
+                }
+            })
+            .collect();
+        parts
+            .iter()
+            .fold([0.0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]))
+    }
+
+    /// `Σ_T q² + Σ_edges w (x_a + x_b)²` (each edge from its inside unknown).
+    pub(super) fn energy(&self, x: &[f64], q: &[f64]) -> f64 {
+        use rayon::prelude::*;
+        let smooth: f64 = self
+            .term_chunks
+            .par_iter()
+            .map(|chunk| {
+                let mut s = 0.0;
+                for run in &self.term_runs[chunk.runs.clone()] {
+                    let r = run.raster as usize;
+                    s += q[r..r + run.len as usize]
+                        .iter()
+                        .map(|v| v * v)
+                        .sum::<f64>();
+                }
+                s
+            })
+            .collect::<Vec<_>>()
+            .iter()
+            .sum();
+        let edges: f64 = self
+            .edges
+            .iter()
+            .filter(|e| e.inside)
+            .map(|e| {
+                let xa = x[e.raster as usize];
+                (0..6)
+                    .map(|k| {
+                        let t = xa + x[e.neighbours[k] as usize];
+                        e.weights[k] * t * t
+                    })
+                    .sum::<f64>()
+            })
+            .sum();
+        smooth + edges
+    }
+}
+
+/// `dst[t] = (Δx)` at the run's voxels: contiguous slices, so the loop vectorises.
+#[inline(always)]
+fn laplacian_run(x: &[f64], r: usize, run: &Run, w: [f64; 3], c0: f64, dst: &mut [f64]) {
+    let len = dst.len();
+    let at = |off: i32| &x[(r as i64 + off as i64) as usize..][..len];
+    let (xm, xc, xp) = (at(-1), at(0), at(1));
+    let (ym, yp, zm, zp) = (
+        at(run.offsets[0]),
+        at(run.offsets[1]),
+        at(run.offsets[2]),
+        at(run.offsets[3]),
+    );
+    for t in 0..len {
+        dst[t] =
+            w[0] * (xm[t] + xp[t]) + w[1] * (ym[t] + yp[t]) + w[2] * (zm[t] + zp[t]) - c0 * xc[t];
+    }
+}
+
+/// The four products of [`Stencil::laplacian_t`] over one chunk of the unknowns, in four lanes
+/// (independent sums that stay in registers).
+fn chunk_dots(y: &[f64], base: usize, p: &[f64], d: &Dots) -> [f64; 4] {
+    let len = y.len();
+    let (p, g, f, inside) = (
+        &p[base..base + len],
+        &d.g[base..base + len],
+        &d.f[base..base + len],
+        &d.inside[base..base + len],
+    );
+    let mut r = [[0.0f64; 4]; 4];
+    let one = |r: &mut [f64; 4], o: usize| {
+        let (yv, pv, gv) = (y[o], p[o], g[o]);
+        let sg = if inside[o] { -1.0 } else { 1.0 };
+        // 1 on the free entries, 0 on the active ones: a product, not a branch.
+        let free = f64::from(u8::from(sg * f[o] > d.m));
+        r[0] += pv * yv;
+        r[1] += gv * pv;
+        r[2] += free * (gv * yv);
+        r[3] += free * (yv * yv);
+    };
+    let quads = len / 4 * 4;
+    for o in (0..quads).step_by(4) {
+        for (l, lane) in r.iter_mut().enumerate() {
+            one(lane, o + l);
+        }
+    }
+    for o in quads..len {
+        one(&mut r[0], o);
+    }
+    std::array::from_fn(|k| (r[0][k] + r[1][k]) + (r[2][k] + r[3][k]))
+}
+
+/// Group runs into chunks of about [`CHUNK`] voxels; chunk `i` owns the output range from its
+/// first run's start (`start_of`) to the next chunk's (the last one to `len`).
+fn chunks(
+    runs: &[Run],
+    start_of: impl Fn(&Run) -> usize,
+    len: usize,
+    raster_len: usize,
+) -> Vec<Chunk> {
+    let mut out = Vec::new();
+    let mut first = 0;
+    let mut size = 0;
+    for (i, run) in runs.iter().enumerate() {
+        size += run.len as usize;
+        if size >= CHUNK || i + 1 == runs.len() {
+            out.push(Chunk {
+                runs: first..i + 1,
+                out: 0..0,
+                raster: 0..0,
+            });
+            first = i + 1;
+            size = 0;
+        }
+    }
+    let starts = |at: &dyn Fn(&Run) -> usize| -> Vec<usize> {
+        out.iter()
+            .enumerate()
+            .map(|(i, c)| if i == 0 { 0 } else { at(&runs[c.runs.start]) })
+            .collect()
+    };
+    let (outs, rasters) = (starts(&start_of), starts(&|r: &Run| r.raster as usize));
+    for (i, c) in out.iter_mut().enumerate() {
+        c.out = outs[i]..outs.get(i + 1).copied().unwrap_or(len);
+        c.raster = rasters[i]..rasters.get(i + 1).copied().unwrap_or(raster_len);
+    }
+    out
+}
+
+/// `v` cut into the chunks' output ranges (which tile it in order).
+fn split_by<'a, T>(mut v: &'a mut [T], chunks: &[Chunk]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(chunks.len());
+    for c in chunks {
+        let (head, tail) = v.split_at_mut(c.out.len());
+        out.push(head);
+        v = tail;
+    }
+    out
+}
