@@ -122,16 +122,18 @@ impl Mprgp<'_> {
             .zip(band.inside.par_chunks(CHUNK))
             .map(|((fc, gc), ic)| {
                 let mut acc = Lanes::new(m, inv_abar);
-                let (len, quads) = (fc.len(), fc.len() / 4 * 4);
-                for o in (0..quads).step_by(4) {
+                let ((fq, ft), (gq, gt), (iq, it)) = (
+                    fc.as_chunks::<4>(),
+                    gc.as_chunks::<4>(),
+                    ic.as_chunks::<4>(),
+                );
+                for ((f4, g4), i4) in fq.iter().zip(gq).zip(iq) {
                     for l in 0..4 {
-                        let sg = if ic[o + l] { -1.0 } else { 1.0 };
-                        acc.add(l, sg, fc[o + l], gc[o + l]);
+                        acc.add(l, sigma(i4[l]), f4[l], g4[l]);
                     }
                 }
-                for o in quads..len {
-                    let sg = if ic[o] { -1.0 } else { 1.0 };
-                    acc.add(0, sg, fc[o], gc[o]);
+                for ((&f, &g), &i) in ft.iter().zip(gt).zip(it) {
+                    acc.add(0, sigma(i), f, g);
                 }
                 acc.total()
             })
@@ -182,36 +184,47 @@ impl Mprgp<'_> {
                 let mut acc = Lanes::new(m, inv_abar);
                 let base = c * CHUNK;
                 let len = fc.len();
-                let mut chunk = StepChunk {
-                    f: fc,
-                    g: &mut gc[..len],
-                    p: &mut pc[..len],
-                    ap: &mut apc[..len],
-                    inside: &band.inside[base..base + len],
+                let ic = &band.inside[base..base + len];
+                let k = StepConsts {
                     alpha,
                     beta: beta.unwrap_or(0.0),
                     keep_direction: beta.is_none(),
                     m,
                 };
-                // Four lanes with constant indices (the inner loop unrolls), so the
-                // accumulators stay in registers; no branch in the loop.
-                let quads = len / 4 * 4;
+                // Four lanes (fixed-size arrays: no bounds checks, the accumulators stay in
+                // registers); no branch in the loop.
                 let mut clamps = 0;
-                for o in (0..quads).step_by(4) {
+                let (fq, ft) = fc.as_chunks_mut::<4>();
+                let (gq, gt) = gc.as_chunks_mut::<4>();
+                let (pq, pt) = pc.as_chunks_mut::<4>();
+                let (aq, at) = apc.as_chunks_mut::<4>();
+                let (iq, it) = ic.as_chunks::<4>();
+                for ((((f4, g4), p4), a4), i4) in fq.iter_mut().zip(gq).zip(pq).zip(aq).zip(iq) {
                     for l in 0..4 {
-                        clamps += chunk.entry(o + l, l, &mut acc);
+                        clamps += k.entry(
+                            Entry {
+                                f: &mut f4[l],
+                                g: &mut g4[l],
+                                p: &mut p4[l],
+                                ap: &mut a4[l],
+                            },
+                            i4[l],
+                            l,
+                            &mut acc,
+                        );
                     }
                 }
-                for o in quads..len {
-                    clamps += chunk.entry(o, 0, &mut acc);
+                for ((((f, g), p), ap), &i) in ft.iter_mut().zip(gt).zip(pt).zip(at).zip(it) {
+                    clamps += k.entry(Entry { f, g, p, ap }, i, 0, &mut acc);
                 }
                 // The few clamped entries left their correction in `ap`.
                 let clamped: Vec<(u32, f64)> = if clamps == 0 {
                     Vec::new()
                 } else {
-                    (0..len)
-                        .filter(|&o| chunk.ap[o] != 0.0)
-                        .map(|o| ((base + o) as u32, chunk.ap[o]))
+                    apc.iter()
+                        .enumerate()
+                        .filter(|(_, &r)| r != 0.0)
+                        .map(|(o, &r)| ((base + o) as u32, r))
                         .collect()
                 };
                 (acc.total(), clamped)
@@ -230,14 +243,28 @@ impl Mprgp<'_> {
     }
 }
 
-/// One chunk of [`Mprgp::step`]'s vectors.
-pub(super) struct StepChunk<'a> {
-    pub(super) f: &'a mut [f64],
-    pub(super) g: &'a mut [f64],
-    pub(super) p: &'a mut [f64],
-    /// `A p` on entry; the projection corrections on return (0 where not clamped).
-    pub(super) ap: &'a mut [f64],
-    pub(super) inside: &'a [bool],
+/// ±1: the sign σ of the constraint `σf ≥ m` of an entry (−1 inside).
+#[inline(always)]
+pub(super) fn sigma(inside: bool) -> f64 {
+    if inside {
+        -1.0
+    } else {
+        1.0
+    }
+}
+
+/// One entry of [`Mprgp::step`]'s vectors.
+pub(super) struct Entry<'a> {
+    pub(super) f: &'a mut f64,
+    pub(super) g: &'a mut f64,
+    pub(super) p: &'a mut f64,
+    /// `(A p)` on entry; the projection correction on return (0 where not clamped).
+    pub(super) ap: &'a mut f64,
+}
+
+/// The step's scalars.
+#[derive(Clone, Copy)]
+pub(super) struct StepConsts {
     pub(super) alpha: f64,
     /// The next direction `p ← φ − β p`, unless `keep_direction`.
     pub(super) beta: f64,
@@ -245,28 +272,28 @@ pub(super) struct StepChunk<'a> {
     pub(super) m: f64,
 }
 
-impl StepChunk<'_> {
-    /// Step entry `o` (accumulated in lane `l`); 1 when the step was clamped onto the bound,
-    /// with the projection correction `sg m − (f − α p)` left in `ap[o]`.
+impl StepConsts {
+    /// Step one entry (accumulated in lane `l`); 1 when the step was clamped onto the bound,
+    /// with the projection correction `sg m − (f − α p)` left in `ap`.
     #[inline(always)]
-    pub(super) fn entry(&mut self, o: usize, l: usize, acc: &mut Lanes) -> u32 {
+    pub(super) fn entry(&self, e: Entry, inside: bool, l: usize, acc: &mut Lanes) -> u32 {
         let (alpha, m) = (self.alpha, self.m);
-        let sg = if self.inside[o] { -1.0 } else { 1.0 };
-        let pv = self.p[o];
-        let nf = self.f[o] - alpha * pv;
+        let sg = sigma(inside);
+        let pv = *e.p;
+        let nf = *e.f - alpha * pv;
         let clamp = (sg * nf - m < SNAP) & (pv != 0.0);
         let fv = if clamp { sg * m } else { nf };
-        self.f[o] = fv;
-        let gv = self.g[o] - alpha * self.ap[o];
-        self.g[o] = gv;
+        *e.f = fv;
+        let gv = *e.g - alpha * *e.ap;
+        *e.g = gv;
         acc.add(l, sg, fv, gv);
         let next = if sg * fv > m {
             gv - self.beta * pv
         } else {
             0.0
         };
-        self.p[o] = if self.keep_direction { pv } else { next };
-        self.ap[o] = if clamp { sg * m - nf } else { 0.0 };
+        *e.p = if self.keep_direction { pv } else { next };
+        *e.ap = if clamp { sg * m - nf } else { 0.0 };
         u32::from(clamp)
     }
 }
