@@ -334,11 +334,13 @@ impl Band {
     }
 
     /// `g = A f − b`: the gradient of ½E at the unknowns `f` with the fixed values `fixed`.
+    /// `sc.x` is left zero off the unknowns again, so the same scratch serves [`Band::apply`].
     pub(super) fn gradient(&self, f: &[f64], fixed: &[f64], g: &mut [f64], sc: &mut Scratch) {
         self.stencil
             .gather_full(f, fixed, self.n_unknown, &mut sc.x);
         self.stencil.laplacian(&sc.x, &mut sc.q);
         self.stencil.laplacian_t(&sc.q, &sc.x, g, None);
+        self.stencil.clear_fixed(self.n_unknown, &mut sc.x);
     }
 
     /// `y = A p` for a direction `p` on the unknowns, with `(pᵀy, gᵀp, (gᵀy)_free,

@@ -98,9 +98,8 @@ pub(super) struct Mprgp<'a> {
     /// The direction.
     pub(super) p: Vec<f64>,
     pub(super) ap: Vec<f64>,
-    /// The operator's scratch for the gradient (with the fixed values) and for directions.
-    pub(super) full: Scratch,
-    pub(super) dir: Scratch,
+    /// The operator's scratch (zero off the unknowns between uses).
+    pub(super) scratch: Scratch,
     pub(super) matvecs: usize,
 }
 
@@ -108,7 +107,7 @@ impl Mprgp<'_> {
     /// `g = Af − b` from scratch, and the stats.
     pub(super) fn refresh_gradient(&mut self) -> Stats {
         self.band
-            .gradient(self.f, self.fixed, &mut self.g, &mut self.full);
+            .gradient(self.f, self.fixed, &mut self.g, &mut self.scratch);
         self.matvecs += 1;
         self.stats()
     }
@@ -150,7 +149,7 @@ impl Mprgp<'_> {
             inside: &self.band.inside[..self.band.n_unknown],
             m: self.m,
         };
-        self.band.apply(&self.p, &mut self.ap, &mut self.dir, &dots)
+        self.band.apply(&self.p, &mut self.ap, &mut self.scratch, &dots)
     }
 
     /// p = φ − β p on the free set, 0 on the active set (β = 0: restart).
@@ -327,8 +326,7 @@ pub(super) fn solve(
         g: vec![0.0; n],
         p: vec![0.0; n],
         ap: vec![0.0; n],
-        full: band.stencil.scratch(),
-        dir: band.stencil.scratch(),
+        scratch: band.stencil.scratch(),
         matvecs: 0,
     };
     let mut rr = RoundReport {

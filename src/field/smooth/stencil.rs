@@ -215,6 +215,13 @@ impl Stencil {
         self.scatter(f, x);
     }
 
+    /// Zero `x` off the unknowns (undoes [`Stencil::gather_full`]'s fixed values).
+    pub(super) fn clear_fixed(&self, n_unknown: usize, x: &mut [f64]) {
+        for &r in &self.raster_of[n_unknown..] {
+            x[r as usize] = 0.0;
+        }
+    }
+
     /// `q = Δx` at the term voxels.
     pub(super) fn laplacian(&self, x: &[f64], q: &mut [f64]) {
         use rayon::prelude::*;

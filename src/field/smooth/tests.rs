@@ -253,8 +253,7 @@ fn kernel_times() {
         g: vec![0.0; n],
         p: vec![0.0; n],
         ap: vec![0.0; n],
-        full: band.stencil.scratch(),
-        dir: band.stencil.scratch(),
+        scratch: band.stencil.scratch(),
         matvecs: 0,
     };
     let time = |name: &str, st: &mut Mprgp, k: &dyn Fn(&mut Mprgp)| {
