@@ -35,6 +35,12 @@ pub enum Shape {
         axes: [DVec3; 3],
         half: DVec3,
     },
+    /// An ellipsoid with semi-axes `radii` along the orthonormal `axes`.
+    Ellipsoid {
+        centre: DVec3,
+        axes: [DVec3; 3],
+        radii: DVec3,
+    },
     /// The union of two disjoint spheres of one radius.
     TwoSpheres {
         a: DVec3,
@@ -52,6 +58,9 @@ impl Shape {
             Shape::RoundedBox { radius, .. } => format!("rounded box r{radius}"),
             Shape::OrientedBox { half, .. } => {
                 format!("box {}x{}x{}", 2.0 * half.x, 2.0 * half.y, 2.0 * half.z)
+            }
+            Shape::Ellipsoid { radii, .. } => {
+                format!("ellipsoid {}x{}x{}", radii.x, radii.y, radii.z)
             }
             Shape::TwoSpheres { a, b, radius } => {
                 format!(
@@ -94,6 +103,15 @@ impl Shape {
                 let q = local.abs() - half;
                 q.max(DVec3::ZERO).length() + q.max_element().min(0.0)
             }
+            Shape::Ellipsoid {
+                centre,
+                axes,
+                radii,
+            } => {
+                let r = p - centre;
+                let local = DVec3::new(r.dot(axes[0]), r.dot(axes[1]), r.dot(axes[2]));
+                ellipsoid_sdf(local, radii)
+            }
             Shape::TwoSpheres { a, b, radius } => {
                 ((p - a).length() - radius).min((p - b).length() - radius)
             }
@@ -130,6 +148,7 @@ impl Shape {
                     + 4.0 / 3.0 * PI * radius.powi(3)
             }
             Shape::OrientedBox { half, .. } => 8.0 * half.x * half.y * half.z,
+            Shape::Ellipsoid { radii, .. } => 4.0 / 3.0 * PI * radii.x * radii.y * radii.z,
             Shape::TwoSpheres { radius, .. } => 2.0 * 4.0 / 3.0 * PI * radius.powi(3),
         }
     }
@@ -146,6 +165,7 @@ impl Shape {
             Shape::Capsule { a, b, radius } => ((a + b) * 0.5, (a - b).length() * 0.5 + radius),
             Shape::RoundedBox { centre, half, .. } => (centre, half.length()),
             Shape::OrientedBox { centre, half, .. } => (centre, half.length()),
+            Shape::Ellipsoid { centre, radii, .. } => (centre, radii.max_element()),
             Shape::TwoSpheres { a, b, radius } => ((a + b) * 0.5, (a - b).length() * 0.5 + radius),
         }
     }
@@ -176,6 +196,71 @@ impl Shape {
     }
 }
 
+/// Exact signed distance from `p` (in the ellipsoid's frame) to the ellipsoid with semi-axes
+/// `radii`: the closest point is `x_i = r_i² y_i / (r_i² + t)` (y = |p|, by symmetry), with the
+/// Lagrange multiplier `t > −min r_i²` the root of `Σ (r_i y_i / (r_i² + t))² = 1`, which
+/// decreases monotonically in t: found by bisection. Written out because no crate of this
+/// project's dependencies has it; the measurements only need it to ≈ 1e-12 voxel.
+fn ellipsoid_sdf(p: DVec3, radii: DVec3) -> f64 {
+    let y = p.abs();
+    let (r, yv) = (radii.to_array(), y.to_array());
+    let g = |t: f64| -> f64 {
+        (0..3)
+            .map(|i| {
+                let v = r[i] * yv[i] / (r[i] * r[i] + t);
+                v * v
+            })
+            .sum::<f64>()
+            - 1.0
+    };
+    let rmin = radii.min_element();
+    // Bracket: g → +∞ (or ≥ 0) near −rmin², g < 0 for t ≥ |p| · rmax.
+    let mut lo = -rmin * rmin;
+    let mut hi = y.length() * radii.max_element() + 1.0;
+    if g(hi) > 0.0 {
+        hi *= 4.0;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if g(mid) > 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let t = 0.5 * (lo + hi);
+    let closest = DVec3::new(
+        r[0] * r[0] * yv[0] / (r[0] * r[0] + t),
+        r[1] * r[1] * yv[1] / (r[1] * r[1] + t),
+        r[2] * r[2] * yv[2] / (r[2] * r[2] + t),
+    );
+    let inside = (y / radii).length_squared() <= 1.0;
+    let mut d = (y - closest).length();
+    if inside {
+        // With p's coordinate along the smallest axis zero the root lies at t = −min r_i²
+        // itself (the closest point is then off that axis's plane): the surface point for that
+        // t, a candidate that is exact there and never nearer than the truth elsewhere.
+        let k = (0..3).min_by(|&a, &b| r[a].total_cmp(&r[b])).unwrap_or(2);
+        let t0 = -rmin * rmin;
+        let mut x = [0.0; 3];
+        let mut rest = 1.0;
+        for i in (0..3).filter(|&i| i != k && r[i] > rmin) {
+            x[i] = r[i] * r[i] * yv[i] / (r[i] * r[i] + t0);
+            rest -= (x[i] / r[i]).powi(2);
+        }
+        if rest >= 0.0 && (0..3).all(|i| i == k || r[i] > rmin) {
+            x[k] = rmin * rest.sqrt();
+            d = d.min((y - DVec3::from_array(x)).length());
+        }
+        -d
+    } else {
+        d
+    }
+}
+
 /// Voxelize a shape: a voxel is inside when its centre is (no partial volume). Identity affine.
 pub fn voxelize(shape: &Shape, dims: [usize; 3]) -> Mask {
     Mask::from_fn(dims, DMat4::IDENTITY, |i, j, k| {
@@ -186,6 +271,48 @@ pub fn voxelize(shape: &Shape, dims: [usize; 3]) -> Mask {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ellipsoid_distances() {
+        let radii = DVec3::new(9.0, 6.0, 3.5);
+        let e = Shape::Ellipsoid {
+            centre: DVec3::new(1.0, 2.0, 3.0),
+            axes: [DVec3::X, DVec3::Y, DVec3::Z],
+            radii,
+        };
+        // On the axes: the distance along the axis.
+        let c = DVec3::new(1.0, 2.0, 3.0);
+        assert!((e.sdf(c + DVec3::X * 11.0) - 2.0).abs() < 1e-9);
+        assert!((e.sdf(c + DVec3::Z * 5.0) - 1.5).abs() < 1e-9);
+        assert!((e.sdf(c + DVec3::Y * 5.0) + 1.0).abs() < 1e-9);
+        // The centre is the smallest semi-axis deep.
+        assert!((e.sdf(c) + 3.5).abs() < 1e-9);
+        // Off the axes: a surface point at parameter angles, moved along its normal.
+        let (u, v) = (0.7f64, 1.1f64);
+        let s = DVec3::new(
+            radii.x * v.sin() * u.cos(),
+            radii.y * v.sin() * u.sin(),
+            radii.z * v.cos(),
+        );
+        let n = (s / (radii * radii)).normalize();
+        for d in [-0.8, 0.3, 2.0] {
+            let got = e.sdf(c + s + n * d);
+            assert!((got - d).abs() < 1e-8, "{d}: {got}");
+        }
+        // A rotated copy measures the same.
+        let axes = [
+            DVec3::new(0.6, 0.8, 0.0),
+            DVec3::new(-0.8, 0.6, 0.0),
+            DVec3::Z,
+        ];
+        let rot = Shape::Ellipsoid {
+            centre: c,
+            axes,
+            radii,
+        };
+        let q = c + axes[0] * (s.x + n.x) + axes[1] * (s.y + n.y) + axes[2] * (s.z + n.z);
+        assert!((rot.sdf(q) - 1.0).abs() < 1e-8);
+    }
 
     #[test]
     fn sdf_hand_values() {

@@ -69,6 +69,16 @@ fn builtin_shapes() -> Vec<Shape> {
             half: DVec3::new(13.1, 9.3, 7.4),
             radius: 3.2,
         },
+        // Off the grid and rotated, semi-axes 12 / 8 / 6: its smallest radius of curvature is
+        // 6² / 12 = 3 voxels (issue 11).
+        {
+            let r = glam::DMat3::from_euler(glam::EulerRot::ZYX, 0.61, 0.37, -0.83);
+            Shape::Ellipsoid {
+                centre: DVec3::new(24.31, 23.77, 24.42),
+                axes: [r.x_axis, r.y_axis, r.z_axis],
+                radii: DVec3::new(12.0, 8.0, 6.0),
+            }
+        },
         // Thin tubes (vessels, airways, nerves are 2–5 voxels across), off the grid.
         Shape::Capsule {
             a: DVec3::new(11.7, 13.2, 14.9),

@@ -149,7 +149,8 @@ impl Mprgp<'_> {
             inside: &self.band.inside[..self.band.n_unknown],
             m: self.m,
         };
-        self.band.apply(&self.p, &mut self.ap, &mut self.scratch, &dots)
+        self.band
+            .apply(&self.p, &mut self.ap, &mut self.scratch, &dots)
     }
 
     /// p = φ − β p on the free set, 0 on the active set (β = 0: restart).
