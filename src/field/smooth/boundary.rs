@@ -4,9 +4,9 @@
 
 use super::band::{Band, NONE};
 use super::samples::Sample;
+use crate::field::blocks::BLOCK;
 use glam::DVec3;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 impl Band {
     /// For every region voxel, the sample closest to it (Euclidean, physical units), by
@@ -41,99 +41,138 @@ impl Band {
                 }
             }
         }
-        let [nx, ny, nz] = self.dims;
-        // The region indices of the 26 neighbours of region voxel u (NONE where outside).
-        let neighbours = |u: usize| {
-            let c = self.coords(u);
-            let mut out = [NONE; 26];
-            let mut k = 0;
-            for dk in -1i64..=1 {
-                for dj in -1i64..=1 {
-                    for di in -1i64..=1 {
-                        if (di, dj, dk) == (0, 0, 0) {
-                            continue;
+        let positions: Vec<DVec3> = samples.par_iter().map(|s| s.pos).collect();
+        let blocks = self.index.stored_blocks();
+        // Jacobi passes (every pull reads the last pass's state: the result does not depend on
+        // the order or the thread count), block by block, each block's candidates read once
+        // into a local tile; a block is visited again only when it or one of its 26
+        // neighbours changed.
+        let mut todo = vec![true; blocks.len()];
+        for _ in 0..64 {
+            let updates: Vec<Vec<(u32, u32, f64)>> = blocks
+                .par_iter()
+                .zip(&todo)
+                .map(|(&b, &visit)| {
+                    if visit {
+                        self.pull_block(b, &near, &best, &positions)
+                    } else {
+                        Vec::new()
+                    }
+                })
+                .collect();
+            let mut next = vec![false; blocks.len()];
+            let mut any = false;
+            for (&b, up) in blocks.iter().zip(&updates) {
+                if up.is_empty() {
+                    continue;
+                }
+                any = true;
+                for (_, slot) in self.index.blocks_around(b) {
+                    next[slot] = true;
+                }
+            }
+            if !any {
+                break;
+            }
+            for (u, id, d) in updates.into_iter().flatten() {
+                near[u as usize] = id;
+                best[u as usize] = d;
+            }
+            todo = next;
+        }
+        near
+    }
+
+    /// One Jacobi pass over the region voxels of block `b`: each takes the nearest of its own
+    /// candidate and its 26 neighbours'. Returns the changes (voxel, sample, squared distance).
+    fn pull_block(
+        &self,
+        b: [usize; 3],
+        near: &[u32],
+        best: &[f64],
+        positions: &[DVec3],
+    ) -> Vec<(u32, u32, f64)> {
+        const T: usize = BLOCK + 2;
+        let origin = [b[0] * BLOCK, b[1] * BLOCK, b[2] * BLOCK];
+        let Some(own) = self.index.slot_at(b) else {
+            return Vec::new();
+        };
+        let own = self.index.block_entries(own);
+        if own.iter().all(|&u| u == NONE) {
+            return Vec::new();
+        }
+        // Candidates of the block and a one-voxel apron (NONE outside the region), copied from
+        // the 27 blocks around: along each axis the neighbour's last layer, the block, the
+        // next one's first layer.
+        let mut tile = [NONE; T * T * T];
+        let span = |d: usize| match d {
+            0 => (BLOCK - 1..BLOCK, 0),
+            1 => (0..BLOCK, 1),
+            _ => (0..1, BLOCK + 1),
+        };
+        for ([dx, dy, dz], slot) in self.index.blocks_around(b) {
+            let entries = self.index.block_entries(slot);
+            let ((xs, tx), (ys, ty), (zs, tz)) = (span(dx), span(dy), span(dz));
+            for (oz, z) in zs.enumerate() {
+                for (oy, y) in ys.clone().enumerate() {
+                    for (ox, x) in xs.clone().enumerate() {
+                        let u = entries[x + BLOCK * (y + BLOCK * z)];
+                        if u != NONE {
+                            tile[(tx + ox) + T * ((ty + oy) + T * (tz + oz))] = near[u as usize];
                         }
-                        let (a, b, e) = (c[0] as i64 + di, c[1] as i64 + dj, c[2] as i64 + dk);
-                        if a >= 0
-                            && b >= 0
-                            && e >= 0
-                            && a < nx as i64
-                            && b < ny as i64
-                            && e < nz as i64
-                        {
-                            out[k] = self.index.at(a as usize, b as usize, e as usize);
-                        }
-                        k += 1;
                     }
                 }
             }
-            out
-        };
-        // The best of a voxel's own candidate and its neighbours' (None: no better one).
-        let pull = |u: usize, near: &[u32], best: &[f64]| -> Option<(u32, u32, f64)> {
-            let p = self.position(u);
-            let (mut id, mut d) = (near[u], best[u]);
-            for w in neighbours(u) {
-                if w == NONE {
-                    continue;
-                }
-                let cand = near[w as usize];
-                if cand == NONE || cand == id {
-                    continue;
-                }
-                let dc = (p - samples[cand as usize].pos).length_squared();
-                if dc < d {
-                    d = dc;
-                    id = cand;
-                }
-            }
-            (id != near[u]).then_some((u as u32, id, d))
-        };
-        // Propagate until nothing changes. Without a start, from the seeds outwards: each pass
-        // re-pulls only the neighbours of what changed in the last (a wavefront). With one, a
-        // full pass first (every sample moved a little), then the same.
-        let seeds: Vec<u32> = (0..n as u32)
-            .into_par_iter()
-            .filter(|&u| near[u as usize] != NONE)
-            .collect();
-        let mut changed: Option<Vec<u32>> = start.is_none().then_some(seeds);
-        let dirty: Vec<AtomicBool> = (0..n).map(|_| AtomicBool::new(false)).collect();
-        for _ in 0..64 {
-            let updates: Vec<(u32, u32, f64)> = match &changed {
-                Some(list) => {
-                    // Each neighbour once (the claim on `dirty` decides which task takes it; the
-                    // pulls read the last pass's state, so the result does not depend on it).
-                    let todo: Vec<u32> = list
-                        .par_iter()
-                        .flat_map_iter(|&w| {
-                            neighbours(w as usize).into_iter().filter(|&u| {
-                                u != NONE && !dirty[u as usize].swap(true, Ordering::Relaxed)
-                            })
-                        })
-                        .collect();
-                    todo.par_iter()
-                        .for_each(|&u| dirty[u as usize].store(false, Ordering::Relaxed));
-                    todo.par_iter()
-                        .filter_map(|&u| pull(u as usize, &near, &best))
-                        .collect()
-                }
-                None => (0..n)
-                    .into_par_iter()
-                    .filter_map(|u| pull(u, &near, &best))
-                    .collect(),
-            };
-            if updates.is_empty() {
-                break;
-            }
-            let mut list = Vec::with_capacity(updates.len());
-            for (u, id, d) in updates {
-                near[u as usize] = id;
-                best[u as usize] = d;
-                list.push(u);
-            }
-            changed = Some(list);
         }
-        near
+        let offsets: [isize; 26] = {
+            let mut o = [0isize; 26];
+            let mut k = 0;
+            for dz in -1isize..=1 {
+                for dy in -1isize..=1 {
+                    for dx in -1isize..=1 {
+                        if (dx, dy, dz) != (0, 0, 0) {
+                            o[k] = dx + T as isize * (dy + T as isize * dz);
+                            k += 1;
+                        }
+                    }
+                }
+            }
+            o
+        };
+        let mut out = Vec::new();
+        for lz in 0..BLOCK {
+            for ly in 0..BLOCK {
+                for lx in 0..BLOCK {
+                    let u = own[lx + BLOCK * (ly + BLOCK * lz)];
+                    if u == NONE {
+                        continue;
+                    }
+                    let (i, j, k) = (origin[0] + lx, origin[1] + ly, origin[2] + lz);
+                    let p = DVec3::new(
+                        i as f64 * self.s[0],
+                        j as f64 * self.s[1],
+                        k as f64 * self.s[2],
+                    );
+                    let (mut id, mut d) = (near[u as usize], best[u as usize]);
+                    let t = ((lx + 1) + T * ((ly + 1) + T * (lz + 1))) as isize;
+                    for off in offsets {
+                        let cand = tile[(t + off) as usize];
+                        if cand == NONE || cand == id {
+                            continue;
+                        }
+                        let dc = (p - positions[cand as usize]).length_squared();
+                        if dc < d {
+                            d = dc;
+                            id = cand;
+                        }
+                    }
+                    if id != near[u as usize] {
+                        out.push((u, id, d));
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// Values from distances: `d + shift`, with the mask's sign and at least `margin` in size

@@ -43,12 +43,6 @@ impl RegionIndex {
         self.entry_at(v % nx, (v / nx) % ny, v / (nx * ny))
     }
 
-    /// The region index of voxel (i, j, k) (`NONE` outside the region).
-    #[inline]
-    pub(super) fn at(&self, i: usize, j: usize, k: usize) -> u32 {
-        self.entry_at(i, j, k).map_or(NONE, |e| self.entries[e])
-    }
-
     #[inline]
     fn entry_at(&self, i: usize, j: usize, k: usize) -> Option<usize> {
         let bd = self.block_dims;
@@ -60,6 +54,56 @@ impl RegionIndex {
                 Some(s as usize * BLOCK * BLOCK * BLOCK + local)
             }
         }
+    }
+
+    /// The block coordinates of the stored blocks, in slot order.
+    pub(super) fn stored_blocks(&self) -> Vec<[usize; 3]> {
+        let [bx, by, _] = self.block_dims;
+        let mut out = vec![[0; 3]; self.entries.len() / (BLOCK * BLOCK * BLOCK)];
+        for (b, &s) in self.slot.iter().enumerate() {
+            if s != NONE {
+                out[s as usize] = [b % bx, (b / bx) % by, b / (bx * by)];
+            }
+        }
+        out
+    }
+
+    /// The slot of the block at block coordinates `b`, if it is stored.
+    pub(super) fn slot_at(&self, b: [usize; 3]) -> Option<usize> {
+        let bd = self.block_dims;
+        if b[0] >= bd[0] || b[1] >= bd[1] || b[2] >= bd[2] {
+            return None;
+        }
+        match self.slot[b[0] + bd[0] * (b[1] + bd[1] * b[2])] {
+            NONE => None,
+            s => Some(s as usize),
+        }
+    }
+
+    /// The stored blocks among block `b` and its 26 neighbours: (offset + 1 along each axis,
+    /// slot).
+    pub(super) fn blocks_around(&self, b: [usize; 3]) -> Vec<([usize; 3], usize)> {
+        let mut out = Vec::with_capacity(27);
+        for dz in 0..3 {
+            for dy in 0..3 {
+                for dx in 0..3 {
+                    let nb = [b[0] + dx, b[1] + dy, b[2] + dz];
+                    if nb.contains(&0) {
+                        continue;
+                    }
+                    if let Some(slot) = self.slot_at([nb[0] - 1, nb[1] - 1, nb[2] - 1]) {
+                        out.push(([dx, dy, dz], slot));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The `BLOCK³` entries (x fastest) of the block in `slot`.
+    pub(super) fn block_entries(&self, slot: usize) -> &[u32] {
+        const B3: usize = BLOCK * BLOCK * BLOCK;
+        &self.entries[slot * B3..(slot + 1) * B3]
     }
 
     /// Record that voxel `v` is region voxel `u`.
@@ -112,7 +156,13 @@ mod tests {
         }
         for (u, &v) in set.iter().enumerate() {
             assert_eq!(idx[v], u as u32);
-            assert_eq!(idx.at(v % nx, (v / nx) % ny, v / (nx * ny)), u as u32);
+            // The same entry through the block's slot (what the propagation reads).
+            let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
+            let slot = idx
+                .slot_at([i / BLOCK, j / BLOCK, k / BLOCK])
+                .expect("stored");
+            let local = i % BLOCK + BLOCK * (j % BLOCK + BLOCK * (k % BLOCK));
+            assert_eq!(idx.block_entries(slot)[local], u as u32);
         }
         // Unset voxels of a stored block, and voxels of blocks that are not stored.
         assert_eq!(idx[0], NONE);

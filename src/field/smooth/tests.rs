@@ -281,3 +281,41 @@ fn kernel_times() {
         st.step(1e-9, Some(0.5));
     });
 }
+
+#[test]
+fn propagated_nearest_samples_are_the_nearest() {
+    // The block-wise closest-point propagation against brute force: from scratch every voxel
+    // gets its nearest face sample; from the last assignment (samples moved along their edges)
+    // nearly every one, the rest one at most a tenth of a voxel farther.
+    let (m, band, _) = small_case();
+    let faces = face_samples(&band, &m);
+    let near = band.nearest_samples(&faces, None);
+    let mut shifted = faces.clone();
+    for (i, s) in shifted.iter_mut().enumerate() {
+        s.pos[s.axis as usize] += 0.3 * ((i % 7) as f64 / 6.0 - 0.5);
+    }
+    let again = band.nearest_samples(&shifted, Some(&near));
+    // (share exact, largest excess in voxels): the start keeps a few local optima.
+    for (samples, got, (share, excess)) in [
+        (&faces, &near, (1.0, 0.0)),
+        (&shifted, &again, (0.985, 0.1)),
+    ] {
+        let mut exact = 0;
+        let mut worst: f64 = 0.0;
+        for u in 0..band.len() {
+            let p = band.position(u);
+            let brute = samples
+                .iter()
+                .map(|s| (p - s.pos).length())
+                .fold(f64::INFINITY, f64::min);
+            let d = (p - samples[got[u] as usize].pos).length();
+            worst = worst.max(d - brute);
+            exact += usize::from(d <= brute + 1e-12);
+        }
+        assert!(
+            exact as f64 >= share * band.len() as f64 && worst <= excess,
+            "{exact} of {} exact, worst {worst}",
+            band.len()
+        );
+    }
+}
