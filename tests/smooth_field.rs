@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 use tricast::analysis::{
     close_up_views, enclosed_volume, measure, measure_thin, sign_consistency, thin_cases, voxelize,
-    Shape, ThinKind,
+    voxelize_spaced, Shape, ThinKind,
 };
 use tricast::cpu::CpuRenderer;
 use tricast::field::smooth::{smooth_field_with, SmoothOptions, DEFAULT_MARGIN};
@@ -365,4 +365,42 @@ fn thin_tubes_no_longer_shrink() {
             m.normal.mean
         );
     }
+}
+
+/// Anisotropic voxels (0.8 × 0.8 × 2.0, as in clinical scans): the smooth field of a sphere of
+/// radius 8 renders round. Measured 1.11° / 0.038 voxel / +0.11 % (issue 11's aim is ≤ 1.0°);
+/// a renderer or field that ignored the spacing would be off by tens of degrees.
+#[test]
+fn anisotropic_sphere_renders_round() {
+    let spacing = DVec3::new(0.8, 0.8, 2.0);
+    let shape = Shape::Sphere {
+        centre: DVec3::new(19.37, 18.81, 24.52),
+        radius: 8.0,
+    };
+    let mask = voxelize_spaced(&shape, [48, 48, 24], spacing);
+    let r = CpuRenderer::new(Field::from_mask(&mask, SMOOTH));
+    let m = measure(
+        &r,
+        &shape,
+        &close_up_views(&shape),
+        100,
+        Filter::Tricubic,
+        NormalMethod::Gradient,
+    );
+    let exact = shape.volume() / (spacing.x * spacing.y * spacing.z);
+    let volume_error = (enclosed_volume(&r.field, Filter::Tricubic, 3) - exact) / exact;
+    eprintln!(
+        "sphere at 0.8×0.8×2.0: normal {:.3}°, position {:.4} voxel, volume {:+.3} %",
+        m.normal.mean,
+        m.position.mean,
+        100.0 * volume_error
+    );
+    assert!(m.normal.count > 10_000);
+    assert!(m.normal.mean <= 1.3, "{:.3}°", m.normal.mean);
+    assert!(m.position.mean <= 0.05, "{:.4}", m.position.mean);
+    assert!(
+        volume_error.abs() <= 0.005,
+        "{:+.3} %",
+        100.0 * volume_error
+    );
 }

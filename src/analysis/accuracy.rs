@@ -70,7 +70,11 @@ pub fn close_up_views(shape: &Shape) -> Vec<Camera> {
         .collect()
 }
 
-/// Render the views with the given filter and normals (full mode) and measure the errors.
+/// Render the views with the given filter and normals (full mode) and measure the errors: the
+/// distance of each hit to the true surface (in units of the smallest spacing) and the angle
+/// between the rendered and the true normal. `shape` is in the mask's index coordinates times
+/// its spacing (the world coordinates of a mask whose affine is that scaling, as
+/// [`super::voxelize_spaced`] makes).
 pub fn measure(
     renderer: &CpuRenderer,
     shape: &Shape,
@@ -81,6 +85,8 @@ pub fn measure(
 ) -> Measurement {
     let mut pos = Vec::new();
     let mut ang = Vec::new();
+    let spacing = DVec3::from_array(crate::volume::spacing_of(&renderer.field.affine));
+    let smallest = spacing.min_element();
     for cam in views {
         let mut s = RenderSettings::new(size, size, *cam);
         s.filter = filter;
@@ -90,9 +96,10 @@ pub fn measure(
         for (hit, n) in frame.hits.iter().zip(&frame.normals) {
             if let Some(h) = hit {
                 let p = renderer.field.world_to_index().transform_point3(h.point);
-                // Shapes are defined in mask index coordinates: undo the padding.
-                let q = p - DVec3::splat(crate::field::PAD as f64);
-                pos.push(shape.sdf(q).abs());
+                // Shapes are defined in the mask's index coordinates scaled by its spacing
+                // (index coordinates for unit spacing): undo the padding, then scale.
+                let q = (p - DVec3::splat(crate::field::PAD as f64)) * spacing;
+                pos.push(shape.sdf(q).abs() / smallest);
                 let truth = shape.normal(q);
                 ang.push(n.dot(truth).clamp(-1.0, 1.0).acos().to_degrees());
             }

@@ -16,6 +16,6 @@ pub use compare::{
     frame_diff, FrameDiff, HIT_TOLERANCE, MIN_COLOUR_AGREEMENT, MIN_HIT_AGREEMENT,
     MIN_HIT_POINT_AGREEMENT,
 };
-pub use shapes::{voxelize, Shape};
+pub use shapes::{voxelize, voxelize_spaced, Shape};
 pub use thin::{measure_thin, thin_cases, RayProbe, ThinCase, ThinKind, ThinMeasure};
 pub use volume::{enclosed_volume, sign_consistency, SignConsistency};

@@ -263,8 +263,14 @@ fn ellipsoid_sdf(p: DVec3, radii: DVec3) -> f64 {
 
 /// Voxelize a shape: a voxel is inside when its centre is (no partial volume). Identity affine.
 pub fn voxelize(shape: &Shape, dims: [usize; 3]) -> Mask {
-    Mask::from_fn(dims, DMat4::IDENTITY, |i, j, k| {
-        shape.sdf(DVec3::new(i as f64, j as f64, k as f64)) <= 0.0
+    voxelize_spaced(shape, dims, DVec3::ONE)
+}
+
+/// [`voxelize`] on a grid of voxel size `spacing`: voxel (i, j, k) is at `(i, j, k) · spacing`,
+/// which is also its world position (the affine is that scaling).
+pub fn voxelize_spaced(shape: &Shape, dims: [usize; 3], spacing: DVec3) -> Mask {
+    Mask::from_fn(dims, DMat4::from_scale(spacing), |i, j, k| {
+        shape.sdf(DVec3::new(i as f64, j as f64, k as f64) * spacing) <= 0.0
     })
 }
 

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tricast::analysis::{
     calibration_shapes, close_up_views, enclosed_volume, fit_h_term, measure, measure_thin,
-    sign_consistency, thin_cases, voxelize, Shape, ThinKind,
+    sign_consistency, thin_cases, voxelize, voxelize_spaced, Shape, ThinKind,
 };
 use tricast::cpu::CpuRenderer;
 use tricast::field::smooth::DEFAULT_MARGIN;
@@ -144,6 +144,15 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
         for s in builtin_shapes() {
             cases.push((s.name(), voxelize(&s, [48, 48, 48]), s));
         }
+        // Anisotropic voxels, as in clinical scans (issue 11): a sphere of radius 8 (10 voxels
+        // across x and y, 4 along z) on a 0.8 × 0.8 × 2.0 grid.
+        let spacing = DVec3::new(0.8, 0.8, 2.0);
+        let s = Shape::Sphere {
+            centre: DVec3::new(19.37, 18.81, 24.52),
+            radius: 8.0,
+        };
+        let name = format!("{} at 0.8×0.8×2.0", s.name());
+        cases.push((name, voxelize_spaced(&s, [48, 48, 24], spacing), s));
     }
     println!(
         "| shape | field | filter | normals | normal error mean / p95 / max (°) | position error mean / p95 / max (voxel) | points | volume error | sign consistency |"
@@ -152,7 +161,9 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
     let mut failures: Vec<String> = Vec::new();
     for (name, mask, shape) in &cases {
         let views = close_up_views(shape);
-        let true_volume = exact_volume(shape, name, &files);
+        // In index voxels, as the enclosed volume is measured.
+        let voxel_volume = mask.spacing().iter().product::<f64>();
+        let true_volume = exact_volume(shape, name, &files) / voxel_volume;
         for (fname, kind) in FIELDS {
             let renderer = CpuRenderer::new(Field::from_mask(mask, kind));
             let signs = sign_consistency(&renderer.field, mask);
