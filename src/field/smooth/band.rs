@@ -383,6 +383,10 @@ pub(super) fn thinness(mask: &Mask, g: &[f64], v: usize) -> f64 {
                 let w = a + nx * (b + ny * c);
                 if mask.inside[w] == me {
                     deepest = deepest.max(g[w].abs());
+                    if deepest >= THICK_DEPTH {
+                        // Thick: the answer is 0 whatever the rest holds.
+                        return 0.0;
+                    }
                 }
             }
         }
