@@ -37,10 +37,8 @@ pub(super) struct Band {
     pub(super) index: RegionIndex,
     pub(super) n_unknown: usize,
     pub(super) n_term: usize,
-    /// The edge terms `λ max(thin_a, thin_b) (f_a + f_b)²` of the boundary edges of thin
-    /// structures (thinness: see [`thinness`]), by unknown, neighbours as region indices.
-    pub(super) edge_terms: Vec<EdgeTerm>,
-    /// λ.
+    /// λ of the edge terms `λ max(thin_a, thin_b) (f_a + f_b)²` of the boundary edges of thin
+    /// structures (thinness: see [`thinness`]; the terms are in [`Stencil::edges`]).
     pub(super) lambda: f64,
     /// The operator's layout.
     pub(super) stencil: Stencil,
@@ -160,18 +158,7 @@ impl Band {
             index.set(v as usize, u as u32);
         }
         let inside: Vec<bool> = voxel.par_iter().map(|&v| mask.inside[v as usize]).collect();
-        // Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of a term voxel (all in
-        // the region; term voxels are at least one voxel from the grid border).
-        let neighbours = |v: usize| {
-            [
-                index[v - 1],
-                index[v + 1],
-                index[v - nx],
-                index[v + nx],
-                index[v - nx * ny],
-                index[v + nx * ny],
-            ]
-        };
+        let neighbours = |v: usize| neighbours6(&index, dims, v);
         let edges: Vec<u8> = (0..n_unknown)
             .into_par_iter()
             .map(|u| {
@@ -214,14 +201,13 @@ impl Band {
                 });
                 weights.iter().any(|&w| w != 0.0).then_some(EdgeTerm {
                     compact: u as u32,
-                    raster: 0,
                     neighbours: nbs,
                     weights,
                     inside: inside[u],
                 })
             })
             .collect();
-        let stencil = Stencil::new(dims, &voxel, n_unknown, n_term, w, edge_terms.clone());
+        let stencil = Stencil::new(dims, &voxel, n_unknown, n_term, w, edge_terms);
         Band {
             dims,
             s,
@@ -232,7 +218,6 @@ impl Band {
             index,
             n_unknown,
             n_term,
-            edge_terms,
             lambda,
             stencil,
         }
@@ -244,11 +229,7 @@ impl Band {
 
     #[inline]
     pub(super) fn sigma(&self, u: usize) -> f64 {
-        if self.inside[u] {
-            -1.0
-        } else {
-            1.0
-        }
+        sigma(self.inside[u])
     }
 
     #[inline]
@@ -278,13 +259,7 @@ impl Band {
 
     /// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of term voxel `u`.
     pub(super) fn neighbours(&self, u: usize) -> [usize; 6] {
-        let v = self.voxel[u] as usize;
-        let [nx, ny, _] = self.dims;
-        let stride = [1, nx, nx * ny];
-        std::array::from_fn(|k| {
-            let st = stride[k / 2];
-            self.index[if k % 2 == 0 { v - st } else { v + st }] as usize
-        })
+        neighbours6(&self.index, self.dims, self.voxel[u] as usize).map(|w| w as usize)
     }
 
     /// `g += c A e_i` restricted to the band: column `i` of the Hessian, by the two Laplacian
@@ -310,11 +285,9 @@ impl Band {
                 }
             }
         }
-        if let Ok(e) = self
-            .edge_terms
-            .binary_search_by_key(&(i as u32), |e| e.compact)
-        {
-            let e = &self.edge_terms[e];
+        let edges = &self.stencil.edges;
+        if let Ok(e) = edges.binary_search_by_key(&(i as u32), |e| e.compact) {
+            let e = &edges[e];
             for k in 0..6 {
                 let lw = e.weights[k];
                 if lw != 0.0 {
@@ -365,6 +338,26 @@ impl Band {
         self.stencil.laplacian(&sc.x, &mut sc.q);
         self.stencil.energy(&sc.x, &sc.q)
     }
+}
+
+/// ±1: the sign σ of the constraint `σf ≥ m` of a voxel (−1 inside).
+#[inline(always)]
+pub(super) fn sigma(inside: bool) -> f64 {
+    if inside {
+        -1.0
+    } else {
+        1.0
+    }
+}
+
+/// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of voxel `v`, a term voxel (all in
+/// the region; term voxels are at least one voxel from the grid border).
+fn neighbours6(index: &RegionIndex, dims: [usize; 3], v: usize) -> [u32; 6] {
+    let stride = [1, dims[0], dims[0] * dims[1]];
+    std::array::from_fn(|k| {
+        let st = stride[k / 2];
+        index[if k % 2 == 0 { v - st } else { v + st }]
+    })
 }
 
 /// How thin the structure on voxel `v`'s side of the surface is, in [0, 1]: from the deepest

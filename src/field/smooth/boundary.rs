@@ -49,12 +49,14 @@ impl Band {
         // neighbours changed.
         let mut todo = vec![true; blocks.len()];
         for _ in 0..64 {
+            // Block coordinates in slot order: block i is in slot i.
             let updates: Vec<Vec<(u32, u32, f64)>> = blocks
                 .par_iter()
+                .enumerate()
                 .zip(&todo)
-                .map(|(&b, &visit)| {
+                .map(|((slot, &b), &visit)| {
                     if visit {
-                        self.pull_block(b, &near, &best, &positions)
+                        self.pull_block(b, slot, &near, &best, &positions)
                     } else {
                         Vec::new()
                     }
@@ -83,21 +85,19 @@ impl Band {
         near
     }
 
-    /// One Jacobi pass over the region voxels of block `b`: each takes the nearest of its own
+    /// One Jacobi pass over the region voxels of block `b` (stored in `slot`): each takes the nearest of its own
     /// candidate and its 26 neighbours'. Returns the changes (voxel, sample, squared distance).
     fn pull_block(
         &self,
         b: [usize; 3],
+        slot: usize,
         near: &[u32],
         best: &[f64],
         positions: &[DVec3],
     ) -> Vec<(u32, u32, f64)> {
         const T: usize = BLOCK + 2;
         let origin = [b[0] * BLOCK, b[1] * BLOCK, b[2] * BLOCK];
-        let Some(own) = self.index.slot_at(b) else {
-            return Vec::new();
-        };
-        let own = self.index.block_entries(own);
+        let own = self.index.block_entries(slot);
         if own.iter().all(|&u| u == NONE) {
             return Vec::new();
         }

@@ -1,6 +1,6 @@
 //! The bound-constrained QP of the smooth field on its band, solved by MPRGP.
 
-use super::band::{Band, CHUNK};
+use super::band::{sigma, Band, CHUNK};
 use super::stencil::{Dots, Scratch};
 use super::RoundReport;
 use crate::progress::{check, Cancelled, Progress};
@@ -240,16 +240,6 @@ impl Mprgp<'_> {
             }
         }
         (stats, hit)
-    }
-}
-
-/// ±1: the sign σ of the constraint `σf ≥ m` of an entry (−1 inside).
-#[inline(always)]
-pub(super) fn sigma(inside: bool) -> f64 {
-    if inside {
-        -1.0
-    } else {
-        1.0
     }
 }
 

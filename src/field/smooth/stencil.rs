@@ -9,7 +9,7 @@
 //! neighbouring slices) are consecutive voxels of the region, and consecutive in raster order.
 //! The same holds for runs of unknowns, whose neighbours are term voxels.
 
-use super::band::CHUNK;
+use super::band::{sigma, CHUNK};
 use std::ops::Range;
 
 /// A run of consecutive region voxels along x.
@@ -34,12 +34,11 @@ struct Chunk {
     raster: Range<usize>,
 }
 
-/// The edge term `λ w (x_a + x_b)²` of one unknown: its raster index, the raster indices of its
-/// 6 neighbours and the weight `λ max(thin_a, thin_b)` of each (0 where there is no term).
+/// The edge term `λ w (x_a + x_b)²` of one unknown: its index, the region indices (band order)
+/// of its 6 neighbours and the weight `λ max(thin_a, thin_b)` of each (0 where there is no term).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct EdgeTerm {
     pub(super) compact: u32,
-    pub(super) raster: u32,
     pub(super) neighbours: [u32; 6],
     pub(super) weights: [f64; 6],
     /// The unknown is inside (each edge's energy is counted once, from its inside end).
@@ -64,8 +63,8 @@ pub(super) struct Stencil {
     term_chunks: Vec<Chunk>,
     unknown_runs: Vec<Run>,
     unknown_chunks: Vec<Chunk>,
-    /// Sorted by `compact`.
-    edges: Vec<EdgeTerm>,
+    /// The thin structures' edge terms, sorted by unknown.
+    pub(super) edges: Vec<EdgeTerm>,
     w: [f64; 3],
     c0: f64,
 }
@@ -80,15 +79,14 @@ pub(super) struct Scratch {
 
 impl Stencil {
     /// `voxel`: the band's region voxels in grouped order (`n_unknown` unknowns, then term
-    /// voxels up to `n_term`, then the rim); `edges` with `compact` and `neighbours` as grouped
-    /// indices (turned into raster indices here).
+    /// voxels up to `n_term`, then the rim).
     pub(super) fn new(
         dims: [usize; 3],
         voxel: &[u32],
         n_unknown: usize,
         n_term: usize,
         w: [f64; 3],
-        edges: Vec<EdgeTerm>,
+        mut edges: Vec<EdgeTerm>,
     ) -> Stencil {
         let [nx, ny, _] = dims;
         let n = voxel.len();
@@ -156,14 +154,7 @@ impl Stencil {
         let unknown_runs = runs_of(0);
         let term_chunks = chunks(&term_runs, |run| run.raster as usize, n, n);
         let unknown_chunks = chunks(&unknown_runs, |run| run.compact as usize, n_unknown, n);
-        let mut edges = edges;
         edges.sort_unstable_by_key(|e| e.compact);
-        for e in &mut edges {
-            e.raster = raster_of[e.compact as usize];
-            for nb in &mut e.neighbours {
-                *nb = raster_of[*nb as usize];
-            }
-        }
         Stencil {
             raster_len: n,
             raster_of,
@@ -271,11 +262,12 @@ impl Stencil {
                     .iter()
                     .take_while(|e| (e.compact as usize) < chunk.out.end)
                 {
-                    let xa = x[e.raster as usize];
+                    let at = |u: u32| x[self.raster_of[u as usize] as usize];
+                    let xa = at(e.compact);
                     let mut sum = 0.0;
                     for k in 0..6 {
                         if e.weights[k] != 0.0 {
-                            sum += e.weights[k] * (xa + x[e.neighbours[k] as usize]);
+                            sum += e.weights[k] * (xa + at(e.neighbours[k]));
                         }
                     }
                     out[e.compact as usize - base] += sum;
@@ -316,10 +308,11 @@ impl Stencil {
             .iter()
             .filter(|e| e.inside)
             .map(|e| {
-                let xa = x[e.raster as usize];
+                let at = |u: u32| x[self.raster_of[u as usize] as usize];
+                let xa = at(e.compact);
                 (0..6)
                     .map(|k| {
-                        let t = xa + x[e.neighbours[k] as usize];
+                        let t = xa + at(e.neighbours[k]);
                         e.weights[k] * t * t
                     })
                     .sum::<f64>()
@@ -360,7 +353,7 @@ fn chunk_dots(y: &[f64], base: usize, p: &[f64], d: &Dots) -> [f64; 4] {
     let mut r = [[0.0f64; 4]; 4];
     let one = |r: &mut [f64; 4], o: usize| {
         let (yv, pv, gv) = (y[o], p[o], g[o]);
-        let sg = if inside[o] { -1.0 } else { 1.0 };
+        let sg = sigma(inside[o]);
         // 1 on the free entries, 0 on the active ones: a product, not a branch.
         let free = f64::from(u8::from(sg * f[o] > d.m));
         r[0] += pv * yv;

@@ -106,7 +106,8 @@ fn sparse_columns_match_the_operator() {
         // Columns across the band and, where there are any, of unknowns with an edge term.
         let mut columns = vec![0, n / 3, n / 2, n - 1];
         columns.extend(
-            band.edge_terms
+            band.stencil
+                .edges
                 .iter()
                 .step_by(7)
                 .map(|e| e.compact as usize),
@@ -136,7 +137,7 @@ fn thin_case() -> Band {
         2,
     );
     let band = face_distances(&m).1;
-    assert!(!band.edge_terms.is_empty());
+    assert!(!band.stencil.edges.is_empty());
     band
 }
 
