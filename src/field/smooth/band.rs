@@ -33,6 +33,9 @@ pub(super) struct Band {
     pub(super) voxel: Vec<u32>,
     /// The mask's value at each region voxel.
     pub(super) inside: Vec<bool>,
+    /// σ of each unknown (the constraint `σf ≥ m`): what the solver's loops read, as a number
+    /// so that they vectorise.
+    pub(super) sign: Vec<f64>,
     /// Voxel index -> region index (NONE outside).
     pub(super) index: RegionIndex,
     pub(super) n_unknown: usize,
@@ -208,6 +211,7 @@ impl Band {
             })
             .collect();
         let stencil = Stencil::new(dims, &voxel, n_unknown, n_term, w, edge_terms);
+        let sign = inside[..n_unknown].par_iter().map(|&i| sigma(i)).collect();
         Band {
             dims,
             s,
@@ -215,6 +219,7 @@ impl Band {
             c0: 2.0 * (w[0] + w[1] + w[2]),
             voxel,
             inside,
+            sign,
             index,
             n_unknown,
             n_term,
@@ -330,13 +335,15 @@ impl Band {
         self.stencil.laplacian_t(&sc.q, &sc.x, y, Some((p, dots)))
     }
 
-    /// Energy `Σ_T (Δf)² + λ Σ_edges (f_a + f_b)²`.
-    pub(super) fn energy(&self, f: &[f64], fixed: &[f64]) -> f64 {
-        let mut sc = self.stencil.scratch();
+    /// Energy `Σ_T (Δf)² + λ Σ_edges (f_a + f_b)²`, in `sc` (left zero off the unknowns, as
+    /// [`Band::gradient`] leaves it).
+    pub(super) fn energy(&self, f: &[f64], fixed: &[f64], sc: &mut Scratch) -> f64 {
         self.stencil
             .gather_full(f, fixed, self.n_unknown, &mut sc.x);
         self.stencil.laplacian(&sc.x, &mut sc.q);
-        self.stencil.energy(&sc.x, &sc.q)
+        let e = self.stencil.energy(&sc.x, &sc.q);
+        self.stencil.clear_fixed(self.n_unknown, &mut sc.x);
+        e
     }
 }
 

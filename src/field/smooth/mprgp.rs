@@ -1,6 +1,6 @@
 //! The bound-constrained QP of the smooth field on its band, solved by MPRGP.
 
-use super::band::{sigma, Band, CHUNK};
+use super::band::{Band, CHUNK};
 use super::stencil::{Dots, Scratch};
 use super::RoundReport;
 use crate::progress::{check, Cancelled, Progress};
@@ -38,49 +38,84 @@ pub(super) fn merge(a: Stats, b: Stats) -> Stats {
     }
 }
 
-/// [`Stats`] accumulated in four interleaved lanes (independent dependency chains).
+/// Entries the step and the stats handle together: each lane keeps its own sums (fixed order,
+/// so the result does not depend on the thread count) and the per-lane loops vectorise.
+pub(super) const LANES: usize = 8;
+
+/// [`Stats`] accumulated in [`LANES`] interleaved lanes.
 #[derive(Clone, Copy)]
 pub(super) struct Lanes {
-    pub(super) a: [[f64; 4]; 3],
-    pub(super) m: f64,
-    pub(super) inv_abar: f64,
+    projected: [f64; LANES],
+    chopped: [f64; LANES],
+    reduced: [f64; LANES],
+    m: f64,
+    inv_abar: f64,
 }
 
 impl Lanes {
-    /// Add one entry (value, gradient) with sign `sg` to lane `l`.
-    #[inline(always)]
-    pub(super) fn add(&mut self, l: usize, sg: f64, f: f64, g: f64) {
-        // Selects only, no branches: whether an entry is free or chopped follows the surface,
-        // which the branch predictor cannot.
-        let slack = sg * f - self.m;
-        let gz = sg * g;
-        let free = slack > 0.0;
-        let chopped = !free & (gz < 0.0);
-        let a = &mut self.a;
-        let ga = if free | chopped { g.abs() } else { 0.0 };
-        a[0][l] = if ga > a[0][l] { ga } else { a[0][l] };
-        let reduced = slack * self.inv_abar;
-        let gm = if gz < reduced { gz } else { reduced };
-        a[1][l] += if chopped { g * g } else { 0.0 };
-        a[2][l] += if free { gz * gm } else { 0.0 };
-    }
-
     pub(super) fn new(m: f64, inv_abar: f64) -> Lanes {
         Lanes {
-            a: [[0.0; 4]; 3],
+            projected: [0.0; LANES],
+            chopped: [0.0; LANES],
+            reduced: [0.0; LANES],
             m,
             inv_abar,
         }
     }
 
-    pub(super) fn total(&self) -> Stats {
-        let a = &self.a;
-        Stats {
-            projected_gradient: a[0][0].max(a[0][1]).max(a[0][2].max(a[0][3])),
-            chopped_sq: (a[1][0] + a[1][1]) + (a[1][2] + a[1][3]),
-            reduced_free: (a[2][0] + a[2][1]) + (a[2][2] + a[2][3]),
+    /// Add one block of entries: signs `sg`, values `f`, gradients `g`.
+    #[inline(always)]
+    pub(super) fn add(&mut self, sg: &[f64; LANES], f: &[f64; LANES], g: &[f64; LANES]) {
+        // Selects only, no branches: whether an entry is free or chopped follows the surface,
+        // which the branch predictor cannot.
+        for l in 0..LANES {
+            let slack = sg[l] * f[l] - self.m;
+            let gz = sg[l] * g[l];
+            let free = slack > 0.0;
+            let chopped = !free & (gz < 0.0);
+            let ga = if free | chopped { g[l].abs() } else { 0.0 };
+            self.projected[l] = if ga > self.projected[l] {
+                ga
+            } else {
+                self.projected[l]
+            };
+            let reduced = slack * self.inv_abar;
+            let gm = if gz < reduced { gz } else { reduced };
+            self.chopped[l] += if chopped { g[l] * g[l] } else { 0.0 };
+            self.reduced[l] += if free { gz * gm } else { 0.0 };
         }
     }
+
+    /// Add the entries of a block's tail (fewer than [`LANES`]).
+    pub(super) fn add_tail(&mut self, sg: &[f64], f: &[f64], g: &[f64]) {
+        let mut b = ([1.0; LANES], [self.m + 1.0; LANES], [0.0; LANES]);
+        b.0[..sg.len()].copy_from_slice(sg);
+        b.1[..f.len()].copy_from_slice(f);
+        b.2[..g.len()].copy_from_slice(g);
+        // Padding: free entries with a zero gradient, which add nothing.
+        self.add(&b.0, &b.1, &b.2);
+    }
+
+    pub(super) fn total(&self) -> Stats {
+        Stats {
+            projected_gradient: self.projected.iter().fold(0.0, |a: f64, &b| a.max(b)),
+            chopped_sq: lane_sum(&self.chopped),
+            reduced_free: lane_sum(&self.reduced),
+        }
+    }
+}
+
+/// The lanes' sum in a fixed order (pairwise).
+pub(super) fn lane_sum(v: &[f64; LANES]) -> f64 {
+    let mut w = *v;
+    let mut n = LANES;
+    while n > 1 {
+        n /= 2;
+        for l in 0..n {
+            w[l] = w[2 * l] + w[2 * l + 1];
+        }
+    }
+    w[0]
 }
 
 /// A step that ends this close to a bound lands on it.
@@ -118,22 +153,18 @@ impl Mprgp<'_> {
         let parts: Vec<Stats> = f
             .par_chunks(CHUNK)
             .zip(g.par_chunks(CHUNK))
-            .zip(band.inside.par_chunks(CHUNK))
-            .map(|((fc, gc), ic)| {
+            .zip(band.sign.par_chunks(CHUNK))
+            .map(|((fc, gc), sc)| {
                 let mut acc = Lanes::new(m, inv_abar);
-                let ((fq, ft), (gq, gt), (iq, it)) = (
-                    fc.as_chunks::<4>(),
-                    gc.as_chunks::<4>(),
-                    ic.as_chunks::<4>(),
+                let ((fq, ft), (gq, gt), (sq, st)) = (
+                    fc.as_chunks::<LANES>(),
+                    gc.as_chunks::<LANES>(),
+                    sc.as_chunks::<LANES>(),
                 );
-                for ((f4, g4), i4) in fq.iter().zip(gq).zip(iq) {
-                    for l in 0..4 {
-                        acc.add(l, sigma(i4[l]), f4[l], g4[l]);
-                    }
+                for ((f8, g8), s8) in fq.iter().zip(gq).zip(sq) {
+                    acc.add(s8, f8, g8);
                 }
-                for ((&f, &g), &i) in ft.iter().zip(gt).zip(it) {
-                    acc.add(0, sigma(i), f, g);
-                }
+                acc.add_tail(st, ft, gt);
                 acc.total()
             })
             .collect();
@@ -146,7 +177,7 @@ impl Mprgp<'_> {
         let dots = Dots {
             g: &self.g,
             f: self.f,
-            inside: &self.band.inside[..self.band.n_unknown],
+            sign: &self.band.sign,
             m: self.m,
         };
         self.band
@@ -155,16 +186,18 @@ impl Mprgp<'_> {
 
     /// p = φ − β p on the free set, 0 on the active set (β = 0: restart).
     pub(super) fn conjugate(&mut self, beta: f64) {
-        let (band, m) = (self.band, self.m);
+        let m = self.m;
         let (f, g) = (&*self.f, &self.g);
-        self.p.par_iter_mut().enumerate().for_each(|(u, pv)| {
-            let sg = band.sigma(u);
-            *pv = if sg * f[u] > m {
-                g[u] - beta * *pv
-            } else {
-                0.0
-            };
-        });
+        self.p
+            .par_chunks_mut(CHUNK)
+            .zip(f.par_chunks(CHUNK))
+            .zip(g.par_chunks(CHUNK))
+            .zip(self.band.sign.par_chunks(CHUNK))
+            .for_each(|(((pc, fc), gc), sc)| {
+                for (((pv, &fv), &gv), &sg) in pc.iter_mut().zip(fc).zip(gc).zip(sc) {
+                    *pv = if sg * fv > m { gv - beta * *pv } else { 0.0 };
+                }
+            });
     }
 
     /// The projected step `f ← P(f − α p)`, `g ← g − α Ap + A r` with `r` the (sparse)
@@ -184,38 +217,47 @@ impl Mprgp<'_> {
                 let mut acc = Lanes::new(m, inv_abar);
                 let base = c * CHUNK;
                 let len = fc.len();
-                let ic = &band.inside[base..base + len];
+                let sc = &band.sign[base..base + len];
                 let k = StepConsts {
                     alpha,
                     beta: beta.unwrap_or(0.0),
                     keep_direction: beta.is_none(),
                     m,
                 };
-                // Four lanes (fixed-size arrays: no bounds checks, the accumulators stay in
-                // registers); no branch in the loop.
+                // Blocks of lanes (fixed-size arrays: no bounds checks, the accumulators stay
+                // in registers); no branch in the loop. The tail goes through a padded block.
                 let mut clamps = 0;
-                let (fq, ft) = fc.as_chunks_mut::<4>();
-                let (gq, gt) = gc.as_chunks_mut::<4>();
-                let (pq, pt) = pc.as_chunks_mut::<4>();
-                let (aq, at) = apc.as_chunks_mut::<4>();
-                let (iq, it) = ic.as_chunks::<4>();
-                for ((((f4, g4), p4), a4), i4) in fq.iter_mut().zip(gq).zip(pq).zip(aq).zip(iq) {
-                    for l in 0..4 {
-                        clamps += k.entry(
-                            Entry {
-                                f: &mut f4[l],
-                                g: &mut g4[l],
-                                p: &mut p4[l],
-                                ap: &mut a4[l],
-                            },
-                            i4[l],
-                            l,
-                            &mut acc,
-                        );
-                    }
+                let (fq, ft) = fc.as_chunks_mut::<LANES>();
+                let (gq, gt) = gc.as_chunks_mut::<LANES>();
+                let (pq, pt) = pc.as_chunks_mut::<LANES>();
+                let (aq, at) = apc.as_chunks_mut::<LANES>();
+                let (sq, st) = sc.as_chunks::<LANES>();
+                for ((((f8, g8), p8), a8), s8) in fq.iter_mut().zip(gq).zip(pq).zip(aq).zip(sq) {
+                    clamps += k.block(
+                        Block {
+                            f: f8,
+                            g: g8,
+                            p: p8,
+                            ap: a8,
+                        },
+                        s8,
+                        &mut acc,
+                    );
                 }
-                for ((((f, g), p), ap), &i) in ft.iter_mut().zip(gt).zip(pt).zip(at).zip(it) {
-                    clamps += k.entry(Entry { f, g, p, ap }, i, 0, &mut acc);
+                if !ft.is_empty() {
+                    let t = ft.len();
+                    let mut pad = PaddedBlock::new(m);
+                    pad.f[..t].copy_from_slice(ft);
+                    pad.g[..t].copy_from_slice(gt);
+                    pad.p[..t].copy_from_slice(pt);
+                    pad.ap[..t].copy_from_slice(at);
+                    pad.sg[..t].copy_from_slice(st);
+                    let sg = pad.sg;
+                    clamps += k.block(pad.block(), &sg, &mut acc);
+                    ft.copy_from_slice(&pad.f[..t]);
+                    gt.copy_from_slice(&pad.g[..t]);
+                    pt.copy_from_slice(&pad.p[..t]);
+                    at.copy_from_slice(&pad.ap[..t]);
                 }
                 // The few clamped entries left their correction in `ap`.
                 let clamped: Vec<(u32, f64)> = if clamps == 0 {
@@ -243,13 +285,44 @@ impl Mprgp<'_> {
     }
 }
 
-/// One entry of [`Mprgp::step`]'s vectors.
-pub(super) struct Entry<'a> {
-    pub(super) f: &'a mut f64,
-    pub(super) g: &'a mut f64,
-    pub(super) p: &'a mut f64,
+/// One block of [`Mprgp::step`]'s vectors.
+pub(super) struct Block<'a> {
+    pub(super) f: &'a mut [f64; LANES],
+    pub(super) g: &'a mut [f64; LANES],
+    pub(super) p: &'a mut [f64; LANES],
     /// `(A p)` on entry; the projection correction on return (0 where not clamped).
-    pub(super) ap: &'a mut f64,
+    pub(super) ap: &'a mut [f64; LANES],
+}
+
+/// A chunk's last, partial block padded to [`LANES`] with entries the step leaves unchanged
+/// and the stats ignore (free, zero gradient and direction).
+struct PaddedBlock {
+    f: [f64; LANES],
+    g: [f64; LANES],
+    p: [f64; LANES],
+    ap: [f64; LANES],
+    sg: [f64; LANES],
+}
+
+impl PaddedBlock {
+    fn new(m: f64) -> PaddedBlock {
+        PaddedBlock {
+            f: [m + 1.0; LANES],
+            g: [0.0; LANES],
+            p: [0.0; LANES],
+            ap: [0.0; LANES],
+            sg: [1.0; LANES],
+        }
+    }
+
+    fn block(&mut self) -> Block<'_> {
+        Block {
+            f: &mut self.f,
+            g: &mut self.g,
+            p: &mut self.p,
+            ap: &mut self.ap,
+        }
+    }
 }
 
 /// The step's scalars.
@@ -263,28 +336,33 @@ pub(super) struct StepConsts {
 }
 
 impl StepConsts {
-    /// Step one entry (accumulated in lane `l`); 1 when the step was clamped onto the bound,
-    /// with the projection correction `sg m − (f − α p)` left in `ap`.
+    /// Step one block of entries with signs `sg` (accumulated in `acc`); returns how many were
+    /// clamped onto their bound, each with the projection correction `sg m − (f − α p)` left
+    /// in `ap`.
     #[inline(always)]
-    pub(super) fn entry(&self, e: Entry, inside: bool, l: usize, acc: &mut Lanes) -> u32 {
+    pub(super) fn block(&self, e: Block, sg: &[f64; LANES], acc: &mut Lanes) -> u32 {
         let (alpha, m) = (self.alpha, self.m);
-        let sg = sigma(inside);
-        let pv = *e.p;
-        let nf = *e.f - alpha * pv;
-        let clamp = (sg * nf - m < SNAP) & (pv != 0.0);
-        let fv = if clamp { sg * m } else { nf };
-        *e.f = fv;
-        let gv = *e.g - alpha * *e.ap;
-        *e.g = gv;
-        acc.add(l, sg, fv, gv);
-        let next = if sg * fv > m {
-            gv - self.beta * pv
-        } else {
-            0.0
-        };
-        *e.p = if self.keep_direction { pv } else { next };
-        *e.ap = if clamp { sg * m - nf } else { 0.0 };
-        u32::from(clamp)
+        let mut nf = [0.0; LANES];
+        let mut clamp = [false; LANES];
+        for l in 0..LANES {
+            nf[l] = e.f[l] - alpha * e.p[l];
+            clamp[l] = (sg[l] * nf[l] - m < SNAP) & (e.p[l] != 0.0);
+            e.f[l] = if clamp[l] { sg[l] * m } else { nf[l] };
+            e.g[l] -= alpha * e.ap[l];
+        }
+        acc.add(sg, e.f, e.g);
+        let mut clamps = 0;
+        for l in 0..LANES {
+            let next = if sg[l] * e.f[l] > m {
+                e.g[l] - self.beta * e.p[l]
+            } else {
+                0.0
+            };
+            e.p[l] = if self.keep_direction { e.p[l] } else { next };
+            e.ap[l] = if clamp[l] { sg[l] * m - nf[l] } else { 0.0 };
+            clamps += u32::from(clamp[l]);
+        }
+        clamps
     }
 }
 
@@ -321,7 +399,7 @@ pub(super) fn solve(
         matvecs: 0,
     };
     let mut rr = RoundReport {
-        initial_energy: band.energy(st.f, fixed),
+        initial_energy: band.energy(st.f, fixed, &mut st.scratch),
         ..RoundReport::default()
     };
     // Proportioning threshold Γ².
@@ -388,8 +466,8 @@ pub(super) fn solve(
         }
     }
     rr.matvecs = st.matvecs;
+    rr.energy = band.energy(st.f, fixed, &mut st.scratch);
     let f = st.f;
-    rr.energy = band.energy(f, fixed);
     rr.max_violation = (0..n)
         .into_par_iter()
         .map(|u| m - band.sigma(u) * f[u])

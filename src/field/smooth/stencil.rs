@@ -9,7 +9,8 @@
 //! neighbouring slices) are consecutive voxels of the region, and consecutive in raster order.
 //! The same holds for runs of unknowns, whose neighbours are term voxels.
 
-use super::band::{sigma, CHUNK};
+use super::band::CHUNK;
+use super::mprgp::{lane_sum, LANES};
 use std::ops::Range;
 
 /// A run of consecutive region voxels along x.
@@ -49,7 +50,8 @@ pub(super) struct EdgeTerm {
 pub(super) struct Dots<'a> {
     pub(super) g: &'a [f64],
     pub(super) f: &'a [f64],
-    pub(super) inside: &'a [bool],
+    /// σ of each unknown.
+    pub(super) sign: &'a [f64],
     pub(super) m: f64,
 }
 
@@ -340,37 +342,64 @@ fn laplacian_run(x: &[f64], r: usize, run: &Run, w: [f64; 3], c0: f64, dst: &mut
     }
 }
 
-/// The four products of [`Stencil::laplacian_t`] over one chunk of the unknowns, in four lanes
-/// (independent sums that stay in registers).
+/// The four products of [`Stencil::laplacian_t`] over one chunk of the unknowns, in
+/// [`LANES`] lanes (independent sums that stay in registers; the loop vectorises).
 fn chunk_dots(y: &[f64], base: usize, p: &[f64], d: &Dots) -> [f64; 4] {
     let len = y.len();
-    let (p, g, f, inside) = (
+    let (p, g, f, sign) = (
         &p[base..base + len],
         &d.g[base..base + len],
         &d.f[base..base + len],
-        &d.inside[base..base + len],
+        &d.sign[base..base + len],
     );
-    let mut r = [[0.0f64; 4]; 4];
-    let one = |r: &mut [f64; 4], o: usize| {
-        let (yv, pv, gv) = (y[o], p[o], g[o]);
-        let sg = sigma(inside[o]);
-        // 1 on the free entries, 0 on the active ones: a product, not a branch.
-        let free = f64::from(u8::from(sg * f[o] > d.m));
-        r[0] += pv * yv;
-        r[1] += gv * pv;
-        r[2] += free * (gv * yv);
-        r[3] += free * (yv * yv);
+    let mut r = DotLanes::default();
+    let (yq, yt) = y.as_chunks::<LANES>();
+    let (pq, pt) = p.as_chunks::<LANES>();
+    let (gq, gt) = g.as_chunks::<LANES>();
+    let (fq, ft) = f.as_chunks::<LANES>();
+    let (sq, st) = sign.as_chunks::<LANES>();
+    for ((((y8, p8), g8), f8), s8) in yq.iter().zip(pq).zip(gq).zip(fq).zip(sq) {
+        r.add(y8, p8, g8, f8, s8, d.m);
+    }
+    // The tail padded with zeros, which add nothing.
+    let pad = |v: &[f64]| -> [f64; LANES] {
+        let mut b = [0.0; LANES];
+        b[..v.len()].copy_from_slice(v);
+        b
     };
-    let quads = len / 4 * 4;
-    for o in (0..quads).step_by(4) {
-        for (l, lane) in r.iter_mut().enumerate() {
-            one(lane, o + l);
+    r.add(&pad(yt), &pad(pt), &pad(gt), &pad(ft), &pad(st), d.m);
+    [r.py, r.gp, r.gy, r.yy].map(|lane| lane_sum(&lane))
+}
+
+/// The sums of [`chunk_dots`], one per lane.
+#[derive(Default)]
+struct DotLanes {
+    py: [f64; LANES],
+    gp: [f64; LANES],
+    gy: [f64; LANES],
+    yy: [f64; LANES],
+}
+
+impl DotLanes {
+    #[inline(always)]
+    fn add(
+        &mut self,
+        y: &[f64; LANES],
+        p: &[f64; LANES],
+        g: &[f64; LANES],
+        f: &[f64; LANES],
+        sign: &[f64; LANES],
+        m: f64,
+    ) {
+        for l in 0..LANES {
+            // 1 on the free entries, 0 on the active ones: a product, not a branch.
+            let free = if sign[l] * f[l] > m { 1.0 } else { 0.0 };
+            self.py[l] += p[l] * y[l];
+            self.gp[l] += g[l] * p[l];
+            self.gy[l] += free * (g[l] * y[l]);
+            self.yy[l] += free * (y[l] * y[l]);
         }
     }
-    for o in quads..len {
-        one(&mut r[0], o);
-    }
-    std::array::from_fn(|k| (r[0][k] + r[1][k]) + (r[2][k] + r[3][k]))
 }
 
 /// Group runs into chunks of about [`CHUNK`] voxels; chunk `i` owns the output range from its

@@ -96,11 +96,10 @@ fn sparse_columns_match_the_operator() {
         let n = band.n_unknown;
         let mut sc = band.stencil.scratch();
         let zeros = vec![0.0; n];
-        let inside = &band.inside[..n];
         let dots = Dots {
             g: &zeros,
             f: &zeros,
-            inside,
+            sign: &band.sign,
             m: 0.0,
         };
         // Columns across the band and, where there are any, of unknowns with an edge term.
@@ -165,7 +164,7 @@ fn solver_keeps_the_constraints_and_reaches_the_optimum() {
             h[u] = if sg * v < m { sg * m } else { v };
         }
     }
-    let e_pg = band.energy(&h, &fixed);
+    let e_pg = band.energy(&h, &fixed, &mut sc);
     assert!(
         (e_pg - rr.energy).abs() <= 1e-6 * rr.energy && rr.energy <= e_pg * (1.0 + 1e-9),
         "MPRGP {} vs projected gradient {e_pg}",
@@ -273,6 +272,31 @@ fn kernel_times() {
     });
     time("apply", &mut st, &|st| {
         st.apply();
+    });
+    time("scatter", &mut st, &|st| {
+        st.band.stencil.scatter(&st.p, &mut st.scratch.x);
+    });
+    time("laplacian", &mut st, &|st| {
+        st.band.stencil.laplacian(&st.scratch.x, &mut st.scratch.q);
+    });
+    time("laplacian_t", &mut st, &|st| {
+        st.band
+            .stencil
+            .laplacian_t(&st.scratch.q, &st.scratch.x, &mut st.ap, None);
+    });
+    time("laplacian_t+dots", &mut st, &|st| {
+        let dots = Dots {
+            g: &st.g,
+            f: st.f,
+            sign: &st.band.sign,
+            m: st.m,
+        };
+        st.band.stencil.laplacian_t(
+            &st.scratch.q,
+            &st.scratch.x,
+            &mut st.ap,
+            Some((&st.p, &dots)),
+        );
     });
     time("stats", &mut st, &|st| {
         st.stats();
