@@ -46,6 +46,17 @@ pub(super) struct EdgeTerm {
     pub(super) inside: bool,
 }
 
+/// One edge of an edge term as the operator reads it: `y[compact] += weight (x[a] + x[b])`
+/// (raster indices), sorted by `compact`; the flat form of [`EdgeTerm`] (one indirection and
+/// a quarter of the bytes less per application, which thin structures have many of).
+#[derive(Debug, Clone, Copy)]
+struct EdgePair {
+    compact: u32,
+    a: u32,
+    b: u32,
+    weight: f64,
+}
+
 /// What the operator's products need of the solver's state (see [`Stencil::laplacian_t`]).
 pub(super) struct Dots<'a> {
     pub(super) g: &'a [f64],
@@ -67,6 +78,8 @@ pub(super) struct Stencil {
     unknown_chunks: Vec<Chunk>,
     /// The thin structures' edge terms, sorted by unknown.
     pub(super) edges: Vec<EdgeTerm>,
+    /// The same edges, flat, for the operator.
+    edge_pairs: Vec<EdgePair>,
     w: [f64; 3],
     c0: f64,
 }
@@ -157,6 +170,21 @@ impl Stencil {
         let term_chunks = chunks(&term_runs, |run| run.raster as usize, n, n);
         let unknown_chunks = chunks(&unknown_runs, |run| run.compact as usize, n_unknown, n);
         edges.sort_unstable_by_key(|e| e.compact);
+        let edge_pairs = edges
+            .iter()
+            .flat_map(|e| {
+                let a = raster_of[e.compact as usize];
+                let b = e.neighbours.map(|nb| raster_of[nb as usize]);
+                (0..6)
+                    .filter(|&k| e.weights[k] != 0.0)
+                    .map(move |k| EdgePair {
+                        compact: e.compact,
+                        a,
+                        b: b[k],
+                        weight: e.weights[k],
+                    })
+            })
+            .collect();
         Stencil {
             raster_len: n,
             raster_of,
@@ -165,6 +193,7 @@ impl Stencil {
             unknown_runs,
             unknown_chunks,
             edges,
+            edge_pairs,
             w,
             c0: 2.0 * (w[0] + w[1] + w[2]),
         }
@@ -258,21 +287,14 @@ impl Stencil {
                     laplacian_run(q, run.raster as usize, run, w, c0, dst);
                 }
                 let from = self
-                    .edges
+                    .edge_pairs
                     .partition_point(|e| (e.compact as usize) < chunk.out.start);
-                for e in self.edges[from..]
+                for e in self.edge_pairs[from..]
                     .iter()
                     .take_while(|e| (e.compact as usize) < chunk.out.end)
                 {
-                    let at = |u: u32| x[self.raster_of[u as usize] as usize];
-                    let xa = at(e.compact);
-                    let mut sum = 0.0;
-                    for k in 0..6 {
-                        if e.weights[k] != 0.0 {
-                            sum += e.weights[k] * (xa + at(e.neighbours[k]));
-                        }
-                    }
-                    out[e.compact as usize - base] += sum;
+                    out[e.compact as usize - base] +=
+                        e.weight * (x[e.a as usize] + x[e.b as usize]);
                 }
                 match p {
                     Some((p, dots)) => chunk_dots(out, base, p, dots),

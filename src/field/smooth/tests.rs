@@ -218,14 +218,18 @@ fn line_volume_of_the_voxel_faces_is_the_voxel_count() {
     assert!((line_volume_excess(&moved, &band, &m) - want).abs() < 1e-9);
 }
 
-/// Time per call of the solver's kernels on the bundled bunny_256 (minimum of 20 calls, ms):
-/// a benchmark, not a check. `cargo test --release --lib kernel_times -- --ignored --nocapture`.
+/// Time per call of the solver's kernels on the bundled bunny_256 (or the mask, inside = non-zero,
+/// of the file TRICAST_KERNEL_FILE names; minimum of 20 calls, ms): a benchmark, not a check. `cargo test --release --lib kernel_times -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn kernel_times() {
     use crate::volume::MaskRule;
     use std::time::Instant;
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/bunny_256.nii.gz");
+    // Another mask (inside: non-zero) with TRICAST_KERNEL_FILE.
+    let path = std::env::var_os("TRICAST_KERNEL_FILE").map_or_else(
+        || std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/bunny_256.nii.gz"),
+        std::path::PathBuf::from,
+    );
     let mask = crate::volume::load(&path)
         .expect("bunny")
         .mask(MaskRule::NonZero)
