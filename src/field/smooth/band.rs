@@ -313,7 +313,7 @@ impl Band {
 
     /// `g = A f − b`: the gradient of ½E at the unknowns `f` with the fixed values `fixed`.
     /// `sc.x` is left zero off the unknowns again, so the same scratch serves [`Band::apply`].
-    pub(super) fn gradient(&self, f: &[f64], fixed: &[f64], g: &mut [f64], sc: &mut Scratch) {
+    pub(super) fn gradient(&self, f: &[f64], fixed: &[f64], g: &mut [f64], sc: &mut Scratch<f64>) {
         self.stencil
             .gather_full(f, fixed, self.n_unknown, &mut sc.x);
         self.stencil.laplacian(&sc.x, &mut sc.q);
@@ -325,9 +325,9 @@ impl Band {
     /// (yᵀy)_free)`. `sc` holds directions only (zero off the unknowns).
     pub(super) fn apply(
         &self,
-        p: &[f64],
-        y: &mut [f64],
-        sc: &mut Scratch,
+        p: &[f32],
+        y: &mut [f32],
+        sc: &mut Scratch<f32>,
         dots: &Dots,
     ) -> [f64; 4] {
         self.stencil.scatter(p, &mut sc.x);
@@ -337,7 +337,7 @@ impl Band {
 
     /// Energy `Σ_T (Δf)² + λ Σ_edges (f_a + f_b)²`, in `sc` (left zero off the unknowns, as
     /// [`Band::gradient`] leaves it).
-    pub(super) fn energy(&self, f: &[f64], fixed: &[f64], sc: &mut Scratch) -> f64 {
+    pub(super) fn energy(&self, f: &[f64], fixed: &[f64], sc: &mut Scratch<f64>) -> f64 {
         self.stencil
             .gather_full(f, fixed, self.n_unknown, &mut sc.x);
         self.stencil.laplacian(&sc.x, &mut sc.q);

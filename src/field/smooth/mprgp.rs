@@ -130,11 +130,14 @@ pub(super) struct Mprgp<'a> {
     pub(super) inv_abar: f64,
     pub(super) f: &'a mut [f64],
     pub(super) g: Vec<f64>,
-    /// The direction.
-    pub(super) p: Vec<f64>,
-    pub(super) ap: Vec<f64>,
-    /// The operator's scratch (zero off the unknowns between uses).
-    pub(super) scratch: Scratch,
+    /// The direction and its image, in single precision: they only steer the steps (f and g
+    /// stay double), and half the bytes make the iteration faster where it is bandwidth-bound.
+    pub(super) p: Vec<f32>,
+    pub(super) ap: Vec<f32>,
+    /// The operator's scratch for the gradient and the energy, and for the directions (both
+    /// zero off the unknowns between uses).
+    pub(super) scratch: Scratch<f64>,
+    pub(super) directions: Scratch<f32>,
     pub(super) matvecs: usize,
 }
 
@@ -181,7 +184,7 @@ impl Mprgp<'_> {
             m: self.m,
         };
         self.band
-            .apply(&self.p, &mut self.ap, &mut self.scratch, &dots)
+            .apply(&self.p, &mut self.ap, &mut self.directions, &dots)
     }
 
     /// p = φ − β p on the free set, 0 on the active set (β = 0: restart).
@@ -195,7 +198,11 @@ impl Mprgp<'_> {
             .zip(self.band.sign.par_chunks(CHUNK))
             .for_each(|(((pc, fc), gc), sc)| {
                 for (((pv, &fv), &gv), &sg) in pc.iter_mut().zip(fc).zip(gc).zip(sc) {
-                    *pv = if sg * fv > m { gv - beta * *pv } else { 0.0 };
+                    *pv = if sg * fv > m {
+                        (gv - beta * *pv as f64) as f32
+                    } else {
+                        0.0
+                    };
                 }
             });
     }
@@ -266,7 +273,7 @@ impl Mprgp<'_> {
                     apc.iter()
                         .enumerate()
                         .filter(|(_, &r)| r != 0.0)
-                        .map(|(o, &r)| ((base + o) as u32, r))
+                        .map(|(o, &r)| ((base + o) as u32, r as f64))
                         .collect()
                 };
                 (acc.total(), clamped)
@@ -289,9 +296,9 @@ impl Mprgp<'_> {
 pub(super) struct Block<'a> {
     pub(super) f: &'a mut [f64; LANES],
     pub(super) g: &'a mut [f64; LANES],
-    pub(super) p: &'a mut [f64; LANES],
+    pub(super) p: &'a mut [f32; LANES],
     /// `(A p)` on entry; the projection correction on return (0 where not clamped).
-    pub(super) ap: &'a mut [f64; LANES],
+    pub(super) ap: &'a mut [f32; LANES],
 }
 
 /// A chunk's last, partial block padded to [`LANES`] with entries the step leaves unchanged
@@ -299,8 +306,8 @@ pub(super) struct Block<'a> {
 struct PaddedBlock {
     f: [f64; LANES],
     g: [f64; LANES],
-    p: [f64; LANES],
-    ap: [f64; LANES],
+    p: [f32; LANES],
+    ap: [f32; LANES],
     sg: [f64; LANES],
 }
 
@@ -345,21 +352,25 @@ impl StepConsts {
         let mut nf = [0.0; LANES];
         let mut clamp = [false; LANES];
         for l in 0..LANES {
-            nf[l] = e.f[l] - alpha * e.p[l];
+            nf[l] = e.f[l] - alpha * e.p[l] as f64;
             clamp[l] = (sg[l] * nf[l] - m < SNAP) & (e.p[l] != 0.0);
             e.f[l] = if clamp[l] { sg[l] * m } else { nf[l] };
-            e.g[l] -= alpha * e.ap[l];
+            e.g[l] -= alpha * e.ap[l] as f64;
         }
         acc.add(sg, e.f, e.g);
         let mut clamps = 0;
         for l in 0..LANES {
             let next = if sg[l] * e.f[l] > m {
-                e.g[l] - self.beta * e.p[l]
+                (e.g[l] - self.beta * e.p[l] as f64) as f32
             } else {
                 0.0
             };
             e.p[l] = if self.keep_direction { e.p[l] } else { next };
-            e.ap[l] = if clamp[l] { sg[l] * m - nf[l] } else { 0.0 };
+            e.ap[l] = if clamp[l] {
+                (sg[l] * m - nf[l]) as f32
+            } else {
+                0.0
+            };
             clamps += u32::from(clamp[l]);
         }
         clamps
@@ -396,6 +407,7 @@ pub(super) fn solve(
         p: vec![0.0; n],
         ap: vec![0.0; n],
         scratch: band.stencil.scratch(),
+        directions: band.stencil.scratch(),
         matvecs: 0,
     };
     let mut rr = RoundReport {
@@ -449,7 +461,7 @@ pub(super) fn solve(
                 st.p[..n].par_iter_mut().enumerate().for_each(|(u, pv)| {
                     let sg = band.sigma(u);
                     *pv = if sg * fv[u] <= mm && sg * gv[u] < 0.0 {
-                        gv[u]
+                        gv[u] as f32
                     } else {
                         0.0
                     };

@@ -2,7 +2,7 @@
 //! (round 0) or the tricubic interpolant's roots with its gradient, and what they measure (area,
 //! the enclosed volume along the grid lines).
 
-use super::band::{Band, NONE};
+use super::band::{Band, CHUNK, NONE};
 use crate::interp::{hermite_weights, hermite_weights_derivative};
 use crate::volume::Mask;
 use glam::DVec3;
@@ -171,13 +171,20 @@ pub(super) fn bracketed_root(
 /// Surface area from the boundary edges: an edge along axis `a` stands for the dual face of area
 /// `s_b s_c`, which the surface crosses with the projected share `|n_a|`.
 pub(super) fn area(samples: &[Sample], s: [f64; 3]) -> f64 {
-    samples
-        .par_iter()
-        .map(|smp| {
-            let a = smp.axis as usize;
-            smp.normal[a].abs() * s[(a + 1) % 3] * s[(a + 2) % 3]
-        })
-        .sum()
+    ordered_sum(samples, |smp| {
+        let a = smp.axis as usize;
+        smp.normal[a].abs() * s[(a + 1) % 3] * s[(a + 2) % 3]
+    })
+}
+
+/// `Σ term(sample)` summed per chunk and the chunks in order: the same whatever the thread
+/// count (rayon's `sum` adds in an order that depends on how the work was split).
+fn ordered_sum(samples: &[Sample], term: impl Fn(&Sample) -> f64 + Sync) -> f64 {
+    let parts: Vec<f64> = samples
+        .par_chunks(CHUNK)
+        .map(|c| c.iter().map(&term).sum::<f64>())
+        .collect();
+    parts.iter().sum()
 }
 
 /// Enclosed volume minus the inside voxel count (physical units), measured along the grid lines:
@@ -186,16 +193,12 @@ pub(super) fn area(samples: &[Sample], s: [f64; 3]) -> f64 {
 /// `s_b s_c`. The mean over the three axes.
 pub(super) fn line_volume_excess(samples: &[Sample], band: &Band, mask: &Mask) -> f64 {
     let s = band.s;
-    samples
-        .par_iter()
-        .map(|smp| {
-            let a = smp.axis as usize;
-            let u = smp.ends[0] as usize;
-            let t = smp.pos[a] / s[a] - band.coords(u)[a] as f64;
-            let exit = mask.inside[band.voxel[u] as usize];
-            let offset = if exit { t - 0.5 } else { 0.5 - t } * s[a];
-            offset * s[(a + 1) % 3] * s[(a + 2) % 3]
-        })
-        .sum::<f64>()
-        / 3.0
+    ordered_sum(samples, |smp| {
+        let a = smp.axis as usize;
+        let u = smp.ends[0] as usize;
+        let t = smp.pos[a] / s[a] - band.coords(u)[a] as f64;
+        let exit = mask.inside[band.voxel[u] as usize];
+        let offset = if exit { t - 0.5 } else { 0.5 - t } * s[a];
+        offset * s[(a + 1) % 3] * s[(a + 2) % 3]
+    }) / 3.0
 }

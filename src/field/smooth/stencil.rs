@@ -11,7 +11,39 @@
 
 use super::band::CHUNK;
 use super::mprgp::{lane_sum, LANES};
-use std::ops::Range;
+use std::ops::{Add, Mul, Range, Sub};
+
+/// The precision the operator runs in: `f64` for the fields (gradient from scratch, energy),
+/// `f32` for the solver's directions, which only steer the steps (half the bytes per
+/// application: on masks whose vectors outgrow the cache the operator is bandwidth-bound).
+pub(super) trait Real:
+    Copy + Default + Send + Sync + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self>
+{
+    fn of(v: f64) -> Self;
+    fn wide(self) -> f64;
+}
+
+impl Real for f64 {
+    #[inline(always)]
+    fn of(v: f64) -> f64 {
+        v
+    }
+    #[inline(always)]
+    fn wide(self) -> f64 {
+        self
+    }
+}
+
+impl Real for f32 {
+    #[inline(always)]
+    fn of(v: f64) -> f32 {
+        v as f32
+    }
+    #[inline(always)]
+    fn wide(self) -> f64 {
+        self as f64
+    }
+}
 
 /// A run of consecutive region voxels along x.
 #[derive(Debug, Clone, Copy)]
@@ -85,11 +117,11 @@ pub(super) struct Stencil {
 }
 
 /// Scratch vectors in raster order.
-pub(super) struct Scratch {
+pub(super) struct Scratch<T> {
     /// The operand (zero off the unknowns when it is a direction).
-    pub(super) x: Vec<f64>,
+    pub(super) x: Vec<T>,
     /// Its Laplacian at the term voxels (zero elsewhere).
-    pub(super) q: Vec<f64>,
+    pub(super) q: Vec<T>,
 }
 
 impl Stencil {
@@ -199,15 +231,15 @@ impl Stencil {
         }
     }
 
-    pub(super) fn scratch(&self) -> Scratch {
+    pub(super) fn scratch<T: Real>(&self) -> Scratch<T> {
         Scratch {
-            x: vec![0.0; self.raster_len],
-            q: vec![0.0; self.raster_len],
+            x: vec![T::default(); self.raster_len],
+            q: vec![T::default(); self.raster_len],
         }
     }
 
     /// Write the unknowns `p` into raster vector `x` (its other entries untouched).
-    pub(super) fn scatter(&self, p: &[f64], x: &mut [f64]) {
+    pub(super) fn scatter<T: Real>(&self, p: &[T], x: &mut [T]) {
         use rayon::prelude::*;
         let mut parts = Vec::with_capacity(self.unknown_chunks.len());
         let mut rest = x;
@@ -245,9 +277,9 @@ impl Stencil {
     }
 
     /// `q = Δx` at the term voxels.
-    pub(super) fn laplacian(&self, x: &[f64], q: &mut [f64]) {
+    pub(super) fn laplacian<T: Real>(&self, x: &[T], q: &mut [T]) {
         use rayon::prelude::*;
-        let (w, c0) = (self.w, self.c0);
+        let (w, c0) = (self.w.map(T::of), T::of(self.c0));
         let outs = split_by(q, &self.term_chunks);
         self.term_chunks
             .par_iter()
@@ -265,15 +297,15 @@ impl Stencil {
     /// `y = Δᵀq` (plus the edge term of `x`, raster order) on the unknowns. With `dots`, also
     /// `(pᵀy, gᵀp, (gᵀy)_free, (yᵀy)_free)` for the direction `p` (the unknowns of `x`), the last
     /// two over the free entries (slack `σf − m > 0`) only; summed per chunk in chunk order.
-    pub(super) fn laplacian_t(
+    pub(super) fn laplacian_t<T: Real>(
         &self,
-        q: &[f64],
-        x: &[f64],
-        y: &mut [f64],
-        p: Option<(&[f64], &Dots)>,
+        q: &[T],
+        x: &[T],
+        y: &mut [T],
+        p: Option<(&[T], &Dots)>,
     ) -> [f64; 4] {
         use rayon::prelude::*;
-        let (w, c0) = (self.w, self.c0);
+        let (w, c0) = (self.w.map(T::of), T::of(self.c0));
         let outs = split_by(y, &self.unknown_chunks);
         let parts: Vec<[f64; 4]> = self
             .unknown_chunks
@@ -293,8 +325,8 @@ impl Stencil {
                     .iter()
                     .take_while(|e| (e.compact as usize) < chunk.out.end)
                 {
-                    out[e.compact as usize - base] +=
-                        e.weight * (x[e.a as usize] + x[e.b as usize]);
+                    let o = &mut out[e.compact as usize - base];
+                    *o = *o + T::of(e.weight) * (x[e.a as usize] + x[e.b as usize]);
                 }
                 match p {
                     Some((p, dots)) => chunk_dots(out, base, p, dots),
@@ -348,7 +380,7 @@ impl Stencil {
 
 /// `dst[t] = (Δx)` at the run's voxels: contiguous slices, so the loop vectorises.
 #[inline(always)]
-fn laplacian_run(x: &[f64], r: usize, run: &Run, w: [f64; 3], c0: f64, dst: &mut [f64]) {
+fn laplacian_run<T: Real>(x: &[T], r: usize, run: &Run, w: [T; 3], c0: T, dst: &mut [T]) {
     let len = dst.len();
     let at = |off: i32| &x[(r as i64 + off as i64) as usize..][..len];
     let (xm, xc, xp) = (at(-1), at(0), at(1));
@@ -366,7 +398,7 @@ fn laplacian_run(x: &[f64], r: usize, run: &Run, w: [f64; 3], c0: f64, dst: &mut
 
 /// The four products of [`Stencil::laplacian_t`] over one chunk of the unknowns, in
 /// [`LANES`] lanes (independent sums that stay in registers; the loop vectorises).
-fn chunk_dots(y: &[f64], base: usize, p: &[f64], d: &Dots) -> [f64; 4] {
+fn chunk_dots<T: Real>(y: &[T], base: usize, p: &[T], d: &Dots) -> [f64; 4] {
     let len = y.len();
     let (p, g, f, sign) = (
         &p[base..base + len],
@@ -384,13 +416,15 @@ fn chunk_dots(y: &[f64], base: usize, p: &[f64], d: &Dots) -> [f64; 4] {
         r.add(y8, p8, g8, f8, s8, d.m);
     }
     // The tail padded with zeros, which add nothing.
-    let pad = |v: &[f64]| -> [f64; LANES] {
-        let mut b = [0.0; LANES];
-        b[..v.len()].copy_from_slice(v);
-        b
-    };
     r.add(&pad(yt), &pad(pt), &pad(gt), &pad(ft), &pad(st), d.m);
     [r.py, r.gp, r.gy, r.yy].map(|lane| lane_sum(&lane))
+}
+
+/// `v` (shorter than [`LANES`]) padded with zeros.
+fn pad<T: Real>(v: &[T]) -> [T; LANES] {
+    let mut b = [T::default(); LANES];
+    b[..v.len()].copy_from_slice(v);
+    b
 }
 
 /// The sums of [`chunk_dots`], one per lane.
@@ -404,10 +438,10 @@ struct DotLanes {
 
 impl DotLanes {
     #[inline(always)]
-    fn add(
+    fn add<T: Real>(
         &mut self,
-        y: &[f64; LANES],
-        p: &[f64; LANES],
+        y: &[T; LANES],
+        p: &[T; LANES],
         g: &[f64; LANES],
         f: &[f64; LANES],
         sign: &[f64; LANES],
@@ -416,10 +450,11 @@ impl DotLanes {
         for l in 0..LANES {
             // 1 on the free entries, 0 on the active ones: a product, not a branch.
             let free = if sign[l] * f[l] > m { 1.0 } else { 0.0 };
-            self.py[l] += p[l] * y[l];
-            self.gp[l] += g[l] * p[l];
-            self.gy[l] += free * (g[l] * y[l]);
-            self.yy[l] += free * (y[l] * y[l]);
+            let (p, y) = (p[l].wide(), y[l].wide());
+            self.py[l] += p * y;
+            self.gp[l] += g[l] * p;
+            self.gy[l] += free * (g[l] * y);
+            self.yy[l] += free * (y * y);
         }
     }
 }

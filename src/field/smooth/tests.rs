@@ -112,15 +112,21 @@ fn sparse_columns_match_the_operator() {
                 .map(|e| e.compact as usize),
         );
         for i in columns {
-            let mut e = vec![0.0; n];
+            // The operator runs in single precision on directions: equal to its rounding.
+            let mut e = vec![0.0f32; n];
             e[i] = 1.0;
-            let mut y = vec![0.0; n];
+            let mut y = vec![0.0f32; n];
             sc.x.iter_mut().for_each(|v| *v = 0.0);
             band.apply(&e, &mut y, &mut sc, &dots);
             let mut col = vec![0.0; n];
             band.add_column(i, 1.0, &mut col);
             for j in 0..n {
-                assert!((y[j] - col[j]).abs() < 1e-12, "column {i}, row {j}");
+                assert!(
+                    (y[j] as f64 - col[j]).abs() <= 1e-6 * col[j].abs().max(1.0),
+                    "column {i}, row {j}: {} against {}",
+                    y[j],
+                    col[j]
+                );
             }
         }
     }
@@ -258,6 +264,7 @@ fn kernel_times() {
         p: vec![0.0; n],
         ap: vec![0.0; n],
         scratch: band.stencil.scratch(),
+        directions: band.stencil.scratch(),
         matvecs: 0,
     };
     let time = |name: &str, st: &mut Mprgp, k: &dyn Fn(&mut Mprgp)| {
@@ -278,15 +285,17 @@ fn kernel_times() {
         st.apply();
     });
     time("scatter", &mut st, &|st| {
-        st.band.stencil.scatter(&st.p, &mut st.scratch.x);
+        st.band.stencil.scatter(&st.p, &mut st.directions.x);
     });
     time("laplacian", &mut st, &|st| {
-        st.band.stencil.laplacian(&st.scratch.x, &mut st.scratch.q);
+        st.band
+            .stencil
+            .laplacian(&st.directions.x, &mut st.directions.q);
     });
     time("laplacian_t", &mut st, &|st| {
         st.band
             .stencil
-            .laplacian_t(&st.scratch.q, &st.scratch.x, &mut st.ap, None);
+            .laplacian_t(&st.directions.q, &st.directions.x, &mut st.ap, None);
     });
     time("laplacian_t+dots", &mut st, &|st| {
         let dots = Dots {
@@ -296,8 +305,8 @@ fn kernel_times() {
             m: st.m,
         };
         st.band.stencil.laplacian_t(
-            &st.scratch.q,
-            &st.scratch.x,
+            &st.directions.q,
+            &st.directions.x,
             &mut st.ap,
             Some((&st.p, &dots)),
         );
