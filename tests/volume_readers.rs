@@ -617,6 +617,23 @@ fn raw_reads_all_dtypes() {
 }
 
 #[test]
+fn raw_errors_stay_on_one_line() {
+    // Found by fuzzing the raw reader: a quoted value with a newline made a two-line error.
+    let dir = scratch("raw_newline");
+    write(&dir, "v.raw", &[1u8; 6]);
+    let mut v = sidecar([3, 2, 1], "uint8");
+    v["endian"] = json!("big\nlittle");
+    let j = write_json(&dir, "v.json", &v);
+    let msg = match load(&j) {
+        Ok(_) => panic!("a bad byte order must fail"),
+        Err(e) => e.to_string(),
+    };
+    assert!(!msg.contains('\n'), "{msg}");
+    assert!(msg.contains("unknown byte order \"big\\nlittle\""), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn raw_hostile_inputs() {
     let dir = scratch("raw_bad");
     write(&dir, "v.raw", &[1u8; 24]);

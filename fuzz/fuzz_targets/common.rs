@@ -1,7 +1,8 @@
 //! Shared by the fuzz targets: the readers take a path, so each input is written to a file
 //! (in a per-process temporary directory, beside a fixed detached data file `d.raw` that
-//! `.nhdr` / `.mhd` headers may name) and loaded. A panic is a finding; so is an error message
-//! that is not one line naming the file, or a volume whose voxel count disagrees with its dims.
+//! `.nhdr` / `.mhd` headers and raw sidecars may name) and loaded. A panic is a finding; so is an
+//! error message that is not one line or names no file, or a volume whose voxel count disagrees
+//! with its dims.
 
 use std::path::PathBuf;
 use std::sync::OnceLock;
@@ -40,7 +41,9 @@ pub fn check(data: &[u8], ext: &str) {
         }
         Err(e) => {
             let m = e.to_string();
-            assert!(m.contains(&p.display().to_string()), "{m}");
+            // It names the file at fault (the input, or a data file the input names), which
+            // the message shows first.
+            assert!(!e.path.as_os_str().is_empty(), "{m}");
             assert!(!m.contains('\n'), "{m}");
         }
     }
