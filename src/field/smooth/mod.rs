@@ -81,9 +81,9 @@ pub const MAX_SHIFT: f64 = 0.25;
 pub const DEFAULT_THIN_WEIGHT: f64 = 1.0;
 
 /// Core-seconds of the smooth field per surface voxel, measured with `tricast bench-preprocess`
-/// on bunny_256, the MNI brain mask, the atlas's labels and a 512³ blob (BENCHMARKS.md, session 5,
-/// 2-core VM): 0.07–0.106 ms; the upper end.
-const CORE_SECONDS_PER_SURFACE_VOXEL: f64 = 1.1e-4;
+/// on bunny_256 and the atlas's labels (BENCHMARKS.md, session 6, 2-core VM, in its fast and its
+/// slow phases): 0.049–0.083 ms; the upper end.
+const CORE_SECONDS_PER_SURFACE_VOXEL: f64 = 8.5e-5;
 
 /// A rough forecast of the smooth field's preprocessing time for a mask with `surface_voxels`
 /// (inside voxels with an outside 6-neighbour) on `threads` cores: what the viewer uses to
