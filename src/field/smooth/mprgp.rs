@@ -141,7 +141,25 @@ pub(super) struct Mprgp<'a> {
     pub(super) matvecs: usize,
 }
 
-impl Mprgp<'_> {
+impl<'a> Mprgp<'a> {
+    /// The solver's state at `f` (gradient and direction still to be computed).
+    pub(super) fn new(band: &'a Band, fixed: &'a [f64], f: &'a mut [f64], m: f64) -> Mprgp<'a> {
+        let n = band.n_unknown;
+        Mprgp {
+            band,
+            fixed,
+            m,
+            inv_abar: band.norm_bound() / 1.9,
+            f,
+            g: vec![0.0; n],
+            p: vec![0.0; n],
+            ap: vec![0.0; n],
+            scratch: band.stencil.scratch(),
+            directions: band.stencil.scratch(),
+            matvecs: 0,
+        }
+    }
+
     /// `g = Af − b` from scratch, and the stats.
     pub(super) fn refresh_gradient(&mut self) -> Stats {
         self.band
@@ -397,19 +415,7 @@ pub(super) fn solve(
             *v = sg * m;
         }
     });
-    let mut st = Mprgp {
-        band,
-        fixed,
-        m,
-        inv_abar: band.norm_bound() / 1.9,
-        f,
-        g: vec![0.0; n],
-        p: vec![0.0; n],
-        ap: vec![0.0; n],
-        scratch: band.stencil.scratch(),
-        directions: band.stencil.scratch(),
-        matvecs: 0,
-    };
+    let mut st = Mprgp::new(band, fixed, f, m);
     let mut rr = RoundReport {
         initial_energy: band.energy(st.f, fixed, &mut st.scratch),
         ..RoundReport::default()

@@ -253,20 +253,7 @@ fn kernel_times() {
     let d = band.signed_distances(&faces, &near);
     let fixed = band.shifted(&d, 0.0, DEFAULT_MARGIN);
     let mut f = fixed[..band.n_unknown].to_vec();
-    let n = band.n_unknown;
-    let mut st = Mprgp {
-        band: &band,
-        fixed: &fixed,
-        m: DEFAULT_MARGIN,
-        inv_abar: band.norm_bound() / 1.9,
-        f: &mut f,
-        g: vec![0.0; n],
-        p: vec![0.0; n],
-        ap: vec![0.0; n],
-        scratch: band.stencil.scratch(),
-        directions: band.stencil.scratch(),
-        matvecs: 0,
-    };
+    let mut st = Mprgp::new(&band, &fixed, &mut f, DEFAULT_MARGIN);
     let time = |name: &str, st: &mut Mprgp, k: &dyn Fn(&mut Mprgp)| {
         let mut best = f64::INFINITY;
         for _ in 0..20 {
