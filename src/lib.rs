@@ -3,7 +3,8 @@
 //!
 //! Data flows one way: [`volume`] (files → masks) → [`field`] (g, h, f, derivatives) →
 //! [`interp`] (Hermite tricubic and trilinear, shared by both renderers) → [`render`] (camera and
-//! settings shared by the backends) → [`cpu`] (the f64 reference renderer) → [`analysis`]
+//! settings shared by the backends) → [`cpu`] (the f64 reference renderer) | [`gpu`] →
+//! [`scene`] (a volume made ready to draw, for the commands and the Python package) → [`analysis`]
 //! (accuracy on analytic shapes) → the `tricast` binary (`src/cli`).
 
 pub mod analysis;
@@ -13,5 +14,6 @@ pub mod gpu;
 pub mod interp;
 pub mod progress;
 pub mod render;
+pub mod scene;
 pub mod view;
 pub mod volume;

@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 use tricast::cpu::CpuRenderer;
 use tricast::field::Field;
+use tricast::render::Renderer;
 use tricast::render::{Filter, Mode, NormalMethod, RenderSettings, RenderStats};
 
 /// The backends `bench` can time.

@@ -5,7 +5,7 @@ use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tricast::field::{memory, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
-use tricast::render::Shading;
+use tricast::scene::{Selected, Selection};
 use tricast::volume::{self, format_runs, LabelSet, Mask, MaskRule};
 
 /// The bundled default volume (the Stanford bunny, see assets/CREDITS.md).
@@ -117,62 +117,52 @@ pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) 
         }
         Ok(())
     };
-    let Some(set) = set else {
-        let mask = vol.mask(args.rule())?;
-        drop(vol);
-        check_surface(&mask)?;
-        if verbose {
-            eprintln!(
-                "loaded {} ({}×{}×{}, {} inside) in {:.0} ms",
-                path.display(),
-                mask.dims[0],
-                mask.dims[1],
-                mask.dims[2],
-                mask.count_inside(),
-                t.elapsed().as_secs_f64() * 1e3
-            );
-        }
-        return Ok(Input { mask, labels: None });
+    let selection = Selection {
+        rule: args.rule(),
+        labels: set,
+        colours: table,
     };
-    let map = vol.label_map(&set)?;
-    let mask = map.mask(vol.affine);
+    let Selected { mask, labels } = selection.apply(&vol)?;
     drop(vol);
     check_surface(&mask)?;
-    let colours = volume::palette_for(&map, table.as_ref(), Shading::default().colour);
     if verbose {
-        let selected = &map.values[1..];
-        let from_table = table.as_ref().map_or(0, |t| {
-            selected
-                .iter()
-                .filter(|v| t.entries.contains_key(v))
-                .count()
-        });
-        eprintln!(
-            "loaded {} ({}×{}×{}), {} label{} ({}), {} voxels inside, in {:.0} ms; colours: {}",
-            path.display(),
-            mask.dims[0],
-            mask.dims[1],
-            mask.dims[2],
-            selected.len(),
-            if selected.len() == 1 { "" } else { "s" },
-            format_runs(selected, 6),
-            mask.dims.iter().product::<usize>() - map.counts[0],
-            t.elapsed().as_secs_f64() * 1e3,
-            if table.is_some() {
-                format!(
-                    "{colour_source} ({from_table} of {} labels; the rest from the default palette)",
-                    selected.len()
-                )
-            } else {
-                "default palette".into()
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        let [nx, ny, nz] = mask.dims;
+        match &labels {
+            None => eprintln!(
+                "loaded {} ({nx}×{ny}×{nz}, {} inside) in {ms:.0} ms",
+                path.display(),
+                mask.count_inside(),
+            ),
+            Some(labels) => {
+                let map = &labels.map;
+                let selected = &map.values[1..];
+                let from_table = selection.colours.as_ref().map_or(0, |t| {
+                    selected
+                        .iter()
+                        .filter(|v| t.entries.contains_key(v))
+                        .count()
+                });
+                eprintln!(
+                    "loaded {} ({nx}×{ny}×{nz}), {} label{} ({}), {} voxels inside, in {ms:.0} ms; colours: {}",
+                    path.display(),
+                    selected.len(),
+                    if selected.len() == 1 { "" } else { "s" },
+                    format_runs(selected, 6),
+                    mask.dims.iter().product::<usize>() - map.counts[0],
+                    if selection.colours.is_some() {
+                        format!(
+                            "{colour_source} ({from_table} of {} labels; the rest from the default palette)",
+                            selected.len()
+                        )
+                    } else {
+                        "default palette".into()
+                    }
+                );
             }
-        );
+        }
     }
-    let labels = FieldLabels::new(map, colours).map_err(anyhow::Error::msg)?;
-    Ok(Input {
-        mask,
-        labels: Some(labels),
-    })
+    Ok(Input { mask, labels })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use tricast::analysis::{
     frame_diff, HIT_TOLERANCE, MIN_COLOUR_AGREEMENT, MIN_HIT_AGREEMENT, MIN_HIT_POINT_AGREEMENT,
 };
+use tricast::render::Renderer;
 use tricast::render::{write_png, Frame};
 
 #[derive(Debug, Clone, clap::Args)]

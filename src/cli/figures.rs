@@ -6,6 +6,7 @@ use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tricast::field::{Field, FieldKind};
+use tricast::render::Renderer;
 use tricast::render::{write_png, Camera, Filter, Mode, NormalMethod, RenderSettings};
 use tricast::volume::{self, MaskRule};
 

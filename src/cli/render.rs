@@ -8,21 +8,14 @@ use glam::DVec3;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
-use tricast::cpu::CpuRenderer;
 use tricast::field::{Field, FieldLabels};
-use tricast::gpu::{validation_from_env, GpuOptions, GpuRenderer};
 use tricast::render::Renderer;
 use tricast::render::{
-    write_gbuffer_npy, write_png, Camera, Filter, Mode, NormalMethod, RenderSettings,
+    write_gbuffer_npy, write_png, Camera, CameraRequest, Filter, Mode, NormalMethod, RenderSettings,
 };
+use tricast::scene::{Scene, SceneOptions};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Backend {
-    /// The Vulkan compute renderer (f32).
-    Gpu,
-    /// The f64 reference renderer on the CPU.
-    Cpu,
-}
+pub use tricast::scene::Backend;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct BackendArgs {
@@ -36,43 +29,35 @@ pub struct BackendArgs {
 
 /// The renderer for a field: the CPU reference or the GPU (with the validation layer when
 /// `TRICAST_VALIDATION=1`).
-pub fn make_renderer(
-    field: Field,
-    backend: Backend,
-    device: Option<&str>,
-) -> Result<Box<dyn Renderer>> {
+pub fn make_renderer(field: Field, backend: Backend, device: Option<&str>) -> Result<Scene> {
     make_labelled_renderer(field, None, backend, device)
 }
 
-/// [`make_renderer`], colouring hits by their labels when `labels` is given.
+/// [`make_renderer`], colouring hits by their labels when `labels` is given; says on stderr
+/// which GPU holds how many bytes of bricks.
 pub fn make_labelled_renderer(
     field: Field,
     labels: Option<FieldLabels>,
     backend: Backend,
     device: Option<&str>,
-) -> Result<Box<dyn Renderer>> {
-    Ok(match backend {
-        Backend::Cpu => Box::new(CpuRenderer::with_labels(field, labels)),
-        Backend::Gpu => {
-            let opts = GpuOptions {
-                device: device.map(str::to_string),
-                validation: validation_from_env(),
-            };
-            let r = GpuRenderer::with_labels(&field, labels.as_ref(), &opts)?;
-            let label_bricks = if labels.is_some() {
-                format!(", label bricks {:.1} MiB", r.label_bytes as f64 / 1048576.0)
-            } else {
-                String::new()
-            };
-            eprintln!(
-                "device: {} ({}), field bricks {:.1} MiB{label_bricks}",
-                r.ctx.info.name,
-                r.ctx.info.kind_name(),
-                r.field_bytes as f64 / 1048576.0
-            );
-            Box::new(r)
-        }
-    })
+) -> Result<Scene> {
+    let mut opts = SceneOptions::new(field.kind, backend);
+    opts.device = device.map(str::to_string);
+    let scene = Scene::from_field(field, labels, &opts)?;
+    if let Some(d) = &scene.device {
+        let label_bricks = if scene.labelled() {
+            format!(", label bricks {:.1} MiB", d.label_bytes as f64 / 1048576.0)
+        } else {
+            String::new()
+        };
+        eprintln!(
+            "device: {} ({}), field bricks {:.1} MiB{label_bricks}",
+            d.name,
+            d.kind,
+            d.field_bytes as f64 / 1048576.0
+        );
+    }
+    Ok(scene)
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -94,45 +79,22 @@ pub struct CameraArgs {
     pub preset: Option<(DVec3, DVec3)>,
 }
 
-/// The bundled bunny is y-up and faces +z.
-pub const BUNNY_VIEW: (DVec3, DVec3) = (DVec3::new(0.35, 0.2, 1.0), DVec3::Y);
-/// Everything else: RAS, +z up, seen from the front-right and a little above.
-pub const DEFAULT_VIEW: (DVec3, DVec3) = (DVec3::new(0.55, -1.0, 0.45), DVec3::Z);
+pub use tricast::render::BUNNY_VIEW;
 
 impl CameraArgs {
     /// The camera: as given, with the rest from a framing of the mask's bounds.
     pub fn camera(&self, field: &Field, aspect: f64) -> Result<Camera> {
-        if !(self.fov > 0.1 && self.fov < 179.0) {
-            anyhow::bail!("--fov must be between 0.1 and 179 degrees");
-        }
-        let (lo, hi) = field
+        let bounds = field
             .inside_bounds_world()
             .context("the mask has no inside voxels")?;
-        let (view, up) = self.preset.unwrap_or(DEFAULT_VIEW);
-        let mut cam = Camera::framing_from(lo, hi, aspect, view, self.up.unwrap_or(up), self.fov);
-        if let Some(t) = self.target {
-            let off = cam.eye - cam.target;
-            cam.target = t;
-            cam.eye = t + off;
-        }
-        if let Some(e) = self.eye {
-            cam.eye = e;
-        }
-        if let Some(u) = self.up {
-            cam.up = u;
-        }
-        if (cam.target - cam.eye).length() < 1e-12 {
-            anyhow::bail!("--eye and --target are the same point");
-        }
-        if (cam.target - cam.eye)
-            .normalize()
-            .cross(cam.up.normalize_or_zero())
-            .length()
-            < 1e-9
-        {
-            anyhow::bail!("--up is parallel to the viewing direction (or zero)");
-        }
-        Ok(cam)
+        let request = CameraRequest {
+            eye: self.eye,
+            target: self.target,
+            up: self.up,
+            fov_y_deg: self.fov,
+            view: self.preset,
+        };
+        request.camera(bounds, aspect).map_err(anyhow::Error::msg)
     }
 }
 

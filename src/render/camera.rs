@@ -12,8 +12,74 @@ pub struct Camera {
 
 /// Default viewing direction (from the target towards the eye) and up vector for framing:
 /// slightly above and in front, with +z up (the RAS convention of medical volumes).
-const DEFAULT_VIEW: DVec3 = DVec3::new(0.55, -1.0, 0.45);
-const DEFAULT_UP: DVec3 = DVec3::Z;
+pub const DEFAULT_VIEW: DVec3 = DVec3::new(0.55, -1.0, 0.45);
+pub const DEFAULT_UP: DVec3 = DVec3::Z;
+/// The bundled bunny is y-up and faces +z.
+pub const BUNNY_VIEW: (DVec3, DVec3) = (DVec3::new(0.35, 0.2, 1.0), DVec3::Y);
+
+/// A camera as a user asks for it: any part may be missing, and comes from a framing of the
+/// mask's bounds seen from `view` (direction target → eye, and up; default [`DEFAULT_VIEW`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraRequest {
+    pub eye: Option<DVec3>,
+    pub target: Option<DVec3>,
+    pub up: Option<DVec3>,
+    /// Vertical field of view in degrees.
+    pub fov_y_deg: f64,
+    pub view: Option<(DVec3, DVec3)>,
+}
+
+impl Default for CameraRequest {
+    fn default() -> Self {
+        CameraRequest {
+            eye: None,
+            target: None,
+            up: None,
+            fov_y_deg: 30.0,
+            view: None,
+        }
+    }
+}
+
+impl CameraRequest {
+    /// The camera for the world box `(lo, hi)` and an image of this aspect (width / height):
+    /// the framing, then the given target (moving the eye with it), eye and up.
+    pub fn camera(&self, (lo, hi): (DVec3, DVec3), aspect: f64) -> Result<Camera, String> {
+        if !(self.fov_y_deg > 0.1 && self.fov_y_deg < 179.0) {
+            return Err("the field of view (fov) must be between 0.1 and 179 degrees".into());
+        }
+        let finite = |v: Option<DVec3>| v.is_none_or(|v| v.is_finite());
+        if !(finite(self.eye) && finite(self.target) && finite(self.up)) {
+            return Err("eye, target and up must be finite".into());
+        }
+        let (view, up) = self.view.unwrap_or((DEFAULT_VIEW, DEFAULT_UP));
+        let mut cam =
+            Camera::framing_from(lo, hi, aspect, view, self.up.unwrap_or(up), self.fov_y_deg);
+        if let Some(t) = self.target {
+            let off = cam.eye - cam.target;
+            cam.target = t;
+            cam.eye = t + off;
+        }
+        if let Some(e) = self.eye {
+            cam.eye = e;
+        }
+        if let Some(u) = self.up {
+            cam.up = u;
+        }
+        if (cam.target - cam.eye).length() < 1e-12 {
+            return Err("the eye and the target are the same point".into());
+        }
+        if (cam.target - cam.eye)
+            .normalize()
+            .cross(cam.up.normalize_or_zero())
+            .length()
+            < 1e-9
+        {
+            return Err("up is parallel to the viewing direction (or zero)".into());
+        }
+        Ok(cam)
+    }
+}
 
 impl Camera {
     /// Orthonormal basis: (forward, right, up).
@@ -84,6 +150,47 @@ impl Camera {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn requests_fill_in_from_the_framing() {
+        let b = (DVec3::ZERO, DVec3::splat(10.0));
+        let framed = CameraRequest::default().camera(b, 1.0).unwrap();
+        assert_eq!(framed.target, DVec3::splat(5.0));
+        assert!(
+            (framed.eye - framed.target)
+                .normalize()
+                .dot(DEFAULT_VIEW.normalize())
+                > 1.0 - 1e-12
+        );
+        let moved = CameraRequest {
+            target: Some(DVec3::new(1.0, 2.0, 3.0)),
+            ..Default::default()
+        }
+        .camera(b, 1.0)
+        .unwrap();
+        assert_eq!(moved.eye - moved.target, framed.eye - framed.target);
+        let bad = [
+            CameraRequest {
+                fov_y_deg: 0.0,
+                ..Default::default()
+            },
+            CameraRequest {
+                eye: Some(DVec3::splat(5.0)),
+                ..Default::default()
+            },
+            CameraRequest {
+                up: Some(DEFAULT_VIEW),
+                ..Default::default()
+            },
+            CameraRequest {
+                eye: Some(DVec3::new(f64::NAN, 0.0, 0.0)),
+                ..Default::default()
+            },
+        ];
+        for r in bad {
+            assert!(r.camera(b, 1.0).is_err(), "{r:?}");
+        }
+    }
 
     #[test]
     fn centre_ray_points_at_target() {

@@ -5,7 +5,7 @@ mod camera;
 mod output;
 mod shading;
 
-pub use camera::Camera;
+pub use camera::{Camera, CameraRequest, BUNNY_VIEW, DEFAULT_UP, DEFAULT_VIEW};
 pub use output::{
     gbuffer_npy_bytes, png_bytes, write_atomic, write_gbuffer_npy, write_png, GBUFFER_CHANNELS,
 };

@@ -2,9 +2,10 @@ use super::{Volume, VolumeError};
 use glam::DMat4;
 
 /// How voxel values become inside/outside.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum MaskRule {
     /// `value > 0` (the default).
+    #[default]
     NonZero,
     /// `value == label` (one label of a label map).
     Label(i64),

@@ -66,6 +66,14 @@ impl Voxels {
             Voxels::F32(v) => v[i] as f64,
         }
     }
+    /// Bytes per value.
+    pub fn item_size(&self) -> usize {
+        match self {
+            Voxels::U8(_) => 1,
+            Voxels::I16(_) | Voxels::U16(_) => 2,
+            Voxels::I32(_) | Voxels::F32(_) => 4,
+        }
+    }
     pub fn type_name(&self) -> &'static str {
         match self {
             Voxels::U8(_) => "uint8",
@@ -89,6 +97,40 @@ pub struct Volume {
 }
 
 impl Volume {
+    /// A volume from values already in memory (x fastest), checked as the readers check a
+    /// file's: `dims` match the values, no NaN or infinity, a finite non-singular affine.
+    /// `source` names it in messages.
+    pub fn from_voxels(
+        dims: [usize; 3],
+        voxels: Voxels,
+        affine: DMat4,
+        source: PathBuf,
+    ) -> Result<Volume, VolumeError> {
+        let fail = |m: String| VolumeError::new(&source, m);
+        let n = dims
+            .iter()
+            .try_fold(1usize, |a, &d| a.checked_mul(d))
+            .filter(|&n| n > 0)
+            .ok_or_else(|| fail(format!("dims {dims:?} hold no voxel or overflow")))?;
+        if n != voxels.len() {
+            return Err(fail(format!(
+                "dims {}×{}×{} need {n} values, got {}",
+                dims[0],
+                dims[1],
+                dims[2],
+                voxels.len()
+            )));
+        }
+        nifti::check_finite(&voxels).map_err(fail)?;
+        nifti::check_affine(&affine, "the affine").map_err(fail)?;
+        Ok(Volume {
+            dims,
+            voxels,
+            affine,
+            source,
+        })
+    }
+
     /// Length of each index axis in world units (columns of the affine's linear part).
     pub fn spacing(&self) -> [f64; 3] {
         spacing_of(&self.affine)

@@ -1,0 +1,78 @@
+"""Types of the extension module under ``tricast`` (python/rust/lib.rs); use ``tricast`` itself."""
+
+from collections.abc import Callable, Sequence
+from os import PathLike
+from typing import Any
+
+import numpy.typing as npt
+
+__version__: str
+COMPARE_THRESHOLDS: dict[str, float]
+
+class CancelledError(Exception): ...
+
+class Volume:
+    @staticmethod
+    def from_values(
+        values: npt.NDArray[Any],
+        dims: tuple[int, int, int],
+        affine: Sequence[Sequence[float]],
+        source: str,
+    ) -> Volume: ...
+    @property
+    def dims(self) -> tuple[int, int, int]: ...
+    @property
+    def affine(self) -> list[list[float]]: ...
+    @property
+    def spacing(self) -> tuple[float, float, float]: ...
+    @property
+    def dtype(self) -> str: ...
+    @property
+    def source(self) -> str: ...
+    def values(self) -> npt.NDArray[Any]: ...
+    def label_counts(self) -> list[tuple[int, int]]: ...
+
+def load(path: str | PathLike[str]) -> Volume: ...
+
+class Scene:
+    def __init__(
+        self,
+        volume: Volume,
+        field: str,
+        labels: str | list[int] | None,
+        threshold: float | None,
+        colors: str | dict[int, tuple[float, ...]] | None,
+        backend: str,
+        device: str | None,
+        h_weight: float | None,
+        h_offset: float | None,
+        progress: Callable[[str, int, int], object] | None,
+        cancel: Any,
+    ) -> None: ...
+    def frame(
+        self,
+        width: int,
+        height: int,
+        eye: list[float] | None,
+        target: list[float] | None,
+        up: list[float] | None,
+        fov: float,
+        mode: str,
+        normals: str,
+        filter: str,
+        light: list[float] | None,
+        color: list[float] | None,
+        background: list[float] | None,
+    ) -> dict[str, npt.NDArray[Any]]: ...
+    @property
+    def backend(self) -> str: ...
+    @property
+    def renderer(self) -> str: ...
+    @property
+    def field(self) -> str: ...
+    @property
+    def bounds(
+        self,
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float]]: ...
+
+def _panic_for_tests(on_worker: bool) -> None: ...

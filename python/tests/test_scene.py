@@ -1,0 +1,290 @@
+"""Scenes: rendering from arrays and files, both backends, labels, spacing, errors, cancelling."""
+
+from __future__ import annotations
+
+import _thread
+import os
+import shutil
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import BUNNY, REPO, ball
+
+import tricast
+
+SIZE = (64, 48)
+
+
+def agreement(a: dict, b: dict, ra: np.ndarray, rb: np.ndarray) -> dict[str, float]:
+    """The shares `tricast compare` checks (positions in world units; spacing 1 here)."""
+    both = a["hit"] & b["hit"]
+    d = np.linalg.norm(a["position"] - b["position"], axis=-1)[both]
+    colour = np.abs(ra[..., :3].astype(int) - rb[..., :3].astype(int)).max(axis=-1)
+    return {
+        "hit": float((a["hit"] == b["hit"]).mean()),
+        "point": float((d <= tricast.COMPARE_THRESHOLDS["hit_tolerance"]).mean()),
+        "colour": float((colour <= 2).mean()),
+    }
+
+
+def test_an_array_and_its_file_give_identical_images(tmp_path: Path) -> None:
+    a = ball()
+    np.save(tmp_path / "ball.npy", a)
+    from_array = tricast.Scene(a, backend="cpu")
+    from_file = tricast.Scene(tricast.load(tmp_path / "ball.npy"), backend="cpu")
+    img = from_array.render(size=SIZE)
+    assert img.shape == (48, 64, 4) and img.dtype == np.uint8
+    assert np.array_equal(img, from_file.render(size=SIZE))
+    hits = from_array.gbuffer(size=SIZE)["hit"]
+    assert 0.2 < hits.mean() < 0.9
+    # The same data in Fortran order, indexed [x, y, z].
+    fortran = np.asfortranarray(a.transpose(2, 1, 0))
+    assert np.array_equal(img, tricast.render(fortran, size=SIZE, backend="cpu"))
+
+
+def test_the_gbuffer_equals_the_cli_one(tmp_path: Path) -> None:
+    binary = shutil.which("tricast") or str(REPO / "target" / "release" / "tricast")
+    if not os.path.exists(binary):
+        pytest.skip("the tricast binary is not built (cargo build --release)")
+    a = (ball(30, 9) * 4).astype(np.uint8)
+    np.save(tmp_path / "b.npy", a)
+    out = tmp_path / "g.npy"
+    subprocess.run(
+        [
+            binary,
+            "render",
+            str(tmp_path / "b.npy"),
+            "-o",
+            str(tmp_path / "r.png"),
+            "--backend",
+            "cpu",
+            "--field",
+            "smooth",
+            "--size",
+            "40x30",
+            "--fov",
+            "25",
+            "--gbuffer",
+            str(out),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    cli = np.load(out)
+    g = tricast.Scene(a, backend="cpu").gbuffer(size=(40, 30), fov=25)
+    assert np.array_equal(cli[..., 0] == 1, g["hit"])
+    assert np.array_equal(cli[..., 1:4], g["position"].astype(np.float32))
+    assert np.array_equal(cli[..., 4:7], g["normal"].astype(np.float32))
+    assert np.array_equal(cli[..., 7], g["label"].astype(np.float32))
+
+
+def test_gpu_agrees_with_the_cpu_reference(gpu: None) -> None:
+    a = ball()
+    cpu = tricast.Scene(a, backend="cpu")
+    dev = tricast.Scene(a, backend="gpu")
+    assert dev.backend == "gpu" and cpu.renderer.startswith("cpu")
+    for kw in ({}, {"mode": "hit-interp", "normals": "image"}, {"eye": (80, -40, 60)}):
+        r = agreement(
+            cpu.gbuffer(size=SIZE, **kw),
+            dev.gbuffer(size=SIZE, **kw),
+            cpu.render(size=SIZE, **kw),
+            dev.render(size=SIZE, **kw),
+        )
+        t = tricast.COMPARE_THRESHOLDS
+        assert r["hit"] * 100 >= t["min_hit_agreement"], (kw, r)
+        assert r["point"] * 100 >= t["min_hit_point_agreement"], (kw, r)
+        assert r["colour"] * 100 >= t["min_colour_agreement"], (kw, r)
+
+
+@pytest.mark.parametrize("dtype", [np.bool_, np.uint8, np.int16])
+def test_label_maps(dtype: type) -> None:
+    labels = np.zeros((32, 32, 48), dtype=np.int16)
+    labels[ball(32, 9, (15.5, 15.5, 14.7))[:, :, :32].nonzero()] = 2
+    right = np.zeros((32, 32, 48), bool)
+    right[:, :, 16:] = ball(32, 9, (15.5, 15.5, 15.3))
+    labels[right] = 5
+    if dtype is np.bool_:
+        mask = labels > 0
+        assert np.array_equal(
+            tricast.render(mask, size=SIZE, backend="cpu", field="gray"),
+            tricast.render(mask.astype(np.uint8), size=SIZE, backend="cpu", field="gray"),
+        )
+        return
+    scene = tricast.Scene(
+        labels.astype(dtype),
+        labels=[2, 5],
+        backend="cpu",
+        field="gray",
+        colors={2: (1.0, 0.0, 0.0), 5: (0.0, 0.0, 1.0)},
+    )
+    g = scene.gbuffer(size=SIZE)
+    found = set(np.unique(g["label"][g["hit"]]).tolist())
+    assert found == {2, 5}
+    img = scene.render(size=SIZE)
+    red = img[g["label"] == 2]
+    blue = img[g["label"] == 5]
+    assert (red[:, 0] >= red[:, 2]).all() and (blue[:, 2] >= blue[:, 0]).all()
+    only5 = tricast.Scene(labels.astype(dtype), labels=[5], backend="cpu", field="gray")
+    assert set(np.unique(only5.gbuffer(size=SIZE)["label"]).tolist()) == {0, 5}
+    with pytest.raises(ValueError, match="7"):
+        tricast.Scene(labels.astype(dtype), labels=[7], backend="cpu")
+    with pytest.raises(ValueError, match="background"):
+        tricast.Scene(labels.astype(dtype), labels=[0], backend="cpu")
+
+
+def test_spacing_is_honoured() -> None:
+    # A sphere of radius 12 sampled with voxels 2 units tall in z: 12 voxels across in z.
+    z, y, x = np.mgrid[:16, :32, :32]
+    squashed = (x - 15.5) ** 2 + (y - 15.5) ** 2 + (2 * (z - 7.5)) ** 2 <= 12**2
+
+    def aspect(img_hit: np.ndarray) -> float:
+        rows = np.nonzero(img_hit.any(axis=1))[0]
+        cols = np.nonzero(img_hit.any(axis=0))[0]
+        return (rows[-1] - rows[0] + 1) / (cols[-1] - cols[0] + 1)
+
+    side = {"eye": (15.5, -200.0, 15.0), "target": (15.5, 15.5, 15.0), "fov": 12, "size": (96, 96)}
+    honest = tricast.Scene(tricast.Volume(squashed, spacing=(1, 1, 2)), backend="cpu")
+    flat = tricast.Scene(tricast.Volume(squashed), backend="cpu")
+    lo, hi = honest.bounds
+    assert hi[2] - lo[2] == pytest.approx(2 * (flat.bounds[1][2] - flat.bounds[0][2]))
+    side_flat = dict(side, eye=(15.5, -200.0, 7.5), target=(15.5, 15.5, 7.5))
+    assert aspect(honest.gbuffer(**side)["hit"]) == pytest.approx(1.0, abs=0.05)
+    assert aspect(flat.gbuffer(**side_flat)["hit"]) == pytest.approx(0.5, abs=0.08)
+
+
+@pytest.mark.parametrize(
+    ("array", "kw", "error", "message"),
+    [
+        (np.zeros((8, 8, 8)), {}, ValueError, "empty mask"),
+        (np.ones((8, 8, 8)) * 0.4, {"threshold": 0.5}, ValueError, "empty mask"),
+        (np.pad(np.ones((1, 1, 1)), 3), {"field": "gray"}, ValueError, "no surface left"),
+        (ball(16, 5), {"field": "wavy"}, ValueError, "field must be"),
+        (ball(16, 5), {"backend": "tpu"}, ValueError, "backend must be one of"),
+        (ball(16, 5), {"labels": "some"}, ValueError, "all"),
+        (ball(16, 5), {"labels": [1], "threshold": 0.5}, ValueError, "exclude"),
+        (ball(16, 5), {"colors": {1: (1, 0, 0)}}, ValueError, "colors needs labels"),
+        (ball(16, 5), {"labels": [1], "colors": {1: (2, 0, 0)}}, ValueError, r"\[0, 1\]"),
+        (ball(16, 5), {"h_weight": 1.0}, ValueError, "gray field"),
+    ],
+)
+def test_bad_scenes_raise(array: np.ndarray, kw: dict, error: type, message: str) -> None:
+    kw.setdefault("backend", "cpu")
+    with pytest.raises(error, match=message):
+        tricast.Scene(array, **kw)
+
+
+def test_bad_render_arguments_raise() -> None:
+    scene = tricast.Scene(ball(16, 5), backend="cpu", field="gray")
+    bad = [
+        ({"size": (0, 10)}, "image size"),
+        ({"mode": "fast"}, "mode must be one of"),
+        ({"normals": "sobel"}, "normals must be one of"),
+        ({"fov": 180}, "field of view"),
+        ({"eye": (7.5, 7.5, 7.5), "target": (7.5, 7.5, 7.5)}, "same point"),
+        ({"eye": (1, 2)}, "three numbers"),
+        ({"light": (0, 0, 0)}, "light"),
+        ({"color": (0.5, 2, 0)}, r"\[0, 1\]"),
+    ]
+    for kw, message in bad:
+        with pytest.raises(ValueError, match=message):
+            scene.render(**kw)
+
+
+def test_too_little_memory_raises_memory_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("TRICAST_MEMORY_LIMIT_MB", "1")
+    with pytest.raises(MemoryError, match="TRICAST_MEMORY_LIMIT_MB=1"):
+        tricast.Scene(ball(64, 20), backend="cpu")
+
+
+def test_a_panic_becomes_an_exception() -> None:
+    with pytest.raises(RuntimeError, match="a test panic on the worker"):
+        tricast._tricast._panic_for_tests(True)
+    with pytest.raises(BaseException, match="a test panic on the calling thread"):
+        tricast._tricast._panic_for_tests(False)
+    # The module still works afterwards.
+    assert tricast.render(ball(16, 5), size=(8, 8), backend="cpu").shape == (8, 8, 4)
+
+
+def rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+@pytest.mark.parametrize("backend", ["cpu", "gpu"])
+def test_many_renders_do_not_grow_memory(backend: str, request: pytest.FixtureRequest) -> None:
+    if backend == "gpu":
+        request.getfixturevalue("gpu")
+    scene = tricast.Scene(ball(), backend=backend, field="gray")
+    for _ in range(20):
+        scene.render(size=SIZE)
+    before = rss_bytes()
+    for i in range(200):
+        scene.render(size=SIZE, eye=(60 + i % 7, -50, 40))
+    growth = rss_bytes() - before
+    assert growth < 4 << 20, f"{growth / 2**20:.1f} MiB more after 200 renders"
+
+
+def long_scene(**kw: object) -> tricast.Scene:
+    """The bundled bunny's smooth field: several seconds on two cores."""
+    return tricast.Scene(tricast.load(BUNNY), backend="cpu", **kw)
+
+
+def test_cancelling_from_another_thread_returns_quickly() -> None:
+    ev = threading.Event()
+    stages: list[str] = []
+    set_at: list[float] = []
+
+    def cancel_soon() -> None:
+        time.sleep(0.7)
+        set_at.append(time.perf_counter())
+        ev.set()
+
+    threading.Thread(target=cancel_soon).start()
+    with pytest.raises(tricast.CancelledError):
+        long_scene(cancel=ev, progress=lambda stage, done, total: stages.append(stage))
+    assert time.perf_counter() - set_at[0] < 2.0
+    assert stages, "the progress callback was never called"
+
+
+def test_ctrl_c_and_a_raising_callback_stop_the_preprocessing() -> None:
+    timer = threading.Timer(0.7, _thread.interrupt_main)
+    timer.start()
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        long_scene()
+    assert time.perf_counter() - t0 < 2.7
+
+    class Stop(Exception):
+        pass
+
+    def stop(stage: str, done: int, total: int) -> None:
+        raise Stop(stage)
+
+    with pytest.raises(Stop):
+        long_scene(progress=stop)
+
+
+def test_the_gil_is_released_while_preprocessing() -> None:
+    ticks = 0
+    running = True
+
+    def count() -> None:
+        nonlocal ticks
+        while running:
+            ticks += 1
+            time.sleep(0.005)
+
+    t = threading.Thread(target=count)
+    t.start()
+    try:
+        t0 = time.perf_counter()
+        tricast.Scene(ball(48, 15), backend="cpu")
+        elapsed = time.perf_counter() - t0
+    finally:
+        running = False
+        t.join()
+    assert ticks >= 0.3 * elapsed / 0.005, (ticks, elapsed)

@@ -1,0 +1,330 @@
+//! A volume made ready to draw, shared by the commands and the Python package: which voxels are
+//! inside (a rule, or a selection of labels with their colours), the field preprocessed from
+//! them, a renderer holding it (on the GPU the bricks stay on the device from frame to frame),
+//! and the camera that frames the mask. Files are the caller's business: a scene starts from a
+//! [`Volume`] or a [`Mask`].
+
+use crate::cpu::CpuRenderer;
+use crate::field::{memory, Field, FieldKind, FieldLabels};
+use crate::gpu::{validation_from_env, GpuOptions, GpuRenderer};
+use crate::progress::{Cancelled, Progress};
+use crate::render::{Camera, CameraRequest, Frame, RenderSettings, Renderer, Shading};
+use crate::volume::{palette_for, ColourTable, LabelSet, Mask, MaskRule, Volume, VolumeError};
+use glam::DVec3;
+
+/// Which renderer draws the frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The Vulkan compute renderer (f32).
+    Gpu,
+    /// The f64 reference renderer on the CPU.
+    Cpu,
+}
+
+impl Backend {
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Gpu => "gpu",
+            Backend::Cpu => "cpu",
+        }
+    }
+}
+
+/// Which voxels are inside, and the labels that colour the surface.
+#[derive(Debug, Clone, Default)]
+pub struct Selection {
+    /// Inside for a plain mask; ignored when `labels` is set.
+    pub rule: MaskRule,
+    /// A label map: the surface of the union of these labels, each hit coloured by its label.
+    pub labels: Option<LabelSet>,
+    /// Colours for the labels (those it lacks get the default palette).
+    pub colours: Option<ColourTable>,
+}
+
+/// A selection applied to a volume.
+pub struct Selected {
+    pub mask: Mask,
+    pub labels: Option<FieldLabels>,
+}
+
+impl Selection {
+    /// The mask (and label map) of `vol`. Errors: an empty mask, an absent label, a label map
+    /// of non-integer values.
+    pub fn apply(&self, vol: &Volume) -> Result<Selected, VolumeError> {
+        let Some(set) = &self.labels else {
+            return Ok(Selected {
+                mask: vol.mask(self.rule)?,
+                labels: None,
+            });
+        };
+        let map = vol.label_map(set)?;
+        let mask = map.mask(vol.affine);
+        let colours = palette_for(&map, self.colours.as_ref(), Shading::default().colour);
+        let labels =
+            FieldLabels::new(map, colours).map_err(|e| VolumeError::new(&vol.source, e))?;
+        Ok(Selected {
+            mask,
+            labels: Some(labels),
+        })
+    }
+}
+
+/// How a scene is made: the field and the backend.
+#[derive(Debug, Clone)]
+pub struct SceneOptions {
+    pub kind: FieldKind,
+    pub backend: Backend,
+    /// Vulkan device: index or name substring (see `tricast devices`); default: the best one.
+    pub device: Option<String>,
+    /// The Khronos validation layer on the GPU (its messages fail the frame).
+    pub validation: bool,
+}
+
+impl SceneOptions {
+    /// The smooth field on the default GPU; validation as `TRICAST_VALIDATION` says.
+    pub fn new(kind: FieldKind, backend: Backend) -> SceneOptions {
+        SceneOptions {
+            kind,
+            backend,
+            device: None,
+            validation: validation_from_env(),
+        }
+    }
+}
+
+/// Why a scene could not be made; the message is one line, as the commands print it.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The volume or the options: an empty mask, an absent label, no surface, bad values.
+    #[error("{0}")]
+    Input(String),
+    /// The preprocessing would need more memory than the machine has.
+    #[error("{0}")]
+    Memory(String),
+    #[error("cancelled")]
+    Cancelled,
+    /// No Vulkan device, or the device refused the field.
+    #[error("{0}")]
+    Device(String),
+}
+
+impl From<VolumeError> for SceneError {
+    fn from(e: VolumeError) -> Self {
+        SceneError::Input(e.to_string())
+    }
+}
+
+impl From<Cancelled> for SceneError {
+    fn from(_: Cancelled) -> Self {
+        SceneError::Cancelled
+    }
+}
+
+/// The GPU's share of a scene, for messages.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeviceSummary {
+    pub name: String,
+    pub kind: String,
+    pub field_bytes: usize,
+    pub label_bytes: usize,
+}
+
+/// A preprocessed field in a renderer, with the world bounds of the mask it came from.
+pub struct Scene {
+    renderer: Box<dyn Renderer + Send>,
+    bounds: (DVec3, DVec3),
+    kind: FieldKind,
+    labelled: bool,
+    /// `Some` on the GPU backend.
+    pub device: Option<DeviceSummary>,
+}
+
+impl Scene {
+    /// Select the inside of `vol`, check that the preprocessing fits in memory, preprocess and
+    /// hand the field to the renderer.
+    pub fn from_volume(
+        vol: &Volume,
+        selection: &Selection,
+        opts: &SceneOptions,
+        progress: &dyn Progress,
+    ) -> Result<Scene, SceneError> {
+        let labelled = selection.labels.is_some();
+        let item = vol.voxels.item_size();
+        memory::check_preprocessing(vol.dims, item, opts.kind, labelled, None)
+            .map_err(SceneError::Memory)?;
+        let selected = selection.apply(vol)?;
+        if matches!(opts.kind, FieldKind::Smooth { .. }) {
+            let surface = memory::surface_voxels(&selected.mask);
+            memory::check_preprocessing(vol.dims, item, opts.kind, labelled, Some(surface))
+                .map_err(SceneError::Memory)?;
+        }
+        Scene::from_mask(&selected.mask, selected.labels, opts, progress)
+    }
+
+    /// Preprocess a mask (with its labels) and hand the field to the renderer. Errors when no
+    /// surface remains (the gray field removes isolated voxels).
+    pub fn from_mask(
+        mask: &Mask,
+        labels: Option<FieldLabels>,
+        opts: &SceneOptions,
+        progress: &dyn Progress,
+    ) -> Result<Scene, SceneError> {
+        let field = Field::from_mask_with(mask, opts.kind, progress)?;
+        Scene::from_field(field, labels, opts)
+    }
+
+    /// A renderer for a field already made.
+    pub fn from_field(
+        field: Field,
+        labels: Option<FieldLabels>,
+        opts: &SceneOptions,
+    ) -> Result<Scene, SceneError> {
+        let Some(bounds) = field.inside_bounds_world() else {
+            return Err(SceneError::Input(format!(
+                "the mask has no surface left after preprocessing the {} field (only isolated voxels, which the gray field removes; try the binary field or h weight 0)",
+                opts.kind.name()
+            )));
+        };
+        let kind = field.kind;
+        let labelled = labels.is_some();
+        let (renderer, device): (Box<dyn Renderer + Send>, _) = match opts.backend {
+            Backend::Cpu => (Box::new(CpuRenderer::with_labels(field, labels)), None),
+            Backend::Gpu => {
+                let gpu_opts = GpuOptions {
+                    device: opts.device.clone(),
+                    validation: opts.validation,
+                };
+                let r = GpuRenderer::with_labels(&field, labels.as_ref(), &gpu_opts)
+                    .map_err(|e| SceneError::Device(format!("{e:#}")))?;
+                let summary = DeviceSummary {
+                    name: r.ctx.info.name.clone(),
+                    kind: r.ctx.info.kind_name().to_string(),
+                    field_bytes: r.field_bytes,
+                    label_bytes: r.label_bytes,
+                };
+                (Box::new(r), Some(summary))
+            }
+        };
+        Ok(Scene {
+            renderer,
+            bounds,
+            kind,
+            labelled,
+            device,
+        })
+    }
+
+    /// World bounds of the voxels inside the mask: (min, max) of their centres.
+    pub fn bounds_world(&self) -> (DVec3, DVec3) {
+        self.bounds
+    }
+
+    pub fn kind(&self) -> FieldKind {
+        self.kind
+    }
+
+    /// Whether hits are coloured by their labels.
+    pub fn labelled(&self) -> bool {
+        self.labelled
+    }
+
+    /// The camera for `request` framing this scene's mask in an image of `aspect` (w / h).
+    pub fn camera(&self, request: &CameraRequest, aspect: f64) -> Result<Camera, String> {
+        request.camera(self.bounds, aspect)
+    }
+}
+
+impl Renderer for Scene {
+    fn name(&self) -> String {
+        self.renderer.name()
+    }
+    /// One frame; the field stays where it is (on the device for the GPU).
+    fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame> {
+        self.renderer.render(settings)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::NoProgress;
+    use crate::volume::Voxels;
+    use glam::DMat4;
+
+    fn ball(n: usize, r: f64) -> Volume {
+        let c = (n as f64 - 1.0) / 2.0;
+        let mut v = vec![0u8; n * n * n];
+        for k in 0..n {
+            for j in 0..n {
+                for i in 0..n {
+                    let d = DVec3::new(i as f64 - c, j as f64 - c, k as f64 - c).length();
+                    v[i + n * (j + n * k)] = u8::from(d <= r) * 3;
+                }
+            }
+        }
+        Volume::from_voxels([n; 3], Voxels::U8(v), DMat4::IDENTITY, "ball".into()).unwrap()
+    }
+
+    #[test]
+    fn a_scene_frames_and_draws_its_mask() {
+        let vol = ball(16, 5.0);
+        let opts = SceneOptions::new(FieldKind::default(), Backend::Cpu);
+        let mut scene =
+            Scene::from_volume(&vol, &Selection::default(), &opts, &NoProgress).unwrap();
+        let (lo, hi) = scene.bounds_world();
+        // The voxels within 5 of the centre 7.5 run from index 3 to 12 on each axis.
+        assert_eq!((lo, hi), (DVec3::splat(3.0), DVec3::splat(12.0)));
+        let cam = scene.camera(&CameraRequest::default(), 1.0).unwrap();
+        let frame = scene.render(&RenderSettings::new(24, 24, cam)).unwrap();
+        assert!(frame.hit_count() > 100, "{}", frame.hit_count());
+        assert!(frame.labels.is_empty());
+    }
+
+    #[test]
+    fn labels_and_errors() {
+        let vol = ball(12, 4.0);
+        let opts = SceneOptions::new(FieldKind::Binary, Backend::Cpu);
+        let sel = Selection {
+            labels: Some(LabelSet::List(vec![3])),
+            ..Default::default()
+        };
+        let mut scene = Scene::from_volume(&vol, &sel, &opts, &NoProgress).unwrap();
+        assert!(scene.labelled());
+        let cam = scene.camera(&CameraRequest::default(), 1.0).unwrap();
+        let frame = scene.render(&RenderSettings::new(16, 16, cam)).unwrap();
+        assert!(frame.labels.contains(&3));
+        let absent = Selection {
+            labels: Some(LabelSet::List(vec![7])),
+            ..Default::default()
+        };
+        let e = Scene::from_volume(&vol, &absent, &opts, &NoProgress)
+            .err()
+            .unwrap();
+        assert!(matches!(e, SceneError::Input(_)), "{e}");
+        let e = Scene::from_volume(
+            &vol,
+            &Selection {
+                rule: MaskRule::Label(9),
+                ..Default::default()
+            },
+            &opts,
+            &NoProgress,
+        )
+        .err()
+        .unwrap();
+        assert!(e.to_string().contains("empty mask"), "{e}");
+    }
+
+    #[test]
+    fn a_lone_voxel_has_no_gray_surface() {
+        let mut v = vec![0u8; 8 * 8 * 8];
+        v[3 + 8 * (3 + 8 * 3)] = 1;
+        let vol =
+            Volume::from_voxels([8; 3], Voxels::U8(v), DMat4::IDENTITY, "lone".into()).unwrap();
+        let opts = SceneOptions::new(FieldKind::default(), Backend::Cpu);
+        let e = Scene::from_volume(&vol, &Selection::default(), &opts, &NoProgress)
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("no surface left"), "{e}");
+    }
+}
