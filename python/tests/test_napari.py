@@ -1,0 +1,146 @@
+"""The napari plugin: its manifest, the camera conversion, and the dock widget in a headless viewer
+(Qt on Xvfb: run under `xvfb-run -a`)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ball
+
+import tricast
+from tricast.napari_view import ORTHOGRAPHIC_FOV, camera_view, layer_volume
+
+napari = pytest.importorskip("napari")
+
+
+def two_labels() -> np.ndarray:
+    """A big label 1 at high x and a small label 2 at low x and high y, indexed [z, y, x]."""
+    data = np.zeros((40, 40, 56), dtype=np.uint8)
+    big = np.zeros(data.shape, bool)
+    big[:, :, 16:] = ball(40, 11, (19.5, 17.2, 19.7))
+    data[big] = 1
+    data[:, :, :40][ball(40, 6, (19.5, 29.3, 10.2))] = 2
+    return data
+
+
+def test_the_manifest_names_the_widget() -> None:
+    from npe2 import PluginManifest
+
+    manifest = PluginManifest.from_distribution("tricast")
+    assert manifest.name == "tricast"
+    (widget,) = manifest.contributions.widgets or []
+    (command,) = [c for c in manifest.contributions.commands or [] if c.id == widget.command]
+    assert command.python_name == "tricast._napari_widget:SurfaceWidget"
+
+
+def test_camera_view_converts_axes_and_distance() -> None:
+    v = camera_view(
+        center=(5.0, 6.0, 7.0),
+        view_direction=(-1.0, 0.0, 0.0),
+        up_direction=(0.0, -1.0, 0.0),
+        zoom=10.0,
+        perspective=30.0,
+        canvas_size=(400, 600),
+        image_size=(300, 200),
+    )
+    assert v.target == (7.0, 6.0, 5.0)
+    assert v.up == (0.0, -1.0, 0.0)
+    # 400 px / 10 px per unit = 40 units across the smaller side, here the image's height.
+    assert v.eye[2] - 5.0 == pytest.approx(40 / (2 * math.tan(math.radians(15))))
+    assert v.eye[:2] == (7.0, 6.0) and v.mirror
+    ortho = camera_view((0, 0, 0), (0, 0, 1), (0, -1, 0), 1.0, 0.0, (100, 100), (100, 100))
+    assert ortho.fov == ORTHOGRAPHIC_FOV and ortho.eye[0] < -1000
+
+
+def test_layer_volume_takes_scale_and_translate() -> None:
+    v = layer_volume(np.ones((2, 3, 4), np.uint8), scale=(2.0, 0.5, 0.25), translate=(1, 2, 3))
+    assert v.dims == (4, 3, 2)
+    np.testing.assert_allclose(
+        v.affine,
+        [[0.25, 0, 0, 3], [0, 0.5, 0, 2], [0, 0, 2.0, 1], [0, 0, 0, 1]],
+    )
+    with pytest.raises(ValueError, match="3-D"):
+        layer_volume(np.ones((2, 3)))
+
+
+def centroid(mask: np.ndarray) -> np.ndarray:
+    rows, cols = np.nonzero(mask)
+    return np.array([cols.mean(), rows.mean()])
+
+
+def dominant(img: np.ndarray, channel: int) -> np.ndarray:
+    rgb = img[..., :3].astype(int)
+    others = [c for c in range(3) if c != channel]
+    return (rgb[..., channel] > 60) & (rgb[..., channel] > 1.6 * rgb[..., others].max(axis=-1))
+
+
+@pytest.fixture
+def shown(make_napari_viewer, qtbot):
+    from napari.utils.colormaps import DirectLabelColormap
+
+    from tricast._napari_widget import SurfaceWidget
+
+    viewer = make_napari_viewer(show=True)  # napari draws nothing into a hidden canvas
+    layer = viewer.add_labels(two_labels(), scale=(1.0, 1.0, 1.0), name="two")
+    layer.colormap = DirectLabelColormap(
+        color_dict={None: (0, 0, 0, 0), 0: (0, 0, 0, 0), 1: (1, 0, 0, 1), 2: (0, 0, 1, 1)}
+    )
+    viewer.dims.ndisplay = 3
+    widget = SurfaceWidget(viewer)
+    qtbot.addWidget(widget)
+    widget.field_box.setCurrentText("gray")
+    widget.backend_box.setCurrentText("cpu")
+    widget.build()
+    widget.wait(60)
+    assert widget.error is None, widget.error
+    return viewer, widget
+
+
+def test_the_widget_shows_the_labels_in_their_colours(shown) -> None:
+    _, widget = shown
+    img = widget.frame((120, 100))
+    assert img.shape == (100, 120, 4)
+    red, blue = dominant(img, 0), dominant(img, 2)
+    assert red.mean() > 0.05 and blue.mean() > 0.005, (red.mean(), blue.mean())
+    assert red.sum() > 3 * blue.sum()  # the big label is the red one
+
+
+@pytest.mark.parametrize("angles", [(0, 0, 90), (0, 0, 0), (30, -40, 70), (-20, 60, 150)])
+def test_turning_napari_s_camera_turns_the_picture(shown, angles) -> None:
+    viewer, widget = shown
+    camera = widget._camera()
+    camera.angles = angles
+    camera.perspective = 20
+    shot = viewer.screenshot(canvas_only=True)  # napari's own rendering of the layer
+    size = (shot.shape[1] // 4, shot.shape[0] // 4)  # the same view, at a quarter of the size
+    ours = widget.frame(size)
+    # The same camera given to tricast directly, mirrored as napari draws (right-handed order).
+    view = widget.current_view(size)
+    direct = tricast.Scene(
+        widget.scene.volume,
+        labels="all",
+        field="gray",
+        backend="cpu",
+        colors={1: (1, 0, 0), 2: (0, 0, 1)},
+    ).render(size=size, **view.render_args())
+    assert np.array_equal(ours, direct[:, ::-1])
+    # Each label where napari draws it: centroids within 5 % of the image's width.
+    for channel in (0, 2):
+        ours_c = centroid(dominant(ours, channel)) / size[0]
+        theirs_c = centroid(dominant(shot, channel)) / shot.shape[1]
+        assert np.linalg.norm(ours_c - theirs_c) < 0.05, (angles, channel, ours_c, theirs_c)
+
+
+def test_saving_a_view_at_any_size(shown, tmp_path: Path) -> None:
+    from qtpy.QtGui import QImage
+
+    _, widget = shown
+    out = tmp_path / "view.png"
+    out.write_bytes(b"old")
+    widget.save_png(out, (333, 111))
+    image = QImage(str(out))
+    assert (image.width(), image.height()) == (333, 111)
+    assert [p.name for p in tmp_path.iterdir()] == ["view.png"]
