@@ -65,6 +65,13 @@ fn values(v: &'static [u32]) -> Vec<Option<u32>> {
 }
 
 fn main() {
+    // `TRICAST_SKIP_GPU=1` when the tests are built marks the tests that need a Vulkan device or
+    // a display `#[ignore]`d (cfg `skip_gpu`), so the summary counts them as ignored, not passed.
+    println!("cargo:rustc-check-cfg=cfg(skip_gpu)");
+    println!("cargo:rerun-if-env-changed=TRICAST_SKIP_GPU");
+    if std::env::var("TRICAST_SKIP_GPU").as_deref() == Ok("1") {
+        println!("cargo:rustc-cfg=skip_gpu");
+    }
     let out = std::env::var("OUT_DIR").expect("OUT_DIR");
     println!("cargo:rerun-if-changed=shaders/common.wgsl");
     let common = std::fs::read_to_string("shaders/common.wgsl").expect("read shaders/common.wgsl");

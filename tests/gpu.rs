@@ -1,6 +1,6 @@
 //! GPU tests: the Vulkan backend against the CPU reference, with the Khronos validation layer on
-//! (a validation error fails the test). Without a Vulkan device these tests FAIL, unless
-//! `TRICAST_SKIP_GPU=1` is set, and then each says it was skipped.
+//! (a validation error fails the test). Without a Vulkan device these tests FAIL, unless they were
+//! built with `TRICAST_SKIP_GPU=1` (build.rs): then they are ignored and counted as such.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -10,14 +10,6 @@ use tricast::field::{Field, FieldKind};
 use tricast::gpu::{GpuOptions, GpuRenderer};
 use tricast::render::{Camera, Filter, Mode, NormalMethod, RenderSettings, Renderer};
 use tricast::volume::{self, MaskRule};
-
-fn skip() -> bool {
-    if std::env::var("TRICAST_SKIP_GPU").as_deref() == Ok("1") {
-        eprintln!("GPU TEST SKIPPED: TRICAST_SKIP_GPU=1 is set");
-        return true;
-    }
-    false
-}
 
 fn data(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(name)
@@ -40,10 +32,11 @@ fn framed(field: &Field, size: usize) -> RenderSettings {
 
 /// Every mode, both filters, the three fields and both normal methods agree with the reference.
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn gpu_matches_cpu_on_the_analytic_shapes() {
-    if skip() {
-        return;
-    }
     for file in [
         "tests/data/analytic_sphere_64.nii.gz",
         "tests/data/analytic_torus_64.nii.gz",
@@ -92,10 +85,11 @@ fn gpu_matches_cpu_on_the_analytic_shapes() {
 
 /// The G-buffer from the GPU: world hit points on the true sphere and outward unit normals.
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn gpu_gbuffer_is_in_world_coordinates() {
-    if skip() {
-        return;
-    }
     let field = field_of("tests/data/analytic_sphere_64.nii.gz", FieldKind::default());
     let mut g = gpu(&field);
     let f = g.render(&framed(&field, 64)).expect("frame");
@@ -115,10 +109,11 @@ fn gpu_gbuffer_is_in_world_coordinates() {
 
 /// A camera inside the volume (fly-through) and a mask touching the border.
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn gpu_eye_inside_and_border_mask() {
-    if skip() {
-        return;
-    }
     let field = field_of("tests/data/analytic_torus_64.nii.gz", FieldKind::default());
     let mut g = gpu(&field);
     let cpu = CpuRenderer::new(field.clone());
@@ -150,10 +145,11 @@ fn gpu_eye_inside_and_border_mask() {
 /// the object, every pixel still hits (no near plane clips anything) and the GPU agrees with
 /// the reference.
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn gpu_close_up_a_hair_from_the_surface() {
-    if skip() {
-        return;
-    }
     let field = field_of("tests/data/analytic_sphere_64.nii.gz", FieldKind::default());
     let mut g = gpu(&field);
     let cpu = CpuRenderer::new(field.clone());
@@ -194,10 +190,11 @@ fn gpu_close_up_a_hair_from_the_surface() {
 
 /// `tricast compare` on the shared volumes, every mode, on the default device with validation.
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn compare_command_on_real_volumes() {
-    if skip() {
-        return;
-    }
     let files = [
         "tests/data/analytic_sphere_64.nii.gz",
         "tests/data/analytic_torus_64.nii.gz",
@@ -233,10 +230,11 @@ fn compare_command_on_real_volumes() {
 
 /// The default render (no file) uses the GPU and says which device drew it.
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn render_reports_device_and_pass_times() {
-    if skip() {
-        return;
-    }
     let dir = std::env::temp_dir().join(format!("tricast-gpu-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("tmp");
     let png = dir.join("default.png");
@@ -257,10 +255,11 @@ fn render_reports_device_and_pass_times() {
 /// A field whose bricks exceed the device's largest storage binding is refused with a clear
 /// message before anything is uploaded.
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn too_large_for_the_device_is_refused() {
-    if skip() {
-        return;
-    }
     let field = field_of("tests/data/analytic_sphere_64.nii.gz", FieldKind::default());
     let ctx = std::sync::Arc::new(
         tricast::gpu::GpuContext::new(&GpuOptions {
@@ -285,10 +284,11 @@ fn too_large_for_the_device_is_refused() {
 /// pass the compare thresholds in every mode, for both normal methods, with 8- and 16-bit label
 /// packing.
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn gpu_labels_match_cpu_on_the_atlas() {
-    if skip() {
-        return;
-    }
     use tricast::field::FieldLabels;
     use tricast::volume::{palette_for, LabelSet};
     let vol = volume::load(&data("tests/data/dk_atlas_labels_1mm.nii.gz")).expect("load");

@@ -1,18 +1,11 @@
 //! The interactive viewer, automated: `tricast view --frames N --screenshot` on lavapipe with the
 //! validation layer, under the X display in `DISPLAY` or a private Xvfb started here. Without a
-//! display server or a Vulkan device these tests FAIL, unless `TRICAST_SKIP_GPU=1` is set.
+//! display server or a Vulkan device these tests FAIL, unless they were built with
+//! `TRICAST_SKIP_GPU=1` (build.rs): then they are ignored and counted as such.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn skip() -> bool {
-    if std::env::var("TRICAST_SKIP_GPU").as_deref() == Ok("1") {
-        eprintln!("VIEWER TEST SKIPPED: TRICAST_SKIP_GPU=1 is set");
-        return true;
-    }
-    false
-}
 
 /// An X server for one test: the caller's `DISPLAY`, or a fresh Xvfb on a free display number.
 struct Display {
@@ -98,10 +91,11 @@ fn luma(p: &image::Rgba<u8>) -> f64 {
 }
 
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn screenshot_holds_the_shaded_surface_and_the_panel() {
-    if skip() {
-        return;
-    }
     let d = display();
     let shot = out_dir().join("sphere.png");
     let _ = std::fs::remove_file(&shot);
@@ -156,10 +150,11 @@ fn screenshot_holds_the_shaded_surface_and_the_panel() {
 }
 
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn window_survives_resizes_tiny_sizes_and_minimizing() {
-    if skip() {
-        return;
-    }
     let d = display();
     let shot = out_dir().join("exercise.png");
     let _ = std::fs::remove_file(&shot);
@@ -186,10 +181,11 @@ fn window_survives_resizes_tiny_sizes_and_minimizing() {
 }
 
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn memory_stays_flat_over_many_frames() {
-    if skip() {
-        return;
-    }
     // Without the validation layer (it keeps its own per-submission records); the other tests
     // run with it. Every frame moves the camera, so each is a new render with new parameters.
     let d = display();
@@ -226,10 +222,11 @@ fn memory_stays_flat_over_many_frames() {
 }
 
 #[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
 fn a_broken_file_is_a_clear_error_not_a_hang() {
-    if skip() {
-        return;
-    }
     let d = display();
     let bad = out_dir().join("broken.nii");
     std::fs::write(&bad, b"not a nifti file at all").unwrap();

@@ -77,11 +77,23 @@ def dominant(img: np.ndarray, channel: int) -> np.ndarray:
     return (rgb[..., channel] > 60) & (rgb[..., channel] > 1.6 * rgb[..., others].max(axis=-1))
 
 
+def show(viewer, qtbot, backend: str = "cpu"):
+    """A widget on `viewer`'s Labels layer with its gray field built on `backend`."""
+    from tricast._napari_widget import SurfaceWidget
+
+    widget = SurfaceWidget(viewer)
+    qtbot.addWidget(widget)
+    widget.field_box.setCurrentText("gray")
+    widget.backend_box.setCurrentText(backend)
+    widget.build()
+    widget.wait(60)
+    assert widget.error is None, widget.error
+    return widget
+
+
 @pytest.fixture
 def shown(make_napari_viewer, qtbot):
     from napari.utils.colormaps import DirectLabelColormap
-
-    from tricast._napari_widget import SurfaceWidget
 
     viewer = make_napari_viewer(show=True)  # napari draws nothing into a hidden canvas
     layer = viewer.add_labels(two_labels(), scale=(1.0, 1.0, 1.0), name="two")
@@ -89,14 +101,7 @@ def shown(make_napari_viewer, qtbot):
         color_dict={None: (0, 0, 0, 0), 0: (0, 0, 0, 0), 1: (1, 0, 0, 1), 2: (0, 0, 1, 1)}
     )
     viewer.dims.ndisplay = 3
-    widget = SurfaceWidget(viewer)
-    qtbot.addWidget(widget)
-    widget.field_box.setCurrentText("gray")
-    widget.backend_box.setCurrentText("cpu")
-    widget.build()
-    widget.wait(60)
-    assert widget.error is None, widget.error
-    return viewer, widget
+    return viewer, show(viewer, qtbot)
 
 
 def test_the_widget_shows_the_labels_in_their_colours(shown) -> None:
@@ -132,6 +137,15 @@ def test_turning_napari_s_camera_turns_the_picture(shown, angles) -> None:
         ours_c = centroid(dominant(ours, channel)) / size[0]
         theirs_c = centroid(dominant(shot, channel)) / shot.shape[1]
         assert np.linalg.norm(ours_c - theirs_c) < 0.05, (angles, channel, ours_c, theirs_c)
+
+
+def test_the_gpu_widget_agrees_with_the_cpu_one(shown, qtbot, gpu) -> None:
+    viewer, widget = shown
+    on_gpu = show(viewer, qtbot, "gpu")
+    assert on_gpu.scene is not None and on_gpu.scene.backend == "gpu"
+    a, b = widget.frame((96, 80)), on_gpu.frame((96, 80))
+    close = np.abs(a[..., :3].astype(int) - b[..., :3].astype(int)).max(axis=-1) <= 2
+    assert close.mean() * 100 >= tricast.COMPARE_THRESHOLDS["min_colour_agreement"]
 
 
 def test_saving_a_view_at_any_size(shown, tmp_path: Path) -> None:
