@@ -9,7 +9,7 @@ use tricast::analysis::{
     voxelize_spaced, Shape, ThinKind,
 };
 use tricast::cpu::CpuRenderer;
-use tricast::field::smooth::{smooth_field_with, SmoothOptions, DEFAULT_MARGIN};
+use tricast::field::smooth::{smooth_field_report, SmoothOptions, DEFAULT_MARGIN};
 use tricast::field::{pad_mask, Field, FieldKind, PAD};
 use tricast::render::{Filter, NormalMethod};
 use tricast::volume::{self, Mask, MaskRule};
@@ -96,7 +96,7 @@ fn solver_keeps_the_constraints_and_lowers_the_energy() {
         max_iterations: 5000,
         ..SmoothOptions::default()
     };
-    let (values, report) = smooth_field_with(&padded, &opts);
+    let (values, report) = smooth_field_report(&padded, &opts);
     assert_eq!(report.rounds.len(), opts.rounds + 1);
     assert!(report.band_voxels > 10_000 && report.region_voxels > report.band_voxels);
     // The first solve starts from the distance to the voxel faces (feasible) and must end far
@@ -226,7 +226,7 @@ fn bunny_256_preprocessing_time() {
         .expect("mask");
     let t = Instant::now();
     let padded = pad_mask(&mask, PAD);
-    let (_, rep) = smooth_field_with(&padded, &SmoothOptions::default());
+    let (_, rep) = smooth_field_report(&padded, &SmoothOptions::default());
     let secs = t.elapsed().as_secs_f64();
     println!(
         "bunny_256: {secs:.2} s on {} threads; band {} voxels, region {}; setup {:.2} s, solves {:.2} s, boundary {:.2} s",
@@ -290,8 +290,8 @@ fn the_sparse_path_equals_the_whole_grid_reference() {
             .mask(MaskRule::NonZero)
             .expect("mask");
         let padded = pad_mask(&mask, PAD);
-        let sparse = smooth_field_with(&padded, &SmoothOptions::default());
-        let reference = smooth_field_with(
+        let sparse = smooth_field_report(&padded, &SmoothOptions::default());
+        let reference = smooth_field_report(
             &padded,
             &SmoothOptions {
                 whole_grid: true,

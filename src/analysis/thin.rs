@@ -17,8 +17,9 @@
 //!   rendered surface stays behind the sharp edge along them (0 for a perfect edge).
 
 use super::Shape;
-use crate::cpu::{interp_value, locate, CpuRenderer};
-use crate::field::{cell_coefficients, CellCoefficients, PAD};
+use crate::cpu::{interp_value, CpuRenderer};
+use crate::field::{cell_coefficients, PAD};
+use crate::interp::CellCoefficients;
 use crate::render::Filter;
 use glam::DVec3;
 
@@ -150,7 +151,7 @@ impl<'a> RayProbe<'a> {
     /// renderer skips.
     fn value(&self, p: DVec3, cache: &mut Option<([usize; 3], CellCoefficients)>) -> f64 {
         let field = &self.renderer.field;
-        let (cell, local) = locate(field, p + DVec3::splat(PAD as f64));
+        let (cell, local) = field.locate(p + DVec3::splat(PAD as f64));
         if !self.renderer.grid.is_candidate(cell) {
             return field.get(cell[0], cell[1], cell[2]);
         }

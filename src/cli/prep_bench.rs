@@ -179,7 +179,7 @@ pub fn run(args: PrepBenchArgs) -> Result<ExitCode> {
 fn solver_report(name: &str, mask: &tricast::volume::Mask) {
     let padded = tricast::field::pad_mask(mask, tricast::field::PAD);
     let opts = tricast::field::smooth::SmoothOptions::default();
-    let (_, r) = tricast::field::smooth::smooth_field_with(&padded, &opts);
+    let (_, r) = tricast::field::smooth::smooth_field_report(&padded, &opts);
     println!();
     println!(
         "{name}: {} unknowns, {} with the rim; setup {:.0} ms, solves {:.0} ms, boundary values {:.0} ms, total {:.0} ms",

@@ -6,8 +6,8 @@ mod pass2;
 pub mod roots;
 pub mod traverse;
 
-pub use pass1::{interp_gradient, interp_value, locate, RayCaster, RayHit};
-pub use pass2::{image_space_normal, EDGE_FACTOR};
+pub use pass1::{interp_gradient, interp_value, RayCaster, RayHit};
+pub use pass2::image_space_normal;
 pub use traverse::CellGrid;
 
 use crate::field::{Field, FieldLabels};

@@ -2,7 +2,8 @@
 
 use super::roots::root_in_cell;
 use super::traverse::{clip_to_box, CellGrid, CellWalk};
-use crate::field::{cell_coefficients, CellCoefficients, Field};
+use crate::field::{cell_coefficients, Field};
+use crate::interp::CellCoefficients;
 use crate::interp::{tricubic_gradient, tricubic_value, trilinear_gradient, trilinear_value};
 use crate::render::{Filter, RenderStats};
 use glam::DVec3;
@@ -30,17 +31,6 @@ pub fn interp_gradient(filter: Filter, c: &CellCoefficients, p: DVec3) -> (f64, 
         Filter::Tricubic => tricubic_gradient(c, p),
         Filter::Trilinear => trilinear_gradient(c, p),
     }
-}
-
-/// The cell containing field-index point `p` (clamped to the grid) and `p` in its local frame.
-pub fn locate(field: &Field, p: DVec3) -> ([usize; 3], DVec3) {
-    let cd = field.cell_dims();
-    let mut cell = [0usize; 3];
-    for a in 0..3 {
-        cell[a] = (p[a].floor().max(0.0) as usize).min(cd[a] - 1);
-    }
-    let local = p - DVec3::new(cell[0] as f64, cell[1] as f64, cell[2] as f64);
-    (cell, local)
 }
 
 /// Casts rays through one field with one filter. `origin` and `dir` are in field index space;
@@ -80,7 +70,7 @@ impl RayCaster<'_> {
     /// Which side the ray starts on, +1 outside or −1 inside: usually outside; inside when the
     /// eye is in the solid, and then the first crossing out is the surface seen.
     fn start_sign(&self, p: DVec3, stats: &mut RenderStats) -> f64 {
-        let (c0, l0) = locate(self.field, p);
+        let (c0, l0) = self.field.locate(p);
         let start_value = if self.grid.is_candidate(c0) {
             stats.evaluations += 1;
             interp_value(

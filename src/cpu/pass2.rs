@@ -1,7 +1,8 @@
 //! The frame: which pixels are cast (by mode), object-space hit interpolation for the others,
 //! edge detection, normals and shading (SPEC §5).
 
-use super::pass1::{interp_gradient, locate, RayCaster, RayHit};
+use super::pass1::{interp_gradient, RayCaster, RayHit};
+use crate::render::EDGE_FACTOR;
 use super::traverse::CellGrid;
 use crate::field::{cell_coefficients, Field, FieldLabels};
 use crate::render::{
@@ -10,9 +11,6 @@ use crate::render::{
 use glam::{DMat4, DVec3};
 use rayon::prelude::*;
 
-/// Two hit points `k` pixels apart belong to one surface when they are closer than
-/// `EDGE_FACTOR · k` pixel footprints (admits surfaces up to ≈ 75° from facing the eye).
-pub const EDGE_FACTOR: f64 = 4.0;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Px {
@@ -229,7 +227,7 @@ pub fn hit_label(
     p: DVec3,
 ) -> u16 {
     let pi = to_index.transform_point3(p);
-    let (cell, local) = locate(field, pi);
+    let (cell, local) = field.locate(pi);
     let c = cell_coefficients(field, cell[0], cell[1], cell[2]);
     let (_, g) = interp_gradient(filter, &c, local);
     labels.hit_label(pi, g.normalize_or_zero())
@@ -244,7 +242,7 @@ pub fn gradient_normal(
     p: DVec3,
     dir: DVec3,
 ) -> DVec3 {
-    let (cell, local) = locate(field, to_index.transform_point3(p));
+    let (cell, local) = field.locate(to_index.transform_point3(p));
     let c = cell_coefficients(field, cell[0], cell[1], cell[2]);
     let (_, g) = interp_gradient(filter, &c, local);
     let n = field.normal_to_world(g);

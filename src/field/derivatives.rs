@@ -3,21 +3,8 @@
 //! At the outermost grid layer indices are clamped (one-sided differences).
 
 use super::Field;
+use crate::interp::{CellCoefficients, ORDERS};
 
-/// Derivative orders in storage order: (dx, dy, dz) for f, f_x, f_y, f_z, f_xy, f_xz, f_yz, f_xyz.
-pub const ORDERS: [[usize; 3]; 8] = [
-    [0, 0, 0],
-    [1, 0, 0],
-    [0, 1, 0],
-    [0, 0, 1],
-    [1, 1, 0],
-    [1, 0, 1],
-    [0, 1, 1],
-    [1, 1, 1],
-];
-
-/// The 8 values of the cell's 8 corners; corner `c` is at offset (c & 1, (c >> 1) & 1, c >> 2).
-pub type CellCoefficients = [[f64; 8]; 8];
 
 /// `[f, f_x, f_y, f_z, f_xy, f_xz, f_yz, f_xyz]` at voxel (i, j, k) by central differences.
 pub fn corner_derivatives(field: &Field, i: usize, j: usize, k: usize) -> [f64; 8] {

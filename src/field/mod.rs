@@ -17,7 +17,7 @@ pub(crate) mod neighbours;
 pub mod smooth;
 
 pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
-pub use derivatives::{cell_coefficients, corner_derivatives, CellCoefficients, ORDERS};
+pub use derivatives::{cell_coefficients, corner_derivatives};
 pub use distance::{signed_distance, signed_distance_sparse, signed_distance_with};
 pub use labels::{label_rule, FieldLabels};
 pub use neighbours::{
@@ -96,7 +96,7 @@ impl Field {
                     margin,
                     ..smooth::SmoothOptions::default()
                 };
-                smooth::smooth_field_progress(&padded, &opts, progress)?.0
+                smooth::smooth_field_with(&padded, &opts, progress)?.0
             }
         };
         Ok(Field {
@@ -134,6 +134,18 @@ impl Field {
             }
         }
         outside != 0 && outside != 8
+    }
+
+    /// The cell containing field-index point `p` (clamped to the grid) and `p` in its local
+    /// frame.
+    pub fn locate(&self, p: DVec3) -> ([usize; 3], DVec3) {
+        let cd = self.cell_dims();
+        let mut cell = [0usize; 3];
+        for a in 0..3 {
+            cell[a] = (p[a].floor().max(0.0) as usize).min(cd[a] - 1);
+        }
+        let local = p - DVec3::new(cell[0] as f64, cell[1] as f64, cell[2] as f64);
+        (cell, local)
     }
 
     /// Number of cells along each axis.

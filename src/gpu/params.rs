@@ -73,7 +73,7 @@ impl Params {
             flags: [0, 0, 0, 0],
             misc: [
                 s.step_size as f32,
-                crate::cpu::EDGE_FACTOR as f32,
+                crate::render::EDGE_FACTOR as f32,
                 (2.0 * tan / s.height as f64) as f32,
                 if sh.light_dir.is_none() { 1.0 } else { 0.0 },
             ],

@@ -1,7 +1,7 @@
 //! Tricubic Hermite interpolation: the tensor product of the 1D cubic Hermite basis over the 8
 //! corners and the 8 derivative orders `f, f_x, f_y, f_z, f_xy, f_xz, f_yz, f_xyz` (64 terms).
 
-use crate::field::{CellCoefficients, ORDERS};
+use super::{CellCoefficients, ORDERS};
 use glam::DVec3;
 
 /// 1D Hermite weights at `t`: `w[corner][order]`, corner 0 or 1, order 0 (value) or 1 (derivative):

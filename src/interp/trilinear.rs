@@ -1,6 +1,6 @@
 //! Trilinear interpolation of the same field's corner values (the paper's Fig. 1 baseline).
 
-use crate::field::CellCoefficients;
+use super::CellCoefficients;
 use glam::DVec3;
 
 /// Value of the trilinear interpolant of the corners' `f` at local point `p`.

@@ -81,6 +81,11 @@ impl NormalMethod {
     }
 }
 
+/// Two hit points `k` pixels apart belong to one surface when they are closer than
+/// `EDGE_FACTOR · k` pixel footprints (admits surfaces up to ≈ 75° from facing the eye): the
+/// rule of both backends' pass 2.
+pub const EDGE_FACTOR: f64 = 4.0;
+
 /// Everything that decides a frame besides the field.
 #[derive(Debug, Clone)]
 pub struct RenderSettings {

@@ -17,7 +17,7 @@ pub fn surface_distance(field: &Field, p: DVec3) -> f64 {
     );
     let c = q.clamp(DVec3::ZERO, hi);
     let outside = (field.to_world(c) - p).length();
-    let (cell, local) = crate::cpu::locate(field, c);
+    let (cell, local) = field.locate(c);
     let corners = crate::field::cell_coefficients(field, cell[0], cell[1], cell[2]);
     crate::interp::trilinear_value(&corners, local).abs() * voxel_size(field) + outside
 }

@@ -166,7 +166,7 @@ pub struct RoundReport {
     pub seconds: f64,
 }
 
-/// What [`smooth_field_with`] did.
+/// What [`smooth_field_report`] did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SmoothReport {
     /// Unknowns (band voxels).
@@ -186,7 +186,7 @@ pub struct SmoothReport {
 
 /// The smooth field on the (padded) mask's grid, in voxels, negative inside.
 pub fn smooth_field(mask: &Mask, margin: f64) -> Vec<f64> {
-    smooth_field_with(
+    smooth_field_report(
         mask,
         &SmoothOptions {
             margin,
@@ -197,16 +197,16 @@ pub fn smooth_field(mask: &Mask, margin: f64) -> Vec<f64> {
 }
 
 /// [`smooth_field`] with every setting exposed, and a report of what the solver did.
-pub fn smooth_field_with(mask: &Mask, opts: &SmoothOptions) -> (Vec<f64>, SmoothReport) {
-    match smooth_field_progress(mask, opts, &NoProgress) {
+pub fn smooth_field_report(mask: &Mask, opts: &SmoothOptions) -> (Vec<f64>, SmoothReport) {
+    match smooth_field_with(mask, opts, &NoProgress) {
         Ok(r) => r,
         Err(Cancelled) => unreachable!("NoProgress never cancels"),
     }
 }
 
-/// [`smooth_field_with`] reporting its stages (distance, band, one stage per solve with the
+/// [`smooth_field_report`] reporting its stages (distance, band, one stage per solve with the
 /// iteration cap as its total) and stopping within one iteration of a cancel.
-pub fn smooth_field_progress(
+pub fn smooth_field_with(
     mask: &Mask,
     opts: &SmoothOptions,
     progress: &dyn Progress,
