@@ -18,6 +18,7 @@ use pyo3::exceptions::{
 };
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use rayon::prelude::*;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
@@ -65,6 +66,35 @@ fn scene_error(e: SceneError) -> PyErr {
     }
 }
 
+/// Ask Linux to back a large, not yet touched allocation with transparent huge pages (where
+/// they are enabled in `madvise` mode, as on Debian): 512 times fewer page faults on first write.
+fn advise_huge_pages<T>(v: &mut [T]) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        // Smaller blocks come from glibc's heap once a first big one was freed (its mmap
+        // threshold grows up to 32 MiB), already faulted in: advising them only costs.
+        const SMALLEST: usize = 32 << 20;
+        let start = v.as_mut_ptr() as usize;
+        let end = start + std::mem::size_of_val(v);
+        if end - start < SMALLEST {
+            return;
+        }
+        let aligned = start.next_multiple_of(HUGE);
+        if end > aligned + HUGE {
+            // SAFETY: the range lies inside `v`'s allocation; MADV_HUGEPAGE changes only how the
+            // kernel backs the pages, never their contents, and a failure is harmless.
+            unsafe {
+                libc::madvise(
+                    aligned as *mut libc::c_void,
+                    (end - aligned) / HUGE * HUGE,
+                    libc::MADV_HUGEPAGE,
+                );
+            }
+        }
+    }
+}
+
 /// A grid of values with its voxel-to-world affine (`tricast.Volume` wraps it).
 #[pyclass(frozen, name = "Volume", module = "tricast._tricast")]
 struct PyVolume {
@@ -86,14 +116,24 @@ impl PyVolume {
         if values.ndim() != 1 {
             return Err(value_error("values must be a 1-D array"));
         }
-        fn copy<T: numpy::Element + Copy>(a: &Bound<'_, PyUntypedArray>) -> PyResult<Vec<T>> {
+        // A zeroed vector is mapped lazily: asked for huge pages (as NumPy does for its own
+        // arrays) and written in parallel, the copy costs about what NumPy's does.
+        fn copy<T: numpy::Element + Copy + Default + Send + Sync>(
+            a: &Bound<'_, PyUntypedArray>,
+        ) -> PyResult<Vec<T>> {
             let a = a
                 .cast::<PyArray1<T>>()
                 .map_err(|e| value_error(e.to_string()))?;
-            a.readonly()
+            let view = a.readonly();
+            let src = view
                 .as_slice()
-                .map(<[T]>::to_vec)
-                .map_err(|_| value_error("values must be contiguous"))
+                .map_err(|_| value_error("values must be contiguous"))?;
+            let mut out = vec![T::default(); src.len()];
+            advise_huge_pages(&mut out);
+            out.par_chunks_mut(1 << 16)
+                .zip(src.par_chunks(1 << 16))
+                .for_each(|(d, s)| d.copy_from_slice(s));
+            Ok(out)
         }
         let dt = values.dtype();
         let is = |other: Bound<'_, numpy::PyArrayDescr>| dt.is_equiv_to(&other);
@@ -412,8 +452,19 @@ fn vec3(v: Option<[f64; 3]>) -> Option<DVec3> {
     v.map(DVec3::from_array)
 }
 
-fn frame_arrays<'py>(py: Python<'py>, frame: &Frame) -> PyResult<Bound<'py, PyDict>> {
+/// The frame's pixels as arrays: always `rgba`, and the G-buffer when `gbuffer` is set.
+fn frame_arrays<'py>(
+    py: Python<'py>,
+    frame: &Frame,
+    gbuffer: bool,
+) -> PyResult<Bound<'py, PyDict>> {
     let (h, w) = (frame.height, frame.width);
+    let d = PyDict::new(py);
+    let rgba: Vec<u8> = frame.rgba.iter().flatten().copied().collect();
+    d.set_item("rgba", PyArray1::from_vec(py, rgba).reshape([h, w, 4])?)?;
+    if !gbuffer {
+        return Ok(d);
+    }
     let n = h * w;
     let mut hit = Vec::with_capacity(n);
     let mut position = Vec::with_capacity(n * 3);
@@ -436,7 +487,6 @@ fn frame_arrays<'py>(py: Python<'py>, frame: &Frame) -> PyResult<Bound<'py, PyDi
     } else {
         frame.labels.clone()
     };
-    let d = PyDict::new(py);
     d.set_item("hit", PyArray1::from_vec(py, hit).reshape([h, w])?)?;
     d.set_item(
         "position",
@@ -444,8 +494,6 @@ fn frame_arrays<'py>(py: Python<'py>, frame: &Frame) -> PyResult<Bound<'py, PyDi
     )?;
     d.set_item("normal", PyArray1::from_vec(py, normal).reshape([h, w, 3])?)?;
     d.set_item("label", PyArray1::from_vec(py, labels).reshape([h, w])?)?;
-    let rgba: Vec<u8> = frame.rgba.iter().flatten().copied().collect();
-    d.set_item("rgba", PyArray1::from_vec(py, rgba).reshape([h, w, 4])?)?;
     Ok(d)
 }
 
@@ -500,9 +548,10 @@ impl PyScene {
         })
     }
 
-    /// One frame as a dict of arrays: rgba (H, W, 4) uint8, hit (H, W) bool, position and normal
-    /// (H, W, 3) float64 (world; zero where nothing was hit), label (H, W) int64.
-    #[pyo3(signature = (width, height, eye, target, up, fov, mode, normals, filter, light, color, background))]
+    /// One frame as a dict of arrays: rgba (H, W, 4) uint8 and, with `gbuffer`, hit (H, W) bool,
+    /// position and normal (H, W, 3) float64 (world; zero where nothing was hit), label (H, W)
+    /// int64.
+    #[pyo3(signature = (width, height, eye, target, up, fov, mode, normals, filter, light, color, background, gbuffer))]
     #[allow(clippy::too_many_arguments)]
     fn frame<'py>(
         &self,
@@ -519,6 +568,7 @@ impl PyScene {
         light: Option<[f64; 3]>,
         color: Option<[f64; 3]>,
         background: Option<[f64; 3]>,
+        gbuffer: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
         if !(1..=16384).contains(&width) || !(1..=16384).contains(&height) {
             return Err(value_error(format!(
@@ -568,7 +618,7 @@ impl PyScene {
                 .render(&settings)
                 .map_err(|e| PyRuntimeError::new_err(format!("{e:#}")))
         })?;
-        frame_arrays(py, &frame)
+        frame_arrays(py, &frame, gbuffer)
     }
 
     /// "gpu" or "cpu".

@@ -2,15 +2,14 @@
 //! edge detection, normals and shading (SPEC §5).
 
 use super::pass1::{interp_gradient, RayCaster, RayHit};
-use crate::render::EDGE_FACTOR;
 use super::traverse::CellGrid;
 use crate::field::{cell_coefficients, Field, FieldLabels};
+use crate::render::EDGE_FACTOR;
 use crate::render::{
     background, shade, Camera, Frame, Hit, Mode, NormalMethod, RenderSettings, RenderStats,
 };
 use glam::{DMat4, DVec3};
 use rayon::prelude::*;
-
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Px {

@@ -5,7 +5,6 @@
 use super::Field;
 use crate::interp::{CellCoefficients, ORDERS};
 
-
 /// `[f, f_x, f_y, f_z, f_xy, f_xz, f_yz, f_xyz]` at voxel (i, j, k) by central differences.
 pub fn corner_derivatives(field: &Field, i: usize, j: usize, k: usize) -> [f64; 8] {
     let (i, j, k) = (i as isize, j as isize, k as isize);

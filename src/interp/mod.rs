@@ -25,4 +25,3 @@ pub const ORDERS: [[usize; 3]; 8] = [
 
 /// Per derivative order (in [`ORDERS`]), the values at the cell's 8 corners; corner `c` is at offset (c & 1, (c >> 1) & 1, c >> 2).
 pub type CellCoefficients = [[f64; 8]; 8];
-

@@ -226,6 +226,14 @@ pub(super) fn volume_from_payload(
 
 pub(super) fn check_finite(vox: &Voxels) -> Result<(), String> {
     if let Voxels::F32(v) = vox {
+        use rayon::prelude::*;
+        // One pass that vectorises (no early exit within a chunk); the counts only on failure.
+        let finite = v
+            .par_chunks(1 << 16)
+            .all(|c| c.iter().fold(true, |ok, x| ok & x.is_finite()));
+        if finite {
+            return Ok(());
+        }
         let nan = v.iter().filter(|x| x.is_nan()).count();
         if nan > 0 {
             return Err(format!(

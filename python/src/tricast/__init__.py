@@ -300,6 +300,7 @@ class Scene:
         light: Sequence[float] | None,
         color: Sequence[float] | None,
         background: Sequence[float] | None,
+        gbuffer: bool,
     ) -> dict[str, npt.NDArray[Any]]:
         w, h = (int(v) for v in size)
 
@@ -324,6 +325,7 @@ class Scene:
             v3(light),
             v3(color),
             v3(background),
+            gbuffer,
         )
 
     def render(
@@ -351,7 +353,7 @@ class Scene:
         the background, RGB in [0, 1]. The field is never uploaded again.
         """
         rgba: npt.NDArray[np.uint8] = self._frame(
-            size, eye, target, up, fov, mode, normals, filter, light, color, background
+            size, eye, target, up, fov, mode, normals, filter, light, color, background, False
         )["rgba"]
         return rgba
 
@@ -373,7 +375,7 @@ class Scene:
         hit with ``labels`` (0 for a miss or without labels). Misses have zero position and
         normal. Arguments as for :meth:`render`.
         """
-        out = self._frame(size, eye, target, up, fov, mode, normals, filter, None, None, None)
+        out = self._frame(size, eye, target, up, fov, mode, normals, filter, None, None, None, True)
         del out["rgba"]
         return out
 

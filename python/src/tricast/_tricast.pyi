@@ -63,6 +63,7 @@ class Scene:
         light: list[float] | None,
         color: list[float] | None,
         background: list[float] | None,
+        gbuffer: bool,
     ) -> dict[str, npt.NDArray[Any]]: ...
     @property
     def backend(self) -> str: ...
