@@ -78,12 +78,11 @@ def dominant(img: np.ndarray, channel: int) -> np.ndarray:
 
 
 def show(viewer, qtbot, backend: str = "cpu"):
-    """A widget on `viewer`'s Labels layer with its gray field built on `backend`."""
+    """A widget on `viewer`'s Labels layer with its (default: smooth) field built on `backend`."""
     from tricast._napari_widget import SurfaceWidget
 
     widget = SurfaceWidget(viewer)
     qtbot.addWidget(widget)
-    widget.field_box.setCurrentText("gray")
     widget.backend_box.setCurrentText(backend)
     widget.build()
     widget.wait(60)
@@ -127,7 +126,7 @@ def test_turning_napari_s_camera_turns_the_picture(shown, angles) -> None:
     direct = tricast.Scene(
         widget.scene.volume,
         labels="all",
-        field="gray",
+        field="smooth",
         backend="cpu",
         colors={1: (1, 0, 0), 2: (0, 0, 1)},
     ).render(size=size, **view.render_args())
