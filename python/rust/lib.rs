@@ -214,10 +214,17 @@ impl PyVolume {
     }
 }
 
-/// Read a volume file (every format the CLI reads), with the GIL released.
+/// Read a volume file or Zarr store (every format the CLI reads), with the GIL released;
+/// `level` picks an OME-Zarr resolution level.
 #[pyfunction]
-fn load(py: Python<'_>, path: PathBuf) -> PyResult<PyVolume> {
-    let vol = py.detach(|| volume::load(&path)).map_err(read_error)?;
+#[pyo3(signature = (path, level=None))]
+fn load(py: Python<'_>, path: PathBuf, level: Option<usize>) -> PyResult<PyVolume> {
+    let opts = volume::ReadOptions { level };
+    let vol = py
+        .detach(|| {
+            volume::load_options_with(&path, &opts, |_, _| Ok(()), &tricast::progress::NoProgress)
+        })
+        .map_err(read_error)?;
     Ok(PyVolume {
         inner: Arc::new(vol),
     })

@@ -105,3 +105,26 @@ def test_npy_file_and_array_hold_the_same_values(tmp_path) -> None:
     assert f.dims == tricast.Volume(a).dims
     assert np.array_equal(f.to_numpy(), a)
     assert tricast.Volume(a).label_counts() == {0: int((a == 0).sum()), 3: int((a == 3).sum())}
+
+
+def test_a_zarr_directory_loads(tmp_path) -> None:
+    # A Zarr v2 array written by hand: raw little-endian chunks of 4 x 4 x 4, C order.
+    a = (ball(10, 3.5) * 5).astype(np.uint16)
+    root = tmp_path / "mask.zarr"
+    root.mkdir()
+    (root / ".zarray").write_text(
+        '{"zarr_format": 2, "shape": [10, 10, 10], "chunks": [4, 4, 4], "dtype": "<u2", '
+        '"compressor": null, "fill_value": 0, "order": "C", "filters": null}'
+    )
+    padded = np.zeros((12, 12, 12), np.uint16)
+    padded[:10, :10, :10] = a
+    for cz in range(3):
+        for cy in range(3):
+            for cx in range(3):
+                chunk = padded[cz * 4 : cz * 4 + 4, cy * 4 : cy * 4 + 4, cx * 4 : cx * 4 + 4]
+                (root / f"{cz}.{cy}.{cx}").write_bytes(chunk.astype("<u2").tobytes())
+    v = tricast.load(root)
+    assert v.dims == (10, 10, 10)
+    assert np.array_equal(v.to_numpy(), a)
+    with pytest.raises(OSError, match="has 1 level"):
+        tricast.load(root, level=2)

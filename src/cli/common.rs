@@ -44,9 +44,17 @@ pub struct MaskArgs {
     /// Gray data: inside is `value > T`.
     #[arg(long, value_name = "T")]
     pub threshold: Option<f64>,
+    /// The resolution level of a multiscale OME-Zarr image (default 0, the finest; `tricast
+    /// info` lists them).
+    #[arg(long, value_name = "N")]
+    pub level: Option<usize>,
 }
 
 impl MaskArgs {
+    pub fn read_options(&self) -> volume::ReadOptions {
+        volume::ReadOptions { level: self.level }
+    }
+
     pub fn rule(&self) -> MaskRule {
         match (self.label, self.threshold) {
             (Some(l), _) => MaskRule::Label(l),
@@ -100,8 +108,9 @@ pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) 
     let item = std::rc::Rc::new(std::cell::Cell::new(1usize));
     let item_seen = item.clone();
     let reading = super::progress::Bars::stderr();
-    let vol = volume::load_with(
+    let vol = volume::load_options_with(
         path,
+        &args.read_options(),
         move |dims, bytes| {
             item_seen.set(bytes);
             memory::check_preprocessing(dims, bytes, kind, labelled, None)

@@ -15,7 +15,33 @@ pub struct InfoArgs {
 }
 
 pub fn run(a: InfoArgs) -> Result<ExitCode> {
-    let vol = volume::load(&a.file)?;
+    if volume::is_zarr(&a.file) {
+        let levels = volume::zarr_levels(&a.file)?;
+        println!(
+            "levels:     {} (OME-Zarr; --level N picks one)",
+            levels.len()
+        );
+        for (i, l) in levels.iter().enumerate() {
+            let [sx, sy, sz] = volume::spacing_of(&l.affine);
+            println!(
+                "  {i}: {:<8} {}×{}×{}, spacing {sx:.4}×{sy:.4}×{sz:.4}",
+                if l.path.is_empty() {
+                    "(array)"
+                } else {
+                    &l.path
+                },
+                l.dims[0],
+                l.dims[1],
+                l.dims[2]
+            );
+        }
+    }
+    let vol = volume::load_options_with(
+        &a.file,
+        &a.mask.read_options(),
+        |_, _| Ok(()),
+        &tricast::progress::NoProgress,
+    )?;
     let info = VolumeInfo::of(&vol, a.mask.rule()).to_string();
     print!("{info}");
     if !info.ends_with('\n') {

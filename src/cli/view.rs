@@ -77,6 +77,9 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
     if !a.h_weight.is_finite() || !a.h_offset.is_finite() || !a.orbit.is_finite() {
         bail!("--h-weight, --h-offset and --orbit must be finite numbers");
     }
+    if a.mask.level.is_some() {
+        bail!("--level: the viewer opens level 0 only; `tricast render --level N` draws another");
+    }
     if a.frames == Some(0) {
         bail!("--frames must be at least 1");
     }

@@ -17,6 +17,7 @@ mod nrrd;
 mod palette;
 mod raw;
 mod stats;
+mod zarr;
 
 pub use error::VolumeError;
 pub use labels::{format_runs, value_counts, LabelMap, LabelSet, MAX_SELECTED_LABELS};
@@ -26,6 +27,7 @@ pub use palette::{
     default_colour, hsv_to_rgb, palette_for, parse_colour_table, read_colour_table, ColourTable,
 };
 pub use stats::VolumeInfo;
+pub use zarr::{is_zarr, levels as zarr_levels, Level as ZarrLevel};
 
 use crate::progress::{NoProgress, Progress};
 use glam::{DMat4, DVec3};
@@ -197,6 +199,24 @@ pub fn load_with(
     check: impl Fn([usize; 3], usize) -> Result<(), String> + 'static,
     progress: &dyn Progress,
 ) -> Result<Volume, VolumeError> {
+    load_options_with(path, &ReadOptions::default(), check, progress)
+}
+
+/// What a reader may be asked beyond the path.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// The resolution level of a multiscale image (OME-Zarr); `None`: level 0. Refused for
+    /// formats without levels.
+    pub level: Option<usize>,
+}
+
+/// [`load_with`] with [`ReadOptions`].
+pub fn load_options_with(
+    path: &Path,
+    opts: &ReadOptions,
+    check: impl Fn([usize; 3], usize) -> Result<(), String> + 'static,
+    progress: &dyn Progress,
+) -> Result<Volume, VolumeError> {
     struct Reset;
     impl Drop for Reset {
         fn drop(&mut self) {
@@ -205,7 +225,7 @@ pub fn load_with(
     }
     SIZE_CHECK.with(|c| *c.borrow_mut() = Some(Box::new(check)));
     let _reset = Reset;
-    load_reporting(path, progress)
+    load_reporting(path, opts, progress)
 }
 
 /// The check [`load_checked`] installed, if any.
@@ -217,16 +237,35 @@ pub(crate) fn size_check(dims: [usize; 3], item: usize) -> Result<(), String> {
 /// (NRRD, e.g. Slicer's `.seg.nrrd`); `.mha`, `.mhd` (MetaImage); `.npy` (NumPy); or `.json` /
 /// `.raw` (raw data with a JSON sidecar, as in `../shared/data`).
 pub fn load(path: &Path) -> Result<Volume, VolumeError> {
-    load_reporting(path, &NoProgress)
+    load_reporting(path, &ReadOptions::default(), &NoProgress)
 }
 
-fn load_reporting(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
+fn load_reporting(
+    path: &Path,
+    opts: &ReadOptions,
+    progress: &dyn Progress,
+) -> Result<Volume, VolumeError> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().to_lowercase())
         .unwrap_or_default();
     if !path.exists() {
         return Err(VolumeError::new(path, "no such file"));
+    }
+    if zarr::is_zarr(path) {
+        return zarr::read(path, opts, progress);
+    }
+    if name.trim_end_matches('/').ends_with(".zarr") || path.is_dir() {
+        return Err(VolumeError::new(
+            path,
+            "not a Zarr array or group (no zarr.json, .zarray or .zgroup in it)",
+        ));
+    }
+    if opts.level.is_some() {
+        return Err(VolumeError::new(
+            path,
+            "--level applies to multiscale images (OME-Zarr) only",
+        ));
     }
     if name.ends_with(".nii") || name.ends_with(".nii.gz") {
         nifti::read(path, progress)
@@ -241,8 +280,8 @@ fn load_reporting(path: &Path, progress: &dyn Progress) -> Result<Volume, Volume
     } else {
         Err(VolumeError::new(
             path,
-            "unknown file type (expected .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, or \
-             .raw/.json with a JSON sidecar)",
+            "unknown file type (expected .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, \
+             .raw/.json with a JSON sidecar, or a Zarr / OME-Zarr directory)",
         ))
     }
 }

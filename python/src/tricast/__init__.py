@@ -196,13 +196,14 @@ def _affine(spacing: Sequence[float] | None, affine: npt.ArrayLike | None) -> np
     return m
 
 
-def load(path: str | PathLike[str]) -> Volume:
-    """Read a volume file: .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, or .raw/.json.
+def load(path: str | PathLike[str], level: int | None = None) -> Volume:
+    """Read a volume file: .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, .raw/.json, or a Zarr
+    (v2, v3) / OME-Zarr directory (``level``: its resolution level, default 0, the finest).
 
     Raises ``FileNotFoundError`` for a missing file and ``OSError`` with the CLI's one-line message
     for one that cannot be read (truncated, lying header, unsupported type).
     """
-    return Volume._wrap(_tricast.load(path))
+    return Volume._wrap(_tricast.load(path, level))
 
 
 def _volume(v: Volume | npt.ArrayLike) -> Volume:
