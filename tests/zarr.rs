@@ -305,8 +305,11 @@ fn broken_stores_are_one_line_errors() {
     let e = volume::load(&c).unwrap_err().to_string();
     assert!(e.contains("axis 0 has size 2"), "{e}");
     // A directory that is no Zarr store, and --level on a NIfTI file.
-    let e = volume::load(&std::env::temp_dir()).unwrap_err().to_string();
+    let empty = dir("empty.zarr");
+    let e = volume::load(&empty).unwrap_err().to_string();
     assert!(e.contains("not a Zarr array or group"), "{e}");
+    let e = volume::load(&std::env::temp_dir()).unwrap_err().to_string();
+    assert!(e.contains("a Zarr / OME-Zarr directory"), "{e}");
     let nii = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/bunny_64.nii.gz");
     let e = volume::load_options_with(
         &nii,
@@ -317,7 +320,7 @@ fn broken_stores_are_one_line_errors() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("(OME-Zarr) only"), "{e}");
-    for p in [d, c] {
+    for p in [d, c, empty] {
         let _ = std::fs::remove_dir_all(p);
     }
 }

@@ -255,7 +255,7 @@ fn load_reporting(
     if zarr::is_zarr(path) {
         return zarr::read(path, opts, progress);
     }
-    if name.trim_end_matches('/').ends_with(".zarr") || path.is_dir() {
+    if name.ends_with(".zarr") {
         return Err(VolumeError::new(
             path,
             "not a Zarr array or group (no zarr.json, .zarray or .zgroup in it)",
