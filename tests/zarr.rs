@@ -324,3 +324,24 @@ fn broken_stores_are_one_line_errors() {
         let _ = std::fs::remove_dir_all(p);
     }
 }
+
+#[test]
+fn make_blob_writes_the_same_mask_as_npy_and_zarr() {
+    let d = dir("blob");
+    let (npy, zarr) = (d.join("b.npy"), d.join("b.zarr"));
+    for out in [&npy, &zarr] {
+        let (ok, _, err) = tricast(&["make-blob", "72", "-o", out.to_str().unwrap()]);
+        assert!(ok, "{err}");
+    }
+    let (a, b) = (volume::load(&npy).unwrap(), volume::load(&zarr).unwrap());
+    assert_eq!(a.dims, b.dims);
+    let (Voxels::U8(a), Voxels::U8(b)) = (&a.voxels, &b.voxels) else {
+        panic!("uint8 expected");
+    };
+    assert_eq!(a, b);
+    assert!(a.iter().any(|&v| v != 0));
+    // An existing directory is not replaced.
+    let (ok, _, err) = tricast(&["make-blob", "16", "-o", zarr.to_str().unwrap()]);
+    assert!(!ok && err.contains("exists"), "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}
