@@ -66,20 +66,19 @@ fn scene_error(e: SceneError) -> PyErr {
     }
 }
 
+/// Blocks from this size on are fresh mappings, asked for huge pages and copied on all cores.
+/// Smaller ones come from glibc's heap once a first big one was freed (its mmap threshold grows
+/// up to 32 MiB), already faulted in: one memcpy is fastest there.
+const HUGE_PAGES_FROM: usize = 32 << 20;
+
 /// Ask Linux to back a large, not yet touched allocation with transparent huge pages (where
 /// they are enabled in `madvise` mode, as on Debian): 512 times fewer page faults on first write.
 fn advise_huge_pages<T>(v: &mut [T]) {
     #[cfg(target_os = "linux")]
     {
         const HUGE: usize = 2 << 20;
-        // Smaller blocks come from glibc's heap once a first big one was freed (its mmap
-        // threshold grows up to 32 MiB), already faulted in: advising them only costs.
-        const SMALLEST: usize = 32 << 20;
         let start = v.as_mut_ptr() as usize;
         let end = start + std::mem::size_of_val(v);
-        if end - start < SMALLEST {
-            return;
-        }
         let aligned = start.next_multiple_of(HUGE);
         if end > aligned + HUGE {
             // SAFETY: the range lies inside `v`'s allocation; MADV_HUGEPAGE changes only how the
@@ -128,6 +127,9 @@ impl PyVolume {
             let src = view
                 .as_slice()
                 .map_err(|_| value_error("values must be contiguous"))?;
+            if std::mem::size_of_val(src) < HUGE_PAGES_FROM {
+                return Ok(src.to_vec()); // glibc's heap, one memcpy
+            }
             let mut out = vec![T::default(); src.len()];
             advise_huge_pages(&mut out);
             out.par_chunks_mut(1 << 16)

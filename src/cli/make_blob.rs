@@ -77,17 +77,26 @@ const CHUNK: u64 = 32;
 
 fn write_zarr(n: usize, out: &std::path::Path) -> Result<ExitCode> {
     if out.exists() {
-        bail!("{}: exists; remove it first (a Zarr directory is not replaced)", out.display());
+        bail!(
+            "{}: exists; remove it first (a Zarr directory is not replaced)",
+            out.display()
+        );
     }
     // Written beside the target and renamed at the end: an interrupted run leaves no store
     // under the target's name.
-    let name = out.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = out
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = out.with_file_name(format!(".{name}.partial-{}", std::process::id()));
     let written = write_zarr_to(n, &tmp);
     match written {
         Ok(inside) => {
             std::fs::rename(&tmp, out)?;
-            eprintln!("wrote {} ({n}³ Zarr v3, {inside} voxels inside)", out.display());
+            eprintln!(
+                "wrote {} ({n}³ Zarr v3, {inside} voxels inside)",
+                out.display()
+            );
             Ok(ExitCode::SUCCESS)
         }
         Err(e) => {

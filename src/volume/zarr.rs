@@ -52,6 +52,9 @@ pub struct Level {
 
 type Store = Arc<FilesystemStore>;
 
+/// Largest decoded chunk (or shard) accepted: each is decoded whole.
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
 fn store(path: &Path) -> Result<Store, String> {
     FilesystemStore::new(path)
         .map(Arc::new)
@@ -322,6 +325,24 @@ fn read_inner(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Resul
         4
     };
     super::nifti::checked_sizes(dims.map(|d| d as u64), item)?;
+    // Every chunk is decoded whole before its part inside the array is kept.
+    let n = array.shape().len();
+    let chunk: Vec<u64> = array
+        .chunk_shape(&vec![0; n])
+        .map_err(|e| e.to_string())?
+        .iter()
+        .map(|c| c.get())
+        .collect();
+    let chunk_bytes = chunk
+        .iter()
+        .try_fold(item as u64, |a, &c| a.checked_mul(c))
+        .filter(|&b| b <= MAX_CHUNK_BYTES);
+    if chunk_bytes.is_none() {
+        return Err(format!(
+            "chunks of {chunk:?} values are too large (the limit is {} MiB per chunk)",
+            MAX_CHUNK_BYTES >> 20
+        ));
+    }
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
