@@ -157,3 +157,32 @@ def test_saving_a_view_at_any_size(shown, tmp_path: Path) -> None:
     image = QImage(str(out))
     assert (image.width(), image.height()) == (333, 111)
     assert [p.name for p in tmp_path.iterdir()] == ["view.png"]
+
+
+def test_an_image_layer_is_thresholded_with_its_scale(make_napari_viewer, qtbot) -> None:
+    from tricast._napari_widget import SurfaceWidget
+
+    viewer = make_napari_viewer(show=True)
+    z, y, x = np.mgrid[:24, :32, :32]
+    # A gray ball, 2 units per voxel along z: round in the world.
+    intensity = 100.0 - np.sqrt((x - 15.5) ** 2 + (y - 15.5) ** 2 + (2 * (z - 11.5)) ** 2)
+    layer = viewer.add_image(intensity.astype(np.float32), scale=(2.0, 1.0, 1.0), name="gray")
+    layer.contrast_limits = (80.0, 100.0)
+    viewer.dims.ndisplay = 3
+    widget = SurfaceWidget(viewer)
+    qtbot.addWidget(widget)
+    widget.layer_box.setCurrentText("gray")
+    assert widget.threshold_spin.isEnabled() and not widget.labels_edit.isEnabled()
+    assert widget.threshold_spin.value() == pytest.approx(90.0)  # the contrast limits' middle
+    widget.backend_box.setCurrentText("cpu")
+    widget.build()
+    widget.wait(60)
+    assert widget.error is None, widget.error
+    assert widget.scene is not None
+    lo, hi = widget.scene.bounds
+    # Radius 10 (value > 90) in world units on every axis, z included thanks to the scale:
+    # voxel centres 19 apart along x and y, 9 voxels of 2 along z.
+    for a in range(3):
+        assert hi[a] - lo[a] == pytest.approx(19.0, abs=1.1), (a, lo, hi)
+    img = widget.frame((64, 64))
+    assert (img[..., :3].max(axis=-1) > 60).mean() > 0.2
