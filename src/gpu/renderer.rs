@@ -4,7 +4,8 @@ use super::buffer::Buffer;
 use super::context::{GpuContext, GpuOptions};
 use super::params::Params;
 use super::shaders::{
-    variant_index, VariantKey, CAST, FILL, RECAST, SHADE, SHADER_VARIANTS, STAGE_NAMES,
+    binding_of, variant_index, VariantKey, BINDING_NAMES, CAST, FILL, RECAST, SHADE,
+    SHADER_VARIANTS, STAGE_NAMES,
 };
 use crate::field::gpu_layout::{BrickLayout, LabelBricks};
 use crate::field::{Field, FieldLabels};
@@ -17,7 +18,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-const BINDINGS: u32 = 13;
+const BINDINGS: u32 = BINDING_NAMES.len() as u32;
 const TIMESTAMPS: u32 = STAGE_NAMES.len() as u32 + 1;
 /// The f32 bit pattern of the shader's NOT_CAST (−2.0).
 const NOT_CAST_BITS: u32 = 0xC000_0000;
@@ -360,38 +361,38 @@ impl GpuRenderer {
                 MemoryLocation::GpuOnly,
             )?,
         };
-        let bufs = [
-            &self.params_buffer,
-            &self.field.table,
-            &self.field.values,
-            &self.field.cells,
-            &f.hits,
-            &f.points,
-            &f.normals,
-            &f.rgba,
-            &f.counters,
-            &f.recast_list,
-            &f.recast_groups,
-            &self.field.label_bricks,
-            &self.field.palette,
+        // By the names the WGSL gives them (`shaders::BINDING_NAMES`).
+        let bufs: [(&str, &Buffer); BINDINGS as usize] = [
+            ("P", &self.params_buffer),
+            ("brick_table", &self.field.table),
+            ("brick_values", &self.field.values),
+            ("brick_cells", &self.field.cells),
+            ("hits", &f.hits),
+            ("points", &f.points),
+            ("normals", &f.normals),
+            ("rgba", &f.rgba),
+            ("counters", &f.counters),
+            ("recast_list", &f.recast_list),
+            ("recast_groups", &f.recast_groups),
+            ("label_bricks", &self.field.label_bricks),
+            ("palette", &self.field.palette),
         ];
-        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = bufs
-            .iter()
-            .map(|b| {
-                [vk::DescriptorBufferInfo {
-                    buffer: b.raw,
-                    offset: 0,
-                    range: vk::WHOLE_SIZE,
-                }]
-            })
-            .collect();
+        let mut infos = Vec::with_capacity(bufs.len());
+        for (name, b) in bufs {
+            let binding = binding_of(name).with_context(|| format!("no binding named {name}"))?;
+            let info = [vk::DescriptorBufferInfo {
+                buffer: b.raw,
+                offset: 0,
+                range: vk::WHOLE_SIZE,
+            }];
+            infos.push((binding, info));
+        }
         let writes: Vec<vk::WriteDescriptorSet> = infos
             .iter()
-            .enumerate()
-            .map(|(i, info)| {
+            .map(|(binding, info)| {
                 vk::WriteDescriptorSet::default()
                     .dst_set(self.descriptor_set)
-                    .dst_binding(i as u32)
+                    .dst_binding(*binding)
                     .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
                     .buffer_info(info)
             })

@@ -17,6 +17,33 @@ pub const FILL: usize = 1;
 pub const RECAST: usize = 2;
 pub const SHADE: usize = 3;
 
+/// The storage buffers every stage binds, by binding number: `@group(0) @binding(N) var NAME`
+/// in the WGSL (pinned by `bindings_match_the_wgsl`). The renderer writes its descriptors by
+/// these names.
+pub const BINDING_NAMES: [&str; 13] = [
+    "P",
+    "brick_table",
+    "brick_values",
+    "brick_cells",
+    "hits",
+    "points",
+    "normals",
+    "rgba",
+    "counters",
+    "recast_list",
+    "recast_groups",
+    "label_bricks",
+    "palette",
+];
+
+/// The binding number of the buffer the WGSL calls `name`.
+pub fn binding_of(name: &str) -> Option<u32> {
+    BINDING_NAMES
+        .iter()
+        .position(|n| *n == name)
+        .map(|i| i as u32)
+}
+
 /// In the table: the stage does not depend on that constant.
 const ANY: u32 = u32::MAX;
 
@@ -130,6 +157,49 @@ mod tests {
         let b = variant_index(SHADE, with).unwrap();
         assert_ne!(a, b);
         assert_ne!(SHADER_VARIANTS[a].spirv, SHADER_VARIANTS[b].spirv);
+    }
+}
+
+#[cfg(test)]
+mod bindings {
+    use super::{binding_of, BINDING_NAMES};
+
+    /// Every `@group(0) @binding(N) var<…> NAME` of every shader file has N = the index of
+    /// NAME in [`BINDING_NAMES`], and every name there is declared once.
+    #[test]
+    fn bindings_match_the_wgsl() {
+        let files = [
+            include_str!("../../shaders/common.wgsl"),
+            include_str!("../../shaders/raycast.wgsl"),
+            include_str!("../../shaders/fill.wgsl"),
+            include_str!("../../shaders/recast.wgsl"),
+            include_str!("../../shaders/shade.wgsl"),
+        ];
+        let mut seen = Vec::new();
+        for line in files.iter().flat_map(|f| f.lines()) {
+            let Some(rest) = line.trim().strip_prefix("@group(0) @binding(") else {
+                assert!(!line.contains("@binding("), "unexpected binding: {line}");
+                continue;
+            };
+            let (n, decl) = rest.split_once(')').expect("binding number");
+            let n: u32 = n.parse().expect("a number");
+            let name = decl
+                .split_once('>')
+                .map(|(_, r)| r)
+                .unwrap_or(decl)
+                .trim()
+                .split(':')
+                .next()
+                .expect("a name")
+                .trim_start_matches("var")
+                .trim();
+            assert_eq!(binding_of(name), Some(n), "{line}");
+            seen.push(name.to_string());
+        }
+        seen.sort();
+        let mut all: Vec<String> = BINDING_NAMES.iter().map(|s| s.to_string()).collect();
+        all.sort();
+        assert_eq!(seen, all);
     }
 }
 
