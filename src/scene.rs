@@ -135,6 +135,8 @@ pub struct Scene {
     bounds: (DVec3, DVec3),
     kind: FieldKind,
     labelled: bool,
+    /// With labels: the label value and the colour of each palette index.
+    palette: Vec<(i64, [f64; 3])>,
     /// `Some` on the GPU backend.
     pub device: Option<DeviceSummary>,
 }
@@ -187,6 +189,14 @@ impl Scene {
         };
         let kind = field.kind;
         let labelled = labels.is_some();
+        let palette = labels.as_ref().map_or(Vec::new(), |l| {
+            l.map
+                .values
+                .iter()
+                .copied()
+                .zip(l.colours.iter().copied())
+                .collect()
+        });
         let (renderer, device): (Box<dyn Renderer + Send>, _) = match opts.backend {
             Backend::Cpu => (Box::new(CpuRenderer::with_labels(field, labels)), None),
             Backend::Gpu => {
@@ -210,6 +220,7 @@ impl Scene {
             bounds,
             kind,
             labelled,
+            palette,
             device,
         })
     }
@@ -228,6 +239,28 @@ impl Scene {
         self.labelled
     }
 
+    /// The selected labels (ascending) and their colours.
+    pub fn label_colours(&self) -> Vec<(i64, [f64; 3])> {
+        self.palette.iter().skip(1).copied().collect()
+    }
+
+    /// New colours for some of the selected labels (the others keep theirs), without
+    /// preprocessing or uploading the field again. Errors for a label outside the selection.
+    pub fn set_colours_of(&mut self, colours: &[(i64, [f64; 3])]) -> anyhow::Result<()> {
+        if !self.labelled {
+            anyhow::bail!("the scene was made without labels: there are no label colours to set");
+        }
+        let mut palette: Vec<[f64; 3]> = self.palette.iter().map(|p| p.1).collect();
+        for &(label, rgb) in colours {
+            let i = self.palette[1..]
+                .iter()
+                .position(|p| p.0 == label)
+                .ok_or_else(|| anyhow::anyhow!("label {label} is not in the scene's selection"))?;
+            palette[i + 1] = rgb;
+        }
+        self.set_label_colours(&palette)
+    }
+
     /// The camera for `request` framing this scene's mask in an image of `aspect` (w / h).
     pub fn camera(&self, request: &CameraRequest, aspect: f64) -> Result<Camera, String> {
         request.camera(self.bounds, aspect)
@@ -241,6 +274,13 @@ impl Renderer for Scene {
     /// One frame; the field stays where it is (on the device for the GPU).
     fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame> {
         self.renderer.render(settings)
+    }
+    fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> anyhow::Result<()> {
+        self.renderer.set_label_colours(colours)?;
+        for (p, &c) in self.palette.iter_mut().zip(colours) {
+            p.1 = c;
+        }
+        Ok(())
     }
 }
 
@@ -293,6 +333,19 @@ mod tests {
         let cam = scene.camera(&CameraRequest::default(), 1.0).unwrap();
         let frame = scene.render(&RenderSettings::new(16, 16, cam)).unwrap();
         assert!(frame.labels.contains(&3));
+        // Recolouring: the pixels of label 3 take the new colour, nothing else changes.
+        let red = [1.0, 0.0, 0.0];
+        scene.set_colours_of(&[(3, red)]).unwrap();
+        assert_eq!(scene.label_colours(), vec![(3, red)]);
+        let again = scene.render(&RenderSettings::new(16, 16, cam)).unwrap();
+        assert_eq!(again.hits, frame.hits);
+        for (p, &l) in again.rgba.iter().zip(&again.labels) {
+            if l == 3 {
+                assert!(p[0] > 0 && p[1] == p[2] && p[1] < p[0], "{p:?}");
+            }
+        }
+        assert!(scene.set_colours_of(&[(4, red)]).is_err());
+        assert!(scene.set_colours_of(&[(3, [2.0, 0.0, 0.0])]).is_err());
         let absent = Selection {
             labels: Some(LabelSet::List(vec![7])),
             ..Default::default()

@@ -344,3 +344,47 @@ fn gpu_labels_match_cpu_on_the_atlas() {
         assert_eq!(g.ctx.validation_errors(), 0);
     }
 }
+
+/// New label colours reach the GPU without a new upload: the recoloured frame equals the CPU
+/// reference's with the same colours, and the geometry is unchanged.
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn gpu_label_colours_change_without_a_new_upload() {
+    use tricast::field::FieldLabels;
+    use tricast::volume::{palette_for, LabelSet};
+    let vol = volume::load(&data("tests/data/dk_atlas_labels_1mm.nii.gz")).expect("load");
+    let map = vol
+        .label_map(&"3,17".parse::<LabelSet>().expect("set"))
+        .expect("labels");
+    let mask = map.mask(vol.affine);
+    let field = Field::from_mask(&mask, FieldKind::default());
+    let colours = palette_for(&map, None, [0.9, 0.9, 0.9]);
+    let labels = FieldLabels::new(map, colours).expect("labels");
+    let mut g = GpuRenderer::with_labels(
+        &field,
+        Some(&labels),
+        &GpuOptions {
+            device: None,
+            validation: true,
+        },
+    )
+    .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");
+    let mut cpu = CpuRenderer::with_labels(field.clone(), Some(labels.clone()));
+    let s = framed(&field, 96);
+    let before = g.render(&s).expect("gpu frame");
+    let recoloured = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
+    for r in [&mut g as &mut dyn Renderer, &mut cpu] {
+        r.set_label_colours(&recoloured).expect("recolour");
+    }
+    let a = g.render(&s).expect("gpu frame");
+    let b = Renderer::render(&mut cpu, &s).expect("cpu frame");
+    let d = frame_diff(&a, &b, &field.world_to_index());
+    assert!(d.passes(), "{d:?}");
+    assert_eq!(a.hits, before.hits);
+    assert_ne!(a.rgba, before.rgba);
+    assert!(g.set_label_colours(&recoloured[..2]).is_err());
+    assert_eq!(g.ctx.validation_errors(), 0);
+}

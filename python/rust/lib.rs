@@ -630,6 +630,22 @@ impl PyScene {
         frame_arrays(py, &frame, gbuffer)
     }
 
+    /// New colours (RGB in [0, 1]) for some of the selected labels; the field stays where it
+    /// is (on the device for the GPU).
+    fn set_colors(&self, py: Python<'_>, colors: Vec<(i64, [f64; 3])>) -> PyResult<()> {
+        py.detach(|| -> PyResult<()> {
+            self.lock()?
+                .set_colours_of(&colors)
+                .map_err(|e| value_error(format!("{e:#}")))
+        })
+    }
+
+    /// The selected labels (ascending) with their colours.
+    #[getter]
+    fn colors(&self) -> PyResult<Vec<(i64, [f64; 3])>> {
+        Ok(self.lock()?.label_colours())
+    }
+
     /// "gpu" or "cpu".
     #[getter]
     fn backend(&self) -> &'static str {

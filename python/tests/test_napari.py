@@ -138,6 +138,20 @@ def test_turning_napari_s_camera_turns_the_picture(shown, angles) -> None:
         assert np.linalg.norm(ours_c - theirs_c) < 0.05, (angles, channel, ours_c, theirs_c)
 
 
+def test_a_new_layer_colormap_recolours_without_a_rebuild(shown) -> None:
+    from napari.utils.colormaps import DirectLabelColormap
+
+    viewer, widget = shown
+    scene = widget.scene
+    viewer.layers["two"].colormap = DirectLabelColormap(
+        color_dict={None: (0, 0, 0, 0), 0: (0, 0, 0, 0), 1: (0, 1, 0, 1), 2: (0, 0, 1, 1)}
+    )
+    assert widget.scene is scene  # not preprocessed again
+    assert scene.colors[1] == (0.0, 1.0, 0.0)
+    img = widget.frame((120, 100))
+    assert dominant(img, 1).mean() > 0.05 and dominant(img, 0).mean() == 0
+
+
 def test_the_gpu_widget_agrees_with_the_cpu_one(shown, qtbot, gpu) -> None:
     viewer, widget = shown
     on_gpu = show(viewer, qtbot, "gpu")

@@ -288,3 +288,23 @@ def test_the_gil_is_released_while_preprocessing() -> None:
         running = False
         t.join()
     assert ticks >= 0.3 * elapsed / 0.005, (ticks, elapsed)
+
+
+@pytest.mark.parametrize("backend", ["cpu", "gpu"])
+def test_label_colours_change_without_preprocessing(backend: str, request) -> None:
+    if backend == "gpu":
+        request.getfixturevalue("gpu")
+    labels = np.where(ball(32, 10), 1 + (np.mgrid[:32, :32, :32][2] > 15), 0).astype(np.uint8)
+    scene = tricast.Scene(labels, labels="all", field="gray", backend=backend)
+    assert set(scene.colors) == {1, 2}
+    before = scene.gbuffer(size=SIZE)
+    img = scene.render(size=SIZE, colors={2: (0.0, 1.0, 0.0)})
+    assert scene.colors[2] == (0.0, 1.0, 0.0)
+    two = before["label"] == 2
+    rgb = img[..., :3].astype(int)
+    assert (rgb[two][:, 1] >= rgb[two][:, 0]).all() and (rgb[two][:, 1] >= rgb[two][:, 2]).all()
+    assert np.array_equal(scene.gbuffer(size=SIZE)["hit"], before["hit"])
+    with pytest.raises(ValueError, match="label 9 is not in"):
+        scene.set_colors({9: (1, 0, 0)})
+    with pytest.raises(ValueError, match="without labels"):
+        tricast.Scene(labels, field="gray", backend="cpu").set_colors({1: (1, 0, 0)})

@@ -62,4 +62,11 @@ impl Renderer for CpuRenderer {
     fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame> {
         Ok(CpuRenderer::render(self, settings))
     }
+    fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> anyhow::Result<()> {
+        crate::render::check_palette(self.labels.as_ref().map(|l| l.colours.len()), colours)?;
+        if let Some(l) = &mut self.labels {
+            l.colours = colours.to_vec();
+        }
+        Ok(())
+    }
 }

@@ -86,17 +86,7 @@ impl FieldBuffers {
             Some(lb) if !lb.words.is_empty() => &lb.words,
             _ => &placeholder,
         };
-        let mut colours: Vec<[f32; 4]> = labels
-            .map(|l| {
-                l.colours
-                    .iter()
-                    .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32, 1.0])
-                    .collect()
-            })
-            .unwrap_or_default();
-        if colours.is_empty() {
-            colours.push([0.0; 4]);
-        }
+        let colours = GpuRenderer::palette_data(labels.map_or(&[], |l| &l.colours));
         let contents: [(&str, &[u8]); 5] = [
             ("brick table", bytemuck::cast_slice(&layout.table)),
             ("brick values", bytemuck::cast_slice(&layout.values)),
@@ -727,7 +717,51 @@ fn upload(ctx: &GpuContext, name: &str, data: &[u8]) -> Result<Buffer> {
     Ok(dst)
 }
 
+impl GpuRenderer {
+    /// The palette on the device: one RGBA per palette index (a placeholder without labels).
+    fn palette_data(colours: &[[f64; 3]]) -> Vec<[f32; 4]> {
+        let mut out: Vec<[f32; 4]> = colours
+            .iter()
+            .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32, 1.0])
+            .collect();
+        if out.is_empty() {
+            out.push([0.0; 4]);
+        }
+        out
+    }
+}
+
 impl Renderer for GpuRenderer {
+    fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> Result<()> {
+        let current = self.field.label_values.as_ref().map(Vec::len);
+        crate::render::check_palette(current, colours)?;
+        if self.in_flight {
+            bail!("a frame is in flight: finish it before changing the label colours");
+        }
+        let data = Self::palette_data(colours);
+        let new = upload(&self.ctx, "palette", bytemuck::cast_slice(&data))?;
+        let mut old = std::mem::replace(&mut self.field.palette, new);
+        // SAFETY: no frame is in flight (every frame waits for its fence), so neither the old
+        // palette nor the descriptor set is in use.
+        unsafe {
+            old.destroy(&self.ctx);
+            if self.frame.is_some() {
+                let info = [vk::DescriptorBufferInfo {
+                    buffer: self.field.palette.raw,
+                    offset: 0,
+                    range: vk::WHOLE_SIZE,
+                }];
+                let write = vk::WriteDescriptorSet::default()
+                    .dst_set(self.descriptor_set)
+                    .dst_binding(binding_of("palette").context("the palette binding")?)
+                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                    .buffer_info(&info);
+                self.ctx.device.update_descriptor_sets(&[write], &[]);
+            }
+        }
+        Ok(())
+    }
+
     fn name(&self) -> String {
         format!(
             "gpu: {} ({})",

@@ -162,6 +162,24 @@ pub trait Renderer {
     /// What draws the image, e.g. "cpu reference" or the GPU's device name.
     fn name(&self) -> String;
     fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame>;
+    /// Replace the colour of every palette index of the labels (as `FieldLabels::colours`)
+    /// without preprocessing or uploading the field again. Errors without labels, or for a
+    /// palette of another length.
+    fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> anyhow::Result<()>;
+}
+
+/// The check both backends make before taking new label colours: `current` is the palette now.
+pub fn check_palette(current: Option<usize>, colours: &[[f64; 3]]) -> anyhow::Result<()> {
+    let Some(n) = current else {
+        anyhow::bail!("the field was made without labels: there are no label colours to set");
+    };
+    if colours.len() != n {
+        anyhow::bail!("{} colours for a palette of {n}", colours.len());
+    }
+    if !colours.iter().flatten().all(|c| (0.0..=1.0).contains(c)) {
+        anyhow::bail!("label colours must be in [0, 1]");
+    }
+    Ok(())
 }
 
 impl Frame {

@@ -268,6 +268,23 @@ class Scene:
         )
         self.volume = vol
 
+    def set_colors(self, colors: Mapping[int, Sequence[float]]) -> None:
+        """New colours ``{label: (r, g, b)}`` in [0, 1] for some of the selected labels; the others
+        keep theirs. Nothing is preprocessed or uploaded again. ``ValueError`` for a label outside
+        the selection or a scene made without ``labels``."""
+        items = []
+        for k, v in colors.items():
+            rgb = tuple(float(c) for c in v)
+            if len(rgb) != 3:
+                raise ValueError(f"colors[{k}] must be (r, g, b), got {v!r}")
+            items.append((int(k), (rgb[0], rgb[1], rgb[2])))
+        self._inner.set_colors(items)
+
+    @property
+    def colors(self) -> dict[int, tuple[float, float, float]]:
+        """The selected labels and their colours (empty without ``labels``)."""
+        return {k: (v[0], v[1], v[2]) for k, v in self._inner.colors}
+
     @property
     def backend(self) -> str:
         """``"gpu"`` or ``"cpu"``."""
@@ -342,6 +359,7 @@ class Scene:
         light: Sequence[float] | None = None,
         color: Sequence[float] | None = None,
         background: Sequence[float] | None = None,
+        colors: Mapping[int, Sequence[float]] | None = None,
     ) -> npt.NDArray[np.uint8]:
         """One frame as an ``(height, width, 4)`` uint8 RGBA array, row 0 at the top.
 
@@ -351,8 +369,11 @@ class Scene:
         ``"hit-interp"``, ``"hit-interp-edges"``, ``"coarse3"``; ``normals``: ``"gradient"`` or
         ``"image"``; ``filter``: ``"tricubic"`` or ``"trilinear"``. ``light`` is the direction
         towards the light (default: a headlight); ``color`` the surface colour and ``background``
-        the background, RGB in [0, 1]. The field is never uploaded again.
+        the background, RGB in [0, 1]; ``colors`` is :meth:`set_colors` first (it stays). The field
+        is never uploaded again.
         """
+        if colors is not None:
+            self.set_colors(colors)
         rgba: npt.NDArray[np.uint8] = self._frame(
             size, eye, target, up, fov, mode, normals, filter, light, color, background, False
         )["rgba"]

@@ -269,10 +269,20 @@ class SurfaceWidget(QWidget):
             self._set_status(self._job_result["error"], error=True)
             return
         self.scene = self._job_result["scene"]
+        colormap = getattr(getattr(self._scene_layer, "events", None), "colormap", None)
+        if colormap is not None and self.scene.colors:
+            colormap.connect(self._recolour)
         self._set_status(
             f"{self.scene.field} field of {self._scene_layer.name} in "
             f"{self._job_result['seconds']:.1f} s on {self.scene.renderer}"
         )
+        self.render_now(full=True)
+
+    def _recolour(self, *_: object) -> None:
+        """The Labels layer's colours changed: recolour the surface (nothing is preprocessed)."""
+        if self.scene is None or not self.scene.colors:
+            return
+        self.scene.set_colors(label_colours(self._scene_layer, list(self.scene.colors)))
         self.render_now(full=True)
 
     def _set_status(self, text: str, error: bool = False) -> None:
