@@ -115,6 +115,7 @@ def test_the_widget_shows_the_labels_in_their_colours(shown) -> None:
 @pytest.mark.parametrize("angles", [(0, 0, 90), (0, 0, 0), (30, -40, 70), (-20, 60, 150)])
 def test_turning_napari_s_camera_turns_the_picture(shown, angles) -> None:
     viewer, widget = shown
+    layer = viewer.layers["two"]
     camera = widget._camera()
     camera.angles = angles
     camera.perspective = 20
@@ -124,7 +125,7 @@ def test_turning_napari_s_camera_turns_the_picture(shown, angles) -> None:
     # The same camera given to tricast directly, mirrored as napari draws (right-handed order).
     view = widget.current_view(size)
     direct = tricast.Scene(
-        widget.scene.volume,
+        layer_volume(layer.data, layer.scale, layer.translate),
         labels="all",
         field="smooth",
         backend="cpu",

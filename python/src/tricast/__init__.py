@@ -266,7 +266,8 @@ class Scene:
             progress,
             cancel,
         )
-        self.volume = vol
+        # The scene keeps only the field (in the renderer), not the volume's values.
+        self._described = repr(vol)
 
     def set_colors(self, colors: Mapping[int, Sequence[float]]) -> None:
         """New colours ``{label: (r, g, b)}`` in [0, 1] for some of the selected labels; the others
@@ -402,7 +403,7 @@ class Scene:
         return out
 
     def __repr__(self) -> str:
-        return f"<tricast.Scene {self.field} field on {self.renderer}, volume {self.volume!r}>"
+        return f"<tricast.Scene {self.field} field on {self.renderer}, of {self._described}>"
 
 
 _SCENE_KEYS = (
