@@ -5,7 +5,8 @@
 //! [`interp`], the Hermite tricubic and trilinear interpolants of one cell as pure functions of
 //! its coefficients, shared by both renderers) → [`render`] (camera and
 //! settings shared by the backends) → [`cpu`] (the f64 reference renderer) | [`gpu`] →
-//! [`scene`] (a volume made ready to draw, for the commands and the Python package) → [`analysis`]
+//! [`scene`] (a volume made ready to draw, for the commands and the Python package); [`mesh`]
+//! (triangle meshes of the zero set, beside the renderers) → [`analysis`]
 //! (accuracy on analytic shapes) → the `tricast` binary (`src/cli`).
 
 pub mod analysis;
@@ -13,6 +14,7 @@ pub mod cpu;
 pub mod field;
 pub mod gpu;
 pub mod interp;
+pub mod mesh;
 pub mod progress;
 pub mod render;
 pub mod scene;

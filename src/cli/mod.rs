@@ -8,6 +8,7 @@ mod devices;
 mod figures;
 mod info;
 mod make_blob;
+mod mesh;
 mod prep_bench;
 mod progress;
 mod render;
@@ -49,6 +50,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Time the preprocessing (median of runs, peak memory, stages): BENCHMARKS.md's table.
     BenchPreprocess(prep_bench::PrepBenchArgs),
+    /// Write a triangle mesh (.ply, .stl, .obj) of the surface (the smooth field by default).
+    Mesh(mesh::MeshArgs),
     /// Write an N³ blobby test mask (for the preprocessing benchmarks).
     #[command(hide = true)]
     MakeBlob(make_blob::MakeBlobArgs),
@@ -84,6 +87,7 @@ pub fn main() -> ExitCode {
         Command::Devices => devices::run(),
         Command::BenchPreprocess(a) => prep_bench::run(a),
         Command::MakeBlob(a) => make_blob::run(a),
+        Command::Mesh(a) => mesh::run(a),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,307 @@
+//! Triangle meshes of a field's zero set, for export (`tricast mesh`): surface nets on the
+//! field's grid — one vertex per cell whose eight corners do not share one sign (the renderers'
+//! candidate cells), one quad per grid edge whose ends differ in sign, split along its shorter
+//! diagonal — with every vertex then moved onto the zero set of the tricubic interpolant the
+//! renderers draw (Newton steps along its gradient), and its normal the unit gradient there.
+//!
+//! The quads close up because every sign change of an edge gets one: the mesh is watertight.
+//! Positions are world coordinates of the field's affine; normals point outwards (outside is
+//! `f > 0`); triangles turn counter-clockwise seen from outside. Hand-written: surface nets are a
+//! few dozen lines, and the projection onto this interpolant is what no mesh crate does.
+
+mod write;
+
+pub use write::{write_mesh, MeshFormat};
+
+use crate::field::{cell_coefficients, Field};
+use crate::interp::{tricubic_gradient, CellCoefficients};
+use glam::DVec3;
+use rayon::prelude::*;
+use std::collections::HashMap;
+
+/// Newton steps of the projection onto the zero set, and how close is close enough (field
+/// units: voxels of the smallest spacing).
+const PROJECTION_STEPS: usize = 12;
+const PROJECTION_TOLERANCE: f64 = 1e-9;
+/// A vertex moves at most this far (voxels) from where surface nets put it.
+const MAX_MOVE: f64 = 1.0;
+
+/// A triangle mesh in world coordinates with a unit normal per vertex.
+#[derive(Debug, Clone, Default)]
+pub struct Mesh {
+    pub positions: Vec<DVec3>,
+    pub normals: Vec<DVec3>,
+    pub triangles: Vec<[u32; 3]>,
+}
+
+/// Where the field is inside (the sign rule of `Field::is_candidate_cell`).
+#[inline]
+fn inside(f: f64) -> bool {
+    f <= 0.0
+}
+
+/// Mean of the crossings of the cell's twelve edges (linear in the corner values), in field
+/// index coordinates.
+fn surface_nets_point(field: &Field, c: [usize; 3]) -> DVec3 {
+    let corner = |n: usize| field.get(c[0] + (n & 1), c[1] + ((n >> 1) & 1), c[2] + (n >> 2));
+    let values: [f64; 8] = std::array::from_fn(corner);
+    let offset = |n: usize| DVec3::new((n & 1) as f64, ((n >> 1) & 1) as f64, (n >> 2) as f64);
+    let mut sum = DVec3::ZERO;
+    let mut count = 0.0f64;
+    for a in 0..8 {
+        for axis in 0..3 {
+            let b = a | (1 << axis);
+            if b == a {
+                continue;
+            }
+            let (fa, fb) = (values[a], values[b]);
+            if inside(fa) != inside(fb) {
+                let t = (fa / (fa - fb)).clamp(0.0, 1.0);
+                sum += offset(a).lerp(offset(b), t);
+                count += 1.0;
+            }
+        }
+    }
+    let base = DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64);
+    base + sum / count.max(1.0)
+}
+
+/// Newton steps from `start` (field index coordinates) onto the interpolant's zero set; the
+/// point and the gradient there.
+fn project(field: &Field, start: DVec3) -> (DVec3, DVec3) {
+    let mut cache: Option<([usize; 3], CellCoefficients)> = None;
+    let mut eval = |p: DVec3| {
+        let (cell, local) = field.locate(p);
+        let coeffs = match &cache {
+            Some((c, k)) if *c == cell => *k,
+            _ => {
+                let k = cell_coefficients(field, cell[0], cell[1], cell[2]);
+                cache = Some((cell, k));
+                k
+            }
+        };
+        tricubic_gradient(&coeffs, local)
+    };
+    let mut p = start;
+    let (mut v, mut g) = eval(p);
+    for _ in 0..PROJECTION_STEPS {
+        if v.abs() < PROJECTION_TOLERANCE || g.length_squared() < 1e-24 {
+            break;
+        }
+        let mut next = p - g * (v / g.length_squared());
+        let moved = next - start;
+        if moved.length() > MAX_MOVE {
+            next = start + moved * (MAX_MOVE / moved.length());
+        }
+        p = next;
+        (v, g) = eval(p);
+    }
+    (p, g)
+}
+
+impl Mesh {
+    /// The mesh of `field`'s zero set (see the module doc).
+    pub fn from_field(field: &Field) -> Mesh {
+        let [cx, cy, cz] = field.cell_dims();
+        // Candidate cells in raster order: vertex i belongs to cells[i].
+        let cells: Vec<[usize; 3]> = (0..cz)
+            .into_par_iter()
+            .flat_map_iter(|k| {
+                (0..cy).flat_map(move |j| {
+                    (0..cx)
+                        .filter(move |&i| field.is_candidate_cell(i, j, k))
+                        .map(move |i| [i, j, k])
+                })
+            })
+            .collect();
+        let placed: Vec<(DVec3, DVec3)> = cells
+            .par_iter()
+            .map(|&c| {
+                let (p, g) = project(field, surface_nets_point(field, c));
+                (field.to_world(p), field.normal_to_world(g))
+            })
+            .collect();
+        let id: HashMap<[usize; 3], u32> = cells
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| (c, i as u32))
+            .collect();
+        let [nx, ny, nz] = field.dims;
+        let triangles: Vec<[u32; 3]> = (1..nz)
+            .into_par_iter()
+            .flat_map_iter(|k| {
+                let (id, placed) = (&id, &placed);
+                (1..ny).flat_map(move |j| {
+                    (1..nx).flat_map(move |i| {
+                        let mut out = Vec::new();
+                        let v = [i, j, k];
+                        let here = inside(field.get(i, j, k));
+                        for a in 0..3 {
+                            let mut w = v;
+                            w[a] += 1;
+                            if w[a] >= field.dims[a] || inside(field.get(w[0], w[1], w[2])) == here
+                            {
+                                continue;
+                            }
+                            let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+                            let cell = |sb: usize, sc: usize| {
+                                let mut q = v;
+                                q[b] -= sb;
+                                q[c] -= sc;
+                                id.get(&q).copied()
+                            };
+                            // Counter-clockwise about +a (b × c = a).
+                            let quad = [cell(0, 0), cell(1, 0), cell(1, 1), cell(0, 1)];
+                            let Some(mut q) = quad.into_iter().collect::<Option<Vec<u32>>>() else {
+                                continue;
+                            };
+                            // Outward is +a when the inside is at the lower end.
+                            if !here {
+                                q.reverse();
+                            }
+                            let pos = |t: u32| placed[t as usize].0;
+                            if (pos(q[0]) - pos(q[2])).length_squared()
+                                <= (pos(q[1]) - pos(q[3])).length_squared()
+                            {
+                                out.push([q[0], q[1], q[2]]);
+                                out.push([q[0], q[2], q[3]]);
+                            } else {
+                                out.push([q[0], q[1], q[3]]);
+                                out.push([q[1], q[2], q[3]]);
+                            }
+                        }
+                        out
+                    })
+                })
+            })
+            .collect();
+        let (positions, normals) = placed.into_iter().unzip();
+        Mesh {
+            positions,
+            normals,
+            triangles,
+        }
+    }
+
+    /// Each triangle split in four at its edges' midpoints, each midpoint moved onto the zero
+    /// set like the vertices: the flat triangles' distance to the curved surface (what makes a
+    /// convex shape's mesh enclose too little) falls fourfold.
+    pub fn refined(&self, field: &Field) -> Mesh {
+        // Midpoint ids in the order the edges are met: the result does not depend on threads.
+        let first = self.positions.len() as u32;
+        let mut ids: HashMap<(u32, u32), u32> = HashMap::new();
+        let mut edges: Vec<(u32, u32)> = Vec::new();
+        let mut mid = |a: u32, b: u32| -> u32 {
+            let key = (a.min(b), a.max(b));
+            *ids.entry(key).or_insert_with(|| {
+                edges.push(key);
+                first + edges.len() as u32 - 1
+            })
+        };
+        let triangles: Vec<[u32; 3]> = self
+            .triangles
+            .iter()
+            .flat_map(|&[a, b, c]| {
+                let (ab, bc, ca) = (mid(a, b), mid(b, c), mid(c, a));
+                [[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]
+            })
+            .collect();
+        let to_index = field.world_to_index();
+        let added: Vec<(DVec3, DVec3)> = edges
+            .par_iter()
+            .map(|&(a, b)| {
+                let m = (self.positions[a as usize] + self.positions[b as usize]) * 0.5;
+                let (p, g) = project(field, to_index.transform_point3(m));
+                (field.to_world(p), field.normal_to_world(g))
+            })
+            .collect();
+        let mut positions = self.positions.clone();
+        let mut normals = self.normals.clone();
+        for (p, n) in added {
+            positions.push(p);
+            normals.push(n);
+        }
+        Mesh {
+            positions,
+            normals,
+            triangles,
+        }
+    }
+
+    /// Enclosed volume (world units³): the divergence theorem over the triangles.
+    pub fn volume(&self) -> f64 {
+        self.triangles
+            .par_iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| self.positions[i as usize]);
+                a.dot(b.cross(c)) / 6.0
+            })
+            .sum::<f64>()
+    }
+
+    /// Edges not shared by exactly two triangles (0 for a closed 2-manifold surface).
+    pub fn open_or_shared_edges(&self) -> usize {
+        let mut count: HashMap<(u32, u32), u32> = HashMap::new();
+        for t in &self.triangles {
+            for e in 0..3 {
+                let (a, b) = (t[e], t[(e + 1) % 3]);
+                *count.entry((a.min(b), a.max(b))).or_default() += 1;
+            }
+        }
+        count.values().filter(|&&n| n != 2).count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::FieldKind;
+    use crate::volume::Mask;
+    use glam::DMat4;
+
+    fn ball(n: usize, r: f64) -> Mask {
+        let c = (n as f64 - 1.0) / 2.0 + 0.23;
+        let mut inside = vec![false; n * n * n];
+        for k in 0..n {
+            for j in 0..n {
+                for i in 0..n {
+                    let d = DVec3::new(i as f64 - c, j as f64 - c, k as f64 - c + 0.11).length();
+                    inside[i + n * (j + n * k)] = d <= r;
+                }
+            }
+        }
+        Mask {
+            dims: [n; 3],
+            inside,
+            affine: DMat4::IDENTITY,
+        }
+    }
+
+    #[test]
+    fn a_ball_meshes_closed_on_its_zero_set() {
+        let field = Field::from_mask(&ball(24, 7.3), FieldKind::default());
+        let mesh = Mesh::from_field(&field);
+        assert!(mesh.triangles.len() > 1000, "{}", mesh.triangles.len());
+        assert_eq!(mesh.open_or_shared_edges(), 0);
+        let to_index = field.world_to_index();
+        for (p, n) in mesh.positions.iter().zip(&mesh.normals) {
+            let q = to_index.transform_point3(*p);
+            let (cell, local) = field.locate(q);
+            let v = crate::interp::tricubic_value(
+                &cell_coefficients(&field, cell[0], cell[1], cell[2]),
+                local,
+            );
+            assert!(v.abs() < 1e-6, "{v} at {q}");
+            assert!((n.length() - 1.0).abs() < 1e-9);
+        }
+        // Outward and counter-clockwise: a positive volume near the ball's.
+        let v = mesh.volume();
+        let exact = 4.0 / 3.0 * std::f64::consts::PI * 7.3f64.powi(3);
+        assert!((v / exact - 1.0).abs() < 0.05, "{v} vs {exact}");
+        // Refined: four times the triangles, still closed, a little more volume (convex).
+        let fine = mesh.refined(&field);
+        assert_eq!(fine.triangles.len(), 4 * mesh.triangles.len());
+        assert_eq!(fine.open_or_shared_edges(), 0);
+        assert!(fine.volume() > v);
+    }
+}
