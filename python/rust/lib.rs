@@ -672,6 +672,66 @@ impl PyScene {
     }
 }
 
+/// A triangle mesh of the field's zero set (`tricast mesh`): vertices and normals (N, 3)
+/// float64 in world x, y, z; faces (M, 3) int64, counter-clockwise seen from outside.
+#[pyfunction]
+#[pyo3(signature = (volume, field, labels, threshold, refine, progress, cancel))]
+#[allow(clippy::too_many_arguments)]
+fn mesh<'py>(
+    py: Python<'py>,
+    volume: &PyVolume,
+    field: &str,
+    labels: Option<&Bound<'_, PyAny>>,
+    threshold: Option<f64>,
+    refine: u32,
+    progress: Option<&Bound<'_, PyAny>>,
+    cancel: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let kind = parse_kind(field, None, None)?;
+    if refine > 3 {
+        return Err(value_error("refine must be 0 to 3"));
+    }
+    let selection = Selection {
+        rule: threshold.map_or(MaskRule::NonZero, MaskRule::Threshold),
+        labels: parse_labels(labels)?,
+        colours: None,
+    };
+    let vol = volume.inner.clone();
+    let m = run_cancellable(py, progress, cancel, move |p| {
+        let selected = selection.apply(&vol)?;
+        let f = tricast::field::Field::from_mask_with(&selected.mask, kind, p)?;
+        if f.inside_bounds_world().is_none() {
+            return Err(SceneError::Input(
+                "the mask has no surface left after preprocessing".into(),
+            ));
+        }
+        let mut m = tricast::mesh::Mesh::from_field(&f);
+        for _ in 0..refine {
+            m = m.refined(&f);
+        }
+        Ok(m)
+    })?;
+    let flat = |v: &[DVec3]| -> Vec<f64> { v.iter().flat_map(|p| p.to_array()).collect() };
+    let d = PyDict::new(py);
+    let (nv, nt) = (m.positions.len(), m.triangles.len());
+    d.set_item(
+        "vertices",
+        PyArray1::from_vec(py, flat(&m.positions)).reshape([nv, 3])?,
+    )?;
+    d.set_item(
+        "normals",
+        PyArray1::from_vec(py, flat(&m.normals)).reshape([nv, 3])?,
+    )?;
+    let faces: Vec<i64> = m
+        .triangles
+        .iter()
+        .flatten()
+        .map(|&i| i64::from(i))
+        .collect();
+    d.set_item("faces", PyArray1::from_vec(py, faces).reshape([nt, 3])?)?;
+    Ok(d)
+}
+
 /// Panics on purpose: the tests check that a panic reaches Python as an exception.
 #[pyfunction]
 fn _panic_for_tests(on_worker: bool, py: Python<'_>) -> PyResult<()> {
@@ -689,6 +749,7 @@ fn _tricast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVolume>()?;
     m.add_class::<PyScene>()?;
     m.add_function(wrap_pyfunction!(load, m)?)?;
+    m.add_function(wrap_pyfunction!(mesh, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add("CancelledError", m.py().get_type::<CancelledError>())?;
     let thresholds = PyDict::new(m.py());

@@ -308,3 +308,20 @@ def test_label_colours_change_without_preprocessing(backend: str, request) -> No
         scene.set_colors({9: (1, 0, 0)})
     with pytest.raises(ValueError, match="without labels"):
         tricast.Scene(labels, field="gray", backend="cpu").set_colors({1: (1, 0, 0)})
+
+
+def test_a_mesh_of_the_surface() -> None:
+    r = 10.3
+    m = tricast.mesh(ball(40, r), refine=1)
+    v, f, n = m["vertices"], m["faces"], m["normals"]
+    assert v.shape[1] == 3 and f.shape[1] == 3 and n.shape == v.shape
+    c = np.array([19.5 + 0.1, 19.5 - 0.2, 19.5 + 0.3])  # conftest's ball centre, (x, y, z)
+    radial = np.linalg.norm(v - c, axis=1)
+    assert np.abs(radial - r).mean() < 0.1
+    outward = ((v - c) / radial[:, None] * n).sum(axis=1)
+    assert (outward > 0.99).mean() > 0.99
+    a, b, cc = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    volume = np.einsum("ij,ij->i", a, np.cross(b, cc)).sum() / 6
+    assert volume == pytest.approx(4 / 3 * np.pi * r**3, rel=0.02)
+    with pytest.raises(ValueError, match="empty mask"):
+        tricast.mesh(np.zeros((8, 8, 8)))

@@ -37,6 +37,7 @@ __all__ = [
     "Volume",
     "__version__",
     "load",
+    "mesh",
     "render",
 ]
 
@@ -404,6 +405,29 @@ class Scene:
 
     def __repr__(self) -> str:
         return f"<tricast.Scene {self.field} field on {self.renderer}, of {self._described}>"
+
+
+def mesh(
+    volume: Volume | npt.ArrayLike,
+    field: str = "smooth",
+    labels: str | Sequence[int] | None = None,
+    threshold: float | None = None,
+    refine: int = 1,
+    progress: Progress | None = None,
+    cancel: threading.Event | None = None,
+) -> dict[str, npt.NDArray[Any]]:
+    """A closed triangle mesh of the surface, as ``tricast mesh`` writes it.
+
+    Returns ``vertices`` and ``normals`` (N, 3) float64 in world ``(x, y, z)`` and ``faces``
+    (M, 3) int64, counter-clockwise seen from outside. Vertices lie on the tricubic interpolant's
+    zero set; ``refine`` splits every triangle in four that many times. For napari's Surface layer
+    (axes ``z, y, x``) pass ``(vertices[:, ::-1], faces)``. Preprocessing as for :class:`Scene`.
+    """
+    vol = _volume(volume)
+    label_arg: str | list[int] | None = (
+        labels if labels is None or isinstance(labels, str) else [int(v) for v in labels]
+    )
+    return _tricast.mesh(vol._inner, field, label_arg, threshold, int(refine), progress, cancel)
 
 
 _SCENE_KEYS = (

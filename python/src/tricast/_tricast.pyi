@@ -79,4 +79,13 @@ class Scene:
         self,
     ) -> tuple[tuple[float, float, float], tuple[float, float, float]]: ...
 
+def mesh(
+    volume: Volume,
+    field: str,
+    labels: str | list[int] | None,
+    threshold: float | None,
+    refine: int,
+    progress: Callable[[str, int, int], object] | None,
+    cancel: Any,
+) -> dict[str, npt.NDArray[Any]]: ...
 def _panic_for_tests(on_worker: bool) -> None: ...
