@@ -81,7 +81,7 @@ pub struct SceneOptions {
 }
 
 impl SceneOptions {
-    /// The smooth field on the default GPU; validation as `TRICAST_VALIDATION` says.
+    /// `kind` on `backend`, the default device; validation as `TRICAST_VALIDATION` says.
     pub fn new(kind: FieldKind, backend: Backend) -> SceneOptions {
         SceneOptions {
             kind,

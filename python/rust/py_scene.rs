@@ -1,0 +1,246 @@
+//! `tricast._tricast.Scene`: a preprocessed volume in a renderer, and frames as arrays.
+
+use crate::args::*;
+use crate::errors::*;
+use crate::py_volume::*;
+use crate::worker::*;
+use glam::DVec3;
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::exceptions::PyRuntimeError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::sync::Mutex;
+use tricast::render::{
+    CameraRequest, Filter, Frame, Mode, NormalMethod, RenderSettings, Renderer, Shading,
+};
+use tricast::scene::{Backend, Scene, SceneOptions, Selection};
+use tricast::volume::MaskRule;
+
+/// A point or vector as Python sees it.
+pub(crate) type Xyz = (f64, f64, f64);
+
+/// A preprocessed volume in a renderer (`tricast.Scene` wraps it).
+#[pyclass(frozen, name = "Scene", module = "tricast._tricast")]
+pub(crate) struct PyScene {
+    scene: Mutex<Scene>,
+    backend: Backend,
+}
+
+impl PyScene {
+    fn lock(&self) -> PyResult<std::sync::MutexGuard<'_, Scene>> {
+        self.scene
+            .lock()
+            .map_err(|_| PyRuntimeError::new_err("the scene was poisoned by a panic"))
+    }
+}
+
+/// The frame's pixels as arrays: always `rgba`, and the G-buffer when `gbuffer` is set.
+pub(crate) fn frame_arrays<'py>(
+    py: Python<'py>,
+    frame: &Frame,
+    gbuffer: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (h, w) = (frame.height, frame.width);
+    let d = PyDict::new(py);
+    let rgba: Vec<u8> = frame.rgba.iter().flatten().copied().collect();
+    d.set_item("rgba", PyArray1::from_vec(py, rgba).reshape([h, w, 4])?)?;
+    if !gbuffer {
+        return Ok(d);
+    }
+    let n = h * w;
+    let mut hit = Vec::with_capacity(n);
+    let mut position = Vec::with_capacity(n * 3);
+    let mut normal = Vec::with_capacity(n * 3);
+    for (p, nrm) in frame.hits.iter().zip(&frame.normals) {
+        hit.push(p.is_some());
+        match p {
+            Some(p) => {
+                position.extend(p.point.to_array());
+                normal.extend(nrm.to_array());
+            }
+            None => {
+                position.extend([0.0; 3]);
+                normal.extend([0.0; 3]);
+            }
+        }
+    }
+    let labels = if frame.labels.is_empty() {
+        vec![0i64; n]
+    } else {
+        frame.labels.clone()
+    };
+    d.set_item("hit", PyArray1::from_vec(py, hit).reshape([h, w])?)?;
+    d.set_item(
+        "position",
+        PyArray1::from_vec(py, position).reshape([h, w, 3])?,
+    )?;
+    d.set_item("normal", PyArray1::from_vec(py, normal).reshape([h, w, 3])?)?;
+    d.set_item("label", PyArray1::from_vec(py, labels).reshape([h, w])?)?;
+    Ok(d)
+}
+
+#[pymethods]
+impl PyScene {
+    #[new]
+    #[pyo3(signature = (volume, field, labels, threshold, colors, backend, device, h_weight, h_offset, progress, cancel))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        volume: &PyVolume,
+        field: &str,
+        labels: Option<&Bound<'_, PyAny>>,
+        threshold: Option<f64>,
+        colors: Option<&Bound<'_, PyAny>>,
+        backend: &str,
+        device: Option<String>,
+        h_weight: Option<f64>,
+        h_offset: Option<f64>,
+        progress: Option<&Bound<'_, PyAny>>,
+        cancel: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyScene> {
+        let kind = parse_kind(field, h_weight, h_offset)?;
+        let backend: Backend = choice(backend, "backend")?;
+        let labels = parse_labels(labels)?;
+        if labels.is_some() && threshold.is_some() {
+            return Err(value_error("labels and threshold exclude each other"));
+        }
+        if let Some(t) = threshold {
+            if !t.is_finite() {
+                return Err(value_error("threshold must be a finite number"));
+            }
+        }
+        let colours = parse_colours(colors)?;
+        if colours.is_some() && labels.is_none() {
+            return Err(value_error("colors needs labels"));
+        }
+        let selection = Selection {
+            rule: threshold.map_or(MaskRule::NonZero, MaskRule::Threshold),
+            labels,
+            colours,
+        };
+        let mut opts = SceneOptions::new(kind, backend);
+        opts.device = device;
+        let vol = volume.inner.clone();
+        let scene = run_cancellable(py, progress, cancel, move |p| {
+            Scene::from_volume(&vol, &selection, &opts, p)
+        })?;
+        Ok(PyScene {
+            scene: Mutex::new(scene),
+            backend,
+        })
+    }
+
+    /// One frame as a dict of arrays: rgba (H, W, 4) uint8 and, with `gbuffer`, hit (H, W) bool,
+    /// position and normal (H, W, 3) float64 (world; zero where nothing was hit), label (H, W)
+    /// int64.
+    #[pyo3(signature = (width, height, eye, target, up, fov, mode, normals, filter, light, color, background, gbuffer))]
+    #[allow(clippy::too_many_arguments)]
+    fn frame<'py>(
+        &self,
+        py: Python<'py>,
+        width: usize,
+        height: usize,
+        eye: Option<[f64; 3]>,
+        target: Option<[f64; 3]>,
+        up: Option<[f64; 3]>,
+        fov: f64,
+        mode: &str,
+        normals: &str,
+        filter: &str,
+        light: Option<[f64; 3]>,
+        color: Option<[f64; 3]>,
+        background: Option<[f64; 3]>,
+        gbuffer: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        if !(1..=16384).contains(&width) || !(1..=16384).contains(&height) {
+            return Err(value_error(format!(
+                "image size {width}x{height} must be between 1x1 and 16384x16384"
+            )));
+        }
+        let mode: Mode = choice(mode, "mode")?;
+        let normals: NormalMethod = choice(normals, "normals")?;
+        let filter: Filter = choice(filter, "filter")?;
+        let mut shading = Shading::default();
+        if let Some(l) = light {
+            let l = DVec3::from_array(l);
+            if !(l.is_finite() && l.length() > 0.0) {
+                return Err(value_error("light must be a finite nonzero direction"));
+            }
+            shading.light_dir = Some(l);
+        }
+        for (what, given, slot) in [
+            ("color", color, &mut shading.colour),
+            ("background", background, &mut shading.background),
+        ] {
+            if let Some(c) = given {
+                if !c.iter().all(|x| (0.0..=1.0).contains(x)) {
+                    return Err(value_error(format!("{what} {c:?} is not in [0, 1]")));
+                }
+                *slot = c;
+            }
+        }
+        let request = CameraRequest {
+            eye: vec3(eye),
+            target: vec3(target),
+            up: vec3(up),
+            fov_y_deg: fov,
+            view: None,
+        };
+        let frame = py.detach(|| -> Result<Frame, PyErr> {
+            let mut scene = self.lock()?;
+            let camera = scene
+                .camera(&request, width as f64 / height as f64)
+                .map_err(value_error)?;
+            let mut settings = RenderSettings::new(width, height, camera);
+            settings.mode = mode;
+            settings.normals = normals;
+            settings.filter = filter;
+            settings.shading = shading;
+            scene
+                .render(&settings)
+                .map_err(|e| PyRuntimeError::new_err(format!("{e:#}")))
+        })?;
+        frame_arrays(py, &frame, gbuffer)
+    }
+
+    /// New colours (RGB in [0, 1]) for some of the selected labels; the field stays where it
+    /// is (on the device for the GPU).
+    fn set_colors(&self, py: Python<'_>, colors: Vec<(i64, [f64; 3])>) -> PyResult<()> {
+        py.detach(|| -> PyResult<()> {
+            self.lock()?
+                .set_colours_of(&colors)
+                .map_err(|e| value_error(format!("{e:#}")))
+        })
+    }
+
+    /// The selected labels (ascending) with their colours.
+    #[getter]
+    fn colors(&self) -> PyResult<Vec<(i64, [f64; 3])>> {
+        Ok(self.lock()?.label_colours())
+    }
+
+    /// "gpu" or "cpu".
+    #[getter]
+    fn backend(&self) -> &'static str {
+        self.backend.name()
+    }
+
+    /// What draws the frames: "cpu reference" or the GPU's name.
+    #[getter]
+    fn renderer(&self) -> PyResult<String> {
+        Ok(self.lock()?.name())
+    }
+
+    /// World bounds (min, max) of the centres of the voxels inside the mask.
+    #[getter]
+    fn bounds(&self) -> PyResult<(Xyz, Xyz)> {
+        let (lo, hi) = self.lock()?.bounds_world();
+        Ok((lo.into(), hi.into()))
+    }
+
+    /// "smooth", "gray" or "binary".
+    #[getter]
+    fn field(&self) -> PyResult<&'static str> {
+        Ok(self.lock()?.kind().name())
+    }
+}
