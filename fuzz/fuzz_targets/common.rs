@@ -4,6 +4,9 @@
 //! error message that is not one line or names no file, or a volume whose voxel count disagrees
 //! with its dims.
 
+// Each target uses part of this file.
+#![allow(dead_code)]
+
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
@@ -34,7 +37,13 @@ pub fn check(data: &[u8], ext: &str) {
         f.write_all_at(data, 0).expect("write fuzz input");
         f.set_len(data.len() as u64).expect("resize fuzz input");
     }
-    match tricast::volume::load(&p) {
+    expect_sane(tricast::volume::load(&p));
+}
+
+/// A loaded volume's voxel count matches its dims and its affine is finite; an error is one line
+/// naming the file at fault.
+pub fn expect_sane(r: Result<tricast::volume::Volume, tricast::volume::VolumeError>) {
+    match r {
         Ok(v) => {
             assert_eq!(v.voxels.len(), v.dims.iter().product::<usize>());
             assert!(v.affine.is_finite());

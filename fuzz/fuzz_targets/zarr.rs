@@ -6,6 +6,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
+
+mod common;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
@@ -42,15 +44,5 @@ fuzz_target!(|data: &[u8]| {
             Ok(())
         }
     };
-    match tricast::volume::load_checked(d, budget) {
-        Ok(v) => {
-            assert_eq!(v.voxels.len(), v.dims.iter().product::<usize>());
-            assert!(v.affine.is_finite());
-        }
-        Err(e) => {
-            let m = e.to_string();
-            assert!(!e.path.as_os_str().is_empty(), "{m}");
-            assert!(!m.contains('\n'), "{m}");
-        }
-    }
+    common::expect_sane(tricast::volume::load_checked(d, budget));
 });

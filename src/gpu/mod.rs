@@ -5,6 +5,7 @@
 
 pub mod buffer;
 mod context;
+mod field_buffers;
 mod params;
 mod renderer;
 mod shaders;
