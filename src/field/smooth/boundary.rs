@@ -2,7 +2,7 @@
 //! propagation) and the signed distance to it, shifted by the volume matching. Units as in the
 //! parent module (physical, smallest spacing = 1).
 
-use super::band::{Band, CHUNK, NONE};
+use super::band::{Band, NONE};
 use super::samples::Sample;
 use crate::field::blocks::BLOCK;
 use glam::DVec3;
@@ -11,9 +11,23 @@ use rayon::prelude::*;
 impl Band {
     /// For every region voxel, the sample closest to it (Euclidean, physical units), by
     /// closest-point propagation over the 26-neighbourhood from the samples' edge endpoints.
-    pub(super) fn nearest_samples(&self, samples: &[Sample]) -> Vec<u32> {
+    pub(super) fn nearest_samples(&self, samples: &[Sample], start: Option<&[u32]>) -> Vec<u32> {
         let n = self.len();
-        let (mut near, mut best) = (vec![NONE; n], vec![f64::INFINITY; n]);
+        let (mut near, mut best) = match start {
+            // The samples of the last round sit on the same edges: start from its answer.
+            Some(prev) => {
+                let near = prev.to_vec();
+                let best = (0..n)
+                    .into_par_iter()
+                    .map(|u| match near[u] {
+                        NONE => f64::INFINITY,
+                        id => (self.position(u) - samples[id as usize].pos).length_squared(),
+                    })
+                    .collect();
+                (near, best)
+            }
+            None => (vec![NONE; n], vec![f64::INFINITY; n]),
+        };
         for (id, smp) in samples.iter().enumerate() {
             for &u in &smp.ends {
                 if u == NONE {
@@ -69,32 +83,6 @@ impl Band {
             todo = next;
         }
         near
-    }
-
-    /// Follow the samples after they moved along their edges: from its last nearest sample,
-    /// each region voxel from `from` on moves to the nearest sample on the boundary edges
-    /// whose lower voxel lies within [`WALK`] voxels of either end of its current one's edge,
-    /// until it stays. The other entries are kept. What the rounds after the first use: there
-    /// only the fixed voxels' values count and the samples moved by at most a voxel, so a walk
-    /// over a few edges replaces the propagation over the whole region (bunny_256: 0.10–0.20 s
-    /// against 0.40 s).
-    pub(super) fn follow_nearest(&self, samples: &[Sample], near: &mut [u32], from: usize) {
-        let walk = Walk {
-            band: self,
-            samples,
-            first: samples_by_voxel(samples, self.len()),
-            positions: samples.par_iter().map(|s| s.pos).collect(),
-        };
-        near[from..]
-            .par_chunks_mut(CHUNK)
-            .enumerate()
-            .for_each(|(c, chunk)| {
-                for (o, id) in chunk.iter_mut().enumerate() {
-                    if *id != NONE {
-                        *id = walk.nearest_from(self.position(from + c * CHUNK + o), *id);
-                    }
-                }
-            });
     }
 
     /// One Jacobi pass over the region voxels of block `b` (stored in `slot`): each takes the nearest of its own
@@ -224,73 +212,4 @@ impl Band {
             })
             .collect()
     }
-}
-
-/// How far (voxels) around the current sample's edge [`Band::follow_nearest`] looks: with one
-/// voxel, samples moved by half a voxel leave a few voxels 0.47 voxel farther than their
-/// nearest sample (`propagated_nearest_samples_are_the_nearest`); with two, none.
-const WALK: usize = 2;
-
-/// What [`Band::follow_nearest`] walks over.
-struct Walk<'a> {
-    band: &'a Band,
-    samples: &'a [Sample],
-    /// The samples of region voxel `u` are `first[u]..first[u + 1]`.
-    first: Vec<u32>,
-    positions: Vec<DVec3>,
-}
-
-impl Walk<'_> {
-    /// The sample nearest to `p` that the walk from sample `id` reaches.
-    fn nearest_from(&self, p: DVec3, mut id: u32) -> u32 {
-        let dims = self.band.dims;
-        let mut best = (p - self.positions[id as usize]).length_squared();
-        // Each move strictly lowers the distance: the walk ends.
-        loop {
-            let smp = &self.samples[id as usize];
-            let c = self.band.coords(smp.ends[0] as usize);
-            let lo: [usize; 3] = std::array::from_fn(|a| c[a].saturating_sub(WALK));
-            let hi: [usize; 3] = std::array::from_fn(|a| {
-                (c[a] + 1 + WALK + usize::from(a == smp.axis as usize)).min(dims[a])
-            });
-            let mut next = id;
-            for k in lo[2]..hi[2] {
-                for j in lo[1]..hi[1] {
-                    for i in lo[0]..hi[0] {
-                        let w = self.band.index.at(i, j, k);
-                        if w == NONE {
-                            continue;
-                        }
-                        let w = w as usize;
-                        for cand in self.first[w]..self.first[w + 1] {
-                            let d = (p - self.positions[cand as usize]).length_squared();
-                            if d < best {
-                                best = d;
-                                next = cand;
-                            }
-                        }
-                    }
-                }
-            }
-            if next == id {
-                return id;
-            }
-            id = next;
-        }
-    }
-}
-
-/// Where each region voxel's samples start in `samples` (sorted by their lower voxel, as
-/// [`super::samples::boundary_edges`] lists them): those of voxel `u` are
-/// `first[u]..first[u + 1]`.
-fn samples_by_voxel(samples: &[Sample], len: usize) -> Vec<u32> {
-    let mut first = vec![0u32; len + 1];
-    for s in samples {
-        first[s.ends[0] as usize + 1] += 1;
-    }
-    for u in 0..len {
-        first[u + 1] += first[u];
-    }
-    debug_assert!(samples.windows(2).all(|w| w[0].ends[0] <= w[1].ends[0]));
-    first
 }

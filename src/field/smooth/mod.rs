@@ -243,7 +243,7 @@ pub fn smooth_field_with(
 
     // Round 0: Euclidean distance to the faces between inside and outside voxels.
     let faces = face_samples(&band, mask);
-    let mut nearest = band.nearest_samples(&faces);
+    let mut nearest = band.nearest_samples(&faces, None);
     let mut dist = band.signed_distances(&faces, &nearest);
     let mut fixed = band.shifted(&dist, 0.0, m);
     let mut f: Vec<f64> = fixed[..band.n_unknown].to_vec();
@@ -281,12 +281,12 @@ pub fn smooth_field_with(
                 shift = shift.clamp(-MAX_SHIFT, MAX_SHIFT);
             }
             // The first round moves the samples from the voxel faces to the interpolant's
-            // crossings (and gives them normals): the fixed voxels follow them to their
-            // nearest ones. Later rounds move them by small fractions of a voxel along the
-            // same edges: keep the assignment (sphere 0.466° against 0.476° with the search
-            // every round).
+            // crossings (and gives them normals): find the nearest ones again. Later rounds
+            // move them by small fractions of a voxel along the same edges: keep the
+            // assignment (sphere 0.466° against 0.476° with the search every round, and
+            // a third of the boundary time on bunny_256).
             if round == 0 {
-                band.follow_nearest(&samples, &mut nearest, band.n_unknown);
+                nearest = band.nearest_samples(&samples, Some(&nearest));
             }
             dist = band.signed_distances(&samples, &nearest);
             fixed = band.shifted(&dist, shift, m);

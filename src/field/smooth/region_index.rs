@@ -56,16 +56,6 @@ impl RegionIndex {
         }
     }
 
-    /// The entry of the voxel at (i, j, k) (`NONE` outside the stored blocks): indexing without
-    /// the divisions a voxel index needs.
-    #[inline]
-    pub(super) fn at(&self, i: usize, j: usize, k: usize) -> u32 {
-        match self.entry_at(i, j, k) {
-            Some(e) => self.entries[e],
-            None => NONE,
-        }
-    }
-
     /// The block coordinates of the stored blocks, in slot order.
     pub(super) fn stored_blocks(&self) -> Vec<[usize; 3]> {
         let [bx, by, _] = self.block_dims;

@@ -26,7 +26,7 @@ fn face_distances(m: &Mask) -> (Vec<f64>, Band, Vec<f64>) {
         &ActiveBlocks::all(m),
     );
     let faces = face_samples(&band, m);
-    let near = band.nearest_samples(&faces);
+    let near = band.nearest_samples(&faces, None);
     let d = band.signed_distances(&faces, &near);
     (g, band, d)
 }
@@ -248,7 +248,7 @@ fn kernel_times() {
     println!("band: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     let t = Instant::now();
     let faces = face_samples(&band, &m);
-    let near = band.nearest_samples(&faces);
+    let near = band.nearest_samples(&faces, None);
     println!("nearest samples: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     let d = band.signed_distances(&faces, &near);
     let fixed = band.shifted(&d, 0.0, DEFAULT_MARGIN);
@@ -309,30 +309,25 @@ fn kernel_times() {
 
 #[test]
 fn propagated_nearest_samples_are_the_nearest() {
-    // The block-wise closest-point propagation against brute force: every voxel gets its
-    // nearest face sample. The walk that follows the samples after they moved: nearly every
-    // fixed voxel its nearest one, the rest at most 0.02 voxel farther.
+    // The block-wise closest-point propagation against brute force: from scratch every voxel
+    // gets its nearest face sample; from the last assignment (samples moved along their edges)
+    // nearly every one, the rest one at most a tenth of a voxel farther.
     let (m, band, _) = small_case();
     let faces = face_samples(&band, &m);
-    let near = band.nearest_samples(&faces);
-    // The walk of the fixed voxels from their last nearest sample, after the samples moved as
-    // a round moves them: smoothly along the surface, by up to half a voxel.
-    let mut smooth = faces.clone();
-    for s in smooth.iter_mut() {
-        let p = s.pos;
-        s.pos[s.axis as usize] += 0.5 * (0.7 * p.x).sin() * (0.5 * p.y + 0.3 * p.z).cos();
+    let near = band.nearest_samples(&faces, None);
+    let mut shifted = faces.clone();
+    for (i, s) in shifted.iter_mut().enumerate() {
+        s.pos[s.axis as usize] += 0.3 * ((i % 7) as f64 / 6.0 - 0.5);
     }
-    let mut followed = near.clone();
-    band.follow_nearest(&smooth, &mut followed, band.n_unknown);
-    assert_eq!(followed[..band.n_unknown], near[..band.n_unknown]);
+    let again = band.nearest_samples(&shifted, Some(&near));
     // (share exact, largest excess in voxels): the start keeps a few local optima.
-    for (samples, got, from, (share, excess)) in [
-        (&faces, &near, 0, (1.0, 0.0)),
-        (&smooth, &followed, band.n_unknown, (0.995, 0.02)),
+    for (samples, got, (share, excess)) in [
+        (&faces, &near, (1.0, 0.0)),
+        (&shifted, &again, (0.985, 0.1)),
     ] {
         let mut exact = 0;
         let mut worst: f64 = 0.0;
-        for u in from..band.len() {
+        for u in 0..band.len() {
             let p = band.position(u);
             let brute = samples
                 .iter()
@@ -342,10 +337,10 @@ fn propagated_nearest_samples_are_the_nearest() {
             worst = worst.max(d - brute);
             exact += usize::from(d <= brute + 1e-12);
         }
-        let n = band.len() - from;
         assert!(
-            exact as f64 >= share * n as f64 && worst <= excess,
-            "{exact} of {n} exact, worst {worst}"
+            exact as f64 >= share * band.len() as f64 && worst <= excess,
+            "{exact} of {} exact, worst {worst}",
+            band.len()
         );
     }
 }
