@@ -117,11 +117,13 @@ fn solver_keeps_the_constraints_and_lowers_the_energy() {
     assert!(last.projected_gradient <= opts.tolerance, "{last:?}");
     assert!(last.iterations < opts.max_iterations);
     // Every voxel centre carries the mask's sign, at least the margin away from zero.
+    // (Compared in single precision, the field's storage.)
+    let m = opts.margin as f32;
     for (v, &inside) in values.iter().zip(&padded.inside) {
         if inside {
-            assert!(*v <= -opts.margin, "{v}");
+            assert!(*v <= -m, "{v}");
         } else {
-            assert!(*v >= opts.margin, "{v}");
+            assert!(*v >= m, "{v}");
         }
     }
     // Volume matching brings the volume along the grid lines to the voxel count.
@@ -211,7 +213,8 @@ fn anisotropic_and_border_touching_masks() {
     // A single voxel and an empty interior still work.
     let one = Mask::from_fn([5, 5, 5], DMat4::IDENTITY, |i, j, k| (i, j, k) == (2, 2, 2));
     let f = Field::from_mask(&one, SMOOTH);
-    assert!(f.get(2 + PAD, 2 + PAD, 2 + PAD) <= -DEFAULT_MARGIN);
+    // (The margin in single precision, the field's storage.)
+    assert!(f.get(2 + PAD, 2 + PAD, 2 + PAD) <= -(DEFAULT_MARGIN as f32) as f64);
     assert_eq!(sign_consistency(&f, &one).inconsistent, 0);
 }
 
@@ -303,8 +306,9 @@ fn the_sparse_path_equals_the_whole_grid_reference() {
         let mut compared = 0;
         for (v, (a, b)) in sparse.0.iter().zip(&reference.0).enumerate() {
             assert_eq!(a.signum(), b.signum(), "{file}: voxel {v}");
-            if b.abs() < cap {
-                assert!((a - b).abs() <= 1e-12, "{file}: voxel {v}: {a} vs {b}");
+            if f64::from(b.abs()) < cap {
+                // One rounding to single precision apart at most.
+                assert!((a - b).abs() <= 1e-6, "{file}: voxel {v}: {a} vs {b}");
                 compared += 1;
             }
         }

@@ -28,6 +28,7 @@ pub fn fit_h_term(shapes: &[Shape], dims: [usize; 3]) -> HFit {
         let h = neighbour_count(&mask);
         let [nx, ny, _] = mask.dims;
         for (idx, (&gv, &hv)) in g.iter().zip(&h).enumerate() {
+            let gv = gv as f64;
             if gv.abs() > 0.8661 {
                 continue;
             }

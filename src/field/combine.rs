@@ -46,21 +46,28 @@ impl FieldKind {
     }
 }
 
-/// [`combine`] in place: `g` becomes `f` (saves the preprocessing peak a second f64 grid).
-pub fn combine_in_place(g: &mut [f64], h: &[u8], h_weight: f64, h_offset: f64) {
+/// [`combine`] in place: `g` becomes `f` (saves the preprocessing peak a second grid).
+pub fn combine_in_place(g: &mut [f32], h: &[u8], h_weight: f64, h_offset: f64) {
     use rayon::prelude::*;
-    g.par_iter_mut().zip(h).for_each(|(g, &h)| {
-        *g += h_weight * g.signum() * (h as f64 / 26.0 - h_offset);
-    });
+    g.par_iter_mut()
+        .zip(h)
+        .for_each(|(g, &h)| *g = combined(*g, h, h_weight, h_offset));
 }
 
 /// Combine distance and neighbour count voxel by voxel.
-pub fn combine(g: &[f64], h: &[u8], h_weight: f64, h_offset: f64) -> Vec<f64> {
+pub fn combine(g: &[f32], h: &[u8], h_weight: f64, h_offset: f64) -> Vec<f32> {
     use rayon::prelude::*;
     g.par_iter()
         .zip(h)
-        .map(|(&g, &h)| g + h_weight * g.signum() * (h as f64 / 26.0 - h_offset))
+        .map(|(&g, &h)| combined(g, h, h_weight, h_offset))
         .collect()
+}
+
+/// One voxel's `f`, computed in double and stored in single precision.
+#[inline]
+fn combined(g: f32, h: u8, h_weight: f64, h_offset: f64) -> f32 {
+    let g = g as f64;
+    (g + h_weight * g.signum() * (h as f64 / 26.0 - h_offset)) as f32
 }
 
 #[cfg(test)]
@@ -96,9 +103,9 @@ mod tests {
             let b = f.get(PAD + 5 + d, j, k);
             assert!((a + b).abs() < 1e-12, "layer {d}: {a} vs {b}");
         }
-        // Hand value: g = 1/2, h = 17: f = 1/2 + 2.1 (17/26 - 0.7).
+        // Hand value: g = 1/2, h = 17: f = 1/2 + 2.1 (17/26 - 0.7), stored in single precision.
         let want = 0.5 + DEFAULT_H_WEIGHT * (17.0 / 26.0 - DEFAULT_H_OFFSET);
-        assert!((f.get(PAD + 5, j, k) - want).abs() < 1e-12);
+        assert_eq!(f.get(PAD + 5, j, k), want as f32 as f64);
     }
 
     #[test]
@@ -110,7 +117,7 @@ mod tests {
         let mut in_place = g.to_vec();
         combine_in_place(&mut in_place, &h, 1.0, 0.5);
         assert_eq!(in_place, f);
-        assert!((f[0] - (-1.5 - 0.5)).abs() < 1e-12);
-        assert!((f[2] - (0.5 + (9.0 / 26.0 - 0.5))).abs() < 1e-12);
+        assert_eq!(f[0], -2.0);
+        assert_eq!(f[2], (0.5 + (9.0 / 26.0 - 0.5)) as f32);
     }
 }

@@ -53,7 +53,7 @@ mod tests {
         for k in 0..6 {
             for j in 0..6 {
                 for i in 0..6 {
-                    values.push(p(i as f64, j as f64, k as f64));
+                    values.push(p(i as f64, j as f64, k as f64) as f32);
                 }
             }
         }

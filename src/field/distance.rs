@@ -39,7 +39,7 @@ fn half_neighbourhood(s: [f64; 3]) -> Vec<([i64; 3], f64)> {
 
 /// Seed values: half the distance to the nearest opposite 26-neighbour, or +∞ where none is.
 #[cfg(test)]
-fn seed_distance(mask: &Mask) -> Vec<f64> {
+fn seed_distance(mask: &Mask) -> Vec<f32> {
     match seed_distance_with(mask, &NoProgress) {
         Ok(d) => d,
         Err(Cancelled) => unreachable!("NoProgress never cancels"),
@@ -49,12 +49,12 @@ fn seed_distance(mask: &Mask) -> Vec<f64> {
 /// Seeds, z-slabs in parallel. Only voxels whose 3×3×3 box is mixed ([`box_counts`]: an
 /// inside voxel with an outside voxel around it, or the reverse) can have an opposite
 /// neighbour; the exact minimum is computed for those alone.
-fn seed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, Cancelled> {
+fn seed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f32>, Cancelled> {
     let [nx, ny, nz] = mask.dims;
     let s = relative_spacing(mask);
     p.stage("distance seeds", 4 * nz as u64);
     let boxes = box_counts(mask, p)?;
-    let mut d = vec![f64::INFINITY; nx * ny * nz];
+    let mut d = vec![f32::INFINITY; nx * ny * nz];
     d.par_chunks_mut(nx * ny)
         .enumerate()
         .try_for_each(|(k, slab)| {
@@ -66,7 +66,7 @@ fn seed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, Cancell
                     if (me && b == 27) || (!me && b == 0) {
                         continue; // no opposite voxel around: stays +∞
                     }
-                    slab[i + nx * j] = seed_at(mask, s, i, j, k);
+                    slab[i + nx * j] = seed_at(mask, s, i, j, k) as f32;
                 }
             }
             p.advance(1);
@@ -76,7 +76,7 @@ fn seed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, Cancell
 }
 
 /// Signed distance `g` for every voxel of the mask (+ outside, − inside).
-pub fn signed_distance(mask: &Mask) -> Vec<f64> {
+pub fn signed_distance(mask: &Mask) -> Vec<f32> {
     match signed_distance_with(mask, &NoProgress) {
         Ok(d) => d,
         Err(Cancelled) => unreachable!("NoProgress never cancels"),
@@ -91,7 +91,7 @@ pub fn signed_distance(mask: &Mask) -> Vec<f64> {
 /// same `j + 2k` are independent once the smaller wavefronts are done. Each row is updated
 /// from the finished rows exactly as the raster sweep would, so the result is bit-identical
 /// to the sequential sweep (pinned by a test).
-pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f64>, Cancelled> {
+pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f32>, Cancelled> {
     let nx = mask.dims[0];
     let mut d = seed_distance_with(mask, p)?;
     sweeps(&mut d, mask, p, &|_, _| vec![(0, nx)])?;
@@ -118,13 +118,14 @@ pub fn signed_distance_sparse(
     boxes: &[u8],
     cap: f64,
     p: &dyn Progress,
-) -> Result<Vec<f64>, Cancelled> {
+) -> Result<Vec<f32>, Cancelled> {
     debug_assert!(blocks.reach as f64 >= cap.floor());
+    let cap = cap as f32;
     let [nx, ny, nz] = mask.dims;
     let s = relative_spacing(mask);
     p.stage("distance seeds", nz as u64);
-    // Filled in parallel: at 1024³ this is 8.6 GB, and the page faults dominate the stage.
-    let mut d: Vec<f64> = (0..nx * ny * nz).into_par_iter().map(|_| cap).collect();
+    // Filled in parallel: at 1024³ this is 4.3 GB, and the page faults dominate the stage.
+    let mut d: Vec<f32> = (0..nx * ny * nz).into_par_iter().map(|_| cap).collect();
     d.par_chunks_mut(nx * ny)
         .enumerate()
         .try_for_each(|(k, slab)| {
@@ -135,9 +136,9 @@ pub fn signed_distance_sparse(
                         let b = boxes[i + nx * (j + ny * k)];
                         // Only a mixed box holds an opposite neighbour.
                         slab[i + nx * j] = if b == 0 || b == 27 {
-                            f64::INFINITY
+                            f32::INFINITY
                         } else {
-                            seed_at(mask, s, i, j, k)
+                            seed_at(mask, s, i, j, k) as f32
                         };
                     }
                 }
@@ -190,7 +191,7 @@ fn seed_at(mask: &Mask, s: [f64; 3], i: usize, j: usize, k: usize) -> f64 {
 /// The forward and backward chamfer sweeps over the x-ranges `runs(j, k)` of every row (the
 /// other voxels are read, never written), by wavefronts of rows.
 fn sweeps(
-    d: &mut [f64],
+    d: &mut [f32],
     mask: &Mask,
     p: &dyn Progress,
     runs: &(dyn Fn(usize, usize) -> Vec<(usize, usize)> + Sync),
@@ -200,13 +201,13 @@ fn sweeps(
     let fronts = ny + 2 * nz - 2;
     p.stage("distance sweeps", 2 * fronts as u64);
     for forward in [true, false] {
-        let offsets: Vec<([i64; 3], f64)> = if forward {
-            back.clone()
-        } else {
-            back.iter()
-                .map(|&([a, b, c], l)| ([-a, -b, -c], l))
-                .collect()
-        };
+        let offsets: Vec<([i64; 3], f32)> = back
+            .iter()
+            .map(|&(o, l)| {
+                let o = if forward { o } else { o.map(|a| -a) };
+                (o, l as f32)
+            })
+            .collect();
         for t in 0..fronts {
             check(p)?;
             // Rows (j, k) of this wavefront, in the sweep's own coordinates (jj, kk) with
@@ -224,7 +225,7 @@ fn sweeps(
                 })
                 .collect();
             let d_ref = &*d;
-            let updated: Vec<Option<Vec<f64>>> = rows
+            let updated: Vec<Option<Vec<f32>>> = rows
                 .par_iter()
                 .map(|&(j, k)| {
                     let r = runs(j, k);
@@ -245,25 +246,25 @@ fn sweeps(
 }
 
 /// A finished neighbour row and the (di, step length) pairs read from it.
-type NeighbourRow<'a> = (&'a [f64], Vec<(i64, f64)>);
+type NeighbourRow<'a> = (&'a [f32], Vec<(i64, f32)>);
 
 /// One x-row of a chamfer sweep: the row's new values from the finished rows of `d`, left to
 /// right (forward) or right to left (backward). The neighbour rows are sliced once per row, so
 /// the inner loop only checks `i ± 1`.
 fn sweep_row(
-    d: &[f64],
+    d: &[f32],
     dims: [usize; 3],
     j: usize,
     k: usize,
-    offsets: &[([i64; 3], f64)],
+    offsets: &[([i64; 3], f32)],
     forward: bool,
     runs: &[(usize, usize)],
-) -> Vec<f64> {
+) -> Vec<f32> {
     let [nx, ny, nz] = dims;
     let at = nx * (j + ny * k);
     let mut row = d[at..at + nx].to_vec();
     // The row's own predecessor (same j, k), and the other rows' (slice, [(di, len)]).
-    let mut own: Vec<(i64, f64)> = Vec::new();
+    let mut own: Vec<(i64, f32)> = Vec::new();
     let mut others: Vec<NeighbourRow> = Vec::new();
     for &([di, dj, dk], len) in offsets {
         if dj == 0 && dk == 0 {
@@ -330,11 +331,14 @@ fn sweep_row(
 /// The plain raster sweeps (forward, then backward), unsigned: the reference the wavefront
 /// version is tested against.
 #[cfg(test)]
-fn sequential_sweeps(mask: &Mask) -> Vec<f64> {
+fn sequential_sweeps(mask: &Mask) -> Vec<f32> {
     let [nx, ny, nz] = mask.dims;
     let s = relative_spacing(mask);
     let mut d = seed_distance(mask);
-    let back = half_neighbourhood(s);
+    let back: Vec<([i64; 3], f32)> = half_neighbourhood(s)
+        .into_iter()
+        .map(|(o, l)| (o, l as f32))
+        .collect();
     let idx = |i: i64, j: i64, k: i64| (i + nx as i64 * (j + ny as i64 * k)) as usize;
     let inb = |i: i64, j: i64, k: i64| {
         i >= 0 && j >= 0 && k >= 0 && (i as usize) < nx && (j as usize) < ny && (k as usize) < nz
@@ -375,28 +379,33 @@ mod tests {
 
     const S2: f64 = std::f64::consts::SQRT_2;
 
+    /// The distance in double, to compare with exact values (to its single-precision rounding).
+    fn wide(g: &[f32]) -> Vec<f64> {
+        g.iter().map(|&v| f64::from(v)).collect()
+    }
+
     #[test]
     fn one_inside_voxel() {
         let m = Mask::from_fn([7, 7, 7], DMat4::IDENTITY, |i, j, k| (i, j, k) == (3, 3, 3));
-        let g = signed_distance(&m);
+        let g = wide(&signed_distance(&m));
         assert_eq!(g[m.index(3, 3, 3)], -0.5);
         assert_eq!(g[m.index(4, 3, 3)], 0.5);
-        assert!((g[m.index(4, 4, 3)] - S2 / 2.0).abs() < 1e-12);
-        assert!((g[m.index(4, 4, 4)] - 3f64.sqrt() / 2.0).abs() < 1e-12);
+        assert!((g[m.index(4, 4, 3)] - S2 / 2.0).abs() < 1e-6);
+        assert!((g[m.index(4, 4, 4)] - 3f64.sqrt() / 2.0).abs() < 1e-6);
         // Two steps out along x: seed 1/2 at (4,3,3) plus one step of 1.
-        assert!((g[m.index(5, 3, 3)] - 1.5).abs() < 1e-12);
+        assert!((g[m.index(5, 3, 3)] - 1.5).abs() < 1e-6);
         // (5,5,3): from (4,4,3) (√2/2) plus a diagonal step √2.
-        assert!((g[m.index(5, 5, 3)] - 1.5 * S2).abs() < 1e-12);
+        assert!((g[m.index(5, 5, 3)] - 1.5 * S2).abs() < 1e-6);
         // (6,4,3): from (4,3,3)? 0.5 + √2 + 1 vs (4,4,3) √2/2 + 2 -> min.
         let want = (0.5 + S2 + 1.0f64).min(S2 / 2.0 + 2.0);
-        assert!((g[m.index(6, 4, 3)] - want).abs() < 1e-12);
+        assert!((g[m.index(6, 4, 3)] - want).abs() < 1e-6);
     }
 
     #[test]
     fn flat_wall_is_symmetric() {
         // Inside for x < 4: the surface is the plane x = 3.5.
         let m = Mask::from_fn([8, 6, 6], DMat4::IDENTITY, |i, _, _| i < 4);
-        let g = signed_distance(&m);
+        let g = wide(&signed_distance(&m));
         for (i, want) in [
             (1, -2.5),
             (2, -1.5),
@@ -405,7 +414,7 @@ mod tests {
             (5, 1.5),
             (6, 2.5),
         ] {
-            assert!((g[m.index(i, 3, 3)] - want).abs() < 1e-12, "x={i}");
+            assert!((g[m.index(i, 3, 3)] - want).abs() < 1e-6, "x={i}");
         }
     }
 
@@ -414,14 +423,14 @@ mod tests {
         let m = Mask::from_fn([8, 8, 8], DMat4::IDENTITY, |i, j, k| {
             (3..5).contains(&i) && (3..5).contains(&j) && (3..5).contains(&k)
         });
-        let g = signed_distance(&m);
+        let g = wide(&signed_distance(&m));
         // Every block voxel has a 6-adjacent outside voxel.
         assert_eq!(g[m.index(3, 3, 3)], -0.5);
         assert_eq!(g[m.index(4, 4, 4)], -0.5);
         assert_eq!(g[m.index(2, 3, 3)], 0.5); // face neighbour
-        assert!((g[m.index(2, 2, 3)] - S2 / 2.0).abs() < 1e-12); // edge
-        assert!((g[m.index(2, 2, 2)] - 3f64.sqrt() / 2.0).abs() < 1e-12); // corner
-        assert!((g[m.index(1, 3, 3)] - 1.5).abs() < 1e-12);
+        assert!((g[m.index(2, 2, 3)] - S2 / 2.0).abs() < 1e-6); // edge
+        assert!((g[m.index(2, 2, 2)] - 3f64.sqrt() / 2.0).abs() < 1e-6); // corner
+        assert!((g[m.index(1, 3, 3)] - 1.5).abs() < 1e-6);
     }
 
     #[test]
@@ -429,15 +438,15 @@ mod tests {
         // z spacing twice x/y: a wall normal to z has seeds at half the physical step (1.0).
         let aff = DMat4::from_scale(DVec3::new(1.0, 1.0, 2.0));
         let m = Mask::from_fn([5, 5, 8], aff, |_, _, k| k < 4);
-        let g = signed_distance(&m);
-        assert!((g[m.index(2, 2, 3)] + 1.0).abs() < 1e-12);
-        assert!((g[m.index(2, 2, 4)] - 1.0).abs() < 1e-12);
-        assert!((g[m.index(2, 2, 5)] - 3.0).abs() < 1e-12);
+        let g = wide(&signed_distance(&m));
+        assert!((g[m.index(2, 2, 3)] + 1.0).abs() < 1e-6);
+        assert!((g[m.index(2, 2, 4)] - 1.0).abs() < 1e-6);
+        assert!((g[m.index(2, 2, 5)] - 3.0).abs() < 1e-6);
         // A wall normal to x keeps unit steps.
         let m = Mask::from_fn([8, 5, 5], aff, |i, _, _| i < 4);
-        let g = signed_distance(&m);
-        assert!((g[m.index(4, 2, 2)] - 0.5).abs() < 1e-12);
-        assert!((g[m.index(6, 2, 2)] - 2.5).abs() < 1e-12);
+        let g = wide(&signed_distance(&m));
+        assert!((g[m.index(4, 2, 2)] - 0.5).abs() < 1e-6);
+        assert!((g[m.index(6, 2, 2)] - 2.5).abs() < 1e-6);
     }
 
     #[test]
@@ -482,7 +491,7 @@ mod tests {
                 let sparse = signed_distance_sparse(&m, &blocks, &boxes, cap, &NoProgress).unwrap();
                 assert!(blocks.count() < blocks.active.len(), "every block active");
                 for (v, (&a, &b)) in dense.iter().zip(&sparse).enumerate() {
-                    let want = a.signum() * a.abs().min(cap);
+                    let want = a.signum() * a.abs().min(cap as f32);
                     assert_eq!(
                         want.to_bits(),
                         b.to_bits(),
@@ -517,8 +526,8 @@ mod tests {
             let h = (i * 7 + j * 13 + k * 29) % 11;
             h < 3 || (i + j) % 5 == 0 && k > 2
         });
-        let g = signed_distance(&m);
-        let mut d = seed_distance(&m);
+        let g = wide(&signed_distance(&m));
+        let mut d = wide(&seed_distance(&m));
         let [nx, ny, nz] = m.dims;
         loop {
             let mut changed = false;
@@ -541,7 +550,7 @@ mod tests {
                                     let len = ((di * di + dj * dj + dk * dk) as f64).sqrt();
                                     let from = d[m.index(a as usize, b as usize, c as usize)] + len;
                                     let me = m.index(i as usize, j as usize, k as usize);
-                                    if from < d[me] - 1e-12 {
+                                    if from < d[me] - 1e-6 {
                                         d[me] = from;
                                         changed = true;
                                     }

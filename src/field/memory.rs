@@ -5,9 +5,10 @@
 //! The estimate counts the big arrays of each phase (`N` = voxels of the padded grid, `M` =
 //! voxels of the file): loading holds the file's bytes and the decoded voxels; the mask phase the
 //! voxels, the mask and the label map; preprocessing the mask, the padded mask and the field's
-//! own arrays — binary `8N` (f64 values), gray `10N` (g, h and the box counts they come from; f replaces g), smooth `14N` (g, the band's
-//! level and index maps) plus its band, which is proportional to the surface
-//! ([`SMOOTH_BYTES_PER_SURFACE_VOXEL`], measured). After preprocessing only the field (`8N`)
+//! own arrays — binary `4N` (single-precision values), gray `6N` (g, h and the box counts they
+//! come from; f replaces g), smooth `10N` (g, the band's level and index maps, an upper bound:
+//! the maps cover the active blocks only) plus its band, which is proportional to the surface
+//! ([`SMOOTH_BYTES_PER_SURFACE_VOXEL`], measured). After preprocessing only the field (`4N`)
 //! and the renderer's much smaller structures remain.
 
 use super::{FieldKind, PAD};
@@ -43,10 +44,10 @@ pub fn preprocessing_peak(
         + label_map
         + n
         + match kind {
-            FieldKind::Binary => 8 * n,
-            FieldKind::Gray { .. } => 10 * n,
+            FieldKind::Binary => 4 * n,
+            FieldKind::Gray { .. } => 6 * n,
             FieldKind::Smooth { .. } => {
-                14 * n + surface_voxels.map_or(0, |s| s as u64 * SMOOTH_BYTES_PER_SURFACE_VOXEL)
+                10 * n + surface_voxels.map_or(0, |s| s as u64 * SMOOTH_BYTES_PER_SURFACE_VOXEL)
             }
         };
     load.max(mask).max(field)
@@ -175,21 +176,21 @@ mod tests {
         // 10³ of uint8: M = 1000, N = 14³ = 2744.
         let (m, n) = (1000u64, 2744u64);
         let gray = preprocessing_peak([10, 10, 10], 1, FieldKind::default(), false, None);
-        assert_eq!(gray, m + n + 10 * n);
+        assert_eq!(gray, m + n + 6 * n);
         let bin = preprocessing_peak([10, 10, 10], 1, FieldKind::Binary, true, None);
-        assert_eq!(bin, m + 2 * m + n + 8 * n);
+        assert_eq!(bin, m + 2 * m + n + 4 * n);
         let smooth = FieldKind::Smooth { margin: 0.03 };
         let s0 = preprocessing_peak([10, 10, 10], 1, smooth, false, None);
-        assert_eq!(s0, m + n + 14 * n);
+        assert_eq!(s0, m + n + 10 * n);
         let s1 = preprocessing_peak([10, 10, 10], 1, smooth, false, Some(100));
         assert_eq!(s1, s0 + 100 * SMOOTH_BYTES_PER_SURFACE_VOXEL);
         // A flat 1000×1000×1 float32 slab: loading (file bytes + decoded, 2·4·10⁶) is below
-        // the binary field's phase (10⁶ + 9·1004·1004·5 ≈ 4.6e7: padding dominates).
+        // the binary field's phase (10⁶ + 5·1004·1004·5 ≈ 2.6e7: padding dominates).
         let b = preprocessing_peak([1000, 1000, 1], 4, FieldKind::Binary, false, None);
-        assert_eq!(b, 1_000_000 + 1004 * 1004 * 5 * 9);
-        // Huge but within the reader's cap: 2000³ uint8 → 8e9 voxels, ≈ 12 bytes each.
+        assert_eq!(b, 1_000_000 + 1004 * 1004 * 5 * 5);
+        // Huge but within the reader's cap: 2000³ uint8 → 8e9 voxels, ≈ 8 bytes each.
         let h = preprocessing_peak([2000, 2000, 2000], 1, FieldKind::default(), false, None);
-        assert!(h > 12 * 8_000_000_000 && h < 13 * 8_000_000_000);
+        assert!(h > 8 * 8_000_000_000 && h < 9 * 8_000_000_000);
     }
 
     #[test]

@@ -49,7 +49,10 @@ pub fn distance_cap(mask: &Mask, band: f64) -> f64 {
 #[derive(Debug, Clone)]
 pub struct Field {
     pub dims: [usize; 3],
-    pub values: Vec<f64>,
+    /// Values in single precision (x fastest): storage only, every reader computes in double.
+    /// Half the memory of double values; their rounding (6e-8 relative) is far below what the
+    /// renderers resolve, and the GPU reads half floats.
+    pub values: Vec<f32>,
     /// Field index -> world.
     pub affine: DMat4,
     pub kind: FieldKind,
@@ -77,7 +80,7 @@ impl Field {
             FieldKind::Binary => padded
                 .inside
                 .par_iter()
-                .map(|&b| if b { -0.5 } else { 0.5 })
+                .map(|&b| if b { -0.5f32 } else { 0.5 })
                 .collect(),
             FieldKind::Gray { h_weight, h_offset } => {
                 let cap = distance_cap(&padded, 0.0);
@@ -114,7 +117,7 @@ impl Field {
 
     #[inline]
     pub fn get(&self, i: usize, j: usize, k: usize) -> f64 {
-        self.values[self.index(i, j, k)]
+        self.values[self.index(i, j, k)] as f64
     }
 
     /// Value with indices clamped to the grid (one-sided differences at the outer layer).

@@ -100,12 +100,12 @@ mod tests {
     fn ray_polynomial_equals_the_hermite_interpolant() {
         let dims = [6, 6, 6];
         let mut seed = 17u64;
-        let values: Vec<f64> = (0..216)
+        let values: Vec<f32> = (0..216)
             .map(|_| {
                 seed = seed
                     .wrapping_mul(6364136223846793005)
                     .wrapping_add(1442695040888963407);
-                ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+                (((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5) as f32
             })
             .collect();
         let field = Field {

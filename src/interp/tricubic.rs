@@ -233,7 +233,7 @@ mod tests {
         // value and gradient on their common face.
         let mut rng = Lcg(5);
         let dims = [5, 5, 5];
-        let values: Vec<f64> = (0..125).map(|_| rng.next()).collect();
+        let values: Vec<f32> = (0..125).map(|_| rng.next() as f32).collect();
         let field = Field {
             dims,
             values,

@@ -50,7 +50,7 @@ pub(super) struct Band {
 impl Band {
     pub(super) fn new(
         mask: &Mask,
-        g: &[f64],
+        g: &[f32],
         half_width: f64,
         lambda: f64,
         blocks: &ActiveBlocks,
@@ -88,7 +88,7 @@ impl Band {
                     for &(start, end) in &runs[j + ny * k] {
                         for i in start..end {
                             let v = i + nx * (j + ny * k);
-                            if g[v].abs() <= half_width
+                            if g[v].abs() as f64 <= half_width
                                 && interior(i, j, k, 2)
                                 && !is_ridge(mask, g, i, j, k)
                             {
@@ -256,9 +256,9 @@ impl Band {
     }
 
     /// Write the region's values (`f` on the band, `fixed` elsewhere) into the dense field.
-    pub(super) fn write(&self, f: &[f64], fixed: &[f64], out: &mut [f64]) {
+    pub(super) fn write(&self, f: &[f64], fixed: &[f64], out: &mut [f32]) {
         for (u, &v) in self.voxel.iter().enumerate() {
-            out[v as usize] = if u < self.n_unknown { f[u] } else { fixed[u] };
+            out[v as usize] = if u < self.n_unknown { f[u] } else { fixed[u] } as f32;
         }
     }
 
@@ -372,7 +372,7 @@ fn neighbours6(index: &RegionIndex, dims: [usize; 3], v: usize) -> [u32; 6] {
 /// [`THICK_DEPTH`] on, linear between. A boundary voxel of anything thicker than about two
 /// voxels has a neighbour of depth ≥ 1.5 on its side; one of a one-voxel plate, of a rod of
 /// radius ≈ 1 or of a one-voxel gap has none.
-pub(super) fn thinness(mask: &Mask, g: &[f64], v: usize) -> f64 {
+pub(super) fn thinness(mask: &Mask, g: &[f32], v: usize) -> f64 {
     let [nx, ny, nz] = mask.dims;
     let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
     let me = mask.inside[v];
@@ -382,7 +382,7 @@ pub(super) fn thinness(mask: &Mask, g: &[f64], v: usize) -> f64 {
             for a in i.saturating_sub(2)..(i + 3).min(nx) {
                 let w = a + nx * (b + ny * c);
                 if mask.inside[w] == me {
-                    deepest = deepest.max(g[w].abs());
+                    deepest = deepest.max(g[w].abs() as f64);
                     if deepest >= THICK_DEPTH {
                         // Thick: the answer is 0 whatever the rest holds.
                         return 0.0;
@@ -403,11 +403,11 @@ const RIDGE_DEPTH: f64 = 1.5;
 /// signs, and the least-curvature field would hug the inside voxel centres; fixed like the rim,
 /// at the distance to the surface samples, the ridge anchors the inside as the rim does in
 /// thicker shapes.
-fn is_ridge(mask: &Mask, g: &[f64], i: usize, j: usize, k: usize) -> bool {
+fn is_ridge(mask: &Mask, g: &[f32], i: usize, j: usize, k: usize) -> bool {
     let [nx, ny, _] = mask.dims;
     let v = i + nx * (j + ny * k);
     let depth = g[v].abs();
-    if depth < RIDGE_DEPTH {
+    if (depth as f64) < RIDGE_DEPTH {
         return false;
     }
     let me = mask.inside[v];

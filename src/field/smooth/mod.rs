@@ -185,7 +185,7 @@ pub struct SmoothReport {
 }
 
 /// The smooth field on the (padded) mask's grid, in voxels, negative inside.
-pub fn smooth_field(mask: &Mask, margin: f64) -> Vec<f64> {
+pub fn smooth_field(mask: &Mask, margin: f64) -> Vec<f32> {
     smooth_field_report(
         mask,
         &SmoothOptions {
@@ -197,7 +197,7 @@ pub fn smooth_field(mask: &Mask, margin: f64) -> Vec<f64> {
 }
 
 /// [`smooth_field`] with every setting exposed, and a report of what the solver did.
-pub fn smooth_field_report(mask: &Mask, opts: &SmoothOptions) -> (Vec<f64>, SmoothReport) {
+pub fn smooth_field_report(mask: &Mask, opts: &SmoothOptions) -> (Vec<f32>, SmoothReport) {
     match smooth_field_with(mask, opts, &NoProgress) {
         Ok(r) => r,
         Err(Cancelled) => unreachable!("NoProgress never cancels"),
@@ -210,7 +210,7 @@ pub fn smooth_field_with(
     mask: &Mask,
     opts: &SmoothOptions,
     progress: &dyn Progress,
-) -> Result<(Vec<f64>, SmoothReport), Cancelled> {
+) -> Result<(Vec<f32>, SmoothReport), Cancelled> {
     let t_all = Instant::now();
     // The distance's active blocks reach `cap` ≥ band + 1 voxels; the band's region needs
     // band + 2 (its rim), so they are made to reach both.

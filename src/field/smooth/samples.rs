@@ -69,7 +69,8 @@ pub(super) fn face_samples(band: &Band, mask: &Mask) -> Vec<Sample> {
 /// grid edge the interpolant is the cubic Hermite of the two end values and central-difference
 /// derivatives; its cross derivatives are Hermite interpolations of the first and mixed
 /// differences.
-pub(super) fn edge_samples(band: &Band, mask: &Mask, f: &[f64]) -> Vec<Sample> {
+pub(super) fn edge_samples(band: &Band, mask: &Mask, f: &[f32]) -> Vec<Sample> {
+    let f = |v: usize| f64::from(f[v]);
     let [nx, ny, nz] = band.dims;
     let stride = [1, nx, nx * ny];
     let n = [nx, ny, nz];
@@ -84,7 +85,7 @@ pub(super) fn edge_samples(band: &Band, mask: &Mask, f: &[f64]) -> Vec<Sample> {
             // the grid border take the linear crossing, without a normal.
             if (0..3).any(|b| c[b] == 0 || c[b] + 1 + usize::from(b == a) >= n[b]) {
                 let mut pos = band.position(u);
-                pos[a] += f[v] / (f[v] - f[w]) * band.s[a];
+                pos[a] += f(v) / (f(v) - f(w)) * band.s[a];
                 return Sample {
                     pos,
                     normal: DVec3::ZERO,
@@ -92,8 +93,8 @@ pub(super) fn edge_samples(band: &Band, mask: &Mask, f: &[f64]) -> Vec<Sample> {
                     axis: a as u8,
                 };
             }
-            let d1 = |x: usize, st: usize| 0.5 * (f[x + st] - f[x - st]);
-            let (fa, fb) = (f[v], f[w]);
+            let d1 = |x: usize, st: usize| 0.5 * (f(x + st) - f(x - st));
+            let (fa, fb) = (f(v), f(w));
             let (da, db) = (d1(v, sa), d1(w, sa));
             let h = |t: f64| {
                 let hw = hermite_weights(t);
@@ -113,7 +114,7 @@ pub(super) fn edge_samples(band: &Band, mask: &Mask, f: &[f64]) -> Vec<Sample> {
                 }
                 let sb = stride[b];
                 let mixed = |x: usize| {
-                    0.25 * ((f[x + sa + sb] - f[x + sa - sb]) - (f[x - sa + sb] - f[x - sa - sb]))
+                    0.25 * ((f(x + sa + sb) - f(x + sa - sb)) - (f(x - sa + sb) - f(x - sa - sb)))
                 };
                 *gb = hw[0][0] * d1(v, sb)
                     + hw[1][0] * d1(w, sb)

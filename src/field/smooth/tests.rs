@@ -16,7 +16,7 @@ fn wall() -> Mask {
 
 /// The chamfer distance, the band and its round-0 boundary values (distances to the voxel
 /// faces) of a padded mask.
-fn face_distances(m: &Mask) -> (Vec<f64>, Band, Vec<f64>) {
+fn face_distances(m: &Mask) -> (Vec<f32>, Band, Vec<f64>) {
     let g = signed_distance(m);
     let band = Band::new(
         m,
@@ -58,7 +58,7 @@ fn face_distances_of_a_block_match_the_chamfer_distance_near_faces() {
     // Off the band (|g| > 3, next to the faces' middles or the edges), chamfer and Euclidean
     // distances agree to a few percent.
     for (u, &du) in d.iter().enumerate().skip(band.n_unknown) {
-        let gv = g[band.voxel[u] as usize];
+        let gv = f64::from(g[band.voxel[u] as usize]);
         assert!((du - gv).abs() <= 0.1 * gv.abs() + 0.05, "{du} vs {gv}");
     }
 }
