@@ -3,7 +3,7 @@
 //! the reference of `stencil`, which applies the operator) and the energy. Units as in the
 //! parent module.
 
-use super::region_index::RegionIndex;
+use super::region_index::{BlockMap, RegionIndex};
 use super::stencil::{Dots, EdgeTerm, Scratch, Stencil};
 use crate::field::blocks::ActiveBlocks;
 use crate::field::relative_spacing;
@@ -78,12 +78,13 @@ impl Band {
             .into_par_iter()
             .map(|r| blocks.row_runs(r % ny, r / ny))
             .collect();
-        // level: 0 unknown, 1 term, 2 rim, 3 not in the region.
-        let mut level = vec![3u8; n];
-        level
-            .par_chunks_mut(nx * ny)
-            .enumerate()
-            .for_each(|(k, slab)| {
+        // level: 0 unknown, 1 term, 2 rim, 3 not in the region; stored for the active blocks
+        // only (every region voxel lies in them).
+        let mut level = BlockMap::new(blocks, 3u8);
+        let unknowns: Vec<Vec<u32>> = (0..nz)
+            .into_par_iter()
+            .map(|k| {
+                let mut out = Vec::new();
                 for j in 0..ny {
                     for &(start, end) in &runs[j + ny * k] {
                         for i in start..end {
@@ -92,12 +93,17 @@ impl Band {
                                 && interior(i, j, k, 2)
                                 && !is_ridge(mask, g, i, j, k)
                             {
-                                slab[i + nx * j] = 0;
+                                out.push(v as u32);
                             }
                         }
                     }
                 }
-            });
+                out
+            })
+            .collect();
+        for v in unknowns.into_iter().flatten() {
+            level.set(v as usize, 0);
+        }
         for l in 1..=2u8 {
             let level_ref = &level;
             let grow: Vec<Vec<u32>> = (0..nz)
@@ -107,19 +113,19 @@ impl Band {
                     for j in 0..ny {
                         for &(start, end) in &runs[j + ny * k] {
                             for i in start..end {
-                                let v = i + nx * (j + ny * k);
-                                if level_ref[v] != 3 {
+                                if level_ref.at(i, j, k) != 3 {
                                     continue;
                                 }
-                                let prev = |w: usize| level_ref[w] == l - 1;
-                                let hit = (i > 0 && prev(v - 1))
-                                    || (i + 1 < nx && prev(v + 1))
-                                    || (j > 0 && prev(v - nx))
-                                    || (j + 1 < ny && prev(v + nx))
-                                    || (k > 0 && prev(v - nx * ny))
-                                    || (k + 1 < nz && prev(v + nx * ny));
+                                let prev =
+                                    |a: usize, b: usize, c: usize| level_ref.at(a, b, c) == l - 1;
+                                let hit = (i > 0 && prev(i - 1, j, k))
+                                    || (i + 1 < nx && prev(i + 1, j, k))
+                                    || (j > 0 && prev(i, j - 1, k))
+                                    || (j + 1 < ny && prev(i, j + 1, k))
+                                    || (k > 0 && prev(i, j, k - 1))
+                                    || (k + 1 < nz && prev(i, j, k + 1));
                                 if hit {
-                                    out.push(v as u32);
+                                    out.push((i + nx * (j + ny * k)) as u32);
                                 }
                             }
                         }
@@ -128,7 +134,7 @@ impl Band {
                 })
                 .collect();
             for v in grow.into_iter().flatten() {
-                level[v as usize] = l;
+                level.set(v as usize, l);
             }
         }
         let group = |l: u8| -> Vec<u32> {
@@ -140,9 +146,9 @@ impl Band {
                         for &(start, end) in &runs[j + ny * k] {
                             let row = nx * (j + ny * k);
                             out.extend(
-                                (row + start..row + end)
-                                    .filter(|&v| level[v] == l)
-                                    .map(|v| v as u32),
+                                (start..end)
+                                    .filter(|&i| level.at(i, j, k) == l)
+                                    .map(|i| (row + i) as u32),
                             );
                         }
                     }
@@ -156,7 +162,7 @@ impl Band {
         let n_term = n_unknown + g1.len();
         let voxel = [g0, g1, g2].concat();
         drop(level);
-        let mut index = RegionIndex::new(blocks);
+        let mut index = RegionIndex::new(blocks, NONE);
         for (u, &v) in voxel.iter().enumerate() {
             index.set(v as usize, u as u32);
         }

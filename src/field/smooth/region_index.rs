@@ -1,25 +1,29 @@
-//! Voxel index → region index of the smooth field's band, stored per active block (`BLOCK`³
-//! entries for each block that can hold region voxels) instead of as a grid of its own: its memory
-//! grows with the surface. Indexing with a voxel index outside the stored blocks gives `NONE`.
+//! Per-voxel values of the active blocks only (`BLOCK`³ entries for each block that can hold
+//! region voxels) instead of a grid of their own, so their memory grows with the surface: the
+//! smooth field's region index (voxel index → region index, `NONE` outside the stored blocks)
+//! and the levels the band is grown with. Reading outside the stored blocks gives the map's
+//! `missing` value.
 
 use super::band::NONE;
 use crate::field::blocks::{ActiveBlocks, BLOCK};
 
-pub(super) struct RegionIndex {
+/// A value per voxel of the active blocks, `missing` elsewhere.
+pub(super) struct BlockMap<T> {
     dims: [usize; 3],
     block_dims: [usize; 3],
     /// Per block: its slot in `entries`, or `NONE`.
     slot: Vec<u32>,
     /// `BLOCK³` entries per slot, x fastest.
-    entries: Vec<u32>,
+    entries: Vec<T>,
+    missing: T,
 }
 
-/// What indexing returns outside the stored blocks.
-static MISSING: u32 = NONE;
+/// Voxel index → region index of the band (`NONE` outside the region).
+pub(super) type RegionIndex = BlockMap<u32>;
 
-impl RegionIndex {
-    /// Empty (every entry `NONE`), with room in the active blocks of `blocks`.
-    pub(super) fn new(blocks: &ActiveBlocks) -> RegionIndex {
+impl<T: Copy> BlockMap<T> {
+    /// Every entry `missing`, with room in the active blocks of `blocks`.
+    pub(super) fn new(blocks: &ActiveBlocks, missing: T) -> BlockMap<T> {
         let mut slot = vec![NONE; blocks.active.len()];
         let mut n = 0u32;
         for (s, &a) in slot.iter_mut().zip(&blocks.active) {
@@ -28,11 +32,12 @@ impl RegionIndex {
                 n += 1;
             }
         }
-        RegionIndex {
+        BlockMap {
             dims: blocks.dims,
             block_dims: blocks.block_dims,
             slot,
-            entries: vec![NONE; n as usize * BLOCK * BLOCK * BLOCK],
+            entries: vec![missing; n as usize * BLOCK * BLOCK * BLOCK],
+            missing,
         }
     }
 
@@ -53,6 +58,16 @@ impl RegionIndex {
                 let local = i % BLOCK + BLOCK * (j % BLOCK + BLOCK * (k % BLOCK));
                 Some(s as usize * BLOCK * BLOCK * BLOCK + local)
             }
+        }
+    }
+
+    /// The entry of the voxel at (i, j, k) (`missing` outside the stored blocks): indexing
+    /// without the divisions a voxel index needs.
+    #[inline]
+    pub(super) fn at(&self, i: usize, j: usize, k: usize) -> T {
+        match self.entry_at(i, j, k) {
+            Some(e) => self.entries[e],
+            None => self.missing,
         }
     }
 
@@ -101,31 +116,31 @@ impl RegionIndex {
     }
 
     /// The `BLOCK³` entries (x fastest) of the block in `slot`.
-    pub(super) fn block_entries(&self, slot: usize) -> &[u32] {
+    pub(super) fn block_entries(&self, slot: usize) -> &[T] {
         const B3: usize = BLOCK * BLOCK * BLOCK;
         &self.entries[slot * B3..(slot + 1) * B3]
     }
 
-    /// Record that voxel `v` is region voxel `u`.
+    /// Set voxel `v`'s entry.
     ///
     /// # Panics
     /// When `v`'s block is not stored: the band is built inside the active blocks.
-    pub(super) fn set(&mut self, v: usize, u: u32) {
+    pub(super) fn set(&mut self, v: usize, value: T) {
         let e = self
             .entry(v)
             .expect("region voxel outside the active blocks");
-        self.entries[e] = u;
+        self.entries[e] = value;
     }
 }
 
-impl std::ops::Index<usize> for RegionIndex {
-    type Output = u32;
+impl<T: Copy> std::ops::Index<usize> for BlockMap<T> {
+    type Output = T;
 
     #[inline]
-    fn index(&self, v: usize) -> &u32 {
+    fn index(&self, v: usize) -> &T {
         match self.entry(v) {
             Some(e) => &self.entries[e],
-            None => &MISSING,
+            None => &self.missing,
         }
     }
 }
@@ -142,7 +157,7 @@ mod tests {
             (i as f64 - 9.0).hypot(j as f64 - 9.0).hypot(k as f64 - 8.0) < 4.0
         });
         let blocks = ActiveBlocks::new(&m, 2);
-        let mut idx = RegionIndex::new(&blocks);
+        let mut idx = RegionIndex::new(&blocks, NONE);
         let [nx, ny, _] = m.dims;
         let mut set = Vec::new();
         for k in 4..13 {
