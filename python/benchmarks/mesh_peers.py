@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
+
 import tricast
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -83,8 +84,12 @@ def shapes() -> list[Shape]:
     out = [shared("analytic_sphere_64"), shared("analytic_torus_64")]
     c = np.array([24.31, 23.77, 24.58])
     out.append(
-        Shape("sphere R 5.6", voxelize((48, 48, 48), sphere_sdf(c, 5.6)), sphere_sdf(c, 5.6),
-              4.0 / 3.0 * np.pi * 5.6**3)
+        Shape(
+            "sphere R 5.6",
+            voxelize((48, 48, 48), sphere_sdf(c, 5.6)),
+            sphere_sdf(c, 5.6),
+            4.0 / 3.0 * np.pi * 5.6**3,
+        )
     )
     for r in (3.2, 2.2):
         a, b = np.array([10.37, 20.21, 19.62]), np.array([38.52, 27.43, 26.11])
@@ -95,10 +100,11 @@ def shapes() -> list[Shape]:
     return out
 
 
-def tricast_mesh(shape: Shape) -> Mesh:
+def tricast_mesh(shape: Shape, refine: int) -> Mesh:
+    """The smooth field's mesh; its time includes the preprocessing."""
     vol = tricast.Volume(np.asfortranarray(shape.mask))
     t = time.perf_counter()
-    m = tricast.mesh(vol, field="smooth", refine=1)
+    m = tricast.mesh(vol, field="smooth", refine=refine)
     return Mesh(m["vertices"], m["normals"], m["faces"], time.perf_counter() - t)
 
 
@@ -143,6 +149,9 @@ def vtk_meshes(shape: Shape) -> dict[str, Mesh]:
     edges = vtk.vtkDiscreteFlyingEdges3D()
     edges.SetInputData(img)
     edges.SetValue(0, 1)
+    # (Normals from the smoothed surface, as Slicer computes them, not the binary image's.)
+    edges.ComputeNormalsOff()
+    edges.ComputeGradientsOff()
     sinc = vtk.vtkWindowedSincPolyDataFilter()
     sinc.SetInputConnection(edges.GetOutputPort())
     sinc.SetNumberOfIterations(20)
@@ -171,17 +180,25 @@ def errors(shape: Shape, mesh: Mesh) -> tuple[float, float, float, float]:
     angle = np.degrees(np.arccos(np.clip(np.sum(n * grad, axis=1), -1.0, 1.0)))
     a, b, c = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
     volume = abs(float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0)
-    return float(d.mean()), float(np.percentile(d, 95)), float(angle.mean()), volume / shape.volume - 1
+    return (
+        float(d.mean()),
+        float(np.percentile(d, 95)),
+        float(angle.mean()),
+        volume / shape.volume - 1,
+    )
 
 
 def main() -> None:
     print(
         "| shape | method | triangles | position mean / p95 (voxel) | normal mean (°) "
-        "| volume error | time (s) |"
+        "| volume error | time (s; tricast's with its preprocessing) |"
     )
     print("|---|---|---:|---|---:|---:|---:|")
     for shape in shapes():
-        meshes = {"tricast (smooth field, refine 1)": tricast_mesh(shape)} | vtk_meshes(shape)
+        meshes = {
+            "tricast (smooth field, refine 1)": tricast_mesh(shape, 1),
+            "tricast (refine 0)": tricast_mesh(shape, 0),
+        } | vtk_meshes(shape)
         for method, mesh in meshes.items():
             mean, p95, normal, vol = errors(shape, mesh)
             print(
