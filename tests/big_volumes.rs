@@ -117,10 +117,10 @@ fn a_small_fake_limit_refuses_and_a_large_one_passes() {
         &[sphere, "needs about 2 MiB", "1 MiB available"],
     );
     assert!(run("gray", "100").status.success());
-    // Smooth: its dense arrays (≈ 3.7 MB) pass the header check, its band does not: refused
+    // Smooth: its dense arrays (≈ 2.2 MB) pass the header check, its band does not: refused
     // after the mask, with the gray field offered.
     one_line_error(
-        &run("smooth", "4"),
+        &run("smooth", "3"),
         &[
             sphere,
             "with the smooth field needs about",

@@ -6,9 +6,10 @@
 //! voxels of the file): loading holds the file's bytes and the decoded voxels; the mask phase the
 //! voxels, the mask and the label map; preprocessing the mask, the padded mask and the field's
 //! own arrays — binary `4N` (single-precision values), gray `6N` (g, h and the box counts they
-//! come from; f replaces g), smooth `10N` (g, the band's level and index maps, an upper bound:
-//! the maps cover the active blocks only) plus its band, which is proportional to the surface
-//! ([`SMOOTH_BYTES_PER_SURFACE_VOXEL`], measured). After preprocessing only the field (`4N`)
+//! come from; f replaces g), smooth `5N` (g and the box counts; the band's level and index maps
+//! cover the active blocks only) plus its band, which is proportional to the surface
+//! ([`SMOOTH_BYTES_PER_SURFACE_VOXEL`], measured). Against the peaks measured in BENCHMARKS.md
+//! (session 8) the estimate is 5–14 % high. After preprocessing only the field (`4N`)
 //! and the renderer's much smaller structures remain.
 
 use super::{FieldKind, PAD};
@@ -47,7 +48,7 @@ pub fn preprocessing_peak(
             FieldKind::Binary => 4 * n,
             FieldKind::Gray { .. } => 6 * n,
             FieldKind::Smooth { .. } => {
-                10 * n + surface_voxels.map_or(0, |s| s as u64 * SMOOTH_BYTES_PER_SURFACE_VOXEL)
+                5 * n + surface_voxels.map_or(0, |s| s as u64 * SMOOTH_BYTES_PER_SURFACE_VOXEL)
             }
         };
     load.max(mask).max(field)
@@ -181,7 +182,7 @@ mod tests {
         assert_eq!(bin, m + 2 * m + n + 4 * n);
         let smooth = FieldKind::Smooth { margin: 0.03 };
         let s0 = preprocessing_peak([10, 10, 10], 1, smooth, false, None);
-        assert_eq!(s0, m + n + 10 * n);
+        assert_eq!(s0, m + n + 5 * n);
         let s1 = preprocessing_peak([10, 10, 10], 1, smooth, false, Some(100));
         assert_eq!(s1, s0 + 100 * SMOOTH_BYTES_PER_SURFACE_VOXEL);
         // A flat 1000×1000×1 float32 slab: loading (file bytes + decoded, 2·4·10⁶) is below

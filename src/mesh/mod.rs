@@ -228,15 +228,23 @@ impl Mesh {
         }
     }
 
-    /// Enclosed volume (world units³): the divergence theorem over the triangles.
+    /// Enclosed volume (world units³): the divergence theorem over the triangles, summed per
+    /// chunk and the chunks in order (the same whatever the thread count).
     pub fn volume(&self) -> f64 {
-        self.triangles
-            .par_iter()
-            .map(|t| {
-                let [a, b, c] = t.map(|i| self.positions[i as usize]);
-                a.dot(b.cross(c)) / 6.0
+        let parts: Vec<f64> = self
+            .triangles
+            .par_chunks(4096)
+            .map(|chunk| {
+                chunk
+                    .iter()
+                    .map(|t| {
+                        let [a, b, c] = t.map(|i| self.positions[i as usize]);
+                        a.dot(b.cross(c)) / 6.0
+                    })
+                    .sum::<f64>()
             })
-            .sum::<f64>()
+            .collect();
+        parts.iter().sum()
     }
 
     /// Edges not shared by exactly two triangles (0 for a closed 2-manifold surface).
