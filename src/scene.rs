@@ -160,18 +160,18 @@ impl Scene {
             memory::check_preprocessing(vol.dims, item, opts.kind, labelled, Some(surface))
                 .map_err(SceneError::Memory)?;
         }
-        Scene::from_mask(&selected.mask, selected.labels, opts, progress)
+        Scene::from_mask(selected.mask, selected.labels, opts, progress)
     }
 
-    /// Preprocess a mask (with its labels) and hand the field to the renderer. Errors when no
-    /// surface remains (the gray field removes isolated voxels).
+    /// Preprocess a mask (with its labels; the mask is dropped once padded) and hand the field
+    /// to the renderer. Errors when no surface remains (the gray field removes isolated voxels).
     pub fn from_mask(
-        mask: &Mask,
+        mask: Mask,
         labels: Option<FieldLabels>,
         opts: &SceneOptions,
         progress: &dyn Progress,
     ) -> Result<Scene, SceneError> {
-        let field = Field::from_mask_with(mask, opts.kind, progress)?;
+        let field = Field::from_owned_mask_with(mask, opts.kind, progress)?;
         Scene::from_field(field, labels, opts)
     }
 

@@ -55,7 +55,7 @@ fn mesh<'py>(
     let vol = volume.inner.clone();
     let m = run_cancellable(py, progress, cancel, move |p| {
         let selected = selection.apply(&vol)?;
-        let f = tricast::field::Field::from_mask_with(&selected.mask, kind, p)?;
+        let f = tricast::field::Field::from_owned_mask_with(selected.mask, kind, p)?;
         if f.inside_bounds_world().is_none() {
             return Err(SceneError::Input(
                 "the mask has no surface left after preprocessing".into(),

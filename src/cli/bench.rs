@@ -123,7 +123,7 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     let kind = a.field.kind()?;
     let input = load_input(&path, &a.mask, kind, false)?;
     let mask = input.mask;
-    let field = make_field(&mask, kind, &path, false)?;
+    let field = make_field(mask.clone(), kind, &path, false)?;
     let prep: Vec<f64> = (0..3)
         .map(|_| {
             let t = Instant::now();

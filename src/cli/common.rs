@@ -215,11 +215,12 @@ impl FieldArgs {
     }
 }
 
-/// Preprocess a mask into a field; errors when no surface remains.
-pub fn make_field(mask: &Mask, kind: FieldKind, path: &Path, verbose: bool) -> Result<Field> {
+/// Preprocess a mask into a field (the mask is dropped once padded); errors when no surface
+/// remains.
+pub fn make_field(mask: Mask, kind: FieldKind, path: &Path, verbose: bool) -> Result<Field> {
     let t = Instant::now();
     let bars = super::progress::Bars::stderr();
-    let field = Field::from_mask_with(mask, kind, &bars)?;
+    let field = Field::from_owned_mask_with(mask, kind, &bars)?;
     drop(bars);
     if field.inside_bounds_world().is_none() {
         bail!(

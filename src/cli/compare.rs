@@ -50,8 +50,7 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
     }
     let kind = a.view.field.kind()?;
     let input = load_input(&path, &a.view.mask, kind, true)?;
-    let field = make_field(&input.mask, kind, &path, true)?;
-    drop(input.mask);
+    let field = make_field(input.mask, kind, &path, true)?;
     let settings = a.view.settings(&field)?;
     let to_index = field.world_to_index();
     let mut gpu = make_labelled_renderer(

@@ -1,7 +1,7 @@
 //! `tricast mesh [FILE] -o OUT.{ply,stl,obj}`: a triangle mesh of the field's zero set (the
 //! smooth field by default), in world coordinates of the file's affine.
 
-use super::common::{input_path, load_input, make_field, FieldArgs, FieldChoice, MaskArgs};
+use super::common::{input_path, load_input, make_field, FieldArgs, FieldChoice, Input, MaskArgs};
 use anyhow::Result;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -37,9 +37,9 @@ pub fn run(a: MeshArgs) -> Result<ExitCode> {
         h_offset: DEFAULT_H_OFFSET,
     }
     .kind()?;
-    let input = load_input(&path, &a.mask, kind, true)?;
-    let field = make_field(&input.mask, kind, &path, true)?;
-    drop(input);
+    // (Its labels are not used: the mesh is of the selection's union.)
+    let Input { mask, .. } = load_input(&path, &a.mask, kind, true)?;
+    let field = make_field(mask, kind, &path, true)?;
     let t = Instant::now();
     let mut mesh = Mesh::from_field(&field);
     for _ in 0..a.refine {

@@ -156,8 +156,7 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
     }
     let kind = a.view.field.kind()?;
     let input = load_input(&path, &a.view.mask, kind, true)?;
-    let field = make_field(&input.mask, kind, &path, true)?;
-    drop(input.mask);
+    let field = make_field(input.mask, kind, &path, true)?;
     let settings = a.view.settings(&field)?;
     let mut renderer = make_labelled_renderer(
         field,

@@ -75,7 +75,28 @@ impl Field {
         progress: &dyn Progress,
     ) -> Result<Field, Cancelled> {
         check(progress)?;
-        let padded = pad_mask(mask, PAD);
+        Field::from_padded_mask(pad_mask(mask, PAD), kind, progress)
+    }
+
+    /// [`Field::from_mask_with`] taking the mask: it is dropped once padded, so the
+    /// preprocessing's peak holds one mask, not two (a gigabyte at 1024³).
+    pub fn from_owned_mask_with(
+        mask: Mask,
+        kind: FieldKind,
+        progress: &dyn Progress,
+    ) -> Result<Field, Cancelled> {
+        check(progress)?;
+        let padded = pad_mask(&mask, PAD);
+        drop(mask);
+        Field::from_padded_mask(padded, kind, progress)
+    }
+
+    /// The field of a mask already padded by [`PAD`].
+    fn from_padded_mask(
+        padded: Mask,
+        kind: FieldKind,
+        progress: &dyn Progress,
+    ) -> Result<Field, Cancelled> {
         let values = match kind {
             FieldKind::Binary => padded
                 .inside
