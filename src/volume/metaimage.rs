@@ -31,10 +31,10 @@
 //! world; ITK derives it from `TransformMatrix` when writing and ignores it when reading, and so
 //! does this reader (its value is not checked).
 
-use super::nifti::{check_affine, checked_sizes, volume_from_payload, DType, Endian};
-use super::nrrd::{
-    affine_in_ras, parse_f64, read_payload, short, single_data_file, Compression, Frame,
-    HeaderLines, Payload, Start,
+use super::decode::{checked_sizes, volume_from_payload, DType, Endian};
+use super::geometry::{affine_in_ras, check_affine, Frame};
+use super::payload::{
+    parse_f64, read_payload, short, single_data_file, Compression, HeaderLines, Payload, Start,
 };
 use super::{Volume, VolumeError};
 use crate::progress::Progress;

@@ -7,7 +7,9 @@
 //! formats whose world is LPS (NRRD and MetaImage as Slicer and ITK write them) convert it,
 //! RAS = diag(-1, -1, 1) · LPS.
 
+mod decode;
 mod error;
+mod geometry;
 mod labels;
 mod mask;
 mod metaimage;
@@ -15,6 +17,7 @@ mod nifti;
 mod npy;
 mod nrrd;
 mod palette;
+mod payload;
 mod raw;
 mod stats;
 mod zarr;
@@ -123,8 +126,8 @@ impl Volume {
                 voxels.len()
             )));
         }
-        nifti::check_finite(&voxels).map_err(fail)?;
-        nifti::check_affine(&affine, "the affine").map_err(fail)?;
+        decode::check_finite(&voxels).map_err(fail)?;
+        geometry::check_affine(&affine, "the affine").map_err(fail)?;
         Ok(Volume {
             dims,
             voxels,
@@ -183,7 +186,7 @@ type SizeCheck = Box<dyn Fn([usize; 3], usize) -> Result<(), String>>;
 
 /// [`load`], calling `check(dims, bytes per voxel)` as soon as the header has given the size,
 /// before the voxel data is read or allocated; its error refuses the file. (The readers reach
-/// it through their shared size check, `nifti::checked_sizes`, on the calling thread.)
+/// it through their shared size check, `decode::checked_sizes`, on the calling thread.)
 pub fn load_checked(
     path: &Path,
     check: impl Fn([usize; 3], usize) -> Result<(), String> + 'static,

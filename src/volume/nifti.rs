@@ -3,9 +3,10 @@
 //! Written defensively: every size is checked before anything is allocated, the decompressed
 //! stream is read through a bounded reader (so a gzip bomb costs at most the size the header
 //! claims), and every problem becomes a one-line [`VolumeError`] naming the file.
-//!
-//! Also home of the helpers the raw reader shares (data types, size limit, decoding, checks).
 
+use super::decode::{check_finite, checked_sizes, decode, DType, Endian};
+use super::geometry::{affine_from_rows, check_affine};
+use super::payload::{read_up_to, truncated, INFLATE_INITIAL_CAPACITY};
 use super::ProgressReader;
 use super::{Volume, VolumeError, Voxels};
 use crate::progress::Progress;
@@ -15,60 +16,12 @@ use std::fs::File;
 use std::io::{self, BufRead, BufReader, Read, Seek, SeekFrom};
 use std::path::Path;
 
-/// Largest voxel payload we agree to load (8 GiB).
-pub(super) const MAX_DATA_BYTES: u64 = 8 << 30;
 /// Length of a NIfTI-1 header.
 const HEADER_LEN: usize = 348;
 /// Largest `vox_offset` we follow (64 MiB: bigger extensions are not plausible, and skipping
 /// them in a gzip stream costs decompression time).
 const MAX_VOX_OFFSET: u64 = 64 << 20;
-/// Initial buffer for decompressed data; it grows with what actually arrives.
-const GZ_INITIAL_CAPACITY: usize = 64 << 20;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Endian {
-    Little,
-    Big,
-}
-
-/// On-disk element types we can read (some are converted on load, see [`decode`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum DType {
-    U8,
-    I8,
-    I16,
-    U16,
-    I32,
-    U32,
-    I64,
-    F32,
-    F64,
-}
-
 impl DType {
-    pub(super) fn size(self) -> usize {
-        match self {
-            DType::U8 | DType::I8 => 1,
-            DType::I16 | DType::U16 => 2,
-            DType::I32 | DType::U32 | DType::F32 => 4,
-            DType::I64 | DType::F64 => 8,
-        }
-    }
-
-    pub(super) fn name(self) -> &'static str {
-        match self {
-            DType::U8 => "uint8",
-            DType::I8 => "int8",
-            DType::I16 => "int16",
-            DType::U16 => "uint16",
-            DType::I32 => "int32",
-            DType::U32 => "uint32",
-            DType::I64 => "int64",
-            DType::F32 => "float32",
-            DType::F64 => "float64",
-        }
-    }
-
     fn from_nifti_code(code: i16) -> Result<DType, String> {
         Ok(match code {
             2 => DType::U8,
@@ -114,171 +67,6 @@ fn nifti_type_name(code: i16) -> &'static str {
         2304 => "rgba32",
         _ => "not a NIfTI-1 datatype code",
     }
-}
-
-/// Voxel count and byte size for `dims` of `item`-byte elements, refusing anything over
-/// [`MAX_DATA_BYTES`] (before any allocation).
-pub(super) fn checked_sizes(dims: [u64; 3], item: usize) -> Result<(usize, usize), String> {
-    let [a, b, c] = dims;
-    if a == 0 || b == 0 || c == 0 {
-        return Err(format!(
-            "invalid dimensions {a}x{b}x{c}: each must be at least 1"
-        ));
-    }
-    let count = (a as u128)
-        .checked_mul(b as u128)
-        .and_then(|ab| ab.checked_mul(c as u128));
-    let Some(count) = count else {
-        return Err(format!(
-            "dimensions {a}x{b}x{c} are too large (the voxel count overflows)"
-        ));
-    };
-    let bytes = count.saturating_mul(item as u128);
-    if bytes > MAX_DATA_BYTES as u128 {
-        return Err(format!(
-            "dimensions {a}x{b}x{c} ({count} voxels) are too large: {bytes} bytes of voxel \
-             data, the limit is {MAX_DATA_BYTES} bytes (8 GiB)"
-        ));
-    }
-    match (usize::try_from(count), usize::try_from(bytes)) {
-        (Ok(n), Ok(nb)) => {
-            super::size_check([a as usize, b as usize, c as usize], item)?;
-            Ok((n, nb))
-        }
-        _ => Err(format!(
-            "dimensions {a}x{b}x{c} ({count} voxels) are too large for this platform"
-        )),
-    }
-}
-
-macro_rules! decode_as {
-    ($bytes:expr, $endian:expr, $t:ty, $n:literal) => {{
-        let it = $bytes.chunks_exact($n).map(|c| {
-            let mut a = [0u8; $n];
-            a.copy_from_slice(c);
-            match $endian {
-                Endian::Little => <$t>::from_le_bytes(a),
-                Endian::Big => <$t>::from_be_bytes(a),
-            }
-        });
-        it
-    }};
-}
-
-/// Bytes -> voxels. int8 becomes int16, uint32/int64 become int32 (only if every value fits),
-/// float64 becomes float32 (only if every finite value is within float32 range).
-pub(super) fn decode(bytes: &[u8], dtype: DType, endian: Endian) -> Result<Voxels, String> {
-    Ok(match dtype {
-        DType::U8 => Voxels::U8(bytes.to_vec()),
-        DType::I8 => Voxels::I16(bytes.iter().map(|&b| b as i8 as i16).collect()),
-        DType::I16 => Voxels::I16(decode_as!(bytes, endian, i16, 2).collect()),
-        DType::U16 => Voxels::U16(decode_as!(bytes, endian, u16, 2).collect()),
-        DType::I32 => Voxels::I32(decode_as!(bytes, endian, i32, 4).collect()),
-        DType::F32 => Voxels::F32(decode_as!(bytes, endian, f32, 4).collect()),
-        DType::U32 => {
-            let v: Option<Vec<i32>> = decode_as!(bytes, endian, u32, 4)
-                .map(|x| i32::try_from(x).ok())
-                .collect();
-            Voxels::I32(v.ok_or("uint32 data has values above the int32 range (unsupported)")?)
-        }
-        DType::I64 => {
-            let v: Option<Vec<i32>> = decode_as!(bytes, endian, i64, 8)
-                .map(|x| i32::try_from(x).ok())
-                .collect();
-            Voxels::I32(v.ok_or("int64 data has values outside the int32 range (unsupported)")?)
-        }
-        DType::F64 => {
-            let v: Option<Vec<f32>> = decode_as!(bytes, endian, f64, 8)
-                .map(|x| {
-                    if x.is_finite() && x.abs() > f32::MAX as f64 {
-                        None
-                    } else {
-                        Some(x as f32)
-                    }
-                })
-                .collect();
-            Voxels::F32(v.ok_or("float64 data has values beyond the float32 range")?)
-        }
-    })
-}
-
-/// Float data must be finite: NaN or infinite values have no inside/outside meaning.
-/// The volume of a reader's raw payload: decoded (the bytes are freed as soon as they are),
-/// checked for NaN and infinity.
-pub(super) fn volume_from_payload(
-    path: &Path,
-    dims: [usize; 3],
-    affine: DMat4,
-    data: Vec<u8>,
-    dtype: DType,
-    endian: Endian,
-) -> Result<Volume, String> {
-    let voxels = decode(&data, dtype, endian)?;
-    drop(data);
-    check_finite(&voxels)?;
-    Ok(Volume {
-        dims,
-        voxels,
-        affine,
-        source: path.to_path_buf(),
-    })
-}
-
-pub(super) fn check_finite(vox: &Voxels) -> Result<(), String> {
-    if let Voxels::F32(v) = vox {
-        use rayon::prelude::*;
-        // One pass that vectorises (no early exit within a chunk); the counts only on failure.
-        let finite = v
-            .par_chunks(1 << 16)
-            .all(|c| c.iter().fold(true, |ok, x| ok & x.is_finite()));
-        if finite {
-            return Ok(());
-        }
-        let nan = v.iter().filter(|x| x.is_nan()).count();
-        if nan > 0 {
-            return Err(format!(
-                "voxel data contains NaN values ({nan} of {} voxels)",
-                v.len()
-            ));
-        }
-        let inf = v.iter().filter(|x| x.is_infinite()).count();
-        if inf > 0 {
-            return Err(format!(
-                "voxel data contains infinite values ({inf} of {} voxels)",
-                v.len()
-            ));
-        }
-    }
-    Ok(())
-}
-
-/// The affine must be finite with a non-singular linear part (and last row 0 0 0 1).
-pub(super) fn check_affine(m: &DMat4, what: &str) -> Result<(), String> {
-    if !m.is_finite() {
-        return Err(format!("{what} contains non-finite values"));
-    }
-    let r3 = m.row(3);
-    if r3 != DVec4::new(0.0, 0.0, 0.0, 1.0) {
-        return Err(format!(
-            "{what} has last row [{}, {}, {}, {}], expected [0, 0, 0, 1]",
-            r3.x, r3.y, r3.z, r3.w
-        ));
-    }
-    let lin = DMat3::from_mat4(*m);
-    let norms = [
-        lin.x_axis.length(),
-        lin.y_axis.length(),
-        lin.z_axis.length(),
-    ];
-    let scale = norms[0] * norms[1] * norms[2];
-    let det = lin.determinant();
-    if !scale.is_finite() || !det.is_finite() || scale <= 0.0 || det.abs() <= 1e-9 * scale {
-        return Err(format!(
-            "{what} is singular (linear part has determinant {det:e}, column lengths {}, {}, {})",
-            norms[0], norms[1], norms[2]
-        ));
-    }
-    Ok(())
 }
 
 /// Affine from NIfTI-1 qform parameters (method 2 of the standard): rotation from the unit
@@ -343,11 +131,6 @@ pub(super) fn qform_affine(
         lin.z_axis.extend(0.0),
         DVec4::new(offset[0], offset[1], offset[2], 1.0),
     ))
-}
-
-/// Affine from three rows of a 3x4 matrix.
-pub(super) fn affine_from_rows(rows: [[f64; 4]; 3]) -> DMat4 {
-    DMat4::from_cols_array_2d(&[rows[0], rows[1], rows[2], [0.0, 0.0, 0.0, 1.0]]).transpose()
 }
 
 /// The fields of a NIfTI-1 header this reader uses.
@@ -552,30 +335,12 @@ fn scale_voxels(vox: &Voxels, slope: f64, inter: f64) -> Result<Voxels, String> 
     Ok(Voxels::F32(out))
 }
 
-/// Read into `buf` until it is full or the stream ends; returns how many bytes arrived.
-pub(super) fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
-    let mut got = 0;
-    while got < buf.len() {
-        match r.read(&mut buf[got..]) {
-            Ok(0) => break,
-            Ok(n) => got += n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(got)
-}
-
 fn io_msg(e: &io::Error, gz: bool) -> String {
     if gz {
         format!("gzip decompression failed: {e}")
     } else {
         format!("read error: {e}")
     }
-}
-
-fn truncated(nbytes: usize, offset: u64, found: u64) -> String {
-    format!("truncated: expected {nbytes} bytes of voxel data after offset {offset}, found {found}")
 }
 
 /// Read a NIfTI-1 volume from a `.nii` or `.nii.gz` file (compression is detected from the
@@ -644,7 +409,7 @@ fn read_stream<R: Read + MaybeSeek>(mut r: R, file_len: Option<u64>) -> Result<P
             }
             Err(e) => return Err(io_msg(&e, gz)),
         }
-        Vec::with_capacity(p.nbytes.min(GZ_INITIAL_CAPACITY))
+        Vec::with_capacity(p.nbytes.min(INFLATE_INITIAL_CAPACITY))
     };
     // Bounded: never more than the header promised, whatever the stream holds.
     match (&mut r).take(p.nbytes as u64).read_to_end(&mut data) {

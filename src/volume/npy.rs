@@ -25,10 +25,9 @@
 //! sits beside `NAME.npy` with `affine_voxel_centre_to_world` (4x4, rows, as for raw data) or
 //! `spacing` ([sx, sy, sz], in the x, y, z order above); its optional `dims` must match.
 
-use super::nifti::{
-    affine_from_rows, check_affine, check_finite, checked_sizes, decode, read_up_to, DType, Endian,
-};
-use super::nrrd::{read_payload, short, Compression, Payload, Start};
+use super::decode::{check_finite, checked_sizes, decode, DType, Endian};
+use super::geometry::{affine_from_rows, check_affine};
+use super::payload::{read_payload, read_up_to, short, Compression, Payload, Start};
 use super::{Volume, VolumeError, Voxels};
 use crate::progress::Progress;
 use glam::{DMat4, DVec4};

@@ -5,9 +5,8 @@
 //! `affine_voxel_centre_to_world` (4x4, rows) or else `spacing` ([sx, sy, sz], diagonal affine),
 //! and optionally `order` (must be x fastest) and `endian` (default little).
 
-use super::nifti::{
-    affine_from_rows, check_affine, check_finite, checked_sizes, decode, DType, Endian,
-};
+use super::decode::{check_finite, checked_sizes, decode, DType, Endian};
+use super::geometry::{affine_from_rows, check_affine};
 use super::ProgressReader;
 use super::{Volume, VolumeError};
 use crate::progress::Progress;

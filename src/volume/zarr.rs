@@ -324,7 +324,7 @@ fn read_inner(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Resul
     } else {
         4
     };
-    super::nifti::checked_sizes(dims.map(|d| d as u64), item)?;
+    super::decode::checked_sizes(dims.map(|d| d as u64), item)?;
     // Every chunk is decoded whole before its part inside the array is kept.
     let n = array.shape().len();
     let chunk: Vec<u64> = array
@@ -387,8 +387,8 @@ fn read_inner(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Resul
             dt
         ));
     };
-    super::nifti::check_finite(&voxels)?;
-    super::nifti::check_affine(&level.affine, "the OME coordinate transformations")?;
+    super::decode::check_finite(&voxels)?;
+    super::geometry::check_affine(&level.affine, "the OME coordinate transformations")?;
     Ok(Volume {
         dims,
         voxels,
