@@ -5,7 +5,8 @@
 //! distance over 26-neighbour steps of physical length, by one forward and one backward raster
 //! sweep. On an obstacle-free lattice every shortest path can be reordered into its
 //! lexicographically-positive steps followed by its negative ones, so two sweeps are exact.
-//! Sign: + outside, − inside. Units: the smallest spacing is 1.
+//! Sign: + outside, − inside. Units: the smallest spacing is 1. Stored in single precision (the
+//! sums of step lengths round at 1e-7 relative; the sweeps' minima are exact).
 
 use super::blocks::ActiveBlocks;
 use super::neighbours::box_counts;

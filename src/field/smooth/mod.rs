@@ -45,7 +45,7 @@
 //!   leaves the torus +0.6 % too large).
 //!
 //! Values are in voxels (smallest spacing), negative inside; every voxel centre keeps the mask's
-//! sign, at least `margin` from zero.
+//! sign, at least `margin` from zero (to the single precision the field is stored in).
 //!
 //! Files: `band` (the band, the operator's columns), `stencil` (the operator in a run layout
 //! that vectorises), `boundary` (nearest samples and the boundary values), `samples` (the
