@@ -68,6 +68,7 @@ impl Band {
         let interior = |i: usize, j: usize, k: usize, r: usize| {
             i >= r && j >= r && k >= r && i + r < nx && j + r < ny && k + r < nz
         };
+        let r = BORDER_CLEARANCE;
         // The region lies within `half_width + 2` voxels of the surface's seeds: only the
         // active blocks are visited.
         assert!(
@@ -90,7 +91,7 @@ impl Band {
                         for i in start..end {
                             let v = i + nx * (j + ny * k);
                             if g[v].abs() as f64 <= half_width
-                                && interior(i, j, k, 2)
+                                && interior(i, j, k, r)
                                 && !is_ridge(mask, g, i, j, k)
                             {
                                 out.push(v as u32);
@@ -238,6 +239,15 @@ impl Band {
         self.voxel.len()
     }
 
+    /// The fixed region voxels within [`BORDER_CLEARANCE`] voxels of the grid's border (for a
+    /// padded mask: the padding, outside the volume), which no unknown is.
+    pub(super) fn fixed_near_the_grid_border(&self) -> impl Iterator<Item = usize> + '_ {
+        (self.n_unknown..self.len()).filter(|&u| {
+            let c = self.coords(u);
+            (0..3).any(|a| c[a] < BORDER_CLEARANCE || c[a] + BORDER_CLEARANCE >= self.dims[a])
+        })
+    }
+
     #[inline]
     pub(super) fn sigma(&self, u: usize) -> f64 {
         sigma(self.inside[u])
@@ -352,6 +362,10 @@ impl Band {
         e
     }
 }
+
+/// Unknowns stay this many voxels clear of the grid border (the operator's stencil reaches two
+/// voxels beyond them).
+pub(super) const BORDER_CLEARANCE: usize = 2;
 
 /// ±1: the sign σ of the constraint `σf ≥ m` of a voxel (−1 inside).
 #[inline(always)]

@@ -246,6 +246,15 @@ pub fn smooth_field_with(
     let mut nearest = band.nearest_samples(&faces, None);
     let mut dist = band.signed_distances(&faces, &nearest);
     let mut fixed = band.shifted(&dist, 0.0, m);
+    // Beyond the volume (the padding) the voxels are outside by construction and the faces
+    // between them and the mask are where the volume ends: they keep their distance to the
+    // voxel faces in every round. (Followed to the zero set like the rest of the rim, they
+    // would let it drift outwards with nothing on the far side to hold it: 0.2 voxel on a box
+    // touching the border, `tests/borders.rs`.)
+    let beyond: Vec<(usize, f64)> = band
+        .fixed_near_the_grid_border()
+        .map(|u| (u, fixed[u]))
+        .collect();
     let mut f: Vec<f64> = fixed[..band.n_unknown].to_vec();
     report.setup_seconds = t_all.elapsed().as_secs_f64();
     if band.n_unknown == 0 {
@@ -290,6 +299,9 @@ pub fn smooth_field_with(
             }
             dist = band.signed_distances(&samples, &nearest);
             fixed = band.shifted(&dist, shift, m);
+            for &(u, v) in &beyond {
+                fixed[u] = v;
+            }
         }
         report.boundary_seconds += tb.elapsed().as_secs_f64();
         rr.seconds = t.elapsed().as_secs_f64();
