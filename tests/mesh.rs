@@ -22,7 +22,7 @@ struct Errors {
     open_edges: usize,
 }
 
-fn errors(name: &str) -> Errors {
+fn smooth_field_of(name: &str) -> (Shape, Field) {
     let shape = Shape::from_sidecar(&data(&format!("{name}.json"))).expect("sidecar shape");
     let vol = volume::load(&data(&format!("{name}.nii.gz"))).expect("load");
     let field = Field::from_mask(
@@ -31,7 +31,16 @@ fn errors(name: &str) -> Errors {
             margin: DEFAULT_MARGIN,
         },
     );
+    (shape, field)
+}
+
+fn errors(name: &str) -> Errors {
+    let (shape, field) = smooth_field_of(name);
     let mesh = Mesh::from_field(&field).refined(&field);
+    errors_of(&shape, &mesh)
+}
+
+fn errors_of(shape: &Shape, mesh: &Mesh) -> Errors {
     // World = voxel index here (identity affine, spacing 1): errors are in voxels.
     let mut d: Vec<f64> = mesh.positions.iter().map(|p| shape.sdf(*p).abs()).collect();
     let angle: f64 = mesh
@@ -78,6 +87,46 @@ fn smooth_meshes_meet_the_bars_on_the_shared_sphere_and_torus() {
     }
 }
 
+/// Decimation keeps a closed surface whose vertices are a subset of the original ones (still on
+/// the zero set), within its error bound, at the triangle count asked for.
+#[test]
+fn decimation_keeps_the_surface_closed_and_within_its_bound() {
+    let (shape, field) = smooth_field_of("analytic_torus_64");
+    let mesh = Mesh::from_field(&field);
+    let full = errors_of(&shape, &mesh);
+    let target = mesh.triangles.len() / 4;
+    let (fewer, d) = mesh.decimated(target, 0.05);
+    let e = errors_of(&shape, &fewer);
+    eprintln!(
+        "torus: {} -> {} triangles (deviation {:.4}), position {:.4} -> {:.4}, normal {:.3} -> {:.3}°, volume {:+.3} -> {:+.3} %",
+        d.before,
+        d.after,
+        d.error,
+        full.mean_position,
+        e.mean_position,
+        full.mean_normal_deg,
+        e.mean_normal_deg,
+        100.0 * full.volume_error,
+        100.0 * e.volume_error
+    );
+    // The bound stops it before the target here (4 210 triangles of 14 804).
+    assert_eq!(d.before, mesh.triangles.len());
+    assert!(d.after >= target && d.after < d.before / 3, "{d:?}");
+    assert!(d.error <= 0.05, "{d:?}");
+    assert_eq!(e.open_edges, 0);
+    // The kept vertices are on the zero set like all the others.
+    assert!(e.mean_position <= 0.02, "{}", e.mean_position);
+    assert!(e.mean_normal_deg <= 0.6, "{}", e.mean_normal_deg);
+    // The triangles moved by at most the bound: the volume by at most bound × area (the
+    // torus's area is 5157 voxels², its volume 18 309; measured: 0.3 %).
+    assert!(
+        (e.volume_error - full.volume_error).abs() <= 0.05 * 5157.5 / 18309.0,
+        "{} against {}",
+        e.volume_error,
+        full.volume_error
+    );
+}
+
 #[test]
 fn the_mesh_command_writes_each_format() {
     let dir = std::env::temp_dir().join(format!("tricast-mesh-{}", std::process::id()));
@@ -116,5 +165,38 @@ fn the_mesh_command_writes_each_format() {
         !o.status.success() && err.contains("unknown mesh format"),
         "{err}"
     );
+    // Decimation: the count it reached, and a bad bound refused before anything is written.
+    let out = dir.join("d.ply");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "mesh",
+            input.to_str().expect("path"),
+            "-o",
+            out.to_str().expect("path"),
+            "--refine",
+            "0",
+            "--decimate",
+            "1000",
+        ];
+        args.extend_from_slice(extra);
+        Command::new(env!("CARGO_BIN_EXE_tricast"))
+            .args(args)
+            .output()
+            .expect("run tricast")
+    };
+    let o = run(&["--max-error=0.2"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success() && err.contains("-> 1000 triangles"),
+        "{err}"
+    );
+    std::fs::remove_file(&out).expect("written");
+    let o = run(&["--max-error=-1"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("--max-error must be a number"),
+        "{err}"
+    );
+    assert!(!out.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -24,12 +24,23 @@ pub struct MeshArgs {
     /// triangles' distance to the surface ÷ 4).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(0..=3))]
     pub refine: u32,
+    /// Simplify to at most this many triangles (meshoptimizer's edge collapses, keeping a
+    /// subset of the vertices on the surface), unless `--max-error` stops it first.
+    #[arg(long, value_name = "TRIANGLES")]
+    pub decimate: Option<usize>,
+    /// The largest deviation the simplification may introduce, in voxels (of the smallest
+    /// spacing).
+    #[arg(long, default_value_t = 0.05, value_name = "VOXELS")]
+    pub max_error: f64,
     #[command(flatten)]
     pub mask: MaskArgs,
 }
 
 pub fn run(a: MeshArgs) -> Result<ExitCode> {
     MeshFormat::of(&a.output)?; // fail before the preprocessing
+    if !(a.max_error.is_finite() && a.max_error >= 0.0) {
+        anyhow::bail!("--max-error must be a number ≥ 0, not {}", a.max_error);
+    }
     let path = input_path(a.file.as_deref())?;
     let kind = FieldArgs {
         field: a.field,
@@ -46,13 +57,29 @@ pub fn run(a: MeshArgs) -> Result<ExitCode> {
         mesh = mesh.refined(&field);
     }
     let ms = t.elapsed().as_secs_f64() * 1e3;
+    let meshed = mesh.triangles.len();
+    if let Some(target) = a.decimate {
+        let voxel = tricast::volume::spacing_of(&field.affine)
+            .into_iter()
+            .fold(f64::INFINITY, f64::min);
+        let t = Instant::now();
+        let (fewer, d) = mesh.decimated(target, a.max_error * voxel);
+        eprintln!(
+            "decimated {} -> {} triangles in {:.0} ms, largest deviation {:.4} voxel",
+            d.before,
+            d.after,
+            t.elapsed().as_secs_f64() * 1e3,
+            d.error / voxel
+        );
+        mesh = fewer;
+    }
     write_mesh(&a.output, &mesh)?;
     eprintln!(
-        "wrote {}: {} vertices, {} triangles in {ms:.0} ms ({:.2} M triangles/s), enclosed volume {:.6e}",
+        "wrote {}: {} vertices, {} triangles (meshed {meshed} in {ms:.0} ms, {:.2} M triangles/s), enclosed volume {:.6e}",
         a.output.display(),
         mesh.positions.len(),
         mesh.triangles.len(),
-        mesh.triangles.len() as f64 / ms.max(1e-3) / 1e3,
+        meshed as f64 / ms.max(1e-3) / 1e3,
         mesh.volume()
     );
     Ok(ExitCode::SUCCESS)

@@ -9,8 +9,10 @@
 //! `f > 0`); triangles turn counter-clockwise seen from outside. Hand-written: surface nets are a
 //! few dozen lines, and the projection onto this interpolant is what no mesh crate does.
 
+mod decimate;
 mod write;
 
+pub use decimate::Decimation;
 pub use write::{write_mesh, MeshFormat};
 
 use crate::field::{cell_coefficients, Field};
