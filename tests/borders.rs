@@ -121,11 +121,31 @@ fn check_face(frame: &Frame, axis: usize, tolerance: Tolerance, what: &str) -> u
     checked
 }
 
-fn settings(cam: Camera, mode: Mode, normals: NormalMethod) -> RenderSettings {
-    let mut s = RenderSettings::new(48, 48, cam);
-    s.mode = mode;
-    s.normals = normals;
-    s
+/// Both border faces, in every mode with both normal methods, rendered by `render`
+/// (`backend` names it in the messages).
+fn check_every_view(
+    backend: &str,
+    kind: FieldKind,
+    tolerance: Tolerance,
+    mut render: impl FnMut(&RenderSettings) -> Frame,
+) {
+    for mode in Mode::ALL {
+        for normals in [NormalMethod::Gradient, NormalMethod::Image] {
+            for (axis, cam) in views() {
+                let what = format!(
+                    "{backend} {} {} {} face {axis}",
+                    kind.name(),
+                    mode.name(),
+                    normals.name()
+                );
+                let mut s = RenderSettings::new(48, 48, cam);
+                s.mode = mode;
+                s.normals = normals;
+                let n = check_face(&render(&s), axis, tolerance, &what);
+                assert!(n > 600, "{what}: only {n} hits on the face");
+            }
+        }
+    }
 }
 
 #[test]
@@ -133,21 +153,7 @@ fn border_faces_on_the_cpu() {
     let mask = border_box();
     for (kind, tolerance) in FIELDS {
         let cpu = CpuRenderer::new(Field::from_mask(&mask, kind));
-        for mode in Mode::ALL {
-            for normals in [NormalMethod::Gradient, NormalMethod::Image] {
-                for (axis, cam) in views() {
-                    let what = format!(
-                        "cpu {} {} {} face {axis}",
-                        kind.name(),
-                        mode.name(),
-                        normals.name()
-                    );
-                    let frame = cpu.render(&settings(cam, mode, normals));
-                    let n = check_face(&frame, axis, tolerance, &what);
-                    assert!(n > 600, "{what}: only {n} hits on the face");
-                }
-            }
-        }
+        check_every_view("cpu", kind, tolerance, |s| cpu.render(s));
     }
 }
 
@@ -169,21 +175,7 @@ fn border_faces_on_the_gpu() {
             },
         )
         .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");
-        for mode in Mode::ALL {
-            for normals in [NormalMethod::Gradient, NormalMethod::Image] {
-                for (axis, cam) in views() {
-                    let what = format!(
-                        "gpu {} {} {} face {axis}",
-                        kind.name(),
-                        mode.name(),
-                        normals.name()
-                    );
-                    let frame = gpu.render(&settings(cam, mode, normals)).expect("frame");
-                    let n = check_face(&frame, axis, tolerance, &what);
-                    assert!(n > 600, "{what}: only {n} hits on the face");
-                }
-            }
-        }
+        check_every_view("gpu", kind, tolerance, |s| gpu.render(s).expect("frame"));
         assert_eq!(gpu.ctx.validation_errors(), 0);
     }
 }

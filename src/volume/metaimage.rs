@@ -34,7 +34,8 @@
 use super::decode::{checked_sizes, volume_from_payload, DType, Endian};
 use super::geometry::{affine_in_ras, check_affine, Frame};
 use super::payload::{
-    parse_f64, read_payload, short, single_data_file, Compression, HeaderLines, Payload, Start,
+    open_header, parse_f64, read_payload, short, single_data_file, Compression, HeaderLines,
+    Payload, Start,
 };
 use super::{Volume, VolumeError};
 use crate::progress::Progress;
@@ -398,13 +399,7 @@ fn plan(h: &Header, header_path: &Path) -> Result<Plan, String> {
 /// Read a MetaImage volume from a `.mha` or `.mhd` file.
 pub fn read(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
     let herr = |m: String| VolumeError::new(path, m);
-    let file = File::open(path).map_err(|e| herr(format!("cannot open: {e}")))?;
-    let meta = file
-        .metadata()
-        .map_err(|e| herr(format!("cannot stat: {e}")))?;
-    if meta.is_dir() {
-        return Err(herr("is a directory, not a MetaImage file".into()));
-    }
+    let file = open_header(path, "MetaImage").map_err(herr)?;
     let h = read_header(file).map_err(herr)?;
     let p = plan(&h, path).map_err(herr)?;
     let data_path = p.data_file.clone().unwrap_or_else(|| path.to_path_buf());

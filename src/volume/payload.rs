@@ -19,6 +19,16 @@ pub(super) const MAX_SKIP_BYTES: u64 = 64 << 20;
 /// Initial buffer for decompressed data; it grows with what actually arrives.
 pub(super) const INFLATE_INITIAL_CAPACITY: usize = 64 << 20;
 
+/// Open a header file (`format` names it in the message when the path is a directory).
+pub(super) fn open_header(path: &Path, format: &str) -> Result<File, String> {
+    let file = File::open(path).map_err(|e| format!("cannot open: {e}"))?;
+    let meta = file.metadata().map_err(|e| format!("cannot stat: {e}"))?;
+    if meta.is_dir() {
+        return Err(format!("is a directory, not a {format} file"));
+    }
+    Ok(file)
+}
+
 /// Reads the text lines of a header, never more than [`MAX_HEADER_BYTES`] in all.
 pub(super) struct HeaderLines {
     r: BufReader<File>,

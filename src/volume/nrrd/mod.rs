@@ -34,7 +34,8 @@ mod header;
 use super::decode::{checked_sizes, volume_from_payload, DType, Endian};
 use super::geometry::{affine_in_ras, check_affine, Frame};
 use super::payload::{
-    parse_f64, read_payload, short, single_data_file, Compression, Payload, Start, MAX_SKIP_BYTES,
+    open_header, parse_f64, read_payload, short, single_data_file, Compression, Payload, Start,
+    MAX_SKIP_BYTES,
 };
 use super::{ColourTable, Volume, VolumeError};
 use crate::progress::Progress;
@@ -447,13 +448,7 @@ fn skip_lines(path: &Path, start: u64, n: u64) -> Result<u64, String> {
 /// Read a NRRD volume from a `.nrrd` or `.nhdr` file.
 pub fn read(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
     let herr = |m: String| VolumeError::new(path, m);
-    let file = File::open(path).map_err(|e| herr(format!("cannot open: {e}")))?;
-    let meta = file
-        .metadata()
-        .map_err(|e| herr(format!("cannot stat: {e}")))?;
-    if meta.is_dir() {
-        return Err(herr("is a directory, not a NRRD file".into()));
-    }
+    let file = open_header(path, "NRRD").map_err(herr)?;
     let h = read_header(file).map_err(herr)?;
     let mut p = plan(&h, path).map_err(herr)?;
     let data_path = p.data_file.clone().unwrap_or_else(|| path.to_path_buf());
