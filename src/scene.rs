@@ -155,11 +155,9 @@ impl Scene {
         memory::check_preprocessing(vol.dims, item, opts.kind, labelled, None)
             .map_err(SceneError::Memory)?;
         let selected = selection.apply(vol)?;
-        if matches!(opts.kind, FieldKind::Smooth { .. }) {
-            let surface = memory::surface_voxels(&selected.mask);
-            memory::check_preprocessing(vol.dims, item, opts.kind, labelled, Some(surface))
-                .map_err(SceneError::Memory)?;
-        }
+        let surface = memory::surface_voxels(&selected.mask);
+        memory::check_preprocessing(vol.dims, item, opts.kind, labelled, Some(surface))
+            .map_err(SceneError::Memory)?;
         Scene::from_mask(selected.mask, selected.labels, opts, progress)
     }
 

@@ -76,12 +76,9 @@ fn a_huge_header_within_the_reader_cap_is_refused_before_reading() {
             &out,
             &[
                 &p,
-                "2000×2000×2000 voxels with the gray field needs about 59.9 GiB of memory, more than the 1.00 GiB available (TRICAST_MEMORY_LIMIT_MB=1024)",
+                "2000×2000×2000 voxels with the gray field needs about 14.9 GiB of memory, more than the 1.00 GiB available (TRICAST_MEMORY_LIMIT_MB=1024)",
             ],
         );
-        // The same without the variable: this machine's MemAvailable is far below 59 GiB.
-        let out = tricast(&["render", &p, "-o", "never.png", "--backend", "cpu"], None);
-        one_line_error(&out, &[&p, "available (MemAvailable)"]);
     }
     std::fs::remove_dir_all(&dir).ok();
     assert!(!root().join("never.png").exists());
@@ -89,11 +86,11 @@ fn a_huge_header_within_the_reader_cap_is_refused_before_reading() {
 
 #[test]
 fn a_small_fake_limit_refuses_and_a_large_one_passes() {
-    let sphere = "tests/data/analytic_sphere_64.nii.gz";
+    let torus = "tests/data/analytic_torus_64.nii.gz";
     let args = |field: &'static str| {
         vec![
             "render",
-            sphere,
+            torus,
             "--backend",
             "cpu",
             "--size",
@@ -111,18 +108,19 @@ fn a_small_fake_limit_refuses_and_a_large_one_passes() {
         a.push(&png);
         tricast(&a, Some(limit))
     };
-    // 64³ gray: about 2.5 MB (68³ padded voxels × 7 bytes + the mask).
+    // The 64³ torus, gray: about 2 MiB (the mask, the padded mask and 5 bytes per active voxel
+    // near its surface).
     one_line_error(
         &run("gray", "1"),
-        &[sphere, "needs about 2 MiB", "1 MiB available"],
+        &[torus, "needs about 2 MiB", "1 MiB available"],
     );
     assert!(run("gray", "100").status.success());
-    // Smooth: its dense arrays (≈ 2.2 MB) pass the header check, its band does not: refused
-    // after the mask, with the gray field offered.
+    // Smooth: the mask's arrays pass the header check, the field's arrays and the band do
+    // not: refused after the mask, with the gray field offered.
     one_line_error(
         &run("smooth", "3"),
         &[
-            sphere,
+            torus,
             "with the smooth field needs about",
             "the gray field (--field gray) needs about 2 MiB",
         ],

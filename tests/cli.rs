@@ -324,7 +324,11 @@ fn bench_preprocess_prints_a_row_per_field_with_its_stages() {
         assert!(fastest > 0.0 && fastest <= median, "{stdout}");
         assert!(row[8].contains("distance sweeps"), "{stdout}");
     }
-    assert!(rows[1][8].contains("smooth field: solve 5/5"), "{stdout}");
+    let last = format!(
+        "smooth field: solve {0}/{0}",
+        tricast::field::smooth::DEFAULT_ROUNDS + 1
+    );
+    assert!(rows[1][8].contains(&last), "{stdout}");
     // A bad field name is one line and exit status 2.
     let out = tricast(&["bench-preprocess", "--field", "grey"]);
     assert_eq!(out.status.code(), Some(2));

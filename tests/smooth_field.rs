@@ -119,7 +119,7 @@ fn solver_keeps_the_constraints_and_lowers_the_energy() {
     // Every voxel centre carries the mask's sign, at least the margin away from zero.
     // (Compared in single precision, the field's storage.)
     let m = opts.margin as f32;
-    for (v, &inside) in values.iter().zip(&padded.inside) {
+    for (v, &inside) in values.to_dense().iter().zip(&padded.inside) {
         if inside {
             assert!(*v <= -m, "{v}");
         } else {
@@ -268,7 +268,7 @@ fn the_same_field_whatever_the_thread_count() {
             .num_threads(threads)
             .build()
             .unwrap()
-            .install(|| Field::from_mask(&mask, SMOOTH).values)
+            .install(|| Field::from_mask(&mask, SMOOTH).values.to_dense())
     };
     let (one, two) = (with(1), with(2));
     let differ = one
@@ -304,7 +304,13 @@ fn the_sparse_path_equals_the_whole_grid_reference() {
         assert_eq!(sparse.1.band_voxels, reference.1.band_voxels, "{file}");
         let cap = tricast::field::distance_cap(&padded, SmoothOptions::default().band);
         let mut compared = 0;
-        for (v, (a, b)) in sparse.0.iter().zip(&reference.0).enumerate() {
+        for (v, (a, b)) in sparse
+            .0
+            .to_dense()
+            .iter()
+            .zip(&reference.0.to_dense())
+            .enumerate()
+        {
             assert_eq!(a.signum(), b.signum(), "{file}: voxel {v}");
             if f64::from(b.abs()) < cap {
                 // One rounding to single precision apart at most.

@@ -119,12 +119,9 @@ pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) 
     )?;
     drop(reading);
     let check_surface = |mask: &Mask| -> Result<()> {
-        if matches!(kind, FieldKind::Smooth { .. }) {
-            let surface = memory::surface_voxels(mask);
-            memory::check_preprocessing(mask.dims, item.get(), kind, labelled, Some(surface))
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        }
-        Ok(())
+        let surface = memory::surface_voxels(mask);
+        memory::check_preprocessing(mask.dims, item.get(), kind, labelled, Some(surface))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
     };
     let selection = Selection {
         rule: args.rule(),

@@ -66,7 +66,11 @@ impl ActiveBlocks {
 
     /// Every block active, with a reach spanning the grid: the whole-grid reference.
     pub fn all(mask: &Mask) -> ActiveBlocks {
-        let dims = mask.dims;
+        ActiveBlocks::all_of(mask.dims)
+    }
+
+    /// [`ActiveBlocks::all`] for a grid of `dims`.
+    pub fn all_of(dims: [usize; 3]) -> ActiveBlocks {
         let block_dims: [usize; 3] = std::array::from_fn(|a| dims[a].div_ceil(BLOCK));
         ActiveBlocks {
             dims,

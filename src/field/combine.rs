@@ -46,13 +46,13 @@ impl FieldKind {
     }
 }
 
-/// [`combine`] in place: `g` becomes `f` (saves the preprocessing peak a second grid).
-pub fn combine_in_place(g: &mut [f32], h: &[u8], h_weight: f64, h_offset: f64) {
-    use rayon::prelude::*;
-    g.par_iter_mut()
-        .zip(h)
-        .for_each(|(g, &h)| *g = combined(*g, h, h_weight, h_offset));
+/// [`combine`] in place on block grids of one layout: `g` becomes `f` (saves the
+/// preprocessing peak a second grid).
+pub fn combine_in_place(g: &mut BlockGrid<f32>, h: &BlockGrid<u8>, h_weight: f64, h_offset: f64) {
+    g.zip_in_place(h, |g, h| combined(g, h, h_weight, h_offset));
 }
+
+use super::block_grid::BlockGrid;
 
 /// Combine distance and neighbour count voxel by voxel.
 pub fn combine(g: &[f32], h: &[u8], h_weight: f64, h_offset: f64) -> Vec<f32> {
@@ -83,7 +83,7 @@ mod tests {
         let m = Mask::from_fn([9, 9, 9], DMat4::IDENTITY, |i, j, k| (i, j, k) == (4, 4, 4));
         let f = Field::from_mask(&m, FieldKind::default());
         assert!(
-            f.values.iter().all(|&v| v > 0.0),
+            f.values.to_dense().iter().all(|&v| v > 0.0),
             "a lone inside voxel must vanish"
         );
         let m = Mask::from_fn([9, 9, 9], DMat4::IDENTITY, |i, j, k| (i, j, k) != (4, 4, 4));
@@ -114,9 +114,14 @@ mod tests {
         let h = [26, 17, 9, 26];
         assert_eq!(combine(&g, &h, 0.0, 0.7), g.to_vec());
         let f = combine(&g, &h, 1.0, 0.5);
-        let mut in_place = g.to_vec();
-        combine_in_place(&mut in_place, &h, 1.0, 0.5);
-        assert_eq!(in_place, f);
+        let mut in_place = BlockGrid::from_dense([4, 1, 1], &g);
+        combine_in_place(
+            &mut in_place,
+            &BlockGrid::from_dense([4, 1, 1], &h),
+            1.0,
+            0.5,
+        );
+        assert_eq!(in_place.to_dense(), f);
         assert_eq!(f[0], -2.0);
         assert_eq!(f[2], (0.5 + (9.0 / 26.0 - 0.5)) as f32);
     }

@@ -57,12 +57,7 @@ mod tests {
                 }
             }
         }
-        Field {
-            dims,
-            values,
-            affine: DMat4::IDENTITY,
-            kind: FieldKind::Binary,
-        }
+        Field::from_values(dims, &values, DMat4::IDENTITY, FieldKind::Binary)
     }
 
     #[test]

@@ -8,6 +8,7 @@
 //! Sign: + outside, − inside. Units: the smallest spacing is 1. Stored in single precision (the
 //! sums of step lengths round at 1e-7 relative; the sweeps' minima are exact).
 
+use super::block_grid::BlockGrid;
 use super::blocks::ActiveBlocks;
 use super::neighbours::box_counts;
 #[cfg(test)]
@@ -16,6 +17,8 @@ use super::relative_spacing;
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
 use rayon::prelude::*;
+use std::borrow::Cow;
+use std::ops::Range;
 
 /// The 13 neighbour offsets that come before a voxel in raster order (z slowest, x fastest),
 /// with their step lengths. The backward sweep uses their negations.
@@ -95,7 +98,8 @@ pub fn signed_distance(mask: &Mask) -> Vec<f32> {
 pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f32>, Cancelled> {
     let nx = mask.dims[0];
     let mut d = seed_distance_with(mask, p)?;
-    sweeps(&mut d, mask, p, &|_, _| vec![(0, nx)])?;
+    let dims = mask.dims;
+    sweeps(&mut Dense(&mut d, dims), mask, p, &|_, _| vec![(0, nx)])?;
     d.par_iter_mut()
         .zip(mask.inside.par_iter())
         .for_each(|(v, &inside)| {
@@ -107,8 +111,9 @@ pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f32>, C
 }
 
 /// [`signed_distance`] computed on the active blocks only (`boxes`: the mask's box counts
-/// there, [`super::neighbours::box_counts_sparse`]), clamped: `sign · min(|g|, cap)`,
-/// equal to the whole-grid distance clamped the same way (pinned by a test) when
+/// there, [`super::neighbours::box_counts_sparse`]), clamped: `sign · min(|g|, cap)`, stored
+/// per block ([`BlockGrid`]: the active blocks per voxel, every other block `±cap` with its
+/// sign), equal to the whole-grid distance clamped the same way (pinned by a test) when
 /// `blocks.reach ≥ cap`. Why that holds: a chamfer path of length ≤ cap takes at most `cap`
 /// steps (every step is at least the smallest spacing, 1), so it stays within `cap` voxels
 /// (chessboard) of its seed, inside the active blocks; the voxels outside them hold `cap` and
@@ -116,44 +121,33 @@ pub fn signed_distance_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<f32>, C
 pub fn signed_distance_sparse(
     mask: &Mask,
     blocks: &ActiveBlocks,
-    boxes: &[u8],
+    boxes: &BlockGrid<u8>,
     cap: f64,
     p: &dyn Progress,
-) -> Result<Vec<f32>, Cancelled> {
+) -> Result<BlockGrid<f32>, Cancelled> {
     debug_assert!(blocks.reach as f64 >= cap.floor());
     let cap = cap as f32;
-    let [nx, ny, nz] = mask.dims;
+    let [_, _, nz] = mask.dims;
     let s = relative_spacing(mask);
     p.stage("distance seeds", nz as u64);
-    // Filled in parallel: at 1024³ this is 4.3 GB, and the page faults dominate the stage.
-    let mut d: Vec<f32> = (0..nx * ny * nz).into_par_iter().map(|_| cap).collect();
-    d.par_chunks_mut(nx * ny)
-        .enumerate()
-        .try_for_each(|(k, slab)| {
-            check(p)?;
-            for j in 0..ny {
-                for (start, end) in blocks.row_runs(j, k) {
-                    for i in start..end {
-                        let b = boxes[i + nx * (j + ny * k)];
-                        // Only a mixed box holds an opposite neighbour.
-                        slab[i + nx * j] = if b == 0 || b == 27 {
-                            f32::INFINITY
-                        } else {
-                            seed_at(mask, s, i, j, k) as f32
-                        };
-                    }
-                }
-            }
-            p.advance(1);
-            Ok(())
-        })?;
+    let mut d = BlockGrid::new(blocks, f32::INFINITY, |_| cap);
+    check(p)?;
+    // Only a mixed box holds an opposite neighbour.
+    d.fill_stored(|i, j, k| match boxes.at(i, j, k) {
+        0 | 27 => f32::INFINITY,
+        _ => seed_at(mask, s, i, j, k) as f32,
+    });
+    p.advance(nz as u64);
     sweeps(&mut d, mask, p, &|j, k| blocks.row_runs(j, k))?;
-    d.par_iter_mut()
-        .zip(mask.inside.par_iter())
-        .for_each(|(v, &inside)| {
-            let a = v.min(cap);
-            *v = if inside { -a } else { a };
-        });
+    // An inactive block is all inside or all outside: its origin gives its sign.
+    d.map_in_place(|v, i, j, k| {
+        let a = v.min(cap);
+        if mask.get(i, j, k) {
+            -a
+        } else {
+            a
+        }
+    });
     Ok(d)
 }
 
@@ -189,10 +183,72 @@ fn seed_at(mask: &Mask, s: [f64; 3], i: usize, j: usize, k: usize) -> f64 {
     best
 }
 
+/// Where the sweeps read and write their rows: a dense grid or a [`BlockGrid`].
+trait Rows: Sync {
+    /// Row (j, k) over the x-range `span`.
+    fn row(&self, j: usize, k: usize, span: Range<usize>) -> Cow<'_, [f32]>;
+    /// Write `row` (x from `span_start`) into row (j, k) over the x-ranges `runs`.
+    fn write(
+        &mut self,
+        j: usize,
+        k: usize,
+        runs: &[(usize, usize)],
+        span_start: usize,
+        row: &[f32],
+    );
+}
+
+/// A dense grid with its dimensions.
+struct Dense<'a>(&'a mut [f32], [usize; 3]);
+
+impl Rows for Dense<'_> {
+    fn row(&self, j: usize, k: usize, span: Range<usize>) -> Cow<'_, [f32]> {
+        let [nx, ny, _] = self.1;
+        let at = nx * (j + ny * k);
+        Cow::Borrowed(&self.0[at + span.start..at + span.end])
+    }
+
+    fn write(
+        &mut self,
+        j: usize,
+        k: usize,
+        runs: &[(usize, usize)],
+        span_start: usize,
+        row: &[f32],
+    ) {
+        let [nx, ny, _] = self.1;
+        let at = nx * (j + ny * k);
+        for &(s, e) in runs {
+            self.0[at + s..at + e].copy_from_slice(&row[s - span_start..e - span_start]);
+        }
+    }
+}
+
+impl Rows for BlockGrid<f32> {
+    fn row(&self, j: usize, k: usize, span: Range<usize>) -> Cow<'_, [f32]> {
+        let mut out = vec![0.0; span.len()];
+        self.read_row(j, k, span, &mut out);
+        Cow::Owned(out)
+    }
+
+    fn write(
+        &mut self,
+        j: usize,
+        k: usize,
+        runs: &[(usize, usize)],
+        span_start: usize,
+        row: &[f32],
+    ) {
+        for &(s, e) in runs {
+            self.write_row(j, k, s..e, &row[s - span_start..e - span_start]);
+        }
+    }
+}
+
 /// The forward and backward chamfer sweeps over the x-ranges `runs(j, k)` of every row (the
 /// other voxels are read, never written), by wavefronts of rows.
-fn sweeps(
-    d: &mut [f32],
+fn sweeps<R: Rows>(
+    d: &mut R,
     mask: &Mask,
     p: &dyn Progress,
     runs: &(dyn Fn(usize, usize) -> Vec<(usize, usize)> + Sync),
@@ -225,19 +281,26 @@ fn sweeps(
                     })
                 })
                 .collect();
-            let d_ref = &*d;
-            let updated: Vec<Option<Vec<f32>>> = rows
+            let d_ref: &R = d;
+            let updated: Vec<Option<SweptRow>> = rows
                 .par_iter()
                 .map(|&(j, k)| {
                     let r = runs(j, k);
-                    (!r.is_empty())
-                        .then(|| sweep_row(d_ref, [nx, ny, nz], j, k, &offsets, forward, &r))
+                    if r.is_empty() {
+                        return None;
+                    }
+                    let (start, values) =
+                        sweep_row(d_ref, [nx, ny, nz], j, k, &offsets, forward, &r);
+                    Some(SweptRow {
+                        runs: r,
+                        start,
+                        values,
+                    })
                 })
                 .collect();
             for (&(j, k), row) in rows.iter().zip(updated) {
                 if let Some(row) = row {
-                    let at = nx * (j + ny * k);
-                    d[at..at + nx].copy_from_slice(&row);
+                    d.write(j, k, &row.runs, row.start, &row.values);
                 }
             }
             p.advance(1);
@@ -246,27 +309,36 @@ fn sweeps(
     Ok(())
 }
 
-/// A finished neighbour row and the (di, step length) pairs read from it.
-type NeighbourRow<'a> = (&'a [f32], Vec<(i64, f32)>);
+/// A row's new values over its runs' span (from x = `start`).
+struct SweptRow {
+    runs: Vec<(usize, usize)>,
+    start: usize,
+    values: Vec<f32>,
+}
 
-/// One x-row of a chamfer sweep: the row's new values from the finished rows of `d`, left to
-/// right (forward) or right to left (backward). The neighbour rows are sliced once per row, so
-/// the inner loop only checks `i ± 1`.
-fn sweep_row(
-    d: &[f32],
+/// A finished neighbour row (over the span) and the (di, step length) pairs read from it.
+type NeighbourRow<'a> = (Cow<'a, [f32]>, Vec<(i64, f32)>);
+
+/// One x-row of a chamfer sweep over `runs`: the row's new values from the finished rows of
+/// `d`, left to right (forward) or right to left (backward), over the runs' span widened by
+/// one voxel each side (what the steps read); returns the span's start and the values. The
+/// neighbour rows are read once per row, so the inner loop only checks `i ± 1`.
+fn sweep_row<R: Rows>(
+    d: &R,
     dims: [usize; 3],
     j: usize,
     k: usize,
     offsets: &[([i64; 3], f32)],
     forward: bool,
     runs: &[(usize, usize)],
-) -> Vec<f32> {
+) -> (usize, Vec<f32>) {
     let [nx, ny, nz] = dims;
-    let at = nx * (j + ny * k);
-    let mut row = d[at..at + nx].to_vec();
-    // The row's own predecessor (same j, k), and the other rows' (slice, [(di, len)]).
+    let span = runs[0].0.saturating_sub(1)..(runs[runs.len() - 1].1 + 1).min(nx);
+    let o = span.start as i64;
+    let mut row = d.row(j, k, span.clone()).into_owned();
+    // The row's own predecessor (same j, k), and the other rows' (values, [(di, len)]).
     let mut own: Vec<(i64, f32)> = Vec::new();
-    let mut others: Vec<NeighbourRow> = Vec::new();
+    let mut others: Vec<((i64, i64), NeighbourRow)> = Vec::new();
     for &([di, dj, dk], len) in offsets {
         if dj == 0 && dk == 0 {
             own.push((di, len));
@@ -276,14 +348,12 @@ fn sweep_row(
         if b < 0 || c < 0 || b >= ny as i64 || c >= nz as i64 {
             continue;
         }
-        let start = nx * (b as usize + ny * c as usize);
-        let r = &d[start..start + nx];
-        match others
-            .iter_mut()
-            .find(|(o, _)| std::ptr::eq(o.as_ptr(), r.as_ptr()))
-        {
-            Some((_, list)) => list.push((di, len)),
-            None => others.push((r, vec![(di, len)])),
+        match others.iter_mut().find(|(at, _)| *at == (b, c)) {
+            Some((_, (_, list))) => list.push((di, len)),
+            None => others.push((
+                (b, c),
+                (d.row(b as usize, c as usize, span.clone()), vec![(di, len)]),
+            )),
         }
     }
     // The other rows are finished: their terms for every voxel of the runs first (no
@@ -291,13 +361,16 @@ fn sweep_row(
     // sweep order. min is exact, so the order of the terms does not change the result.
     let n = nx as i64;
     for &(start, end) in runs {
-        for (r, list) in &others {
+        for (_, (r, list)) in &others {
             for &(di, len) in list {
-                let lo = (start as i64).max(-di) as usize;
-                let hi = (end as i64).min(n - di).max(lo as i64) as usize;
-                let src = &r[(lo as i64 + di) as usize..(hi as i64 + di) as usize];
-                for (v, &o) in row[lo..hi].iter_mut().zip(src) {
-                    let c = o + len;
+                let lo = (start as i64).max(-di);
+                let hi = (end as i64).min(n - di).max(lo);
+                let src = &r[(lo + di - o) as usize..(hi + di - o) as usize];
+                for (v, &x) in row[(lo - o) as usize..(hi - o) as usize]
+                    .iter_mut()
+                    .zip(src)
+                {
+                    let c = x + len;
                     if c < *v {
                         *v = c;
                     }
@@ -312,21 +385,21 @@ fn sweep_row(
                 start + step
             } else {
                 end - 1 - step
-            };
-            let mut best = row[i];
+            } as i64;
+            let mut best = row[(i - o) as usize];
             for &(di, len) in &own {
-                let a = i as i64 + di;
+                let a = i + di;
                 if a >= 0 && a < n {
-                    let c = row[a as usize] + len;
+                    let c = row[(a - o) as usize] + len;
                     if c < best {
                         best = c;
                     }
                 }
             }
-            row[i] = best;
+            row[(i - o) as usize] = best;
         }
     }
-    row
+    (span.start, row)
 }
 
 /// The plain raster sweeps (forward, then backward), unsigned: the reference the wavefront
@@ -489,7 +562,9 @@ mod tests {
             for cap in [3.0f64, 6.06] {
                 let blocks = ActiveBlocks::new(&m, cap.ceil() as usize);
                 let boxes = box_counts_sparse(&m, &blocks, &NoProgress).unwrap();
-                let sparse = signed_distance_sparse(&m, &blocks, &boxes, cap, &NoProgress).unwrap();
+                let sparse = signed_distance_sparse(&m, &blocks, &boxes, cap, &NoProgress)
+                    .unwrap()
+                    .to_dense();
                 assert!(blocks.count() < blocks.active.len(), "every block active");
                 for (v, (&a, &b)) in dense.iter().zip(&sparse).enumerate() {
                     let want = a.signum() * a.abs().min(cap as f32);

@@ -30,6 +30,47 @@ pub const EMPTY: u32 = 0x8000_0000;
 pub const INSIDE: u32 = 0x4000_0000;
 pub const DISTANCE_MASK: u32 = 0xff;
 
+/// The candidate bits (cell `x + 8(y + 8z)`) of the brick with cell origin `o`.
+fn candidate_bits(field: &Field, o: [usize; 3], cd: [usize; 3]) -> [u32; BRICK_BITS_WORDS] {
+    let mut bits = [0u32; BRICK_BITS_WORDS];
+    for lz in 0..BRICK.min(cd[2] - o[2]) {
+        for ly in 0..BRICK.min(cd[1] - o[1]) {
+            for lx in 0..BRICK.min(cd[0] - o[0]) {
+                if field.is_candidate_cell(o[0] + lx, o[1] + ly, o[2] + lz) {
+                    let n = lx + BRICK * (ly + BRICK * lz);
+                    bits[n / 32] |= 1 << (n % 32);
+                }
+            }
+        }
+    }
+    bits
+}
+
+/// The bricks around one (bit `dx + 3(dy + 3dz)` for the offset `d − 1`) that one of its
+/// candidate cells lies within one cell of.
+fn neighbour_reach(bits: &[u32; BRICK_BITS_WORDS]) -> u32 {
+    let mut reach = 0u32;
+    for n in 0..BRICK * BRICK * BRICK {
+        if bits[n / 32] & (1 << (n % 32)) == 0 {
+            continue;
+        }
+        let l = [n % BRICK, (n / BRICK) % BRICK, n / (BRICK * BRICK)];
+        let span = |x: usize| {
+            let lo = if x == 0 { 0 } else { 1 };
+            let hi = if x == BRICK - 1 { 2 } else { 1 };
+            lo..=hi
+        };
+        for dz in span(l[2]) {
+            for dy in span(l[1]) {
+                for dx in span(l[0]) {
+                    reach |= 1 << (dx + 3 * (dy + 3 * dz));
+                }
+            }
+        }
+    }
+    reach
+}
+
 #[derive(Debug, Clone)]
 pub struct BrickLayout {
     pub brick_dims: [usize; 3],
@@ -61,39 +102,61 @@ impl BrickLayout {
             cd[2].div_ceil(BRICK),
         ];
         let nb = bd[0] * bd[1] * bd[2];
-        p.stage("brick layout: candidate cells", cd[2] as u64);
-        let mut any_cand = vec![false; cd[0] * cd[1] * cd[2]];
-        any_cand
-            .par_chunks_mut(cd[0] * cd[1])
-            .enumerate()
-            .try_for_each(|(k, slab)| {
+        p.stage("brick layout: candidate cells", bd[2] as u64);
+        // Per brick, the candidate bits of its cells; only where a field block around it
+        // holds values of its own (elsewhere every corner holds one block constant, and
+        // neighbouring constants share their sign: no cell is a candidate).
+        let layers: Vec<Vec<(usize, [u32; BRICK_BITS_WORDS])>> = (0..bd[2])
+            .into_par_iter()
+            .map(|bz| {
                 check(p)?;
-                for j in 0..cd[1] {
-                    for i in 0..cd[0] {
-                        slab[i + cd[0] * j] = field.is_candidate_cell(i, j, k);
+                let mut out = Vec::new();
+                for by in 0..bd[1] {
+                    for bx in 0..bd[0] {
+                        let o = [bx * BRICK, by * BRICK, bz * BRICK];
+                        let values_near = (0..3).all(|a| o[a] < cd[a])
+                            && field.values.stores_any(
+                                o.map(|x| x.saturating_sub(1)),
+                                o.map(|x| x + BRICK + 1),
+                            );
+                        if !values_near {
+                            continue;
+                        }
+                        let bits = candidate_bits(field, o, cd);
+                        if bits.iter().any(|&w| w != 0) {
+                            out.push((bx + bd[0] * (by + bd[1] * bz), bits));
+                        }
                     }
                 }
                 p.advance(1);
-                Ok(())
-            })?;
+                Ok(out)
+            })
+            .collect::<Result<_, Cancelled>>()?;
+        let candidates: Vec<(usize, [u32; BRICK_BITS_WORDS])> = layers.concat();
         // A brick is stored when a candidate cell lies within one cell of its cells (so a hit
         // point that rounds into a neighbouring cell still finds its stencil).
         check(p)?;
-        let near: Vec<bool> = (0..nb)
-            .into_par_iter()
-            .map(|b| {
-                let bc = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])];
-                let lo: [usize; 3] = std::array::from_fn(|a| (bc[a] * BRICK).saturating_sub(1));
-                let hi: [usize; 3] =
-                    std::array::from_fn(|a| (bc[a] * BRICK + BRICK).min(cd[a] - 1));
-                (lo[2]..=hi[2]).any(|k| {
-                    (lo[1]..=hi[1]).any(|j| {
-                        let row = cd[0] * (j + cd[1] * k);
-                        any_cand[row + lo[0]..=row + hi[0]].iter().any(|&c| c)
-                    })
-                })
-            })
-            .collect();
+        let mut near = vec![false; nb];
+        let mut bits_of = vec![u32::MAX; nb];
+        for (n, (b, bits)) in candidates.iter().enumerate() {
+            bits_of[*b] = n as u32;
+            let bc = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])];
+            let reach = neighbour_reach(bits);
+            for dz in 0..3 {
+                for dy in 0..3 {
+                    for dx in 0..3 {
+                        if reach & (1 << (dx + 3 * (dy + 3 * dz))) == 0 {
+                            continue;
+                        }
+                        let nbc = [bc[0] + dx, bc[1] + dy, bc[2] + dz];
+                        if nbc.contains(&0) || (0..3).any(|a| nbc[a] > bd[a]) {
+                            continue;
+                        }
+                        near[(nbc[0] - 1) + bd[0] * ((nbc[1] - 1) + bd[1] * (nbc[2] - 1))] = true;
+                    }
+                }
+            }
+        }
         let mut table = vec![EMPTY; nb];
         let mut origins = Vec::new();
         for (b, t) in table.iter_mut().enumerate() {
@@ -133,20 +196,10 @@ impl BrickLayout {
                         vals[start..start + ROW_WORDS].copy_from_slice(&pack_row(&row));
                     }
                 }
-                for lz in 0..BRICK {
-                    for ly in 0..BRICK {
-                        for lx in 0..BRICK {
-                            let c = [origin[0] + lx, origin[1] + ly, origin[2] + lz];
-                            if c[0] < cd[0]
-                                && c[1] < cd[1]
-                                && c[2] < cd[2]
-                                && any_cand[c[0] + cd[0] * (c[1] + cd[1] * c[2])]
-                            {
-                                let n = lx + BRICK * (ly + BRICK * lz);
-                                bits[n / 32] |= 1 << (n % 32);
-                            }
-                        }
-                    }
+                let b =
+                    origin[0] / BRICK + bd[0] * (origin[1] / BRICK + bd[1] * (origin[2] / BRICK));
+                if let Some(c) = candidates.get(bits_of[b] as usize) {
+                    bits.copy_from_slice(&c.1);
                 }
                 p.advance(1);
                 Ok(())
@@ -495,6 +548,32 @@ mod tests {
             }
         }
         assert!(candidates > 100);
+        // A brick is stored exactly when a candidate cell lies within one cell of its cells,
+        // and its bits are its cells' candidacy.
+        let bd = layout.brick_dims;
+        for b in 0..layout.table.len() {
+            let bc = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])];
+            let lo: [usize; 3] = std::array::from_fn(|a| (bc[a] * BRICK).saturating_sub(1));
+            let hi: [usize; 3] = std::array::from_fn(|a| (bc[a] * BRICK + BRICK).min(cd[a] - 1));
+            let near = (lo[2]..=hi[2]).any(|k| {
+                (lo[1]..=hi[1]).any(|j| (lo[0]..=hi[0]).any(|i| f.is_candidate_cell(i, j, k)))
+            });
+            let t = layout.table[b];
+            assert_eq!(t & EMPTY == 0, near, "brick {bc:?}");
+            if t & EMPTY != 0 {
+                continue;
+            }
+            let bits = &layout.cells[t as usize * BRICK_BITS_WORDS..][..BRICK_BITS_WORDS];
+            for n in 0..BRICK * BRICK * BRICK {
+                let c = [
+                    bc[0] * BRICK + n % BRICK,
+                    bc[1] * BRICK + (n / BRICK) % BRICK,
+                    bc[2] * BRICK + n / (BRICK * BRICK),
+                ];
+                let want = (0..3).all(|a| c[a] < cd[a]) && f.is_candidate_cell(c[0], c[1], c[2]);
+                assert_eq!(bits[n / 32] & (1 << (n % 32)) != 0, want, "cell {c:?}");
+            }
+        }
         // Every empty brick's distance is the chessboard distance to the nearest stored one.
         let bd = layout.brick_dims;
         let stored: Vec<[i64; 3]> = (0..layout.table.len())

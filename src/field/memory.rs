@@ -3,14 +3,16 @@
 //! volume too large is refused with a clear message before any large allocation.
 //!
 //! The estimate counts the big arrays of each phase (`N` = voxels of the padded grid, `M` =
-//! voxels of the file): loading holds the file's bytes and the decoded voxels; the mask phase the
-//! voxels, the mask and the label map; preprocessing the mask, the padded mask and the field's
-//! own arrays — binary `4N` (single-precision values), gray `6N` (g, h and the box counts they
-//! come from; f replaces g), smooth `5N` (g and the box counts; the band's level and index maps
-//! cover the active blocks only) plus its band, which is proportional to the surface
-//! ([`SMOOTH_BYTES_PER_SURFACE_VOXEL`], measured). Against the peaks measured in BENCHMARKS.md
-//! (session 8) the estimate is 5–14 % high. After preprocessing only the field (`4N`)
-//! and the renderer's much smaller structures remain.
+//! voxels of the file, `A` = voxels of the active blocks near the surface): loading holds the
+//! file's bytes and the decoded voxels; the mask phase the voxels, the mask and the label map;
+//! preprocessing the mask, the padded mask and the field's own arrays, which are stored per
+//! block (`field::block_grid`) and so cover the active blocks only — binary `4A`
+//! (single-precision values), gray `5A` (g and the box counts, which become h; f replaces g),
+//! smooth `5A` plus its band, which is proportional to the surface too
+//! ([`SMOOTH_BYTES_PER_SURFACE_VOXEL`], measured). `A` is estimated from the surface voxels
+//! ([`ACTIVE_VOXELS_PER_SURFACE_VOXEL`]) once the mask is known; before, only the mask's arrays
+//! are counted. After preprocessing only the field (`4A`) and the renderer's much smaller
+//! structures remain.
 
 use super::{FieldKind, PAD};
 
@@ -25,9 +27,15 @@ pub const MEMORY_LIMIT_ENV: &str = "TRICAST_MEMORY_LIMIT_MB";
 /// (BENCHMARKS.md), rounded up.
 pub const SMOOTH_BYTES_PER_SURFACE_VOXEL: u64 = 1400;
 
+/// Voxels of the active blocks per surface voxel: 54–57 measured on bunny_256 and the 512³ and
+/// 1024³ blobs (session 9; a surface voxel's block and the blocks around it, which the distance
+/// reaches, shared between the surface voxels of a block); rounded up for masks whose surface
+/// fills its blocks less.
+pub const ACTIVE_VOXELS_PER_SURFACE_VOXEL: u64 = 80;
+
 /// Peak bytes of loading a `dims` volume of `item`-byte voxels and preprocessing it into a
 /// field of `kind`; `labels` when a label map is made too; `surface_voxels` when known (the
-/// smooth field's band is counted only then).
+/// field's arrays near the surface are counted only then).
 pub fn preprocessing_peak(
     dims: [usize; 3],
     item: usize,
@@ -41,15 +49,15 @@ pub fn preprocessing_peak(
     let label_map = if labels { 2 * m } else { 0 };
     let load = 2 * m * item;
     let mask = m * item + m + label_map;
+    let surface = surface_voxels.map_or(0, |s| s as u64);
+    let active = (surface * ACTIVE_VOXELS_PER_SURFACE_VOXEL).min(n);
     let field = m
         + label_map
         + n
         + match kind {
-            FieldKind::Binary => 4 * n,
-            FieldKind::Gray { .. } => 6 * n,
-            FieldKind::Smooth { .. } => {
-                5 * n + surface_voxels.map_or(0, |s| s as u64 * SMOOTH_BYTES_PER_SURFACE_VOXEL)
-            }
+            FieldKind::Binary => 4 * active,
+            FieldKind::Gray { .. } => 5 * active,
+            FieldKind::Smooth { .. } => 5 * active + surface * SMOOTH_BYTES_PER_SURFACE_VOXEL,
         };
     load.max(mask).max(field)
 }
@@ -108,7 +116,7 @@ pub fn check_preprocessing(
     let what = format!("{a}×{b}×{c} voxels with the {} field", kind.name());
     check_fits(need, available_memory()?, &what).map_err(|e| {
         if matches!(kind, FieldKind::Smooth { .. }) {
-            let gray = preprocessing_peak(dims, item, FieldKind::default(), labels, None);
+            let gray = preprocessing_peak(dims, item, FieldKind::default(), labels, surface_voxels);
             format!(
                 "{e}; the gray field (--field gray) needs about {}",
                 human_bytes(gray)
@@ -176,22 +184,36 @@ mod tests {
     fn peak_by_phase_and_kind() {
         // 10³ of uint8: M = 1000, N = 14³ = 2744.
         let (m, n) = (1000u64, 2744u64);
+        // Before the surface is known: the mask and the padded mask.
         let gray = preprocessing_peak([10, 10, 10], 1, FieldKind::default(), false, None);
-        assert_eq!(gray, m + n + 6 * n);
-        let bin = preprocessing_peak([10, 10, 10], 1, FieldKind::Binary, true, None);
+        assert_eq!(gray, m + n);
+        // 20 surface voxels: 1600 active voxels; 100: all 2744 of the padded grid.
+        let gray = preprocessing_peak([10, 10, 10], 1, FieldKind::default(), false, Some(20));
+        assert_eq!(gray, m + n + 5 * 1600);
+        let bin = preprocessing_peak([10, 10, 10], 1, FieldKind::Binary, true, Some(100));
         assert_eq!(bin, m + 2 * m + n + 4 * n);
         let smooth = FieldKind::Smooth { margin: 0.03 };
         let s0 = preprocessing_peak([10, 10, 10], 1, smooth, false, None);
-        assert_eq!(s0, m + n + 5 * n);
+        assert_eq!(s0, m + n);
         let s1 = preprocessing_peak([10, 10, 10], 1, smooth, false, Some(100));
-        assert_eq!(s1, s0 + 100 * SMOOTH_BYTES_PER_SURFACE_VOXEL);
-        // A flat 1000×1000×1 float32 slab: loading (file bytes + decoded, 2·4·10⁶) is below
-        // the binary field's phase (10⁶ + 5·1004·1004·5 ≈ 2.6e7: padding dominates).
+        assert_eq!(s1, m + n + 5 * n + 100 * SMOOTH_BYTES_PER_SURFACE_VOXEL);
+        // A flat 1000×1000×1 float32 slab: loading (file bytes + decoded, 2·4·10⁶) is above
+        // the mask phase (4·10⁶ + 10⁶) and the binary field's before the surface is known
+        // (10⁶ + 1004·1004·5).
         let b = preprocessing_peak([1000, 1000, 1], 4, FieldKind::Binary, false, None);
-        assert_eq!(b, 1_000_000 + 1004 * 1004 * 5 * 5);
-        // Huge but within the reader's cap: 2000³ uint8 → 8e9 voxels, ≈ 8 bytes each.
+        assert_eq!(b, 8_000_000);
+        // Huge but within the reader's cap: 2000³ uint8 → 8e9 voxels; the mask and the padded
+        // mask, ≈ 2 bytes each, plus 5 bytes per active voxel.
         let h = preprocessing_peak([2000, 2000, 2000], 1, FieldKind::default(), false, None);
-        assert!(h > 8 * 8_000_000_000 && h < 9 * 8_000_000_000);
+        assert!(h > 2 * 8_000_000_000 && h < 2 * 8_100_000_000);
+        let h2 = preprocessing_peak(
+            [2000, 2000, 2000],
+            1,
+            FieldKind::default(),
+            false,
+            Some(10_000_000),
+        );
+        assert_eq!(h2, h + 5 * 800_000_000);
     }
 
     #[test]

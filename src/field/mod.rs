@@ -6,6 +6,7 @@
 //! `p` is mask index `p - PAD`. Values are in units of the smallest voxel spacing ("voxels"),
 //! outside positive, inside negative.
 
+pub mod block_grid;
 pub mod blocks;
 mod combine;
 mod derivatives;
@@ -21,12 +22,14 @@ pub use derivatives::{cell_coefficients, corner_derivatives};
 pub use distance::{signed_distance, signed_distance_sparse, signed_distance_with};
 pub use labels::{label_rule, FieldLabels};
 pub use neighbours::{
-    box_counts_sparse, neighbour_count, neighbour_count_from_boxes, neighbour_count_with,
+    box_counts_sparse, neighbour_count, neighbour_count_from_box_grid, neighbour_count_from_boxes,
+    neighbour_count_with,
 };
 
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
-use blocks::ActiveBlocks;
+use block_grid::BlockGrid;
+use blocks::{ActiveBlocks, BLOCK};
 use glam::{DMat4, DVec3};
 use rayon::prelude::*;
 
@@ -49,10 +52,11 @@ pub fn distance_cap(mask: &Mask, band: f64) -> f64 {
 #[derive(Debug, Clone)]
 pub struct Field {
     pub dims: [usize; 3],
-    /// Values in single precision (x fastest): storage only, every reader computes in double.
-    /// Half the memory of double values; their rounding (6e-8 relative) is far below what the
-    /// renderers resolve, and the GPU reads half floats.
-    pub values: Vec<f32>,
+    /// Values in single precision, per voxel near the surface and per block elsewhere
+    /// ([`BlockGrid`]: memory in proportion to the surface): storage only, every reader
+    /// computes in double. Their rounding (6e-8 relative) is far below what the renderers
+    /// resolve, and the GPU reads half floats.
+    pub values: BlockGrid<f32>,
     /// Field index -> world.
     pub affine: DMat4,
     pub kind: FieldKind,
@@ -98,11 +102,15 @@ impl Field {
         progress: &dyn Progress,
     ) -> Result<Field, Cancelled> {
         let values = match kind {
-            FieldKind::Binary => padded
-                .inside
-                .par_iter()
-                .map(|&b| if b { -0.5f32 } else { 0.5 })
-                .collect(),
+            FieldKind::Binary => {
+                let half = |inside: bool| if inside { -0.5f32 } else { 0.5 };
+                let blocks = ActiveBlocks::new(&padded, 1);
+                let mut v = BlockGrid::new(&blocks, 0.5, |b| {
+                    half(padded.get(b[0] * BLOCK, b[1] * BLOCK, b[2] * BLOCK))
+                });
+                v.fill_stored(|i, j, k| half(padded.get(i, j, k)));
+                v
+            }
             FieldKind::Gray { h_weight, h_offset } => {
                 let cap = distance_cap(&padded, 0.0);
                 let blocks = ActiveBlocks::new(&padded, cap.ceil() as usize);
@@ -110,7 +118,7 @@ impl Field {
                 let boxes = neighbours::box_counts_sparse(&padded, &blocks, progress)?;
                 let mut g =
                     distance::signed_distance_sparse(&padded, &blocks, &boxes, cap, progress)?;
-                let h = neighbours::neighbour_count_from_boxes(boxes, &padded);
+                let h = neighbours::neighbour_count_from_box_grid(boxes, &padded);
                 check(progress)?;
                 combine::combine_in_place(&mut g, &h, h_weight, h_offset);
                 g
@@ -136,9 +144,22 @@ impl Field {
         i + self.dims[0] * (j + self.dims[1] * k)
     }
 
+    /// A field from dense values (x fastest) on a grid of `dims`.
+    ///
+    /// # Panics
+    /// When `values` does not have one entry per voxel.
+    pub fn from_values(dims: [usize; 3], values: &[f32], affine: DMat4, kind: FieldKind) -> Field {
+        Field {
+            dims,
+            values: BlockGrid::from_dense(dims, values),
+            affine,
+            kind,
+        }
+    }
+
     #[inline]
     pub fn get(&self, i: usize, j: usize, k: usize) -> f64 {
-        self.values[self.index(i, j, k)] as f64
+        self.values.at(i, j, k) as f64
     }
 
     /// Value with indices clamped to the grid (one-sided differences at the outer layer).
@@ -321,7 +342,8 @@ mod tests {
             Cancelled
         );
         let last = rec.stages().pop().unwrap();
-        assert_eq!((last.0.as_str(), last.2), ("smooth field: solve 1/5", 3));
+        let first_solve = format!("smooth field: solve 1/{}", smooth::DEFAULT_ROUNDS + 1);
+        assert_eq!((last.0.as_str(), last.2), (first_solve.as_str(), 3));
         // The brick layout too.
         let rec = Recorder::new(Some(2));
         assert!(gpu_layout::BrickLayout::new_with(&f, &rec).is_err());

@@ -5,7 +5,8 @@
 //! separable passes (x, y, z) instead of 26 lookups per voxel: `h = box − 1` inside and
 //! `26 − box` outside.
 
-use super::blocks::ActiveBlocks;
+use super::block_grid::BlockGrid;
+use super::blocks::{ActiveBlocks, BLOCK};
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
 use rayon::prelude::*;
@@ -92,46 +93,66 @@ pub fn neighbour_count_with(mask: &Mask, p: &dyn Progress) -> Result<Vec<u8>, Ca
     Ok(neighbour_count_from_boxes(box_counts(mask, p)?, mask))
 }
 
-/// The box counts on the active blocks only; elsewhere 27 inside and 0 outside (a voxel
-/// outside them has a uniform neighbourhood, the grid's outside counting as outside), so equal
-/// to the whole-grid counts everywhere (pinned by a test). Per row run, the nine neighbour rows
-/// are added as slices (vectorised), never the whole grid.
+/// The box counts on the active blocks only, stored per block ([`BlockGrid`]); every other
+/// block holds 27 inside and 0 outside (a voxel outside them has a uniform neighbourhood, the
+/// grid's outside counting as outside), so equal to the whole-grid counts everywhere (pinned by
+/// a test). Per block, three separable sums over the block and a one-voxel apron.
 pub fn box_counts_sparse(
     mask: &Mask,
     blocks: &ActiveBlocks,
     p: &dyn Progress,
-) -> Result<Vec<u8>, Cancelled> {
+) -> Result<BlockGrid<u8>, Cancelled> {
     let [nx, ny, nz] = mask.dims;
     p.stage("box counts", nz as u64);
-    let mut counts: Vec<u8> = mask.inside.par_iter().map(|&v| 27 * u8::from(v)).collect();
-    counts
-        .par_chunks_mut(nx * ny)
-        .enumerate()
-        .try_for_each(|(k, slab)| {
-            check(p)?;
-            for j in 0..ny {
-                for (start, end) in blocks.row_runs(j, k) {
-                    let out = &mut slab[nx * j + start..nx * j + end];
-                    out.iter_mut().for_each(|c| *c = 0);
-                    for c in k.saturating_sub(1)..(k + 2).min(nz) {
-                        for b in j.saturating_sub(1)..(j + 2).min(ny) {
-                            let row = &mask.inside[nx * (b + ny * c)..nx * (b + ny * c + 1)];
-                            for di in [-1i64, 0, 1] {
-                                let lo = (start as i64).max(-di) as usize;
-                                let hi = (end as i64).min(nx as i64 - di) as usize;
-                                let src =
-                                    &row[(lo as i64 + di) as usize..(hi as i64 + di) as usize];
-                                for (o, &v) in out[lo - start..hi - start].iter_mut().zip(src) {
-                                    *o += u8::from(v);
-                                }
-                            }
-                        }
+    // An inactive block is uniform: its origin gives its side.
+    let mut counts = BlockGrid::new(blocks, 0u8, |b| {
+        27 * u8::from(mask.get(b[0] * BLOCK, b[1] * BLOCK, b[2] * BLOCK))
+    });
+    check(p)?;
+    // Per block: its voxels and a one-voxel apron (outside beyond the grid) in a tile, then
+    // the three separable sums within the tile.
+    const T: usize = BLOCK + 2;
+    counts.for_each_block_mut(|o, block| {
+        let mut tile = [0u8; T * T * T];
+        for tz in 0..T {
+            for ty in 0..T {
+                let (j, k) = ((o[1] + ty).wrapping_sub(1), (o[2] + tz).wrapping_sub(1));
+                if j >= ny || k >= nz {
+                    continue;
+                }
+                let row = &mask.inside[nx * (j + ny * k)..nx * (j + ny * k + 1)];
+                for tx in 0..T {
+                    let i = (o[0] + tx).wrapping_sub(1);
+                    if i < nx {
+                        tile[tx + T * (ty + T * tz)] = u8::from(row[i]);
                     }
                 }
             }
-            p.advance(1);
-            Ok(())
-        })?;
+        }
+        let mut sx = [0u8; BLOCK * T * T];
+        for r in 0..T * T {
+            for x in 0..BLOCK {
+                let t = &tile[T * r + x..T * r + x + 3];
+                sx[x + BLOCK * r] = t[0] + t[1] + t[2];
+            }
+        }
+        let mut sy = [0u8; BLOCK * BLOCK * T];
+        for z in 0..T {
+            for y in 0..BLOCK {
+                for x in 0..BLOCK {
+                    let at = |yy: usize| sx[x + BLOCK * (yy + T * z)];
+                    sy[x + BLOCK * (y + BLOCK * z)] = at(y) + at(y + 1) + at(y + 2);
+                }
+            }
+        }
+        for z in 0..BLOCK {
+            for yx in 0..BLOCK * BLOCK {
+                let at = |zz: usize| sy[yx + BLOCK * BLOCK * zz];
+                block[yx + BLOCK * BLOCK * z] = at(z) + at(z + 1) + at(z + 2);
+            }
+        }
+    });
+    p.advance(nz as u64);
     Ok(counts)
 }
 
@@ -142,6 +163,12 @@ pub fn neighbour_count_from_boxes(mut boxes: Vec<u8>, mask: &Mask) -> Vec<u8> {
         .par_iter_mut()
         .zip(mask.inside.par_iter())
         .for_each(|(c, &inside)| *c = if inside { *c - 1 } else { 26 - *c });
+    boxes
+}
+
+/// [`neighbour_count_from_boxes`] on the block grid of [`box_counts_sparse`].
+pub fn neighbour_count_from_box_grid(mut boxes: BlockGrid<u8>, mask: &Mask) -> BlockGrid<u8> {
+    boxes.map_in_place(|c, i, j, k| if mask.get(i, j, k) { c - 1 } else { 26 - c });
     boxes
 }
 
@@ -229,7 +256,11 @@ mod tests {
             let m = Mask::from_fn([40, 40, 40], DMat4::IDENTITY, f);
             let blocks = ActiveBlocks::new(&m, 3);
             let sparse = box_counts_sparse(&m, &blocks, &NoProgress).unwrap();
-            assert_eq!(sparse, box_counts(&m, &NoProgress).unwrap(), "case {n}");
+            assert_eq!(
+                sparse.to_dense(),
+                box_counts(&m, &NoProgress).unwrap(),
+                "case {n}"
+            );
             if n == 0 {
                 assert!(blocks.count() < blocks.active.len());
             }

@@ -108,12 +108,7 @@ mod tests {
                 (((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5) as f32
             })
             .collect();
-        let field = Field {
-            dims,
-            values,
-            affine: DMat4::IDENTITY,
-            kind: FieldKind::Binary,
-        };
+        let field = Field::from_values(dims, &values, DMat4::IDENTITY, FieldKind::Binary);
         // Cells at the border too (clamped stencils).
         for cell in [[2usize, 2usize, 1usize], [0, 0, 0], [4, 3, 4]] {
             let mut samples = [0.0; 64];

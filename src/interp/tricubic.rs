@@ -234,12 +234,7 @@ mod tests {
         let mut rng = Lcg(5);
         let dims = [5, 5, 5];
         let values: Vec<f32> = (0..125).map(|_| rng.next() as f32).collect();
-        let field = Field {
-            dims,
-            values,
-            affine: DMat4::IDENTITY,
-            kind: FieldKind::Binary,
-        };
+        let field = Field::from_values(dims, &values, DMat4::IDENTITY, FieldKind::Binary);
         let left = cell_coefficients(&field, 1, 1, 1);
         let right = cell_coefficients(&field, 2, 1, 1);
         let above = cell_coefficients(&field, 1, 2, 1);

@@ -224,10 +224,8 @@ fn prepare_fields(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<(), String
 fn prepare(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<Prepared, String> {
     w.check()?;
     let t = Instant::now();
-    if matches!(kind, FieldKind::Smooth { .. }) {
-        let surface = memory::surface_voxels(mask);
-        memory::check_preprocessing(mask.dims, 1, kind, false, Some(surface))?;
-    }
+    let surface = memory::surface_voxels(mask);
+    memory::check_preprocessing(mask.dims, 1, kind, false, Some(surface))?;
     let stale = |_| "superseded".to_string();
     let field = Field::from_mask_with(mask, kind, w).map_err(stale)?;
     if field.inside_bounds_world().is_none() {

@@ -5,6 +5,7 @@
 
 use super::region_index::{BlockMap, RegionIndex};
 use super::stencil::{Dots, EdgeTerm, Scratch, Stencil};
+use crate::field::block_grid::BlockGrid;
 use crate::field::blocks::ActiveBlocks;
 use crate::field::relative_spacing;
 use crate::volume::Mask;
@@ -50,7 +51,7 @@ pub(super) struct Band {
 impl Band {
     pub(super) fn new(
         mask: &Mask,
-        g: &[f32],
+        g: &BlockGrid<f32>,
         half_width: f64,
         lambda: f64,
         blocks: &ActiveBlocks,
@@ -90,7 +91,7 @@ impl Band {
                     for &(start, end) in &runs[j + ny * k] {
                         for i in start..end {
                             let v = i + nx * (j + ny * k);
-                            if g[v].abs() as f64 <= half_width
+                            if g.at(i, j, k).abs() as f64 <= half_width
                                 && interior(i, j, k, r)
                                 && !is_ridge(mask, g, i, j, k)
                             {
@@ -272,9 +273,12 @@ impl Band {
     }
 
     /// Write the region's values (`f` on the band, `fixed` elsewhere) into the dense field.
-    pub(super) fn write(&self, f: &[f64], fixed: &[f64], out: &mut [f32]) {
+    pub(super) fn write(&self, f: &[f64], fixed: &[f64], out: &mut BlockGrid<f32>) {
         for (u, &v) in self.voxel.iter().enumerate() {
-            out[v as usize] = if u < self.n_unknown { f[u] } else { fixed[u] } as f32;
+            out.set(
+                v as usize,
+                if u < self.n_unknown { f[u] } else { fixed[u] } as f32,
+            );
         }
     }
 
@@ -392,7 +396,7 @@ fn neighbours6(index: &RegionIndex, dims: [usize; 3], v: usize) -> [u32; 6] {
 /// [`THICK_DEPTH`] on, linear between. A boundary voxel of anything thicker than about two
 /// voxels has a neighbour of depth ≥ 1.5 on its side; one of a one-voxel plate, of a rod of
 /// radius ≈ 1 or of a one-voxel gap has none.
-pub(super) fn thinness(mask: &Mask, g: &[f32], v: usize) -> f64 {
+pub(super) fn thinness(mask: &Mask, g: &BlockGrid<f32>, v: usize) -> f64 {
     let [nx, ny, nz] = mask.dims;
     let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
     let me = mask.inside[v];
@@ -423,7 +427,7 @@ const RIDGE_DEPTH: f64 = 1.5;
 /// signs, and the least-curvature field would hug the inside voxel centres; fixed like the rim,
 /// at the distance to the surface samples, the ridge anchors the inside as the rim does in
 /// thicker shapes.
-fn is_ridge(mask: &Mask, g: &[f32], i: usize, j: usize, k: usize) -> bool {
+fn is_ridge(mask: &Mask, g: &BlockGrid<f32>, i: usize, j: usize, k: usize) -> bool {
     let [nx, ny, _] = mask.dims;
     let v = i + nx * (j + ny * k);
     let depth = g[v].abs();

@@ -187,6 +187,28 @@ impl Band {
             .collect()
     }
 
+    /// Aitken's extrapolation of the rim from its last three rounds `[a, b, c]` (fixed voxels,
+    /// `c` the latest, which `fixed` holds): where the changes `b − a` and `c − b` have the same
+    /// sign, `c + (c − b) r/(1 − r)` with `r` their ratio capped at `max_ratio`; with the mask's
+    /// sign and at least `margin` in size.
+    pub(super) fn extrapolate_rim(
+        &self,
+        fixed: &mut [f64],
+        [a, b, c]: [&[f64]; 3],
+        max_ratio: f64,
+        margin: f64,
+    ) {
+        let nu = self.n_unknown;
+        fixed[nu..].par_iter_mut().enumerate().for_each(|(i, x)| {
+            let (d1, d2) = (b[i] - a[i], c[i] - b[i]);
+            if d1 * d2 > 0.0 {
+                let r = (d2 / d1).min(max_ratio);
+                let sg = self.sigma(nu + i);
+                *x = sg * (sg * (c[i] + d2 * r / (1.0 - r))).max(margin);
+            }
+        });
+    }
+
     /// The signed distance of every region voxel to its nearest sample: to the sample's tangent
     /// plane where it has a normal (and the plane is not far off the direction to the sample),
     /// else to the point; with the mask's sign.

@@ -43,6 +43,11 @@
 //!   inside voxel count, A: the surface area, κ = [`VOLUME_GAIN`]), within ±[`MAX_SHIFT`]. It
 //!   accumulates because the boundary moves the surface only weakly (a fresh shift per round
 //!   leaves the torus +0.6 % too large).
+//! - **Extrapolated rounds**: the rim and the zero set converge to each other geometrically,
+//!   each rim voxel at its own rate. Once three rounds' rims are known, each rim voxel whose
+//!   last two changes have the same sign takes Aitken's extrapolation of its sequence, the
+//!   ratio of the changes capped at [`MAX_EXTRAPOLATION_RATIO`]: three rounds then do what
+//!   four did (BENCHMARKS.md, session 9).
 //!
 //! Values are in voxels (smallest spacing), negative inside; every voxel centre keeps the mask's
 //! sign, at least `margin` from zero (to the single precision the field is stored in).
@@ -59,6 +64,7 @@ mod region_index;
 mod samples;
 mod stencil;
 
+use super::block_grid::BlockGrid;
 use super::blocks::ActiveBlocks;
 use super::{box_counts_sparse, distance_cap, signed_distance_sparse, signed_distance_with};
 use crate::progress::{check, Cancelled, NoProgress, Progress};
@@ -73,7 +79,10 @@ pub const DEFAULT_MARGIN: f64 = 0.03;
 /// Default band half-width (voxels): the unknowns are the voxels with |g| ≤ this.
 pub const DEFAULT_BAND: f64 = 3.0;
 /// Default number of distance-and-volume rounds after the first solve.
-pub const DEFAULT_ROUNDS: usize = 4;
+pub const DEFAULT_ROUNDS: usize = 3;
+/// The largest ratio of successive rim changes the extrapolation assumes (the rim moves on by
+/// at most `r/(1 − r)` = once its last change).
+pub const MAX_EXTRAPOLATION_RATIO: f64 = 0.5;
 /// Gain of the volume integrator.
 pub const VOLUME_GAIN: f64 = 2.0;
 /// Largest boundary shift (voxels) the volume matching may apply.
@@ -114,6 +123,9 @@ pub struct SmoothOptions {
     pub thin_weight: f64,
     /// Iteration cap per solve.
     pub max_iterations: usize,
+    /// Extrapolate the rim from its last three rounds (Aitken, the ratio capped at this; 0
+    /// turns it off).
+    pub extrapolation: f64,
     /// Compute the distance and the band over the whole grid (the reference the sparse path,
     /// which visits only the active blocks near the surface, is tested against).
     pub whole_grid: bool,
@@ -134,6 +146,7 @@ impl Default for SmoothOptions {
             thin_weight: DEFAULT_THIN_WEIGHT,
             max_iterations: 60,
             intermediate_iterations: 60,
+            extrapolation: MAX_EXTRAPOLATION_RATIO,
             whole_grid: false,
         }
     }
@@ -185,7 +198,7 @@ pub struct SmoothReport {
 }
 
 /// The smooth field on the (padded) mask's grid, in voxels, negative inside.
-pub fn smooth_field(mask: &Mask, margin: f64) -> Vec<f32> {
+pub fn smooth_field(mask: &Mask, margin: f64) -> BlockGrid<f32> {
     smooth_field_report(
         mask,
         &SmoothOptions {
@@ -197,7 +210,7 @@ pub fn smooth_field(mask: &Mask, margin: f64) -> Vec<f32> {
 }
 
 /// [`smooth_field`] with every setting exposed, and a report of what the solver did.
-pub fn smooth_field_report(mask: &Mask, opts: &SmoothOptions) -> (Vec<f32>, SmoothReport) {
+pub fn smooth_field_report(mask: &Mask, opts: &SmoothOptions) -> (BlockGrid<f32>, SmoothReport) {
     match smooth_field_with(mask, opts, &NoProgress) {
         Ok(r) => r,
         Err(Cancelled) => unreachable!("NoProgress never cancels"),
@@ -210,7 +223,7 @@ pub fn smooth_field_with(
     mask: &Mask,
     opts: &SmoothOptions,
     progress: &dyn Progress,
-) -> Result<(Vec<f32>, SmoothReport), Cancelled> {
+) -> Result<(BlockGrid<f32>, SmoothReport), Cancelled> {
     let t_all = Instant::now();
     // The distance's active blocks reach `cap` ≥ band + 1 voxels; the band's region needs
     // band + 2 (its rim), so they are made to reach both.
@@ -218,7 +231,10 @@ pub fn smooth_field_with(
     let reach = (cap.ceil() as usize).max(opts.band.ceil() as usize + 2);
     let (mut out, blocks) = if opts.whole_grid {
         let g = signed_distance_with(mask, progress)?;
-        (g, ActiveBlocks::all(mask))
+        (
+            BlockGrid::from_dense(mask.dims, &g),
+            ActiveBlocks::all(mask),
+        )
     } else {
         let blocks = ActiveBlocks::new(mask, reach);
         check(progress)?;
@@ -264,6 +280,8 @@ pub fn smooth_field_with(
     }
 
     let mut shift = 0.0;
+    // The rims (fixed voxels) of the last rounds before extrapolation, oldest first.
+    let mut history: Vec<Vec<f64>> = Vec::new();
     for round in 0..=opts.rounds {
         let t = Instant::now();
         let last = round == opts.rounds;
@@ -299,6 +317,15 @@ pub fn smooth_field_with(
             }
             dist = band.signed_distances(&samples, &nearest);
             fixed = band.shifted(&dist, shift, m);
+            if opts.extrapolation > 0.0 {
+                history.push(fixed[band.n_unknown..].to_vec());
+                if history.len() > 3 {
+                    history.remove(0);
+                }
+                if let [a, b, c] = &history[..] {
+                    band.extrapolate_rim(&mut fixed, [a, b, c], opts.extrapolation, m);
+                }
+            }
             for &(u, v) in &beyond {
                 fixed[u] = v;
             }

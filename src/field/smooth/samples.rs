@@ -3,6 +3,7 @@
 //! the enclosed volume along the grid lines).
 
 use super::band::{Band, CHUNK, NONE};
+use crate::field::block_grid::BlockGrid;
 use crate::interp::{hermite_weights, hermite_weights_derivative};
 use crate::volume::Mask;
 use glam::DVec3;
@@ -69,7 +70,7 @@ pub(super) fn face_samples(band: &Band, mask: &Mask) -> Vec<Sample> {
 /// grid edge the interpolant is the cubic Hermite of the two end values and central-difference
 /// derivatives; its cross derivatives are Hermite interpolations of the first and mixed
 /// differences.
-pub(super) fn edge_samples(band: &Band, mask: &Mask, f: &[f32]) -> Vec<Sample> {
+pub(super) fn edge_samples(band: &Band, mask: &Mask, f: &BlockGrid<f32>) -> Vec<Sample> {
     let f = |v: usize| f64::from(f[v]);
     let [nx, ny, nz] = band.dims;
     let stride = [1, nx, nx * ny];

@@ -3,6 +3,7 @@ use super::mprgp::*;
 use super::samples::*;
 use super::stencil::Dots;
 use super::*;
+use crate::field::block_grid::BlockGrid;
 use crate::field::blocks::ActiveBlocks;
 use crate::field::{pad_mask, signed_distance};
 use glam::{DMat4, DVec3};
@@ -16,8 +17,8 @@ fn wall() -> Mask {
 
 /// The chamfer distance, the band and its round-0 boundary values (distances to the voxel
 /// faces) of a padded mask.
-fn face_distances(m: &Mask) -> (Vec<f32>, Band, Vec<f64>) {
-    let g = signed_distance(m);
+fn face_distances(m: &Mask) -> (BlockGrid<f32>, Band, Vec<f64>) {
+    let g = BlockGrid::from_dense(m.dims, &signed_distance(m));
     let band = Band::new(
         m,
         &g,
@@ -186,14 +187,14 @@ fn thin_plates_are_thin_and_spheres_are_not() {
         }),
         2,
     );
-    let g = signed_distance(&plate);
+    let g = BlockGrid::from_dense(plate.dims, &signed_distance(&plate));
     let v = plate.index(12, 12, 6);
     assert!(plate.inside[v]);
     assert_eq!(thinness(&plate, &g, v), 1.0);
     // The outside next to it is not thin.
     assert_eq!(thinness(&plate, &g, plate.index(12, 12, 7)), 0.0);
     let (m, band, _) = small_case();
-    let g = signed_distance(&m);
+    let g = BlockGrid::from_dense(m.dims, &signed_distance(&m));
     for u in 0..band.n_unknown {
         assert_eq!(thinness(&m, &g, band.voxel[u] as usize), 0.0);
     }
@@ -241,7 +242,7 @@ fn kernel_times() {
         .mask(MaskRule::NonZero)
         .expect("mask");
     let m = pad_mask(&mask, crate::field::PAD);
-    let g = signed_distance(&m);
+    let g = BlockGrid::from_dense(m.dims, &signed_distance(&m));
     let blocks = ActiveBlocks::new(&m, 7);
     let t = Instant::now();
     let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, &blocks);
