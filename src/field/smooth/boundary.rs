@@ -8,6 +8,18 @@ use crate::field::blocks::BLOCK;
 use glam::DVec3;
 use rayon::prelude::*;
 
+const B3: usize = BLOCK * BLOCK * BLOCK;
+
+/// The region voxels' nearest samples during the propagation, in the region index's block
+/// layout; the flags apart, so that finding a block's changed voxels reads a byte per voxel.
+struct Nearest {
+    id: Vec<u32>,
+    /// Squared distance to the sample.
+    d: Vec<f64>,
+    /// Whether the last pass changed it.
+    changed: Vec<bool>,
+}
+
 impl Band {
     /// For every region voxel, the sample closest to it (Euclidean, physical units), by
     /// closest-point propagation over the 26-neighbourhood from the samples' edge endpoints.
@@ -43,20 +55,49 @@ impl Band {
         }
         let positions: Vec<DVec3> = samples.par_iter().map(|s| s.pos).collect();
         let blocks = self.index.stored_blocks();
+        // The passes work in the region index's block layout (`BLOCK`³ entries per stored
+        // block, NONE where no region voxel is): a block and its apron are then a few
+        // contiguous runs, where the region order (raster per group) would scatter them over
+        // 200 cache lines a block.
+        let entries = blocks.len() * B3;
+        let mut state = Nearest {
+            id: vec![NONE; entries],
+            d: vec![f64::INFINITY; entries],
+            changed: vec![false; entries],
+        };
+        state
+            .id
+            .par_chunks_mut(B3)
+            .zip(state.d.par_chunks_mut(B3))
+            .zip(state.changed.par_chunks_mut(B3))
+            .enumerate()
+            .for_each(|(slot, ((ids, ds), cs))| {
+                for (l, &u) in self.index.block_entries(slot).iter().enumerate() {
+                    if u != NONE {
+                        ids[l] = near[u as usize];
+                        ds[l] = best[u as usize];
+                        cs[l] = ids[l] != NONE;
+                    }
+                }
+            });
+        drop((near, best));
         // Jacobi passes (every pull reads the last pass's state: the result does not depend on
-        // the order or the thread count), block by block, each block's candidates read once
-        // into a local tile; a block is visited again only when it or one of its 26
-        // neighbours changed.
+        // the order or the thread count), block by block; a block is visited again only when
+        // it or one of its 26 neighbours changed. A voxel weighs only the candidates of the
+        // neighbours that changed in the last pass: the others' it has already weighed, and
+        // its own best only falls since, so the result is that of weighing them all (and the
+        // passes after the first touch only the moving front, not the whole region).
+        let mut block_changed = vec![true; blocks.len()];
         let mut todo = vec![true; blocks.len()];
         for _ in 0..64 {
             // Block coordinates in slot order: block i is in slot i.
-            let updates: Vec<Vec<(u32, u32, f64)>> = blocks
+            let updates: Vec<Vec<(u16, u32, f64)>> = blocks
                 .par_iter()
                 .enumerate()
                 .zip(&todo)
                 .map(|((slot, &b), &visit)| {
                     if visit {
-                        self.pull_block(b, slot, &near, &best, &positions)
+                        self.pull_block(b, slot, &state, &block_changed, &positions)
                     } else {
                         Vec::new()
                     }
@@ -76,100 +117,127 @@ impl Band {
             if !any {
                 break;
             }
-            for (u, id, d) in updates.into_iter().flatten() {
-                near[u as usize] = id;
-                best[u as usize] = d;
-            }
+            state
+                .id
+                .par_chunks_mut(B3)
+                .zip(state.d.par_chunks_mut(B3))
+                .zip(state.changed.par_chunks_mut(B3))
+                .zip(&mut block_changed)
+                .zip(&updates)
+                .for_each(|((((ids, ds), cs), bc), up)| {
+                    if *bc {
+                        cs.fill(false);
+                    }
+                    for &(l, id, d) in up {
+                        let l = l as usize;
+                        (ids[l], ds[l], cs[l]) = (id, d, true);
+                    }
+                    *bc = !up.is_empty();
+                });
             todo = next;
         }
-        near
+        (0..n)
+            .into_par_iter()
+            .map(|u| {
+                self.index
+                    .entry(self.voxel[u] as usize)
+                    .map_or(NONE, |e| state.id[e])
+            })
+            .collect()
     }
 
-    /// One Jacobi pass over the region voxels of block `b` (stored in `slot`): each takes the nearest of its own
-    /// candidate and its 26 neighbours'. Returns the changes (voxel, sample, squared distance).
+    /// One Jacobi pass over the region voxels of block `b` (stored in `slot`): each takes the
+    /// nearest of its own candidate and those of its 26 neighbours that changed in the last
+    /// pass (ties: its own, then the first neighbour in x-fastest offset order). The changed
+    /// neighbours push their candidates, so the work follows the moving front. Returns the
+    /// changes (voxel within the block, sample, squared distance).
     fn pull_block(
         &self,
         b: [usize; 3],
         slot: usize,
-        near: &[u32],
-        best: &[f64],
+        state: &Nearest,
+        block_changed: &[bool],
         positions: &[DVec3],
-    ) -> Vec<(u32, u32, f64)> {
-        const T: usize = BLOCK + 2;
+    ) -> Vec<(u16, u32, f64)> {
         let origin = [b[0] * BLOCK, b[1] * BLOCK, b[2] * BLOCK];
         let own = self.index.block_entries(slot);
-        if own.iter().all(|&u| u == NONE) {
-            return Vec::new();
-        }
-        // Candidates of the block and a one-voxel apron (NONE outside the region), copied from
-        // the 27 blocks around: along each axis the neighbour's last layer, the block, the
-        // next one's first layer.
-        let mut tile = [NONE; T * T * T];
+        let own_range = slot * B3..(slot + 1) * B3;
+        let (own_id, own_d) = (&state.id[own_range.clone()], &state.d[own_range]);
+        // The changed candidates of the block and a one-voxel apron, from the 27 blocks
+        // around (along each axis the neighbour's last layer, the block, the next one's
+        // first layer): (coordinates in the block + 1, sample).
         let span = |d: usize| match d {
             0 => (BLOCK - 1..BLOCK, 0),
             1 => (0..BLOCK, 1),
             _ => (0..1, BLOCK + 1),
         };
-        for ([dx, dy, dz], slot) in self.index.blocks_around(b) {
-            let entries = self.index.block_entries(slot);
+        let mut sources: Vec<([usize; 3], u32)> = Vec::new();
+        for ([dx, dy, dz], nslot) in self.index.blocks_around(b) {
+            if !block_changed[nslot] {
+                continue;
+            }
+            let changed = &state.changed[nslot * B3..(nslot + 1) * B3];
+            let ids = &state.id[nslot * B3..(nslot + 1) * B3];
             let ((xs, tx), (ys, ty), (zs, tz)) = (span(dx), span(dy), span(dz));
             for (oz, z) in zs.enumerate() {
                 for (oy, y) in ys.clone().enumerate() {
                     for (ox, x) in xs.clone().enumerate() {
-                        let u = entries[x + BLOCK * (y + BLOCK * z)];
-                        if u != NONE {
-                            tile[(tx + ox) + T * ((ty + oy) + T * (tz + oz))] = near[u as usize];
+                        let e = x + BLOCK * (y + BLOCK * z);
+                        if changed[e] {
+                            sources.push(([tx + ox, ty + oy, tz + oz], ids[e]));
                         }
                     }
                 }
             }
         }
-        let offsets: [isize; 26] = {
-            let mut o = [0isize; 26];
-            let mut k = 0;
-            for dz in -1isize..=1 {
-                for dy in -1isize..=1 {
-                    for dx in -1isize..=1 {
-                        if (dx, dy, dz) != (0, 0, 0) {
-                            o[k] = dx + T as isize * (dy + T as isize * dz);
-                            k += 1;
+        if sources.is_empty() {
+            return Vec::new();
+        }
+        // Per voxel of the block: the best pushed candidate (squared distance, rank of the
+        // source's offset as seen from the voxel, sample).
+        let mut cand_d = [f64::INFINITY; B3];
+        let mut cand_rank = [u8::MAX; B3];
+        let mut cand_id = [NONE; B3];
+        for &(t, id) in &sources {
+            // The sample relative to the block's origin; the squared distance summed axis by
+            // axis over the source's 26 neighbours inside the block (block coordinates t − 1;
+            // the source itself weighs its own candidate again, which changes nothing).
+            let q = positions[id as usize]
+                - DVec3::new(
+                    origin[0] as f64 * self.s[0],
+                    origin[1] as f64 * self.s[1],
+                    origin[2] as f64 * self.s[2],
+                );
+            let lo = |c: usize| c.saturating_sub(2);
+            let hi = |c: usize| (c + 1).min(BLOCK);
+            for lz in lo(t[2])..hi(t[2]) {
+                let dz = lz as f64 * self.s[2] - q.z;
+                for ly in lo(t[1])..hi(t[1]) {
+                    let dy = ly as f64 * self.s[1] - q.y;
+                    let dyz = dy * dy + dz * dz;
+                    // The source's offset from the voxel, + 1 along each axis, as the rank
+                    // in the x-fastest order of the 26 offsets (the centre skipped).
+                    let code_yz = 3 * (t[1] - ly) + 9 * (t[2] - lz);
+                    for lx in lo(t[0])..hi(t[0]) {
+                        let dx = lx as f64 * self.s[0] - q.x;
+                        let d = dx * dx + dyz;
+                        let l = lx + BLOCK * (ly + BLOCK * lz);
+                        let code = t[0] - lx + code_yz;
+                        let rank = (code - usize::from(code > 13)) as u8;
+                        if d < cand_d[l] || (d == cand_d[l] && rank < cand_rank[l]) {
+                            cand_d[l] = d;
+                            cand_rank[l] = rank;
+                            cand_id[l] = id;
                         }
                     }
                 }
             }
-            o
-        };
+        }
         let mut out = Vec::new();
-        for lz in 0..BLOCK {
-            for ly in 0..BLOCK {
-                for lx in 0..BLOCK {
-                    let u = own[lx + BLOCK * (ly + BLOCK * lz)];
-                    if u == NONE {
-                        continue;
-                    }
-                    let (i, j, k) = (origin[0] + lx, origin[1] + ly, origin[2] + lz);
-                    let p = DVec3::new(
-                        i as f64 * self.s[0],
-                        j as f64 * self.s[1],
-                        k as f64 * self.s[2],
-                    );
-                    let (mut id, mut d) = (near[u as usize], best[u as usize]);
-                    let t = ((lx + 1) + T * ((ly + 1) + T * (lz + 1))) as isize;
-                    for off in offsets {
-                        let cand = tile[(t + off) as usize];
-                        if cand == NONE || cand == id {
-                            continue;
-                        }
-                        let dc = (p - positions[cand as usize]).length_squared();
-                        if dc < d {
-                            d = dc;
-                            id = cand;
-                        }
-                    }
-                    if id != near[u as usize] {
-                        out.push((u, id, d));
-                    }
-                }
+        for l in 0..B3 {
+            let (id, d) = (cand_id[l], cand_d[l]);
+            if own[l] != NONE && id != NONE && d < own_d[l] && id != own_id[l] {
+                out.push((l as u16, id, d));
             }
         }
         out

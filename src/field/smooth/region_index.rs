@@ -43,7 +43,7 @@ impl<T: Copy> BlockMap<T> {
 
     /// Where voxel `v`'s entry is stored, if its block is.
     #[inline]
-    fn entry(&self, v: usize) -> Option<usize> {
+    pub(super) fn entry(&self, v: usize) -> Option<usize> {
         let [nx, ny, _] = self.dims;
         self.entry_at(v % nx, (v / nx) % ny, v / (nx * ny))
     }
