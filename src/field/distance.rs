@@ -17,7 +17,6 @@ use super::relative_spacing;
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
 use rayon::prelude::*;
-use std::borrow::Cow;
 use std::ops::Range;
 
 /// The 13 neighbour offsets that come before a voxel in raster order (z slowest, x fastest),
@@ -185,8 +184,8 @@ fn seed_at(mask: &Mask, s: [f64; 3], i: usize, j: usize, k: usize) -> f64 {
 
 /// Where the sweeps read and write their rows: a dense grid or a [`BlockGrid`].
 trait Rows: Sync {
-    /// Row (j, k) over the x-range `span`.
-    fn row(&self, j: usize, k: usize, span: Range<usize>) -> Cow<'_, [f32]>;
+    /// Row (j, k) over the x-range `span`, into `out` (of the span's length).
+    fn read(&self, j: usize, k: usize, span: Range<usize>, out: &mut [f32]);
     /// Write `row` (x from `span_start`) into row (j, k) over the x-ranges `runs`.
     fn write(
         &mut self,
@@ -202,10 +201,10 @@ trait Rows: Sync {
 struct Dense<'a>(&'a mut [f32], [usize; 3]);
 
 impl Rows for Dense<'_> {
-    fn row(&self, j: usize, k: usize, span: Range<usize>) -> Cow<'_, [f32]> {
+    fn read(&self, j: usize, k: usize, span: Range<usize>, out: &mut [f32]) {
         let [nx, ny, _] = self.1;
         let at = nx * (j + ny * k);
-        Cow::Borrowed(&self.0[at + span.start..at + span.end])
+        out.copy_from_slice(&self.0[at + span.start..at + span.end]);
     }
 
     fn write(
@@ -225,10 +224,8 @@ impl Rows for Dense<'_> {
 }
 
 impl Rows for BlockGrid<f32> {
-    fn row(&self, j: usize, k: usize, span: Range<usize>) -> Cow<'_, [f32]> {
-        let mut out = vec![0.0; span.len()];
-        self.read_row(j, k, span, &mut out);
-        Cow::Owned(out)
+    fn read(&self, j: usize, k: usize, span: Range<usize>, out: &mut [f32]) {
+        self.read_row(j, k, span, out);
     }
 
     fn write(
@@ -309,15 +306,15 @@ fn sweeps<R: Rows>(
     Ok(())
 }
 
+/// A row's (j, k).
+type RowAt = (i64, i64);
+
 /// A row's new values over its runs' span (from x = `start`).
 struct SweptRow {
     runs: Vec<(usize, usize)>,
     start: usize,
     values: Vec<f32>,
 }
-
-/// A finished neighbour row (over the span) and the (di, step length) pairs read from it.
-type NeighbourRow<'a> = (Cow<'a, [f32]>, Vec<(i64, f32)>);
 
 /// One x-row of a chamfer sweep over `runs`: the row's new values from the finished rows of
 /// `d`, left to right (forward) or right to left (backward), over the runs' span widened by
@@ -335,10 +332,12 @@ fn sweep_row<R: Rows>(
     let [nx, ny, nz] = dims;
     let span = runs[0].0.saturating_sub(1)..(runs[runs.len() - 1].1 + 1).min(nx);
     let o = span.start as i64;
-    let mut row = d.row(j, k, span.clone()).into_owned();
-    // The row's own predecessor (same j, k), and the other rows' (values, [(di, len)]).
+    let w = span.len();
+    let mut row = vec![0.0; w];
+    d.read(j, k, span.clone(), &mut row);
+    // The row's own predecessor (same j, k), and the other rows' ((j, k), [(di, len)]).
     let mut own: Vec<(i64, f32)> = Vec::new();
-    let mut others: Vec<((i64, i64), NeighbourRow)> = Vec::new();
+    let mut others: Vec<(RowAt, Vec<(i64, f32)>)> = Vec::new();
     for &([di, dj, dk], len) in offsets {
         if dj == 0 && dk == 0 {
             own.push((di, len));
@@ -349,19 +348,21 @@ fn sweep_row<R: Rows>(
             continue;
         }
         match others.iter_mut().find(|(at, _)| *at == (b, c)) {
-            Some((_, (_, list))) => list.push((di, len)),
-            None => others.push((
-                (b, c),
-                (d.row(b as usize, c as usize, span.clone()), vec![(di, len)]),
-            )),
+            Some((_, list)) => list.push((di, len)),
+            None => others.push(((b, c), vec![(di, len)])),
         }
+    }
+    // The finished neighbour rows over the span, one after the other in one buffer.
+    let mut finished = vec![0.0; others.len() * w];
+    for (((b, c), _), out) in others.iter().zip(finished.chunks_exact_mut(w)) {
+        d.read(*b as usize, *c as usize, span.clone(), out);
     }
     // The other rows are finished: their terms for every voxel of the runs first (no
     // dependency between voxels, so the loops vectorise), then the row's own predecessor in
     // sweep order. min is exact, so the order of the terms does not change the result.
     let n = nx as i64;
     for &(start, end) in runs {
-        for (_, (r, list)) in &others {
+        for ((_, list), r) in others.iter().zip(finished.chunks_exact(w)) {
             for &(di, len) in list {
                 let lo = (start as i64).max(-di);
                 let hi = (end as i64).min(n - di).max(lo);
@@ -370,10 +371,8 @@ fn sweep_row<R: Rows>(
                     .iter_mut()
                     .zip(src)
                 {
-                    let c = x + len;
-                    if c < *v {
-                        *v = c;
-                    }
+                    // `min` rather than a compare and store: it vectorises (no NaN here).
+                    *v = v.min(x + len);
                 }
             }
         }
