@@ -224,11 +224,13 @@ impl Band {
                         let l = lx + BLOCK * (ly + BLOCK * lz);
                         let code = t[0] - lx + code_yz;
                         let rank = (code - usize::from(code > 13)) as u8;
-                        if d < cand_d[l] || (d == cand_d[l] && rank < cand_rank[l]) {
-                            cand_d[l] = d;
-                            cand_rank[l] = rank;
-                            cand_id[l] = id;
-                        }
+                        // Selects, not a branch: which candidate wins follows the geometry,
+                        // which the branch predictor cannot.
+                        let (cd, cr, ci) = (cand_d[l], cand_rank[l], cand_id[l]);
+                        let better = (d < cd) | ((d == cd) & (rank < cr));
+                        cand_d[l] = if better { d } else { cd };
+                        cand_rank[l] = if better { rank } else { cr };
+                        cand_id[l] = if better { id } else { ci };
                     }
                 }
             }
