@@ -12,10 +12,9 @@ const B3: usize = BLOCK * BLOCK * BLOCK;
 
 /// The region voxels' nearest samples during the propagation, in the region index's block
 /// layout; the flags apart, so that finding a block's changed voxels reads a byte per voxel.
+/// (Their distances are recomputed where compared: storing them would triple the bytes.)
 struct Nearest {
     id: Vec<u32>,
-    /// Squared distance to the sample.
-    d: Vec<f64>,
     /// Whether the last pass changed it.
     changed: Vec<bool>,
 }
@@ -62,20 +61,17 @@ impl Band {
         let entries = blocks.len() * B3;
         let mut state = Nearest {
             id: vec![NONE; entries],
-            d: vec![f64::INFINITY; entries],
             changed: vec![false; entries],
         };
         state
             .id
             .par_chunks_mut(B3)
-            .zip(state.d.par_chunks_mut(B3))
             .zip(state.changed.par_chunks_mut(B3))
             .enumerate()
-            .for_each(|(slot, ((ids, ds), cs))| {
+            .for_each(|(slot, (ids, cs))| {
                 for (l, &u) in self.index.block_entries(slot).iter().enumerate() {
                     if u != NONE {
                         ids[l] = near[u as usize];
-                        ds[l] = best[u as usize];
                         cs[l] = ids[l] != NONE;
                     }
                 }
@@ -91,7 +87,7 @@ impl Band {
         let mut todo = vec![true; blocks.len()];
         for _ in 0..64 {
             // Block coordinates in slot order: block i is in slot i.
-            let updates: Vec<Vec<(u16, u32, f64)>> = blocks
+            let updates: Vec<Vec<(u16, u32)>> = blocks
                 .par_iter()
                 .enumerate()
                 .zip(&todo)
@@ -120,17 +116,15 @@ impl Band {
             state
                 .id
                 .par_chunks_mut(B3)
-                .zip(state.d.par_chunks_mut(B3))
                 .zip(state.changed.par_chunks_mut(B3))
                 .zip(&mut block_changed)
                 .zip(&updates)
-                .for_each(|((((ids, ds), cs), bc), up)| {
+                .for_each(|(((ids, cs), bc), up)| {
                     if *bc {
                         cs.fill(false);
                     }
-                    for &(l, id, d) in up {
-                        let l = l as usize;
-                        (ids[l], ds[l], cs[l]) = (id, d, true);
+                    for &(l, id) in up {
+                        (ids[l as usize], cs[l as usize]) = (id, true);
                     }
                     *bc = !up.is_empty();
                 });
@@ -150,7 +144,7 @@ impl Band {
     /// nearest of its own candidate and those of its 26 neighbours that changed in the last
     /// pass (ties: its own, then the first neighbour in x-fastest offset order). The changed
     /// neighbours push their candidates, so the work follows the moving front. Returns the
-    /// changes (voxel within the block, sample, squared distance).
+    /// changes (voxel within the block, sample).
     fn pull_block(
         &self,
         b: [usize; 3],
@@ -158,11 +152,15 @@ impl Band {
         state: &Nearest,
         block_changed: &[bool],
         positions: &[DVec3],
-    ) -> Vec<(u16, u32, f64)> {
+    ) -> Vec<(u16, u32)> {
         let origin = [b[0] * BLOCK, b[1] * BLOCK, b[2] * BLOCK];
         let own = self.index.block_entries(slot);
-        let own_range = slot * B3..(slot + 1) * B3;
-        let (own_id, own_d) = (&state.id[own_range.clone()], &state.d[own_range]);
+        let own_id = &state.id[slot * B3..(slot + 1) * B3];
+        let origin_at = DVec3::new(
+            origin[0] as f64 * self.s[0],
+            origin[1] as f64 * self.s[1],
+            origin[2] as f64 * self.s[2],
+        );
         // The changed candidates of the block and a one-voxel apron, from the 27 blocks
         // around (along each axis the neighbour's last layer, the block, the next one's
         // first layer): (coordinates in the block + 1, sample).
@@ -202,12 +200,7 @@ impl Band {
             // The sample relative to the block's origin; the squared distance summed axis by
             // axis over the source's 26 neighbours inside the block (block coordinates t − 1;
             // the source itself weighs its own candidate again, which changes nothing).
-            let q = positions[id as usize]
-                - DVec3::new(
-                    origin[0] as f64 * self.s[0],
-                    origin[1] as f64 * self.s[1],
-                    origin[2] as f64 * self.s[2],
-                );
+            let q = positions[id as usize] - origin_at;
             let lo = |c: usize| c.saturating_sub(2);
             let hi = |c: usize| (c + 1).min(BLOCK);
             for lz in lo(t[2])..hi(t[2]) {
@@ -237,9 +230,21 @@ impl Band {
         }
         let mut out = Vec::new();
         for l in 0..B3 {
-            let (id, d) = (cand_id[l], cand_d[l]);
-            if own[l] != NONE && id != NONE && d < own_d[l] && id != own_id[l] {
-                out.push((l as u16, id, d));
+            let (id, mine) = (cand_id[l], own_id[l]);
+            if own[l] == NONE || id == NONE || id == mine {
+                continue;
+            }
+            // The voxel's own distance, summed as the pushes sum theirs.
+            let better = mine == NONE || {
+                let q = positions[mine as usize] - origin_at;
+                let (lx, ly, lz) = (l % BLOCK, (l / BLOCK) % BLOCK, l / (BLOCK * BLOCK));
+                let dx = lx as f64 * self.s[0] - q.x;
+                let dy = ly as f64 * self.s[1] - q.y;
+                let dz = lz as f64 * self.s[2] - q.z;
+                cand_d[l] < dx * dx + (dy * dy + dz * dz)
+            };
+            if better {
+                out.push((l as u16, id));
             }
         }
         out
