@@ -5,7 +5,8 @@
 //! [`Volume`] or a [`Mask`].
 
 use crate::cpu::CpuRenderer;
-use crate::field::{memory, Field, FieldKind, FieldLabels};
+use crate::field::edit::VoxelBox;
+use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::gpu::{validation_from_env, GpuOptions, GpuRenderer};
 use crate::progress::{Cancelled, Progress};
 use crate::render::{Camera, CameraRequest, Frame, RenderSettings, Renderer, Shading};
@@ -78,6 +79,9 @@ pub struct SceneOptions {
     pub device: Option<String>,
     /// The Khronos validation layer on the GPU (its messages fail the frame).
     pub validation: bool,
+    /// Keep the mask and the field for live edits ([`Scene::update_region`]): a byte per
+    /// voxel and the field's values more.
+    pub editable: bool,
 }
 
 impl SceneOptions {
@@ -88,6 +92,7 @@ impl SceneOptions {
             backend,
             device: None,
             validation: validation_from_env(),
+            editable: false,
         }
     }
 }
@@ -129,6 +134,22 @@ pub struct DeviceSummary {
     pub label_bytes: usize,
 }
 
+/// What an editable scene keeps: the mask on the field's grid (padded by [`PAD`]) and the field.
+struct Editable {
+    padded: Mask,
+    field: Field,
+}
+
+/// What [`Scene::update_region`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UpdateReport {
+    /// The field voxels (padded grid) whose values were recomputed.
+    pub recomputed: VoxelBox,
+    /// Seconds spent on the field, and on handing it to the renderer.
+    pub field_seconds: f64,
+    pub renderer_seconds: f64,
+}
+
 /// A preprocessed field in a renderer, with the world bounds of the mask it came from.
 pub struct Scene {
     renderer: Box<dyn Renderer + Send>,
@@ -139,6 +160,7 @@ pub struct Scene {
     palette: Vec<(i64, [f64; 3])>,
     /// `Some` on the GPU backend.
     pub device: Option<DeviceSummary>,
+    editable: Option<Editable>,
 }
 
 impl Scene {
@@ -169,8 +191,89 @@ impl Scene {
         opts: &SceneOptions,
         progress: &dyn Progress,
     ) -> Result<Scene, SceneError> {
+        if opts.editable && labels.is_none() {
+            let padded = pad_mask(&mask, PAD);
+            drop(mask);
+            let field = Field::from_padded_mask_with(padded.clone(), opts.kind, progress)?;
+            let mut scene = Scene::from_field(field.clone(), None, opts)?;
+            scene.editable = Some(Editable { padded, field });
+            return Ok(scene);
+        }
         let field = Field::from_owned_mask_with(mask, opts.kind, progress)?;
         Scene::from_field(field, labels, opts)
+    }
+
+    /// Replace the mask inside the box at voxel `origin` (of the volume's grid) of `size`
+    /// voxels by `inside` (x fastest), and bring the field and the renderer up to date: the
+    /// gray and binary fields are recomputed only as far as the change reaches, the smooth
+    /// field whole (`field::edit`). The scene must have been made editable
+    /// ([`SceneOptions::editable`]) and without labels.
+    pub fn update_region(
+        &mut self,
+        origin: [usize; 3],
+        size: [usize; 3],
+        inside: &[bool],
+        progress: &dyn Progress,
+    ) -> Result<UpdateReport, SceneError> {
+        let Some(ed) = self.editable.as_mut() else {
+            return Err(SceneError::Input(
+                "the scene was not made editable (with labels, scenes are not)".into(),
+            ));
+        };
+        let dims = ed.padded.dims.map(|n| n - 2 * PAD);
+        if (0..3).any(|a| origin[a].checked_add(size[a]).is_none_or(|e| e > dims[a])) {
+            return Err(SceneError::Input(format!(
+                "the edit box {}×{}×{} at ({}, {}, {}) is not inside the volume's {}×{}×{} voxels",
+                size[0],
+                size[1],
+                size[2],
+                origin[0],
+                origin[1],
+                origin[2],
+                dims[0],
+                dims[1],
+                dims[2]
+            )));
+        }
+        if inside.len() != size[0] * size[1] * size[2] {
+            return Err(SceneError::Input(format!(
+                "{} values for an edit box of {}×{}×{} voxels",
+                inside.len(),
+                size[0],
+                size[1],
+                size[2]
+            )));
+        }
+        let t = std::time::Instant::now();
+        let [nx, ny, _] = ed.padded.dims;
+        for k in 0..size[2] {
+            for j in 0..size[1] {
+                let row = &inside[size[0] * (j + size[1] * k)..][..size[0]];
+                let at = origin[0] + PAD + nx * (origin[1] + PAD + j + ny * (origin[2] + PAD + k));
+                ed.padded.inside[at..at + size[0]].copy_from_slice(row);
+            }
+        }
+        let changed = VoxelBox {
+            lo: origin.map(|x| x + PAD),
+            hi: [0, 1, 2].map(|a| origin[a] + size[a] + PAD),
+        };
+        let recomputed = ed.field.update_region(&ed.padded, changed, progress)?;
+        let Some(bounds) = ed.field.inside_bounds_world() else {
+            return Err(SceneError::Input(
+                "the edit leaves no surface: the scene keeps the edited mask but still draws the one before".into(),
+            ));
+        };
+        let field_seconds = t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        self.renderer
+            .replace_field(&ed.field)
+            .map_err(|e| SceneError::Device(format!("{e:#}")))?;
+        self.bounds = bounds;
+        Ok(UpdateReport {
+            recomputed,
+            field_seconds,
+            renderer_seconds: t.elapsed().as_secs_f64(),
+        })
     }
 
     /// A renderer for a field already made.
@@ -220,6 +323,7 @@ impl Scene {
             labelled,
             palette,
             device,
+            editable: None,
         })
     }
 
@@ -272,6 +376,11 @@ impl Renderer for Scene {
     /// One frame; the field stays where it is (on the device for the GPU).
     fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame> {
         self.renderer.render(settings)
+    }
+    fn replace_field(&mut self, field: &Field) -> anyhow::Result<()> {
+        self.renderer.replace_field(field)?;
+        self.editable = None;
+        Ok(())
     }
     fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> anyhow::Result<()> {
         self.renderer.set_label_colours(colours)?;

@@ -27,6 +27,11 @@ pub struct PrepBenchArgs {
     /// applications, time, volume and shift) for each input, from one extra run.
     #[arg(long)]
     pub solver: bool,
+    /// Also time live edits: an N³ box at the centre of the mask's bounds inverted (inside ↔
+    /// outside) in an editable GPU scene, per field: the field's update, the renderer's and
+    /// the next 300×300 frame (median of `--runs` edits).
+    #[arg(long, value_name = "N")]
+    pub edit: Option<usize>,
     #[command(flatten)]
     pub mask: MaskArgs,
 }
@@ -171,8 +176,94 @@ pub fn run(args: PrepBenchArgs) -> Result<ExitCode> {
         if args.solver {
             solver_report(&name, &mask);
         }
+        if let Some(n) = args.edit {
+            edit_report(&name, &mask, &kinds, n, runs)?;
+        }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The live-edit table: per field, the median times of `runs` edits of an `n`³ box.
+fn edit_report(
+    name: &str,
+    mask: &tricast::volume::Mask,
+    kinds: &[FieldKind],
+    n: usize,
+    runs: usize,
+) -> Result<()> {
+    use tricast::progress::NoProgress;
+    use tricast::render::{CameraRequest, RenderSettings, Renderer};
+    use tricast::scene::{Backend, Scene, SceneOptions};
+    let [nx, ny, nz] = mask.dims;
+    let (mut lo, mut hi) = ([usize::MAX; 3], [0; 3]);
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                if mask.get(i, j, k) {
+                    for (a, x) in [i, j, k].into_iter().enumerate() {
+                        lo[a] = lo[a].min(x);
+                        hi[a] = hi[a].max(x);
+                    }
+                }
+            }
+        }
+    }
+    let size = [0, 1, 2].map(|a| n.min(mask.dims[a]));
+    let origin = [0, 1, 2].map(|a| {
+        ((lo[a] + hi[a]) / 2)
+            .saturating_sub(size[a] / 2)
+            .min(mask.dims[a] - size[a])
+    });
+    println!();
+    println!(
+        "{name}: live edits of the {}×{}×{} box at ({}, {}, {}), inverted, GPU scene, 300×300 frame",
+        size[0], size[1], size[2], origin[0], origin[1], origin[2]
+    );
+    println!("| field | field update ms | renderer update ms | next frame ms | total ms | recomputed voxels |");
+    println!("|---|---|---|---|---|---|");
+    for &kind in kinds {
+        let mut opts = SceneOptions::new(kind, Backend::Gpu);
+        opts.editable = true;
+        let mut scene = Scene::from_mask(mask.clone(), None, &opts, &NoProgress)?;
+        let cam = scene
+            .camera(&CameraRequest::default(), 1.0)
+            .map_err(anyhow::Error::msg)?;
+        let settings = RenderSettings::new(300, 300, cam);
+        scene.render(&settings)?;
+        let mut box_values: Vec<bool> = Vec::with_capacity(size[0] * size[1] * size[2]);
+        for k in 0..size[2] {
+            for j in 0..size[1] {
+                for i in 0..size[0] {
+                    box_values.push(!mask.get(origin[0] + i, origin[1] + j, origin[2] + k));
+                }
+            }
+        }
+        let (mut field_ms, mut renderer_ms, mut frame_ms, mut voxels) = (vec![], vec![], vec![], 0);
+        for _ in 0..runs {
+            let report = scene.update_region(origin, size, &box_values, &NoProgress)?;
+            let t = Instant::now();
+            scene.render(&settings)?;
+            frame_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            field_ms.push(report.field_seconds * 1e3);
+            renderer_ms.push(report.renderer_seconds * 1e3);
+            let r = report.recomputed;
+            voxels = (0..3).map(|a| r.hi[a] - r.lo[a]).product();
+            // The next edit puts the box back.
+            box_values.iter_mut().for_each(|v| *v = !*v);
+        }
+        let total: Vec<f64> = (0..runs)
+            .map(|i| field_ms[i] + renderer_ms[i] + frame_ms[i])
+            .collect();
+        println!(
+            "| {} | {:.0} | {:.0} | {:.0} | {:.0} | {voxels} |",
+            kind.name(),
+            median(field_ms),
+            median(renderer_ms),
+            median(frame_ms),
+            median(total)
+        );
+    }
+    Ok(())
 }
 
 /// The smooth field's solver report of one run on `mask` (padded as `Field` pads it).

@@ -53,6 +53,13 @@ impl CpuRenderer {
 }
 
 impl Renderer for CpuRenderer {
+    fn replace_field(&mut self, field: &Field) -> anyhow::Result<()> {
+        if self.labels.is_some() {
+            anyhow::bail!("live edits of a scene with labels are not supported");
+        }
+        *self = CpuRenderer::new(field.clone());
+        Ok(())
+    }
     fn name(&self) -> String {
         format!(
             "cpu reference (f64, {} threads)",

@@ -225,6 +225,22 @@ impl<T: Copy + Send + Sync> BlockGrid<T> {
         })
     }
 
+    /// Set the value of voxel (i, j, k), giving its block values of its own (all its old
+    /// constant) first when it has none.
+    pub fn set_at(&mut self, i: usize, j: usize, k: usize, value: T) {
+        let e = match self.entry_at(i, j, k) {
+            Ok(e) => e,
+            Err(b) => {
+                let slot = self.entries.len() / BLOCK_VOXELS;
+                self.slot[b] = u32::try_from(slot).expect("fewer than 2³² blocks");
+                self.entries
+                    .extend(std::iter::repeat_n(self.constant[b], BLOCK_VOXELS));
+                slot * BLOCK_VOXELS + i % BLOCK + BLOCK * (j % BLOCK + BLOCK * (k % BLOCK))
+            }
+        };
+        self.entries[e] = value;
+    }
+
     /// Set the value of voxel index `v`.
     ///
     /// # Panics

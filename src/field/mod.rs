@@ -11,6 +11,7 @@ pub mod blocks;
 mod combine;
 mod derivatives;
 mod distance;
+pub mod edit;
 pub mod gpu_layout;
 pub mod labels;
 pub mod memory;
@@ -92,6 +93,16 @@ impl Field {
         check(progress)?;
         let padded = pad_mask(&mask, PAD);
         drop(mask);
+        Field::from_padded_mask(padded, kind, progress)
+    }
+
+    /// The field of a mask already padded by [`PAD`] (with [`pad_mask`]).
+    pub fn from_padded_mask_with(
+        padded: Mask,
+        kind: FieldKind,
+        progress: &dyn Progress,
+    ) -> Result<Field, Cancelled> {
+        check(progress)?;
         Field::from_padded_mask(padded, kind, progress)
     }
 

@@ -560,6 +560,12 @@ impl GpuRenderer {
 }
 
 impl Renderer for GpuRenderer {
+    fn replace_field(&mut self, field: &Field) -> Result<()> {
+        if self.field.label_values.is_some() {
+            bail!("live edits of a scene with labels are not supported");
+        }
+        GpuRenderer::replace_field(self, field, &BrickLayout::new(field), None)
+    }
     fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> Result<()> {
         let current = self.field.label_values.as_ref().map(Vec::len);
         crate::render::check_palette(current, colours)?;

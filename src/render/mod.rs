@@ -166,6 +166,10 @@ pub trait Renderer {
     /// without preprocessing or uploading the field again. Errors without labels, or for a
     /// palette of another length.
     fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> anyhow::Result<()>;
+    /// Draw `field` from now on (a live edit), keeping what the renderer set up (the device,
+    /// its pipelines). Errors for a renderer with labels, whose label bricks the field would
+    /// no longer match.
+    fn replace_field(&mut self, field: &crate::field::Field) -> anyhow::Result<()>;
 }
 
 /// The check both backends make before taking new label colours: `current` is the palette now.

@@ -1,0 +1,141 @@
+//! Live edits (`Scene::update_region`): after an edit, the scene draws what a scene made from
+//! the edited mask draws, pixel for pixel, on both backends (the GPU with the validation layer;
+//! ignored when built with `TRICAST_SKIP_GPU=1`), and bad edits are refused with one line.
+
+use std::path::Path;
+use tricast::field::{smooth::DEFAULT_MARGIN, FieldKind};
+use tricast::progress::NoProgress;
+use tricast::render::{CameraRequest, RenderSettings, Renderer};
+use tricast::scene::{Backend, Scene, SceneError, SceneOptions};
+use tricast::volume::{self, Mask, MaskRule};
+
+fn sphere() -> Mask {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/analytic_sphere_64.nii.gz");
+    volume::load(&path)
+        .expect("load")
+        .mask(MaskRule::NonZero)
+        .expect("mask")
+}
+
+/// The edit: a 10×8×8 box on the sphere's +x side made inside, and its far corner cut away.
+const ORIGIN: [usize; 3] = [38, 28, 27];
+const SIZE: [usize; 3] = [10, 8, 8];
+
+fn edit_values() -> Vec<bool> {
+    let mut v = vec![true; SIZE[0] * SIZE[1] * SIZE[2]];
+    for k in 5..SIZE[2] {
+        for j in 5..SIZE[1] {
+            for i in 7..SIZE[0] {
+                v[i + SIZE[0] * (j + SIZE[1] * k)] = false;
+            }
+        }
+    }
+    v
+}
+
+fn edited(mask: &Mask) -> Mask {
+    let values = edit_values();
+    Mask::from_fn(mask.dims, mask.affine, |i, j, k| {
+        let p = [i, j, k];
+        let in_box = (0..3).all(|a| p[a] >= ORIGIN[a] && p[a] < ORIGIN[a] + SIZE[a]);
+        if in_box {
+            let l = [0, 1, 2].map(|a| p[a] - ORIGIN[a]);
+            values[l[0] + SIZE[0] * (l[1] + SIZE[1] * l[2])]
+        } else {
+            mask.get(i, j, k)
+        }
+    })
+}
+
+fn check(backend: Backend) {
+    let smooth = FieldKind::Smooth {
+        margin: DEFAULT_MARGIN,
+    };
+    for kind in [FieldKind::default(), FieldKind::Binary, smooth] {
+        let mut opts = SceneOptions::new(kind, backend);
+        opts.validation = true;
+        let fresh_opts = opts.clone();
+        opts.editable = true;
+        let mut scene = Scene::from_mask(sphere(), None, &opts, &NoProgress).expect("scene");
+        let before = {
+            let cam = scene
+                .camera(&CameraRequest::default(), 1.0)
+                .expect("camera");
+            scene
+                .render(&RenderSettings::new(64, 64, cam))
+                .expect("frame")
+        };
+        let report = scene
+            .update_region(ORIGIN, SIZE, &edit_values(), &NoProgress)
+            .expect("edit");
+        let mut fresh =
+            Scene::from_mask(edited(&sphere()), None, &fresh_opts, &NoProgress).expect("scene");
+        assert_eq!(scene.bounds_world(), fresh.bounds_world(), "{kind:?}");
+        let cam = fresh
+            .camera(&CameraRequest::default(), 1.0)
+            .expect("camera");
+        let s = RenderSettings::new(64, 64, cam);
+        let (a, b) = (
+            scene.render(&s).expect("frame"),
+            fresh.render(&s).expect("frame"),
+        );
+        assert_eq!(a.hits, b.hits, "{kind:?} on {backend:?}");
+        assert_eq!(a.rgba, b.rgba, "{kind:?} on {backend:?}");
+        // The edit shows: the frame differs from the one before it.
+        assert_ne!(a.rgba, before.rgba, "{kind:?}: the edit changed nothing");
+        if kind != smooth {
+            // Only a neighbourhood of the box was recomputed.
+            let r = report.recomputed;
+            let voxels: usize = (0..3).map(|a| r.hi[a] - r.lo[a]).product();
+            assert!(voxels < 68 * 68 * 68 / 4, "{kind:?}: {r:?}");
+        }
+    }
+}
+
+#[test]
+fn an_edited_scene_draws_the_edited_mask_on_the_cpu() {
+    check(Backend::Cpu);
+}
+
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn an_edited_scene_draws_the_edited_mask_on_the_gpu() {
+    check(Backend::Gpu);
+}
+
+#[test]
+fn bad_edits_are_refused() {
+    let mut opts = SceneOptions::new(FieldKind::default(), Backend::Cpu);
+    let mut plain = Scene::from_mask(sphere(), None, &opts, &NoProgress).expect("scene");
+    let e = plain
+        .update_region(ORIGIN, SIZE, &edit_values(), &NoProgress)
+        .expect_err("not editable");
+    assert!(e.to_string().contains("not made editable"), "{e}");
+    opts.editable = true;
+    let mut scene = Scene::from_mask(sphere(), None, &opts, &NoProgress).expect("scene");
+    let e = scene
+        .update_region([60, 0, 0], [8, 1, 1], &[true; 8], &NoProgress)
+        .expect_err("outside");
+    assert_eq!(
+        e.to_string(),
+        "the edit box 8×1×1 at (60, 0, 0) is not inside the volume's 64×64×64 voxels"
+    );
+    let e = scene
+        .update_region([0, 0, 0], [2, 2, 2], &[true; 7], &NoProgress)
+        .expect_err("length");
+    assert_eq!(e.to_string(), "7 values for an edit box of 2×2×2 voxels");
+    // An edit that leaves no surface is refused, and says so.
+    let e = scene
+        .update_region(
+            [0, 0, 0],
+            [64, 64, 64],
+            &vec![false; 64 * 64 * 64],
+            &NoProgress,
+        )
+        .expect_err("no surface");
+    assert!(matches!(e, SceneError::Input(_)), "{e}");
+    assert!(e.to_string().contains("no surface"), "{e}");
+}
