@@ -82,7 +82,7 @@ pub(crate) fn frame_arrays<'py>(
 #[pymethods]
 impl PyScene {
     #[new]
-    #[pyo3(signature = (volume, field, labels, threshold, colors, backend, device, h_weight, h_offset, progress, cancel))]
+    #[pyo3(signature = (volume, field, labels, threshold, colors, backend, device, h_weight, h_offset, progress, cancel, editable=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -97,7 +97,11 @@ impl PyScene {
         h_offset: Option<f64>,
         progress: Option<&Bound<'_, PyAny>>,
         cancel: Option<&Bound<'_, PyAny>>,
+        editable: bool,
     ) -> PyResult<PyScene> {
+        if editable && labels.is_some() {
+            return Err(value_error("a scene with labels cannot be editable"));
+        }
         let kind = parse_kind(field, h_weight, h_offset)?;
         let backend: Backend = choice(backend, "backend")?;
         let labels = parse_labels(labels)?;
@@ -120,6 +124,7 @@ impl PyScene {
         };
         let mut opts = SceneOptions::new(kind, backend);
         opts.device = device;
+        opts.editable = editable;
         let vol = volume.inner.clone();
         let scene = run_cancellable(py, progress, cancel, move |p| {
             Scene::from_volume(&vol, &selection, &opts, p)
@@ -211,6 +216,31 @@ impl PyScene {
                 .set_colours_of(&colors)
                 .map_err(|e| value_error(format!("{e:#}")))
         })
+    }
+
+    /// Replace the mask inside the box at voxel `origin` (x, y, z) of `size` voxels by
+    /// `inside` (x fastest) and bring the field and the renderer up to date, with the GIL
+    /// released. Returns the seconds spent on the field and on the renderer.
+    fn update_region(
+        &self,
+        py: Python<'_>,
+        origin: [usize; 3],
+        size: [usize; 3],
+        inside: &Bound<'_, PyArray1<bool>>,
+    ) -> PyResult<(f64, f64)> {
+        let values: Vec<bool> = inside
+            .readonly()
+            .as_slice()
+            .map_err(|_| value_error("the mask must be contiguous"))?
+            .to_vec();
+        let mut guard = self.lock()?;
+        let scene: &mut Scene = &mut guard;
+        let report = py.detach(move || {
+            scene.update_region(origin, size, &values, &tricast::progress::NoProgress)
+        });
+        report
+            .map(|r| (r.field_seconds, r.renderer_seconds))
+            .map_err(scene_error)
     }
 
     /// The selected labels (ascending) with their colours.

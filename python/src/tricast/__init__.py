@@ -227,6 +227,9 @@ class Scene:
     exception raised by ``progress`` stop it within a fraction of a second (``KeyboardInterrupt``,
     ``CancelledError``, or that exception). Bad input raises ``ValueError``, too little memory
     ``MemoryError``, no usable Vulkan device ``RuntimeError``.
+
+    ``editable=True`` (not with ``labels``) keeps the mask for :meth:`update_region`: a byte per
+    voxel and the field's values more.
     """
 
     def __init__(
@@ -242,6 +245,7 @@ class Scene:
         cancel: threading.Event | None = None,
         h_weight: float | None = None,
         h_offset: float | None = None,
+        editable: bool = False,
     ) -> None:
         vol = _volume(volume)
         label_arg: str | list[int] | None = (
@@ -266,9 +270,37 @@ class Scene:
             h_offset,
             progress,
             cancel,
+            editable,
         )
         # The scene keeps only the field (in the renderer), not the volume's values.
         self._described = repr(vol)
+
+    def update_region(self, start: Sequence[int], mask: npt.ArrayLike) -> tuple[float, float]:
+        """Replace the mask inside a box by ``mask`` (a 3-D array, nonzero = inside; the scene's
+        ``threshold`` does not apply) and bring the field and the renderer up to date: the gray
+        and binary fields are recomputed only near the box (the result equals a scene made
+        from the edited volume), the smooth field whole. The axes are read as
+        :class:`Volume` reads an array: C order ``mask[z, y, x]`` with ``start = (z, y, x)``,
+        Fortran order ``mask[x, y, z]`` with ``start = (x, y, z)``. Needs ``editable=True``.
+        Returns the seconds spent on the field and on the renderer. ``ValueError`` for a box
+        outside the volume, an edit that leaves no surface, or a scene not made editable."""
+        a = np.asarray(mask)
+        if a.ndim != 3 or a.size == 0:
+            raise ValueError(f"the mask must be a non-empty 3-D array, got shape {a.shape}")
+        s = tuple(int(v) for v in start)
+        if len(s) != 3 or min(s) < 0:
+            raise ValueError(f"start must be three voxel indices >= 0, got {tuple(start)!r}")
+        inside = a if a.dtype == np.bool_ else a != 0
+        if inside.flags.f_contiguous and not inside.flags.c_contiguous:
+            size = [inside.shape[0], inside.shape[1], inside.shape[2]]
+            origin = [s[0], s[1], s[2]]
+            flat = inside.reshape(-1, order="F")
+        else:
+            inside = np.ascontiguousarray(inside)
+            size = [inside.shape[2], inside.shape[1], inside.shape[0]]
+            origin = [s[2], s[1], s[0]]
+            flat = inside.reshape(-1)
+        return self._inner.update_region(origin, size, flat)
 
     def set_colors(self, colors: Mapping[int, Sequence[float]]) -> None:
         """New colours ``{label: (r, g, b)}`` in [0, 1] for some of the selected labels; the others

@@ -4,6 +4,7 @@ from collections.abc import Callable, Sequence
 from os import PathLike
 from typing import Any
 
+import numpy as np
 import numpy.typing as npt
 
 __version__: str
@@ -48,7 +49,11 @@ class Scene:
         h_offset: float | None,
         progress: Callable[[str, int, int], object] | None,
         cancel: Any,
+        editable: bool = False,
     ) -> None: ...
+    def update_region(
+        self, origin: list[int], size: list[int], inside: npt.NDArray[np.bool_]
+    ) -> tuple[float, float]: ...
     def frame(
         self,
         width: int,

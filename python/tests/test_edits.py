@@ -1,0 +1,73 @@
+"""Live edits: an edited scene draws what a scene of the edited array draws; bad edits raise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ball
+
+import tricast
+
+SIZE = (64, 48)
+
+
+def bump(a: np.ndarray) -> tuple[tuple[int, int, int], np.ndarray, np.ndarray]:
+    """A box on the ball's +x side made inside: (start, box, the edited array), [z, y, x]."""
+    start = (16, 14, 26)
+    box = np.ones((8, 10, 9), dtype=bool)
+    box[5:, 6:, 6:] = False
+    edited = a.copy()
+    edited[16:24, 14:24, 26:35] = box
+    return start, box, edited
+
+
+@pytest.mark.parametrize("field", ["gray", "binary", "smooth"])
+def test_an_edited_scene_draws_the_edited_array(field: str) -> None:
+    a = ball()
+    start, box, edited = bump(a)
+    scene = tricast.Scene(a, field=field, backend="cpu", editable=True)
+    before = scene.render(size=SIZE)
+    field_s, renderer_s = scene.update_region(start, box)
+    assert field_s >= 0 and renderer_s >= 0
+    fresh = tricast.Scene(edited, field=field, backend="cpu")
+    assert scene.bounds == fresh.bounds
+    img = scene.render(size=SIZE)
+    assert np.array_equal(img, fresh.render(size=SIZE))
+    assert not np.array_equal(img, before)
+
+
+def test_fortran_order_edits_read_x_y_z() -> None:
+    a = ball()
+    start, box, edited = bump(a)
+    scene = tricast.Scene(a, field="gray", backend="cpu", editable=True)
+    # The same box as a Fortran-order array [x, y, z], its start in x, y, z order.
+    scene.update_region(start[::-1], np.asfortranarray(box.transpose(2, 1, 0)))
+    fresh = tricast.Scene(edited, field="gray", backend="cpu")
+    assert np.array_equal(scene.render(size=SIZE), fresh.render(size=SIZE))
+
+
+def test_gpu_edits_match_a_fresh_gpu_scene(gpu: None) -> None:
+    a = ball()
+    start, box, edited = bump(a)
+    scene = tricast.Scene(a, field="gray", backend="gpu", editable=True)
+    scene.update_region(start, box.astype(np.uint8))
+    fresh = tricast.Scene(edited, field="gray", backend="gpu")
+    assert np.array_equal(scene.render(size=SIZE), fresh.render(size=SIZE))
+
+
+def test_bad_edits_raise() -> None:
+    a = ball()
+    plain = tricast.Scene(a, field="gray", backend="cpu")
+    with pytest.raises(ValueError, match="not made editable"):
+        plain.update_region((0, 0, 0), np.ones((2, 2, 2), bool))
+    scene = tricast.Scene(a, field="gray", backend="cpu", editable=True)
+    with pytest.raises(ValueError, match="not inside the volume"):
+        scene.update_region((38, 0, 0), np.ones((4, 2, 2), bool))
+    with pytest.raises(ValueError, match="three voxel indices"):
+        scene.update_region((-1, 0, 0), np.ones((2, 2, 2), bool))
+    with pytest.raises(ValueError, match="3-D"):
+        scene.update_region((0, 0, 0), np.ones((2, 2), bool))
+    with pytest.raises(ValueError, match="no surface"):
+        scene.update_region((0, 0, 0), np.zeros(a.shape, bool))
+    with pytest.raises(ValueError, match="labels cannot be editable"):
+        tricast.Scene(a.astype(np.uint8), labels=[1], backend="cpu", editable=True)
