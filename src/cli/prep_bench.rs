@@ -2,7 +2,8 @@
 //! benchmark of BENCHMARKS.md. Per input and field, N runs of `Field::from_mask_with` on the
 //! loaded mask; prints a table of the median and fastest wall time, the peak resident memory
 //! of the process during the run (the mask included; Linux: `VmHWM` after resetting it
-//! through `/proc/self/clear_refs`) and the median time of each stage.
+//! through `/proc/self/clear_refs`) and the median time of each stage. `--solver` adds the
+//! smooth field's solver report, `--edit N` the times of live edits of an N³ box.
 
 use super::common::{input_path, load_input, MaskArgs};
 use anyhow::Result;
