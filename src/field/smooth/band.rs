@@ -406,7 +406,7 @@ pub(super) fn thinness(mask: &Mask, g: &BlockGrid<f32>, v: usize) -> f64 {
             for a in i.saturating_sub(2)..(i + 3).min(nx) {
                 let w = a + nx * (b + ny * c);
                 if mask.inside[w] == me {
-                    deepest = deepest.max(g[w].abs() as f64);
+                    deepest = deepest.max(g.at(a, b, c).abs() as f64);
                     if deepest >= THICK_DEPTH {
                         // Thick: the answer is 0 whatever the rest holds.
                         return 0.0;
@@ -430,7 +430,7 @@ const RIDGE_DEPTH: f64 = 1.5;
 fn is_ridge(mask: &Mask, g: &BlockGrid<f32>, i: usize, j: usize, k: usize) -> bool {
     let [nx, ny, _] = mask.dims;
     let v = i + nx * (j + ny * k);
-    let depth = g[v].abs();
+    let depth = g.at(i, j, k).abs();
     if (depth as f64) < RIDGE_DEPTH {
         return false;
     }
@@ -439,7 +439,7 @@ fn is_ridge(mask: &Mask, g: &BlockGrid<f32>, i: usize, j: usize, k: usize) -> bo
         for b in j - 1..=j + 1 {
             for a in i - 1..=i + 1 {
                 let w = a + nx * (b + ny * c);
-                if w != v && mask.inside[w] == me && g[w].abs() > depth {
+                if w != v && mask.inside[w] == me && g.at(a, b, c).abs() > depth {
                     return false;
                 }
             }
