@@ -384,11 +384,17 @@ pub(super) fn sigma(inside: bool) -> f64 {
 /// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of voxel `v`, a term voxel (all in
 /// the region; term voxels are at least one voxel from the grid border).
 fn neighbours6(index: &RegionIndex, dims: [usize; 3], v: usize) -> [u32; 6] {
-    let stride = [1, dims[0], dims[0] * dims[1]];
-    std::array::from_fn(|k| {
-        let st = stride[k / 2];
-        index[if k % 2 == 0 { v - st } else { v + st }]
-    })
+    let [nx, ny, _] = dims;
+    let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
+    // By coordinates: two divisions for the six, not two for each.
+    [
+        index.at(i - 1, j, k),
+        index.at(i + 1, j, k),
+        index.at(i, j - 1, k),
+        index.at(i, j + 1, k),
+        index.at(i, j, k - 1),
+        index.at(i, j, k + 1),
+    ]
 }
 
 /// How thin the structure on voxel `v`'s side of the surface is, in [0, 1]: from the deepest
