@@ -195,20 +195,9 @@ fn edit_report(
     use tricast::progress::NoProgress;
     use tricast::render::{CameraRequest, RenderSettings, Renderer};
     use tricast::scene::{Backend, Scene, SceneOptions};
-    let [nx, ny, nz] = mask.dims;
-    let (mut lo, mut hi) = ([usize::MAX; 3], [0; 3]);
-    for k in 0..nz {
-        for j in 0..ny {
-            for i in 0..nx {
-                if mask.get(i, j, k) {
-                    for (a, x) in [i, j, k].into_iter().enumerate() {
-                        lo[a] = lo[a].min(x);
-                        hi[a] = hi[a].max(x);
-                    }
-                }
-            }
-        }
-    }
+    let Some((lo, hi)) = mask.inside_bounds() else {
+        anyhow::bail!("{name}: the mask is empty: nothing to edit");
+    };
     let size = [0, 1, 2].map(|a| n.min(mask.dims[a]));
     let origin = [0, 1, 2].map(|a| {
         ((lo[a] + hi[a]) / 2)

@@ -36,6 +36,19 @@ impl Mask {
     pub fn spacing(&self) -> [f64; 3] {
         super::spacing_of(&self.affine)
     }
+    /// Inclusive index range of the inside voxels per axis (`None` for an empty mask).
+    pub fn inside_bounds(&self) -> Option<([usize; 3], [usize; 3])> {
+        let [nx, ny, _] = self.dims;
+        let (mut lo, mut hi) = ([usize::MAX; 3], [0; 3]);
+        for (v, _) in self.inside.iter().enumerate().filter(|(_, &b)| b) {
+            let c = [v % nx, (v / nx) % ny, v / (nx * ny)];
+            for a in 0..3 {
+                lo[a] = lo[a].min(c[a]);
+                hi[a] = hi[a].max(c[a]);
+            }
+        }
+        (lo[0] != usize::MAX).then_some((lo, hi))
+    }
     /// Build a mask from a closure over index coordinates (tests and analytic shapes).
     pub fn from_fn(
         dims: [usize; 3],
@@ -83,4 +96,19 @@ pub(super) fn make_mask(vol: &Volume, rule: MaskRule) -> Result<Mask, VolumeErro
         return Err(VolumeError::new(&vol.source, format!("empty mask: {what}")));
     }
     Ok(mask)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inside_bounds_are_the_inclusive_index_range() {
+        let m = Mask::from_fn([9, 7, 5], DMat4::IDENTITY, |i, j, k| {
+            (2..=6).contains(&i) && j == 3 && (1..=4).contains(&k)
+        });
+        assert_eq!(m.inside_bounds(), Some(([2, 3, 1], [6, 3, 4])));
+        let empty = Mask::from_fn([4, 4, 4], DMat4::IDENTITY, |_, _, _| false);
+        assert_eq!(empty.inside_bounds(), None);
+    }
 }
