@@ -246,18 +246,31 @@ impl Scene {
         }
         let t = std::time::Instant::now();
         let [nx, ny, _] = ed.padded.dims;
-        for k in 0..size[2] {
-            for j in 0..size[1] {
-                let row = &inside[size[0] * (j + size[1] * k)..][..size[0]];
-                let at = origin[0] + PAD + nx * (origin[1] + PAD + j + ny * (origin[2] + PAD + k));
-                ed.padded.inside[at..at + size[0]].copy_from_slice(row);
+        // Swap the box's rows with `box_values`: afterwards it holds the old mask there.
+        let mut box_values = inside.to_vec();
+        let swap_box = |mask: &mut Mask, values: &mut [bool]| {
+            for k in 0..size[2] {
+                for j in 0..size[1] {
+                    let row = &mut values[size[0] * (j + size[1] * k)..][..size[0]];
+                    let at =
+                        origin[0] + PAD + nx * (origin[1] + PAD + j + ny * (origin[2] + PAD + k));
+                    mask.inside[at..at + size[0]].swap_with_slice(row);
+                }
             }
-        }
+        };
+        swap_box(&mut ed.padded, &mut box_values);
         let changed = VoxelBox {
             lo: origin.map(|x| x + PAD),
             hi: [0, 1, 2].map(|a| origin[a] + size[a] + PAD),
         };
-        let recomputed = ed.field.update_region(&ed.padded, changed, progress)?;
+        let recomputed = match ed.field.update_region(&ed.padded, changed, progress) {
+            Ok(r) => r,
+            Err(Cancelled) => {
+                // The field was left as it was: so is the mask.
+                swap_box(&mut ed.padded, &mut box_values);
+                return Err(SceneError::Cancelled);
+            }
+        };
         let Some(bounds) = ed.field.inside_bounds_world() else {
             return Err(SceneError::Input(
                 "the edit leaves no surface: the scene keeps the edited mask but still draws the one before".into(),

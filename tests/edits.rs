@@ -4,7 +4,7 @@
 
 use std::path::Path;
 use tricast::field::{smooth::DEFAULT_MARGIN, FieldKind};
-use tricast::progress::NoProgress;
+use tricast::progress::{NoProgress, Progress};
 use tricast::render::{CameraRequest, RenderSettings, Renderer};
 use tricast::scene::{Backend, Scene, SceneError, SceneOptions};
 use tricast::volume::{self, Mask, MaskRule};
@@ -138,4 +138,30 @@ fn bad_edits_are_refused() {
         .expect_err("no surface");
     assert!(matches!(e, SceneError::Input(_)), "{e}");
     assert!(e.to_string().contains("no surface"), "{e}");
+}
+
+/// Cancels at once.
+struct CancelNow;
+
+impl Progress for CancelNow {
+    fn stage(&self, _: &str, _: u64) {}
+    fn advance(&self, _: u64) {}
+    fn cancelled(&self) -> bool {
+        true
+    }
+}
+
+#[test]
+fn an_edit_is_cancelled_when_asked() {
+    // Every field kind asks before it changes anything (the binary one too, whose update has
+    // no long stage of its own).
+    for kind in [FieldKind::default(), FieldKind::Binary] {
+        let mut opts = SceneOptions::new(kind, Backend::Cpu);
+        opts.editable = true;
+        let mut scene = Scene::from_mask(sphere(), None, &opts, &NoProgress).expect("scene");
+        let e = scene
+            .update_region(ORIGIN, SIZE, &edit_values(), &CancelNow)
+            .expect_err("cancelled");
+        assert!(matches!(e, SceneError::Cancelled), "{kind:?}: {e}");
+    }
 }

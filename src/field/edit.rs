@@ -15,7 +15,7 @@
 
 use super::blocks::BLOCK;
 use super::{distance_cap, Field, FieldKind};
-use crate::progress::{Cancelled, Progress};
+use crate::progress::{check, Cancelled, Progress};
 use crate::volume::Mask;
 
 /// A box of field voxels, `lo` inclusive, `hi` exclusive.
@@ -64,6 +64,7 @@ impl Field {
         progress: &dyn Progress,
     ) -> Result<VoxelBox, Cancelled> {
         assert_eq!(padded.dims, self.dims, "the mask is on the field's grid");
+        check(progress)?;
         let dims = self.dims;
         let whole = VoxelBox {
             lo: [0; 3],
