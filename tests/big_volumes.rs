@@ -66,19 +66,35 @@ fn a_huge_header_within_the_reader_cap_is_refused_before_reading() {
         let path = dir.join(name);
         std::fs::write(&path, bytes).expect("write");
         let p = path.to_string_lossy().into_owned();
-        let t = Instant::now();
-        let out = tricast(
-            &["render", &p, "-o", "never.png", "--backend", "cpu"],
-            Some("1024"),
-        );
-        assert!(t.elapsed() < Duration::from_secs(5), "refused at once");
-        one_line_error(
-            &out,
-            &[
-                &p,
+        // The default (smooth) field indexes its grid with 32 bits; the gray one is refused
+        // by the memory check.
+        for (field, message) in [
+            (
+                "smooth",
+                "2000×2000×2000 voxels are too many for the smooth field (it indexes its grid with 32 bits); use --field gray",
+            ),
+            (
+                "gray",
                 "2000×2000×2000 voxels with the gray field needs about 14.9 GiB of memory, more than the 1.00 GiB available (TRICAST_MEMORY_LIMIT_MB=1024)",
-            ],
-        );
+            ),
+        ] {
+            let t = Instant::now();
+            let out = tricast(
+                &[
+                    "render",
+                    &p,
+                    "-o",
+                    "never.png",
+                    "--backend",
+                    "cpu",
+                    "--field",
+                    field,
+                ],
+                Some("1024"),
+            );
+            assert!(t.elapsed() < Duration::from_secs(5), "refused at once");
+            one_line_error(&out, &[&p, message]);
+        }
     }
     std::fs::remove_dir_all(&dir).ok();
     assert!(!root().join("never.png").exists());

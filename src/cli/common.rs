@@ -183,8 +183,9 @@ pub enum FieldChoice {
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct FieldArgs {
-    /// Which field the surface is the zero set of.
-    #[arg(long, value_enum, default_value_t = FieldChoice::Gray)]
+    /// Which field the surface is the zero set of: the smooth one by default (seconds for a
+    /// mask of 256³); the gray one is the paper's, ready in a fraction of that.
+    #[arg(long, value_enum, default_value_t = FieldChoice::Smooth)]
     pub field: FieldChoice,
     /// Weight of the neighbour-count term of the gray field (0 = pure distance).
     #[arg(long, default_value_t = DEFAULT_H_WEIGHT)]
