@@ -334,3 +334,75 @@ fn bench_preprocess_prints_a_row_per_field_with_its_stages() {
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("unknown field 'grey'"));
 }
+
+#[test]
+fn turntables_write_gifs_and_frame_patterns() {
+    use image::AnimationDecoder;
+    let s = Scratch::new("turntable");
+    let bunny = data("assets/bunny_64.nii.gz");
+    let common = |extra: &[&str], out: &Path| {
+        let mut a: Vec<String> = vec![
+            "render".into(),
+            bunny.clone(),
+            "--backend".into(),
+            "cpu".into(),
+            "--size".into(),
+            "48x36".into(),
+        ];
+        a.extend(extra.iter().map(|e| e.to_string()));
+        a.push("-o".into());
+        a.push(out.to_string_lossy().into_owned());
+        tricast(&a)
+    };
+    let single = s.path("single.png");
+    expect_success(&common(&[], &single));
+    let still = image::open(&single).expect("PNG").to_rgba8();
+    // Frames: the first is the plain render, and a half turn shows another side.
+    expect_success(&common(&["--turntable", "4"], &s.path("f_%02d.png")));
+    let frames: Vec<_> = (0..4)
+        .map(|i| {
+            image::open(s.path(&format!("f_{i:02}.png")))
+                .expect("frame")
+                .to_rgba8()
+        })
+        .collect();
+    assert!(!s.path("f_04.png").exists());
+    assert_eq!(frames[0], still);
+    assert_ne!(frames[2], frames[0]);
+    // The GIF holds the same frames, up to its 256-colour palettes.
+    let gif = s.path("spin.gif");
+    expect_success(&common(&["--turntable", "4", "--fps", "10"], &gif));
+    let file = std::io::BufReader::new(std::fs::File::open(&gif).expect("GIF"));
+    let decoded = image::codecs::gif::GifDecoder::new(file)
+        .expect("GIF header")
+        .into_frames()
+        .collect_frames()
+        .expect("GIF frames");
+    assert_eq!(decoded.len(), 4);
+    for (f, png) in decoded.iter().zip(&frames) {
+        assert_eq!(f.delay().numer_denom_ms(), (100, 1));
+        let diff: f64 = f
+            .buffer()
+            .as_raw()
+            .iter()
+            .zip(png.as_raw())
+            .map(|(&a, &b)| (a as f64 - b as f64).abs())
+            .sum::<f64>()
+            / png.as_raw().len() as f64;
+        assert!(diff < 3.0, "mean difference {diff} of 255");
+    }
+    // Outputs that cannot hold an animation, and bad frame counts: one-line errors before
+    // any preprocessing.
+    for (extra, out, says) in [
+        (&["--turntable", "4"][..], "spin.mp4", "ffmpeg"),
+        (&["--turntable", "4"][..], "spin.png", "frames_%03d.png"),
+        (&["--turntable", "4"][..], "f_%3d.png", "%0Nd"),
+        (&["--turntable", "1"][..], "spin.gif", "2 to 3600 frames"),
+        (&["--turntable", "4", "--fps", "0"][..], "spin2.gif", "--fps"),
+    ] {
+        let out = common(extra, &s.path(out));
+        expect_one_line_error(&out, None);
+        assert!(text(&out.stderr).contains(says), "{}", text(&out.stderr));
+    }
+    assert!(!s.path("spin2.gif").exists());
+}

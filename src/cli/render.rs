@@ -10,8 +10,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 use tricast::field::{Field, FieldLabels};
 use tricast::render::Renderer;
+use tricast::progress::Progress;
 use tricast::render::{
-    write_gbuffer_npy, write_png, Camera, CameraRequest, Filter, Mode, NormalMethod, RenderSettings,
+    write_gbuffer_npy, write_png, AnimationOutput, AnimationWriter, Camera, CameraRequest, Filter,
+    Mode, NormalMethod, RenderSettings, DEFAULT_FPS,
 };
 use tricast::scene::{Scene, SceneOptions};
 
@@ -135,9 +137,16 @@ impl ViewArgs {
 pub struct RenderArgs {
     /// Volume file (.nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, .raw/.json); default: the bundled bunny.
     pub file: Option<PathBuf>,
-    /// Output PNG (replaced if it exists).
+    /// Output PNG (replaced if it exists); with --turntable a .gif or a frame pattern such as
+    /// frames_%03d.png.
     #[arg(short, long, default_value = "tricast.png")]
     pub output: PathBuf,
+    /// A turntable: N frames of a full turn of the eye about the up axis through the target.
+    #[arg(long, value_name = "N")]
+    pub turntable: Option<usize>,
+    /// Frames per second of a turntable GIF.
+    #[arg(long, default_value_t = DEFAULT_FPS)]
+    pub fps: f64,
     #[command(flatten)]
     pub backend: BackendArgs,
     /// Also write the G-buffer as NumPy float32 (H, W, 8): hit, point xyz, normal xyz (world),
@@ -155,6 +164,19 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
         a.view.camera.preset = Some(BUNNY_VIEW);
     }
     let kind = a.view.field.kind()?;
+    // An animation's output is checked before the preprocessing.
+    let turntable = match a.turntable {
+        None => None,
+        Some(n) => {
+            if !(2..=MAX_TURNTABLE_FRAMES).contains(&n) {
+                anyhow::bail!("--turntable takes 2 to {MAX_TURNTABLE_FRAMES} frames, not {n}");
+            }
+            if a.gbuffer.is_some() {
+                anyhow::bail!("--gbuffer writes one frame's G-buffer: not with --turntable");
+            }
+            Some((n, AnimationWriter::new(AnimationOutput::of(&a.output)?, a.fps)?))
+        }
+    };
     let input = load_input(&path, &a.view.mask, kind, true)?;
     let field = make_field(input.mask, kind, &path, true)?;
     let settings = a.view.settings(&field)?;
@@ -164,6 +186,9 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
         a.backend.backend,
         a.backend.device.as_deref(),
     )?;
+    if let Some((n, writer)) = turntable {
+        return render_turntable(&mut renderer, &settings, n, writer);
+    }
     let t = Instant::now();
     let frame = renderer.render(&settings)?;
     let ms = t.elapsed().as_secs_f64() * 1e3;
@@ -197,6 +222,46 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
     if let Some(g) = &a.gbuffer {
         write_gbuffer_npy(g, &frame)?;
         eprintln!("wrote {}", g.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The most frames a turntable may have (a minute at 60 frames per second).
+const MAX_TURNTABLE_FRAMES: usize = 3600;
+
+/// Render `n` frames of a full turn about the camera's up axis through its target.
+fn render_turntable(
+    renderer: &mut Scene,
+    settings: &RenderSettings,
+    n: usize,
+    mut writer: AnimationWriter,
+) -> Result<ExitCode> {
+    let t = Instant::now();
+    {
+        let bars = super::progress::Bars::stderr();
+        bars.stage("turntable", n as u64);
+        for i in 0..n {
+            let mut s = settings.clone();
+            s.camera = settings
+                .camera
+                .orbited(std::f64::consts::TAU * i as f64 / n as f64);
+            let frame = renderer.render(&s)?;
+            writer.push(frame.width, frame.height, &frame.rgba)?;
+            bars.advance(1);
+        }
+    }
+    let written = writer.finish()?;
+    eprintln!(
+        "{}: {n} frames {}x{} in {:.1} s",
+        renderer.name(),
+        settings.width,
+        settings.height,
+        t.elapsed().as_secs_f64()
+    );
+    match written.as_slice() {
+        [one] => eprintln!("wrote {}", one.display()),
+        [first, .., last] => eprintln!("wrote {} … {}", first.display(), last.display()),
+        [] => {}
     }
     Ok(ExitCode::SUCCESS)
 }

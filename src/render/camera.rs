@@ -145,6 +145,21 @@ impl Camera {
             fov_y_deg,
         }
     }
+
+    /// The camera turned by `angle` radians about the axis through the target along `up` (a
+    /// turntable's frame): the eye moves on a circle about that axis, counter-clockwise seen
+    /// from the tip of `up`, looking at the target with the same up. Angle 0 is this camera.
+    pub fn orbited(&self, angle: f64) -> Camera {
+        let axis = self.up.normalize_or_zero();
+        if angle == 0.0 || axis == DVec3::ZERO {
+            return *self;
+        }
+        let turn = glam::DQuat::from_axis_angle(axis, angle);
+        Camera {
+            eye: self.target + turn * (self.eye - self.target),
+            ..*self
+        }
+    }
 }
 
 #[cfg(test)]
@@ -211,6 +226,26 @@ mod tests {
         // Top edge of the image is fov/2 above the axis.
         let top = c.ray_dir(&b, 0.0, -0.5, 1, 1);
         assert!((top.z.atan2(top.y).to_degrees() - 20.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn orbits_turn_the_eye_about_up_through_the_target() {
+        let c = Camera {
+            eye: DVec3::new(4.0, 2.0, 7.0),
+            target: DVec3::new(1.0, 2.0, 3.0),
+            up: DVec3::new(0.0, 0.0, 2.0),
+            fov_y_deg: 30.0,
+        };
+        assert_eq!(c.orbited(0.0), c);
+        // A quarter turn counter-clockwise about +z: +x → +y; the height stays.
+        let q = c.orbited(std::f64::consts::FRAC_PI_2);
+        assert!((q.eye - DVec3::new(1.0, 5.0, 7.0)).length() < 1e-12, "{q:?}");
+        assert_eq!((q.target, q.up, q.fov_y_deg), (c.target, c.up, c.fov_y_deg));
+        let mut turned = c;
+        for _ in 0..4 {
+            turned = turned.orbited(std::f64::consts::FRAC_PI_2);
+        }
+        assert!((turned.eye - c.eye).length() < 1e-12);
     }
 
     #[test]

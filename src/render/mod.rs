@@ -1,10 +1,12 @@
 //! What both renderer backends share: the camera, the settings, the per-pixel hit buffer, the
 //! shading formula and the image / G-buffer outputs.
 
+mod animation;
 mod camera;
 mod output;
 mod shading;
 
+pub use animation::{AnimationOutput, AnimationWriter, FramePattern, DEFAULT_FPS};
 pub use camera::{Camera, CameraRequest, BUNNY_VIEW, DEFAULT_UP, DEFAULT_VIEW};
 pub use output::{
     gbuffer_npy_bytes, png_bytes, write_atomic, write_gbuffer_npy, write_png, GBUFFER_CHANNELS,
