@@ -306,6 +306,17 @@ fn kernel_times() {
     time("step", &mut st, &|st| {
         st.step(1e-9, Some(0.5));
     });
+    // A whole solve of the default iteration cap from the distance, per iteration (more than
+    // the kernels' minima: the solve's vectors together outgrow the cache, and its steps clamp).
+    let mut f = fixed[..band.n_unknown].to_vec();
+    let t = Instant::now();
+    let rr = solve(&band, &fixed, &mut f, DEFAULT_MARGIN, 0.0, 60, &NoProgress).unwrap();
+    println!(
+        "solve: {:.2} ms per iteration ({} iterations, {} expansions)",
+        t.elapsed().as_secs_f64() * 1e3 / rr.iterations as f64,
+        rr.iterations,
+        rr.expansions
+    );
 }
 
 #[test]
