@@ -398,7 +398,11 @@ fn turntables_write_gifs_and_frame_patterns() {
         (&["--turntable", "4"][..], "spin.png", "frames_%03d.png"),
         (&["--turntable", "4"][..], "f_%3d.png", "%0Nd"),
         (&["--turntable", "1"][..], "spin.gif", "2 to 3600 frames"),
-        (&["--turntable", "4", "--fps", "0"][..], "spin2.gif", "--fps"),
+        (
+            &["--turntable", "4", "--fps", "0"][..],
+            "spin2.gif",
+            "--fps",
+        ),
     ] {
         let out = common(extra, &s.path(out));
         expect_one_line_error(&out, None);

@@ -388,3 +388,40 @@ fn gpu_label_colours_change_without_a_new_upload() {
     assert!(g.set_label_colours(&recoloured[..2]).is_err());
     assert_eq!(g.ctx.validation_errors(), 0);
 }
+
+/// Each pass's GPU time is its own, on every frame (not only the first): the passes that ran
+/// take time, and together they fit in the frame's wall time.
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn pass_times_are_each_passs_own_on_every_frame() {
+    let field = field_of("assets/bunny_64.nii.gz", FieldKind::default());
+    let mut r = gpu(&field);
+    for mode in [Mode::Full, Mode::HitInterpEdges] {
+        let mut s = framed(&field, 240);
+        s.mode = mode;
+        for frame in 0..4 {
+            let f = r.render(&s).expect("render");
+            let ms = |name: &str| {
+                f.timings
+                    .iter()
+                    .find(|(n, _)| n.starts_with(name))
+                    .map(|t| t.1)
+                    .unwrap_or_else(|| panic!("no {name} in {:?}", f.timings))
+            };
+            let passes = ms("pass 1") + ms("pass 2a") + ms("pass 2b") + ms("pass 2c");
+            eprintln!("{mode:?} frame {frame}: {:?}", f.timings);
+            assert!(
+                ms("pass 1") > 0.1 && ms("pass 2c") > 0.01,
+                "{:?}",
+                f.timings
+            );
+            if mode != Mode::Full {
+                assert!(ms("pass 2a") > 0.001, "{:?}", f.timings);
+            }
+            assert!(passes <= ms("frame") * 1.05, "{:?}", f.timings);
+        }
+    }
+}

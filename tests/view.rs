@@ -147,6 +147,27 @@ fn screenshot_holds_the_shaded_surface_and_the_panel() {
         (surface.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / surface.len() as f64).sqrt();
     assert!(sd > 15.0, "surface is flat, not shaded: sd {sd}");
     assert!(stderr.contains("last frame: full"), "{stderr}");
+    // Each pass's own time: the cast takes a good share of a full frame and the shade pass
+    // some (they used to land one pass late in the window's context: 0.0 ms for the cast,
+    // the whole frame for the shade pass), and they add up to the frame's GPU time.
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("last frame:"))
+        .expect("last frame line");
+    let number_after = |key: &str| -> f64 {
+        let rest = &line[line.find(key).unwrap_or_else(|| panic!("{key} in {line}")) + key.len()..];
+        rest.trim_start()
+            .split(' ')
+            .next()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("a number after {key} in {line}"))
+    };
+    let total = number_after("GPU");
+    let cast = number_after("pass 1 (cast)");
+    let shade = number_after("pass 2c (shade)");
+    let passes = cast + number_after("pass 2a (fill)") + number_after("pass 2b (re-cast)") + shade;
+    assert!(cast > 0.2 * total && shade > 0.0, "{line}");
+    assert!((passes - total).abs() <= 0.05 + 1e-3 * total, "{line}");
 }
 
 #[test]

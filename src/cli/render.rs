@@ -9,8 +9,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 use tricast::field::{Field, FieldLabels};
-use tricast::render::Renderer;
 use tricast::progress::Progress;
+use tricast::render::Renderer;
 use tricast::render::{
     write_gbuffer_npy, write_png, AnimationOutput, AnimationWriter, Camera, CameraRequest, Filter,
     Mode, NormalMethod, RenderSettings, DEFAULT_FPS,
@@ -174,7 +174,10 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
             if a.gbuffer.is_some() {
                 anyhow::bail!("--gbuffer writes one frame's G-buffer: not with --turntable");
             }
-            Some((n, AnimationWriter::new(AnimationOutput::of(&a.output)?, a.fps)?))
+            Some((
+                n,
+                AnimationWriter::new(AnimationOutput::of(&a.output)?, a.fps)?,
+            ))
         }
     };
     let input = load_input(&path, &a.view.mask, kind, true)?;

@@ -21,6 +21,13 @@ use std::time::Instant;
 
 const BINDINGS: u32 = BINDING_NAMES.len() as u32;
 const TIMESTAMPS: u32 = STAGE_NAMES.len() as u32 + 1;
+/// Queries in the pool: each timestamp is followed by a second one, whose value is not read.
+/// lavapipe records a timestamp only when the next one (or the end of the submission) flushes
+/// its queue of deferred work, and in a context that also draws (the viewer's) the queue holds
+/// the timestamp until then: without the second one every pass's time lands on the next pass
+/// (the viewer read 0.0 ms for pass 1 and the whole frame for the shade pass). On other drivers
+/// the second write costs nothing.
+const QUERIES: u32 = 2 * TIMESTAMPS;
 /// The f32 bit pattern of the shader's NOT_CAST (−2.0).
 const NOT_CAST_BITS: u32 = 0xC000_0000;
 
@@ -177,7 +184,7 @@ impl GpuRenderer {
             let query_pool = dev.create_query_pool(
                 &vk::QueryPoolCreateInfo::default()
                     .query_type(vk::QueryType::TIMESTAMP)
-                    .query_count(TIMESTAMPS),
+                    .query_count(QUERIES),
                 None,
             )?;
             Ok(GpuRenderer {
@@ -364,7 +371,7 @@ impl GpuRenderer {
                 &vk::CommandBufferBeginInfo::default()
                     .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
             )?;
-            dev.cmd_reset_query_pool(cb, self.query_pool, 0, TIMESTAMPS);
+            dev.cmd_reset_query_pool(cb, self.query_pool, 0, QUERIES);
             dev.cmd_fill_buffer(cb, f.counters.raw, 0, vk::WHOLE_SIZE, 0);
             dev.cmd_fill_buffer(cb, f.hits.raw, 0, vk::WHOLE_SIZE, NOT_CAST_BITS);
             dev.cmd_update_buffer(
@@ -387,15 +394,18 @@ impl GpuRenderer {
                 &[self.descriptor_set],
                 &[],
             );
-            dev.cmd_write_timestamp(cb, vk::PipelineStageFlags::TOP_OF_PIPE, self.query_pool, 0);
+            // Timestamp `query` (and its settling twin, see QUERIES).
             let end_of_pass = |query: u32| {
-                dev.cmd_write_timestamp(
-                    cb,
-                    vk::PipelineStageFlags::BOTTOM_OF_PIPE,
-                    self.query_pool,
-                    query,
-                )
+                for q in [2 * query, 2 * query + 1] {
+                    dev.cmd_write_timestamp(
+                        cb,
+                        vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                        self.query_pool,
+                        q,
+                    )
+                }
             };
+            end_of_pass(0);
             let groups = cast_groups(mode, w, h);
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, cast);
             dev.cmd_dispatch(cb, groups.0, groups.1, 1);
@@ -541,7 +551,7 @@ impl GpuRenderer {
 
     fn pass_times(&self) -> Option<[f64; STAGE_NAMES.len()]> {
         let period = self.ctx.timestamp_period?;
-        let mut ts = [0u64; TIMESTAMPS as usize];
+        let mut ts = [0u64; QUERIES as usize];
         // SAFETY: the queries were written by the finished submission.
         unsafe {
             self.ctx
@@ -554,7 +564,7 @@ impl GpuRenderer {
                 )
                 .ok()?;
         }
-        let ms = |a: usize| (ts[a + 1].wrapping_sub(ts[a])) as f64 * period * 1e-6;
+        let ms = |a: usize| (ts[2 * a + 2].wrapping_sub(ts[2 * a])) as f64 * period * 1e-6;
         Some([ms(0), ms(1), ms(2), ms(3)])
     }
 }

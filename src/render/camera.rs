@@ -239,7 +239,10 @@ mod tests {
         assert_eq!(c.orbited(0.0), c);
         // A quarter turn counter-clockwise about +z: +x → +y; the height stays.
         let q = c.orbited(std::f64::consts::FRAC_PI_2);
-        assert!((q.eye - DVec3::new(1.0, 5.0, 7.0)).length() < 1e-12, "{q:?}");
+        assert!(
+            (q.eye - DVec3::new(1.0, 5.0, 7.0)).length() < 1e-12,
+            "{q:?}"
+        );
         assert_eq!((q.target, q.up, q.fov_y_deg), (c.target, c.up, c.fov_y_deg));
         let mut turned = c;
         for _ in 0..4 {

@@ -1033,12 +1033,18 @@ impl Running {
                     eprintln!("wrote {}", path.display());
                 }
                 if let Some(k) = self.on_screen {
+                    let passes: Vec<String> = self
+                        .pass_ms
+                        .iter()
+                        .map(|(n, m)| format!("{n} {m:.2} ms"))
+                        .collect();
                     eprintln!(
-                        "last frame: {} at {}x{}, GPU {:.1} ms",
+                        "last frame: {} at {}x{}, GPU {:.1} ms [{}]",
                         k.quality.mode.name(),
                         k.size.0,
                         k.size.1,
-                        self.pass_ms.iter().map(|(_, m)| m).sum::<f64>()
+                        self.pass_ms.iter().map(|(_, m)| m).sum::<f64>(),
+                        passes.join(", ")
                     );
                 }
                 self.presenter.wait()?;
