@@ -20,8 +20,8 @@ struct Params {
     brick_dims: vec4<u32>,
     // width, height, unused, unused (mode and filter are the pipeline constants MODE, FILTER)
     image: vec4<u32>,
-    // unused, unused, bits per label index (8 or 16), unused (normals and labels are the
-    // pipeline constants NORMALS, LABELS)
+    // clipping planes, unused, bits per label index (8 or 16), unused (normals and labels are
+    // the pipeline constants NORMALS, LABELS)
     flags: vec4<u32>,
     // step size (voxels), edge factor, pixel footprint per unit t, headlight (1) or fixed light (0)
     misc: vec4<f32>,
@@ -30,6 +30,10 @@ struct Params {
     material: vec4<f32>,
     colour: vec4<f32>,
     background: vec4<f32>,
+    // Clipping planes (Q.flags.x of them), keeping n·p <= w: in field index space (n not unit)
+    // and in world space (n unit, pointing out of the kept side).
+    clip_index: array<vec4<f32>, 6>,
+    clip_world: array<vec4<f32>, 6>,
 }
 
 // A storage buffer, not a uniform: lavapipe would inline uniform values and compile a shader
@@ -71,6 +75,8 @@ const EMPTY: u32 = 0x80000000u;
 const INSIDE: u32 = 0x40000000u;
 const DISTANCE_MASK: u32 = 0xffu;
 const MISS: f32 = -1.0;
+// A hit deeper than this inside (voxels) is a clipping cap, not the surface (render::CAP_DEPTH).
+const CAP_DEPTH: f32 = 0.02;
 const NOT_CAST: f32 = -2.0;
 const MODE_STEP: u32 = 0u;
 const MODE_FULL: u32 = 1u;
@@ -526,16 +532,48 @@ fn step_cell(st: Steps, samples: array<vec4<f32>, 16>, base: vec3<f32>, o: vec3<
 // Cast one ray (field index space; t is world distance): the hit's t, or MISS.
 // One flat loop in which every iteration is one step, over a brick or over a cell, so that
 // neighbouring invocations (SIMD lanes) stay on the same kind of work.
+// What is left of [t0, t1] on the kept side of every clipping plane: (t0, t1, 1 when t0 is on a
+// plane else 0); t0 > t1 when nothing is. CPU twin: render::clip_interval.
+fn clip_interval(o: vec3<f32>, d: vec3<f32>, t0: f32, t1: f32) -> vec3<f32> {
+    var lo = t0;
+    var hi = t1;
+    var entered = 0.0;
+    for (var k = 0u; k < Q.flags.x; k += 1u) {
+        let pl = Q.clip_index[k];
+        let s = pl.w - dot(pl.xyz, o);
+        let v = dot(pl.xyz, d);
+        if v == 0.0 {
+            if s < 0.0 {
+                return vec3<f32>(1.0, 0.0, 0.0);
+            }
+        } else if v > 0.0 {
+            hi = min(hi, s / v);
+        } else if s / v > lo {
+            lo = s / v;
+            entered = 1.0;
+        }
+    }
+    return vec3<f32>(lo, hi, entered);
+}
+
 fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     atomicAdd(&counters[0], 1u);
     let cd = vec3<i32>(cell_dims());
-    let range = clip_to_box(o, d, vec3<f32>(Q.field_dims.xyz - vec3<u32>(1u)));
+    let boxed = clip_to_box(o, d, vec3<f32>(Q.field_dims.xyz - vec3<u32>(1u)));
+    if boxed.x > boxed.y {
+        return MISS;
+    }
+    let range = clip_interval(o, d, boxed.x, boxed.y);
     if range.x > range.y {
         return MISS;
     }
     let t0 = range.x;
     let t1 = range.y;
     let sign = start_sign(o, d, t0);
+    if range.z > 0.0 && sign < 0.0 {
+        // The ray enters the kept part through a plane, inside the mask: the cap.
+        return t0;
+    }
     let step_mode = MODE == MODE_STEP;
     var steps = Steps(-1.0, 0.0, MISS, 0u);
     let dt = Q.misc.x / length(d);

@@ -29,8 +29,10 @@ struct HitGradient {
     p: vec3<f32>,
     cell: vec3<u32>,
     slot: u32,
-    // Index-space gradient (zero when the brick is not stored).
+    // Index-space gradient (zero when the brick is not stored) and the interpolant's value
+    // (when not stored: -1 in a brick inside the mask, 1 outside).
     g: vec3<f32>,
+    value: f32,
 }
 
 fn hit_gradient(p_world: vec3<f32>) -> HitGradient {
@@ -39,26 +41,25 @@ fn hit_gradient(p_world: vec3<f32>) -> HitGradient {
     h.cell = vec3<u32>(clamp(vec3<i32>(floor(h.p)), vec3<i32>(0), vec3<i32>(cell_dims()) - vec3<i32>(1)));
     h.slot = brick_slot(h.cell);
     h.g = vec3<f32>(0.0);
+    h.value = select(1.0, -1.0, (h.slot & INSIDE) != 0u);
     if (h.slot & EMPTY) == 0u {
         atomicAdd(&counters[1], 1u);
-        h.g = interp_gradient(cell_samples(h.slot, h.cell), FILTER, h.p - vec3<f32>(h.cell)).yzw;
+        let vg = interp_gradient(cell_samples(h.slot, h.cell), FILTER, h.p - vec3<f32>(h.cell));
+        h.g = vg.yzw;
+        h.value = vg.x;
     }
     return h;
 }
 
-// The label rule at a hit, with the interpolant's index-space gradient as the outward normal:
-// the voxel nearest to q = p - n/2, else the nearest selected of the 8 around q.
-fn hit_label(h: HitGradient) -> u32 {
+// The label rule at a hit with index-space outward normal n: the voxel nearest to
+// q = p - n/2, else the nearest selected of the 8 around q.
+fn hit_label(h: HitGradient, n: vec3<f32>) -> u32 {
     if (h.slot & EMPTY) != 0u {
         return 0u;
     }
     let slot = h.slot;
     let cell = h.cell;
     let p = h.p;
-    var n = vec3<f32>(0.0);
-    if length(h.g) > 0.0 {
-        n = normalize(h.g);
-    }
     let q = p - 0.5 * n;
     let nearest = brick_label(slot, cell, vec3<i32>(floor(q + vec3<f32>(0.5))));
     if nearest != 0u {
@@ -99,6 +100,25 @@ fn corner_normal(a: vec4<f32>, b: vec4<f32>, dir: vec3<f32>) -> vec3<f32> {
         return select(cn, -cn, dot(cn, dir) > 0.0);
     }
     return vec3<f32>(0.0);
+}
+
+// The clipping plane a hit at world point p is the cap of (-1: none): the field there below
+// -CAP_DEPTH and p within `tolerance` of the plane. CPU twin: render::cap_plane.
+fn cap_plane(p: vec3<f32>, value: f32, tolerance: f32) -> i32 {
+    if value >= -CAP_DEPTH {
+        return -1;
+    }
+    var best = -1;
+    var best_d = tolerance;
+    for (var k = 0u; k < Q.flags.x; k += 1u) {
+        let pl = Q.clip_world[k];
+        let dist = abs(dot(pl.xyz, p) - pl.w);
+        if dist <= best_d {
+            best_d = dist;
+            best = i32(k);
+        }
+    }
+    return best;
 }
 
 // Written without arrays or loops over the neighbours (lavapipe runs those per lane).
@@ -172,16 +192,30 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     // usable neighbours) and for the label.
     var h: HitGradient;
     h.slot = EMPTY;
-    if LABELS || length(n) == 0.0 {
+    let clipped = Q.flags.x > 0u;
+    if LABELS || clipped || length(n) == 0.0 {
         h = hit_gradient(p.xyz);
     }
-    if length(n) == 0.0 {
+    var cap = -1;
+    if clipped {
+        cap = cap_plane(p.xyz, h.value, 0.5 * footprint(length(p.xyz - Q.eye_world.xyz)));
+    }
+    // The label rule's outward normal: the gradient's, or for a cap half a voxel further
+    // along the ray.
+    var label_n = vec3<f32>(0.0);
+    if length(h.g) > 0.0 {
+        label_n = normalize(h.g);
+    }
+    if cap >= 0 {
+        n = Q.clip_world[cap].xyz;
+        label_n = -normalize(to_index_vector(dir));
+    } else if length(n) == 0.0 {
         n = gradient_normal(h, dir);
     }
     var base = Q.colour.xyz;
     var label = 0u;
     if LABELS {
-        label = hit_label(h);
+        label = hit_label(h, label_n);
         base = palette[label].xyz;
     }
     // w: the palette index, read back as the pixel's label.

@@ -12,8 +12,8 @@ use tricast::field::{Field, FieldLabels};
 use tricast::progress::Progress;
 use tricast::render::Renderer;
 use tricast::render::{
-    write_gbuffer_npy, write_png, AnimationOutput, AnimationWriter, Camera, CameraRequest, Filter,
-    Mode, NormalMethod, RenderSettings, DEFAULT_FPS,
+    write_gbuffer_npy, write_png, AnimationOutput, AnimationWriter, Camera, CameraRequest,
+    ClipPlane, Filter, Mode, NormalMethod, RenderSettings, DEFAULT_FPS, MAX_CLIP_PLANES,
 };
 use tricast::scene::{Scene, SceneOptions};
 
@@ -116,6 +116,13 @@ pub struct ViewArgs {
     /// Normal method.
     #[arg(long, value_enum, default_value_t = NormalMethod::Gradient)]
     pub normals: NormalMethod,
+    /// A clipping plane in world coordinates: keeps NX·x + NY·y + NZ·z ≤ D and draws the cut
+    /// face where it crosses the inside (repeatable; at most 6 planes with --clip-box's).
+    #[arg(long, value_name = "NX,NY,NZ,D", allow_hyphen_values = true)]
+    pub clip: Vec<String>,
+    /// Keep only the world box X0,Y0,Z0,X1,Y1,Z1 (six clipping planes).
+    #[arg(long, value_name = "X0,Y0,Z0,X1,Y1,Z1", allow_hyphen_values = true)]
+    pub clip_box: Option<String>,
     #[command(flatten)]
     pub field: FieldArgs,
     #[command(flatten)]
@@ -129,7 +136,35 @@ impl ViewArgs {
         s.filter = self.filter;
         s.mode = self.mode;
         s.normals = self.normals;
+        s.clip = self.clip_planes()?;
         Ok(s)
+    }
+
+    /// The planes of --clip and --clip-box.
+    pub fn clip_planes(&self) -> Result<Vec<ClipPlane>> {
+        let mut planes: Vec<ClipPlane> = self
+            .clip
+            .iter()
+            .map(|t| ClipPlane::parse(t).map_err(anyhow::Error::msg))
+            .collect::<Result<_>>()?;
+        if let Some(text) = &self.clip_box {
+            let v: Vec<f64> = text
+                .split(',')
+                .map(|s| s.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .ok()
+                .filter(|v: &Vec<f64>| v.len() == 6)
+                .with_context(|| format!("--clip-box {text}: six numbers X0,Y0,Z0,X1,Y1,Z1"))?;
+            let (lo, hi) = (DVec3::new(v[0], v[1], v[2]), DVec3::new(v[3], v[4], v[5]));
+            planes.extend(ClipPlane::box_planes(lo, hi).map_err(anyhow::Error::msg)?);
+        }
+        if planes.len() > MAX_CLIP_PLANES {
+            anyhow::bail!(
+                "{} clipping planes: at most {MAX_CLIP_PLANES} (a --clip-box is six)",
+                planes.len()
+            );
+        }
+        Ok(planes)
     }
 }
 

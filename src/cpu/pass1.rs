@@ -5,7 +5,7 @@ use super::traverse::{clip_to_box, CellGrid, CellWalk};
 use crate::field::{cell_coefficients, Field};
 use crate::interp::CellCoefficients;
 use crate::interp::{tricubic_gradient, tricubic_value, trilinear_gradient, trilinear_value};
-use crate::render::{Filter, RenderStats};
+use crate::render::{clip_interval, Filter, IndexPlane, RenderStats};
 use glam::DVec3;
 
 /// A hit found by casting: distance along the ray and the cell it lies in.
@@ -41,6 +41,8 @@ pub struct RayCaster<'a> {
     pub filter: Filter,
     /// Constant-step sampling (in voxels) instead of the case analysis, for the baseline mode.
     pub step: Option<f64>,
+    /// Clipping planes in index space.
+    pub clip: &'a [IndexPlane],
 }
 
 impl RayCaster<'_> {
@@ -60,7 +62,13 @@ impl RayCaster<'_> {
             (self.field.dims[2] - 1) as f64,
         );
         let (t0, t1) = clip_to_box(origin, dir, DVec3::ZERO, hi)?;
+        let (t0, t1, on_plane) = clip_interval(self.clip, origin, dir, t0, t1)?;
         let sign = self.start_sign(origin + dir * t0, stats);
+        if on_plane && sign < 0.0 {
+            // The ray enters the kept part through a plane, inside the mask: the cap.
+            let (cell, _) = self.field.locate(origin + dir * t0);
+            return Some(RayHit { t: t0, cell });
+        }
         match self.step {
             Some(step) => self.cast_steps(origin, dir, t0, t1, sign, step, stats),
             None => self.cast_cases(origin, dir, t0, t1, sign, hint, stats),

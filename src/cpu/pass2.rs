@@ -6,7 +6,8 @@ use super::traverse::CellGrid;
 use crate::field::{cell_coefficients, Field, FieldLabels};
 use crate::render::EDGE_FACTOR;
 use crate::render::{
-    background, shade, Camera, Frame, Hit, Mode, NormalMethod, RenderSettings, RenderStats,
+    background, cap_plane, cap_tolerance, shade, Camera, Frame, Hit, IndexPlane, Mode,
+    NormalMethod, RenderSettings, RenderStats,
 };
 use glam::{DMat4, DVec3};
 use rayon::prelude::*;
@@ -70,11 +71,13 @@ pub(super) fn render_frame(
         w,
         h,
     };
+    let clip: Vec<IndexPlane> = s.clip.iter().map(|p| p.to_index(&to_index)).collect();
     let caster = RayCaster {
         field,
         grid,
         filter: s.filter,
         step: (s.mode == Mode::Step).then_some(s.step_size),
+        clip: &clip,
     };
     let cast = |x: usize, y: usize, hint: Option<RayHit>, stats: &mut RenderStats| -> Px {
         let d = view.to_index.transform_vector3(view.dir(x, y));
@@ -175,6 +178,20 @@ pub(super) fn render_frame(
                 return (DVec3::ZERO, background(&s.shading), 0, 0);
             };
             let dir = view.dir(x, y);
+            if let Some(k) = cap_at(field, s, &view, hit) {
+                // A cap: flat, facing out of the kept side, with the label of the voxel half a
+                // voxel further along the ray.
+                let (mut shading, mut label) = (s.shading, 0);
+                if let Some(l) = labels {
+                    let pi = view.to_index.transform_point3(hit.point);
+                    let inward = view.to_index.transform_vector3(dir).normalize();
+                    let index = l.hit_label(pi, -inward);
+                    shading.colour = l.colours[index as usize];
+                    label = l.map.value_of(index);
+                }
+                let n = s.clip[k].normal;
+                return (n, shade(&shading, n, dir), 1, label);
+            }
             let (mut n, mut evals) = (None, 0);
             if s.normals == NormalMethod::Image {
                 n = image_space_normal(&hits, w, h, x, y, dir, view.footprint(hit.t));
@@ -213,6 +230,22 @@ pub(super) fn render_frame(
         stats,
         timings: Vec::new(),
     }
+}
+
+/// The clipping plane hit `hit` is the cap of, if any (see `render::clip`).
+fn cap_at(field: &Field, s: &RenderSettings, view: &View, hit: Hit) -> Option<usize> {
+    if s.clip.is_empty() {
+        return None;
+    }
+    let (cell, local) = field.locate(view.to_index.transform_point3(hit.point));
+    let c = cell_coefficients(field, cell[0], cell[1], cell[2]);
+    let (value, _) = interp_gradient(s.filter, &c, local);
+    cap_plane(
+        &s.clip,
+        hit.point,
+        value,
+        cap_tolerance(view.footprint(hit.t)),
+    )
 }
 
 /// Palette index of the label at a world hit point: [`FieldLabels::hit_label`] with the

@@ -1,10 +1,10 @@
-//! The per-frame parameter block of `shaders/common.wgsl` (`Params`), 17 vec4s (the same layout
+//! The per-frame parameter block of `shaders/common.wgsl` (`Params`), 29 vec4s (the same layout
 //! in std140 and std430). It is bound as a read-only storage buffer, not a uniform buffer:
 //! lavapipe (Mesa 22.3) inlines uniform-buffer values into the shaders and keeps a compiled
 //! variant per set of values, so a uniform block that changes every frame made memory grow by
 //! about 1.3 MiB per dispatch (measured; see BENCHMARKS.md).
 
-use crate::render::RenderSettings;
+use crate::render::{RenderSettings, MAX_CLIP_PLANES};
 use glam::{DMat4, DVec3};
 
 #[repr(C)]
@@ -27,6 +27,10 @@ pub struct Params {
     pub material: [f32; 4],
     pub colour: [f32; 4],
     pub background: [f32; 4],
+    /// The clipping planes in index space (normal xyz, offset; `flags[0]` of them) and in world
+    /// space (unit normal, offset), for the cast and the caps.
+    pub clip_index: [[f32; 4]; MAX_CLIP_PLANES],
+    pub clip_world: [[f32; 4]; MAX_CLIP_PLANES],
 }
 
 fn v4(v: DVec3, w: f32) -> [f32; 4] {
@@ -46,6 +50,13 @@ impl Params {
         let aspect = s.width as f64 / s.height as f64;
         let lin = glam::DMat3::from_mat4(*world_to_index);
         let sh = s.shading;
+        let mut clip_index = [[0.0; 4]; MAX_CLIP_PLANES];
+        let mut clip_world = [[0.0; 4]; MAX_CLIP_PLANES];
+        for (k, p) in s.clip.iter().take(MAX_CLIP_PLANES).enumerate() {
+            let ip = p.to_index(world_to_index);
+            clip_index[k] = v4(ip.normal, ip.offset as f32);
+            clip_world[k] = v4(p.normal, p.offset as f32);
+        }
         Params {
             eye_world: v4(cam.eye, 1.0),
             eye_index: v4(world_to_index.transform_point3(cam.eye), 1.0),
@@ -70,7 +81,7 @@ impl Params {
             // The mode, filter, normals and labels are pipeline constants (shaders.rs), not
             // parameters.
             image: [s.width as u32, s.height as u32, 0, 0],
-            flags: [0, 0, 0, 0],
+            flags: [s.clip.len().min(MAX_CLIP_PLANES) as u32, 0, 0, 0],
             misc: [
                 s.step_size as f32,
                 crate::render::EDGE_FACTOR as f32,
@@ -96,6 +107,8 @@ impl Params {
                 sh.background[2] as f32,
                 1.0,
             ],
+            clip_index,
+            clip_world,
         }
     }
 }
@@ -106,8 +119,12 @@ mod tests {
 
     #[test]
     fn vec4_layout_size() {
-        // 17 vec4s; the WGSL struct has the same members in the same order.
-        assert_eq!(std::mem::size_of::<Params>(), 17 * 16);
+        // 17 vec4s and two arrays of MAX_CLIP_PLANES; the WGSL struct has the same members in
+        // the same order.
+        assert_eq!(
+            std::mem::size_of::<Params>(),
+            (17 + 2 * MAX_CLIP_PLANES) * 16
+        );
         let wgsl = include_str!("../../shaders/common.wgsl");
         let start = wgsl.find("struct Params {").unwrap();
         let body = &wgsl[start..start + wgsl[start..].find('}').unwrap()];
@@ -115,6 +132,10 @@ mod tests {
             .lines()
             .filter(|l| l.trim_start().split(':').count() == 2 && l.contains("vec4"))
             .count();
-        assert_eq!(members, 17);
+        assert_eq!(members, 19);
+        let arrays = body
+            .matches(&format!("array<vec4<f32>, {MAX_CLIP_PLANES}>"))
+            .count();
+        assert_eq!(arrays, 2);
     }
 }

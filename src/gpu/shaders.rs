@@ -217,7 +217,9 @@ mod twins {
     ];
 
     /// (WGSL function, the Rust source that holds the CPU twin of the same name).
-    const TWINS: [(&str, &str); 26] = [
+    const TWINS: [(&str, &str); 28] = [
+        ("clip_interval", include_str!("../render/clip.rs")),
+        ("cap_plane", include_str!("../render/clip.rs")),
         ("axis_weights", include_str!("../interp/ray_poly.rs")),
         ("ray_polynomial", include_str!("../interp/ray_poly.rs")),
         ("poly_value_slope", include_str!("../interp/ray_poly.rs")),
@@ -340,5 +342,25 @@ mod twins {
                 "{n} is listed but no shader has it"
             );
         }
+    }
+
+    #[test]
+    fn shared_constants_match() {
+        let common = SHADERS[0];
+        let value = |name: &str| -> f64 {
+            let line = common
+                .lines()
+                .find(|l| l.starts_with(&format!("const {name}: f32 = ")))
+                .unwrap_or_else(|| panic!("no const {name} in common.wgsl"));
+            line.rsplit("= ")
+                .next()
+                .and_then(|v| v.trim_end_matches(';').parse().ok())
+                .unwrap_or_else(|| panic!("{line}"))
+        };
+        assert_eq!(value("CAP_DEPTH"), crate::render::CAP_DEPTH);
+        assert!(common.contains(&format!(
+            "array<vec4<f32>, {}>",
+            crate::render::MAX_CLIP_PLANES
+        )));
     }
 }

@@ -3,11 +3,15 @@
 
 mod animation;
 mod camera;
+mod clip;
 mod output;
 mod shading;
 
 pub use animation::{AnimationOutput, AnimationWriter, FramePattern, DEFAULT_FPS};
 pub use camera::{Camera, CameraRequest, BUNNY_VIEW, DEFAULT_UP, DEFAULT_VIEW};
+pub use clip::{
+    cap_plane, cap_tolerance, clip_interval, ClipPlane, IndexPlane, CAP_DEPTH, MAX_CLIP_PLANES,
+};
 pub use output::{
     gbuffer_npy_bytes, png_bytes, write_atomic, write_gbuffer_npy, write_png, GBUFFER_CHANNELS,
 };
@@ -100,6 +104,9 @@ pub struct RenderSettings {
     pub shading: Shading,
     /// Sample spacing of [`Mode::Step`], in voxels.
     pub step_size: f64,
+    /// Clipping planes (at most [`MAX_CLIP_PLANES`]): what they remove is not drawn, and where
+    /// they cut the inside the cut face is (a cap).
+    pub clip: Vec<ClipPlane>,
 }
 
 impl RenderSettings {
@@ -113,6 +120,7 @@ impl RenderSettings {
             normals: NormalMethod::Gradient,
             shading: Shading::default(),
             step_size: 0.05,
+            clip: Vec::new(),
         }
     }
 }
