@@ -410,3 +410,32 @@ fn turntables_write_gifs_and_frame_patterns() {
     }
     assert!(!s.path("spin2.gif").exists());
 }
+
+#[test]
+fn bad_clipping_planes_are_refused_before_the_preprocessing() {
+    let s = Scratch::new("bad_clip");
+    let png = s.path("never.png");
+    for (args, says) in [
+        (&["--clip", "1,0"][..], "NX,NY,NZ,D"),
+        (&["--clip", "0,0,0,4"][..], "non-zero normal"),
+        (&["--clip-box", "1,2,3"][..], "six numbers"),
+        (&["--clip-box", "0,0,0,1,-1,1"][..], "X0 < X1"),
+        (
+            &["--clip", "1,0,0,1", "--clip-box", "0,0,0,1,1,1"][..],
+            "7 clipping planes: at most 6",
+        ),
+    ] {
+        let t = std::time::Instant::now();
+        let mut a: Vec<String> = vec!["render".into()];
+        a.extend(args.iter().map(|s| s.to_string()));
+        a.extend(["-o".into(), png.to_string_lossy().into_owned()]);
+        let out = tricast(&a);
+        expect_one_line_error(&out, None);
+        assert!(text(&out.stderr).contains(says), "{}", text(&out.stderr));
+        assert!(
+            t.elapsed().as_secs_f64() < 2.0,
+            "refused only after the preprocessing"
+        );
+    }
+    assert!(!png.exists());
+}

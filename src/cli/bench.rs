@@ -2,7 +2,7 @@
 //! like the paper's Table 1.
 
 use super::common::{input_path, load_input, make_field, parse_size, FieldArgs, MaskArgs};
-use super::render::{make_labelled_renderer, Backend, CameraArgs, BUNNY_VIEW};
+use super::render::{make_labelled_renderer, Backend, CameraArgs, ClipArgs, BUNNY_VIEW};
 use anyhow::Result;
 use glam::DVec3;
 use std::path::PathBuf;
@@ -44,6 +44,8 @@ pub struct BenchArgs {
     pub normals: NormalMethod,
     #[command(flatten)]
     pub camera: CameraArgs,
+    #[command(flatten)]
+    pub clip: ClipArgs,
     #[command(flatten)]
     pub field: FieldArgs,
     #[command(flatten)]
@@ -121,6 +123,7 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
         a.camera.preset = Some(BUNNY_VIEW);
     }
     let kind = a.field.kind()?;
+    let clip = a.clip.planes()?;
     let input = load_input(&path, &a.mask, kind, false)?;
     let mask = input.mask;
     let field = make_field(mask.clone(), kind, &path, false)?;
@@ -195,6 +198,7 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
             };
             for &mode in &modes {
                 let mut s = RenderSettings::new(w, h, camera);
+                s.clip = clip.clone();
                 s.filter = a.filter;
                 s.normals = a.normals;
                 s.mode = mode;

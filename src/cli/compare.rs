@@ -49,6 +49,7 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
         a.view.camera.preset = Some(super::render::BUNNY_VIEW);
     }
     let kind = a.view.field.kind()?;
+    a.view.clip.planes()?; // bad planes fail before the preprocessing
     let input = load_input(&path, &a.view.mask, kind, true)?;
     let field = make_field(input.mask, kind, &path, true)?;
     let settings = a.view.settings(&field)?;

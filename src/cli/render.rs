@@ -116,13 +116,8 @@ pub struct ViewArgs {
     /// Normal method.
     #[arg(long, value_enum, default_value_t = NormalMethod::Gradient)]
     pub normals: NormalMethod,
-    /// A clipping plane in world coordinates: keeps NX·x + NY·y + NZ·z ≤ D and draws the cut
-    /// face where it crosses the inside (repeatable; at most 6 planes with --clip-box's).
-    #[arg(long, value_name = "NX,NY,NZ,D", allow_hyphen_values = true)]
-    pub clip: Vec<String>,
-    /// Keep only the world box X0,Y0,Z0,X1,Y1,Z1 (six clipping planes).
-    #[arg(long, value_name = "X0,Y0,Z0,X1,Y1,Z1", allow_hyphen_values = true)]
-    pub clip_box: Option<String>,
+    #[command(flatten)]
+    pub clip: ClipArgs,
     #[command(flatten)]
     pub field: FieldArgs,
     #[command(flatten)]
@@ -136,12 +131,25 @@ impl ViewArgs {
         s.filter = self.filter;
         s.mode = self.mode;
         s.normals = self.normals;
-        s.clip = self.clip_planes()?;
+        s.clip = self.clip.planes()?;
         Ok(s)
     }
+}
 
+#[derive(Debug, Clone, clap::Args)]
+pub struct ClipArgs {
+    /// A clipping plane in world coordinates: keeps NX·x + NY·y + NZ·z ≤ D and draws the cut
+    /// face where it crosses the inside (repeatable; at most 6 planes with --clip-box's).
+    #[arg(long, value_name = "NX,NY,NZ,D", allow_hyphen_values = true)]
+    pub clip: Vec<String>,
+    /// Keep only the world box X0,Y0,Z0,X1,Y1,Z1 (six clipping planes).
+    #[arg(long, value_name = "X0,Y0,Z0,X1,Y1,Z1", allow_hyphen_values = true)]
+    pub clip_box: Option<String>,
+}
+
+impl ClipArgs {
     /// The planes of --clip and --clip-box.
-    pub fn clip_planes(&self) -> Result<Vec<ClipPlane>> {
+    pub fn planes(&self) -> Result<Vec<ClipPlane>> {
         let mut planes: Vec<ClipPlane> = self
             .clip
             .iter()
@@ -199,7 +207,8 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
         a.view.camera.preset = Some(BUNNY_VIEW);
     }
     let kind = a.view.field.kind()?;
-    // An animation's output is checked before the preprocessing.
+    a.view.clip.planes()?; // bad planes fail before the preprocessing
+                           // An animation's output is checked before the preprocessing.
     let turntable = match a.turntable {
         None => None,
         Some(n) => {
