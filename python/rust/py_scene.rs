@@ -11,7 +11,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Mutex;
 use tricast::render::{
-    CameraRequest, Filter, Frame, Mode, NormalMethod, RenderSettings, Renderer, Shading,
+    CameraRequest, ClipPlane, Filter, Frame, Mode, NormalMethod, RenderSettings, Renderer,
+    Shading, MAX_CLIP_PLANES,
 };
 use tricast::scene::{Backend, Scene, SceneOptions, Selection};
 use tricast::volume::MaskRule;
@@ -138,7 +139,7 @@ impl PyScene {
     /// One frame as a dict of arrays: rgba (H, W, 4) uint8 and, with `gbuffer`, hit (H, W) bool,
     /// position and normal (H, W, 3) float64 (world; zero where nothing was hit), label (H, W)
     /// int64.
-    #[pyo3(signature = (width, height, eye, target, up, fov, mode, normals, filter, light, color, background, gbuffer))]
+    #[pyo3(signature = (width, height, eye, target, up, fov, mode, normals, filter, light, color, background, gbuffer, clip=Vec::new()))]
     #[allow(clippy::too_many_arguments)]
     fn frame<'py>(
         &self,
@@ -156,7 +157,25 @@ impl PyScene {
         color: Option<[f64; 3]>,
         background: Option<[f64; 3]>,
         gbuffer: bool,
+        clip: Vec<[f64; 4]>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        if clip.len() > MAX_CLIP_PLANES {
+            return Err(value_error(format!(
+                "{} clipping planes: at most {MAX_CLIP_PLANES}",
+                clip.len()
+            )));
+        }
+        let clip: Vec<ClipPlane> = clip
+            .iter()
+            .map(|&[x, y, z, d]| {
+                ClipPlane::new(DVec3::new(x, y, z), d).ok_or_else(|| {
+                    value_error(format!(
+                        "clipping plane {:?}: needs a non-zero normal and finite numbers",
+                        [x, y, z, d]
+                    ))
+                })
+            })
+            .collect::<PyResult<_>>()?;
         if !(1..=16384).contains(&width) || !(1..=16384).contains(&height) {
             return Err(value_error(format!(
                 "image size {width}x{height} must be between 1x1 and 16384x16384"
@@ -201,6 +220,7 @@ impl PyScene {
             settings.normals = normals;
             settings.filter = filter;
             settings.shading = shading;
+            settings.clip = clip;
             scene
                 .render(&settings)
                 .map_err(|e| PyRuntimeError::new_err(format!("{e:#}")))

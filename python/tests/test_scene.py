@@ -325,3 +325,27 @@ def test_a_mesh_of_the_surface() -> None:
     assert volume == pytest.approx(4 / 3 * np.pi * r**3, rel=0.02)
     with pytest.raises(ValueError, match="empty mask"):
         tricast.mesh(np.zeros((8, 8, 8)))
+
+
+def test_clipping_planes_cut_and_cap() -> None:
+    # The ball cut through its centre (keep z <= centre): seen from above, the cap is a flat
+    # disc facing up, nothing is drawn above the plane, and the CLI's G-buffer agrees.
+    a = ball(30, 9)
+    scene = tricast.Scene(a, backend="cpu")
+    (lo, hi) = scene.bounds
+    centre = [(lo[i] + hi[i]) / 2 for i in range(3)]
+    eye = [centre[0], centre[1] + 0.01, centre[2] + 40.0]
+    plane = (0.0, 0.0, 1.0, centre[2])
+    g = scene.gbuffer(size=(60, 60), eye=eye, target=centre, clip=[plane])
+    hits = g["hit"]
+    assert hits.sum() > 500
+    assert (g["position"][hits][:, 2] <= centre[2] + 1e-9).all()
+    cap = np.abs(g["normal"][hits] - [0.0, 0.0, 1.0]).max(axis=1) < 1e-6
+    assert cap.mean() > 0.9
+    open_view = scene.gbuffer(size=(60, 60), eye=eye, target=centre)
+    assert open_view["position"][open_view["hit"]][:, 2].max() > centre[2] + 8.0
+    img = scene.render(size=(60, 60), eye=eye, target=centre, clip=[plane])
+    assert img.shape == (60, 60, 4)
+    for bad in ([(0.0, 0.0, 0.0, 1.0)], [(1.0, 0.0, 0.0)], [plane] * 7):
+        with pytest.raises(ValueError):
+            scene.render(size=(8, 8), clip=bad)

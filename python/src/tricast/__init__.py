@@ -353,8 +353,15 @@ class Scene:
         color: Sequence[float] | None,
         background: Sequence[float] | None,
         gbuffer: bool,
+        clip: Sequence[Sequence[float]] | None = None,
     ) -> dict[str, npt.NDArray[Any]]:
         w, h = (int(v) for v in size)
+        planes: list[list[float]] = []
+        for plane in clip or []:
+            values = [float(x) for x in plane]
+            if len(values) != 4:
+                raise ValueError(f"a clipping plane is (nx, ny, nz, d), not {plane!r}")
+            planes.append(values)
 
         def v3(v: Sequence[float] | None) -> list[float] | None:
             if v is None:
@@ -378,6 +385,7 @@ class Scene:
             v3(color),
             v3(background),
             gbuffer,
+            planes,
         )
 
     def render(
@@ -394,6 +402,7 @@ class Scene:
         color: Sequence[float] | None = None,
         background: Sequence[float] | None = None,
         colors: Mapping[int, Sequence[float]] | None = None,
+        clip: Sequence[Sequence[float]] | None = None,
     ) -> npt.NDArray[np.uint8]:
         """One frame as an ``(height, width, 4)`` uint8 RGBA array, row 0 at the top.
 
@@ -403,13 +412,15 @@ class Scene:
         ``"hit-interp"``, ``"hit-interp-edges"``, ``"coarse3"``; ``normals``: ``"gradient"`` or
         ``"image"``; ``filter``: ``"tricubic"`` or ``"trilinear"``. ``light`` is the direction
         towards the light (default: a headlight); ``color`` the surface colour and ``background``
-        the background, RGB in [0, 1]; ``colors`` is :meth:`set_colors` first (it stays). The field
-        is never uploaded again.
+        the background, RGB in [0, 1]; ``colors`` is :meth:`set_colors` first (it stays).
+        ``clip`` holds up to six planes ``(nx, ny, nz, d)`` (world) each keeping
+        ``nx*x + ny*y + nz*z <= d``; where one cuts the inside, the cut face is drawn flat,
+        coloured by the label there (as the CLI's ``--clip``). The field is never uploaded again.
         """
         if colors is not None:
             self.set_colors(colors)
         rgba: npt.NDArray[np.uint8] = self._frame(
-            size, eye, target, up, fov, mode, normals, filter, light, color, background, False
+            size, eye, target, up, fov, mode, normals, filter, light, color, background, False, clip
         )["rgba"]
         return rgba
 
@@ -423,6 +434,7 @@ class Scene:
         mode: str = "full",
         normals: str = "gradient",
         filter: str = "tricubic",
+        clip: Sequence[Sequence[float]] | None = None,
     ) -> dict[str, npt.NDArray[Any]]:
         """The G-buffer of a frame, as the CLI's ``--gbuffer`` writes it, as arrays.
 
@@ -431,7 +443,9 @@ class Scene:
         hit with ``labels`` (0 for a miss or without labels). Misses have zero position and
         normal. Arguments as for :meth:`render`.
         """
-        out = self._frame(size, eye, target, up, fov, mode, normals, filter, None, None, None, True)
+        out = self._frame(
+            size, eye, target, up, fov, mode, normals, filter, None, None, None, True, clip
+        )
         del out["rgba"]
         return out
 

@@ -69,6 +69,7 @@ class Scene:
         color: list[float] | None,
         background: list[float] | None,
         gbuffer: bool,
+        clip: list[list[float]] = ...,
     ) -> dict[str, npt.NDArray[Any]]: ...
     def set_colors(self, colors: list[tuple[int, tuple[float, float, float]]]) -> None: ...
     @property
