@@ -170,6 +170,51 @@ fn screenshot_holds_the_shaded_surface_and_the_panel() {
     assert!((passes - total).abs() <= 0.05 + 1e-3 * total, "{line}");
 }
 
+/// Clipping planes from the command line reach the renderer and the panel: one keeping the
+/// half-space z ≤ −1000 leaves only the background.
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn clipping_planes_cut_the_view() {
+    let d = display();
+    let surface_share = |clip: &str| -> f64 {
+        let shot = out_dir().join(format!("clip{}.png", clip.len()));
+        let _ = std::fs::remove_file(&shot);
+        let mut args = vec![
+            "tests/data/analytic_sphere_64.nii.gz",
+            "--field",
+            "gray",
+            "--frames",
+            "3",
+            "--size",
+            "900x600",
+            "--screenshot",
+            shot.to_str().unwrap(),
+        ];
+        if !clip.is_empty() {
+            args.extend(["--clip", clip]);
+        }
+        let (ok, stderr) = view(&d, &args);
+        assert!(ok, "tricast view failed:\n{stderr}");
+        let img = image::open(&shot).expect("screenshot").to_rgba8();
+        let bg = *img.get_pixel(img.width() - 2, 2);
+        let view: Vec<image::Rgba<u8>> = (400..900)
+            .flat_map(|x| (0..600).map(move |y| (x, y)))
+            .map(|(x, y)| *img.get_pixel(x, y))
+            .collect();
+        view.iter()
+            .filter(|p| (luma(p) - luma(&bg)).abs() > 3.0)
+            .count() as f64
+            / view.len() as f64
+    };
+    let whole = surface_share("");
+    let nothing = surface_share("0,0,1,-1000");
+    assert!(whole > 0.2, "{whole}");
+    assert_eq!(nothing, 0.0);
+}
+
 #[test]
 #[cfg_attr(
     skip_gpu,

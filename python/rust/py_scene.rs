@@ -11,8 +11,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Mutex;
 use tricast::render::{
-    CameraRequest, ClipPlane, Filter, Frame, Mode, NormalMethod, RenderSettings, Renderer,
-    Shading, MAX_CLIP_PLANES,
+    CameraRequest, ClipPlane, Filter, Frame, Mode, NormalMethod, RenderSettings, Renderer, Shading,
+    MAX_CLIP_PLANES,
 };
 use tricast::scene::{Backend, Scene, SceneOptions, Selection};
 use tricast::volume::MaskRule;

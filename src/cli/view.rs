@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use tricast::field::{DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 use tricast::gpu::{validation_from_env, GpuOptions};
 use tricast::render::{Filter, Mode, NormalMethod};
+use tricast::view::clip_panel::ViewPlane;
 use tricast::view::panel::{self, Controls, UpAxis};
 use tricast::view::{self, ViewOptions};
 
@@ -41,6 +42,8 @@ pub struct ViewArgs {
     /// World axis that points up on screen (medical volumes: z; the bundled bunny: y).
     #[arg(long, value_enum)]
     pub up: Option<Up>,
+    #[command(flatten)]
+    pub clip: super::render::ClipArgs,
     #[command(flatten)]
     pub mask: MaskArgs,
     /// Vulkan device: index or name substring (see `tricast devices`).
@@ -101,6 +104,17 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
             (Some(Up::Y), _) | (None, true) => UpAxis::Y,
             (Some(Up::Z), _) | (None, false) => UpAxis::Z,
         },
+        clip: a
+            .clip
+            .planes()?
+            .into_iter()
+            .map(|p| ViewPlane {
+                normal: p.normal,
+                offset: p.offset,
+                flipped: false,
+                enabled: true,
+            })
+            .collect(),
         ..Controls::default()
     };
     let opts = ViewOptions {

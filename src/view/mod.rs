@@ -8,6 +8,7 @@
 //! and resolution to draw next), `jobs` (background loading and preprocessing), `panel` (the
 //! egui side panel).
 
+pub mod clip_panel;
 pub mod controls;
 mod display;
 pub mod jobs;
@@ -167,6 +168,8 @@ struct Scene {
     field: Option<(Arc<Field>, crate::field::FieldKind, f64)>,
     /// A better field is still being computed.
     improving: bool,
+    /// World bounds of the mask's inside voxels (what the clipping sliders span).
+    bounds: Option<(DVec3, DVec3)>,
 }
 
 struct Running {
@@ -311,6 +314,7 @@ impl Running {
                 rule: o.rule,
                 field: None,
                 improving: true,
+                bounds: None,
             },
             controls: o.controls.clone(),
             camera: ViewCamera::from_camera(&placeholder),
@@ -409,6 +413,7 @@ impl Running {
         s.mode = key.quality.mode;
         s.normals = c.normals;
         s.shading = c.shading;
+        s.clip = clip_panel::planes(&c.clip);
         s.shading.light_dir = if c.headlight {
             None
         } else {
@@ -518,6 +523,7 @@ impl Running {
                     if self.home.is_none() {
                         self.home_camera(&prepared.field);
                     }
+                    self.scene.bounds = prepared.field.inside_bounds_world();
                     self.scene.field = Some((prepared.field, kind, prepared.seconds));
                     self.scene.improving = !last;
                     self.refinement.reset();
@@ -769,6 +775,8 @@ impl Running {
                 view_size,
                 shown_labels: self.scene.label_set.as_ref(),
                 labels: self.scene.labels.as_deref(),
+                bounds: self.scene.bounds,
+                forward: self.camera.forward(),
             };
             egui::Panel::left("panel")
                 .default_size(300.0)

@@ -119,6 +119,8 @@ pub struct Controls {
     pub open_path: String,
     /// Labels ticked in the label picker (applied with its button).
     pub picked_labels: Vec<i64>,
+    /// Clipping planes (`--clip` / `--clip-box` give the first ones).
+    pub clip: Vec<super::clip_panel::ViewPlane>,
 }
 
 impl Default for Controls {
@@ -142,6 +144,7 @@ impl Default for Controls {
             screenshot_size: (1280, 960),
             open_path: String::new(),
             picked_labels: Vec::new(),
+            clip: Vec::new(),
         }
     }
 }
@@ -179,6 +182,9 @@ pub struct Readout<'a> {
     /// The label selection on screen, and the shown labels with their colours.
     pub shown_labels: Option<&'a LabelSet>,
     pub labels: Option<&'a FieldLabels>,
+    /// The mask's world bounds and the camera's viewing direction (for the clipping planes).
+    pub bounds: Option<(glam::DVec3, glam::DVec3)>,
+    pub forward: glam::DVec3,
 }
 
 /// What the user asked for in this frame besides setting changes.
@@ -373,6 +379,9 @@ pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
         q.changed |= ui
             .add(Slider::new(&mut c.fov, 5.0..=120.0).text("field of view °"))
             .changed();
+
+        ui.separator();
+        q.changed |= super::clip_panel::clip_section(ui, &mut c.clip, r.bounds, r.forward);
 
         ui.separator();
         ui.label("Frame");
