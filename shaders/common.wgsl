@@ -77,6 +77,8 @@ const DISTANCE_MASK: u32 = 0xffu;
 const MISS: f32 = -1.0;
 // A hit deeper than this inside (voxels) is a clipping cap, not the surface (render::CAP_DEPTH).
 const CAP_DEPTH: f32 = 0.02;
+// How far from a plane a cap may be, in pixel footprints (render::CAP_TOLERANCE).
+const CAP_TOLERANCE: f32 = 0.5;
 const NOT_CAST: f32 = -2.0;
 const MODE_STEP: u32 = 0u;
 const MODE_FULL: u32 = 1u;
@@ -529,9 +531,6 @@ fn step_cell(st: Steps, samples: array<vec4<f32>, 16>, base: vec3<f32>, o: vec3<
     return r;
 }
 
-// Cast one ray (field index space; t is world distance): the hit's t, or MISS.
-// One flat loop in which every iteration is one step, over a brick or over a cell, so that
-// neighbouring invocations (SIMD lanes) stay on the same kind of work.
 // What is left of [t0, t1] on the kept side of every clipping plane: (t0, t1, 1 when t0 is on a
 // plane else 0); t0 > t1 when nothing is. CPU twin: render::clip_interval.
 fn clip_interval(o: vec3<f32>, d: vec3<f32>, t0: f32, t1: f32) -> vec3<f32> {
@@ -556,6 +555,9 @@ fn clip_interval(o: vec3<f32>, d: vec3<f32>, t0: f32, t1: f32) -> vec3<f32> {
     return vec3<f32>(lo, hi, entered);
 }
 
+// Cast one ray (field index space; t is world distance): the hit's t, or MISS.
+// One flat loop in which every iteration is one step, over a brick or over a cell, so that
+// neighbouring invocations (SIMD lanes) stay on the same kind of work.
 fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     atomicAdd(&counters[0], 1u);
     let cd = vec3<i32>(cell_dims());

@@ -198,7 +198,8 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     }
     var cap = -1;
     if clipped {
-        cap = cap_plane(p.xyz, h.value, 0.5 * footprint(length(p.xyz - Q.eye_world.xyz)));
+        let fp = footprint(length(p.xyz - Q.eye_world.xyz));
+        cap = cap_plane(p.xyz, h.value, CAP_TOLERANCE * fp);
     }
     // The label rule's outward normal: the gradient's, or for a cap half a voxel further
     // along the ray.

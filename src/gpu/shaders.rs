@@ -358,6 +358,7 @@ mod twins {
                 .unwrap_or_else(|| panic!("{line}"))
         };
         assert_eq!(value("CAP_DEPTH"), crate::render::CAP_DEPTH);
+        assert_eq!(value("CAP_TOLERANCE"), crate::render::CAP_TOLERANCE);
         assert!(common.contains(&format!(
             "array<vec4<f32>, {}>",
             crate::render::MAX_CLIP_PLANES

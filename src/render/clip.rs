@@ -125,11 +125,14 @@ pub fn clip_interval(
     (lo <= hi).then_some((lo, hi, entered))
 }
 
-/// How far (world units) a hit may be from a plane and still be its cap: half the pixel's
-/// footprint, which covers the hit-interpolating modes' points (on the plane between the cast
-/// ones, then moved onto their rays).
+/// How far from a plane a hit may be and still be its cap, in pixel footprints: enough for the
+/// hit-interpolating modes' points (on the plane between the cast ones, then moved onto their
+/// rays).
+pub const CAP_TOLERANCE: f64 = 0.5;
+
+/// [`CAP_TOLERANCE`] in world units for a pixel of `footprint`.
 pub fn cap_tolerance(footprint: f64) -> f64 {
-    0.5 * footprint
+    CAP_TOLERANCE * footprint
 }
 
 /// The plane a hit at world point `p` lies on as a cap, if any: the field `value` there (voxels)

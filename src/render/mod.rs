@@ -10,7 +10,8 @@ mod shading;
 pub use animation::{AnimationOutput, AnimationWriter, FramePattern, DEFAULT_FPS};
 pub use camera::{Camera, CameraRequest, BUNNY_VIEW, DEFAULT_UP, DEFAULT_VIEW};
 pub use clip::{
-    cap_plane, cap_tolerance, clip_interval, ClipPlane, IndexPlane, CAP_DEPTH, MAX_CLIP_PLANES,
+    cap_plane, cap_tolerance, clip_interval, ClipPlane, IndexPlane, CAP_DEPTH, CAP_TOLERANCE,
+    MAX_CLIP_PLANES,
 };
 pub use output::{
     gbuffer_npy_bytes, png_bytes, write_atomic, write_gbuffer_npy, write_png, GBUFFER_CHANNELS,

@@ -83,7 +83,7 @@ pub fn clip_section(
                 .changed();
             for (name, axis) in [("x", DVec3::X), ("y", DVec3::Y), ("z", DVec3::Z)] {
                 if ui.button(name).clicked() {
-                    // Keep the plane where it cuts through the centre's side of the axis.
+                    // Along the axis, through the mask's centre.
                     p.normal = axis;
                     p.offset = axis.dot(centre);
                     changed = true;
