@@ -206,7 +206,8 @@ impl Scene {
     /// Replace the mask inside the box at voxel `origin` (of the volume's grid) of `size`
     /// voxels by `inside` (x fastest), and bring the field and the renderer up to date: the
     /// gray and binary fields are recomputed only as far as the change reaches, the smooth
-    /// field whole (`field::edit`). The scene must have been made editable
+    /// field solved again within [`crate::field::smooth::EDIT_APRON`] voxels of it
+    /// (`field::edit`). The scene must have been made editable
     /// ([`SceneOptions::editable`]) and without labels.
     pub fn update_region(
         &mut self,

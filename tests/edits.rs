@@ -5,7 +5,7 @@
 use std::path::Path;
 use tricast::field::{smooth::DEFAULT_MARGIN, FieldKind};
 use tricast::progress::{NoProgress, Progress};
-use tricast::render::{CameraRequest, RenderSettings, Renderer};
+use tricast::render::{CameraRequest, Frame, RenderSettings, Renderer};
 use tricast::scene::{Backend, Scene, SceneError, SceneOptions};
 use tricast::volume::{self, Mask, MaskRule};
 
@@ -47,6 +47,23 @@ fn edited(mask: &Mask) -> Mask {
     })
 }
 
+/// Pixels hit in one frame only, and the largest angle between the normals (degrees) where
+/// both hit.
+fn frame_difference(a: &Frame, b: &Frame) -> (usize, f64) {
+    let mut missed = 0;
+    let mut worst = 0.0f64;
+    for p in 0..a.hits.len() {
+        if a.hits[p].is_some() != b.hits[p].is_some() {
+            missed += 1;
+        } else if a.hits[p].is_some() {
+            let cos = a.normals[p].normalize().dot(b.normals[p].normalize());
+            let ang = cos.clamp(-1.0, 1.0).acos().to_degrees();
+            worst = worst.max(ang);
+        }
+    }
+    (missed, worst)
+}
+
 fn check(backend: Backend) {
     let smooth = FieldKind::Smooth {
         margin: DEFAULT_MARGIN,
@@ -79,16 +96,26 @@ fn check(backend: Backend) {
             scene.render(&s).expect("frame"),
             fresh.render(&s).expect("frame"),
         );
-        assert_eq!(a.hits, b.hits, "{kind:?} on {backend:?}");
-        assert_eq!(a.rgba, b.rgba, "{kind:?} on {backend:?}");
+        if kind == smooth {
+            // Solved again near the box only, the rest kept with its boundary shifts
+            // (`field::edit`): the same picture but for hundredths of a voxel (measured: two
+            // silhouette pixels, normals at most 2.2° apart).
+            let (missed, worst) = frame_difference(&a, &b);
+            assert!(
+                missed <= 4,
+                "{missed} pixels hit in one frame only on {backend:?}"
+            );
+            assert!(worst <= 4.0, "normals {worst}° apart on {backend:?}");
+        } else {
+            assert_eq!(a.hits, b.hits, "{kind:?} on {backend:?}");
+            assert_eq!(a.rgba, b.rgba, "{kind:?} on {backend:?}");
+        }
         // The edit shows: the frame differs from the one before it.
         assert_ne!(a.rgba, before.rgba, "{kind:?}: the edit changed nothing");
-        if kind != smooth {
-            // Only a neighbourhood of the box was recomputed.
-            let r = report.recomputed;
-            let voxels: usize = (0..3).map(|a| r.hi[a] - r.lo[a]).product();
-            assert!(voxels < 68 * 68 * 68 / 4, "{kind:?}: {r:?}");
-        }
+        // Only a neighbourhood of the box was recomputed.
+        let r = report.recomputed;
+        let voxels: usize = (0..3).map(|a| r.hi[a] - r.lo[a]).product();
+        assert!(voxels < 68 * 68 * 68 / 4, "{kind:?}: {r:?}");
     }
 }
 

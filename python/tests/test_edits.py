@@ -32,8 +32,21 @@ def test_an_edited_scene_draws_the_edited_array(field: str) -> None:
     fresh = tricast.Scene(edited, field=field, backend="cpu")
     assert scene.bounds == fresh.bounds
     img = scene.render(size=SIZE)
-    assert np.array_equal(img, fresh.render(size=SIZE))
     assert not np.array_equal(img, before)
+    if field != "smooth":
+        assert np.array_equal(img, fresh.render(size=SIZE))
+        return
+    # The smooth field is solved again near the box, the rest kept with its boundary shifts:
+    # the same surface within hundredths of a voxel.
+    a_buf, b_buf = scene.gbuffer(size=SIZE), fresh.gbuffer(size=SIZE)
+    assert np.count_nonzero(a_buf["hit"] != b_buf["hit"]) <= 4
+    both = a_buf["hit"] & b_buf["hit"]
+    cos = np.sum(a_buf["normal"][both] * b_buf["normal"][both], axis=-1)
+    angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    assert angle.mean() <= 1.0 and angle.max() <= 4.0  # measured: 0.31°, 2.4°
+    # Hit points (voxels): grazing rays carry a small change far along them.
+    moved = np.linalg.norm(a_buf["position"][both] - b_buf["position"][both], axis=-1)
+    assert moved.mean() <= 0.05  # measured: 0.023
 
 
 def test_fortran_order_edits_read_x_y_z() -> None:

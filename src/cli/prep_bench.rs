@@ -220,14 +220,7 @@ fn edit_report(
             .map_err(anyhow::Error::msg)?;
         let settings = RenderSettings::new(300, 300, cam);
         scene.render(&settings)?;
-        let mut box_values: Vec<bool> = Vec::with_capacity(size[0] * size[1] * size[2]);
-        for k in 0..size[2] {
-            for j in 0..size[1] {
-                for i in 0..size[0] {
-                    box_values.push(!mask.get(origin[0] + i, origin[1] + j, origin[2] + k));
-                }
-            }
-        }
+        let mut box_values = box_values_of(mask, origin, size);
         let (mut field_ms, mut renderer_ms, mut frame_ms, mut voxels) = (vec![], vec![], vec![], 0);
         for _ in 0..runs {
             let report = scene.update_region(origin, size, &box_values, &NoProgress)?;
@@ -253,7 +246,69 @@ fn edit_report(
             median(total)
         );
     }
+    if let Some(&kind) = kinds.iter().find(|k| matches!(k, FieldKind::Smooth { .. })) {
+        let (window, whole) = edit_difference(mask, kind, origin, size);
+        println!(
+            "smooth edit against the edited mask preprocessed from scratch, near the surface (|f| < 1.5): largest difference {window:.4} voxel in the window solved again, {whole:.4} everywhere"
+        );
+    }
     Ok(())
+}
+
+/// The box's values inverted.
+fn box_values_of(mask: &tricast::volume::Mask, origin: [usize; 3], size: [usize; 3]) -> Vec<bool> {
+    let mut v = Vec::with_capacity(size[0] * size[1] * size[2]);
+    for k in 0..size[2] {
+        for j in 0..size[1] {
+            for i in 0..size[0] {
+                v.push(!mask.get(origin[0] + i, origin[1] + j, origin[2] + k));
+            }
+        }
+    }
+    v
+}
+
+/// One live edit of the field against the edited mask preprocessed from scratch: the largest
+/// difference near the surface in the window solved again and everywhere.
+fn edit_difference(
+    mask: &tricast::volume::Mask,
+    kind: FieldKind,
+    origin: [usize; 3],
+    size: [usize; 3],
+) -> (f64, f64) {
+    use tricast::field::edit::VoxelBox;
+    use tricast::field::{pad_mask, Field, PAD};
+    let values = box_values_of(mask, origin, size);
+    let edited = tricast::volume::Mask::from_fn(mask.dims, mask.affine, |i, j, k| {
+        let p = [i, j, k];
+        if (0..3).all(|a| p[a] >= origin[a] && p[a] < origin[a] + size[a]) {
+            let l = [0, 1, 2].map(|a| p[a] - origin[a]);
+            values[l[0] + size[0] * (l[1] + size[1] * l[2])]
+        } else {
+            mask.get(i, j, k)
+        }
+    });
+    let mut field = Field::from_mask(mask, kind);
+    let changed = VoxelBox {
+        lo: origin.map(|x| x + PAD),
+        hi: [0, 1, 2].map(|a| origin[a] + size[a] + PAD),
+    };
+    let window = field
+        .update_region(
+            &pad_mask(&edited, PAD),
+            changed,
+            &tricast::progress::NoProgress,
+        )
+        .unwrap_or(changed);
+    let fresh = Field::from_mask(&edited, kind);
+    let whole = VoxelBox {
+        lo: [0; 3],
+        hi: field.dims,
+    };
+    (
+        field.surface_difference_in(&fresh, &window),
+        field.surface_difference_in(&fresh, &whole),
+    )
 }
 
 /// The smooth field's solver report of one run on `mask` (padded as `Field` pads it).

@@ -66,6 +66,10 @@ pub struct ViewArgs {
     /// With --frames: resize, shrink, minimize and restore the window while drawing.
     #[arg(long, hide = true, requires = "frames")]
     pub exercise_window: bool,
+    /// Follow the file on disk: when it changes (and has stood still for 0.3 s), read it again;
+    /// a mask of the same grid recomputes only the box where it changed, the camera stays.
+    #[arg(long)]
+    pub watch: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -131,6 +135,7 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
         screenshot: a.screenshot,
         orbit_per_frame: a.orbit,
         exercise_window: a.exercise_window,
+        watch: a.watch,
     };
     view::run(opts)?;
     Ok(ExitCode::SUCCESS)

@@ -8,12 +8,21 @@
 //! `reach` of the box, and the mask within `reach` of those decides them: the field is
 //! recomputed on that crop (aligned to the blocks, its border treated as the grid's end, which
 //! moves only values more than `reach` from the box) and copied back where it differs. The
-//! result equals preprocessing the edited mask from scratch, bit for bit (tested). The smooth
-//! field is global (its rounds, the volume matching): it is recomputed whole.
+//! result equals preprocessing the edited mask from scratch, bit for bit (tested).
+//!
+//! The smooth field is global (its solves couple the whole band, the volume matching the whole
+//! surface), but an edit's effect on it decays along the surface within a few voxels: it is
+//! solved again in a window, the changed box grown by [`EDIT_APRON`] voxels, the values beyond
+//! it kept and each solve taking the boundary shift the field's own solve used
+//! ([`SmoothWindow`]). Near the surface it stays within 0.04 voxel of preprocessing the edited
+//! mask from scratch inside the window and 0.08 everywhere (beyond the window the difference is
+//! the volume matching's response to the edit, which the window does not spread; tested); a
+//! window that covers the grid gives the fresh field itself.
 //!
 //! Units: field voxel indices (the padded grid, x fastest).
 
 use super::blocks::BLOCK;
+use super::smooth::{smooth_window_with, window_margin, SmoothOptions, SmoothWindow, EDIT_APRON};
 use super::{distance_cap, Field, FieldKind};
 use crate::progress::{check, Cancelled, Progress};
 use crate::volume::Mask;
@@ -37,6 +46,12 @@ impl VoxelBox {
     pub fn is_empty(&self) -> bool {
         (0..3).any(|a| self.lo[a] >= self.hi[a])
     }
+
+    /// Whether voxel `c` lies in the box.
+    #[inline]
+    pub fn contains(&self, c: [usize; 3]) -> bool {
+        (0..3).all(|a| c[a] >= self.lo[a] && c[a] < self.hi[a])
+    }
 }
 
 /// How far (voxels, chessboard) a change of the mask moves the values of a field of `kind` on
@@ -53,7 +68,7 @@ pub fn reach(mask: &Mask, kind: FieldKind) -> Option<usize> {
 impl Field {
     /// Bring the field up to date after `padded` (the mask on this field's grid: padded by
     /// [`super::PAD`]) changed inside `changed`. Returns the box of voxels whose values may
-    /// have changed (the whole grid for the smooth field), for the bricks to rebuild.
+    /// have changed, for the bricks to rebuild.
     ///
     /// # Panics
     /// When `padded` is not on this field's grid.
@@ -81,8 +96,15 @@ impl Field {
             });
         }
         let Some(r) = reach(padded, self.kind) else {
-            *self = Field::from_padded_mask(padded.clone(), self.kind, progress)?;
-            return Ok(whole);
+            return match self.kind {
+                FieldKind::Smooth { margin } => {
+                    self.update_smooth(padded, changed, margin, progress)
+                }
+                _ => {
+                    *self = Field::from_padded_mask(padded.clone(), self.kind, progress)?;
+                    Ok(whole)
+                }
+            };
         };
         let moved = changed.grown(r, dims);
         // The crop: the mask within `r` of the moved values, its origin on a block corner so
@@ -106,6 +128,73 @@ impl Field {
             }
         }
         Ok(moved)
+    }
+
+    /// The largest difference `|self − other|` over the voxels of `region` near `other`'s
+    /// surface (|other| < 1.5 voxels): how far apart two fields of one grid put the zero set.
+    ///
+    /// # Panics
+    /// When the grids differ.
+    pub fn surface_difference_in(&self, other: &Field, region: &VoxelBox) -> f64 {
+        assert_eq!(self.dims, other.dims, "fields on one grid");
+        let mut worst = 0.0f64;
+        for k in region.lo[2]..region.hi[2].min(self.dims[2]) {
+            for j in region.lo[1]..region.hi[1].min(self.dims[1]) {
+                for i in region.lo[0]..region.hi[0].min(self.dims[0]) {
+                    let (a, b) = (self.values.at(i, j, k), other.values.at(i, j, k));
+                    if b.abs() < 1.5 {
+                        worst = worst.max(f64::from((a - b).abs()));
+                    }
+                }
+            }
+        }
+        worst
+    }
+
+    /// The smooth field's live edit: solved again within [`EDIT_APRON`] voxels of the change,
+    /// the old values kept beyond (see [`SmoothWindow`]).
+    fn update_smooth(
+        &mut self,
+        padded: &Mask,
+        changed: VoxelBox,
+        margin: f64,
+        progress: &dyn Progress,
+    ) -> Result<VoxelBox, Cancelled> {
+        let dims = self.dims;
+        let opts = SmoothOptions {
+            margin,
+            ..SmoothOptions::default()
+        };
+        let free = changed.grown(EDIT_APRON, dims);
+        let mut crop = free.grown(window_margin(padded, &opts), dims);
+        crop.lo = crop.lo.map(|x| x / BLOCK * BLOCK);
+        let o = crop.lo;
+        let cd = [0, 1, 2].map(|a| crop.hi[a] - o[a]);
+        let sub = Mask::from_fn(cd, padded.affine, |i, j, k| {
+            padded.get(i + o[0], j + o[1], k + o[2])
+        });
+        let values = &self.values;
+        let old = |i: usize, j: usize, k: usize| values.at(i + o[0], j + o[1], k + o[2]);
+        let window = SmoothWindow {
+            free: VoxelBox {
+                lo: [0, 1, 2].map(|a| free.lo[a] - o[a]),
+                hi: [0, 1, 2].map(|a| free.hi[a] - o[a]),
+            },
+            old: &old,
+            shifts: &self.boundary_shifts,
+        };
+        let (local, _) = smooth_window_with(&sub, &opts, &window, progress)?;
+        for k in free.lo[2]..free.hi[2] {
+            for j in free.lo[1]..free.hi[1] {
+                for i in free.lo[0]..free.hi[0] {
+                    let new = local.at(i - o[0], j - o[1], k - o[2]);
+                    if new.to_bits() != self.values.at(i, j, k).to_bits() {
+                        self.values.set_at(i, j, k, new);
+                    }
+                }
+            }
+        }
+        Ok(free)
     }
 }
 
@@ -231,23 +320,111 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_smooth_field_is_recomputed_whole() {
-        let dims = [24, 24, 24];
-        let c = DVec3::splat(11.5);
+    /// How far a smooth edit's field is from the fresh one ([`Field::surface_difference_in`]).
+    #[derive(Debug)]
+    struct SmoothEdit {
+        /// In the window solved again.
+        window: f64,
+        /// Everywhere (beyond the window: the field before the edit).
+        whole: f64,
+        /// The field before the edit, everywhere.
+        before: f64,
+    }
+
+    fn whole(dims: [usize; 3]) -> VoxelBox {
+        VoxelBox {
+            lo: [0; 3],
+            hi: dims,
+        }
+    }
+
+    /// Edit `before` into `after` inside `edit` with the smooth field (with `same_shift`, the
+    /// boundary shifts the fresh field's solves used instead of the old ones), against the
+    /// edited mask preprocessed from scratch.
+    fn smooth_edit(
+        dims: [usize; 3],
+        before: impl Fn(usize, usize, usize) -> bool,
+        after: impl Fn(usize, usize, usize) -> bool,
+        edit: VoxelBox,
+        same_shift: bool,
+    ) -> SmoothEdit {
         let kind = FieldKind::Smooth {
             margin: crate::field::smooth::DEFAULT_MARGIN,
         };
-        check(
-            dims,
-            DMat4::IDENTITY,
-            |i, j, k| (DVec3::new(i as f64, j as f64, k as f64) - c).length() <= 6.0,
-            |i, j, k| i >= 14 && (8..16).contains(&j) && (8..16).contains(&k),
-            VoxelBox {
-                lo: [14, 8, 8],
-                hi: [19, 16, 16],
-            },
-            kind,
-        );
+        let old = Mask::from_fn(dims, DMat4::IDENTITY, &before);
+        let new = Mask::from_fn(dims, DMat4::IDENTITY, |i, j, k| {
+            if edit.contains([i, j, k]) {
+                after(i, j, k)
+            } else {
+                before(i, j, k)
+            }
+        });
+        let mut field = Field::from_mask(&old, kind);
+        let before_edit = field.clone();
+        if same_shift {
+            // The fresh field's shift: what is left is the window's own difference.
+            field.boundary_shifts = Field::from_mask(&new, kind).boundary_shifts;
+        }
+        let changed = VoxelBox {
+            lo: edit.lo.map(|x| x + PAD),
+            hi: edit.hi.map(|x| x + PAD),
+        };
+        field
+            .update_region(&pad_mask(&new, PAD), changed, &NoProgress)
+            .expect("no cancel");
+        let fresh = Field::from_mask(&new, kind);
+        let window = changed.grown(crate::field::smooth::EDIT_APRON, field.dims);
+        SmoothEdit {
+            window: field.surface_difference_in(&fresh, &window),
+            whole: field.surface_difference_in(&fresh, &whole(field.dims)),
+            before: before_edit.surface_difference_in(&fresh, &whole(field.dims)),
+        }
+    }
+
+    #[test]
+    fn a_smooth_window_over_the_whole_grid_is_the_fresh_field() {
+        // The window reaches past the grid on every side: with the fresh field's shifts it
+        // solves what preprocessing from scratch solves (a tunnel drilled through a slab
+        // that meets the grid's border).
+        let slab = |_: usize, _: usize, k: usize| (10..22).contains(&k);
+        let hole = |i: usize, j: usize, _: usize| {
+            let (x, y) = (i as f64 - 24.5, j as f64 - 23.2);
+            x * x + y * y > 16.0
+        };
+        let edit = VoxelBox {
+            lo: [16, 16, 8],
+            hi: [33, 31, 24],
+        };
+        let drilled = |i, j, k| slab(i, j, k) && hole(i, j, k);
+        let e = smooth_edit([48, 46, 32], slab, drilled, edit, true);
+        assert!(e.before > 1.0, "the edit changes the field: {e:?}");
+        assert!(e.whole < 1e-6, "{e:?}");
+    }
+
+    #[test]
+    fn a_smooth_edit_is_close_to_the_fresh_field() {
+        // A bump on one end of a long ellipsoid: the window covers a third of it.
+        let ellipsoid = |i: usize, j: usize, k: usize| {
+            let d = (DVec3::new(i as f64, j as f64, k as f64) - DVec3::new(47.3, 14.6, 13.8))
+                / DVec3::new(40.0, 9.0, 8.5);
+            d.length_squared() <= 1.0
+        };
+        let bump = |i: usize, j: usize, k: usize| {
+            (DVec3::new(i as f64, j as f64, k as f64) - DVec3::new(80.0, 20.0, 14.0)).length()
+                <= 4.5
+        };
+        let edit = VoxelBox {
+            lo: [74, 14, 8],
+            hi: [86, 26, 20],
+        };
+        let bumped = |i, j, k| ellipsoid(i, j, k) || bump(i, j, k);
+        // Beyond the window the field is the old one: there it differs from the fresh one by
+        // what the global volume matching moves.
+        let e = smooth_edit([96, 30, 28], ellipsoid, bumped, edit, false);
+        assert!(e.before > 1.0, "the edit changes the field: {e:?}");
+        assert!(e.whole < 0.08 && e.window < 0.08, "{e:?}");
+        // With the same shifts, what is left in the window is freezing the rest.
+        let e = smooth_edit([96, 30, 28], ellipsoid, bumped, edit, true);
+        assert!(e.window < 0.04, "{e:?}");
     }
 }

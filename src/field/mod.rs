@@ -61,6 +61,10 @@ pub struct Field {
     /// Field index -> world.
     pub affine: DMat4,
     pub kind: FieldKind,
+    /// The smooth field's volume-matching shift of its boundary values in each solve (voxels,
+    /// [`smooth::RoundReport::shift`]), which a live edit's local solves take again; empty for
+    /// the other kinds.
+    pub boundary_shifts: Vec<f64>,
 }
 
 impl Field {
@@ -112,6 +116,7 @@ impl Field {
         kind: FieldKind,
         progress: &dyn Progress,
     ) -> Result<Field, Cancelled> {
+        let mut boundary_shifts = Vec::new();
         let values = match kind {
             FieldKind::Binary => {
                 let half = |inside: bool| if inside { -0.5f32 } else { 0.5 };
@@ -139,7 +144,9 @@ impl Field {
                     margin,
                     ..smooth::SmoothOptions::default()
                 };
-                smooth::smooth_field_with(&padded, &opts, progress)?.0
+                let (values, report) = smooth::smooth_field_with(&padded, &opts, progress)?;
+                boundary_shifts = report.rounds.iter().map(|r| r.shift).collect();
+                values
             }
         };
         Ok(Field {
@@ -147,6 +154,7 @@ impl Field {
             values,
             affine: padded.affine,
             kind,
+            boundary_shifts,
         })
     }
 
@@ -165,6 +173,7 @@ impl Field {
             values: BlockGrid::from_dense(dims, values),
             affine,
             kind,
+            boundary_shifts: Vec::new(),
         }
     }
 

@@ -2,12 +2,13 @@
 //! reports back through a channel; a newer request makes older ones stale (their results are
 //! dropped, and the library's long loops stop through [`Progress::cancelled`]).
 
+use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
-use crate::field::{memory, Field, FieldKind, FieldLabels};
+use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::progress::Progress;
 use crate::render::Shading;
 use crate::volume::{self, LabelSet, Mask, MaskRule, VolumeInfo};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex};
@@ -28,6 +29,8 @@ pub enum Event {
         mask: Arc<Mask>,
         /// The label map and colours, when the volume is shown as labels.
         labels: Option<Arc<FieldLabels>>,
+        /// The open file read again after it changed (the view keeps its camera).
+        reloaded: bool,
     },
     /// A field of `kind` is ready. `last` is false when a better one follows (the fast field
     /// shown while the smooth one is computed).
@@ -149,39 +152,73 @@ impl Jobs {
     /// Read `path`, mask it with `rule` (or make the union of `labels`, each coloured), then
     /// preprocess `kind` (after a quick preview field).
     pub fn open(&self, path: PathBuf, rule: MaskRule, labels: Option<LabelSet>, kind: FieldKind) {
-        let labelled = labels.is_some();
         self.spawn(move |w| {
-            w.set_stage(Some(format!("reading {}", path.display())), 0);
-            // Refuse what cannot be preprocessed in memory before the reader allocates it.
-            let vol = volume::load_with(
-                &path,
-                move |dims, item| memory::check_preprocessing(dims, item, kind, labelled, None),
-                w,
-            )
-            .map_err(|e| e.to_string())?;
-            w.check()?;
-            w.set_stage(Some("masking".into()), 0);
-            let info = Box::new(VolumeInfo::of(&vol, rule));
-            let (mask, labels) = match &labels {
-                None => (vol.mask(rule).map_err(|e| e.to_string())?, None),
-                Some(set) => {
-                    let map = vol.label_map(set).map_err(|e| e.to_string())?;
-                    let mask = map.mask(vol.affine);
-                    let colours = volume::palette_for(&map, None, Shading::default().colour);
-                    let labels = FieldLabels::new(map, colours)?;
-                    (mask, Some(Arc::new(labels)))
-                }
-            };
-            let mask = Arc::new(mask);
-            drop(vol);
-            w.send(Event::Opened {
-                path,
-                info,
-                mask: mask.clone(),
-                labels,
-            });
+            let read = read_mask(w, &path, rule, labels.as_ref(), kind)?;
+            let mask = read.mask.clone();
+            w.send(read.opened(path, false));
             w.check()?;
             prepare_fields(w, &mask, kind)
+        });
+    }
+
+    /// Read `path` again after it changed on disk (`tricast view --watch`). When the new mask
+    /// is on the grid of `shown` (the mask and the final field on screen) and without labels,
+    /// only the box where the masks differ is recomputed (`Field::update_region`, the smooth
+    /// field in a window around it); otherwise the file is preprocessed as on opening. Nothing
+    /// is sent when the mask is unchanged.
+    pub fn reload(
+        &self,
+        path: PathBuf,
+        rule: MaskRule,
+        labels: Option<LabelSet>,
+        kind: FieldKind,
+        shown: Option<(Arc<Mask>, Arc<Field>)>,
+    ) {
+        self.spawn(move |w| {
+            let read = read_mask(w, &path, rule, labels.as_ref(), kind)?;
+            let local = shown.filter(|(old, field)| {
+                read.labels.is_none()
+                    && old.dims == read.mask.dims
+                    && old.affine == read.mask.affine
+                    && field.kind == kind
+            });
+            let Some((old, field)) = local else {
+                let mask = read.mask.clone();
+                w.send(read.opened(path, true));
+                w.check()?;
+                return prepare_fields(w, &mask, kind);
+            };
+            let Some((lo, hi)) = old.differing_box(&read.mask) else {
+                return Ok(());
+            };
+            let t = Instant::now();
+            w.set_stage(Some("updating the field".into()), 0);
+            let mut field = (*field).clone();
+            let changed = VoxelBox {
+                lo: lo.map(|x| x + PAD),
+                hi: hi.map(|x| x + PAD),
+            };
+            let stale = |_| "superseded".to_string();
+            field
+                .update_region(&pad_mask(&read.mask, PAD), changed, w)
+                .map_err(stale)?;
+            if field.inside_bounds_world().is_none() {
+                return Err(
+                    "the changed file leaves no surface: still showing the one before".into(),
+                );
+            }
+            let layout = BrickLayout::new_with(&field, w).map_err(stale)?;
+            w.send(read.opened(path, true));
+            w.send(Event::Field {
+                kind,
+                prepared: Box::new(Prepared {
+                    field: Arc::new(field),
+                    layout,
+                    seconds: t.elapsed().as_secs_f64(),
+                }),
+                last: true,
+            });
+            Ok(())
         });
     }
 
@@ -201,6 +238,62 @@ impl Jobs {
             }
         });
     }
+}
+
+/// A volume read and masked.
+struct ReadMask {
+    info: Box<VolumeInfo>,
+    mask: Arc<Mask>,
+    labels: Option<Arc<FieldLabels>>,
+}
+
+impl ReadMask {
+    fn opened(self, path: PathBuf, reloaded: bool) -> Event {
+        Event::Opened {
+            path,
+            info: self.info,
+            mask: self.mask,
+            labels: self.labels,
+            reloaded,
+        }
+    }
+}
+
+/// Read `path` and mask it with `rule` (or make the union of `labels`, each coloured).
+fn read_mask(
+    w: &Worker,
+    path: &Path,
+    rule: MaskRule,
+    labels: Option<&LabelSet>,
+    kind: FieldKind,
+) -> Result<ReadMask, String> {
+    let labelled = labels.is_some();
+    w.set_stage(Some(format!("reading {}", path.display())), 0);
+    // Refuse what cannot be preprocessed in memory before the reader allocates it.
+    let vol = volume::load_with(
+        path,
+        move |dims, item| memory::check_preprocessing(dims, item, kind, labelled, None),
+        w,
+    )
+    .map_err(|e| e.to_string())?;
+    w.check()?;
+    w.set_stage(Some("masking".into()), 0);
+    let info = Box::new(VolumeInfo::of(&vol, rule));
+    let (mask, labels) = match labels {
+        None => (vol.mask(rule).map_err(|e| e.to_string())?, None),
+        Some(set) => {
+            let map = vol.label_map(set).map_err(|e| e.to_string())?;
+            let mask = map.mask(vol.affine);
+            let colours = volume::palette_for(&map, None, Shading::default().colour);
+            let labels = FieldLabels::new(map, colours)?;
+            (mask, Some(Arc::new(labels)))
+        }
+    };
+    Ok(ReadMask {
+        info,
+        mask: Arc::new(mask),
+        labels,
+    })
 }
 
 fn prepare_fields(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<(), String> {
@@ -310,6 +403,65 @@ mod tests {
             std::thread::sleep(Duration::from_millis(5));
         }
         out
+    }
+
+    /// The shared sphere as raw data with its sidecar in a fresh folder, `edit` applied to its
+    /// bytes (x fastest).
+    fn write_sphere(dir: &Path, edit: impl Fn(usize, usize, usize) -> Option<u8>) -> PathBuf {
+        let mut bytes = std::fs::read("tests/data/analytic_sphere_64.raw").expect("raw");
+        for k in 0..64 {
+            for j in 0..64 {
+                for i in 0..64 {
+                    if let Some(v) = edit(i, j, k) {
+                        bytes[i + 64 * (j + 64 * k)] = v;
+                    }
+                }
+            }
+        }
+        std::fs::create_dir_all(dir).expect("dir");
+        std::fs::copy(
+            "tests/data/analytic_sphere_64.json",
+            dir.join("analytic_sphere_64.json"),
+        )
+        .expect("sidecar");
+        std::fs::write(dir.join("analytic_sphere_64.raw"), bytes).expect("raw");
+        dir.join("analytic_sphere_64.json")
+    }
+
+    #[test]
+    fn a_reload_brings_the_field_up_to_date() {
+        let dir = std::env::temp_dir().join(format!("tricast-reload-{}", std::process::id()));
+        let path = write_sphere(&dir, |_, _, _| None);
+        let jobs = Jobs::new();
+        let kind = FieldKind::default();
+        jobs.open(path.clone(), MaskRule::NonZero, None, kind);
+        let events = wait_for(&jobs, 2, 60);
+        let (Event::Opened { mask, .. }, Event::Field { prepared, .. }) = (&events[0], &events[1])
+        else {
+            panic!("expected the mask and the field");
+        };
+        let shown = Some((mask.clone(), prepared.field.clone()));
+        let before = prepared.field.values.to_dense();
+        // Unchanged on disk: nothing to show.
+        jobs.reload(path.clone(), MaskRule::NonZero, None, kind, shown.clone());
+        assert!(wait_for(&jobs, 1, 2).is_empty());
+        // A bump on the sphere's +x side.
+        write_sphere(&dir, |i, j, k| {
+            ((50..56).contains(&i) && (28..36).contains(&j) && (28..36).contains(&k)).then_some(1)
+        });
+        jobs.reload(path.clone(), MaskRule::NonZero, None, kind, shown);
+        let events = wait_for(&jobs, 2, 60);
+        let (Event::Opened { mask, reloaded, .. }, Event::Field { prepared, last, .. }) =
+            (&events[0], &events[1])
+        else {
+            panic!("expected the new mask and its field");
+        };
+        assert!(*reloaded && *last);
+        // The gray field's update is exact (`field::edit`).
+        let fresh = Field::from_mask(mask, kind);
+        assert_eq!(prepared.field.values.to_dense(), fresh.values.to_dense());
+        assert_ne!(fresh.values.to_dense(), before, "the change shows");
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

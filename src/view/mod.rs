@@ -6,7 +6,7 @@
 //! Parts: `present` (swapchain, one frame in flight, window capture), `display` (the render as
 //! an egui texture, copied on the GPU), `controls` (orbit / fly camera), `refine` (which mode
 //! and resolution to draw next), `jobs` (background loading and preprocessing), `panel` (the
-//! egui side panel).
+//! egui side panel), `watch` (the file followed on disk).
 
 pub mod clip_panel;
 pub mod controls;
@@ -16,6 +16,7 @@ pub mod panel;
 mod present;
 pub mod refine;
 mod surface;
+mod watch;
 
 use crate::field::Field;
 use crate::field::FieldLabels;
@@ -62,6 +63,8 @@ pub struct ViewOptions {
     /// Automated run: resize, shrink to a tiny size, minimize and restore the window while
     /// drawing (the robustness check).
     pub exercise_window: bool,
+    /// Read the file again when it changes on disk (`watch`).
+    pub watch: bool,
 }
 
 /// Open the window and run until it is closed (or the automated frames are done).
@@ -127,12 +130,15 @@ impl ApplicationHandler for App {
         let Some(r) = self.running.as_mut() else {
             return;
         };
+        r.follow_file();
         if r.wants_frame() {
             r.window.request_redraw();
             // Poll again soon: a render or a background job may finish without any event.
             el.set_control_flow(ControlFlow::WaitUntil(
                 Instant::now() + Duration::from_millis(4),
             ));
+        } else if let Some(w) = &r.watch {
+            el.set_control_flow(ControlFlow::WaitUntil(w.next_poll()));
         } else {
             el.set_control_flow(ControlFlow::Wait);
         }
@@ -208,6 +214,8 @@ struct Running {
     error: Option<String>,
     last_screenshot: Option<String>,
     device_name: String,
+    /// `--watch`: the open file followed on disk.
+    watch: Option<watch::FileWatch>,
 
     // Automation.
     frames_left: Option<u64>,
@@ -334,6 +342,7 @@ impl Running {
             error: None,
             last_screenshot: None,
             device_name,
+            watch: o.watch.then(|| watch::FileWatch::new(&o.path)),
             frames_left: o.frames,
             frames_total: o.frames.unwrap_or(0),
             screenshot: o.screenshot.clone(),
@@ -488,16 +497,25 @@ impl Running {
                     info,
                     mask,
                     labels,
+                    reloaded,
                 } => {
+                    if let Some(w) = self.watch.as_mut().filter(|w| w.path() != path) {
+                        // Another file was opened: follow that one.
+                        *w = watch::FileWatch::new(&path);
+                    }
                     // The selection (rule, label set) stays: it is what was asked for.
                     let sc = &mut self.scene;
                     sc.path = Some(path);
                     sc.info = Some(info);
                     sc.mask = Some(mask);
                     sc.labels = labels;
-                    sc.field = None;
                     sc.improving = true;
-                    self.home = None;
+                    if !reloaded {
+                        // A file changed on disk keeps the field on screen until the new
+                        // one arrives, and the camera.
+                        sc.field = None;
+                        self.home = None;
+                    }
                     self.error = None;
                 }
                 Event::Field {
@@ -595,6 +613,34 @@ impl Running {
             self.scene.improving = true;
             self.jobs.field(mask, kind, preview);
         }
+    }
+
+    /// `--watch`: read the open file again when it changed on disk (not while a job runs: a
+    /// change during one is seen at the next poll after it).
+    fn follow_file(&mut self) {
+        if self.jobs.busy() {
+            return;
+        }
+        let Some(w) = self.watch.as_mut() else {
+            return;
+        };
+        if !w.changed(Instant::now()) {
+            return;
+        }
+        let path = w.path().to_path_buf();
+        eprintln!("tricast: {} changed on disk: reading it again", path.display());
+        let shown = match (&self.scene.mask, &self.scene.field, self.scene.improving) {
+            (Some(mask), Some((field, _, _)), false) => Some((mask.clone(), field.clone())),
+            _ => None,
+        };
+        self.scene.improving = true;
+        self.jobs.reload(
+            path,
+            self.scene.rule,
+            self.scene.label_set.clone(),
+            self.controls.field_kind(),
+            shown,
+        );
     }
 
     /// Open a file: a label map (more than one nonzero value) shows all its labels.

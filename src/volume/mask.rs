@@ -49,6 +49,30 @@ impl Mask {
         }
         (lo[0] != usize::MAX).then_some((lo, hi))
     }
+    /// The smallest box holding every voxel where `self` and `other` (one grid) differ, as
+    /// (lowest index, one past the highest) per axis; `None` when they are equal or their
+    /// grids differ in size.
+    pub fn differing_box(&self, other: &Mask) -> Option<([usize; 3], [usize; 3])> {
+        if self.dims != other.dims {
+            return None;
+        }
+        let [nx, ny, _] = self.dims;
+        let (mut lo, mut hi) = ([usize::MAX; 3], [0; 3]);
+        for (v, _) in self
+            .inside
+            .iter()
+            .zip(&other.inside)
+            .enumerate()
+            .filter(|(_, (a, b))| a != b)
+        {
+            let c = [v % nx, (v / nx) % ny, v / (nx * ny)];
+            for a in 0..3 {
+                lo[a] = lo[a].min(c[a]);
+                hi[a] = hi[a].max(c[a] + 1);
+            }
+        }
+        (lo[0] != usize::MAX).then_some((lo, hi))
+    }
     /// Build a mask from a closure over index coordinates (tests and analytic shapes).
     pub fn from_fn(
         dims: [usize; 3],

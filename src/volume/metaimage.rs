@@ -396,6 +396,12 @@ fn plan(h: &Header, header_path: &Path) -> Result<Plan, String> {
     })
 }
 
+/// The data file a `.mhd` header names (`None`: `LOCAL` data, or a bad header).
+pub fn data_file(path: &Path) -> Option<PathBuf> {
+    let h = read_header(open_header(path, "MetaImage").ok()?).ok()?;
+    plan(&h, path).ok()?.data_file
+}
+
 /// Read a MetaImage volume from a `.mha` or `.mhd` file.
 pub fn read(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
     let herr = |m: String| VolumeError::new(path, m);

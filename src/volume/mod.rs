@@ -243,6 +243,26 @@ pub fn load(path: &Path) -> Result<Volume, VolumeError> {
     load_reporting(path, &ReadOptions::default(), &NoProgress)
 }
 
+/// The files a volume at `path` is read from: the file itself and the data file its header
+/// names (a `.json` sidecar's raw file, a `.mhd` or `.nhdr` header's data file; a `.raw` file's
+/// sidecar). For a Zarr store, its folder. What `tricast view --watch` follows.
+pub fn source_files(path: &Path) -> Vec<PathBuf> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    let other = if name.ends_with(".nhdr") {
+        nrrd::data_file(path)
+    } else if name.ends_with(".mhd") {
+        metaimage::data_file(path)
+    } else if name.ends_with(".json") || name.ends_with(".raw") {
+        raw::companion(path)
+    } else {
+        None
+    };
+    std::iter::once(path.to_path_buf()).chain(other).collect()
+}
+
 fn load_reporting(
     path: &Path,
     opts: &ReadOptions,

@@ -25,6 +25,16 @@ fn has_ext(p: &Path, ext: &str) -> bool {
         .unwrap_or(false)
 }
 
+/// The other file of a raw volume: the data file a `.json` sidecar names, or the sidecar of
+/// a `.raw` file (`None` when there is none or it cannot be read).
+pub fn companion(path: &Path) -> Option<PathBuf> {
+    if has_ext(path, "json") {
+        parse_sidecar(path).ok().map(|s| s.file)
+    } else {
+        Some(path.with_extension("json")).filter(|j| j.is_file())
+    }
+}
+
 /// Read a raw volume given either its `.json` sidecar or its `.raw` data file.
 pub fn read(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
     let given_raw = !has_ext(path, "json");

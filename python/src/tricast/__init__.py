@@ -279,7 +279,8 @@ class Scene:
         """Replace the mask inside a box by ``mask`` (a 3-D array, nonzero = inside; the scene's
         ``threshold`` does not apply) and bring the field and the renderer up to date: the gray
         and binary fields are recomputed only near the box (the result equals a scene made
-        from the edited volume), the smooth field whole. The axes are read as
+        from the edited volume), the smooth field is solved again within 16 voxels of it (within
+        a few hundredths of a voxel of a scene made from the edited volume). The axes are read as
         :class:`Volume` reads an array: C order ``mask[z, y, x]`` with ``start = (z, y, x)``,
         Fortran order ``mask[x, y, z]`` with ``start = (x, y, z)``. Needs ``editable=True``.
         Returns the seconds spent on the field and on the renderer. ``ValueError`` for a box

@@ -7,6 +7,7 @@ use super::region_index::{BlockMap, RegionIndex};
 use super::stencil::{Dots, EdgeTerm, Scratch, Stencil};
 use crate::field::block_grid::BlockGrid;
 use crate::field::blocks::ActiveBlocks;
+use crate::field::edit::VoxelBox;
 use crate::field::relative_spacing;
 use crate::volume::Mask;
 use glam::DVec3;
@@ -49,12 +50,15 @@ pub(super) struct Band {
 }
 
 impl Band {
+    /// The band of `mask` with distance `g`, its unknowns within `free` when given (a local
+    /// re-solve: the region voxels beyond it are fixed).
     pub(super) fn new(
         mask: &Mask,
         g: &BlockGrid<f32>,
         half_width: f64,
         lambda: f64,
         blocks: &ActiveBlocks,
+        free: Option<&VoxelBox>,
     ) -> Band {
         let dims = mask.dims;
         let [nx, ny, nz] = dims;
@@ -93,6 +97,7 @@ impl Band {
                             let v = i + nx * (j + ny * k);
                             if g.at(i, j, k).abs() as f64 <= half_width
                                 && interior(i, j, k, r)
+                                && free.is_none_or(|b| b.contains([i, j, k]))
                                 && !is_ridge(mask, g, i, j, k)
                             {
                                 out.push(v as u32);
@@ -240,13 +245,10 @@ impl Band {
         self.voxel.len()
     }
 
-    /// The fixed region voxels within [`BORDER_CLEARANCE`] voxels of the grid's border (for a
-    /// padded mask: the padding, outside the volume), which no unknown is.
-    pub(super) fn fixed_near_the_grid_border(&self) -> impl Iterator<Item = usize> + '_ {
-        (self.n_unknown..self.len()).filter(|&u| {
-            let c = self.coords(u);
-            (0..3).any(|a| c[a] < BORDER_CLEARANCE || c[a] + BORDER_CLEARANCE >= self.dims[a])
-        })
+    /// Whether voxel `c` lies within [`BORDER_CLEARANCE`] voxels of the grid's border (for a
+    /// padded mask: the padding, outside the volume), where no unknown is.
+    pub(super) fn near_the_grid_border(&self, c: [usize; 3]) -> bool {
+        (0..3).any(|a| c[a] < BORDER_CLEARANCE || c[a] + BORDER_CLEARANCE >= self.dims[a])
     }
 
     #[inline]

@@ -66,6 +66,7 @@ mod stencil;
 
 use super::block_grid::BlockGrid;
 use super::blocks::ActiveBlocks;
+use super::edit::VoxelBox;
 use super::{box_counts_sparse, distance_cap, signed_distance_sparse, signed_distance_with};
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
@@ -224,6 +225,58 @@ pub fn smooth_field_with(
     opts: &SmoothOptions,
     progress: &dyn Progress,
 ) -> Result<(BlockGrid<f32>, SmoothReport), Cancelled> {
+    solve_field(mask, opts, None, progress)
+}
+
+/// A local re-solve after an edit (issue 15): on a crop of the edited mask, the unknowns are
+/// the band voxels inside `free`; every other voxel keeps the value of the field before the
+/// edit, and each solve's boundary shift is the one that field's solve used (the volume
+/// matching is global: one edit would otherwise move the whole surface).
+pub struct SmoothWindow<'a> {
+    /// The box (crop voxel indices) whose values are solved again.
+    pub free: VoxelBox,
+    /// The field before the edit at a crop voxel.
+    pub old: &'a (dyn Fn(usize, usize, usize) -> f32 + Sync),
+    /// The boundary shift of each of that field's solves ([`RoundReport::shift`]).
+    pub shifts: &'a [f64],
+}
+
+/// How far (voxels) beyond the changed box a smooth edit solves again: the change of the
+/// solution decays along the surface, and freezing it this far out leaves the zero set within
+/// a few hundredths of a voxel of preprocessing the edited mask from scratch (`field::edit`'s
+/// tests; BENCHMARKS.md, session 12).
+pub const EDIT_APRON: usize = 16;
+
+/// How far (voxels) a [`SmoothWindow`]'s crop must reach beyond its free box: the distance and
+/// the band beside the free box must be those of the whole mask.
+pub fn window_margin(mask: &Mask, opts: &SmoothOptions) -> usize {
+    (distance_cap(mask, opts.band).ceil() as usize).max(opts.band.ceil() as usize + 2) + 2
+}
+
+/// The smooth field of `mask` in a [`SmoothWindow`] (`mask`: the crop, its free box at least
+/// [`window_margin`] from its border), the values outside the free box those of the window's
+/// old field.
+pub fn smooth_window_with(
+    mask: &Mask,
+    opts: &SmoothOptions,
+    window: &SmoothWindow,
+    progress: &dyn Progress,
+) -> Result<(BlockGrid<f32>, SmoothReport), Cancelled> {
+    let opts = SmoothOptions {
+        volume_matching: false,
+        whole_grid: false,
+        ..*opts
+    };
+    solve_field(mask, &opts, Some(window), progress)
+}
+
+/// The smooth field, whole or in a window: the distance, the band, then the rounds.
+fn solve_field(
+    mask: &Mask,
+    opts: &SmoothOptions,
+    window: Option<&SmoothWindow>,
+    progress: &dyn Progress,
+) -> Result<(BlockGrid<f32>, SmoothReport), Cancelled> {
     let t_all = Instant::now();
     // The distance's active blocks reach `cap` ≥ band + 1 voxels; the band's region needs
     // band + 2 (its rim), so they are made to reach both.
@@ -243,9 +296,27 @@ pub fn smooth_field_with(
         (g, blocks)
     };
     progress.stage("smooth field: band", 0);
-    let band = Band::new(mask, &out, opts.band, opts.thin_weight, &blocks);
+    let band = Band::new(
+        mask,
+        &out,
+        opts.band,
+        opts.thin_weight,
+        &blocks,
+        window.map(|w| &w.free),
+    );
     drop(blocks);
     check(progress)?;
+    if let Some(w) = window {
+        // Beside the free box the zero set, and the differences the samples take there, are
+        // the old field's.
+        out.map_in_place(|v, i, j, k| {
+            if !w.free.contains([i, j, k]) {
+                (w.old)(i, j, k)
+            } else {
+                v
+            }
+        });
+    }
 
     let mut report = SmoothReport {
         band_voxels: band.n_unknown,
@@ -256,21 +327,33 @@ pub fn smooth_field_with(
     let m = opts.margin.max(0.0);
     let s = band.s;
     let cell_volume = s[0] * s[1] * s[2];
+    // In a window, solve `r` takes the old field's shift of solve `r`.
+    let window_shift = |r: usize| window.and_then(|w| w.shifts.get(r).or(w.shifts.last()).copied());
+    let mut shift = window_shift(0).unwrap_or(0.0);
 
     // Round 0: Euclidean distance to the faces between inside and outside voxels.
     let faces = face_samples(&band, mask);
     let mut nearest = band.nearest_samples(&faces, None);
     let mut dist = band.signed_distances(&faces, &nearest);
-    let mut fixed = band.shifted(&dist, 0.0, m);
+    let mut fixed = band.shifted(&dist, shift, m);
     // Beyond the volume (the padding) the voxels are outside by construction and the faces
     // between them and the mask are where the volume ends: they keep their distance to the
     // voxel faces in every round. (Followed to the zero set like the rest of the rim, they
     // would let it drift outwards with nothing on the far side to hold it: 0.2 voxel on a box
-    // touching the border, `tests/borders.rs`.)
-    let beyond: Vec<(usize, f64)> = band
-        .fixed_near_the_grid_border()
-        .map(|u| (u, fixed[u]))
+    // touching the border, `tests/borders.rs`.) In a window, the voxels beside the free box
+    // keep the old field's values.
+    let beyond: Vec<(usize, f64)> = (band.n_unknown..band.len())
+        .filter_map(|u| {
+            let c = band.coords(u);
+            match window {
+                Some(w) if !w.free.contains(c) => Some((u, f64::from((w.old)(c[0], c[1], c[2])))),
+                _ => band.near_the_grid_border(c).then_some((u, fixed[u])),
+            }
+        })
         .collect();
+    for &(u, v) in &beyond {
+        fixed[u] = v;
+    }
     let mut f: Vec<f64> = fixed[..band.n_unknown].to_vec();
     report.setup_seconds = t_all.elapsed().as_secs_f64();
     if band.n_unknown == 0 {
@@ -279,7 +362,6 @@ pub fn smooth_field_with(
         return Ok((out, report));
     }
 
-    let mut shift = 0.0;
     // The rims (fixed voxels) of the last rounds before extrapolation, oldest first.
     let mut history: Vec<Vec<f64>> = Vec::new();
     for round in 0..=opts.rounds {
@@ -306,6 +388,9 @@ pub fn smooth_field_with(
             if opts.volume_matching && rr.area > 0.0 {
                 shift += VOLUME_GAIN * (rr.volume - report.target_volume) * cell_volume / rr.area;
                 shift = shift.clamp(-MAX_SHIFT, MAX_SHIFT);
+            }
+            if let Some(next) = window_shift(round + 1) {
+                shift = next;
             }
             // The first round moves the samples from the voxel faces to the interpolant's
             // crossings (and gives them normals): find the nearest ones again. Later rounds

@@ -25,6 +25,7 @@ fn face_distances(m: &Mask) -> (BlockGrid<f32>, Band, Vec<f64>) {
         DEFAULT_BAND,
         DEFAULT_THIN_WEIGHT,
         &ActiveBlocks::all(m),
+        None,
     );
     let faces = face_samples(&band, m);
     let near = band.nearest_samples(&faces, None);
@@ -245,7 +246,7 @@ fn kernel_times() {
     let g = BlockGrid::from_dense(m.dims, &signed_distance(&m));
     let blocks = ActiveBlocks::new(&m, 7);
     let t = Instant::now();
-    let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, &blocks);
+    let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, &blocks, None);
     println!("band: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     let t = Instant::now();
     let faces = face_samples(&band, &m);

@@ -445,6 +445,12 @@ fn skip_lines(path: &Path, start: u64, n: u64) -> Result<u64, String> {
     Ok(pos)
 }
 
+/// The detached data file a `.nhdr` header names (`None`: attached data, or a bad header).
+pub fn data_file(path: &Path) -> Option<PathBuf> {
+    let h = read_header(open_header(path, "NRRD").ok()?).ok()?;
+    plan(&h, path).ok()?.data_file
+}
+
 /// Read a NRRD volume from a `.nrrd` or `.nhdr` file.
 pub fn read(path: &Path, progress: &dyn Progress) -> Result<Volume, VolumeError> {
     let herr = |m: String| VolumeError::new(path, m);
