@@ -6,12 +6,14 @@
 
 use crate::cpu::CpuRenderer;
 use crate::field::edit::VoxelBox;
+use crate::field::gpu_layout::BrickLayout;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
-use crate::gpu::{validation_from_env, GpuOptions, GpuRenderer};
+use crate::gpu::{validation_from_env, GpuContext, GpuOptions, GpuRenderer};
 use crate::progress::{Cancelled, Progress};
 use crate::render::{Camera, CameraRequest, Frame, RenderSettings, Renderer, Shading};
 use crate::volume::{palette_for, ColourTable, LabelSet, Mask, MaskRule, Volume, VolumeError};
 use glam::DVec3;
+use std::sync::Arc;
 
 /// Which renderer draws the frames.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -280,7 +282,7 @@ impl Scene {
         let field_seconds = t.elapsed().as_secs_f64();
         let t = std::time::Instant::now();
         self.renderer
-            .replace_field(&ed.field)
+            .update_field(&ed.field, &recomputed)
             .map_err(|e| SceneError::Device(format!("{e:#}")))?;
         self.bounds = bounds;
         Ok(UpdateReport {
@@ -319,8 +321,19 @@ impl Scene {
                     device: opts.device.clone(),
                     validation: opts.validation,
                 };
-                let r = GpuRenderer::with_labels(&field, labels.as_ref(), &gpu_opts)
-                    .map_err(|e| SceneError::Device(format!("{e:#}")))?;
+                let device = |e: anyhow::Error| SceneError::Device(format!("{e:#}"));
+                let r = if opts.editable {
+                    // Live edits rebuild only the bricks they change: keep the layout.
+                    let ctx = Arc::new(GpuContext::new(&gpu_opts).map_err(device)?);
+                    let layout = BrickLayout::new(&field);
+                    let mut r =
+                        GpuRenderer::with_layout_and_labels(ctx, &field, &layout, labels.as_ref())
+                            .map_err(device)?;
+                    r.keep_layout(layout);
+                    r
+                } else {
+                    GpuRenderer::with_labels(&field, labels.as_ref(), &gpu_opts).map_err(device)?
+                };
                 let summary = DeviceSummary {
                     name: r.ctx.info.name.clone(),
                     kind: r.ctx.info.kind_name().to_string(),

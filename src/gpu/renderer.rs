@@ -8,6 +8,7 @@ use super::shaders::{
     binding_of, variant_index, VariantKey, BINDING_NAMES, CAST, FILL, RECAST, SHADE,
     SHADER_VARIANTS, STAGE_NAMES,
 };
+use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
 use crate::field::{Field, FieldLabels};
 use crate::render::{Frame, Hit, Mode, RenderSettings, RenderStats, Renderer};
@@ -72,6 +73,9 @@ pub struct GpuRenderer {
     /// Bytes of the label bricks on the device (0 without labels).
     pub label_bytes: usize,
     pub ctx: Arc<GpuContext>,
+    /// The brick layout on the device, kept for live edits ([`GpuRenderer::keep_layout`]):
+    /// an edit then rebuilds only the bricks that read what changed.
+    edit_layout: Option<BrickLayout>,
 }
 
 impl FrameBuffers {
@@ -115,6 +119,11 @@ impl GpuRenderer {
         let ctx = Arc::new(GpuContext::new(opts)?);
         let layout = BrickLayout::new(field);
         Self::with_layout_and_labels(ctx, field, &layout, labels)
+    }
+
+    /// Keep `layout` (the one on the device) for live edits ([`Renderer::update_field`]).
+    pub fn keep_layout(&mut self, layout: BrickLayout) {
+        self.edit_layout = Some(layout);
     }
 
     /// A renderer on an open context (the viewer shares its context with the window).
@@ -189,6 +198,7 @@ impl GpuRenderer {
             )?;
             Ok(GpuRenderer {
                 field: field_buffers,
+                edit_layout: None,
                 params_buffer,
                 frame: None,
                 set_layout,
@@ -574,7 +584,26 @@ impl Renderer for GpuRenderer {
         if self.field.label_values.is_some() {
             bail!("live edits of a scene with labels are not supported");
         }
+        self.edit_layout = None;
         GpuRenderer::replace_field(self, field, &BrickLayout::new(field), None)
+    }
+    fn update_field(&mut self, field: &Field, changed: &VoxelBox) -> Result<()> {
+        if self.field.label_values.is_some() {
+            bail!("live edits of a scene with labels are not supported");
+        }
+        let layout = match self.edit_layout.take() {
+            Some(mut kept) => {
+                if kept.update(field, changed) {
+                    kept
+                } else {
+                    BrickLayout::new(field)
+                }
+            }
+            None => BrickLayout::new(field),
+        };
+        GpuRenderer::replace_field(self, field, &layout, None)?;
+        self.edit_layout = Some(layout);
+        Ok(())
     }
     fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> Result<()> {
         let current = self.field.label_values.as_ref().map(Vec::len);

@@ -181,6 +181,17 @@ pub trait Renderer {
     /// its pipelines). Errors for a renderer with labels, whose label bricks the field would
     /// no longer match.
     fn replace_field(&mut self, field: &crate::field::Field) -> anyhow::Result<()>;
+    /// [`Renderer::replace_field`] after a live edit that changed the values of `field` inside
+    /// `changed` only (field voxels): a backend that keeps derived data (the GPU's bricks)
+    /// rebuilds only what reads that box.
+    fn update_field(
+        &mut self,
+        field: &crate::field::Field,
+        changed: &crate::field::edit::VoxelBox,
+    ) -> anyhow::Result<()> {
+        let _ = changed;
+        self.replace_field(field)
+    }
 }
 
 /// The check both backends make before taking new label colours: `current` is the palette now.

@@ -628,7 +628,10 @@ impl Running {
             return;
         }
         let path = w.path().to_path_buf();
-        eprintln!("tricast: {} changed on disk: reading it again", path.display());
+        eprintln!(
+            "tricast: {} changed on disk: reading it again",
+            path.display()
+        );
         let shown = match (&self.scene.mask, &self.scene.field, self.scene.improving) {
             (Some(mask), Some((field, _, _)), false) => Some((mask.clone(), field.clone())),
             _ => None,
