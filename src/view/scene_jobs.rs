@@ -1,0 +1,185 @@
+//! The open volume and its fields: the background jobs' results applied, the home and preset
+//! cameras, a new field, another file, another label selection, the file followed on disk.
+
+use super::*;
+
+impl Running {
+    pub(super) fn apply_job_events(&mut self) -> Result<()> {
+        for e in self.jobs.poll() {
+            match e {
+                Event::Opened {
+                    path,
+                    info,
+                    mask,
+                    labels,
+                    reloaded,
+                } => {
+                    if let Some(w) = self.watch.as_mut().filter(|w| w.path() != path) {
+                        // Another file was opened: follow that one.
+                        *w = watch::FileWatch::new(&path);
+                    }
+                    // The selection (rule, label set) stays: it is what was asked for.
+                    let sc = &mut self.scene;
+                    sc.path = Some(path);
+                    sc.info = Some(info);
+                    sc.mask = Some(mask);
+                    sc.labels = labels;
+                    sc.improving = true;
+                    if !reloaded {
+                        // A file changed on disk keeps the field on screen until the new
+                        // one arrives, and the camera.
+                        sc.field = None;
+                        self.home = None;
+                    }
+                    self.error = None;
+                }
+                Event::Field {
+                    kind,
+                    prepared,
+                    last,
+                } => {
+                    let labels = self.scene.labels.as_deref();
+                    match self.renderer.as_mut() {
+                        Some(r) => r.replace_field(&prepared.field, &prepared.layout, labels)?,
+                        None => {
+                            self.renderer = Some(GpuRenderer::with_layout_and_labels(
+                                self.ctx.clone(),
+                                &prepared.field,
+                                &prepared.layout,
+                                labels,
+                            )?)
+                        }
+                    }
+                    // The replaced field's frame buffers are gone: nothing in flight remains.
+                    self.submitted = None;
+                    self.pending_upload = None;
+                    if self.home.is_none() {
+                        self.home_camera(&prepared.field);
+                    }
+                    self.scene.bounds = prepared.field.inside_bounds_world();
+                    self.scene.field = Some((prepared.field, kind, prepared.seconds));
+                    self.scene.improving = !last;
+                    self.refinement.reset();
+                    self.changed();
+                }
+                Event::Failed(msg) => {
+                    if self.automated() {
+                        // Nothing will ever be drawn: fail instead of waiting.
+                        return Err(anyhow!(msg));
+                    }
+                    eprintln!("tricast: error: {msg}");
+                    self.error = Some(msg);
+                    self.scene.improving = false;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn home_camera(&mut self, field: &Field) {
+        let Some((lo, hi)) = field.inside_bounds_world() else {
+            return;
+        };
+        let aspect = self.view_px.0 as f64 / self.view_px.1.max(1) as f64;
+        let up = self.controls.up;
+        let cam = Camera::framing_from(
+            lo,
+            hi,
+            aspect,
+            up.home_view(),
+            up.vector(),
+            self.controls.fov,
+        );
+        let mut v = ViewCamera::from_camera(&cam);
+        v.navigation = self.controls.navigation;
+        self.home = Some(v);
+        self.camera = v;
+    }
+
+    pub(super) fn preset(&mut self, i: usize) {
+        let Some((field, _, _)) = self.scene.field.as_ref() else {
+            return;
+        };
+        let Some((lo, hi)) = field.inside_bounds_world() else {
+            return;
+        };
+        let dir = DVec3::from_array(panel::PRESETS[i].1);
+        let mut up = self.controls.up.vector();
+        if dir.cross(up).length() < 1e-6 {
+            up = if up.z.abs() > 0.5 { DVec3::Y } else { DVec3::Z };
+        }
+        let aspect = self.view_px.0 as f64 / self.view_px.1.max(1) as f64;
+        let cam = Camera::framing_from(lo, hi, aspect, dir, up, self.controls.fov);
+        let mut v = ViewCamera::from_camera(&cam);
+        v.navigation = self.controls.navigation;
+        self.camera = v;
+        self.changed();
+    }
+
+    pub(super) fn refield(&mut self) {
+        if let Some(mask) = self.scene.mask.clone() {
+            let kind = self.controls.field_kind();
+            // The smooth field takes seconds: show the fast one meanwhile unless it is on screen.
+            let preview = matches!(self.controls.field, FieldChoice::Smooth)
+                && !matches!(
+                    self.scene.field.as_ref().map(|f| f.1),
+                    Some(crate::field::FieldKind::Gray { .. })
+                );
+            self.scene.improving = true;
+            self.jobs.field(mask, kind, preview);
+        }
+    }
+
+    /// `--watch`: read the open file again when it changed on disk (not while a job runs: a
+    /// change during one is seen at the next poll after it).
+    pub(super) fn follow_file(&mut self) {
+        if self.jobs.busy() {
+            return;
+        }
+        let Some(w) = self.watch.as_mut() else {
+            return;
+        };
+        if !w.changed(Instant::now()) {
+            return;
+        }
+        let path = w.path().to_path_buf();
+        eprintln!(
+            "tricast: {} changed on disk: reading it again",
+            path.display()
+        );
+        let shown = match (&self.scene.mask, &self.scene.field, self.scene.improving) {
+            (Some(mask), Some((field, _, _)), false) => Some((mask.clone(), field.clone())),
+            _ => None,
+        };
+        self.scene.improving = true;
+        self.jobs.reload(
+            path,
+            self.scene.rule,
+            self.scene.label_set.clone(),
+            self.controls.field_kind(),
+            shown,
+        );
+    }
+
+    /// Open a file: a label map (more than one nonzero value) shows all its labels.
+    pub(super) fn open(&mut self, path: PathBuf) {
+        self.error = None;
+        self.scene.improving = true;
+        self.scene.rule = MaskRule::NonZero;
+        self.scene.label_set = None;
+        self.jobs
+            .open(path, MaskRule::NonZero, None, self.controls.field_kind());
+    }
+
+    /// Show another selection of labels of the open file (re-reads it in the background).
+    pub(super) fn show_labels(&mut self, set: Option<LabelSet>) {
+        let Some(path) = self.scene.path.clone() else {
+            return;
+        };
+        self.error = None;
+        self.scene.improving = true;
+        self.scene.label_set = set.clone();
+        self.jobs
+            .open(path, self.scene.rule, set, self.controls.field_kind());
+    }
+}

@@ -1,0 +1,141 @@
+//! Which frame to render next and when: the wanted frame (version, quality, size) against the
+//! one submitted and the one on screen, the asynchronous submit and its collection.
+
+use super::*;
+
+impl Running {
+    pub(super) fn automated(&self) -> bool {
+        self.frames_left.is_some()
+    }
+
+    /// Is there anything to draw or to wait for?
+    pub(super) fn wants_frame(&self) -> bool {
+        let moving = self.last_change.elapsed().as_secs_f64() < 0.5;
+        self.automated()
+            || self.skipped
+            || moving
+            || self.jobs.busy()
+            || self.renderer.as_ref().is_some_and(|r| r.in_flight())
+            || self.pending_upload.is_some()
+            || self.needs_render()
+    }
+
+    pub(super) fn changed(&mut self) {
+        self.version += 1;
+        self.last_change = Instant::now();
+    }
+
+    /// The frame the view should show now.
+    pub(super) fn desired(&self) -> Option<FrameKey> {
+        self.renderer.as_ref()?;
+        let idle = self.last_change.elapsed().as_secs_f64();
+        let pixels = (self.view_px.0 * self.view_px.1) as usize;
+        let mut quality = if self.controls.progressive {
+            self.refinement.next(idle, pixels)
+        } else {
+            Quality {
+                mode: self.controls.resting_mode,
+                scale: 1.0,
+            }
+        };
+        if self.automated() && self.frames_left == Some(1) {
+            // The last automated frame (the screenshot) is a resting one.
+            quality = Quality {
+                mode: self.controls.resting_mode,
+                scale: 1.0,
+            };
+        }
+        let w = ((self.view_px.0 as f64 * quality.scale).round() as u32).max(1);
+        let h = ((self.view_px.1 as f64 * quality.scale).round() as u32).max(1);
+        Some(FrameKey {
+            version: self.version,
+            quality,
+            size: (w, h),
+        })
+    }
+
+    pub(super) fn needs_render(&self) -> bool {
+        match self.desired() {
+            Some(d) => self.submitted != Some(d),
+            None => false,
+        }
+    }
+
+    pub(super) fn settings(&self, key: &FrameKey) -> RenderSettings {
+        let c = &self.controls;
+        let mut s = RenderSettings::new(
+            key.size.0 as usize,
+            key.size.1 as usize,
+            self.camera.camera(),
+        );
+        s.filter = c.filter;
+        s.mode = key.quality.mode;
+        s.normals = c.normals;
+        s.shading = c.shading;
+        s.clip = clip_panel::planes(&c.clip);
+        s.shading.light_dir = if c.headlight {
+            None
+        } else {
+            let fwd = self.camera.forward();
+            let right = self.camera.right();
+            let up = right.cross(fwd);
+            let (az, el) = (c.light_azimuth.to_radians(), c.light_elevation.to_radians());
+            Some(right * (el.cos() * az.sin()) + up * el.sin() - fwd * (el.cos() * az.cos()))
+        };
+        s
+    }
+
+    /// Submit the wanted render if it is not the last one submitted, no render is in flight
+    /// and none waits to be shown; only one whose size differs from the last (`resized`), or
+    /// only one of the same size (its frame buffers are reused while a copy may read them).
+    pub(super) fn submit_wanted(&mut self, resized: bool) -> Result<()> {
+        let Some(d) = self.desired() else {
+            return Ok(());
+        };
+        let idle = self.renderer.as_ref().is_some_and(|r| !r.in_flight());
+        let same_size = self.submitted.map(|s| s.size) == Some(d.size);
+        if idle
+            && self.pending_upload.is_none()
+            && self.submitted != Some(d)
+            && same_size != resized
+        {
+            self.submit(d)?;
+        }
+        Ok(())
+    }
+
+    pub(super) fn submit(&mut self, key: FrameKey) -> Result<()> {
+        let settings = self.settings(&key);
+        if let Some(r) = self.renderer.as_mut() {
+            r.submit(&settings)?;
+            self.submitted = Some(key);
+            self.submit_time = Some(Instant::now());
+        }
+        Ok(())
+    }
+
+    /// Collect a finished render, if one is done (`wait`: block for it).
+    pub(super) fn collect(&mut self, wait: bool) -> Result<()> {
+        let Some(r) = self.renderer.as_mut() else {
+            return Ok(());
+        };
+        if !r.in_flight() || (!wait && !r.is_done()?) {
+            return Ok(());
+        }
+        let report = r.finish()?;
+        let key = self.submitted.context("a render without a key")?;
+        let gpu_ms: f64 = report.pass_ms.iter().map(|(_, ms)| ms).sum();
+        let ms = if report.pass_ms.is_empty() {
+            self.submit_time
+                .map(|t| t.elapsed().as_secs_f64() * 1e3)
+                .unwrap_or(0.0)
+        } else {
+            gpu_ms
+        };
+        self.refinement
+            .measured(key.quality, (key.size.0 * key.size.1) as usize, ms);
+        self.pass_ms = report.pass_ms;
+        self.pending_upload = Some(key);
+        Ok(())
+    }
+}

@@ -1,0 +1,245 @@
+//! The egui side: the keyboard shortcuts, the panel and what its requests change.
+
+use super::*;
+
+impl Running {
+    /// Keyboard and timing: fly motion, shortcuts.
+    pub(super) fn keys(&mut self, ctx: &egui::Context) -> panel::Requests {
+        let mut q = panel::Requests::default();
+        if ctx.egui_wants_keyboard_input() {
+            return q;
+        }
+        use egui::Key;
+        let (m, pressed) = ctx.input(|i| {
+            let axis = |a: Key, b: Key| (i.key_down(a) as i32 - i.key_down(b) as i32) as f64;
+            let m = Motion {
+                right: axis(Key::D, Key::A),
+                up: axis(Key::E, Key::Q),
+                forward: axis(Key::W, Key::S),
+                fast: i.modifiers.shift,
+            };
+            let pressed: Vec<Key> = [
+                Key::F,
+                Key::R,
+                Key::P,
+                Key::Num1,
+                Key::Num2,
+                Key::Num3,
+                Key::Num4,
+                Key::Num5,
+                Key::Num6,
+            ]
+            .into_iter()
+            .filter(|k| i.key_pressed(*k))
+            .collect();
+            (m, pressed)
+        });
+        for k in pressed {
+            match k {
+                Key::F => {
+                    self.controls.navigation = match self.controls.navigation {
+                        Navigation::Orbit => Navigation::Fly,
+                        Navigation::Fly => Navigation::Orbit,
+                    }
+                }
+                Key::R => q.reset_camera = true,
+                Key::P => q.screenshot = true,
+                Key::Num1 => q.preset = Some(0),
+                Key::Num2 => q.preset = Some(1),
+                Key::Num3 => q.preset = Some(2),
+                Key::Num4 => q.preset = Some(3),
+                Key::Num5 => q.preset = Some(4),
+                Key::Num6 => q.preset = Some(5),
+                _ => {}
+            }
+        }
+        let dt = self.motion_last.elapsed().as_secs_f64().min(0.1);
+        self.motion_last = Instant::now();
+        if !m.is_idle() {
+            if let Some((field, _, _)) = self.scene.field.as_ref() {
+                let d = surface_distance(field, self.camera.eye);
+                self.camera.navigation = Navigation::Fly;
+                self.controls.navigation = Navigation::Fly;
+                self.camera.fly(&m, dt, d, 0.5 * voxel_size(field));
+                self.changed();
+            }
+        }
+        q
+    }
+
+    /// One pass of egui: the panel on the left, the render in the rest, camera input on it.
+    pub(super) fn run_ui(&mut self) -> (egui::FullOutput, panel::Requests) {
+        let raw = self.egui_state.take_egui_input(&self.window);
+        let ctx = self.egui_ctx.clone();
+        let status = self.jobs.status();
+        let working = status.stage.clone().map(|stage| {
+            let secs = status
+                .since
+                .map(|t| t.elapsed().as_secs_f64())
+                .unwrap_or(0.0);
+            (stage, secs, status.fraction())
+        });
+        let file = self.scene.path.as_ref().map(|p| p.display().to_string());
+        let fps = if self.presents.len() > 1 {
+            let span = self
+                .presents
+                .back()
+                .zip(self.presents.front())
+                .map(|(b, f)| b.duration_since(*f).as_secs_f64())
+                .unwrap_or(0.0);
+            if span > 0.0 {
+                (self.presents.len() - 1) as f64 / span
+            } else {
+                0.0
+            }
+        } else {
+            0.0
+        };
+        let field_on_gpu = self.scene.field.as_ref().map(|(_, k, s)| {
+            (
+                *k,
+                *s,
+                self.renderer.as_ref().map(|r| r.field_bytes).unwrap_or(0),
+            )
+        });
+        let on_screen = self.on_screen.map(|k| (k.quality, k.size));
+        let view_size = self.view_px;
+        let mut requests = panel::Requests::default();
+        let mut controls = self.controls.clone();
+        let improving = self.scene.improving;
+        let texture = self.display_texture;
+        let uv = self.display.uv();
+        let has_image = self.on_screen.is_some();
+        let mut view_rect = egui::Rect::NOTHING;
+        let mut drag = (egui::Vec2::ZERO, egui::Vec2::ZERO, 0.0f32);
+        let output = ctx.run_ui(raw, |ui| {
+            // The panel reads the state in place (only `controls` is edited, as a copy).
+            let readout = Readout {
+                file: file.as_deref(),
+                info: self.scene.info.as_deref(),
+                device: &self.device_name,
+                field_on_gpu,
+                working: working.clone(),
+                error: self.error.as_deref(),
+                on_screen,
+                pass_ms: &self.pass_ms,
+                fps,
+                last_screenshot: self.last_screenshot.as_deref(),
+                view_size,
+                shown_labels: self.scene.label_set.as_ref(),
+                labels: self.scene.labels.as_deref(),
+                bounds: self.scene.bounds,
+                forward: self.camera.forward(),
+            };
+            egui::Panel::left("panel")
+                .default_size(300.0)
+                .show(ui, |ui| {
+                    requests = panel::panel(ui, &mut controls, &readout);
+                });
+            egui::CentralPanel::no_frame().show(ui, |ui| {
+                let rect = ui.max_rect();
+                view_rect = rect;
+                let response = ui.allocate_rect(rect, egui::Sense::click_and_drag());
+                if has_image {
+                    egui::Image::from_texture(egui::load::SizedTexture::new(texture, rect.size()))
+                        .uv(uv)
+                        .paint_at(ui, rect);
+                } else {
+                    ui.painter().text(
+                        rect.center(),
+                        egui::Align2::CENTER_CENTER,
+                        "preparing the volume …",
+                        egui::FontId::proportional(18.0),
+                        egui::Color32::GRAY,
+                    );
+                }
+                if improving && has_image {
+                    ui.painter().text(
+                        rect.left_top() + egui::vec2(10.0, 10.0),
+                        egui::Align2::LEFT_TOP,
+                        "smooth field on its way …",
+                        egui::FontId::proportional(14.0),
+                        egui::Color32::LIGHT_GRAY,
+                    );
+                }
+                if response.dragged_by(egui::PointerButton::Primary) {
+                    drag.0 += response.drag_delta();
+                }
+                if response.dragged_by(egui::PointerButton::Secondary)
+                    || response.dragged_by(egui::PointerButton::Middle)
+                {
+                    drag.1 += response.drag_delta();
+                }
+                if response.hovered() {
+                    drag.2 += ui.input(|i| i.smooth_scroll_delta.y);
+                }
+            });
+        });
+        // The panel's edits, then the keyboard (which may toggle the navigation or fly).
+        self.controls = controls;
+        let keys = self.keys(&ctx);
+        requests.reset_camera |= keys.reset_camera;
+        requests.screenshot |= keys.screenshot;
+        requests.preset = requests.preset.or(keys.preset);
+        self.camera.navigation = self.controls.navigation;
+        self.camera.fov_y_deg = self.controls.fov;
+        let ppp = ctx.pixels_per_point();
+        if view_rect.is_positive() {
+            self.view_px = (
+                ((view_rect.width() * ppp).round() as u32).max(1),
+                ((view_rect.height() * ppp).round() as u32).max(1),
+            );
+        }
+        let surface = self
+            .scene
+            .field
+            .as_ref()
+            .map(|(f, _, _)| surface_distance(f, self.camera.eye))
+            .unwrap_or(1.0);
+        if drag.0 != egui::Vec2::ZERO {
+            self.camera.drag(drag.0.x as f64, drag.0.y as f64);
+            self.changed();
+        }
+        if drag.1 != egui::Vec2::ZERO {
+            self.camera
+                .pan(drag.1.x as f64, drag.1.y as f64, view_rect.height() as f64);
+            self.changed();
+        }
+        if drag.2 != 0.0 {
+            self.camera.zoom(drag.2 as f64 / 50.0, surface);
+            self.changed();
+        }
+        (output, requests)
+    }
+
+    pub(super) fn handle_requests(&mut self, q: panel::Requests) -> Result<()> {
+        if q.changed {
+            self.changed();
+        }
+        if q.refield {
+            self.refield();
+        }
+        if q.reset_camera {
+            // Re-framed, as the up axis or the field of view may have changed.
+            if let Some(field) = self.scene.field.as_ref().map(|f| f.0.clone()) {
+                self.home_camera(&field);
+                self.changed();
+            }
+        }
+        if let Some(i) = q.preset {
+            self.preset(i);
+        }
+        if let Some(p) = q.open {
+            self.open(PathBuf::from(p));
+        }
+        if let Some(set) = q.labels {
+            self.show_labels(set);
+        }
+        if q.screenshot {
+            if let Err(e) = self.save_screenshot() {
+                self.last_screenshot = Some(format!("screenshot failed: {e}"));
+            }
+        }
+        Ok(())
+    }
+}
