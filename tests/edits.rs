@@ -7,7 +7,7 @@ use tricast::field::{smooth::DEFAULT_MARGIN, FieldKind};
 use tricast::progress::{NoProgress, Progress};
 use tricast::render::{CameraRequest, Frame, RenderSettings, Renderer};
 use tricast::scene::{Backend, Scene, SceneError, SceneOptions};
-use tricast::volume::{self, Mask, MaskRule};
+use tricast::volume::{self, LabelSet, Mask, MaskRule};
 
 fn sphere() -> Mask {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/analytic_sphere_64.nii.gz");
@@ -191,4 +191,128 @@ fn an_edit_is_cancelled_when_asked() {
             .expect_err("cancelled");
         assert!(matches!(e, SceneError::Cancelled), "{kind:?}: {e}");
     }
+}
+
+/// Two balls labelled 2 and 5, with `edit` applied (x fastest) on a 40³ grid.
+fn two_labels(edit: impl Fn(usize, usize, usize) -> Option<u8>) -> tricast::volume::Volume {
+    use glam::{DMat4, DVec3};
+    let n = 40;
+    let mut v = Vec::with_capacity(n * n * n);
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = DVec3::new(i as f64, j as f64, k as f64);
+                let value = if (p - DVec3::new(13.2, 19.6, 19.1)).length() <= 8.5 {
+                    2
+                } else if (p - DVec3::new(27.4, 20.3, 19.8)).length() <= 7.0 {
+                    5
+                } else {
+                    0
+                };
+                v.push(edit(i, j, k).unwrap_or(value));
+            }
+        }
+    }
+    tricast::volume::Volume::from_voxels(
+        [n, n, n],
+        tricast::volume::Voxels::U8(v),
+        DMat4::IDENTITY,
+        "two labels".into(),
+    )
+    .expect("volume")
+}
+
+/// The box of the labelled edit: a block of a new label 3 on top of both balls, and part of
+/// label 5 painted as 2.
+const LABEL_ORIGIN: [usize; 3] = [16, 14, 24];
+const LABEL_SIZE: [usize; 3] = [14, 12, 6];
+
+fn label_edit(i: usize, j: usize, k: usize) -> Option<u8> {
+    let l = [i, j, k].map(|x| x as isize);
+    let o = LABEL_ORIGIN.map(|x| x as isize);
+    let s = LABEL_SIZE.map(|x| x as isize);
+    let inside = (0..3).all(|a| l[a] >= o[a] && l[a] < o[a] + s[a]);
+    inside.then_some(if k >= 26 {
+        3
+    } else if i >= 24 {
+        2
+    } else {
+        0
+    })
+}
+
+fn check_labels(backend: Backend, set: LabelSet) {
+    use tricast::scene::Selection;
+    let selection = Selection {
+        rule: MaskRule::NonZero,
+        labels: Some(set.clone()),
+        colours: None,
+    };
+    let mut opts = SceneOptions::new(FieldKind::default(), backend);
+    opts.validation = true;
+    let fresh_opts = opts.clone();
+    opts.editable = true;
+    let mut scene = Scene::from_volume(&two_labels(|_, _, _| None), &selection, &opts, &NoProgress)
+        .expect("scene");
+    let mut values = Vec::new();
+    for k in 0..LABEL_SIZE[2] {
+        for j in 0..LABEL_SIZE[1] {
+            for i in 0..LABEL_SIZE[0] {
+                let p = [0, 1, 2].map(|a| LABEL_ORIGIN[a] + [i, j, k][a]);
+                values.push(i64::from(label_edit(p[0], p[1], p[2]).expect("in the box")));
+            }
+        }
+    }
+    scene
+        .update_labels(LABEL_ORIGIN, LABEL_SIZE, &values, &NoProgress)
+        .expect("edit");
+    // The edited volume with the list's other values left out, as the scene leaves them out.
+    let keep = |v: u8| match &set {
+        LabelSet::All => v,
+        LabelSet::List(l) => {
+            if l.contains(&i64::from(v)) {
+                v
+            } else {
+                0
+            }
+        }
+    };
+    let edited = two_labels(|i, j, k| label_edit(i, j, k).map(keep));
+    let mut fresh =
+        Scene::from_volume(&edited, &selection, &fresh_opts, &NoProgress).expect("scene");
+    assert_eq!(scene.bounds_world(), fresh.bounds_world());
+    let cam = fresh
+        .camera(&CameraRequest::default(), 1.0)
+        .expect("camera");
+    let s = RenderSettings::new(64, 64, cam);
+    let (a, b) = (
+        scene.render(&s).expect("frame"),
+        fresh.render(&s).expect("frame"),
+    );
+    assert_eq!(a.hits, b.hits, "{set:?} on {backend:?}");
+    assert_eq!(a.labels, b.labels, "{set:?} on {backend:?}");
+    assert_eq!(a.rgba, b.rgba, "{set:?} on {backend:?}");
+    let shown: std::collections::BTreeSet<i64> = a.labels.iter().copied().collect();
+    let three = matches!(set, LabelSet::All);
+    assert_eq!(
+        shown.contains(&3),
+        three,
+        "label 3 shows only with all labels: {shown:?}"
+    );
+}
+
+#[test]
+fn a_labelled_edit_draws_the_edited_labels_on_the_cpu() {
+    check_labels(Backend::Cpu, LabelSet::All);
+    check_labels(Backend::Cpu, LabelSet::List(vec![2, 5]));
+}
+
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn a_labelled_edit_draws_the_edited_labels_on_the_gpu() {
+    check_labels(Backend::Gpu, LabelSet::All);
+    check_labels(Backend::Gpu, LabelSet::List(vec![2, 5]));
 }

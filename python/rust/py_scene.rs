@@ -100,9 +100,6 @@ impl PyScene {
         cancel: Option<&Bound<'_, PyAny>>,
         editable: bool,
     ) -> PyResult<PyScene> {
-        if editable && labels.is_some() {
-            return Err(value_error("a scene with labels cannot be editable"));
-        }
         let kind = parse_kind(field, h_weight, h_offset)?;
         let backend: Backend = choice(backend, "backend")?;
         let labels = parse_labels(labels)?;
@@ -261,6 +258,37 @@ impl PyScene {
         report
             .map(|r| (r.field_seconds, r.renderer_seconds))
             .map_err(scene_error)
+    }
+
+    /// Replace the label values inside the box at voxel `origin` (x, y, z) of `size` voxels by
+    /// `values` (x fastest; 0 is outside) in a scene with labels, as `update_region` does the
+    /// mask, with the GIL released.
+    fn update_labels(
+        &self,
+        py: Python<'_>,
+        origin: [usize; 3],
+        size: [usize; 3],
+        values: &Bound<'_, PyArray1<i64>>,
+    ) -> PyResult<(f64, f64)> {
+        let values: Vec<i64> = values
+            .readonly()
+            .as_slice()
+            .map_err(|_| value_error("the labels must be contiguous"))?
+            .to_vec();
+        let mut guard = self.lock()?;
+        let scene: &mut Scene = &mut guard;
+        let report = py.detach(move || {
+            scene.update_labels(origin, size, &values, &tricast::progress::NoProgress)
+        });
+        report
+            .map(|r| (r.field_seconds, r.renderer_seconds))
+            .map_err(scene_error)
+    }
+
+    /// Whether the scene colours its hits by label.
+    #[getter]
+    fn labelled(&self) -> PyResult<bool> {
+        Ok(self.lock()?.labelled())
     }
 
     /// The selected labels (ascending) with their colours.

@@ -82,5 +82,37 @@ def test_bad_edits_raise() -> None:
         scene.update_region((0, 0, 0), np.ones((2, 2), bool))
     with pytest.raises(ValueError, match="no surface"):
         scene.update_region((0, 0, 0), np.zeros(a.shape, bool))
-    with pytest.raises(ValueError, match="labels cannot be editable"):
-        tricast.Scene(a.astype(np.uint8), labels=[1], backend="cpu", editable=True)
+    with pytest.raises(ValueError, match="not inside the volume"):
+        labelled = tricast.Scene(a.astype(np.uint8), labels=[1], backend="cpu", editable=True)
+        labelled.update_region((38, 0, 0), np.ones((4, 2, 2), np.uint8))
+
+
+def two_labels() -> np.ndarray:
+    """Labels 2 and 5 in two balls, [z, y, x]."""
+    z, y, x = np.mgrid[:40, :40, :40]
+    a = np.zeros((40, 40, 40), dtype=np.uint8)
+    a[(x - 13.2) ** 2 + (y - 19.6) ** 2 + (z - 19.1) ** 2 <= 8.5**2] = 2
+    a[(x - 27.4) ** 2 + (y - 20.3) ** 2 + (z - 19.8) ** 2 <= 7.0**2] = 5
+    return a
+
+
+@pytest.mark.parametrize("labels", ["all", [2, 5]])
+def test_a_labelled_edit_draws_the_edited_labels(labels: str | list[int]) -> None:
+    a = two_labels()
+    box = np.zeros((6, 12, 14), dtype=np.uint8)  # [z, y, x] at (24, 14, 16)
+    box[2:] = 3  # a new label on top
+    box[:2, :, 8:] = 2  # label 5 painted as 2
+    edited = a.copy()
+    edited[24:30, 14:26, 16:30] = box
+    scene = tricast.Scene(a, labels=labels, field="gray", backend="cpu", editable=True)
+    scene.update_region((24, 14, 16), box)
+    if labels != "all":
+        edited[edited == 3] = 0  # a chosen list leaves other values outside
+    fresh = tricast.Scene(edited, labels=labels, field="gray", backend="cpu")
+    assert scene.colors.keys() == fresh.colors.keys()
+    a_buf, b_buf = scene.gbuffer(size=SIZE), fresh.gbuffer(size=SIZE)
+    assert np.array_equal(a_buf["label"], b_buf["label"])
+    assert np.array_equal(scene.render(size=SIZE), fresh.render(size=SIZE))
+    assert (3 in np.unique(a_buf["label"])) == (labels == "all")
+    with pytest.raises(ValueError, match="integers"):
+        scene.update_region((24, 14, 16), box.astype(np.float32))

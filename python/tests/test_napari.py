@@ -201,3 +201,49 @@ def test_an_image_layer_is_thresholded_with_its_scale(make_napari_viewer, qtbot)
         assert hi[a] - lo[a] == pytest.approx(19.0, abs=1.1), (a, lo, hi)
     img = widget.frame((64, 64))
     assert (img[..., :3].max(axis=-1) > 60).mean() > 0.2
+
+
+def test_paint_boxes_bound_what_changed() -> None:
+    from tricast._napari_widget import paint_box
+
+    class Masked:
+        slice_key = (slice(2, 5), slice(None), slice(7, 9))
+
+    legacy = ((np.array([1, 3]), np.array([4, 6]), np.array([0, 2])), np.zeros(2), 1)
+    assert paint_box([Masked()], (10, 8, 12)) == (slice(2, 5), slice(0, 8), slice(7, 9))
+    assert paint_box([legacy], (10, 8, 12)) == (slice(1, 4), slice(4, 7), slice(0, 3))
+    assert paint_box([Masked(), legacy], (10, 8, 12)) == (
+        slice(1, 5),
+        slice(0, 8),
+        slice(0, 9),
+    )
+    assert paint_box([], (10, 8, 12)) is None
+
+
+def test_a_paint_stroke_updates_the_surface_without_a_rebuild(shown, qtbot) -> None:
+    viewer, widget = shown
+    layer = viewer.layers["two"]
+    scene = widget.scene
+    before = widget.frame((120, 100))
+    # A 3-D brush of label 2 on the big label's far side, as a user paints it.
+    layer.n_edit_dimensions = 3
+    layer.brush_size = 9
+    layer.paint((30, 12, 40), 2)
+    qtbot.waitUntil(lambda: widget.status.text().startswith("painted"), timeout=30000)
+    assert widget.error is None, widget.error
+    assert widget.scene is scene  # updated, not built again
+    after = widget.frame((120, 100))
+    assert not np.array_equal(after, before)
+    # The same as a scene made from the painted labels (the smooth field: within a few levels
+    # where a window's values meet the kept ones).
+    view = widget.current_view((120, 100))
+    fresh = tricast.Scene(
+        layer_volume(layer.data, layer.scale, layer.translate),
+        labels="all",
+        field="smooth",
+        backend="cpu",
+        colors={1: (1, 0, 0), 2: (0, 0, 1)},
+    ).render(size=(120, 100), **view.render_args())[:, ::-1]
+    d = np.abs(after[..., :3].astype(int) - fresh[..., :3].astype(int)).max(axis=-1)
+    close = d <= 8
+    assert close.mean() > 0.99, close.mean()  # measured: 99.8 %

@@ -60,6 +60,18 @@ impl Renderer for CpuRenderer {
         *self = CpuRenderer::new(field.clone());
         Ok(())
     }
+    fn update_field(
+        &mut self,
+        field: &Field,
+        _changed: &crate::field::edit::VoxelBox,
+        labels: Option<&FieldLabels>,
+    ) -> anyhow::Result<()> {
+        if labels.is_some() != self.labels.is_some() {
+            anyhow::bail!("an edit cannot add or remove the labels of a scene");
+        }
+        *self = CpuRenderer::with_labels(field.clone(), labels.cloned());
+        Ok(())
+    }
     fn name(&self) -> String {
         format!(
             "cpu reference (f64, {} threads)",

@@ -587,9 +587,14 @@ impl Renderer for GpuRenderer {
         self.edit_layout = None;
         GpuRenderer::replace_field(self, field, &BrickLayout::new(field), None)
     }
-    fn update_field(&mut self, field: &Field, changed: &VoxelBox) -> Result<()> {
-        if self.field.label_values.is_some() {
-            bail!("live edits of a scene with labels are not supported");
+    fn update_field(
+        &mut self,
+        field: &Field,
+        changed: &VoxelBox,
+        labels: Option<&FieldLabels>,
+    ) -> Result<()> {
+        if self.field.label_values.is_some() != labels.is_some() {
+            bail!("an edit cannot add or remove the labels of a scene");
         }
         let layout = match self.edit_layout.take() {
             Some(mut kept) => {
@@ -601,7 +606,7 @@ impl Renderer for GpuRenderer {
             }
             None => BrickLayout::new(field),
         };
-        GpuRenderer::replace_field(self, field, &layout, None)?;
+        GpuRenderer::replace_field(self, field, &layout, labels)?;
         self.edit_layout = Some(layout);
         Ok(())
     }

@@ -182,16 +182,14 @@ pub trait Renderer {
     /// no longer match.
     fn replace_field(&mut self, field: &crate::field::Field) -> anyhow::Result<()>;
     /// [`Renderer::replace_field`] after a live edit that changed the values of `field` inside
-    /// `changed` only (field voxels): a backend that keeps derived data (the GPU's bricks)
-    /// rebuilds only what reads that box.
+    /// `changed` only (field voxels), with the scene's labels (edited too) when it has them: a
+    /// backend that keeps derived data (the GPU's bricks) rebuilds only what reads that box.
     fn update_field(
         &mut self,
         field: &crate::field::Field,
         changed: &crate::field::edit::VoxelBox,
-    ) -> anyhow::Result<()> {
-        let _ = changed;
-        self.replace_field(field)
-    }
+        labels: Option<&crate::field::FieldLabels>,
+    ) -> anyhow::Result<()>;
 }
 
 /// The check both backends make before taking new label colours: `current` is the palette now.

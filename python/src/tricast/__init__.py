@@ -228,8 +228,8 @@ class Scene:
     ``CancelledError``, or that exception). Bad input raises ``ValueError``, too little memory
     ``MemoryError``, no usable Vulkan device ``RuntimeError``.
 
-    ``editable=True`` (not with ``labels``) keeps the mask for :meth:`update_region`: a byte per
-    voxel and the field's values more.
+    ``editable=True`` keeps the mask (and with ``labels`` the label map) for
+    :meth:`update_region`: a byte per voxel (three with labels) and the field's values more.
     """
 
     def __init__(
@@ -277,7 +277,9 @@ class Scene:
 
     def update_region(self, start: Sequence[int], mask: npt.ArrayLike) -> tuple[float, float]:
         """Replace the mask inside a box by ``mask`` (a 3-D array, nonzero = inside; the scene's
-        ``threshold`` does not apply) and bring the field and the renderer up to date: the gray
+        ``threshold`` does not apply; with ``labels``, the label values, 0 outside: a value the
+        scene has not seen becomes a label of its own when it shows ``"all"`` labels and is
+        outside when it shows a list) and bring the field and the renderer up to date: the gray
         and binary fields are recomputed only near the box (the result equals a scene made
         from the edited volume), the smooth field is solved again within 16 voxels of it (within
         a few hundredths of a voxel of a scene made from the edited volume). The axes are read as
@@ -291,17 +293,25 @@ class Scene:
         s = tuple(int(v) for v in start)
         if len(s) != 3 or min(s) < 0:
             raise ValueError(f"start must be three voxel indices >= 0, got {tuple(start)!r}")
-        inside = a if a.dtype == np.bool_ else a != 0
-        if inside.flags.f_contiguous and not inside.flags.c_contiguous:
-            size = [inside.shape[0], inside.shape[1], inside.shape[2]]
-            origin = [s[0], s[1], s[2]]
-            flat = inside.reshape(-1, order="F")
+        labelled = self._inner.labelled
+        if labelled:
+            if not (np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_):
+                raise ValueError(f"label values must be integers, got {a.dtype}")
+            values = a.astype(np.int64, copy=False)
         else:
-            inside = np.ascontiguousarray(inside)
-            size = [inside.shape[2], inside.shape[1], inside.shape[0]]
+            values = a if a.dtype == np.bool_ else a != 0
+        if values.flags.f_contiguous and not values.flags.c_contiguous:
+            size = [values.shape[0], values.shape[1], values.shape[2]]
+            origin = [s[0], s[1], s[2]]
+            flat = values.reshape(-1, order="F")
+        else:
+            values = np.ascontiguousarray(values)
+            size = [values.shape[2], values.shape[1], values.shape[0]]
             origin = [s[2], s[1], s[0]]
-            flat = inside.reshape(-1)
-        return self._inner.update_region(origin, size, flat)
+            flat = values.reshape(-1)
+        if labelled:
+            return self._inner.update_labels(origin, size, flat.astype(np.int64, copy=False))
+        return self._inner.update_region(origin, size, flat.astype(np.bool_, copy=False))
 
     def set_colors(self, colors: Mapping[int, Sequence[float]]) -> None:
         """New colours ``{label: (r, g, b)}`` in [0, 1] for some of the selected labels; the others

@@ -4,6 +4,11 @@
 The preprocessing runs on a Python thread (the library releases the GIL) and the widget polls it
 with a Qt timer, so napari stays responsive and a build can be cancelled. Frames are drawn on the
 GUI thread: ``coarse3`` while the camera moves, ``full`` once it has rested for ``REST_MS``.
+
+A Labels layer's scene is editable: each paint stroke, fill or polygon (napari's ``paint``
+event) brings the surface up to date within the bounding box of what changed (``Scene.
+update_region``: the smooth field solved again near it), without building the scene again.
+Undo and redo do not emit that event: build again after them.
 """
 
 from __future__ import annotations
@@ -45,6 +50,35 @@ REST_MS = 250
 POLL_MS = 100
 
 
+def paint_box(atoms: Any, shape: tuple[int, ...]) -> tuple[slice, ...] | None:
+    """The bounding box (one slice per axis) of the voxels a napari ``paint`` event changed:
+    its history atoms are masked edits with a ``slice_key`` or ``(indices, old, new)`` tuples
+    of index arrays. ``None`` when nothing changed."""
+    lo = [n for n in shape]
+    hi = [0 for _ in shape]
+
+    def grow(axis: int, start: int, stop: int) -> None:
+        if stop > start:
+            lo[axis] = min(lo[axis], start)
+            hi[axis] = max(hi[axis], stop)
+
+    for atom in atoms or []:
+        key = getattr(atom, "slice_key", None)
+        if key is not None:
+            for axis, sl in enumerate(key):
+                start, stop, _ = sl.indices(shape[axis])
+                grow(axis, start, stop)
+            continue
+        indices = atom[0]
+        for axis, idx in enumerate(indices):
+            idx = np.asarray(idx)
+            if idx.size:
+                grow(axis, int(idx.min()), int(idx.max()) + 1)
+    if any(stop <= start for start, stop in zip(lo, hi)):
+        return None
+    return tuple(slice(start, stop) for start, stop in zip(lo, hi))
+
+
 def _rgba_pixmap(rgba: npt.NDArray[np.uint8]) -> QPixmap:
     h, w, _ = rgba.shape
     buffer = np.ascontiguousarray(rgba).tobytes()  # outlives the QImage, which borrows it
@@ -62,6 +96,8 @@ class SurfaceWidget(QWidget):
         self.last_image: npt.NDArray[np.uint8] | None = None
         self.error: str | None = None
         self._scene_layer: Any = None
+        # The box of the paint strokes not yet applied to the scene.
+        self._painted_box: tuple[slice, ...] | None = None
         self._job: threading.Thread | None = None
         self._job_result: dict[str, Any] = {}
         self._cancel = threading.Event()
@@ -201,6 +237,7 @@ class SurfaceWidget(QWidget):
                     raise ValueError(f"labels: expected 'all' or e.g. 3,17, not {text!r}") from None
                 args["labels"] = wanted
             args["colors"] = label_colours(layer, wanted)
+            args["editable"] = True  # paint strokes update the surface
         else:
             args["threshold"] = float(self.threshold_spin.value())
         return args
@@ -272,11 +309,51 @@ class SurfaceWidget(QWidget):
         colormap = getattr(getattr(self._scene_layer, "events", None), "colormap", None)
         if colormap is not None and self.scene.colors:
             colormap.connect(self._recolour)
+        paint = getattr(getattr(self._scene_layer, "events", None), "paint", None)
+        if paint is not None:
+            paint.connect(self._painted)
         self._set_status(
             f"{self.scene.field} field of {self._scene_layer.name} in "
             f"{self._job_result['seconds']:.1f} s on {self.scene.renderer}"
         )
         self.render_now(full=True)
+
+    def _painted(self, event: Any) -> None:
+        """A paint stroke on the Labels layer: its box is kept, and the surface brought up to
+        date once napari has written the stroke (it emits the event just before)."""
+        layer = self._scene_layer
+        if self.scene is None or layer is None or event.source is not layer:
+            return
+        shape = tuple(np.shape(layer.data))
+        box = paint_box(getattr(event, "value", None), shape)
+        if box is None:
+            return
+        if self._painted_box is not None:
+            box = tuple(
+                slice(min(a.start, b.start), max(a.stop, b.stop))
+                for a, b in zip(self._painted_box, box)
+            )
+        scheduled = self._painted_box is not None
+        self._painted_box = box
+        if not scheduled:
+            QTimer.singleShot(0, self._apply_paint)
+
+    def _apply_paint(self) -> None:
+        box, self._painted_box = self._painted_box, None
+        layer = self._scene_layer
+        if box is None or self.scene is None or layer is None:
+            return
+        started = time.perf_counter()
+        try:
+            self.scene.update_region(tuple(s.start for s in box), np.asarray(layer.data[box]))
+        except ValueError as e:
+            self._set_status(str(e), error=True)
+            return
+        if self.scene.colors:
+            # A label new to the scene takes the layer's colour.
+            self.scene.set_colors(label_colours(layer, list(self.scene.colors)))
+        self.render_now(full=True)
+        self._set_status(f"painted: surface updated in {time.perf_counter() - started:.2f} s")
 
     def _recolour(self, *_: object) -> None:
         """The Labels layer's colours changed: recolour the surface (nothing is preprocessed)."""

@@ -54,6 +54,11 @@ class Scene:
     def update_region(
         self, origin: list[int], size: list[int], inside: npt.NDArray[np.bool_]
     ) -> tuple[float, float]: ...
+    def update_labels(
+        self, origin: list[int], size: list[int], values: npt.NDArray[np.int64]
+    ) -> tuple[float, float]: ...
+    @property
+    def labelled(self) -> bool: ...
     def frame(
         self,
         width: int,

@@ -2,7 +2,11 @@
 //! inside (a rule, or a selection of labels with their colours), the field preprocessed from
 //! them, a renderer holding it (on the GPU the bricks stay on the device from frame to frame),
 //! and the camera that frames the mask. Files are the caller's business: a scene starts from a
-//! [`Volume`] or a [`Mask`].
+//! [`Volume`] or a [`Mask`]. Live edits of an editable scene: `edit`.
+
+mod edit;
+pub use edit::UpdateReport;
+use edit::{EditLabels, Editable};
 
 use crate::cpu::CpuRenderer;
 use crate::field::edit::VoxelBox;
@@ -136,22 +140,6 @@ pub struct DeviceSummary {
     pub label_bytes: usize,
 }
 
-/// What an editable scene keeps: the mask on the field's grid (padded by [`PAD`]) and the field.
-struct Editable {
-    padded: Mask,
-    field: Field,
-}
-
-/// What [`Scene::update_region`] did.
-#[derive(Debug, Clone, PartialEq)]
-pub struct UpdateReport {
-    /// The field voxels (padded grid) whose values were recomputed.
-    pub recomputed: VoxelBox,
-    /// Seconds spent on the field, and on handing it to the renderer.
-    pub field_seconds: f64,
-    pub renderer_seconds: f64,
-}
-
 /// A preprocessed field in a renderer, with the world bounds of the mask it came from.
 pub struct Scene {
     renderer: Box<dyn Renderer + Send>,
@@ -182,7 +170,14 @@ impl Scene {
         let surface = memory::surface_voxels(&selected.mask);
         memory::check_preprocessing(vol.dims, item, opts.kind, labelled, Some(surface))
             .map_err(SceneError::Memory)?;
-        Scene::from_mask(selected.mask, selected.labels, opts, progress)
+        let mut scene = Scene::from_mask(selected.mask, selected.labels, opts, progress)?;
+        if let (Some(LabelSet::List(_)), Some(ed)) = (&selection.labels, scene.editable.as_mut()) {
+            // A chosen list of labels: an edit's other values are outside.
+            if let Some(l) = ed.labels.as_mut() {
+                l.takes_new = false;
+            }
+        }
+        Ok(scene)
     }
 
     /// Preprocess a mask (with its labels; the mask is dropped once padded) and hand the field
@@ -193,103 +188,23 @@ impl Scene {
         opts: &SceneOptions,
         progress: &dyn Progress,
     ) -> Result<Scene, SceneError> {
-        if opts.editable && labels.is_none() {
+        if opts.editable {
             let padded = pad_mask(&mask, PAD);
             drop(mask);
             let field = Field::from_padded_mask_with(padded.clone(), opts.kind, progress)?;
-            let mut scene = Scene::from_field(field.clone(), None, opts)?;
-            scene.editable = Some(Editable { padded, field });
+            let mut scene = Scene::from_field(field.clone(), labels.clone(), opts)?;
+            scene.editable = Some(Editable {
+                padded,
+                field,
+                labels: labels.map(|labels| EditLabels {
+                    labels,
+                    takes_new: true,
+                }),
+            });
             return Ok(scene);
         }
         let field = Field::from_owned_mask_with(mask, opts.kind, progress)?;
         Scene::from_field(field, labels, opts)
-    }
-
-    /// Replace the mask inside the box at voxel `origin` (of the volume's grid) of `size`
-    /// voxels by `inside` (x fastest), and bring the field and the renderer up to date: the
-    /// gray and binary fields are recomputed only as far as the change reaches, the smooth
-    /// field solved again within [`crate::field::smooth::EDIT_APRON`] voxels of it
-    /// (`field::edit`). The scene must have been made editable
-    /// ([`SceneOptions::editable`]) and without labels.
-    pub fn update_region(
-        &mut self,
-        origin: [usize; 3],
-        size: [usize; 3],
-        inside: &[bool],
-        progress: &dyn Progress,
-    ) -> Result<UpdateReport, SceneError> {
-        let Some(ed) = self.editable.as_mut() else {
-            return Err(SceneError::Input(
-                "the scene was not made editable (with labels, scenes are not)".into(),
-            ));
-        };
-        let dims = ed.padded.dims.map(|n| n - 2 * PAD);
-        if (0..3).any(|a| origin[a].checked_add(size[a]).is_none_or(|e| e > dims[a])) {
-            return Err(SceneError::Input(format!(
-                "the edit box {}×{}×{} at ({}, {}, {}) is not inside the volume's {}×{}×{} voxels",
-                size[0],
-                size[1],
-                size[2],
-                origin[0],
-                origin[1],
-                origin[2],
-                dims[0],
-                dims[1],
-                dims[2]
-            )));
-        }
-        if inside.len() != size[0] * size[1] * size[2] {
-            return Err(SceneError::Input(format!(
-                "{} values for an edit box of {}×{}×{} voxels",
-                inside.len(),
-                size[0],
-                size[1],
-                size[2]
-            )));
-        }
-        let t = std::time::Instant::now();
-        let [nx, ny, _] = ed.padded.dims;
-        // Swap the box's rows with `box_values`: afterwards it holds the old mask there.
-        let mut box_values = inside.to_vec();
-        let swap_box = |mask: &mut Mask, values: &mut [bool]| {
-            for k in 0..size[2] {
-                for j in 0..size[1] {
-                    let row = &mut values[size[0] * (j + size[1] * k)..][..size[0]];
-                    let at =
-                        origin[0] + PAD + nx * (origin[1] + PAD + j + ny * (origin[2] + PAD + k));
-                    mask.inside[at..at + size[0]].swap_with_slice(row);
-                }
-            }
-        };
-        swap_box(&mut ed.padded, &mut box_values);
-        let changed = VoxelBox {
-            lo: origin.map(|x| x + PAD),
-            hi: [0, 1, 2].map(|a| origin[a] + size[a] + PAD),
-        };
-        let recomputed = match ed.field.update_region(&ed.padded, changed, progress) {
-            Ok(r) => r,
-            Err(Cancelled) => {
-                // The field was left as it was: so is the mask.
-                swap_box(&mut ed.padded, &mut box_values);
-                return Err(SceneError::Cancelled);
-            }
-        };
-        let Some(bounds) = ed.field.inside_bounds_world() else {
-            return Err(SceneError::Input(
-                "the edit leaves no surface: the scene keeps the edited mask but still draws the one before".into(),
-            ));
-        };
-        let field_seconds = t.elapsed().as_secs_f64();
-        let t = std::time::Instant::now();
-        self.renderer
-            .update_field(&ed.field, &recomputed)
-            .map_err(|e| SceneError::Device(format!("{e:#}")))?;
-        self.bounds = bounds;
-        Ok(UpdateReport {
-            recomputed,
-            field_seconds,
-            renderer_seconds: t.elapsed().as_secs_f64(),
-        })
     }
 
     /// A renderer for a field already made.
@@ -370,7 +285,10 @@ impl Scene {
 
     /// The selected labels (ascending) and their colours.
     pub fn label_colours(&self) -> Vec<(i64, [f64; 3])> {
-        self.palette.iter().skip(1).copied().collect()
+        // Ascending by value (a live edit appends the labels it adds).
+        let mut c: Vec<(i64, [f64; 3])> = self.palette.iter().skip(1).copied().collect();
+        c.sort_by_key(|p| p.0);
+        c
     }
 
     /// New colours for some of the selected labels (the others keep theirs), without
@@ -409,8 +327,22 @@ impl Renderer for Scene {
         self.editable = None;
         Ok(())
     }
+    /// A field edited elsewhere: the scene's own editable state no longer matches it.
+    fn update_field(
+        &mut self,
+        field: &Field,
+        changed: &VoxelBox,
+        labels: Option<&FieldLabels>,
+    ) -> anyhow::Result<()> {
+        self.renderer.update_field(field, changed, labels)?;
+        self.editable = None;
+        Ok(())
+    }
     fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> anyhow::Result<()> {
         self.renderer.set_label_colours(colours)?;
+        if let Some(l) = self.editable.as_mut().and_then(|e| e.labels.as_mut()) {
+            l.labels.colours = colours.to_vec();
+        }
         for (p, &c) in self.palette.iter_mut().zip(colours) {
             p.1 = c;
         }
