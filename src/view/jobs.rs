@@ -162,57 +162,69 @@ impl Jobs {
     }
 
     /// Read `path` again after it changed on disk (`tricast view --watch`). When the new mask
-    /// is on the grid of `shown` (the mask and the final field on screen) and without labels,
-    /// only the box where the masks differ is recomputed (`Field::update_region`, the smooth
-    /// field in a window around it); otherwise the file is preprocessed as on opening. Nothing
-    /// is sent when the mask is unchanged.
+    /// is on the grid of what is `shown` (and labelled as it is), only the box where the masks
+    /// differ is recomputed (`Field::update_region`, the smooth field in a window around it),
+    /// and new labels come with it; otherwise the file is preprocessed as on opening. Nothing
+    /// is sent when neither the mask nor the labels changed.
     pub fn reload(
         &self,
         path: PathBuf,
         rule: MaskRule,
         labels: Option<LabelSet>,
         kind: FieldKind,
-        shown: Option<(Arc<Mask>, Arc<Field>)>,
+        shown: Option<Shown>,
     ) {
         self.spawn(move |w| {
             let read = read_mask(w, &path, rule, labels.as_ref(), kind)?;
-            let local = shown.filter(|(old, field)| {
-                read.labels.is_none()
-                    && old.dims == read.mask.dims
-                    && old.affine == read.mask.affine
-                    && field.kind == kind
+            let local = shown.filter(|s| {
+                s.labels.is_some() == read.labels.is_some()
+                    && s.mask.dims == read.mask.dims
+                    && s.mask.affine == read.mask.affine
+                    && s.field.kind == kind
             });
-            let Some((old, field)) = local else {
+            let Some(shown) = local else {
                 let mask = read.mask.clone();
                 w.send(read.opened(path, true));
                 w.check()?;
                 return prepare_fields(w, &mask, kind);
             };
-            let Some((lo, hi)) = old.differing_box(&read.mask) else {
-                return Ok(());
+            let mask_box = shown.mask.differing_box(&read.mask);
+            let relabelled = match (&shown.labels, &read.labels) {
+                (Some(a), Some(b)) => a.map.index != b.map.index || a.map.values != b.map.values,
+                _ => false,
             };
+            if mask_box.is_none() && !relabelled {
+                return Ok(());
+            }
             let t = Instant::now();
             w.set_stage(Some("updating the field".into()), 0);
-            let mut field = (*field).clone();
-            let changed = VoxelBox {
-                lo: lo.map(|x| x + PAD),
-                hi: hi.map(|x| x + PAD),
-            };
             let stale = |_| "superseded".to_string();
-            field
-                .update_region(&pad_mask(&read.mask, PAD), changed, w)
-                .map_err(stale)?;
-            if field.inside_bounds_world().is_none() {
-                return Err(
-                    "the changed file leaves no surface: still showing the one before".into(),
-                );
-            }
+            let field = match mask_box {
+                None => shown.field,
+                Some((lo, hi)) => {
+                    let mut field = (*shown.field).clone();
+                    let changed = VoxelBox {
+                        lo: lo.map(|x| x + PAD),
+                        hi: hi.map(|x| x + PAD),
+                    };
+                    field
+                        .update_region(&pad_mask(&read.mask, PAD), changed, w)
+                        .map_err(stale)?;
+                    if field.inside_bounds_world().is_none() {
+                        return Err(
+                            "the changed file leaves no surface: still showing the one before"
+                                .into(),
+                        );
+                    }
+                    Arc::new(field)
+                }
+            };
             let layout = BrickLayout::new_with(&field, w).map_err(stale)?;
             w.send(read.opened(path, true));
             w.send(Event::Field {
                 kind,
                 prepared: Box::new(Prepared {
-                    field: Arc::new(field),
+                    field,
                     layout,
                     seconds: t.elapsed().as_secs_f64(),
                 }),
@@ -238,6 +250,13 @@ impl Jobs {
             }
         });
     }
+}
+
+/// What the view shows, for a reload to compare with: the mask, its final field and labels.
+pub struct Shown {
+    pub mask: Arc<Mask>,
+    pub field: Arc<Field>,
+    pub labels: Option<Arc<FieldLabels>>,
 }
 
 /// A volume read and masked.
@@ -440,10 +459,19 @@ mod tests {
         else {
             panic!("expected the mask and the field");
         };
-        let shown = Some((mask.clone(), prepared.field.clone()));
+        let shown = Some(Shown {
+            mask: mask.clone(),
+            field: prepared.field.clone(),
+            labels: None,
+        });
         let before = prepared.field.values.to_dense();
         // Unchanged on disk: nothing to show.
-        jobs.reload(path.clone(), MaskRule::NonZero, None, kind, shown.clone());
+        let again = shown.as_ref().map(|s| Shown {
+            mask: s.mask.clone(),
+            field: s.field.clone(),
+            labels: None,
+        });
+        jobs.reload(path.clone(), MaskRule::NonZero, None, kind, again);
         assert!(wait_for(&jobs, 1, 2).is_empty());
         // A bump on the sphere's +x side.
         write_sphere(&dir, |i, j, k| {
@@ -461,6 +489,63 @@ mod tests {
         let fresh = Field::from_mask(mask, kind);
         assert_eq!(prepared.field.values.to_dense(), fresh.values.to_dense());
         assert_ne!(fresh.values.to_dense(), before, "the change shows");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_reload_of_new_labels_brings_them_with_the_field() {
+        let dir = std::env::temp_dir().join(format!("tricast-relabel-{}", std::process::id()));
+        let path = write_sphere(&dir, |_, _, _| None);
+        let jobs = Jobs::new();
+        let kind = FieldKind::default();
+        jobs.open(path.clone(), MaskRule::NonZero, Some(LabelSet::All), kind);
+        let events = wait_for(&jobs, 2, 60);
+        let (
+            Event::Opened {
+                mask,
+                labels: Some(labels),
+                ..
+            },
+            Event::Field { prepared, .. },
+        ) = (&events[0], &events[1])
+        else {
+            panic!("expected the labelled mask and the field");
+        };
+        assert_eq!(labels.map.values, vec![0, 1]);
+        let shown = Shown {
+            mask: mask.clone(),
+            field: prepared.field.clone(),
+            labels: Some(labels.clone()),
+        };
+        let field_before = prepared.field.clone();
+        // The sphere's +x half relabelled 2: the same mask, new labels.
+        let raw = std::fs::read("tests/data/analytic_sphere_64.raw").expect("raw");
+        write_sphere(&dir, |i, j, k| {
+            (i >= 32 && raw[i + 64 * (j + 64 * k)] != 0).then_some(2)
+        });
+        jobs.reload(
+            path.clone(),
+            MaskRule::NonZero,
+            Some(LabelSet::All),
+            kind,
+            Some(shown),
+        );
+        let events = wait_for(&jobs, 2, 60);
+        let (
+            Event::Opened {
+                labels: Some(labels),
+                reloaded,
+                ..
+            },
+            Event::Field { prepared, .. },
+        ) = (&events[0], &events[1])
+        else {
+            panic!("expected the new labels and the field");
+        };
+        assert!(*reloaded);
+        assert_eq!(labels.map.values, vec![0, 1, 2]);
+        // The mask did not change: the same field.
+        assert!(Arc::ptr_eq(&prepared.field, &field_before));
         std::fs::remove_dir_all(&dir).ok();
     }
 

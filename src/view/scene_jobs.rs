@@ -148,7 +148,11 @@ impl Running {
             path.display()
         );
         let shown = match (&self.scene.mask, &self.scene.field, self.scene.improving) {
-            (Some(mask), Some((field, _, _)), false) => Some((mask.clone(), field.clone())),
+            (Some(mask), Some((field, _, _)), false) => Some(jobs::Shown {
+                mask: mask.clone(),
+                field: field.clone(),
+                labels: self.scene.labels.clone(),
+            }),
             _ => None,
         };
         self.scene.improving = true;
