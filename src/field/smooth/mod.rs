@@ -49,6 +49,11 @@
 //!   ratio of the changes capped at [`MAX_EXTRAPOLATION_RATIO`]: three rounds then do what
 //!   four did (BENCHMARKS.md, session 9).
 //!
+//! - **Windows** (live edits, `field::edit`): the same rounds on a crop of the edited mask, with
+//!   the unknowns limited to a box around the edit ([`SmoothWindow`]); every region voxel beyond
+//!   the box keeps the old field's value, and each solve takes the shift the old field's solve
+//!   used instead of matching the volume again. Over the whole grid it is the whole solve.
+//!
 //! Values are in voxels (smallest spacing), negative inside; every voxel centre keeps the mask's
 //! sign, at least `margin` from zero (to the single precision the field is stored in).
 //!
