@@ -1,4 +1,4 @@
-//! Fixture helpers shared by the volume reader tests (`volume_formats.rs`, `volume_readers.rs`):
+//! Fixture helpers shared by the volume reader tests (`readers/`) and others:
 //! scratch directories, file writing, compression, and the one-line error check.
 #![allow(dead_code)]
 
