@@ -223,7 +223,7 @@ mod twins {
         ("axis_weights", include_str!("../interp/ray_poly.rs")),
         ("ray_polynomial", include_str!("../interp/ray_poly.rs")),
         ("poly_value_slope", include_str!("../interp/ray_poly.rs")),
-        ("cell_samples", include_str!("../field/gpu_layout.rs")),
+        ("cell_samples", include_str!("../field/gpu_layout/mod.rs")),
         ("cell_dims", include_str!("../field/mod.rs")),
         ("interp_gradient", include_str!("../cpu/pass1.rs")),
         ("cast_ray", include_str!("../cpu/pass1.rs")),

@@ -20,6 +20,9 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
+mod frame_buffers;
+use frame_buffers::FrameBuffers;
+
 const BINDINGS: u32 = BINDING_NAMES.len() as u32;
 const TIMESTAMPS: u32 = STAGE_NAMES.len() as u32 + 1;
 /// Queries in the pool: each timestamp is followed by a second one, whose value is not read.
@@ -31,18 +34,6 @@ const TIMESTAMPS: u32 = STAGE_NAMES.len() as u32 + 1;
 const QUERIES: u32 = 2 * TIMESTAMPS;
 /// The f32 bit pattern of the shader's NOT_CAST (−2.0).
 const NOT_CAST_BITS: u32 = 0xC000_0000;
-
-struct FrameBuffers {
-    width: usize,
-    height: usize,
-    hits: Buffer,
-    points: Buffer,
-    normals: Buffer,
-    rgba: Buffer,
-    counters: Buffer,
-    recast_list: Buffer,
-    recast_groups: Buffer,
-}
 
 /// What one finished frame measured, without reading the per-pixel buffers back.
 #[derive(Debug, Clone, Default)]
@@ -76,22 +67,6 @@ pub struct GpuRenderer {
     /// The brick layout on the device, kept for live edits ([`GpuRenderer::keep_layout`]):
     /// an edit then rebuilds only the bricks that read what changed.
     edit_layout: Option<BrickLayout>,
-}
-
-impl FrameBuffers {
-    fn destroy(&mut self, ctx: &GpuContext) {
-        for b in [
-            &mut self.hits,
-            &mut self.points,
-            &mut self.normals,
-            &mut self.rgba,
-            &mut self.counters,
-            &mut self.recast_list,
-            &mut self.recast_groups,
-        ] {
-            b.destroy(ctx);
-        }
-    }
 }
 
 /// Workgroups of pass 1 for a mode: only the pixels it casts.
@@ -216,97 +191,6 @@ impl GpuRenderer {
                 ctx,
             })
         }
-    }
-
-    fn ensure_frame_buffers(&mut self, w: usize, h: usize) -> Result<()> {
-        if self
-            .frame
-            .as_ref()
-            .is_some_and(|f| f.width == w && f.height == h)
-        {
-            return Ok(());
-        }
-        if let Some(mut old) = self.frame.take() {
-            old.destroy(&self.ctx);
-        }
-        let n = (w * h) as u64;
-        let ctx = &self.ctx;
-        let st = vk::BufferUsageFlags::STORAGE_BUFFER;
-        let f = FrameBuffers {
-            width: w,
-            height: h,
-            hits: Buffer::new(
-                ctx,
-                "hits",
-                4 * n,
-                st | vk::BufferUsageFlags::TRANSFER_DST,
-                MemoryLocation::GpuOnly,
-            )?,
-            points: Buffer::new(ctx, "points", 16 * n, st, MemoryLocation::GpuToCpu)?,
-            normals: Buffer::new(ctx, "normals", 16 * n, st, MemoryLocation::GpuToCpu)?,
-            rgba: Buffer::new(
-                ctx,
-                "rgba",
-                4 * n,
-                st | vk::BufferUsageFlags::TRANSFER_SRC,
-                MemoryLocation::GpuToCpu,
-            )?,
-            counters: Buffer::new(
-                ctx,
-                "counters",
-                16,
-                st | vk::BufferUsageFlags::TRANSFER_DST,
-                MemoryLocation::GpuToCpu,
-            )?,
-            recast_list: Buffer::new(ctx, "recast list", 4 * n, st, MemoryLocation::GpuOnly)?,
-            recast_groups: Buffer::new(
-                ctx,
-                "recast groups",
-                16,
-                st | vk::BufferUsageFlags::INDIRECT_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
-                MemoryLocation::GpuOnly,
-            )?,
-        };
-        // By the names the WGSL gives them (`shaders::BINDING_NAMES`).
-        let bufs: [(&str, &Buffer); BINDINGS as usize] = [
-            ("P", &self.params_buffer),
-            ("brick_table", &self.field.table),
-            ("brick_values", &self.field.values),
-            ("brick_cells", &self.field.cells),
-            ("hits", &f.hits),
-            ("points", &f.points),
-            ("normals", &f.normals),
-            ("rgba", &f.rgba),
-            ("counters", &f.counters),
-            ("recast_list", &f.recast_list),
-            ("recast_groups", &f.recast_groups),
-            ("label_bricks", &self.field.label_bricks),
-            ("palette", &self.field.palette),
-        ];
-        let mut infos = Vec::with_capacity(bufs.len());
-        for (name, b) in bufs {
-            let binding = binding_of(name).with_context(|| format!("no binding named {name}"))?;
-            let info = [vk::DescriptorBufferInfo {
-                buffer: b.raw,
-                offset: 0,
-                range: vk::WHOLE_SIZE,
-            }];
-            infos.push((binding, info));
-        }
-        let writes: Vec<vk::WriteDescriptorSet> = infos
-            .iter()
-            .map(|(binding, info)| {
-                vk::WriteDescriptorSet::default()
-                    .dst_set(self.descriptor_set)
-                    .dst_binding(*binding)
-                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
-                    .buffer_info(info)
-            })
-            .collect();
-        // SAFETY: the set is not in use (every frame waits for its fence).
-        unsafe { self.ctx.device.update_descriptor_sets(&writes, &[]) };
-        self.frame = Some(f);
-        Ok(())
     }
 
     /// The pipeline of `stage` for the frame's constants, compiled the first time it is asked for.
