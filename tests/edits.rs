@@ -47,6 +47,18 @@ fn edited(mask: &Mask) -> Mask {
     })
 }
 
+/// 64×64 frames of the edited scene and the fresh one, from the fresh one's default camera.
+fn frames(scene: &mut Scene, fresh: &mut Scene) -> (Frame, Frame) {
+    let cam = fresh
+        .camera(&CameraRequest::default(), 1.0)
+        .expect("camera");
+    let s = RenderSettings::new(64, 64, cam);
+    (
+        scene.render(&s).expect("frame"),
+        fresh.render(&s).expect("frame"),
+    )
+}
+
 /// Pixels hit in one frame only, and the largest angle between the normals (degrees) where
 /// both hit.
 fn frame_difference(a: &Frame, b: &Frame) -> (usize, f64) {
@@ -88,14 +100,7 @@ fn check(backend: Backend) {
         let mut fresh =
             Scene::from_mask(edited(&sphere()), None, &fresh_opts, &NoProgress).expect("scene");
         assert_eq!(scene.bounds_world(), fresh.bounds_world(), "{kind:?}");
-        let cam = fresh
-            .camera(&CameraRequest::default(), 1.0)
-            .expect("camera");
-        let s = RenderSettings::new(64, 64, cam);
-        let (a, b) = (
-            scene.render(&s).expect("frame"),
-            fresh.render(&s).expect("frame"),
-        );
+        let (a, b) = frames(&mut scene, &mut fresh);
         if kind == smooth {
             // Solved again near the box only, the rest kept with its boundary shifts
             // (`field::edit`): the same picture but for hundredths of a voxel (measured: two
@@ -281,14 +286,7 @@ fn check_labels(backend: Backend, set: LabelSet) {
     let mut fresh =
         Scene::from_volume(&edited, &selection, &fresh_opts, &NoProgress).expect("scene");
     assert_eq!(scene.bounds_world(), fresh.bounds_world());
-    let cam = fresh
-        .camera(&CameraRequest::default(), 1.0)
-        .expect("camera");
-    let s = RenderSettings::new(64, 64, cam);
-    let (a, b) = (
-        scene.render(&s).expect("frame"),
-        fresh.render(&s).expect("frame"),
-    );
+    let (a, b) = frames(&mut scene, &mut fresh);
     assert_eq!(a.hits, b.hits, "{set:?} on {backend:?}");
     assert_eq!(a.labels, b.labels, "{set:?} on {backend:?}");
     assert_eq!(a.rgba, b.rgba, "{set:?} on {backend:?}");

@@ -28,6 +28,30 @@ pub(crate) struct PyScene {
 }
 
 impl PyScene {
+    /// A live edit with `values` (copied out of the array), run with the GIL released.
+    fn edit<T: numpy::Element + Copy + Send>(
+        &self,
+        py: Python<'_>,
+        values: &Bound<'_, PyArray1<T>>,
+        what: &str,
+        apply: impl FnOnce(
+                &mut Scene,
+                &[T],
+            ) -> Result<tricast::scene::UpdateReport, tricast::scene::SceneError>
+            + Send,
+    ) -> PyResult<(f64, f64)> {
+        let values: Vec<T> = values
+            .readonly()
+            .as_slice()
+            .map_err(|_| value_error(format!("{what} must be contiguous")))?
+            .to_vec();
+        let mut guard = self.lock()?;
+        let scene: &mut Scene = &mut guard;
+        py.detach(move || apply(scene, &values))
+            .map(|r| (r.field_seconds, r.renderer_seconds))
+            .map_err(scene_error)
+    }
+
     fn lock(&self) -> PyResult<std::sync::MutexGuard<'_, Scene>> {
         self.scene
             .lock()
@@ -245,19 +269,9 @@ impl PyScene {
         size: [usize; 3],
         inside: &Bound<'_, PyArray1<bool>>,
     ) -> PyResult<(f64, f64)> {
-        let values: Vec<bool> = inside
-            .readonly()
-            .as_slice()
-            .map_err(|_| value_error("the mask must be contiguous"))?
-            .to_vec();
-        let mut guard = self.lock()?;
-        let scene: &mut Scene = &mut guard;
-        let report = py.detach(move || {
-            scene.update_region(origin, size, &values, &tricast::progress::NoProgress)
-        });
-        report
-            .map(|r| (r.field_seconds, r.renderer_seconds))
-            .map_err(scene_error)
+        self.edit(py, inside, "the mask", move |scene, v| {
+            scene.update_region(origin, size, v, &tricast::progress::NoProgress)
+        })
     }
 
     /// Replace the label values inside the box at voxel `origin` (x, y, z) of `size` voxels by
@@ -270,19 +284,9 @@ impl PyScene {
         size: [usize; 3],
         values: &Bound<'_, PyArray1<i64>>,
     ) -> PyResult<(f64, f64)> {
-        let values: Vec<i64> = values
-            .readonly()
-            .as_slice()
-            .map_err(|_| value_error("the labels must be contiguous"))?
-            .to_vec();
-        let mut guard = self.lock()?;
-        let scene: &mut Scene = &mut guard;
-        let report = py.detach(move || {
-            scene.update_labels(origin, size, &values, &tricast::progress::NoProgress)
-        });
-        report
-            .map(|r| (r.field_seconds, r.renderer_seconds))
-            .map_err(scene_error)
+        self.edit(py, values, "the labels", move |scene, v| {
+            scene.update_labels(origin, size, v, &tricast::progress::NoProgress)
+        })
     }
 
     /// Whether the scene colours its hits by label.
