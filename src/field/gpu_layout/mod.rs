@@ -50,6 +50,31 @@ fn candidate_bits(field: &Field, o: [usize; 3], cd: [usize; 3]) -> [u32; BRICK_B
     bits
 }
 
+/// Call `mark` with every brick (of a grid of `bd` bricks) that a candidate cell of brick `bc`
+/// (its candidate bits `bits`) lies within one cell of: the bricks stored because of it.
+fn for_each_near(
+    bc: [usize; 3],
+    bits: &[u32; BRICK_BITS_WORDS],
+    bd: [usize; 3],
+    mut mark: impl FnMut([usize; 3]),
+) {
+    let reach = neighbour_reach(bits);
+    for dz in 0..3 {
+        for dy in 0..3 {
+            for dx in 0..3 {
+                if reach & (1 << (dx + 3 * (dy + 3 * dz))) == 0 {
+                    continue;
+                }
+                let n = [bc[0] + dx, bc[1] + dy, bc[2] + dz];
+                if n.contains(&0) || (0..3).any(|a| n[a] > bd[a]) {
+                    continue;
+                }
+                mark([n[0] - 1, n[1] - 1, n[2] - 1]);
+            }
+        }
+    }
+}
+
 /// The stored values of the brick with cell origin `origin` (its apron, clamped at the grid's
 /// border), rows packed as [`ROW_WORDS`] words.
 fn brick_values(field: &Field, origin: [usize; 3], vals: &mut [u32]) {
@@ -167,21 +192,9 @@ impl BrickLayout {
         for (n, (b, bits)) in candidates.iter().enumerate() {
             bits_of[*b] = n as u32;
             let bc = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])];
-            let reach = neighbour_reach(bits);
-            for dz in 0..3 {
-                for dy in 0..3 {
-                    for dx in 0..3 {
-                        if reach & (1 << (dx + 3 * (dy + 3 * dz))) == 0 {
-                            continue;
-                        }
-                        let nbc = [bc[0] + dx, bc[1] + dy, bc[2] + dz];
-                        if nbc.contains(&0) || (0..3).any(|a| nbc[a] > bd[a]) {
-                            continue;
-                        }
-                        near[(nbc[0] - 1) + bd[0] * ((nbc[1] - 1) + bd[1] * (nbc[2] - 1))] = true;
-                    }
-                }
-            }
+            for_each_near(bc, bits, bd, |n| {
+                near[n[0] + bd[0] * (n[1] + bd[1] * n[2])] = true;
+            });
         }
         let mut table = vec![EMPTY; nb];
         let mut origins = Vec::new();

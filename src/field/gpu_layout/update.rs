@@ -46,32 +46,39 @@ impl BrickLayout {
             std::array::from_fn(|w| self.cells[s + w])
         };
         // Whether each brick within one of the range is stored: a candidate cell lies within
-        // one cell of it.
+        // one cell of it, so the candidates within one more brick decide.
         let near_lo = lo.map(|x| x.saturating_sub(1));
         let near_hi = [0, 1, 2].map(|a| (hi[a] + 1).min(bd[a]));
-        let mut stored_now = Vec::new();
+        let nd = [0, 1, 2].map(|a| near_hi[a] - near_lo[a]);
+        let local = |b: [usize; 3]| -> Option<usize> {
+            (0..3)
+                .all(|a| b[a] >= near_lo[a] && b[a] < near_hi[a])
+                .then(|| {
+                    (b[0] - near_lo[0])
+                        + nd[0] * ((b[1] - near_lo[1]) + nd[1] * (b[2] - near_lo[2]))
+                })
+        };
+        let mut near = vec![false; nd[0] * nd[1] * nd[2]];
+        for bz in near_lo[2].saturating_sub(1)..(near_hi[2] + 1).min(bd[2]) {
+            for by in near_lo[1].saturating_sub(1)..(near_hi[1] + 1).min(bd[1]) {
+                for bx in near_lo[0].saturating_sub(1)..(near_hi[0] + 1).min(bd[0]) {
+                    let bits = bits_of(brick([bx, by, bz]));
+                    if bits != none {
+                        for_each_near([bx, by, bz], &bits, bd, |n| {
+                            if let Some(l) = local(n) {
+                                near[l] = true;
+                            }
+                        });
+                    }
+                }
+            }
+        }
+        let mut stored_now = Vec::with_capacity(near.len());
         for bz in near_lo[2]..near_hi[2] {
             for by in near_lo[1]..near_hi[1] {
                 for bx in near_lo[0]..near_hi[0] {
-                    let mut near = false;
-                    for dz in 0..3 {
-                        for dy in 0..3 {
-                            for dx in 0..3 {
-                                let n = [bx + dx, by + dy, bz + dz];
-                                if n.contains(&0) || (0..3).any(|a| n[a] > bd[a]) {
-                                    continue;
-                                }
-                                let n = [n[0] - 1, n[1] - 1, n[2] - 1];
-                                // The offset from the neighbour towards this brick.
-                                let back = (2 - dx) + 3 * ((2 - dy) + 3 * (2 - dz));
-                                let bits = bits_of(brick(n));
-                                if bits != none && neighbour_reach(&bits) & (1 << back) != 0 {
-                                    near = true;
-                                }
-                            }
-                        }
-                    }
-                    stored_now.push(([bx, by, bz], near));
+                    let b = [bx, by, bz];
+                    stored_now.push((b, local(b).is_some_and(|l| near[l])));
                 }
             }
         }
