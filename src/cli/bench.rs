@@ -1,7 +1,7 @@
 //! `tricast bench`: time every casting mode per backend and image size, as a Markdown table
 //! like the paper's Table 1.
 
-use super::common::{input_path, load_input, make_field, parse_size, FieldArgs, MaskArgs};
+use super::common::{input_path, load_field, parse_size, FieldArgs, MaskArgs};
 use super::render::{make_labelled_renderer, Backend, CameraArgs, ClipArgs, BUNNY_VIEW};
 use anyhow::Result;
 use glam::DVec3;
@@ -9,14 +9,16 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 use tricast::cpu::CpuRenderer;
-use tricast::field::Field;
+use tricast::field::{store, Field};
+use tricast::progress::NoProgress;
 use tricast::render::Renderer;
 use tricast::render::{Filter, Mode, NormalMethod, RenderSettings, RenderStats};
 
 /// The backends `bench` can time.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BenchArgs {
-    /// Volume file (.nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, .raw/.json); default: the bundled bunny.
+    /// Volume file (.nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, .raw/.json, Zarr) or tricast
+    /// store; default: the bundled bunny.
     pub file: Option<PathBuf>,
     /// Image size; may be given several times [default: 300x300 and 1024x768].
     #[arg(long = "size", value_name = "WxH", value_parser = parse_size)]
@@ -124,16 +126,29 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     }
     let kind = a.field.kind()?;
     let clip = a.clip.planes()?;
-    let input = load_input(&path, &a.mask, kind, false)?;
-    let mask = input.mask;
-    let field = make_field(mask.clone(), kind, &path, false)?;
+    let input = load_field(&path, &a.mask, kind, a.field.explicit(), true, false)?;
+    let field = input.field;
+    let kind = field.kind;
+    let Some(mask) = input.mask else {
+        anyhow::bail!("{}: no mask came with the field", path.display());
+    };
+    // A store's own field is timed as it is got: opened, not preprocessed.
+    let opened = store::is_store(&path)
+        && store::info(&path).map_err(anyhow::Error::msg)?.kind == kind;
     let prep: Vec<f64> = (0..3)
-        .map(|_| {
+        .map(|_| -> Result<f64> {
             let t = Instant::now();
-            drop(CpuRenderer::new(Field::from_mask(&mask, kind)));
-            ms_since(t)
+            let f = if opened {
+                store::open(&path, false, &NoProgress)
+                    .map_err(anyhow::Error::msg)?
+                    .field
+            } else {
+                Field::from_mask(&mask, kind)
+            };
+            drop(CpuRenderer::new(f));
+            Ok(ms_since(t))
         })
-        .collect();
+        .collect::<Result<_>>()?;
     let sizes = if a.sizes.is_empty() {
         DEFAULT_SIZES.to_vec()
     } else {
@@ -150,10 +165,15 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     let [nx, ny, nz] = mask.dims;
     println!("input: {} ({nx}×{ny}×{nz})", path.display());
     println!(
-        "field: {}, filter {}, {} normals; preprocessing (field + CPU grid) {:.1} ms (median of 3)",
+        "field: {}, filter {}, {} normals; {} (field + CPU grid) {:.1} ms (median of 3)",
         kind.name(),
         a.filter.name(),
         a.normals.name(),
+        if opened {
+            "opening the store"
+        } else {
+            "preprocessing"
+        },
         median(&prep)
     );
     println!(

@@ -4,7 +4,7 @@ use anyhow::{bail, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use tricast::field::{memory, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use tricast::field::{memory, store, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 use tricast::scene::{Selected, Selection};
 use tricast::volume::{self, format_runs, LabelSet, Mask, MaskRule};
 
@@ -183,10 +183,11 @@ pub enum FieldChoice {
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct FieldArgs {
-    /// Which field the surface is the zero set of: the smooth one by default (seconds for a
-    /// mask of 256³); the gray one is the paper's, ready in a fraction of that.
-    #[arg(long, value_enum, default_value_t = FieldChoice::Smooth)]
-    pub field: FieldChoice,
+    /// Which field the surface is the zero set of [default: smooth, or a store's own]: the
+    /// smooth one takes seconds for a mask of 256³; the gray one is the paper's, ready in a
+    /// fraction of that.
+    #[arg(long, value_enum)]
+    pub field: Option<FieldChoice>,
     /// Weight of the neighbour-count term of the gray field (0 = pure distance).
     #[arg(long, default_value_t = DEFAULT_H_WEIGHT)]
     pub h_weight: f64,
@@ -196,11 +197,16 @@ pub struct FieldArgs {
 }
 
 impl FieldArgs {
+    /// Was a field named (rather than the default, or a store's own, taken)?
+    pub fn explicit(&self) -> bool {
+        self.field.is_some()
+    }
+
     pub fn kind(&self) -> Result<FieldKind> {
         if !self.h_weight.is_finite() || !self.h_offset.is_finite() {
             bail!("--h-weight and --h-offset must be finite numbers");
         }
-        Ok(match self.field {
+        Ok(match self.field.unwrap_or(FieldChoice::Smooth) {
             FieldChoice::Gray => FieldKind::Gray {
                 h_weight: self.h_weight,
                 h_offset: self.h_offset,
@@ -211,6 +217,89 @@ impl FieldArgs {
             },
         })
     }
+}
+
+/// What a command draws: the field, the labels colouring it, and the mask it was made from.
+pub struct Drawn {
+    pub field: Field,
+    pub labels: Option<FieldLabels>,
+    /// Only when asked for ([`load_field`]'s `with_mask`).
+    pub mask: Option<Mask>,
+}
+
+/// The field `path` gives: a store's own (`tricast preprocess`), or its mask preprocessed
+/// again when `explicit` asks for another kind; else the volume file loaded, masked and
+/// preprocessed into `kind`. The mask options belong to volume files: a store holds its
+/// selection.
+pub fn load_field(
+    path: &Path,
+    args: &MaskArgs,
+    kind: FieldKind,
+    explicit: bool,
+    with_mask: bool,
+    verbose: bool,
+) -> Result<Drawn> {
+    if !store::is_store(path) {
+        let input = load_input(path, args, kind, verbose)?;
+        let mask = with_mask.then(|| input.mask.clone());
+        let field = make_field(input.mask, kind, path, verbose)?;
+        return Ok(Drawn {
+            field,
+            labels: input.labels,
+            mask,
+        });
+    }
+    if args.label.is_some()
+        || args.labels.is_some()
+        || args.threshold.is_some()
+        || args.level.is_some()
+        || args.colors.is_some()
+    {
+        bail!(
+            "{} is a tricast store: its mask and labels were chosen when it was written (tricast preprocess); --label, --labels, --threshold, --level and --colors apply to volume files",
+            path.display()
+        );
+    }
+    let t = Instant::now();
+    let stored_kind = store::info(path).map_err(anyhow::Error::msg)?.kind;
+    let again = explicit && stored_kind != kind;
+    let bars = super::progress::Bars::stderr();
+    let stored = store::open(path, with_mask || again, &bars).map_err(anyhow::Error::msg)?;
+    drop(bars);
+    if verbose {
+        eprintln!(
+            "opened the store {} ({} field of {}, {} stored blocks) in {:.0} ms",
+            path.display(),
+            stored_kind.name(),
+            stored.source,
+            stored.field.values.stored_blocks(),
+            t.elapsed().as_secs_f64() * 1e3
+        );
+    }
+    let mask = match stored.mask {
+        Some(mask) if again => mask,
+        mask => {
+            return Ok(Drawn {
+                field: stored.field,
+                labels: stored.labels,
+                mask,
+            })
+        }
+    };
+    if verbose {
+        eprintln!(
+            "the store holds the {} field: preprocessing its mask into the {} field",
+            stored_kind.name(),
+            kind.name()
+        );
+    }
+    let kept = with_mask.then(|| mask.clone());
+    let field = make_field(mask, kind, path, verbose)?;
+    Ok(Drawn {
+        field,
+        labels: stored.labels,
+        mask: kept,
+    })
 }
 
 /// Preprocess a mask into a field (the mask is dropped once padded); errors when no surface

@@ -1,7 +1,7 @@
 //! `tricast compare`: the same frame from the GPU and the CPU reference, and how far apart they
 //! are (SPEC §7). Exits 1 past the thresholds below.
 
-use super::common::{input_path, load_input, make_field};
+use super::common::{input_path, load_field};
 use super::render::{make_labelled_renderer, Backend, ViewArgs};
 use anyhow::Result;
 use std::path::PathBuf;
@@ -14,7 +14,7 @@ use tricast::render::{write_png, Frame};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct CompareArgs {
-    /// Volume file; default: the bundled bunny.
+    /// Volume file or tricast store (`tricast preprocess`); default: the bundled bunny.
     pub file: Option<PathBuf>,
     /// Write a difference image: red where only one backend hit, gray levels ×16 elsewhere.
     #[arg(long, value_name = "DIFF.png")]
@@ -50,8 +50,15 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
     }
     let kind = a.view.field.kind()?;
     a.view.clip.planes()?; // bad planes fail before the preprocessing
-    let input = load_input(&path, &a.view.mask, kind, true)?;
-    let field = make_field(input.mask, kind, &path, true)?;
+    let input = load_field(
+        &path,
+        &a.view.mask,
+        kind,
+        a.view.field.explicit(),
+        false,
+        true,
+    )?;
+    let field = input.field;
     let settings = a.view.settings(&field)?;
     let to_index = field.world_to_index();
     let mut gpu = make_labelled_renderer(

@@ -4,17 +4,40 @@ use super::common::MaskArgs;
 use anyhow::Result;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use tricast::field::{memory, store};
 use tricast::volume::{self, format_runs, VolumeInfo};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct InfoArgs {
-    /// Volume file.
+    /// Volume file or tricast store.
     pub file: PathBuf,
     #[command(flatten)]
     pub mask: MaskArgs,
 }
 
 pub fn run(a: InfoArgs) -> Result<ExitCode> {
+    if store::is_store(&a.file) {
+        let i = store::info(&a.file).map_err(anyhow::Error::msg)?;
+        let [nx, ny, nz] = i.dims;
+        let [sx, sy, sz] = volume::spacing_of(&i.affine);
+        println!("store:      tricast store, {}", i.written_by);
+        println!("field:      {} ({:?})", i.kind.name(), i.kind);
+        println!("made from:  {}", i.source);
+        println!("dims:       {nx}×{ny}×{nz}, spacing {sx:.4}×{sy:.4}×{sz:.4}");
+        println!("blocks:     {} stored (8³ voxels each)", i.stored_blocks);
+        if !i.labels.is_empty() {
+            println!(
+                "labels:     {} ({})",
+                i.labels.len(),
+                format_runs(&i.labels, 8)
+            );
+        }
+        println!(
+            "on disk:    {}",
+            memory::human_bytes(super::preprocess::bytes_on_disk(&a.file))
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
     if volume::is_zarr(&a.file) {
         let levels = volume::zarr_levels(&a.file)?;
         println!(

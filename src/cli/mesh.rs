@@ -1,7 +1,7 @@
 //! `tricast mesh [FILE] -o OUT.{ply,stl,obj}`: a triangle mesh of the field's zero set (the
 //! smooth field by default), in world coordinates of the file's affine.
 
-use super::common::{input_path, load_input, make_field, FieldArgs, FieldChoice, Input, MaskArgs};
+use super::common::{input_path, load_field, FieldArgs, FieldChoice, MaskArgs};
 use anyhow::Result;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -11,14 +11,15 @@ use tricast::mesh::{write_mesh, Mesh, MeshFormat};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct MeshArgs {
-    /// Volume file or Zarr store; default: the bundled bunny.
+    /// Volume file, Zarr store or tricast store (`tricast preprocess`); default: the bundled
+    /// bunny.
     pub file: Option<PathBuf>,
     /// Output mesh: .ply (binary), .stl (binary) or .obj (replaced if it exists).
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Which field's zero set.
-    #[arg(long, value_enum, default_value_t = FieldChoice::Smooth)]
-    pub field: FieldChoice,
+    /// Which field's zero set [default: smooth, or a store's own].
+    #[arg(long, value_enum)]
+    pub field: Option<FieldChoice>,
     /// Times each triangle is split in four with the new vertices on the surface (0: the
     /// surface-nets mesh, one vertex per surface cell; each level: 4× the triangles, the flat
     /// triangles' distance to the surface ÷ 4).
@@ -42,15 +43,14 @@ pub fn run(a: MeshArgs) -> Result<ExitCode> {
         anyhow::bail!("--max-error must be a number ≥ 0, not {}", a.max_error);
     }
     let path = input_path(a.file.as_deref())?;
-    let kind = FieldArgs {
+    let field_args = FieldArgs {
         field: a.field,
         h_weight: DEFAULT_H_WEIGHT,
         h_offset: DEFAULT_H_OFFSET,
-    }
-    .kind()?;
+    };
+    let kind = field_args.kind()?;
     // (Its labels are not used: the mesh is of the selection's union.)
-    let Input { mask, .. } = load_input(&path, &a.mask, kind, true)?;
-    let field = make_field(mask, kind, &path, true)?;
+    let field = load_field(&path, &a.mask, kind, field_args.explicit(), false, true)?.field;
     let t = Instant::now();
     let mut mesh = Mesh::from_field(&field);
     for _ in 0..a.refine {

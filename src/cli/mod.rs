@@ -10,6 +10,7 @@ mod info;
 mod make_blob;
 mod mesh;
 mod prep_bench;
+mod preprocess;
 mod progress;
 mod render;
 mod view;
@@ -50,6 +51,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Time the preprocessing (median of runs, peak memory, stages): BENCHMARKS.md's table.
     BenchPreprocess(prep_bench::PrepBenchArgs),
+    /// Preprocess a volume into a store that every command opens without preprocessing again.
+    Preprocess(preprocess::PreprocessArgs),
     /// Write a triangle mesh (.ply, .stl, .obj) of the surface (the smooth field by default).
     Mesh(mesh::MeshArgs),
     /// Write an N³ blobby test mask (for the preprocessing benchmarks).
@@ -88,6 +91,7 @@ pub fn main() -> ExitCode {
         Command::BenchPreprocess(a) => prep_bench::run(a),
         Command::MakeBlob(a) => make_blob::run(a),
         Command::Mesh(a) => mesh::run(a),
+        Command::Preprocess(a) => preprocess::run(a),
     };
     match result {
         Ok(code) => code,

@@ -1,7 +1,7 @@
 //! `tricast render`: one frame to PNG (and optionally the G-buffer).
 
 use super::common::{
-    input_path, load_input, make_field, parse_size, parse_vec3, FieldArgs, MaskArgs,
+    input_path, load_field, parse_size, parse_vec3, FieldArgs, MaskArgs,
 };
 use anyhow::{Context, Result};
 use glam::DVec3;
@@ -178,7 +178,8 @@ impl ClipArgs {
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct RenderArgs {
-    /// Volume file (.nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, .raw/.json); default: the bundled bunny.
+    /// Volume file (.nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .npy, .raw/.json, Zarr) or tricast
+    /// store (`tricast preprocess`); default: the bundled bunny.
     pub file: Option<PathBuf>,
     /// Output PNG (replaced if it exists); with --turntable a .gif or a frame pattern such as
     /// frames_%03d.png.
@@ -224,12 +225,19 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
             ))
         }
     };
-    let input = load_input(&path, &a.view.mask, kind, true)?;
-    let field = make_field(input.mask, kind, &path, true)?;
+    let drawn = load_field(
+        &path,
+        &a.view.mask,
+        kind,
+        a.view.field.explicit(),
+        false,
+        true,
+    )?;
+    let field = drawn.field;
     let settings = a.view.settings(&field)?;
     let mut renderer = make_labelled_renderer(
         field,
-        input.labels,
+        drawn.labels,
         a.backend.backend,
         a.backend.device.as_deref(),
     )?;

@@ -13,7 +13,7 @@ use tricast::view::{self, ViewOptions};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct ViewArgs {
-    /// Volume file; default: the bundled bunny.
+    /// Volume file or tricast store (`tricast preprocess`); default: the bundled bunny.
     pub file: Option<PathBuf>,
     /// Window size in pixels.
     #[arg(long, value_parser = parse_size, default_value = "1280x800")]

@@ -14,7 +14,7 @@ use rayon::prelude::*;
 pub const BLOCK_VOXELS: usize = BLOCK * BLOCK * BLOCK;
 
 /// No slot: the block is not stored.
-const NO_SLOT: u32 = u32::MAX;
+pub const NO_SLOT: u32 = u32::MAX;
 
 /// Values on a grid, per voxel in the stored blocks and per block elsewhere.
 #[derive(Debug, Clone, PartialEq)]
@@ -300,6 +300,61 @@ impl<T: Copy + Send + Sync> BlockGrid<T> {
             }
         }
         out
+    }
+
+    /// Blocks along each axis.
+    pub fn block_dims(&self) -> [usize; 3] {
+        self.block_dims
+    }
+
+    /// The grid's parts as a store keeps them: per block (x fastest) its slot ([`NO_SLOT`]:
+    /// not stored) and its constant, and [`BLOCK_VOXELS`] entries per slot.
+    pub fn parts(&self) -> (&[u32], &[T], &[T]) {
+        (&self.slot, &self.constant, &self.entries)
+    }
+
+    /// A grid from its [`parts`](Self::parts), checked: one slot and one constant per block,
+    /// every slot below the number of stored blocks and used once.
+    pub fn from_parts(
+        dims: [usize; 3],
+        slot: Vec<u32>,
+        constant: Vec<T>,
+        entries: Vec<T>,
+    ) -> Result<BlockGrid<T>, String> {
+        let block_dims = dims.map(|d| d.div_ceil(BLOCK));
+        let blocks = block_dims.iter().product::<usize>();
+        if slot.len() != blocks || constant.len() != blocks {
+            return Err(format!(
+                "{} slots and {} constants for {blocks} blocks",
+                slot.len(),
+                constant.len()
+            ));
+        }
+        if entries.len() % BLOCK_VOXELS != 0 {
+            return Err(format!(
+                "{} entries: not a whole number of blocks",
+                entries.len()
+            ));
+        }
+        let n = entries.len() / BLOCK_VOXELS;
+        let mut seen = vec![false; n];
+        for &s in slot.iter().filter(|&&s| s != NO_SLOT) {
+            match seen.get_mut(s as usize) {
+                Some(used) if !*used => *used = true,
+                Some(_) => return Err(format!("slot {s} is used by two blocks")),
+                None => return Err(format!("slot {s} beyond the {n} stored blocks")),
+            }
+        }
+        if let Some(unused) = seen.iter().position(|&u| !u) {
+            return Err(format!("stored block {unused} belongs to no block"));
+        }
+        Ok(BlockGrid {
+            dims,
+            block_dims,
+            slot,
+            constant,
+            entries,
+        })
     }
 
     /// Stored blocks.

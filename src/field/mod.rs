@@ -17,6 +17,7 @@ pub mod labels;
 pub mod memory;
 pub(crate) mod neighbours;
 pub mod smooth;
+pub mod store;
 
 pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 pub use derivatives::{cell_coefficients, corner_derivatives};

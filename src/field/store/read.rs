@@ -1,0 +1,285 @@
+//! Opening a store: the header checked, the memory checked before anything is allocated, the
+//! chunks read in parallel, every value checked.
+
+use super::write::{chunk_shape, grid_chunks};
+use super::{block_dims, check_layout, from_rows, Header, Stored, ENTRY_CHUNK, FORMAT, VERSION};
+use crate::field::block_grid::{BlockGrid, BLOCK_VOXELS, NO_SLOT};
+use crate::field::{memory, Field, FieldKind, FieldLabels};
+use crate::progress::Progress;
+use crate::volume::{LabelMap, Mask};
+use rayon::prelude::*;
+use std::path::Path;
+use std::sync::Arc;
+use zarrs::array::{Array, Element};
+use zarrs::filesystem::FilesystemStore;
+
+/// What a store's header says, without reading its arrays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoreInfo {
+    pub kind: FieldKind,
+    /// The mask's grid (x y z) and its index → world.
+    pub dims: [usize; 3],
+    pub affine: glam::DMat4,
+    /// Label values (ascending palette order), empty without labels.
+    pub labels: Vec<i64>,
+    pub stored_blocks: usize,
+    pub source: String,
+    pub written_by: String,
+}
+
+/// The group's `attributes.tricast`, if `path` is a store directory (complete or not).
+fn raw_header(path: &Path) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(path.join("zarr.json")).ok()?;
+    let json: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let t = json.get("attributes")?.get("tricast")?.clone();
+    (t.get("format")?.as_str()? == FORMAT).then_some(t)
+}
+
+/// Is `path` a tricast store (a directory whose Zarr group says so)?
+pub fn is_store(path: &Path) -> bool {
+    path.is_dir() && raw_header(path).is_some()
+}
+
+fn header(path: &Path) -> Result<Header, String> {
+    let raw = raw_header(path).ok_or("not a tricast store (no zarr.json naming the format)")?;
+    let version = raw.get("version").and_then(serde_json::Value::as_u64);
+    if version != Some(u64::from(VERSION)) {
+        return Err(format!(
+            "a store of version {}; this tricast reads version {VERSION}",
+            version.map_or("?".into(), |v| v.to_string())
+        ));
+    }
+    if raw.get("complete").and_then(serde_json::Value::as_bool) != Some(true) {
+        return Err("an incomplete store (its writing was interrupted)".into());
+    }
+    let h: Header = serde_json::from_value(raw).map_err(|e| format!("its header: {e}"))?;
+    check_layout(&h)?;
+    let d = h.dims;
+    if d.iter().any(|&x| x <= 2 * h.pad) || d.iter().try_fold(1u64, |a, &x| a.checked_mul(x as u64)).is_none_or(|n| n > 1 << 44)
+    {
+        return Err(format!("a grid of {d:?} voxels"));
+    }
+    let finite = |m: &[[f64; 4]; 4]| m.iter().flatten().all(|x| x.is_finite());
+    if !finite(&h.affine) || !finite(&h.mask_affine) || h.boundary_shifts.iter().any(|x| !x.is_finite()) {
+        return Err("a header with numbers that are not finite".into());
+    }
+    if let Some(l) = &h.labels {
+        let in_range = l.colours.iter().flatten().all(|c| (0.0..=1.0).contains(c));
+        if l.values.len() != l.colours.len() || l.values.is_empty() || !in_range {
+            return Err(format!(
+                "a palette of {} labels and {} colours (each RGB in [0, 1])",
+                l.values.len(),
+                l.colours.len()
+            ));
+        }
+    }
+    Ok(h)
+}
+
+/// The header of the store at `path`.
+pub fn info(path: &Path) -> Result<StoreInfo, String> {
+    let h = header(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(StoreInfo {
+        kind: h.field.into(),
+        dims: h.mask_dims(),
+        affine: from_rows(&h.mask_affine),
+        labels: h
+            .labels
+            .as_ref()
+            .map_or(Vec::new(), |l| l.values[1..].to_vec()),
+        stored_blocks: h.stored_blocks,
+        source: h.source,
+        written_by: h.written_by,
+    })
+}
+
+/// Open the store at `path`; its mask too when `with_mask` (live edits, another field kind).
+pub fn open(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<Stored, String> {
+    open_inner(path, with_mask, progress).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn open_inner(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<Stored, String> {
+    let h = header(path)?;
+    let bd = block_dims(h.dims);
+    let blocks: usize = bd.iter().product();
+    let mask_voxels: usize = h.mask_dims().iter().product();
+    let need = 4 * (h.stored_blocks as u64) * BLOCK_VOXELS as u64
+        + 8 * blocks as u64
+        + if with_mask { mask_voxels as u64 } else { 0 }
+        + if h.labels.is_some() { 2 * mask_voxels as u64 } else { 0 };
+    memory::check_fits(need, memory::available_memory()?, "opening the store")?;
+    let store = FilesystemStore::new(path)
+        .map(Arc::new)
+        .map_err(|e| format!("cannot open it: {e}"))?;
+
+    let chunks = 2 * grid_chunks(bd)
+        + h.stored_blocks.div_ceil(ENTRY_CHUNK) as u64
+        + if with_mask { grid_chunks(h.mask_dims()) } else { 0 }
+        + if h.labels.is_some() { grid_chunks(h.mask_dims()) } else { 0 };
+    progress.stage("reading the store", chunks);
+    let slot: Vec<u32> = read_grid(&store, "/field/slot", bd, NO_SLOT, progress)?;
+    let constant: Vec<f32> = read_grid(&store, "/field/constant", bd, 0.0, progress)?;
+    let entries = read_entries(&store, h.stored_blocks, progress)?;
+    if constant.par_iter().any(|v| !v.is_finite()) || !entries_finite(h.dims, &slot, &entries) {
+        return Err("field values that are not finite".into());
+    }
+    let values = BlockGrid::from_parts(h.dims, slot, constant, entries)
+        .map_err(|e| format!("its block table: {e}"))?;
+    let field = Field {
+        dims: h.dims,
+        values,
+        affine: from_rows(&h.affine),
+        kind: h.field.into(),
+        boundary_shifts: h.boundary_shifts.clone(),
+    };
+    let mask_dims = h.mask_dims();
+    let mask = if with_mask {
+        let inside: Vec<u8> = read_grid(&store, "/mask", mask_dims, 0, progress)?;
+        if inside.par_iter().any(|&v| v > 1) {
+            return Err("a mask with values other than 0 and 1".into());
+        }
+        Some(Mask {
+            dims: mask_dims,
+            inside: inside.into_par_iter().map(|v| v == 1).collect(),
+            affine: from_rows(&h.mask_affine),
+        })
+    } else {
+        None
+    };
+    let labels = match &h.labels {
+        None => None,
+        Some(l) => {
+            let index: Vec<u16> = read_grid(&store, "/labels", mask_dims, 0, progress)?;
+            let n = l.values.len();
+            let mut counts = vec![0usize; n];
+            for &i in &index {
+                match counts.get_mut(i as usize) {
+                    Some(c) => *c += 1,
+                    None => return Err(format!("a palette index {i} of {n} labels")),
+                }
+            }
+            let map = LabelMap {
+                dims: mask_dims,
+                index,
+                values: l.values.clone(),
+                counts,
+            };
+            Some(FieldLabels::new(map, l.colours.clone())?)
+        }
+    };
+    Ok(Stored {
+        field,
+        mask,
+        labels,
+        source: h.source,
+    })
+}
+
+/// Are the stored blocks' values on the grid finite? (Entries of a partial block beyond the
+/// grid are unused, and may be anything.)
+fn entries_finite(dims: [usize; 3], slot: &[u32], entries: &[f32]) -> bool {
+    let bd = block_dims(dims);
+    let b = crate::field::blocks::BLOCK;
+    slot.par_iter().enumerate().all(|(i, &s)| {
+        if s == NO_SLOT {
+            return true;
+        }
+        let o = [i % bd[0], (i / bd[0]) % bd[1], i / (bd[0] * bd[1])].map(|c| c * b);
+        let n: [usize; 3] = std::array::from_fn(|a| b.min(dims[a] - o[a]));
+        let Some(block) = entries.get(s as usize * BLOCK_VOXELS..(s as usize + 1) * BLOCK_VOXELS)
+        else {
+            return true; // a slot beyond the entries: the block table's check reports it
+        };
+        (0..n[2]).all(|z| (0..n[1]).all(|y| block[b * (y + b * z)..][..n[0]].iter().all(|v| v.is_finite())))
+    })
+}
+
+/// The array `name` (z y x) as a grid of `dims` (x y z, x fastest), its chunks in parallel; a
+/// missing chunk or a shape other than `dims` is an error.
+fn read_grid<T: Element + Copy + Send + Sync + zarrs::array::ElementOwned>(
+    store: &Arc<FilesystemStore>,
+    name: &str,
+    dims: [usize; 3],
+    fill: T,
+    progress: &dyn Progress,
+) -> Result<Vec<T>, String> {
+    let array = Array::open(store.clone(), name).map_err(|e| format!("{name}: {e}"))?;
+    let want = [dims[2], dims[1], dims[0]].map(|d| d as u64);
+    if array.shape() != want {
+        return Err(format!(
+            "{name} has the shape {:?}, not {want:?}",
+            array.shape()
+        ));
+    }
+    let c = chunk_shape(dims);
+    let [nx, ny, nz] = dims;
+    let mut out = vec![fill; nx * ny * nz];
+    // One z-slab of chunks per task.
+    let slabs: Vec<(usize, &mut [T])> = out.chunks_mut(c[0] * nx * ny).enumerate().collect();
+    slabs.into_par_iter().try_for_each(|(cz, slab)| {
+        for cy in 0..ny.div_ceil(c[1]) {
+            for cx in 0..nx.div_ceil(c[2]) {
+                if progress.cancelled() {
+                    return Err("cancelled".to_string());
+                }
+                let idx = [cz as u64, cy as u64, cx as u64];
+                let data: Vec<T> = array
+                    .retrieve_chunk_if_exists(&idx)
+                    .map_err(|e| format!("{name} chunk {idx:?}: {e}"))?
+                    .ok_or_else(|| format!("{name} chunk {idx:?} is missing"))?;
+                if data.len() != c[0] * c[1] * c[2] {
+                    return Err(format!("{name} chunk {idx:?} has the wrong size"));
+                }
+                let (x0, y0) = (cx * c[2], cy * c[1]);
+                let (sx, sy) = (c[2].min(nx - x0), c[1].min(ny - y0));
+                for z in 0..slab.len() / (nx * ny) {
+                    for y in 0..sy {
+                        let src = &data[(z * c[1] + y) * c[2]..][..sx];
+                        let at = x0 + nx * (y0 + y + ny * z);
+                        slab[at..at + sx].copy_from_slice(src);
+                    }
+                }
+                progress.advance(1);
+            }
+        }
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// `field/entries`: `n` stored blocks.
+fn read_entries(
+    store: &Arc<FilesystemStore>,
+    n: usize,
+    progress: &dyn Progress,
+) -> Result<Vec<f32>, String> {
+    let name = "/field/entries";
+    let array = Array::open(store.clone(), name).map_err(|e| format!("{name}: {e}"))?;
+    let b = crate::field::blocks::BLOCK as u64;
+    if array.shape() != [n as u64, b, b, b] {
+        return Err(format!(
+            "{name} has the shape {:?} for {n} stored blocks",
+            array.shape()
+        ));
+    }
+    let mut out = vec![0f32; n * BLOCK_VOXELS];
+    out.par_chunks_mut(ENTRY_CHUNK * BLOCK_VOXELS)
+        .enumerate()
+        .try_for_each(|(c, part)| {
+            if progress.cancelled() {
+                return Err("cancelled".to_string());
+            }
+            let idx = [c as u64, 0, 0, 0];
+            let data: Vec<f32> = array
+                .retrieve_chunk_if_exists(&idx)
+                .map_err(|e| format!("{name} chunk {idx:?}: {e}"))?
+                .ok_or_else(|| format!("{name} chunk {idx:?} is missing"))?;
+            if data.len() != ENTRY_CHUNK * BLOCK_VOXELS {
+                return Err(format!("{name} chunk {idx:?} has the wrong size"));
+            }
+            part.copy_from_slice(&data[..part.len()]);
+            progress.advance(1);
+            Ok(())
+        })?;
+    Ok(out)
+}

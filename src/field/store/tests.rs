@@ -1,0 +1,252 @@
+use super::*;
+use crate::field::block_grid::{BlockGrid, BLOCK_VOXELS, NO_SLOT};
+use crate::field::{Field, FieldLabels};
+use crate::progress::testing::Recorder;
+use crate::progress::NoProgress;
+use crate::volume::{LabelMap, Mask};
+use glam::{DMat4, DVec3};
+use std::path::{Path, PathBuf};
+
+/// Change a store's header (`attributes.tricast`) as a broken writer or a hostile file would.
+fn edit_header(p: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let h = p.join("zarr.json");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&h).unwrap()).unwrap();
+    edit(&mut json["attributes"]["tricast"]);
+    std::fs::write(&h, serde_json::to_string(&json).unwrap()).unwrap();
+}
+
+/// A fresh directory for one test.
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("tricast-store-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Two labels (3: a ball, 7: a box beside it) on an anisotropic, shifted grid.
+fn labelled() -> (Mask, FieldLabels) {
+    let dims = [23, 19, 17];
+    let affine = DMat4::from_translation(DVec3::new(-4.0, 2.5, 10.0))
+        * DMat4::from_scale(DVec3::new(0.8, 0.8, 1.5));
+    let label = |i: usize, j: usize, k: usize| -> u16 {
+        let d = DVec3::new(i as f64 - 8.0, j as f64 - 9.0, k as f64 - 8.0).length();
+        if d < 5.5 {
+            1
+        } else if (14..20).contains(&i) && (5..14).contains(&j) && (3..13).contains(&k) {
+            2
+        } else {
+            0
+        }
+    };
+    let mut index = Vec::new();
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                index.push(label(i, j, k));
+            }
+        }
+    }
+    let mut counts = vec![0; 3];
+    for &i in &index {
+        counts[i as usize] += 1;
+    }
+    let map = LabelMap {
+        dims,
+        index,
+        values: vec![0, 3, 7],
+        counts,
+    };
+    let mask = map.mask(affine);
+    let labels = FieldLabels::new(map, vec![[0.5; 3], [1.0, 0.2, 0.1], [0.1, 0.3, 0.9]]).unwrap();
+    (mask, labels)
+}
+
+fn same_field(a: &Field, b: &Field) {
+    assert_eq!(a.dims, b.dims);
+    assert_eq!(a.values, b.values);
+    assert_eq!(a.affine, b.affine);
+    assert_eq!(a.kind, b.kind);
+    assert_eq!(a.boundary_shifts, b.boundary_shifts);
+}
+
+#[test]
+fn a_store_gives_back_the_field_mask_and_labels() {
+    let dir = scratch("roundtrip");
+    let (mask, labels) = labelled();
+    for kind in [
+        FieldKind::default(),
+        FieldKind::Smooth {
+            margin: crate::field::smooth::DEFAULT_MARGIN,
+        },
+    ] {
+        let field = Field::from_mask(&mask, kind);
+        let path = dir.join(format!("{}.tricast", kind.name()));
+        write(
+            &path,
+            &field,
+            &mask,
+            Some(&labels),
+            "two labels",
+            Overwrite::Never,
+            &NoProgress,
+        )
+        .unwrap();
+        assert!(is_store(&path));
+        let back = open(&path, true, &NoProgress).unwrap();
+        same_field(&back.field, &field);
+        let m = back.mask.unwrap();
+        assert_eq!((m.dims, &m.inside, m.affine), (mask.dims, &mask.inside, mask.affine));
+        let l = back.labels.unwrap();
+        assert_eq!(l.map.index, labels.map.index);
+        assert_eq!(l.map.values, labels.map.values);
+        assert_eq!(l.map.counts, labels.map.counts);
+        assert_eq!(l.colours, labels.colours);
+        assert_eq!(back.source, "two labels");
+        let i = info(&path).unwrap();
+        assert_eq!((i.kind, i.dims, i.labels), (kind, mask.dims, vec![3, 7]));
+        // Without the mask when it is not asked for.
+        assert!(open(&path, false, &NoProgress).unwrap().mask.is_none());
+    }
+    // Slots out of block order (live edits append blocks) stay exact.
+    let field = Field::from_mask(&mask, FieldKind::default());
+    let (slot, constant, entries) = field.values.parts();
+    let n = entries.len() / BLOCK_VOXELS;
+    assert!(n > 3);
+    let flip = |s: u32| if s == NO_SLOT { s } else { n as u32 - 1 - s };
+    let mut flipped = vec![0f32; entries.len()];
+    for (s, e) in entries.chunks(BLOCK_VOXELS).enumerate() {
+        flipped[(n - 1 - s) * BLOCK_VOXELS..][..BLOCK_VOXELS].copy_from_slice(e);
+    }
+    let values = BlockGrid::from_parts(
+        field.dims,
+        slot.iter().map(|&s| flip(s)).collect(),
+        constant.to_vec(),
+        flipped,
+    )
+    .unwrap();
+    assert_eq!(values.to_dense(), field.values.to_dense());
+    let field = Field { values, ..field };
+    let path = dir.join("flipped.tricast");
+    write(&path, &field, &mask, None, "", Overwrite::Never, &NoProgress).unwrap();
+    let back = open(&path, false, &NoProgress).unwrap();
+    same_field(&back.field, &field);
+    assert!(back.labels.is_none());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn nothing_is_replaced_without_being_asked_and_nothing_but_a_store_ever() {
+    let dir = scratch("overwrite");
+    let (mask, _) = labelled();
+    let gray = Field::from_mask(&mask, FieldKind::default());
+    let binary = Field::from_mask(&mask, FieldKind::Binary);
+    let path = dir.join("out.tricast");
+    let put = |f: &Field, o: Overwrite| write(&path, f, &mask, None, "", o, &NoProgress);
+    put(&gray, Overwrite::Never).unwrap();
+    let e = put(&binary, Overwrite::Never).unwrap_err();
+    assert!(e.contains("already exists"), "{e}");
+    assert_eq!(info(&path).unwrap().kind, gray.kind);
+    put(&binary, Overwrite::Store).unwrap();
+    assert_eq!(info(&path).unwrap().kind, FieldKind::Binary);
+    // A directory of other things, or a file, is never replaced.
+    let other = dir.join("photos");
+    std::fs::create_dir(&other).unwrap();
+    std::fs::write(other.join("a.jpg"), b"x").unwrap();
+    let file = dir.join("notes.txt");
+    std::fs::write(&file, b"keep").unwrap();
+    for p in [&other, &file] {
+        let e = write(p, &gray, &mask, None, "", Overwrite::Store, &NoProgress).unwrap_err();
+        assert!(e.contains("is not a tricast store"), "{e}");
+    }
+    assert_eq!(std::fs::read(other.join("a.jpg")).unwrap(), b"x");
+    assert_eq!(std::fs::read(&file).unwrap(), b"keep");
+    // No temporary directories are left behind.
+    let names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.starts_with('.')), "{names:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn an_interrupted_write_leaves_nothing_that_looks_like_a_store() {
+    let dir = scratch("cancel");
+    let (mask, labels) = labelled();
+    let field = Field::from_mask(&mask, FieldKind::default());
+    let path = dir.join("out.tricast");
+    let cancel = Recorder::new(Some(2));
+    let e = write(
+        &path,
+        &field,
+        &mask,
+        Some(&labels),
+        "",
+        Overwrite::Never,
+        &cancel,
+    )
+    .unwrap_err();
+    assert!(e.contains("cancelled"), "{e}");
+    assert!(!path.exists());
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+    // A writer dropped before its field is written leaves nothing either; an incomplete
+    // store found on disk is refused.
+    let mut w = StoreWriter::create(&path, Overwrite::Never, "").unwrap();
+    w.mask(&mask, &NoProgress).unwrap();
+    drop(w);
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+    write(&path, &field, &mask, None, "", Overwrite::Never, &NoProgress).unwrap();
+    edit_header(&path, |t| t["complete"] = false.into());
+    let Err(e) = open(&path, false, &NoProgress) else {
+        panic!("an incomplete store opened");
+    };
+    assert!(e.contains("incomplete"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_broken_store_is_a_one_line_error() {
+    let dir = scratch("broken");
+    let (mask, labels) = labelled();
+    let field = Field::from_mask(&mask, FieldKind::default());
+    let fresh = |name: &str| {
+        let p = dir.join(name);
+        write(&p, &field, &mask, Some(&labels), "", Overwrite::Never, &NoProgress).unwrap();
+        p
+    };
+    let expect = |p: &PathBuf, with_mask: bool, what: &str| {
+        let Err(e) = open(p, with_mask, &NoProgress) else {
+            panic!("{} opened", p.display());
+        };
+        assert!(e.contains(what) && !e.contains('\n'), "{what}: {e}");
+    };
+
+    let p = fresh("chunk.tricast");
+    std::fs::remove_file(p.join("field/entries/c/0/0/0/0")).unwrap();
+    expect(&p, false, "is missing");
+
+    let p = fresh("garbage.tricast");
+    std::fs::write(p.join("mask/c/0/0/0"), b"not zstd").unwrap();
+    expect(&p, true, "/mask chunk [0, 0, 0]");
+
+    let p = fresh("version.tricast");
+    edit_header(&p, |t| t["version"] = 7.into());
+    expect(&p, false, "version 7");
+
+    let p = fresh("blocks.tricast");
+    let n = field.values.stored_blocks();
+    edit_header(&p, |t| t["stored_blocks"] = (n + 1).into());
+    expect(&p, false, "shape");
+
+    let p = fresh("palette.tricast");
+    edit_header(&p, |t| t["labels"]["values"] = serde_json::json!([0, 3]));
+    expect(&p, false, "palette");
+
+    let p = fresh("huge.tricast");
+    edit_header(&p, |t| t["dims"] = serde_json::json!([4000000, 4000000, 4000000]));
+    expect(&p, false, "voxels");
+
+    expect(&dir.join("absent"), false, "not a tricast store");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,0 +1,389 @@
+//! Writing a store: under a temporary name beside the destination, chunks in parallel, the
+//! header marked complete last, then renamed into place.
+
+use super::{
+    block_dims, rows, Header, KindHeader, LabelsHeader, ENTRY_CHUNK, FORMAT, GRID_CHUNK, VERSION,
+    ZSTD_LEVEL,
+};
+use crate::field::block_grid::BLOCK_VOXELS;
+use crate::field::blocks::BLOCK;
+use crate::field::{Field, FieldLabels, PAD};
+use crate::progress::Progress;
+use crate::volume::Mask;
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use zarrs::array::codec::ZstdCodec;
+use zarrs::array::{data_type, ArrayBuilder, DataType, Element, FillValue};
+use zarrs::filesystem::FilesystemStore;
+use zarrs::group::GroupBuilder;
+use zarrs::array::codec::api::{BytesToBytesCodecTraits, CodecOptions};
+
+/// Whether an existing destination may be replaced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Overwrite {
+    /// Never: an existing destination is an error.
+    Never,
+    /// A tricast store (or an empty directory) in the way is replaced once the new one is
+    /// complete; anything else is still an error.
+    Store,
+}
+
+/// A store being written: [`StoreWriter::create`], the mask (and labels), then
+/// [`StoreWriter::finish`] with the field. Dropped unfinished, it removes what it wrote.
+pub struct StoreWriter {
+    dest: PathBuf,
+    tmp: PathBuf,
+    store: Arc<FilesystemStore>,
+    overwrite: Overwrite,
+    source: String,
+    mask: Option<MaskWritten>,
+    labels: Option<LabelsHeader>,
+    finished: bool,
+}
+
+/// What the header needs of the mask.
+struct MaskWritten {
+    dims: [usize; 3],
+    affine: glam::DMat4,
+}
+
+fn io(what: &str, path: &Path, e: impl std::fmt::Display) -> String {
+    format!("{what} {}: {e}", path.display())
+}
+
+/// Why `dest` may not be written, if it may not.
+fn check_destination(dest: &Path, overwrite: Overwrite) -> Result<(), String> {
+    if !dest.exists() {
+        return Ok(());
+    }
+    let replaceable = super::is_store(dest)
+        || (dest.is_dir() && std::fs::read_dir(dest).is_ok_and(|mut d| d.next().is_none()));
+    match overwrite {
+        Overwrite::Never => Err(format!(
+            "{} already exists; replacing it must be asked for (--force; overwrite=True in Python)",
+            dest.display()
+        )),
+        Overwrite::Store if !replaceable => Err(format!(
+            "{} exists and is not a tricast store: not replacing it",
+            dest.display()
+        )),
+        Overwrite::Store => Ok(()),
+    }
+}
+
+impl StoreWriter {
+    /// Start a store at `dest` made from the file `source`.
+    pub fn create(dest: &Path, overwrite: Overwrite, source: &str) -> Result<StoreWriter, String> {
+        check_destination(dest, overwrite)?;
+        let name = dest
+            .file_name()
+            .ok_or_else(|| format!("{}: not a name for a store", dest.display()))?
+            .to_string_lossy()
+            .into_owned();
+        let parent = match dest.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        if !parent.is_dir() {
+            return Err(format!("{}: no such directory", parent.display()));
+        }
+        let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
+        if tmp.exists() {
+            // This process's own leftover: never a complete store.
+            std::fs::remove_dir_all(&tmp).map_err(|e| io("cannot remove", &tmp, e))?;
+        }
+        std::fs::create_dir(&tmp).map_err(|e| io("cannot create", &tmp, e))?;
+        let store = FilesystemStore::new(&tmp)
+            .map(Arc::new)
+            .map_err(|e| io("cannot open", &tmp, e))?;
+        let writer = StoreWriter {
+            dest: dest.to_path_buf(),
+            tmp,
+            store,
+            overwrite,
+            source: source.to_string(),
+            mask: None,
+            labels: None,
+            finished: false,
+        };
+        // The group first, marked incomplete: a reader that finds it says so.
+        let mut attrs = serde_json::Map::new();
+        attrs.insert(
+            "tricast".into(),
+            serde_json::json!({"format": FORMAT, "version": VERSION, "complete": false}),
+        );
+        writer.write_group(attrs)?;
+        Ok(writer)
+    }
+
+    fn write_group(&self, attrs: serde_json::Map<String, serde_json::Value>) -> Result<(), String> {
+        GroupBuilder::new()
+            .attributes(attrs)
+            .build(self.store.clone(), "/")
+            .map_err(|e| format!("the store's group: {e}"))?
+            .store_metadata()
+            .map_err(|e| io("cannot write the group of", &self.tmp, e))
+    }
+
+    /// The mask (its own, unpadded grid).
+    pub fn mask(&mut self, mask: &Mask, progress: &dyn Progress) -> Result<(), String> {
+        progress.stage("writing the mask", grid_chunks(mask.dims));
+        write_grid(
+            &self.store,
+            "/mask",
+            mask.dims,
+            data_type::uint8(),
+            0u8,
+            |v| u8::from(mask.inside[v]),
+            progress,
+        )?;
+        self.mask = Some(MaskWritten {
+            dims: mask.dims,
+            affine: mask.affine,
+        });
+        Ok(())
+    }
+
+    /// The labels' palette indices and colours (on the mask's grid).
+    pub fn labels(&mut self, labels: &FieldLabels, progress: &dyn Progress) -> Result<(), String> {
+        let map = &labels.map;
+        progress.stage("writing the labels", grid_chunks(map.dims));
+        write_grid(
+            &self.store,
+            "/labels",
+            map.dims,
+            data_type::uint16(),
+            0u16,
+            |v| map.index[v],
+            progress,
+        )?;
+        self.labels = Some(LabelsHeader {
+            values: map.values.clone(),
+            colours: labels.colours.clone(),
+        });
+        Ok(())
+    }
+
+    /// The field, then the header marked complete; then the store takes its name.
+    pub fn finish(mut self, field: &Field, progress: &dyn Progress) -> Result<(), String> {
+        let Some(mask) = self.mask.as_ref() else {
+            return Err("a store needs its mask before its field".into());
+        };
+        if mask.dims.map(|d| d + 2 * PAD) != field.dims {
+            return Err(format!(
+                "a field of {:?} for a mask of {:?}",
+                field.dims, mask.dims
+            ));
+        }
+        let (slot, constant, entries) = field.values.parts();
+        let bd = block_dims(field.dims);
+        let stored = entries.len() / BLOCK_VOXELS;
+        progress.stage(
+            "writing the field",
+            2 * grid_chunks(bd) + stored.div_ceil(ENTRY_CHUNK) as u64,
+        );
+        write_grid(
+            &self.store,
+            "/field/slot",
+            bd,
+            data_type::uint32(),
+            u32::MAX,
+            |v| slot[v],
+            progress,
+        )?;
+        write_grid(
+            &self.store,
+            "/field/constant",
+            bd,
+            data_type::float32(),
+            0f32,
+            |v| constant[v],
+            progress,
+        )?;
+        write_entries(&self.store, entries, progress)?;
+        let header = Header {
+            format: FORMAT.into(),
+            version: VERSION,
+            complete: true,
+            field: KindHeader::from(field.kind),
+            dims: field.dims,
+            pad: PAD,
+            block: BLOCK,
+            affine: rows(&field.affine),
+            mask_affine: rows(&mask.affine),
+            boundary_shifts: field.boundary_shifts.clone(),
+            stored_blocks: stored,
+            labels: self.labels.clone(),
+            source: self.source.clone(),
+            written_by: format!("tricast {}", env!("CARGO_PKG_VERSION")),
+        };
+        let mut attrs = serde_json::Map::new();
+        attrs.insert(
+            "tricast".into(),
+            serde_json::to_value(&header).map_err(|e| e.to_string())?,
+        );
+        self.write_group(attrs)?;
+        self.put_in_place()?;
+        self.finished = true;
+        Ok(())
+    }
+
+    /// Rename the finished store to its destination, replacing what was asked to be replaced.
+    fn put_in_place(&self) -> Result<(), String> {
+        check_destination(&self.dest, self.overwrite)?;
+        if !self.dest.exists() {
+            return std::fs::rename(&self.tmp, &self.dest)
+                .map_err(|e| io("cannot move the store to", &self.dest, e));
+        }
+        let old = self.tmp.with_extension("old");
+        std::fs::rename(&self.dest, &old).map_err(|e| io("cannot move aside", &self.dest, e))?;
+        if let Err(e) = std::fs::rename(&self.tmp, &self.dest) {
+            // Put the old store back.
+            let _ = std::fs::rename(&old, &self.dest);
+            return Err(io("cannot move the store to", &self.dest, e));
+        }
+        std::fs::remove_dir_all(&old).map_err(|e| io("cannot remove the replaced", &old, e))
+    }
+}
+
+impl Drop for StoreWriter {
+    fn drop(&mut self) {
+        if !self.finished {
+            let _ = std::fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
+
+/// Write `field` (with the mask it was made from and its labels) as a store at `dest`.
+pub fn write(
+    dest: &Path,
+    field: &Field,
+    mask: &Mask,
+    labels: Option<&FieldLabels>,
+    source: &str,
+    overwrite: Overwrite,
+    progress: &dyn Progress,
+) -> Result<(), String> {
+    let mut w = StoreWriter::create(dest, overwrite, source)?;
+    w.mask(mask, progress)?;
+    if let Some(l) = labels {
+        w.labels(l, progress)?;
+    }
+    w.finish(field, progress)
+}
+
+/// The shape of a grid's chunks (z, y, x).
+pub(super) fn chunk_shape(dims: [usize; 3]) -> [usize; 3] {
+    [dims[2], dims[1], dims[0]].map(|d| d.clamp(1, GRID_CHUNK))
+}
+
+/// Chunks of a grid.
+pub(super) fn grid_chunks(dims: [usize; 3]) -> u64 {
+    let c = chunk_shape(dims);
+    (dims[2].div_ceil(c[0]) * dims[1].div_ceil(c[1]) * dims[0].div_ceil(c[2])) as u64
+}
+
+fn codec_options() -> CodecOptions {
+    CodecOptions::default().with_store_empty_chunks(true)
+}
+
+fn zstd() -> Vec<Arc<dyn BytesToBytesCodecTraits>> {
+    vec![Arc::new(ZstdCodec::new(ZSTD_LEVEL, false))]
+}
+
+/// A grid of `dims` (x y z) whose value at voxel index `v` (x fastest) is `at(v)`, as the array
+/// `name` (z y x), its chunks in parallel.
+fn write_grid<T: Element + Copy + Send + Sync>(
+    store: &Arc<FilesystemStore>,
+    name: &str,
+    dims: [usize; 3],
+    dt: DataType,
+    fill: T,
+    at: impl Fn(usize) -> T + Sync,
+    progress: &dyn Progress,
+) -> Result<(), String>
+where
+    FillValue: From<T>,
+{
+    let c = chunk_shape(dims);
+    let array = ArrayBuilder::new(
+        vec![dims[2] as u64, dims[1] as u64, dims[0] as u64],
+        c.map(|x| x as u64).to_vec(),
+        dt,
+        FillValue::from(fill),
+    )
+    .bytes_to_bytes_codecs(zstd())
+    .dimension_names(Some(["z", "y", "x"]))
+    .build(store.clone(), name)
+    .map_err(|e| format!("{name}: {e}"))?;
+    array
+        .store_metadata()
+        .map_err(|e| format!("cannot write {name}: {e}"))?;
+    let grid = [0, 1, 2].map(|a| dims[2 - a].div_ceil(c[a]));
+    let chunks: Vec<[usize; 3]> = (0..grid[0])
+        .flat_map(|z| (0..grid[1]).flat_map(move |y| (0..grid[2]).map(move |x| [z, y, x])))
+        .collect();
+    let opts = codec_options();
+    chunks.par_iter().try_for_each(|&[cz, cy, cx]| {
+        if progress.cancelled() {
+            return Err("cancelled".to_string());
+        }
+        let mut data = vec![fill; c[0] * c[1] * c[2]];
+        let origin = [cx * c[2], cy * c[1], cz * c[0]];
+        for z in 0..c[0].min(dims[2] - origin[2]) {
+            for y in 0..c[1].min(dims[1] - origin[1]) {
+                let row = &mut data[(z * c[1] + y) * c[2]..][..c[2]];
+                let start = origin[0] + dims[0] * (origin[1] + y + dims[1] * (origin[2] + z));
+                let len = c[2].min(dims[0] - origin[0]);
+                for (x, d) in row[..len].iter_mut().enumerate() {
+                    *d = at(start + x);
+                }
+            }
+        }
+        array
+            .store_chunk_opt(&[cz as u64, cy as u64, cx as u64], &data[..], &opts)
+            .map_err(|e| format!("cannot write {name}: {e}"))?;
+        progress.advance(1);
+        Ok(())
+    })
+}
+
+/// `field/entries`: the stored blocks, [`ENTRY_CHUNK`] per chunk.
+fn write_entries(
+    store: &Arc<FilesystemStore>,
+    entries: &[f32],
+    progress: &dyn Progress,
+) -> Result<(), String> {
+    let n = entries.len() / BLOCK_VOXELS;
+    let name = "/field/entries";
+    let array = ArrayBuilder::new(
+        vec![n as u64, BLOCK as u64, BLOCK as u64, BLOCK as u64],
+        vec![ENTRY_CHUNK as u64, BLOCK as u64, BLOCK as u64, BLOCK as u64],
+        data_type::float32(),
+        0f32,
+    )
+    .bytes_to_bytes_codecs(zstd())
+    .dimension_names(Some(["block", "z", "y", "x"]))
+    .build(store.clone(), name)
+    .map_err(|e| format!("{name}: {e}"))?;
+    array
+        .store_metadata()
+        .map_err(|e| format!("cannot write {name}: {e}"))?;
+    let opts = codec_options();
+    entries
+        .par_chunks(ENTRY_CHUNK * BLOCK_VOXELS)
+        .enumerate()
+        .try_for_each(|(c, part)| {
+            if progress.cancelled() {
+                return Err("cancelled".to_string());
+            }
+            let mut data = part.to_vec();
+            data.resize(ENTRY_CHUNK * BLOCK_VOXELS, 0.0);
+            array
+                .store_chunk_opt(&[c as u64, 0, 0, 0], &data[..], &opts)
+                .map_err(|e| format!("cannot write {name}: {e}"))?;
+            progress.advance(1);
+            Ok(())
+        })
+}
