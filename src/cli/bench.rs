@@ -133,8 +133,8 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
         anyhow::bail!("{}: no mask came with the field", path.display());
     };
     // A store's own field is timed as it is got: opened, not preprocessed.
-    let opened = store::is_store(&path)
-        && store::info(&path).map_err(anyhow::Error::msg)?.kind == kind;
+    let opened =
+        store::is_store(&path) && store::info(&path).map_err(anyhow::Error::msg)?.kind == kind;
     let prep: Vec<f64> = (0..3)
         .map(|_| -> Result<f64> {
             let t = Instant::now();

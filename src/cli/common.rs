@@ -4,7 +4,9 @@ use anyhow::{bail, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use tricast::field::{memory, store, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use tricast::field::{
+    memory, store, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT,
+};
 use tricast::scene::{Selected, Selection};
 use tricast::volume::{self, format_runs, LabelSet, Mask, MaskRule};
 

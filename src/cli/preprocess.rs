@@ -51,9 +51,10 @@ pub fn run(a: PreprocessArgs) -> Result<ExitCode> {
         Overwrite::Never
     };
     // The destination is checked before anything is read.
-    let source = path
-        .file_name()
-        .map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned());
+    let source = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
     let mut writer = StoreWriter::create(&a.output, overwrite, &source).map_err(|e| anyhow!(e))?;
     let input = load_input(&path, &a.mask, kind, true)?;
     let bars = super::progress::Bars::stderr();

@@ -1,8 +1,6 @@
 //! `tricast render`: one frame to PNG (and optionally the G-buffer).
 
-use super::common::{
-    input_path, load_field, parse_size, parse_vec3, FieldArgs, MaskArgs,
-};
+use super::common::{input_path, load_field, parse_size, parse_vec3, FieldArgs, MaskArgs};
 use anyhow::{Context, Result};
 use glam::DVec3;
 use std::path::PathBuf;

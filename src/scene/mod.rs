@@ -11,6 +11,7 @@ use edit::{EditLabels, Editable};
 use crate::cpu::CpuRenderer;
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
+use crate::field::store::Stored;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::gpu::{validation_from_env, GpuContext, GpuOptions, GpuRenderer};
 use crate::progress::{Cancelled, Progress};
@@ -204,6 +205,48 @@ impl Scene {
             return Ok(scene);
         }
         let field = Field::from_owned_mask_with(mask, opts.kind, progress)?;
+        Scene::from_field(field, labels, opts)
+    }
+
+    /// A scene from a store (`field::store::open`): its own field when `opts.kind` is the
+    /// stored one, else its mask preprocessed into `opts.kind`. Editable scenes, and another
+    /// kind, need the store opened with its mask; an edit of a stored label map may add labels.
+    pub fn from_stored(
+        stored: Stored,
+        opts: &SceneOptions,
+        progress: &dyn Progress,
+    ) -> Result<Scene, SceneError> {
+        let Stored {
+            field,
+            mask,
+            labels,
+            ..
+        } = stored;
+        if field.kind != opts.kind || opts.editable {
+            let Some(mask) = mask else {
+                return Err(SceneError::Input(format!(
+                    "the store was opened without its mask, which {} needs",
+                    if opts.editable {
+                        "an editable scene".to_string()
+                    } else {
+                        format!("the {} field", opts.kind.name())
+                    }
+                )));
+            };
+            if field.kind != opts.kind {
+                return Scene::from_mask(mask, labels, opts, progress);
+            }
+            let mut scene = Scene::from_field(field.clone(), labels.clone(), opts)?;
+            scene.editable = Some(Editable {
+                padded: pad_mask(&mask, PAD),
+                field,
+                labels: labels.map(|labels| EditLabels {
+                    labels,
+                    takes_new: true,
+                }),
+            });
+            return Ok(scene);
+        }
         Scene::from_field(field, labels, opts)
     }
 

@@ -55,12 +55,18 @@ fn header(path: &Path) -> Result<Header, String> {
     let h: Header = serde_json::from_value(raw).map_err(|e| format!("its header: {e}"))?;
     check_layout(&h)?;
     let d = h.dims;
-    if d.iter().any(|&x| x <= 2 * h.pad) || d.iter().try_fold(1u64, |a, &x| a.checked_mul(x as u64)).is_none_or(|n| n > 1 << 44)
+    if d.iter().any(|&x| x <= 2 * h.pad)
+        || d.iter()
+            .try_fold(1u64, |a, &x| a.checked_mul(x as u64))
+            .is_none_or(|n| n > 1 << 44)
     {
         return Err(format!("a grid of {d:?} voxels"));
     }
     let finite = |m: &[[f64; 4]; 4]| m.iter().flatten().all(|x| x.is_finite());
-    if !finite(&h.affine) || !finite(&h.mask_affine) || h.boundary_shifts.iter().any(|x| !x.is_finite()) {
+    if !finite(&h.affine)
+        || !finite(&h.mask_affine)
+        || h.boundary_shifts.iter().any(|x| !x.is_finite())
+    {
         return Err("a header with numbers that are not finite".into());
     }
     if let Some(l) = &h.labels {
@@ -106,7 +112,11 @@ fn open_inner(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<S
     let need = 4 * (h.stored_blocks as u64) * BLOCK_VOXELS as u64
         + 8 * blocks as u64
         + if with_mask { mask_voxels as u64 } else { 0 }
-        + if h.labels.is_some() { 2 * mask_voxels as u64 } else { 0 };
+        + if h.labels.is_some() {
+            2 * mask_voxels as u64
+        } else {
+            0
+        };
     memory::check_fits(need, memory::available_memory()?, "opening the store")?;
     let store = FilesystemStore::new(path)
         .map(Arc::new)
@@ -114,8 +124,16 @@ fn open_inner(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<S
 
     let chunks = 2 * grid_chunks(bd)
         + h.stored_blocks.div_ceil(ENTRY_CHUNK) as u64
-        + if with_mask { grid_chunks(h.mask_dims()) } else { 0 }
-        + if h.labels.is_some() { grid_chunks(h.mask_dims()) } else { 0 };
+        + if with_mask {
+            grid_chunks(h.mask_dims())
+        } else {
+            0
+        }
+        + if h.labels.is_some() {
+            grid_chunks(h.mask_dims())
+        } else {
+            0
+        };
     progress.stage("reading the store", chunks);
     let slot: Vec<u32> = read_grid(&store, "/field/slot", bd, NO_SLOT, progress)?;
     let constant: Vec<f32> = read_grid(&store, "/field/constant", bd, 0.0, progress)?;
@@ -190,7 +208,13 @@ fn entries_finite(dims: [usize; 3], slot: &[u32], entries: &[f32]) -> bool {
         else {
             return true; // a slot beyond the entries: the block table's check reports it
         };
-        (0..n[2]).all(|z| (0..n[1]).all(|y| block[b * (y + b * z)..][..n[0]].iter().all(|v| v.is_finite())))
+        (0..n[2]).all(|z| {
+            (0..n[1]).all(|y| {
+                block[b * (y + b * z)..][..n[0]]
+                    .iter()
+                    .all(|v| v.is_finite())
+            })
+        })
     })
 }
 

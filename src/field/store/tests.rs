@@ -96,7 +96,10 @@ fn a_store_gives_back_the_field_mask_and_labels() {
         let back = open(&path, true, &NoProgress).unwrap();
         same_field(&back.field, &field);
         let m = back.mask.unwrap();
-        assert_eq!((m.dims, &m.inside, m.affine), (mask.dims, &mask.inside, mask.affine));
+        assert_eq!(
+            (m.dims, &m.inside, m.affine),
+            (mask.dims, &mask.inside, mask.affine)
+        );
         let l = back.labels.unwrap();
         assert_eq!(l.map.index, labels.map.index);
         assert_eq!(l.map.values, labels.map.values);
@@ -128,7 +131,16 @@ fn a_store_gives_back_the_field_mask_and_labels() {
     assert_eq!(values.to_dense(), field.values.to_dense());
     let field = Field { values, ..field };
     let path = dir.join("flipped.tricast");
-    write(&path, &field, &mask, None, "", Overwrite::Never, &NoProgress).unwrap();
+    write(
+        &path,
+        &field,
+        &mask,
+        None,
+        "",
+        Overwrite::Never,
+        &NoProgress,
+    )
+    .unwrap();
     let back = open(&path, false, &NoProgress).unwrap();
     same_field(&back.field, &field);
     assert!(back.labels.is_none());
@@ -196,7 +208,16 @@ fn an_interrupted_write_leaves_nothing_that_looks_like_a_store() {
     w.mask(&mask, &NoProgress).unwrap();
     drop(w);
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
-    write(&path, &field, &mask, None, "", Overwrite::Never, &NoProgress).unwrap();
+    write(
+        &path,
+        &field,
+        &mask,
+        None,
+        "",
+        Overwrite::Never,
+        &NoProgress,
+    )
+    .unwrap();
     edit_header(&path, |t| t["complete"] = false.into());
     let Err(e) = open(&path, false, &NoProgress) else {
         panic!("an incomplete store opened");
@@ -212,7 +233,16 @@ fn a_broken_store_is_a_one_line_error() {
     let field = Field::from_mask(&mask, FieldKind::default());
     let fresh = |name: &str| {
         let p = dir.join(name);
-        write(&p, &field, &mask, Some(&labels), "", Overwrite::Never, &NoProgress).unwrap();
+        write(
+            &p,
+            &field,
+            &mask,
+            Some(&labels),
+            "",
+            Overwrite::Never,
+            &NoProgress,
+        )
+        .unwrap();
         p
     };
     let expect = |p: &PathBuf, with_mask: bool, what: &str| {
@@ -244,7 +274,9 @@ fn a_broken_store_is_a_one_line_error() {
     expect(&p, false, "palette");
 
     let p = fresh("huge.tricast");
-    edit_header(&p, |t| t["dims"] = serde_json::json!([4000000, 4000000, 4000000]));
+    edit_header(&p, |t| {
+        t["dims"] = serde_json::json!([4000000, 4000000, 4000000])
+    });
     expect(&p, false, "voxels");
 
     expect(&dir.join("absent"), false, "not a tricast store");

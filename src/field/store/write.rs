@@ -13,11 +13,11 @@ use crate::volume::Mask;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use zarrs::array::codec::api::{BytesToBytesCodecTraits, CodecOptions};
 use zarrs::array::codec::ZstdCodec;
 use zarrs::array::{data_type, ArrayBuilder, DataType, Element, FillValue};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::GroupBuilder;
-use zarrs::array::codec::api::{BytesToBytesCodecTraits, CodecOptions};
 
 /// Whether an existing destination may be replaced.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
