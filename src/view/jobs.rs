@@ -4,10 +4,11 @@
 
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
+use crate::field::store;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::progress::Progress;
 use crate::render::Shading;
-use crate::volume::{self, LabelSet, Mask, MaskRule, VolumeInfo};
+use crate::volume::{self, LabelSet, Mask, MaskRule, Volume, VolumeInfo, Voxels};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
@@ -151,8 +152,13 @@ impl Jobs {
 
     /// Read `path`, mask it with `rule` (or make the union of `labels`, each coloured), then
     /// preprocess `kind` (after a quick preview field).
+    /// A store (`tricast preprocess`) shows its own field at once, whatever `kind` says; its
+    /// mask gives the other fields.
     pub fn open(&self, path: PathBuf, rule: MaskRule, labels: Option<LabelSet>, kind: FieldKind) {
         self.spawn(move |w| {
+            if store::is_store(&path) {
+                return open_store(w, path, false);
+            }
             let read = read_mask(w, &path, rule, labels.as_ref(), kind)?;
             let mask = read.mask.clone();
             w.send(read.opened(path, false));
@@ -175,6 +181,10 @@ impl Jobs {
         shown: Option<Shown>,
     ) {
         self.spawn(move |w| {
+            if store::is_store(&path) {
+                // A store rewritten is opened again whole: its field is ready.
+                return open_store(w, path, true);
+            }
             let read = read_mask(w, &path, rule, labels.as_ref(), kind)?;
             let local = shown.filter(|s| {
                 s.labels.is_some() == read.labels.is_some()
@@ -313,6 +323,55 @@ fn read_mask(
         mask: Arc::new(mask),
         labels,
     })
+}
+
+/// Send a store's mask and field.
+fn open_store(w: &Worker, path: PathBuf, reloaded: bool) -> Result<(), String> {
+    let (read, prepared) = read_store(w, &path)?;
+    w.send(read.opened(path, reloaded));
+    w.send(Event::Field {
+        kind: prepared.field.kind,
+        prepared: Box::new(prepared),
+        last: true,
+    });
+    Ok(())
+}
+
+/// Open a store with its mask; the info is the mask's (or the label values').
+fn read_store(w: &Worker, path: &Path) -> Result<(ReadMask, Prepared), String> {
+    let t = Instant::now();
+    let stored = store::open(path, true, w)?;
+    let Some(mask) = stored.mask else {
+        return Err(format!("{}: the store gave no mask", path.display()));
+    };
+    w.check()?;
+    let voxels = match &stored.labels {
+        None => Voxels::U8(mask.inside.iter().map(|&b| u8::from(b)).collect()),
+        Some(l) => Voxels::I32(
+            l.map
+                .index
+                .iter()
+                .map(|&i| i32::try_from(l.map.value_of(i)).unwrap_or(i32::MAX))
+                .collect(),
+        ),
+    };
+    let vol = Volume::from_voxels(mask.dims, voxels, mask.affine, path.to_path_buf())
+        .map_err(|e| e.to_string())?;
+    let info = Box::new(VolumeInfo::of(&vol, MaskRule::NonZero));
+    drop(vol);
+    let stale = |_| "superseded".to_string();
+    let layout = BrickLayout::new_with(&stored.field, w).map_err(stale)?;
+    let read = ReadMask {
+        info,
+        mask: Arc::new(mask),
+        labels: stored.labels.map(Arc::new),
+    };
+    let prepared = Prepared {
+        field: Arc::new(stored.field),
+        layout,
+        seconds: t.elapsed().as_secs_f64(),
+    };
+    Ok((read, prepared))
 }
 
 fn prepare_fields(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<(), String> {
@@ -615,6 +674,63 @@ mod tests {
             _ => panic!("expected the opened volume"),
         }
         jobs.cancel();
+    }
+
+    #[test]
+    fn a_store_opens_with_its_own_field_and_labels() {
+        let dir = std::env::temp_dir().join(format!("tricast-view-store-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let vol = volume::load(Path::new("tests/data/dk_atlas_labels_1mm.nii.gz")).unwrap();
+        let map = vol.label_map(&LabelSet::List(vec![3, 17])).unwrap();
+        let mask = map.mask(vol.affine);
+        let colours = volume::palette_for(&map, None, Shading::default().colour);
+        let labels = FieldLabels::new(map, colours).unwrap();
+        let field = Field::from_mask(&mask, FieldKind::Binary);
+        let path = dir.join("atlas.tricast");
+        let progress = crate::progress::NoProgress;
+        store::write(
+            &path,
+            &field,
+            &mask,
+            Some(&labels),
+            "atlas",
+            store::Overwrite::Never,
+            &progress,
+        )
+        .unwrap();
+        // The smooth field is asked for; the store's binary field is what comes, at once.
+        let jobs = Jobs::new();
+        let smooth = FieldKind::Smooth {
+            margin: crate::field::smooth::DEFAULT_MARGIN,
+        };
+        jobs.open(path.clone(), MaskRule::NonZero, None, smooth);
+        let events = wait_for(&jobs, 2, 60);
+        match &events[0] {
+            Event::Opened {
+                mask: m,
+                labels: l,
+                info,
+                ..
+            } => {
+                assert_eq!(m.inside, mask.inside);
+                assert_eq!(l.as_ref().expect("labels").map.values, vec![0, 3, 17]);
+                assert_eq!(info.inside, mask.count_inside());
+            }
+            _ => panic!("expected the opened store"),
+        }
+        match &events[1] {
+            Event::Field {
+                kind,
+                last,
+                prepared,
+            } => {
+                assert!(*kind == FieldKind::Binary && *last);
+                assert_eq!(prepared.field.values, field.values);
+            }
+            _ => panic!("expected the stored field"),
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

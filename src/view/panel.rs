@@ -150,6 +150,19 @@ impl Default for Controls {
 }
 
 impl Controls {
+    /// Show `kind` as the chosen field (a store opens with its own).
+    pub fn follow(&mut self, kind: FieldKind) {
+        match kind {
+            FieldKind::Gray { h_weight, h_offset } => {
+                self.field = FieldChoice::Gray;
+                self.h_weight = h_weight;
+                self.h_offset = h_offset;
+            }
+            FieldKind::Smooth { .. } => self.field = FieldChoice::Smooth,
+            FieldKind::Binary => self.field = FieldChoice::Binary,
+        }
+    }
+
     /// The field kind these controls ask for.
     pub fn field_kind(&self) -> FieldKind {
         match self.field {

@@ -59,6 +59,9 @@ impl Running {
                     self.scene.bounds = prepared.field.inside_bounds_world();
                     self.scene.field = Some((prepared.field, kind, prepared.seconds));
                     self.scene.improving = !last;
+                    if last {
+                        self.controls.follow(kind);
+                    }
                     self.refinement.reset();
                     self.changed();
                 }
