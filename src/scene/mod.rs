@@ -118,6 +118,9 @@ pub enum SceneError {
     /// No Vulkan device, or the device refused the field.
     #[error("{0}")]
     Device(String),
+    /// A store that could not be written or read.
+    #[error(transparent)]
+    Store(#[from] crate::field::store::StoreError),
 }
 
 impl From<VolumeError> for SceneError {

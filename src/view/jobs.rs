@@ -340,7 +340,7 @@ fn open_store(w: &Worker, path: PathBuf, reloaded: bool) -> Result<(), String> {
 /// Open a store with its mask; the info is the mask's (or the label values').
 fn read_store(w: &Worker, path: &Path) -> Result<(ReadMask, Prepared), String> {
     let t = Instant::now();
-    let stored = store::open(path, true, w)?;
+    let stored = store::open(path, true, w).map_err(|e| e.to_string())?;
     let Some(mask) = stored.mask else {
         return Err(format!("{}: the store gave no mask", path.display()));
     };

@@ -55,6 +55,36 @@ const ENTRY_CHUNK: usize = 256;
 /// zstd's level for every array: its default, fast both ways.
 const ZSTD_LEVEL: i32 = 3;
 
+/// Why a store could not be written or read; the message is one line.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StoreError {
+    /// The destination is in the way: it exists and was not to be replaced.
+    #[error("{0}")]
+    Exists(String),
+    /// No store (nor anything else) at the path.
+    #[error("{0}")]
+    Missing(String),
+    /// The files could not be written or read, or they are not a complete, sound store.
+    #[error("{0}")]
+    Io(String),
+    /// Opening it would need more memory than the machine has.
+    #[error("{0}")]
+    Memory(String),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+impl StoreError {
+    /// An error of the inner code, as cancellation or a broken file.
+    fn of(progress: &dyn crate::progress::Progress, message: String) -> StoreError {
+        if progress.cancelled() {
+            StoreError::Cancelled
+        } else {
+            StoreError::Io(message)
+        }
+    }
+}
+
 /// What a store holds: the field, and what it was made from.
 #[derive(Debug, Clone)]
 pub struct Stored {

@@ -2,7 +2,9 @@
 //! chunks read in parallel, every value checked.
 
 use super::write::{chunk_shape, grid_chunks};
-use super::{block_dims, check_layout, from_rows, Header, Stored, ENTRY_CHUNK, FORMAT, VERSION};
+use super::{
+    block_dims, check_layout, from_rows, Header, StoreError, Stored, ENTRY_CHUNK, FORMAT, VERSION,
+};
 use crate::field::block_grid::{BlockGrid, BLOCK_VOXELS, NO_SLOT};
 use crate::field::{memory, Field, FieldKind, FieldLabels};
 use crate::progress::Progress;
@@ -82,9 +84,19 @@ fn header(path: &Path) -> Result<Header, String> {
     Ok(h)
 }
 
+/// Name `path` in a message, as a missing store or a broken one.
+fn named(path: &Path, e: String) -> StoreError {
+    let message = format!("{}: {e}", path.display());
+    if path.exists() {
+        StoreError::Io(message)
+    } else {
+        StoreError::Missing(format!("{}: no such store", path.display()))
+    }
+}
+
 /// The header of the store at `path`.
-pub fn info(path: &Path) -> Result<StoreInfo, String> {
-    let h = header(path).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn info(path: &Path) -> Result<StoreInfo, StoreError> {
+    let h = header(path).map_err(|e| named(path, e))?;
     Ok(StoreInfo {
         kind: h.field.into(),
         dims: h.mask_dims(),
@@ -100,12 +112,36 @@ pub fn info(path: &Path) -> Result<StoreInfo, String> {
 }
 
 /// Open the store at `path`; its mask too when `with_mask` (live edits, another field kind).
-pub fn open(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<Stored, String> {
-    open_inner(path, with_mask, progress).map_err(|e| format!("{}: {e}", path.display()))
+pub fn open(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<Stored, StoreError> {
+    let h = header(path).map_err(|e| named(path, e))?;
+    let need = bytes_to_open(&h, with_mask);
+    let available = memory::available_memory().map_err(StoreError::Io)?;
+    memory::check_fits(need, available, "opening the store")
+        .map_err(|e| StoreError::Memory(format!("{}: {e}", path.display())))?;
+    read_arrays(path, &h, with_mask, progress)
+        .map_err(|e| StoreError::of(progress, format!("{}: {e}", path.display())))
 }
 
-fn open_inner(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<Stored, String> {
-    let h = header(path)?;
+/// What opening a store holds in memory.
+fn bytes_to_open(h: &Header, with_mask: bool) -> u64 {
+    let blocks: u64 = block_dims(h.dims).iter().map(|&b| b as u64).product();
+    let mask_voxels: u64 = h.mask_dims().iter().map(|&d| d as u64).product();
+    4 * (h.stored_blocks as u64) * BLOCK_VOXELS as u64
+        + 8 * blocks
+        + if with_mask { mask_voxels } else { 0 }
+        + if h.labels.is_some() {
+            2 * mask_voxels
+        } else {
+            0
+        }
+}
+
+fn read_arrays(
+    path: &Path,
+    h: &Header,
+    with_mask: bool,
+    progress: &dyn Progress,
+) -> Result<Stored, String> {
     let bd = block_dims(h.dims);
     let blocks: usize = bd.iter().product();
     let mask_voxels: usize = h.mask_dims().iter().product();
@@ -189,7 +225,7 @@ fn open_inner(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<S
         field,
         mask,
         labels,
-        source: h.source,
+        source: h.source.clone(),
     })
 }
 

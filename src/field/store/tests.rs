@@ -157,7 +157,10 @@ fn nothing_is_replaced_without_being_asked_and_nothing_but_a_store_ever() {
     let put = |f: &Field, o: Overwrite| write(&path, f, &mask, None, "", o, &NoProgress);
     put(&gray, Overwrite::Never).unwrap();
     let e = put(&binary, Overwrite::Never).unwrap_err();
-    assert!(e.contains("already exists"), "{e}");
+    assert!(
+        matches!(&e, StoreError::Exists(m) if m.contains("already exists")),
+        "{e}"
+    );
     assert_eq!(info(&path).unwrap().kind, gray.kind);
     put(&binary, Overwrite::Store).unwrap();
     assert_eq!(info(&path).unwrap().kind, FieldKind::Binary);
@@ -169,7 +172,7 @@ fn nothing_is_replaced_without_being_asked_and_nothing_but_a_store_ever() {
     std::fs::write(&file, b"keep").unwrap();
     for p in [&other, &file] {
         let e = write(p, &gray, &mask, None, "", Overwrite::Store, &NoProgress).unwrap_err();
-        assert!(e.contains("is not a tricast store"), "{e}");
+        assert!(e.to_string().contains("is not a tricast store"), "{e}");
     }
     assert_eq!(std::fs::read(other.join("a.jpg")).unwrap(), b"x");
     assert_eq!(std::fs::read(&file).unwrap(), b"keep");
@@ -199,7 +202,7 @@ fn an_interrupted_write_leaves_nothing_that_looks_like_a_store() {
         &cancel,
     )
     .unwrap_err();
-    assert!(e.contains("cancelled"), "{e}");
+    assert_eq!(e, StoreError::Cancelled);
     assert!(!path.exists());
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
     // A writer dropped before its field is written leaves nothing either; an incomplete
@@ -222,7 +225,7 @@ fn an_interrupted_write_leaves_nothing_that_looks_like_a_store() {
     let Err(e) = open(&path, false, &NoProgress) else {
         panic!("an incomplete store opened");
     };
-    assert!(e.contains("incomplete"), "{e}");
+    assert!(e.to_string().contains("incomplete"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -249,6 +252,7 @@ fn a_broken_store_is_a_one_line_error() {
         let Err(e) = open(p, with_mask, &NoProgress) else {
             panic!("{} opened", p.display());
         };
+        let e = e.to_string();
         assert!(e.contains(what) && !e.contains('\n'), "{what}: {e}");
     };
 
@@ -279,6 +283,11 @@ fn a_broken_store_is_a_one_line_error() {
     });
     expect(&p, false, "voxels");
 
-    expect(&dir.join("absent"), false, "not a tricast store");
+    expect(&dir.join("absent"), false, "no such store");
+    assert!(matches!(
+        open(&dir.join("absent"), false, &NoProgress),
+        Err(StoreError::Missing(_))
+    ));
+    expect(&dir, false, "not a tricast store");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -2,8 +2,8 @@
 //! header marked complete last, then renamed into place.
 
 use super::{
-    block_dims, rows, Header, KindHeader, LabelsHeader, ENTRY_CHUNK, FORMAT, GRID_CHUNK, VERSION,
-    ZSTD_LEVEL,
+    block_dims, rows, Header, KindHeader, LabelsHeader, StoreError, ENTRY_CHUNK, FORMAT,
+    GRID_CHUNK, VERSION, ZSTD_LEVEL,
 };
 use crate::field::block_grid::BLOCK_VOXELS;
 use crate::field::blocks::BLOCK;
@@ -53,29 +53,37 @@ fn io(what: &str, path: &Path, e: impl std::fmt::Display) -> String {
 }
 
 /// Why `dest` may not be written, if it may not.
-fn check_destination(dest: &Path, overwrite: Overwrite) -> Result<(), String> {
+fn check_destination(dest: &Path, overwrite: Overwrite) -> Result<(), StoreError> {
     if !dest.exists() {
         return Ok(());
     }
     let replaceable = super::is_store(dest)
         || (dest.is_dir() && std::fs::read_dir(dest).is_ok_and(|mut d| d.next().is_none()));
     match overwrite {
-        Overwrite::Never => Err(format!(
+        Overwrite::Never => Err(StoreError::Exists(format!(
             "{} already exists; replacing it must be asked for (--force; overwrite=True in Python)",
             dest.display()
-        )),
-        Overwrite::Store if !replaceable => Err(format!(
+        ))),
+        Overwrite::Store if !replaceable => Err(StoreError::Exists(format!(
             "{} exists and is not a tricast store: not replacing it",
             dest.display()
-        )),
+        ))),
         Overwrite::Store => Ok(()),
     }
 }
 
 impl StoreWriter {
     /// Start a store at `dest` made from the file `source`.
-    pub fn create(dest: &Path, overwrite: Overwrite, source: &str) -> Result<StoreWriter, String> {
+    pub fn create(
+        dest: &Path,
+        overwrite: Overwrite,
+        source: &str,
+    ) -> Result<StoreWriter, StoreError> {
         check_destination(dest, overwrite)?;
+        StoreWriter::start(dest, overwrite, source).map_err(StoreError::Io)
+    }
+
+    fn start(dest: &Path, overwrite: Overwrite, source: &str) -> Result<StoreWriter, String> {
         let name = dest
             .file_name()
             .ok_or_else(|| format!("{}: not a name for a store", dest.display()))?
@@ -127,7 +135,7 @@ impl StoreWriter {
     }
 
     /// The mask (its own, unpadded grid).
-    pub fn mask(&mut self, mask: &Mask, progress: &dyn Progress) -> Result<(), String> {
+    pub fn mask(&mut self, mask: &Mask, progress: &dyn Progress) -> Result<(), StoreError> {
         progress.stage("writing the mask", grid_chunks(mask.dims));
         write_grid(
             &self.store,
@@ -137,7 +145,8 @@ impl StoreWriter {
             0u8,
             |v| u8::from(mask.inside[v]),
             progress,
-        )?;
+        )
+        .map_err(|e| StoreError::of(progress, e))?;
         self.mask = Some(MaskWritten {
             dims: mask.dims,
             affine: mask.affine,
@@ -146,7 +155,11 @@ impl StoreWriter {
     }
 
     /// The labels' palette indices and colours (on the mask's grid).
-    pub fn labels(&mut self, labels: &FieldLabels, progress: &dyn Progress) -> Result<(), String> {
+    pub fn labels(
+        &mut self,
+        labels: &FieldLabels,
+        progress: &dyn Progress,
+    ) -> Result<(), StoreError> {
         let map = &labels.map;
         progress.stage("writing the labels", grid_chunks(map.dims));
         write_grid(
@@ -157,7 +170,8 @@ impl StoreWriter {
             0u16,
             |v| map.index[v],
             progress,
-        )?;
+        )
+        .map_err(|e| StoreError::of(progress, e))?;
         self.labels = Some(LabelsHeader {
             values: map.values.clone(),
             colours: labels.colours.clone(),
@@ -166,7 +180,18 @@ impl StoreWriter {
     }
 
     /// The field, then the header marked complete; then the store takes its name.
-    pub fn finish(mut self, field: &Field, progress: &dyn Progress) -> Result<(), String> {
+    pub fn finish(mut self, field: &Field, progress: &dyn Progress) -> Result<(), StoreError> {
+        match self.write_field(field, progress) {
+            Ok(()) => {}
+            Err(e) => return Err(StoreError::of(progress, e)),
+        }
+        self.put_in_place()?;
+        self.finished = true;
+        Ok(())
+    }
+
+    /// The field's arrays, then the header marked complete.
+    fn write_field(&mut self, field: &Field, progress: &dyn Progress) -> Result<(), String> {
         let Some(mask) = self.mask.as_ref() else {
             return Err("a store needs its mask before its field".into());
         };
@@ -223,27 +248,25 @@ impl StoreWriter {
             "tricast".into(),
             serde_json::to_value(&header).map_err(|e| e.to_string())?,
         );
-        self.write_group(attrs)?;
-        self.put_in_place()?;
-        self.finished = true;
-        Ok(())
+        self.write_group(attrs)
     }
 
     /// Rename the finished store to its destination, replacing what was asked to be replaced.
-    fn put_in_place(&self) -> Result<(), String> {
+    fn put_in_place(&self) -> Result<(), StoreError> {
         check_destination(&self.dest, self.overwrite)?;
+        let fail = |what: &str, p: &Path, e: std::io::Error| StoreError::Io(io(what, p, e));
         if !self.dest.exists() {
             return std::fs::rename(&self.tmp, &self.dest)
-                .map_err(|e| io("cannot move the store to", &self.dest, e));
+                .map_err(|e| fail("cannot move the store to", &self.dest, e));
         }
         let old = self.tmp.with_extension("old");
-        std::fs::rename(&self.dest, &old).map_err(|e| io("cannot move aside", &self.dest, e))?;
+        std::fs::rename(&self.dest, &old).map_err(|e| fail("cannot move aside", &self.dest, e))?;
         if let Err(e) = std::fs::rename(&self.tmp, &self.dest) {
             // Put the old store back.
             let _ = std::fs::rename(&old, &self.dest);
-            return Err(io("cannot move the store to", &self.dest, e));
+            return Err(fail("cannot move the store to", &self.dest, e));
         }
-        std::fs::remove_dir_all(&old).map_err(|e| io("cannot remove the replaced", &old, e))
+        std::fs::remove_dir_all(&old).map_err(|e| fail("cannot remove the replaced", &old, e))
     }
 }
 
@@ -264,7 +287,7 @@ pub fn write(
     source: &str,
     overwrite: Overwrite,
     progress: &dyn Progress,
-) -> Result<(), String> {
+) -> Result<(), StoreError> {
     let mut w = StoreWriter::create(dest, overwrite, source)?;
     w.mask(mask, progress)?;
     if let Some(l) = labels {
