@@ -7,7 +7,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use tricast::field::{smooth, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
-use tricast::volume::{self, ColourTable, LabelSet};
+use tricast::scene::Selection;
+use tricast::volume::{self, ColourTable, LabelSet, MaskRule};
 
 pub(crate) fn parse_kind(
     field: &str,
@@ -87,6 +88,32 @@ pub(crate) fn parse_colours(colours: Option<&Bound<'_, PyAny>>) -> PyResult<Opti
     volume::read_colour_table(&path)
         .map(Some)
         .map_err(read_error)
+}
+
+/// The inside and the labels a volume is drawn with.
+pub(crate) fn selection(
+    labels: Option<&Bound<'_, PyAny>>,
+    threshold: Option<f64>,
+    colors: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Selection> {
+    let labels = parse_labels(labels)?;
+    if labels.is_some() && threshold.is_some() {
+        return Err(value_error("labels and threshold exclude each other"));
+    }
+    if let Some(t) = threshold {
+        if !t.is_finite() {
+            return Err(value_error("threshold must be a finite number"));
+        }
+    }
+    let colours = parse_colours(colors)?;
+    if colours.is_some() && labels.is_none() {
+        return Err(value_error("colors needs labels"));
+    }
+    Ok(Selection {
+        rule: threshold.map_or(MaskRule::NonZero, MaskRule::Threshold),
+        labels,
+        colours,
+    })
 }
 
 pub(crate) fn choice<T: ValueEnum>(s: &str, what: &str) -> PyResult<T> {

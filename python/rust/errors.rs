@@ -1,9 +1,11 @@
 //! Python exceptions for the library's errors (the mapping is in the crate doc).
 
 use pyo3::exceptions::{
-    PyException, PyFileNotFoundError, PyMemoryError, PyOSError, PyRuntimeError, PyValueError,
+    PyException, PyFileExistsError, PyFileNotFoundError, PyMemoryError, PyOSError, PyRuntimeError,
+    PyValueError,
 };
 use pyo3::prelude::*;
+use tricast::field::store::StoreError;
 use tricast::scene::SceneError;
 use tricast::volume::VolumeError;
 
@@ -32,5 +34,16 @@ pub(crate) fn scene_error(e: SceneError) -> PyErr {
         SceneError::Memory(m) => PyMemoryError::new_err(m),
         SceneError::Cancelled => CancelledError::new_err("the preprocessing was cancelled"),
         SceneError::Device(m) => PyRuntimeError::new_err(m),
+        SceneError::Store(e) => store_error(e),
+    }
+}
+
+pub(crate) fn store_error(e: StoreError) -> PyErr {
+    match e {
+        StoreError::Exists(m) => PyFileExistsError::new_err(m),
+        StoreError::Missing(m) => PyFileNotFoundError::new_err(m),
+        StoreError::Io(m) => PyOSError::new_err(m),
+        StoreError::Memory(m) => PyMemoryError::new_err(m),
+        StoreError::Cancelled => CancelledError::new_err("the preprocessing was cancelled"),
     }
 }

@@ -25,8 +25,9 @@ use glam::DVec3;
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use tricast::scene::{SceneError, Selection};
-use tricast::volume::MaskRule;
+use std::path::PathBuf;
+use tricast::field::store::{Overwrite, StoreWriter};
+use tricast::scene::SceneError;
 
 /// A triangle mesh of the field's zero set (`tricast mesh`): vertices and normals (N, 3)
 /// float64 in world x, y, z; faces (M, 3) int64, counter-clockwise seen from outside.
@@ -47,11 +48,7 @@ fn mesh<'py>(
     if refine > 3 {
         return Err(value_error("refine must be 0 to 3"));
     }
-    let selection = Selection {
-        rule: threshold.map_or(MaskRule::NonZero, MaskRule::Threshold),
-        labels: parse_labels(labels)?,
-        colours: None,
-    };
+    let selection = selection(labels, threshold, None)?;
     let vol = volume.inner.clone();
     let m = run_cancellable(py, progress, cancel, move |p| {
         let selected = selection.apply(&vol)?;
@@ -88,6 +85,52 @@ fn mesh<'py>(
     Ok(d)
 }
 
+/// Preprocess `volume` and write the field, the mask and the labels as a store at `path`
+/// (`tricast preprocess`); the destination is checked before the preprocessing.
+#[pyfunction]
+#[pyo3(signature = (volume, path, field, labels, threshold, colors, h_weight, h_offset, overwrite, progress, cancel))]
+#[allow(clippy::too_many_arguments)]
+fn preprocess(
+    py: Python<'_>,
+    volume: &PyVolume,
+    path: PathBuf,
+    field: &str,
+    labels: Option<&Bound<'_, PyAny>>,
+    threshold: Option<f64>,
+    colors: Option<&Bound<'_, PyAny>>,
+    h_weight: Option<f64>,
+    h_offset: Option<f64>,
+    overwrite: bool,
+    progress: Option<&Bound<'_, PyAny>>,
+    cancel: Option<&Bound<'_, PyAny>>,
+) -> PyResult<()> {
+    let kind = parse_kind(field, h_weight, h_offset)?;
+    let selection = selection(labels, threshold, colors)?;
+    let overwrite = if overwrite {
+        Overwrite::Store
+    } else {
+        Overwrite::Never
+    };
+    let vol = volume.inner.clone();
+    let source = vol.source.display().to_string();
+    let mut writer = StoreWriter::create(&path, overwrite, &source).map_err(store_error)?;
+    run_cancellable(py, progress, cancel, move |p| {
+        let selected = selection.apply(&vol)?;
+        drop(vol);
+        writer.mask(&selected.mask, p)?;
+        if let Some(l) = &selected.labels {
+            writer.labels(l, p)?;
+        }
+        let f = tricast::field::Field::from_owned_mask_with(selected.mask, kind, p)?;
+        if f.inside_bounds_world().is_none() {
+            return Err(SceneError::Input(
+                "the mask has no surface left after preprocessing".into(),
+            ));
+        }
+        Ok(writer.finish(&f, p)?)
+    })
+}
+
 /// Panics on purpose: the tests check that a panic reaches Python as an exception.
 #[pyfunction]
 fn _panic_for_tests(on_worker: bool, py: Python<'_>) -> PyResult<()> {
@@ -106,6 +149,7 @@ fn _tricast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScene>()?;
     m.add_function(wrap_pyfunction!(load, m)?)?;
     m.add_function(wrap_pyfunction!(mesh, m)?)?;
+    m.add_function(wrap_pyfunction!(preprocess, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add("CancelledError", m.py().get_type::<CancelledError>())?;
     let thresholds = PyDict::new(m.py());

@@ -9,13 +9,14 @@ use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use std::path::PathBuf;
 use std::sync::Mutex;
+use tricast::field::store;
 use tricast::render::{
     CameraRequest, ClipPlane, Filter, Frame, Mode, NormalMethod, RenderSettings, Renderer, Shading,
     MAX_CLIP_PLANES,
 };
-use tricast::scene::{Backend, Scene, SceneOptions, Selection};
-use tricast::volume::MaskRule;
+use tricast::scene::{Backend, Scene, SceneOptions};
 
 /// A point or vector as Python sees it.
 pub(crate) type Xyz = (f64, f64, f64);
@@ -126,30 +127,48 @@ impl PyScene {
     ) -> PyResult<PyScene> {
         let kind = parse_kind(field, h_weight, h_offset)?;
         let backend: Backend = choice(backend, "backend")?;
-        let labels = parse_labels(labels)?;
-        if labels.is_some() && threshold.is_some() {
-            return Err(value_error("labels and threshold exclude each other"));
-        }
-        if let Some(t) = threshold {
-            if !t.is_finite() {
-                return Err(value_error("threshold must be a finite number"));
-            }
-        }
-        let colours = parse_colours(colors)?;
-        if colours.is_some() && labels.is_none() {
-            return Err(value_error("colors needs labels"));
-        }
-        let selection = Selection {
-            rule: threshold.map_or(MaskRule::NonZero, MaskRule::Threshold),
-            labels,
-            colours,
-        };
+        let selection = selection(labels, threshold, colors)?;
         let mut opts = SceneOptions::new(kind, backend);
         opts.device = device;
         opts.editable = editable;
         let vol = volume.inner.clone();
         let scene = run_cancellable(py, progress, cancel, move |p| {
             Scene::from_volume(&vol, &selection, &opts, p)
+        })?;
+        Ok(PyScene {
+            scene: Mutex::new(scene),
+            backend,
+        })
+    }
+
+    /// A scene from a store (`tricast.preprocess`): its own field when `field` is None or
+    /// names it, else its mask preprocessed into `field`.
+    #[staticmethod]
+    #[pyo3(signature = (path, field, backend, device, editable, progress, cancel))]
+    #[allow(clippy::too_many_arguments)]
+    fn open(
+        py: Python<'_>,
+        path: PathBuf,
+        field: Option<&str>,
+        backend: &str,
+        device: Option<String>,
+        editable: bool,
+        progress: Option<&Bound<'_, PyAny>>,
+        cancel: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyScene> {
+        let backend: Backend = choice(backend, "backend")?;
+        let stored_kind = store::info(&path).map_err(store_error)?.kind;
+        let kind = match field {
+            None => stored_kind,
+            Some(f) => parse_kind(f, None, None)?,
+        };
+        let mut opts = SceneOptions::new(kind, backend);
+        opts.device = device;
+        opts.editable = editable;
+        let with_mask = editable || kind != stored_kind;
+        let scene = run_cancellable(py, progress, cancel, move |p| {
+            let stored = store::open(&path, with_mask, p)?;
+            Scene::from_stored(stored, &opts, p)
         })?;
         Ok(PyScene {
             scene: Mutex::new(scene),

@@ -38,6 +38,7 @@ __all__ = [
     "__version__",
     "load",
     "mesh",
+    "preprocess",
     "render",
 ]
 
@@ -211,6 +212,18 @@ def _volume(v: Volume | npt.ArrayLike) -> Volume:
     return v if isinstance(v, Volume) else Volume(v)
 
 
+def _label_arg(labels: str | Sequence[int] | None) -> str | list[int] | None:
+    return labels if labels is None or isinstance(labels, str) else [int(v) for v in labels]
+
+
+def _colour_arg(colors: Colors | None) -> str | dict[int, tuple[float, ...]] | None:
+    if colors is None or isinstance(colors, str):
+        return colors
+    if isinstance(colors, Mapping):
+        return {int(k): tuple(float(c) for c in v) for k, v in colors.items()}
+    return str(colors)
+
+
 class Scene:
     """A volume preprocessed once and held by a renderer, ready for any number of frames.
 
@@ -248,22 +261,12 @@ class Scene:
         editable: bool = False,
     ) -> None:
         vol = _volume(volume)
-        label_arg: str | list[int] | None = (
-            labels if labels is None or isinstance(labels, str) else [int(v) for v in labels]
-        )
-        colour_arg: str | dict[int, tuple[float, ...]] | None
-        if colors is None or isinstance(colors, str):
-            colour_arg = colors
-        elif isinstance(colors, Mapping):
-            colour_arg = {int(k): tuple(float(c) for c in v) for k, v in colors.items()}
-        else:
-            colour_arg = str(colors)
         self._inner = _tricast.Scene(
             vol._inner,
             field,
-            label_arg,
+            _label_arg(labels),
             threshold,
-            colour_arg,
+            _colour_arg(colors),
             backend,
             None if device is None else str(device),
             h_weight,
@@ -274,6 +277,35 @@ class Scene:
         )
         # The scene keeps only the field (in the renderer), not the volume's values.
         self._described = repr(vol)
+
+    @classmethod
+    def open(
+        cls,
+        path: str | PathLike[str],
+        field: str | None = None,
+        backend: str = "gpu",
+        device: int | str | None = None,
+        editable: bool = False,
+        progress: Progress | None = None,
+        cancel: threading.Event | None = None,
+    ) -> Scene:
+        """A scene from a store that :func:`preprocess` (or ``tricast preprocess``) wrote, without
+        preprocessing again: its own field, labels and colours. ``field`` naming another kind
+        preprocesses the stored mask into it. ``FileNotFoundError`` when there is no store at
+        ``path``, ``OSError`` for a broken or incomplete one, ``MemoryError`` for one larger than
+        the memory there is."""
+        scene = cls.__new__(cls)
+        scene._inner = _tricast.Scene.open(
+            path,
+            field,
+            backend,
+            None if device is None else str(device),
+            editable,
+            progress,
+            cancel,
+        )
+        scene._described = f"the store {str(path)!r}"
+        return scene
 
     def update_region(self, start: Sequence[int], mask: npt.ArrayLike) -> tuple[float, float]:
         """Replace the mask inside a box by ``mask`` (a 3-D array, nonzero = inside; the scene's
@@ -464,6 +496,44 @@ class Scene:
         return f"<tricast.Scene {self.field} field on {self.renderer}, of {self._described}>"
 
 
+def preprocess(
+    volume: Volume | npt.ArrayLike,
+    path: str | PathLike[str],
+    field: str = "smooth",
+    labels: str | Sequence[int] | None = None,
+    threshold: float | None = None,
+    colors: Colors | None = None,
+    overwrite: bool = False,
+    progress: Progress | None = None,
+    cancel: threading.Event | None = None,
+    h_weight: float | None = None,
+    h_offset: float | None = None,
+) -> None:
+    """Preprocess ``volume`` once and write the field, the mask and the labels as a store at
+    ``path`` (a directory: a Zarr v3 group, see README), which :meth:`Scene.open` and every
+    ``tricast`` command open without preprocessing again.
+
+    The arguments select and preprocess as :class:`Scene` does. The store is written under a
+    temporary name and renamed into place once complete, so an interrupted run leaves nothing
+    that looks like a store. An existing ``path`` raises ``FileExistsError`` unless ``overwrite``
+    is set, and even then only a tricast store (or an empty directory) is replaced.
+    """
+    vol = _volume(volume)
+    _tricast.preprocess(
+        vol._inner,
+        path,
+        field,
+        _label_arg(labels),
+        threshold,
+        _colour_arg(colors),
+        h_weight,
+        h_offset,
+        overwrite,
+        progress,
+        cancel,
+    )
+
+
 def mesh(
     volume: Volume | npt.ArrayLike,
     field: str = "smooth",
@@ -481,10 +551,9 @@ def mesh(
     (axes ``z, y, x``) pass ``(vertices[:, ::-1], faces)``. Preprocessing as for :class:`Scene`.
     """
     vol = _volume(volume)
-    label_arg: str | list[int] | None = (
-        labels if labels is None or isinstance(labels, str) else [int(v) for v in labels]
+    return _tricast.mesh(
+        vol._inner, field, _label_arg(labels), threshold, int(refine), progress, cancel
     )
-    return _tricast.mesh(vol._inner, field, label_arg, threshold, int(refine), progress, cancel)
 
 
 _SCENE_KEYS = (

@@ -51,6 +51,16 @@ class Scene:
         cancel: Any,
         editable: bool = False,
     ) -> None: ...
+    @staticmethod
+    def open(
+        path: str | PathLike[str],
+        field: str | None,
+        backend: str,
+        device: str | None,
+        editable: bool,
+        progress: Callable[[str, int, int], object] | None,
+        cancel: Any,
+    ) -> Scene: ...
     def update_region(
         self, origin: list[int], size: list[int], inside: npt.NDArray[np.bool_]
     ) -> tuple[float, float]: ...
@@ -99,4 +109,17 @@ def mesh(
     progress: Callable[[str, int, int], object] | None,
     cancel: Any,
 ) -> dict[str, npt.NDArray[Any]]: ...
+def preprocess(
+    volume: Volume,
+    path: str | PathLike[str],
+    field: str,
+    labels: str | list[int] | None,
+    threshold: float | None,
+    colors: str | dict[int, tuple[float, ...]] | None,
+    h_weight: float | None,
+    h_offset: float | None,
+    overwrite: bool,
+    progress: Callable[[str, int, int], object] | None,
+    cancel: Any,
+) -> None: ...
 def _panic_for_tests(on_worker: bool) -> None: ...
