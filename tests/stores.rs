@@ -198,6 +198,58 @@ fn stores_are_refused_with_one_line_and_never_overwritten_unasked() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn a_zarr_preprocessed_by_chunks_draws_as_the_whole_zarr() {
+    let dir = common::scratch("stores", "chunks");
+    let zarr = dir.join("blob.zarr");
+    ok(tricast(&["make-blob", "72", "-o", &arg(&zarr)]));
+    let store = dir.join("blob.tricast");
+    let said = ok(tricast(&[
+        "preprocess",
+        &arg(&zarr),
+        "--field",
+        "gray",
+        "--chunk",
+        "24",
+        "-o",
+        &arg(&store),
+    ]));
+    assert!(said.contains("64 chunks"), "{said}");
+    let draw = |input: &Path, png: &str| {
+        let out = dir.join(png);
+        ok(tricast(&[
+            "render",
+            &arg(input),
+            "--field",
+            "gray",
+            "--backend",
+            "cpu",
+            "--size",
+            "64x64",
+            "-o",
+            &arg(&out),
+        ]));
+        read(&out)
+    };
+    assert!(draw(&zarr, "whole.png") == draw(&store, "chunks.png"));
+    // The smooth field and label maps are not chunked: one line each, before any work.
+    for extra in [&["--field", "smooth"][..], &["--labels", "all"][..]] {
+        let mut a = vec![
+            "preprocess".to_string(),
+            arg(&zarr),
+            "--chunk".into(),
+            "24".into(),
+        ];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a.extend(["-o".into(), arg(&dir.join("no.tricast"))]);
+        let out = tricast(&a);
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(!out.status.success() && err.lines().count() == 1, "{err}");
+        assert!(!dir.join("no.tricast").exists());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A labelled scene from a store and one preprocessed afresh, through `Scene`, on `backend`;
 /// the stored scene editable too.
 fn scenes_agree(backend: Backend) {

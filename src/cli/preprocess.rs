@@ -3,12 +3,15 @@
 //! preprocessing again.
 
 use super::common::{input_path, load_input, make_field, FieldArgs, MaskArgs};
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, bail, Result};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
-use tricast::field::memory::human_bytes;
+use tricast::field::chunked::ChunkPlan;
+use tricast::field::memory::{self, human_bytes};
 use tricast::field::store::{Overwrite, StoreWriter};
+use tricast::field::FieldKind;
+use tricast::volume::{self, MaskSource, ZarrMask};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct PreprocessArgs {
@@ -21,6 +24,11 @@ pub struct PreprocessArgs {
     /// Replace OUTPUT if it is a tricast store (anything else is never replaced).
     #[arg(long)]
     pub force: bool,
+    /// Preprocess in chunks of N³ voxels (rounded up to whole 8³ blocks), each from the mask
+    /// within a halo of it, written as it is done: the gray and binary fields are the same bit
+    /// for bit, and a Zarr input is read box by box, never whole (big masks).
+    #[arg(long, value_name = "N")]
+    pub chunk: Option<usize>,
     #[command(flatten)]
     pub field: FieldArgs,
     #[command(flatten)]
@@ -56,6 +64,9 @@ pub fn run(a: PreprocessArgs) -> Result<ExitCode> {
         |n| n.to_string_lossy().into_owned(),
     );
     let mut writer = StoreWriter::create(&a.output, overwrite, &source).map_err(|e| anyhow!(e))?;
+    if let Some(chunk) = a.chunk {
+        return run_chunked(&a, &path, kind, chunk, writer, t);
+    }
     let input = load_input(&path, &a.mask, kind, true)?;
     let bars = super::progress::Bars::stderr();
     writer.mask(&input.mask, &bars).map_err(|e| anyhow!(e))?;
@@ -77,3 +88,61 @@ pub fn run(a: PreprocessArgs) -> Result<ExitCode> {
     );
     Ok(ExitCode::SUCCESS)
 }
+
+/// `--chunk`: a Zarr is read box by box; any other file is read and masked first.
+fn run_chunked(
+    a: &PreprocessArgs,
+    path: &Path,
+    kind: FieldKind,
+    chunk: usize,
+    mut writer: StoreWriter,
+    t: Instant,
+) -> Result<ExitCode> {
+    if a.mask.labels.is_some() || a.mask.colors.is_some() {
+        bail!("--chunk preprocesses one mask (--label N or --threshold T); label maps are preprocessed whole (without --chunk)");
+    }
+    let loaded;
+    let zarr;
+    let source: &dyn MaskSource = if volume::is_zarr(path) {
+        zarr = ZarrMask::open(path, &a.mask.read_options(), a.mask.rule())?;
+        &zarr
+    } else {
+        loaded = load_input(path, &a.mask, kind, true)?.mask;
+        &loaded
+    };
+    let plan = ChunkPlan::new(source.dims(), &source.affine(), kind, chunk)
+        .map_err(|e| anyhow!("--chunk: {e}"))?;
+    let working = plan.box_voxels() as u64 * CHUNK_BYTES_PER_VOXEL
+        + 8 * plan
+            .dims
+            .map(|d| d.div_ceil(8) as u64)
+            .iter()
+            .product::<u64>();
+    memory::check_fits(
+        working,
+        memory::available_memory().map_err(|e| anyhow!(e))?,
+        "--chunk",
+    )
+    .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let bars = super::progress::Bars::stderr();
+    writer.mask(source, &bars).map_err(|e| anyhow!(e))?;
+    writer
+        .finish_chunked(source, &plan, kind, &bars)
+        .map_err(|e| anyhow!(e))?;
+    drop(bars);
+    eprintln!(
+        "wrote {}: the {} field in {} chunks of {}³ voxels (halo {}), {} on disk, in {:.0} ms",
+        a.output.display(),
+        kind.name(),
+        plan.count(),
+        plan.chunk,
+        plan.halo,
+        human_bytes(bytes_on_disk(&a.output)),
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Memory per voxel of a chunk and its halo while it is preprocessed: the mask box, the
+/// padded mask, the box counts and the field's arrays (an upper bound; BENCHMARKS.md).
+const CHUNK_BYTES_PER_VOXEL: u64 = 16;

@@ -330,7 +330,7 @@ impl<T: Copy + Send + Sync> BlockGrid<T> {
                 constant.len()
             ));
         }
-        if entries.len() % BLOCK_VOXELS != 0 {
+        if !entries.len().is_multiple_of(BLOCK_VOXELS) {
             return Err(format!(
                 "{} entries: not a whole number of blocks",
                 entries.len()

@@ -13,6 +13,18 @@ pub enum MaskRule {
     Threshold(f64),
 }
 
+impl MaskRule {
+    /// Is a voxel of value `v` inside?
+    #[inline]
+    pub fn holds(self, v: f64) -> bool {
+        match self {
+            MaskRule::NonZero => v > 0.0,
+            MaskRule::Label(l) => v == l as f64,
+            MaskRule::Threshold(t) => v > t,
+        }
+    }
+}
+
 /// A binary volume: `inside[i + nx*(j + ny*k)]`, with the affine of the volume it came from.
 #[derive(Debug, Clone)]
 pub struct Mask {
@@ -99,12 +111,7 @@ pub(super) fn make_mask(vol: &Volume, rule: MaskRule) -> Result<Mask, VolumeErro
     let n = vol.len();
     let mut inside = Vec::with_capacity(n);
     for i in 0..n {
-        let v = vol.voxels.get(i);
-        inside.push(match rule {
-            MaskRule::NonZero => v > 0.0,
-            MaskRule::Label(l) => v == l as f64,
-            MaskRule::Threshold(t) => v > t,
-        });
+        inside.push(rule.holds(vol.voxels.get(i)));
     }
     let mask = Mask {
         dims: vol.dims,

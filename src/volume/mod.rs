@@ -19,6 +19,7 @@ mod nrrd;
 mod palette;
 mod payload;
 mod raw;
+mod source;
 mod stats;
 mod zarr;
 
@@ -29,8 +30,9 @@ pub use nrrd::segment_colours;
 pub use palette::{
     default_colour, hsv_to_rgb, palette_for, parse_colour_table, read_colour_table, ColourTable,
 };
+pub use source::MaskSource;
 pub use stats::VolumeInfo;
-pub use zarr::{is_zarr, levels as zarr_levels, Level as ZarrLevel};
+pub use zarr::{is_zarr, levels as zarr_levels, Level as ZarrLevel, ZarrMask};
 
 use crate::progress::{NoProgress, Progress};
 use glam::{DMat4, DVec3};

@@ -40,11 +40,7 @@ pub struct VolumeInfo {
 }
 
 fn is_inside(v: f64, rule: MaskRule) -> bool {
-    match rule {
-        MaskRule::NonZero => v > 0.0,
-        MaskRule::Label(l) => v == l as f64,
-        MaskRule::Threshold(t) => v > t,
-    }
+    rule.holds(v)
 }
 
 fn rule_text(rule: MaskRule) -> String {

@@ -20,7 +20,7 @@
 //! multiscale's own, on the z, y, x axes; units are taken as they are. A plain array has spacing
 //! 1 and the identity affine.
 
-use super::{ReadOptions, Volume, VolumeError, Voxels};
+use super::{MaskRule, ReadOptions, Volume, VolumeError, Voxels};
 use crate::progress::Progress;
 use glam::{DMat4, DVec4};
 use rayon::prelude::*;
@@ -395,4 +395,118 @@ fn read_inner(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Resul
         affine: level.affine,
         source: path.to_path_buf(),
     })
+}
+
+/// A Zarr array (or an OME-Zarr image's level) read as a mask one box at a time, each box
+/// from the chunks it overlaps: chunked preprocessing never holds the whole array.
+pub struct ZarrMask {
+    array: Array<FilesystemStore>,
+    dims: [usize; 3],
+    affine: DMat4,
+    rule: MaskRule,
+    path: std::path::PathBuf,
+}
+
+impl ZarrMask {
+    /// The level `opts` names of the Zarr at `path`, inside where `rule` holds.
+    pub fn open(path: &Path, opts: &ReadOptions, rule: MaskRule) -> Result<ZarrMask, VolumeError> {
+        let fail = |e: String| VolumeError::new(path, e);
+        let all = levels_inner(path).map_err(fail)?;
+        let index = opts.level.unwrap_or(0);
+        let level = all.get(index).ok_or_else(|| {
+            fail(format!(
+                "--level {index}: the image has {} levels",
+                all.len()
+            ))
+        })?;
+        super::geometry::check_affine(&level.affine, "the OME coordinate transformations")
+            .map_err(fail)?;
+        let store = store(path).map_err(fail)?;
+        let array =
+            open_array(&store, &format!("/{}", level.path.trim_matches('/'))).map_err(fail)?;
+        Ok(ZarrMask {
+            array,
+            dims: level.dims,
+            affine: level.affine,
+            rule,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The values of a box, converted by `f` and tested by the rule.
+    fn inside<T: zarrs::array::ElementOwned + Copy + Send + Sync>(
+        &self,
+        subset: &ArraySubset,
+        f: impl Fn(T) -> f64,
+    ) -> Result<Vec<bool>, String> {
+        let values: Vec<T> = self
+            .array
+            .retrieve_array_subset(subset)
+            .map_err(|e| format!("the box {:?}: {e}", subset.to_ranges()))?;
+        let mut nan = false;
+        let inside = values
+            .into_iter()
+            .map(|v| {
+                let x = f(v);
+                nan |= x.is_nan();
+                self.rule.holds(x)
+            })
+            .collect();
+        if nan {
+            return Err("NaN values (tricast needs finite numbers)".into());
+        }
+        Ok(inside)
+    }
+}
+
+impl super::MaskSource for ZarrMask {
+    fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+
+    fn affine(&self) -> DMat4 {
+        self.affine
+    }
+
+    fn read_box(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<bool>, String> {
+        let n = self.array.shape().len();
+        let mut ranges = vec![0..1u64; n];
+        for a in 0..3 {
+            ranges[n - 1 - a] = lo[a] as u64..hi[a] as u64;
+        }
+        let subset = ArraySubset::new_with_ranges(&ranges);
+        let dt = self.array.data_type().clone();
+        let r = if dt == data_type::bool() {
+            self.inside(&subset, |v: bool| f64::from(u8::from(v)))
+        } else if dt == data_type::uint8() {
+            self.inside(&subset, |v: u8| f64::from(v))
+        } else if dt == data_type::int8() {
+            self.inside(&subset, |v: i8| f64::from(v))
+        } else if dt == data_type::int16() {
+            self.inside(&subset, |v: i16| f64::from(v))
+        } else if dt == data_type::uint16() {
+            self.inside(&subset, |v: u16| f64::from(v))
+        } else if dt == data_type::int32() {
+            self.inside(&subset, |v: i32| f64::from(v))
+        } else if dt == data_type::uint32() {
+            self.inside(&subset, |v: u32| f64::from(v))
+        } else if dt == data_type::int64() {
+            self.inside(&subset, |v: i64| v as f64)
+        } else if dt == data_type::uint64() {
+            self.inside(&subset, |v: u64| v as f64)
+        } else if dt == data_type::float32() {
+            self.inside(&subset, |v: f32| f64::from(v))
+        } else if dt == data_type::float64() {
+            self.inside(&subset, |v: f64| v)
+        } else {
+            Err(format!(
+                "unsupported Zarr data type {dt} (expected bool, an integer type or float32/float64)"
+            ))
+        };
+        r.map_err(|e| format!("{}: {e}", self.path.display()))
+    }
+
+    fn name(&self) -> String {
+        self.path.display().to_string()
+    }
 }

@@ -1,5 +1,6 @@
 use super::*;
 use crate::field::block_grid::{BlockGrid, BLOCK_VOXELS, NO_SLOT};
+use crate::field::chunked::ChunkPlan;
 use crate::field::{Field, FieldLabels};
 use crate::progress::testing::Recorder;
 use crate::progress::NoProgress;
@@ -144,6 +145,37 @@ fn a_store_gives_back_the_field_mask_and_labels() {
     let back = open(&path, false, &NoProgress).unwrap();
     same_field(&back.field, &field);
     assert!(back.labels.is_none());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_chunked_store_holds_the_whole_masks_field() {
+    let dir = scratch("chunked");
+    let (mask, _) = labelled();
+    for kind in [FieldKind::default(), FieldKind::Binary] {
+        let whole = Field::from_mask(&mask, kind);
+        let path = dir.join(format!("{}.tricast", kind.name()));
+        let plan = ChunkPlan::new(mask.dims, &mask.affine, kind, 8).unwrap();
+        assert_eq!(plan.count(), 4 * 3 * 3);
+        let mut w = StoreWriter::create(&path, Overwrite::Never, "chunks").unwrap();
+        w.mask(&mask, &NoProgress).unwrap();
+        w.finish_chunked(&mask, &plan, kind, &NoProgress).unwrap();
+        let back = open(&path, true, &NoProgress).unwrap();
+        assert_eq!(back.field.values.to_dense(), whole.values.to_dense());
+        assert_eq!((back.field.affine, back.field.kind), (whole.affine, kind));
+        assert_eq!(back.mask.unwrap().inside, mask.inside);
+    }
+    // An empty mask is refused, and leaves no store.
+    let empty = Mask::from_fn([20, 20, 20], DMat4::IDENTITY, |_, _, _| false);
+    let plan = ChunkPlan::new(empty.dims, &empty.affine, FieldKind::Binary, 16).unwrap();
+    let path = dir.join("empty.tricast");
+    let mut w = StoreWriter::create(&path, Overwrite::Never, "").unwrap();
+    w.mask(&empty, &NoProgress).unwrap();
+    let e = w
+        .finish_chunked(&empty, &plan, FieldKind::Binary, &NoProgress)
+        .unwrap_err();
+    assert!(e.to_string().contains("empty mask"), "{e}");
+    assert!(!path.exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -7,9 +7,10 @@ use super::{
 };
 use crate::field::block_grid::BLOCK_VOXELS;
 use crate::field::blocks::BLOCK;
-use crate::field::{Field, FieldLabels, PAD};
+use crate::field::chunked::{self, ChunkPlan, FieldTables};
+use crate::field::{Field, FieldKind, FieldLabels, PAD};
 use crate::progress::Progress;
-use crate::volume::Mask;
+use crate::volume::{Mask, MaskSource};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -40,6 +41,14 @@ pub struct StoreWriter {
     mask: Option<MaskWritten>,
     labels: Option<LabelsHeader>,
     finished: bool,
+}
+
+/// What the header needs of a field besides its values.
+struct FieldGrid<'a> {
+    kind: FieldKind,
+    dims: [usize; 3],
+    affine: glam::DMat4,
+    boundary_shifts: &'a [f64],
 }
 
 /// What the header needs of the mask.
@@ -134,22 +143,27 @@ impl StoreWriter {
             .map_err(|e| io("cannot write the group of", &self.tmp, e))
     }
 
-    /// The mask (its own, unpadded grid).
-    pub fn mask(&mut self, mask: &Mask, progress: &dyn Progress) -> Result<(), StoreError> {
-        progress.stage("writing the mask", grid_chunks(mask.dims));
+    /// The mask (its own, unpadded grid), read box by box from `source`.
+    pub fn mask(
+        &mut self,
+        source: &dyn MaskSource,
+        progress: &dyn Progress,
+    ) -> Result<(), StoreError> {
+        let dims = source.dims();
+        progress.stage("writing the mask", grid_chunks(dims));
         write_grid(
             &self.store,
             "/mask",
-            mask.dims,
+            dims,
             data_type::uint8(),
             0u8,
-            |v| u8::from(mask.inside[v]),
+            |lo, hi| Ok(source.read_box(lo, hi)?.into_iter().map(u8::from).collect()),
             progress,
         )
         .map_err(|e| StoreError::of(progress, e))?;
         self.mask = Some(MaskWritten {
-            dims: mask.dims,
-            affine: mask.affine,
+            dims,
+            affine: source.affine(),
         });
         Ok(())
     }
@@ -168,7 +182,7 @@ impl StoreWriter {
             map.dims,
             data_type::uint16(),
             0u16,
-            |v| map.index[v],
+            per_voxel(map.dims, |v| map.index[v]),
             progress,
         )
         .map_err(|e| StoreError::of(progress, e))?;
@@ -180,41 +194,100 @@ impl StoreWriter {
     }
 
     /// The field, then the header marked complete; then the store takes its name.
-    pub fn finish(mut self, field: &Field, progress: &dyn Progress) -> Result<(), StoreError> {
-        match self.write_field(field, progress) {
-            Ok(()) => {}
-            Err(e) => return Err(StoreError::of(progress, e)),
-        }
+    pub fn finish(self, field: &Field, progress: &dyn Progress) -> Result<(), StoreError> {
+        let written = self.check_grid(field.dims).and_then(|()| {
+            let (slot, constant, entries) = field.values.parts();
+            let stored = entries.len() / BLOCK_VOXELS;
+            progress.stage(
+                "writing the field",
+                2 * grid_chunks(block_dims(field.dims)) + stored.div_ceil(ENTRY_CHUNK) as u64,
+            );
+            write_entries(&self.store, entries, progress)?;
+            self.write_tables(field.dims, slot, constant, progress)?;
+            let grid = FieldGrid {
+                kind: field.kind,
+                dims: field.dims,
+                affine: field.affine,
+                boundary_shifts: &field.boundary_shifts,
+            };
+            self.write_header(&grid, stored)
+        });
+        self.close(written, progress)
+    }
+
+    /// The field of `source` made chunk by chunk ([`chunked`]), each chunk's blocks written
+    /// as it is done: only a chunk and the block tables are held. Then the header, as
+    /// [`finish`](Self::finish).
+    pub fn finish_chunked(
+        self,
+        source: &dyn MaskSource,
+        plan: &ChunkPlan,
+        kind: FieldKind,
+        progress: &dyn Progress,
+    ) -> Result<(), StoreError> {
+        let written = self.check_grid(plan.dims).and_then(|()| {
+            progress.stage("preprocessing by chunks", plan.count() as u64);
+            let mut tables = FieldTables::new(plan.dims);
+            let mut entries = EntryWriter::new(&self.store)?;
+            chunked::for_each_chunk(source, plan, kind, progress, |c| {
+                tables.add(&c, |v| entries.push(v))
+            })
+            .map_err(|e| e.to_string())?;
+            if tables.stored == 0 {
+                return Err(format!("{}: empty mask: no voxel is inside", source.name()));
+            }
+            entries.finish(tables.stored)?;
+            self.write_tables(plan.dims, &tables.slot, &tables.constant, progress)?;
+            let shift = glam::DMat4::from_translation(glam::DVec3::splat(-(PAD as f64)));
+            let grid = FieldGrid {
+                kind,
+                dims: plan.dims,
+                affine: source.affine() * shift,
+                boundary_shifts: &[],
+            };
+            self.write_header(&grid, tables.stored)
+        });
+        self.close(written, progress)
+    }
+
+    /// The store renamed into place once `written`, or the error.
+    fn close(
+        mut self,
+        written: Result<(), String>,
+        progress: &dyn Progress,
+    ) -> Result<(), StoreError> {
+        written.map_err(|e| StoreError::of(progress, e))?;
         self.put_in_place()?;
         self.finished = true;
         Ok(())
     }
 
-    /// The field's arrays, then the header marked complete.
-    fn write_field(&mut self, field: &Field, progress: &dyn Progress) -> Result<(), String> {
+    /// A field grid of `dims` must be the written mask's, padded.
+    fn check_grid(&self, dims: [usize; 3]) -> Result<(), String> {
         let Some(mask) = self.mask.as_ref() else {
             return Err("a store needs its mask before its field".into());
         };
-        if mask.dims.map(|d| d + 2 * PAD) != field.dims {
-            return Err(format!(
-                "a field of {:?} for a mask of {:?}",
-                field.dims, mask.dims
-            ));
+        if mask.dims.map(|d| d + 2 * PAD) != dims {
+            return Err(format!("a field of {dims:?} for a mask of {:?}", mask.dims));
         }
-        let (slot, constant, entries) = field.values.parts();
-        let bd = block_dims(field.dims);
-        let stored = entries.len() / BLOCK_VOXELS;
-        progress.stage(
-            "writing the field",
-            2 * grid_chunks(bd) + stored.div_ceil(ENTRY_CHUNK) as u64,
-        );
+        Ok(())
+    }
+
+    fn write_tables(
+        &self,
+        dims: [usize; 3],
+        slot: &[u32],
+        constant: &[f32],
+        progress: &dyn Progress,
+    ) -> Result<(), String> {
+        let bd = block_dims(dims);
         write_grid(
             &self.store,
             "/field/slot",
             bd,
             data_type::uint32(),
             u32::MAX,
-            |v| slot[v],
+            per_voxel(bd, |v| slot[v]),
             progress,
         )?;
         write_grid(
@@ -223,10 +296,16 @@ impl StoreWriter {
             bd,
             data_type::float32(),
             0f32,
-            |v| constant[v],
+            per_voxel(bd, |v| constant[v]),
             progress,
-        )?;
-        write_entries(&self.store, entries, progress)?;
+        )
+    }
+
+    /// The header of a field of `stored` blocks (written already), marked complete.
+    fn write_header(&self, field: &FieldGrid, stored: usize) -> Result<(), String> {
+        let Some(mask) = self.mask.as_ref() else {
+            return Err("a store needs its mask before its field".into());
+        };
         let header = Header {
             format: FORMAT.into(),
             version: VERSION,
@@ -237,7 +316,7 @@ impl StoreWriter {
             block: BLOCK,
             affine: rows(&field.affine),
             mask_affine: rows(&mask.affine),
-            boundary_shifts: field.boundary_shifts.clone(),
+            boundary_shifts: field.boundary_shifts.to_vec(),
             stored_blocks: stored,
             labels: self.labels.clone(),
             source: self.source.clone(),
@@ -315,15 +394,33 @@ fn zstd() -> Vec<Arc<dyn BytesToBytesCodecTraits>> {
     vec![Arc::new(ZstdCodec::new(ZSTD_LEVEL, false))]
 }
 
-/// A grid of `dims` (x y z) whose value at voxel index `v` (x fastest) is `at(v)`, as the array
-/// `name` (z y x), its chunks in parallel.
+/// The values of a box `lo .. hi` of a grid of `dims` (x fastest) from a value per voxel
+/// index.
+fn per_voxel<T>(
+    dims: [usize; 3],
+    at: impl Fn(usize) -> T + Sync,
+) -> impl Fn([usize; 3], [usize; 3]) -> Result<Vec<T>, String> + Sync {
+    move |lo, hi| {
+        let mut out = Vec::with_capacity((0..3).map(|a| hi[a] - lo[a]).product());
+        for k in lo[2]..hi[2] {
+            for j in lo[1]..hi[1] {
+                let row = dims[0] * (j + dims[1] * k);
+                out.extend((lo[0]..hi[0]).map(|i| at(row + i)));
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// A grid of `dims` (x y z) as the array `name` (z y x), its chunks in parallel, each chunk's
+/// values from `values(lo, hi)` (its box, x fastest).
 fn write_grid<T: Element + Copy + Send + Sync>(
     store: &Arc<FilesystemStore>,
     name: &str,
     dims: [usize; 3],
     dt: DataType,
     fill: T,
-    at: impl Fn(usize) -> T + Sync,
+    values: impl Fn([usize; 3], [usize; 3]) -> Result<Vec<T>, String> + Sync,
     progress: &dyn Progress,
 ) -> Result<(), String>
 where
@@ -352,16 +449,15 @@ where
         if progress.cancelled() {
             return Err("cancelled".to_string());
         }
+        let lo = [cx * c[2], cy * c[1], cz * c[0]];
+        let hi: [usize; 3] = std::array::from_fn(|a| (lo[a] + c[2 - a]).min(dims[a]));
+        let part = values(lo, hi)?;
+        let w: [usize; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
         let mut data = vec![fill; c[0] * c[1] * c[2]];
-        let origin = [cx * c[2], cy * c[1], cz * c[0]];
-        for z in 0..c[0].min(dims[2] - origin[2]) {
-            for y in 0..c[1].min(dims[1] - origin[1]) {
-                let row = &mut data[(z * c[1] + y) * c[2]..][..c[2]];
-                let start = origin[0] + dims[0] * (origin[1] + y + dims[1] * (origin[2] + z));
-                let len = c[2].min(dims[0] - origin[0]);
-                for (x, d) in row[..len].iter_mut().enumerate() {
-                    *d = at(start + x);
-                }
+        for z in 0..w[2] {
+            for y in 0..w[1] {
+                let src = w[0] * (y + w[1] * z);
+                data[(z * c[1] + y) * c[2]..][..w[0]].copy_from_slice(&part[src..src + w[0]]);
             }
         }
         array
@@ -372,15 +468,22 @@ where
     })
 }
 
-/// `field/entries`: the stored blocks, [`ENTRY_CHUNK`] per chunk.
-fn write_entries(
+/// `field/entries` written as the blocks arrive, [`ENTRY_CHUNK`] per chunk; its shape is
+/// written at the end, when the number of blocks is known.
+struct EntryWriter<'a> {
+    store: &'a Arc<FilesystemStore>,
+    array: zarrs::array::Array<FilesystemStore>,
+    pending: Vec<f32>,
+    next: u64,
+}
+
+const ENTRIES: &str = "/field/entries";
+
+fn entries_array(
     store: &Arc<FilesystemStore>,
-    entries: &[f32],
-    progress: &dyn Progress,
-) -> Result<(), String> {
-    let n = entries.len() / BLOCK_VOXELS;
-    let name = "/field/entries";
-    let array = ArrayBuilder::new(
+    n: usize,
+) -> Result<zarrs::array::Array<FilesystemStore>, String> {
+    ArrayBuilder::new(
         vec![n as u64, BLOCK as u64, BLOCK as u64, BLOCK as u64],
         vec![ENTRY_CHUNK as u64, BLOCK as u64, BLOCK as u64, BLOCK as u64],
         data_type::float32(),
@@ -388,11 +491,62 @@ fn write_entries(
     )
     .bytes_to_bytes_codecs(zstd())
     .dimension_names(Some(["block", "z", "y", "x"]))
-    .build(store.clone(), name)
-    .map_err(|e| format!("{name}: {e}"))?;
+    .build(store.clone(), ENTRIES)
+    .map_err(|e| format!("{ENTRIES}: {e}"))
+}
+
+impl<'a> EntryWriter<'a> {
+    fn new(store: &'a Arc<FilesystemStore>) -> Result<EntryWriter<'a>, String> {
+        // The chunks' keys do not depend on the shape: any bound will do until the end.
+        Ok(EntryWriter {
+            store,
+            array: entries_array(store, u32::MAX as usize)?,
+            pending: Vec::new(),
+            next: 0,
+        })
+    }
+
+    fn push(&mut self, values: &[f32]) -> Result<(), String> {
+        self.pending.extend_from_slice(values);
+        let whole = ENTRY_CHUNK * BLOCK_VOXELS;
+        while self.pending.len() >= whole {
+            let rest = self.pending.split_off(whole);
+            self.store_pending()?;
+            self.pending = rest;
+        }
+        Ok(())
+    }
+
+    fn store_pending(&mut self) -> Result<(), String> {
+        self.pending.resize(ENTRY_CHUNK * BLOCK_VOXELS, 0.0);
+        self.array
+            .store_chunk_opt(&[self.next, 0, 0, 0], &self.pending[..], &codec_options())
+            .map_err(|e| format!("cannot write {ENTRIES}: {e}"))?;
+        self.next += 1;
+        Ok(())
+    }
+
+    /// The last partial chunk, then the shape of `n` blocks.
+    fn finish(mut self, n: usize) -> Result<(), String> {
+        if !self.pending.is_empty() {
+            self.store_pending()?;
+        }
+        entries_array(self.store, n)?
+            .store_metadata()
+            .map_err(|e| format!("cannot write {ENTRIES}: {e}"))
+    }
+}
+
+/// `field/entries`: the stored blocks, [`ENTRY_CHUNK`] per chunk, in parallel.
+fn write_entries(
+    store: &Arc<FilesystemStore>,
+    entries: &[f32],
+    progress: &dyn Progress,
+) -> Result<(), String> {
+    let array = entries_array(store, entries.len() / BLOCK_VOXELS)?;
     array
         .store_metadata()
-        .map_err(|e| format!("cannot write {name}: {e}"))?;
+        .map_err(|e| format!("cannot write {ENTRIES}: {e}"))?;
     let opts = codec_options();
     entries
         .par_chunks(ENTRY_CHUNK * BLOCK_VOXELS)
@@ -405,7 +559,7 @@ fn write_entries(
             data.resize(ENTRY_CHUNK * BLOCK_VOXELS, 0.0);
             array
                 .store_chunk_opt(&[c as u64, 0, 0, 0], &data[..], &opts)
-                .map_err(|e| format!("cannot write {name}: {e}"))?;
+                .map_err(|e| format!("cannot write {ENTRIES}: {e}"))?;
             progress.advance(1);
             Ok(())
         })
