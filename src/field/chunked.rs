@@ -57,8 +57,8 @@ pub struct ChunkPlan {
 }
 
 impl ChunkPlan {
-    /// Chunks of about `chunk` voxels (rounded up to whole blocks) for a mask of `mask_dims`
-    /// with index → world `affine`, for `kind`.
+    /// Chunks of at most `chunk` voxels (whole blocks, evened out over the grid) for a mask
+    /// of `mask_dims` with index → world `affine`, for `kind`.
     pub fn new(
         mask_dims: [usize; 3],
         affine: &DMat4,
@@ -86,9 +86,13 @@ impl ChunkPlan {
             _ => distance_cap(&probe, 0.0).ceil() as usize,
         };
         let halo = BLOCK * (reach.div_ceil(BLOCK) + 1);
+        // At most `chunk` voxels (whole blocks), evened out so that no axis ends in a sliver.
+        let dims = mask_dims.map(|d| d + 2 * PAD);
+        let even = |d: usize| d.div_ceil(d.div_ceil(chunk.div_ceil(BLOCK) * BLOCK).max(1));
+        let edge = dims.iter().map(|&d| even(d)).max().unwrap_or(chunk);
         Ok(ChunkPlan {
-            dims: mask_dims.map(|d| d + 2 * PAD),
-            chunk: chunk.div_ceil(BLOCK) * BLOCK,
+            dims,
+            chunk: edge.div_ceil(BLOCK) * BLOCK,
             halo,
         })
     }
