@@ -1,48 +1,105 @@
 //! Cell traversal (SPEC §4): which cells can hold the surface, clipping a ray to the grid, and
 //! the 3D DDA over cells (Amanatides & Woo) in field index space.
 
+use crate::field::blocks::BLOCK;
 use crate::field::Field;
 use glam::DVec3;
 use rayon::prelude::*;
 
-/// Per-cell flag: can the surface pass through this cell ([`Field::is_candidate_cell`])?
+/// Per-cell flag: can the surface pass through this cell ([`Field::is_candidate_cell`])? Kept
+/// per block of [`BLOCK`]³ cells, as bits, only for the blocks that hold a candidate cell: a
+/// block whose corners all lie in blocks of the field holding one value each, all of one sign,
+/// holds none. Memory and time grow with the surface, not with the grid.
 #[derive(Debug, Clone)]
 pub struct CellGrid {
     pub dims: [usize; 3],
-    candidate: Vec<bool>,
+    block_dims: [usize; 3],
+    /// Per block of cells: its first word in `bits`, or [`NO_BITS`] when it holds no candidate.
+    first: Vec<u32>,
+    /// [`WORDS`] words of bits per block that holds a candidate (cell `i + 8 (j + 8 k)` of the
+    /// block: bit `n % 64` of word `n / 64`).
+    bits: Vec<u64>,
 }
+
+const NO_BITS: u32 = u32::MAX;
+const WORDS: usize = BLOCK * BLOCK * BLOCK / 64;
 
 impl CellGrid {
     pub fn new(field: &Field) -> CellGrid {
         let dims = field.cell_dims();
-        let mut candidate = vec![false; dims[0] * dims[1] * dims[2]];
-        candidate
-            .par_chunks_mut(dims[0] * dims[1])
-            .enumerate()
-            .for_each(|(k, slab)| {
-                for j in 0..dims[1] {
-                    for i in 0..dims[0] {
-                        let mut pos = 0;
-                        for n in 0..8 {
-                            if field.get(i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2)) > 0.0 {
-                                pos += 1;
+        let bd = dims.map(|d| d.div_ceil(BLOCK));
+        let per_block: Vec<Option<[u64; WORDS]>> = (0..bd[0] * bd[1] * bd[2])
+            .into_par_iter()
+            .map(|b| {
+                let cb = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])];
+                let lo = cb.map(|c| c * BLOCK);
+                let hi: [usize; 3] = std::array::from_fn(|a| (lo[a] + BLOCK).min(dims[a]));
+                // The corners of these cells: voxels lo ..= hi.
+                if !field.values.stores_any(lo, hi) && one_sign(field, lo, hi) {
+                    return None;
+                }
+                let mut words = [0u64; WORDS];
+                let mut any = false;
+                for k in lo[2]..hi[2] {
+                    for j in lo[1]..hi[1] {
+                        for i in lo[0]..hi[0] {
+                            if field.is_candidate_cell(i, j, k) {
+                                let n = (i - lo[0]) + BLOCK * ((j - lo[1]) + BLOCK * (k - lo[2]));
+                                words[n / 64] |= 1 << (n % 64);
+                                any = true;
                             }
                         }
-                        slab[i + dims[0] * j] = pos != 0 && pos != 8;
                     }
                 }
-            });
-        CellGrid { dims, candidate }
+                any.then_some(words)
+            })
+            .collect();
+        let mut first = vec![NO_BITS; per_block.len()];
+        let mut bits = Vec::new();
+        for (f, w) in first.iter_mut().zip(&per_block) {
+            if let Some(w) = w {
+                *f = u32::try_from(bits.len()).expect("fewer than 2³² words of candidate bits");
+                bits.extend_from_slice(w);
+            }
+        }
+        CellGrid {
+            dims,
+            block_dims: bd,
+            first,
+            bits,
+        }
     }
 
     #[inline]
     pub fn is_candidate(&self, c: [usize; 3]) -> bool {
-        self.candidate[c[0] + self.dims[0] * (c[1] + self.dims[1] * c[2])]
+        let bd = self.block_dims;
+        let b = c[0] / BLOCK + bd[0] * (c[1] / BLOCK + bd[1] * (c[2] / BLOCK));
+        match self.first[b] {
+            NO_BITS => false,
+            f => {
+                let n = c[0] % BLOCK + BLOCK * (c[1] % BLOCK + BLOCK * (c[2] % BLOCK));
+                self.bits[f as usize + n / 64] >> (n % 64) & 1 != 0
+            }
+        }
     }
 
     pub fn candidate_count(&self) -> usize {
-        self.candidate.iter().filter(|&&b| b).count()
+        self.bits.iter().map(|w| w.count_ones() as usize).sum()
     }
+}
+
+/// Do the field's blocks under the voxels `lo ..= hi` (none of them stored) share one sign?
+fn one_sign(field: &Field, lo: [usize; 3], hi: [usize; 3]) -> bool {
+    let corners = field.dims.map(|d| d - 1);
+    let probe = |a: usize, x: usize| x.min(corners[a]);
+    let sign = |i, j, k| field.get(probe(0, i), probe(1, j), probe(2, k)) > 0.0;
+    let first = sign(lo[0], lo[1], lo[2]);
+    // One voxel in each block the box touches.
+    let steps = |a: usize| {
+        let (l, h) = (lo[a], hi[a].min(corners[a]));
+        (l / BLOCK..=h / BLOCK).map(move |b| (b * BLOCK).max(l))
+    };
+    steps(2).all(|k| steps(1).all(|j| steps(0).all(|i| sign(i, j, k) == first)))
 }
 
 /// The parameter interval `[t0, t1]` (t0 ≥ 0) where `origin + t·dir` lies in the box `[lo, hi]`.
@@ -158,6 +215,38 @@ impl Iterator for CellWalk {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cell_grid_flags_exactly_the_candidate_cells() {
+        use crate::field::FieldKind;
+        use crate::volume::Mask;
+        use glam::DMat4;
+        // A ball, a plate one voxel thin, and a voxel alone; uneven dims (partial blocks).
+        let mask = Mask::from_fn([37, 29, 23], DMat4::IDENTITY, |i, j, k| {
+            let d = DVec3::new(i as f64 - 14.2, j as f64 - 13.7, k as f64 - 11.1).length();
+            d < 8.5 || (i == 30 && j > 3 && k > 2) || [i, j, k] == [2, 25, 20]
+        });
+        let smooth = FieldKind::Smooth { margin: 0.03 };
+        for kind in [FieldKind::default(), FieldKind::Binary, smooth] {
+            let mut field = Field::from_mask(&mask, kind);
+            // A value of the other sign in a block of one value (as an edit leaves it).
+            field.values.set_at(1, 1, 1, -1.0);
+            let grid = CellGrid::new(&field);
+            let d = field.cell_dims();
+            let mut count = 0;
+            for k in 0..d[2] {
+                for j in 0..d[1] {
+                    for i in 0..d[0] {
+                        let want = field.is_candidate_cell(i, j, k);
+                        assert_eq!(grid.is_candidate([i, j, k]), want, "{kind:?} {i} {j} {k}");
+                        count += usize::from(want);
+                    }
+                }
+            }
+            assert!(count > 100);
+            assert_eq!(grid.candidate_count(), count);
+        }
+    }
 
     #[test]
     fn axis_parallel_ray() {
