@@ -28,9 +28,10 @@ impl CellGrid {
     pub fn new(field: &Field) -> CellGrid {
         let dims = field.cell_dims();
         let bd = dims.map(|d| d.div_ceil(BLOCK));
-        let per_block: Vec<Option<[u64; WORDS]>> = (0..bd[0] * bd[1] * bd[2])
+        // Only the blocks that hold a candidate are collected (in block order).
+        let held: Vec<(usize, [u64; WORDS])> = (0..bd[0] * bd[1] * bd[2])
             .into_par_iter()
-            .map(|b| {
+            .filter_map(|b| {
                 let cb = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])];
                 let lo = cb.map(|c| c * BLOCK);
                 let hi: [usize; 3] = std::array::from_fn(|a| (lo[a] + BLOCK).min(dims[a]));
@@ -51,16 +52,14 @@ impl CellGrid {
                         }
                     }
                 }
-                any.then_some(words)
+                any.then_some((b, words))
             })
             .collect();
-        let mut first = vec![NO_BITS; per_block.len()];
-        let mut bits = Vec::new();
-        for (f, w) in first.iter_mut().zip(&per_block) {
-            if let Some(w) = w {
-                *f = u32::try_from(bits.len()).expect("fewer than 2³² words of candidate bits");
-                bits.extend_from_slice(w);
-            }
+        let mut first = vec![NO_BITS; bd[0] * bd[1] * bd[2]];
+        let mut bits = Vec::with_capacity(held.len() * WORDS);
+        for (b, w) in &held {
+            first[*b] = u32::try_from(bits.len()).expect("fewer than 2³² words of candidate bits");
+            bits.extend_from_slice(w);
         }
         CellGrid {
             dims,

@@ -238,25 +238,42 @@ impl Field {
 
     /// Axis-aligned world bounds of the voxels inside the (unpadded) mask: (min, max).
     pub fn inside_bounds_world(&self) -> Option<(DVec3, DVec3)> {
-        let mut lo = [usize::MAX; 3];
-        let mut hi = [0usize; 3];
-        let mut any = false;
-        for k in 0..self.dims[2] {
-            for j in 0..self.dims[1] {
-                for i in 0..self.dims[0] {
-                    if self.get(i, j, k) <= 0.0 {
-                        any = true;
-                        for (a, v) in [i, j, k].into_iter().enumerate() {
-                            lo[a] = lo[a].min(v);
-                            hi[a] = hi[a].max(v);
+        // Block by block: a block of one value is inside whole or not at all.
+        let (slot, constant, entries) = self.values.parts();
+        let bd = self.values.block_dims();
+        let dims = self.dims;
+        let (lo, hi) = (0..slot.len())
+            .into_par_iter()
+            .filter_map(|b| {
+                let o = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])].map(|c| c * BLOCK);
+                let n: [usize; 3] = std::array::from_fn(|a| BLOCK.min(dims[a] - o[a]));
+                if slot[b] == block_grid::NO_SLOT {
+                    return (constant[b] <= 0.0)
+                        .then(|| (o, std::array::from_fn(|a| o[a] + n[a] - 1)));
+                }
+                let e = &entries[slot[b] as usize * block_grid::BLOCK_VOXELS..];
+                let mut lo = [usize::MAX; 3];
+                let mut hi = [0usize; 3];
+                for k in 0..n[2] {
+                    for j in 0..n[1] {
+                        for i in 0..n[0] {
+                            if e[i + BLOCK * (j + BLOCK * k)] <= 0.0 {
+                                for (a, v) in [i, j, k].into_iter().enumerate() {
+                                    lo[a] = lo[a].min(o[a] + v);
+                                    hi[a] = hi[a].max(o[a] + v);
+                                }
+                            }
                         }
                     }
                 }
-            }
-        }
-        if !any {
-            return None;
-        }
+                (lo[0] != usize::MAX).then_some((lo, hi))
+            })
+            .reduce_with(|(l1, h1), (l2, h2)| {
+                (
+                    std::array::from_fn(|a| l1[a].min(l2[a])),
+                    std::array::from_fn(|a| h1[a].max(h2[a])),
+                )
+            })?;
         let mut bmin = DVec3::splat(f64::INFINITY);
         let mut bmax = DVec3::splat(f64::NEG_INFINITY);
         for c in 0..8 {
@@ -309,6 +326,36 @@ pub fn relative_spacing(mask: &Mask) -> [f64; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn inside_bounds_are_those_of_the_inside_voxels() {
+        let aff = DMat4::from_scale(DVec3::new(0.5, 1.0, 2.0));
+        // Blocks stored near the surface and a block of one value inside it (a ball of 11).
+        let m = Mask::from_fn([41, 30, 33], aff, |i, j, k| {
+            DVec3::new(i as f64 - 19.0, j as f64 - 14.0, k as f64 - 17.0).length() < 11.3
+        });
+        for kind in [FieldKind::default(), FieldKind::Binary] {
+            let f = Field::from_mask(&m, kind);
+            let mut lo = [usize::MAX; 3];
+            let mut hi = [0; 3];
+            for k in 0..f.dims[2] {
+                for j in 0..f.dims[1] {
+                    for i in 0..f.dims[0] {
+                        if f.get(i, j, k) <= 0.0 {
+                            for (a, v) in [i, j, k].into_iter().enumerate() {
+                                lo[a] = lo[a].min(v);
+                                hi[a] = hi[a].max(v);
+                            }
+                        }
+                    }
+                }
+            }
+            let to = |c: [usize; 3]| f.to_world(DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64));
+            assert_eq!(f.inside_bounds_world(), Some((to(lo), to(hi))));
+        }
+        let empty = Field::from_values([9, 9, 9], &[0.5; 729], aff, FieldKind::Binary);
+        assert_eq!(empty.inside_bounds_world(), None);
+    }
 
     #[test]
     fn padding_keeps_world_positions() {
