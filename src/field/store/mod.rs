@@ -37,7 +37,7 @@ mod read;
 mod write;
 
 pub use read::{info, is_store, open, StoreInfo};
-pub use write::{write, Overwrite, StoreWriter};
+pub use write::{write, ChunkedWriter, Overwrite, StoreWriter};
 
 use super::blocks::BLOCK;
 use super::{FieldKind, PAD};

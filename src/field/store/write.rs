@@ -7,7 +7,7 @@ use super::{
 };
 use crate::field::block_grid::BLOCK_VOXELS;
 use crate::field::blocks::BLOCK;
-use crate::field::chunked::{self, ChunkPlan, FieldTables};
+use crate::field::chunked::{self, ChunkBlocks, ChunkPlan, FieldTables};
 use crate::field::{Field, FieldKind, FieldLabels, PAD};
 use crate::progress::Progress;
 use crate::volume::{Mask, MaskSource};
@@ -41,6 +41,73 @@ pub struct StoreWriter {
     mask: Option<MaskWritten>,
     labels: Option<LabelsHeader>,
     finished: bool,
+}
+
+/// A store whose field arrives chunk by chunk ([`StoreWriter::chunked`]); dropped
+/// unfinished, it removes what it wrote.
+pub struct ChunkedWriter {
+    writer: StoreWriter,
+    tables: FieldTables,
+    entries: EntryWriter,
+    kind: FieldKind,
+}
+
+impl ChunkedWriter {
+    /// One chunk's blocks (checked: block indices on the grid, one value block per stored
+    /// block, finite values). The blocks are numbered in the order they arrive.
+    pub fn add(&mut self, c: &ChunkBlocks) -> Result<(), StoreError> {
+        let n = c.index.len();
+        let stored = c.stored.iter().filter(|&&s| s).count();
+        let blocks = self.tables.slot.len();
+        if c.constant.len() != n || c.stored.len() != n || c.values.len() != stored * BLOCK_VOXELS
+        {
+            return Err(StoreError::Io(format!(
+                "a chunk of {n} blocks with {} constants, {} flags and {} values",
+                c.constant.len(),
+                c.stored.len(),
+                c.values.len()
+            )));
+        }
+        if let Some(b) = c.index.iter().find(|&&b| b >= blocks) {
+            return Err(StoreError::Io(format!(
+                "block {b} beyond the field's {blocks} blocks"
+            )));
+        }
+        if c.constant.iter().any(|v| v.is_nan()) || c.values.iter().any(|v| v.is_nan()) {
+            return Err(StoreError::Io("a chunk with NaN values".into()));
+        }
+        let entries = &mut self.entries;
+        self.tables
+            .add(c, |v| entries.push(v))
+            .map_err(StoreError::Io)
+    }
+
+    /// The block tables and the header, then the store takes its name.
+    pub fn finish(self, progress: &dyn Progress) -> Result<(), StoreError> {
+        let ChunkedWriter {
+            writer,
+            tables,
+            entries,
+            kind,
+        } = self;
+        let written = (|| {
+            if tables.stored == 0 {
+                return Err("empty mask: no voxel is inside".to_string());
+            }
+            entries.finish(tables.stored)?;
+            writer.write_tables(tables.dims, &tables.slot, &tables.constant, progress)?;
+            let mask = writer.mask.as_ref().ok_or("a store needs its mask")?;
+            let shift = glam::DMat4::from_translation(glam::DVec3::splat(-(PAD as f64)));
+            let grid = FieldGrid {
+                kind,
+                dims: tables.dims,
+                affine: mask.affine * shift,
+                boundary_shifts: &[],
+            };
+            writer.write_header(&grid, tables.stored)
+        })();
+        writer.close(written, progress)
+    }
 }
 
 /// What the header needs of a field besides its values.
@@ -225,29 +292,36 @@ impl StoreWriter {
         kind: FieldKind,
         progress: &dyn Progress,
     ) -> Result<(), StoreError> {
-        let written = self.check_grid(plan.dims).and_then(|()| {
-            progress.stage("preprocessing by chunks", plan.count() as u64);
-            let mut tables = FieldTables::new(plan.dims);
-            let mut entries = EntryWriter::new(&self.store)?;
-            chunked::for_each_chunk(source, plan, kind, progress, |c| {
-                tables.add(&c, |v| entries.push(v))
+        progress.stage("preprocessing by chunks", plan.count() as u64);
+        let mut w = self.chunked(plan, kind)?;
+        let mut failed = None;
+        let run = chunked::for_each_chunk(source, plan, kind, progress, |c| {
+            w.add(&c).map_err(|e| {
+                let text = e.to_string();
+                failed = Some(e);
+                text
             })
-            .map_err(|e| e.to_string())?;
-            if tables.stored == 0 {
-                return Err(format!("{}: empty mask: no voxel is inside", source.name()));
-            }
-            entries.finish(tables.stored)?;
-            self.write_tables(plan.dims, &tables.slot, &tables.constant, progress)?;
-            let shift = glam::DMat4::from_translation(glam::DVec3::splat(-(PAD as f64)));
-            let grid = FieldGrid {
-                kind,
-                dims: plan.dims,
-                affine: source.affine() * shift,
-                boundary_shifts: &[],
-            };
-            self.write_header(&grid, tables.stored)
         });
-        self.close(written, progress)
+        match (run, failed) {
+            (Ok(()), _) => w.finish(progress),
+            (Err(_), Some(e)) => Err(e),
+            (Err(chunked::ChunkError::Cancelled), None) => Err(StoreError::Cancelled),
+            (Err(e), None) => Err(StoreError::Io(e.to_string())),
+        }
+    }
+
+    /// The field to come chunk by chunk, from anywhere (another process, a Dask worker):
+    /// [`ChunkedWriter::add`] each chunk's blocks of `plan`, then
+    /// [`ChunkedWriter::finish`]. Needs the mask written first.
+    pub fn chunked(self, plan: &ChunkPlan, kind: FieldKind) -> Result<ChunkedWriter, StoreError> {
+        self.check_grid(plan.dims).map_err(StoreError::Io)?;
+        let entries = EntryWriter::new(self.store.clone()).map_err(StoreError::Io)?;
+        Ok(ChunkedWriter {
+            tables: FieldTables::new(plan.dims),
+            entries,
+            kind,
+            writer: self,
+        })
     }
 
     /// The store renamed into place once `written`, or the error.
@@ -470,8 +544,8 @@ where
 
 /// `field/entries` written as the blocks arrive, [`ENTRY_CHUNK`] per chunk; its shape is
 /// written at the end, when the number of blocks is known.
-struct EntryWriter<'a> {
-    store: &'a Arc<FilesystemStore>,
+struct EntryWriter {
+    store: Arc<FilesystemStore>,
     array: zarrs::array::Array<FilesystemStore>,
     pending: Vec<f32>,
     next: u64,
@@ -495,12 +569,12 @@ fn entries_array(
     .map_err(|e| format!("{ENTRIES}: {e}"))
 }
 
-impl<'a> EntryWriter<'a> {
-    fn new(store: &'a Arc<FilesystemStore>) -> Result<EntryWriter<'a>, String> {
+impl EntryWriter {
+    fn new(store: Arc<FilesystemStore>) -> Result<EntryWriter, String> {
         // The chunks' keys do not depend on the shape: any bound will do until the end.
         Ok(EntryWriter {
+            array: entries_array(&store, u32::MAX as usize)?,
             store,
-            array: entries_array(store, u32::MAX as usize)?,
             pending: Vec::new(),
             next: 0,
         })
@@ -531,7 +605,7 @@ impl<'a> EntryWriter<'a> {
         if !self.pending.is_empty() {
             self.store_pending()?;
         }
-        entries_array(self.store, n)?
+        entries_array(&self.store, n)?
             .store_metadata()
             .map_err(|e| format!("cannot write {ENTRIES}: {e}"))
     }
