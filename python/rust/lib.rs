@@ -11,6 +11,7 @@
 //! calling thread, and a `RuntimeError` when it happens on the worker.
 
 mod args;
+mod chunks;
 mod errors;
 mod py_scene;
 mod py_volume;
@@ -150,6 +151,9 @@ fn _tricast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load, m)?)?;
     m.add_function(wrap_pyfunction!(mesh, m)?)?;
     m.add_function(wrap_pyfunction!(preprocess, m)?)?;
+    m.add_function(wrap_pyfunction!(chunks::chunk_plan, m)?)?;
+    m.add_function(wrap_pyfunction!(chunks::chunk_field, m)?)?;
+    m.add_class::<chunks::PyChunkedStore>()?;
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add("CancelledError", m.py().get_type::<CancelledError>())?;
     let thresholds = PyDict::new(m.py());

@@ -122,4 +122,33 @@ def preprocess(
     progress: Callable[[str, int, int], object] | None,
     cancel: Any,
 ) -> None: ...
+def chunk_plan(
+    path: str, field: str, chunk: int, level: int | None, threshold: float | None
+) -> dict[str, Any]: ...
+def chunk_field(
+    path: str, field: str, chunk: int, level: int | None, threshold: float | None, c: int
+) -> tuple[
+    npt.NDArray[np.int64], npt.NDArray[np.float32], npt.NDArray[np.bool_], npt.NDArray[np.float32]
+]: ...
+
+class ChunkedStore:
+    def __init__(
+        self,
+        out: str | PathLike[str],
+        path: str,
+        field: str,
+        chunk: int,
+        level: int | None,
+        threshold: float | None,
+        overwrite: bool,
+    ) -> None: ...
+    def add(
+        self,
+        index: npt.NDArray[np.int64],
+        constant: npt.NDArray[np.float32],
+        stored: npt.NDArray[np.bool_],
+        values: npt.NDArray[np.float32],
+    ) -> None: ...
+    def finish(self) -> None: ...
+
 def _panic_for_tests(on_worker: bool) -> None: ...

@@ -1,0 +1,134 @@
+"""Chunked preprocessing and batch rendering on a Dask cluster (``dask.distributed``).
+
+:func:`preprocess` cuts a Zarr mask's padded grid into chunks (as ``tricast preprocess --chunk``
+does), computes each chunk's field on the cluster's workers — a worker reads only its chunk and a
+halo around it from the Zarr, so every worker must be able to read the Zarr (a shared file system)
+— and writes the store on the client, chunk by chunk in order, as the results come back: the store
+is the one ``tricast preprocess --chunk`` writes, bit for bit. The gray and binary fields are
+chunked; the smooth field is solved over the whole surface and is not.
+
+With ``client=None`` a ``LocalCluster`` of worker processes is started for the call. Any other Dask
+cluster works unchanged: pass its ``Client`` — dask-jobqueue's ``SLURMCluster``, dask-kubernetes'
+``KubeCluster``, a ``dask scheduler`` started by hand. A worker that dies mid-run has its chunks
+recomputed by Dask elsewhere; the store is the same.
+
+:func:`render_many` renders many masks (paths or arrays), one task per mask.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Iterable, Sequence
+from os import PathLike
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from . import _tricast
+
+__all__ = ["preprocess", "render_many"]
+
+_Blocks = tuple[
+    npt.NDArray[np.int64], npt.NDArray[np.float32], npt.NDArray[np.bool_], npt.NDArray[np.float32]
+]
+
+
+def _chunk(
+    path: str, field: str, chunk: int, level: int | None, threshold: float | None, c: int
+) -> _Blocks:
+    """One chunk's blocks (runs on a worker)."""
+    return _tricast.chunk_field(path, field, chunk, level, threshold, c)
+
+
+def _local_client(workers: int) -> Any:
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(  # type: ignore[no-untyped-call]
+        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+    )
+    return Client(cluster)  # type: ignore[no-untyped-call]
+
+
+def preprocess(
+    zarr_path: str | PathLike[str],
+    out: str | PathLike[str],
+    client: Any = None,
+    chunks: int = 256,
+    field: str = "gray",
+    level: int | None = None,
+    threshold: float | None = None,
+    overwrite: bool = False,
+    workers: int = 2,
+    window: int | None = None,
+) -> dict[str, Any]:
+    """Preprocess the Zarr (or OME-Zarr ``level``) at ``zarr_path`` into the store ``out`` on a
+    Dask cluster; returns the plan (``count`` chunks of ``chunk`` voxels, ``halo``).
+
+    ``chunks`` bounds a chunk's edge in voxels (each task holds about 16 bytes per voxel of its
+    chunk and halo). Inside is ``value > 0``, or ``value > threshold``. ``client``: a
+    ``distributed.Client``; ``None`` starts a ``LocalCluster`` of ``workers`` processes for the
+    call. At most ``window`` chunks (default four per worker) are in flight or waiting to be
+    written, which bounds the memory the results hold. The store is written as
+    :func:`tricast.preprocess` writes one (``FileExistsError`` unless ``overwrite``).
+    """
+    path = str(zarr_path)
+    plan: dict[str, Any] = _tricast.chunk_plan(path, field, int(chunks), level, threshold)
+    own = client is None
+    if own:
+        client = _local_client(workers)
+    try:
+        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+        ahead = window if window is not None else 4 * n_workers
+        store = _tricast.ChunkedStore(out, path, field, int(chunks), level, threshold, overwrite)
+        count = int(plan["count"])
+        pending: deque[Any] = deque()
+        submitted = 0
+        for _ in range(count):
+            while submitted < count and len(pending) < max(1, ahead):
+                pending.append(
+                    client.submit(
+                        _chunk, path, field, int(chunks), level, threshold, submitted, pure=False
+                    )
+                )
+                submitted += 1
+            blocks: _Blocks = pending.popleft().result()
+            store.add(*blocks)
+        store.finish()
+    finally:
+        if own:
+            cluster = client.cluster
+            client.close()
+            cluster.close()
+    return plan
+
+
+def _render_one(item: Any, kwargs: dict[str, Any]) -> npt.NDArray[np.uint8]:
+    """One image (runs on a worker)."""
+    from . import load, render
+
+    source = load(item) if isinstance(item, (str, PathLike)) else item
+    return render(source, **kwargs)
+
+
+def render_many(
+    items: Iterable[str | PathLike[str] | npt.ArrayLike],
+    client: Any = None,
+    workers: int = 2,
+    **render_kw: Any,
+) -> list[npt.NDArray[np.uint8]]:
+    """``tricast.render(item, **render_kw)`` for every item (a file path or an array), one task
+    each on the cluster (``client``, or a ``LocalCluster`` of ``workers`` processes); the images
+    in the order of ``items``."""
+    listed: Sequence[Any] = list(items)
+    own = client is None
+    if own:
+        client = _local_client(workers)
+    try:
+        futures = [client.submit(_render_one, it, render_kw, pure=False) for it in listed]
+        return [f.result() for f in futures]
+    finally:
+        if own:
+            cluster = client.cluster
+            client.close()
+            cluster.close()

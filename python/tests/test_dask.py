@@ -1,0 +1,139 @@
+"""tricast.dask: chunks preprocessed on a LocalCluster of 2 worker processes give the store a
+single process writes, also when a worker dies mid-run; render_many renders each mask."""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ball
+
+import tricast
+
+distributed = pytest.importorskip("distributed")
+import tricast.dask as tdask  # noqa: E402
+
+SIZE = (64, 48)
+
+
+def write_zarr(path: Path, a: np.ndarray, chunk: int = 16) -> None:
+    """A Zarr v3 array of uint8 ``a`` ([z, y, x]), uncompressed: the format tricast reads."""
+    path.mkdir()
+    meta = {
+        "zarr_format": 3,
+        "node_type": "array",
+        "shape": list(a.shape),
+        "data_type": "uint8",
+        "chunk_grid": {"name": "regular", "configuration": {"chunk_shape": [chunk] * 3}},
+        "chunk_key_encoding": {"name": "default", "configuration": {"separator": "/"}},
+        "codecs": [{"name": "bytes"}],
+        "fill_value": 0,
+    }
+    (path / "zarr.json").write_text(json.dumps(meta))
+    grid = [-(-n // chunk) for n in a.shape]
+    for z in range(grid[0]):
+        for y in range(grid[1]):
+            for x in range(grid[2]):
+                block = np.zeros((chunk,) * 3, dtype=np.uint8)
+                part = a[
+                    z * chunk : (z + 1) * chunk,
+                    y * chunk : (y + 1) * chunk,
+                    x * chunk : (x + 1) * chunk,
+                ]
+                block[: part.shape[0], : part.shape[1], : part.shape[2]] = part
+                d = path / "c" / str(z) / str(y)
+                d.mkdir(parents=True, exist_ok=True)
+                (d / str(x)).write_bytes(block.tobytes())
+
+
+def mask() -> np.ndarray:
+    a = ball(44, 14.0).astype(np.uint8)
+    a[5:12, 6:40, 30:36] = 1  # a slab beside the ball
+    return a
+
+
+@pytest.fixture(scope="module")
+def client():  # type: ignore[no-untyped-def]
+    cluster = distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    )
+    c = distributed.Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def draw(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    s = tricast.Scene.open(path, backend="cpu")
+    return s.render(size=SIZE), s.gbuffer(size=SIZE)
+
+
+def same(a: tuple[np.ndarray, dict[str, np.ndarray]], b: tuple[np.ndarray, dict[str, np.ndarray]]):
+    assert np.array_equal(a[0], b[0])
+    for k in ("hit", "position", "normal"):
+        assert np.array_equal(a[1][k], b[1][k]), k
+
+
+def test_chunks_on_two_workers_give_the_single_process_store(tmp_path: Path, client) -> None:
+    a = mask()
+    zarr = tmp_path / "mask.zarr"
+    write_zarr(zarr, a)
+    whole = tmp_path / "whole.tricast"
+    tricast.preprocess(tricast.load(zarr), whole, field="gray")
+    out = tmp_path / "dask.tricast"
+    plan = tdask.preprocess(zarr, out, client=client, chunks=16)
+    assert plan["count"] == 27
+    same(draw(out), draw(whole))
+    assert tricast.Scene.open(out, backend="cpu").field == "gray"
+    with pytest.raises(FileExistsError):
+        tdask.preprocess(zarr, out, client=client, chunks=16)
+    with pytest.raises(ValueError, match="not chunked"):
+        tdask.preprocess(zarr, tmp_path / "s.tricast", client=client, field="smooth")
+
+
+def test_a_worker_killed_mid_run_is_replaced_and_the_store_is_the_same(
+    tmp_path: Path, client
+) -> None:
+    a = mask()
+    zarr = tmp_path / "mask.zarr"
+    write_zarr(zarr, a)
+    whole = tmp_path / "whole.tricast"
+    tricast.preprocess(tricast.load(zarr), whole, field="binary")
+    out = tmp_path / "dask.tricast"
+    done: list[BaseException | dict] = []
+
+    def run() -> None:
+        try:
+            done.append(tdask.preprocess(zarr, out, client=client, chunks=8, field="binary"))
+        except BaseException as e:  # reported below
+            done.append(e)
+
+    t = threading.Thread(target=run)
+    t.start()
+    # Once chunks are being computed, kill one worker process (its nanny starts another).
+    deadline = time.time() + 60
+    while not any(tmp_path.glob(".dask.tricast.partial-*/mask")) and time.time() < deadline:
+        time.sleep(0.02)
+    time.sleep(0.3)
+    assert t.is_alive(), "the run ended before a worker could be killed"
+    victim = next(iter(client.scheduler_info()["workers"]))
+    try:
+        client.run(os._exit, 1, workers=[victim])
+    except Exception:
+        pass  # the connection to the dying worker closes
+    t.join(120)
+    assert done and isinstance(done[0], dict), done
+    assert len(client.scheduler_info()["workers"]) >= 1
+    same(draw(out), draw(whole))
+
+
+def test_render_many_renders_each_mask(client) -> None:
+    masks = [ball(32, 9.0), ball(32, 12.0)]
+    images = tdask.render_many(masks, client=client, backend="cpu", size=SIZE, field="gray")
+    for m, img in zip(masks, images):
+        assert np.array_equal(img, tricast.render(m, backend="cpu", size=SIZE, field="gray"))
