@@ -23,7 +23,7 @@ struct Source {
 }
 
 fn open_source(
-    path: &PathBuf,
+    path: &std::path::Path,
     field: &str,
     chunk: usize,
     level: Option<usize>,

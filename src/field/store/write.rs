@@ -59,8 +59,7 @@ impl ChunkedWriter {
         let n = c.index.len();
         let stored = c.stored.iter().filter(|&&s| s).count();
         let blocks = self.tables.slot.len();
-        if c.constant.len() != n || c.stored.len() != n || c.values.len() != stored * BLOCK_VOXELS
-        {
+        if c.constant.len() != n || c.stored.len() != n || c.values.len() != stored * BLOCK_VOXELS {
             return Err(StoreError::Io(format!(
                 "a chunk of {n} blocks with {} constants, {} flags and {} values",
                 c.constant.len(),
