@@ -109,6 +109,7 @@ pub(crate) struct PyChunkedStore {
 impl PyChunkedStore {
     #[new]
     #[pyo3(signature = (out, path, field, chunk, level, threshold, overwrite))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         out: PathBuf,
