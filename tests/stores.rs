@@ -180,19 +180,40 @@ fn stores_are_refused_with_one_line_and_never_overwritten_unasked() {
     assert_eq!(std::fs::read_to_string(&note).unwrap(), "mine");
     // Mask options do not apply to a store.
     one_line(
-        tricast(&["render", &arg(&store), "--labels", "1", "-o", "x.png"]),
+        tricast(&[
+            "render",
+            &arg(&store),
+            "--labels",
+            "1",
+            "-o",
+            &arg(&dir.join("x.png")),
+        ]),
         "is a tricast store",
     );
     // A store larger than the memory there is.
     let mut small = Command::new(env!("CARGO_BIN_EXE_tricast"));
     small
-        .args(["render", &arg(&store), "--backend", "cpu", "-o", "x.png"])
+        .args([
+            "render",
+            &arg(&store),
+            "--backend",
+            "cpu",
+            "-o",
+            &arg(&dir.join("x.png")),
+        ])
         .env("TRICAST_MEMORY_LIMIT_MB", "0");
     one_line(small.output().unwrap(), "of memory");
     // A store whose chunk is gone.
     std::fs::remove_file(store.join("field/slot/c/0/0/0")).unwrap();
     one_line(
-        tricast(&["render", &arg(&store), "--backend", "cpu", "-o", "x.png"]),
+        tricast(&[
+            "render",
+            &arg(&store),
+            "--backend",
+            "cpu",
+            "-o",
+            &arg(&dir.join("x.png")),
+        ]),
         "is missing",
     );
     let _ = std::fs::remove_dir_all(&dir);

@@ -31,8 +31,13 @@
 //!
 //! A store is written beside its destination under a temporary name and renamed into place
 //! once complete; an existing store is replaced only when asked, and anything else in the
-//! way never (`write`).
+//! way never (`write`). Its field comes whole ([`StoreWriter::finish`]) or chunk by chunk
+//! ([`StoreWriter::chunked`], `field::chunked`), from this process or from elsewhere (Dask).
+//!
+//! Files: `write` (the writer, the destination rules), `arrays` (the Zarr arrays: grids
+//! chunk by chunk, the stored blocks' values), `read` (opening, every value checked).
 
+mod arrays;
 mod read;
 mod write;
 

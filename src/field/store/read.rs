@@ -1,7 +1,7 @@
 //! Opening a store: the header checked, the memory checked before anything is allocated, the
 //! chunks read in parallel, every value checked.
 
-use super::write::{chunk_shape, grid_chunks};
+use super::arrays::{chunk_shape, grid_chunks};
 use super::{
     block_dims, check_layout, from_rows, Header, StoreError, Stored, ENTRY_CHUNK, FORMAT, VERSION,
 };
