@@ -251,17 +251,7 @@ pub fn load_field(
             mask,
         });
     }
-    if args.label.is_some()
-        || args.labels.is_some()
-        || args.threshold.is_some()
-        || args.level.is_some()
-        || args.colors.is_some()
-    {
-        bail!(
-            "{} is a tricast store: its mask and labels were chosen when it was written (tricast preprocess); --label, --labels, --threshold, --level and --colors apply to volume files",
-            path.display()
-        );
-    }
+    refuse_mask_options(path, args)?;
     let t = Instant::now();
     let stored_kind = store::info(path).map_err(anyhow::Error::msg)?.kind;
     let again = explicit && stored_kind != kind;
@@ -302,6 +292,22 @@ pub fn load_field(
         labels: stored.labels,
         mask: kept,
     })
+}
+
+/// A store holds its selection: the mask options are for volume files.
+pub fn refuse_mask_options(path: &Path, args: &MaskArgs) -> Result<()> {
+    if args.label.is_some()
+        || args.labels.is_some()
+        || args.threshold.is_some()
+        || args.level.is_some()
+        || args.colors.is_some()
+    {
+        bail!(
+            "{} is a tricast store: its mask and labels were chosen when it was written (tricast preprocess); --label, --labels, --threshold, --level and --colors apply to volume files",
+            path.display()
+        );
+    }
+    Ok(())
 }
 
 /// Preprocess a mask into a field (the mask is dropped once padded); errors when no surface

@@ -1,6 +1,6 @@
 //! `tricast view`: the interactive window (see `tricast::view`).
 
-use super::common::{input_path, parse_size, FieldChoice, MaskArgs};
+use super::common::{input_path, parse_size, refuse_mask_options, FieldChoice, MaskArgs};
 use anyhow::{bail, Result};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -83,6 +83,9 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
     let path = input_path(a.file.as_deref())?;
     if !a.h_weight.is_finite() || !a.h_offset.is_finite() || !a.orbit.is_finite() {
         bail!("--h-weight, --h-offset and --orbit must be finite numbers");
+    }
+    if tricast::field::store::is_store(&path) {
+        refuse_mask_options(&path, &a.mask)?;
     }
     if a.mask.level.is_some() {
         bail!("--level: the viewer opens level 0 only; `tricast render --level N` draws another");
