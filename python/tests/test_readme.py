@@ -11,7 +11,9 @@ from conftest import REPO
 
 def test_the_readme_example_runs(gpu: None) -> None:
     text = (REPO / "README.md").read_text(encoding="utf-8")
-    (example,) = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    # The example of the "Python and napari" section (others, like the cluster one, need more).
+    section = text.split("\n## Python and napari\n", 1)[1].split("\n## ", 1)[0]
+    (example,) = re.findall(r"```python\n(.*?)```", section, flags=re.S)
     here = os.getcwd()
     os.chdir(REPO)
     try:
