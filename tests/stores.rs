@@ -203,6 +203,39 @@ fn stores_are_refused_with_one_line_and_never_overwritten_unasked() {
         ])
         .env("TRICAST_MEMORY_LIMIT_MB", "0");
     one_line(small.output().unwrap(), "of memory");
+    // Another field from the stored mask is checked against the memory as a file is: the
+    // brain's binary store opens in 16 MiB, its gray field needs about 32.
+    let brain = dir.join("brain.tricast");
+    let b = data("tests/data/mni152_brain_mask_1mm.nii.gz");
+    ok(tricast(&[
+        "preprocess",
+        &b,
+        "--field",
+        "binary",
+        "-o",
+        &arg(&brain),
+    ]));
+    let mut again = Command::new(env!("CARGO_BIN_EXE_tricast"));
+    again
+        .args([
+            "render",
+            &arg(&brain),
+            "--field",
+            "gray",
+            "--backend",
+            "cpu",
+        ])
+        .args(["-o", &arg(&dir.join("x.png"))])
+        .env("TRICAST_MEMORY_LIMIT_MB", "24");
+    let out = again.output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    // (After the progress lines a render prints: one error line, last.)
+    let last = err.lines().last().unwrap_or("");
+    assert!(!out.status.success() && !err.contains("panicked"), "{err}");
+    assert!(
+        last.starts_with("tricast: error:") && last.contains("gray field needs about"),
+        "{err}"
+    );
     // A store whose chunk is gone.
     std::fs::remove_file(store.join("field/slot/c/0/0/0")).unwrap();
     one_line(

@@ -285,6 +285,10 @@ pub fn load_field(
             kind.name()
         );
     }
+    // As for a file: the preprocessing's memory, checked before it starts.
+    let surface = memory::surface_voxels(&mask);
+    memory::check_preprocessing(mask.dims, 1, kind, stored.labels.is_some(), Some(surface))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let kept = with_mask.then(|| mask.clone());
     let field = make_field(mask, kind, path, verbose)?;
     Ok(Drawn {
