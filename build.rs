@@ -1,7 +1,7 @@
 //! Compiles each shader stage (shaders/common.wgsl + shaders/STAGE.wgsl) to SPIR-V with naga, once
 //! per combination of the pipeline constants the stage depends on (`override MODE`, `FILTER`,
-//! `NORMALS`, `LABELS` in common.wgsl), and writes the table of variants that src/gpu/shaders.rs
-//! includes. A shader error fails the build with naga's message.
+//! `NORMALS`, `LABELS`, `BRICK_PARTS` in common.wgsl), and writes the table of variants that
+//! src/gpu/shaders.rs includes. A shader error fails the build with naga's message.
 //!
 //! Why variants and not one module with runtime flags: lavapipe (Mesa 22.3) runs both sides of
 //! every branch whose condition is not a compile-time constant, masking the lanes, so an unused
@@ -18,6 +18,43 @@ struct Stage {
     filters: &'static [u32],
     normals: &'static [u32],
     labels: &'static [u32],
+    /// `BRICK_PARTS`: 1, or 4 for fields whose brick values outgrow one binding.
+    brick_parts: &'static [u32],
+}
+
+/// The pipeline constants, in the order of [`Stage`]'s lists and of the table's columns, with
+/// the letter that names their value in a variant's file name.
+const CONSTANTS: [(&str, &str); 5] = [
+    ("MODE", "m"),
+    ("FILTER", "f"),
+    ("NORMALS", "n"),
+    ("LABELS", "l"),
+    ("BRICK_PARTS", "b"),
+];
+
+/// Every combination of the stage's constant values (`None`: the stage does not use it).
+fn combinations(stage: &Stage) -> Vec<[Option<u32>; 5]> {
+    let lists = [
+        stage.modes,
+        stage.filters,
+        stage.normals,
+        stage.labels,
+        stage.brick_parts,
+    ];
+    let mut out = vec![[None; 5]];
+    for (c, list) in lists.iter().enumerate() {
+        out = out
+            .into_iter()
+            .flat_map(|combo| {
+                values(list).into_iter().map(move |v| {
+                    let mut next = combo;
+                    next[c] = v;
+                    next
+                })
+            })
+            .collect();
+    }
+    out
 }
 
 /// The modes that interpolate (hit-interp, hit-interp-edges, coarse3) are the only ones that
@@ -29,6 +66,7 @@ const STAGES: [Stage; 4] = [
         filters: &[0, 1],
         normals: &[],
         labels: &[],
+        brick_parts: &[1, 4],
     },
     Stage {
         name: "fill",
@@ -36,6 +74,7 @@ const STAGES: [Stage; 4] = [
         filters: &[],
         normals: &[],
         labels: &[],
+        brick_parts: &[],
     },
     Stage {
         name: "recast",
@@ -43,6 +82,7 @@ const STAGES: [Stage; 4] = [
         filters: &[0, 1],
         normals: &[],
         labels: &[],
+        brick_parts: &[1, 4],
     },
     Stage {
         name: "shade",
@@ -50,6 +90,7 @@ const STAGES: [Stage; 4] = [
         filters: &[0, 1],
         normals: &[0, 1],
         labels: &[0, 1],
+        brick_parts: &[1, 4],
     },
 ];
 
@@ -98,60 +139,48 @@ fn main() {
             Ok(i) => i,
             Err(e) => panic!("\n{}", e.emit_to_string_with_path(&source, &label)),
         };
-        for mode in values(stage.modes) {
-            for filter in values(stage.filters) {
-                for normals in values(stage.normals) {
-                    for labels in values(stage.labels) {
-                        let mut constants = naga::back::PipelineConstants::default();
-                        let mut file = stage.name.to_string();
-                        for (name, value) in [
-                            ("MODE", mode),
-                            ("FILTER", filter),
-                            ("NORMALS", normals),
-                            ("LABELS", labels),
-                        ] {
-                            if let Some(v) = value {
-                                constants.insert(name.to_string(), v as f64);
-                                write!(file, "-{}{v}", &name[..1].to_lowercase()).unwrap();
-                            }
-                        }
-                        let (module, info) = naga::back::pipeline_constants::process_overrides(
-                            &module,
-                            &info,
-                            Some((naga::ShaderStage::Compute, "main")),
-                            &constants,
-                        )
-                        .unwrap_or_else(|e| panic!("{label} ({file}): pipeline constants: {e}"));
-                        let options = naga::back::spv::Options {
-                            lang_version: (1, 1),
-                            // Our loops all have small static bounds or explicit guards; naga's
-                            // extra loop counters would keep the driver from unrolling them.
-                            force_loop_bounding: false,
-                            ..Default::default()
-                        };
-                        let pipeline = naga::back::spv::PipelineOptions {
-                            shader_stage: naga::ShaderStage::Compute,
-                            entry_point: "main".into(),
-                        };
-                        let words =
-                            naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
-                                .unwrap_or_else(|e| panic!("{file}: SPIR-V output failed: {e}"));
-                        let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-                        std::fs::write(Path::new(&out).join(format!("{file}.spv")), bytes)
-                            .expect("write spv");
-                        writeln!(
-                            table,
-                            "    ShaderVariant {{ stage: {index}, mode: {}, filter: {}, normals: {}, labels: {}, \
-                             spirv: include_bytes!(concat!(env!(\"OUT_DIR\"), \"/{file}.spv\")) }},",
-                            mode.unwrap_or(ANY),
-                            filter.unwrap_or(ANY),
-                            normals.unwrap_or(ANY),
-                            labels.unwrap_or(ANY),
-                        )
-                        .unwrap();
-                    }
+        for combo in combinations(stage) {
+            let mut constants = naga::back::PipelineConstants::default();
+            let mut file = stage.name.to_string();
+            for ((name, suffix), value) in CONSTANTS.iter().zip(combo) {
+                if let Some(v) = value {
+                    constants.insert(name.to_string(), v as f64);
+                    write!(file, "-{suffix}{v}").unwrap();
                 }
             }
+            let (module, info) = naga::back::pipeline_constants::process_overrides(
+                &module,
+                &info,
+                Some((naga::ShaderStage::Compute, "main")),
+                &constants,
+            )
+            .unwrap_or_else(|e| panic!("{label} ({file}): pipeline constants: {e}"));
+            let options = naga::back::spv::Options {
+                lang_version: (1, 1),
+                // Our loops all have small static bounds or explicit guards; naga's
+                // extra loop counters would keep the driver from unrolling them.
+                force_loop_bounding: false,
+                ..Default::default()
+            };
+            let pipeline = naga::back::spv::PipelineOptions {
+                shader_stage: naga::ShaderStage::Compute,
+                entry_point: "main".into(),
+            };
+            let words = naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
+                .unwrap_or_else(|e| panic!("{file}: SPIR-V output failed: {e}"));
+            let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+            std::fs::write(Path::new(&out).join(format!("{file}.spv")), bytes).expect("write spv");
+            writeln!(
+                table,
+                "    ShaderVariant {{ stage: {index}, mode: {}, filter: {}, normals: {}, labels: {}, \
+                 brick_parts: {}, spirv: include_bytes!(concat!(env!(\"OUT_DIR\"), \"/{file}.spv\")) }},",
+                combo[0].unwrap_or(ANY),
+                combo[1].unwrap_or(ANY),
+                combo[2].unwrap_or(ANY),
+                combo[3].unwrap_or(ANY),
+                combo[4].unwrap_or(ANY),
+            )
+            .unwrap();
         }
     }
     table.push_str("]\n");

@@ -18,7 +18,8 @@ struct Params {
     field_dims: vec4<u32>,
     // Bricks per axis xyz; w = number of pixels.
     brick_dims: vec4<u32>,
-    // width, height, unused, unused (mode and filter are the pipeline constants MODE, FILTER)
+    // width, height, slots per brick-value binding (BRICK_PARTS > 1), unused (mode and filter
+    // are the pipeline constants MODE, FILTER)
     image: vec4<u32>,
     // clipping planes, unused, bits per label index (8 or 16), unused (normals and labels are
     // the pipeline constants NORMALS, LABELS)
@@ -48,7 +49,13 @@ var<private> Q: Params;
 // Per slot: the APRON³ field values around the brick's cells (voxels -1 ..= BRICK + 1) as half
 // floats, two per word; each x row two vec4<u32> halves, values 0..=7 and values 4..=11, so that
 // any stencil row lies in one of them (src/field/gpu_layout.rs).
+// A device binds at most maxStorageBufferRange bytes per binding: beyond that the slots are cut
+// into BRICK_PARTS parts of Q.image.z slots each, parts 1.. in brick_values_1..3 (bound to a
+// placeholder when unused).
 @group(0) @binding(2) var<storage, read> brick_values: array<vec4<u32>>;
+@group(0) @binding(13) var<storage, read> brick_values_1: array<vec4<u32>>;
+@group(0) @binding(14) var<storage, read> brick_values_2: array<vec4<u32>>;
+@group(0) @binding(15) var<storage, read> brick_values_3: array<vec4<u32>>;
 // Per slot: BRICK³ candidate bits (the paper's rule: corner signs differ).
 @group(0) @binding(3) var<storage, read> brick_cells: array<u32>;
 // Per pixel after pass 1: t ≥ 0 hit, MISS, or NOT_CAST.
@@ -96,6 +103,8 @@ override MODE: u32 = MODE_FULL;
 override FILTER: u32 = FILTER_TRICUBIC;
 override NORMALS: u32 = 1u;
 override LABELS: bool = false;
+// BRICK_PARTS: 1 (every slot in brick_values) or 4 (see the bindings above).
+override BRICK_PARTS: u32 = 1u;
 
 // ---- camera -------------------------------------------------------------------------------
 
@@ -132,9 +141,24 @@ fn is_candidate(slot: u32, cell: vec3<u32>) -> bool {
     return (brick_cells[slot * BRICK_BITS_WORDS + (n >> 5u)] & (1u << (n & 31u))) != 0u;
 }
 
-// The vec4<u32> index where the stored row (y, z) of a slot's apron begins.
-fn row_start(slot: u32, y: u32, z: u32) -> u32 {
-    return slot * (BRICK_WORDS / 4u) + (ROW_WORDS / 4u) * (y + APRON * z);
+// The vec4<u32> index within a slot's values where the stored row (y, z) of its apron begins.
+fn row_start(y: u32, z: u32) -> u32 {
+    return (ROW_WORDS / 4u) * (y + APRON * z);
+}
+
+// The vec4<u32> at index `w` of a slot's values, from the binding that holds the slot.
+fn brick_word(slot: u32, w: u32) -> vec4<u32> {
+    if BRICK_PARTS == 1u {
+        return brick_values[slot * (BRICK_WORDS / 4u) + w];
+    }
+    let per = Q.image.z;
+    let i = (slot % per) * (BRICK_WORDS / 4u) + w;
+    switch slot / per {
+        case 0u: { return brick_values[i]; }
+        case 1u: { return brick_values_1[i]; }
+        case 2u: { return brick_values_2[i]; }
+        default: { return brick_values_3[i]; }
+    }
 }
 
 // Field value of voxel cell + o, o in -1 ..= 2 per axis, from the cell's brick.
@@ -142,7 +166,7 @@ fn brick_value(slot: u32, cell: vec3<u32>, o: vec3<i32>) -> f32 {
     let q = vec3<u32>(vec3<i32>(cell % BRICK) + o + vec3<i32>(1));
     let half = select(0u, 1u, q.x >= 8u);
     let i = q.x - 4u * half;
-    let w = brick_values[row_start(slot, q.y, q.z) + half];
+    let w = brick_word(slot, row_start(q.y, q.z) + half);
     let pair = unpack2x16float(select(select(w.x, w.y, i >= 2u), select(w.z, w.w, i >= 6u), i >= 4u));
     return select(pair.x, pair.y, (i & 1u) == 1u);
 }
@@ -170,20 +194,24 @@ fn cell_samples(slot: u32, cell: vec3<u32>) -> array<vec4<f32>, 16> {
     let l = cell % BRICK;
     let half = select(0u, 1u, l.x > 4u);
     let f = l.x - 4u * half;
-    let base = row_start(slot, l.y, l.z) + half;
+    let base = row_start(l.y, l.z) + half;
     let ry = ROW_WORDS / 4u;
     let rz = (ROW_WORDS / 4u) * APRON;
     return array<vec4<f32>, 16>(
-        stencil_row(brick_values[base], f), stencil_row(brick_values[base + ry], f),
-        stencil_row(brick_values[base + 2u * ry], f), stencil_row(brick_values[base + 3u * ry], f),
-        stencil_row(brick_values[base + rz], f), stencil_row(brick_values[base + rz + ry], f),
-        stencil_row(brick_values[base + rz + 2u * ry], f), stencil_row(brick_values[base + rz + 3u * ry], f),
-        stencil_row(brick_values[base + 2u * rz], f), stencil_row(brick_values[base + 2u * rz + ry], f),
-        stencil_row(brick_values[base + 2u * rz + 2u * ry], f),
-        stencil_row(brick_values[base + 2u * rz + 3u * ry], f),
-        stencil_row(brick_values[base + 3u * rz], f), stencil_row(brick_values[base + 3u * rz + ry], f),
-        stencil_row(brick_values[base + 3u * rz + 2u * ry], f),
-        stencil_row(brick_values[base + 3u * rz + 3u * ry], f),
+        stencil_row(brick_word(slot, base), f), stencil_row(brick_word(slot, base + ry), f),
+        stencil_row(brick_word(slot, base + 2u * ry), f),
+        stencil_row(brick_word(slot, base + 3u * ry), f),
+        stencil_row(brick_word(slot, base + rz), f), stencil_row(brick_word(slot, base + rz + ry), f),
+        stencil_row(brick_word(slot, base + rz + 2u * ry), f),
+        stencil_row(brick_word(slot, base + rz + 3u * ry), f),
+        stencil_row(brick_word(slot, base + 2u * rz), f),
+        stencil_row(brick_word(slot, base + 2u * rz + ry), f),
+        stencil_row(brick_word(slot, base + 2u * rz + 2u * ry), f),
+        stencil_row(brick_word(slot, base + 2u * rz + 3u * ry), f),
+        stencil_row(brick_word(slot, base + 3u * rz), f),
+        stencil_row(brick_word(slot, base + 3u * rz + ry), f),
+        stencil_row(brick_word(slot, base + 3u * rz + 2u * ry), f),
+        stencil_row(brick_word(slot, base + 3u * rz + 3u * ry), f),
     );
 }
 

@@ -261,22 +261,83 @@ fn render_reports_device_and_pass_times() {
 )]
 fn too_large_for_the_device_is_refused() {
     let field = field_of("tests/data/analytic_sphere_64.nii.gz", FieldKind::default());
-    let ctx = std::sync::Arc::new(
-        tricast::gpu::GpuContext::new(&GpuOptions {
-            device: None,
-            validation: true,
-        })
-        .expect("device"),
-    );
+    let ctx = std::sync::Arc::new(context_with_binding_limit(None));
     let max = ctx.info.max_storage_buffer_range as usize;
     let mut layout = tricast::field::gpu_layout::BrickLayout::new(&field);
-    let slots = max / (4 * tricast::field::gpu_layout::BRICK_WORDS) + 1;
+    // One slot more than the four bindings the brick values may be cut into hold.
+    let slots = 4 * (max / (4 * tricast::field::gpu_layout::BRICK_WORDS)) + 1;
     layout.values = vec![0; slots * tricast::field::gpu_layout::BRICK_WORDS];
     let err = match GpuRenderer::with_layout(ctx, &field, &layout) {
         Ok(_) => panic!("a layout over the binding limit must be refused"),
         Err(e) => e.to_string(),
     };
     assert!(err.contains("too large for the device"), "{err}");
+}
+
+/// A validating context whose largest storage binding is `limit` bytes (the device's own when
+/// `None` or when that is smaller).
+fn context_with_binding_limit(limit: Option<u64>) -> tricast::gpu::GpuContext {
+    let mut ctx = tricast::gpu::GpuContext::new(&GpuOptions {
+        device: None,
+        validation: true,
+    })
+    .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");
+    if let Some(limit) = limit {
+        let max = &mut ctx.info.max_storage_buffer_range;
+        *max = (*max).min(limit);
+    }
+    ctx
+}
+
+/// Brick values beyond one binding: with the binding limit lowered so that the atlas's field
+/// takes three of the four value bindings, every mode draws the image and the G-buffer of one
+/// binding, bit for bit (validation on).
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn bricks_beyond_one_binding_draw_the_same_frames() {
+    use tricast::field::gpu_layout::{BrickLayout, BRICK_WORDS};
+    let field = field_of(
+        "tests/data/dk_atlas_labels_1mm.nii.gz",
+        FieldKind::default(),
+    );
+    let layout = BrickLayout::new(&field);
+    let slot_bytes = (4 * BRICK_WORDS) as u64;
+    let slots = (layout.values.len() / BRICK_WORDS) as u64;
+    assert!(slots > 100, "{slots} slots");
+    let limit = slots.div_ceil(3) * slot_bytes;
+    let renderer = |limit: Option<u64>| {
+        let ctx = std::sync::Arc::new(context_with_binding_limit(limit));
+        GpuRenderer::with_layout(ctx, &field, &layout).expect("renderer")
+    };
+    let (mut one, mut parts) = (renderer(None), renderer(Some(limit)));
+    for mode in Mode::ALL {
+        for (filter, normals) in [
+            (Filter::Tricubic, NormalMethod::Gradient),
+            (Filter::Trilinear, NormalMethod::Image),
+        ] {
+            let mut s = framed(&field, 96);
+            (s.mode, s.filter, s.normals) = (mode, filter, normals);
+            let (a, b) = (
+                one.render(&s).expect("frame"),
+                parts.render(&s).expect("frame"),
+            );
+            let what = format!("{} {} {}", mode.name(), filter.name(), normals.name());
+            assert!(a.hit_count() > 1000, "{what}");
+            let differ = (0..a.rgba.len())
+                .filter(|&i| {
+                    a.rgba[i] != b.rgba[i]
+                        || a.normals[i] != b.normals[i]
+                        || a.hits[i].map(|h| h.t) != b.hits[i].map(|h| h.t)
+                })
+                .count();
+            assert_eq!(differ, 0, "{what}: {differ} pixels differ");
+        }
+    }
+    assert_eq!(one.ctx.validation_errors(), 0);
+    assert_eq!(parts.ctx.validation_errors(), 0);
 }
 
 /// Label maps: the atlas with every label, each coloured by its label; the GPU's label rule

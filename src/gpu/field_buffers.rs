@@ -1,9 +1,12 @@
 //! The field on the device: the brick table, values and cells, the label bricks and the
-//! palette, uploaded once through staging buffers; the palette can be replaced alone.
+//! palette, uploaded once through staging buffers; the palette can be replaced alone. Brick
+//! values beyond one binding (`maxStorageBufferRange`) are cut into [`MAX_BRICK_PARTS`]
+//! bindings of whole slots (the shaders' `BRICK_PARTS`).
 
 use super::buffer::Buffer;
 use super::context::GpuContext;
-use crate::field::gpu_layout::{BrickLayout, LabelBricks};
+use super::shaders::MAX_BRICK_PARTS;
+use crate::field::gpu_layout::{BrickLayout, LabelBricks, BRICK_WORDS};
 use crate::field::{Field, FieldLabels};
 use anyhow::{bail, Context, Result};
 use ash::vk;
@@ -14,7 +17,13 @@ use gpu_allocator::MemoryLocation;
 /// the labels that colour the hits.
 pub(super) struct FieldBuffers {
     pub(super) table: Buffer,
-    pub(super) values: Buffer,
+    /// The brick values: one binding's worth of slots each ([`FieldBuffers::slots_per_part`]);
+    /// always [`MAX_BRICK_PARTS`] buffers, the unused ones 16-byte placeholders.
+    pub(super) values: Vec<Buffer>,
+    /// How many bindings the values use: 1, or [`MAX_BRICK_PARTS`] (the shaders' `BRICK_PARTS`).
+    pub(super) brick_parts: u32,
+    /// Slots in each part of the values (all of them when there is one part).
+    pub(super) slots_per_part: u32,
     pub(super) cells: Buffer,
     /// Packed label indices per brick and the palette (16-byte placeholders without labels).
     pub(super) label_bricks: Buffer,
@@ -36,12 +45,20 @@ impl FieldBuffers {
         labels: Option<&FieldLabels>,
     ) -> Result<FieldBuffers> {
         let max = ctx.info.max_storage_buffer_range;
-        let value_bytes = (layout.values.len() * 4) as u64;
-        if value_bytes > max || (layout.table.len() * 4) as u64 > max {
-            bail!(
-                "volume too large for the device {}: the field needs {:.0} MiB of bricks in one binding, the device binds at most {:.0} MiB",
+        let parts = ValueParts::new(layout.values.len() / BRICK_WORDS, max).ok_or_else(|| {
+            anyhow::anyhow!(
+                "volume too large for the device {}: the field needs {:.0} MiB of bricks, the device binds at most {:.0} MiB in each of {} bindings",
                 ctx.info.name,
-                value_bytes as f64 / 1048576.0,
+                (layout.values.len() * 4) as f64 / 1048576.0,
+                max as f64 / 1048576.0,
+                MAX_BRICK_PARTS
+            )
+        })?;
+        if (layout.table.len() * 4) as u64 > max || (layout.cells.len() * 4) as u64 > max {
+            bail!(
+                "volume too large for the device {}: the brick table and candidate cells need {:.0} MiB in one binding, the device binds at most {:.0} MiB",
+                ctx.info.name,
+                (layout.table.len().max(layout.cells.len()) * 4) as f64 / 1048576.0,
                 max as f64 / 1048576.0
             );
         }
@@ -62,13 +79,21 @@ impl FieldBuffers {
             _ => &placeholder,
         };
         let colours = palette_data(labels.map_or(&[], |l| &l.colours));
-        let contents: [(&str, &[u8]); 5] = [
+        let mut contents: Vec<(&str, &[u8])> = vec![
             ("brick table", bytemuck::cast_slice(&layout.table)),
-            ("brick values", bytemuck::cast_slice(&layout.values)),
             ("brick cells", bytemuck::cast_slice(&layout.cells)),
             ("label bricks", bytemuck::cast_slice(label_words)),
             ("palette", bytemuck::cast_slice(&colours)),
         ];
+        let part_words = parts.slots_per_part as usize * BRICK_WORDS;
+        let mut chunks = layout.values.chunks(part_words.max(1));
+        for _ in 0..MAX_BRICK_PARTS {
+            let words = chunks
+                .next()
+                .filter(|c| !c.is_empty())
+                .unwrap_or(&placeholder);
+            contents.push(("brick values", bytemuck::cast_slice(words)));
+        }
         let mut buffers = Vec::with_capacity(contents.len());
         for (name, data) in contents {
             match upload(ctx, name, data) {
@@ -86,10 +111,14 @@ impl FieldBuffers {
         let mut next = || it.next().context("uploaded buffers");
         Ok(FieldBuffers {
             table: next()?,
-            values: next()?,
             cells: next()?,
             label_bricks: next()?,
             palette: next()?,
+            values: (0..MAX_BRICK_PARTS)
+                .map(|_| next())
+                .collect::<Result<_>>()?,
+            brick_parts: parts.brick_parts,
+            slots_per_part: parts.slots_per_part,
             label_values: labels.map(|l| l.map.values.clone()),
             label_bits: label_bricks.as_ref().map_or(8, |lb| lb.bits),
             label_bytes: label_bricks.as_ref().map_or(0, |lb| lb.bytes()),
@@ -102,13 +131,42 @@ impl FieldBuffers {
     pub(super) fn destroy(&mut self, ctx: &GpuContext) {
         for b in [
             &mut self.table,
-            &mut self.values,
             &mut self.cells,
             &mut self.label_bricks,
             &mut self.palette,
-        ] {
+        ]
+        .into_iter()
+        .chain(&mut self.values)
+        {
             b.destroy(ctx);
         }
+    }
+}
+
+/// How the brick values are cut into bindings of at most `max_binding` bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct ValueParts {
+    /// 1, or [`MAX_BRICK_PARTS`].
+    pub(super) brick_parts: u32,
+    pub(super) slots_per_part: u32,
+}
+
+impl ValueParts {
+    /// For `slots` brick slots: one part when their values fit one binding; else parts of as
+    /// many whole slots as one binding holds; `None` when even [`MAX_BRICK_PARTS`] of them are
+    /// too few.
+    pub(super) fn new(slots: usize, max_binding: u64) -> Option<ValueParts> {
+        let per_binding = (max_binding / (4 * BRICK_WORDS) as u64) as usize;
+        if slots <= per_binding {
+            return Some(ValueParts {
+                brick_parts: 1,
+                slots_per_part: slots.max(1) as u32,
+            });
+        }
+        (per_binding > 0 && slots <= MAX_BRICK_PARTS * per_binding).then_some(ValueParts {
+            brick_parts: MAX_BRICK_PARTS as u32,
+            slots_per_part: u32::try_from(per_binding).ok()?,
+        })
     }
 }
 
@@ -179,4 +237,29 @@ pub(super) fn upload(ctx: &GpuContext, name: &str, data: &[u8]) -> Result<Buffer
     }
     staging.destroy(ctx);
     Ok(dst)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn values_are_cut_into_bindings_of_whole_slots() {
+        let slot = (4 * BRICK_WORDS) as u64;
+        let one = |slots| ValueParts {
+            brick_parts: 1,
+            slots_per_part: slots,
+        };
+        let four = |per| ValueParts {
+            brick_parts: MAX_BRICK_PARTS as u32,
+            slots_per_part: per,
+        };
+        assert_eq!(ValueParts::new(0, 128 << 20), Some(one(1)));
+        assert_eq!(ValueParts::new(10, 10 * slot), Some(one(10)));
+        // A binding that holds 10 slots and a half: parts of 10.
+        assert_eq!(ValueParts::new(11, 10 * slot + slot / 2), Some(four(10)));
+        assert_eq!(ValueParts::new(40, 10 * slot), Some(four(10)));
+        assert_eq!(ValueParts::new(41, 10 * slot), None);
+        assert_eq!(ValueParts::new(1, slot - 1), None);
+    }
 }

@@ -20,6 +20,7 @@ pub struct Params {
     pub w2i_z: [f32; 4],
     pub field_dims: [u32; 4],
     pub brick_dims: [u32; 4],
+    /// Width, height, slots per brick-value binding (`BRICK_PARTS` > 1), unused.
     pub image: [u32; 4],
     pub flags: [u32; 4],
     pub misc: [f32; 4],

@@ -1,6 +1,6 @@
 //! The compiled shader variants: build.rs compiles every stage once per combination of the
-//! pipeline constants it uses (`MODE`, `FILTER`, `NORMALS`, `LABELS` in shaders/common.wgsl),
-//! so that lavapipe, which runs both sides of a branch it cannot resolve at compile time, runs
+//! pipeline constants it uses (`MODE`, `FILTER`, `NORMALS`, `LABELS`, `BRICK_PARTS` in
+//! shaders/common.wgsl), so that lavapipe, which runs both sides of a branch it cannot resolve at compile time, runs
 //! only the paths a frame needs.
 
 use crate::render::{Filter, Mode, NormalMethod};
@@ -20,7 +20,7 @@ pub const SHADE: usize = 3;
 /// The storage buffers every stage binds, by binding number: `@group(0) @binding(N) var NAME`
 /// in the WGSL (pinned by `bindings_match_the_wgsl`). The renderer writes its descriptors by
 /// these names.
-pub const BINDING_NAMES: [&str; 13] = [
+pub const BINDING_NAMES: [&str; 16] = [
     "P",
     "brick_table",
     "brick_values",
@@ -34,6 +34,9 @@ pub const BINDING_NAMES: [&str; 13] = [
     "recast_groups",
     "label_bricks",
     "palette",
+    "brick_values_1",
+    "brick_values_2",
+    "brick_values_3",
 ];
 
 /// The binding number of the buffer the WGSL calls `name`.
@@ -54,6 +57,7 @@ pub struct ShaderVariant {
     pub filter: u32,
     pub normals: u32,
     pub labels: u32,
+    pub brick_parts: u32,
     pub spirv: &'static [u8],
 }
 
@@ -67,7 +71,13 @@ pub struct VariantKey {
     pub filter: u32,
     pub normals: u32,
     pub labels: u32,
+    /// `BRICK_PARTS`: how many bindings the brick values are cut into (1 or
+    /// [`MAX_BRICK_PARTS`]).
+    pub brick_parts: u32,
 }
+
+/// The most bindings the brick values may be cut into (`brick_values`, `brick_values_1..3`).
+pub const MAX_BRICK_PARTS: usize = 4;
 
 /// The shader's MODE_* value of a mode.
 pub fn mode_code(m: Mode) -> u32 {
@@ -95,12 +105,14 @@ pub fn normals_code(n: NormalMethod) -> u32 {
 }
 
 impl VariantKey {
+    /// One binding of brick values; see [`VariantKey::brick_parts`].
     pub fn new(mode: Mode, filter: Filter, normals: NormalMethod, labels: bool) -> VariantKey {
         VariantKey {
             mode: mode_code(mode),
             filter: filter_code(filter),
             normals: normals_code(normals),
             labels: labels as u32,
+            brick_parts: 1,
         }
     }
 }
@@ -114,6 +126,7 @@ pub fn variant_index(stage: usize, key: VariantKey) -> Option<usize> {
             && fits(v.filter, key.filter)
             && fits(v.normals, key.normals)
             && fits(v.labels, key.labels)
+            && fits(v.brick_parts, key.brick_parts)
     })
 }
 
@@ -135,12 +148,17 @@ mod tests {
             for filter in [Filter::Tricubic, Filter::Trilinear] {
                 for normals in [NormalMethod::Image, NormalMethod::Gradient] {
                     for labels in [false, true] {
-                        let key = VariantKey::new(mode, filter, normals, labels);
-                        assert!(variant_index(CAST, key).is_some(), "{key:?}");
-                        assert!(variant_index(SHADE, key).is_some(), "{key:?}");
-                        let interpolates = !matches!(mode, Mode::Full | Mode::Step);
-                        assert_eq!(variant_index(FILL, key).is_some(), interpolates);
-                        assert_eq!(variant_index(RECAST, key).is_some(), interpolates);
+                        for brick_parts in [1, MAX_BRICK_PARTS as u32] {
+                            let key = VariantKey {
+                                brick_parts,
+                                ..VariantKey::new(mode, filter, normals, labels)
+                            };
+                            assert!(variant_index(CAST, key).is_some(), "{key:?}");
+                            assert!(variant_index(SHADE, key).is_some(), "{key:?}");
+                            let interpolates = !matches!(mode, Mode::Full | Mode::Step);
+                            assert_eq!(variant_index(FILL, key).is_some(), interpolates);
+                            assert_eq!(variant_index(RECAST, key).is_some(), interpolates);
+                        }
                     }
                 }
             }
@@ -249,7 +267,7 @@ mod twins {
     ];
 
     /// Functions only the GPU has, and why.
-    const GPU_ONLY: [(&str, &str); 29] = [
+    const GPU_ONLY: [(&str, &str); 30] = [
         (
             "walk_start",
             "the brick-then-cell DDA; the CPU walks cells (traverse::CellWalk)",
@@ -262,6 +280,10 @@ mod twins {
             "brick layout access; the CPU reads the dense field",
         ),
         ("brick_value", "brick layout access"),
+        (
+            "brick_word",
+            "brick layout access across the bindings (FieldBuffers' ValueParts)",
+        ),
         (
             "brick_label",
             "brick layout access (CPU twin: LabelBricks::label_from_cell)",

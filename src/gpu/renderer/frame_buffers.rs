@@ -85,7 +85,7 @@ impl GpuRenderer {
         let bufs: [(&str, &Buffer); BINDINGS as usize] = [
             ("P", &self.params_buffer),
             ("brick_table", &self.field.table),
-            ("brick_values", &self.field.values),
+            ("brick_values", &self.field.values[0]),
             ("brick_cells", &self.field.cells),
             ("hits", &f.hits),
             ("points", &f.points),
@@ -96,6 +96,9 @@ impl GpuRenderer {
             ("recast_groups", &f.recast_groups),
             ("label_bricks", &self.field.label_bricks),
             ("palette", &self.field.palette),
+            ("brick_values_1", &self.field.values[1]),
+            ("brick_values_2", &self.field.values[2]),
+            ("brick_values_3", &self.field.values[3]),
         ];
         let mut infos = Vec::with_capacity(bufs.len());
         for (name, b) in bufs {

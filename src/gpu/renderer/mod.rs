@@ -352,8 +352,12 @@ impl GpuRenderer {
         if f.label_values.is_some() {
             params.flags[2] = f.label_bits;
         }
+        params.image[2] = f.slots_per_part;
         self.params_buffer.write(bytemuck::bytes_of(&params))?;
-        let key = VariantKey::new(s.mode, s.filter, s.normals, f.label_values.is_some());
+        let key = VariantKey {
+            brick_parts: f.brick_parts,
+            ..VariantKey::new(s.mode, s.filter, s.normals, f.label_values.is_some())
+        };
         self.record(w, h, s.mode, key)?;
         let cbs = [self.command_buffer];
         // SAFETY: the command buffer is fully recorded; the fence is unsignalled (reset by
