@@ -14,9 +14,14 @@ pub trait Progress: Sync {
     fn cancelled(&self) -> bool {
         false
     }
+    /// Something the user should know that does not stop the work (said once per cause), e.g.
+    /// missing chunks read as the fill value. By default a line on stderr.
+    fn warn(&self, message: &str) {
+        eprintln!("warning: {message}");
+    }
 }
 
-/// Reports nowhere and never cancels.
+/// Reports nowhere (warnings still go to stderr) and never cancels.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct NoProgress;
 

@@ -345,3 +345,54 @@ fn make_blob_writes_the_same_mask_as_npy_and_zarr() {
     assert!(!ok && err.contains("exists"), "{err}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// Missing chunks read as the fill value, and the reader says so once, with how many: reading the
+/// whole array (`render`), box by box (`preprocess --chunk`); a complete array says nothing.
+#[test]
+fn missing_chunks_are_said_once() {
+    let d = dir("missing");
+    let arr = d.join("a.zarr");
+    write_v2(&arr, [9, 10, 13], &labels([9, 10, 13]), true);
+    let (path, png, store) = (arr.to_str().unwrap(), d.join("a.png"), d.join("a.tricast"));
+    let said = "a.zarr: 1 of 36 chunks are missing; they read as the fill value";
+    let (ok, _, err) = tricast(&[
+        "render",
+        path,
+        "--field",
+        "gray",
+        "--size",
+        "32x32",
+        "-o",
+        png.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert_eq!(err.matches(said).count(), 1, "{err}");
+    let (ok, _, err) = tricast(&[
+        "preprocess",
+        path,
+        "--field",
+        "gray",
+        "--chunk",
+        "8",
+        "-o",
+        store.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert_eq!(err.matches(said).count(), 1, "{err}");
+    let whole = d.join("whole.zarr");
+    let (ok, _, err) = tricast(&["make-blob", "16", "-o", whole.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let (ok, _, err) = tricast(&[
+        "render",
+        whole.to_str().unwrap(),
+        "--field",
+        "gray",
+        "--size",
+        "32x32",
+        "-o",
+        png.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(!err.contains("chunks are missing"), "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -40,7 +40,8 @@ fn open_source(
     Ok(Source { mask, plan, kind })
 }
 
-/// The chunks of a Zarr mask: `count`, `chunk` (voxels per edge), `halo`, `dims` (padded grid).
+/// The chunks of a Zarr mask: `count`, `chunk` (voxels per edge), `halo`, `dims` (padded grid),
+/// and the reader's `warnings` (missing chunks), for the client to say once.
 #[pyfunction]
 #[pyo3(signature = (path, field, chunk, level, threshold))]
 pub(crate) fn chunk_plan<'py>(
@@ -57,6 +58,7 @@ pub(crate) fn chunk_plan<'py>(
     d.set_item("chunk", s.plan.chunk)?;
     d.set_item("halo", s.plan.halo)?;
     d.set_item("dims", s.plan.dims.to_vec())?;
+    d.set_item("warnings", s.mask.warnings())?;
     Ok(d)
 }
 

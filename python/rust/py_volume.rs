@@ -160,16 +160,17 @@ impl PyVolume {
 }
 
 /// Read a volume file or Zarr store (every format the CLI reads), with the GIL released;
-/// `level` picks an OME-Zarr resolution level.
+/// `level` picks an OME-Zarr resolution level. What the reader warns of (missing Zarr chunks)
+/// becomes a Python `UserWarning`.
 #[pyfunction]
 #[pyo3(signature = (path, level=None))]
 pub(crate) fn load(py: Python<'_>, path: PathBuf, level: Option<usize>) -> PyResult<PyVolume> {
     let opts = volume::ReadOptions { level };
+    let said = crate::worker::Shared::default();
     let vol = py
-        .detach(|| {
-            volume::load_options_with(&path, &opts, |_, _| Ok(()), &tricast::progress::NoProgress)
-        })
+        .detach(|| volume::load_options_with(&path, &opts, |_, _| Ok(()), &said))
         .map_err(read_error)?;
+    said.flush_warnings(py)?;
     Ok(PyVolume {
         inner: Arc::new(vol),
     })

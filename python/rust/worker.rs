@@ -21,6 +21,26 @@ pub(crate) struct Shared {
     stage_number: AtomicU64,
     done: AtomicU64,
     cancel: AtomicBool,
+    /// Warnings not yet given to Python's `warnings`.
+    warnings: Mutex<Vec<String>>,
+}
+
+impl Shared {
+    /// Give the warnings said so far to Python's `warnings.warn` (a `UserWarning` each).
+    pub(crate) fn flush_warnings(&self, py: Python<'_>) -> PyResult<()> {
+        let said = self
+            .warnings
+            .lock()
+            .map(|mut w| std::mem::take(&mut *w))
+            .unwrap_or_default();
+        for message in said {
+            let text = std::ffi::CString::new(message.replace('\0', " "))
+                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+            let category = py.get_type::<pyo3::exceptions::PyUserWarning>();
+            PyErr::warn(py, category.as_any(), &text, 1)?;
+        }
+        Ok(())
+    }
 }
 
 impl Progress for Shared {
@@ -36,6 +56,11 @@ impl Progress for Shared {
     }
     fn cancelled(&self) -> bool {
         self.cancel.load(Ordering::Relaxed)
+    }
+    fn warn(&self, message: &str) {
+        if let Ok(mut w) = self.warnings.lock() {
+            w.push(message.to_string());
+        }
     }
 }
 
@@ -74,10 +99,13 @@ pub(crate) fn run_cancellable<T: Send + 'static>(
         });
         match got {
             Ok(Ok(result)) => {
+                if let Err(e) = shared.flush_warnings(py) {
+                    pending.get_or_insert(e);
+                }
                 return match (pending, result) {
                     (Some(e), _) => Err(e),
                     (None, r) => r.map_err(scene_error),
-                }
+                };
             }
             Ok(Err(panic)) => {
                 return Err(PyRuntimeError::new_err(format!(

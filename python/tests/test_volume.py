@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import BUNNY, ball
@@ -128,3 +130,38 @@ def test_a_zarr_directory_loads(tmp_path) -> None:
     assert np.array_equal(v.to_numpy(), a)
     with pytest.raises(OSError, match="has 1 level"):
         tricast.load(root, level=2)
+
+
+def test_missing_zarr_chunks_read_as_the_fill_value_with_one_warning(tmp_path: Path) -> None:
+    import json
+    import warnings
+
+    # A Zarr v2 array of 8³ in chunks of 4³, raw bytes; chunk (1, 0, 0) is not written.
+    root = tmp_path / "holes.zarr"
+    root.mkdir()
+    meta = {
+        "zarr_format": 2,
+        "shape": [8, 8, 8],
+        "chunks": [4, 4, 4],
+        "dtype": "|u1",
+        "compressor": None,
+        "fill_value": 0,
+        "order": "C",
+        "filters": None,
+    }
+    (root / ".zarray").write_text(json.dumps(meta))
+    for cz in range(2):
+        for cy in range(2):
+            for cx in range(2):
+                if (cz, cy, cx) != (1, 0, 0):
+                    (root / f"{cz}.{cy}.{cx}").write_bytes(bytes([7]) * 64)
+    with pytest.warns(UserWarning, match="1 of 8 chunks are missing") as said:
+        vol = tricast.load(root)
+    assert len([w for w in said if "chunks are missing" in str(w.message)]) == 1
+    values = vol.to_numpy()
+    assert (values[4:, :4, :4] == 0).all() and (values[:4] == 7).all()
+    # A complete array says nothing.
+    (root / "1.0.0").write_bytes(bytes([7]) * 64)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert (tricast.load(root).to_numpy() == 7).all()

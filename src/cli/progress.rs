@@ -59,6 +59,14 @@ impl Drop for Bars {
 }
 
 impl Progress for Bars {
+    fn warn(&self, message: &str) {
+        let line = || eprintln!("warning: {message}");
+        match self.current.lock().as_deref() {
+            Ok(Some(stage)) => stage.bar.suspend(line),
+            _ => line(),
+        }
+    }
+
     fn stage(&self, name: &str, total: u64) {
         if !self.enabled && !self.times {
             return;

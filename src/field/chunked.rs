@@ -243,6 +243,9 @@ pub fn for_each_chunk(
     progress: &dyn Progress,
     mut each: impl FnMut(ChunkBlocks) -> Result<(), String>,
 ) -> Result<(), ChunkError> {
+    for warning in source.warnings() {
+        progress.warn(&warning);
+    }
     for c in 0..plan.count() {
         let blocks = chunk_blocks(source, plan, kind, c, &crate::progress::NoProgress)?;
         each(blocks).map_err(ChunkError::Input)?;

@@ -15,6 +15,10 @@ pub trait MaskSource: Sync {
     fn read_box(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Vec<bool>, String>;
     /// What the mask came from, for messages.
     fn name(&self) -> String;
+    /// What its reader should tell the user once (e.g. missing Zarr chunks).
+    fn warnings(&self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 impl MaskSource for Mask {

@@ -13,7 +13,8 @@
 //! the grid's `[x, y, z]` without reordering. Leading axes (time, channel) must have size 1.
 //! Types: bool and uint8 (as uint8), int8 (→ int16), int16, uint16, int32, uint32 / int64 /
 //! uint64 (→ int32 when every value fits), float32, float64 (→ float32). A missing chunk reads
-//! as the array's fill value (Zarr's rule).
+//! as the array's fill value (Zarr's rule), and the reader says so once, with how many
+//! ([`Progress::warn`]): a store copied in part looks like a mask with holes otherwise.
 //!
 //! # Geometry
 //! World = the level's `coordinateTransformations` (scale, then translation) followed by the
@@ -137,6 +138,33 @@ fn affine_of((scale, shift): ([f64; 3], [f64; 3])) -> DMat4 {
         DVec4::new(0.0, 0.0, scale[0], 0.0),
         DVec4::new(shift[2], shift[1], shift[0], 1.0),
     )
+}
+
+/// How many of the array's chunks (shards, when sharded) have no stored object, as a warning
+/// for the user, or `None` when every chunk is there. One `stat` per chunk, in parallel.
+fn missing_chunks(store: &Store, array: &Array<FilesystemStore>, path: &Path) -> Option<String> {
+    use zarrs::storage::ReadableStorageTraits;
+    let grid = array.chunk_grid_shape().to_vec();
+    let total: u64 = grid.iter().product();
+    let missing: u64 = (0..total)
+        .into_par_iter()
+        .filter(|&c| {
+            let mut rest = c;
+            let mut idx = vec![0u64; grid.len()];
+            for a in (0..grid.len()).rev() {
+                idx[a] = rest % grid[a];
+                rest /= grid[a];
+            }
+            // An unreadable chunk is not missing: reading it says what is wrong.
+            matches!(store.size_key(&array.chunk_key(&idx)), Ok(None))
+        })
+        .count() as u64;
+    (missing > 0).then(|| {
+        format!(
+            "{}: {missing} of {total} chunks are missing; they read as the fill value",
+            path.display()
+        )
+    })
 }
 
 fn open_array(store: &Store, node: &str) -> Result<Array<FilesystemStore>, String> {
@@ -315,6 +343,9 @@ fn read_inner(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Resul
     let store = store(path)?;
     let node = format!("/{}", level.path.trim_matches('/'));
     let array = open_array(&store, &node)?;
+    if let Some(warning) = missing_chunks(&store, &array, path) {
+        progress.warn(&warning);
+    }
     let dims = level.dims;
     let dt = array.data_type().clone();
     let item = if dt == data_type::bool() || dt == data_type::uint8() {
@@ -405,6 +436,8 @@ pub struct ZarrMask {
     affine: DMat4,
     rule: MaskRule,
     path: std::path::PathBuf,
+    /// Said once by whoever reads it ([`super::MaskSource::warnings`]).
+    missing: Option<String>,
 }
 
 impl ZarrMask {
@@ -424,8 +457,10 @@ impl ZarrMask {
         let store = store(path).map_err(fail)?;
         let array =
             open_array(&store, &format!("/{}", level.path.trim_matches('/'))).map_err(fail)?;
+        let missing = missing_chunks(&store, &array, path);
         Ok(ZarrMask {
             array,
+            missing,
             dims: level.dims,
             affine: level.affine,
             rule,
@@ -508,5 +543,9 @@ impl super::MaskSource for ZarrMask {
 
     fn name(&self) -> String {
         self.path.display().to_string()
+    }
+
+    fn warnings(&self) -> Vec<String> {
+        self.missing.iter().cloned().collect()
     }
 }

@@ -17,6 +17,7 @@ recomputed by Dask elsewhere; the store is the same.
 
 from __future__ import annotations
 
+import warnings
 from collections import deque
 from collections.abc import Iterable, Sequence
 from os import PathLike
@@ -63,7 +64,8 @@ def preprocess(
     window: int | None = None,
 ) -> dict[str, Any]:
     """Preprocess the Zarr (or OME-Zarr ``level``) at ``zarr_path`` into the store ``out`` on a
-    Dask cluster; returns the plan (``count`` chunks of ``chunk`` voxels, ``halo``).
+    Dask cluster; returns the plan (``count`` chunks of ``chunk`` voxels, ``halo``). Missing
+    Zarr chunks read as the fill value, with one ``UserWarning`` saying how many.
 
     ``chunks`` bounds a chunk's edge in voxels (each task holds about 16 bytes per voxel of its
     chunk and halo). Inside is ``value > 0``, or ``value > threshold``. ``client``: a
@@ -74,6 +76,8 @@ def preprocess(
     """
     path = str(zarr_path)
     plan: dict[str, Any] = _tricast.chunk_plan(path, field, int(chunks), level, threshold)
+    for warning in plan.pop("warnings"):
+        warnings.warn(warning, UserWarning, stacklevel=2)
     own = client is None
     if own:
         client = _local_client(workers)
