@@ -486,3 +486,63 @@ fn pass_times_are_each_passs_own_on_every_frame() {
         }
     }
 }
+
+/// A live edit writes only the bricks it rewrote into the buffers on the device and then draws
+/// the frames of a renderer made afresh from the edited field, pixel for pixel (validation on).
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn a_live_edit_writes_only_its_bricks() {
+    use tricast::field::edit::VoxelBox;
+    use tricast::field::gpu_layout::BrickLayout;
+    use tricast::field::{pad_mask, PAD};
+    use tricast::progress::NoProgress;
+    // A ball of radius 40 (some 500 bricks near its surface).
+    let ball = |i: usize, j: usize, k: usize| {
+        let d = [i, j, k].map(|x| x as f64 - 47.5);
+        d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= 40.0 * 40.0
+    };
+    let mask = volume::Mask::from_fn([96; 3], glam::DMat4::IDENTITY, ball);
+    // A bite out of the side the camera sees (+x, −y, +z): an 8³ box turned outside.
+    let (lo, n) = ([66, 21, 66], 8);
+    let edited = volume::Mask::from_fn([96; 3], glam::DMat4::IDENTITY, |i, j, k| {
+        let in_box = [i, j, k].iter().zip(lo).all(|(&x, l)| x >= l && x < l + n);
+        ball(i, j, k) && !in_box
+    });
+    let slot_bytes = (4 * tricast::field::gpu_layout::BRICK_WORDS) as u64;
+    let slots = BrickLayout::new(&Field::from_mask(&mask, FieldKind::default())).slots();
+    // One binding, and the values cut into three.
+    for limit in [None, Some((slots as u64).div_ceil(3) * slot_bytes)] {
+        let mut field = Field::from_mask(&mask, FieldKind::default());
+        let layout = BrickLayout::new(&field);
+        let ctx = std::sync::Arc::new(context_with_binding_limit(limit));
+        let mut g = GpuRenderer::with_layout(ctx, &field, &layout).expect("renderer");
+        g.keep_layout(layout);
+        let s = framed(&field, 96);
+        let before = g.render(&s).expect("frame");
+        let changed = VoxelBox {
+            lo: lo.map(|x| x + PAD),
+            hi: lo.map(|x| x + n + PAD),
+        };
+        let moved = field
+            .update_region(&pad_mask(&edited, PAD), changed, &NoProgress)
+            .expect("no cancel");
+        Renderer::update_field(&mut g, &field, &moved, None).expect("edit");
+        let written = g.last_edit_bricks.expect("written in place");
+        assert!(
+            written > 0 && written < slots / 2,
+            "{written} of {slots} bricks"
+        );
+        let a = g.render(&s).expect("frame");
+        let mut fresh = gpu(&field);
+        let b = fresh.render(&s).expect("frame");
+        assert_ne!(a.rgba, before.rgba, "the edit shows");
+        assert!(
+            a.rgba == b.rgba && a.normals == b.normals,
+            "edited = fresh ({limit:?})"
+        );
+        assert_eq!(g.ctx.validation_errors(), 0);
+    }
+}

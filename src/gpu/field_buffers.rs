@@ -6,7 +6,7 @@
 use super::buffer::Buffer;
 use super::context::GpuContext;
 use super::shaders::MAX_BRICK_PARTS;
-use crate::field::gpu_layout::{BrickLayout, LabelBricks, BRICK_WORDS};
+use crate::field::gpu_layout::{BrickLayout, LabelBricks, BRICK_BITS_WORDS, BRICK_WORDS};
 use crate::field::{Field, FieldLabels};
 use anyhow::{bail, Context, Result};
 use ash::vk;
@@ -24,6 +24,9 @@ pub(super) struct FieldBuffers {
     pub(super) brick_parts: u32,
     /// Slots in each part of the values (all of them when there is one part).
     pub(super) slots_per_part: u32,
+    /// Slots the value and cell buffers hold: room for the slots a live edit adds
+    /// ([`FieldBuffers::write_slots`]).
+    pub(super) capacity_slots: usize,
     pub(super) cells: Buffer,
     /// Packed label indices per brick and the palette (16-byte placeholders without labels).
     pub(super) label_bricks: Buffer,
@@ -79,24 +82,50 @@ impl FieldBuffers {
             _ => &placeholder,
         };
         let colours = palette_data(labels.map_or(&[], |l| &l.colours));
-        let mut contents: Vec<(&str, &[u8])> = vec![
-            ("brick table", bytemuck::cast_slice(&layout.table)),
-            ("brick cells", bytemuck::cast_slice(&layout.cells)),
-            ("label bricks", bytemuck::cast_slice(label_words)),
-            ("palette", bytemuck::cast_slice(&colours)),
+        let slots = layout.slots();
+        // Room for the slots a live edit adds (`write_slots`): an eighth more, at least 64,
+        // within what the parts can hold.
+        let per = parts.slots_per_part as usize;
+        let most = if parts.brick_parts == 1 {
+            (max / SLOT_BYTES) as usize
+        } else {
+            MAX_BRICK_PARTS * per
+        };
+        let capacity_slots = (slots + (slots / 8).max(64)).min(most).max(slots);
+        let cell_bytes = (capacity_slots.max(1) * 4 * BRICK_BITS_WORDS) as u64;
+        // (name, contents, buffer size: at least the contents)
+        let mut contents: Vec<(&str, &[u8], u64)> = vec![
+            ("brick table", bytemuck::cast_slice(&layout.table), 0),
+            (
+                "brick cells",
+                bytemuck::cast_slice(&layout.cells),
+                cell_bytes,
+            ),
+            ("label bricks", bytemuck::cast_slice(label_words), 0),
+            ("palette", bytemuck::cast_slice(&colours), 0),
         ];
         let part_words = parts.slots_per_part as usize * BRICK_WORDS;
         let mut chunks = layout.values.chunks(part_words.max(1));
-        for _ in 0..MAX_BRICK_PARTS {
+        for part in 0..MAX_BRICK_PARTS {
             let words = chunks
                 .next()
                 .filter(|c| !c.is_empty())
                 .unwrap_or(&placeholder);
-            contents.push(("brick values", bytemuck::cast_slice(words)));
+            let held = if parts.brick_parts == 1 {
+                if part == 0 {
+                    capacity_slots
+                } else {
+                    0
+                }
+            } else {
+                per.min(capacity_slots.saturating_sub(part * per))
+            };
+            let size = held as u64 * SLOT_BYTES;
+            contents.push(("brick values", bytemuck::cast_slice(words), size));
         }
         let mut buffers = Vec::with_capacity(contents.len());
-        for (name, data) in contents {
-            match upload(ctx, name, data) {
+        for (name, data, size) in contents {
+            match upload_sized(ctx, name, data, size) {
                 Ok(b) => buffers.push(b),
                 Err(e) => {
                     // Free what was uploaded before the failure.
@@ -119,6 +148,7 @@ impl FieldBuffers {
                 .collect::<Result<_>>()?,
             brick_parts: parts.brick_parts,
             slots_per_part: parts.slots_per_part,
+            capacity_slots,
             label_values: labels.map(|l| l.map.values.clone()),
             label_bits: label_bricks.as_ref().map_or(8, |lb| lb.bits),
             label_bytes: label_bricks.as_ref().map_or(0, |lb| lb.bytes()),
@@ -126,6 +156,61 @@ impl FieldBuffers {
             brick_dims: layout.brick_dims,
             world_to_index: field.world_to_index(),
         })
+    }
+
+    /// Bring the buffers up to date with `layout` after a live edit ([`BrickLayout::update`]):
+    /// the table, and the values and candidate bits of `slots` only, in one transfer. False,
+    /// writing nothing, when the layout outgrew the buffers (then upload it whole).
+    pub(super) fn write_slots(
+        &mut self,
+        ctx: &GpuContext,
+        layout: &BrickLayout,
+        slots: &[usize],
+    ) -> Result<bool> {
+        if layout.slots() > self.capacity_slots
+            || layout.table.len() * 4 != self.table.size as usize
+        {
+            return Ok(false);
+        }
+        let per = self.slots_per_part.max(1) as usize;
+        let cell_bytes = (4 * BRICK_BITS_WORDS) as u64;
+        let mut data: Vec<u8> = bytemuck::cast_slice(&layout.table).to_vec();
+        let mut copies: Vec<(vk::Buffer, vk::BufferCopy)> = vec![(
+            self.table.raw,
+            vk::BufferCopy {
+                src_offset: 0,
+                dst_offset: 0,
+                size: data.len() as u64,
+            },
+        )];
+        for &s in slots {
+            let (part, local) = if self.brick_parts == 1 {
+                (0, s)
+            } else {
+                (s / per, s % per)
+            };
+            let values = &layout.values[s * BRICK_WORDS..][..BRICK_WORDS];
+            let cells = &layout.cells[s * BRICK_BITS_WORDS..][..BRICK_BITS_WORDS];
+            for (dst, dst_offset, words) in [
+                (self.values[part].raw, local as u64 * SLOT_BYTES, values),
+                (self.cells.raw, s as u64 * cell_bytes, cells),
+            ] {
+                copies.push((
+                    dst,
+                    vk::BufferCopy {
+                        src_offset: data.len() as u64,
+                        dst_offset,
+                        size: (words.len() * 4) as u64,
+                    },
+                ));
+                data.extend_from_slice(bytemuck::cast_slice(words));
+            }
+        }
+        let mut staging =
+            Buffer::with_data(ctx, "staging", &data, vk::BufferUsageFlags::TRANSFER_SRC)?;
+        let copied = copy_from(ctx, &staging, &copies);
+        staging.destroy(ctx);
+        copied.map(|()| true)
     }
 
     pub(super) fn destroy(&mut self, ctx: &GpuContext) {
@@ -182,16 +267,45 @@ pub(super) fn palette_data(colours: &[[f64; 3]]) -> Vec<[f32; 4]> {
     out
 }
 
+/// Bytes of one slot's brick values.
+const SLOT_BYTES: u64 = (4 * BRICK_WORDS) as u64;
+
 /// A device-local buffer filled through a staging buffer.
 pub(super) fn upload(ctx: &GpuContext, name: &str, data: &[u8]) -> Result<Buffer> {
-    let dst = Buffer::new(
+    upload_sized(ctx, name, data, 0)
+}
+
+/// [`upload`] into a buffer of `size` bytes (at least the data's; the rest left undefined).
+fn upload_sized(ctx: &GpuContext, name: &str, data: &[u8], size: u64) -> Result<Buffer> {
+    let mut dst = Buffer::new(
         ctx,
         name,
-        data.len() as u64,
+        size.max(data.len() as u64),
         vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
         MemoryLocation::GpuOnly,
     )?;
     let mut staging = Buffer::with_data(ctx, "staging", data, vk::BufferUsageFlags::TRANSFER_SRC)?;
+    let whole = vk::BufferCopy {
+        src_offset: 0,
+        dst_offset: 0,
+        size: staging.size.min(data.len() as u64),
+    };
+    let copied = copy_from(ctx, &staging, &[(dst.raw, whole)]);
+    staging.destroy(ctx);
+    if let Err(e) = copied {
+        dst.destroy(ctx);
+        return Err(e);
+    }
+    Ok(dst)
+}
+
+/// Copy regions of `staging` into device buffers, then make them visible to the compute
+/// shaders; waits for the transfer.
+fn copy_from(
+    ctx: &GpuContext,
+    staging: &Buffer,
+    copies: &[(vk::Buffer, vk::BufferCopy)],
+) -> Result<()> {
     let dev = &ctx.device;
     // SAFETY: one-shot command buffer, waited on before anything is freed.
     unsafe {
@@ -201,16 +315,9 @@ pub(super) fn upload(ctx: &GpuContext, name: &str, data: &[u8]) -> Result<Buffer
             &vk::CommandBufferBeginInfo::default()
                 .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
         )?;
-        dev.cmd_copy_buffer(
-            cb,
-            staging.raw,
-            dst.raw,
-            &[vk::BufferCopy {
-                src_offset: 0,
-                dst_offset: 0,
-                size: staging.size.min(dst.size),
-            }],
-        );
+        for (dst, region) in copies {
+            dev.cmd_copy_buffer(cb, staging.raw, *dst, std::slice::from_ref(region));
+        }
         let mb = [vk::MemoryBarrier::default()
             .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
             .dst_access_mask(vk::AccessFlags::SHADER_READ)];
@@ -235,8 +342,7 @@ pub(super) fn upload(ctx: &GpuContext, name: &str, data: &[u8]) -> Result<Buffer
         dev.destroy_fence(fence, None);
         dev.destroy_command_pool(pool, None);
     }
-    staging.destroy(ctx);
-    Ok(dst)
+    Ok(())
 }
 
 #[cfg(test)]

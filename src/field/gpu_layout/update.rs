@@ -9,16 +9,18 @@ impl BrickLayout {
     /// candidate bits again, bricks that became near the surface are stored (in freed slots
     /// first), bricks that no longer are are emptied, and the empty bricks' distances are
     /// recomputed when the set changed. The result describes the same bricks as a new layout
-    /// of the field ([`BrickLayout::same_bricks`], tested). Returns false, changing nothing,
-    /// when the grid of bricks differs.
-    pub fn update(&mut self, field: &Field, changed: &VoxelBox) -> bool {
+    /// of the field ([`BrickLayout::same_bricks`], tested). Returns the slots whose values and
+    /// bits it wrote (ascending; with the table, all a copy on the device needs), or `None`,
+    /// changing nothing, when the grid of bricks differs.
+    pub fn update(&mut self, field: &Field, changed: &VoxelBox) -> Option<Vec<usize>> {
         let cd = field.cell_dims();
         let bd = self.brick_dims;
         if (0..3).any(|a| cd[a].div_ceil(BRICK) != bd[a]) {
-            return false;
+            return None;
         }
+        let mut written = Vec::new();
         if changed.is_empty() {
-            return true;
+            return Some(written);
         }
         // Bricks whose values (voxels o − 1 ..= o + BRICK + 1) or candidate cells read the box.
         let lo = changed.lo.map(|x| x.saturating_sub(BRICK + 1) / BRICK);
@@ -121,6 +123,7 @@ impl BrickLayout {
                 }
             };
             self.table[b] = slot as u32;
+            written.push(slot);
             brick_values(
                 field,
                 origin,
@@ -139,7 +142,9 @@ impl BrickLayout {
                 }
             }
         }
-        true
+        written.sort_unstable();
+        written.dedup();
+        Some(written)
     }
 
     /// Whether two layouts describe the same bricks: the same table flags and distances, and
@@ -228,8 +233,24 @@ mod tests {
                     .update_region(&padded, changed, &NoProgress)
                     .expect("no cancel");
                 let fresh = BrickLayout::new(&field);
-                assert!(layout.update(&field, &moved));
+                let written = layout.update(&field, &moved).expect("same grid");
                 assert!(layout.same_bricks(&fresh), "{kind:?} {edit:?}");
+                // The table and the written slots are all that changed: a copy of the layout
+                // before (the device's) brought up to date with them is the updated layout.
+                let mut device = before.clone();
+                device.table.clone_from(&layout.table);
+                device.values.resize(layout.values.len(), 0);
+                device.cells.resize(layout.cells.len(), 0);
+                for &s in &written {
+                    let (v, c) = (
+                        s * BRICK_WORDS..(s + 1) * BRICK_WORDS,
+                        s * BRICK_BITS_WORDS..(s + 1) * BRICK_BITS_WORDS,
+                    );
+                    device.values[v.clone()].copy_from_slice(&layout.values[v]);
+                    device.cells[c.clone()].copy_from_slice(&layout.cells[c]);
+                }
+                assert_eq!(device.values, layout.values, "{kind:?} {edit:?}");
+                assert_eq!(device.cells, layout.cells, "{kind:?} {edit:?}");
                 assert!(!before.same_bricks(&fresh), "the edit changes the bricks");
                 // The set of stored bricks changed, or not, as the case says.
                 let stored = |l: &BrickLayout| -> Vec<bool> {
@@ -252,7 +273,7 @@ mod tests {
                         .update_region(&padded, changed, &NoProgress)
                         .expect("no cancel");
                     let slots = layout.slots();
-                    assert!(layout.update(&field, &moved));
+                    assert!(layout.update(&field, &moved).is_some());
                     assert!(layout.same_bricks(&BrickLayout::new(&field)));
                     assert_eq!(layout.slots(), slots, "the freed slots are reused");
                 }

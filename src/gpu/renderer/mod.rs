@@ -67,6 +67,9 @@ pub struct GpuRenderer {
     /// The brick layout on the device, kept for live edits ([`GpuRenderer::keep_layout`]):
     /// an edit then rebuilds only the bricks that read what changed.
     edit_layout: Option<BrickLayout>,
+    /// How many bricks the last live edit wrote into the buffers on the device, or `None` when
+    /// it uploaded the field whole (labels, a layout that outgrew the buffers, no kept layout).
+    pub last_edit_bricks: Option<usize>,
 }
 
 /// Workgroups of pass 1 for a mode: only the pixels it casts.
@@ -174,6 +177,7 @@ impl GpuRenderer {
             Ok(GpuRenderer {
                 field: field_buffers,
                 edit_layout: None,
+                last_edit_bricks: None,
                 params_buffer,
                 frame: None,
                 set_layout,
@@ -484,17 +488,32 @@ impl Renderer for GpuRenderer {
         if self.field.label_values.is_some() != labels.is_some() {
             bail!("an edit cannot add or remove the labels of a scene");
         }
-        let layout = match self.edit_layout.take() {
-            Some(mut kept) => {
-                if kept.update(field, changed) {
-                    kept
-                } else {
-                    BrickLayout::new(field)
-                }
-            }
-            None => BrickLayout::new(field),
+        let (layout, written) = match self.edit_layout.take() {
+            Some(mut kept) => match kept.update(field, changed) {
+                Some(slots) => (kept, Some(slots)),
+                None => (BrickLayout::new(field), None),
+            },
+            None => (BrickLayout::new(field), None),
         };
-        GpuRenderer::replace_field(self, field, &layout, labels)?;
+        // Without labels (whose bricks are rebuilt whole), only the bricks the edit rewrote go
+        // up, into the buffers on the device, while they have room.
+        let in_place = match (&written, labels) {
+            (Some(slots), None) => {
+                if self.in_flight {
+                    self.finish()?;
+                }
+                // SAFETY: no frame is in flight; nothing else queued reads the buffers after.
+                unsafe { self.ctx.device.queue_wait_idle(self.ctx.queue) }?;
+                self.field.write_slots(&self.ctx, &layout, slots)?
+            }
+            _ => false,
+        };
+        self.last_edit_bricks = written.filter(|_| in_place).map(|w| w.len());
+        if in_place {
+            self.field_bytes = layout.bytes();
+        } else {
+            GpuRenderer::replace_field(self, field, &layout, labels)?;
+        }
         self.edit_layout = Some(layout);
         Ok(())
     }
