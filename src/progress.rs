@@ -15,9 +15,10 @@ pub trait Progress: Sync {
         false
     }
     /// Something the user should know that does not stop the work (said once per cause), e.g.
-    /// missing chunks read as the fill value. By default a line on stderr.
+    /// Zarr chunks that are not stored and read as the fill value. By default a line on stderr
+    /// (`note: …`).
     fn warn(&self, message: &str) {
-        eprintln!("warning: {message}");
+        eprintln!("note: {message}");
     }
 }
 

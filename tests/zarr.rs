@@ -346,7 +346,7 @@ fn make_blob_writes_the_same_mask_as_npy_and_zarr() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
-/// Missing chunks read as the fill value, and the reader says so once, with how many: reading the
+/// Chunks not stored read as the fill value, and the reader says so once, with how many: reading the
 /// whole array (`render`), box by box (`preprocess --chunk`); a complete array says nothing.
 #[test]
 fn missing_chunks_are_said_once() {
@@ -354,7 +354,7 @@ fn missing_chunks_are_said_once() {
     let arr = d.join("a.zarr");
     write_v2(&arr, [9, 10, 13], &labels([9, 10, 13]), true);
     let (path, png, store) = (arr.to_str().unwrap(), d.join("a.png"), d.join("a.tricast"));
-    let said = "a.zarr: 1 of 36 chunks are missing; they read as the fill value";
+    let said = "a.zarr: 1 of 36 chunks are not stored; they read as the fill value";
     let (ok, _, err) = tricast(&[
         "render",
         path,
@@ -393,6 +393,6 @@ fn missing_chunks_are_said_once() {
         png.to_str().unwrap(),
     ]);
     assert!(ok, "{err}");
-    assert!(!err.contains("chunks are missing"), "{err}");
+    assert!(!err.contains("chunks are not stored"), "{err}");
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -41,7 +41,7 @@ fn open_source(
 }
 
 /// The chunks of a Zarr mask: `count`, `chunk` (voxels per edge), `halo`, `dims` (padded grid),
-/// and the reader's `warnings` (missing chunks), for the client to say once.
+/// and the reader's `warnings` (chunks not stored), for the client to say once.
 #[pyfunction]
 #[pyo3(signature = (path, field, chunk, level, threshold))]
 pub(crate) fn chunk_plan<'py>(

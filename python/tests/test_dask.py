@@ -88,6 +88,8 @@ def test_chunks_on_two_workers_give_the_single_process_store(tmp_path: Path, cli
     out = tmp_path / "dask.tricast"
     plan = tdask.preprocess(zarr, out, client=client, chunks=16)
     assert plan["count"] == 27
+    # A worker process (Python, numpy, distributed and the chunk) stays far below a GiB.
+    assert 10 < plan["worker_peak_mib"] < 1024, plan
     same(draw(out), draw(whole))
     assert tricast.Scene.open(out, backend="cpu").field == "gray"
     with pytest.raises(FileExistsError):

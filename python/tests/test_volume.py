@@ -155,9 +155,9 @@ def test_missing_zarr_chunks_read_as_the_fill_value_with_one_warning(tmp_path: P
             for cx in range(2):
                 if (cz, cy, cx) != (1, 0, 0):
                     (root / f"{cz}.{cy}.{cx}").write_bytes(bytes([7]) * 64)
-    with pytest.warns(UserWarning, match="1 of 8 chunks are missing") as said:
+    with pytest.warns(UserWarning, match="1 of 8 chunks are not stored") as said:
         vol = tricast.load(root)
-    assert len([w for w in said if "chunks are missing" in str(w.message)]) == 1
+    assert len([w for w in said if "chunks are not stored" in str(w.message)]) == 1
     values = vol.to_numpy()
     assert (values[4:, :4, :4] == 0).all() and (values[:4] == 7).all()
     # A complete array says nothing.

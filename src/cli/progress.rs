@@ -60,7 +60,7 @@ impl Drop for Bars {
 
 impl Progress for Bars {
     fn warn(&self, message: &str) {
-        let line = || eprintln!("warning: {message}");
+        let line = || eprintln!("note: {message}");
         match self.current.lock().as_deref() {
             Ok(Some(stage)) => stage.bar.suspend(line),
             _ => line(),

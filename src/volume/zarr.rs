@@ -13,8 +13,9 @@
 //! the grid's `[x, y, z]` without reordering. Leading axes (time, channel) must have size 1.
 //! Types: bool and uint8 (as uint8), int8 (→ int16), int16, uint16, int32, uint32 / int64 /
 //! uint64 (→ int32 when every value fits), float32, float64 (→ float32). A missing chunk reads
-//! as the array's fill value (Zarr's rule), and the reader says so once, with how many
-//! ([`Progress::warn`]): a store copied in part looks like a mask with holes otherwise.
+//! as the array's fill value (Zarr's rule; writers leave out the chunks that hold only the fill
+//! value), and the reader says so once, with how many ([`Progress::warn`]): a store copied in
+//! part would otherwise look like a mask with holes.
 //!
 //! # Geometry
 //! World = the level's `coordinateTransformations` (scale, then translation) followed by the
@@ -161,7 +162,7 @@ fn missing_chunks(store: &Store, array: &Array<FilesystemStore>, path: &Path) ->
         .count() as u64;
     (missing > 0).then(|| {
         format!(
-            "{}: {missing} of {total} chunks are missing; they read as the fill value",
+            "{}: {missing} of {total} chunks are not stored; they read as the fill value",
             path.display()
         )
     })

@@ -203,8 +203,9 @@ def load(path: str | PathLike[str], level: int | None = None) -> Volume:
     (v2, v3) / OME-Zarr directory (``level``: its resolution level, default 0, the finest).
 
     Raises ``FileNotFoundError`` for a missing file and ``OSError`` with the CLI's one-line message
-    for one that cannot be read (truncated, lying header, unsupported type). Missing Zarr chunks
-    read as the fill value, with one ``UserWarning`` saying how many.
+    for one that cannot be read (truncated, lying header, unsupported type). Zarr chunks that are
+    not stored (writers leave out those holding only the fill value) read as the fill value, with
+    one ``UserWarning`` saying how many.
     """
     return Volume._wrap(_tricast.load(path, level))
 

@@ -37,9 +37,38 @@ _Blocks = tuple[
 
 def _chunk(
     path: str, field: str, chunk: int, level: int | None, threshold: float | None, c: int
-) -> _Blocks:
-    """One chunk's blocks (runs on a worker)."""
-    return _tricast.chunk_field(path, field, chunk, level, threshold, c)
+) -> tuple[_Blocks, int]:
+    """One chunk's blocks and the worker's peak resident memory while it made them, in bytes
+    (runs on a worker)."""
+    _reset_peak_memory()
+    blocks = _tricast.chunk_field(path, field, chunk, level, threshold, c)
+    return blocks, _peak_memory()
+
+
+def _reset_peak_memory() -> None:
+    """Start the process's resident-memory high-water mark afresh (Linux; elsewhere the peak
+    since the process started is what :func:`_peak_memory` reports)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+
+
+def _peak_memory() -> int:
+    """The process's resident-memory high-water mark in bytes."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    import resource
+    import sys
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return int(peak) if sys.platform == "darwin" else int(peak) * 1024
 
 
 def _local_client(workers: int) -> Any:
@@ -64,8 +93,10 @@ def preprocess(
     window: int | None = None,
 ) -> dict[str, Any]:
     """Preprocess the Zarr (or OME-Zarr ``level``) at ``zarr_path`` into the store ``out`` on a
-    Dask cluster; returns the plan (``count`` chunks of ``chunk`` voxels, ``halo``). Missing
-    Zarr chunks read as the fill value, with one ``UserWarning`` saying how many.
+    Dask cluster; returns the plan (``count`` chunks of ``chunk`` voxels, ``halo``) and
+    ``worker_peak_mib``, the largest resident memory of a worker process while it made one
+    chunk (its high-water mark reset before each chunk on Linux). Zarr
+    chunks that are not stored read as the fill value, with one ``UserWarning`` saying how many.
 
     ``chunks`` bounds a chunk's edge in voxels (each task holds about 16 bytes per voxel of its
     chunk and halo). Inside is ``value > 0``, or ``value > threshold``. ``client``: a
@@ -88,6 +119,7 @@ def preprocess(
         count = int(plan["count"])
         pending: deque[Any] = deque()
         submitted = 0
+        worker_peak = 0
         for _ in range(count):
             while submitted < count and len(pending) < max(1, ahead):
                 pending.append(
@@ -96,14 +128,16 @@ def preprocess(
                     )
                 )
                 submitted += 1
-            blocks: _Blocks = pending.popleft().result()
+            blocks, peak = pending.popleft().result()
             store.add(*blocks)
+            worker_peak = max(worker_peak, peak)
         store.finish()
     finally:
         if own:
             cluster = client.cluster
             client.close()
             cluster.close()
+    plan["worker_peak_mib"] = worker_peak / 2**20
     return plan
 
 
