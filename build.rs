@@ -1,7 +1,7 @@
-//! Compiles each shader stage (shaders/common.wgsl + shaders/STAGE.wgsl) to SPIR-V with naga, once
-//! per combination of the pipeline constants the stage depends on (`override MODE`, `FILTER`,
-//! `NORMALS`, `LABELS`, `BRICK_PARTS` in common.wgsl), and writes the table of variants that
-//! src/gpu/shaders.rs includes. A shader error fails the build with naga's message.
+//! Compiles each shader stage (the shared files of [`SHARED`], then shaders/STAGE.wgsl) to SPIR-V
+//! with naga, once per combination of the pipeline constants the stage depends on (`override
+//! MODE`, `FILTER`, `NORMALS`, `LABELS`, `BRICK_PARTS` in common.wgsl), and writes the table of
+//! variants that src/gpu/shaders.rs includes. A shader error fails the build with naga's message.
 //!
 //! Why variants and not one module with runtime flags: lavapipe (Mesa 22.3) runs both sides of
 //! every branch whose condition is not a compile-time constant, masking the lanes, so an unused
@@ -10,6 +10,9 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
+
+/// The files every stage is prepended with, in this order (src/gpu/shaders.rs lists the same).
+const SHARED: [&str; 3] = ["common", "interp", "walk"];
 
 /// Stage, and the values of each pipeline constant it is compiled for (empty: not used).
 struct Stage {
@@ -114,8 +117,16 @@ fn main() {
         println!("cargo:rustc-cfg=skip_gpu");
     }
     let out = std::env::var("OUT_DIR").expect("OUT_DIR");
-    println!("cargo:rerun-if-changed=shaders/common.wgsl");
-    let common = std::fs::read_to_string("shaders/common.wgsl").expect("read shaders/common.wgsl");
+    let mut common = String::new();
+    let mut parts = Vec::new();
+    for name in SHARED {
+        let path = format!("shaders/{name}.wgsl");
+        println!("cargo:rerun-if-changed={path}");
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("read {path}: {e}"));
+        parts.push(format!("{path} from line {}", common.lines().count() + 1));
+        common += &text;
+        common += "\n";
+    }
     let mut table = String::from("&[\n");
     for (index, stage) in STAGES.iter().enumerate() {
         let path = format!("shaders/{}.wgsl", stage.name);
@@ -123,7 +134,8 @@ fn main() {
         let source = common.clone() + "\n" + &std::fs::read_to_string(&path).expect("read shader");
         // Messages give lines of the concatenation; say where the stage's own lines begin.
         let label = format!(
-            "shaders/common.wgsl + {path} (lines after {} are {path})",
+            "the shared shaders + {path} ({}; {path} from line {})",
+            parts.join(", "),
             common.lines().count() + 1
         );
         let module = match naga::front::wgsl::parse_str(&source) {

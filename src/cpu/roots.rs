@@ -111,7 +111,7 @@ pub fn golden_section_min(
 /// interpolant along the ray times the sign of the side the ray starts on (so the surface is
 /// where it falls to ≤ 0), `phi_d` its value and derivative in t; `f_in`, `d_in` are `phi_d(t_in)`.
 /// Returns the root (t_in itself when the ray enters at or past the surface) or `None`, and the
-/// evaluations it took. GPU twin: `root_in_cell` in shaders/common.wgsl (on the cell's ray
+/// evaluations it took. GPU twin: `root_in_cell` in shaders/interp.wgsl (on the cell's ray
 /// polynomial in s ∈ [0, 1]).
 #[allow(clippy::too_many_arguments)]
 pub fn root_in_cell(

@@ -1,7 +1,7 @@
 //! The compiled shader variants: build.rs compiles every stage once per combination of the
 //! pipeline constants it uses (`MODE`, `FILTER`, `NORMALS`, `LABELS`, `BRICK_PARTS` in
-//! shaders/common.wgsl), so that lavapipe, which runs both sides of a branch it cannot resolve at compile time, runs
-//! only the paths a frame needs.
+//! shaders/common.wgsl), so that lavapipe, which runs both sides of a branch it cannot resolve
+//! at compile time, runs only the paths a frame needs.
 
 use crate::render::{Filter, Mode, NormalMethod};
 
@@ -178,23 +178,40 @@ mod tests {
     }
 }
 
+/// Every shader file (the shared ones first, in build.rs's order, then the stages), for the
+/// tests that pin the WGSL to the Rust side.
+#[cfg(test)]
+const SHADER_SOURCES: [(&str, &str); 7] = [
+    ("common", include_str!("../../shaders/common.wgsl")),
+    ("interp", include_str!("../../shaders/interp.wgsl")),
+    ("walk", include_str!("../../shaders/walk.wgsl")),
+    ("raycast", include_str!("../../shaders/raycast.wgsl")),
+    ("fill", include_str!("../../shaders/fill.wgsl")),
+    ("recast", include_str!("../../shaders/recast.wgsl")),
+    ("shade", include_str!("../../shaders/shade.wgsl")),
+];
+
 #[cfg(test)]
 mod bindings {
     use super::{binding_of, BINDING_NAMES};
+
+    /// build.rs prepends the shared files in the order [`super::SHADER_SOURCES`] lists them.
+    #[test]
+    fn build_rs_shares_the_listed_files() {
+        let shared: Vec<String> = super::SHADER_SOURCES[..3]
+            .iter()
+            .map(|(name, _)| format!("\"{name}\""))
+            .collect();
+        let line = format!("const SHARED: [&str; 3] = [{}];", shared.join(", "));
+        assert!(include_str!("../../build.rs").contains(&line), "{line}");
+    }
 
     /// Every `@group(0) @binding(N) var<…> NAME` of every shader file has N = the index of
     /// NAME in [`BINDING_NAMES`], and every name there is declared once.
     #[test]
     fn bindings_match_the_wgsl() {
-        let files = [
-            include_str!("../../shaders/common.wgsl"),
-            include_str!("../../shaders/raycast.wgsl"),
-            include_str!("../../shaders/fill.wgsl"),
-            include_str!("../../shaders/recast.wgsl"),
-            include_str!("../../shaders/shade.wgsl"),
-        ];
         let mut seen = Vec::new();
-        for line in files.iter().flat_map(|f| f.lines()) {
+        for line in super::SHADER_SOURCES.iter().flat_map(|(_, f)| f.lines()) {
             let Some(rest) = line.trim().strip_prefix("@group(0) @binding(") else {
                 assert!(!line.contains("@binding("), "unexpected binding: {line}");
                 continue;
@@ -226,13 +243,10 @@ mod twins {
     //! One source of truth for the math: every function of the shaders either has a CPU twin of
     //! the same name (listed with the file that holds it) or is listed as GPU-only, with why.
 
-    const SHADERS: [&str; 5] = [
-        include_str!("../../shaders/common.wgsl"),
-        include_str!("../../shaders/raycast.wgsl"),
-        include_str!("../../shaders/fill.wgsl"),
-        include_str!("../../shaders/recast.wgsl"),
-        include_str!("../../shaders/shade.wgsl"),
-    ];
+    const SHADERS: [&str; 7] = {
+        let s = super::SHADER_SOURCES;
+        [s[0].1, s[1].1, s[2].1, s[3].1, s[4].1, s[5].1, s[6].1]
+    };
 
     /// (WGSL function, the Rust source that holds the CPU twin of the same name).
     const TWINS: [(&str, &str); 28] = [

@@ -3,7 +3,7 @@
 //! candidate cell from the cell's 4×4×4 stencil; root finding then costs a Horner evaluation per
 //! step. The Hermite tricubic with central-difference derivatives is exactly the tensor-product
 //! Catmull–Rom spline of the stencil; trilinear uses the middle two samples per axis.
-//! CPU twins of `axis_weights`, `ray_polynomial` and `poly_value_slope` in `shaders/common.wgsl`.
+//! CPU twins of `axis_weights`, `ray_polynomial` and `poly_value_slope` in `shaders/interp.wgsl`.
 
 use crate::render::Filter;
 use glam::DVec3;

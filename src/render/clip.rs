@@ -3,7 +3,7 @@
 //! cuts through the inside of the mask, the ray's entry point on the plane is a hit (a cap),
 //! shaded with the plane's normal. The shade passes tell a cap from the surface by where the
 //! hit is: on a plane, with the field clearly inside there (the surface's hits are roots).
-//! GPU twins: `clip_interval` and `cap_plane` in `shaders/common.wgsl` and `shaders/shade.wgsl`.
+//! GPU twins: `clip_interval` and `cap_plane` in `shaders/walk.wgsl` and `shaders/shade.wgsl`.
 
 use glam::{DMat3, DMat4, DVec3};
 
