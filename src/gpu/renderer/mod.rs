@@ -2,7 +2,7 @@
 
 use super::buffer::Buffer;
 use super::context::{GpuContext, GpuOptions};
-use super::field_buffers::{palette_data, upload, FieldBuffers};
+use super::field_buffers::FieldBuffers;
 use super::params::Params;
 use super::shaders::{
     binding_of, variant_index, VariantKey, BINDING_NAMES, CAST, FILL, RECAST, SHADE,
@@ -20,6 +20,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
+mod field_updates;
 mod frame_buffers;
 use frame_buffers::FrameBuffers;
 
@@ -426,31 +427,6 @@ impl GpuRenderer {
         self.frame.as_ref().map(|f| (f.rgba.raw, f.width, f.height))
     }
 
-    /// Replace the field (a new mask, field kind or h weight) keeping the pipelines. Waits for
-    /// the device; the old field is freed only once the new one is uploaded.
-    pub fn replace_field(
-        &mut self,
-        field: &Field,
-        layout: &BrickLayout,
-        labels: Option<&FieldLabels>,
-    ) -> Result<()> {
-        if self.in_flight {
-            self.finish()?;
-        }
-        let new = FieldBuffers::upload(&self.ctx, field, layout, labels)?;
-        // SAFETY: no frame is in flight; wait for anything else queued that reads the buffers.
-        unsafe { self.ctx.device.queue_wait_idle(self.ctx.queue) }?;
-        let mut old = std::mem::replace(&mut self.field, new);
-        old.destroy(&self.ctx);
-        self.field_bytes = layout.bytes();
-        self.label_bytes = self.field.label_bytes;
-        // Re-point the descriptors at the new buffers (frame buffers are rebuilt on demand).
-        if let Some(mut f) = self.frame.take() {
-            f.destroy(&self.ctx);
-        }
-        Ok(())
-    }
-
     fn pass_times(&self) -> Option<[f64; STAGE_NAMES.len()]> {
         let period = self.ctx.timestamp_period?;
         let mut ts = [0u64; QUERIES as usize];
@@ -485,66 +461,10 @@ impl Renderer for GpuRenderer {
         changed: &VoxelBox,
         labels: Option<&FieldLabels>,
     ) -> Result<()> {
-        if self.field.label_values.is_some() != labels.is_some() {
-            bail!("an edit cannot add or remove the labels of a scene");
-        }
-        let (layout, written) = match self.edit_layout.take() {
-            Some(mut kept) => match kept.update(field, changed) {
-                Some(slots) => (kept, Some(slots)),
-                None => (BrickLayout::new(field), None),
-            },
-            None => (BrickLayout::new(field), None),
-        };
-        // Without labels (whose bricks are rebuilt whole), only the bricks the edit rewrote go
-        // up, into the buffers on the device, while they have room.
-        let in_place = match (&written, labels) {
-            (Some(slots), None) => {
-                if self.in_flight {
-                    self.finish()?;
-                }
-                // SAFETY: no frame is in flight; nothing else queued reads the buffers after.
-                unsafe { self.ctx.device.queue_wait_idle(self.ctx.queue) }?;
-                self.field.write_slots(&self.ctx, &layout, slots)?
-            }
-            _ => false,
-        };
-        self.last_edit_bricks = written.filter(|_| in_place).map(|w| w.len());
-        if in_place {
-            self.field_bytes = layout.bytes();
-        } else {
-            GpuRenderer::replace_field(self, field, &layout, labels)?;
-        }
-        self.edit_layout = Some(layout);
-        Ok(())
+        self.edit_field(field, changed, labels)
     }
     fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> Result<()> {
-        let current = self.field.label_values.as_ref().map(Vec::len);
-        crate::render::check_palette(current, colours)?;
-        if self.in_flight {
-            bail!("a frame is in flight: finish it before changing the label colours");
-        }
-        let data = palette_data(colours);
-        let new = upload(&self.ctx, "palette", bytemuck::cast_slice(&data))?;
-        let mut old = std::mem::replace(&mut self.field.palette, new);
-        // SAFETY: no frame is in flight (every frame waits for its fence), so neither the old
-        // palette nor the descriptor set is in use.
-        unsafe {
-            old.destroy(&self.ctx);
-            if self.frame.is_some() {
-                let info = [vk::DescriptorBufferInfo {
-                    buffer: self.field.palette.raw,
-                    offset: 0,
-                    range: vk::WHOLE_SIZE,
-                }];
-                let write = vk::WriteDescriptorSet::default()
-                    .dst_set(self.descriptor_set)
-                    .dst_binding(binding_of("palette").context("the palette binding")?)
-                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
-                    .buffer_info(&info);
-                self.ctx.device.update_descriptor_sets(&[write], &[]);
-            }
-        }
-        Ok(())
+        self.replace_palette(colours)
     }
 
     fn name(&self) -> String {
