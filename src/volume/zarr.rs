@@ -141,12 +141,20 @@ fn affine_of((scale, shift): ([f64; 3], [f64; 3])) -> DMat4 {
     )
 }
 
-/// How many of the array's chunks (shards, when sharded) have no stored object, as a warning
-/// for the user, or `None` when every chunk is there. One `stat` per chunk, in parallel.
+/// Arrays of more chunks than this are not searched for missing ones (a `stat` per chunk; a
+/// lying header could ask for billions).
+const MAX_CHUNKS_COUNTED: u64 = 1 << 16;
+
+/// How many of the array's chunks (shards, when sharded) have no stored object, as a note for
+/// the user, or `None` when every chunk is there (or the array has more than
+/// [`MAX_CHUNKS_COUNTED`] chunks). One `stat` per chunk, in parallel.
 fn missing_chunks(store: &Store, array: &Array<FilesystemStore>, path: &Path) -> Option<String> {
     use zarrs::storage::ReadableStorageTraits;
     let grid = array.chunk_grid_shape().to_vec();
-    let total: u64 = grid.iter().product();
+    let total = grid
+        .iter()
+        .try_fold(1u64, |a, &g| a.checked_mul(g))
+        .filter(|&t| t <= MAX_CHUNKS_COUNTED)?;
     let missing: u64 = (0..total)
         .into_par_iter()
         .filter(|&c| {
@@ -344,9 +352,6 @@ fn read_inner(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Resul
     let store = store(path)?;
     let node = format!("/{}", level.path.trim_matches('/'));
     let array = open_array(&store, &node)?;
-    if let Some(warning) = missing_chunks(&store, &array, path) {
-        progress.warn(&warning);
-    }
     let dims = level.dims;
     let dt = array.data_type().clone();
     let item = if dt == data_type::bool() || dt == data_type::uint8() {
@@ -374,6 +379,9 @@ fn read_inner(path: &Path, opts: &ReadOptions, progress: &dyn Progress) -> Resul
             "chunks of {chunk:?} values are too large (the limit is {} MiB per chunk)",
             MAX_CHUNK_BYTES >> 20
         ));
+    }
+    if let Some(note) = missing_chunks(&store, &array, path) {
+        progress.warn(&note);
     }
     let name = path
         .file_name()
