@@ -355,17 +355,15 @@ fn missing_chunks_are_said_once() {
     write_v2(&arr, [9, 10, 13], &labels([9, 10, 13]), true);
     let (path, png, store) = (arr.to_str().unwrap(), d.join("a.png"), d.join("a.tricast"));
     let said = "a.zarr: 1 of 36 chunks are not stored; they read as the fill value";
-    let (ok, _, err) = tricast(&[
-        "render",
-        path,
-        "--field",
-        "gray",
-        "--size",
-        "32x32",
-        "-o",
-        png.to_str().unwrap(),
-    ]);
-    assert!(ok, "{err}");
+    let render = |input: &str| -> String {
+        let out = png.to_str().unwrap();
+        let (ok, _, err) = tricast(&[
+            "render", input, "--field", "gray", "--size", "32x32", "-o", out,
+        ]);
+        assert!(ok, "{err}");
+        err
+    };
+    let err = render(path);
     assert_eq!(err.matches(said).count(), 1, "{err}");
     let (ok, _, err) = tricast(&[
         "preprocess",
@@ -382,17 +380,7 @@ fn missing_chunks_are_said_once() {
     let whole = d.join("whole.zarr");
     let (ok, _, err) = tricast(&["make-blob", "16", "-o", whole.to_str().unwrap()]);
     assert!(ok, "{err}");
-    let (ok, _, err) = tricast(&[
-        "render",
-        whole.to_str().unwrap(),
-        "--field",
-        "gray",
-        "--size",
-        "32x32",
-        "-o",
-        png.to_str().unwrap(),
-    ]);
-    assert!(ok, "{err}");
+    let err = render(whole.to_str().unwrap());
     assert!(!err.contains("chunks are not stored"), "{err}");
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -445,8 +445,9 @@ pub struct ZarrMask {
     affine: DMat4,
     rule: MaskRule,
     path: std::path::PathBuf,
-    /// Said once by whoever reads it ([`super::MaskSource::warnings`]).
-    missing: Option<String>,
+    /// For [`super::MaskSource::warnings`], which looks for missing chunks only when asked (a
+    /// chunk task of a Dask run opens the mask without asking).
+    store: Store,
 }
 
 impl ZarrMask {
@@ -466,10 +467,9 @@ impl ZarrMask {
         let store = store(path).map_err(fail)?;
         let array =
             open_array(&store, &format!("/{}", level.path.trim_matches('/'))).map_err(fail)?;
-        let missing = missing_chunks(&store, &array, path);
         Ok(ZarrMask {
             array,
-            missing,
+            store,
             dims: level.dims,
             affine: level.affine,
             rule,
@@ -555,6 +555,8 @@ impl super::MaskSource for ZarrMask {
     }
 
     fn warnings(&self) -> Vec<String> {
-        self.missing.iter().cloned().collect()
+        missing_chunks(&self.store, &self.array, &self.path)
+            .into_iter()
+            .collect()
     }
 }
