@@ -496,53 +496,110 @@ fn pass_times_are_each_passs_own_on_every_frame() {
 )]
 fn a_live_edit_writes_only_its_bricks() {
     use tricast::field::edit::VoxelBox;
-    use tricast::field::gpu_layout::BrickLayout;
-    use tricast::field::{pad_mask, PAD};
+    use tricast::field::gpu_layout::{BrickLayout, LabelBricks};
+    use tricast::field::{pad_mask, FieldLabels, PAD};
     use tricast::progress::NoProgress;
-    // A ball of radius 40 (some 500 bricks near its surface).
+    use tricast::volume::{LabelSet, Volume, Voxels};
+    // A ball of radius 40 (some 500 bricks near its surface); labelled, 20 where x ≥ 60 and
+    // 10 elsewhere.
     let ball = |i: usize, j: usize, k: usize| {
         let d = [i, j, k].map(|x| x as f64 - 47.5);
         d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= 40.0 * 40.0
     };
-    let mask = volume::Mask::from_fn([96; 3], glam::DMat4::IDENTITY, ball);
-    // A bite out of the side the camera sees (+x, −y, +z): an 8³ box turned outside.
+    // An 8³ box on the side the camera sees (+x, −y, +z), across the surface: a bite out of
+    // the plain ball; in the labelled one, painted 10 and all inside (the union grows, and the
+    // colour changes where it was 20).
     let (lo, n) = ([66, 21, 66], 8);
-    let edited = volume::Mask::from_fn([96; 3], glam::DMat4::IDENTITY, |i, j, k| {
-        let in_box = [i, j, k].iter().zip(lo).all(|(&x, l)| x >= l && x < l + n);
-        ball(i, j, k) && !in_box
-    });
-    let slot_bytes = (4 * tricast::field::gpu_layout::BRICK_WORDS) as u64;
-    let slots = BrickLayout::new(&Field::from_mask(&mask, FieldKind::default())).slots();
-    // One binding, and the values cut into three.
-    for limit in [None, Some((slots as u64).div_ceil(3) * slot_bytes)] {
-        let mut field = Field::from_mask(&mask, FieldKind::default());
-        let layout = BrickLayout::new(&field);
-        let ctx = std::sync::Arc::new(context_with_binding_limit(limit));
-        let mut g = GpuRenderer::with_layout(ctx, &field, &layout).expect("renderer");
-        g.keep_layout(layout);
-        let s = framed(&field, 96);
-        let before = g.render(&s).expect("frame");
-        let changed = VoxelBox {
-            lo: lo.map(|x| x + PAD),
-            hi: lo.map(|x| x + n + PAD),
+    let in_box =
+        |i: usize, j: usize, k: usize| [i, j, k].iter().zip(lo).all(|(&x, l)| x >= l && x < l + n);
+    let label_volume = |edited: bool| {
+        let mut v = vec![0u8; 96 * 96 * 96];
+        for (at, x) in v.iter_mut().enumerate() {
+            let (i, j, k) = (at % 96, (at / 96) % 96, at / 9216);
+            *x = if edited && in_box(i, j, k) {
+                10
+            } else if ball(i, j, k) {
+                if i >= 60 {
+                    20
+                } else {
+                    10
+                }
+            } else {
+                0
+            };
+        }
+        let vol = Volume {
+            dims: [96; 3],
+            voxels: Voxels::U8(v),
+            affine: glam::DMat4::IDENTITY,
+            source: "two labels".into(),
         };
-        let moved = field
-            .update_region(&pad_mask(&edited, PAD), changed, &NoProgress)
-            .expect("no cancel");
-        Renderer::update_field(&mut g, &field, &moved, None).expect("edit");
-        let written = g.last_edit_bricks.expect("written in place");
-        assert!(
-            written > 0 && written < slots / 2,
-            "{written} of {slots} bricks"
-        );
-        let a = g.render(&s).expect("frame");
-        let mut fresh = gpu(&field);
-        let b = fresh.render(&s).expect("frame");
-        assert_ne!(a.rgba, before.rgba, "the edit shows");
-        assert!(
-            a.rgba == b.rgba && a.normals == b.normals,
-            "edited = fresh ({limit:?})"
-        );
-        assert_eq!(g.ctx.validation_errors(), 0);
+        let map = vol.label_map(&LabelSet::All).expect("labels");
+        let mask = map.mask(glam::DMat4::IDENTITY);
+        let colours = vec![[0.0; 3], [0.9, 0.2, 0.1], [0.1, 0.3, 0.9]];
+        (mask, FieldLabels::new(map, colours).expect("palette"))
+    };
+    let slot_bytes = (4 * tricast::field::gpu_layout::BRICK_WORDS) as u64;
+    for labelled in [false, true] {
+        let (mask, edited, labels) = if labelled {
+            let ((mask, before), (edited, after)) = (label_volume(false), label_volume(true));
+            (mask, edited, Some((before, after)))
+        } else {
+            let mask = volume::Mask::from_fn([96; 3], glam::DMat4::IDENTITY, ball);
+            let edited = volume::Mask::from_fn([96; 3], glam::DMat4::IDENTITY, |i, j, k| {
+                ball(i, j, k) && !in_box(i, j, k)
+            });
+            (mask, edited, None)
+        };
+        let slots = BrickLayout::new(&Field::from_mask(&mask, FieldKind::default())).slots();
+        // One binding, and the values cut into three (with labels, into two: the label
+        // bricks, which are not cut, must fit one binding with room for the edit).
+        let cut = if labelled {
+            (slots as u64 + 64) * (4 * LabelBricks::words_per_slot(8)) as u64
+        } else {
+            (slots as u64).div_ceil(3) * slot_bytes
+        };
+        for limit in [None, Some(cut)] {
+            let what = format!("labelled {labelled}, limit {limit:?}");
+            let mut field = Field::from_mask(&mask, FieldKind::default());
+            let layout = BrickLayout::new(&field);
+            let ctx = std::sync::Arc::new(context_with_binding_limit(limit));
+            let mut g = GpuRenderer::with_layout_and_labels(
+                ctx.clone(),
+                &field,
+                &layout,
+                labels.as_ref().map(|l| &l.0),
+            )
+            .expect("renderer");
+            g.keep_layout(layout);
+            let s = framed(&field, 96);
+            let before = g.render(&s).expect("frame");
+            let changed = VoxelBox {
+                lo: lo.map(|x| x + PAD),
+                hi: lo.map(|x| x + n + PAD),
+            };
+            let moved = field
+                .update_region(&pad_mask(&edited, PAD), changed, &NoProgress)
+                .expect("no cancel");
+            let after = labels.as_ref().map(|l| &l.1);
+            Renderer::update_field(&mut g, &field, &moved, after).expect("edit");
+            let written = g.last_edit_bricks.expect("written in place");
+            assert!(
+                written > 0 && written < slots / 2,
+                "{written} of {slots} bricks ({what})"
+            );
+            let a = g.render(&s).expect("frame");
+            let layout = BrickLayout::new(&field);
+            let mut fresh =
+                GpuRenderer::with_layout_and_labels(ctx.clone(), &field, &layout, after)
+                    .expect("renderer");
+            let b = fresh.render(&s).expect("frame");
+            assert_ne!(a.rgba, before.rgba, "the edit shows ({what})");
+            assert!(
+                a.rgba == b.rgba && a.normals == b.normals && a.labels == b.labels,
+                "edited = fresh ({what})"
+            );
+            assert_eq!(ctx.validation_errors(), 0);
+        }
     }
 }

@@ -135,7 +135,7 @@ pub fn run(args: PrepBenchArgs) -> Result<ExitCode> {
             margin: DEFAULT_MARGIN,
         };
         let input = load_input(&path, &args.mask, strictest, false)?;
-        let mask = input.mask;
+        let mask = &input.mask;
         let surface = tricast::field::memory::surface_voxels(&mask);
         let name = path.file_name().map_or_else(
             || path.display().to_string(),
@@ -178,16 +178,19 @@ pub fn run(args: PrepBenchArgs) -> Result<ExitCode> {
             solver_report(&name, &mask);
         }
         if let Some(n) = args.edit {
-            edit_report(&name, &mask, &kinds, n, runs)?;
+            edit_report(&name, &mask, input.labels.as_ref(), &kinds, n, runs)?;
         }
     }
     Ok(ExitCode::SUCCESS)
 }
 
-/// The live-edit table: per field, the median times of `runs` edits of an `n`³ box.
+/// The live-edit table: per field, the median times of `runs` edits of an `n`³ box: inverted
+/// (inside ↔ outside), or with labels painted with the label most of the box holds (the next
+/// edit puts the box back).
 fn edit_report(
     name: &str,
     mask: &tricast::volume::Mask,
+    labels: Option<&tricast::field::FieldLabels>,
     kinds: &[FieldKind],
     n: usize,
     runs: usize,
@@ -205,8 +208,26 @@ fn edit_report(
             .min(mask.dims[a] - size[a])
     });
     println!();
+    // With labels: the box's label values, and the box painted with its commonest label.
+    let painted = labels.map(|l| {
+        let old = box_labels_of(l, origin, size);
+        let mut counts = std::collections::BTreeMap::new();
+        for &v in old.iter().filter(|&&v| v != 0) {
+            *counts.entry(v).or_insert(0usize) += 1;
+        }
+        let common = counts.iter().max_by_key(|e| *e.1).map_or(0, |e| *e.0);
+        (
+            old.iter().map(|_| common).collect::<Vec<i64>>(),
+            old,
+            common,
+        )
+    });
+    let how = match &painted {
+        Some((_, _, v)) => format!("painted label {v}"),
+        None => "inverted".into(),
+    };
     println!(
-        "{name}: live edits of the {}×{}×{} box at ({}, {}, {}), inverted, GPU scene, 300×300 frame",
+        "{name}: live edits of the {}×{}×{} box at ({}, {}, {}), {how}, GPU scene, 300×300 frame",
         size[0], size[1], size[2], origin[0], origin[1], origin[2]
     );
     println!("| field | field update ms | renderer update ms | next frame ms | total ms | recomputed voxels |");
@@ -214,7 +235,7 @@ fn edit_report(
     for &kind in kinds {
         let mut opts = SceneOptions::new(kind, Backend::Gpu);
         opts.editable = true;
-        let mut scene = Scene::from_mask(mask.clone(), None, &opts, &NoProgress)?;
+        let mut scene = Scene::from_mask(mask.clone(), labels.cloned(), &opts, &NoProgress)?;
         let cam = scene
             .camera(&CameraRequest::default(), 1.0)
             .map_err(anyhow::Error::msg)?;
@@ -222,8 +243,14 @@ fn edit_report(
         scene.render(&settings)?;
         let mut box_values = box_values_of(mask, origin, size);
         let (mut field_ms, mut renderer_ms, mut frame_ms, mut voxels) = (vec![], vec![], vec![], 0);
-        for _ in 0..runs {
-            let report = scene.update_region(origin, size, &box_values, &NoProgress)?;
+        for run in 0..runs {
+            let report = match &painted {
+                Some((paint, old, _)) => {
+                    let values = if run % 2 == 0 { paint } else { old };
+                    scene.update_labels(origin, size, values, &NoProgress)?
+                }
+                None => scene.update_region(origin, size, &box_values, &NoProgress)?,
+            };
             let t = Instant::now();
             scene.render(&settings)?;
             frame_ms.push(t.elapsed().as_secs_f64() * 1e3);
@@ -247,7 +274,12 @@ fn edit_report(
         );
     }
     if let Some(&kind) = kinds.iter().find(|k| matches!(k, FieldKind::Smooth { .. })) {
-        let (window, whole) = edit_difference(mask, kind, origin, size);
+        // The union of a painted box is all inside.
+        let values = match &painted {
+            Some((paint, _, _)) => paint.iter().map(|&v| v != 0).collect(),
+            None => box_values_of(mask, origin, size),
+        };
+        let (window, whole) = edit_difference(mask, kind, origin, size, &values);
         println!(
             "smooth edit against the edited mask preprocessed from scratch, near the surface (|f| < 1.5): largest difference {window:.4} voxel in the window solved again, {whole:.4} everywhere"
         );
@@ -256,6 +288,24 @@ fn edit_report(
 }
 
 /// The box's values inverted.
+/// The label values of the box (x fastest; 0 outside the selection).
+fn box_labels_of(
+    labels: &tricast::field::FieldLabels,
+    origin: [usize; 3],
+    size: [usize; 3],
+) -> Vec<i64> {
+    let mut v = Vec::with_capacity(size[0] * size[1] * size[2]);
+    for k in 0..size[2] {
+        for j in 0..size[1] {
+            for i in 0..size[0] {
+                let index = labels.map.get(origin[0] + i, origin[1] + j, origin[2] + k);
+                v.push(labels.map.value_of(index));
+            }
+        }
+    }
+    v
+}
+
 fn box_values_of(mask: &tricast::volume::Mask, origin: [usize; 3], size: [usize; 3]) -> Vec<bool> {
     let mut v = Vec::with_capacity(size[0] * size[1] * size[2]);
     for k in 0..size[2] {
@@ -268,17 +318,18 @@ fn box_values_of(mask: &tricast::volume::Mask, origin: [usize; 3], size: [usize;
     v
 }
 
-/// One live edit of the field against the edited mask preprocessed from scratch: the largest
-/// difference near the surface in the window solved again and everywhere.
+/// One live edit of the field (the box's new `values`, x fastest) against the edited mask
+/// preprocessed from scratch: the largest difference near the surface in the window solved
+/// again and everywhere.
 fn edit_difference(
     mask: &tricast::volume::Mask,
     kind: FieldKind,
     origin: [usize; 3],
     size: [usize; 3],
+    values: &[bool],
 ) -> (f64, f64) {
     use tricast::field::edit::VoxelBox;
     use tricast::field::{pad_mask, Field, PAD};
-    let values = box_values_of(mask, origin, size);
     let edited = tricast::volume::Mask::from_fn(mask.dims, mask.affine, |i, j, k| {
         let p = [i, j, k];
         if (0..3).all(|a| p[a] >= origin[a] && p[a] < origin[a] + size[a]) {

@@ -91,6 +91,10 @@ impl FieldBuffers {
         } else {
             MAX_BRICK_PARTS * per
         };
+        // The label bricks are one binding: their room is bounded by it too.
+        let most = label_bricks.as_ref().map_or(most, |lb| {
+            most.min((max / (4 * lb.words_per_slot as u64)) as usize)
+        });
         let capacity_slots = (slots + (slots / 8).max(64)).min(most).max(slots);
         let cell_bytes = (capacity_slots.max(1) * 4 * BRICK_BITS_WORDS) as u64;
         // (name, contents, buffer size: at least the contents)
@@ -101,7 +105,13 @@ impl FieldBuffers {
                 bytemuck::cast_slice(&layout.cells),
                 cell_bytes,
             ),
-            ("label bricks", bytemuck::cast_slice(label_words), 0),
+            (
+                "label bricks",
+                bytemuck::cast_slice(label_words),
+                label_bricks
+                    .as_ref()
+                    .map_or(0, |lb| (capacity_slots * lb.words_per_slot * 4) as u64),
+            ),
             ("palette", bytemuck::cast_slice(&colours), 0),
         ];
         let part_words = parts.slots_per_part as usize * BRICK_WORDS;
@@ -159,16 +169,19 @@ impl FieldBuffers {
     }
 
     /// Bring the buffers up to date with `layout` after a live edit ([`BrickLayout::update`]):
-    /// the table, and the values and candidate bits of `slots` only, in one transfer. False,
-    /// writing nothing, when the layout outgrew the buffers (then upload it whole).
+    /// the table, and the values, candidate bits and (with `labels`) label bricks of `slots`
+    /// only, in one transfer. False, writing nothing, when the layout outgrew the buffers or
+    /// the labels' palette changed (then upload it whole).
     pub(super) fn write_slots(
         &mut self,
         ctx: &GpuContext,
         layout: &BrickLayout,
         slots: &[usize],
+        labels: Option<&FieldLabels>,
     ) -> Result<bool> {
         if layout.slots() > self.capacity_slots
             || layout.table.len() * 4 != self.table.size as usize
+            || labels.map(|l| &l.map.values) != self.label_values.as_ref()
         {
             return Ok(false);
         }
@@ -204,6 +217,21 @@ impl FieldBuffers {
                     },
                 ));
                 data.extend_from_slice(bytemuck::cast_slice(words));
+            }
+        }
+        if let Some(l) = labels {
+            let words = LabelBricks::slot_words(layout, l, self.label_bits, slots);
+            let per = LabelBricks::words_per_slot(self.label_bits);
+            for (i, &s) in slots.iter().enumerate() {
+                copies.push((
+                    self.label_bricks.raw,
+                    vk::BufferCopy {
+                        src_offset: data.len() as u64,
+                        dst_offset: (s * per * 4) as u64,
+                        size: (per * 4) as u64,
+                    },
+                ));
+                data.extend_from_slice(bytemuck::cast_slice(&words[i * per..][..per]));
             }
         }
         let mut staging =

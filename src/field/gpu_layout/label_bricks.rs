@@ -16,45 +16,67 @@ pub struct LabelBricks {
 
 impl LabelBricks {
     pub fn new(layout: &BrickLayout, labels: &FieldLabels) -> LabelBricks {
-        let bits: u32 = if labels.map.label_count() <= 255 {
-            8
-        } else {
-            16
-        };
-        let words_per_slot = (APRON_VOXELS * bits as usize).div_ceil(32);
+        let bits = LabelBricks::bits_for(labels);
+        let words_per_slot = LabelBricks::words_per_slot(bits);
         let bd = layout.brick_dims;
         let mut origins = vec![[0i64; 3]; layout.slots()];
         for (b, &t) in layout.table.iter().enumerate() {
             if t & EMPTY == 0 {
-                origins[t as usize] = [
-                    ((b % bd[0]) * BRICK) as i64,
-                    (((b / bd[0]) % bd[1]) * BRICK) as i64,
-                    ((b / (bd[0] * bd[1])) * BRICK) as i64,
-                ];
+                origins[t as usize] = brick_origin(b, bd);
             }
         }
         let mut words = vec![0u32; words_per_slot * layout.slots()];
-        let per_word = 32 / bits as usize;
         words
             .par_chunks_mut(words_per_slot)
             .zip(origins.par_iter())
-            .for_each(|(out, o)| {
-                for q in 0..APRON_VOXELS {
-                    let (qx, qy, qz) = (q % APRON, (q / APRON) % APRON, q / (APRON * APRON));
-                    let v = [
-                        o[0] + qx as i64 - 1,
-                        o[1] + qy as i64 - 1,
-                        o[2] + qz as i64 - 1,
-                    ];
-                    let l = labels.at(v) as u32;
-                    out[q / per_word] |= l << ((q % per_word) as u32 * bits);
-                }
-            });
+            .for_each(|(out, &o)| fill_slot(out, o, labels, bits));
         LabelBricks {
             bits,
             words_per_slot,
             words,
         }
+    }
+
+    /// Bits per palette index for `labels`: 8 when at most 255 labels are selected, else 16.
+    pub fn bits_for(labels: &FieldLabels) -> u32 {
+        if labels.map.label_count() <= 255 {
+            8
+        } else {
+            16
+        }
+    }
+
+    /// Words per brick with `bits` per palette index.
+    pub fn words_per_slot(bits: u32) -> usize {
+        (APRON_VOXELS * bits as usize).div_ceil(32)
+    }
+
+    /// The words of `slots` of `layout` (a live edit's rewritten bricks), in that order, packed
+    /// with `bits` per index as [`LabelBricks::new`] packs them.
+    pub fn slot_words(
+        layout: &BrickLayout,
+        labels: &FieldLabels,
+        bits: u32,
+        slots: &[usize],
+    ) -> Vec<u32> {
+        let words_per_slot = LabelBricks::words_per_slot(bits);
+        let bd = layout.brick_dims;
+        let wanted: std::collections::HashMap<usize, usize> =
+            slots.iter().enumerate().map(|(i, &s)| (s, i)).collect();
+        let mut origins = vec![[0i64; 3]; slots.len()];
+        for (b, &t) in layout.table.iter().enumerate() {
+            if t & EMPTY == 0 {
+                if let Some(&i) = wanted.get(&(t as usize)) {
+                    origins[i] = brick_origin(b, bd);
+                }
+            }
+        }
+        let mut words = vec![0u32; words_per_slot * slots.len()];
+        words
+            .par_chunks_mut(words_per_slot)
+            .zip(origins.par_iter())
+            .for_each(|(out, &o)| fill_slot(out, o, labels, bits));
+        words
     }
 
     pub fn bytes(&self) -> usize {
@@ -80,6 +102,30 @@ impl LabelBricks {
         let per_word = 32 / self.bits as usize;
         let w = self.words[slot as usize * self.words_per_slot + q / per_word];
         ((w >> ((q % per_word) as u32 * self.bits)) & ((1u32 << self.bits) - 1)) as u16
+    }
+}
+
+/// The voxel origin of brick `b` (x fastest over `bd` bricks).
+fn brick_origin(b: usize, bd: [usize; 3]) -> [i64; 3] {
+    [
+        ((b % bd[0]) * BRICK) as i64,
+        (((b / bd[0]) % bd[1]) * BRICK) as i64,
+        ((b / (bd[0] * bd[1])) * BRICK) as i64,
+    ]
+}
+
+/// One brick's packed palette indices (`out` zeroed): the apron voxels from `o − 1`.
+fn fill_slot(out: &mut [u32], o: [i64; 3], labels: &FieldLabels, bits: u32) {
+    let per_word = 32 / bits as usize;
+    for q in 0..APRON_VOXELS {
+        let (qx, qy, qz) = (q % APRON, (q / APRON) % APRON, q / (APRON * APRON));
+        let v = [
+            o[0] + qx as i64 - 1,
+            o[1] + qy as i64 - 1,
+            o[2] + qz as i64 - 1,
+        ];
+        let l = labels.at(v) as u32;
+        out[q / per_word] |= l << ((q % per_word) as u32 * bits);
     }
 }
 
@@ -121,18 +167,27 @@ mod tests {
         let f = Field::from_mask(&mask, FieldKind::default());
         let layout = BrickLayout::new(&f);
         for wide in [false, true] {
-            let mut lb = LabelBricks::new(&layout, &labels);
+            let mut used = labels.clone();
             if wide {
                 // The 16-bit packing, from the same indices.
-                let mut l16 = labels.clone();
-                l16.map.values.resize(300, 0);
-                l16.colours.resize(300, [0.0; 3]);
-                lb = LabelBricks::new(&layout, &l16);
+                used.map.values.resize(300, 0);
+                used.colours.resize(300, [0.0; 3]);
+            }
+            let lb = LabelBricks::new(&layout, &used);
+            if wide {
                 assert_eq!((lb.bits, lb.words_per_slot), (16, 666));
             } else {
                 assert_eq!((lb.bits, lb.words_per_slot), (8, 333));
             }
             assert_eq!(lb.words.len(), lb.words_per_slot * layout.slots());
+            // A live edit's slots, out of order, packed alone as in the whole.
+            let n = layout.slots();
+            let slots = [n - 1, 0, n / 2, n / 3];
+            let alone = LabelBricks::slot_words(&layout, &used, lb.bits, &slots);
+            for (i, &s) in slots.iter().enumerate() {
+                let w = lb.words_per_slot;
+                assert_eq!(alone[i * w..][..w], lb.words[s * w..][..w], "slot {s}");
+            }
             // For points in every candidate cell and normals in several directions, the rule
             // reading the bricks gives what it gives reading the dense map.
             let cd = f.cell_dims();

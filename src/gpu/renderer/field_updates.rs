@@ -3,7 +3,7 @@
 
 use super::GpuRenderer;
 use crate::field::edit::VoxelBox;
-use crate::field::gpu_layout::BrickLayout;
+use crate::field::gpu_layout::{BrickLayout, LabelBricks};
 use crate::field::{Field, FieldLabels};
 use crate::gpu::field_buffers::{palette_data, upload, FieldBuffers};
 use crate::gpu::shaders::binding_of;
@@ -54,22 +54,28 @@ impl GpuRenderer {
             },
             None => (BrickLayout::new(field), None),
         };
-        // Without labels (whose bricks are rebuilt whole), only the bricks the edit rewrote go
-        // up, into the buffers on the device, while they have room.
-        let in_place = match (&written, labels) {
-            (Some(slots), None) => {
+        // Only the bricks the edit rewrote go up (with their labels: a brick's labels are
+        // read from the voxels its values are), into the buffers on the device, while they
+        // have room and the palette is the same.
+        let in_place = match &written {
+            Some(slots) => {
                 if self.in_flight {
                     self.finish()?;
                 }
                 // SAFETY: no frame is in flight; nothing else queued reads the buffers after.
                 unsafe { self.ctx.device.queue_wait_idle(self.ctx.queue) }?;
-                self.field.write_slots(&self.ctx, &layout, slots)?
+                self.field.write_slots(&self.ctx, &layout, slots, labels)?
             }
-            _ => false,
+            None => false,
         };
         self.last_edit_bricks = written.filter(|_| in_place).map(|w| w.len());
         if in_place {
             self.field_bytes = layout.bytes();
+            if labels.is_some() {
+                let per = LabelBricks::words_per_slot(self.field.label_bits);
+                self.field.label_bytes = 4 * per * layout.slots();
+                self.label_bytes = self.field.label_bytes;
+            }
         } else {
             GpuRenderer::replace_field(self, field, &layout, labels)?;
         }
