@@ -69,7 +69,8 @@ pub struct GpuRenderer {
     /// an edit then rebuilds only the bricks that read what changed.
     edit_layout: Option<BrickLayout>,
     /// How many bricks the last live edit wrote into the buffers on the device, or `None` when
-    /// it uploaded the field whole (labels, a layout that outgrew the buffers, no kept layout).
+    /// it uploaded the field whole (a new label value, a layout that outgrew the buffers, no
+    /// kept layout).
     pub last_edit_bricks: Option<usize>,
 }
 
