@@ -76,3 +76,46 @@ fn smooth_field_bars_on_the_sphere() {
 fn smooth_field_bars_on_the_torus() {
     check("analytic_torus_64");
 }
+
+/// A thin tube (issue 11: vessels and airways are 2–5 voxels across): the off-grid capsule of
+/// radius 3.2 of `tricast accuracy --builtin` keeps its volume within ±1 % and its surface within
+/// 0.065 voxel on average (with the rim's shift alone on its ridge: +1.23 %, 0.074 voxel).
+#[test]
+fn a_thin_tube_keeps_its_volume() {
+    use glam::DVec3;
+    let shape = Shape::Capsule {
+        a: DVec3::new(11.7, 13.2, 14.9),
+        b: DVec3::new(36.8, 31.4, 27.3),
+        radius: 3.2,
+    };
+    let mask = tricast::analysis::voxelize(&shape, [48, 48, 48]);
+    let field = Field::from_mask(
+        &mask,
+        FieldKind::Smooth {
+            margin: DEFAULT_MARGIN,
+        },
+    );
+    let vol = enclosed_volume(&field, Filter::Tricubic, 3);
+    let rel = (vol - shape.volume()) / shape.volume();
+    let renderer = CpuRenderer::new(field);
+    let m = measure(
+        &renderer,
+        &shape,
+        &close_up_views(&shape),
+        100,
+        Filter::Tricubic,
+        NormalMethod::Gradient,
+    );
+    eprintln!(
+        "capsule r3.2: normal {:.3}°, position {:.4} voxel, volume {:+.3} %",
+        m.normal.mean,
+        m.position.mean,
+        100.0 * rel
+    );
+    assert!(rel.abs() <= 0.01, "volume {:+.3} %", 100.0 * rel);
+    assert!(
+        m.position.mean <= 0.065,
+        "mean position error {:.4} voxel",
+        m.position.mean
+    );
+}

@@ -47,6 +47,8 @@ pub(super) struct Band {
     pub(super) lambda: f64,
     /// The operator's layout.
     pub(super) stencil: Stencil,
+    /// Region indices of the fixed ridge voxels (see [`is_ridge`]), ascending.
+    pub(super) ridge: Vec<u32>,
 }
 
 impl Band {
@@ -87,10 +89,11 @@ impl Band {
         // level: 0 unknown, 1 term, 2 rim, 3 not in the region; stored for the active blocks
         // only (every region voxel lies in them).
         let mut level = BlockMap::new(blocks, 3u8);
-        let unknowns: Vec<Vec<u32>> = (0..nz)
+        // The unknowns, and the ridge voxels the band would hold but keeps fixed.
+        let (unknowns, ridge_voxels): (Vec<Vec<u32>>, Vec<Vec<u32>>) = (0..nz)
             .into_par_iter()
             .map(|k| {
-                let mut out = Vec::new();
+                let (mut out, mut ridges) = (Vec::new(), Vec::new());
                 for j in 0..ny {
                     for &(start, end) in &runs[j + ny * k] {
                         for i in start..end {
@@ -98,16 +101,19 @@ impl Band {
                             if g.at(i, j, k).abs() as f64 <= half_width
                                 && interior(i, j, k, r)
                                 && free.is_none_or(|b| b.contains([i, j, k]))
-                                && !is_ridge(mask, g, i, j, k)
                             {
-                                out.push(v as u32);
+                                if is_ridge(mask, g, i, j, k) {
+                                    ridges.push(v as u32);
+                                } else {
+                                    out.push(v as u32);
+                                }
                             }
                         }
                     }
                 }
-                out
+                (out, ridges)
             })
-            .collect();
+            .unzip();
         for v in unknowns.into_iter().flatten() {
             level.set(v as usize, 0);
         }
@@ -173,6 +179,17 @@ impl Band {
         for (u, &v) in voxel.iter().enumerate() {
             index.set(v as usize, u as u32);
         }
+        // A ridge voxel with no unknown beside it is not in the region.
+        let mut ridge: Vec<u32> = ridge_voxels
+            .into_iter()
+            .flatten()
+            .map(|v| {
+                let v = v as usize;
+                index.at(v % nx, (v / nx) % ny, v / (nx * ny))
+            })
+            .filter(|&u| u != NONE)
+            .collect();
+        ridge.sort_unstable();
         let inside: Vec<bool> = voxel.par_iter().map(|&v| mask.inside[v as usize]).collect();
         let neighbours = |v: usize| neighbours6(&index, dims, v);
         let edges: Vec<u8> = (0..n_unknown)
@@ -238,6 +255,7 @@ impl Band {
             n_term,
             lambda,
             stencil,
+            ridge,
         }
     }
 

@@ -10,6 +10,15 @@ use rayon::prelude::*;
 
 const B3: usize = BLOCK * BLOCK * BLOCK;
 
+/// How much more of the volume matching's shift the ridge voxels take than the rim. Where the
+/// band holds a structure's whole inside (a tube of radius 2–4), the fixed ridge voxels anchor
+/// it, and a shift of the rim alone moves its surface only weakly: at radius 3.2 the volume was
+/// still 1.3 % too large after the last round, at 2.2 the shift reached its clamp. With twice
+/// the shift on the ridge: r3.2 +1.23 % → +0.71 %, r2.2 +4.7 % → −1.9 % and its mean position
+/// error 0.104 → 0.057 voxel; shapes whose band has no ridge are untouched (BENCHMARKS.md,
+/// session 15).
+pub(super) const RIDGE_SHIFT_GAIN: f64 = 2.0;
+
 /// The region voxels' nearest samples during the propagation, in the region index's block
 /// layout; the flags apart, so that finding a block's changed voxels reads a byte per voxel.
 /// (Their distances are recomputed where compared: storing them would triple the bytes.)
@@ -251,15 +260,21 @@ impl Band {
     }
 
     /// Values from distances: `d + shift`, with the mask's sign and at least `margin` in size
-    /// (off the band: the fixed values; on it: a feasible starting point).
+    /// (off the band: the fixed values; on it: a feasible starting point); the ridge voxels
+    /// take [`RIDGE_SHIFT_GAIN`] times the shift.
     pub(super) fn shifted(&self, dist: &[f64], shift: f64, margin: f64) -> Vec<f64> {
-        (0..self.len())
+        let value = |u: usize, shift: f64| {
+            let sg = self.sigma(u);
+            sg * (sg * (dist[u] + shift)).max(margin)
+        };
+        let mut out: Vec<f64> = (0..self.len())
             .into_par_iter()
-            .map(|u| {
-                let sg = self.sigma(u);
-                sg * (sg * (dist[u] + shift)).max(margin)
-            })
-            .collect()
+            .map(|u| value(u, shift))
+            .collect();
+        for &u in &self.ridge {
+            out[u as usize] = value(u as usize, RIDGE_SHIFT_GAIN * shift);
+        }
+        out
     }
 
     /// Aitken's extrapolation of the rim from its last three rounds `[a, b, c]` (fixed voxels,

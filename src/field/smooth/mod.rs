@@ -37,8 +37,10 @@
 //!   faces between inside and outside voxels (closest-point propagation). Then, for
 //!   [`DEFAULT_ROUNDS`] rounds, it becomes the signed distance to the current zero set (the roots
 //!   of the tricubic interpolant on the grid edges that cross it, with its gradient there; the
-//!   distance to the nearest root's tangent plane) plus one constant `C`, and the QP is solved
-//!   again from the last solution. `C` integrates the volume error, `C += κ (V − N)/A` (V: the
+//!   distance to the nearest root's tangent plane) plus one constant `C` (twice `C` on the
+//!   fixed ridge voxels inside thin structures, where the rim's shift alone moves the surface
+//!   only weakly: `boundary::RIDGE_SHIFT_GAIN`), and the QP is solved again from the last
+//!   solution. `C` integrates the volume error, `C += κ (V − N)/A` (V: the
 //!   enclosed volume measured along the grid lines through the interpolant's crossings, N: the
 //!   inside voxel count, A: the surface area, κ = [`VOLUME_GAIN`]), within ±[`MAX_SHIFT`]. It
 //!   accumulates because the boundary moves the surface only weakly (a fresh shift per round
