@@ -136,13 +136,13 @@ pub fn run(args: PrepBenchArgs) -> Result<ExitCode> {
         };
         let input = load_input(&path, &args.mask, strictest, false)?;
         let mask = &input.mask;
-        let surface = tricast::field::memory::surface_voxels(&mask);
+        let surface = tricast::field::memory::surface_voxels(mask);
         let name = path.file_name().map_or_else(
             || path.display().to_string(),
             |n| n.to_string_lossy().into_owned(),
         );
         for &kind in &kinds {
-            let all: Vec<Run> = (0..runs).map(|_| run_once(&mask, kind)).collect();
+            let all: Vec<Run> = (0..runs).map(|_| run_once(mask, kind)).collect();
             let secs: Vec<f64> = all.iter().map(|r| r.seconds).collect();
             let fastest = secs.iter().copied().fold(f64::INFINITY, f64::min);
             let peak = all
@@ -175,10 +175,10 @@ pub fn run(args: PrepBenchArgs) -> Result<ExitCode> {
             );
         }
         if args.solver {
-            solver_report(&name, &mask);
+            solver_report(&name, mask);
         }
         if let Some(n) = args.edit {
-            edit_report(&name, &mask, input.labels.as_ref(), &kinds, n, runs)?;
+            edit_report(&name, mask, input.labels.as_ref(), &kinds, n, runs)?;
         }
     }
     Ok(ExitCode::SUCCESS)
