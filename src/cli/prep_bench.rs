@@ -287,7 +287,6 @@ fn edit_report(
     Ok(())
 }
 
-/// The box's values inverted.
 /// The label values of the box (x fastest; 0 outside the selection).
 fn box_labels_of(
     labels: &tricast::field::FieldLabels,
@@ -306,6 +305,7 @@ fn box_labels_of(
     v
 }
 
+/// The box's values inverted.
 fn box_values_of(mask: &tricast::volume::Mask, origin: [usize; 3], size: [usize; 3]) -> Vec<bool> {
     let mut v = Vec::with_capacity(size[0] * size[1] * size[2]);
     for k in 0..size[2] {

@@ -14,9 +14,9 @@ const B3: usize = BLOCK * BLOCK * BLOCK;
 /// band holds a structure's whole inside (a tube of radius 2–4), the fixed ridge voxels anchor
 /// it, and a shift of the rim alone moves its surface only weakly: at radius 3.2 the volume was
 /// still 1.3 % too large after the last round, at 2.2 the shift reached its clamp. With twice
-/// the shift on the ridge: r3.2 +1.23 % → +0.71 %, r2.2 +4.7 % → −1.9 % and its mean position
-/// error 0.104 → 0.057 voxel; shapes whose band has no ridge are untouched (BENCHMARKS.md,
-/// session 15).
+/// the shift on the ridge (`tricast accuracy --builtin`): r3.2 +1.23 % → −0.01 % and its mean
+/// position error 0.074 → 0.059 voxel, r2.2 +4.7 % → −1.9 % and 0.104 → 0.057; shapes whose
+/// band has no ridge are untouched (BENCHMARKS.md, session 15).
 pub(super) const RIDGE_SHIFT_GAIN: f64 = 2.0;
 
 /// The region voxels' nearest samples during the propagation, in the region index's block
