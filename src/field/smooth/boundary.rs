@@ -299,29 +299,52 @@ impl Band {
         });
     }
 
-    /// The signed distance of every region voxel to its nearest sample: to the sample's tangent
-    /// plane where it has a normal (and the plane is not far off the direction to the sample),
-    /// else to the point; with the mask's sign.
+    /// The signed distance of every region voxel to its nearest sample (see
+    /// [`sample_distance`]), with the mask's sign. The ridge voxels take the distance to the
+    /// point: they lie where the samples of the
+    /// structure's two sides are about equally near, and the tangent plane would jump with the
+    /// nearest sample from one side to the other.
     pub(super) fn signed_distances(&self, samples: &[Sample], near: &[u32]) -> Vec<f64> {
-        (0..self.len())
+        let distance = |u: usize, plane: bool| {
+            let sg = self.sigma(u);
+            let id = near[u];
+            if id == NONE {
+                return sg * 1e3;
+            }
+            let smp = &samples[id as usize];
+            let normal = if plane { smp.normal } else { DVec3::ZERO };
+            sg * sample_distance(self.position(u) - smp.pos, normal, sg)
+        };
+        let mut out: Vec<f64> = (0..self.len())
             .into_par_iter()
-            .map(|u| {
-                let sg = self.sigma(u);
-                let id = near[u];
-                if id == NONE {
-                    return sg * 1e3;
-                }
-                let smp = &samples[id as usize];
-                let r = self.position(u) - smp.pos;
-                let pp = r.length();
-                if smp.normal != DVec3::ZERO {
-                    let pl = r.dot(smp.normal);
-                    if pl * sg > 0.5 * pp {
-                        return pl;
-                    }
-                }
-                sg * pp
-            })
-            .collect()
+            .map(|u| distance(u, true))
+            .collect();
+        for &u in &self.ridge {
+            out[u as usize] = distance(u as usize, false);
+        }
+        out
     }
+}
+
+/// The cosines of the angle between a sample's normal (towards the voxel's side) and the
+/// direction from the sample to a voxel over which the voxel's distance goes from the point's
+/// (at or below the first) to the tangent plane's (at or above the second).
+pub(super) const PLANE_BLEND: [f64; 2] = [0.4, 0.6];
+
+/// The distance (≥ 0) from a voxel at `r` from its nearest sample, on the side `sg` (the
+/// voxel's σ), of the sample with unit `normal` (zero when unknown): the distance to the
+/// sample's tangent plane where the direction to the voxel is close to the normal, to the
+/// point where it is far off it, blended in between ([`PLANE_BLEND`]). The blend keeps the
+/// distance continuous as the zero set moves from round to round: a switch at one angle changes
+/// it by up to a factor of two, the fixed voxels inside thin structures then jump between
+/// rounds, and the field depends on where the rounds stop (0.8 voxel on the atlas's union).
+pub(super) fn sample_distance(r: DVec3, normal: DVec3, sg: f64) -> f64 {
+    let point = r.length();
+    if normal == DVec3::ZERO || point == 0.0 {
+        return point;
+    }
+    let plane = sg * r.dot(normal);
+    let [lo, hi] = PLANE_BLEND;
+    let t = ((plane / point - lo) / (hi - lo)).clamp(0.0, 1.0);
+    point + t * (plane - point)
 }

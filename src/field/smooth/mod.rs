@@ -37,7 +37,9 @@
 //!   faces between inside and outside voxels (closest-point propagation). Then, for
 //!   [`DEFAULT_ROUNDS`] rounds, it becomes the signed distance to the current zero set (the roots
 //!   of the tricubic interpolant on the grid edges that cross it, with its gradient there; the
-//!   distance to the nearest root's tangent plane) plus one constant `C` (twice `C` on the
+//!   distance to the nearest root's tangent plane, blended into the distance to the root where
+//!   the direction turns away from its normal, and to the root on the ridge voxels:
+//!   `boundary::sample_distance`) plus one constant `C` (twice `C` on the
 //!   fixed ridge voxels inside thin structures, where the rim's shift alone moves the surface
 //!   only weakly: `boundary::RIDGE_SHIFT_GAIN`), and the QP is solved again from the last
 //!   solution. `C` integrates the volume error, `C += κ (V − N)/A` (V: the

@@ -357,3 +357,79 @@ fn propagated_nearest_samples_are_the_nearest() {
         );
     }
 }
+
+#[test]
+fn the_distance_to_a_sample_is_continuous_in_the_angle() {
+    // A voxel 2 voxels from a sample, its direction swept from along the normal to across it:
+    // the tangent plane's distance near the normal, the point's far off it, and no jump in
+    // between (a jump makes thin structures' fixed voxels jump between rounds).
+    use super::boundary::{sample_distance, PLANE_BLEND};
+    let normal = DVec3::new(0.0, 0.0, 1.0);
+    let mut last: Option<f64> = None;
+    for step in 0..=900 {
+        let theta = (step as f64 / 10.0).to_radians();
+        let r = 2.0 * DVec3::new(theta.sin(), 0.0, theta.cos());
+        let d = sample_distance(r, normal, 1.0);
+        let c = theta.cos();
+        if c >= PLANE_BLEND[1] {
+            assert!((d - 2.0 * c).abs() < 1e-12, "plane at {theta}: {d}");
+        }
+        if c <= PLANE_BLEND[0] {
+            assert!((d - 2.0).abs() < 1e-12, "point at {theta}: {d}");
+        }
+        if let Some(prev) = last {
+            assert!((d - prev).abs() < 0.01, "a jump of {} at {theta}", d - prev);
+        }
+        last = Some(d);
+    }
+    // The inside side mirrors it; no normal gives the point's distance.
+    let r = DVec3::new(0.3, 0.0, -1.5);
+    assert_eq!(
+        sample_distance(r, normal, -1.0),
+        sample_distance(-r, normal, 1.0)
+    );
+    assert_eq!(sample_distance(r, DVec3::ZERO, -1.0), r.length());
+}
+
+#[test]
+fn thin_structures_do_not_depend_on_where_the_rounds_stop() {
+    // The bundled atlas's union (thin gyri), solved with the default cap and to convergence:
+    // near the surface 0.19 voxel apart. With the tangent plane switched on at one angle and
+    // on the ridge voxels too (whose nearest sample flips between a structure's two sides),
+    // the fixed voxels jump from round to round and the two fields end 0.82 apart.
+    use crate::volume::MaskRule;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/dk_atlas_labels_1mm.nii.gz");
+    let atlas = crate::volume::load(&path)
+        .expect("atlas")
+        .mask(MaskRule::NonZero)
+        .expect("mask");
+    let m = pad_mask(&atlas, crate::field::PAD);
+    let base = SmoothOptions::default();
+    let converged = SmoothOptions {
+        max_iterations: 1000,
+        intermediate_iterations: 1000,
+        tolerance: 1e-7,
+        intermediate_tolerance: 1e-7,
+        ..base
+    };
+    let (a, _) = smooth_field_report(&m, &base);
+    let (b, rb) = smooth_field_report(&m, &converged);
+    assert!(
+        rb.rounds.iter().all(|r| r.iterations < 1000),
+        "not converged"
+    );
+    let [nx, ny, nz] = m.dims;
+    let mut worst: f64 = 0.0;
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let (va, vb) = (a.at(i, j, k) as f64, b.at(i, j, k) as f64);
+                if va.abs() < 1.5 || vb.abs() < 1.5 {
+                    worst = worst.max((va - vb).abs());
+                }
+            }
+        }
+    }
+    assert!(worst <= 0.3, "{worst} voxel apart");
+}
