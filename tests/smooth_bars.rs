@@ -2,11 +2,37 @@
 //! tricubic + gradient normals in close-up views, enclosed volume and sign consistency.
 
 use std::path::Path;
-use tricast::analysis::{close_up_views, enclosed_volume, measure, sign_consistency, Shape};
+use tricast::analysis::{
+    close_up_views, enclosed_volume, measure, sign_consistency, Measurement, Shape,
+};
 use tricast::cpu::CpuRenderer;
 use tricast::field::{smooth::DEFAULT_MARGIN, Field, FieldKind};
 use tricast::render::{Filter, NormalMethod};
-use tricast::volume::{self, MaskRule};
+use tricast::volume::{self, Mask, MaskRule};
+
+/// The smooth field of `mask` with the default margin.
+fn smooth_field(mask: &Mask) -> Field {
+    Field::from_mask(
+        mask,
+        FieldKind::Smooth {
+            margin: DEFAULT_MARGIN,
+        },
+    )
+}
+
+/// The field's normal and position errors against `shape` in its close-up views at 100×100,
+/// tricubic with gradient normals.
+fn close_up_errors(field: Field, shape: &Shape) -> Measurement {
+    let renderer = CpuRenderer::new(field);
+    measure(
+        &renderer,
+        shape,
+        &close_up_views(shape),
+        100,
+        Filter::Tricubic,
+        NormalMethod::Gradient,
+    )
+}
 
 fn check(name: &str) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
@@ -21,12 +47,7 @@ fn check(name: &str) {
             .expect("json")["exact_volume_voxels"]
             .as_f64()
             .expect("exact volume");
-    let field = Field::from_mask(
-        &mask,
-        FieldKind::Smooth {
-            margin: DEFAULT_MARGIN,
-        },
-    );
+    let field = smooth_field(&mask);
     // Every voxel centre keeps the mask's sign.
     let signs = sign_consistency(&field, &mask);
     assert_eq!(signs.share(), 1.0, "{name}: {signs:?}");
@@ -39,15 +60,7 @@ fn check(name: &str) {
         100.0 * rel
     );
     // Normals and positions in close-up views.
-    let renderer = CpuRenderer::new(field);
-    let m = measure(
-        &renderer,
-        &shape,
-        &close_up_views(&shape),
-        100,
-        Filter::Tricubic,
-        NormalMethod::Gradient,
-    );
+    let m = close_up_errors(field, &shape);
     eprintln!(
         "{name}: normal {:.3}° / p95 {:.3}°, position {:.4} voxel, volume {:+.3} %",
         m.normal.mean,
@@ -88,24 +101,10 @@ fn a_thin_tube_keeps_its_volume() {
         b: DVec3::new(36.8, 31.4, 27.3),
         radius: 3.2,
     };
-    let mask = tricast::analysis::voxelize(&shape, [48, 48, 48]);
-    let field = Field::from_mask(
-        &mask,
-        FieldKind::Smooth {
-            margin: DEFAULT_MARGIN,
-        },
-    );
+    let field = smooth_field(&tricast::analysis::voxelize(&shape, [48, 48, 48]));
     let vol = enclosed_volume(&field, Filter::Tricubic, 3);
     let rel = (vol - shape.volume()) / shape.volume();
-    let renderer = CpuRenderer::new(field);
-    let m = measure(
-        &renderer,
-        &shape,
-        &close_up_views(&shape),
-        100,
-        Filter::Tricubic,
-        NormalMethod::Gradient,
-    );
+    let m = close_up_errors(field, &shape);
     eprintln!(
         "capsule r3.2: normal {:.3}°, position {:.4} voxel, volume {:+.3} %",
         m.normal.mean,
