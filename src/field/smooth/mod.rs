@@ -100,10 +100,11 @@ pub const MAX_SHIFT: f64 = 0.25;
 /// Default weight of the edge term on thin structures.
 pub const DEFAULT_THIN_WEIGHT: f64 = 1.0;
 
-/// Core-seconds of the smooth field per surface voxel, measured with `tricast bench-preprocess`
-/// on bunny_256 and the atlas's labels (BENCHMARKS.md, session 6, 2-core VM, in its fast and its
-/// slow phases): 0.049–0.083 ms; the upper end.
-const CORE_SECONDS_PER_SURFACE_VOXEL: f64 = 8.5e-5;
+/// Core-seconds of the smooth field per surface voxel, measured with `tricast bench-preprocess
+/// --field smooth --runs 3` on 2 cores (BENCHMARKS.md, session 17): bunny_256 0.050 ms, the
+/// MNI brain mask 0.043, the atlas's labels 0.031; the upper end and a tenth more for this
+/// VM's slow phases.
+const CORE_SECONDS_PER_SURFACE_VOXEL: f64 = 5.5e-5;
 
 /// A rough forecast of the smooth field's preprocessing time for a mask with `surface_voxels`
 /// (inside voxels with an outside 6-neighbour) on `threads` cores: what the viewer uses to

@@ -79,12 +79,12 @@ impl Default for Jobs {
 /// field (a second or less) is shown first.
 const PREVIEW_AFTER_SECONDS: f64 = 2.0;
 
-/// The cheap field shown first when `kind` would take long to compute for `mask`.
-fn preview_kind(kind: FieldKind, mask: &Mask) -> Option<FieldKind> {
+/// The cheap field shown first when `kind` would take long to compute for `mask` on `threads`
+/// cores.
+fn preview_kind(kind: FieldKind, mask: &Mask, threads: usize) -> Option<FieldKind> {
     match kind {
         FieldKind::Smooth { .. } => {
             let surface = crate::field::memory::surface_voxels(mask);
-            let threads = rayon::current_num_threads();
             (crate::field::smooth::expected_seconds(surface, threads) > PREVIEW_AFTER_SECONDS)
                 .then(FieldKind::default)
         }
@@ -375,7 +375,7 @@ fn read_store(w: &Worker, path: &Path) -> Result<(ReadMask, Prepared), String> {
 }
 
 fn prepare_fields(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<(), String> {
-    if let Some(preview) = preview_kind(kind, mask) {
+    if let Some(preview) = preview_kind(kind, mask, rayon::current_num_threads()) {
         let p = prepare(w, mask, preview)?;
         w.send(Event::Field {
             kind: preview,

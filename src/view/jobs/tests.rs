@@ -183,6 +183,28 @@ fn a_small_mask_gets_its_smooth_field_without_a_gray_preview() {
 }
 
 #[test]
+fn the_brain_mask_gets_its_smooth_field_first_and_the_bunny_a_preview_on_two_cores() {
+    // Measured on 2 cores: the brain mask's smooth field 1.6 s (within the 2 s wait), the
+    // bunny's 2.9 s (beyond it; its gray field takes under a second).
+    let smooth = FieldKind::Smooth {
+        margin: crate::field::smooth::DEFAULT_MARGIN,
+    };
+    let read = |path: &str| {
+        crate::volume::load(Path::new(path))
+            .expect("volume")
+            .mask(MaskRule::NonZero)
+            .expect("mask")
+    };
+    let brain = read("tests/data/mni152_brain_mask_1mm.nii.gz");
+    let bunny = read("assets/bunny_256.nii.gz");
+    assert_eq!(preview_kind(smooth, &brain, 2), None);
+    assert_eq!(preview_kind(smooth, &bunny, 2), Some(FieldKind::default()));
+    // One core doubles the wait.
+    assert_eq!(preview_kind(smooth, &brain, 1), Some(FieldKind::default()));
+    assert_eq!(preview_kind(FieldKind::default(), &bunny, 1), None);
+}
+
+#[test]
 fn labels_come_with_their_colours() {
     let jobs = Jobs::new();
     jobs.open(
