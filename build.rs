@@ -197,4 +197,38 @@ fn main() {
     }
     table.push_str("]\n");
     std::fs::write(Path::new(&out).join("shader_variants.rs"), table).expect("write table");
+    compile_twin_kernels(&common, &out);
+}
+
+/// shaders/twins.wgsl (the test kernels of src/gpu/twin_kernels.rs) after the shared files, every
+/// entry point in one module, with the pipeline constants' defaults.
+fn compile_twin_kernels(common: &str, out: &str) {
+    let path = "shaders/twins.wgsl";
+    println!("cargo:rerun-if-changed={path}");
+    let source = common.to_string() + "\n" + &std::fs::read_to_string(path).expect("read twins");
+    let label = format!("the shared shaders + {path}");
+    let module = naga::front::wgsl::parse_str(&source)
+        .unwrap_or_else(|e| panic!("\n{}", e.emit_to_string_with_path(&source, &label)));
+    let info = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::empty(),
+    )
+    .validate(&module)
+    .unwrap_or_else(|e| panic!("\n{}", e.emit_to_string_with_path(&source, &label)));
+    let (module, info) = naga::back::pipeline_constants::process_overrides(
+        &module,
+        &info,
+        None,
+        &naga::back::PipelineConstants::default(),
+    )
+    .unwrap_or_else(|e| panic!("{label}: pipeline constants: {e}"));
+    let options = naga::back::spv::Options {
+        lang_version: (1, 1),
+        force_loop_bounding: false,
+        ..Default::default()
+    };
+    let words = naga::back::spv::write_vec(&module, &info, &options, None)
+        .unwrap_or_else(|e| panic!("{label}: SPIR-V output failed: {e}"));
+    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+    std::fs::write(Path::new(out).join("twins.spv"), bytes).expect("write twins.spv");
 }

@@ -9,6 +9,8 @@ mod field_buffers;
 mod params;
 mod renderer;
 mod shaders;
+#[cfg(test)]
+mod twin_kernels;
 
 pub use buffer::Buffer;
 pub use context::{list_devices, DeviceInfo, GpuContext, GpuOptions, Presentation, WindowHandles};
