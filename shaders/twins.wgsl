@@ -83,3 +83,29 @@ fn box_twins(@builtin(global_invocation_id) id: vec3<u32>) {
     twin_results[2u * id.x] = t.x;
     twin_results[2u * id.x + 1u] = t.y;
 }
+
+// A brick case: a cell of a stored brick (as floats, exact below 2^24), one spare. Per case:
+// cell_samples (64 values, s[j + 4k][i] flattened to i + 4j + 16k), then brick_value at three
+// stencil offsets.
+const CELL_CASE: u32 = 4u;
+const CELL_RESULT: u32 = 67u;
+
+@compute @workgroup_size(64)
+fn cell_twins(@builtin(global_invocation_id) id: vec3<u32>) {
+    Q = P;
+    let n = arrayLength(&twin_cases) / CELL_CASE;
+    if id.x >= n {
+        return;
+    }
+    let base = id.x * CELL_CASE;
+    let cell = vec3<u32>(case_vec3(base));
+    let slot = brick_slot(cell);
+    let s = cell_samples(slot, cell);
+    let o = id.x * CELL_RESULT;
+    for (var r = 0u; r < 16u; r += 1u) {
+        put_vec4(o + 4u * r, s[r]);
+    }
+    twin_results[o + 64u] = brick_value(slot, cell, vec3<i32>(-1, -1, -1));
+    twin_results[o + 65u] = brick_value(slot, cell, vec3<i32>(2, 2, 2));
+    twin_results[o + 66u] = brick_value(slot, cell, vec3<i32>(0, 2, -1));
+}

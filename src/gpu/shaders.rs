@@ -318,7 +318,7 @@ mod twins {
         Twin {
             name: "cell_samples",
             cpu: include_str!("../field/gpu_layout/mod.rs"),
-            run_by: FRAMES,
+            run_by: KERNEL,
             differs: "",
         },
         Twin {
@@ -450,7 +450,7 @@ mod twins {
     ];
 
     /// Functions only the GPU has, and why.
-    const GPU_ONLY: [(&str, &str); 36] = [
+    const GPU_ONLY: [(&str, &str); 37] = [
         (
             "walk_start",
             "the brick-then-cell DDA; the CPU walks cells (traverse::CellWalk)",
@@ -462,7 +462,10 @@ mod twins {
             "brick_slot",
             "brick layout access; the CPU reads the dense field",
         ),
-        ("brick_value", "brick layout access"),
+        (
+            "brick_value",
+            "brick layout access (the twin kernel checks it against cell_samples' CPU twin)",
+        ),
         (
             "brick_word",
             "brick layout access across the bindings (FieldBuffers' ValueParts)",
@@ -508,6 +511,7 @@ mod twins {
         ("main", "a stage's entry point"),
         ("poly_twins", "a test kernel's entry point"),
         ("box_twins", "a test kernel's entry point"),
+        ("cell_twins", "a test kernel's entry point"),
         ("case_samples", "test kernel input"),
         ("case_vec3", "test kernel input"),
         ("put_vec4", "test kernel output"),
@@ -568,7 +572,7 @@ mod twins {
             assert!(TWIN_KERNELS.contains(&format!("{}(", t.name)), "{}", t.name);
             assert!(tests.contains(&format!("{}(", t.name)), "{}", t.name);
         }
-        assert!(TWINS.iter().filter(|t| t.run_by == KERNEL).count() >= 7);
+        assert!(TWINS.iter().filter(|t| t.run_by == KERNEL).count() >= 8);
         assert!(TWINS.iter().all(|t| !t.run_by.is_empty()));
     }
 

@@ -1,6 +1,7 @@
 //! Twins that run (after rust-gpu's difftests): the test kernels of shaders/twins.wgsl run the
-//! shared shader functions over a few thousand cases on the Vulkan device, and each result is
-//! compared with the CPU twin of the same name, within the tolerances stated at each test (the
+//! shared shader functions (the ray polynomial and its evaluation, the gradient, the three root
+//! finders, the box clip, the stencil reads of the bricks) over a few thousand cases on the
+//! Vulkan device, and each result is compared with the CPU twin of the same name, within the tolerances stated at each test (the
 //! shaders compute in single precision, the CPU in double; intended differences are the third
 //! column of `shaders::twins::TWINS`). Validation is on: a validation message fails the test.
 
@@ -8,6 +9,7 @@ use super::buffer::Buffer;
 use super::context::{GpuContext, GpuOptions};
 use crate::cpu::roots::{golden_section_min, newton_bracketed, root_in_cell, MinSearch};
 use crate::cpu::traverse::clip_to_box;
+use crate::field::gpu_layout::{BrickLayout, BRICK, EMPTY};
 use crate::field::{cell_coefficients, Field, FieldKind};
 use crate::interp::ray_poly::{poly_value_slope, ray_polynomial};
 use crate::render::Filter;
@@ -29,10 +31,12 @@ const BOX_CASE: usize = 9;
 const CASES: usize = 4096;
 
 /// Run `entry` of the test kernels once per case (`cases.len() / case_len` invocations) and
-/// return its `results` floats.
+/// return its `results` floats. `stage_buffers` are bound in group 0 at their binding numbers
+/// (the stages' bindings, for the kernels that read the field's bricks).
 fn run_kernel(
     ctx: &GpuContext,
     entry: &CStr,
+    stage_buffers: &[(u32, &Buffer)],
     cases: &[f32],
     case_len: usize,
     results: usize,
@@ -49,26 +53,28 @@ fn run_kernel(
     )?;
     let code = ash::util::read_spv(&mut std::io::Cursor::new(TWINS_SPIRV))
         .context("reading the test kernels' SPIR-V")?;
-    let bindings: Vec<vk::DescriptorSetLayoutBinding> = (0..2)
-        .map(|b| {
-            vk::DescriptorSetLayoutBinding::default()
-                .binding(b)
-                .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
-                .descriptor_count(1)
-                .stage_flags(vk::ShaderStageFlags::COMPUTE)
-        })
-        .collect();
+    let binding = |b: u32| {
+        vk::DescriptorSetLayoutBinding::default()
+            .binding(b)
+            .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+            .descriptor_count(1)
+            .stage_flags(vk::ShaderStageFlags::COMPUTE)
+    };
+    let stage_bindings: Vec<_> = stage_buffers.iter().map(|&(b, _)| binding(b)).collect();
+    let bindings = [binding(0), binding(1)];
     // SAFETY (this block): object creation, one submission and its wait on a live device with
     // valid create infos; every object is destroyed after the fence signalled.
     let out = unsafe {
-        // The kernels bind group 1 (group 0 is the stages' bindings, unused here).
-        let unused =
-            dev.create_descriptor_set_layout(&vk::DescriptorSetLayoutCreateInfo::default(), None)?;
+        // The kernels' own buffers are group 1; group 0 holds the stages' buffers they read.
+        let stage_layout = dev.create_descriptor_set_layout(
+            &vk::DescriptorSetLayoutCreateInfo::default().bindings(&stage_bindings),
+            None,
+        )?;
         let set_layout = dev.create_descriptor_set_layout(
             &vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings),
             None,
         )?;
-        let layouts = [unused, set_layout];
+        let layouts = [stage_layout, set_layout];
         let pipeline_layout = dev.create_pipeline_layout(
             &vk::PipelineLayoutCreateInfo::default().set_layouts(&layouts),
             None,
@@ -90,34 +96,35 @@ fn run_kernel(
             .map_err(|(_, e)| anyhow::anyhow!("creating the {entry:?} pipeline: {e}"))?[0];
         let sizes = [vk::DescriptorPoolSize {
             ty: vk::DescriptorType::STORAGE_BUFFER,
-            descriptor_count: 2,
+            descriptor_count: 2 + stage_buffers.len() as u32,
         }];
         let pool = dev.create_descriptor_pool(
             &vk::DescriptorPoolCreateInfo::default()
-                .max_sets(1)
+                .max_sets(2)
                 .pool_sizes(&sizes),
             None,
         )?;
-        let set = dev.allocate_descriptor_sets(
+        let sets = dev.allocate_descriptor_sets(
             &vk::DescriptorSetAllocateInfo::default()
                 .descriptor_pool(pool)
-                .set_layouts(&[set_layout]),
-        )?[0];
-        let infos = [
+                .set_layouts(&layouts),
+        )?;
+        let whole = |b: &Buffer| {
             [vk::DescriptorBufferInfo::default()
-                .buffer(input.raw)
-                .range(vk::WHOLE_SIZE)],
-            [vk::DescriptorBufferInfo::default()
-                .buffer(output.raw)
-                .range(vk::WHOLE_SIZE)],
-        ];
+                .buffer(b.raw)
+                .range(vk::WHOLE_SIZE)]
+        };
+        let infos: Vec<(vk::DescriptorSet, u32, [vk::DescriptorBufferInfo; 1])> = stage_buffers
+            .iter()
+            .map(|&(b, buffer)| (sets[0], b, whole(buffer)))
+            .chain([(sets[1], 0, whole(&input)), (sets[1], 1, whole(&output))])
+            .collect();
         let writes: Vec<vk::WriteDescriptorSet> = infos
             .iter()
-            .enumerate()
-            .map(|(b, info)| {
+            .map(|(set, b, info)| {
                 vk::WriteDescriptorSet::default()
-                    .dst_set(set)
-                    .dst_binding(b as u32)
+                    .dst_set(*set)
+                    .dst_binding(*b)
                     .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
                     .buffer_info(info)
             })
@@ -135,8 +142,8 @@ fn run_kernel(
             cb,
             vk::PipelineBindPoint::COMPUTE,
             pipeline_layout,
-            1,
-            &[set],
+            0,
+            &sets,
             &[],
         );
         let invocations = (cases.len() / case_len) as u32;
@@ -167,7 +174,7 @@ fn run_kernel(
         dev.destroy_shader_module(module, None);
         dev.destroy_pipeline_layout(pipeline_layout, None);
         dev.destroy_descriptor_set_layout(set_layout, None);
-        dev.destroy_descriptor_set_layout(unused, None);
+        dev.destroy_descriptor_set_layout(stage_layout, None);
         out
     };
     input.destroy(ctx);
@@ -296,8 +303,15 @@ fn the_interpolant_and_root_finding_match_their_cpu_twins() {
         input.push(filter_code(c.filter));
         input.push(0.0);
     }
-    let out = run_kernel(&ctx, c"poly_twins", &input, POLY_CASE, CASES * POLY_RESULT)
-        .expect("running poly_twins");
+    let out = run_kernel(
+        &ctx,
+        c"poly_twins",
+        &[],
+        &input,
+        POLY_CASE,
+        CASES * POLY_RESULT,
+    )
+    .expect("running poly_twins");
     let mut roots = [0usize; 3];
     for (n, (case, got)) in cases.iter().zip(out.chunks(POLY_RESULT)).enumerate() {
         let got: Vec<f64> = got.iter().map(|&v| f64::from(v)).collect();
@@ -422,7 +436,7 @@ fn the_box_clip_matches_its_cpu_twin() {
         .iter()
         .flat_map(|(o, d, hi)| [o, d, hi].into_iter().flat_map(|v| v.as_vec3().to_array()))
         .collect();
-    let out = run_kernel(&ctx, c"box_twins", &input, BOX_CASE, 2 * CASES).expect("box_twins");
+    let out = run_kernel(&ctx, c"box_twins", &[], &input, BOX_CASE, 2 * CASES).expect("box_twins");
     let mut hits = 0;
     for (n, ((o, d, hi), got)) in rays.iter().zip(out.chunks(2)).enumerate() {
         let (t0, t1) = (f64::from(got[0]), f64::from(got[1]));
@@ -443,4 +457,124 @@ fn the_box_clip_matches_its_cpu_twin() {
         }
     }
     assert!(hits > CASES / 10 && hits < CASES - CASES / 10, "{hits}");
+}
+
+/// Per case of `cell_twins`: a cell (and one spare float) in; its 64 samples and three
+/// `brick_value` reads out.
+const CELL_CASE: usize = 4;
+const CELL_RESULT: usize = 67;
+/// The stencil offsets `cell_twins` reads with `brick_value`.
+const BRICK_VALUE_OFFSETS: [[usize; 3]; 3] = [[0, 0, 0], [3, 3, 3], [1, 3, 0]];
+
+/// The field's bricks read back through `cell_samples` and `brick_value` (the stencil reads of
+/// every stage) on every cell of every third brick, where stored, of a noisy sphere, against the CPU
+/// layout's `cell_samples` (bit for bit: both read the same half floats) and against the field
+/// itself (within the half-float rounding).
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn the_stencil_reads_match_their_cpu_twin() {
+    let ctx = context();
+    let n = 30;
+    let mut r = Cases(5);
+    let values: Vec<f32> = (0..n * n * n)
+        .map(|v| {
+            let p = DVec3::new((v % n) as f64, ((v / n) % n) as f64, (v / (n * n)) as f64);
+            ((p - DVec3::splat(14.3)).length() - 9.0 + 0.2 * r.uniform(-1.0, 1.0)) as f32
+        })
+        .collect();
+    let field = Field::from_values([n, n, n], &values, DMat4::IDENTITY, FieldKind::Binary);
+    let layout = BrickLayout::new(&field);
+    let mut params: super::params::Params = bytemuck::Zeroable::zeroed();
+    params.field_dims = [n as u32, n as u32, n as u32, BRICK as u32];
+    params.brick_dims = [
+        layout.brick_dims[0] as u32,
+        layout.brick_dims[1] as u32,
+        layout.brick_dims[2] as u32,
+        0,
+    ];
+    let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+    let mut buffers = [
+        Buffer::with_data(&ctx, "params", bytemuck::bytes_of(&params), usage).expect("params"),
+        Buffer::with_data(&ctx, "table", bytemuck::cast_slice(&layout.table), usage)
+            .expect("table"),
+        Buffer::with_data(&ctx, "values", bytemuck::cast_slice(&layout.values), usage)
+            .expect("values"),
+    ];
+    let binding = |name: &str| super::shaders::binding_of(name).expect("a binding");
+    // The other value bindings are unused with one part; they get the same buffer.
+    let stage_buffers: Vec<(u32, &Buffer)> = [
+        ("P", 0),
+        ("brick_table", 1),
+        ("brick_values", 2),
+        ("brick_values_1", 2),
+        ("brick_values_2", 2),
+        ("brick_values_3", 2),
+    ]
+    .iter()
+    .map(|&(name, b)| (binding(name), &buffers[b]))
+    .collect();
+    let cells_per_axis = (n - 1) as u32;
+    let mut cells = Vec::new();
+    let [bx, by, _] = layout.brick_dims;
+    for (b, &entry) in layout.table.iter().enumerate() {
+        if entry & EMPTY != 0 || b % 3 != 0 {
+            continue;
+        }
+        let origin = [b % bx, (b / bx) % by, b / (bx * by)].map(|c| (c * BRICK) as u32);
+        for l in 0..BRICK * BRICK * BRICK {
+            let c = [
+                origin[0] + (l % BRICK) as u32,
+                origin[1] + ((l / BRICK) % BRICK) as u32,
+                origin[2] + (l / (BRICK * BRICK)) as u32,
+            ];
+            if c.iter().all(|&x| x < cells_per_axis) {
+                cells.push(c);
+            }
+        }
+    }
+    assert!(cells.len() > 2000, "{}", cells.len());
+    let input: Vec<f32> = cells
+        .iter()
+        .flat_map(|c| [c[0] as f32, c[1] as f32, c[2] as f32, 0.0])
+        .collect();
+    let out = run_kernel(
+        &ctx,
+        c"cell_twins",
+        &stage_buffers,
+        &input,
+        CELL_CASE,
+        cells.len() * CELL_RESULT,
+    )
+    .expect("running cell_twins");
+    for (c, got) in cells.iter().zip(out.chunks(CELL_RESULT)) {
+        let c = c.map(|x| x as usize);
+        let want = layout.cell_samples(c).expect("a stored brick");
+        for (i, (&g, &w)) in got[..64].iter().zip(&want).enumerate() {
+            assert_eq!(f64::from(g), w, "cell {c:?}, sample {i}");
+            let o = [i % 4, (i / 4) % 4, i / 16];
+            let v = field.get_clamped(
+                c[0] as isize + o[0] as isize - 1,
+                c[1] as isize + o[1] as isize - 1,
+                c[2] as isize + o[2] as isize - 1,
+            );
+            // Half floats keep 11 significant bits.
+            assert!(
+                (f64::from(g) - v).abs() <= v.abs() / 1024.0,
+                "cell {c:?}: {g} vs {v}"
+            );
+        }
+        for (&g, o) in got[64..].iter().zip(BRICK_VALUE_OFFSETS) {
+            assert_eq!(
+                f64::from(g),
+                want[o[0] + 4 * o[1] + 16 * o[2]],
+                "cell {c:?} {o:?}"
+            );
+        }
+    }
+    for b in &mut buffers {
+        b.destroy(&ctx);
+    }
 }
