@@ -66,7 +66,7 @@ var<private> Q: Params;
 @group(0) @binding(5) var<storage, read_write> points: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read_write> normals: array<vec4<f32>>;
 @group(0) @binding(7) var<storage, read_write> rgba: array<u32>;
-// rays cast, interpolant evaluations, candidate cells, pixels to re-cast
+// The frame's counters, indexed by COUNTER_* below.
 @group(0) @binding(8) var<storage, read_write> counters: array<atomic<u32>>;
 // Pixels the fill pass found on suspected edges, cast by the re-cast pass.
 @group(0) @binding(9) var<storage, read_write> recast_list: array<u32>;
@@ -95,15 +95,23 @@ const MODE_HIT_INTERP: u32 = 2u;
 const MODE_HIT_INTERP_EDGES: u32 = 3u;
 const MODE_COARSE3: u32 = 4u;
 const FILTER_TRICUBIC: u32 = 0u;
+const FILTER_TRILINEAR: u32 = 1u;
+const NORMALS_IMAGE: u32 = 0u;
+const NORMALS_GRADIENT: u32 = 1u;
+// The counters (src/gpu/shaders.rs's COUNTERS; pinned by a test there).
+const COUNTER_RAYS: u32 = 0u;
+const COUNTER_EVALUATIONS: u32 = 1u;
+const COUNTER_CANDIDATES: u32 = 2u;
+const COUNTER_RECASTS: u32 = 3u;
 const INV_PHI: f32 = 0.618034;
 
 // Pipeline constants: build.rs compiles each stage once per combination it uses, so that the
 // driver drops the paths not taken (lavapipe would otherwise run every branch, masked).
-// MODE: MODE_* above; FILTER: FILTER_TRICUBIC or 1 (trilinear); NORMALS: 0 image-space,
-// 1 gradient; LABELS: colour hits by label.
+// MODE: MODE_* above; FILTER: FILTER_*; NORMALS: NORMALS_*; LABELS: colour hits by label
+// (src/gpu/shaders.rs's mode_code, filter_code and normals_code; pinned by a test there).
 override MODE: u32 = MODE_FULL;
 override FILTER: u32 = FILTER_TRICUBIC;
-override NORMALS: u32 = 1u;
+override NORMALS: u32 = NORMALS_GRADIENT;
 override LABELS: bool = false;
 // BRICK_PARTS: 1 (every slot in brick_values) or 4 (see the bindings above).
 override BRICK_PARTS: u32 = 1u;

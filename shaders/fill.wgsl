@@ -151,7 +151,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
         points[i] = vec4<f32>(0.0);
     } else {
         // A suspected edge: queue the pixel for the re-cast pass.
-        let k = atomicAdd(&counters[3], 1u);
+        let k = atomicAdd(&counters[COUNTER_RECASTS], 1u);
         recast_list[k] = i;
         atomicMax(&recast_groups[0], k / RECAST_GROUP + 1u);
     }

@@ -3,7 +3,7 @@
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     Q = P;
-    if id.x >= atomicLoad(&counters[3]) {
+    if id.x >= atomicLoad(&counters[COUNTER_RECASTS]) {
         return;
     }
     let i = recast_list[id.x];

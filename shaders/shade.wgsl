@@ -43,7 +43,7 @@ fn hit_gradient(p_world: vec3<f32>) -> HitGradient {
     h.g = vec3<f32>(0.0);
     h.value = select(1.0, -1.0, (h.slot & INSIDE) != 0u);
     if (h.slot & EMPTY) == 0u {
-        atomicAdd(&counters[1], 1u);
+        atomicAdd(&counters[COUNTER_EVALUATIONS], 1u);
         let vg = interp_gradient(cell_samples(h.slot, h.cell), FILTER, h.p - vec3<f32>(h.cell));
         h.g = vg.yzw;
         h.value = vg.x;
@@ -185,7 +185,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     }
     let dir = ray_dir(id.x, id.y);
     var n = vec3<f32>(0.0);
-    if NORMALS == 0u {
+    if NORMALS == NORMALS_IMAGE {
         n = image_space_normal(id.x, id.y, dir, footprint(length(p.xyz - Q.eye_world.xyz)));
     }
     // The gradient once, for the normal (gradient normals, or image-space ones that found no

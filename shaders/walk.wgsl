@@ -77,7 +77,7 @@ fn start_sign(o: vec3<f32>, d: vec3<f32>, t0: f32) -> f32 {
     if is_candidate(slot, cell) {
         let local = p - vec3<f32>(cell);
         v = interp_gradient(cell_samples(slot, cell), FILTER, local).x;
-        atomicAdd(&counters[1], 1u);
+        atomicAdd(&counters[COUNTER_EVALUATIONS], 1u);
     }
     return select(-1.0, 1.0, v > 0.0);
 }
@@ -144,7 +144,7 @@ fn clip_interval(o: vec3<f32>, d: vec3<f32>, t0: f32, t1: f32) -> vec3<f32> {
 // One flat loop in which every iteration is one step, over a brick or over a cell, so that
 // neighbouring invocations (SIMD lanes) stay on the same kind of work.
 fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
-    atomicAdd(&counters[0], 1u);
+    atomicAdd(&counters[COUNTER_RAYS], 1u);
     let cd = vec3<i32>(cell_dims());
     let boxed = clip_to_box(o, d, vec3<f32>(Q.field_dims.xyz - vec3<u32>(1u)));
     if boxed.x > boxed.y {
@@ -261,8 +261,8 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
         t = tc_out;
         cw = walk_advance(cw);
     }
-    atomicAdd(&counters[1], evals + steps.evals);
-    atomicAdd(&counters[2], cands);
+    atomicAdd(&counters[COUNTER_EVALUATIONS], evals + steps.evals);
+    atomicAdd(&counters[COUNTER_CANDIDATES], cands);
     return result;
 }
 

@@ -47,6 +47,15 @@ pub fn binding_of(name: &str) -> Option<u32> {
         .map(|i| i as u32)
 }
 
+/// The frame's counters, by index in the `counters` binding (`COUNTER_*` in the WGSL, pinned by
+/// `codes_match_the_wgsl`): rays cast, interpolant evaluations, candidate cells, pixels the
+/// fill pass left to the re-cast pass.
+pub const COUNTER_RAYS: usize = 0;
+pub const COUNTER_EVALUATIONS: usize = 1;
+pub const COUNTER_CANDIDATES: usize = 2;
+pub const COUNTER_RECASTS: usize = 3;
+pub const COUNTERS: usize = COUNTER_RECASTS + 1;
+
 /// In the table: the stage does not depend on that constant.
 const ANY: u32 = u32::MAX;
 
@@ -79,7 +88,8 @@ pub struct VariantKey {
 /// The most bindings the brick values may be cut into (`brick_values`, `brick_values_1..3`).
 pub const MAX_BRICK_PARTS: usize = 4;
 
-/// The shader's MODE_* value of a mode.
+/// The shader's MODE_* value of a mode (pinned by `codes_match_the_wgsl`, as are the filter and
+/// normal codes).
 pub fn mode_code(m: Mode) -> u32 {
     match m {
         Mode::Step => 0,
@@ -595,5 +605,71 @@ mod twins {
             "array<vec4<f32>, {}>",
             crate::render::MAX_CLIP_PLANES
         )));
+    }
+}
+
+#[cfg(test)]
+mod codes {
+    use super::*;
+
+    /// The value of `const NAME: u32 = Nu;` in common.wgsl.
+    fn wgsl_code(name: &str) -> u32 {
+        let common = SHADER_SOURCES[0].1;
+        let line = common
+            .lines()
+            .find(|l| l.starts_with(&format!("const {name}: u32 = ")))
+            .unwrap_or_else(|| panic!("no const {name} in common.wgsl"));
+        line.rsplit("= ")
+            .next()
+            .and_then(|v| v.trim_end_matches("u;").parse().ok())
+            .unwrap_or_else(|| panic!("{line}"))
+    }
+
+    /// Mode, filter and normal codes and the counters' indices, declared on both sides, agree;
+    /// the shaders index the counters only by name.
+    #[test]
+    fn codes_match_the_wgsl() {
+        let modes = [
+            (Mode::Step, "MODE_STEP"),
+            (Mode::Full, "MODE_FULL"),
+            (Mode::HitInterp, "MODE_HIT_INTERP"),
+            (Mode::HitInterpEdges, "MODE_HIT_INTERP_EDGES"),
+            (Mode::Coarse3, "MODE_COARSE3"),
+        ];
+        for (m, name) in modes {
+            assert_eq!(mode_code(m), wgsl_code(name), "{name}");
+        }
+        assert_eq!(filter_code(Filter::Tricubic), wgsl_code("FILTER_TRICUBIC"));
+        assert_eq!(
+            filter_code(Filter::Trilinear),
+            wgsl_code("FILTER_TRILINEAR")
+        );
+        assert_eq!(
+            normals_code(NormalMethod::Image),
+            wgsl_code("NORMALS_IMAGE")
+        );
+        assert_eq!(
+            normals_code(NormalMethod::Gradient),
+            wgsl_code("NORMALS_GRADIENT")
+        );
+        let counters = [
+            (COUNTER_RAYS, "COUNTER_RAYS"),
+            (COUNTER_EVALUATIONS, "COUNTER_EVALUATIONS"),
+            (COUNTER_CANDIDATES, "COUNTER_CANDIDATES"),
+            (COUNTER_RECASTS, "COUNTER_RECASTS"),
+        ];
+        for (i, name) in counters {
+            assert_eq!(i as u32, wgsl_code(name), "{name}");
+            assert!(i < COUNTERS);
+        }
+        for (file, src) in SHADER_SOURCES {
+            assert!(
+                !src.contains("counters[0")
+                    && !src.contains("counters[1")
+                    && !src.contains("counters[2")
+                    && !src.contains("counters[3"),
+                "{file}.wgsl indexes the counters by number"
+            );
+        }
     }
 }

@@ -68,7 +68,7 @@ impl GpuRenderer {
             counters: Buffer::new(
                 ctx,
                 "counters",
-                16,
+                4 * COUNTERS as u64,
                 st | vk::BufferUsageFlags::TRANSFER_DST,
                 MemoryLocation::GpuToCpu,
             )?,

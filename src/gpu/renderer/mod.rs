@@ -5,8 +5,8 @@ use super::context::{GpuContext, GpuOptions};
 use super::field_buffers::FieldBuffers;
 use super::params::Params;
 use super::shaders::{
-    binding_of, variant_index, VariantKey, BINDING_NAMES, CAST, FILL, RECAST, SHADE,
-    SHADER_VARIANTS, STAGE_NAMES,
+    binding_of, variant_index, VariantKey, BINDING_NAMES, CAST, COUNTERS, COUNTER_CANDIDATES,
+    COUNTER_EVALUATIONS, COUNTER_RAYS, FILL, RECAST, SHADE, SHADER_VARIANTS, STAGE_NAMES,
 };
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
@@ -407,11 +407,11 @@ impl GpuRenderer {
         self.in_flight = false;
         self.ctx.check_validation()?;
         let f = self.frame.as_ref().context("frame buffers")?;
-        let counters: &[u32] = bytemuck::cast_slice(&f.counters.read()?[..12]);
+        let counters: &[u32] = bytemuck::cast_slice(&f.counters.read()?[..4 * COUNTERS]);
         let stats = RenderStats {
-            rays_cast: counters[0] as u64,
-            evaluations: counters[1] as u64,
-            candidate_cells: counters[2] as u64,
+            rays_cast: counters[COUNTER_RAYS] as u64,
+            evaluations: counters[COUNTER_EVALUATIONS] as u64,
+            candidate_cells: counters[COUNTER_CANDIDATES] as u64,
         };
         let mut pass_ms = Vec::new();
         if let Some(ms) = self.pass_times() {
