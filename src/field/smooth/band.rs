@@ -4,6 +4,7 @@
 //! parent module.
 
 use super::region_index::{BlockMap, RegionIndex};
+use super::samples::{boundary_edges, BoundaryEdge};
 use super::stencil::{Dots, EdgeTerm, Scratch, Stencil};
 use crate::field::block_grid::BlockGrid;
 use crate::field::blocks::ActiveBlocks;
@@ -49,6 +50,9 @@ pub(super) struct Band {
     pub(super) stencil: Stencil,
     /// Region indices of the fixed ridge voxels (see [`is_ridge`]), ascending.
     pub(super) ridge: Vec<u32>,
+    /// The grid edges between inside and outside voxels of the region, where every round
+    /// takes its surface samples.
+    pub(super) boundary: Vec<BoundaryEdge>,
 }
 
 impl Band {
@@ -242,6 +246,7 @@ impl Band {
             .collect();
         let stencil = Stencil::new(dims, &voxel, n_unknown, n_term, w, edge_terms);
         let sign = inside[..n_unknown].par_iter().map(|&i| sigma(i)).collect();
+        let boundary = boundary_edges(mask, &voxel, &index, dims);
         Band {
             dims,
             s,
@@ -256,6 +261,7 @@ impl Band {
             lambda,
             stencil,
             ridge,
+            boundary,
         }
     }
 

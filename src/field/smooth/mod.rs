@@ -342,7 +342,7 @@ fn solve_field(
     let mut shift = window_shift(0).unwrap_or(0.0);
 
     // Round 0: Euclidean distance to the faces between inside and outside voxels.
-    let faces = face_samples(&band, mask);
+    let faces = face_samples(&band);
     let mut nearest = band.nearest_samples(&faces, None);
     let mut dist = band.signed_distances(&faces, &nearest);
     let mut fixed = band.shifted(&dist, shift, m);
@@ -391,7 +391,7 @@ fn solve_field(
         report.solve_seconds += t.elapsed().as_secs_f64();
         let tb = Instant::now();
         band.write(&f, &fixed, &mut out);
-        let samples = edge_samples(&band, mask, &out);
+        let samples = edge_samples(&band, &out);
         rr.volume = report.target_volume + line_volume_excess(&samples, &band, mask) / cell_volume;
         rr.area = area(&samples, s);
         if !last {

@@ -3,6 +3,7 @@
 //! the enclosed volume along the grid lines).
 
 use super::band::{Band, CHUNK, NONE};
+use super::region_index::RegionIndex;
 use crate::field::block_grid::BlockGrid;
 use crate::interp::{hermite_weights, hermite_weights_derivative};
 use crate::volume::Mask;
@@ -25,34 +26,52 @@ pub(super) struct Sample {
     pub(super) axis: u8,
 }
 
-/// Every edge of the grid between an inside and an outside voxel whose voxels are both in the
-/// region, as (lower voxel, axis).
-pub(super) fn boundary_edges(band: &Band, mask: &Mask) -> Vec<(usize, usize)> {
-    let [nx, ny, _] = band.dims;
+/// An edge of the grid between an inside and an outside voxel, both in the region.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct BoundaryEdge {
+    /// The lower voxel's index.
+    pub(super) voxel: u32,
+    /// The edge's axis.
+    pub(super) axis: u8,
+}
+
+/// Every [`BoundaryEdge`] of the region, in region order (then axis order): what every round's
+/// samples are taken on.
+pub(super) fn boundary_edges(
+    mask: &Mask,
+    voxel: &[u32],
+    index: &RegionIndex,
+    dims: [usize; 3],
+) -> Vec<BoundaryEdge> {
+    let [nx, ny, _] = dims;
     let stride = [1, nx, nx * ny];
-    (0..band.len())
-        .into_par_iter()
-        .flat_map_iter(|u| {
-            let v = band.voxel[u] as usize;
-            let c = band.coords(u);
+    voxel
+        .par_iter()
+        .flat_map_iter(|&v| {
+            let v = v as usize;
+            let c = [v % nx, (v / nx) % ny, v / (nx * ny)];
             (0..3).filter_map(move |a| {
-                if c[a] + 1 >= band.dims[a] {
+                if c[a] + 1 >= dims[a] {
                     return None;
                 }
                 let w = v + stride[a];
-                (mask.inside[v] != mask.inside[w] && band.index[w] != NONE).then_some((v, a))
+                (mask.inside[v] != mask.inside[w] && index[w] != NONE).then_some(BoundaryEdge {
+                    voxel: v as u32,
+                    axis: a as u8,
+                })
             })
         })
         .collect()
 }
 
 /// Round 0: the centres of the faces between inside and outside voxels, without normals.
-pub(super) fn face_samples(band: &Band, mask: &Mask) -> Vec<Sample> {
+pub(super) fn face_samples(band: &Band) -> Vec<Sample> {
     let [nx, ny, _] = band.dims;
     let stride = [1, nx, nx * ny];
-    boundary_edges(band, mask)
-        .into_par_iter()
-        .map(|(v, a)| {
+    band.boundary
+        .par_iter()
+        .map(|e| {
+            let (v, a) = (e.voxel as usize, e.axis as usize);
             let u = band.index[v];
             let mut pos = band.position(u as usize);
             pos[a] += 0.5 * band.s[a];
@@ -70,14 +89,15 @@ pub(super) fn face_samples(band: &Band, mask: &Mask) -> Vec<Sample> {
 /// grid edge the interpolant is the cubic Hermite of the two end values and central-difference
 /// derivatives; its cross derivatives are Hermite interpolations of the first and mixed
 /// differences.
-pub(super) fn edge_samples(band: &Band, mask: &Mask, f: &BlockGrid<f32>) -> Vec<Sample> {
+pub(super) fn edge_samples(band: &Band, f: &BlockGrid<f32>) -> Vec<Sample> {
     let f = |v: usize| f64::from(f[v]);
     let [nx, ny, nz] = band.dims;
     let stride = [1, nx, nx * ny];
     let n = [nx, ny, nz];
-    boundary_edges(band, mask)
-        .into_par_iter()
-        .map(|(v, a)| {
+    band.boundary
+        .par_iter()
+        .map(|e| {
+            let (v, a) = (e.voxel as usize, e.axis as usize);
             let u = band.index[v] as usize;
             let c = band.coords(u);
             let sa = stride[a];

@@ -27,7 +27,7 @@ fn face_distances(m: &Mask) -> (BlockGrid<f32>, Band, Vec<f64>) {
         &ActiveBlocks::all(m),
         None,
     );
-    let faces = face_samples(&band, m);
+    let faces = face_samples(&band);
     let near = band.nearest_samples(&faces, None);
     let d = band.signed_distances(&faces, &near);
     (g, band, d)
@@ -204,7 +204,7 @@ fn thin_plates_are_thin_and_spheres_are_not() {
 #[test]
 fn line_volume_of_the_voxel_faces_is_the_voxel_count() {
     let (m, band, _) = small_case();
-    let faces = face_samples(&band, &m);
+    let faces = face_samples(&band);
     assert!(line_volume_excess(&faces, &band, &m).abs() < 1e-9);
     // Moving every crossing outward by δ adds δ · (the dual faces' area) / 3 per axis.
     let delta = 0.1;
@@ -249,7 +249,7 @@ fn kernel_times() {
     let band = Band::new(&m, &g, DEFAULT_BAND, DEFAULT_THIN_WEIGHT, &blocks, None);
     println!("band: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     let t = Instant::now();
-    let faces = face_samples(&band, &m);
+    let faces = face_samples(&band);
     let near = band.nearest_samples(&faces, None);
     println!("nearest samples: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     let d = band.signed_distances(&faces, &near);
@@ -325,8 +325,8 @@ fn propagated_nearest_samples_are_the_nearest() {
     // The block-wise closest-point propagation against brute force: from scratch every voxel
     // gets its nearest face sample; from the last assignment (samples moved along their edges)
     // nearly every one, the rest one at most a tenth of a voxel farther.
-    let (m, band, _) = small_case();
-    let faces = face_samples(&band, &m);
+    let (_, band, _) = small_case();
+    let faces = face_samples(&band);
     let near = band.nearest_samples(&faces, None);
     let mut shifted = faces.clone();
     for (i, s) in shifted.iter_mut().enumerate() {
