@@ -128,6 +128,7 @@ fn main() {
         common += "\n";
     }
     let mut table = String::from("&[\n");
+    let mut interface = Interface::default();
     for (index, stage) in STAGES.iter().enumerate() {
         let path = format!("shaders/{}.wgsl", stage.name);
         println!("cargo:rerun-if-changed={path}");
@@ -151,6 +152,7 @@ fn main() {
             Ok(i) => i,
             Err(e) => panic!("\n{}", e.emit_to_string_with_path(&source, &label)),
         };
+        interface.read(&module);
         for combo in combinations(stage) {
             let mut constants = naga::back::PipelineConstants::default();
             let mut file = stage.name.to_string();
@@ -197,7 +199,71 @@ fn main() {
     }
     table.push_str("]\n");
     std::fs::write(Path::new(&out).join("shader_variants.rs"), table).expect("write table");
+    std::fs::write(
+        Path::new(&out).join("shader_interface.rs"),
+        interface.rust(),
+    )
+    .expect("write the interface");
     compile_twin_kernels(&common, &out);
+}
+
+/// The CPU–GPU interface as naga reads it from the stages, for src/gpu to pin its own side
+/// against: every resource binding (group, binding, name) and the `Params` struct's members
+/// with their byte offsets and its size.
+#[derive(Default)]
+struct Interface {
+    bindings: std::collections::BTreeSet<(u32, u32, String)>,
+    params: Option<(Vec<(String, u32)>, u32)>,
+}
+
+impl Interface {
+    fn read(&mut self, module: &naga::Module) {
+        for (_, var) in module.global_variables.iter() {
+            if let (Some(b), Some(name)) = (&var.binding, &var.name) {
+                self.bindings.insert((b.group, b.binding, name.clone()));
+            }
+        }
+        for (_, ty) in module.types.iter() {
+            if let (Some("Params"), naga::TypeInner::Struct { members, span }) =
+                (ty.name.as_deref(), &ty.inner)
+            {
+                let members = members
+                    .iter()
+                    .map(|m| (m.name.clone().unwrap_or_default(), m.offset))
+                    .collect();
+                let params = (members, *span);
+                assert!(
+                    self.params.as_ref().is_none_or(|p| *p == params),
+                    "the stages disagree on Params"
+                );
+                self.params = Some(params);
+            }
+        }
+    }
+
+    fn rust(&self) -> String {
+        let mut out = String::from(
+            "/// Every resource binding of the stages: (group, binding, name), from naga.\n\
+             pub const WGSL_BINDINGS: &[(u32, u32, &str)] = &[\n",
+        );
+        for (g, b, name) in &self.bindings {
+            writeln!(out, "    ({g}, {b}, {name:?}),").unwrap();
+        }
+        let (members, span) = self.params.as_ref().expect("a Params struct");
+        out.push_str(
+            "];\n/// The members of the WGSL `Params` and their byte offsets, from naga.\n\
+             pub const WGSL_PARAMS_MEMBERS: &[(&str, u32)] = &[\n",
+        );
+        for (name, offset) in members {
+            writeln!(out, "    ({name:?}, {offset}),").unwrap();
+        }
+        writeln!(
+            out,
+            "];\n/// The WGSL `Params`'s size in bytes.\npub const WGSL_PARAMS_SIZE: u32 = {span};"
+        )
+        .unwrap();
+        out
+    }
 }
 
 /// shaders/twins.wgsl (the test kernels of src/gpu/twin_kernels.rs) after the shared files, every

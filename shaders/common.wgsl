@@ -16,7 +16,7 @@ struct Params {
     w2i_x: vec4<f32>,
     w2i_y: vec4<f32>,
     w2i_z: vec4<f32>,
-    // Field voxels (padded) xyz; w = cells per brick edge.
+    // Field voxels (padded) xyz; w unused.
     field_dims: vec4<u32>,
     // Bricks per axis xyz; w = number of pixels.
     brick_dims: vec4<u32>,

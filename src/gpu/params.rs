@@ -118,25 +118,31 @@ impl Params {
 mod tests {
     use super::*;
 
+    /// The member names and byte offsets of `Params`, in declaration order.
+    macro_rules! members {
+        ($($field:ident),* $(,)?) => {
+            [$((stringify!($field), std::mem::offset_of!(Params, $field) as u32)),*]
+        };
+    }
+
+    /// The Rust struct has the WGSL struct's members, in its order, at the offsets naga gives
+    /// them (build.rs), and its size.
     #[test]
-    fn vec4_layout_size() {
-        // 17 vec4s and two arrays of MAX_CLIP_PLANES; the WGSL struct has the same members in
-        // the same order.
+    fn the_layout_is_the_wgsl_one() {
+        let rust = members!(
+            eye_world, eye_index, cam_fwd, cam_right, cam_up, w2i_x, w2i_y, w2i_z, field_dims,
+            brick_dims, image, flags, misc, light, material, colour, background, clip_index,
+            clip_world,
+        );
         assert_eq!(
-            std::mem::size_of::<Params>(),
-            (17 + 2 * MAX_CLIP_PLANES) * 16
+            rust.as_slice(),
+            crate::gpu::shaders::interface::WGSL_PARAMS_MEMBERS
+        );
+        assert_eq!(
+            std::mem::size_of::<Params>() as u32,
+            crate::gpu::shaders::interface::WGSL_PARAMS_SIZE
         );
         let wgsl = include_str!("../../shaders/common.wgsl");
-        let start = wgsl.find("struct Params {").unwrap();
-        let body = &wgsl[start..start + wgsl[start..].find('}').unwrap()];
-        let members = body
-            .lines()
-            .filter(|l| l.trim_start().split(':').count() == 2 && l.contains("vec4"))
-            .count();
-        assert_eq!(members, 19);
-        let arrays = body
-            .matches(&format!("array<vec4<f32>, {MAX_CLIP_PLANES}>"))
-            .count();
-        assert_eq!(arrays, 2);
+        assert!(wgsl.contains(&format!("array<vec4<f32>, {MAX_CLIP_PLANES}>")));
     }
 }

@@ -18,7 +18,7 @@ pub const RECAST: usize = 2;
 pub const SHADE: usize = 3;
 
 /// The storage buffers every stage binds, by binding number: `@group(0) @binding(N) var NAME`
-/// in the WGSL (pinned by `bindings_match_the_wgsl`). The renderer writes its descriptors by
+/// in the WGSL (pinned by `bindings_match_the_wgsl` against naga's reading of the stages). The renderer writes its descriptors by
 /// these names.
 pub const BINDING_NAMES: [&str; 16] = [
     "P",
@@ -216,36 +216,31 @@ mod bindings {
         assert!(include_str!("../../build.rs").contains(&line), "{line}");
     }
 
-    /// Every `@group(0) @binding(N) var<…> NAME` of every shader file has N = the index of
-    /// NAME in [`BINDING_NAMES`], and every name there is declared once.
+    /// The stages' bindings as naga reads them (build.rs) are [`BINDING_NAMES`], each at its
+    /// index, all in group 0.
     #[test]
     fn bindings_match_the_wgsl() {
-        let mut seen = Vec::new();
-        for line in super::SHADER_SOURCES.iter().flat_map(|(_, f)| f.lines()) {
-            let Some(rest) = line.trim().strip_prefix("@group(0) @binding(") else {
-                assert!(!line.contains("@binding("), "unexpected binding: {line}");
-                continue;
-            };
-            let (n, decl) = rest.split_once(')').expect("binding number");
-            let n: u32 = n.parse().expect("a number");
-            let name = decl
-                .split_once('>')
-                .map(|(_, r)| r)
-                .unwrap_or(decl)
-                .trim()
-                .split(':')
-                .next()
-                .expect("a name")
-                .trim_start_matches("var")
-                .trim();
-            assert_eq!(binding_of(name), Some(n), "{line}");
-            seen.push(name.to_string());
+        let wgsl: Vec<(u32, u32, &str)> = super::interface::WGSL_BINDINGS.to_vec();
+        let rust: Vec<(u32, u32, &str)> = BINDING_NAMES
+            .iter()
+            .enumerate()
+            .map(|(b, &name)| (0, b as u32, name))
+            .collect();
+        assert_eq!(wgsl, rust);
+        for &name in &BINDING_NAMES {
+            assert_eq!(
+                binding_of(name).map(|b| BINDING_NAMES[b as usize]),
+                Some(name)
+            );
         }
-        seen.sort();
-        let mut all: Vec<String> = BINDING_NAMES.iter().map(|s| s.to_string()).collect();
-        all.sort();
-        assert_eq!(seen, all);
     }
+}
+
+/// The CPU–GPU interface as naga reads it from the stages (build.rs): the bindings and the
+/// `Params` layout, which the tests pin the Rust side against.
+#[cfg(test)]
+pub(crate) mod interface {
+    include!(concat!(env!("OUT_DIR"), "/shader_interface.rs"));
 }
 
 #[cfg(test)]
