@@ -5,35 +5,50 @@
 // GPU-only, with why. build.rs prepends common.wgsl, interp.wgsl and walk.wgsl to each
 // stage.
 
+// Every member is named and used: each vec3 shares its 16-byte row with a scalar (WGSL aligns
+// a vec3 to 16 bytes). The mode, filter, normals and labels are pipeline constants, not
+// parameters. src/gpu/params.rs mirrors it, pinned against naga's layout.
 struct Params {
-    eye_world: vec4<f32>,
-    eye_index: vec4<f32>,
-    // Camera basis in world space; right and up are pre-scaled by tan(fov/2)·aspect and tan(fov/2).
-    cam_fwd: vec4<f32>,
-    cam_right: vec4<f32>,
-    cam_up: vec4<f32>,
+    // The eye in world and field index space; the camera basis in world space, right and up
+    // pre-scaled by tan(fov/2)·aspect and tan(fov/2).
+    eye_world: vec3<f32>,
+    // Sample spacing of the stepped mode (voxels).
+    step_size: f32,
+    eye_index: vec3<f32>,
+    // The fill pass's edge test: a neighbour's hit farther than this many footprints is an edge.
+    edge_factor: f32,
+    cam_fwd: vec3<f32>,
+    // A pixel's footprint per unit of t (world).
+    footprint: f32,
+    cam_right: vec3<f32>,
+    // 1: the light comes from the eye; 0: from light_dir.
+    headlight: u32,
+    cam_up: vec3<f32>,
+    // Phong material: ambient, diffuse, specular weights and the shininess exponent.
+    ambient: f32,
     // Columns of the world -> field-index linear map.
-    w2i_x: vec4<f32>,
-    w2i_y: vec4<f32>,
-    w2i_z: vec4<f32>,
-    // Field voxels (padded) xyz; w unused.
-    field_dims: vec4<u32>,
-    // Bricks per axis xyz; w = number of pixels.
-    brick_dims: vec4<u32>,
-    // width, height, slots per brick-value binding (BRICK_PARTS > 1), unused (mode and filter
-    // are the pipeline constants MODE, FILTER)
-    image: vec4<u32>,
-    // clipping planes, unused, bits per label index (8 or 16), unused (normals and labels are
-    // the pipeline constants NORMALS, LABELS)
-    flags: vec4<u32>,
-    // step size (voxels), edge factor, pixel footprint per unit t, headlight (1) or fixed light (0)
-    misc: vec4<f32>,
-    light: vec4<f32>,
-    // ambient, diffuse, specular, shininess
-    material: vec4<f32>,
-    colour: vec4<f32>,
-    background: vec4<f32>,
-    // Clipping planes (Q.flags.x of them), keeping n·p <= w: in field index space (n not unit)
+    w2i_x: vec3<f32>,
+    diffuse: f32,
+    w2i_y: vec3<f32>,
+    specular: f32,
+    w2i_z: vec3<f32>,
+    shininess: f32,
+    // Field voxels (padded) and bricks per axis; the image in pixels.
+    field_dims: vec3<u32>,
+    width: u32,
+    brick_dims: vec3<u32>,
+    height: u32,
+    // The fixed light's direction (world), towards the light.
+    light_dir: vec3<f32>,
+    // How many of the clipping planes below are in use.
+    clip_planes: u32,
+    colour: vec3<f32>,
+    // Slots per brick-value binding (BRICK_PARTS > 1).
+    slots_per_part: u32,
+    background: vec3<f32>,
+    // Bits per label index in the label bricks (8 or 16).
+    label_bits: u32,
+    // Clipping planes (clip_planes of them), keeping n·p <= w: in field index space (n not unit)
     // and in world space (n unit, pointing out of the kept side).
     clip_index: array<vec4<f32>, 6>,
     clip_world: array<vec4<f32>, 6>,
@@ -52,7 +67,7 @@ var<private> Q: Params;
 // floats, two per word; each x row two vec4<u32> halves, values 0..=7 and values 4..=11, so that
 // any stencil row lies in one of them (src/field/gpu_layout.rs).
 // A device binds at most maxStorageBufferRange bytes per binding: beyond that the slots are cut
-// into BRICK_PARTS parts of Q.image.z slots each, parts 1.. in brick_values_1..3 (bound to a
+// into BRICK_PARTS parts of Q.slots_per_part slots each, parts 1.. in brick_values_1..3 (bound to a
 // placeholder when unused).
 @group(0) @binding(2) var<storage, read> brick_values: array<vec4<u32>>;
 @group(0) @binding(13) var<storage, read> brick_values_1: array<vec4<u32>>;
@@ -119,25 +134,25 @@ override BRICK_PARTS: u32 = 1u;
 // ---- camera -------------------------------------------------------------------------------
 
 fn ray_dir(x: u32, y: u32) -> vec3<f32> {
-    let w = f32(Q.image.x);
-    let h = f32(Q.image.y);
+    let w = f32(Q.width);
+    let h = f32(Q.height);
     let sx = 2.0 * (f32(x) + 0.5) / w - 1.0;
     let sy = 1.0 - 2.0 * (f32(y) + 0.5) / h;
-    return normalize(Q.cam_fwd.xyz + Q.cam_right.xyz * sx + Q.cam_up.xyz * sy);
+    return normalize(Q.cam_fwd + Q.cam_right * sx + Q.cam_up * sy);
 }
 
 fn to_index_vector(v: vec3<f32>) -> vec3<f32> {
-    return Q.w2i_x.xyz * v.x + Q.w2i_y.xyz * v.y + Q.w2i_z.xyz * v.z;
+    return Q.w2i_x * v.x + Q.w2i_y * v.y + Q.w2i_z * v.z;
 }
 
 fn to_index_point(p: vec3<f32>) -> vec3<f32> {
-    return Q.eye_index.xyz + to_index_vector(p - Q.eye_world.xyz);
+    return Q.eye_index + to_index_vector(p - Q.eye_world);
 }
 
 // ---- field access -------------------------------------------------------------------------
 
 fn cell_dims() -> vec3<u32> {
-    return Q.field_dims.xyz - vec3<u32>(1u);
+    return Q.field_dims - vec3<u32>(1u);
 }
 
 fn brick_slot(cell: vec3<u32>) -> u32 {
@@ -161,7 +176,7 @@ fn brick_word(slot: u32, w: u32) -> vec4<u32> {
     if BRICK_PARTS == 1u {
         return brick_values[slot * (BRICK_WORDS / 4u) + w];
     }
-    let per = Q.image.z;
+    let per = Q.slots_per_part;
     let i = (slot % per) * (BRICK_WORDS / 4u) + w;
     switch slot / per {
         case 0u: { return brick_values[i]; }

@@ -25,7 +25,7 @@ fn checker_interpolate(x: u32, y: u32, edges: bool) -> vec4<f32> {
     }
     let mean = (a.xyz * hit.x + b.xyz * hit.y + c.xyz * hit.z + d.xyz * hit.w) / n;
     if edges {
-        let far = Q.misc.y * 2.0 * footprint(length(mean - Q.eye_world.xyz));
+        let far = Q.edge_factor * 2.0 * footprint(length(mean - Q.eye_world));
         let spread = max(max(max(hit_distance(a, b), hit_distance(a, c)), max(hit_distance(a, d), hit_distance(b, c))),
                          max(hit_distance(b, d), hit_distance(c, d)));
         if misses > 0.0 || spread > far {
@@ -45,7 +45,7 @@ fn catmull_rom(s: f32) -> vec4<f32> {
 
 // Pass 1's stored point of the block centre at block column px, row py (pixel coordinates).
 fn centre_point(px: u32, py: u32) -> vec4<f32> {
-    return points[px + Q.image.x * py];
+    return points[px + Q.width * py];
 }
 
 fn continuous(a: vec4<f32>, b: vec4<f32>, far: f32) -> bool {
@@ -62,8 +62,8 @@ fn weighted_row(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>, w: vec4<
 }
 
 fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
-    let w = Q.image.x;
-    let h = Q.image.y;
+    let w = Q.width;
+    let h = Q.height;
     let nbx = i32((w + 2u) / 3u);
     let nby = i32((h + 2u) / 3u);
     let fx = (f32(x) - 1.0) / 3.0;
@@ -93,7 +93,7 @@ fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
         return vec4<f32>(0.0, 0.0, 0.0, 2.0);
     }
     let mean = (g11.xyz + g21.xyz + g12.xyz + g22.xyz) * 0.25;
-    let far = Q.misc.y * 3.0 * footprint(length(mean - Q.eye_world.xyz));
+    let far = Q.edge_factor * 3.0 * footprint(length(mean - Q.eye_world));
     if !(continuous(g11, g21, far) && continuous(g12, g22, far) && continuous(g11, g12, far)
         && continuous(g21, g22, far)) {
         return vec4<f32>(0.0, 0.0, 0.0, 2.0);
@@ -129,10 +129,10 @@ fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     Q = P;
-    if id.x >= Q.image.x || id.y >= Q.image.y {
+    if id.x >= Q.width || id.y >= Q.height {
         return;
     }
-    let i = id.x + Q.image.x * id.y;
+    let i = id.x + Q.width * id.y;
     if hits[i] != NOT_CAST {
         return;
     }
@@ -145,8 +145,8 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     if fill.w == 1.0 {
         // Onto this pixel's own ray.
         let d = ray_dir(id.x, id.y);
-        let tt = dot(fill.xyz - Q.eye_world.xyz, d);
-        points[i] = vec4<f32>(Q.eye_world.xyz + d * tt, 1.0);
+        let tt = dot(fill.xyz - Q.eye_world, d);
+        points[i] = vec4<f32>(Q.eye_world + d * tt, 1.0);
     } else if fill.w == 0.0 {
         points[i] = vec4<f32>(0.0);
     } else {

@@ -11,13 +11,13 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     if mode == MODE_HIT_INTERP || mode == MODE_HIT_INTERP_EDGES {
         x = 2u * id.x + (id.y & 1u);
     } else if mode == MODE_COARSE3 {
-        if id.x >= (Q.image.x + 2u) / 3u || id.y >= (Q.image.y + 2u) / 3u {
+        if id.x >= (Q.width + 2u) / 3u || id.y >= (Q.height + 2u) / 3u {
             return;
         }
-        x = block_centre(id.x, Q.image.x);
-        y = block_centre(id.y, Q.image.y);
+        x = block_centre(id.x, Q.width);
+        y = block_centre(id.y, Q.height);
     }
-    if x >= Q.image.x || y >= Q.image.y {
+    if x >= Q.width || y >= Q.height {
         return;
     }
     cast_and_store(x, y);

@@ -7,5 +7,5 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
         return;
     }
     let i = recast_list[id.x];
-    cast_and_store(i % Q.image.x, i / Q.image.x);
+    cast_and_store(i % Q.width, i / Q.width);
 }

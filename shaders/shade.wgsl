@@ -2,7 +2,7 @@
 // CPU twins: image_space_normal, gradient_normal, hit_label in src/cpu/pass2.rs; shade in
 // src/render/shading.rs; label_rule in src/field/labels.rs.
 
-// Labels (LABELS): per stored brick the palette indices of its APRON³ voxels, Q.flags.z
+// Labels (LABELS): per stored brick the palette indices of its APRON³ voxels, Q.label_bits
 // (8 or 16) bits each, packed into u32s (src/field/gpu_layout.rs, LabelBricks); and the colour
 // of each palette index (index 0: a hit with no selected voxel around it).
 @group(0) @binding(11) var<storage, read> label_bricks: array<u32>;
@@ -16,7 +16,7 @@ fn brick_label(slot: u32, cell: vec3<u32>, v: vec3<i32>) -> u32 {
         return 0u;
     }
     let q = u32(d.x) + APRON * (u32(d.y) + APRON * u32(d.z));
-    let bits = Q.flags.z;
+    let bits = Q.label_bits;
     let per_word = 32u / bits;
     let words = (APRON_VOXELS * bits + 31u) / 32u;
     let w = label_bricks[slot * words + q / per_word];
@@ -110,7 +110,7 @@ fn cap_plane(p: vec3<f32>, value: f32, tolerance: f32) -> i32 {
     }
     var best = -1;
     var best_d = tolerance;
-    for (var k = 0u; k < Q.flags.x; k += 1u) {
+    for (var k = 0u; k < Q.clip_planes; k += 1u) {
         let pl = Q.clip_world[k];
         let dist = abs(dot(pl.xyz, p) - pl.w);
         if dist <= best_d {
@@ -123,8 +123,8 @@ fn cap_plane(p: vec3<f32>, value: f32, tolerance: f32) -> i32 {
 
 // Written without arrays or loops over the neighbours (lavapipe runs those per lane).
 fn image_space_normal(x: u32, y: u32, dir: vec3<f32>, fp: f32) -> vec3<f32> {
-    let p0 = points[x + Q.image.x * y].xyz;
-    let far = Q.misc.y * fp;
+    let p0 = points[x + Q.width * y].xyz;
+    let far = Q.edge_factor * fp;
     let near = 1e-3 * fp;
     // Right, up (y - 1), left, down, in the order the corners pair them.
     let n0 = neighbour_offset(i32(x) + 1, i32(y), p0, near, far);
@@ -142,7 +142,7 @@ fn image_space_normal(x: u32, y: u32, dir: vec3<f32>, fp: f32) -> vec3<f32> {
 fn gradient_normal(h: HitGradient, dir: vec3<f32>) -> vec3<f32> {
     // World normal = (world->index linear)ᵀ · index gradient.
     let g = h.g;
-    let n = vec3<f32>(dot(Q.w2i_x.xyz, g), dot(Q.w2i_y.xyz, g), dot(Q.w2i_z.xyz, g));
+    let n = vec3<f32>(dot(Q.w2i_x, g), dot(Q.w2i_y, g), dot(Q.w2i_z, g));
     if (h.slot & EMPTY) != 0u || length(n) == 0.0 {
         return -dir;
     }
@@ -158,47 +158,47 @@ fn shade(n_in: vec3<f32>, dir: vec3<f32>, base: vec3<f32>) -> vec3<f32> {
     let v = -dir;
     let n = select(n_in, -n_in, dot(n_in, v) < 0.0);
     var l = v;
-    if Q.misc.w == 0.0 {
-        l = normalize(Q.light.xyz);
+    if Q.headlight == 0u {
+        l = normalize(Q.light_dir);
     }
     let diff = max(dot(n, l), 0.0);
     let r = 2.0 * dot(n, l) * n - l;
     var spec = 0.0;
     if diff > 0.0 {
-        spec = pow(max(dot(r, v), 0.0), Q.material.w);
+        spec = pow(max(dot(r, v), 0.0), Q.shininess);
     }
-    return base * (Q.material.x + Q.material.y * diff) + vec3<f32>(Q.material.z * spec);
+    return base * (Q.ambient + Q.diffuse * diff) + vec3<f32>(Q.specular * spec);
 }
 
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     Q = P;
-    if id.x >= Q.image.x || id.y >= Q.image.y {
+    if id.x >= Q.width || id.y >= Q.height {
         return;
     }
-    let i = id.x + Q.image.x * id.y;
+    let i = id.x + Q.width * id.y;
     let p = points[i];
     if p.w == 0.0 {
         normals[i] = vec4<f32>(0.0);
-        rgba[i] = pack_colour(Q.background.xyz);
+        rgba[i] = pack_colour(Q.background);
         return;
     }
     let dir = ray_dir(id.x, id.y);
     var n = vec3<f32>(0.0);
     if NORMALS == NORMALS_IMAGE {
-        n = image_space_normal(id.x, id.y, dir, footprint(length(p.xyz - Q.eye_world.xyz)));
+        n = image_space_normal(id.x, id.y, dir, footprint(length(p.xyz - Q.eye_world)));
     }
     // The gradient once, for the normal (gradient normals, or image-space ones that found no
     // usable neighbours) and for the label.
     var h: HitGradient;
     h.slot = EMPTY;
-    let clipped = Q.flags.x > 0u;
+    let clipped = Q.clip_planes > 0u;
     if LABELS || clipped || length(n) == 0.0 {
         h = hit_gradient(p.xyz);
     }
     var cap = -1;
     if clipped {
-        let fp = footprint(length(p.xyz - Q.eye_world.xyz));
+        let fp = footprint(length(p.xyz - Q.eye_world));
         cap = cap_plane(p.xyz, h.value, CAP_TOLERANCE * fp);
     }
     // The label rule's outward normal: the gradient's, or for a cap half a voxel further
@@ -213,7 +213,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     } else if length(n) == 0.0 {
         n = gradient_normal(h, dir);
     }
-    var base = Q.colour.xyz;
+    var base = Q.colour;
     var label = 0u;
     if LABELS {
         label = hit_label(h, label_n);

@@ -122,7 +122,7 @@ fn clip_interval(o: vec3<f32>, d: vec3<f32>, t0: f32, t1: f32) -> vec3<f32> {
     var lo = t0;
     var hi = t1;
     var entered = 0.0;
-    for (var k = 0u; k < Q.flags.x; k += 1u) {
+    for (var k = 0u; k < Q.clip_planes; k += 1u) {
         let pl = Q.clip_index[k];
         let s = pl.w - dot(pl.xyz, o);
         let v = dot(pl.xyz, d);
@@ -146,7 +146,7 @@ fn clip_interval(o: vec3<f32>, d: vec3<f32>, t0: f32, t1: f32) -> vec3<f32> {
 fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     atomicAdd(&counters[COUNTER_RAYS], 1u);
     let cd = vec3<i32>(cell_dims());
-    let boxed = clip_to_box(o, d, vec3<f32>(Q.field_dims.xyz - vec3<u32>(1u)));
+    let boxed = clip_to_box(o, d, vec3<f32>(Q.field_dims - vec3<u32>(1u)));
     if boxed.x > boxed.y {
         return MISS;
     }
@@ -163,10 +163,10 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     }
     let step_mode = MODE == MODE_STEP;
     var steps = Steps(-1.0, 0.0, MISS, 0u);
-    let dt = Q.misc.x / length(d);
+    let dt = Q.step_size / length(d);
     var evals = 0u;
     var cands = 0u;
-    let bhi = vec3<i32>(Q.brick_dims.xyz) - vec3<i32>(1);
+    let bhi = vec3<i32>(Q.brick_dims) - vec3<i32>(1);
     var bw = walk_start(o, d, t0, f32(BRICK), vec3<i32>(0), bhi);
     var cw = bw;
     var in_brick = false;
@@ -267,7 +267,7 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
 }
 
 fn cast_pixel(x: u32, y: u32) -> f32 {
-    return cast_ray(Q.eye_index.xyz, to_index_vector(ray_dir(x, y)));
+    return cast_ray(Q.eye_index, to_index_vector(ray_dir(x, y)));
 }
 
 fn block_centre(b: u32, n: u32) -> u32 {
@@ -277,12 +277,12 @@ fn block_centre(b: u32, n: u32) -> u32 {
 const RECAST_GROUP: u32 = 64u;
 
 fn world_point(x: u32, y: u32, t: f32) -> vec3<f32> {
-    return Q.eye_world.xyz + ray_dir(x, y) * t;
+    return Q.eye_world + ray_dir(x, y) * t;
 }
 
 // Cast pixel (x, y) and store its pass-1 result and its world hit point.
 fn cast_and_store(x: u32, y: u32) {
-    let i = x + Q.image.x * y;
+    let i = x + Q.width * y;
     let t = cast_pixel(x, y);
     hits[i] = t;
     if t >= 0.0 {
@@ -295,13 +295,13 @@ fn cast_and_store(x: u32, y: u32) {
 // The stored point of pixel (xx, yy), as the fill and shade passes read their neighbours:
 // w = 1 hit, 0 miss, -1 outside the image.
 fn neighbour_point(xx: i32, yy: i32) -> vec4<f32> {
-    let inside = xx >= 0 && yy >= 0 && xx < i32(Q.image.x) && yy < i32(Q.image.y);
-    let cx = u32(clamp(xx, 0, i32(Q.image.x) - 1));
-    let cy = u32(clamp(yy, 0, i32(Q.image.y) - 1));
-    let q = points[cx + Q.image.x * cy];
+    let inside = xx >= 0 && yy >= 0 && xx < i32(Q.width) && yy < i32(Q.height);
+    let cx = u32(clamp(xx, 0, i32(Q.width) - 1));
+    let cy = u32(clamp(yy, 0, i32(Q.height) - 1));
+    let q = points[cx + Q.width * cy];
     return vec4<f32>(q.xyz, select(-1.0, select(0.0, 1.0, q.w > 0.0), inside));
 }
 
 fn footprint(t: f32) -> f32 {
-    return t * Q.misc.z;
+    return t * Q.footprint;
 }

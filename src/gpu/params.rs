@@ -1,5 +1,6 @@
-//! The per-frame parameter block of `shaders/common.wgsl` (`Params`), 29 vec4s (the same layout
-//! in std140 and std430). It is bound as a read-only storage buffer, not a uniform buffer:
+//! The per-frame parameter block of `shaders/common.wgsl` (`Params`): 25 rows of 16 bytes, 13 of
+//! them a vector of three and a named scalar, then the clipping planes (the same layout in
+//! std140 and std430; pinned against naga's layout by a test). It is bound as a read-only storage buffer, not a uniform buffer:
 //! lavapipe (Mesa 22.3) inlines uniform-buffer values into the shaders and keeps a compiled
 //! variant per set of values, so a uniform block that changes every frame made memory grow by
 //! about 1.3 MiB per dispatch (measured; see BENCHMARKS.md).
@@ -10,28 +11,54 @@ use glam::{DMat4, DVec3};
 #[repr(C)]
 #[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Params {
-    pub eye_world: [f32; 4],
-    pub eye_index: [f32; 4],
-    pub cam_fwd: [f32; 4],
-    pub cam_right: [f32; 4],
-    pub cam_up: [f32; 4],
-    pub w2i_x: [f32; 4],
-    pub w2i_y: [f32; 4],
-    pub w2i_z: [f32; 4],
-    pub field_dims: [u32; 4],
-    pub brick_dims: [u32; 4],
-    /// Width, height, slots per brick-value binding (`BRICK_PARTS` > 1), unused.
-    pub image: [u32; 4],
-    pub flags: [u32; 4],
-    pub misc: [f32; 4],
-    pub light: [f32; 4],
-    pub material: [f32; 4],
-    pub colour: [f32; 4],
-    pub background: [f32; 4],
-    /// The clipping planes in index space (normal xyz, offset; `flags[0]` of them) and in world
-    /// space (unit normal, offset), for the cast and the caps.
+    pub eye_world: [f32; 3],
+    /// Sample spacing of the stepped mode (voxels).
+    pub step_size: f32,
+    pub eye_index: [f32; 3],
+    /// The fill pass's edge test (`render::EDGE_FACTOR`).
+    pub edge_factor: f32,
+    pub cam_fwd: [f32; 3],
+    /// A pixel's footprint per unit of t (world).
+    pub footprint: f32,
+    /// Pre-scaled by tan(fov/2)·aspect.
+    pub cam_right: [f32; 3],
+    /// 1: the light comes from the eye; 0: from `light_dir`.
+    pub headlight: u32,
+    /// Pre-scaled by tan(fov/2).
+    pub cam_up: [f32; 3],
+    pub ambient: f32,
+    /// Columns of the world → field-index linear map.
+    pub w2i_x: [f32; 3],
+    pub diffuse: f32,
+    pub w2i_y: [f32; 3],
+    pub specular: f32,
+    pub w2i_z: [f32; 3],
+    pub shininess: f32,
+    pub field_dims: [u32; 3],
+    pub width: u32,
+    pub brick_dims: [u32; 3],
+    pub height: u32,
+    pub light_dir: [f32; 3],
+    /// How many of the clipping planes are in use.
+    pub clip_planes: u32,
+    pub colour: [f32; 3],
+    /// Slots per brick-value binding (`BRICK_PARTS` > 1; set by the renderer).
+    pub slots_per_part: u32,
+    pub background: [f32; 3],
+    /// Bits per label index in the label bricks (set by the renderer).
+    pub label_bits: u32,
+    /// The clipping planes in index space (normal xyz, offset; `clip_planes` of them) and in
+    /// world space (unit normal, offset), for the cast and the caps.
     pub clip_index: [[f32; 4]; MAX_CLIP_PLANES],
     pub clip_world: [[f32; 4]; MAX_CLIP_PLANES],
+}
+
+fn v3(v: DVec3) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+fn u3(v: [usize; 3]) -> [u32; 3] {
+    v.map(|x| x as u32)
 }
 
 fn v4(v: DVec3, w: f32) -> [f32; 4] {
@@ -59,55 +86,32 @@ impl Params {
             clip_world[k] = v4(p.normal, p.offset as f32);
         }
         Params {
-            eye_world: v4(cam.eye, 1.0),
-            eye_index: v4(world_to_index.transform_point3(cam.eye), 1.0),
-            cam_fwd: v4(fwd, 0.0),
-            cam_right: v4(right * tan * aspect, 0.0),
-            cam_up: v4(up * tan, 0.0),
-            w2i_x: v4(lin.x_axis, 0.0),
-            w2i_y: v4(lin.y_axis, 0.0),
-            w2i_z: v4(lin.z_axis, 0.0),
-            field_dims: [
-                field_dims[0] as u32,
-                field_dims[1] as u32,
-                field_dims[2] as u32,
-                0,
-            ],
-            brick_dims: [
-                brick_dims[0] as u32,
-                brick_dims[1] as u32,
-                brick_dims[2] as u32,
-                (s.width * s.height) as u32,
-            ],
-            // The mode, filter, normals and labels are pipeline constants (shaders.rs), not
-            // parameters.
-            image: [s.width as u32, s.height as u32, 0, 0],
-            flags: [s.clip.len().min(MAX_CLIP_PLANES) as u32, 0, 0, 0],
-            misc: [
-                s.step_size as f32,
-                crate::render::EDGE_FACTOR as f32,
-                (2.0 * tan / s.height as f64) as f32,
-                if sh.light_dir.is_none() { 1.0 } else { 0.0 },
-            ],
-            light: v4(sh.light_dir.unwrap_or(DVec3::Z), 0.0),
-            material: [
-                sh.ambient as f32,
-                sh.diffuse as f32,
-                sh.specular as f32,
-                sh.shininess as f32,
-            ],
-            colour: [
-                sh.colour[0] as f32,
-                sh.colour[1] as f32,
-                sh.colour[2] as f32,
-                1.0,
-            ],
-            background: [
-                sh.background[0] as f32,
-                sh.background[1] as f32,
-                sh.background[2] as f32,
-                1.0,
-            ],
+            eye_world: v3(cam.eye),
+            step_size: s.step_size as f32,
+            eye_index: v3(world_to_index.transform_point3(cam.eye)),
+            edge_factor: crate::render::EDGE_FACTOR as f32,
+            cam_fwd: v3(fwd),
+            footprint: (2.0 * tan / s.height as f64) as f32,
+            cam_right: v3(right * tan * aspect),
+            headlight: u32::from(sh.light_dir.is_none()),
+            cam_up: v3(up * tan),
+            ambient: sh.ambient as f32,
+            w2i_x: v3(lin.x_axis),
+            diffuse: sh.diffuse as f32,
+            w2i_y: v3(lin.y_axis),
+            specular: sh.specular as f32,
+            w2i_z: v3(lin.z_axis),
+            shininess: sh.shininess as f32,
+            field_dims: u3(field_dims),
+            width: s.width as u32,
+            brick_dims: u3(brick_dims),
+            height: s.height as u32,
+            light_dir: v3(sh.light_dir.unwrap_or(DVec3::Z)),
+            clip_planes: s.clip.len().min(MAX_CLIP_PLANES) as u32,
+            colour: sh.colour.map(|c| c as f32),
+            slots_per_part: 0,
+            background: sh.background.map(|c| c as f32),
+            label_bits: 0,
             clip_index,
             clip_world,
         }
@@ -130,8 +134,33 @@ mod tests {
     #[test]
     fn the_layout_is_the_wgsl_one() {
         let rust = members!(
-            eye_world, eye_index, cam_fwd, cam_right, cam_up, w2i_x, w2i_y, w2i_z, field_dims,
-            brick_dims, image, flags, misc, light, material, colour, background, clip_index,
+            eye_world,
+            step_size,
+            eye_index,
+            edge_factor,
+            cam_fwd,
+            footprint,
+            cam_right,
+            headlight,
+            cam_up,
+            ambient,
+            w2i_x,
+            diffuse,
+            w2i_y,
+            specular,
+            w2i_z,
+            shininess,
+            field_dims,
+            width,
+            brick_dims,
+            height,
+            light_dir,
+            clip_planes,
+            colour,
+            slots_per_part,
+            background,
+            label_bits,
+            clip_index,
             clip_world,
         );
         assert_eq!(

@@ -488,13 +488,8 @@ fn the_stencil_reads_match_their_cpu_twin() {
     let field = Field::from_values([n, n, n], &values, DMat4::IDENTITY, FieldKind::Binary);
     let layout = BrickLayout::new(&field);
     let mut params: super::params::Params = bytemuck::Zeroable::zeroed();
-    params.field_dims = [n as u32, n as u32, n as u32, 0];
-    params.brick_dims = [
-        layout.brick_dims[0] as u32,
-        layout.brick_dims[1] as u32,
-        layout.brick_dims[2] as u32,
-        0,
-    ];
+    params.field_dims = [n as u32; 3];
+    params.brick_dims = layout.brick_dims.map(|b| b as u32);
     let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
     let mut buffers = [
         Buffer::with_data(&ctx, "params", bytemuck::bytes_of(&params), usage).expect("params"),

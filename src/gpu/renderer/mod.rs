@@ -356,9 +356,9 @@ impl GpuRenderer {
         let f = &self.field;
         let mut params = Params::new(s, &f.world_to_index, f.field_dims, f.brick_dims);
         if f.label_values.is_some() {
-            params.flags[2] = f.label_bits;
+            params.label_bits = f.label_bits;
         }
-        params.image[2] = f.slots_per_part;
+        params.slots_per_part = f.slots_per_part;
         self.params_buffer.write(bytemuck::bytes_of(&params))?;
         let key = VariantKey {
             brick_parts: f.brick_parts,
