@@ -1,7 +1,10 @@
 //! Compiles each shader stage (the shared files of [`SHARED`], then shaders/STAGE.wgsl) to SPIR-V
 //! with naga, once per combination of the pipeline constants the stage depends on (`override
 //! MODE`, `FILTER`, `NORMALS`, `LABELS`, `BRICK_PARTS` in common.wgsl), and writes the table of
-//! variants that src/gpu/shaders.rs includes. A shader error fails the build with naga's message.
+//! variants that src/gpu/shaders.rs includes; also the CPU–GPU interface as naga reads it
+//! (`shader_interface.rs`: the bindings and the `Params` layout, which src/gpu's tests pin the
+//! Rust side against) and the test kernels of shaders/twins.wgsl (`twins.spv`). A shader error
+//! fails the build with naga's message.
 //!
 //! Why variants and not one module with runtime flags: lavapipe (Mesa 22.3) runs both sides of
 //! every branch whose condition is not a compile-time constant, masking the lanes, so an unused

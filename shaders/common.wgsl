@@ -1,8 +1,8 @@
 // Shared by every pass: parameters, bindings, constants, the camera and field access (the
 // interpolants and root finding are in interp.wgsl, the traversal in walk.wgsl). A function with a
-// CPU twin has its name (src/cpu, src/interp, src/field, src/render); the test in
-// src/gpu/shaders.rs lists every shader function as a twin, with the file of the twin, or as
-// GPU-only, with why. build.rs prepends common.wgsl, interp.wgsl and walk.wgsl to each
+// CPU twin has its name (src/cpu, src/interp, src/field, src/render); src/gpu/twin_list.rs lists
+// every shader function as a twin (with the file of the twin, where both run on the same cases
+// and what differs on purpose) or as GPU-only, with why. build.rs prepends common.wgsl, interp.wgsl and walk.wgsl to each
 // stage.
 
 // Every member is named and used: each vec3 shares its 16-byte row with a scalar (WGSL aligns

@@ -11,6 +11,8 @@ mod renderer;
 mod shaders;
 #[cfg(test)]
 mod twin_kernels;
+#[cfg(test)]
+mod twin_list;
 
 pub use buffer::Buffer;
 pub use context::{list_devices, DeviceInfo, GpuContext, GpuOptions, Presentation, WindowHandles};
