@@ -222,9 +222,9 @@ struct PolyCase {
     filter: Filter,
 }
 
-/// Cells a surface crosses as the renderers meet them: the distance to a sphere or a plane
-/// through the cell or near it (in the field's units, a few voxels of curvature radius) with a
-/// little noise, or pure noise; the sign chosen so the segment starts outside (the renderers
+/// Cells a surface crosses as the renderers meet them: the distance to a sphere (radius 1–6
+/// voxels) or a plane through the cell or within half a voxel of it, with no, a little or much
+/// noise (0, 0.02, 0.3 voxel); the sign chosen so the segment starts outside (the renderers
 /// multiply by the side sign first).
 fn poly_cases(n: usize) -> Vec<PolyCase> {
     let mut r = Cases(7);
