@@ -247,17 +247,38 @@ pub(crate) mod interface {
 mod codes {
     use super::*;
 
-    /// The value of `const NAME: u32 = Nu;` in common.wgsl.
-    fn wgsl_code(name: &str) -> u32 {
+    /// The value of `const NAME: TYPE = VALUE;` in common.wgsl (a `u` suffix dropped).
+    fn wgsl_const<T: std::str::FromStr>(name: &str, ty: &str) -> T {
         let common = SHADER_SOURCES[0].1;
         let line = common
             .lines()
-            .find(|l| l.starts_with(&format!("const {name}: u32 = ")))
-            .unwrap_or_else(|| panic!("no const {name} in common.wgsl"));
+            .find(|l| l.starts_with(&format!("const {name}: {ty} = ")))
+            .unwrap_or_else(|| panic!("no const {name}: {ty} in common.wgsl"));
         line.rsplit("= ")
             .next()
-            .and_then(|v| v.trim_end_matches("u;").parse().ok())
+            .and_then(|v| v.trim_end_matches(';').trim_end_matches('u').parse().ok())
             .unwrap_or_else(|| panic!("{line}"))
+    }
+
+    fn wgsl_code(name: &str) -> u32 {
+        wgsl_const(name, "u32")
+    }
+
+    /// The clipping caps' constants and the plane arrays' length agree with the render module.
+    #[test]
+    fn shared_constants_match() {
+        assert_eq!(
+            wgsl_const::<f64>("CAP_DEPTH", "f32"),
+            crate::render::CAP_DEPTH
+        );
+        assert_eq!(
+            wgsl_const::<f64>("CAP_TOLERANCE", "f32"),
+            crate::render::CAP_TOLERANCE
+        );
+        assert!(SHADER_SOURCES[0].1.contains(&format!(
+            "array<vec4<f32>, {}>",
+            crate::render::MAX_CLIP_PLANES
+        )));
     }
 
     /// Mode, filter and normal codes and the counters' indices, declared on both sides, agree;

@@ -333,24 +333,3 @@ fn the_kernel_twins_are_run_on_both_sides() {
     assert!(TWINS.iter().filter(|t| t.run_by == KERNEL).count() >= 8);
     assert!(TWINS.iter().all(|t| !t.run_by.is_empty()));
 }
-
-#[test]
-fn shared_constants_match() {
-    let common = SHADERS[0];
-    let value = |name: &str| -> f64 {
-        let line = common
-            .lines()
-            .find(|l| l.starts_with(&format!("const {name}: f32 = ")))
-            .unwrap_or_else(|| panic!("no const {name} in common.wgsl"));
-        line.rsplit("= ")
-            .next()
-            .and_then(|v| v.trim_end_matches(';').parse().ok())
-            .unwrap_or_else(|| panic!("{line}"))
-    };
-    assert_eq!(value("CAP_DEPTH"), crate::render::CAP_DEPTH);
-    assert_eq!(value("CAP_TOLERANCE"), crate::render::CAP_TOLERANCE);
-    assert!(common.contains(&format!(
-        "array<vec4<f32>, {}>",
-        crate::render::MAX_CLIP_PLANES
-    )));
-}
