@@ -277,6 +277,18 @@ impl Band {
         out
     }
 
+    /// Move the last solution `f` as the boundary values moved from `before` to `now` (both
+    /// from [`Band::shifted`]): each unknown by the change of its own distance-plus-shift
+    /// value. A new shift then moves the whole band at once (a constant has no Laplacian)
+    /// instead of diffusing in from the rim through the next solve's capped iterations, and
+    /// a moved zero set moves the unknowns near it.
+    pub(super) fn move_start(&self, f: &mut [f64], now: &[f64], before: &[f64]) {
+        let nu = self.n_unknown;
+        f.par_iter_mut()
+            .zip(now[..nu].par_iter().zip(&before[..nu]))
+            .for_each(|(x, (now, was))| *x += now - was);
+    }
+
     /// Aitken's extrapolation of the rim from its last three rounds `[a, b, c]` (fixed voxels,
     /// `c` the latest, which `fixed` holds): where the changes `b − a` and `c − b` have the same
     /// sign, `c + (c − b) r/(1 − r)` with `r` their ratio capped at `max_ratio`; with the mask's

@@ -42,7 +42,8 @@
 //!   `boundary::sample_distance`) plus one constant `C` (twice `C` on the
 //!   fixed ridge voxels inside thin structures, where the rim's shift alone moves the surface
 //!   only weakly: `boundary::RIDGE_SHIFT_GAIN`), and the QP is solved again from the last
-//!   solution. `C` integrates the volume error, `C += κ (V − N)/A` (V: the
+//!   solution, each unknown moved by the change of its own distance-plus-shift value (so a
+//!   new shift does not have to diffuse in from the rim through capped iterations). `C` integrates the volume error, `C += κ (V − N)/A` (V: the
 //!   enclosed volume measured along the grid lines through the interpolant's crossings, N: the
 //!   inside voxel count, A: the surface area, κ = [`VOLUME_GAIN`]), within ±[`MAX_SHIFT`]. It
 //!   accumulates because the boundary moves the surface only weakly (a fresh shift per round
@@ -411,7 +412,8 @@ fn solve_field(
                 nearest = band.nearest_samples(&samples, Some(&nearest));
             }
             dist = band.signed_distances(&samples, &nearest);
-            fixed = band.shifted(&dist, shift, m);
+            let before = std::mem::replace(&mut fixed, band.shifted(&dist, shift, m));
+            band.move_start(&mut f, &fixed, &before);
             if opts.extrapolation > 0.0 {
                 history.push(fixed[band.n_unknown..].to_vec());
                 if history.len() > 3 {

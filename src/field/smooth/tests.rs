@@ -181,6 +181,44 @@ fn solver_keeps_the_constraints_and_reaches_the_optimum() {
 }
 
 #[test]
+fn a_new_shift_moves_the_start_with_it() {
+    // A wall's solution moved by a change of the shift starts the shifted problem far nearer
+    // its optimum than the solution left where it was (not at it: the voxels at their bound
+    // beside the volume's border stay there).
+    let m = wall();
+    let (_, band, d) = face_distances(&m);
+    let margin = DEFAULT_MARGIN;
+    let fixed = band.shifted(&d, 0.0, margin);
+    let mut f = fixed[..band.n_unknown].to_vec();
+    solve(&band, &fixed, &mut f, margin, 1e-10, 20_000, &NoProgress).unwrap();
+    let shifted = band.shifted(&d, 0.1, margin);
+    let mut moved = f.clone();
+    band.move_start(&mut moved, &shifted, &fixed);
+    // The energy of a start (projected onto the constraints) above the optimum's.
+    let mut optimum = f.clone();
+    let best = solve(
+        &band,
+        &shifted,
+        &mut optimum,
+        margin,
+        1e-10,
+        20_000,
+        &NoProgress,
+    )
+    .unwrap()
+    .energy;
+    let excess = |mut f: Vec<f64>| {
+        solve(&band, &shifted, &mut f, margin, 1.0, 0, &NoProgress)
+            .unwrap()
+            .initial_energy
+            - best
+    };
+    let (moved, kept) = (excess(moved), excess(f));
+    assert!(kept > 1.0, "{kept}");
+    assert!(moved < 0.25 * kept, "moved {moved}, kept {kept}");
+}
+
+#[test]
 fn thin_plates_are_thin_and_spheres_are_not() {
     let plate = pad_mask(
         &Mask::from_fn([20, 20, 9], DMat4::IDENTITY, |i, j, k| {
