@@ -9,13 +9,15 @@
 //! egui side panel), `watch` (the file followed on disk). The `Running` state is declared here
 //! and its methods are split by concern: `setup` (the start), `schedule` (which frame when),
 //! `scene_jobs` (the volume, its fields and the jobs' results), `ui` (shortcuts and panel
-//! requests), `redraw` (window events and a frame), `screenshot`, `automation` (`--frames`).
+//! requests; the shortcuts' one table is `keys`), `redraw` (window events and a frame),
+//! `screenshot`, `automation` (`--frames`).
 
 mod automation;
 pub mod clip_panel;
 pub mod controls;
 mod display;
 pub mod jobs;
+pub mod keys;
 pub mod panel;
 mod present;
 mod redraw;
@@ -33,8 +35,8 @@ use crate::field::FieldLabels;
 use crate::gpu::{GpuContext, GpuOptions, GpuRenderer, WindowHandles};
 use crate::render::{write_png, Camera, RenderSettings, Renderer};
 use crate::volume::{LabelSet, Mask, MaskRule, VolumeInfo};
-use anyhow::{anyhow, Context, Result};
-use controls::{Motion, Navigation, ViewCamera};
+use anyhow::{anyhow, Result};
+use controls::{Navigation, ViewCamera};
 use display::DisplayImage;
 use glam::DVec3;
 use jobs::{Event, Jobs};
@@ -42,6 +44,7 @@ use panel::{Controls, FieldChoice, Readout};
 use present::{NotReady, Presenter};
 use raw_window_handle::{HasDisplayHandle, HasWindowHandle};
 use refine::{Quality, Refinement};
+use schedule::LatestRender;
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -210,12 +213,10 @@ struct Running {
     version: u64,
     last_change: Instant,
     motion_last: Instant,
-    submitted: Option<FrameKey>,
-    /// A finished render waiting to be copied into the display image.
-    pending_upload: Option<FrameKey>,
+    latest: LatestRender,
+    /// What the display image shows (the latest render's key once it is copied there).
     on_screen: Option<FrameKey>,
     pass_ms: Vec<(&'static str, f64)>,
-    submit_time: Option<Instant>,
     /// The image area of the last frame, in physical pixels.
     view_px: (u32, u32),
     presents: VecDeque<Instant>,

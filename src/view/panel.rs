@@ -82,19 +82,6 @@ impl UpAxis {
     }
 }
 
-pub const SHORTCUTS: &[(&str, &str)] = &[
-    ("drag", "orbit (fly: look around)"),
-    ("right/middle drag", "pan"),
-    ("wheel", "zoom (fly: step forward)"),
-    ("F", "toggle orbit / fly"),
-    ("W A S D", "fly forward, left, back, right"),
-    ("Q E", "fly down, up"),
-    ("Shift", "fly 4× faster"),
-    ("R", "reset the camera"),
-    ("1 … 6", "preset views (+x −x +y −y +z −z)"),
-    ("P", "screenshot"),
-];
-
 /// The settings the panel edits.
 #[derive(Debug, Clone)]
 pub struct Controls {
@@ -447,9 +434,9 @@ pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
 
         ui.collapsing("Shortcuts", |ui| {
             egui::Grid::new("keys").show(ui, |ui| {
-                for (k, what) in SHORTCUTS {
-                    ui.label(*k);
-                    ui.label(*what);
+                for s in super::keys::SHORTCUTS {
+                    ui.label(s.label());
+                    ui.label(s.what);
                     ui.end_row();
                 }
             });

@@ -56,8 +56,7 @@ impl Running {
             self.display = new;
             self.display_texture = self.egui_renderer.add_user_texture(self.display.set);
             self.on_screen = None;
-            self.submitted = None;
-            self.pending_upload = None;
+            self.latest = LatestRender::None;
             if let Some(r) = self.renderer.as_mut() {
                 if r.in_flight() {
                     r.finish()?;
@@ -85,11 +84,14 @@ impl Running {
         let cb = target.command_buffer;
         self.display
             .prepare(cb, clear_colour(&self.controls.shading));
-        if let Some(key) = self.pending_upload.take() {
+        if let LatestRender::Finished(key) = self.latest {
+            // An image of another size than its key's (never expected) is rendered again.
+            self.latest = LatestRender::None;
             if let Some((buf, w, h)) = self.renderer.as_ref().and_then(|r| r.rgba_buffer()) {
                 if (w as u32, h as u32) == key.size {
                     self.display.upload(cb, buf, w as u32, h as u32);
                     self.on_screen = Some(key);
+                    self.latest = LatestRender::Shown(key);
                 }
             }
         }

@@ -51,8 +51,7 @@ impl Running {
                         }
                     }
                     // The replaced field's frame buffers are gone: nothing in flight remains.
-                    self.submitted = None;
-                    self.pending_upload = None;
+                    self.latest = LatestRender::None;
                     if self.home.is_none() {
                         self.home_camera(&prepared.field);
                     }

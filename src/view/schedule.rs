@@ -3,6 +3,32 @@
 
 use super::*;
 
+/// The latest render submitted and how far it has got: what the wanted frame is compared
+/// with. One value, so that forgetting the renders (new frame buffers, a new field, a
+/// screenshot's render) is one assignment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) enum LatestRender {
+    /// None since the frame buffers were last made.
+    None,
+    /// Submitted at `at`; in flight until collected.
+    Submitted { key: FrameKey, at: Instant },
+    /// Collected: its image waits in the renderer to be copied into the display image.
+    Finished(FrameKey),
+    /// Copied into the display image.
+    Shown(FrameKey),
+}
+
+impl LatestRender {
+    pub(super) fn key(self) -> Option<FrameKey> {
+        match self {
+            LatestRender::None => None,
+            LatestRender::Submitted { key, .. }
+            | LatestRender::Finished(key)
+            | LatestRender::Shown(key) => Some(key),
+        }
+    }
+}
+
 impl Running {
     pub(super) fn automated(&self) -> bool {
         self.frames_left.is_some()
@@ -16,7 +42,7 @@ impl Running {
             || moving
             || self.jobs.busy()
             || self.renderer.as_ref().is_some_and(|r| r.in_flight())
-            || self.pending_upload.is_some()
+            || matches!(self.latest, LatestRender::Finished(_))
             || self.needs_render()
     }
 
@@ -56,7 +82,7 @@ impl Running {
 
     pub(super) fn needs_render(&self) -> bool {
         match self.desired() {
-            Some(d) => self.submitted != Some(d),
+            Some(d) => self.latest.key() != Some(d),
             None => false,
         }
     }
@@ -93,10 +119,10 @@ impl Running {
             return Ok(());
         };
         let idle = self.renderer.as_ref().is_some_and(|r| !r.in_flight());
-        let same_size = self.submitted.map(|s| s.size) == Some(d.size);
+        let same_size = self.latest.key().map(|s| s.size) == Some(d.size);
         if idle
-            && self.pending_upload.is_none()
-            && self.submitted != Some(d)
+            && !matches!(self.latest, LatestRender::Finished(_))
+            && self.latest.key() != Some(d)
             && same_size != resized
         {
             self.submit(d)?;
@@ -108,8 +134,10 @@ impl Running {
         let settings = self.settings(&key);
         if let Some(r) = self.renderer.as_mut() {
             r.submit(&settings)?;
-            self.submitted = Some(key);
-            self.submit_time = Some(Instant::now());
+            self.latest = LatestRender::Submitted {
+                key,
+                at: Instant::now(),
+            };
         }
         Ok(())
     }
@@ -123,19 +151,19 @@ impl Running {
             return Ok(());
         }
         let report = r.finish()?;
-        let key = self.submitted.context("a render without a key")?;
+        let LatestRender::Submitted { key, at } = self.latest else {
+            return Err(anyhow!("a render without a key"));
+        };
         let gpu_ms: f64 = report.pass_ms.iter().map(|(_, ms)| ms).sum();
         let ms = if report.pass_ms.is_empty() {
-            self.submit_time
-                .map(|t| t.elapsed().as_secs_f64() * 1e3)
-                .unwrap_or(0.0)
+            at.elapsed().as_secs_f64() * 1e3
         } else {
             gpu_ms
         };
         self.refinement
             .measured(key.quality, (key.size.0 * key.size.1) as usize, ms);
         self.pass_ms = report.pass_ms;
-        self.pending_upload = Some(key);
+        self.latest = LatestRender::Finished(key);
         Ok(())
     }
 }

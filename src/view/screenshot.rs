@@ -26,8 +26,7 @@ impl Running {
         };
         let frame = r.render(&settings)?;
         // The frame buffers were resized for the screenshot: the next view frame re-renders.
-        self.submitted = None;
-        self.pending_upload = None;
+        self.latest = LatestRender::None;
         write_png(&path, frame.width, frame.height, &frame.rgba)?;
         self.last_screenshot = Some(format!("saved {}", path.display()));
         eprintln!("wrote {}", path.display());

@@ -1,6 +1,7 @@
 //! The egui side: the keyboard shortcuts, the panel and what its requests change.
 
 use super::*;
+use keys::KeyAction;
 
 impl Running {
     /// Keyboard and timing: fly motion, shortcuts.
@@ -9,48 +10,23 @@ impl Running {
         if ctx.egui_wants_keyboard_input() {
             return q;
         }
-        use egui::Key;
         let (m, pressed) = ctx.input(|i| {
-            let axis = |a: Key, b: Key| (i.key_down(a) as i32 - i.key_down(b) as i32) as f64;
-            let m = Motion {
-                right: axis(Key::D, Key::A),
-                up: axis(Key::E, Key::Q),
-                forward: axis(Key::W, Key::S),
-                fast: i.modifiers.shift,
-            };
-            let pressed: Vec<Key> = [
-                Key::F,
-                Key::R,
-                Key::P,
-                Key::Num1,
-                Key::Num2,
-                Key::Num3,
-                Key::Num4,
-                Key::Num5,
-                Key::Num6,
-            ]
-            .into_iter()
-            .filter(|k| i.key_pressed(*k))
-            .collect();
-            (m, pressed)
+            (
+                keys::held_motion(|k| i.key_down(k), i.modifiers.shift),
+                keys::pressed_actions(|k| i.key_pressed(k)),
+            )
         });
-        for k in pressed {
-            match k {
-                Key::F => {
+        for action in pressed {
+            match action {
+                KeyAction::ToggleNavigation => {
                     self.controls.navigation = match self.controls.navigation {
                         Navigation::Orbit => Navigation::Fly,
                         Navigation::Fly => Navigation::Orbit,
                     }
                 }
-                Key::R => q.reset_camera = true,
-                Key::P => q.screenshot = true,
-                Key::Num1 => q.preset = Some(0),
-                Key::Num2 => q.preset = Some(1),
-                Key::Num3 => q.preset = Some(2),
-                Key::Num4 => q.preset = Some(3),
-                Key::Num5 => q.preset = Some(4),
-                Key::Num6 => q.preset = Some(5),
-                _ => {}
+                KeyAction::ResetCamera => q.reset_camera = true,
+                KeyAction::Screenshot => q.screenshot = true,
+                KeyAction::Preset(n) => q.preset = Some(n),
             }
         }
         let dt = self.motion_last.elapsed().as_secs_f64().min(0.1);
