@@ -118,3 +118,26 @@ fn a_thin_tube_keeps_its_volume() {
         m.position.mean
     );
 }
+
+/// Anisotropic voxels (issue 11's bar: ≤ 1.0° mean normal error): the sphere of radius 8 on a
+/// 0.8 × 0.8 × 2.0 grid of `tricast accuracy --builtin`. It needs each voxel's nearest surface
+/// sample found exactly (with closest-point propagation alone: 1.12°).
+#[test]
+fn an_anisotropic_sphere_meets_the_bar() {
+    use glam::DVec3;
+    let shape = Shape::Sphere {
+        centre: DVec3::new(19.37, 18.81, 24.52),
+        radius: 8.0,
+    };
+    let mask = tricast::analysis::voxelize_spaced(&shape, [48, 48, 24], DVec3::new(0.8, 0.8, 2.0));
+    let m = close_up_errors(smooth_field(&mask), &shape);
+    eprintln!(
+        "sphere R8 at 0.8×0.8×2.0: normal {:.3}° / p95 {:.3}°, position {:.4}",
+        m.normal.mean, m.normal.p95, m.position.mean
+    );
+    assert!(
+        m.normal.mean <= 1.0,
+        "mean normal error {:.3}°",
+        m.normal.mean
+    );
+}

@@ -4,7 +4,7 @@
 //! parent module.
 
 use super::region_index::{BlockMap, RegionIndex};
-use super::samples::{boundary_edges, BoundaryEdge};
+use super::samples::{boundary_edges, BoundaryEdge, EdgeNeighbours};
 use super::stencil::{Dots, EdgeTerm, Scratch, Stencil};
 use crate::field::block_grid::BlockGrid;
 use crate::field::blocks::ActiveBlocks;
@@ -53,6 +53,8 @@ pub(super) struct Band {
     /// The grid edges between inside and outside voxels of the region, where every round
     /// takes its surface samples.
     pub(super) boundary: Vec<BoundaryEdge>,
+    /// The boundary edges near each boundary edge (where its sample's neighbours lie).
+    pub(super) boundary_neighbours: EdgeNeighbours,
 }
 
 impl Band {
@@ -247,6 +249,7 @@ impl Band {
         let stencil = Stencil::new(dims, &voxel, n_unknown, n_term, w, edge_terms);
         let sign = inside[..n_unknown].par_iter().map(|&i| sigma(i)).collect();
         let boundary = boundary_edges(mask, &voxel, &index, dims);
+        let boundary_neighbours = EdgeNeighbours::new(&boundary, &index, voxel.len(), dims);
         Band {
             dims,
             s,
@@ -262,6 +265,7 @@ impl Band {
             stencil,
             ridge,
             boundary,
+            boundary_neighbours,
         }
     }
 

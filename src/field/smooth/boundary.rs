@@ -1,5 +1,5 @@
 //! The band's boundary values: for every region voxel the nearest surface sample (closest-point
-//! propagation) and the signed distance to it, shifted by the volume matching. Units as in the
+//! propagation, then a descent over the samples' neighbours) and the signed distance to it, shifted by the volume matching. Units as in the
 //! parent module (physical, smallest spacing = 1).
 
 use super::band::{Band, NONE};
@@ -29,25 +29,52 @@ struct Nearest {
 }
 
 impl Band {
-    /// For every region voxel, the sample closest to it (Euclidean, physical units), by
-    /// closest-point propagation over the 26-neighbourhood from the samples' edge endpoints.
-    pub(super) fn nearest_samples(&self, samples: &[Sample], start: Option<&[u32]>) -> Vec<u32> {
-        let n = self.len();
-        let (mut near, mut best) = match start {
-            // The samples of the last round sit on the same edges: start from its answer.
-            Some(prev) => {
-                let near = prev.to_vec();
-                let best = (0..n)
-                    .into_par_iter()
-                    .map(|u| match near[u] {
-                        NONE => f64::INFINITY,
-                        id => (self.position(u) - samples[id as usize].pos).length_squared(),
-                    })
-                    .collect();
-                (near, best)
+    /// For every region voxel, the sample closest to it (Euclidean, physical units): by
+    /// closest-point propagation, then improved by [`Band::climb_nearest`].
+    pub(super) fn nearest_samples(&self, samples: &[Sample]) -> Vec<u32> {
+        let mut near = self.propagate_nearest(samples);
+        self.climb_nearest(samples, &mut near);
+        near
+    }
+
+    /// Each voxel's sample replaced by the nearest of its neighbours on the surface (the samples
+    /// of the boundary edges near its edge, `samples::EdgeNeighbours`) while one is nearer: a descent
+    /// of the distance over the surface, which near the surface has one minimum. Closest-point
+    /// propagation alone misses the nearest sample where a sample's Voronoi cell holds no chain
+    /// of voxels from its edge: on one voxel in ten after the samples move to the crossings, and
+    /// on anisotropic grids (the sphere at 0.8×0.8×2.0: 1.12° → 0.64° mean normal error,
+    /// BENCHMARKS.md, session 18). Each voxel on its own: the result does not depend on the
+    /// order or the thread count.
+    pub(super) fn climb_nearest(&self, samples: &[Sample], near: &mut [u32]) {
+        let graph = &self.boundary_neighbours;
+        near.par_iter_mut().enumerate().for_each(|(u, s)| {
+            if *s == NONE {
+                return;
             }
-            None => (vec![NONE; n], vec![f64::INFINITY; n]),
-        };
+            let p = self.position(u);
+            let dist = |id: u32| (samples[id as usize].pos - p).length_squared();
+            let (mut best, mut best_d) = (*s, dist(*s));
+            loop {
+                let from = best;
+                for &id in graph.of(from) {
+                    let d = dist(id);
+                    if d < best_d || (d == best_d && id < best) {
+                        (best, best_d) = (id, d);
+                    }
+                }
+                if best == from {
+                    break;
+                }
+            }
+            *s = best;
+        });
+    }
+
+    /// For every region voxel, the sample closest to it by closest-point propagation over the
+    /// 26-neighbourhood from the samples' edge endpoints.
+    pub(super) fn propagate_nearest(&self, samples: &[Sample]) -> Vec<u32> {
+        let n = self.len();
+        let (mut near, mut best) = (vec![NONE; n], vec![f64::INFINITY; n]);
         for (id, smp) in samples.iter().enumerate() {
             for &u in &smp.ends {
                 if u == NONE {

@@ -34,7 +34,9 @@
 //!   feed the next round's boundary, and solving the last one to 5e-5 (another 90 iterations
 //!   on bunny_256) changes the bars' figures by less than 0.003° (BENCHMARKS.md).
 //! - **Boundary values and volume matching**: the rim starts as the Euclidean distance to the
-//!   faces between inside and outside voxels (closest-point propagation). Then, for
+//!   faces between inside and outside voxels (closest-point propagation, then a descent over
+//!   each sample's neighbours on the surface, which finds the nearest one where propagation
+//!   misses it: `boundary::Band::climb_nearest`). Then, for
 //!   [`DEFAULT_ROUNDS`] rounds, it becomes the signed distance to the current zero set (the roots
 //!   of the tricubic interpolant on the grid edges that cross it, with its gradient there; the
 //!   distance to the nearest root's tangent plane, blended into the distance to the root where
@@ -344,7 +346,7 @@ fn solve_field(
 
     // Round 0: Euclidean distance to the faces between inside and outside voxels.
     let faces = face_samples(&band);
-    let mut nearest = band.nearest_samples(&faces, None);
+    let mut nearest = band.nearest_samples(&faces);
     let mut dist = band.signed_distances(&faces, &nearest);
     let mut fixed = band.shifted(&dist, shift, m);
     // Beyond the volume (the padding) the voxels are outside by construction and the faces
@@ -409,7 +411,7 @@ fn solve_field(
             // assignment (sphere 0.466° against 0.476° with the search every round, and
             // a third of the boundary time on bunny_256).
             if round == 0 {
-                nearest = band.nearest_samples(&samples, Some(&nearest));
+                nearest = band.nearest_samples(&samples);
             }
             dist = band.signed_distances(&samples, &nearest);
             let before = std::mem::replace(&mut fixed, band.shifted(&dist, shift, m));

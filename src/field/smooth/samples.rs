@@ -64,6 +64,108 @@ pub(super) fn boundary_edges(
         .collect()
 }
 
+/// For every boundary edge, the boundary edges near it: those incident to its two voxels or to
+/// their 6-neighbours (itself left out), as one flat list with offsets. A surface sample's
+/// neighbours on the surface lie on them, which is what [`Band::climb_nearest`] walks.
+pub(super) struct EdgeNeighbours {
+    /// Edge `e`'s neighbours are `ids[offsets[e]..offsets[e + 1]]`, ascending.
+    offsets: Vec<u32>,
+    ids: Vec<u32>,
+}
+
+impl EdgeNeighbours {
+    pub(super) fn new(
+        edges: &[BoundaryEdge],
+        index: &RegionIndex,
+        region_len: usize,
+        dims: [usize; 3],
+    ) -> EdgeNeighbours {
+        let [nx, ny, _] = dims;
+        let stride = [1, nx, nx * ny];
+        let ends: Vec<[u32; 2]> = edges
+            .par_iter()
+            .map(|e| {
+                let v = e.voxel as usize;
+                [index[v], index[v + stride[e.axis as usize]]]
+            })
+            .collect();
+        // The edges incident to each region voxel.
+        let mut start = vec![0u32; region_len + 1];
+        for &u in ends.iter().flatten() {
+            start[u as usize + 1] += 1;
+        }
+        for u in 0..region_len {
+            start[u + 1] += start[u];
+        }
+        let mut fill = start.clone();
+        let mut incident = vec![0u32; start[region_len] as usize];
+        for (e, pair) in ends.iter().enumerate() {
+            for &u in pair {
+                incident[fill[u as usize] as usize] = e as u32;
+                fill[u as usize] += 1;
+            }
+        }
+        let incident_to =
+            |u: u32| &incident[start[u as usize] as usize..start[u as usize + 1] as usize];
+        // Per chunk of edges: their lists one after the other, and each list's length (no
+        // allocation per edge).
+        let chunks: Vec<(Vec<u32>, Vec<u32>)> = edges
+            .par_chunks(CHUNK)
+            .enumerate()
+            .map(|(c, chunk)| {
+                let (mut ids, mut lens) = (Vec::with_capacity(chunk.len() * 12), Vec::new());
+                let mut near = Vec::with_capacity(96);
+                for (o, edge) in chunk.iter().enumerate() {
+                    let e = (c * CHUNK + o) as u32;
+                    near.clear();
+                    let v = edge.voxel as usize;
+                    let mut at = [v % nx, (v / nx) % ny, v / (nx * ny)];
+                    for (end, u) in ends[e as usize].into_iter().enumerate() {
+                        if end == 1 {
+                            at[edge.axis as usize] += 1;
+                        }
+                        near.extend_from_slice(incident_to(u));
+                        for a in 0..3 {
+                            let mut q = at;
+                            for step in [-1i64, 1] {
+                                let x = at[a] as i64 + step;
+                                if x < 0 || x as usize >= dims[a] {
+                                    continue;
+                                }
+                                q[a] = x as usize;
+                                // Beyond the stored blocks the index answers NONE.
+                                let w = index.at(q[0], q[1], q[2]);
+                                if w != NONE {
+                                    near.extend_from_slice(incident_to(w));
+                                }
+                            }
+                        }
+                    }
+                    near.sort_unstable();
+                    near.dedup();
+                    let before = ids.len();
+                    ids.extend(near.iter().filter(|&&o| o != e));
+                    lens.push((ids.len() - before) as u32);
+                }
+                (ids, lens)
+            })
+            .collect();
+        let mut offsets = Vec::with_capacity(edges.len() + 1);
+        offsets.push(0u32);
+        for len in chunks.iter().flat_map(|(_, lens)| lens) {
+            offsets.push(offsets[offsets.len() - 1] + len);
+        }
+        let ids = chunks.into_iter().flat_map(|(ids, _)| ids).collect();
+        EdgeNeighbours { offsets, ids }
+    }
+
+    /// The boundary edges near edge `e`.
+    #[inline]
+    pub(super) fn of(&self, e: u32) -> &[u32] {
+        &self.ids[self.offsets[e as usize] as usize..self.offsets[e as usize + 1] as usize]
+    }
+}
+
 /// Round 0: the centres of the faces between inside and outside voxels, without normals.
 pub(super) fn face_samples(band: &Band) -> Vec<Sample> {
     let [nx, ny, _] = band.dims;

@@ -28,7 +28,7 @@ fn face_distances(m: &Mask) -> (BlockGrid<f32>, Band, Vec<f64>) {
         None,
     );
     let faces = face_samples(&band);
-    let near = band.nearest_samples(&faces, None);
+    let near = band.nearest_samples(&faces);
     let d = band.signed_distances(&faces, &near);
     (g, band, d)
 }
@@ -180,6 +180,73 @@ fn solver_keeps_the_constraints_and_reaches_the_optimum() {
     );
 }
 
+/// The nearest sample of every region voxel by brute force, and how much farther `near`'s
+/// samples are: (voxels more than 1e-9 farther, the largest excess).
+fn excess_over_the_nearest(band: &Band, samples: &[Sample], near: &[u32]) -> (usize, f64) {
+    let (mut farther, mut worst) = (0, 0.0f64);
+    for (u, &id) in near.iter().enumerate() {
+        let p = band.position(u);
+        let exact = samples
+            .iter()
+            .map(|s| (s.pos - p).length())
+            .fold(f64::INFINITY, f64::min);
+        let got = (samples[id as usize].pos - p).length();
+        if got > exact + 1e-9 {
+            farther += 1;
+            worst = worst.max(got - exact);
+        }
+    }
+    (farther, worst)
+}
+
+#[test]
+fn nearest_samples_are_the_nearest() {
+    // An off-grid sphere at 0.8×0.8×2.0 and an isotropic ellipsoid; round 0's samples on the
+    // faces, then the crossings of a field on the same edges (the distance g). Against brute
+    // force: every voxel of the ellipsoid gets its nearest sample, and all but a few of the
+    // sphere's (where samples of its top and bottom are about equally near), a fraction of a
+    // voxel farther. Propagation alone, without the descent, misses one voxel in twelve on the
+    // sphere and some of the ellipsoid's crossings.
+    for (spacing, radii) in [
+        ([0.8, 0.8, 2.0], [7.3, 7.3, 7.3]),
+        ([1.0; 3], [9.2, 6.3, 4.7]),
+    ] {
+        let anisotropic = spacing[2] != spacing[0];
+        let dims = [26, 26, 14];
+        let affine = DMat4::from_scale(DVec3::from(spacing));
+        let centre = DVec3::new(10.3, 10.6, 5.2) * DVec3::from(spacing);
+        let m = pad_mask(
+            &Mask::from_fn(dims, affine, |i, j, k| {
+                let p = DVec3::new(i as f64, j as f64, k as f64) * DVec3::from(spacing) - centre;
+                (p / DVec3::from(radii)).length_squared() <= 1.0
+            }),
+            2,
+        );
+        let (g, band, _) = face_distances(&m);
+        let faces = face_samples(&band);
+        let crossings = edge_samples(&band, &g);
+        for samples in [&faces, &crossings] {
+            let near = band.nearest_samples(samples);
+            let (farther, worst) = excess_over_the_nearest(&band, samples, &near);
+            let allowed = if anisotropic { band.len() / 100 } else { 0 };
+            assert!(
+                farther <= allowed && worst < 0.25,
+                "{spacing:?}: {farther} of {} voxels up to {worst} farther than their nearest",
+                band.len()
+            );
+            let propagated = band.propagate_nearest(samples);
+            let missed = excess_over_the_nearest(&band, samples, &propagated).0;
+            if anisotropic {
+                assert!(missed * 20 > band.len(), "{missed}");
+            }
+        }
+        if !anisotropic {
+            let propagated = band.propagate_nearest(&crossings);
+            assert!(excess_over_the_nearest(&band, &crossings, &propagated).0 > 0);
+        }
+    }
+}
+
 #[test]
 fn a_new_shift_moves_the_start_with_it() {
     // A wall's solution moved by a change of the shift starts the shifted problem far nearer
@@ -288,7 +355,7 @@ fn kernel_times() {
     println!("band: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     let t = Instant::now();
     let faces = face_samples(&band);
-    let near = band.nearest_samples(&faces, None);
+    let near = band.nearest_samples(&faces);
     println!("nearest samples: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     let d = band.signed_distances(&faces, &near);
     let fixed = band.shifted(&d, 0.0, DEFAULT_MARGIN);
@@ -359,22 +426,22 @@ fn kernel_times() {
 }
 
 #[test]
-fn propagated_nearest_samples_are_the_nearest() {
-    // The block-wise closest-point propagation against brute force: from scratch every voxel
-    // gets its nearest face sample; from the last assignment (samples moved along their edges)
-    // nearly every one, the rest one at most a tenth of a voxel farther.
+fn nearest_samples_of_thin_structures_are_the_nearest() {
+    // The nearest samples against brute force on the thin plate and rod: every voxel gets its
+    // nearest face sample; with the samples moved along their edges all but a few (the two
+    // sides of the plate about equally near), a few hundredths of a voxel farther.
     let (_, band, _) = small_case();
     let faces = face_samples(&band);
-    let near = band.nearest_samples(&faces, None);
+    let near = band.nearest_samples(&faces);
     let mut shifted = faces.clone();
     for (i, s) in shifted.iter_mut().enumerate() {
         s.pos[s.axis as usize] += 0.3 * ((i % 7) as f64 / 6.0 - 0.5);
     }
-    let again = band.nearest_samples(&shifted, Some(&near));
-    // (share exact, largest excess in voxels): the start keeps a few local optima.
+    let again = band.nearest_samples(&shifted);
+    // (share exact, largest excess in voxels).
     for (samples, got, (share, excess)) in [
         (&faces, &near, (1.0, 0.0)),
-        (&shifted, &again, (0.985, 0.1)),
+        (&shifted, &again, (0.999, 0.05)),
     ] {
         let mut exact = 0;
         let mut worst: f64 = 0.0;
