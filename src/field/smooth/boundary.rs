@@ -1,6 +1,7 @@
 //! The band's boundary values: for every region voxel the nearest surface sample (closest-point
-//! propagation, then a descent over the samples' neighbours) and the signed distance to it, shifted by the volume matching. Units as in the
-//! parent module (physical, smallest spacing = 1).
+//! propagation, then a descent over the samples' neighbours) and the signed distance to it,
+//! shifted by the volume matching. Units as in the parent module (physical, smallest spacing =
+//! 1).
 
 use super::band::{Band, NONE};
 use super::samples::Sample;
@@ -37,14 +38,15 @@ impl Band {
         near
     }
 
-    /// Each voxel's sample replaced by the nearest of its neighbours on the surface (the samples
-    /// of the boundary edges near its edge, `samples::EdgeNeighbours`) while one is nearer: a descent
-    /// of the distance over the surface, which near the surface has one minimum. Closest-point
-    /// propagation alone misses the nearest sample where a sample's Voronoi cell holds no chain
-    /// of voxels from its edge: on one voxel in ten after the samples move to the crossings, and
-    /// on anisotropic grids (the sphere at 0.8×0.8×2.0: 1.12° → 0.64° mean normal error,
-    /// BENCHMARKS.md, session 18). Each voxel on its own: the result does not depend on the
-    /// order or the thread count.
+    /// Each voxel's sample replaced by the nearest of its neighbours on the surface (the samples of
+    /// the boundary edges near its edge, `samples::EdgeNeighbours`) while one is nearer: a descent
+    /// of the distance over the surface, which near the surface has one minimum (two where both
+    /// sides of a thin structure are about equally near: there the propagation's answer picks the
+    /// side). Closest-point propagation alone misses the nearest sample where a sample's Voronoi
+    /// cell holds no chain of voxels from its edge: on one voxel in ten after the samples move to
+    /// the crossings, and on anisotropic grids (the sphere at 0.8×0.8×2.0: 1.12° → 0.64° mean
+    /// normal error, BENCHMARKS.md, session 18). Each voxel on its own: the result does not depend
+    /// on the order or the thread count.
     pub(super) fn climb_nearest(&self, samples: &[Sample], near: &mut [u32]) {
         let graph = &self.boundary_neighbours;
         near.par_iter_mut().enumerate().for_each(|(u, s)| {

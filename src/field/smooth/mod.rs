@@ -33,23 +33,22 @@
 //!   solve stops after 60 iterations or at a projected gradient of 5e-4: the earlier ones only
 //!   feed the next round's boundary, and solving the last one to 5e-5 (another 90 iterations
 //!   on bunny_256) changes the bars' figures by less than 0.003° (BENCHMARKS.md).
-//! - **Boundary values and volume matching**: the rim starts as the Euclidean distance to the
-//!   faces between inside and outside voxels (closest-point propagation, then a descent over
-//!   each sample's neighbours on the surface, which finds the nearest one where propagation
-//!   misses it: `boundary::Band::climb_nearest`). Then, for
-//!   [`DEFAULT_ROUNDS`] rounds, it becomes the signed distance to the current zero set (the roots
-//!   of the tricubic interpolant on the grid edges that cross it, with its gradient there; the
-//!   distance to the nearest root's tangent plane, blended into the distance to the root where
-//!   the direction turns away from its normal, and to the root on the ridge voxels:
-//!   `boundary::sample_distance`) plus one constant `C` (twice `C` on the
-//!   fixed ridge voxels inside thin structures, where the rim's shift alone moves the surface
-//!   only weakly: `boundary::RIDGE_SHIFT_GAIN`), and the QP is solved again from the last
-//!   solution, each unknown moved by the change of its own distance-plus-shift value (so a
-//!   new shift does not have to diffuse in from the rim through capped iterations). `C` integrates the volume error, `C += κ (V − N)/A` (V: the
-//!   enclosed volume measured along the grid lines through the interpolant's crossings, N: the
-//!   inside voxel count, A: the surface area, κ = [`VOLUME_GAIN`]), within ±[`MAX_SHIFT`]. It
-//!   accumulates because the boundary moves the surface only weakly (a fresh shift per round
-//!   leaves the torus +0.6 % too large).
+//! - **Boundary values and volume matching**: the rim starts as the Euclidean distance to the faces
+//!   between inside and outside voxels (closest-point propagation, then a descent over each
+//!   sample's neighbours on the surface, which finds the nearest one where propagation misses it:
+//!   `boundary::Band::climb_nearest`). Then, for [`DEFAULT_ROUNDS`] rounds, it becomes the signed
+//!   distance to the current zero set (the roots of the tricubic interpolant on the grid edges that
+//!   cross it, with its gradient there; the distance to the nearest root's tangent plane, blended
+//!   into the distance to the root where the direction turns away from its normal, and to the root
+//!   on the ridge voxels: `boundary::sample_distance`) plus one constant `C` (twice `C` on the
+//!   fixed ridge voxels inside thin structures, where the rim's shift alone moves the surface only
+//!   weakly: `boundary::RIDGE_SHIFT_GAIN`), and the QP is solved again from the last solution, each
+//!   unknown moved by the change of its own distance-plus-shift value (so a new shift does not have
+//!   to diffuse in from the rim through capped iterations). `C` integrates the volume error, `C +=
+//!   κ (V − N)/A` (V: the enclosed volume measured along the grid lines through the interpolant's
+//!   crossings, N: the inside voxel count, A: the surface area, κ = [`VOLUME_GAIN`]), within
+//!   ±[`MAX_SHIFT`]. It accumulates because the boundary moves the surface only weakly (a fresh
+//!   shift per round leaves the torus +0.6 % too large).
 //! - **Extrapolated rounds**: the rim and the zero set converge to each other geometrically,
 //!   each rim voxel at its own rate. Once three rounds' rims are known, each rim voxel whose
 //!   last two changes have the same sign takes Aitken's extrapolation of its sequence, the
