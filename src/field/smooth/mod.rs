@@ -44,9 +44,9 @@
 //!   fixed ridge voxels inside thin structures, where the rim's shift alone moves the surface only
 //!   weakly: `boundary::RIDGE_SHIFT_GAIN`), and the QP is solved again from the last solution, each
 //!   unknown moved by the change of its own distance-plus-shift value (so a new shift does not have
-//!   to diffuse in from the rim through capped iterations). `C` integrates the volume error, `C +=
-//!   κ (V − N)/A` (V: the enclosed volume measured along the grid lines through the interpolant's
-//!   crossings, N: the inside voxel count, A: the surface area, κ = [`VOLUME_GAIN`]), within
+//!   to diffuse in from the rim through capped iterations). `C` integrates the volume error,
+//!   `C += κ (V − N)/A` (V: the enclosed volume measured along the grid lines through the
+//!   interpolant's crossings, N: the inside voxel count, A: the surface area, κ = [`VOLUME_GAIN`]), within
 //!   ±[`MAX_SHIFT`]. It accumulates because the boundary moves the surface only weakly (a fresh
 //!   shift per round leaves the torus +0.6 % too large).
 //! - **Extrapolated rounds**: the rim and the zero set converge to each other geometrically,
