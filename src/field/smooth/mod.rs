@@ -46,9 +46,9 @@
 //!   unknown moved by the change of its own distance-plus-shift value (so a new shift does not have
 //!   to diffuse in from the rim through capped iterations). `C` integrates the volume error,
 //!   `C += κ (V − N)/A` (V: the enclosed volume measured along the grid lines through the
-//!   interpolant's crossings, N: the inside voxel count, A: the surface area, κ = [`VOLUME_GAIN`]), within
-//!   ±[`MAX_SHIFT`]. It accumulates because the boundary moves the surface only weakly (a fresh
-//!   shift per round leaves the torus +0.6 % too large).
+//!   interpolant's crossings, N: the inside voxel count, A: the surface area, κ =
+//!   [`VOLUME_GAIN`]), within ±[`MAX_SHIFT`]. It accumulates because the boundary moves the
+//!   surface only weakly (a fresh shift per round leaves the torus +0.6 % too large).
 //! - **Extrapolated rounds**: the rim and the zero set converge to each other geometrically,
 //!   each rim voxel at its own rate. Once three rounds' rims are known, each rim voxel whose
 //!   last two changes have the same sign takes Aitken's extrapolation of its sequence, the
