@@ -33,6 +33,8 @@ pub(super) struct BoundaryEdge {
     pub(super) voxel: u32,
     /// The edge's axis.
     pub(super) axis: u8,
+    /// Region indices of the lower and the upper voxel.
+    pub(super) ends: [u32; 2],
 }
 
 /// Every [`BoundaryEdge`] of the region, in region order (then axis order): what every round's
@@ -47,7 +49,8 @@ pub(super) fn boundary_edges(
     let stride = [1, nx, nx * ny];
     voxel
         .par_iter()
-        .flat_map_iter(|&v| {
+        .enumerate()
+        .flat_map_iter(|(u, &v)| {
             let v = v as usize;
             let c = [v % nx, (v / nx) % ny, v / (nx * ny)];
             (0..3).filter_map(move |a| {
@@ -55,9 +58,11 @@ pub(super) fn boundary_edges(
                     return None;
                 }
                 let w = v + stride[a];
-                (mask.inside[v] != mask.inside[w] && index[w] != NONE).then_some(BoundaryEdge {
+                let upper = index[w];
+                (mask.inside[v] != mask.inside[w] && upper != NONE).then_some(BoundaryEdge {
                     voxel: v as u32,
                     axis: a as u8,
+                    ends: [u as u32, upper],
                 })
             })
         })
@@ -81,17 +86,9 @@ impl EdgeNeighbours {
         dims: [usize; 3],
     ) -> EdgeNeighbours {
         let [nx, ny, _] = dims;
-        let stride = [1, nx, nx * ny];
-        let ends: Vec<[u32; 2]> = edges
-            .par_iter()
-            .map(|e| {
-                let v = e.voxel as usize;
-                [index[v], index[v + stride[e.axis as usize]]]
-            })
-            .collect();
         // The edges incident to each region voxel.
         let mut start = vec![0u32; region_len + 1];
-        for &u in ends.iter().flatten() {
+        for &u in edges.iter().flat_map(|e| &e.ends) {
             start[u as usize + 1] += 1;
         }
         for u in 0..region_len {
@@ -99,8 +96,8 @@ impl EdgeNeighbours {
         }
         let mut fill = start.clone();
         let mut incident = vec![0u32; start[region_len] as usize];
-        for (e, pair) in ends.iter().enumerate() {
-            for &u in pair {
+        for (e, edge) in edges.iter().enumerate() {
+            for &u in &edge.ends {
                 incident[fill[u as usize] as usize] = e as u32;
                 fill[u as usize] += 1;
             }
@@ -120,7 +117,7 @@ impl EdgeNeighbours {
                     near.clear();
                     let v = edge.voxel as usize;
                     let mut at = [v % nx, (v / nx) % ny, v / (nx * ny)];
-                    for (end, u) in ends[e as usize].into_iter().enumerate() {
+                    for (end, u) in edge.ends.into_iter().enumerate() {
                         if end == 1 {
                             at[edge.axis as usize] += 1;
                         }
@@ -168,19 +165,16 @@ impl EdgeNeighbours {
 
 /// Round 0: the centres of the faces between inside and outside voxels, without normals.
 pub(super) fn face_samples(band: &Band) -> Vec<Sample> {
-    let [nx, ny, _] = band.dims;
-    let stride = [1, nx, nx * ny];
     band.boundary
         .par_iter()
         .map(|e| {
-            let (v, a) = (e.voxel as usize, e.axis as usize);
-            let u = band.index[v];
-            let mut pos = band.position(u as usize);
+            let a = e.axis as usize;
+            let mut pos = band.position(e.ends[0] as usize);
             pos[a] += 0.5 * band.s[a];
             Sample {
                 pos,
                 normal: DVec3::ZERO,
-                ends: [u, band.index[v + stride[a]]],
+                ends: e.ends,
                 axis: a as u8,
             }
         })
@@ -200,7 +194,7 @@ pub(super) fn edge_samples(band: &Band, f: &BlockGrid<f32>) -> Vec<Sample> {
         .par_iter()
         .map(|e| {
             let (v, a) = (e.voxel as usize, e.axis as usize);
-            let u = band.index[v] as usize;
+            let u = e.ends[0] as usize;
             let c = band.coords(u);
             let sa = stride[a];
             let w = v + sa;
@@ -212,7 +206,7 @@ pub(super) fn edge_samples(band: &Band, f: &BlockGrid<f32>) -> Vec<Sample> {
                 return Sample {
                     pos,
                     normal: DVec3::ZERO,
-                    ends: [u as u32, band.index[w]],
+                    ends: e.ends,
                     axis: a as u8,
                 };
             }
@@ -251,7 +245,7 @@ pub(super) fn edge_samples(band: &Band, f: &BlockGrid<f32>) -> Vec<Sample> {
             Sample {
                 pos,
                 normal: gp.normalize_or_zero(),
-                ends: [u as u32, band.index[w]],
+                ends: e.ends,
                 axis: a as u8,
             }
         })
