@@ -5,8 +5,9 @@ use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tricast::analysis::{
-    calibration_shapes, close_up_views, enclosed_volume, fit_h_term, measure, measure_thin,
-    sign_consistency, thin_cases, voxelize, voxelize_spaced, Shape, ThinKind,
+    calibration_shapes, close_up_views, displacement_by_curvature, enclosed_volume, fit_h_term,
+    measure, measure_thin, sign_consistency, thin_cases, voxelize, voxelize_spaced, Shape,
+    ThinKind,
 };
 use tricast::cpu::CpuRenderer;
 use tricast::field::smooth::DEFAULT_MARGIN;
@@ -30,6 +31,11 @@ pub struct AccuracyArgs {
     /// touching).
     #[arg(long)]
     pub no_thin: bool,
+    /// Also print, for the smooth field (tricubic) on every shape, where it puts the surface by
+    /// the true mean curvature: the mean and spread of the displacement along the true normal
+    /// (positive outwards) in bins of 0.1 / voxel, from 4000 points of the true surface.
+    #[arg(long)]
+    pub by_curvature: bool,
     /// Sign-count samples per cell along each axis for the enclosed volume.
     #[arg(long, default_value_t = 6)]
     pub volume_samples: usize,
@@ -204,6 +210,9 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
             }
         }
     }
+    if a.by_curvature {
+        curvature_table(&cases);
+    }
     if !a.no_thin {
         failures.extend(thin_table(a.volume_samples.min(4)));
     }
@@ -215,6 +224,24 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The smooth field's displacement from each shape's surface by the true mean curvature.
+fn curvature_table(cases: &[(String, tricast::volume::Mask, Shape)]) {
+    println!();
+    println!("Smooth field (tricubic): displacement of its surface along the true normal (voxel, positive outwards) by the true mean curvature κ₁ + κ₂ (1 / voxel).");
+    println!();
+    println!("| shape | mean curvature | points | displacement mean | sd |");
+    println!("|---|---|---|---|---|");
+    for (name, mask, shape) in cases {
+        let renderer = CpuRenderer::new(Field::from_mask(mask, FIELDS[0].1));
+        for b in displacement_by_curvature(&renderer, shape, Filter::Tricubic, 4000) {
+            println!(
+                "| {name} | {:.1} … {:.1} | {} | {:+.3} | {:.3} |",
+                b.curvature[0], b.curvature[1], b.points, b.mean, b.sd
+            );
+        }
+    }
 }
 
 /// `N wrong` or `100 %`-style text for the sign consistency column.
