@@ -270,7 +270,8 @@ impl Interface {
 }
 
 /// shaders/twins.wgsl (the test kernels of src/gpu/twin_kernels.rs) after the shared files, every
-/// entry point in one module, with the pipeline constants' defaults.
+/// entry point in one module: with the pipeline constants' defaults (`twins.spv`), and with the
+/// brick values cut into four bindings (`twins_parts4.spv`, `BRICK_PARTS` = 4).
 fn compile_twin_kernels(common: &str, out: &str) {
     let path = "shaders/twins.wgsl";
     println!("cargo:rerun-if-changed={path}");
@@ -284,20 +285,24 @@ fn compile_twin_kernels(common: &str, out: &str) {
     )
     .validate(&module)
     .unwrap_or_else(|e| panic!("\n{}", e.emit_to_string_with_path(&source, &label)));
-    let (module, info) = naga::back::pipeline_constants::process_overrides(
-        &module,
-        &info,
-        None,
-        &naga::back::PipelineConstants::default(),
-    )
-    .unwrap_or_else(|e| panic!("{label}: pipeline constants: {e}"));
-    let options = naga::back::spv::Options {
-        lang_version: (1, 1),
-        force_loop_bounding: false,
-        ..Default::default()
-    };
-    let words = naga::back::spv::write_vec(&module, &info, &options, None)
-        .unwrap_or_else(|e| panic!("{label}: SPIR-V output failed: {e}"));
-    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-    std::fs::write(Path::new(out).join("twins.spv"), bytes).expect("write twins.spv");
+    for (file, constants) in [
+        ("twins.spv", naga::back::PipelineConstants::default()),
+        (
+            "twins_parts4.spv",
+            naga::back::PipelineConstants::from([("BRICK_PARTS".to_string(), 4.0)]),
+        ),
+    ] {
+        let (module, info) =
+            naga::back::pipeline_constants::process_overrides(&module, &info, None, &constants)
+                .unwrap_or_else(|e| panic!("{label}: pipeline constants: {e}"));
+        let options = naga::back::spv::Options {
+            lang_version: (1, 1),
+            force_loop_bounding: false,
+            ..Default::default()
+        };
+        let words = naga::back::spv::write_vec(&module, &info, &options, None)
+            .unwrap_or_else(|e| panic!("{label}: SPIR-V output failed: {e}"));
+        let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+        std::fs::write(Path::new(out).join(file), bytes).expect("write the test kernels");
+    }
 }

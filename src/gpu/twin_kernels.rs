@@ -7,9 +7,10 @@
 
 use super::buffer::Buffer;
 use super::context::{GpuContext, GpuOptions};
+use super::shaders::MAX_BRICK_PARTS;
 use crate::cpu::roots::{golden_section_min, newton_bracketed, root_in_cell, MinSearch};
 use crate::cpu::traverse::clip_to_box;
-use crate::field::gpu_layout::{BrickLayout, BRICK, EMPTY};
+use crate::field::gpu_layout::{BrickLayout, BRICK, BRICK_WORDS, EMPTY};
 use crate::field::{cell_coefficients, Field, FieldKind};
 use crate::interp::ray_poly::{poly_value_slope, ray_polynomial};
 use crate::render::Filter;
@@ -21,6 +22,8 @@ use std::ffi::CStr;
 
 /// The test kernels, every entry point in one module (build.rs).
 const TWINS_SPIRV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/twins.spv"));
+/// The same with the brick values in four bindings (`BRICK_PARTS` = 4).
+const TWINS_PARTS4_SPIRV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/twins_parts4.spv"));
 
 /// Per case of `poly_twins`: floats in (64 samples, a, b, the filter code, one spare) and out.
 const POLY_CASE: usize = 72;
@@ -36,6 +39,7 @@ const CASES: usize = 4096;
 fn run_kernel(
     ctx: &GpuContext,
     entry: &CStr,
+    spirv: &[u8],
     stage_buffers: &[(u32, &Buffer)],
     cases: &[f32],
     case_len: usize,
@@ -51,7 +55,7 @@ fn run_kernel(
         usage,
         MemoryLocation::GpuToCpu,
     )?;
-    let code = ash::util::read_spv(&mut std::io::Cursor::new(TWINS_SPIRV))
+    let code = ash::util::read_spv(&mut std::io::Cursor::new(spirv))
         .context("reading the test kernels' SPIR-V")?;
     let binding = |b: u32| {
         vk::DescriptorSetLayoutBinding::default()
@@ -306,6 +310,7 @@ fn the_interpolant_and_root_finding_match_their_cpu_twins() {
     let out = run_kernel(
         &ctx,
         c"poly_twins",
+        TWINS_SPIRV,
         &[],
         &input,
         POLY_CASE,
@@ -436,7 +441,16 @@ fn the_box_clip_matches_its_cpu_twin() {
         .iter()
         .flat_map(|(o, d, hi)| [o, d, hi].into_iter().flat_map(|v| v.as_vec3().to_array()))
         .collect();
-    let out = run_kernel(&ctx, c"box_twins", &[], &input, BOX_CASE, 2 * CASES).expect("box_twins");
+    let out = run_kernel(
+        &ctx,
+        c"box_twins",
+        TWINS_SPIRV,
+        &[],
+        &input,
+        BOX_CASE,
+        2 * CASES,
+    )
+    .expect("box_twins");
     let mut hits = 0;
     for (n, ((o, d, hi), got)) in rays.iter().zip(out.chunks(2)).enumerate() {
         let (t0, t1) = (f64::from(got[0]), f64::from(got[1]));
@@ -476,6 +490,24 @@ const BRICK_VALUE_OFFSETS: [[usize; 3]; 3] = [[0, 0, 0], [3, 3, 3], [1, 3, 0]];
     ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
 )]
 fn the_stencil_reads_match_their_cpu_twin() {
+    stencil_reads_match(1);
+}
+
+/// The same with the brick values cut into four bindings (`BRICK_PARTS` = 4, as for fields whose
+/// bricks outgrow one binding), a quarter of the slots in each: `brick_word` must pick each slot's
+/// binding and its place there.
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn the_stencil_reads_across_four_bindings_match_their_cpu_twin() {
+    stencil_reads_match(MAX_BRICK_PARTS);
+}
+
+/// [`the_stencil_reads_match_their_cpu_twin`] with the values in `parts` bindings (1 or
+/// [`MAX_BRICK_PARTS`]).
+fn stencil_reads_match(parts: usize) {
     let ctx = context();
     let n = 30;
     let mut r = Cases(5);
@@ -490,23 +522,41 @@ fn the_stencil_reads_match_their_cpu_twin() {
     let mut params: super::params::Params = bytemuck::Zeroable::zeroed();
     params.field_dims = [n as u32; 3];
     params.brick_dims = layout.brick_dims.map(|b| b as u32);
+    // Slots per binding: all of them in one, else a quarter (rounded up) in each of four.
+    let per = layout.slots().div_ceil(parts);
+    params.slots_per_part = per as u32;
+    let (spirv, parts_of_values) = if parts == 1 {
+        (TWINS_SPIRV, vec![&layout.values[..]])
+    } else {
+        assert_eq!(parts, MAX_BRICK_PARTS);
+        assert!(layout.slots() > 3 * per, "every binding holds slots");
+        (
+            TWINS_PARTS4_SPIRV,
+            layout.values.chunks(per * BRICK_WORDS).collect(),
+        )
+    };
+    assert_eq!(parts_of_values.len(), parts);
     let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
-    let mut buffers = [
+    let mut buffers = vec![
         Buffer::with_data(&ctx, "params", bytemuck::bytes_of(&params), usage).expect("params"),
         Buffer::with_data(&ctx, "table", bytemuck::cast_slice(&layout.table), usage)
             .expect("table"),
-        Buffer::with_data(&ctx, "values", bytemuck::cast_slice(&layout.values), usage)
-            .expect("values"),
     ];
+    for values in &parts_of_values {
+        buffers.push(
+            Buffer::with_data(&ctx, "values", bytemuck::cast_slice(values), usage).expect("values"),
+        );
+    }
     let binding = |name: &str| super::shaders::binding_of(name).expect("a binding");
-    // The other value bindings are unused with one part; they get the same buffer.
+    // With one part the other value bindings are unused; they get the same buffer.
+    let part = |k: usize| 2 + k.min(parts - 1);
     let stage_buffers: Vec<(u32, &Buffer)> = [
         ("P", 0),
         ("brick_table", 1),
-        ("brick_values", 2),
-        ("brick_values_1", 2),
-        ("brick_values_2", 2),
-        ("brick_values_3", 2),
+        ("brick_values", part(0)),
+        ("brick_values_1", part(1)),
+        ("brick_values_2", part(2)),
+        ("brick_values_3", part(3)),
     ]
     .iter()
     .map(|&(name, b)| (binding(name), &buffers[b]))
@@ -538,6 +588,7 @@ fn the_stencil_reads_match_their_cpu_twin() {
     let out = run_kernel(
         &ctx,
         c"cell_twins",
+        spirv,
         &stage_buffers,
         &input,
         CELL_CASE,

@@ -226,7 +226,7 @@ const GPU_ONLY: [(&str, &str); 37] = [
     ),
     (
         "brick_word",
-        "brick layout access across the bindings (FieldBuffers' ValueParts)",
+        "brick layout access across the bindings (FieldBuffers' ValueParts; the twin kernel runs it with one and with four bindings)",
     ),
     (
         "brick_label",
