@@ -229,6 +229,33 @@ fn accuracy_prints_a_table() {
 }
 
 #[test]
+fn accuracy_by_curvature_prints_where_the_surface_goes() {
+    // The shared sphere (radius 10.3): one bin, holding 2 / 10.3, and the surface in place.
+    let out = expect_success(&tricast(&[
+        "accuracy",
+        &data("tests/data/analytic_sphere_64.nii.gz"),
+        "--size",
+        "10",
+        "--no-thin",
+        "--by-curvature",
+    ]));
+    let table = out
+        .split("by the true mean curvature")
+        .nth(1)
+        .unwrap_or_else(|| panic!("no curvature table: {out}"));
+    let rows: Vec<Vec<&str>> = table
+        .lines()
+        .filter(|l| l.starts_with("| analytic_sphere_64"))
+        .map(|l| l.split('|').map(str::trim).collect())
+        .collect();
+    assert_eq!(rows.len(), 1, "{table}");
+    assert_eq!(rows[0][2], "0.1 … 0.2", "{table}");
+    let points: usize = rows[0][3].parse().expect("points");
+    let mean: f64 = rows[0][4].parse().expect("mean");
+    assert!(points >= 3900 && mean.abs() < 0.02, "{table}");
+}
+
+#[test]
 fn bench_prints_every_mode() {
     let out = expect_success(&tricast(&[
         "bench",

@@ -34,6 +34,7 @@ pub struct AccuracyArgs {
     /// Also print, for the smooth field (tricubic) on every shape, where it puts the surface by
     /// the true mean curvature: the mean and spread of the displacement along the true normal
     /// (positive outwards) in bins of 0.1 / voxel, from 4000 points of the true surface.
+    /// (The smooth field is computed again for this table.)
     #[arg(long)]
     pub by_curvature: bool,
     /// Sign-count samples per cell along each axis for the enclosed volume.
@@ -229,12 +230,15 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
 /// The smooth field's displacement from each shape's surface by the true mean curvature.
 fn curvature_table(cases: &[(String, tricast::volume::Mask, Shape)]) {
     println!();
-    println!("Smooth field (tricubic): displacement of its surface along the true normal (voxel, positive outwards) by the true mean curvature κ₁ + κ₂ (1 / voxel).");
+    println!("Smooth field (tricubic): displacement of its surface along the true normal (world units, the voxels of the unit grids; positive outwards) by the true mean curvature κ₁ + κ₂ (1 / world unit).");
     println!();
     println!("| shape | mean curvature | points | displacement mean | sd |");
     println!("|---|---|---|---|---|");
     for (name, mask, shape) in cases {
-        let renderer = CpuRenderer::new(Field::from_mask(mask, FIELDS[0].1));
+        let smooth = FieldKind::Smooth {
+            margin: DEFAULT_MARGIN,
+        };
+        let renderer = CpuRenderer::new(Field::from_mask(mask, smooth));
         for b in displacement_by_curvature(&renderer, shape, Filter::Tricubic, 4000) {
             println!(
                 "| {name} | {:.1} … {:.1} | {} | {:+.3} | {:.3} |",
