@@ -4,9 +4,29 @@
 
 // Labels (LABELS): per stored brick the palette indices of its APRON³ voxels, Q.label_bits
 // (8 or 16) bits each, packed into u32s (src/field/gpu_layout.rs, LabelBricks); and the colour
-// of each palette index (index 0: a hit with no selected voxel around it).
+// of each palette index (index 0: a hit with no selected voxel around it). The slots are cut into
+// bindings as the brick values are (BRICK_PARTS, Q.slots_per_part): a label slot is at most 666
+// words against a value slot's 968, so each part fits where its values' part does.
 @group(0) @binding(11) var<storage, read> label_bricks: array<u32>;
+@group(0) @binding(16) var<storage, read> label_bricks_1: array<u32>;
+@group(0) @binding(17) var<storage, read> label_bricks_2: array<u32>;
+@group(0) @binding(18) var<storage, read> label_bricks_3: array<u32>;
 @group(0) @binding(12) var<storage, read> palette: array<vec4<f32>>;
+
+// Word `w` of a slot's label brick (`words` per slot), from the binding that holds the slot.
+fn label_word(slot: u32, words: u32, w: u32) -> u32 {
+    if BRICK_PARTS == 1u {
+        return label_bricks[slot * words + w];
+    }
+    let per = Q.slots_per_part;
+    let i = (slot % per) * words + w;
+    switch slot / per {
+        case 0u: { return label_bricks[i]; }
+        case 1u: { return label_bricks_1[i]; }
+        case 2u: { return label_bricks_2[i]; }
+        default: { return label_bricks_3[i]; }
+    }
+}
 
 // Palette index of voxel v read from the brick of `cell` (0 beyond its apron).
 // CPU twin: LabelBricks::label_from_cell.
@@ -19,7 +39,7 @@ fn brick_label(slot: u32, cell: vec3<u32>, v: vec3<i32>) -> u32 {
     let bits = Q.label_bits;
     let per_word = 32u / bits;
     let words = (APRON_VOXELS * bits + 31u) / 32u;
-    let w = label_bricks[slot * words + q / per_word];
+    let w = label_word(slot, words, q / per_word);
     return (w >> ((q % per_word) * bits)) & ((1u << bits) - 1u);
 }
 

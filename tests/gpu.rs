@@ -406,6 +406,58 @@ fn gpu_labels_match_cpu_on_the_atlas() {
     }
 }
 
+/// Label bricks beyond one binding: with the binding limit lowered so that the atlas's values
+/// take three of the four value bindings, its label bricks (8 bits per index, a third of a value
+/// slot each) outgrow one binding too and are cut with the values, slot for slot; the frames
+/// and their labels equal those of one binding, bit for bit (validation on).
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn label_bricks_beyond_one_binding_draw_the_same_frames() {
+    use tricast::field::gpu_layout::{BrickLayout, LabelBricks, BRICK_WORDS};
+    use tricast::field::FieldLabels;
+    use tricast::volume::{palette_for, LabelSet};
+    let vol = volume::load(&data("tests/data/dk_atlas_labels_1mm.nii.gz")).expect("load");
+    let map = vol.label_map(&LabelSet::All).expect("labels");
+    let mask = map.mask(vol.affine);
+    let field = Field::from_mask(&mask, FieldKind::default());
+    let colours = palette_for(&map, None, [0.9, 0.9, 0.9]);
+    let labels = FieldLabels::new(map, colours).expect("labels");
+    let layout = BrickLayout::new(&field);
+    let slots = layout.slots() as u64;
+    let limit = slots.div_ceil(3) * (4 * BRICK_WORDS) as u64;
+    let label_bytes = LabelBricks::new(&layout, &labels).bytes() as u64;
+    assert!(
+        label_bytes > limit,
+        "the labels ({label_bytes} bytes) must outgrow one binding of {limit}"
+    );
+    let renderer = |limit: Option<u64>| {
+        let ctx = std::sync::Arc::new(context_with_binding_limit(limit));
+        GpuRenderer::with_layout_and_labels(ctx, &field, &layout, Some(&labels)).expect("renderer")
+    };
+    let (mut one, mut parts) = (renderer(None), renderer(Some(limit)));
+    for normals in [NormalMethod::Gradient, NormalMethod::Image] {
+        let mut s = framed(&field, 96);
+        s.normals = normals;
+        let (a, b) = (
+            one.render(&s).expect("frame"),
+            parts.render(&s).expect("frame"),
+        );
+        assert!(a.hit_count() > 1000, "{}", normals.name());
+        let named = a.labels.iter().filter(|&&l| l != 0).count();
+        assert!(named > 1000, "{named} labelled pixels");
+        assert!(
+            a.rgba == b.rgba && a.labels == b.labels && a.normals == b.normals,
+            "{}: the frames differ",
+            normals.name()
+        );
+    }
+    assert_eq!(one.ctx.validation_errors(), 0);
+    assert_eq!(parts.ctx.validation_errors(), 0);
+}
+
 /// New label colours reach the GPU without a new upload: the recoloured frame equals the CPU
 /// reference's with the same colours, and the geometry is unchanged.
 #[test]
@@ -496,7 +548,7 @@ fn pass_times_are_each_passs_own_on_every_frame() {
 )]
 fn a_live_edit_writes_only_its_bricks() {
     use tricast::field::edit::VoxelBox;
-    use tricast::field::gpu_layout::{BrickLayout, LabelBricks};
+    use tricast::field::gpu_layout::BrickLayout;
     use tricast::field::{pad_mask, FieldLabels, PAD};
     use tricast::progress::NoProgress;
     use tricast::volume::{LabelSet, Volume, Voxels};
@@ -552,13 +604,8 @@ fn a_live_edit_writes_only_its_bricks() {
             (mask, edited, None)
         };
         let slots = BrickLayout::new(&Field::from_mask(&mask, FieldKind::default())).slots();
-        // One binding, and the values cut into three (with labels, into two: the label
-        // bricks, which are not cut, must fit one binding with room for the edit).
-        let cut = if labelled {
-            (slots as u64 + 64) * (4 * LabelBricks::words_per_slot(8)) as u64
-        } else {
-            (slots as u64).div_ceil(3) * slot_bytes
-        };
+        // One binding, and the values (and the label bricks with them) cut into three.
+        let cut = (slots as u64).div_ceil(3) * slot_bytes;
         for limit in [None, Some(cut)] {
             let what = format!("labelled {labelled}, limit {limit:?}");
             let mut field = Field::from_mask(&mask, FieldKind::default());

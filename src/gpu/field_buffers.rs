@@ -1,7 +1,9 @@
 //! The field on the device: the brick table, values and cells, the label bricks and the
 //! palette, uploaded once through staging buffers; the palette can be replaced alone. Brick
 //! values beyond one binding (`maxStorageBufferRange`) are cut into [`MAX_BRICK_PARTS`]
-//! bindings of whole slots (the shaders' `BRICK_PARTS`).
+//! bindings of whole slots (the shaders' `BRICK_PARTS`), and the label bricks with them, slot
+//! for slot (a label slot is smaller than a value slot, so each label part fits where its
+//! values' part does).
 
 use super::buffer::Buffer;
 use super::context::GpuContext;
@@ -28,8 +30,9 @@ pub(super) struct FieldBuffers {
     /// ([`FieldBuffers::write_slots`]).
     pub(super) capacity_slots: usize,
     pub(super) cells: Buffer,
-    /// Packed label indices per brick and the palette (16-byte placeholders without labels).
-    pub(super) label_bricks: Buffer,
+    /// Packed label indices per brick, cut into parts as the values are (always
+    /// [`MAX_BRICK_PARTS`] buffers), and the palette (16-byte placeholders without labels).
+    pub(super) label_bricks: Vec<Buffer>,
     pub(super) palette: Buffer,
     /// Label value per palette index, and bits per index, when rendering with labels.
     pub(super) label_values: Option<Vec<i64>>,
@@ -66,21 +69,7 @@ impl FieldBuffers {
             );
         }
         let label_bricks = labels.map(|l| LabelBricks::new(layout, l));
-        if let Some(lb) = &label_bricks {
-            if lb.bytes() as u64 > max {
-                bail!(
-                    "volume too large for the device {}: the labels need {:.0} MiB of bricks in one binding, the device binds at most {:.0} MiB",
-                    ctx.info.name,
-                    lb.bytes() as f64 / 1048576.0,
-                    max as f64 / 1048576.0
-                );
-            }
-        }
         let placeholder = [0u32; 4];
-        let label_words: &[u32] = match &label_bricks {
-            Some(lb) if !lb.words.is_empty() => &lb.words,
-            _ => &placeholder,
-        };
         let colours = palette_data(labels.map_or(&[], |l| &l.colours));
         let slots = layout.slots();
         // Room for the slots a live edit adds (`write_slots`): an eighth more, at least 64,
@@ -91,10 +80,6 @@ impl FieldBuffers {
         } else {
             MAX_BRICK_PARTS * per
         };
-        // The label bricks are one binding: their room is bounded by it too.
-        let most = label_bricks.as_ref().map_or(most, |lb| {
-            most.min((max / (4 * lb.words_per_slot as u64)) as usize)
-        });
         let capacity_slots = (slots + (slots / 8).max(64)).min(most).max(slots);
         let cell_bytes = (capacity_slots.max(1) * 4 * BRICK_BITS_WORDS) as u64;
         // (name, contents, buffer size: at least the contents)
@@ -105,23 +90,12 @@ impl FieldBuffers {
                 bytemuck::cast_slice(&layout.cells),
                 cell_bytes,
             ),
-            (
-                "label bricks",
-                bytemuck::cast_slice(label_words),
-                label_bricks
-                    .as_ref()
-                    .map_or(0, |lb| (capacity_slots * lb.words_per_slot * 4) as u64),
-            ),
             ("palette", bytemuck::cast_slice(&colours), 0),
         ];
-        let part_words = parts.slots_per_part as usize * BRICK_WORDS;
-        let mut chunks = layout.values.chunks(part_words.max(1));
-        for part in 0..MAX_BRICK_PARTS {
-            let words = chunks
-                .next()
-                .filter(|c| !c.is_empty())
-                .unwrap_or(&placeholder);
-            let held = if parts.brick_parts == 1 {
+        // Slots each part holds: all of them in one part, else `per` each (the last ones
+        // fewer, or none).
+        let held = |part: usize| {
+            if parts.brick_parts == 1 {
                 if part == 0 {
                     capacity_slots
                 } else {
@@ -129,9 +103,22 @@ impl FieldBuffers {
                 }
             } else {
                 per.min(capacity_slots.saturating_sub(part * per))
-            };
-            let size = held as u64 * SLOT_BYTES;
+            }
+        };
+        let cut = |words, words_per_slot| part_words(words, words_per_slot, parts, &placeholder);
+        for (part, words) in cut(&layout.values, BRICK_WORDS).into_iter().enumerate() {
+            let size = held(part) as u64 * SLOT_BYTES;
             contents.push(("brick values", bytemuck::cast_slice(words), size));
+        }
+        let label_parts = match &label_bricks {
+            Some(lb) => cut(&lb.words, lb.words_per_slot),
+            None => vec![&placeholder[..]; MAX_BRICK_PARTS],
+        };
+        for (part, words) in label_parts.into_iter().enumerate() {
+            let size = label_bricks
+                .as_ref()
+                .map_or(0, |lb| (held(part) * lb.words_per_slot * 4) as u64);
+            contents.push(("label bricks", bytemuck::cast_slice(words), size));
         }
         let mut buffers = Vec::with_capacity(contents.len());
         for (name, data, size) in contents {
@@ -151,9 +138,11 @@ impl FieldBuffers {
         Ok(FieldBuffers {
             table: next()?,
             cells: next()?,
-            label_bricks: next()?,
             palette: next()?,
             values: (0..MAX_BRICK_PARTS)
+                .map(|_| next())
+                .collect::<Result<_>>()?,
+            label_bricks: (0..MAX_BRICK_PARTS)
                 .map(|_| next())
                 .collect::<Result<_>>()?,
             brick_parts: parts.brick_parts,
@@ -221,17 +210,22 @@ impl FieldBuffers {
         }
         if let Some(l) = labels {
             let words = LabelBricks::slot_words(layout, l, self.label_bits, slots);
-            let per = LabelBricks::words_per_slot(self.label_bits);
+            let lw = LabelBricks::words_per_slot(self.label_bits);
             for (i, &s) in slots.iter().enumerate() {
+                let (part, local) = if self.brick_parts == 1 {
+                    (0, s)
+                } else {
+                    (s / per, s % per)
+                };
                 copies.push((
-                    self.label_bricks.raw,
+                    self.label_bricks[part].raw,
                     vk::BufferCopy {
                         src_offset: data.len() as u64,
-                        dst_offset: (s * per * 4) as u64,
-                        size: (per * 4) as u64,
+                        dst_offset: (local * lw * 4) as u64,
+                        size: (lw * 4) as u64,
                     },
                 ));
-                data.extend_from_slice(bytemuck::cast_slice(&words[i * per..][..per]));
+                data.extend_from_slice(bytemuck::cast_slice(&words[i * lw..][..lw]));
             }
         }
         let mut staging =
@@ -242,14 +236,10 @@ impl FieldBuffers {
     }
 
     pub(super) fn destroy(&mut self, ctx: &GpuContext) {
-        for b in [
-            &mut self.table,
-            &mut self.cells,
-            &mut self.label_bricks,
-            &mut self.palette,
-        ]
-        .into_iter()
-        .chain(&mut self.values)
+        for b in [&mut self.table, &mut self.cells, &mut self.palette]
+            .into_iter()
+            .chain(&mut self.values)
+            .chain(&mut self.label_bricks)
         {
             b.destroy(ctx);
         }
@@ -281,6 +271,31 @@ impl ValueParts {
             slots_per_part: u32::try_from(per_binding).ok()?,
         })
     }
+}
+
+/// The words of each of the [`MAX_BRICK_PARTS`] buffers `words` (`words_per_slot` per slot) are
+/// cut into: all of them in the first when there is one part, else `slots_per_part` slots in
+/// each; `placeholder` for the parts that hold none.
+fn part_words<'w>(
+    words: &'w [u32],
+    words_per_slot: usize,
+    parts: ValueParts,
+    placeholder: &'w [u32],
+) -> Vec<&'w [u32]> {
+    let step = if parts.brick_parts == 1 {
+        words.len()
+    } else {
+        parts.slots_per_part as usize * words_per_slot
+    };
+    let mut chunks = words.chunks(step.max(1));
+    (0..MAX_BRICK_PARTS)
+        .map(|_| {
+            chunks
+                .next()
+                .filter(|c| !c.is_empty())
+                .unwrap_or(placeholder)
+        })
+        .collect()
 }
 
 /// The palette on the device: one RGBA per palette index (a placeholder without labels).

@@ -20,7 +20,7 @@ pub const SHADE: usize = 3;
 /// The storage buffers every stage binds, by binding number: `@group(0) @binding(N) var NAME`
 /// in the WGSL (pinned by `bindings_match_the_wgsl` against naga's reading of the stages). The renderer writes its descriptors by
 /// these names.
-pub const BINDING_NAMES: [&str; 16] = [
+pub const BINDING_NAMES: [&str; 19] = [
     "P",
     "brick_table",
     "brick_values",
@@ -37,6 +37,9 @@ pub const BINDING_NAMES: [&str; 16] = [
     "brick_values_1",
     "brick_values_2",
     "brick_values_3",
+    "label_bricks_1",
+    "label_bricks_2",
+    "label_bricks_3",
 ];
 
 /// The binding number of the buffer the WGSL calls `name`.

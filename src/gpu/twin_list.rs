@@ -208,7 +208,7 @@ const TWINS: [Twin; 27] = [
 ];
 
 /// Functions only the GPU has, and why.
-const GPU_ONLY: [(&str, &str); 37] = [
+const GPU_ONLY: [(&str, &str); 38] = [
     (
         "walk_start",
         "the brick-then-cell DDA; the CPU walks cells (traverse::CellWalk)",
@@ -231,6 +231,10 @@ const GPU_ONLY: [(&str, &str); 37] = [
     (
         "brick_label",
         "brick layout access (CPU twin: LabelBricks::label_from_cell)",
+    ),
+    (
+        "label_word",
+        "label brick access across the bindings (FieldBuffers' parts; tests/gpu.rs label_bricks_beyond_one_binding_draw_the_same_frames checks the frames against one binding)",
     ),
     ("row_start", "brick layout access"),
     ("stencil_row", "half-float unpacking of a stored row"),

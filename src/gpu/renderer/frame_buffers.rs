@@ -94,11 +94,14 @@ impl GpuRenderer {
             ("counters", &f.counters),
             ("recast_list", &f.recast_list),
             ("recast_groups", &f.recast_groups),
-            ("label_bricks", &self.field.label_bricks),
+            ("label_bricks", &self.field.label_bricks[0]),
             ("palette", &self.field.palette),
             ("brick_values_1", &self.field.values[1]),
             ("brick_values_2", &self.field.values[2]),
             ("brick_values_3", &self.field.values[3]),
+            ("label_bricks_1", &self.field.label_bricks[1]),
+            ("label_bricks_2", &self.field.label_bricks[2]),
+            ("label_bricks_3", &self.field.label_bricks[3]),
         ];
         let mut infos = Vec::with_capacity(bufs.len());
         for (name, b) in bufs {
