@@ -174,7 +174,6 @@ impl FieldBuffers {
         {
             return Ok(false);
         }
-        let per = self.slots_per_part.max(1) as usize;
         let cell_bytes = (4 * BRICK_BITS_WORDS) as u64;
         let mut data: Vec<u8> = bytemuck::cast_slice(&layout.table).to_vec();
         let mut copies: Vec<(vk::Buffer, vk::BufferCopy)> = vec![(
@@ -186,11 +185,7 @@ impl FieldBuffers {
             },
         )];
         for &s in slots {
-            let (part, local) = if self.brick_parts == 1 {
-                (0, s)
-            } else {
-                (s / per, s % per)
-            };
+            let (part, local) = self.part_of(s);
             let values = &layout.values[s * BRICK_WORDS..][..BRICK_WORDS];
             let cells = &layout.cells[s * BRICK_BITS_WORDS..][..BRICK_BITS_WORDS];
             for (dst, dst_offset, words) in [
@@ -212,11 +207,7 @@ impl FieldBuffers {
             let words = LabelBricks::slot_words(layout, l, self.label_bits, slots);
             let lw = LabelBricks::words_per_slot(self.label_bits);
             for (i, &s) in slots.iter().enumerate() {
-                let (part, local) = if self.brick_parts == 1 {
-                    (0, s)
-                } else {
-                    (s / per, s % per)
-                };
+                let (part, local) = self.part_of(s);
                 copies.push((
                     self.label_bricks[part].raw,
                     vk::BufferCopy {
@@ -233,6 +224,16 @@ impl FieldBuffers {
         let copied = copy_from(ctx, &staging, &copies);
         staging.destroy(ctx);
         copied.map(|()| true)
+    }
+
+    /// The part (binding) that holds slot `s` and the slot's place in it.
+    fn part_of(&self, s: usize) -> (usize, usize) {
+        if self.brick_parts == 1 {
+            (0, s)
+        } else {
+            let per = self.slots_per_part.max(1) as usize;
+            (s / per, s % per)
+        }
     }
 
     pub(super) fn destroy(&mut self, ctx: &GpuContext) {
