@@ -228,6 +228,15 @@ fn accuracy_prints_a_table() {
     }
 }
 
+/// The cells (trimmed, the empty ones at the ends kept) of the table rows of `text` that start
+/// with `start`.
+fn table_rows<'t>(text: &'t str, start: &str) -> Vec<Vec<&'t str>> {
+    text.lines()
+        .filter(|l| l.starts_with(start))
+        .map(|l| l.split('|').map(str::trim).collect())
+        .collect()
+}
+
 #[test]
 fn accuracy_by_curvature_prints_where_the_surface_goes() {
     // The shared sphere (radius 10.3): one bin, holding 2 / 10.3, and the surface in place.
@@ -243,11 +252,7 @@ fn accuracy_by_curvature_prints_where_the_surface_goes() {
         .split("by the true mean curvature")
         .nth(1)
         .unwrap_or_else(|| panic!("no curvature table: {out}"));
-    let rows: Vec<Vec<&str>> = table
-        .lines()
-        .filter(|l| l.starts_with("| analytic_sphere_64"))
-        .map(|l| l.split('|').map(str::trim).collect())
-        .collect();
+    let rows = table_rows(table, "| analytic_sphere_64");
     assert_eq!(rows.len(), 1, "{table}");
     assert_eq!(rows[0][2], "0.1 … 0.2", "{table}");
     let points: usize = rows[0][3].parse().expect("points");
@@ -336,11 +341,7 @@ fn bench_preprocess_prints_a_row_per_field_with_its_stages() {
         "gray,smooth",
     ]);
     let stdout = expect_success(&out);
-    let rows: Vec<Vec<&str>> = stdout
-        .lines()
-        .filter(|l| l.starts_with("| analytic_sphere_64"))
-        .map(|l| l.split('|').map(str::trim).collect())
-        .collect();
+    let rows = table_rows(&stdout, "| analytic_sphere_64");
     assert_eq!(rows.len(), 2, "{stdout}");
     for (row, field) in rows.iter().zip(["gray", "smooth"]) {
         // | name | dims | surface | field | median | fastest | peak | stages |

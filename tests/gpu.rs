@@ -350,17 +350,8 @@ fn bricks_beyond_one_binding_draw_the_same_frames() {
     ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
 )]
 fn gpu_labels_match_cpu_on_the_atlas() {
-    use tricast::field::FieldLabels;
-    use tricast::volume::{palette_for, LabelSet};
-    let vol = volume::load(&data("tests/data/dk_atlas_labels_1mm.nii.gz")).expect("load");
     for set in ["all", "3,17"] {
-        let map = vol
-            .label_map(&set.parse::<LabelSet>().expect("set"))
-            .expect("labels");
-        let mask = map.mask(vol.affine);
-        let field = Field::from_mask(&mask, FieldKind::default());
-        let colours = palette_for(&map, None, [0.9, 0.9, 0.9]);
-        let mut labels = FieldLabels::new(map, colours).expect("labels");
+        let (field, mut labels) = atlas_with_labels(set);
         if set == "3,17" {
             // Pad the palette past 255 entries: the 16-bit packing, same geometry and labels.
             labels.map.values.resize(300, 0);
@@ -406,6 +397,21 @@ fn gpu_labels_match_cpu_on_the_atlas() {
     }
 }
 
+/// The atlas's field of the labels `set` (`all`, or a list), each label coloured by the default
+/// palette.
+fn atlas_with_labels(set: &str) -> (Field, tricast::field::FieldLabels) {
+    use tricast::volume::{palette_for, LabelSet};
+    let vol = volume::load(&data("tests/data/dk_atlas_labels_1mm.nii.gz")).expect("load");
+    let map = vol
+        .label_map(&set.parse::<LabelSet>().expect("set"))
+        .expect("labels");
+    let mask = map.mask(vol.affine);
+    let field = Field::from_mask(&mask, FieldKind::default());
+    let colours = palette_for(&map, None, [0.9, 0.9, 0.9]);
+    let labels = tricast::field::FieldLabels::new(map, colours).expect("labels");
+    (field, labels)
+}
+
 /// Label bricks beyond one binding: with the binding limit lowered so that the atlas's values
 /// take three of the four value bindings, its label bricks (8 bits per index, a third of a value
 /// slot each) outgrow one binding too and are cut with the values, slot for slot; the frames
@@ -417,14 +423,7 @@ fn gpu_labels_match_cpu_on_the_atlas() {
 )]
 fn label_bricks_beyond_one_binding_draw_the_same_frames() {
     use tricast::field::gpu_layout::{BrickLayout, LabelBricks, BRICK_WORDS};
-    use tricast::field::FieldLabels;
-    use tricast::volume::{palette_for, LabelSet};
-    let vol = volume::load(&data("tests/data/dk_atlas_labels_1mm.nii.gz")).expect("load");
-    let map = vol.label_map(&LabelSet::All).expect("labels");
-    let mask = map.mask(vol.affine);
-    let field = Field::from_mask(&mask, FieldKind::default());
-    let colours = palette_for(&map, None, [0.9, 0.9, 0.9]);
-    let labels = FieldLabels::new(map, colours).expect("labels");
+    let (field, labels) = atlas_with_labels("all");
     let layout = BrickLayout::new(&field);
     let slots = layout.slots() as u64;
     let limit = slots.div_ceil(3) * (4 * BRICK_WORDS) as u64;
@@ -466,16 +465,7 @@ fn label_bricks_beyond_one_binding_draw_the_same_frames() {
     ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
 )]
 fn gpu_label_colours_change_without_a_new_upload() {
-    use tricast::field::FieldLabels;
-    use tricast::volume::{palette_for, LabelSet};
-    let vol = volume::load(&data("tests/data/dk_atlas_labels_1mm.nii.gz")).expect("load");
-    let map = vol
-        .label_map(&"3,17".parse::<LabelSet>().expect("set"))
-        .expect("labels");
-    let mask = map.mask(vol.affine);
-    let field = Field::from_mask(&mask, FieldKind::default());
-    let colours = palette_for(&map, None, [0.9, 0.9, 0.9]);
-    let labels = FieldLabels::new(map, colours).expect("labels");
+    let (field, labels) = atlas_with_labels("3,17");
     let mut g = GpuRenderer::with_labels(
         &field,
         Some(&labels),

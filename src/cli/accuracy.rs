@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tricast::analysis::{
     calibration_shapes, close_up_views, displacement_by_curvature, enclosed_volume, fit_h_term,
-    measure, measure_thin, sign_consistency, thin_cases, voxelize, voxelize_spaced, Shape,
-    ThinKind,
+    measure, measure_thin, sign_consistency, thin_cases, voxelize, voxelize_spaced, CurvatureBin,
+    Shape, ThinKind,
 };
 use tricast::cpu::CpuRenderer;
 use tricast::field::smooth::DEFAULT_MARGIN;
@@ -34,7 +34,6 @@ pub struct AccuracyArgs {
     /// Also print, for the smooth field (tricubic) on every shape, where it puts the surface by
     /// the true mean curvature: the mean and spread of the displacement along the true normal
     /// (positive outwards) in bins of 0.1 / voxel, from 4000 points of the true surface.
-    /// (The smooth field is computed again for this table.)
     #[arg(long)]
     pub by_curvature: bool,
     /// Sign-count samples per cell along each axis for the enclosed volume.
@@ -166,6 +165,8 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     let mut failures: Vec<String> = Vec::new();
+    // With --by-curvature: each shape's smooth-field bins, printed after the main table.
+    let mut by_curvature: Vec<(&str, Vec<CurvatureBin>)> = Vec::new();
     for (name, mask, shape) in &cases {
         let views = close_up_views(shape);
         // In index voxels, as the enclosed volume is measured.
@@ -173,6 +174,10 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
         let true_volume = exact_volume(shape, name, &files) / voxel_volume;
         for (fname, kind) in FIELDS {
             let renderer = CpuRenderer::new(Field::from_mask(mask, kind));
+            if a.by_curvature && fname == "smooth" {
+                let bins = displacement_by_curvature(&renderer, shape, Filter::Tricubic, 4000);
+                by_curvature.push((name, bins));
+            }
             let signs = sign_consistency(&renderer.field, mask);
             for filter in [Filter::Tricubic, Filter::Trilinear] {
                 let volume = enclosed_volume(&renderer.field, filter, a.volume_samples);
@@ -212,7 +217,7 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
         }
     }
     if a.by_curvature {
-        curvature_table(&cases);
+        curvature_table(&by_curvature);
     }
     if !a.no_thin {
         failures.extend(thin_table(a.volume_samples.min(4)));
@@ -228,18 +233,14 @@ pub fn run(a: AccuracyArgs) -> Result<ExitCode> {
 }
 
 /// The smooth field's displacement from each shape's surface by the true mean curvature.
-fn curvature_table(cases: &[(String, tricast::volume::Mask, Shape)]) {
+fn curvature_table(shapes: &[(&str, Vec<CurvatureBin>)]) {
     println!();
     println!("Smooth field (tricubic): displacement of its surface along the true normal (world units, the voxels of the unit grids; positive outwards) by the true mean curvature κ₁ + κ₂ (1 / world unit).");
     println!();
     println!("| shape | mean curvature | points | displacement mean | sd |");
     println!("|---|---|---|---|---|");
-    for (name, mask, shape) in cases {
-        let smooth = FieldKind::Smooth {
-            margin: DEFAULT_MARGIN,
-        };
-        let renderer = CpuRenderer::new(Field::from_mask(mask, smooth));
-        for b in displacement_by_curvature(&renderer, shape, Filter::Tricubic, 4000) {
+    for (name, bins) in shapes {
+        for b in bins {
             println!(
                 "| {name} | {:.1} … {:.1} | {} | {:+.3} | {:.3} |",
                 b.curvature[0], b.curvature[1], b.points, b.mean, b.sd
