@@ -467,3 +467,61 @@ fn bad_clipping_planes_are_refused_before_the_preprocessing() {
     }
     assert!(!png.exists());
 }
+
+#[test]
+fn render_draws_translucent_labels_and_refuses_bad_opacities() {
+    let dir = Scratch::new("opacity");
+    let atlas = data("tests/data/dk_atlas_labels_1mm.nii.gz");
+    let (opaque, translucent) = (dir.path("opaque.png"), dir.path("translucent.png"));
+    let common = [
+        atlas.as_str(),
+        "--labels",
+        "35,36,37",
+        "--field",
+        "gray",
+        "--backend",
+        "cpu",
+        "--size",
+        "64x64",
+    ];
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["render"];
+        args.extend(common);
+        args.extend(extra);
+        args.extend(["-o", out.to_str().expect("path")]);
+        tricast(&args)
+    };
+    expect_success(&run(&opaque, &[]));
+    let out = run(&translucent, &["--opacity", "37=0.4"]);
+    expect_success(&out);
+    let err = text(&out.stderr);
+    assert!(err.contains("translucent: 1 label (37)"), "{err}");
+    assert!(err.contains("translucent (cpu)"), "{err}");
+    check_png(&translucent, 64, 64);
+    let (a, b) = (
+        image::open(&opaque).expect("png").to_rgba8(),
+        image::open(&translucent).expect("png").to_rgba8(),
+    );
+    assert_ne!(a, b, "the translucent label changes the picture");
+    for bad in [
+        vec!["--opacity", "2"],
+        vec!["--opacity", "37=x"],
+        vec!["--opacity", "5=0.3"],
+        vec!["--opacity", "0"],
+    ] {
+        expect_one_line_error(&run(&dir.path("bad.png"), &bad), None);
+    }
+    let out = tricast(&[
+        "render",
+        &atlas,
+        "--opacity",
+        "0.5",
+        "--backend",
+        "cpu",
+        "-o",
+        dir.path("nolabels.png").to_str().expect("path"),
+    ]);
+    expect_one_line_error(&out, None);
+    assert!(text(&out.stderr).contains("needs --labels"));
+    assert!(!dir.path("bad.png").exists() && !dir.path("nolabels.png").exists());
+}

@@ -252,6 +252,7 @@ fn check_labels(backend: Backend, set: LabelSet) {
         rule: MaskRule::NonZero,
         labels: Some(set.clone()),
         colours: None,
+        opacity: Default::default(),
     };
     let mut opts = SceneOptions::new(FieldKind::default(), backend);
     opts.validation = true;

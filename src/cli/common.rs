@@ -7,7 +7,7 @@ use std::time::Instant;
 use tricast::field::{
     memory, store, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT,
 };
-use tricast::scene::{Selected, Selection};
+use tricast::scene::{LabelOpacity, Selected, Selection, Translucent};
 use tricast::volume::{self, format_runs, LabelSet, Mask, MaskRule};
 
 /// The bundled default volume (the Stanford bunny, see assets/CREDITS.md).
@@ -77,8 +77,11 @@ impl MaskArgs {
 
 /// What a command renders: the mask, and the labels colouring its surface when asked for.
 pub struct Input {
+    /// The opaque labels' voxels (all of the selection without `--opacity`).
     pub mask: Mask,
     pub labels: Option<FieldLabels>,
+    /// The labels `--opacity` makes translucent.
+    pub translucent: Option<Translucent>,
 }
 
 /// Load a file and make its mask (or its label map, with `--labels`/`--label`), timing each
@@ -88,6 +91,17 @@ pub struct Input {
 /// the size (before the voxel data is allocated), and again with the surface size for the
 /// smooth field; see `field::memory`.
 pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) -> Result<Input> {
+    load_input_with_opacity(path, args, &LabelOpacity::default(), kind, verbose)
+}
+
+/// [`load_input`] with an opacity per label: the translucent labels come apart from the mask.
+pub fn load_input_with_opacity(
+    path: &Path,
+    args: &MaskArgs,
+    opacity: &LabelOpacity,
+    kind: FieldKind,
+    verbose: bool,
+) -> Result<Input> {
     let set = args.label_set();
     if set.is_none() && args.colors.is_some() {
         bail!("--colors needs --labels (or --label)");
@@ -129,8 +143,13 @@ pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) 
         rule: args.rule(),
         labels: set,
         colours: table,
+        opacity: opacity.clone(),
     };
-    let Selected { mask, labels } = selection.apply(&vol)?;
+    let Selected {
+        mask,
+        labels,
+        translucent,
+    } = selection.apply(&vol)?;
     drop(vol);
     check_surface(&mask)?;
     if verbose {
@@ -167,10 +186,23 @@ pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) 
                         "default palette".into()
                     }
                 );
+                if let Some(t) = &translucent {
+                    let values: Vec<i64> = t.labels.iter().map(|l| l.value).collect();
+                    eprintln!(
+                        "translucent: {} label{} ({}), a field each",
+                        values.len(),
+                        if values.len() == 1 { "" } else { "s" },
+                        format_runs(&values, 6)
+                    );
+                }
             }
         }
     }
-    Ok(Input { mask, labels })
+    Ok(Input {
+        mask,
+        labels,
+        translucent,
+    })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

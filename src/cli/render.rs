@@ -1,6 +1,8 @@
 //! `tricast render`: one frame to PNG (and optionally the G-buffer).
 
-use super::common::{input_path, load_field, parse_size, parse_vec3, FieldArgs, MaskArgs};
+use super::common::{
+    input_path, load_field, load_input_with_opacity, parse_size, parse_vec3, FieldArgs, MaskArgs,
+};
 use anyhow::{Context, Result};
 use glam::DVec3;
 use std::path::PathBuf;
@@ -13,7 +15,7 @@ use tricast::render::{
     write_gbuffer_npy, write_png, AnimationOutput, AnimationWriter, Camera, CameraRequest,
     ClipPlane, Filter, Mode, NormalMethod, RenderSettings, DEFAULT_FPS, MAX_CLIP_PLANES,
 };
-use tricast::scene::{Scene, SceneOptions};
+use tricast::scene::{LabelOpacity, Scene, SceneOptions, Selected};
 
 pub use tricast::scene::Backend;
 
@@ -44,6 +46,12 @@ pub fn make_labelled_renderer(
     let mut opts = SceneOptions::new(field.kind, backend);
     opts.device = device.map(str::to_string);
     let scene = Scene::from_field(field, labels, &opts)?;
+    report_device(&scene);
+    Ok(scene)
+}
+
+/// Say on stderr which GPU holds how many bytes of bricks.
+fn report_device(scene: &Scene) {
     if let Some(d) = &scene.device {
         let label_bricks = if scene.labelled() {
             format!(", label bricks {:.1} MiB", d.label_bytes as f64 / 1048576.0)
@@ -57,7 +65,6 @@ pub fn make_labelled_renderer(
             d.field_bytes as f64 / 1048576.0
         );
     }
-    Ok(scene)
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -87,6 +94,11 @@ impl CameraArgs {
         let bounds = field
             .inside_bounds_world()
             .context("the mask has no inside voxels")?;
+        self.framing(bounds, aspect)
+    }
+
+    /// The camera: as given, with the rest from a framing of `bounds` (world).
+    pub fn framing(&self, bounds: (DVec3, DVec3), aspect: f64) -> Result<Camera> {
         let request = CameraRequest {
             eye: self.eye,
             target: self.target,
@@ -124,8 +136,16 @@ pub struct ViewArgs {
 
 impl ViewArgs {
     pub fn settings(&self, field: &Field) -> Result<RenderSettings> {
+        let bounds = field
+            .inside_bounds_world()
+            .context("the mask has no inside voxels")?;
+        self.settings_for(bounds)
+    }
+
+    /// The settings for a mask whose inside voxels' centres lie in `bounds` (world).
+    pub fn settings_for(&self, bounds: (DVec3, DVec3)) -> Result<RenderSettings> {
         let (w, h) = self.size;
-        let mut s = RenderSettings::new(w, h, self.camera.camera(field, w as f64 / h as f64)?);
+        let mut s = RenderSettings::new(w, h, self.camera.framing(bounds, w as f64 / h as f64)?);
         s.filter = self.filter;
         s.mode = self.mode;
         s.normals = self.normals;
@@ -195,8 +215,28 @@ pub struct RenderArgs {
     /// label (0 without labels).
     #[arg(long, value_name = "OUT.npy")]
     pub gbuffer: Option<PathBuf>,
+    /// Opacity of labels (with --labels): `3=0.3` (repeatable, or `3=0.3,17=0.5`), `0.5` for
+    /// every label not listed; 0 hides a label. A translucent label gets a field of its own
+    /// and lets the labels behind and inside it show through; the CPU composites them over
+    /// either backend's frame of the opaque labels.
+    #[arg(long, value_name = "[L=]A")]
+    pub opacity: Vec<String>,
     #[command(flatten)]
     pub view: ViewArgs,
+}
+
+impl RenderArgs {
+    /// The `--opacity` arguments; `None` when there are none.
+    fn opacity(&self) -> Result<Option<LabelOpacity>> {
+        if self.opacity.is_empty() {
+            return Ok(None);
+        }
+        let mut o = LabelOpacity::default();
+        for text in &self.opacity {
+            o.add(text).map_err(anyhow::Error::msg)?;
+        }
+        Ok(Some(o))
+    }
 }
 
 pub fn run(a: RenderArgs) -> Result<ExitCode> {
@@ -223,22 +263,28 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
             ))
         }
     };
-    let drawn = load_field(
-        &path,
-        &a.view.mask,
-        kind,
-        a.view.field.explicit(),
-        false,
-        true,
-    )?;
-    let field = drawn.field;
-    let settings = a.view.settings(&field)?;
-    let mut renderer = make_labelled_renderer(
-        field,
-        drawn.labels,
-        a.backend.backend,
-        a.backend.device.as_deref(),
-    )?;
+    let (mut renderer, settings) = match a.opacity()? {
+        Some(opacity) => translucent_scene(&path, &a, &opacity, kind)?,
+        None => {
+            let drawn = load_field(
+                &path,
+                &a.view.mask,
+                kind,
+                a.view.field.explicit(),
+                false,
+                true,
+            )?;
+            let field = drawn.field;
+            let settings = a.view.settings(&field)?;
+            let renderer = make_labelled_renderer(
+                field,
+                drawn.labels,
+                a.backend.backend,
+                a.backend.device.as_deref(),
+            )?;
+            (renderer, settings)
+        }
+    };
     if let Some((n, writer)) = turntable {
         return render_turntable(&mut renderer, &settings, n, writer);
     }
@@ -277,6 +323,53 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
         eprintln!("wrote {}", g.display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The scene of a label map with `--opacity`: the opaque labels in one field on the chosen
+/// backend, each translucent label in its own.
+fn translucent_scene(
+    path: &std::path::Path,
+    a: &RenderArgs,
+    opacity: &LabelOpacity,
+    kind: tricast::field::FieldKind,
+) -> Result<(Scene, RenderSettings)> {
+    if tricast::field::store::is_store(path) {
+        anyhow::bail!(
+            "{} is a tricast store: --opacity needs the label map of a volume file",
+            path.display()
+        );
+    }
+    if a.view.mask.label_set().is_none() {
+        anyhow::bail!("--opacity needs --labels (or --label): it is per label");
+    }
+    let input = load_input_with_opacity(path, &a.view.mask, opacity, kind, true)?;
+    let mut opts = SceneOptions::new(kind, a.backend.backend);
+    opts.device = a.backend.device.clone();
+    let t = Instant::now();
+    let selected = Selected {
+        mask: input.mask,
+        labels: input.labels,
+        translucent: input.translucent,
+    };
+    let scene = {
+        let bars = super::progress::Bars::stderr();
+        Scene::from_selected(selected, &opts, &bars)?
+    };
+    eprintln!(
+        "preprocessed the {} field{} in {:.0} ms",
+        kind.name(),
+        match scene.translucent_labels().len() {
+            0 => String::new(),
+            n => format!(
+                " (and {n} translucent label{})",
+                if n == 1 { "" } else { "s" }
+            ),
+        },
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    report_device(&scene);
+    let settings = a.view.settings_for(scene.bounds_world())?;
+    Ok((scene, settings))
 }
 
 /// The most frames a turntable may have (a minute at 60 frames per second).

@@ -1,12 +1,13 @@
 //! The reference renderer: the whole method in `f64` on the CPU, all pixels in parallel. Every
 //! GPU image is checked against it; it is checked against analytic shapes (`analysis`).
 
+pub mod composite;
 mod pass1;
 mod pass2;
 pub mod roots;
 pub mod traverse;
 
-pub use pass1::{interp_gradient, interp_value, RayCaster, RayHit};
+pub use pass1::{interp_gradient, interp_value, Crossing, RayCaster, RayHit, MAX_CROSSINGS};
 pub use pass2::image_space_normal;
 pub use traverse::CellGrid;
 

@@ -15,6 +15,20 @@ pub struct RayHit {
     pub cell: [usize; 3],
 }
 
+/// The most crossings [`RayCaster::crossings`] reports for one ray.
+pub const MAX_CROSSINGS: usize = 16;
+
+/// A crossing of the surface along a ray (see [`RayCaster::crossings`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Crossing {
+    /// Distance along the ray (world units).
+    pub t: f64,
+    /// From outside to inside.
+    pub entering: bool,
+    /// The cut face where the ray enters the kept side of a clipping plane inside the mask.
+    pub cap: bool,
+}
+
 /// Value of the chosen interpolant at a local cell point.
 #[inline]
 pub fn interp_value(filter: Filter, c: &CellCoefficients, p: DVec3) -> f64 {
@@ -73,6 +87,74 @@ impl RayCaster<'_> {
             Some(step) => self.cast_steps(origin, dir, t0, t1, sign, step, stats),
             None => self.cast_cases(origin, dir, t0, t1, sign, hint, stats),
         }
+    }
+
+    /// Every crossing of the surface along the ray from its entry into the grid (and the kept
+    /// side of the clipping planes) up to `t_max`, in order, at most [`MAX_CROSSINGS`]: what a
+    /// translucent surface composites (`cpu::composite`). Each root [`RayCaster::cast_ray`]'s
+    /// case analysis finds is a crossing when the side changes past it (a touching root is
+    /// not one). Where the ray enters the kept part through a plane, inside, the first crossing
+    /// is that cap.
+    pub fn crossings(
+        &self,
+        origin: DVec3,
+        dir: DVec3,
+        t_max: f64,
+        stats: &mut RenderStats,
+    ) -> Vec<Crossing> {
+        stats.rays_cast += 1;
+        let hi = DVec3::new(
+            (self.field.dims[0] - 1) as f64,
+            (self.field.dims[1] - 1) as f64,
+            (self.field.dims[2] - 1) as f64,
+        );
+        let mut out = Vec::new();
+        let Some((t0, t1)) = clip_to_box(origin, dir, DVec3::ZERO, hi) else {
+            return out;
+        };
+        let Some((t0, t1, on_plane)) = clip_interval(self.clip, origin, dir, t0, t1.min(t_max))
+        else {
+            return out;
+        };
+        let mut sign = self.start_sign(origin + dir * t0, stats);
+        if on_plane && sign < 0.0 {
+            out.push(Crossing {
+                t: t0,
+                entering: true,
+                cap: true,
+            });
+        }
+        // Past a root by 1e-4 voxel along the ray; a bounded number of steps whatever the
+        // field does.
+        let nudge = 1e-4 / dir.length();
+        let mut t = t0;
+        for _ in 0..4 * MAX_CROSSINGS {
+            if out.len() == MAX_CROSSINGS {
+                break;
+            }
+            let Some(hit) = self.cast_cases(origin, dir, t, t1, sign, None, stats) else {
+                break;
+            };
+            let after = hit.t + nudge;
+            let side = if after < t1 {
+                self.start_sign(origin + dir * after, stats)
+            } else {
+                -sign
+            };
+            if side != sign {
+                out.push(Crossing {
+                    t: hit.t,
+                    entering: sign > 0.0,
+                    cap: false,
+                });
+                sign = side;
+            }
+            if after >= t1 {
+                break;
+            }
+            t = after;
+        }
+        out
     }
 
     /// Which side the ray starts on, +1 outside or −1 inside: usually outside; inside when the

@@ -14,6 +14,7 @@ mod derivatives;
 mod distance;
 pub mod edit;
 pub mod gpu_layout;
+pub mod label_layers;
 pub mod labels;
 pub mod memory;
 pub(crate) mod neighbours;

@@ -5,12 +5,16 @@
 //! [`Volume`] or a [`Mask`]. Live edits of an editable scene: `edit`.
 
 mod edit;
+mod translucent;
 pub use edit::UpdateReport;
 use edit::{EditLabels, Editable};
+pub use translucent::{split_by_opacity, LabelOpacity, NoOpaqueSurface, OpacitySplit, Translucent};
 
+use crate::cpu::composite::{composite, Translucency};
 use crate::cpu::CpuRenderer;
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
+use crate::field::label_layers::label_layers;
 use crate::field::store::Stored;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::gpu::{validation_from_env, GpuContext, GpuOptions, GpuRenderer};
@@ -47,12 +51,18 @@ pub struct Selection {
     pub labels: Option<LabelSet>,
     /// Colours for the labels (those it lacks get the default palette).
     pub colours: Option<ColourTable>,
+    /// Opacity per label (with `labels`): translucent labels get a field each.
+    pub opacity: LabelOpacity,
 }
 
 /// A selection applied to a volume.
 pub struct Selected {
+    /// Inside: the opaque labels (every selected one when none is translucent); it may be
+    /// empty when `translucent` holds every visible label.
     pub mask: Mask,
     pub labels: Option<FieldLabels>,
+    /// The labels drawn translucent, if any.
+    pub translucent: Option<Translucent>,
 }
 
 impl Selection {
@@ -60,19 +70,39 @@ impl Selection {
     /// of non-integer values.
     pub fn apply(&self, vol: &Volume) -> Result<Selected, VolumeError> {
         let Some(set) = &self.labels else {
+            if !self.opacity.all_opaque() {
+                return Err(VolumeError::new(
+                    &vol.source,
+                    "--opacity needs --labels (or --label): it is per label",
+                ));
+            }
             return Ok(Selected {
                 mask: vol.mask(self.rule)?,
                 labels: None,
+                translucent: None,
             });
         };
         let map = vol.label_map(set)?;
-        let mask = map.mask(vol.affine);
         let colours = palette_for(&map, self.colours.as_ref(), Shading::default().colour);
+        let (map, translucent) = if self.opacity.all_opaque() {
+            (map, None)
+        } else {
+            let split = split_by_opacity(&map, &colours, &self.opacity)
+                .map_err(|e| VolumeError::new(&vol.source, e))?;
+            let translucent = (!split.translucent.is_empty()).then(|| Translucent {
+                map: map.without(&split.hidden),
+                affine: vol.affine,
+                labels: split.translucent,
+            });
+            (split.opaque, translucent)
+        };
+        let mask = map.mask(vol.affine);
         let labels =
             FieldLabels::new(map, colours).map_err(|e| VolumeError::new(&vol.source, e))?;
         Ok(Selected {
             mask,
             labels: Some(labels),
+            translucent,
         })
     }
 }
@@ -155,6 +185,8 @@ pub struct Scene {
     /// `Some` on the GPU backend.
     pub device: Option<DeviceSummary>,
     editable: Option<Editable>,
+    /// The translucent labels, composited over the renderer's frames on the CPU.
+    translucency: Option<Translucency>,
 }
 
 impl Scene {
@@ -174,13 +206,72 @@ impl Scene {
         let surface = memory::surface_voxels(&selected.mask);
         memory::check_preprocessing(vol.dims, item, opts.kind, labelled, Some(surface))
             .map_err(SceneError::Memory)?;
-        let mut scene = Scene::from_mask(selected.mask, selected.labels, opts, progress)?;
+        let mut scene = Scene::from_selected(selected, opts, progress)?;
         if let (Some(LabelSet::List(_)), Some(ed)) = (&selection.labels, scene.editable.as_mut()) {
             // A chosen list of labels: an edit's other values are outside.
             if let Some(l) = ed.labels.as_mut() {
                 l.takes_new = false;
             }
         }
+        Ok(scene)
+    }
+
+    /// Preprocess a selection: the opaque labels' mask into one field for the renderer, each
+    /// translucent label into a field of its own (composited over the renderer's frames).
+    pub fn from_selected(
+        selected: Selected,
+        opts: &SceneOptions,
+        progress: &dyn Progress,
+    ) -> Result<Scene, SceneError> {
+        let Selected {
+            mask,
+            labels,
+            translucent,
+        } = selected;
+        let Some(translucent) = translucent else {
+            return Scene::from_mask(mask, labels, opts, progress);
+        };
+        if opts.editable {
+            return Err(SceneError::Input(
+                "live edits of a scene with translucent labels are not supported: give every label opacity 1 or 0".to_string(),
+            ));
+        }
+        let translucency = Translucency::new(label_layers(
+            translucent.map,
+            translucent.affine,
+            &translucent.labels,
+            opts.kind,
+            progress,
+        )?);
+        let layer_bounds = translucency
+            .layers
+            .iter()
+            .filter_map(|l| l.field().inside_bounds_world())
+            .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)));
+        let mut scene = if mask.inside.iter().any(|&v| v) {
+            Scene::from_mask(mask, labels, opts, progress)?
+        } else {
+            let Some(bounds) = layer_bounds else {
+                return Err(SceneError::Input(format!(
+                    "the translucent labels have no surface left after preprocessing the {} field",
+                    opts.kind.name()
+                )));
+            };
+            Scene {
+                renderer: Box::new(NoOpaqueSurface { labelled: true }),
+                bounds,
+                kind: opts.kind,
+                labelled: true,
+                palette: palette_of(labels.as_ref()),
+                device: None,
+                editable: None,
+                translucency: None,
+            }
+        };
+        if let Some((lo, hi)) = layer_bounds {
+            scene.bounds = (scene.bounds.0.min(lo), scene.bounds.1.max(hi));
+        }
+        scene.translucency = Some(translucency);
         Ok(scene)
     }
 
@@ -267,14 +358,7 @@ impl Scene {
         };
         let kind = field.kind;
         let labelled = labels.is_some();
-        let palette = labels.as_ref().map_or(Vec::new(), |l| {
-            l.map
-                .values
-                .iter()
-                .copied()
-                .zip(l.colours.iter().copied())
-                .collect()
-        });
+        let palette = palette_of(labels.as_ref());
         let (renderer, device): (Box<dyn Renderer + Send>, _) = match opts.backend {
             Backend::Cpu => (Box::new(CpuRenderer::with_labels(field, labels)), None),
             Backend::Gpu => {
@@ -312,6 +396,17 @@ impl Scene {
             palette,
             device,
             editable: None,
+            translucency: None,
+        })
+    }
+
+    /// The labels drawn translucent: (label value, opacity), in the order they were selected.
+    pub fn translucent_labels(&self) -> Vec<(i64, f64)> {
+        self.translucency.as_ref().map_or(Vec::new(), |t| {
+            t.layers
+                .iter()
+                .map(|l| (l.layer.label.value, l.layer.label.opacity))
+                .collect()
         })
     }
 
@@ -360,13 +455,33 @@ impl Scene {
     }
 }
 
+/// The label value and colour of each palette index.
+fn palette_of(labels: Option<&FieldLabels>) -> Vec<(i64, [f64; 3])> {
+    labels.map_or(Vec::new(), |l| {
+        l.map
+            .values
+            .iter()
+            .copied()
+            .zip(l.colours.iter().copied())
+            .collect()
+    })
+}
+
 impl Renderer for Scene {
     fn name(&self) -> String {
         self.renderer.name()
     }
     /// One frame; the field stays where it is (on the device for the GPU).
     fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame> {
-        self.renderer.render(settings)
+        let mut frame = self.renderer.render(settings)?;
+        if let Some(translucency) = &self.translucency {
+            let t = std::time::Instant::now();
+            composite(&mut frame, translucency, settings);
+            frame
+                .timings
+                .push(("translucent (cpu)", t.elapsed().as_secs_f64() * 1e3));
+        }
+        Ok(frame)
     }
     fn replace_field(&mut self, field: &Field) -> anyhow::Result<()> {
         self.renderer.replace_field(field)?;
@@ -391,6 +506,15 @@ impl Renderer for Scene {
         }
         for (p, &c) in self.palette.iter_mut().zip(colours) {
             p.1 = c;
+        }
+        for l in self
+            .translucency
+            .iter_mut()
+            .flat_map(|t| t.layers.iter_mut())
+        {
+            if let Some(&c) = colours.get(l.layer.label.index as usize) {
+                l.layer.label.colour = c;
+            }
         }
         Ok(())
     }

@@ -70,6 +70,35 @@ impl LabelMap {
     pub fn value_of(&self, index: u16) -> i64 {
         self.values.get(index as usize).copied().unwrap_or(0)
     }
+
+    /// The map with the voxels of some palette indices taken out of the selection (set to 0),
+    /// the palette unchanged: the opaque labels' map when others are drawn on their own.
+    pub fn without(&self, indices: &[u16]) -> LabelMap {
+        let mut drop = vec![false; self.values.len()];
+        for &i in indices {
+            if let Some(d) = drop.get_mut(i as usize) {
+                *d = true;
+            }
+        }
+        let index: Vec<u16> = self
+            .index
+            .par_iter()
+            .map(|&l| if drop[l as usize] { 0 } else { l })
+            .collect();
+        let mut counts = self.counts.clone();
+        for (i, &d) in drop.iter().enumerate().skip(1) {
+            if d {
+                counts[0] += counts[i];
+                counts[i] = 0;
+            }
+        }
+        LabelMap {
+            dims: self.dims,
+            index,
+            values: self.values.clone(),
+            counts,
+        }
+    }
 }
 
 /// Distinct integer values of a volume with their voxel counts, ascending; an error when some

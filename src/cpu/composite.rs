@@ -1,0 +1,344 @@
+//! Translucent labels composited front to back over a frame of the opaque ones: each ray
+//! collects every crossing of every translucent label's own surface (`field::label_layers`) in
+//! front of the opaque hit, shades each with its label's colour, and blends them over the
+//! frame's pixel (`C = Σ Tᵢ αᵢ cᵢ + T c_behind`, `Tᵢ = Π_{j<i} (1 − αⱼ)`).
+//!
+//! Where two labels touch, the ray leaves one surface and enters the other near the same point
+//! (each label's own smooth field may put it up to a few tenths of a voxel off the other's):
+//! that interface is drawn once, as the surface of the label entered. An exit is dropped when
+//! the voxel half a voxel outside it, along the surface's outward normal, belongs to another
+//! visible label (opaque or translucent): the label map decides, not the distance between the
+//! two fields' surfaces. Every pixel is cast, whatever the frame's mode; the frame's hits,
+//! normals and labels stay those of the opaque surface. Colours in [0, 1], `t` in world units
+//! along unit world rays.
+
+use super::pass1::{interp_gradient, Crossing, RayCaster};
+use super::pass2::gradient_normal;
+use super::traverse::CellGrid;
+use crate::field::label_layers::{LabelLayer, LabelLayers};
+use crate::field::{cell_coefficients, Field};
+use crate::render::{shade, Filter, Frame, IndexPlane, RenderSettings, RenderStats};
+use glam::{DMat4, DVec3};
+use rayon::prelude::*;
+
+/// A translucent label's field with its candidate cells, ready to cast.
+#[derive(Debug, Clone)]
+pub struct TranslucentLayer {
+    pub layer: LabelLayer,
+    pub grid: CellGrid,
+}
+
+impl TranslucentLayer {
+    pub fn new(layer: LabelLayer) -> TranslucentLayer {
+        let grid = CellGrid::new(&layer.field);
+        TranslucentLayer { layer, grid }
+    }
+
+    pub fn field(&self) -> &Field {
+        &self.layer.field
+    }
+}
+
+/// The translucent labels of a scene, ready to composite.
+#[derive(Debug, Clone)]
+pub struct Translucency {
+    pub layers: Vec<TranslucentLayer>,
+    /// Every visible label's voxels, for the interfaces.
+    pub map: crate::volume::LabelMap,
+    /// World → map index.
+    to_map: DMat4,
+}
+
+impl Translucency {
+    pub fn new(layers: LabelLayers) -> Translucency {
+        Translucency {
+            to_map: layers.affine.inverse(),
+            layers: layers
+                .layers
+                .into_iter()
+                .map(TranslucentLayer::new)
+                .collect(),
+            map: layers.map,
+        }
+    }
+
+    /// Palette index of the map voxel nearest to world point `p` (0 outside the map).
+    fn index_at(&self, p: DVec3) -> u16 {
+        let q = (self.to_map.transform_point3(p) + DVec3::splat(0.5)).floor();
+        let d = self.map.dims;
+        if q.x < 0.0 || q.y < 0.0 || q.z < 0.0 {
+            return 0;
+        }
+        let (i, j, k) = (q.x as usize, q.y as usize, q.z as usize);
+        if i >= d[0] || j >= d[1] || k >= d[2] {
+            return 0;
+        }
+        self.map.get(i, j, k)
+    }
+
+    /// Whether the exit of layer `k` at world point `p` leads into another visible label: the
+    /// map voxel half a voxel outside along the field's outward normal (index space).
+    fn exit_is_interface(&self, k: usize, view: &LayerView, p: DVec3, filter: Filter) -> bool {
+        let layer = &self.layers[k];
+        let field = layer.field();
+        let pi = view.to_index.transform_point3(p);
+        let (cell, local) = field.locate(pi);
+        let c = cell_coefficients(field, cell[0], cell[1], cell[2]);
+        let (_, g) = interp_gradient(filter, &c, local);
+        let outside = field
+            .affine
+            .transform_point3(pi + 0.5 * g.normalize_or_zero());
+        let beyond = self.index_at(outside);
+        beyond != 0 && beyond != layer.layer.label.index
+    }
+}
+
+/// One crossing of one layer along a pixel's ray.
+#[derive(Debug, Clone, Copy)]
+struct LayerCrossing {
+    crossing: Crossing,
+    layer: usize,
+}
+
+/// The per-frame view of one layer: world → its index space and its clipping planes there.
+struct LayerView {
+    to_index: DMat4,
+    clip: Vec<IndexPlane>,
+}
+
+/// Blend the crossings of the translucent layers in front of each pixel's opaque hit over
+/// `frame`'s colours.
+pub fn composite(frame: &mut Frame, translucency: &Translucency, s: &RenderSettings) {
+    let layers = &translucency.layers;
+    if layers.is_empty() {
+        return;
+    }
+    let views: Vec<LayerView> = layers
+        .iter()
+        .map(|l| {
+            let to_index = l.field().world_to_index();
+            LayerView {
+                clip: s.clip.iter().map(|p| p.to_index(&to_index)).collect(),
+                to_index,
+            }
+        })
+        .collect();
+    let basis = s.camera.basis();
+    let (w, h) = (frame.width, frame.height);
+    let blended: Vec<([u8; 4], RenderStats)> = (0..w * h)
+        .into_par_iter()
+        .map(|i| {
+            let mut stats = RenderStats::default();
+            let dir = s
+                .camera
+                .ray_dir(&basis, (i % w) as f64, (i / w) as f64, w, h);
+            let t_max = frame.hits[i].map_or(f64::INFINITY, |hit| hit.t);
+            let crossings = pixel_crossings(translucency, &views, s, dir, t_max, &mut stats);
+            let colour = blend(translucency, &views, s, dir, &crossings, frame.rgba[i]);
+            (colour, stats)
+        })
+        .collect();
+    for (px, (c, st)) in frame.rgba.iter_mut().zip(blended) {
+        *px = c;
+        frame.stats += st;
+    }
+}
+
+/// The crossings of every layer on one ray, in order, with each interface kept once.
+fn pixel_crossings(
+    translucency: &Translucency,
+    views: &[LayerView],
+    s: &RenderSettings,
+    dir: DVec3,
+    t_max: f64,
+    stats: &mut RenderStats,
+) -> Vec<LayerCrossing> {
+    let mut all = Vec::new();
+    for (k, (l, v)) in translucency.layers.iter().zip(views).enumerate() {
+        let origin = v.to_index.transform_point3(s.camera.eye);
+        let d = v.to_index.transform_vector3(dir);
+        let caster = RayCaster {
+            field: l.field(),
+            grid: &l.grid,
+            filter: s.filter,
+            step: None,
+            clip: &v.clip,
+        };
+        all.extend(
+            caster
+                .crossings(origin, d, t_max, stats)
+                .into_iter()
+                .filter(|c| {
+                    c.entering
+                        || c.cap
+                        || !translucency.exit_is_interface(k, v, s.camera.eye + dir * c.t, s.filter)
+                })
+                .map(|crossing| LayerCrossing { crossing, layer: k }),
+        );
+    }
+    all.sort_by(|a, b| a.crossing.t.total_cmp(&b.crossing.t));
+    all
+}
+
+/// Front-to-back blending of the shaded crossings over the colour behind them.
+fn blend(
+    translucency: &Translucency,
+    views: &[LayerView],
+    s: &RenderSettings,
+    dir: DVec3,
+    crossings: &[LayerCrossing],
+    behind: [u8; 4],
+) -> [u8; 4] {
+    let mut colour = DVec3::ZERO;
+    let mut transmitted = 1.0;
+    for c in crossings {
+        let layer = &translucency.layers[c.layer];
+        let p = s.camera.eye + dir * c.crossing.t;
+        let n = if c.crossing.cap {
+            nearest_plane_normal(s, p)
+        } else {
+            gradient_normal(layer.field(), s.filter, &views[c.layer].to_index, p, dir)
+        };
+        let mut shading = s.shading;
+        shading.colour = layer.layer.label.colour;
+        let rgb = shade(&shading, n, dir);
+        let alpha = layer.layer.label.opacity;
+        colour += transmitted * alpha * unit_rgb(rgb);
+        transmitted *= 1.0 - alpha;
+    }
+    colour += transmitted * unit_rgb(behind);
+    let b = |x: f64| (x.clamp(0.0, 1.0) * 255.0).round() as u8;
+    [b(colour.x), b(colour.y), b(colour.z), 255]
+}
+
+fn unit_rgb(c: [u8; 4]) -> DVec3 {
+    DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64) / 255.0
+}
+
+/// The normal of the clipping plane nearest to world point `p` (a cap's plane).
+fn nearest_plane_normal(s: &RenderSettings, p: DVec3) -> DVec3 {
+    s.clip
+        .iter()
+        .min_by(|a, b| {
+            (a.normal.dot(p) - a.offset)
+                .abs()
+                .total_cmp(&(b.normal.dot(p) - b.offset).abs())
+        })
+        .map_or(DVec3::Z, |plane| plane.normal)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::label_layers::{label_layers, TranslucentLabel};
+    use crate::field::FieldKind;
+    use crate::progress::NoProgress;
+    use crate::render::Camera;
+    use crate::volume::LabelMap;
+
+    const N: usize = 24;
+
+    /// A ball of radius 8 at the grid's centre, cut at x = 11.5: palette index 1 left of the
+    /// cut, 2 right of it.
+    fn halves() -> LabelMap {
+        let c = (N as f64 - 1.0) / 2.0;
+        let mut index = vec![0u16; N * N * N];
+        for k in 0..N {
+            for j in 0..N {
+                for i in 0..N {
+                    let d = DVec3::new(i as f64 - c, j as f64 - c, k as f64 - c).length();
+                    if d <= 8.0 {
+                        index[i + N * (j + N * k)] = if (i as f64) < c { 1 } else { 2 };
+                    }
+                }
+            }
+        }
+        LabelMap {
+            dims: [N; 3],
+            index,
+            values: vec![0, 1, 2],
+            counts: vec![0; 3],
+        }
+    }
+
+    fn layers_of(map: &LabelMap, kind: FieldKind) -> Translucency {
+        let labels: Vec<TranslucentLabel> = (1..=2)
+            .map(|i| TranslucentLabel {
+                index: i,
+                value: i as i64,
+                colour: [1.0, 0.5, 0.0],
+                opacity: 0.5,
+            })
+            .collect();
+        Translucency::new(
+            label_layers(map.clone(), DMat4::IDENTITY, &labels, kind, &NoProgress).unwrap(),
+        )
+    }
+
+    /// The crossings of the ray from `eye` towards `target`.
+    fn ray(layers: &Translucency, eye: DVec3, target: DVec3) -> Vec<LayerCrossing> {
+        let s = RenderSettings::new(
+            1,
+            1,
+            Camera {
+                eye,
+                target,
+                up: DVec3::Z,
+                fov_y_deg: 10.0,
+            },
+        );
+        let views: Vec<LayerView> = layers
+            .layers
+            .iter()
+            .map(|l| LayerView {
+                to_index: l.field().world_to_index(),
+                clip: Vec::new(),
+            })
+            .collect();
+        let dir = (target - eye).normalize();
+        let mut stats = RenderStats::default();
+        pixel_crossings(layers, &views, &s, dir, f64::INFINITY, &mut stats)
+    }
+
+    #[test]
+    fn touching_labels_show_their_interface_once() {
+        for kind in [FieldKind::default(), FieldKind::Smooth { margin: 0.3 }] {
+            let layers = layers_of(&halves(), kind);
+            let c = (N as f64 - 1.0) / 2.0;
+            // Along x: into label 1, across the cut into label 2, out of it: three surfaces.
+            let centre = DVec3::splat(c);
+            let along = ray(&layers, DVec3::new(-30.0, c, c), centre);
+            let seen: Vec<(usize, bool)> = along
+                .iter()
+                .map(|x| (x.layer, x.crossing.entering))
+                .collect();
+            assert_eq!(
+                seen,
+                vec![(0, true), (1, true), (1, false)],
+                "{kind:?} {along:?}"
+            );
+            // Where they meet is the cut (world x = 11.5 less the eye's −30), as label 2's
+            // field has it: its smooth field moves the flat face of a half ball a quarter of a
+            // voxel out (and label 1's the other way: the two overlap there).
+            assert!((along[1].crossing.t - 41.5).abs() < 0.3, "{:?}", along[1]);
+            // The other way round: into 2, into 1 across the cut, out of 1.
+            let back = ray(&layers, DVec3::new(60.0, c, c), centre);
+            let seen: Vec<(usize, bool)> = back
+                .iter()
+                .map(|x| (x.layer, x.crossing.entering))
+                .collect();
+            assert_eq!(seen, vec![(1, true), (0, true), (0, false)], "{kind:?}");
+            // Along the cut (y), each label alone: in and out of one of them.
+            let across = ray(
+                &layers,
+                DVec3::new(c - 3.0, -30.0, c),
+                DVec3::new(c - 3.0, c, c),
+            );
+            let seen: Vec<(usize, bool)> = across
+                .iter()
+                .map(|x| (x.layer, x.crossing.entering))
+                .collect();
+            assert_eq!(seen, vec![(0, true), (0, false)], "{kind:?}");
+        }
+    }
+}

@@ -1,0 +1,244 @@
+//! Labels drawn translucent: each gets a field of its own, of the mask `label == value` cropped
+//! to the label's bounding box (plus [`LAYER_MARGIN`] voxels), so a layer costs its own surface,
+//! not another whole grid. The opaque labels keep one union field (`field::Field` of the
+//! remaining selection, [`LabelMap::without`]); the renderers composite the layers' crossings in
+//! front of it (`cpu::composite`). Units as in the parent module.
+
+use super::{Field, FieldKind};
+use crate::progress::{check, Cancelled, Progress};
+use crate::volume::{LabelMap, Mask};
+use glam::{DMat4, DVec3};
+
+/// Voxels kept around a label's bounding box: the band of the smooth field (3) and the
+/// distance's reach fit in it, so the cropped field is the one the whole grid would give.
+pub const LAYER_MARGIN: usize = 4;
+
+/// A label drawn translucent, before its field is made.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TranslucentLabel {
+    /// Palette index in the label map.
+    pub index: u16,
+    /// The label's value in the file.
+    pub value: i64,
+    pub colour: [f64; 3],
+    /// In (0, 1).
+    pub opacity: f64,
+}
+
+/// A translucent label with its own field.
+#[derive(Debug, Clone)]
+pub struct LabelLayer {
+    pub label: TranslucentLabel,
+    pub field: Field,
+}
+
+/// The translucent labels' fields with the map of every visible label, which tells where one
+/// label's surface is an interface with another's.
+#[derive(Debug, Clone)]
+pub struct LabelLayers {
+    pub layers: Vec<LabelLayer>,
+    /// Palette index per voxel of every visible label, opaque or translucent (0 elsewhere).
+    pub map: LabelMap,
+    /// The map's index → world.
+    pub affine: DMat4,
+}
+
+/// Voxel bounds `[lo, hi]` (inclusive) of each palette index of `map`; `None` for an index with
+/// no voxel.
+pub fn index_bounds(map: &LabelMap) -> Vec<Option<([usize; 3], [usize; 3])>> {
+    let mut bounds: Vec<Option<([usize; 3], [usize; 3])>> = vec![None; map.values.len()];
+    let [nx, ny, nz] = map.dims;
+    for k in 0..nz {
+        for j in 0..ny {
+            let row = &map.index[nx * (j + ny * k)..nx * (j + ny * k + 1)];
+            for (i, &l) in row.iter().enumerate() {
+                if l == 0 {
+                    continue;
+                }
+                let b = &mut bounds[l as usize];
+                let v = [i, j, k];
+                *b = Some(match *b {
+                    None => (v, v),
+                    Some((lo, hi)) => (
+                        [lo[0].min(i), lo[1].min(j), lo[2].min(k)],
+                        [hi[0].max(i), hi[1].max(j), hi[2].max(k)],
+                    ),
+                });
+            }
+        }
+    }
+    bounds
+}
+
+/// The mask of palette index `index` of `map` (whose voxels lie in `bounds`), cropped to the
+/// bounds grown by [`LAYER_MARGIN`] within the map; `affine` is the map's index → world.
+pub fn label_mask(
+    map: &LabelMap,
+    affine: DMat4,
+    index: u16,
+    bounds: ([usize; 3], [usize; 3]),
+) -> Mask {
+    let (lo, hi) = bounds;
+    let start: [usize; 3] = std::array::from_fn(|a| lo[a].saturating_sub(LAYER_MARGIN));
+    let end: [usize; 3] = std::array::from_fn(|a| (hi[a] + LAYER_MARGIN + 1).min(map.dims[a]));
+    let dims: [usize; 3] = std::array::from_fn(|a| end[a] - start[a]);
+    let mut inside = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
+    for k in start[2]..end[2] {
+        for j in start[1]..end[1] {
+            let row = map.dims[0] * (j + map.dims[1] * k);
+            inside.extend(
+                map.index[row + start[0]..row + end[0]]
+                    .iter()
+                    .map(|&l| l == index),
+            );
+        }
+    }
+    let offset = DVec3::new(start[0] as f64, start[1] as f64, start[2] as f64);
+    Mask {
+        dims,
+        inside,
+        affine: affine * DMat4::from_translation(offset),
+    }
+}
+
+/// The field of each translucent label (in the order given), each of its own cropped mask of
+/// `map` (every visible label; `affine` its index → world).
+pub fn label_layers(
+    map: LabelMap,
+    affine: DMat4,
+    labels: &[TranslucentLabel],
+    kind: FieldKind,
+    progress: &dyn Progress,
+) -> Result<LabelLayers, Cancelled> {
+    let bounds = index_bounds(&map);
+    let mut layers = Vec::with_capacity(labels.len());
+    for &label in labels {
+        check(progress)?;
+        let Some(b) = bounds.get(label.index as usize).copied().flatten() else {
+            continue;
+        };
+        let mask = label_mask(&map, affine, label.index, b);
+        let field = Field::from_owned_mask_with(mask, kind, progress)?;
+        layers.push(LabelLayer { label, field });
+    }
+    Ok(LabelLayers {
+        layers,
+        map,
+        affine,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::PAD;
+    use crate::progress::NoProgress;
+
+    const N: usize = 20;
+
+    /// A 20³ map: label index 1 a ball of radius 3 at (5, 6, 7), index 2 a slab x ≥ 16.
+    fn map() -> LabelMap {
+        let mut index = vec![0u16; N * N * N];
+        for k in 0..N {
+            for j in 0..N {
+                for i in 0..N {
+                    let d = DVec3::new(i as f64 - 5.0, j as f64 - 6.0, k as f64 - 7.0).length();
+                    index[i + N * (j + N * k)] = if d <= 3.0 {
+                        1
+                    } else if i >= 16 {
+                        2
+                    } else {
+                        0
+                    };
+                }
+            }
+        }
+        LabelMap {
+            dims: [N; 3],
+            index,
+            values: vec![0, 5, 8],
+            counts: vec![0, 0, 0],
+        }
+    }
+
+    #[test]
+    fn bounds_and_crops() {
+        let m = map();
+        let b = index_bounds(&m);
+        assert_eq!(b[0], None);
+        assert_eq!(b[1], Some(([2, 3, 4], [8, 9, 10])));
+        assert_eq!(b[2], Some(([16, 0, 0], [19, 19, 19])));
+        let affine = DMat4::from_scale(DVec3::new(1.0, 2.0, 3.0));
+        let ball = label_mask(&m, affine, 1, b[1].unwrap());
+        // Grown by 4, clamped to the map: x 0..13 (2 − 4 → 0), y 0..14, z 0..15.
+        assert_eq!(ball.dims, [13, 14, 15]);
+        let slab = label_mask(&m, affine, 2, b[2].unwrap());
+        assert_eq!(slab.dims, [8, 20, 20]);
+        // Slab voxel (0, 0, 0) is map voxel (12, 0, 0), at world x = 12.
+        let w = slab.affine.transform_point3(DVec3::ZERO);
+        assert_eq!(w, DVec3::new(12.0, 0.0, 0.0));
+        assert!(!slab.inside[3] && slab.inside[4]);
+        assert_eq!(slab.inside.iter().filter(|&&v| v).count(), 4 * N * N);
+        assert_eq!(
+            ball.inside.iter().filter(|&&v| v).count(),
+            m.index.iter().filter(|&&l| l == 1).count()
+        );
+    }
+
+    #[test]
+    fn a_cropped_layer_has_the_whole_grids_field() {
+        let m = map();
+        let label = TranslucentLabel {
+            index: 1,
+            value: 5,
+            colour: [1.0, 0.0, 0.0],
+            opacity: 0.5,
+        };
+        for kind in [FieldKind::default(), FieldKind::Smooth { margin: 0.3 }] {
+            let layers = label_layers(m.clone(), DMat4::IDENTITY, &[label], kind, &NoProgress)
+                .unwrap()
+                .layers;
+            assert_eq!(layers.len(), 1);
+            let whole = Field::from_mask(
+                &Mask {
+                    dims: m.dims,
+                    inside: m.index.iter().map(|&l| l == 1).collect(),
+                    affine: DMat4::IDENTITY,
+                },
+                kind,
+            );
+            let layer = &layers[0].field;
+            assert!(layer.dims[0] < whole.dims[0]);
+            assert_eq!(layer.inside_bounds_world(), whole.inside_bounds_world());
+            // The values on the voxels within 3 of the ball's surface, worst by distance.
+            let mut compared = 0;
+            let mut worst = [0.0f64; 4];
+            for k in 0..13 {
+                for j in 0..14 {
+                    for i in 0..13 {
+                        let d = DVec3::new(i as f64 - 5.0, j as f64 - 6.0, k as f64 - 7.0);
+                        if (d.length() - 3.0).abs() > 3.0 {
+                            continue;
+                        }
+                        let a = whole.get(i + PAD, j + PAD, k + PAD);
+                        let b = layer.get(i + PAD, j + PAD, k + PAD);
+                        let shell = ((d.length() - 3.0).abs()) as usize;
+                        worst[shell] = worst[shell].max((a - b).abs());
+                        compared += 1;
+                    }
+                }
+            }
+            assert!(compared > 500, "{compared}");
+            // The gray field is the same; the smooth one's capped solves take another path on
+            // another grid (measured: 1.1e-3 within a voxel of the surface, 0.03 at the band's
+            // far edge, where the solves stop short of convergence).
+            let bound = match kind {
+                FieldKind::Smooth { .. } => [2e-3, 0.02, 0.04, 0.06],
+                _ => [1e-6; 4],
+            };
+            for (shell, (w, b)) in worst.iter().zip(bound).enumerate() {
+                assert!(w <= &b, "{kind:?}: {w} at {shell} voxels from the surface");
+            }
+        }
+    }
+}

@@ -1,0 +1,214 @@
+//! Per-label opacity (issue 14 item 2): a translucent label lets the labels inside it show
+//! through by the compositing formula, a hidden label is not drawn, the translucent layers draw
+//! the same over the GPU's opaque frame as over the CPU's, and the clipping planes cut them
+//! too. GPU parts as in `tests/gpu.rs` (validation on; ignored with `TRICAST_SKIP_GPU=1`).
+
+use glam::{DMat4, DVec3};
+use tricast::analysis::frame_diff;
+use tricast::field::{smooth::DEFAULT_MARGIN, Field, FieldKind};
+use tricast::progress::NoProgress;
+use tricast::render::{Camera, ClipPlane, Frame, RenderSettings, Renderer};
+use tricast::scene::{Backend, LabelOpacity, Scene, SceneOptions, Selection};
+use tricast::volume::{LabelSet, Mask, Volume, Voxels};
+
+const N: usize = 28;
+const CENTRE: DVec3 = DVec3::new(13.6, 13.4, 13.5);
+const SMOOTH: FieldKind = FieldKind::Smooth {
+    margin: DEFAULT_MARGIN,
+};
+const SHELL: [f64; 3] = [0.9, 0.35, 0.2];
+const CORE: [f64; 3] = [0.2, 0.45, 0.95];
+
+/// Label 1 a shell (radius 5 to 10), label 2 the ball inside it (radius < 5).
+fn shell_and_core() -> Volume {
+    let mut v = vec![0u8; N * N * N];
+    for k in 0..N {
+        for j in 0..N {
+            for i in 0..N {
+                let r = (DVec3::new(i as f64, j as f64, k as f64) - CENTRE).length();
+                v[i + N * (j + N * k)] = if r < 5.0 {
+                    2
+                } else if r <= 10.0 {
+                    1
+                } else {
+                    0
+                };
+            }
+        }
+    }
+    Volume::from_voxels([N; 3], Voxels::U8(v), DMat4::IDENTITY, "shell".into()).expect("volume")
+}
+
+fn scene(vol: &Volume, labels: &[i64], opacity: &str, backend: Backend) -> Scene {
+    let selection = Selection {
+        labels: Some(LabelSet::List(labels.to_vec())),
+        opacity: if opacity.is_empty() {
+            LabelOpacity::default()
+        } else {
+            opacity.parse().expect("opacity")
+        },
+        ..Selection::default()
+    };
+    let mut opts = SceneOptions::new(SMOOTH, backend);
+    opts.validation = true;
+    let mut scene = Scene::from_volume(vol, &selection, &opts, &NoProgress).expect(
+        "a scene (on the GPU: a Vulkan device is required for GPU tests; set TRICAST_SKIP_GPU=1 to skip them explicitly)",
+    );
+    let colours: Vec<(i64, [f64; 3])> = labels
+        .iter()
+        .map(|&l| (l, if l == 1 { SHELL } else { CORE }))
+        .collect();
+    scene.set_colours_of(&colours).expect("colours");
+    scene
+}
+
+fn settings() -> RenderSettings {
+    RenderSettings::new(
+        96,
+        96,
+        Camera {
+            eye: CENTRE + DVec3::new(30.0, -26.0, 18.0),
+            target: CENTRE,
+            up: DVec3::Z,
+            fov_y_deg: 24.0,
+        },
+    )
+}
+
+fn render(scene: &mut Scene, s: &RenderSettings) -> Frame {
+    scene.render(s).expect("frame")
+}
+
+#[test]
+fn an_opaque_label_shows_through_a_translucent_one_by_the_compositing_formula() {
+    let vol = shell_and_core();
+    let s = settings();
+    let composed = render(&mut scene(&vol, &[1, 2], "1=0.3", Backend::Cpu), &s);
+    let shell = render(&mut scene(&vol, &[1], "", Backend::Cpu), &s);
+    let core = render(&mut scene(&vol, &[2], "", Backend::Cpu), &s);
+    // The opaque surface of the composite is the core's.
+    assert_eq!(composed.hits, core.hits);
+    let (mut through, mut shell_only) = (0, 0);
+    for i in 0..composed.rgba.len() {
+        let (c, a, b) = (composed.rgba[i], shell.rgba[i], core.rgba[i]);
+        let want: [f64; 3] = match (shell.hits[i], core.hits[i]) {
+            // The shell's front face over the core: the formula.
+            (Some(_), Some(_)) => {
+                through += 1;
+                std::array::from_fn(|ch| 0.3 * a[ch] as f64 + 0.7 * b[ch] as f64)
+            }
+            // Past the core's silhouette the ray leaves the shell again, whose back face the
+            // single-label frames do not show.
+            (Some(_), None) => {
+                shell_only += 1;
+                continue;
+            }
+            (None, Some(_)) => panic!("pixel {i}: the core outside the shell"),
+            (None, None) => std::array::from_fn(|ch| b[ch] as f64),
+        };
+        for ch in 0..3 {
+            assert!(
+                (c[ch] as f64 - want[ch]).abs() <= 2.0,
+                "pixel {i} channel {ch}: {} against {:.1} (shell {a:?}, core {b:?})",
+                c[ch],
+                want[ch]
+            );
+        }
+    }
+    assert!(
+        through > 1000,
+        "{through} pixels through the shell to the core"
+    );
+    assert!(shell_only > 500, "{shell_only} pixels of the shell alone");
+}
+
+#[test]
+fn a_translucent_shell_alone_shows_its_front_and_back_faces() {
+    // Without the core, a ray through the middle enters the shell, leaves it into the hollow,
+    // enters it again and leaves it: four faces, each blending 0.3 over what is behind.
+    let vol = shell_and_core();
+    let mut s = settings();
+    // Diffuse only: the inner faces' normals, a degree or two off the ray, would take a
+    // visibly smaller share of the highlight.
+    s.shading.specular = 0.0;
+    let f = render(&mut scene(&vol, &[1], "1=0.3", Backend::Cpu), &s);
+    let opaque = render(&mut scene(&vol, &[1], "", Backend::Cpu), &s);
+    assert!(f.hits.iter().all(Option::is_none), "no opaque surface");
+    let centre = 48 * 96 + 48;
+    let bg = f.rgba[0];
+    let (c, front) = (f.rgba[centre], opaque.rgba[centre]);
+    // Through the middle every face is square to the ray and lit by the headlight as the
+    // front one is: Σ 0.3·0.7ⁱ·front over the four faces, then 0.7⁴ of the background.
+    let faces: f64 = (0..4).map(|i| 0.3 * 0.7f64.powi(i)).sum();
+    for ch in 0..3 {
+        let want = faces * front[ch] as f64 + 0.7f64.powi(4) * bg[ch] as f64;
+        assert!(
+            (c[ch] as f64 - want).abs() <= 3.0,
+            "{c:?} against {want:.1} (front {front:?}, background {bg:?})"
+        );
+    }
+}
+
+#[test]
+fn a_hidden_label_is_not_drawn() {
+    let vol = shell_and_core();
+    let s = settings();
+    let hidden = render(&mut scene(&vol, &[1, 2], "1=0", Backend::Cpu), &s);
+    let core = render(&mut scene(&vol, &[2], "", Backend::Cpu), &s);
+    assert_eq!(hidden.rgba, core.rgba);
+    assert_eq!(hidden.labels, core.labels);
+    let opaque = render(&mut scene(&vol, &[1, 2], "1", Backend::Cpu), &s);
+    let plain = render(&mut scene(&vol, &[1, 2], "", Backend::Cpu), &s);
+    assert_eq!(opaque.rgba, plain.rgba, "opacity 1 is the opaque union");
+}
+
+#[test]
+fn a_clipping_plane_cuts_the_translucent_layers_with_a_cap() {
+    // Cut through the centre: the shell's cut face is a translucent cap over the core's.
+    let vol = shell_and_core();
+    let mut s = settings();
+    s.clip = vec![ClipPlane::new(DVec3::new(1.0, -1.0, 0.0), CENTRE.x - CENTRE.y).expect("plane")];
+    let f = render(&mut scene(&vol, &[1, 2], "1=0.3", Backend::Cpu), &s);
+    let unclipped = render(
+        &mut scene(&vol, &[1, 2], "1=0.3", Backend::Cpu),
+        &settings(),
+    );
+    let drawn = |f: &Frame| f.rgba.iter().filter(|&&p| p != f.rgba[0]).count();
+    assert!(drawn(&f) > 1000, "{}", drawn(&f));
+    assert!(f.rgba != unclipped.rgba);
+    // Every pixel the clipped shell covers lies where the unclipped one does.
+    for (a, b) in f.rgba.iter().zip(&unclipped.rgba) {
+        if *b == unclipped.rgba[0] {
+            assert_eq!(*a, f.rgba[0]);
+        }
+    }
+}
+
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn translucent_labels_draw_the_same_over_the_gpu_frame() {
+    let vol = shell_and_core();
+    let s = settings();
+    let mut gpu = scene(&vol, &[1, 2], "1=0.3", Backend::Gpu);
+    let mut cpu = scene(&vol, &[1, 2], "1=0.3", Backend::Cpu);
+    let (a, b) = (render(&mut gpu, &s), render(&mut cpu, &s));
+    let mask = Mask::from_fn([N; 3], DMat4::IDENTITY, |i, j, k| {
+        (DVec3::new(i as f64, j as f64, k as f64) - CENTRE).length() < 5.0
+    });
+    let to_index = Field::from_mask(&mask, FieldKind::Binary).world_to_index();
+    let d = frame_diff(&a, &b, &to_index);
+    assert!(d.passes(), "{d:?}");
+    let differ = a
+        .rgba
+        .iter()
+        .zip(&b.rgba)
+        .filter(|(p, q)| (0..3).any(|c| (p[c] as i32 - q[c] as i32).abs() > 3))
+        .count();
+    assert!(
+        differ <= a.rgba.len() / 100,
+        "{differ} pixels differ by more than 3"
+    );
+}
