@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use tricast::field::{smooth, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
-use tricast::scene::Selection;
+use tricast::scene::{LabelOpacity, Selection};
 use tricast::volume::{self, ColourTable, LabelSet, MaskRule};
 
 pub(crate) fn parse_kind(
@@ -90,11 +90,49 @@ pub(crate) fn parse_colours(colours: Option<&Bound<'_, PyAny>>) -> PyResult<Opti
         .map_err(read_error)
 }
 
+/// `opacity`: None (every label opaque), a number for every label, or a dict
+/// `{label: opacity}`, each in [0, 1].
+pub(crate) fn parse_opacity(opacity: Option<&Bound<'_, PyAny>>) -> PyResult<LabelOpacity> {
+    let Some(o) = opacity else {
+        return Ok(LabelOpacity::default());
+    };
+    let check = |a: f64, what: String| {
+        if (0.0..=1.0).contains(&a) {
+            Ok(a)
+        } else {
+            Err(value_error(format!(
+                "{what} = {a} is not in [0, 1] (0 hides a label, 1 draws it opaque)"
+            )))
+        }
+    };
+    if let Ok(d) = o.cast::<PyDict>() {
+        let mut out = LabelOpacity::default();
+        for (k, v) in d.iter() {
+            let label: i64 = k
+                .extract()
+                .map_err(|_| value_error("opacity: keys must be integer labels"))?;
+            let a: f64 = v
+                .extract()
+                .map_err(|_| value_error(format!("opacity[{label}] must be a number")))?;
+            out.labels.push((label, check(a, format!("opacity[{label}]"))?));
+        }
+        return Ok(out);
+    }
+    let a: f64 = o.extract().map_err(|_| {
+        value_error("opacity must be a number or a dict {label: opacity}")
+    })?;
+    Ok(LabelOpacity {
+        all: Some(check(a, "opacity".to_string())?),
+        labels: Vec::new(),
+    })
+}
+
 /// The inside and the labels a volume is drawn with.
 pub(crate) fn selection(
     labels: Option<&Bound<'_, PyAny>>,
     threshold: Option<f64>,
     colors: Option<&Bound<'_, PyAny>>,
+    opacity: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Selection> {
     let labels = parse_labels(labels)?;
     if labels.is_some() && threshold.is_some() {
@@ -109,10 +147,15 @@ pub(crate) fn selection(
     if colours.is_some() && labels.is_none() {
         return Err(value_error("colors needs labels"));
     }
+    let opacity = parse_opacity(opacity)?;
+    if !opacity.all_opaque() && labels.is_none() {
+        return Err(value_error("opacity needs labels: it is per label"));
+    }
     Ok(Selection {
         rule: threshold.map_or(MaskRule::NonZero, MaskRule::Threshold),
         labels,
         colours,
+        opacity,
     })
 }
 

@@ -49,7 +49,7 @@ fn mesh<'py>(
     if refine > 3 {
         return Err(value_error("refine must be 0 to 3"));
     }
-    let selection = selection(labels, threshold, None)?;
+    let selection = selection(labels, threshold, None, None)?;
     let vol = volume.inner.clone();
     let m = run_cancellable(py, progress, cancel, move |p| {
         let selected = selection.apply(&vol)?;
@@ -106,7 +106,7 @@ fn preprocess(
     cancel: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<()> {
     let kind = parse_kind(field, h_weight, h_offset)?;
-    let selection = selection(labels, threshold, colors)?;
+    let selection = selection(labels, threshold, colors, None)?;
     let overwrite = if overwrite {
         Overwrite::Store
     } else {

@@ -108,7 +108,7 @@ pub(crate) fn frame_arrays<'py>(
 #[pymethods]
 impl PyScene {
     #[new]
-    #[pyo3(signature = (volume, field, labels, threshold, colors, backend, device, h_weight, h_offset, progress, cancel, editable=false))]
+    #[pyo3(signature = (volume, field, labels, threshold, colors, backend, device, h_weight, h_offset, progress, cancel, editable=false, opacity=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -124,10 +124,11 @@ impl PyScene {
         progress: Option<&Bound<'_, PyAny>>,
         cancel: Option<&Bound<'_, PyAny>>,
         editable: bool,
+        opacity: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PyScene> {
         let kind = parse_kind(field, h_weight, h_offset)?;
         let backend: Backend = choice(backend, "backend")?;
-        let selection = selection(labels, threshold, colors)?;
+        let selection = selection(labels, threshold, colors, opacity)?;
         let mut opts = SceneOptions::new(kind, backend);
         opts.device = device;
         opts.editable = editable;
@@ -318,6 +319,12 @@ impl PyScene {
     #[getter]
     fn colors(&self) -> PyResult<Vec<(i64, [f64; 3])>> {
         Ok(self.lock()?.label_colours())
+    }
+
+    /// The labels drawn translucent, with their opacities.
+    #[getter]
+    fn translucent(&self) -> PyResult<Vec<(i64, f64)>> {
+        Ok(self.lock()?.translucent_labels())
     }
 
     /// "gpu" or "cpu".

@@ -169,6 +169,11 @@ def test_spacing_is_honoured() -> None:
         (ball(16, 5), {"colors": {1: (1, 0, 0)}}, ValueError, "colors needs labels"),
         (ball(16, 5), {"labels": [1], "colors": {1: (2, 0, 0)}}, ValueError, r"\[0, 1\]"),
         (ball(16, 5), {"h_weight": 1.0}, ValueError, "gray field"),
+        (ball(16, 5), {"opacity": 0.5}, ValueError, "opacity needs labels"),
+        (ball(16, 5), {"labels": [1], "opacity": 1.5}, ValueError, r"\[0, 1\]"),
+        (ball(16, 5), {"labels": [1], "opacity": {1: "a"}}, ValueError, "number"),
+        (ball(16, 5), {"labels": [1], "opacity": {4: 0.5}}, ValueError, "label 4"),
+        (ball(16, 5), {"labels": [1], "opacity": 0}, ValueError, "nothing to draw"),
     ],
 )
 def test_bad_scenes_raise(array: np.ndarray, kw: dict, error: type, message: str) -> None:
@@ -349,3 +354,28 @@ def test_clipping_planes_cut_and_cap() -> None:
     for bad in ([(0.0, 0.0, 0.0, 1.0)], [(1.0, 0.0, 0.0)], [plane] * 7):
         with pytest.raises(ValueError):
             scene.render(size=(8, 8), clip=bad)
+
+
+def test_a_translucent_label_shows_the_one_inside_it() -> None:
+    # Label 1 a shell around label 2: with the shell at 0.3 the core shows through it.
+    shell = ball(32, 11).astype(np.uint8)
+    shell[ball(32, 5)] = 2
+    red, blue = (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)
+    kw = {"backend": "cpu", "field": "gray", "colors": {1: red, 2: blue}, "size": SIZE}
+    opaque = tricast.render(shell, labels=[1, 2], **kw)
+    core = tricast.render(shell, labels=[2], **kw)
+    scene = tricast.Scene(
+        shell, labels=[1, 2], opacity={1: 0.3}, backend="cpu", field="gray",
+        colors={1: red, 2: blue},
+    )
+    assert scene.translucent == {1: 0.3}
+    img = scene.render(size=SIZE)
+    g = tricast.Scene(shell, labels=[2], backend="cpu", field="gray").gbuffer(size=SIZE)
+    inside = g["hit"]
+    assert inside.sum() > 100
+    # Where the core is behind the shell: 0.3 of the shell's red over 0.7 of the core's blue.
+    want = 0.3 * opaque[inside][:, :3].astype(float) + 0.7 * core[inside][:, :3].astype(float)
+    assert np.abs(img[inside][:, :3] - want).max() <= 2
+    assert (img[inside][:, 2] > opaque[inside][:, 2]).all()
+    hidden = tricast.render(shell, labels=[1, 2], opacity={1: 0}, **kw)
+    assert np.array_equal(hidden, core)

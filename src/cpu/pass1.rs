@@ -1,7 +1,7 @@
 //! Pass 1: one ray through the field — traversal, the case analysis and root finding (SPEC §4).
 
 use super::roots::root_in_cell;
-use super::traverse::{clip_to_box, CellGrid, CellWalk};
+use super::traverse::{clip_to_box, CandidateWalk, CellGrid, CellWalk};
 use crate::field::{cell_coefficients, Field};
 use crate::interp::CellCoefficients;
 use crate::interp::{tricubic_gradient, tricubic_value, trilinear_gradient, trilinear_value};
@@ -132,7 +132,9 @@ impl RayCaster<'_> {
             if out.len() == MAX_CROSSINGS {
                 break;
             }
-            let Some(hit) = self.cast_cases(origin, dir, t, t1, sign, None, stats) else {
+            // Over the blocks first: a translucent label's rays cross mostly empty space.
+            let walk = CandidateWalk::new(self.grid, origin, dir, t, t1);
+            let Some(hit) = self.cast_in(walk, origin, dir, sign, None, stats) else {
                 break;
             };
             let after = hit.t + nudge;
@@ -189,11 +191,26 @@ impl RayCaster<'_> {
         hint: Option<RayHit>,
         stats: &mut RenderStats,
     ) -> Option<RayHit> {
+        let walk = CellWalk::new(origin, dir, t0, t1, self.grid.dims)
+            .filter(|&(cell, _, _)| self.grid.is_candidate(cell));
+        self.cast_in(walk, origin, dir, sign, hint, stats)
+    }
+
+    /// The case analysis in each candidate cell `walk` yields, until the first root.
+    fn cast_in(
+        &self,
+        walk: impl Iterator<Item = ([usize; 3], f64, f64)>,
+        origin: DVec3,
+        dir: DVec3,
+        sign: f64,
+        hint: Option<RayHit>,
+        stats: &mut RenderStats,
+    ) -> Option<RayHit> {
         let filter = self.filter;
         // Tolerance in t for 1e-6 voxel along the ray.
         let tol = 1e-6 / dir.length();
-        for (cell, t_in, t_out) in CellWalk::new(origin, dir, t0, t1, self.grid.dims) {
-            if !self.grid.is_candidate(cell) || t_out <= t_in {
+        for (cell, t_in, t_out) in walk {
+            if t_out <= t_in {
                 continue;
             }
             stats.candidate_cells += 1;

@@ -123,6 +123,74 @@ pub fn clip_to_box(origin: DVec3, dir: DVec3, lo: DVec3, hi: DVec3) -> Option<(f
     (t0 <= t1).then_some((t0, t1))
 }
 
+/// The candidate cells of a [`CellGrid`] a ray segment passes, in order, with the parameter
+/// interval inside each: a walk over the blocks that steps over those holding no candidate
+/// whole, and over the cells of the others. Where rounding puts a block's first cell in the
+/// block before, that cell comes again with an interval of (nearly) no length: harmless to a
+/// search for the first root in each cell.
+#[derive(Debug, Clone)]
+pub struct CandidateWalk<'a> {
+    grid: &'a CellGrid,
+    origin: DVec3,
+    dir: DVec3,
+    blocks: CellWalk,
+    cells: Option<CellWalk>,
+}
+
+impl<'a> CandidateWalk<'a> {
+    pub fn new(
+        grid: &'a CellGrid,
+        origin: DVec3,
+        dir: DVec3,
+        t_start: f64,
+        t_end: f64,
+    ) -> CandidateWalk<'a> {
+        let scale = 1.0 / BLOCK as f64;
+        CandidateWalk {
+            grid,
+            origin,
+            dir,
+            blocks: CellWalk::new(
+                origin * scale,
+                dir * scale,
+                t_start,
+                t_end,
+                grid.block_dims,
+            ),
+            cells: None,
+        }
+    }
+}
+
+impl Iterator for CandidateWalk<'_> {
+    /// (cell, t_in, t_out)
+    type Item = ([usize; 3], f64, f64);
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if let Some(cells) = &mut self.cells {
+                for (c, t_in, t_out) in cells.by_ref() {
+                    if self.grid.is_candidate(c) {
+                        return Some((c, t_in, t_out));
+                    }
+                }
+                self.cells = None;
+            }
+            let (b, t_in, t_out) = self.blocks.next()?;
+            let bd = self.grid.block_dims;
+            if self.grid.first[b[0] + bd[0] * (b[1] + bd[1] * b[2])] != NO_BITS {
+                self.cells = Some(CellWalk::new(
+                    self.origin,
+                    self.dir,
+                    t_in,
+                    t_out,
+                    self.grid.dims,
+                ));
+            }
+        }
+    }
+}
+
 /// Iterator over the cells a ray segment passes, with the parameter interval inside each.
 #[derive(Debug, Clone)]
 pub struct CellWalk {
@@ -245,6 +313,45 @@ mod tests {
             assert!(count > 100);
             assert_eq!(grid.candidate_count(), count);
         }
+    }
+
+    #[test]
+    fn the_candidate_walk_meets_the_candidates_of_the_cell_walk() {
+        use crate::field::FieldKind;
+        use crate::volume::Mask;
+        use glam::DMat4;
+        let mask = Mask::from_fn([41, 37, 29], DMat4::IDENTITY, |i, j, k| {
+            let d = DVec3::new(i as f64 - 20.2, j as f64 - 17.7, k as f64 - 13.1).length();
+            (6.0..9.5).contains(&d) || [i, j, k] == [3, 30, 22]
+        });
+        let field = Field::from_mask(&mask, FieldKind::default());
+        let grid = CellGrid::new(&field);
+        let hi = DVec3::new(
+            (field.dims[0] - 1) as f64,
+            (field.dims[1] - 1) as f64,
+            (field.dims[2] - 1) as f64,
+        );
+        let mut seen = 0;
+        for n in 0..400 {
+            let a = n as f64 * 0.731;
+            let origin = DVec3::new(-10.0 + 3.0 * a.sin(), 18.0 + 9.0 * a.cos(), 15.0 + a % 7.0);
+            let dir = DVec3::new(1.0, 0.3 * (a * 1.3).sin(), 0.25 * (a * 0.7).cos()).normalize();
+            let Some((t0, t1)) = clip_to_box(origin, dir, DVec3::ZERO, hi) else {
+                continue;
+            };
+            let want: Vec<[usize; 3]> = CellWalk::new(origin, dir, t0, t1, grid.dims)
+                .filter(|&(c, t_in, t_out)| grid.is_candidate(c) && t_out > t_in)
+                .map(|(c, _, _)| c)
+                .collect();
+            let mut got: Vec<[usize; 3]> = CandidateWalk::new(&grid, origin, dir, t0, t1)
+                .filter(|&(_, t_in, t_out)| t_out > t_in + 1e-9)
+                .map(|(c, _, _)| c)
+                .collect();
+            got.dedup();
+            assert_eq!(got, want, "ray {n}");
+            seen += want.len();
+        }
+        assert!(seen > 1000, "{seen} candidate cells on the rays");
     }
 
     #[test]

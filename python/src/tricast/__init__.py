@@ -119,6 +119,7 @@ _SCENE_KEYS = (
     "cancel",
     "h_weight",
     "h_offset",
+    "opacity",
 )
 
 

@@ -28,6 +28,12 @@ def _colour_arg(colors: Colors | None) -> str | dict[int, tuple[float, ...]] | N
     return str(colors)
 
 
+def _opacity_arg(opacity: float | Mapping[int, float] | None) -> float | dict[int, float] | None:
+    if opacity is None or isinstance(opacity, (int, float)):
+        return opacity
+    return {int(k): float(v) for k, v in opacity.items()}
+
+
 class Scene:
     """A volume preprocessed once and held by a renderer, ready for any number of frames.
 
@@ -44,6 +50,12 @@ class Scene:
     exception raised by ``progress`` stop it within a fraction of a second (``KeyboardInterrupt``,
     ``CancelledError``, or that exception). Bad input raises ``ValueError``, too little memory
     ``MemoryError``, no usable Vulkan device ``RuntimeError``.
+
+    ``opacity`` (with ``labels``) makes labels translucent: a number for every label, or a dict
+    ``{label: opacity}`` (the labels it lacks stay opaque), each in [0, 1]; 0 hides a label. A
+    translucent label gets a field of its own and lets the labels behind and inside it show
+    through, its surfaces composited front to back (on the CPU, over either backend's frame of
+    the opaque labels); where two labels touch, their interface is drawn once.
 
     ``editable=True`` keeps the mask (and with ``labels`` the label map) for
     :meth:`update_region`: a byte per voxel (three with labels) and the field's values more.
@@ -63,6 +75,7 @@ class Scene:
         h_weight: float | None = None,
         h_offset: float | None = None,
         editable: bool = False,
+        opacity: float | Mapping[int, float] | None = None,
     ) -> None:
         vol = _volume(volume)
         self._inner = _tricast.Scene(
@@ -78,6 +91,7 @@ class Scene:
             progress,
             cancel,
             editable,
+            _opacity_arg(opacity),
         )
         # The scene keeps only the field (in the renderer), not the volume's values.
         self._described = repr(vol)
@@ -165,6 +179,11 @@ class Scene:
     def colors(self) -> dict[int, tuple[float, float, float]]:
         """The selected labels and their colours (empty without ``labels``)."""
         return {k: (v[0], v[1], v[2]) for k, v in self._inner.colors}
+
+    @property
+    def translucent(self) -> dict[int, float]:
+        """The labels drawn translucent and their opacities (empty when all are opaque)."""
+        return dict(self._inner.translucent)
 
     @property
     def backend(self) -> str:

@@ -50,6 +50,7 @@ class Scene:
         progress: Callable[[str, int, int], object] | None,
         cancel: Any,
         editable: bool = False,
+        opacity: float | dict[int, float] | None = None,
     ) -> None: ...
     @staticmethod
     def open(
@@ -89,6 +90,8 @@ class Scene:
     def set_colors(self, colors: list[tuple[int, tuple[float, float, float]]]) -> None: ...
     @property
     def colors(self) -> list[tuple[int, list[float]]]: ...
+    @property
+    def translucent(self) -> list[tuple[int, float]]: ...
     @property
     def backend(self) -> str: ...
     @property
