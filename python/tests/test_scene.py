@@ -171,7 +171,7 @@ def test_spacing_is_honoured() -> None:
         (ball(16, 5), {"h_weight": 1.0}, ValueError, "gray field"),
         (ball(16, 5), {"opacity": 0.5}, ValueError, "opacity needs labels"),
         (ball(16, 5), {"labels": [1], "opacity": 1.5}, ValueError, r"\[0, 1\]"),
-        (ball(16, 5), {"labels": [1], "opacity": {1: "a"}}, ValueError, "number"),
+        (ball(16, 5), {"labels": [1], "opacity": {1: "a"}}, ValueError, "float|number"),
         (ball(16, 5), {"labels": [1], "opacity": {4: 0.5}}, ValueError, "label 4"),
         (ball(16, 5), {"labels": [1], "opacity": 0}, ValueError, "nothing to draw"),
     ],
@@ -361,16 +361,17 @@ def test_a_translucent_label_shows_the_one_inside_it() -> None:
     shell = ball(32, 11).astype(np.uint8)
     shell[ball(32, 5)] = 2
     red, blue = (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)
-    kw = {"backend": "cpu", "field": "gray", "colors": {1: red, 2: blue}, "size": SIZE}
+    colours = {1: red, 2: blue}
+    view = {"size": SIZE, "eye": (15.5, -45.0, 15.5), "target": (15.5, 15.5, 15.5), "fov": 30}
+    kw: dict = {"backend": "cpu", "field": "gray", "colors": colours, **view}
     opaque = tricast.render(shell, labels=[1, 2], **kw)
     core = tricast.render(shell, labels=[2], **kw)
     scene = tricast.Scene(
-        shell, labels=[1, 2], opacity={1: 0.3}, backend="cpu", field="gray",
-        colors={1: red, 2: blue},
+        shell, labels=[1, 2], opacity={1: 0.3}, backend="cpu", field="gray", colors=colours
     )
     assert scene.translucent == {1: 0.3}
-    img = scene.render(size=SIZE)
-    g = tricast.Scene(shell, labels=[2], backend="cpu", field="gray").gbuffer(size=SIZE)
+    img = scene.render(**view)
+    g = tricast.Scene(shell, labels=[2], backend="cpu", field="gray").gbuffer(**view)
     inside = g["hit"]
     assert inside.sum() > 100
     # Where the core is behind the shell: 0.3 of the shell's red over 0.7 of the core's blue.
