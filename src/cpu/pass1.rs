@@ -124,37 +124,56 @@ impl RayCaster<'_> {
                 cap: true,
             });
         }
-        // Past a root by 1e-4 voxel along the ray; a bounded number of steps whatever the
-        // field does.
+        // Each candidate cell once (its coefficients once), every root in it in turn; a
+        // search goes on 1e-4 voxel past the last root.
+        let filter = self.filter;
+        let tol = 1e-6 / dir.length();
         let nudge = 1e-4 / dir.length();
-        let mut t = t0;
-        for _ in 0..4 * MAX_CROSSINGS {
-            if out.len() == MAX_CROSSINGS {
-                break;
+        let mut from = t0;
+        'cells: for (cell, t_in, t_out) in CandidateWalk::new(self.grid, origin, dir, t0, t1) {
+            let mut lo = t_in.max(from);
+            if t_out <= lo {
+                continue;
             }
-            // Over the blocks first: a translucent label's rays cross mostly empty space.
-            let walk = CandidateWalk::new(self.grid, origin, dir, t, t1);
-            let Some(hit) = self.cast_in(walk, origin, dir, sign, None, stats) else {
-                break;
-            };
-            let after = hit.t + nudge;
-            let side = if after < t1 {
-                self.start_sign(origin + dir * after, stats)
-            } else {
-                -sign
-            };
-            if side != sign {
-                out.push(Crossing {
-                    t: hit.t,
-                    entering: sign > 0.0,
-                    cap: false,
-                });
-                sign = side;
+            stats.candidate_cells += 1;
+            let c = cell_coefficients(self.field, cell[0], cell[1], cell[2]);
+            let base = DVec3::new(cell[0] as f64, cell[1] as f64, cell[2] as f64);
+            let local = |t: f64| origin + dir * t - base;
+            for _ in 0..MAX_CROSSINGS {
+                let phi = |t: f64| sign * interp_value(filter, &c, local(t));
+                let phi_d = |t: f64| {
+                    let (v, g) = interp_gradient(filter, &c, local(t));
+                    (sign * v, sign * g.dot(dir))
+                };
+                let (f_in, d_in) = phi_d(lo);
+                let (root, n) = root_in_cell(phi, phi_d, lo, t_out, f_in, d_in, None, tol);
+                stats.evaluations += 2 + n as u64;
+                let Some(t) = root else {
+                    break;
+                };
+                from = t + nudge;
+                // A touching root leaves the ray on the side it was on: not a crossing.
+                let side = if interp_value(filter, &c, local(from)) > 0.0 {
+                    1.0
+                } else {
+                    -1.0
+                };
+                if side != sign {
+                    out.push(Crossing {
+                        t,
+                        entering: sign > 0.0,
+                        cap: false,
+                    });
+                    if out.len() == MAX_CROSSINGS {
+                        break 'cells;
+                    }
+                    sign = side;
+                }
+                lo = from;
+                if lo >= t_out {
+                    break;
+                }
             }
-            if after >= t1 {
-                break;
-            }
-            t = after;
         }
         out
     }
@@ -191,26 +210,11 @@ impl RayCaster<'_> {
         hint: Option<RayHit>,
         stats: &mut RenderStats,
     ) -> Option<RayHit> {
-        let walk = CellWalk::new(origin, dir, t0, t1, self.grid.dims)
-            .filter(|&(cell, _, _)| self.grid.is_candidate(cell));
-        self.cast_in(walk, origin, dir, sign, hint, stats)
-    }
-
-    /// The case analysis in each candidate cell `walk` yields, until the first root.
-    fn cast_in(
-        &self,
-        walk: impl Iterator<Item = ([usize; 3], f64, f64)>,
-        origin: DVec3,
-        dir: DVec3,
-        sign: f64,
-        hint: Option<RayHit>,
-        stats: &mut RenderStats,
-    ) -> Option<RayHit> {
         let filter = self.filter;
         // Tolerance in t for 1e-6 voxel along the ray.
         let tol = 1e-6 / dir.length();
-        for (cell, t_in, t_out) in walk {
-            if t_out <= t_in {
+        for (cell, t_in, t_out) in CellWalk::new(origin, dir, t0, t1, self.grid.dims) {
+            if !self.grid.is_candidate(cell) || t_out <= t_in {
                 continue;
             }
             stats.candidate_cells += 1;
