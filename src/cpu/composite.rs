@@ -13,10 +13,10 @@
 //! along unit world rays.
 
 use super::pass1::{interp_gradient, Crossing, RayCaster};
-use super::pass2::gradient_normal;
 use super::traverse::CellGrid;
 use crate::field::label_layers::{LabelLayer, LabelLayers};
 use crate::field::{cell_coefficients, Field};
+use crate::interp::CellCoefficients;
 use crate::render::{shade, Filter, Frame, IndexPlane, RenderSettings, RenderStats};
 use glam::{DMat4, DVec3};
 use rayon::prelude::*;
@@ -78,13 +78,18 @@ impl Translucency {
 
     /// Whether the exit of layer `k` at world point `p` leads into another visible label: the
     /// map voxel half a voxel outside along the field's outward normal (index space).
-    fn exit_is_interface(&self, k: usize, view: &LayerView, p: DVec3, filter: Filter) -> bool {
+    fn exit_is_interface(
+        &self,
+        k: usize,
+        view: &LayerView,
+        p: DVec3,
+        filter: Filter,
+        cache: &mut CoefficientCache,
+    ) -> bool {
         let layer = &self.layers[k];
         let field = layer.field();
         let pi = view.to_index.transform_point3(p);
-        let (cell, local) = field.locate(pi);
-        let c = cell_coefficients(field, cell[0], cell[1], cell[2]);
-        let (_, g) = interp_gradient(filter, &c, local);
+        let (_, g) = cache.gradient(k, field, filter, pi);
         let outside = field
             .affine
             .transform_point3(pi + 0.5 * g.normalize_or_zero());
@@ -93,11 +98,56 @@ impl Translucency {
     }
 }
 
+/// A pixel's ray: its unit world direction from the eye and where the opaque surface stops it.
+#[derive(Debug, Clone, Copy)]
+struct Ray {
+    dir: DVec3,
+    t_max: f64,
+}
+
 /// One crossing of one layer along a pixel's ray.
 #[derive(Debug, Clone, Copy)]
 struct LayerCrossing {
     crossing: Crossing,
     layer: usize,
+}
+
+/// The coefficients of the cells the rays of one task visit, kept in a small direct-mapped
+/// table: neighbouring rays cross the same cells of the same layers, and computing a cell's
+/// derivatives is most of a crossing's cost.
+struct CoefficientCache {
+    keys: Vec<u64>,
+    values: Vec<CellCoefficients>,
+}
+
+/// Entries of a [`CoefficientCache`] (512 bytes each).
+const CACHED_CELLS: usize = 2048;
+
+impl CoefficientCache {
+    fn new() -> CoefficientCache {
+        CoefficientCache {
+            keys: vec![u64::MAX; CACHED_CELLS],
+            values: vec![[[0.0; 8]; 8]; CACHED_CELLS],
+        }
+    }
+
+    /// The coefficients of `cell` of layer `layer`'s field.
+    fn get(&mut self, layer: usize, field: &Field, cell: [usize; 3]) -> CellCoefficients {
+        let [nx, ny, _] = field.dims;
+        let key = ((layer as u64) << 44) | (cell[0] + nx * (cell[1] + ny * cell[2])) as u64;
+        let slot = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 53) as usize % CACHED_CELLS;
+        if self.keys[slot] != key {
+            self.keys[slot] = key;
+            self.values[slot] = cell_coefficients(field, cell[0], cell[1], cell[2]);
+        }
+        self.values[slot]
+    }
+
+    /// Value and index-space gradient of layer `layer` at its field index point `p`.
+    fn gradient(&mut self, layer: usize, field: &Field, filter: Filter, p: DVec3) -> (f64, DVec3) {
+        let (cell, local) = field.locate(p);
+        interp_gradient(filter, &self.get(layer, field, cell), local)
+    }
 }
 
 /// The per-frame view of one layer: world → its index space and its clipping planes there.
@@ -125,21 +175,26 @@ pub fn composite(frame: &mut Frame, translucency: &Translucency, s: &RenderSetti
         .collect();
     let basis = s.camera.basis();
     let (w, h) = (frame.width, frame.height);
-    let blended: Vec<([u8; 4], RenderStats)> = (0..w * h)
+    // Rows in parallel, each row's pixels in order: coherent rays share a cache.
+    let rows: Vec<(Vec<[u8; 4]>, RenderStats)> = (0..h)
         .into_par_iter()
-        .map(|i| {
+        .map_init(CoefficientCache::new, |cache, y| {
             let mut stats = RenderStats::default();
-            let dir = s
-                .camera
-                .ray_dir(&basis, (i % w) as f64, (i / w) as f64, w, h);
-            let t_max = frame.hits[i].map_or(f64::INFINITY, |hit| hit.t);
-            let crossings = pixel_crossings(translucency, &views, s, dir, t_max, &mut stats);
-            let colour = blend(translucency, &views, s, dir, &crossings, frame.rgba[i]);
-            (colour, stats)
+            let row = (0..w)
+                .map(|x| {
+                    let i = y * w + x;
+                    let dir = s.camera.ray_dir(&basis, x as f64, y as f64, w, h);
+                    let t_max = frame.hits[i].map_or(f64::INFINITY, |hit| hit.t);
+                    let ray = Ray { dir, t_max };
+                    let crossings = pixel_crossings(translucency, &views, s, ray, cache, &mut stats);
+                    blend(translucency, &views, s, dir, &crossings, frame.rgba[i], cache)
+                })
+                .collect();
+            (row, stats)
         })
         .collect();
-    for (px, (c, st)) in frame.rgba.iter_mut().zip(blended) {
-        *px = c;
+    for (y, (row, st)) in rows.into_iter().enumerate() {
+        frame.rgba[y * w..(y + 1) * w].copy_from_slice(&row);
         frame.stats += st;
     }
 }
@@ -149,10 +204,11 @@ fn pixel_crossings(
     translucency: &Translucency,
     views: &[LayerView],
     s: &RenderSettings,
-    dir: DVec3,
-    t_max: f64,
+    ray: Ray,
+    cache: &mut CoefficientCache,
     stats: &mut RenderStats,
 ) -> Vec<LayerCrossing> {
+    let Ray { dir, t_max } = ray;
     let mut all = Vec::new();
     for (k, (l, v)) in translucency.layers.iter().zip(views).enumerate() {
         let origin = v.to_index.transform_point3(s.camera.eye);
@@ -164,17 +220,22 @@ fn pixel_crossings(
             step: None,
             clip: &v.clip,
         };
-        all.extend(
-            caster
-                .crossings(origin, d, t_max, stats)
-                .into_iter()
-                .filter(|c| {
-                    c.entering
-                        || c.cap
-                        || !translucency.exit_is_interface(k, v, s.camera.eye + dir * c.t, s.filter)
-                })
-                .map(|crossing| LayerCrossing { crossing, layer: k }),
+        let found = caster.crossings(
+            origin,
+            d,
+            t_max,
+            &mut |cell| cache.get(k, l.field(), cell),
+            stats,
         );
+        for crossing in found {
+            let p = s.camera.eye + dir * crossing.t;
+            if crossing.entering
+                || crossing.cap
+                || !translucency.exit_is_interface(k, v, p, s.filter, cache)
+            {
+                all.push(LayerCrossing { crossing, layer: k });
+            }
+        }
     }
     all.sort_by(|a, b| a.crossing.t.total_cmp(&b.crossing.t));
     all
@@ -188,6 +249,7 @@ fn blend(
     dir: DVec3,
     crossings: &[LayerCrossing],
     behind: [u8; 4],
+    cache: &mut CoefficientCache,
 ) -> [u8; 4] {
     let mut colour = DVec3::ZERO;
     let mut transmitted = 1.0;
@@ -197,7 +259,15 @@ fn blend(
         let n = if c.crossing.cap {
             nearest_plane_normal(s, p)
         } else {
-            gradient_normal(layer.field(), s.filter, &views[c.layer].to_index, p, dir)
+            // As `pass2::gradient_normal`, from the cached cell.
+            let pi = views[c.layer].to_index.transform_point3(p);
+            let (_, g) = cache.gradient(c.layer, layer.field(), s.filter, pi);
+            let n = layer.field().normal_to_world(g);
+            if n == DVec3::ZERO {
+                -dir
+            } else {
+                n
+            }
         };
         let mut shading = s.shading;
         shading.colour = layer.layer.label.colour;
@@ -297,7 +367,11 @@ mod tests {
             .collect();
         let dir = (target - eye).normalize();
         let mut stats = RenderStats::default();
-        pixel_crossings(layers, &views, &s, dir, f64::INFINITY, &mut stats)
+        let ray = Ray {
+            dir,
+            t_max: f64::INFINITY,
+        };
+        pixel_crossings(layers, &views, &s, ray, &mut CoefficientCache::new(), &mut stats)
     }
 
     #[test]

@@ -94,12 +94,14 @@ impl RayCaster<'_> {
     /// translucent surface composites (`cpu::composite`). Each root [`RayCaster::cast_ray`]'s
     /// case analysis finds is a crossing when the side changes past it (a touching root is
     /// not one). Where the ray enters the kept part through a plane, inside, the first crossing
-    /// is that cap.
+    /// is that cap. `coefficients` gives a cell's coefficients ([`cell_coefficients`] of this
+    /// field, or a cache of them).
     pub fn crossings(
         &self,
         origin: DVec3,
         dir: DVec3,
         t_max: f64,
+        coefficients: &mut dyn FnMut([usize; 3]) -> CellCoefficients,
         stats: &mut RenderStats,
     ) -> Vec<Crossing> {
         stats.rays_cast += 1;
@@ -136,7 +138,7 @@ impl RayCaster<'_> {
                 continue;
             }
             stats.candidate_cells += 1;
-            let c = cell_coefficients(self.field, cell[0], cell[1], cell[2]);
+            let c = coefficients(cell);
             let base = DVec3::new(cell[0] as f64, cell[1] as f64, cell[2] as f64);
             let local = |t: f64| origin + dir * t - base;
             for _ in 0..MAX_CROSSINGS {
