@@ -114,13 +114,14 @@ pub(crate) fn parse_opacity(opacity: Option<&Bound<'_, PyAny>>) -> PyResult<Labe
             let a: f64 = v
                 .extract()
                 .map_err(|_| value_error(format!("opacity[{label}] must be a number")))?;
-            out.labels.push((label, check(a, format!("opacity[{label}]"))?));
+            out.labels
+                .push((label, check(a, format!("opacity[{label}]"))?));
         }
         return Ok(out);
     }
-    let a: f64 = o.extract().map_err(|_| {
-        value_error("opacity must be a number or a dict {label: opacity}")
-    })?;
+    let a: f64 = o
+        .extract()
+        .map_err(|_| value_error("opacity must be a number or a dict {label: opacity}"))?;
     Ok(LabelOpacity {
         all: Some(check(a, "opacity".to_string())?),
         labels: Vec::new(),

@@ -186,8 +186,17 @@ pub fn composite(frame: &mut Frame, translucency: &Translucency, s: &RenderSetti
                     let dir = s.camera.ray_dir(&basis, x as f64, y as f64, w, h);
                     let t_max = frame.hits[i].map_or(f64::INFINITY, |hit| hit.t);
                     let ray = Ray { dir, t_max };
-                    let crossings = pixel_crossings(translucency, &views, s, ray, cache, &mut stats);
-                    blend(translucency, &views, s, dir, &crossings, frame.rgba[i], cache)
+                    let crossings =
+                        pixel_crossings(translucency, &views, s, ray, cache, &mut stats);
+                    blend(
+                        translucency,
+                        &views,
+                        s,
+                        dir,
+                        &crossings,
+                        frame.rgba[i],
+                        cache,
+                    )
                 })
                 .collect();
             (row, stats)
@@ -371,7 +380,14 @@ mod tests {
             dir,
             t_max: f64::INFINITY,
         };
-        pixel_crossings(layers, &views, &s, ray, &mut CoefficientCache::new(), &mut stats)
+        pixel_crossings(
+            layers,
+            &views,
+            &s,
+            ray,
+            &mut CoefficientCache::new(),
+            &mut stats,
+        )
     }
 
     #[test]

@@ -150,13 +150,7 @@ impl<'a> CandidateWalk<'a> {
             grid,
             origin,
             dir,
-            blocks: CellWalk::new(
-                origin * scale,
-                dir * scale,
-                t_start,
-                t_end,
-                grid.block_dims,
-            ),
+            blocks: CellWalk::new(origin * scale, dir * scale, t_start, t_end, grid.block_dims),
             cells: None,
         }
     }

@@ -14,7 +14,6 @@ use crate::cpu::composite::{composite, Translucency};
 use crate::cpu::CpuRenderer;
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
-use crate::field::label_layers::label_layers;
 use crate::field::store::Stored;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::gpu::{validation_from_env, GpuContext, GpuOptions, GpuRenderer};
@@ -213,65 +212,6 @@ impl Scene {
                 l.takes_new = false;
             }
         }
-        Ok(scene)
-    }
-
-    /// Preprocess a selection: the opaque labels' mask into one field for the renderer, each
-    /// translucent label into a field of its own (composited over the renderer's frames).
-    pub fn from_selected(
-        selected: Selected,
-        opts: &SceneOptions,
-        progress: &dyn Progress,
-    ) -> Result<Scene, SceneError> {
-        let Selected {
-            mask,
-            labels,
-            translucent,
-        } = selected;
-        let Some(translucent) = translucent else {
-            return Scene::from_mask(mask, labels, opts, progress);
-        };
-        if opts.editable {
-            return Err(SceneError::Input(
-                "live edits of a scene with translucent labels are not supported: give every label opacity 1 or 0".to_string(),
-            ));
-        }
-        let translucency = Translucency::new(label_layers(
-            translucent.map,
-            translucent.affine,
-            &translucent.labels,
-            opts.kind,
-            progress,
-        )?);
-        let layer_bounds = translucency
-            .layers
-            .iter()
-            .filter_map(|l| l.field().inside_bounds_world())
-            .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)));
-        let mut scene = if mask.inside.iter().any(|&v| v) {
-            Scene::from_mask(mask, labels, opts, progress)?
-        } else {
-            let Some(bounds) = layer_bounds else {
-                return Err(SceneError::Input(format!(
-                    "the translucent labels have no surface left after preprocessing the {} field",
-                    opts.kind.name()
-                )));
-            };
-            Scene {
-                renderer: Box::new(NoOpaqueSurface { labelled: true }),
-                bounds,
-                kind: opts.kind,
-                labelled: true,
-                palette: palette_of(labels.as_ref()),
-                device: None,
-                editable: None,
-                translucency: None,
-            }
-        };
-        if let Some((lo, hi)) = layer_bounds {
-            scene.bounds = (scene.bounds.0.min(lo), scene.bounds.1.max(hi));
-        }
-        scene.translucency = Some(translucency);
         Ok(scene)
     }
 

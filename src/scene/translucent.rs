@@ -1,9 +1,13 @@
 //! Per-label opacity: which selected labels are opaque (one union field, as without opacity),
 //! translucent (a field each, composited front to back: `cpu::composite`) or hidden, and the
-//! renderer of a scene whose labels are all translucent (no opaque surface).
+//! renderer of a scene whose labels are all translucent (no opaque surface), and the scene of a
+//! selection with translucent labels.
 
-use crate::field::label_layers::TranslucentLabel;
+use super::{palette_of, Scene, SceneError, SceneOptions, Selected};
+use crate::cpu::composite::Translucency;
+use crate::field::label_layers::{label_layers, TranslucentLabel};
 use crate::field::Field;
+use crate::progress::Progress;
 use crate::render::{background, Frame, RenderSettings, RenderStats, Renderer};
 use crate::volume::LabelMap;
 use std::str::FromStr;
@@ -162,6 +166,67 @@ pub fn split_by_opacity(
         translucent,
         hidden,
     })
+}
+
+impl Scene {
+    /// Preprocess a selection: the opaque labels' mask into one field for the renderer, each
+    /// translucent label into a field of its own (composited over the renderer's frames).
+    pub fn from_selected(
+        selected: Selected,
+        opts: &SceneOptions,
+        progress: &dyn Progress,
+    ) -> Result<Scene, SceneError> {
+        let Selected {
+            mask,
+            labels,
+            translucent,
+        } = selected;
+        let Some(translucent) = translucent else {
+            return Scene::from_mask(mask, labels, opts, progress);
+        };
+        if opts.editable {
+            return Err(SceneError::Input(
+                "live edits of a scene with translucent labels are not supported: give every label opacity 1 or 0".to_string(),
+            ));
+        }
+        let translucency = Translucency::new(label_layers(
+            translucent.map,
+            translucent.affine,
+            &translucent.labels,
+            opts.kind,
+            progress,
+        )?);
+        let layer_bounds = translucency
+            .layers
+            .iter()
+            .filter_map(|l| l.field().inside_bounds_world())
+            .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)));
+        let mut scene = if mask.inside.iter().any(|&v| v) {
+            Scene::from_mask(mask, labels, opts, progress)?
+        } else {
+            let Some(bounds) = layer_bounds else {
+                return Err(SceneError::Input(format!(
+                    "the translucent labels have no surface left after preprocessing the {} field",
+                    opts.kind.name()
+                )));
+            };
+            Scene {
+                renderer: Box::new(NoOpaqueSurface { labelled: true }),
+                bounds,
+                kind: opts.kind,
+                labelled: true,
+                palette: palette_of(labels.as_ref()),
+                device: None,
+                editable: None,
+                translucency: None,
+            }
+        };
+        if let Some((lo, hi)) = layer_bounds {
+            scene.bounds = (scene.bounds.0.min(lo), scene.bounds.1.max(hi));
+        }
+        scene.translucency = Some(translucency);
+        Ok(scene)
+    }
 }
 
 /// The renderer of a scene without opaque labels: frames of background, no hits, which the
