@@ -429,6 +429,14 @@ mod tests {
                 .map(|x| (x.layer, x.crossing.entering))
                 .collect();
             assert_eq!(seen, vec![(0, true), (0, false)], "{kind:?}");
+            // From inside label 1: its exit across the cut is the interface, drawn as label
+            // 2's entry; then out of 2.
+            let inside = ray(&layers, DVec3::new(c - 4.0, c, c), DVec3::new(40.0, c, c));
+            let seen: Vec<(usize, bool)> = inside
+                .iter()
+                .map(|x| (x.layer, x.crossing.entering))
+                .collect();
+            assert_eq!(seen, vec![(1, true), (1, false)], "{kind:?}");
         }
     }
 }
