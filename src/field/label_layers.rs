@@ -9,9 +9,12 @@ use crate::progress::{check, Cancelled, Progress};
 use crate::volume::{LabelMap, Mask};
 use glam::{DMat4, DVec3};
 
-/// Voxels kept around a label's bounding box: the band of the smooth field (3) and the
-/// distance's reach fit in it, so the cropped field is the one the whole grid would give.
-pub const LAYER_MARGIN: usize = 4;
+/// Voxels kept around a label's bounding box, so the cropped field is the one the whole grid
+/// would give. Measured on a ball of radius 3 with its low side 2 voxels from the grid's edge:
+/// with 2, 3 or 4 voxels beyond its high side the smooth field's second round already differs
+/// (1e-3 voxel at the surface, 0.03 at the band's far edge), with 5 or more it is the same bit
+/// for bit; 7 leaves room, since why the high side needs more than the low one is not known.
+pub const LAYER_MARGIN: usize = 7;
 
 /// A label drawn translucent, before its field is made.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -170,14 +173,14 @@ mod tests {
         assert_eq!(b[2], Some(([16, 0, 0], [19, 19, 19])));
         let affine = DMat4::from_scale(DVec3::new(1.0, 2.0, 3.0));
         let ball = label_mask(&m, affine, 1, b[1].unwrap());
-        // Grown by 4, clamped to the map: x 0..13 (2 − 4 → 0), y 0..14, z 0..15.
-        assert_eq!(ball.dims, [13, 14, 15]);
+        // Grown by 7, clamped to the map: x 0..16 (2 − 7 → 0), y 0..17, z 0..18.
+        assert_eq!(ball.dims, [16, 17, 18]);
         let slab = label_mask(&m, affine, 2, b[2].unwrap());
-        assert_eq!(slab.dims, [8, 20, 20]);
-        // Slab voxel (0, 0, 0) is map voxel (12, 0, 0), at world x = 12.
+        assert_eq!(slab.dims, [11, 20, 20]);
+        // Slab voxel (0, 0, 0) is map voxel (9, 0, 0), at world x = 9.
         let w = slab.affine.transform_point3(DVec3::ZERO);
-        assert_eq!(w, DVec3::new(12.0, 0.0, 0.0));
-        assert!(!slab.inside[3] && slab.inside[4]);
+        assert_eq!(w, DVec3::new(9.0, 0.0, 0.0));
+        assert!(!slab.inside[6] && slab.inside[7]);
         assert_eq!(slab.inside.iter().filter(|&&v| v).count(), 4 * N * N);
         assert_eq!(
             ball.inside.iter().filter(|&&v| v).count(),
@@ -229,15 +232,12 @@ mod tests {
                 }
             }
             assert!(compared > 500, "{compared}");
-            // The gray field is the same; the smooth one's capped solves take another path on
-            // another grid (measured: 1.1e-3 within a voxel of the surface, 0.03 at the band's
-            // far edge, where the solves stop short of convergence).
-            let bound = match kind {
-                FieldKind::Smooth { .. } => [2e-3, 0.02, 0.04, 0.06],
-                _ => [1e-6; 4],
-            };
-            for (shell, (w, b)) in worst.iter().zip(bound).enumerate() {
-                assert!(w <= &b, "{kind:?}: {w} at {shell} voxels from the surface");
+            // The same field (see LAYER_MARGIN).
+            for (shell, w) in worst.iter().enumerate() {
+                assert!(
+                    *w <= 1e-6,
+                    "{kind:?}: {w} at {shell} voxels from the surface"
+                );
             }
         }
     }
