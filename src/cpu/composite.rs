@@ -13,6 +13,7 @@
 //! along unit world rays.
 
 use super::pass1::{interp_gradient, Crossing, RayCaster};
+use super::pass2::world_normal;
 use super::traverse::CellGrid;
 use crate::field::label_layers::{LabelLayer, LabelLayers};
 use crate::field::{cell_coefficients, Field};
@@ -150,10 +151,23 @@ impl CoefficientCache {
     }
 }
 
-/// The per-frame view of one layer: world → its index space and its clipping planes there.
+/// The per-frame view of one layer: world → its index space, the eye and the clipping planes
+/// there.
 struct LayerView {
     to_index: DMat4,
+    eye: DVec3,
     clip: Vec<IndexPlane>,
+}
+
+impl LayerView {
+    fn new(layer: &TranslucentLayer, s: &RenderSettings) -> LayerView {
+        let to_index = layer.field().world_to_index();
+        LayerView {
+            clip: s.clip.iter().map(|p| p.to_index(&to_index)).collect(),
+            eye: to_index.transform_point3(s.camera.eye),
+            to_index,
+        }
+    }
 }
 
 /// Blend the crossings of the translucent layers in front of each pixel's opaque hit over
@@ -163,16 +177,7 @@ pub fn composite(frame: &mut Frame, translucency: &Translucency, s: &RenderSetti
     if layers.is_empty() {
         return;
     }
-    let views: Vec<LayerView> = layers
-        .iter()
-        .map(|l| {
-            let to_index = l.field().world_to_index();
-            LayerView {
-                clip: s.clip.iter().map(|p| p.to_index(&to_index)).collect(),
-                to_index,
-            }
-        })
-        .collect();
+    let views: Vec<LayerView> = layers.iter().map(|l| LayerView::new(l, s)).collect();
     let basis = s.camera.basis();
     let (w, h) = (frame.width, frame.height);
     // Rows in parallel, each row's pixels in order: coherent rays share a cache.
@@ -220,7 +225,6 @@ fn pixel_crossings(
     let Ray { dir, t_max } = ray;
     let mut all = Vec::new();
     for (k, (l, v)) in translucency.layers.iter().zip(views).enumerate() {
-        let origin = v.to_index.transform_point3(s.camera.eye);
         let d = v.to_index.transform_vector3(dir);
         let caster = RayCaster {
             field: l.field(),
@@ -230,7 +234,7 @@ fn pixel_crossings(
             clip: &v.clip,
         };
         let found = caster.crossings(
-            origin,
+            v.eye,
             d,
             t_max,
             &mut |cell| cache.get(k, l.field(), cell),
@@ -268,15 +272,10 @@ fn blend(
         let n = if c.crossing.cap {
             nearest_plane_normal(s, p)
         } else {
-            // As `pass2::gradient_normal`, from the cached cell.
+            // `pass2::gradient_normal` from the cached cell.
             let pi = views[c.layer].to_index.transform_point3(p);
             let (_, g) = cache.gradient(c.layer, layer.field(), s.filter, pi);
-            let n = layer.field().normal_to_world(g);
-            if n == DVec3::ZERO {
-                -dir
-            } else {
-                n
-            }
+            world_normal(layer.field(), g, dir)
         };
         let mut shading = s.shading;
         shading.colour = layer.layer.label.colour;
@@ -369,10 +368,7 @@ mod tests {
         let views: Vec<LayerView> = layers
             .layers
             .iter()
-            .map(|l| LayerView {
-                to_index: l.field().world_to_index(),
-                clip: Vec::new(),
-            })
+            .map(|l| LayerView::new(l, &s))
             .collect();
         let dir = (target - eye).normalize();
         let mut stats = RenderStats::default();

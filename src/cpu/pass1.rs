@@ -70,13 +70,7 @@ impl RayCaster<'_> {
         stats: &mut RenderStats,
     ) -> Option<RayHit> {
         stats.rays_cast += 1;
-        let hi = DVec3::new(
-            (self.field.dims[0] - 1) as f64,
-            (self.field.dims[1] - 1) as f64,
-            (self.field.dims[2] - 1) as f64,
-        );
-        let (t0, t1) = clip_to_box(origin, dir, DVec3::ZERO, hi)?;
-        let (t0, t1, on_plane) = clip_interval(self.clip, origin, dir, t0, t1)?;
+        let (t0, t1, on_plane) = self.segment(origin, dir, f64::INFINITY)?;
         let sign = self.start_sign(origin + dir * t0, stats);
         if on_plane && sign < 0.0 {
             // The ray enters the kept part through a plane, inside the mask: the cap.
@@ -105,17 +99,8 @@ impl RayCaster<'_> {
         stats: &mut RenderStats,
     ) -> Vec<Crossing> {
         stats.rays_cast += 1;
-        let hi = DVec3::new(
-            (self.field.dims[0] - 1) as f64,
-            (self.field.dims[1] - 1) as f64,
-            (self.field.dims[2] - 1) as f64,
-        );
         let mut out = Vec::new();
-        let Some((t0, t1)) = clip_to_box(origin, dir, DVec3::ZERO, hi) else {
-            return out;
-        };
-        let Some((t0, t1, on_plane)) = clip_interval(self.clip, origin, dir, t0, t1.min(t_max))
-        else {
+        let Some((t0, t1, on_plane)) = self.segment(origin, dir, t_max) else {
             return out;
         };
         let mut sign = self.start_sign(origin + dir * t0, stats);
@@ -178,6 +163,18 @@ impl RayCaster<'_> {
             }
         }
         out
+    }
+
+    /// The part `[t0, t1]` (t1 ≤ `t_max`) of the ray inside the grid and on the kept side of the
+    /// clipping planes, and whether it starts on a plane ([`clip_interval`]).
+    fn segment(&self, origin: DVec3, dir: DVec3, t_max: f64) -> Option<(f64, f64, bool)> {
+        let hi = DVec3::new(
+            (self.field.dims[0] - 1) as f64,
+            (self.field.dims[1] - 1) as f64,
+            (self.field.dims[2] - 1) as f64,
+        );
+        let (t0, t1) = clip_to_box(origin, dir, DVec3::ZERO, hi)?;
+        clip_interval(self.clip, origin, dir, t0, t1.min(t_max))
     }
 
     /// Which side the ray starts on, +1 outside or −1 inside: usually outside; inside when the

@@ -277,6 +277,12 @@ pub fn gradient_normal(
     let (cell, local) = field.locate(to_index.transform_point3(p));
     let c = cell_coefficients(field, cell[0], cell[1], cell[2]);
     let (_, g) = interp_gradient(filter, &c, local);
+    world_normal(field, g, dir)
+}
+
+/// The unit outward world normal of an index-space gradient `g` of `field`; facing the eye
+/// (against the unit ray `dir`) where the gradient vanishes.
+pub fn world_normal(field: &Field, g: DVec3, dir: DVec3) -> DVec3 {
     let n = field.normal_to_world(g);
     if n == DVec3::ZERO {
         -dir

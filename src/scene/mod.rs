@@ -89,7 +89,11 @@ impl Selection {
             let split = split_by_opacity(&map, &colours, &self.opacity)
                 .map_err(|e| VolumeError::new(&vol.source, e))?;
             let translucent = (!split.translucent.is_empty()).then(|| Translucent {
-                map: map.without(&split.hidden),
+                map: if split.hidden.is_empty() {
+                    map
+                } else {
+                    map.without(&split.hidden)
+                },
                 affine: vol.affine,
                 labels: split.translucent,
             });
