@@ -302,3 +302,113 @@ fn a_broken_file_is_a_clear_error_not_a_hang() {
     assert!(stderr.contains("tricast: error:"), "{stderr}");
     assert!(t.elapsed() < Duration::from_secs(60));
 }
+
+/// A label volume as NumPy (`u8`, C order read as `[z][y][x]`): label 1 a shell (radius 7 to
+/// 14 voxels), label 2 the ball inside it.
+fn write_shell_and_core(path: &Path) {
+    const N: usize = 36;
+    let centre = 17.6;
+    let mut data = Vec::with_capacity(N * N * N);
+    for z in 0..N {
+        for y in 0..N {
+            for x in 0..N {
+                let d = |a: usize| a as f64 - centre;
+                let r = (d(x).powi(2) + d(y).powi(2) + d(z).powi(2)).sqrt();
+                data.push(if r < 7.0 {
+                    2u8
+                } else if r <= 14.0 {
+                    1
+                } else {
+                    0
+                });
+            }
+        }
+    }
+    let mut header =
+        format!("{{'descr': '|u1', 'fortran_order': False, 'shape': ({N}, {N}, {N}), }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend_from_slice(&data);
+    std::fs::write(path, bytes).expect("write the label volume");
+}
+
+/// Translucent labels in the viewer (`--opacity`): the centre of a 0.3-opacity shell around
+/// an opaque core shows 0.3 of the shell's colour over 0.7 of the core's, each as drawn
+/// alone (the shell opaque; the shell hidden), and every label translucent (no opaque
+/// surface) still draws. The panel reports the compositing time.
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn translucent_labels_show_the_label_inside() {
+    let d = display();
+    let volume = out_dir().join("shell_and_core.npy");
+    write_shell_and_core(&volume);
+    let centre_colour = |opacity: &str, name: &str| -> ([f64; 3], String) {
+        let shot = out_dir().join(format!("translucent_{name}.png"));
+        let _ = std::fs::remove_file(&shot);
+        let mut args = vec![
+            volume.to_str().unwrap(),
+            "--labels",
+            "1,2",
+            "--field",
+            "gray",
+            "--frames",
+            "2",
+            "--size",
+            "900x600",
+            "--screenshot",
+            shot.to_str().unwrap(),
+        ];
+        if !opacity.is_empty() {
+            args.extend(["--opacity", opacity]);
+        }
+        let (ok, stderr) = view(&d, &args);
+        assert!(ok, "tricast view failed:\n{stderr}");
+        assert!(!stderr.contains("validation error"), "{stderr}");
+        let img = image::open(&shot).expect("screenshot").to_rgba8();
+        // The middle of the view (right of the panel): the mean of a 7×7 patch.
+        let (cx, cy) = ((343 + 900) / 2, 300);
+        let mut sum = [0.0; 3];
+        for y in cy - 3..=cy + 3 {
+            for x in cx - 3..=cx + 3 {
+                let p = img.get_pixel(x, y);
+                for c in 0..3 {
+                    sum[c] += p[c] as f64 / 49.0;
+                }
+            }
+        }
+        (sum, stderr)
+    };
+    let (shell, _) = centre_colour("", "opaque");
+    let (core, _) = centre_colour("1=0", "hidden");
+    let (blend, stderr) = centre_colour("1=0.3", "shell");
+    assert!(
+        stderr.contains("translucent (cpu)"),
+        "no compositing time reported:\n{stderr}"
+    );
+    let far: f64 = (0..3)
+        .map(|c| (shell[c] - core[c]).abs())
+        .fold(0.0, f64::max);
+    assert!(far > 40.0, "the two labels look alike: {shell:?} {core:?}");
+    for c in 0..3 {
+        let want = 0.3 * shell[c] + 0.7 * core[c];
+        assert!(
+            (blend[c] - want).abs() <= 6.0,
+            "channel {c}: {:.1}, want 0.3·{:.1} + 0.7·{:.1} = {want:.1}",
+            blend[c],
+            shell[c],
+            core[c]
+        );
+    }
+    // Every label translucent: the background behind both shows through, the core in it.
+    let (both, _) = centre_colour("0.5", "both");
+    let differs = (0..3).any(|c| (both[c] - blend[c]).abs() > 10.0);
+    assert!(differs, "{both:?} vs {blend:?}");
+}

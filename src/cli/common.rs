@@ -30,6 +30,49 @@ pub fn input_path(file: Option<&Path>) -> Result<PathBuf> {
     bail!("no input file given and the bundled default {DEFAULT_ASSET} was not found")
 }
 
+/// `--opacity`: per-label opacity of a label map.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct OpacityArgs {
+    /// Opacity of labels (with --labels): `3=0.3` (repeatable, or `3=0.3,17=0.5`), `0.5` for
+    /// every label not listed; 0 hides a label. A translucent label gets a field of its own
+    /// and lets the labels behind and inside it show through; the CPU composites them over
+    /// either backend's frame of the opaque labels.
+    #[arg(long, value_name = "[L=]A")]
+    pub opacity: Vec<String>,
+}
+
+impl OpacityArgs {
+    /// The `--opacity` arguments; `None` when there are none.
+    pub fn parse(&self) -> Result<Option<LabelOpacity>> {
+        if self.opacity.is_empty() {
+            return Ok(None);
+        }
+        let mut o = LabelOpacity::default();
+        for text in &self.opacity {
+            o.add(text).map_err(anyhow::Error::msg)?;
+        }
+        Ok(Some(o))
+    }
+
+    /// The parsed opacity, refused where it cannot apply: without `--labels` (it is per
+    /// label) and for a store (it needs the label map of a volume file).
+    pub fn for_input(&self, path: &Path, mask: &MaskArgs) -> Result<Option<LabelOpacity>> {
+        let Some(o) = self.parse()? else {
+            return Ok(None);
+        };
+        if tricast::field::store::is_store(path) {
+            bail!(
+                "{} is a tricast store: --opacity needs the label map of a volume file",
+                path.display()
+            );
+        }
+        if mask.label_set().is_none() {
+            bail!("--opacity needs --labels (or --label): it is per label");
+        }
+        Ok(Some(o))
+    }
+}
+
 #[derive(Debug, Clone, clap::Args)]
 pub struct MaskArgs {
     /// Use one label of a label map: inside is `value == N` (the same as `--labels N`).

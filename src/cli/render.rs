@@ -2,6 +2,7 @@
 
 use super::common::{
     input_path, load_field, load_input_with_opacity, parse_size, parse_vec3, FieldArgs, MaskArgs,
+    OpacityArgs,
 };
 use anyhow::{Context, Result};
 use glam::DVec3;
@@ -215,28 +216,10 @@ pub struct RenderArgs {
     /// label (0 without labels).
     #[arg(long, value_name = "OUT.npy")]
     pub gbuffer: Option<PathBuf>,
-    /// Opacity of labels (with --labels): `3=0.3` (repeatable, or `3=0.3,17=0.5`), `0.5` for
-    /// every label not listed; 0 hides a label. A translucent label gets a field of its own
-    /// and lets the labels behind and inside it show through; the CPU composites them over
-    /// either backend's frame of the opaque labels.
-    #[arg(long, value_name = "[L=]A")]
-    pub opacity: Vec<String>,
+    #[command(flatten)]
+    pub opacity: OpacityArgs,
     #[command(flatten)]
     pub view: ViewArgs,
-}
-
-impl RenderArgs {
-    /// The `--opacity` arguments; `None` when there are none.
-    fn opacity(&self) -> Result<Option<LabelOpacity>> {
-        if self.opacity.is_empty() {
-            return Ok(None);
-        }
-        let mut o = LabelOpacity::default();
-        for text in &self.opacity {
-            o.add(text).map_err(anyhow::Error::msg)?;
-        }
-        Ok(Some(o))
-    }
 }
 
 pub fn run(a: RenderArgs) -> Result<ExitCode> {
@@ -263,7 +246,7 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
             ))
         }
     };
-    let (mut renderer, settings) = match a.opacity()? {
+    let (mut renderer, settings) = match a.opacity.for_input(&path, &a.view.mask)? {
         Some(opacity) => translucent_scene(&path, &a, &opacity, kind)?,
         None => {
             let drawn = load_field(
@@ -333,15 +316,6 @@ fn translucent_scene(
     opacity: &LabelOpacity,
     kind: tricast::field::FieldKind,
 ) -> Result<(Scene, RenderSettings)> {
-    if tricast::field::store::is_store(path) {
-        anyhow::bail!(
-            "{} is a tricast store: --opacity needs the label map of a volume file",
-            path.display()
-        );
-    }
-    if a.view.mask.label_set().is_none() {
-        anyhow::bail!("--opacity needs --labels (or --label): it is per label");
-    }
     let input = load_input_with_opacity(path, &a.view.mask, opacity, kind, true)?;
     let mut opts = SceneOptions::new(kind, a.backend.backend);
     opts.device = a.backend.device.clone();

@@ -1,6 +1,8 @@
 //! `tricast view`: the interactive window (see `tricast::view`).
 
-use super::common::{input_path, parse_size, refuse_mask_options, FieldChoice, MaskArgs};
+use super::common::{
+    input_path, parse_size, refuse_mask_options, FieldChoice, MaskArgs, OpacityArgs,
+};
 use anyhow::{bail, Result};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -46,6 +48,8 @@ pub struct ViewArgs {
     pub clip: super::render::ClipArgs,
     #[command(flatten)]
     pub mask: MaskArgs,
+    #[command(flatten)]
+    pub opacity: OpacityArgs,
     /// Vulkan device: index or name substring (see `tricast devices`).
     #[arg(long, value_name = "NAME|INDEX")]
     pub device: Option<String>,
@@ -93,6 +97,7 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
     if a.frames == Some(0) {
         bail!("--frames must be at least 1");
     }
+    let opacity = a.opacity.for_input(&path, &a.mask)?.unwrap_or_default();
     let controls = Controls {
         field: match a.field {
             FieldChoice::Gray => panel::FieldChoice::Gray,
@@ -128,6 +133,7 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
         path,
         rule: a.mask.rule(),
         labels: a.mask.label_set(),
+        opacity,
         controls,
         gpu: GpuOptions {
             device: a.device,

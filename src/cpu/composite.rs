@@ -21,6 +21,7 @@ use crate::interp::CellCoefficients;
 use crate::render::{shade, Filter, Frame, IndexPlane, RenderSettings, RenderStats};
 use glam::{DMat4, DVec3};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// A translucent label's field with its candidate cells, ready to cast.
 #[derive(Debug, Clone)]
@@ -173,11 +174,23 @@ impl LayerView {
 /// Blend the crossings of the translucent layers in front of each pixel's opaque hit over
 /// `frame`'s colours.
 pub fn composite(frame: &mut Frame, translucency: &Translucency, s: &RenderSettings) {
+    composite_while(frame, translucency, s, &|| true);
+}
+
+/// [`composite`], stopping early once `going()` is false (checked before each row; the rows
+/// left keep the frame's colours). Returns whether every row was composited.
+pub fn composite_while(
+    frame: &mut Frame,
+    translucency: &Translucency,
+    s: &RenderSettings,
+    going: &(dyn Fn() -> bool + Sync),
+) -> bool {
     let layers = &translucency.layers;
     if layers.is_empty() {
-        return;
+        return true;
     }
     let views: Vec<LayerView> = layers.iter().map(|l| LayerView::new(l, s)).collect();
+    let stopped = AtomicBool::new(false);
     let basis = s.camera.basis();
     let (w, h) = (frame.width, frame.height);
     // Rows in parallel, each row's pixels in order: coherent rays share a cache.
@@ -185,6 +198,10 @@ pub fn composite(frame: &mut Frame, translucency: &Translucency, s: &RenderSetti
         .into_par_iter()
         .map_init(CoefficientCache::new, |cache, y| {
             let mut stats = RenderStats::default();
+            if !going() {
+                stopped.store(true, Ordering::Relaxed);
+                return (frame.rgba[y * w..(y + 1) * w].to_vec(), stats);
+            }
             let row = (0..w)
                 .map(|x| {
                     let i = y * w + x;
@@ -211,6 +228,7 @@ pub fn composite(frame: &mut Frame, translucency: &Translucency, s: &RenderSetti
         frame.rgba[y * w..(y + 1) * w].copy_from_slice(&row);
         frame.stats += st;
     }
+    !stopped.load(Ordering::Relaxed)
 }
 
 /// The crossings of every layer on one ray, in order, with each interface kept once.

@@ -168,6 +168,23 @@ pub struct Frame {
     pub timings: Vec<(&'static str, f64)>,
 }
 
+impl Frame {
+    /// A frame of background only, no hits (`labelled`: with the label of every pixel, 0).
+    pub fn background(s: &RenderSettings, labelled: bool) -> Frame {
+        let n = s.width * s.height;
+        Frame {
+            width: s.width,
+            height: s.height,
+            hits: vec![None; n],
+            normals: vec![glam::DVec3::ZERO; n],
+            rgba: vec![background(&s.shading); n],
+            labels: if labelled { vec![0; n] } else { Vec::new() },
+            stats: RenderStats::default(),
+            timings: Vec::new(),
+        }
+    }
+}
+
 /// A backend that draws frames of one preprocessed field: the CPU reference or the GPU.
 pub trait Renderer {
     /// What draws the image, e.g. "cpu reference" or the GPU's device name.

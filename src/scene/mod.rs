@@ -8,7 +8,9 @@ mod edit;
 mod translucent;
 pub use edit::UpdateReport;
 use edit::{EditLabels, Editable};
-pub use translucent::{split_by_opacity, LabelOpacity, NoOpaqueSurface, OpacitySplit, Translucent};
+pub use translucent::{
+    select_by_opacity, split_by_opacity, LabelOpacity, NoOpaqueSurface, OpacitySplit, Translucent,
+};
 
 use crate::cpu::composite::{composite, Translucency};
 use crate::cpu::CpuRenderer;
@@ -83,30 +85,8 @@ impl Selection {
         };
         let map = vol.label_map(set)?;
         let colours = palette_for(&map, self.colours.as_ref(), Shading::default().colour);
-        let (map, translucent) = if self.opacity.all_opaque() {
-            (map, None)
-        } else {
-            let split = split_by_opacity(&map, &colours, &self.opacity)
-                .map_err(|e| VolumeError::new(&vol.source, e))?;
-            let translucent = (!split.translucent.is_empty()).then(|| Translucent {
-                map: if split.hidden.is_empty() {
-                    map
-                } else {
-                    map.without(&split.hidden)
-                },
-                affine: vol.affine,
-                labels: split.translucent,
-            });
-            (split.opaque, translucent)
-        };
-        let mask = map.mask(vol.affine);
-        let labels =
-            FieldLabels::new(map, colours).map_err(|e| VolumeError::new(&vol.source, e))?;
-        Ok(Selected {
-            mask,
-            labels: Some(labels),
-            translucent,
-        })
+        select_by_opacity(map, vol.affine, colours, &self.opacity)
+            .map_err(|e| VolumeError::new(&vol.source, e))
     }
 }
 

@@ -6,9 +6,9 @@
 use super::{palette_of, Scene, SceneError, SceneOptions, Selected};
 use crate::cpu::composite::Translucency;
 use crate::field::label_layers::{label_layers, TranslucentLabel};
-use crate::field::Field;
+use crate::field::{Field, FieldLabels};
 use crate::progress::Progress;
-use crate::render::{background, Frame, RenderSettings, RenderStats, Renderer};
+use crate::render::{Frame, RenderSettings, Renderer};
 use crate::volume::LabelMap;
 use std::str::FromStr;
 
@@ -34,6 +34,21 @@ impl LabelOpacity {
     /// Whether every label is opaque (nothing to composite).
     pub fn all_opaque(&self) -> bool {
         self.all.is_none_or(|a| a == 1.0) && self.labels.iter().all(|&(_, a)| a == 1.0)
+    }
+
+    /// Set label `value`'s opacity (replacing what was said for it before).
+    pub fn set(&mut self, value: i64, opacity: f64) {
+        self.labels.retain(|&(l, _)| l != value);
+        self.labels.push((value, opacity));
+    }
+
+    /// Whether `self` and `other` split `values` alike: each label hidden, translucent or
+    /// opaque in both (then only the compositing changes between them, not the fields).
+    pub fn splits_alike(&self, other: &LabelOpacity, values: &[i64]) -> bool {
+        let class = |a: f64| (a > 0.0) as u8 + (a >= 1.0) as u8;
+        values
+            .iter()
+            .all(|&v| class(self.of(v)) == class(other.of(v)))
     }
 
     /// Add one `--opacity` argument: `A` for every label, or `L=A` and `FIRST-LAST=A` entries
@@ -168,6 +183,39 @@ pub fn split_by_opacity(
     })
 }
 
+/// A label map's selection by `opacity` (`colours` per palette index, `affine` its index →
+/// world): the opaque labels' mask and labels, and the translucent labels cut from the map of
+/// every visible one. Errors as [`split_by_opacity`].
+pub fn select_by_opacity(
+    map: LabelMap,
+    affine: glam::DMat4,
+    colours: Vec<[f64; 3]>,
+    opacity: &LabelOpacity,
+) -> Result<Selected, String> {
+    let (map, translucent) = if opacity.all_opaque() {
+        (map, None)
+    } else {
+        let split = split_by_opacity(&map, &colours, opacity)?;
+        let translucent = (!split.translucent.is_empty()).then(|| Translucent {
+            map: if split.hidden.is_empty() {
+                map
+            } else {
+                map.without(&split.hidden)
+            },
+            affine,
+            labels: split.translucent,
+        });
+        (split.opaque, translucent)
+    };
+    let mask = map.mask(affine);
+    let labels = FieldLabels::new(map, colours)?;
+    Ok(Selected {
+        mask,
+        labels: Some(labels),
+        translucent,
+    })
+}
+
 impl Scene {
     /// Preprocess a selection: the opaque labels' mask into one field for the renderer, each
     /// translucent label into a field of its own (composited over the renderer's frames).
@@ -240,21 +288,7 @@ impl Renderer for NoOpaqueSurface {
         "cpu reference (translucent labels only)".to_string()
     }
     fn render(&mut self, s: &RenderSettings) -> anyhow::Result<Frame> {
-        let n = s.width * s.height;
-        Ok(Frame {
-            width: s.width,
-            height: s.height,
-            hits: vec![None; n],
-            normals: vec![glam::DVec3::ZERO; n],
-            rgba: vec![background(&s.shading); n],
-            labels: if self.labelled {
-                vec![0; n]
-            } else {
-                Vec::new()
-            },
-            stats: RenderStats::default(),
-            timings: Vec::new(),
-        })
+        Ok(Frame::background(s, self.labelled))
     }
     fn set_label_colours(&mut self, _colours: &[[f64; 3]]) -> anyhow::Result<()> {
         Ok(())
@@ -292,6 +326,16 @@ mod tests {
         assert_eq!(o.of(17), 0.5);
         assert_eq!(o.of(4), 0.8);
         assert!(!o.all_opaque());
+        let mut p = o.clone();
+        p.set(17, 0.9);
+        p.set(17, 0.6);
+        assert_eq!(p.labels.iter().filter(|(l, _)| *l == 17).count(), 1);
+        assert_eq!(p.of(17), 0.6);
+        assert!(p.splits_alike(&o, &[3, 4, 17, 35]));
+        p.set(17, 1.0);
+        assert!(!p.splits_alike(&o, &[3, 17]) && p.splits_alike(&o, &[3, 4]));
+        p.set(4, 0.0);
+        assert!(!p.splits_alike(&o, &[4]));
         for bad in [
             "1.5",
             "-0.1",

@@ -18,6 +18,8 @@ pub mod controls;
 mod display;
 pub mod jobs;
 pub mod keys;
+pub mod label_panel;
+mod layers;
 pub mod panel;
 mod present;
 mod redraw;
@@ -33,7 +35,8 @@ mod watch;
 use crate::field::Field;
 use crate::field::FieldLabels;
 use crate::gpu::{GpuContext, GpuOptions, GpuRenderer, WindowHandles};
-use crate::render::{write_png, Camera, RenderSettings, Renderer};
+use crate::render::{write_png, Camera, Frame, RenderSettings, Renderer};
+use crate::scene::LabelOpacity;
 use crate::volume::{LabelSet, Mask, MaskRule, VolumeInfo};
 use anyhow::{anyhow, Result};
 use controls::{Navigation, ViewCamera};
@@ -63,6 +66,8 @@ pub struct ViewOptions {
     pub rule: MaskRule,
     /// Show these labels of a label map, each in its colour (`None`: the mask of `rule`).
     pub labels: Option<LabelSet>,
+    /// Opacity per label (with `labels`): the translucent ones composited over the opaque.
+    pub opacity: LabelOpacity,
     pub controls: Controls,
     pub gpu: GpuOptions,
     /// Initial window size in physical pixels.
@@ -187,8 +192,14 @@ struct Scene {
     field: Option<(Arc<Field>, crate::field::FieldKind, f64)>,
     /// A better field is still being computed.
     improving: bool,
-    /// World bounds of the mask's inside voxels (what the clipping sliders span).
+    /// World bounds of the shown surface (what the clipping sliders and the home camera span).
     bounds: Option<(DVec3, DVec3)>,
+    /// The opacity the shown labels' fields were made for (or are being made for): which
+    /// labels are opaque, translucent or hidden. The panel's `label_opacity` may differ in the
+    /// translucent labels' values, which need no new field.
+    styled: LabelOpacity,
+    /// Seconds the last styling took (the opaque union and the translucent layers).
+    styled_seconds: Option<f64>,
 }
 
 struct Running {
@@ -197,7 +208,10 @@ struct Running {
     display: DisplayImage,
     display_texture: egui::TextureId,
     presenter: Presenter,
+    /// The opaque surface's renderer (`None` when every visible label is translucent).
     renderer: Option<GpuRenderer>,
+    /// The translucent labels, composited over the renderer's frames.
+    layers: Option<layers::ViewLayers>,
     ctx: Arc<GpuContext>,
     egui_ctx: egui::Context,
     egui_state: egui_winit::State,
@@ -239,6 +253,18 @@ struct Running {
     rss_early: Option<u64>,
 
     window: Arc<Window>,
+}
+
+/// A frame's pass times summed: (on the GPU, on the CPU); the CPU's passes are named
+/// "… (cpu)".
+fn split_pass_ms(pass_ms: &[(&'static str, f64)]) -> (f64, f64) {
+    pass_ms.iter().fold((0.0, 0.0), |(gpu, cpu), (name, ms)| {
+        if name.ends_with("(cpu)") {
+            (gpu, cpu + ms)
+        } else {
+            (gpu + ms, cpu)
+        }
+    })
 }
 
 fn clear_colour(s: &crate::render::Shading) -> [f32; 4] {

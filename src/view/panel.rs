@@ -108,6 +108,8 @@ pub struct Controls {
     pub picked_labels: Vec<i64>,
     /// Clipping planes (`--clip` / `--clip-box` give the first ones).
     pub clip: Vec<super::clip_panel::ViewPlane>,
+    /// Opacity of the shown labels (`--opacity`; the label list edits it).
+    pub label_opacity: crate::scene::LabelOpacity,
 }
 
 impl Default for Controls {
@@ -132,6 +134,7 @@ impl Default for Controls {
             open_path: String::new(),
             picked_labels: Vec::new(),
             clip: Vec::new(),
+            label_opacity: crate::scene::LabelOpacity::default(),
         }
     }
 }
@@ -182,6 +185,8 @@ pub struct Readout<'a> {
     /// The label selection on screen, and the shown labels with their colours.
     pub shown_labels: Option<&'a LabelSet>,
     pub labels: Option<&'a FieldLabels>,
+    /// Translucent labels on screen and the seconds their fields took.
+    pub styled: Option<(usize, f64)>,
     /// The mask's world bounds and the camera's viewing direction (for the clipping planes).
     pub bounds: Option<(glam::DVec3, glam::DVec3)>,
     pub forward: glam::DVec3,
@@ -197,6 +202,8 @@ pub struct Requests {
     pub open: Option<String>,
     /// Show these labels (`Some(None)`: back to the plain mask).
     pub labels: Option<Option<LabelSet>>,
+    /// The label list's opacity and colour edits.
+    pub label_edits: super::label_panel::LabelEdits,
     /// Some setting that changes the image changed.
     pub changed: bool,
 }
@@ -276,6 +283,20 @@ pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
                 ui.collapsing(format!("Labels ({})", values.len()), |ui| {
                     label_picker(ui, c, r, &values, &mut q);
                 });
+            }
+        }
+        if let Some(labels) = r.labels {
+            if labels.map.values.len() > 2 || !c.label_opacity.all_opaque() {
+                egui::CollapsingHeader::new("Shown labels: visibility, colour, opacity")
+                    .default_open(!c.label_opacity.all_opaque())
+                    .show(ui, |ui| {
+                        q.label_edits = super::label_panel::label_list(
+                            ui,
+                            &mut c.label_opacity,
+                            labels,
+                            r.styled,
+                        );
+                    });
             }
         }
 
@@ -394,14 +415,19 @@ pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
                 quality.scale * 100.0
             ));
         }
-        let total: f64 = r.pass_ms.iter().map(|(_, ms)| ms).sum();
+        let (gpu, cpu) = super::split_pass_ms(r.pass_ms);
         for (name, ms) in r.pass_ms {
             ui.label(format!("{name}: {ms:.1} ms"));
         }
-        ui.label(format!(
-            "GPU {total:.1} ms per frame, window {:.0} fps",
-            r.fps
-        ));
+        ui.label(if cpu > 0.0 {
+            format!(
+                "frame {:.1} ms (GPU {gpu:.1} + CPU {cpu:.1}), window {:.0} fps",
+                gpu + cpu,
+                r.fps
+            )
+        } else {
+            format!("GPU {gpu:.1} ms per frame, window {:.0} fps", r.fps)
+        });
 
         ui.separator();
         ui.horizontal(|ui| {
@@ -516,7 +542,7 @@ fn label_picker(
 }
 
 /// Edit a display colour (the shading's colours are display values, as egui's sRGB bytes).
-fn colour_edit(ui: &mut Ui, rgb: &mut [f64; 3]) -> bool {
+pub(super) fn colour_edit(ui: &mut Ui, rgb: &mut [f64; 3]) -> bool {
     let mut c = rgb.map(|x| (x.clamp(0.0, 1.0) * 255.0).round() as u8);
     let changed = ui.color_edit_button_srgb(&mut c).changed();
     if changed {

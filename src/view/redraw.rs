@@ -63,7 +63,7 @@ impl Running {
                 }
             }
         }
-        let automated = self.automated() && !self.scene.improving && self.renderer.is_some();
+        let automated = self.automated() && !self.scene.improving && self.has_surface();
         if automated {
             // Automated frames are deterministic: each shows a render made for it.
             self.camera.orbit_by(self.orbit_per_frame);
@@ -87,7 +87,14 @@ impl Running {
         if let LatestRender::Finished(key) = self.latest {
             // An image of another size than its key's (never expected) is rendered again.
             self.latest = LatestRender::None;
-            if let Some((buf, w, h)) = self.renderer.as_ref().and_then(|r| r.rgba_buffer()) {
+            // The window's previous frame is done: the layers' upload buffer is free to write.
+            let composited = match self.layers.as_mut() {
+                Some(l) => l.upload_source()?,
+                None => None,
+            };
+            let source =
+                composited.or_else(|| self.renderer.as_ref().and_then(|r| r.rgba_buffer()));
+            if let Some((buf, w, h)) = source {
                 if (w as u32, h as u32) == key.size {
                     self.display.upload(cb, buf, w as u32, h as u32);
                     self.on_screen = Some(key);
@@ -165,11 +172,12 @@ impl Running {
                         .map(|(n, m)| format!("{n} {m:.2} ms"))
                         .collect();
                     eprintln!(
-                        "last frame: {} at {}x{}, GPU {:.1} ms [{}]",
+                        "last frame: {} at {}x{}, GPU {:.1} ms, CPU {:.1} ms [{}]",
                         k.quality.mode.name(),
                         k.size.0,
                         k.size.1,
-                        self.pass_ms.iter().map(|(_, m)| m).sum::<f64>(),
+                        split_pass_ms(&self.pass_ms).0,
+                        split_pass_ms(&self.pass_ms).1,
                         passes.join(", ")
                     );
                 }

@@ -38,28 +38,46 @@ impl Running {
                     prepared,
                     last,
                 } => {
-                    let labels = self.scene.labels.as_deref();
-                    match self.renderer.as_mut() {
-                        Some(r) => r.replace_field(&prepared.field, &prepared.layout, labels)?,
+                    // A field of the mask itself: every shown label is opaque.
+                    self.layers = None;
+                    let labels = self.scene.labels.clone();
+                    self.install_field(kind, *prepared, labels.as_deref(), last)?;
+                }
+                Event::Styled {
+                    kind,
+                    opaque,
+                    translucency,
+                    bounds,
+                    seconds,
+                } => {
+                    // Framed on every visible label's surface, not on the opaque ones'.
+                    let framed = self.home.is_none();
+                    match opaque {
+                        Some((prepared, labels)) => {
+                            self.install_field(kind, *prepared, Some(&labels), true)?
+                        }
                         None => {
-                            self.renderer = Some(GpuRenderer::with_layout_and_labels(
-                                self.ctx.clone(),
-                                &prepared.field,
-                                &prepared.layout,
-                                labels,
-                            )?)
+                            if let Some(r) = self.renderer.as_mut().filter(|r| r.in_flight()) {
+                                r.finish()?;
+                            }
+                            self.renderer = None;
+                            self.scene.field = None;
+                            self.controls.follow(kind);
                         }
                     }
-                    // The replaced field's frame buffers are gone: nothing in flight remains.
-                    self.latest = LatestRender::None;
-                    if self.home.is_none() {
-                        self.home_camera(&prepared.field);
+                    match (translucency, self.layers.as_mut()) {
+                        (None, _) => self.layers = None,
+                        (Some(t), Some(layers)) => layers.replace(t),
+                        (Some(t), None) => {
+                            self.layers = Some(layers::ViewLayers::new(self.ctx.clone(), t))
+                        }
                     }
-                    self.scene.bounds = prepared.field.inside_bounds_world();
-                    self.scene.field = Some((prepared.field, kind, prepared.seconds));
-                    self.scene.improving = !last;
-                    if last {
-                        self.controls.follow(kind);
+                    self.latest = LatestRender::None;
+                    self.scene.bounds = Some(bounds);
+                    self.scene.improving = false;
+                    self.scene.styled_seconds = Some(seconds);
+                    if framed {
+                        self.home_camera();
                     }
                     self.refinement.reset();
                     self.changed();
@@ -78,8 +96,44 @@ impl Running {
         Ok(())
     }
 
-    pub(super) fn home_camera(&mut self, field: &Field) {
-        let Some((lo, hi)) = field.inside_bounds_world() else {
+    /// Show the field of a job on the renderer (`labels`: the labels it colours by).
+    fn install_field(
+        &mut self,
+        kind: crate::field::FieldKind,
+        prepared: jobs::Prepared,
+        labels: Option<&FieldLabels>,
+        last: bool,
+    ) -> Result<()> {
+        match self.renderer.as_mut() {
+            Some(r) => r.replace_field(&prepared.field, &prepared.layout, labels)?,
+            None => {
+                self.renderer = Some(GpuRenderer::with_layout_and_labels(
+                    self.ctx.clone(),
+                    &prepared.field,
+                    &prepared.layout,
+                    labels,
+                )?)
+            }
+        }
+        // The replaced field's frame buffers are gone: nothing in flight remains.
+        self.latest = LatestRender::None;
+        self.scene.bounds = prepared.field.inside_bounds_world();
+        if self.home.is_none() {
+            self.home_camera();
+        }
+        self.scene.field = Some((prepared.field, kind, prepared.seconds));
+        self.scene.improving = !last;
+        if last {
+            self.controls.follow(kind);
+        }
+        self.refinement.reset();
+        self.changed();
+        Ok(())
+    }
+
+    /// Frame the shown surface from the home direction.
+    pub(super) fn home_camera(&mut self) {
+        let Some((lo, hi)) = self.scene.bounds else {
             return;
         };
         let aspect = self.view_px.0 as f64 / self.view_px.1.max(1) as f64;
@@ -99,10 +153,7 @@ impl Running {
     }
 
     pub(super) fn preset(&mut self, i: usize) {
-        let Some((field, _, _)) = self.scene.field.as_ref() else {
-            return;
-        };
-        let Some((lo, hi)) = field.inside_bounds_world() else {
+        let Some((lo, hi)) = self.scene.bounds else {
             return;
         };
         let dir = DVec3::from_array(panel::PRESETS[i].1);
@@ -119,6 +170,10 @@ impl Running {
     }
 
     pub(super) fn refield(&mut self) {
+        if !self.scene.styled.all_opaque() {
+            self.restyle();
+            return;
+        }
         if let Some(mask) = self.scene.mask.clone() {
             let kind = self.controls.field_kind();
             // The smooth field takes seconds: show the fast one meanwhile unless it is on screen.
@@ -158,10 +213,13 @@ impl Running {
             _ => None,
         };
         self.scene.improving = true;
-        self.jobs.reload(
+        self.jobs.reload_selection(
             path,
-            self.scene.rule,
-            self.scene.label_set.clone(),
+            jobs::ViewSelection {
+                rule: self.scene.rule,
+                labels: self.scene.label_set.clone(),
+                opacity: self.scene.styled.clone(),
+            },
             self.controls.field_kind(),
             shown,
         );
@@ -173,6 +231,7 @@ impl Running {
         self.scene.improving = true;
         self.scene.rule = MaskRule::NonZero;
         self.scene.label_set = None;
+        self.reset_opacity();
         self.jobs
             .open(path, MaskRule::NonZero, None, self.controls.field_kind());
     }
@@ -185,7 +244,71 @@ impl Running {
         self.error = None;
         self.scene.improving = true;
         self.scene.label_set = set.clone();
+        self.reset_opacity();
         self.jobs
             .open(path, self.scene.rule, set, self.controls.field_kind());
+    }
+
+    /// Give the label at palette index `i` a new colour: on the opaque labels' renderer at
+    /// once, on the translucent layers from the next frame.
+    pub(super) fn recolour(&mut self, i: usize, rgb: [f64; 3]) -> Result<()> {
+        let Some(labels) = self.scene.labels.as_mut() else {
+            return Ok(());
+        };
+        let labels = Arc::make_mut(labels);
+        let Some(c) = labels.colours.get_mut(i) else {
+            return Ok(());
+        };
+        *c = rgb;
+        if let Some(r) = self.renderer.as_mut() {
+            if r.in_flight() {
+                r.finish()?;
+                self.latest = LatestRender::None;
+            }
+            // The opaque labels' palette has the same indices (hidden ones have no voxel).
+            Renderer::set_label_colours(r, &labels.colours)?;
+        }
+        self.changed();
+        Ok(())
+    }
+
+    /// Every label opaque again (another file or selection).
+    fn reset_opacity(&mut self) {
+        self.scene.styled = LabelOpacity::default();
+        self.controls.label_opacity = LabelOpacity::default();
+    }
+
+    /// The panel changed a label's opacity: preprocess again when a label moved between
+    /// hidden, translucent and opaque (the translucent ones' opacity is applied per frame).
+    pub(super) fn restyle_if_split_changed(&mut self) {
+        let Some(labels) = self.scene.labels.as_ref() else {
+            return;
+        };
+        let values = &labels.map.values[1..];
+        if !self
+            .controls
+            .label_opacity
+            .splits_alike(&self.scene.styled, values)
+        {
+            self.scene.styled = self.controls.label_opacity.clone();
+            self.restyle();
+        }
+        self.changed();
+    }
+
+    /// Preprocess the shown labels for `scene.styled` in the background.
+    fn restyle(&mut self) {
+        let (Some(labels), Some(mask)) = (self.scene.labels.clone(), self.scene.mask.as_ref())
+        else {
+            return;
+        };
+        self.error = None;
+        self.scene.improving = true;
+        self.jobs.restyle(
+            labels,
+            mask.affine,
+            self.scene.styled.clone(),
+            self.controls.field_kind(),
+        );
     }
 }

@@ -1,6 +1,7 @@
 //! Which frame to render next and when: the wanted frame (version, quality, size) against the
 //! one submitted and the one on screen, the asynchronous submit and its collection.
 
+use super::layers::Polled;
 use super::*;
 
 /// The latest render submitted and how far it has got: what the wanted frame is compared
@@ -12,6 +13,9 @@ pub(super) enum LatestRender {
     None,
     /// Submitted at `at`; in flight until collected.
     Submitted { key: FrameKey, at: Instant },
+    /// Drawn (or background only, without opaque labels): the translucent labels are being
+    /// composited over it (`layers`), since `at`.
+    Compositing { key: FrameKey, at: Instant },
     /// Collected: its image waits in the renderer to be copied into the display image.
     Finished(FrameKey),
     /// Copied into the display image.
@@ -23,6 +27,7 @@ impl LatestRender {
         match self {
             LatestRender::None => None,
             LatestRender::Submitted { key, .. }
+            | LatestRender::Compositing { key, .. }
             | LatestRender::Finished(key)
             | LatestRender::Shown(key) => Some(key),
         }
@@ -42,8 +47,14 @@ impl Running {
             || moving
             || self.jobs.busy()
             || self.renderer.as_ref().is_some_and(|r| r.in_flight())
+            || self.layers.as_ref().is_some_and(|l| l.busy())
             || matches!(self.latest, LatestRender::Finished(_))
             || self.needs_render()
+    }
+
+    /// Is there anything to draw: opaque labels on the renderer, or translucent ones?
+    pub(super) fn has_surface(&self) -> bool {
+        self.renderer.is_some() || self.layers.is_some()
     }
 
     pub(super) fn changed(&mut self) {
@@ -53,7 +64,9 @@ impl Running {
 
     /// The frame the view should show now.
     pub(super) fn desired(&self) -> Option<FrameKey> {
-        self.renderer.as_ref()?;
+        if !self.has_surface() {
+            return None;
+        }
         let idle = self.last_change.elapsed().as_secs_f64();
         let pixels = (self.view_px.0 * self.view_px.1) as usize;
         let mut quality = if self.controls.progressive {
@@ -118,7 +131,8 @@ impl Running {
         let Some(d) = self.desired() else {
             return Ok(());
         };
-        let idle = self.renderer.as_ref().is_some_and(|r| !r.in_flight());
+        let idle = !self.renderer.as_ref().is_some_and(|r| r.in_flight())
+            && !self.layers.as_ref().is_some_and(|l| l.busy());
         let same_size = self.latest.key().map(|s| s.size) == Some(d.size);
         if idle
             && !matches!(self.latest, LatestRender::Finished(_))
@@ -132,18 +146,66 @@ impl Running {
 
     pub(super) fn submit(&mut self, key: FrameKey) -> Result<()> {
         let settings = self.settings(&key);
+        let at = Instant::now();
         if let Some(r) = self.renderer.as_mut() {
             r.submit(&settings)?;
-            self.latest = LatestRender::Submitted {
-                key,
-                at: Instant::now(),
-            };
+            self.latest = LatestRender::Submitted { key, at };
+        } else if self.layers.is_some() {
+            // No opaque label: the layers go over the background.
+            self.pass_ms.clear();
+            self.start_compositing(Frame::background(&settings, false), key, at)?;
         }
         Ok(())
     }
 
-    /// Collect a finished render, if one is done (`wait`: block for it).
+    /// Composite the translucent labels over `frame`, drawn for `key`.
+    fn start_compositing(&mut self, frame: Frame, key: FrameKey, at: Instant) -> Result<()> {
+        let settings = self.settings(&key);
+        let Some(layers) = self.layers.as_mut() else {
+            return Ok(());
+        };
+        let colours = self
+            .scene
+            .labels
+            .as_ref()
+            .map_or(&[][..], |l| l.colours.as_slice());
+        layers.start(frame, &settings, &self.controls.label_opacity, colours)?;
+        self.latest = LatestRender::Compositing { key, at };
+        Ok(())
+    }
+
+    /// Collect a finished render, if one is done (`wait`: block for it), and the translucent
+    /// labels composited over it.
     pub(super) fn collect(&mut self, wait: bool) -> Result<()> {
+        self.collect_render(wait)?;
+        let LatestRender::Compositing { key, at } = self.latest else {
+            return Ok(());
+        };
+        let outdated = !wait && self.desired().is_some_and(|d| d != key);
+        let Some(layers) = self.layers.as_mut() else {
+            return Ok(());
+        };
+        if outdated {
+            // A newer frame is wanted (the camera moved): do not wait for this one.
+            layers.stop();
+        }
+        match layers.poll(wait)? {
+            Polled::Done { ms } => {
+                self.pass_ms.push(("translucent (cpu)", ms));
+                let total = at.elapsed().as_secs_f64() * 1e3;
+                self.refinement
+                    .measured(key.quality, (key.size.0 * key.size.1) as usize, total);
+                self.latest = LatestRender::Finished(key);
+            }
+            Polled::Stopped | Polled::Idle => self.latest = LatestRender::None,
+            Polled::Running => {}
+        }
+        Ok(())
+    }
+
+    /// Collect a finished render of the opaque surface, if one is done (`wait`: block for it);
+    /// with translucent labels, start compositing them over it.
+    fn collect_render(&mut self, wait: bool) -> Result<()> {
         let Some(r) = self.renderer.as_mut() else {
             return Ok(());
         };
@@ -160,9 +222,18 @@ impl Running {
         } else {
             gpu_ms
         };
+        self.pass_ms = report.pass_ms.clone();
+        if self.layers.is_some() {
+            let settings = self.settings(&key);
+            let frame = self
+                .renderer
+                .as_ref()
+                .ok_or_else(|| anyhow!("no renderer"))?
+                .read_frame(&settings, report)?;
+            return self.start_compositing(frame, key, at);
+        }
         self.refinement
             .measured(key.quality, (key.size.0 * key.size.1) as usize, ms);
-        self.pass_ms = report.pass_ms;
         self.latest = LatestRender::Finished(key);
         Ok(())
     }

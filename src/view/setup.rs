@@ -51,10 +51,13 @@ impl Running {
             Some(4096),
         );
         let jobs = Jobs::new();
-        jobs.open(
+        jobs.open_selection(
             o.path.clone(),
-            o.rule,
-            o.labels.clone(),
+            jobs::ViewSelection {
+                rule: o.rule,
+                labels: o.labels.clone(),
+                opacity: o.opacity.clone(),
+            },
             o.controls.field_kind(),
         );
         let device_name = format!("{} ({})", ctx.info.name, ctx.info.kind_name());
@@ -72,6 +75,7 @@ impl Running {
             display_texture,
             presenter,
             renderer: None,
+            layers: None,
             ctx,
             egui_ctx,
             egui_state,
@@ -87,8 +91,13 @@ impl Running {
                 field: None,
                 improving: true,
                 bounds: None,
+                styled: o.opacity.clone(),
+                styled_seconds: None,
             },
-            controls: o.controls.clone(),
+            controls: Controls {
+                label_opacity: o.opacity.clone(),
+                ..o.controls.clone()
+            },
             camera: ViewCamera::from_camera(&placeholder),
             home: None,
             refinement: Refinement::default(),

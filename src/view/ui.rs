@@ -104,6 +104,11 @@ impl Running {
                 view_size,
                 shown_labels: self.scene.label_set.as_ref(),
                 labels: self.scene.labels.as_deref(),
+                styled: self
+                    .layers
+                    .as_ref()
+                    .map(|l| l.count())
+                    .zip(self.scene.styled_seconds),
                 bounds: self.scene.bounds,
                 forward: self.camera.forward(),
             };
@@ -197,8 +202,8 @@ impl Running {
         }
         if q.reset_camera {
             // Re-framed, as the up axis or the field of view may have changed.
-            if let Some(field) = self.scene.field.as_ref().map(|f| f.0.clone()) {
-                self.home_camera(&field);
+            if self.scene.bounds.is_some() {
+                self.home_camera();
                 self.changed();
             }
         }
@@ -210,6 +215,12 @@ impl Running {
         }
         if let Some(set) = q.labels {
             self.show_labels(set);
+        }
+        if let Some((i, rgb)) = q.label_edits.colour {
+            self.recolour(i, rgb)?;
+        }
+        if q.label_edits.opacity {
+            self.restyle_if_split_changed();
         }
         if q.screenshot {
             if let Err(e) = self.save_screenshot() {

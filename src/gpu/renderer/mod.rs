@@ -428,6 +428,61 @@ impl GpuRenderer {
         self.frame.as_ref().map(|f| (f.rgba.raw, f.width, f.height))
     }
 
+    /// The last finished frame read back (`s`: the settings it was submitted with, `report`:
+    /// what [`GpuRenderer::finish`] gave): hits, normals, colours and labels.
+    pub fn read_frame(&self, s: &RenderSettings, report: FrameReport) -> Result<Frame> {
+        let (w, h) = (s.width, s.height);
+        let f = self.frame.as_ref().context("frame buffers")?;
+        if (f.width, f.height) != (w, h) {
+            bail!(
+                "the finished frame is {}x{}, not {w}x{h}",
+                f.width,
+                f.height
+            );
+        }
+        let points: &[[f32; 4]] = bytemuck::cast_slice(&f.points.read()?[..16 * w * h]);
+        let normals: &[[f32; 4]] = bytemuck::cast_slice(&f.normals.read()?[..16 * w * h]);
+        let rgba: &[[u8; 4]] = bytemuck::cast_slice(&f.rgba.read()?[..4 * w * h]);
+        let eye = s.camera.eye;
+        let hits: Vec<Option<Hit>> = points
+            .iter()
+            .map(|p| {
+                (p[3] > 0.0).then(|| {
+                    let point = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                    Hit {
+                        t: (point - eye).length(),
+                        point,
+                    }
+                })
+            })
+            .collect();
+        let labels = match &self.field.label_values {
+            Some(values) => normals
+                .iter()
+                .zip(&hits)
+                .map(|(n, h): (&[f32; 4], &Option<Hit>)| match h {
+                    Some(_) => values.get(n[3] as usize).copied().unwrap_or(0),
+                    None => 0,
+                })
+                .collect(),
+            None => Vec::new(),
+        };
+        let normals = normals
+            .iter()
+            .map(|n| DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
+            .collect();
+        Ok(Frame {
+            width: w,
+            height: h,
+            hits,
+            normals,
+            rgba: rgba.to_vec(),
+            labels,
+            stats: report.stats,
+            timings: report.pass_ms,
+        })
+    }
+
     fn pass_times(&self) -> Option<[f64; STAGE_NAMES.len()]> {
         let period = self.ctx.timestamp_period?;
         let mut ts = [0u64; QUERIES as usize];
@@ -477,57 +532,17 @@ impl Renderer for GpuRenderer {
     }
 
     fn render(&mut self, s: &RenderSettings) -> Result<Frame> {
-        let (w, h) = (s.width, s.height);
         let t = Instant::now();
         if self.in_flight {
             self.finish()?;
         }
         self.submit(s)?;
         let report = self.finish()?;
-        let f = self.frame.as_ref().context("frame buffers")?;
-        let points: &[[f32; 4]] = bytemuck::cast_slice(&f.points.read()?[..16 * w * h]);
-        let normals: &[[f32; 4]] = bytemuck::cast_slice(&f.normals.read()?[..16 * w * h]);
-        let rgba: &[[u8; 4]] = bytemuck::cast_slice(&f.rgba.read()?[..4 * w * h]);
-        let eye = s.camera.eye;
-        let hits: Vec<Option<Hit>> = points
-            .iter()
-            .map(|p| {
-                (p[3] > 0.0).then(|| {
-                    let point = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                    Hit {
-                        t: (point - eye).length(),
-                        point,
-                    }
-                })
-            })
-            .collect();
-        let labels = match &self.field.label_values {
-            Some(values) => normals
-                .iter()
-                .zip(&hits)
-                .map(|(n, h): (&[f32; 4], &Option<Hit>)| match h {
-                    Some(_) => values.get(n[3] as usize).copied().unwrap_or(0),
-                    None => 0,
-                })
-                .collect(),
-            None => Vec::new(),
-        };
-        let normals = normals
-            .iter()
-            .map(|n| DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
-            .collect();
-        let mut timings = report.pass_ms;
-        timings.push(("frame", t.elapsed().as_secs_f64() * 1e3));
-        Ok(Frame {
-            width: w,
-            height: h,
-            hits,
-            normals,
-            rgba: rgba.to_vec(),
-            labels,
-            stats: report.stats,
-            timings,
-        })
+        let mut frame = self.read_frame(s, report)?;
+        frame
+            .timings
+            .push(("frame", t.elapsed().as_secs_f64() * 1e3));
+        Ok(frame)
     }
 }
 

@@ -2,13 +2,17 @@
 //! reports back through a channel; a newer request makes older ones stale (their results are
 //! dropped, and the library's long loops stop through [`Progress::cancelled`]).
 
+use crate::cpu::composite::Translucency;
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
+use crate::field::label_layers::label_layers;
 use crate::field::store;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::progress::Progress;
 use crate::render::Shading;
+use crate::scene::{select_by_opacity, LabelOpacity};
 use crate::volume::{self, LabelSet, Mask, MaskRule, Volume, VolumeInfo, Voxels};
+use glam::{DMat4, DVec3};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
@@ -39,6 +43,17 @@ pub enum Event {
         kind: FieldKind,
         prepared: Box<Prepared>,
         last: bool,
+    },
+    /// The labels restyled by opacity (`Jobs::restyle`, or a file opened with translucent
+    /// labels): the opaque labels' field and labels (`None` when every visible label is
+    /// translucent) and the translucent layers (`None` when none is).
+    Styled {
+        kind: FieldKind,
+        opaque: Option<(Box<Prepared>, Arc<FieldLabels>)>,
+        translucency: Option<Box<Translucency>>,
+        /// World bounds of every visible label's surface.
+        bounds: (DVec3, DVec3),
+        seconds: f64,
     },
     Failed(String),
 }
@@ -155,16 +170,35 @@ impl Jobs {
     /// A store (`tricast preprocess`) shows its own field at once, whatever `kind` says; its
     /// mask gives the other fields.
     pub fn open(&self, path: PathBuf, rule: MaskRule, labels: Option<LabelSet>, kind: FieldKind) {
+        self.open_selection(path, ViewSelection::opaque(rule, labels), kind);
+    }
+
+    /// [`Jobs::open`] with an opacity per label: with `selection.opacity` not all opaque
+    /// (labels only), the labels are styled as [`Jobs::restyle`] does.
+    pub fn open_selection(&self, path: PathBuf, selection: ViewSelection, kind: FieldKind) {
         self.spawn(move |w| {
             if store::is_store(&path) {
                 return open_store(w, path, false);
             }
-            let read = read_mask(w, &path, rule, labels.as_ref(), kind)?;
+            let read = read_mask(w, &path, selection.rule, selection.labels.as_ref(), kind)?;
             let mask = read.mask.clone();
+            let labels = read.labels.clone();
             w.send(read.opened(path, false));
             w.check()?;
-            prepare_fields(w, &mask, kind)
+            prepare_selection(w, &mask, labels.as_deref(), &selection.opacity, kind)
         });
+    }
+
+    /// Preprocess the shown labels styled by `opacity`: the opaque ones' union field and a
+    /// field per translucent label (`labels`: every shown label, on the grid of `affine`).
+    pub fn restyle(
+        &self,
+        labels: Arc<FieldLabels>,
+        affine: DMat4,
+        opacity: LabelOpacity,
+        kind: FieldKind,
+    ) {
+        self.spawn(move |w| prepare_styled(w, &labels, affine, &opacity, kind));
     }
 
     /// Read `path` again after it changed on disk (`tricast view --watch`). When the new mask
@@ -180,23 +214,38 @@ impl Jobs {
         kind: FieldKind,
         shown: Option<Shown>,
     ) {
+        self.reload_selection(path, ViewSelection::opaque(rule, labels), kind, shown);
+    }
+
+    /// [`Jobs::reload`] with an opacity per label: translucent labels are preprocessed again
+    /// whole.
+    pub fn reload_selection(
+        &self,
+        path: PathBuf,
+        selection: ViewSelection,
+        kind: FieldKind,
+        shown: Option<Shown>,
+    ) {
         self.spawn(move |w| {
             if store::is_store(&path) {
                 // A store rewritten is opened again whole: its field is ready.
                 return open_store(w, path, true);
             }
-            let read = read_mask(w, &path, rule, labels.as_ref(), kind)?;
+            let read = read_mask(w, &path, selection.rule, selection.labels.as_ref(), kind)?;
+            let styled = !selection.opacity.all_opaque() && read.labels.is_some();
             let local = shown.filter(|s| {
-                s.labels.is_some() == read.labels.is_some()
+                !styled
+                    && s.labels.is_some() == read.labels.is_some()
                     && s.mask.dims == read.mask.dims
                     && s.mask.affine == read.mask.affine
                     && s.field.kind == kind
             });
             let Some(shown) = local else {
                 let mask = read.mask.clone();
+                let labels = read.labels.clone();
                 w.send(read.opened(path, true));
                 w.check()?;
-                return prepare_fields(w, &mask, kind);
+                return prepare_selection(w, &mask, labels.as_deref(), &selection.opacity, kind);
             };
             let mask_box = shown.mask.differing_box(&read.mask);
             let relabelled = match (&shown.labels, &read.labels) {
@@ -259,6 +308,25 @@ impl Jobs {
                 Ok(())
             }
         });
+    }
+}
+
+/// What the viewer reads from a file: the mask rule, or the labels shown with their opacity.
+#[derive(Debug, Clone, Default)]
+pub struct ViewSelection {
+    pub rule: MaskRule,
+    pub labels: Option<LabelSet>,
+    pub opacity: LabelOpacity,
+}
+
+impl ViewSelection {
+    /// Every label (or the rule's mask) opaque.
+    pub fn opaque(rule: MaskRule, labels: Option<LabelSet>) -> ViewSelection {
+        ViewSelection {
+            rule,
+            labels,
+            opacity: LabelOpacity::default(),
+        }
     }
 }
 
@@ -388,6 +456,74 @@ fn prepare_fields(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<(), String
         kind,
         prepared: Box::new(p),
         last: true,
+    });
+    Ok(())
+}
+
+/// The fields of a mask just read: styled by `opacity` when its labels have translucent or
+/// hidden ones, else the mask's own (after a preview field when `kind` takes long).
+fn prepare_selection(
+    w: &Worker,
+    mask: &Mask,
+    labels: Option<&FieldLabels>,
+    opacity: &LabelOpacity,
+    kind: FieldKind,
+) -> Result<(), String> {
+    match labels {
+        Some(labels) if !opacity.all_opaque() => {
+            prepare_styled(w, labels, mask.affine, opacity, kind)
+        }
+        _ => prepare_fields(w, mask, kind),
+    }
+}
+
+/// The opaque labels' union field and a field per translucent label, sent as one
+/// [`Event::Styled`].
+fn prepare_styled(
+    w: &Worker,
+    labels: &FieldLabels,
+    affine: DMat4,
+    opacity: &LabelOpacity,
+    kind: FieldKind,
+) -> Result<(), String> {
+    let t = Instant::now();
+    w.set_stage(Some("styling the labels".into()), 0);
+    let selected = select_by_opacity(labels.map.clone(), affine, labels.colours.clone(), opacity)?;
+    w.check()?;
+    let stale = |_| "superseded".to_string();
+    let translucency = match selected.translucent {
+        None => None,
+        Some(t) => Some(Box::new(Translucency::new(
+            label_layers(t.map, t.affine, &t.labels, kind, w).map_err(stale)?,
+        ))),
+    };
+    let opaque = match selected.labels {
+        Some(l) if selected.mask.inside.iter().any(|&v| v) => {
+            Some((Box::new(prepare(w, &selected.mask, kind)?), Arc::new(l)))
+        }
+        _ => None,
+    };
+    let bounds = opaque
+        .iter()
+        .filter_map(|(p, _)| p.field.inside_bounds_world())
+        .chain(translucency.iter().flat_map(|t| {
+            t.layers
+                .iter()
+                .filter_map(|l| l.field().inside_bounds_world())
+        }))
+        .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)))
+        .ok_or_else(|| {
+            format!(
+                "the shown labels have no surface left after preprocessing the {} field",
+                kind.name()
+            )
+        })?;
+    w.send(Event::Styled {
+        kind,
+        opaque,
+        translucency,
+        bounds,
+        seconds: t.elapsed().as_secs_f64(),
     });
     Ok(())
 }

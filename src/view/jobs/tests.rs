@@ -345,3 +345,81 @@ fn a_bad_file_is_reported_and_a_newer_request_wins() {
     std::thread::sleep(Duration::from_millis(300));
     assert!(wait_for(&jobs, 1, 2).is_empty());
 }
+
+#[test]
+fn labels_styled_by_opacity_come_as_an_opaque_field_and_layers() {
+    let dir = std::env::temp_dir().join(format!("tricast-styled-{}", std::process::id()));
+    // The sphere's +x half is label 2.
+    let sphere = std::fs::read("tests/data/analytic_sphere_64.raw").expect("raw");
+    let path = write_sphere(&dir, |i, j, k| {
+        (i >= 32 && sphere[i + 64 * (j + 64 * k)] != 0).then_some(2)
+    });
+    let jobs = Jobs::new();
+    let kind = FieldKind::default();
+    let selection = ViewSelection {
+        rule: MaskRule::NonZero,
+        labels: Some(LabelSet::All),
+        opacity: "2=0.4".parse().expect("opacity"),
+    };
+    jobs.open_selection(path.clone(), selection, kind);
+    let events = wait_for(&jobs, 2, 60);
+    let (
+        Event::Opened {
+            mask,
+            labels: Some(labels),
+            ..
+        },
+        Event::Styled {
+            opaque: Some((prepared, opaque)),
+            translucency: Some(layers),
+            bounds,
+            ..
+        },
+    ) = (&events[0], &events[1])
+    else {
+        panic!("expected the labelled mask and the styled labels");
+    };
+    // The panel keeps every label; the renderer gets the opaque one only.
+    assert_eq!(labels.map.values, vec![0, 1, 2]);
+    assert!(labels.map.counts[2] > 0);
+    assert_eq!(opaque.map.counts[2], 0);
+    assert_eq!(opaque.map.counts[1], labels.map.counts[1]);
+    let layer = &layers.layers[..];
+    assert_eq!(layer.len(), 1);
+    assert_eq!(
+        (layer[0].layer.label.value, layer[0].layer.label.opacity),
+        (2, 0.4)
+    );
+    // The bounds hold both halves: wider than the opaque half alone.
+    let (lo, hi) = prepared
+        .field
+        .inside_bounds_world()
+        .expect("opaque surface");
+    assert!(bounds.1.x > hi.x + 5.0 && (bounds.0 - lo).abs().max_element() < 1.0);
+
+    // Label 1 hidden, label 2 translucent: no opaque field.
+    jobs.restyle(
+        labels.clone(),
+        mask.affine,
+        "1=0,2=0.5".parse().unwrap(),
+        kind,
+    );
+    let events = wait_for(&jobs, 1, 60);
+    let Some(Event::Styled {
+        opaque: None,
+        translucency: Some(layers),
+        ..
+    }) = events.first()
+    else {
+        panic!("expected translucent labels only");
+    };
+    assert_eq!(layers.layers.len(), 1);
+    // Every label hidden: a clear error.
+    jobs.restyle(labels.clone(), mask.affine, "0".parse().unwrap(), kind);
+    let events = wait_for(&jobs, 1, 60);
+    let Some(Event::Failed(msg)) = events.first() else {
+        panic!("expected an error");
+    };
+    assert!(msg.contains("nothing to draw"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
