@@ -8,7 +8,7 @@ use tricast::field::{
     memory, store, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT,
 };
 use tricast::scene::{LabelOpacity, Selected, Selection, Translucent};
-use tricast::volume::{self, format_runs, LabelSet, Mask, MaskRule};
+use tricast::volume::{self, format_runs, ColourTable, LabelSet, Mask, MaskRule};
 
 /// The bundled default volume (the Stanford bunny, see assets/CREDITS.md).
 pub const DEFAULT_ASSET: &str = "assets/bunny_256.nii.gz";
@@ -137,6 +137,23 @@ pub fn load_input(path: &Path, args: &MaskArgs, kind: FieldKind, verbose: bool) 
     load_input_with_opacity(path, args, &LabelOpacity::default(), kind, verbose)
 }
 
+/// The labels' colour table: `--colors`, else a Slicer segmentation's own segment colours,
+/// else none (the default palette); with where it came from.
+pub fn colour_table(path: &Path, args: &MaskArgs) -> Result<(Option<ColourTable>, String)> {
+    let is_nrrd = {
+        let name = path.to_string_lossy().to_ascii_lowercase();
+        name.ends_with(".nrrd") || name.ends_with(".nhdr")
+    };
+    Ok(match &args.colors {
+        Some(c) => (Some(volume::read_colour_table(c)?), c.display().to_string()),
+        None if args.label_set().is_some() && is_nrrd => match volume::segment_colours(path)? {
+            Some(t) => (Some(t), "the segment colours of the file".to_string()),
+            None => (None, String::new()),
+        },
+        None => (None, String::new()),
+    })
+}
+
 /// [`load_input`] with an opacity per label: the translucent labels come apart from the mask.
 pub fn load_input_with_opacity(
     path: &Path,
@@ -149,19 +166,7 @@ pub fn load_input_with_opacity(
     if set.is_none() && args.colors.is_some() {
         bail!("--colors needs --labels (or --label)");
     }
-    let is_nrrd = {
-        let name = path.to_string_lossy().to_ascii_lowercase();
-        name.ends_with(".nrrd") || name.ends_with(".nhdr")
-    };
-    // --colors, else a Slicer segmentation's own segment colours, else the default palette.
-    let (table, colour_source) = match &args.colors {
-        Some(c) => (Some(volume::read_colour_table(c)?), c.display().to_string()),
-        None if set.is_some() && is_nrrd => match volume::segment_colours(path)? {
-            Some(t) => (Some(t), "the segment colours of the file".to_string()),
-            None => (None, String::new()),
-        },
-        None => (None, String::new()),
-    };
+    let (table, colour_source) = colour_table(path, args)?;
     let t = Instant::now();
     let labelled = set.is_some();
     let item = std::rc::Rc::new(std::cell::Cell::new(1usize));

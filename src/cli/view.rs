@@ -1,7 +1,7 @@
 //! `tricast view`: the interactive window (see `tricast::view`).
 
 use super::common::{
-    input_path, parse_size, refuse_mask_options, FieldChoice, MaskArgs, OpacityArgs,
+    colour_table, input_path, parse_size, refuse_mask_options, FieldChoice, MaskArgs, OpacityArgs,
 };
 use anyhow::{bail, Result};
 use std::path::PathBuf;
@@ -98,6 +98,10 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
         bail!("--frames must be at least 1");
     }
     let opacity = a.opacity.for_input(&path, &a.mask)?.unwrap_or_default();
+    if a.mask.label_set().is_none() && a.mask.colors.is_some() {
+        bail!("--colors needs --labels (or --label)");
+    }
+    let (colours, _) = colour_table(&path, &a.mask)?;
     let controls = Controls {
         field: match a.field {
             FieldChoice::Gray => panel::FieldChoice::Gray,
@@ -134,6 +138,7 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
         rule: a.mask.rule(),
         labels: a.mask.label_set(),
         opacity,
+        colours,
         controls,
         gpu: GpuOptions {
             device: a.device,

@@ -68,6 +68,8 @@ pub struct ViewOptions {
     pub labels: Option<LabelSet>,
     /// Opacity per label (with `labels`): the translucent ones composited over the opaque.
     pub opacity: LabelOpacity,
+    /// The labels' colours (`--colors`; those it lacks get the default palette).
+    pub colours: Option<crate::volume::ColourTable>,
     pub controls: Controls,
     pub gpu: GpuOptions,
     /// Initial window size in physical pixels.
@@ -187,6 +189,8 @@ struct Scene {
     labels: Option<Arc<FieldLabels>>,
     /// The labels shown (None: the mask rule).
     label_set: Option<LabelSet>,
+    /// Their colours (`--colors`), for every selection of this file.
+    colour_table: Option<crate::volume::ColourTable>,
     rule: MaskRule,
     /// The field on the GPU (for the fly speed), its kind and preprocessing time.
     field: Option<(Arc<Field>, crate::field::FieldKind, f64)>,

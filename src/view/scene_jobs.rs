@@ -218,6 +218,7 @@ impl Running {
             jobs::ViewSelection {
                 rule: self.scene.rule,
                 labels: self.scene.label_set.clone(),
+                colours: self.scene.colour_table.clone(),
                 opacity: self.scene.styled.clone(),
             },
             self.controls.field_kind(),
@@ -231,6 +232,7 @@ impl Running {
         self.scene.improving = true;
         self.scene.rule = MaskRule::NonZero;
         self.scene.label_set = None;
+        self.scene.colour_table = None;
         self.reset_opacity();
         self.jobs
             .open(path, MaskRule::NonZero, None, self.controls.field_kind());
@@ -245,8 +247,12 @@ impl Running {
         self.scene.improving = true;
         self.scene.label_set = set.clone();
         self.reset_opacity();
+        let selection = jobs::ViewSelection {
+            colours: self.scene.colour_table.clone(),
+            ..jobs::ViewSelection::opaque(self.scene.rule, set)
+        };
         self.jobs
-            .open(path, self.scene.rule, set, self.controls.field_kind());
+            .open_selection(path, selection, self.controls.field_kind());
     }
 
     /// Give the label at palette index `i` a new colour: on the opaque labels' renderer at

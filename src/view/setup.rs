@@ -56,6 +56,7 @@ impl Running {
             jobs::ViewSelection {
                 rule: o.rule,
                 labels: o.labels.clone(),
+                colours: o.colours.clone(),
                 opacity: o.opacity.clone(),
             },
             o.controls.field_kind(),
@@ -87,6 +88,7 @@ impl Running {
                 mask: None,
                 labels: None,
                 label_set: o.labels.clone(),
+                colour_table: o.colours.clone(),
                 rule: o.rule,
                 field: None,
                 improving: true,

@@ -11,7 +11,7 @@ use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::progress::Progress;
 use crate::render::Shading;
 use crate::scene::{select_by_opacity, LabelOpacity};
-use crate::volume::{self, LabelSet, Mask, MaskRule, Volume, VolumeInfo, Voxels};
+use crate::volume::{self, ColourTable, LabelSet, Mask, MaskRule, Volume, VolumeInfo, Voxels};
 use glam::{DMat4, DVec3};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -180,7 +180,7 @@ impl Jobs {
             if store::is_store(&path) {
                 return open_store(w, path, false);
             }
-            let read = read_mask(w, &path, selection.rule, selection.labels.as_ref(), kind)?;
+            let read = read_mask(w, &path, &selection, kind)?;
             let mask = read.mask.clone();
             let labels = read.labels.clone();
             w.send(read.opened(path, false));
@@ -231,7 +231,7 @@ impl Jobs {
                 // A store rewritten is opened again whole: its field is ready.
                 return open_store(w, path, true);
             }
-            let read = read_mask(w, &path, selection.rule, selection.labels.as_ref(), kind)?;
+            let read = read_mask(w, &path, &selection, kind)?;
             let styled = !selection.opacity.all_opaque() && read.labels.is_some();
             let local = shown.filter(|s| {
                 !styled
@@ -316,6 +316,8 @@ impl Jobs {
 pub struct ViewSelection {
     pub rule: MaskRule,
     pub labels: Option<LabelSet>,
+    /// The labels' colours (those it lacks get the default palette).
+    pub colours: Option<ColourTable>,
     pub opacity: LabelOpacity,
 }
 
@@ -325,6 +327,7 @@ impl ViewSelection {
         ViewSelection {
             rule,
             labels,
+            colours: None,
             opacity: LabelOpacity::default(),
         }
     }
@@ -360,10 +363,10 @@ impl ReadMask {
 fn read_mask(
     w: &Worker,
     path: &Path,
-    rule: MaskRule,
-    labels: Option<&LabelSet>,
+    selection: &ViewSelection,
     kind: FieldKind,
 ) -> Result<ReadMask, String> {
+    let (rule, labels) = (selection.rule, selection.labels.as_ref());
     let labelled = labels.is_some();
     w.set_stage(Some(format!("reading {}", path.display())), 0);
     // Refuse what cannot be preprocessed in memory before the reader allocates it.
@@ -381,7 +384,8 @@ fn read_mask(
         Some(set) => {
             let map = vol.label_map(set).map_err(|e| e.to_string())?;
             let mask = map.mask(vol.affine);
-            let colours = volume::palette_for(&map, None, Shading::default().colour);
+            let colours =
+                volume::palette_for(&map, selection.colours.as_ref(), Shading::default().colour);
             let labels = FieldLabels::new(map, colours)?;
             (mask, Some(Arc::new(labels)))
         }

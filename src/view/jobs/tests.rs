@@ -359,6 +359,7 @@ fn labels_styled_by_opacity_come_as_an_opaque_field_and_layers() {
     let selection = ViewSelection {
         rule: MaskRule::NonZero,
         labels: Some(LabelSet::All),
+        colours: None,
         opacity: "2=0.4".parse().expect("opacity"),
     };
     jobs.open_selection(path.clone(), selection, kind);
