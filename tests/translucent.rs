@@ -212,3 +212,70 @@ fn translucent_labels_draw_the_same_over_the_gpu_frame() {
         "{differ} pixels differ by more than 3"
     );
 }
+
+fn tricast(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_tricast"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("TRICAST_VALIDATION", "1")
+        .output()
+        .expect("run tricast")
+}
+
+/// `compare` and `bench` take `--opacity`: the same layers composited over each backend's
+/// opaque frame agree; without an opaque label there is nothing to compare (a one-line error).
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn compare_and_bench_take_opacity() {
+    let common = [
+        "tests/data/dk_atlas_labels_1mm.nii.gz",
+        "--labels",
+        "35,36,37",
+        "--field",
+        "gray",
+        "--size",
+        "96x96",
+    ];
+    let with = |cmd: &str, extra: &[&str]| {
+        let mut args = vec![cmd];
+        args.extend(common);
+        args.extend(extra);
+        tricast(&args)
+    };
+    let out = with("compare", &["--opacity", "37=0.4"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("translucent:      1 label(s)"), "{stdout}");
+    assert!(stdout.contains("agreement: ok"), "{stdout}");
+    assert!(!stderr.contains("validation"), "{stderr}");
+
+    let out = with("compare", &["--opacity", "0.4"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.contains("error")).collect();
+    assert_eq!(errors.len(), 1, "{stderr}");
+    assert!(errors[0].contains("at least one opaque label"), "{stderr}");
+
+    let out = with(
+        "bench",
+        &["--opacity", "37=0.4", "--frames", "1", "--mode", "full"],
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(stdout.contains("translucent: 1 label(s)"), "{stdout}");
+    // Each row's frames composite the layer: more rays than pixels.
+    let rows: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.contains("| 96x96 | full"))
+        .collect();
+    assert_eq!(rows.len(), 2, "{stdout}");
+    for row in rows {
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        let cast: f64 = cells[7].parse().expect("pixels cast %");
+        assert!(cast > 100.0, "{row}");
+    }
+}

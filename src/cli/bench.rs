@@ -1,7 +1,9 @@
 //! `tricast bench`: time every casting mode per backend and image size, as a Markdown table
 //! like the paper's Table 1.
 
-use super::common::{input_path, load_field, parse_size, FieldArgs, MaskArgs};
+use super::common::{
+    input_path, load_field, load_translucent, parse_size, FieldArgs, MaskArgs, OpacityArgs,
+};
 use super::render::{make_labelled_renderer, Backend, CameraArgs, ClipArgs, BUNNY_VIEW};
 use anyhow::Result;
 use glam::DVec3;
@@ -52,6 +54,8 @@ pub struct BenchArgs {
     pub field: FieldArgs,
     #[command(flatten)]
     pub mask: MaskArgs,
+    #[command(flatten)]
+    pub opacity: OpacityArgs,
 }
 
 const DEFAULT_SIZES: [(usize, usize); 2] = [(300, 300), (1024, 768)];
@@ -126,7 +130,17 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     }
     let kind = a.field.kind()?;
     let clip = a.clip.planes()?;
-    let input = load_field(&path, &a.mask, kind, a.field.explicit(), true, false)?;
+    let opacity = a.opacity.for_input(&path, &a.mask)?;
+    let (input, translucency) = match &opacity {
+        Some(o) => {
+            let t = load_translucent(&path, &a.mask, o, kind, true, "bench")?;
+            (t.drawn, t.translucency.map(|l| (l, t.layers_ms)))
+        }
+        None => (
+            load_field(&path, &a.mask, kind, a.field.explicit(), true, false)?,
+            None,
+        ),
+    };
     let field = input.field;
     let kind = field.kind;
     let Some(mask) = input.mask else {
@@ -181,6 +195,16 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
         cpu_model(),
         rayon::current_num_threads()
     );
+    if let Some((layers, ms)) = translucency {
+        println!(
+            "translucent: {} label(s), their fields {ms:.1} ms (one run), composited by the CPU over each backend's frame",
+            layers.layers.len()
+        );
+        renderers = renderers
+            .into_iter()
+            .map(|r| r.with_translucency(layers.clone()))
+            .collect();
+    }
     for (name, r) in a.backends.iter().zip(&renderers) {
         println!("backend {}: {}", label(*name), r.name());
     }

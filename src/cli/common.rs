@@ -4,6 +4,8 @@ use anyhow::{bail, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+use tricast::cpu::composite::Translucency;
+use tricast::field::label_layers::label_layers;
 use tricast::field::{
     memory, store, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT,
 };
@@ -307,6 +309,54 @@ pub struct Drawn {
     pub labels: Option<FieldLabels>,
     /// Only when asked for ([`load_field`]'s `with_mask`).
     pub mask: Option<Mask>,
+}
+
+/// [`Drawn`] with the translucent labels of `--opacity`, each in a field of its own.
+pub struct TranslucentDrawn {
+    pub drawn: Drawn,
+    pub translucency: Option<Translucency>,
+    /// Time the translucent labels' fields took, milliseconds.
+    pub layers_ms: f64,
+}
+
+/// [`load_field`] with an opacity per label, for the commands that draw the opaque labels on
+/// several backends (`what`: the command, for the error when no label is opaque).
+pub fn load_translucent(
+    path: &Path,
+    args: &MaskArgs,
+    opacity: &LabelOpacity,
+    kind: FieldKind,
+    with_mask: bool,
+    what: &str,
+) -> Result<TranslucentDrawn> {
+    let input = load_input_with_opacity(path, args, opacity, kind, true)?;
+    if !input.mask.inside.iter().any(|&v| v) {
+        bail!(
+            "{what} --opacity needs at least one opaque label: the translucent ones are composited by the CPU over each backend's opaque frame"
+        );
+    }
+    let t0 = Instant::now();
+    let translucency = match input.translucent {
+        None => None,
+        Some(t) => {
+            let bars = super::progress::Bars::stderr();
+            Some(Translucency::new(label_layers(
+                t.map, t.affine, &t.labels, kind, &bars,
+            )?))
+        }
+    };
+    let layers_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mask = with_mask.then(|| input.mask.clone());
+    let field = make_field(input.mask, kind, path, true)?;
+    Ok(TranslucentDrawn {
+        layers_ms,
+        drawn: Drawn {
+            field,
+            labels: input.labels,
+            mask,
+        },
+        translucency,
+    })
 }
 
 /// The field `path` gives: a store's own (`tricast preprocess`), or its mask preprocessed

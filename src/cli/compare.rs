@@ -1,7 +1,7 @@
 //! `tricast compare`: the same frame from the GPU and the CPU reference, and how far apart they
 //! are (SPEC §7). Exits 1 past the thresholds below.
 
-use super::common::{input_path, load_field};
+use super::common::{input_path, load_field, load_translucent, OpacityArgs};
 use super::render::{make_labelled_renderer, Backend, ViewArgs};
 use anyhow::Result;
 use std::path::PathBuf;
@@ -22,6 +22,8 @@ pub struct CompareArgs {
     /// Vulkan device: index or name substring.
     #[arg(long, value_name = "NAME|INDEX")]
     pub device: Option<String>,
+    #[command(flatten)]
+    pub opacity: OpacityArgs,
     #[command(flatten)]
     pub view: ViewArgs,
 }
@@ -50,14 +52,23 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
     }
     let kind = a.view.field.kind()?;
     a.view.clip.planes()?; // bad planes fail before the preprocessing
-    let input = load_field(
-        &path,
-        &a.view.mask,
-        kind,
-        a.view.field.explicit(),
-        false,
-        true,
-    )?;
+    let (input, translucency) = match a.opacity.for_input(&path, &a.view.mask)? {
+        Some(o) => {
+            let t = load_translucent(&path, &a.view.mask, &o, kind, false, "compare")?;
+            (t.drawn, t.translucency)
+        }
+        None => (
+            load_field(
+                &path,
+                &a.view.mask,
+                kind,
+                a.view.field.explicit(),
+                false,
+                true,
+            )?,
+            None,
+        ),
+    };
     let field = input.field;
     let settings = a.view.settings(&field)?;
     let to_index = field.world_to_index();
@@ -68,6 +79,11 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
         a.device.as_deref(),
     )?;
     let mut cpu = make_labelled_renderer(field, input.labels, Backend::Cpu, None)?;
+    if let Some(t) = translucency {
+        // The same layers over both: what differs is each backend's opaque frame.
+        gpu = gpu.with_translucency(t.clone());
+        cpu = cpu.with_translucency(t);
+    }
     let g = gpu.render(&settings)?;
     let c = cpu.render(&settings)?;
     let d = frame_diff(&g, &c, &to_index);
@@ -81,6 +97,13 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
         settings.normals.name()
     );
     println!("backends:         {} vs {}", gpu.name(), cpu.name());
+    let translucent = gpu.translucent_labels();
+    if !translucent.is_empty() {
+        println!(
+            "translucent:      {} label(s), composited by the CPU over each backend's frame",
+            translucent.len()
+        );
+    }
     println!(
         "hit/miss agree:   {:.4} % of pixels (threshold {} %)",
         100.0 * d.hit_agreement,

@@ -249,7 +249,7 @@ impl Scene {
             .iter()
             .filter_map(|l| l.field().inside_bounds_world())
             .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)));
-        let mut scene = if mask.inside.iter().any(|&v| v) {
+        let scene = if mask.inside.iter().any(|&v| v) {
             Scene::from_mask(mask, labels, opts, progress)?
         } else {
             let Some(bounds) = layer_bounds else {
@@ -269,11 +269,22 @@ impl Scene {
                 translucency: None,
             }
         };
+        Ok(scene.with_translucency(translucency))
+    }
+
+    /// Composite `translucency`'s labels over this scene's frames (the bounds grow to hold
+    /// them).
+    pub fn with_translucency(mut self, translucency: Translucency) -> Scene {
+        let layer_bounds = translucency
+            .layers
+            .iter()
+            .filter_map(|l| l.field().inside_bounds_world())
+            .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)));
         if let Some((lo, hi)) = layer_bounds {
-            scene.bounds = (scene.bounds.0.min(lo), scene.bounds.1.max(hi));
+            self.bounds = (self.bounds.0.min(lo), self.bounds.1.max(hi));
         }
-        scene.translucency = Some(translucency);
-        Ok(scene)
+        self.translucency = Some(translucency);
+        self
     }
 }
 
