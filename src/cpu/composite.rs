@@ -453,4 +453,40 @@ mod tests {
             assert_eq!(seen, vec![(1, true), (1, false)], "{kind:?}");
         }
     }
+
+    /// A composite stopped part way leaves the rows it did not reach as they were, says so, and
+    /// the rows it did reach are those of the whole composite.
+    #[test]
+    fn a_stopped_composite_leaves_the_rest_of_the_frame() {
+        let layers = layers_of(&halves(), FieldKind::default());
+        let c = (N as f64 - 1.0) / 2.0;
+        let s = RenderSettings::new(
+            24,
+            24,
+            Camera {
+                eye: DVec3::new(c, -40.0, c),
+                target: DVec3::splat(c),
+                up: DVec3::Z,
+                fov_y_deg: 30.0,
+            },
+        );
+        let blank = crate::render::Frame::background(&s, false);
+        let mut whole = blank.clone();
+        assert!(composite_while(&mut whole, &layers, &s, &|| true));
+        assert_ne!(whole.rgba, blank.rgba, "the layers drew nothing");
+        let mut none = blank.clone();
+        assert!(!composite_while(&mut none, &layers, &s, &|| false));
+        assert_eq!(none.rgba, blank.rgba);
+        // Stopped after a few rows (taken in parallel, in no set order).
+        let rows = std::sync::atomic::AtomicUsize::new(0);
+        let mut part = blank.clone();
+        let done = composite_while(&mut part, &layers, &s, &|| {
+            rows.fetch_add(1, Ordering::Relaxed) < 6
+        });
+        assert!(!done);
+        for y in 0..24 {
+            let row = |f: &crate::render::Frame| f.rgba[y * 24..(y + 1) * 24].to_vec();
+            assert!(row(&part) == row(&whole) || row(&part) == row(&blank), "row {y}");
+        }
+    }
 }
