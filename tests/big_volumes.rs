@@ -178,3 +178,46 @@ fn progress_bars_stay_off_a_piped_stderr() {
     assert_eq!(err.lines().count(), 4, "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Translucent labels get a field each: their memory is checked before they are made, on
+/// `render` and `compare` alike, with one line naming them.
+#[test]
+fn translucent_labels_that_cannot_fit_are_refused() {
+    let out_png = std::env::temp_dir().join(format!("tricast_layers_{}.png", std::process::id()));
+    for cmd in ["render", "compare"] {
+        let mut args = vec![
+            cmd,
+            "tests/data/dk_atlas_labels_1mm.nii.gz",
+            "--labels",
+            "all",
+            "--opacity",
+            "0.3",
+            "--opacity",
+            "35=1",
+            "--field",
+            "gray",
+            "--size",
+            "32x32",
+        ];
+        if cmd == "render" {
+            args.extend(["--backend", "cpu", "-o", out_png.to_str().unwrap()]);
+        }
+        // 50 MiB holds the volume and its opaque label (28 MiB), not 82 fields (≈ 77 MiB).
+        let t = Instant::now();
+        let out = tricast(&args, Some("50"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        // After the loading's report: one error line.
+        let errors: Vec<&str> = err.lines().filter(|l| l.contains("error")).collect();
+        assert_eq!(errors.len(), 1, "{err}");
+        assert!(errors[0].starts_with("tricast: error: "), "{err}");
+        for c in [
+            "82 translucent labels with the gray field",
+            "50 MiB available",
+        ] {
+            assert!(errors[0].contains(c), "{c:?} missing in: {err}");
+        }
+        assert!(t.elapsed() < Duration::from_secs(10), "refused late");
+        assert!(!out_png.exists());
+    }
+}

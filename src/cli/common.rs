@@ -5,7 +5,7 @@ use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tricast::cpu::composite::Translucency;
-use tricast::field::label_layers::label_layers;
+use tricast::field::label_layers::{check_layers, label_layers};
 use tricast::field::{
     memory, store, Field, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT,
 };
@@ -339,6 +339,8 @@ pub fn load_translucent(
     let translucency = match input.translucent {
         None => None,
         Some(t) => {
+            check_layers(&t.map, &t.labels, kind)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             let bars = super::progress::Bars::stderr();
             Some(Translucency::new(label_layers(
                 t.map, t.affine, &t.labels, kind, &bars,

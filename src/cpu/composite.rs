@@ -486,7 +486,10 @@ mod tests {
         assert!(!done);
         for y in 0..24 {
             let row = |f: &crate::render::Frame| f.rgba[y * 24..(y + 1) * 24].to_vec();
-            assert!(row(&part) == row(&whole) || row(&part) == row(&blank), "row {y}");
+            assert!(
+                row(&part) == row(&whole) || row(&part) == row(&blank),
+                "row {y}"
+            );
         }
     }
 }

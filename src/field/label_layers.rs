@@ -4,7 +4,7 @@
 //! remaining selection, [`LabelMap::without`]); the renderers composite the layers' crossings in
 //! front of it (`cpu::composite`). Units as in the parent module.
 
-use super::{Field, FieldKind};
+use super::{memory, Field, FieldKind};
 use crate::progress::{check, Cancelled, Progress};
 use crate::volume::{LabelMap, Mask};
 use glam::{DMat4, DVec3};
@@ -73,6 +73,103 @@ pub fn index_bounds(map: &LabelMap) -> Vec<Option<([usize; 3], [usize; 3])>> {
     bounds
 }
 
+/// The voxel range `[start, end)` of a label's crop: its `bounds` grown by [`LAYER_MARGIN`]
+/// within a map of `dims`.
+fn crop(dims: [usize; 3], bounds: ([usize; 3], [usize; 3])) -> ([usize; 3], [usize; 3]) {
+    let (lo, hi) = bounds;
+    let start = std::array::from_fn(|a| lo[a].saturating_sub(LAYER_MARGIN));
+    let end = std::array::from_fn(|a| (hi[a] + LAYER_MARGIN + 1).min(dims[a]));
+    (start, end)
+}
+
+/// Surface voxels of each palette index of `map` (a voxel with a 6-neighbour of another index,
+/// or on the map's border), z-slabs in parallel.
+fn index_surfaces(map: &LabelMap) -> Vec<usize> {
+    use rayon::prelude::*;
+    let [nx, ny, nz] = map.dims;
+    let at = |i: usize, j: usize, k: usize| map.index[i + nx * (j + ny * k)];
+    (0..nz)
+        .into_par_iter()
+        .map(|k| {
+            let mut n = vec![0usize; map.values.len()];
+            for j in 0..ny {
+                for i in 0..nx {
+                    let l = at(i, j, k);
+                    if l == 0 {
+                        continue;
+                    }
+                    let border =
+                        i == 0 || j == 0 || k == 0 || i + 1 == nx || j + 1 == ny || k + 1 == nz;
+                    if border
+                        || at(i - 1, j, k) != l
+                        || at(i + 1, j, k) != l
+                        || at(i, j - 1, k) != l
+                        || at(i, j + 1, k) != l
+                        || at(i, j, k - 1) != l
+                        || at(i, j, k + 1) != l
+                    {
+                        if let Some(c) = n.get_mut(l as usize) {
+                            *c += 1;
+                        }
+                    }
+                }
+            }
+            n
+        })
+        .reduce(
+            || vec![0; map.values.len()],
+            |mut a, b| {
+                a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                a
+            },
+        )
+}
+
+/// Peak bytes of [`label_layers`] for `labels` of `map`: the fields made so far (each kept, at
+/// four bytes per active voxel) plus the largest crop's own preprocessing
+/// ([`memory::preprocessing_peak`]), plus the map the compositor keeps (two bytes per voxel).
+pub fn layers_peak(map: &LabelMap, labels: &[TranslucentLabel], kind: FieldKind) -> u64 {
+    let bounds = index_bounds(map);
+    let surfaces = index_surfaces(map);
+    let mut kept = 0u64;
+    let mut largest = 0u64;
+    for label in labels {
+        let i = label.index as usize;
+        let Some(b) = bounds.get(i).copied().flatten() else {
+            continue;
+        };
+        let (start, end) = crop(map.dims, b);
+        let dims: [usize; 3] = std::array::from_fn(|a| end[a] - start[a]);
+        let surface = surfaces.get(i).copied().unwrap_or(0);
+        let padded: u64 = dims.iter().map(|&d| (d + 2 * super::PAD) as u64).product();
+        kept += 4 * (surface as u64 * memory::ACTIVE_VOXELS_PER_SURFACE_VOXEL).min(padded);
+        largest = largest.max(memory::preprocessing_peak(
+            dims,
+            1,
+            kind,
+            false,
+            Some(surface),
+        ));
+    }
+    kept + largest + 2 * map.index.len() as u64
+}
+
+/// Refuse translucent labels whose fields cannot fit in the memory available.
+pub fn check_layers(
+    map: &LabelMap,
+    labels: &[TranslucentLabel],
+    kind: FieldKind,
+) -> Result<(), String> {
+    let need = layers_peak(map, labels, kind);
+    let what = format!(
+        "{} translucent label{} with the {} field (a field each)",
+        labels.len(),
+        if labels.len() == 1 { "" } else { "s" },
+        kind.name()
+    );
+    memory::check_fits(need, memory::available_memory()?, &what)
+}
+
 /// The mask of palette index `index` of `map` (whose voxels lie in `bounds`), cropped to the
 /// bounds grown by [`LAYER_MARGIN`] within the map; `affine` is the map's index → world.
 pub fn label_mask(
@@ -81,9 +178,7 @@ pub fn label_mask(
     index: u16,
     bounds: ([usize; 3], [usize; 3]),
 ) -> Mask {
-    let (lo, hi) = bounds;
-    let start: [usize; 3] = std::array::from_fn(|a| lo[a].saturating_sub(LAYER_MARGIN));
-    let end: [usize; 3] = std::array::from_fn(|a| (hi[a] + LAYER_MARGIN + 1).min(map.dims[a]));
+    let (start, end) = crop(map.dims, bounds);
     let dims: [usize; 3] = std::array::from_fn(|a| end[a] - start[a]);
     let mut inside = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
     for k in start[2]..end[2] {
@@ -240,5 +335,56 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The layers' memory: the ball's crop (its bounds grown by the margin within the map),
+    /// its surface voxels counted as the brute force does, and the map the compositor keeps.
+    #[test]
+    fn the_layers_peak_counts_the_crops_and_their_surfaces() {
+        let m = map();
+        let label = |index: u16| TranslucentLabel {
+            index,
+            value: m.values[index as usize],
+            colour: [1.0; 3],
+            opacity: 0.5,
+        };
+        let at = |i: i64, j: i64, k: i64| -> u16 {
+            let n = N as i64;
+            if (0..n).contains(&i) && (0..n).contains(&j) && (0..n).contains(&k) {
+                m.index[(i + n * (j + n * k)) as usize]
+            } else {
+                0
+            }
+        };
+        let mut surface = 0u64;
+        for k in 0..N as i64 {
+            for j in 0..N as i64 {
+                for i in 0..N as i64 {
+                    let face = [
+                        (1, 0, 0),
+                        (-1, 0, 0),
+                        (0, 1, 0),
+                        (0, -1, 0),
+                        (0, 0, 1),
+                        (0, 0, -1),
+                    ]
+                    .iter()
+                    .any(|&(a, b, c)| at(i + a, j + b, k + c) != 1);
+                    surface += u64::from(at(i, j, k) == 1 && face);
+                }
+            }
+        }
+        assert!(surface > 20, "{surface}");
+        // Bounds [2, 3, 4]–[8, 9, 10] grown by 7 within 20³: [0, 0, 0]–[16, 17, 18).
+        let crop = [16, 17, 18];
+        let padded: u64 = crop.iter().map(|&d| (d + 2 * PAD) as u64).product();
+        let kind = FieldKind::default();
+        let kept = 4 * (surface * memory::ACTIVE_VOXELS_PER_SURFACE_VOXEL).min(padded);
+        let own = memory::preprocessing_peak(crop, 1, kind, false, Some(surface as usize));
+        let map_bytes = 2 * (N * N * N) as u64;
+        assert_eq!(layers_peak(&m, &[label(1)], kind), kept + own + map_bytes);
+        // Two layers keep both fields and need the larger crop's own peak.
+        let both = layers_peak(&m, &[label(1), label(2)], kind);
+        assert!(both >= layers_peak(&m, &[label(2)], kind) + kept, "{both}");
     }
 }

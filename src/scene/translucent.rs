@@ -5,7 +5,7 @@
 
 use super::{palette_of, Scene, SceneError, SceneOptions, Selected};
 use crate::cpu::composite::Translucency;
-use crate::field::label_layers::{label_layers, TranslucentLabel};
+use crate::field::label_layers::{check_layers, label_layers, TranslucentLabel};
 use crate::field::{Field, FieldLabels};
 use crate::progress::Progress;
 use crate::render::{Frame, RenderSettings, Renderer};
@@ -237,6 +237,8 @@ impl Scene {
                 "live edits of a scene with translucent labels are not supported: give every label opacity 1 or 0".to_string(),
             ));
         }
+        check_layers(&translucent.map, &translucent.labels, opts.kind)
+            .map_err(SceneError::Memory)?;
         let translucency = Translucency::new(label_layers(
             translucent.map,
             translucent.affine,

@@ -5,7 +5,7 @@
 use crate::cpu::composite::Translucency;
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
-use crate::field::label_layers::label_layers;
+use crate::field::label_layers::{check_layers, label_layers};
 use crate::field::store;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::progress::Progress;
@@ -497,9 +497,10 @@ fn prepare_styled(
     let stale = |_| "superseded".to_string();
     let translucency = match selected.translucent {
         None => None,
-        Some(t) => Some(Box::new(Translucency::new(
-            label_layers(t.map, t.affine, &t.labels, kind, w).map_err(stale)?,
-        ))),
+        Some(t) => Some(Box::new(Translucency::new({
+            check_layers(&t.map, &t.labels, kind)?;
+            label_layers(t.map, t.affine, &t.labels, kind, w).map_err(stale)?
+        }))),
     };
     let opaque = match selected.labels {
         Some(l) if selected.mask.inside.iter().any(|&v| v) => {
