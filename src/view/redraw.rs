@@ -181,6 +181,12 @@ impl Running {
                         passes.join(", ")
                     );
                 }
+                if let (Some(l), Some(secs)) = (&self.layers, self.scene.styled_seconds) {
+                    eprintln!(
+                        "translucent: {} label(s); their fields and the opaque labels' made in {secs:.2} s",
+                        l.count()
+                    );
+                }
                 self.presenter.wait()?;
                 self.ctx.check_validation()?;
                 return Ok(false);

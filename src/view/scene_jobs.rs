@@ -54,7 +54,13 @@ impl Running {
                     let framed = self.home.is_none();
                     match opaque {
                         Some((prepared, labels)) => {
-                            self.install_field(kind, *prepared, Some(&labels), true)?
+                            self.install_field(kind, *prepared, Some(&labels), true)?;
+                            // Colours picked while the fields were made.
+                            if let (Some(r), Some(l)) =
+                                (self.renderer.as_mut(), self.scene.labels.as_ref())
+                            {
+                                Renderer::set_label_colours(r, &l.colours)?;
+                            }
                         }
                         None => {
                             if let Some(r) = self.renderer.as_mut().filter(|r| r.in_flight()) {
