@@ -412,3 +412,39 @@ fn translucent_labels_show_the_label_inside() {
     let differs = (0..3).any(|c| (both[c] - blend[c]).abs() > 10.0);
     assert!(differs, "{both:?} vs {blend:?}");
 }
+
+/// While the fields are made the window shows only the panel's progress: it is redrawn about
+/// ten times a second, not as fast as it can be (egui asks for a repaint after every redraw;
+/// followed, the window was drawn 60+ times a second for as long as the job ran, taking a
+/// large share of the cores from it).
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn the_window_is_not_redrawn_without_need_while_the_fields_are_made() {
+    let d = display();
+    let (ok, stderr) = view(
+        &d,
+        &[
+            "tests/data/dk_atlas_labels_1mm.nii.gz",
+            "--labels",
+            "all",
+            "--frames",
+            "1",
+            "--size",
+            "600x400",
+        ],
+    );
+    assert!(ok, "tricast view failed:\n{stderr}");
+    let line = stderr
+        .lines()
+        .find(|l| l.contains("window frames in"))
+        .unwrap_or_else(|| panic!("no report of the frames:\n{stderr}"));
+    let words: Vec<&str> = line.split_whitespace().collect();
+    let frames: f64 = words[0].parse().expect("frames");
+    let secs: f64 = words[4].parse().expect("seconds");
+    assert!(secs > 1.0, "{line}");
+    // Ten a second, and the first half second after the start drawn at full speed.
+    assert!(frames <= 20.0 * secs + 60.0, "{line}");
+}

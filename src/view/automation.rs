@@ -1,6 +1,31 @@
-//! The automated run (`--frames`): the window exercised while drawing, resident memory.
+//! The automated run (`--frames`): the window exercised while drawing, resident memory, the
+//! window frames drawn while the fields were made.
 
 use super::*;
+
+/// The window frames presented while the fields were being made (the panel's progress only):
+/// how many, and from the first to the last.
+#[derive(Debug, Default, Clone, Copy)]
+pub(super) struct PreparingFrames {
+    count: u64,
+    span: Option<(Instant, Instant)>,
+}
+
+impl PreparingFrames {
+    pub(super) fn presented(&mut self, at: Instant) {
+        self.count += 1;
+        self.span = Some(self.span.map_or((at, at), |(first, _)| (first, at)));
+    }
+
+    /// "N window frames in S s while the fields were made".
+    pub(super) fn report(&self) -> String {
+        let secs = self.span.map_or(0.0, |(a, b)| (b - a).as_secs_f64());
+        format!(
+            "{} window frames in {secs:.2} s while the fields were made",
+            self.count
+        )
+    }
+}
 
 impl Running {
     /// One step of the window exercise: sizes from tiny to large, minimize and restore.

@@ -151,12 +151,22 @@ impl ApplicationHandler for App {
             return;
         };
         r.follow_file();
-        if r.wants_frame() {
+        if r.drawing() {
             r.window.request_redraw();
-            // Poll again soon: a render or a background job may finish without any event.
+            // Poll again soon: a render may finish without any event.
             el.set_control_flow(ControlFlow::WaitUntil(
                 Instant::now() + Duration::from_millis(4),
             ));
+        } else if let Some(at) = r.job_redraw_at() {
+            // A background job: its results and progress are picked up at the next redraw.
+            let now = Instant::now();
+            let next = if now >= at {
+                r.window.request_redraw();
+                now + schedule::JOB_REDRAW
+            } else {
+                at
+            };
+            el.set_control_flow(ControlFlow::WaitUntil(next));
         } else if let Some(w) = &r.watch {
             el.set_control_flow(ControlFlow::WaitUntil(w.next_poll()));
         } else {
@@ -255,6 +265,7 @@ struct Running {
     initial_size: (u32, u32),
     /// Resident memory after the first tenth of the automated frames, in bytes.
     rss_early: Option<u64>,
+    preparing_frames: automation::PreparingFrames,
 
     window: Arc<Window>,
 }

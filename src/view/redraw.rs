@@ -8,7 +8,10 @@ use screenshot::save_rgba;
 impl Running {
     pub(super) fn window_event(&mut self, event: WindowEvent) -> Result<bool> {
         let response = self.egui_state.on_window_event(&self.window, &event);
-        if response.repaint {
+        // egui asks for a repaint after every redraw too: followed, the window would be drawn
+        // again and again while nothing changes. What egui needs after a redraw comes with
+        // its output (`repaint_delay`, below).
+        if response.repaint && !matches!(event, WindowEvent::RedrawRequested) {
             self.window.request_redraw();
         }
         match event {
@@ -104,6 +107,10 @@ impl Running {
         }
 
         let (output, requests) = self.run_ui();
+        let egui_now = output
+            .viewport_output
+            .get(&egui::ViewportId::ROOT)
+            .is_some_and(|v| v.repaint_delay.is_zero());
         self.egui_state
             .handle_platform_output(&self.window, output.platform_output);
         for (id, deltas) in &output.textures_delta.set {
@@ -130,12 +137,22 @@ impl Running {
         let extent = target.extent;
         self.presenter.end(target, capture)?;
         self.presents.push_back(Instant::now());
+        if self.scene.improving {
+            self.preparing_frames.presented(Instant::now());
+        }
         while self.presents.len() > 30 {
             self.presents.pop_front();
         }
         self.ctx.check_validation()?;
 
         self.handle_requests(requests)?;
+        if egui_now && !self.jobs.busy() {
+            // An animation of the panel, or a widget that changed: the next frame at once.
+            // While a job runs, its elapsed time changes the panel in every frame, and egui
+            // would ask for the next one at once for ever: the job's redraws
+            // (`job_redraw_at`) serve then.
+            self.window.request_redraw();
+        }
         // Queue the next render behind this window frame (same size: no reallocation).
         if !automated {
             self.submit_wanted(false)?;
@@ -181,6 +198,7 @@ impl Running {
                         passes.join(", ")
                     );
                 }
+                eprintln!("{}", self.preparing_frames.report());
                 if let (Some(l), Some(secs)) = (&self.layers, self.scene.styled_seconds) {
                     eprintln!(
                         "translucent: {} label(s); their fields and the opaque labels' made in {secs:.2} s",

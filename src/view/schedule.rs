@@ -22,6 +22,11 @@ pub(super) enum LatestRender {
     Shown(FrameKey),
 }
 
+/// How often the panel is redrawn while only a background job runs: often enough for its
+/// progress, seldom enough to leave the cores to the job (every 4 ms, the window's own
+/// drawing on lavapipe took about half of the preprocessing's time).
+pub(super) const JOB_REDRAW: Duration = Duration::from_millis(100);
+
 impl LatestRender {
     pub(super) fn key(self) -> Option<FrameKey> {
         match self {
@@ -39,17 +44,24 @@ impl Running {
         self.frames_left.is_some()
     }
 
-    /// Is there anything to draw or to wait for?
-    pub(super) fn wants_frame(&self) -> bool {
+    /// Is there anything to draw or to wait for, besides a background job?
+    pub(super) fn drawing(&self) -> bool {
         let moving = self.last_change.elapsed().as_secs_f64() < 0.5;
-        self.automated()
+        // An automated run draws its frames once the fields are made.
+        (self.automated() && !self.scene.improving)
             || self.skipped
             || moving
-            || self.jobs.busy()
             || self.renderer.as_ref().is_some_and(|r| r.in_flight())
             || self.layers.as_ref().is_some_and(|l| l.busy())
             || matches!(self.latest, LatestRender::Finished(_))
             || self.needs_render()
+    }
+
+    /// When to redraw while only a background job runs (its progress on the panel) or its
+    /// results wait to be picked up (by the redraw), not before; `None` when neither.
+    pub(super) fn job_redraw_at(&self) -> Option<Instant> {
+        let last = self.presents.back().copied().unwrap_or(self.last_change);
+        (self.jobs.busy() || self.scene.improving).then_some(last + JOB_REDRAW)
     }
 
     /// Is there anything to draw: opaque labels on the renderer, or translucent ones?

@@ -123,6 +123,7 @@ impl Running {
             exercise_window: o.exercise_window,
             initial_size: o.size,
             rss_early: None,
+            preparing_frames: Default::default(),
             window,
         })
     }
