@@ -23,8 +23,7 @@ pub(super) enum LatestRender {
 }
 
 /// How often the panel is redrawn while only a background job runs: often enough for its
-/// progress, seldom enough to leave the cores to the job (every 4 ms, the window's own
-/// drawing on lavapipe took about half of the preprocessing's time).
+/// progress, seldom enough to leave the cores to the job.
 pub(super) const JOB_REDRAW: Duration = Duration::from_millis(100);
 
 impl LatestRender {
@@ -193,12 +192,15 @@ impl Running {
         let LatestRender::Compositing { key, at } = self.latest else {
             return Ok(());
         };
-        let outdated = !wait && self.desired().is_some_and(|d| d != key);
+        // A full-resolution composite (seconds with many layers) outdated by a move is
+        // stopped; a moving one, sized to the frame budget, is finished and shown, so that a
+        // drag keeps showing frames.
+        let outdated =
+            !wait && key.quality.scale >= 1.0 && self.desired().is_some_and(|d| d != key);
         let Some(layers) = self.layers.as_mut() else {
             return Ok(());
         };
         if outdated {
-            // A newer frame is wanted (the camera moved): do not wait for this one.
             layers.stop();
         }
         match layers.poll(wait)? {
