@@ -49,12 +49,13 @@ impl Running {
                     translucency,
                     bounds,
                     seconds,
+                    last,
                 } => {
                     // Framed on every visible label's surface, not on the opaque ones'.
                     let framed = self.home.is_none();
                     match opaque {
                         Some((prepared, labels)) => {
-                            self.install_field(kind, *prepared, Some(&labels), true)?;
+                            self.install_field(kind, *prepared, Some(&labels), last)?;
                             // Colours picked while the fields were made.
                             if let (Some(r), Some(l)) =
                                 (self.renderer.as_mut(), self.scene.labels.as_ref())
@@ -68,7 +69,9 @@ impl Running {
                             }
                             self.renderer = None;
                             self.scene.field = None;
-                            self.controls.follow(kind);
+                            if last {
+                                self.controls.follow(kind);
+                            }
                         }
                     }
                     match (translucency, self.layers.as_mut()) {
@@ -80,7 +83,7 @@ impl Running {
                     }
                     self.latest = LatestRender::None;
                     self.scene.bounds = Some(bounds);
-                    self.scene.improving = false;
+                    self.scene.improving = !last;
                     self.scene.styled_seconds = Some(seconds);
                     if framed {
                         self.home_camera();

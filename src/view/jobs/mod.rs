@@ -10,7 +10,7 @@ use crate::field::store;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::progress::Progress;
 use crate::render::Shading;
-use crate::scene::{select_by_opacity, LabelOpacity};
+use crate::scene::{select_by_opacity, LabelOpacity, Selected};
 use crate::volume::{self, ColourTable, LabelSet, Mask, MaskRule, Volume, VolumeInfo, Voxels};
 use glam::{DMat4, DVec3};
 use std::path::{Path, PathBuf};
@@ -54,6 +54,8 @@ pub enum Event {
         /// World bounds of every visible label's surface.
         bounds: (DVec3, DVec3),
         seconds: f64,
+        /// False when a better field follows (the fast field shown first).
+        last: bool,
     },
     Failed(String),
 }
@@ -482,7 +484,8 @@ fn prepare_selection(
 }
 
 /// The opaque labels' union field and a field per translucent label, sent as one
-/// [`Event::Styled`].
+/// [`Event::Styled`]; after a preview of the fast field's when `kind` would keep the picture
+/// waiting long (as [`prepare_fields`] does).
 fn prepare_styled(
     w: &Worker,
     labels: &FieldLabels,
@@ -490,22 +493,36 @@ fn prepare_styled(
     opacity: &LabelOpacity,
     kind: FieldKind,
 ) -> Result<(), String> {
-    let t = Instant::now();
     w.set_stage(Some("styling the labels".into()), 0);
     let selected = select_by_opacity(labels.map.clone(), affine, labels.colours.clone(), opacity)?;
     w.check()?;
+    let visible = match &selected.translucent {
+        Some(t) => t.map.mask(t.affine),
+        None => selected.mask.clone(),
+    };
+    if let Some(preview) = preview_kind(kind, &visible, rayon::current_num_threads()) {
+        w.send(styled(w, &selected, preview, false)?);
+    }
+    w.send(styled(w, &selected, kind, true)?);
+    Ok(())
+}
+
+/// The [`Event::Styled`] of `selected` with fields of `kind` (`last`: no better one follows).
+fn styled(w: &Worker, selected: &Selected, kind: FieldKind, last: bool) -> Result<Event, String> {
+    let t = Instant::now();
     let stale = |_| "superseded".to_string();
-    let translucency = match selected.translucent {
+    let translucency = match &selected.translucent {
         None => None,
         Some(t) => Some(Box::new(Translucency::new({
             check_layers(&t.map, &t.labels, kind)?;
-            label_layers(t.map, t.affine, &t.labels, kind, w).map_err(stale)?
+            label_layers(t.map.clone(), t.affine, &t.labels, kind, w).map_err(stale)?
         }))),
     };
-    let opaque = match selected.labels {
-        Some(l) if selected.mask.inside.iter().any(|&v| v) => {
-            Some((Box::new(prepare(w, &selected.mask, kind)?), Arc::new(l)))
-        }
+    let opaque = match &selected.labels {
+        Some(l) if selected.mask.inside.iter().any(|&v| v) => Some((
+            Box::new(prepare(w, &selected.mask, kind)?),
+            Arc::new(l.clone()),
+        )),
         _ => None,
     };
     let bounds = opaque
@@ -523,14 +540,14 @@ fn prepare_styled(
                 kind.name()
             )
         })?;
-    w.send(Event::Styled {
+    Ok(Event::Styled {
         kind,
         opaque,
         translucency,
         bounds,
         seconds: t.elapsed().as_secs_f64(),
-    });
-    Ok(())
+        last,
+    })
 }
 
 fn prepare(w: &Worker, mask: &Mask, kind: FieldKind) -> Result<Prepared, String> {
