@@ -67,8 +67,9 @@ impl ViewLayers {
         }
     }
 
-    /// Composite these layers from now on (a composite under way is dropped).
+    /// Composite these layers from now on (a composite under way is stopped and dropped).
     pub fn replace(&mut self, translucency: Box<Translucency>) {
+        self.stop();
         self.job = None;
         self.finished = None;
         self.count = translucency.layers.len();
@@ -198,6 +199,8 @@ impl ViewLayers {
 
 impl Drop for ViewLayers {
     fn drop(&mut self) {
+        // A composite under way has no one to give its frame to.
+        self.stop();
         if let Some(mut b) = self.upload.take() {
             // SAFETY: nothing may read the buffer once the device is idle.
             unsafe {
