@@ -2,7 +2,7 @@
 //! like the paper's Table 1.
 
 use super::common::{
-    input_path, load_field, load_translucent, parse_size, FieldArgs, MaskArgs, OpacityArgs,
+    input_path, load_field_with_opacity, parse_size, FieldArgs, FieldRequest, MaskArgs, OpacityArgs,
 };
 use super::render::{make_labelled_renderer, Backend, CameraArgs, ClipArgs, BUNNY_VIEW};
 use anyhow::Result;
@@ -130,17 +130,18 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     }
     let kind = a.field.kind()?;
     let clip = a.clip.planes()?;
-    let opacity = a.opacity.for_input(&path, &a.mask)?;
-    let (input, translucency) = match &opacity {
-        Some(o) => {
-            let t = load_translucent(&path, &a.mask, o, kind, true, "bench")?;
-            (t.drawn, t.translucency.map(|l| (l, t.layers_ms)))
-        }
-        None => (
-            load_field(&path, &a.mask, kind, a.field.explicit(), true, false)?,
-            None,
-        ),
-    };
+    let (input, translucency) = load_field_with_opacity(
+        &path,
+        &a.mask,
+        &a.opacity,
+        FieldRequest {
+            kind,
+            explicit: a.field.explicit(),
+            with_mask: true,
+            verbose: false,
+            what: "bench",
+        },
+    )?;
     let field = input.field;
     let kind = field.kind;
     let Some(mask) = input.mask else {

@@ -361,6 +361,43 @@ pub fn load_translucent(
     })
 }
 
+/// What [`load_field_with_opacity`] makes: as [`load_field`]'s arguments (`verbose`: the
+/// translucent path always reports), and the command, for its errors.
+pub struct FieldRequest<'a> {
+    pub kind: FieldKind,
+    pub explicit: bool,
+    pub with_mask: bool,
+    pub verbose: bool,
+    pub what: &'a str,
+}
+
+/// [`load_field`], or [`load_translucent`] when `opacity` gives translucent labels; the layers
+/// come with the time they took (ms).
+pub fn load_field_with_opacity(
+    path: &Path,
+    args: &MaskArgs,
+    opacity: &OpacityArgs,
+    r: FieldRequest,
+) -> Result<(Drawn, Option<(Translucency, f64)>)> {
+    let FieldRequest {
+        kind,
+        explicit,
+        with_mask,
+        verbose,
+        what,
+    } = r;
+    Ok(match opacity.for_input(path, args)? {
+        Some(o) => {
+            let t = load_translucent(path, args, &o, kind, with_mask, what)?;
+            (t.drawn, t.translucency.map(|l| (l, t.layers_ms)))
+        }
+        None => (
+            load_field(path, args, kind, explicit, with_mask, verbose)?,
+            None,
+        ),
+    })
+}
+
 /// The field `path` gives: a store's own (`tricast preprocess`), or its mask preprocessed
 /// again when `explicit` asks for another kind; else the volume file loaded, masked and
 /// preprocessed into `kind`. The mask options belong to volume files: a store holds its

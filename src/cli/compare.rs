@@ -1,7 +1,7 @@
 //! `tricast compare`: the same frame from the GPU and the CPU reference, and how far apart they
 //! are (SPEC §7). Exits 1 past the thresholds below.
 
-use super::common::{input_path, load_field, load_translucent, OpacityArgs};
+use super::common::{input_path, load_field_with_opacity, FieldRequest, OpacityArgs};
 use super::render::{make_labelled_renderer, Backend, ViewArgs};
 use anyhow::Result;
 use std::path::PathBuf;
@@ -52,23 +52,18 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
     }
     let kind = a.view.field.kind()?;
     a.view.clip.planes()?; // bad planes fail before the preprocessing
-    let (input, translucency) = match a.opacity.for_input(&path, &a.view.mask)? {
-        Some(o) => {
-            let t = load_translucent(&path, &a.view.mask, &o, kind, false, "compare")?;
-            (t.drawn, t.translucency)
-        }
-        None => (
-            load_field(
-                &path,
-                &a.view.mask,
-                kind,
-                a.view.field.explicit(),
-                false,
-                true,
-            )?,
-            None,
-        ),
-    };
+    let (input, translucency) = load_field_with_opacity(
+        &path,
+        &a.view.mask,
+        &a.opacity,
+        FieldRequest {
+            kind,
+            explicit: a.view.field.explicit(),
+            with_mask: false,
+            verbose: true,
+            what: "compare",
+        },
+    )?;
     let field = input.field;
     let settings = a.view.settings(&field)?;
     let to_index = field.world_to_index();
@@ -79,7 +74,7 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
         a.device.as_deref(),
     )?;
     let mut cpu = make_labelled_renderer(field, input.labels, Backend::Cpu, None)?;
-    if let Some(t) = translucency {
+    if let Some((t, _)) = translucency {
         // The same layers over both: what differs is each backend's opaque frame.
         gpu = gpu.with_translucency(t.clone());
         cpu = cpu.with_translucency(t);

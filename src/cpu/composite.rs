@@ -64,6 +64,14 @@ impl Translucency {
         }
     }
 
+    /// World bounds of the layers' surfaces (`None` when no layer has one).
+    pub fn bounds_world(&self) -> Option<(DVec3, DVec3)> {
+        self.layers
+            .iter()
+            .filter_map(|l| l.field().inside_bounds_world())
+            .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)))
+    }
+
     /// Palette index of the map voxel nearest to world point `p` (0 outside the map).
     fn index_at(&self, p: DVec3) -> u16 {
         let q = (self.to_map.transform_point3(p) + DVec3::splat(0.5)).floor();

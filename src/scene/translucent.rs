@@ -246,11 +246,7 @@ impl Scene {
             opts.kind,
             progress,
         )?);
-        let layer_bounds = translucency
-            .layers
-            .iter()
-            .filter_map(|l| l.field().inside_bounds_world())
-            .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)));
+        let layer_bounds = translucency.bounds_world();
         let scene = if mask.inside.iter().any(|&v| v) {
             Scene::from_mask(mask, labels, opts, progress)?
         } else {
@@ -277,12 +273,7 @@ impl Scene {
     /// Composite `translucency`'s labels over this scene's frames (the bounds grow to hold
     /// them).
     pub fn with_translucency(mut self, translucency: Translucency) -> Scene {
-        let layer_bounds = translucency
-            .layers
-            .iter()
-            .filter_map(|l| l.field().inside_bounds_world())
-            .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)));
-        if let Some((lo, hi)) = layer_bounds {
+        if let Some((lo, hi)) = translucency.bounds_world() {
             self.bounds = (self.bounds.0.min(lo), self.bounds.1.max(hi));
         }
         self.translucency = Some(translucency);

@@ -528,11 +528,7 @@ fn styled(w: &Worker, selected: &Selected, kind: FieldKind, last: bool) -> Resul
     let bounds = opaque
         .iter()
         .filter_map(|(p, _)| p.field.inside_bounds_world())
-        .chain(translucency.iter().flat_map(|t| {
-            t.layers
-                .iter()
-                .filter_map(|l| l.field().inside_bounds_world())
-        }))
+        .chain(translucency.as_ref().and_then(|t| t.bounds_world()))
         .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)))
         .ok_or_else(|| {
             format!(
