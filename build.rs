@@ -15,7 +15,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// The files every stage is prepended with, in this order (src/gpu/shaders.rs lists the same).
-const SHARED: [&str; 3] = ["common", "interp", "walk"];
+const SHARED: [&str; 4] = ["common", "interp", "walk", "surface"];
 
 /// Stage, and the values of each pipeline constant it is compiled for (empty: not used).
 struct Stage {
@@ -65,7 +65,7 @@ fn combinations(stage: &Stage) -> Vec<[Option<u32>; 5]> {
 
 /// The modes that interpolate (hit-interp, hit-interp-edges, coarse3) are the only ones that
 /// run the fill and re-cast passes.
-const STAGES: [Stage; 4] = [
+const STAGES: [Stage; 6] = [
     Stage {
         name: "raycast",
         modes: &[0, 1, 2, 3, 4],
@@ -97,6 +97,22 @@ const STAGES: [Stage; 4] = [
         normals: &[0, 1],
         labels: &[0, 1],
         brick_parts: &[1, 4],
+    },
+    Stage {
+        name: "layer",
+        modes: &[],
+        filters: &[0, 1],
+        normals: &[],
+        labels: &[],
+        brick_parts: &[1, 4],
+    },
+    Stage {
+        name: "blend",
+        modes: &[],
+        filters: &[],
+        normals: &[],
+        labels: &[],
+        brick_parts: &[],
     },
 ];
 
@@ -211,13 +227,23 @@ fn main() {
 }
 
 /// The CPU–GPU interface as naga reads it from the stages, for src/gpu to pin its own side
-/// against: every resource binding (group, binding, name) and the `Params` struct's members
-/// with their byte offsets and its size.
+/// against: every resource binding (group, binding, name), and the members of each parameter
+/// struct ([`PARAM_STRUCTS`]) with their byte offsets and its size.
 #[derive(Default)]
 struct Interface {
     bindings: std::collections::BTreeSet<(u32, u32, String)>,
-    params: Option<(Vec<(String, u32)>, u32)>,
+    structs: std::collections::BTreeMap<&'static str, StructLayout>,
 }
+
+/// A struct's members with their byte offsets, and its size.
+type StructLayout = (Vec<(String, u32)>, u32);
+
+/// The WGSL structs whose layout src/gpu/params.rs mirrors, and the prefix of the Rust
+/// constants that describe each.
+const PARAM_STRUCTS: [(&str, &str); 2] = [
+    ("Params", "WGSL_PARAMS"),
+    ("LayerParams", "WGSL_LAYER_PARAMS"),
+];
 
 impl Interface {
     fn read(&mut self, module: &naga::Module) {
@@ -227,19 +253,23 @@ impl Interface {
             }
         }
         for (_, ty) in module.types.iter() {
-            if let (Some("Params"), naga::TypeInner::Struct { members, span }) =
-                (ty.name.as_deref(), &ty.inner)
-            {
+            let Some(&(name, _)) = PARAM_STRUCTS
+                .iter()
+                .find(|(n, _)| ty.name.as_deref() == Some(*n))
+            else {
+                continue;
+            };
+            if let naga::TypeInner::Struct { members, span } = &ty.inner {
                 let members = members
                     .iter()
                     .map(|m| (m.name.clone().unwrap_or_default(), m.offset))
                     .collect();
-                let params = (members, *span);
+                let layout = (members, *span);
                 assert!(
-                    self.params.as_ref().is_none_or(|p| *p == params),
-                    "the stages disagree on Params"
+                    self.structs.get(name).is_none_or(|p| *p == layout),
+                    "the stages disagree on {name}"
                 );
-                self.params = Some(params);
+                self.structs.insert(name, layout);
             }
         }
     }
@@ -252,19 +282,27 @@ impl Interface {
         for (g, b, name) in &self.bindings {
             writeln!(out, "    ({g}, {b}, {name:?}),").unwrap();
         }
-        let (members, span) = self.params.as_ref().expect("a Params struct");
-        out.push_str(
-            "];\n/// The members of the WGSL `Params` and their byte offsets, from naga.\n\
-             pub const WGSL_PARAMS_MEMBERS: &[(&str, u32)] = &[\n",
-        );
-        for (name, offset) in members {
-            writeln!(out, "    ({name:?}, {offset}),").unwrap();
+        out.push_str("];\n");
+        for (name, prefix) in PARAM_STRUCTS {
+            let (members, span) = self
+                .structs
+                .get(name)
+                .unwrap_or_else(|| panic!("no {name} struct"));
+            writeln!(
+                out,
+                "/// The members of the WGSL `{name}` and their byte offsets, from naga.\n\
+                 pub const {prefix}_MEMBERS: &[(&str, u32)] = &["
+            )
+            .unwrap();
+            for (member, offset) in members {
+                writeln!(out, "    ({member:?}, {offset}),").unwrap();
+            }
+            writeln!(
+                out,
+                "];\n/// The WGSL `{name}`'s size in bytes.\npub const {prefix}_SIZE: u32 = {span};"
+            )
+            .unwrap();
         }
-        writeln!(
-            out,
-            "];\n/// The WGSL `Params`'s size in bytes.\npub const WGSL_PARAMS_SIZE: u32 = {span};"
-        )
-        .unwrap();
         out
     }
 }

@@ -2,7 +2,7 @@
 // interpolants and root finding are in interp.wgsl, the traversal in walk.wgsl). A function with a
 // CPU twin has its name (src/cpu, src/interp, src/field, src/render); src/gpu/twin_list.rs lists
 // every shader function as a twin (with the file of the twin, where both run on the same cases
-// and what differs on purpose) or as GPU-only, with why. build.rs prepends common.wgsl, interp.wgsl and walk.wgsl to each
+// and what differs on purpose) or as GPU-only, with why. build.rs prepends common.wgsl, interp.wgsl, walk.wgsl and surface.wgsl to each
 // stage.
 
 // Every member is named and used: each vec3 shares its 16-byte row with a scalar (WGSL aligns
@@ -88,6 +88,27 @@ var<private> Q: Params;
 // Workgroup counts of the re-cast dispatch (x, 1, 1), raised by the fill pass.
 @group(0) @binding(10) var<storage, read_write> recast_groups: array<atomic<u32>>;
 
+// Translucent labels (passes 3 and 4; src/gpu/renderer/layers.rs). Each layer's own parameters:
+// its field index space → the label map's index space (rows of the affine), the map's size,
+// the layer's palette index in the map, its opacity, and the rows of pixels per band of the
+// crossing lists. src/gpu/params.rs mirrors it (LayerParams), pinned against naga's layout.
+struct LayerParams {
+    to_map_x: vec4<f32>,
+    to_map_y: vec4<f32>,
+    to_map_z: vec4<f32>,
+    map_dims: vec3<u32>,
+    label: u32,
+    alpha: f32,
+    band_rows: u32,
+}
+@group(0) @binding(19) var<storage, read> L: LayerParams;
+// Every visible label's palette index per map voxel, two 16-bit indices per word.
+@group(0) @binding(20) var<storage, read> layer_map: array<u32>;
+// Per pixel of the band: how many crossings its list holds, and the list, nearest first:
+// LAYER_CROSSINGS entries of LAYER_ENTRY_WORDS words (t, the shaded RGBA8, the opacity).
+@group(0) @binding(21) var<storage, read_write> layer_counts: array<u32>;
+@group(0) @binding(22) var<storage, read_write> layer_entries: array<u32>;
+
 // Pinned to src/field/gpu_layout.rs by a test.
 const BRICK: u32 = 8u;
 const APRON: u32 = 11u;
@@ -119,6 +140,12 @@ const COUNTER_EVALUATIONS: u32 = 1u;
 const COUNTER_CANDIDATES: u32 = 2u;
 const COUNTER_RECASTS: u32 = 3u;
 const INV_PHI: f32 = 0.618034;
+// A pixel's list of translucent crossings: the nearest this many (src/cpu/composite.rs's
+// LAYER_CROSSINGS), of this many words each; a layer's own crossings on one ray: at most
+// MAX_CROSSINGS (src/cpu/pass1.rs). Pinned by a test in src/gpu/shaders.rs.
+const LAYER_CROSSINGS: u32 = 32u;
+const LAYER_ENTRY_WORDS: u32 = 3u;
+const MAX_CROSSINGS: u32 = 16u;
 
 // Pipeline constants: build.rs compiles each stage once per combination it uses, so that the
 // driver drops the paths not taken (lavapipe would otherwise run every branch, masked).
@@ -139,6 +166,11 @@ fn ray_dir(x: u32, y: u32) -> vec3<f32> {
     let sx = 2.0 * (f32(x) + 0.5) / w - 1.0;
     let sy = 1.0 - 2.0 * (f32(y) + 0.5) / h;
     return normalize(Q.cam_fwd + Q.cam_right * sx + Q.cam_up * sy);
+}
+
+// The crossing list of pixel (x, y) of the current band.
+fn layer_list(x: u32, y: u32) -> u32 {
+    return x + Q.width * (y % L.band_rows);
 }
 
 fn to_index_vector(v: vec3<f32>) -> vec3<f32> {

@@ -1,5 +1,5 @@
 // Shared by the passes that evaluate the field: the interpolants as polynomials along a ray and
-// root finding. build.rs prepends common.wgsl, this file and walk.wgsl to each stage; a function
+// root finding. build.rs prepends common.wgsl, this file, walk.wgsl and surface.wgsl to each stage; a function
 // with a CPU twin has its name (see common.wgsl).
 
 // ---- interpolants -------------------------------------------------------------------------

@@ -1,6 +1,7 @@
-// Pass 2c: normals (image-space or gradient), labels and Phong shading.
-// CPU twins: image_space_normal, gradient_normal, hit_label in src/cpu/pass2.rs; shade in
-// src/render/shading.rs; label_rule in src/field/labels.rs.
+// Pass 2c: normals (image-space or gradient), labels and Phong shading (the gradient, the
+// gradient normal and the shading itself in surface.wgsl).
+// CPU twins: image_space_normal, hit_label in src/cpu/pass2.rs; label_rule in
+// src/field/labels.rs.
 
 // Labels (LABELS): per stored brick the palette indices of its APRON³ voxels, Q.label_bits
 // (8 or 16) bits each, packed into u32s (src/field/gpu_layout.rs, LabelBricks); and the colour
@@ -41,34 +42,6 @@ fn brick_label(slot: u32, cell: vec3<u32>, v: vec3<i32>) -> u32 {
     let words = (APRON_VOXELS * bits + 31u) / 32u;
     let w = label_word(slot, words, q / per_word);
     return (w >> ((q % per_word) * bits)) & ((1u << bits) - 1u);
-}
-
-// The interpolant's gradient at a hit, found once for the normal and the label.
-struct HitGradient {
-    // The hit in field index coordinates, its cell and the cell's slot (EMPTY: not stored).
-    p: vec3<f32>,
-    cell: vec3<u32>,
-    slot: u32,
-    // Index-space gradient (zero when the brick is not stored) and the interpolant's value
-    // (when not stored: -1 in a brick inside the mask, 1 outside).
-    g: vec3<f32>,
-    value: f32,
-}
-
-fn hit_gradient(p_world: vec3<f32>) -> HitGradient {
-    var h: HitGradient;
-    h.p = to_index_point(p_world);
-    h.cell = vec3<u32>(clamp(vec3<i32>(floor(h.p)), vec3<i32>(0), vec3<i32>(cell_dims()) - vec3<i32>(1)));
-    h.slot = brick_slot(h.cell);
-    h.g = vec3<f32>(0.0);
-    h.value = select(1.0, -1.0, (h.slot & INSIDE) != 0u);
-    if (h.slot & EMPTY) == 0u {
-        atomicAdd(&counters[COUNTER_EVALUATIONS], 1u);
-        let vg = interp_gradient(cell_samples(h.slot, h.cell), FILTER, h.p - vec3<f32>(h.cell));
-        h.g = vg.yzw;
-        h.value = vg.x;
-    }
-    return h;
 }
 
 // The label rule at a hit with index-space outward normal n: the voxel nearest to
@@ -157,37 +130,6 @@ fn image_space_normal(x: u32, y: u32, dir: vec3<f32>, fp: f32) -> vec3<f32> {
         return normalize(sum);
     }
     return vec3<f32>(0.0);
-}
-
-fn gradient_normal(h: HitGradient, dir: vec3<f32>) -> vec3<f32> {
-    // World normal = (world->index linear)ᵀ · index gradient.
-    let g = h.g;
-    let n = vec3<f32>(dot(Q.w2i_x, g), dot(Q.w2i_y, g), dot(Q.w2i_z, g));
-    if (h.slot & EMPTY) != 0u || length(n) == 0.0 {
-        return -dir;
-    }
-    return normalize(n);
-}
-
-fn pack_colour(c: vec3<f32>) -> u32 {
-    let q = vec3<u32>(round(clamp(c, vec3<f32>(0.0), vec3<f32>(1.0)) * 255.0));
-    return q.x | (q.y << 8u) | (q.z << 16u) | (255u << 24u);
-}
-
-fn shade(n_in: vec3<f32>, dir: vec3<f32>, base: vec3<f32>) -> vec3<f32> {
-    let v = -dir;
-    let n = select(n_in, -n_in, dot(n_in, v) < 0.0);
-    var l = v;
-    if Q.headlight == 0u {
-        l = normalize(Q.light_dir);
-    }
-    let diff = max(dot(n, l), 0.0);
-    let r = 2.0 * dot(n, l) * n - l;
-    var spec = 0.0;
-    if diff > 0.0 {
-        spec = pow(max(dot(r, v), 0.0), Q.shininess);
-    }
-    return base * (Q.ambient + Q.diffuse * diff) + vec3<f32>(Q.specular * spec);
 }
 
 @compute @workgroup_size(8, 8, 1)

@@ -1,6 +1,6 @@
 // Shared by the passes that cast rays: clipping, the brick-then-cell walk, the start sign, the
 // stepped and the root-finding cast of one ray, and the per-pixel helpers of the cast and fill
-// passes. build.rs prepends common.wgsl, interp.wgsl and this file to each stage.
+// passes. build.rs prepends common.wgsl, interp.wgsl, this file and surface.wgsl to each stage.
 
 // ---- traversal ----------------------------------------------------------------------------
 
@@ -140,17 +140,133 @@ fn clip_interval(o: vec3<f32>, d: vec3<f32>, t0: f32, t1: f32) -> vec3<f32> {
     return vec3<f32>(lo, hi, entered);
 }
 
+// The brick-then-cell walk of one ray to its candidate cells, front to back (CPU twin:
+// cpu::traverse::CandidateWalk, which walks cells of the dense grid). Between two candidate
+// cells it takes cheap steps over bricks and cells, kept small so that they stay in registers.
+struct CandidateWalk {
+    // The brick walk, and the cell walk inside the current brick.
+    bw: Walk,
+    cw: Walk,
+    in_brick: bool,
+    // The current brick's slot and its cells' bounds.
+    slot: u32,
+    lo: vec3<i32>,
+    hi: vec3<i32>,
+    // Where the walk is along the ray (world t), and where it leaves the candidate cell found.
+    t: f32,
+    t_out: f32,
+    found: bool,
+    // Whether the last next_candidate passed a cell that is not a candidate (the stepped
+    // mode's samples do not carry across it).
+    skipped: bool,
+}
+
+fn candidate_walk_start(o: vec3<f32>, d: vec3<f32>, t0: f32) -> CandidateWalk {
+    var w: CandidateWalk;
+    w.bw = walk_start(o, d, t0, f32(BRICK), vec3<i32>(0), vec3<i32>(Q.brick_dims) - vec3<i32>(1));
+    w.cw = w.bw;
+    w.in_brick = false;
+    w.slot = EMPTY;
+    w.lo = vec3<i32>(0);
+    w.hi = vec3<i32>(0);
+    w.t = t0;
+    w.t_out = t0;
+    w.found = false;
+    w.skipped = false;
+    return w;
+}
+
+// Walk on to the next candidate cell before t1: found, the cell w.cw.cell in the brick of
+// slot w.slot, entered at w.t and left at w.t_out.
+fn next_candidate(w_in: CandidateWalk, o: vec3<f32>, d: vec3<f32>, t1: f32) -> CandidateWalk {
+    var w = w_in;
+    w.found = false;
+    w.skipped = false;
+    let cd = vec3<i32>(cell_dims());
+    let bhi = vec3<i32>(Q.brick_dims) - vec3<i32>(1);
+    for (var guard = 0; guard < 65536; guard += 1) {
+        if w.t >= t1 {
+            break;
+        }
+        if w.in_brick {
+            if any(w.cw.cell < w.lo) || any(w.cw.cell > w.hi) {
+                // Left the brick: continue with the brick walk.
+                w.in_brick = false;
+                w.t = min(walk_exit(w.bw), t1);
+                w.bw = walk_advance(w.bw);
+                continue;
+            }
+            w.t_out = min(walk_exit(w.cw), t1);
+            if w.t_out > w.t && is_candidate(w.slot, vec3<u32>(w.cw.cell)) {
+                w.found = true;
+                break;
+            }
+            w.skipped = true;
+            w.t = w.t_out;
+            w.cw = walk_advance(w.cw);
+        } else {
+            if any(w.bw.cell < vec3<i32>(0)) || any(w.bw.cell > bhi) {
+                w.t = t1;
+                break;
+            }
+            let b = vec3<u32>(w.bw.cell);
+            w.slot = brick_table[b.x + Q.brick_dims.x * (b.y + Q.brick_dims.y * b.z)];
+            if (w.slot & EMPTY) == 0u {
+                w.in_brick = true;
+                w.lo = w.bw.cell * i32(BRICK);
+                w.hi = min(w.lo + vec3<i32>(i32(BRICK) - 1), cd - vec3<i32>(1));
+                w.cw = walk_start(o, d, w.t, 1.0, w.lo, w.hi);
+            } else {
+                // Empty: skip the whole cube of empty bricks around this one (its distance k
+                // says every brick within k - 1 is empty), or else one brick.
+                w.skipped = true;
+                let k = i32(w.slot & DISTANCE_MASK);
+                let t_step = min(walk_exit(w.bw), t1);
+                var t_skip = t_step;
+                if k >= 2 {
+                    let face = select(w.bw.cell - vec3<i32>(k - 1), w.bw.cell + vec3<i32>(k), d > vec3<f32>(0.0));
+                    let moving = d != vec3<f32>(0.0);
+                    let tt = select(vec3<f32>(BIG), (vec3<f32>(face) * f32(BRICK) - o) / select(vec3<f32>(1.0), d, moving), moving);
+                    t_skip = min(min(tt.x, min(tt.y, tt.z)), t1);
+                }
+                if t_skip > t_step {
+                    w.t = t_skip;
+                    w.bw = walk_start(o, d, w.t, f32(BRICK), vec3<i32>(0), bhi);
+                } else {
+                    w.t = t_step;
+                    w.bw = walk_advance(w.bw);
+                }
+            }
+        }
+    }
+    return w;
+}
+
+// Past the candidate cell next_candidate found.
+fn leave_candidate(w_in: CandidateWalk) -> CandidateWalk {
+    var w = w_in;
+    w.t = w.t_out;
+    w.cw = walk_advance(w.cw);
+    return w;
+}
+
+// The part of the ray inside the field's grid and on the kept side of the clipping planes:
+// (t0, t1, 1 when t0 is on a plane else 0), t1 <= t_max; t0 > t1 when nothing is left.
+// CPU twin: RayCaster::segment.
+fn segment(o: vec3<f32>, d: vec3<f32>, t_max: f32) -> vec3<f32> {
+    let boxed = clip_to_box(o, d, vec3<f32>(Q.field_dims - vec3<u32>(1u)));
+    if boxed.x > boxed.y {
+        return vec3<f32>(1.0, 0.0, 0.0);
+    }
+    return clip_interval(o, d, boxed.x, min(boxed.y, t_max));
+}
+
 // Cast one ray (field index space; t is world distance): the hit's t, or MISS.
 // One flat loop in which every iteration is one step, over a brick or over a cell, so that
 // neighbouring invocations (SIMD lanes) stay on the same kind of work.
 fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     atomicAdd(&counters[COUNTER_RAYS], 1u);
-    let cd = vec3<i32>(cell_dims());
-    let boxed = clip_to_box(o, d, vec3<f32>(Q.field_dims - vec3<u32>(1u)));
-    if boxed.x > boxed.y {
-        return MISS;
-    }
-    let range = clip_interval(o, d, boxed.x, boxed.y);
+    let range = segment(o, d, BIG);
     if range.x > range.y {
         return MISS;
     }
@@ -166,100 +282,38 @@ fn cast_ray(o: vec3<f32>, d: vec3<f32>) -> f32 {
     let dt = Q.step_size / length(d);
     var evals = 0u;
     var cands = 0u;
-    let bhi = vec3<i32>(Q.brick_dims) - vec3<i32>(1);
-    var bw = walk_start(o, d, t0, f32(BRICK), vec3<i32>(0), bhi);
-    var cw = bw;
-    var in_brick = false;
-    var slot = EMPTY;
-    var lo = vec3<i32>(0);
-    var hi = vec3<i32>(0);
-    var t = t0;
+    var w = candidate_walk_start(o, d, t0);
     var result = MISS;
-    // Outer loop: one candidate cell per iteration. Inner loop: cheap traversal steps (over a brick
-    // or a cell) until the next candidate cell, kept small so it stays in registers.
+    // One candidate cell per iteration.
     for (var visit = 0; visit < 65536; visit += 1) {
-        var found = false;
-        var tc_out = t;
-        for (var guard = 0; guard < 65536; guard += 1) {
-            if t >= t1 {
-                break;
-            }
-            if in_brick {
-                if any(cw.cell < lo) || any(cw.cell > hi) {
-                    // Left the brick: continue with the brick walk.
-                    in_brick = false;
-                    t = min(walk_exit(bw), t1);
-                    bw = walk_advance(bw);
-                    continue;
-                }
-                tc_out = min(walk_exit(cw), t1);
-                if tc_out > t && is_candidate(slot, vec3<u32>(cw.cell)) {
-                    found = true;
-                    break;
-                }
-                steps.last_t = -1.0;
-                t = tc_out;
-                cw = walk_advance(cw);
-            } else {
-                if any(bw.cell < vec3<i32>(0)) || any(bw.cell > bhi) {
-                    t = t1;
-                    break;
-                }
-                let b = vec3<u32>(bw.cell);
-                slot = brick_table[b.x + Q.brick_dims.x * (b.y + Q.brick_dims.y * b.z)];
-                if (slot & EMPTY) == 0u {
-                    in_brick = true;
-                    lo = bw.cell * i32(BRICK);
-                    hi = min(lo + vec3<i32>(i32(BRICK) - 1), cd - vec3<i32>(1));
-                    cw = walk_start(o, d, t, 1.0, lo, hi);
-                } else {
-                    // Empty: skip the whole cube of empty bricks around this one (its distance k
-                    // says every brick within k - 1 is empty), or else one brick.
-                    steps.last_t = -1.0;
-                    let k = i32(slot & DISTANCE_MASK);
-                    let t_step = min(walk_exit(bw), t1);
-                    var t_skip = t_step;
-                    if k >= 2 {
-                        let face = select(bw.cell - vec3<i32>(k - 1), bw.cell + vec3<i32>(k), d > vec3<f32>(0.0));
-                        let moving = d != vec3<f32>(0.0);
-                        let tt = select(vec3<f32>(BIG), (vec3<f32>(face) * f32(BRICK) - o) / select(vec3<f32>(1.0), d, moving), moving);
-                        t_skip = min(min(tt.x, min(tt.y, tt.z)), t1);
-                    }
-                    if t_skip > t_step {
-                        t = t_skip;
-                        bw = walk_start(o, d, t, f32(BRICK), vec3<i32>(0), bhi);
-                    } else {
-                        t = t_step;
-                        bw = walk_advance(bw);
-                    }
-                }
-            }
+        w = next_candidate(w, o, d, t1);
+        if w.skipped {
+            steps.last_t = -1.0;
         }
-        if !found {
+        if !w.found {
             break;
         }
-        // The candidate cell [t, tc_out]: the case analysis (or constant steps).
+        // The candidate cell [w.t, w.t_out]: the case analysis (or constant steps).
         cands += 1u;
-        let cell = vec3<u32>(cw.cell);
-        let samples = cell_samples(slot, cell);
+        let cell = vec3<u32>(w.cw.cell);
+        let samples = cell_samples(w.slot, cell);
         let base = vec3<f32>(cell);
         if step_mode {
-            steps = step_cell(steps, samples, base, o, d, t0, dt, t, tc_out, sign);
+            steps = step_cell(steps, samples, base, o, d, t0, dt, w.t, w.t_out, sign);
             if steps.hit >= 0.0 {
                 result = steps.hit;
                 break;
             }
         } else {
-            let coef = scaled_poly(ray_polynomial(samples, FILTER, o + d * t - base, o + d * tc_out - base), sign);
+            let coef = scaled_poly(ray_polynomial(samples, FILTER, o + d * w.t - base, o + d * w.t_out - base), sign);
             evals += 1u;
             let s = root_in_cell(coef);
             if s >= 0.0 {
-                result = t + s * (tc_out - t);
+                result = w.t + s * (w.t_out - w.t);
                 break;
             }
         }
-        t = tc_out;
-        cw = walk_advance(cw);
+        w = leave_candidate(w);
     }
     atomicAdd(&counters[COUNTER_EVALUATIONS], evals + steps.evals);
     atomicAdd(&counters[COUNTER_CANDIDATES], cands);

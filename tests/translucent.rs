@@ -189,28 +189,115 @@ fn a_clipping_plane_cuts_the_translucent_layers_with_a_cap() {
     skip_gpu,
     ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
 )]
-fn translucent_labels_draw_the_same_over_the_gpu_frame() {
+fn translucent_labels_draw_the_same_on_the_gpu() {
+    // The GPU casts and blends the layers itself (passes 3 and 4); the CPU reference
+    // composites them: the same frames, in every case the compositor handles.
     let vol = shell_and_core();
-    let s = settings();
-    let mut gpu = scene(&vol, &[1, 2], "1=0.3", Backend::Gpu);
-    let mut cpu = scene(&vol, &[1, 2], "1=0.3", Backend::Cpu);
-    let (a, b) = (render(&mut gpu, &s), render(&mut cpu, &s));
-    let mask = Mask::from_fn([N; 3], DMat4::IDENTITY, |i, j, k| {
-        (DVec3::new(i as f64, j as f64, k as f64) - CENTRE).length() < 5.0
-    });
-    let to_index = Field::from_mask(&mask, FieldKind::Binary).world_to_index();
-    let d = frame_diff(&a, &b, &to_index);
-    assert!(d.passes(), "{d:?}");
-    let differ = a
-        .rgba
-        .iter()
-        .zip(&b.rgba)
-        .filter(|(p, q)| (0..3).any(|c| (p[c] as i32 - q[c] as i32).abs() > 3))
-        .count();
-    assert!(
-        differ <= a.rgba.len() / 100,
-        "{differ} pixels differ by more than 3"
+    let mut clipped = settings();
+    clipped.clip =
+        vec![ClipPlane::new(DVec3::new(1.0, -1.0, 0.0), CENTRE.x - CENTRE.y).expect("plane")];
+    let slabs = slabs();
+    let along = RenderSettings::new(
+        64,
+        48,
+        Camera {
+            eye: DVec3::new(-40.0, 9.6, 9.4),
+            target: DVec3::new(30.0, 9.5, 9.5),
+            up: DVec3::Z,
+            fov_y_deg: 20.0,
+        },
     );
+    let cases: [(&str, &Volume, &[i64], &str, &RenderSettings); 5] = [
+        (
+            "a translucent shell over an opaque core",
+            &vol,
+            &[1, 2],
+            "1=0.3",
+            &settings(),
+        ),
+        (
+            "clipped, with a translucent cap",
+            &vol,
+            &[1, 2],
+            "1=0.3",
+            &clipped,
+        ),
+        (
+            "two touching translucent labels",
+            &vol,
+            &[1, 2],
+            "1=0.3,2=0.5",
+            &settings(),
+        ),
+        (
+            "the core translucent inside an opaque shell",
+            &vol,
+            &[1, 2],
+            "2=0.4",
+            &settings(),
+        ),
+        (
+            "more crossings than a list holds",
+            &slabs,
+            &[1, 2, 3],
+            "1=0.1,2=0.1",
+            &along,
+        ),
+    ];
+    for (what, vol, labels, opacity, s) in cases {
+        let mut gpu = scene(vol, labels, opacity, Backend::Gpu);
+        let mut cpu = scene(vol, labels, opacity, Backend::Cpu);
+        let (a, b) = (render(&mut gpu, s), render(&mut cpu, s));
+        let passes: Vec<&str> = a.timings.iter().map(|t| t.0).collect();
+        assert!(
+            passes.contains(&"pass 3 (translucent layers)")
+                && !passes.contains(&"translucent (cpu)"),
+            "{what}: the GPU did not draw the layers itself: {passes:?}"
+        );
+        // World → the padded index space frame_diff measures in (the same padding for both
+        // volumes: identity affines).
+        let ball = Mask::from_fn([N; 3], DMat4::IDENTITY, |i, j, k| {
+            (DVec3::new(i as f64, j as f64, k as f64) - CENTRE).length() < 5.0
+        });
+        let to_index = Field::from_mask(&ball, FieldKind::Binary).world_to_index();
+        let d = frame_diff(&a, &b, &to_index);
+        assert!(d.passes(), "{what}: {d:?}");
+        let drawn = b.rgba.iter().filter(|&&p| p != b.rgba[0]).count();
+        assert!(drawn > a.rgba.len() / 10, "{what}: {drawn} pixels drawn");
+        let differ = a
+            .rgba
+            .iter()
+            .zip(&b.rgba)
+            .filter(|(p, q)| (0..3).any(|c| (p[c] as i32 - q[c] as i32).abs() > 3))
+            .count();
+        assert!(
+            differ <= a.rgba.len() / 100,
+            "{what}: {differ} pixels differ by more than 3"
+        );
+    }
+}
+
+/// Twenty slabs two voxels thick along x with a voxel between, labels 1 and 2 in turn, and a
+/// block of label 3 behind them: a ray along x crosses 40 translucent faces.
+fn slabs() -> Volume {
+    let (nx, ny) = (76, 20);
+    let mut v = vec![0u8; nx * ny * ny];
+    for k in 2..ny - 2 {
+        for j in 2..ny - 2 {
+            for i in 2..nx - 2 {
+                let slab = (i - 2) / 3;
+                v[i + nx * (j + ny * k)] = if slab >= 20 {
+                    3
+                } else if (i - 2) % 3 == 2 {
+                    0
+                } else {
+                    1 + (slab % 2) as u8
+                };
+            }
+        }
+    }
+    Volume::from_voxels([nx, ny, ny], Voxels::U8(v), DMat4::IDENTITY, "slabs".into())
+        .expect("volume")
 }
 
 fn tricast(args: &[&str]) -> std::process::Output {

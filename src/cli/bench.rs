@@ -198,13 +198,13 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     );
     if let Some((layers, ms)) = translucency {
         println!(
-            "translucent: {} label(s), their fields {ms:.1} ms (one run), composited by the CPU over each backend's frame",
+            "translucent: {} label(s), their fields {ms:.1} ms (one run), drawn by each backend (the GPU's passes 3–4, the CPU's compositor)",
             layers.layers.len()
         );
         renderers = renderers
             .into_iter()
             .map(|r| r.with_translucency(layers.clone()))
-            .collect();
+            .collect::<Result<_, _>>()?;
     }
     for (name, r) in a.backends.iter().zip(&renderers) {
         println!("backend {}: {}", label(*name), r.name());

@@ -75,9 +75,10 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
     )?;
     let mut cpu = make_labelled_renderer(field, input.labels, Backend::Cpu, None)?;
     if let Some((t, _)) = translucency {
-        // The same layers over both: what differs is each backend's opaque frame.
-        gpu = gpu.with_translucency(t.clone());
-        cpu = cpu.with_translucency(t);
+        // The same layers over both: the GPU casts and blends them itself, the CPU reference
+        // composites them.
+        gpu = gpu.with_translucency(t.clone())?;
+        cpu = cpu.with_translucency(t)?;
     }
     let g = gpu.render(&settings)?;
     let c = cpu.render(&settings)?;

@@ -23,6 +23,11 @@ use glam::{DMat4, DVec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// The most crossings a ray composites: its nearest ones (the GPU's crossing lists hold this
+/// many; shaders/common.wgsl's LAYER_CROSSINGS). What lies behind them is dimmed by every
+/// one of them: by 0.7³² ≈ 1e-5 at opacity 0.3.
+pub const LAYER_CROSSINGS: usize = 32;
+
 /// A translucent label's field with its candidate cells, ready to cast.
 #[derive(Debug, Clone)]
 pub struct TranslucentLayer {
@@ -70,6 +75,11 @@ impl Translucency {
             .iter()
             .filter_map(|l| l.field().inside_bounds_world())
             .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)))
+    }
+
+    /// The label map's index space from world.
+    pub fn to_map(&self) -> &DMat4 {
+        &self.to_map
     }
 
     /// Palette index of the map voxel nearest to world point `p` (0 outside the map).
@@ -239,7 +249,8 @@ pub fn composite_while(
     !stopped.load(Ordering::Relaxed)
 }
 
-/// The crossings of every layer on one ray, in order, with each interface kept once.
+/// The crossings of every layer on one ray, in order, with each interface kept once: the
+/// nearest [`LAYER_CROSSINGS`].
 fn pixel_crossings(
     translucency: &Translucency,
     views: &[LayerView],
@@ -277,6 +288,7 @@ fn pixel_crossings(
         }
     }
     all.sort_by(|a, b| a.crossing.t.total_cmp(&b.crossing.t));
+    all.truncate(LAYER_CROSSINGS);
     all
 }
 

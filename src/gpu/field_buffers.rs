@@ -328,6 +328,10 @@ fn upload_sized(ctx: &GpuContext, name: &str, data: &[u8], size: u64) -> Result<
         vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
         MemoryLocation::GpuOnly,
     )?;
+    if data.is_empty() {
+        // Room only (a field with no stored brick yet): nothing to copy.
+        return Ok(dst);
+    }
     let mut staging = Buffer::with_data(ctx, "staging", data, vk::BufferUsageFlags::TRANSFER_SRC)?;
     let whole = vk::BufferCopy {
         src_offset: 0,

@@ -118,6 +118,44 @@ impl Params {
     }
 }
 
+/// A translucent layer's own parameters (`LayerParams` in shaders/common.wgsl): its field
+/// index space → the label map's index space (rows of the affine), the map's size, the layer's
+/// palette index, its opacity and the rows per band of the crossing lists. Pinned against
+/// naga's layout by a test.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LayerParams {
+    pub to_map_x: [f32; 4],
+    pub to_map_y: [f32; 4],
+    pub to_map_z: [f32; 4],
+    pub map_dims: [u32; 3],
+    pub label: u32,
+    pub alpha: f32,
+    pub band_rows: u32,
+    /// WGSL rounds the struct up to its 16-byte alignment.
+    pub _end: [u32; 2],
+}
+
+impl LayerParams {
+    /// For a layer whose field index → map index is `to_map`, in a map of `map_dims`.
+    pub fn new(to_map: &DMat4, map_dims: [usize; 3], label: u16, alpha: f64) -> LayerParams {
+        let row = |r: usize| {
+            let r = to_map.row(r);
+            [r.x as f32, r.y as f32, r.z as f32, r.w as f32]
+        };
+        LayerParams {
+            to_map_x: row(0),
+            to_map_y: row(1),
+            to_map_z: row(2),
+            map_dims: u3(map_dims),
+            label: label as u32,
+            alpha: alpha as f32,
+            band_rows: 0,
+            _end: [0; 2],
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -173,5 +211,41 @@ mod tests {
         );
         let wgsl = include_str!("../../shaders/common.wgsl");
         assert!(wgsl.contains(&format!("array<vec4<f32>, {MAX_CLIP_PLANES}>")));
+    }
+
+    #[test]
+    fn the_layer_layout_is_the_wgsl_one() {
+        let rust = [
+            (
+                "to_map_x",
+                std::mem::offset_of!(LayerParams, to_map_x) as u32,
+            ),
+            (
+                "to_map_y",
+                std::mem::offset_of!(LayerParams, to_map_y) as u32,
+            ),
+            (
+                "to_map_z",
+                std::mem::offset_of!(LayerParams, to_map_z) as u32,
+            ),
+            (
+                "map_dims",
+                std::mem::offset_of!(LayerParams, map_dims) as u32,
+            ),
+            ("label", std::mem::offset_of!(LayerParams, label) as u32),
+            ("alpha", std::mem::offset_of!(LayerParams, alpha) as u32),
+            (
+                "band_rows",
+                std::mem::offset_of!(LayerParams, band_rows) as u32,
+            ),
+        ];
+        assert_eq!(
+            rust.as_slice(),
+            crate::gpu::shaders::interface::WGSL_LAYER_PARAMS_MEMBERS
+        );
+        assert_eq!(
+            std::mem::size_of::<LayerParams>() as u32,
+            crate::gpu::shaders::interface::WGSL_LAYER_PARAMS_SIZE
+        );
     }
 }

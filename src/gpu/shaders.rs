@@ -5,22 +5,26 @@
 
 use crate::render::{Filter, Mode, NormalMethod};
 
-/// The stages, in the order they run.
-pub const STAGE_NAMES: [&str; 4] = [
+/// The stages, in the order they run (build.rs's STAGES).
+pub const STAGE_NAMES: [&str; 6] = [
     "pass 1 (cast)",
     "pass 2a (fill)",
     "pass 2b (re-cast)",
     "pass 2c (shade)",
+    "pass 3 (translucent layers)",
+    "pass 4 (blend)",
 ];
 pub const CAST: usize = 0;
 pub const FILL: usize = 1;
 pub const RECAST: usize = 2;
 pub const SHADE: usize = 3;
+pub const LAYER: usize = 4;
+pub const BLEND: usize = 5;
 
 /// The storage buffers every stage binds, by binding number: `@group(0) @binding(N) var NAME`
 /// in the WGSL (pinned by `bindings_match_the_wgsl` against naga's reading of the stages). The renderer writes its descriptors by
 /// these names.
-pub const BINDING_NAMES: [&str; 19] = [
+pub const BINDING_NAMES: [&str; 23] = [
     "P",
     "brick_table",
     "brick_values",
@@ -40,6 +44,10 @@ pub const BINDING_NAMES: [&str; 19] = [
     "label_bricks_1",
     "label_bricks_2",
     "label_bricks_3",
+    "L",
+    "layer_map",
+    "layer_counts",
+    "layer_entries",
 ];
 
 /// The binding number of the buffer the WGSL calls `name`.
@@ -194,14 +202,17 @@ mod tests {
 /// Every shader file (the shared ones first, in build.rs's order, then the stages), for the
 /// tests that pin the WGSL to the Rust side.
 #[cfg(test)]
-pub(super) const SHADER_SOURCES: [(&str, &str); 7] = [
+pub(super) const SHADER_SOURCES: [(&str, &str); 10] = [
     ("common", include_str!("../../shaders/common.wgsl")),
     ("interp", include_str!("../../shaders/interp.wgsl")),
     ("walk", include_str!("../../shaders/walk.wgsl")),
+    ("surface", include_str!("../../shaders/surface.wgsl")),
     ("raycast", include_str!("../../shaders/raycast.wgsl")),
     ("fill", include_str!("../../shaders/fill.wgsl")),
     ("recast", include_str!("../../shaders/recast.wgsl")),
     ("shade", include_str!("../../shaders/shade.wgsl")),
+    ("layer", include_str!("../../shaders/layer.wgsl")),
+    ("blend", include_str!("../../shaders/blend.wgsl")),
 ];
 
 #[cfg(test)]
@@ -211,11 +222,11 @@ mod bindings {
     /// build.rs prepends the shared files in the order [`super::SHADER_SOURCES`] lists them.
     #[test]
     fn build_rs_shares_the_listed_files() {
-        let shared: Vec<String> = super::SHADER_SOURCES[..3]
+        let shared: Vec<String> = super::SHADER_SOURCES[..4]
             .iter()
             .map(|(name, _)| format!("\"{name}\""))
             .collect();
-        let line = format!("const SHARED: [&str; 3] = [{}];", shared.join(", "));
+        let line = format!("const SHARED: [&str; 4] = [{}];", shared.join(", "));
         assert!(include_str!("../../build.rs").contains(&line), "{line}");
     }
 

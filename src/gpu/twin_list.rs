@@ -6,7 +6,7 @@
 /// not list them).
 const TWIN_KERNELS: &str = include_str!("../../shaders/twins.wgsl");
 
-const SHADERS: [&str; 8] = {
+const SHADERS: [&str; 11] = {
     let s = super::shaders::SHADER_SOURCES;
     [
         s[0].1,
@@ -16,6 +16,9 @@ const SHADERS: [&str; 8] = {
         s[4].1,
         s[5].1,
         s[6].1,
+        s[7].1,
+        s[8].1,
+        s[9].1,
         TWIN_KERNELS,
     ]
 };
@@ -25,6 +28,8 @@ const SHADERS: [&str; 8] = {
 /// tests/clipping.rs, tests/labels.rs).
 const KERNEL: &str = "the twin kernel (gpu::twin_kernels)";
 const FRAMES: &str = "whole frames against the CPU renderer";
+const TRANSLUCENT: &str =
+    "whole frames with translucent labels against the CPU compositor (tests/translucent.rs)";
 
 /// A shader function with a CPU twin of the same name.
 struct Twin {
@@ -42,7 +47,7 @@ struct Twin {
     differs: &'static str,
 }
 
-const TWINS: [Twin; 27] = [
+const TWINS: [Twin; 33] = [
     Twin {
         name: "clip_interval",
         cpu: include_str!("../render/clip.rs"),
@@ -205,10 +210,46 @@ const TWINS: [Twin; 27] = [
         run_by: FRAMES,
         differs: "",
     },
+    Twin {
+        name: "segment",
+        cpu: include_str!("../cpu/pass1.rs"),
+        run_by: FRAMES,
+        differs: "",
+    },
+    Twin {
+        name: "pixel_crossings",
+        cpu: include_str!("../cpu/composite.rs"),
+        run_by: TRANSLUCENT,
+        differs: "the GPU casts one layer per dispatch and keeps each crossing in the pixel's list (keep_crossing); the CPU casts every layer of the ray, then sorts and cuts the list",
+    },
+    Twin {
+        name: "index_at",
+        cpu: include_str!("../cpu/composite.rs"),
+        run_by: TRANSLUCENT,
+        differs: "the GPU takes a point of the layer's index space (LayerParams' affine to the map), the CPU a world point",
+    },
+    Twin {
+        name: "exit_is_interface",
+        cpu: include_str!("../cpu/composite.rs"),
+        run_by: TRANSLUCENT,
+        differs: "",
+    },
+    Twin {
+        name: "nearest_plane_normal",
+        cpu: include_str!("../cpu/composite.rs"),
+        run_by: TRANSLUCENT,
+        differs: "",
+    },
+    Twin {
+        name: "blend",
+        cpu: include_str!("../cpu/composite.rs"),
+        run_by: TRANSLUCENT,
+        differs: "",
+    },
 ];
 
 /// Functions only the GPU has, and why.
-const GPU_ONLY: [(&str, &str); 38] = [
+const GPU_ONLY: [(&str, &str); 44] = [
     (
         "walk_start",
         "the brick-then-cell DDA; the CPU walks cells (traverse::CellWalk)",
@@ -216,6 +257,21 @@ const GPU_ONLY: [(&str, &str); 38] = [
     ("walk_mask", "the brick-then-cell DDA"),
     ("walk_exit", "the brick-then-cell DDA"),
     ("walk_advance", "the brick-then-cell DDA"),
+    (
+        "candidate_walk_start",
+        "the brick-then-cell walk to candidate cells (the CPU's twin walks cells: traverse::CandidateWalk)",
+    ),
+    ("next_candidate", "the brick-then-cell walk to candidate cells"),
+    ("leave_candidate", "the brick-then-cell walk to candidate cells"),
+    (
+        "keep_crossing",
+        "insertion into a pixel's crossing list (the CPU sorts and cuts its list in pixel_crossings)",
+    ),
+    (
+        "surface_crossing",
+        "a loop body of pixel_crossings: a crossing's interface test, normal and shading",
+    ),
+    ("layer_list", "dispatch glue: a pixel's list in the band"),
     (
         "brick_slot",
         "brick layout access; the CPU reads the dense field",

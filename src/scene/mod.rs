@@ -12,7 +12,7 @@ pub use translucent::{
     select_by_opacity, split_by_opacity, LabelOpacity, NoOpaqueSurface, OpacitySplit, Translucent,
 };
 
-use crate::cpu::composite::{composite, Translucency};
+use crate::cpu::composite::composite;
 use crate::cpu::CpuRenderer;
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
@@ -169,7 +169,7 @@ pub struct Scene {
     pub device: Option<DeviceSummary>,
     editable: Option<Editable>,
     /// The translucent labels, composited over the renderer's frames on the CPU.
-    translucency: Option<Translucency>,
+    translucency: Option<translucent::SceneLayers>,
 }
 
 impl Scene {
@@ -286,29 +286,7 @@ impl Scene {
         let (renderer, device): (Box<dyn Renderer + Send>, _) = match opts.backend {
             Backend::Cpu => (Box::new(CpuRenderer::with_labels(field, labels)), None),
             Backend::Gpu => {
-                let gpu_opts = GpuOptions {
-                    device: opts.device.clone(),
-                    validation: opts.validation,
-                };
-                let device = |e: anyhow::Error| SceneError::Device(format!("{e:#}"));
-                let r = if opts.editable {
-                    // Live edits rebuild only the bricks they change: keep the layout.
-                    let ctx = Arc::new(GpuContext::new(&gpu_opts).map_err(device)?);
-                    let layout = BrickLayout::new(&field);
-                    let mut r =
-                        GpuRenderer::with_layout_and_labels(ctx, &field, &layout, labels.as_ref())
-                            .map_err(device)?;
-                    r.keep_layout(layout);
-                    r
-                } else {
-                    GpuRenderer::with_labels(&field, labels.as_ref(), &gpu_opts).map_err(device)?
-                };
-                let summary = DeviceSummary {
-                    name: r.ctx.info.name.clone(),
-                    kind: r.ctx.info.kind_name().to_string(),
-                    field_bytes: r.field_bytes,
-                    label_bytes: r.label_bytes,
-                };
+                let (r, summary) = gpu_renderer(&field, labels.as_ref(), opts)?;
                 (Box::new(r), Some(summary))
             }
         };
@@ -327,7 +305,8 @@ impl Scene {
     /// The labels drawn translucent: (label value, opacity), in the order they were selected.
     pub fn translucent_labels(&self) -> Vec<(i64, f64)> {
         self.translucency.as_ref().map_or(Vec::new(), |t| {
-            t.layers
+            t.translucency
+                .layers
                 .iter()
                 .map(|l| (l.layer.label.value, l.layer.label.opacity))
                 .collect()
@@ -391,6 +370,37 @@ fn palette_of(labels: Option<&FieldLabels>) -> Vec<(i64, [f64; 3])> {
     })
 }
 
+/// The GPU renderer of `field` (with `labels`) for `opts`, and what it put on the device.
+fn gpu_renderer(
+    field: &Field,
+    labels: Option<&FieldLabels>,
+    opts: &SceneOptions,
+) -> Result<(GpuRenderer, DeviceSummary), SceneError> {
+    let gpu_opts = GpuOptions {
+        device: opts.device.clone(),
+        validation: opts.validation,
+    };
+    let device = |e: anyhow::Error| SceneError::Device(format!("{e:#}"));
+    let r = if opts.editable {
+        // Live edits rebuild only the bricks they change: keep the layout.
+        let ctx = Arc::new(GpuContext::new(&gpu_opts).map_err(device)?);
+        let layout = BrickLayout::new(field);
+        let mut r =
+            GpuRenderer::with_layout_and_labels(ctx, field, &layout, labels).map_err(device)?;
+        r.keep_layout(layout);
+        r
+    } else {
+        GpuRenderer::with_labels(field, labels, &gpu_opts).map_err(device)?
+    };
+    let summary = DeviceSummary {
+        name: r.ctx.info.name.clone(),
+        kind: r.ctx.info.kind_name().to_string(),
+        field_bytes: r.field_bytes,
+        label_bytes: r.label_bytes,
+    };
+    Ok((r, summary))
+}
+
 impl Renderer for Scene {
     fn name(&self) -> String {
         self.renderer.name()
@@ -398,9 +408,9 @@ impl Renderer for Scene {
     /// One frame; the field stays where it is (on the device for the GPU).
     fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame> {
         let mut frame = self.renderer.render(settings)?;
-        if let Some(translucency) = &self.translucency {
+        if let Some(layers) = self.translucency.as_ref().filter(|l| !l.by_renderer) {
             let t = std::time::Instant::now();
-            composite(&mut frame, translucency, settings);
+            composite(&mut frame, &layers.translucency, settings);
             frame
                 .timings
                 .push(("translucent (cpu)", t.elapsed().as_secs_f64() * 1e3));
@@ -434,7 +444,7 @@ impl Renderer for Scene {
         for l in self
             .translucency
             .iter_mut()
-            .flat_map(|t| t.layers.iter_mut())
+            .flat_map(|t| t.translucency.layers.iter_mut())
         {
             if let Some(&c) = colours.get(l.layer.label.index as usize) {
                 l.layer.label.colour = c;

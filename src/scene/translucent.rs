@@ -3,7 +3,7 @@
 //! renderer of a scene whose labels are all translucent (no opaque surface), and the scene of a
 //! selection with translucent labels.
 
-use super::{palette_of, Scene, SceneError, SceneOptions, Selected};
+use super::{palette_of, Backend, Scene, SceneError, SceneOptions, Selected};
 use crate::cpu::composite::Translucency;
 use crate::field::label_layers::{check_layers, label_layers, TranslucentLabel};
 use crate::field::{Field, FieldLabels};
@@ -256,29 +256,76 @@ impl Scene {
                     opts.kind.name()
                 )));
             };
+            let (renderer, device): (Box<dyn Renderer + Send>, _) = match opts.backend {
+                Backend::Cpu => (Box::new(NoOpaqueSurface { labelled: true }), None),
+                Backend::Gpu => {
+                    // The GPU draws the layers itself, over frames of a field with no surface.
+                    let (r, summary) = no_surface_on_gpu(labels.as_ref(), opts)?;
+                    (Box::new(r), Some(summary))
+                }
+            };
             Scene {
-                renderer: Box::new(NoOpaqueSurface { labelled: true }),
+                renderer,
                 bounds,
                 kind: opts.kind,
                 labelled: true,
                 palette: palette_of(labels.as_ref()),
-                device: None,
+                device,
                 editable: None,
                 translucency: None,
             }
         };
-        Ok(scene.with_translucency(translucency))
+        scene.with_translucency(translucency)
     }
 
-    /// Composite `translucency`'s labels over this scene's frames (the bounds grow to hold
-    /// them).
-    pub fn with_translucency(mut self, translucency: Translucency) -> Scene {
+    /// Draw `translucency`'s labels over this scene's frames (the bounds grow to hold them):
+    /// by the renderer where it can (the GPU), else composited on the CPU. Errors when the
+    /// renderer cannot take them (too large for the device).
+    pub fn with_translucency(mut self, translucency: Translucency) -> Result<Scene, SceneError> {
         if let Some((lo, hi)) = translucency.bounds_world() {
             self.bounds = (self.bounds.0.min(lo), self.bounds.1.max(hi));
         }
-        self.translucency = Some(translucency);
-        self
+        let layers: Vec<_> = translucency.layers.iter().map(|l| &l.layer).collect();
+        let drawn = self
+            .renderer
+            .draw_translucent(&layers, &translucency.map, translucency.to_map())
+            .map_err(|e| SceneError::Device(format!("{e:#}")))?;
+        self.translucency = Some(SceneLayers {
+            translucency,
+            by_renderer: drawn,
+        });
+        Ok(self)
     }
+}
+
+/// A GPU renderer of no surface (frames of background, labelled with the palette of `labels`),
+/// for the translucent layers to be drawn over.
+fn no_surface_on_gpu(
+    labels: Option<&FieldLabels>,
+    opts: &SceneOptions,
+) -> Result<(crate::gpu::GpuRenderer, super::DeviceSummary), SceneError> {
+    let nothing = crate::volume::Mask::from_fn([2; 3], glam::DMat4::IDENTITY, |_, _, _| false);
+    let field = Field::from_mask(&nothing, crate::field::FieldKind::Binary);
+    let labels = match labels {
+        Some(l) => {
+            let map = LabelMap {
+                dims: [2; 3],
+                index: vec![0; 8],
+                values: l.map.values.clone(),
+                counts: vec![0; l.map.values.len()],
+            };
+            Some(FieldLabels::new(map, l.colours.clone()).map_err(SceneError::Input)?)
+        }
+        None => None,
+    };
+    super::gpu_renderer(&field, labels.as_ref(), opts)
+}
+
+/// A scene's translucent labels, and whether its renderer draws them (else the scene
+/// composites them on the CPU).
+pub(super) struct SceneLayers {
+    pub(super) translucency: Translucency,
+    pub(super) by_renderer: bool,
 }
 
 /// The renderer of a scene without opaque labels: frames of background, no hits, which the

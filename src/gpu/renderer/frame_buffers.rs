@@ -1,6 +1,7 @@
 //! The per-frame buffers (hits, points, normals, colours, counters, the re-cast list), made
 //! for the frame's size on first use and when it changes.
 
+use super::layers::write_set;
 use super::*;
 
 pub(super) struct FrameBuffers {
@@ -16,6 +17,19 @@ pub(super) struct FrameBuffers {
 }
 
 impl FrameBuffers {
+    /// The frame's buffers by the WGSL's binding names.
+    pub(super) fn by_name(&self) -> [(&'static str, &Buffer); 7] {
+        [
+            ("hits", &self.hits),
+            ("points", &self.points),
+            ("normals", &self.normals),
+            ("rgba", &self.rgba),
+            ("counters", &self.counters),
+            ("recast_list", &self.recast_list),
+            ("recast_groups", &self.recast_groups),
+        ]
+    }
+
     pub(super) fn destroy(&mut self, ctx: &GpuContext) {
         for b in [
             &mut self.hits,
@@ -81,19 +95,13 @@ impl GpuRenderer {
                 MemoryLocation::GpuOnly,
             )?,
         };
-        // By the names the WGSL gives them (`shaders::BINDING_NAMES`).
-        let bufs: [(&str, &Buffer); BINDINGS as usize] = [
+        // By the names the WGSL gives them (`shaders::BINDING_NAMES`); the layers' bindings
+        // hold a placeholder here (passes 3 and 4 run with each layer's own set).
+        let mut bufs: Vec<(&str, &Buffer)> = vec![
             ("P", &self.params_buffer),
             ("brick_table", &self.field.table),
             ("brick_values", &self.field.values[0]),
             ("brick_cells", &self.field.cells),
-            ("hits", &f.hits),
-            ("points", &f.points),
-            ("normals", &f.normals),
-            ("rgba", &f.rgba),
-            ("counters", &f.counters),
-            ("recast_list", &f.recast_list),
-            ("recast_groups", &f.recast_groups),
             ("label_bricks", &self.field.label_bricks[0]),
             ("palette", &self.field.palette),
             ("brick_values_1", &self.field.values[1]),
@@ -102,29 +110,13 @@ impl GpuRenderer {
             ("label_bricks_1", &self.field.label_bricks[1]),
             ("label_bricks_2", &self.field.label_bricks[2]),
             ("label_bricks_3", &self.field.label_bricks[3]),
+            ("L", &self.spare),
+            ("layer_map", &self.spare),
+            ("layer_counts", &self.spare),
+            ("layer_entries", &self.spare),
         ];
-        let mut infos = Vec::with_capacity(bufs.len());
-        for (name, b) in bufs {
-            let binding = binding_of(name).with_context(|| format!("no binding named {name}"))?;
-            let info = [vk::DescriptorBufferInfo {
-                buffer: b.raw,
-                offset: 0,
-                range: vk::WHOLE_SIZE,
-            }];
-            infos.push((binding, info));
-        }
-        let writes: Vec<vk::WriteDescriptorSet> = infos
-            .iter()
-            .map(|(binding, info)| {
-                vk::WriteDescriptorSet::default()
-                    .dst_set(self.descriptor_set)
-                    .dst_binding(*binding)
-                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
-                    .buffer_info(info)
-            })
-            .collect();
-        // SAFETY: the set is not in use (every frame waits for its fence).
-        unsafe { self.ctx.device.update_descriptor_sets(&writes, &[]) };
+        bufs.extend(f.by_name());
+        write_set(&self.ctx, self.descriptor_set, &bufs)?;
         self.frame = Some(f);
         Ok(())
     }

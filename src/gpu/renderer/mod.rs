@@ -5,16 +5,19 @@ use super::context::{GpuContext, GpuOptions};
 use super::field_buffers::FieldBuffers;
 use super::params::Params;
 use super::shaders::{
-    binding_of, variant_index, VariantKey, BINDING_NAMES, CAST, COUNTERS, COUNTER_CANDIDATES,
-    COUNTER_EVALUATIONS, COUNTER_RAYS, FILL, RECAST, SHADE, SHADER_VARIANTS, STAGE_NAMES,
+    binding_of, variant_index, VariantKey, BINDING_NAMES, BLEND, CAST, COUNTERS,
+    COUNTER_CANDIDATES, COUNTER_EVALUATIONS, COUNTER_RAYS, FILL, LAYER, MAX_BRICK_PARTS, RECAST,
+    SHADE, SHADER_VARIANTS, STAGE_NAMES,
 };
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
+use crate::field::label_layers::LabelLayer;
 use crate::field::{Field, FieldLabels};
 use crate::render::{Frame, Hit, Mode, RenderSettings, RenderStats, Renderer};
+use crate::volume::LabelMap;
 use anyhow::{bail, Context, Result};
 use ash::vk;
-use glam::DVec3;
+use glam::{DMat4, DVec3};
 use gpu_allocator::MemoryLocation;
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -22,10 +25,15 @@ use std::time::Instant;
 
 mod field_updates;
 mod frame_buffers;
+mod layers;
 use frame_buffers::FrameBuffers;
+use layers::GpuLayers;
 
 const BINDINGS: u32 = BINDING_NAMES.len() as u32;
-const TIMESTAMPS: u32 = STAGE_NAMES.len() as u32 + 1;
+/// Timestamps: before pass 1 and after each of the passes 1, 2a, 2b, 2c and 3–4 (passes 3
+/// and 4 alternate band by band, so they are timed together).
+const TIMED_PASSES: usize = 5;
+const TIMESTAMPS: u32 = TIMED_PASSES as u32 + 1;
 /// Queries in the pool: each timestamp is followed by a second one, whose value is not read.
 /// lavapipe records a timestamp only when the next one (or the end of the submission) flushes
 /// its queue of deferred work, and in a context that also draws (the viewer's) the queue holds
@@ -64,6 +72,12 @@ pub struct GpuRenderer {
     pub field_bytes: usize,
     /// Bytes of the label bricks on the device (0 without labels).
     pub label_bytes: usize,
+    /// Bytes of the translucent layers' fields and label map on the device.
+    pub layer_bytes: usize,
+    /// The translucent labels drawn over each frame (passes 3 and 4), if any.
+    layers: Option<GpuLayers>,
+    /// Bound where a frame's descriptor set needs a buffer no pass of it reads.
+    spare: Buffer,
     pub ctx: Arc<GpuContext>,
     /// The brick layout on the device, kept for live edits ([`GpuRenderer::keep_layout`]):
     /// an edit then rebuilds only the bricks that read what changed.
@@ -176,8 +190,17 @@ impl GpuRenderer {
                     .query_count(QUERIES),
                 None,
             )?;
+            let spare = Buffer::new(
+                &ctx,
+                "spare",
+                64,
+                vk::BufferUsageFlags::STORAGE_BUFFER,
+                MemoryLocation::GpuOnly,
+            )?;
             Ok(GpuRenderer {
                 field: field_buffers,
+                layers: None,
+                spare,
                 edit_layout: None,
                 last_edit_bricks: None,
                 params_buffer,
@@ -194,6 +217,7 @@ impl GpuRenderer {
                 in_flight: false,
                 field_bytes: layout.bytes(),
                 label_bytes,
+                layer_bytes: 0,
                 ctx,
             })
         }
@@ -218,7 +242,14 @@ impl GpuRenderer {
                 .stage(vk::ShaderStageFlags::COMPUTE)
                 .module(module)
                 .name(c"main");
+            // Passes 3 and 4 are dispatched over parts of the image (vkCmdDispatchBase).
+            let flags = if stage == LAYER || stage == BLEND {
+                vk::PipelineCreateFlags::DISPATCH_BASE
+            } else {
+                vk::PipelineCreateFlags::empty()
+            };
             let info = [vk::ComputePipelineCreateInfo::default()
+                .flags(flags)
                 .stage(stage_info)
                 .layout(self.pipeline_layout)];
             let p = dev
@@ -239,6 +270,10 @@ impl GpuRenderer {
             (self.pipeline(FILL, key)?, self.pipeline(RECAST, key)?)
         } else {
             (vk::Pipeline::null(), vk::Pipeline::null())
+        };
+        let layer_pipelines = match self.layers {
+            Some(_) => Some(self.layer_pipelines(key.filter)?),
+            None => None,
         };
         let dev = &self.ctx.device;
         let cb = self.command_buffer;
@@ -331,6 +366,11 @@ impl GpuRenderer {
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, shade);
             dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1);
             end_of_pass(4);
+            if let (Some(layers), Some(pipelines)) = (&self.layers, &layer_pipelines) {
+                barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
+                layers.record(&self.ctx, cb, w, h, pipelines)?;
+                end_of_pass(5);
+            }
             barrier(
                 vk::AccessFlags::SHADER_WRITE,
                 vk::AccessFlags::HOST_READ,
@@ -360,6 +400,9 @@ impl GpuRenderer {
         }
         params.slots_per_part = f.slots_per_part;
         self.params_buffer.write(bytemuck::bytes_of(&params))?;
+        if let (Some(layers), Some(frame)) = (self.layers.as_mut(), self.frame.as_ref()) {
+            layers.prepare(&self.ctx, s, &frame.by_name())?;
+        }
         let key = VariantKey {
             brick_parts: f.brick_parts,
             ..VariantKey::new(s.mode, s.filter, s.normals, f.label_values.is_some())
@@ -415,8 +458,8 @@ impl GpuRenderer {
         };
         let mut pass_ms = Vec::new();
         if let Some(ms) = self.pass_times() {
-            for (i, name) in STAGE_NAMES.iter().enumerate() {
-                pass_ms.push((*name, ms[i]));
+            for (name, ms) in STAGE_NAMES.iter().zip(ms) {
+                pass_ms.push((*name, ms));
             }
         }
         Ok(FrameReport { stats, pass_ms })
@@ -483,9 +526,16 @@ impl GpuRenderer {
         })
     }
 
-    fn pass_times(&self) -> Option<[f64; STAGE_NAMES.len()]> {
+    /// The time of each pass the last frame ran, in milliseconds (passes 3–4 only with
+    /// translucent layers: their timestamp is written only then).
+    fn pass_times(&self) -> Option<Vec<f64>> {
         let period = self.ctx.timestamp_period?;
-        let mut ts = [0u64; QUERIES as usize];
+        let passes = if self.layers.is_some() {
+            TIMED_PASSES
+        } else {
+            TIMED_PASSES - 1
+        };
+        let mut ts = vec![0u64; 2 * (passes + 1)];
         // SAFETY: the queries were written by the finished submission.
         unsafe {
             self.ctx
@@ -499,7 +549,7 @@ impl GpuRenderer {
                 .ok()?;
         }
         let ms = |a: usize| (ts[2 * a + 2].wrapping_sub(ts[2 * a])) as f64 * period * 1e-6;
-        Some([ms(0), ms(1), ms(2), ms(3)])
+        Some((0..passes).map(ms).collect())
     }
 }
 
@@ -520,7 +570,30 @@ impl Renderer for GpuRenderer {
         self.edit_field(field, changed, labels)
     }
     fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> Result<()> {
-        self.replace_palette(colours)
+        self.replace_palette(colours)?;
+        if let Some(layers) = self.layers.as_mut() {
+            layers.set_colours(colours);
+        }
+        Ok(())
+    }
+    fn draw_translucent(
+        &mut self,
+        layers: &[&LabelLayer],
+        map: &LabelMap,
+        to_map: &DMat4,
+    ) -> Result<bool> {
+        if self.in_flight {
+            self.finish()?;
+        }
+        if let Some(mut old) = self.layers.take() {
+            // SAFETY: no frame is in flight.
+            unsafe { self.ctx.device.device_wait_idle()? };
+            old.destroy(&self.ctx);
+        }
+        let uploaded = GpuLayers::upload(&self.ctx, self.set_layout, layers, map, to_map)?;
+        self.layer_bytes = uploaded.bytes;
+        self.layers = Some(uploaded);
+        Ok(true)
     }
 
     fn name(&self) -> String {
@@ -557,6 +630,10 @@ impl Drop for GpuRenderer {
                 f.destroy(ctx);
             }
             self.field.destroy(ctx);
+            if let Some(mut layers) = self.layers.take() {
+                layers.destroy(ctx);
+            }
+            self.spare.destroy(ctx);
             self.params_buffer.destroy(ctx);
             ctx.device.destroy_query_pool(self.query_pool, None);
             ctx.device.destroy_fence(self.fence, None);

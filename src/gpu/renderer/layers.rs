@@ -1,0 +1,538 @@
+//! Translucent labels on the device (passes 3 and 4 of shaders/layer.wgsl and blend.wgsl):
+//! each layer's field uploaded as bricks of its own, with its own `Params` (its field's index
+//! space, its colour), `LayerParams` and descriptor set; the label map of every visible label
+//! once, for the interfaces. Per frame, one band of image rows at a time: each layer is
+//! dispatched over the pixels its grid covers and keeps its crossings in the pixels' lists
+//! (nearest first), then the lists are blended over the opaque frame. The CPU twin is
+//! `cpu::composite`; the lists keep a ray's [`LAYER_CROSSINGS`] nearest crossings, as it does.
+
+use super::*;
+use crate::cpu::composite::LAYER_CROSSINGS;
+use crate::field::label_layers::LabelLayer;
+use crate::gpu::params::LayerParams;
+use crate::gpu::shaders::{BLEND, LAYER};
+use crate::volume::LabelMap;
+use glam::DMat4;
+
+/// Words per list entry (the shaders' LAYER_ENTRY_WORDS): t, the shaded RGBA8, the opacity.
+pub(super) const LAYER_ENTRY_WORDS: usize = 3;
+/// Bytes of one pixel's crossing list and count.
+const LIST_BYTES: usize = 4 * (LAYER_ENTRY_WORDS * LAYER_CROSSINGS + 1);
+/// The most bytes the lists of one band take (less where the device binds less).
+const LIST_BUDGET: u64 = 64 << 20;
+
+/// One translucent label on the device.
+struct GpuLayer {
+    field: FieldBuffers,
+    params: Buffer,
+    layer_params: Buffer,
+    set: vk::DescriptorSet,
+    /// The corners of its grid in world space (its rays never leave that box).
+    corners: [DVec3; 8],
+    colour: [f64; 3],
+    /// Palette index of its label.
+    index: u16,
+    base: LayerParams,
+    /// The pixels this frame's camera shows its grid in: x0, y0, x1, y1 (exclusive), or
+    /// `None` when it is out of view.
+    rect: Option<[usize; 4]>,
+}
+
+/// The crossing lists of one band of rows.
+struct Lists {
+    counts: Buffer,
+    entries: Buffer,
+    width: usize,
+    band_rows: usize,
+}
+
+/// The translucent layers on the device.
+pub(super) struct GpuLayers {
+    layers: Vec<GpuLayer>,
+    map: Buffer,
+    pool: vk::DescriptorPool,
+    lists: Option<Lists>,
+    /// Bytes of the layers' fields and the map on the device.
+    pub(super) bytes: usize,
+}
+
+/// Rows per band for an image `w` pixels wide and `h` high: a multiple of 8 (the workgroups'
+/// height), as many as `budget` bytes of lists hold, at least 8, at most the image's.
+fn band_rows(w: usize, h: usize, budget: u64) -> usize {
+    let rows = (budget / (w * LIST_BYTES) as u64) as usize / 8 * 8;
+    rows.clamp(8, h.div_ceil(8) * 8)
+}
+
+/// The pixels (x0, y0, x1, y1, exclusive) whose rays may meet the box of world `corners`, for
+/// `s`'s camera: the projected corners' bounds and a pixel more; the whole image when a corner
+/// is not in front of the eye; `None` when the box is out of view.
+fn screen_rect(corners: &[DVec3; 8], s: &RenderSettings) -> Option<[usize; 4]> {
+    let (w, h) = (s.width, s.height);
+    let cam = s.camera;
+    let (fwd, right, up) = cam.basis();
+    let tan = (cam.fov_y_deg.to_radians() * 0.5).tan();
+    let aspect = w as f64 / h as f64;
+    let depth = |c: DVec3| (c - cam.eye).dot(fwd);
+    let in_front = corners.iter().filter(|&&c| depth(c) > 1e-9).count();
+    if in_front == 0 {
+        return None;
+    }
+    if in_front < 8 {
+        return Some([0, 0, w, h]);
+    }
+    let mut lo = DVec3::splat(f64::INFINITY);
+    let mut hi = DVec3::splat(f64::NEG_INFINITY);
+    for &c in corners {
+        let q = c - cam.eye;
+        let depth = q.dot(fwd);
+        let sx = q.dot(right) / (depth * tan * aspect);
+        let sy = q.dot(up) / (depth * tan);
+        let p = DVec3::new(
+            (sx + 1.0) * 0.5 * w as f64 - 0.5,
+            (1.0 - sy) * 0.5 * h as f64 - 0.5,
+            0.0,
+        );
+        lo = lo.min(p);
+        hi = hi.max(p);
+    }
+    let x0 = (lo.x.floor() - 1.0).max(0.0);
+    let y0 = (lo.y.floor() - 1.0).max(0.0);
+    let x1 = (hi.x.ceil() + 2.0).min(w as f64);
+    let y1 = (hi.y.ceil() + 2.0).min(h as f64);
+    (x0 < x1 && y0 < y1).then_some([x0 as usize, y0 as usize, x1 as usize, y1 as usize])
+}
+
+/// The world corners of `field`'s grid.
+fn grid_corners(field: &Field) -> [DVec3; 8] {
+    let hi = DVec3::new(
+        (field.dims[0] - 1) as f64,
+        (field.dims[1] - 1) as f64,
+        (field.dims[2] - 1) as f64,
+    );
+    std::array::from_fn(|c| {
+        let pick = |bit: usize, v: f64| if c & bit != 0 { v } else { 0.0 };
+        field
+            .affine
+            .transform_point3(DVec3::new(pick(1, hi.x), pick(2, hi.y), pick(4, hi.z)))
+    })
+}
+
+impl GpuLayers {
+    /// Upload `layers` (fields in their own index spaces), and `map` (every visible label's
+    /// palette indices), whose index space is `to_map` from world.
+    pub(super) fn upload(
+        ctx: &GpuContext,
+        set_layout: vk::DescriptorSetLayout,
+        layers: &[&LabelLayer],
+        map: &LabelMap,
+        to_map: &DMat4,
+    ) -> Result<GpuLayers> {
+        let dev = &ctx.device;
+        let count = layers.len().max(1) as u32;
+        let sizes = [vk::DescriptorPoolSize {
+            ty: vk::DescriptorType::STORAGE_BUFFER,
+            descriptor_count: BINDINGS * count,
+        }];
+        // SAFETY: object creation on a live device with valid create infos.
+        let pool = unsafe {
+            dev.create_descriptor_pool(
+                &vk::DescriptorPoolCreateInfo::default()
+                    .max_sets(count)
+                    .pool_sizes(&sizes),
+                None,
+            )?
+        };
+        let mut packed: Vec<u32> = map
+            .index
+            .chunks(2)
+            .map(|p| p[0] as u32 | (p.get(1).copied().unwrap_or(0) as u32) << 16)
+            .collect();
+        packed.push(0);
+        let mut out = GpuLayers {
+            layers: Vec::with_capacity(layers.len()),
+            map: super::super::field_buffers::upload(
+                ctx,
+                "label map",
+                bytemuck::cast_slice(&packed),
+            )?,
+            pool,
+            lists: None,
+            bytes: 4 * packed.len(),
+        };
+        for layer in layers {
+            let field = &layer.field;
+            let layout = BrickLayout::new(field);
+            let buffers = FieldBuffers::upload(ctx, field, &layout, None)
+                .with_context(|| format!("translucent label {}", layer.label.value))?;
+            out.bytes += layout.bytes();
+            let set_layouts = [set_layout];
+            // SAFETY: the pool was made for one set per layer.
+            let set = unsafe {
+                dev.allocate_descriptor_sets(
+                    &vk::DescriptorSetAllocateInfo::default()
+                        .descriptor_pool(pool)
+                        .set_layouts(&set_layouts),
+                )?[0]
+            };
+            let label = layer.label;
+            out.layers.push(GpuLayer {
+                field: buffers,
+                params: Buffer::new(
+                    ctx,
+                    "layer params",
+                    std::mem::size_of::<Params>() as u64,
+                    vk::BufferUsageFlags::STORAGE_BUFFER,
+                    MemoryLocation::CpuToGpu,
+                )?,
+                layer_params: Buffer::new(
+                    ctx,
+                    "layer",
+                    std::mem::size_of::<LayerParams>() as u64,
+                    vk::BufferUsageFlags::STORAGE_BUFFER,
+                    MemoryLocation::CpuToGpu,
+                )?,
+                set,
+                corners: grid_corners(field),
+                colour: label.colour,
+                index: label.index,
+                base: LayerParams::new(
+                    &(*to_map * field.affine),
+                    map.dims,
+                    label.index,
+                    label.opacity,
+                ),
+                rect: None,
+            });
+        }
+        Ok(out)
+    }
+
+    /// Give label palette index `i` colour `colours[i]`.
+    pub(super) fn set_colours(&mut self, colours: &[[f64; 3]]) {
+        for l in &mut self.layers {
+            if let Some(&c) = colours.get(l.index as usize) {
+                l.colour = c;
+            }
+        }
+    }
+
+    /// Write the layers' parameters for frame `s` and their descriptor sets (`frame_bufs`: the
+    /// frame's buffers by binding name), making the lists for its size when needed.
+    pub(super) fn prepare(
+        &mut self,
+        ctx: &GpuContext,
+        s: &RenderSettings,
+        frame_bufs: &[(&str, &Buffer)],
+    ) -> Result<()> {
+        let (w, h) = (s.width, s.height);
+        let budget = LIST_BUDGET.min(ctx.info.max_storage_buffer_range);
+        let rows = band_rows(w, h, budget);
+        if self
+            .lists
+            .as_ref()
+            .is_none_or(|l| (l.width, l.band_rows) != (w, rows))
+        {
+            if let Some(mut old) = self.lists.take() {
+                old.counts.destroy(ctx);
+                old.entries.destroy(ctx);
+            }
+            let pixels = (w * rows) as u64;
+            let st = vk::BufferUsageFlags::STORAGE_BUFFER;
+            self.lists = Some(Lists {
+                counts: Buffer::new(
+                    ctx,
+                    "layer counts",
+                    4 * pixels,
+                    st | vk::BufferUsageFlags::TRANSFER_DST,
+                    MemoryLocation::GpuOnly,
+                )?,
+                entries: Buffer::new(
+                    ctx,
+                    "layer entries",
+                    (4 * LAYER_ENTRY_WORDS * LAYER_CROSSINGS) as u64 * pixels,
+                    st,
+                    MemoryLocation::GpuOnly,
+                )?,
+                width: w,
+                band_rows: rows,
+            });
+        }
+        let lists = self.lists.as_ref().context("layer lists")?;
+        for l in &mut self.layers {
+            l.rect = screen_rect(&l.corners, s);
+            let f = &l.field;
+            let mut settings = s.clone();
+            settings.shading.colour = l.colour;
+            let mut params = Params::new(&settings, &f.world_to_index, f.field_dims, f.brick_dims);
+            params.slots_per_part = f.slots_per_part;
+            l.params.write(bytemuck::bytes_of(&params))?;
+            let mut lp = l.base;
+            lp.band_rows = rows as u32;
+            l.layer_params.write(bytemuck::bytes_of(&lp))?;
+            let own: [(&str, &Buffer); 12] = [
+                ("P", &l.params),
+                ("brick_table", &f.table),
+                ("brick_values", &f.values[0]),
+                ("brick_cells", &f.cells),
+                ("brick_values_1", &f.values[1]),
+                ("brick_values_2", &f.values[2]),
+                ("brick_values_3", &f.values[3]),
+                ("L", &l.layer_params),
+                ("layer_map", &self.map),
+                ("layer_counts", &lists.counts),
+                ("layer_entries", &lists.entries),
+                ("label_bricks", &f.label_bricks[0]),
+            ];
+            let rest = [
+                ("palette", &f.palette),
+                ("label_bricks_1", &f.label_bricks[1]),
+                ("label_bricks_2", &f.label_bricks[2]),
+                ("label_bricks_3", &f.label_bricks[3]),
+            ];
+            let all: Vec<(&str, &Buffer)> = own
+                .into_iter()
+                .chain(rest)
+                .chain(frame_bufs.iter().copied())
+                .collect();
+            write_set(ctx, l.set, &all)?;
+        }
+        Ok(())
+    }
+
+    /// Record passes 3 and 4 for an image `w` × `h` (after the shade pass; `pipelines`:
+    /// the layer pass per brick-part count 1 and [`MAX_BRICK_PARTS`], and the blend pass).
+    pub(super) fn record(
+        &self,
+        ctx: &GpuContext,
+        cb: vk::CommandBuffer,
+        w: usize,
+        h: usize,
+        pipelines: &LayerPipelines,
+    ) -> Result<()> {
+        let dev = &ctx.device;
+        let lists = self.lists.as_ref().context("layer lists")?;
+        let Some(first) = self.layers.first() else {
+            return Ok(());
+        };
+        let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
+        let transfer = vk::PipelineStageFlags::TRANSFER;
+        let rw = vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE;
+        let barrier = |src: vk::AccessFlags, dst: vk::AccessFlags, src_stage, dst_stage| {
+            let mb = [vk::MemoryBarrier::default()
+                .src_access_mask(src)
+                .dst_access_mask(dst)];
+            // SAFETY: recording into a buffer in the recording state.
+            unsafe {
+                dev.cmd_pipeline_barrier(
+                    cb,
+                    src_stage,
+                    dst_stage,
+                    vk::DependencyFlags::empty(),
+                    &mb,
+                    &[],
+                    &[],
+                )
+            };
+        };
+        let rows = lists.band_rows;
+        // SAFETY (this block): all handles are live and the command buffer is recording.
+        unsafe {
+            for y0 in (0..h).step_by(rows) {
+                let y1 = (y0 + rows).min(h);
+                barrier(
+                    vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
+                    vk::AccessFlags::TRANSFER_WRITE,
+                    compute,
+                    transfer,
+                );
+                dev.cmd_fill_buffer(cb, lists.counts.raw, 0, vk::WHOLE_SIZE, 0);
+                barrier(vk::AccessFlags::TRANSFER_WRITE, rw, transfer, compute);
+                for l in &self.layers {
+                    let Some([rx0, ry0, rx1, ry1]) = l.rect else {
+                        continue;
+                    };
+                    let (gy0, gy1) = ((ry0.max(y0) / 8), ry1.min(y1).div_ceil(8));
+                    if gy0 >= gy1 {
+                        continue;
+                    }
+                    let (gx0, gx1) = (rx0 / 8, rx1.div_ceil(8));
+                    let pipeline = if l.field.brick_parts == 1 {
+                        pipelines.layer_one_part
+                    } else {
+                        pipelines.layer_parts
+                    };
+                    dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, pipeline);
+                    dev.cmd_bind_descriptor_sets(
+                        cb,
+                        vk::PipelineBindPoint::COMPUTE,
+                        pipelines.layout,
+                        0,
+                        &[l.set],
+                        &[],
+                    );
+                    dev.cmd_dispatch_base(
+                        cb,
+                        gx0 as u32,
+                        gy0 as u32,
+                        0,
+                        (gx1 - gx0) as u32,
+                        (gy1 - gy0) as u32,
+                        1,
+                    );
+                    barrier(rw, rw, compute, compute);
+                }
+                dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, pipelines.blend);
+                dev.cmd_bind_descriptor_sets(
+                    cb,
+                    vk::PipelineBindPoint::COMPUTE,
+                    pipelines.layout,
+                    0,
+                    &[first.set],
+                    &[],
+                );
+                dev.cmd_dispatch_base(
+                    cb,
+                    0,
+                    (y0 / 8) as u32,
+                    0,
+                    w.div_ceil(8) as u32,
+                    (y1 - y0).div_ceil(8) as u32,
+                    1,
+                );
+            }
+            barrier(rw, rw, compute, compute);
+        }
+        Ok(())
+    }
+
+    pub(super) fn destroy(&mut self, ctx: &GpuContext) {
+        for l in &mut self.layers {
+            l.field.destroy(ctx);
+            l.params.destroy(ctx);
+            l.layer_params.destroy(ctx);
+        }
+        if let Some(mut lists) = self.lists.take() {
+            lists.counts.destroy(ctx);
+            lists.entries.destroy(ctx);
+        }
+        self.map.destroy(ctx);
+        // SAFETY: the sets are not in use (the renderer waits for the device first).
+        unsafe { ctx.device.destroy_descriptor_pool(self.pool, None) };
+    }
+}
+
+/// The pipelines passes 3 and 4 use in one frame.
+pub(super) struct LayerPipelines {
+    pub(super) layout: vk::PipelineLayout,
+    pub(super) layer_one_part: vk::Pipeline,
+    pub(super) layer_parts: vk::Pipeline,
+    pub(super) blend: vk::Pipeline,
+}
+
+impl GpuRenderer {
+    /// The pipelines of passes 3 and 4 for `filter`.
+    pub(super) fn layer_pipelines(&mut self, filter: u32) -> Result<LayerPipelines> {
+        let key = |brick_parts: u32| VariantKey {
+            filter,
+            brick_parts,
+            ..VariantKey::new(
+                Mode::Full,
+                crate::render::Filter::Tricubic,
+                crate::render::NormalMethod::Gradient,
+                false,
+            )
+        };
+        Ok(LayerPipelines {
+            layout: self.pipeline_layout,
+            layer_one_part: self.pipeline(LAYER, key(1))?,
+            layer_parts: self.pipeline(LAYER, key(MAX_BRICK_PARTS as u32))?,
+            blend: self.pipeline(BLEND, key(1))?,
+        })
+    }
+}
+
+/// Point each binding of `set` at its buffer (by the WGSL's names).
+pub(super) fn write_set(
+    ctx: &GpuContext,
+    set: vk::DescriptorSet,
+    bufs: &[(&str, &Buffer)],
+) -> Result<()> {
+    let mut infos = Vec::with_capacity(bufs.len());
+    for (name, b) in bufs {
+        let binding = binding_of(name).with_context(|| format!("no binding named {name}"))?;
+        let info = [vk::DescriptorBufferInfo {
+            buffer: b.raw,
+            offset: 0,
+            range: vk::WHOLE_SIZE,
+        }];
+        infos.push((binding, info));
+    }
+    let writes: Vec<vk::WriteDescriptorSet> = infos
+        .iter()
+        .map(|(binding, info)| {
+            vk::WriteDescriptorSet::default()
+                .dst_set(set)
+                .dst_binding(*binding)
+                .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                .buffer_info(info)
+        })
+        .collect();
+    // SAFETY: the set is not in use (every frame waits for its fence).
+    unsafe { ctx.device.update_descriptor_sets(&writes, &[]) };
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::Camera;
+
+    #[test]
+    fn bands_hold_whole_workgroups_within_the_budget() {
+        assert_eq!(band_rows(300, 300, 64 << 20), 304);
+        let rows = band_rows(1920, 1080, 64 << 20);
+        assert_eq!(rows % 8, 0);
+        assert!(rows * 1920 * LIST_BYTES <= 64 << 20 && rows >= 8, "{rows}");
+        assert_eq!(band_rows(4000, 100, 1 << 10), 8);
+    }
+
+    #[test]
+    fn a_box_in_view_covers_the_pixels_it_projects_to() {
+        let s = RenderSettings::new(
+            100,
+            80,
+            Camera {
+                eye: DVec3::new(0.0, -50.0, 0.0),
+                target: DVec3::ZERO,
+                up: DVec3::Z,
+                fov_y_deg: 30.0,
+            },
+        );
+        let unit: [DVec3; 8] = std::array::from_fn(|c| {
+            DVec3::new((c & 1) as f64, ((c >> 1) & 1) as f64, ((c >> 2) & 1) as f64) * 2.0
+                - DVec3::ONE
+        });
+        let [x0, y0, x1, y1] = screen_rect(&unit, &s).unwrap();
+        // The box's centre is the image's; every ray through a pixel outside misses it.
+        assert!(x0 < 50 && x1 > 50 && y0 < 40 && y1 > 40);
+        let basis = s.camera.basis();
+        for y in 0..80 {
+            for x in 0..100 {
+                let d = s.camera.ray_dir(&basis, x as f64, y as f64, 100, 80);
+                let hits =
+                    crate::cpu::traverse::clip_to_box(s.camera.eye, d, -DVec3::ONE, DVec3::ONE)
+                        .is_some();
+                let inside = (x0..x1).contains(&x) && (y0..y1).contains(&y);
+                assert!(
+                    !hits || inside,
+                    "pixel {x},{y} sees the box outside {x0},{y0}..{x1},{y1}"
+                );
+            }
+        }
+        // Behind the eye: out of view; around the eye: the whole image.
+        let behind = unit.map(|c| c + DVec3::new(0.0, -100.0, 0.0));
+        assert_eq!(screen_rect(&behind, &s), None);
+        let around = unit.map(|c| c * 100.0);
+        assert_eq!(screen_rect(&around, &s), Some([0, 0, 100, 80]));
+    }
+}
