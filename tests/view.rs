@@ -350,8 +350,8 @@ fn translucent_labels_show_the_label_inside() {
     let d = display();
     let volume = out_dir().join("shell_and_core.npy");
     write_shell_and_core(&volume);
-    let centre_colour = |opacity: &str, name: &str| -> ([f64; 3], String) {
-        let shot = out_dir().join(format!("translucent_{name}.png"));
+    let centre_colour_on = |opacity: &str, name: &str, on: &str| -> ([f64; 3], String) {
+        let shot = out_dir().join(format!("translucent_{name}_{on}.png"));
         let _ = std::fs::remove_file(&shot);
         let mut args = vec![
             volume.to_str().unwrap(),
@@ -367,7 +367,7 @@ fn translucent_labels_show_the_label_inside() {
             shot.to_str().unwrap(),
         ];
         if !opacity.is_empty() {
-            args.extend(["--opacity", opacity]);
+            args.extend(["--opacity", opacity, "--translucent-on", on]);
         }
         let (ok, stderr) = view(&d, &args);
         assert!(ok, "tricast view failed:\n{stderr}");
@@ -386,6 +386,7 @@ fn translucent_labels_show_the_label_inside() {
         }
         (sum, stderr)
     };
+    let centre_colour = |opacity: &str, name: &str| centre_colour_on(opacity, name, "cpu");
     let (shell, _) = centre_colour("", "opaque");
     let (core, _) = centre_colour("1=0", "hidden");
     let (blend, stderr) = centre_colour("1=0.3", "shell");
@@ -411,6 +412,22 @@ fn translucent_labels_show_the_label_inside() {
     let (both, _) = centre_colour("0.5", "both");
     let differs = (0..3).any(|c| (both[c] - blend[c]).abs() > 10.0);
     assert!(differs, "{both:?} vs {blend:?}");
+    // The same drawn by the renderer's own passes (the default on a GPU).
+    for (opacity, name, cpu) in [("1=0.3", "shell", blend), ("0.5", "both", both)] {
+        let (gpu, stderr) = centre_colour_on(opacity, name, "gpu");
+        assert!(
+            stderr.contains("pass 3 (translucent layers)") && stderr.contains("drawn by the GPU"),
+            "{name}: the GPU did not draw the layers:\n{stderr}"
+        );
+        for c in 0..3 {
+            assert!(
+                (gpu[c] - cpu[c]).abs() <= 3.0,
+                "{name}, channel {c}: {:.1} on the GPU, {:.1} on the CPU",
+                gpu[c],
+                cpu[c]
+            );
+        }
+    }
 }
 
 /// While the fields are made the window shows only the panel's progress: it is redrawn about

@@ -10,6 +10,7 @@ use tricast::field::{DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 use tricast::gpu::{validation_from_env, GpuOptions};
 use tricast::render::{Filter, Mode, NormalMethod};
 use tricast::view::clip_panel::ViewPlane;
+use tricast::view::layers::LayersOn;
 use tricast::view::panel::{self, Controls, UpAxis};
 use tricast::view::{self, ViewOptions};
 
@@ -50,6 +51,11 @@ pub struct ViewArgs {
     pub mask: MaskArgs,
     #[command(flatten)]
     pub opacity: OpacityArgs,
+    /// Where the translucent labels (`--opacity`) are cast and blended: `gpu`, the renderer's
+    /// own passes; `cpu`, a compositor thread that a camera move stops part way; `auto`, the
+    /// GPU on a GPU and the CPU on a CPU device (lavapipe).
+    #[arg(long, value_enum, default_value_t = TranslucentOn::Auto)]
+    pub translucent_on: TranslucentOn,
     /// Vulkan device: index or name substring (see `tricast devices`).
     #[arg(long, value_name = "NAME|INDEX")]
     pub device: Option<String>,
@@ -74,6 +80,13 @@ pub struct ViewArgs {
     /// a mask of the same grid recomputes only the box where it changed, the camera stays.
     #[arg(long)]
     pub watch: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TranslucentOn {
+    Auto,
+    Gpu,
+    Cpu,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -131,6 +144,11 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
                 enabled: true,
             })
             .collect(),
+        translucent_on: match a.translucent_on {
+            TranslucentOn::Auto => LayersOn::Auto,
+            TranslucentOn::Gpu => LayersOn::Gpu,
+            TranslucentOn::Cpu => LayersOn::Cpu,
+        },
         ..Controls::default()
     };
     let opts = ViewOptions {

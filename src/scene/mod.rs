@@ -9,7 +9,8 @@ mod translucent;
 pub use edit::UpdateReport;
 use edit::{EditLabels, Editable};
 pub use translucent::{
-    select_by_opacity, split_by_opacity, LabelOpacity, NoOpaqueSurface, OpacitySplit, Translucent,
+    no_surface, select_by_opacity, split_by_opacity, LabelOpacity, NoOpaqueSurface, OpacitySplit,
+    Translucent,
 };
 
 use crate::cpu::composite::composite;

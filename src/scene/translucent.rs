@@ -298,12 +298,9 @@ impl Scene {
     }
 }
 
-/// A GPU renderer of no surface (frames of background, labelled with the palette of `labels`),
-/// for the translucent layers to be drawn over.
-fn no_surface_on_gpu(
-    labels: Option<&FieldLabels>,
-    opts: &SceneOptions,
-) -> Result<(crate::gpu::GpuRenderer, super::DeviceSummary), SceneError> {
+/// A field with no surface and, with `labels`, labels of the same palette: what the GPU draws
+/// frames of background from, for translucent labels to be drawn over when no label is opaque.
+pub fn no_surface(labels: Option<&FieldLabels>) -> Result<(Field, Option<FieldLabels>), String> {
     let nothing = crate::volume::Mask::from_fn([2; 3], glam::DMat4::IDENTITY, |_, _, _| false);
     let field = Field::from_mask(&nothing, crate::field::FieldKind::Binary);
     let labels = match labels {
@@ -314,10 +311,19 @@ fn no_surface_on_gpu(
                 values: l.map.values.clone(),
                 counts: vec![0; l.map.values.len()],
             };
-            Some(FieldLabels::new(map, l.colours.clone()).map_err(SceneError::Input)?)
+            Some(FieldLabels::new(map, l.colours.clone())?)
         }
         None => None,
     };
+    Ok((field, labels))
+}
+
+/// A GPU renderer of no surface ([`no_surface`]).
+fn no_surface_on_gpu(
+    labels: Option<&FieldLabels>,
+    opts: &SceneOptions,
+) -> Result<(crate::gpu::GpuRenderer, super::DeviceSummary), SceneError> {
+    let (field, labels) = no_surface(labels).map_err(SceneError::Input)?;
     super::gpu_renderer(&field, labels.as_ref(), opts)
 }
 

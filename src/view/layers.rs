@@ -1,4 +1,6 @@
-//! The viewer's translucent labels: each finished frame of the opaque labels (or the background
+//! The viewer's translucent labels: on a GPU, the renderer casts and blends them itself
+//! (passes 3 and 4, `GpuRenderer::draw_translucent`); on a CPU device (lavapipe), or when asked,
+//! each finished frame of the opaque labels (or the background
 //! when every visible label is translucent) is read back and the translucent layers are
 //! composited over it on the CPU (`cpu::composite`), on a thread of its own so that the window
 //! stays responsive; the composited image goes to the display through a host-visible buffer.
@@ -17,6 +19,28 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{channel, Receiver, TryRecvError};
 use std::sync::Arc;
 use std::time::Instant;
+
+/// Where the viewer's translucent labels are cast and blended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LayersOn {
+    /// The GPU's passes on a GPU; the CPU compositor on a CPU device, where a camera move
+    /// can stop a composite part way (a dispatch cannot be stopped).
+    #[default]
+    Auto,
+    Gpu,
+    Cpu,
+}
+
+impl LayersOn {
+    /// Whether the renderer on `ctx` draws the layers.
+    pub fn gpu(self, ctx: &GpuContext) -> bool {
+        match self {
+            LayersOn::Auto => ctx.info.kind != vk::PhysicalDeviceType::CPU,
+            LayersOn::Gpu => true,
+            LayersOn::Cpu => false,
+        }
+    }
+}
 
 /// Where the frame being composited is.
 #[derive(Debug, Clone, Copy, PartialEq)]

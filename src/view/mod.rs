@@ -19,7 +19,7 @@ mod display;
 pub mod jobs;
 pub mod keys;
 pub mod label_panel;
-mod layers;
+pub mod layers;
 pub mod panel;
 mod present;
 mod redraw;

@@ -110,6 +110,8 @@ pub struct Controls {
     pub clip: Vec<super::clip_panel::ViewPlane>,
     /// Opacity of the shown labels (`--opacity`; the label list edits it).
     pub label_opacity: crate::scene::LabelOpacity,
+    /// Where the translucent labels are cast and blended.
+    pub translucent_on: super::layers::LayersOn,
 }
 
 impl Default for Controls {
@@ -135,6 +137,7 @@ impl Default for Controls {
             picked_labels: Vec::new(),
             clip: Vec::new(),
             label_opacity: crate::scene::LabelOpacity::default(),
+            translucent_on: super::layers::LayersOn::Auto,
         }
     }
 }

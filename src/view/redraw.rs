@@ -199,10 +199,15 @@ impl Running {
                     );
                 }
                 eprintln!("{}", self.preparing_frames.report());
-                if let (Some(l), Some(secs)) = (&self.layers, self.scene.styled_seconds) {
+                if let (n @ 1.., Some(secs)) = (self.translucent_count(), self.scene.styled_seconds)
+                {
+                    let by = if self.layers.is_some() {
+                        "the CPU compositor"
+                    } else {
+                        "the GPU's passes 3–4"
+                    };
                     eprintln!(
-                        "translucent: {} label(s); their fields and the opaque labels' made in {secs:.2} s",
-                        l.count()
+                        "translucent: {n} label(s), drawn by {by}; their fields and the opaque labels' made in {secs:.2} s"
                     );
                 }
                 self.presenter.wait()?;

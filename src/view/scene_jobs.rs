@@ -2,6 +2,9 @@
 //! cameras, a new field, another file, another label selection, the file followed on disk.
 
 use super::*;
+use crate::cpu::composite::Translucency;
+use crate::field::gpu_layout::BrickLayout;
+use crate::field::label_layers::LabelLayer;
 
 impl Running {
     pub(super) fn apply_job_events(&mut self) -> Result<()> {
@@ -42,6 +45,9 @@ impl Running {
                     self.layers = None;
                     let labels = self.scene.labels.clone();
                     self.install_field(kind, *prepared, labels.as_deref(), last)?;
+                    if let Some(r) = self.renderer.as_mut() {
+                        r.clear_translucent()?;
+                    }
                 }
                 Event::Styled {
                     kind,
@@ -74,13 +80,7 @@ impl Running {
                             }
                         }
                     }
-                    match (translucency, self.layers.as_mut()) {
-                        (None, _) => self.layers = None,
-                        (Some(t), Some(layers)) => layers.replace(t),
-                        (Some(t), None) => {
-                            self.layers = Some(layers::ViewLayers::new(self.ctx.clone(), t))
-                        }
-                    }
+                    self.install_layers(translucency)?;
                     self.latest = LatestRender::None;
                     self.scene.bounds = Some(bounds);
                     self.scene.improving = !last;
@@ -103,6 +103,49 @@ impl Running {
             }
         }
         Ok(())
+    }
+
+    /// Draw `translucency`'s labels from the next frame: by the renderer (on a GPU; a renderer
+    /// of no surface when no label is opaque) or by the CPU compositor.
+    fn install_layers(&mut self, translucency: Option<Box<Translucency>>) -> Result<()> {
+        let on_gpu = self.controls.translucent_on.gpu(&self.ctx);
+        if let Some(r) = self.renderer.as_mut() {
+            r.clear_translucent()?;
+        }
+        match translucency {
+            None => self.layers = None,
+            Some(t) if on_gpu => {
+                self.layers = None;
+                if self.renderer.is_none() {
+                    let (field, labels) = crate::scene::no_surface(self.scene.labels.as_deref())
+                        .map_err(|e| anyhow!(e))?;
+                    let layout = BrickLayout::new(&field);
+                    self.renderer = Some(GpuRenderer::with_layout_and_labels(
+                        self.ctx.clone(),
+                        &field,
+                        &layout,
+                        labels.as_ref(),
+                    )?);
+                }
+                let layers: Vec<&LabelLayer> = t.layers.iter().map(|l| &l.layer).collect();
+                if let Some(r) = self.renderer.as_mut() {
+                    Renderer::draw_translucent(r, &layers, &t.map, t.to_map())?;
+                }
+            }
+            Some(t) => match self.layers.as_mut() {
+                Some(layers) => layers.replace(t),
+                None => self.layers = Some(layers::ViewLayers::new(self.ctx.clone(), t)),
+            },
+        }
+        Ok(())
+    }
+
+    /// How many translucent labels are drawn (by the renderer or the compositor).
+    pub(super) fn translucent_count(&self) -> usize {
+        self.layers.as_ref().map_or_else(
+            || self.renderer.as_ref().map_or(0, |r| r.translucent_count()),
+            |l| l.count(),
+        )
     }
 
     /// Show the field of a job on the renderer (`labels`: the labels it colours by).

@@ -159,6 +159,9 @@ impl Running {
         let settings = self.settings(&key);
         let at = Instant::now();
         if let Some(r) = self.renderer.as_mut() {
+            // The panel's opacity of the translucent labels the renderer draws.
+            let opacity = &self.controls.label_opacity;
+            r.set_translucent_opacity(&|value| opacity.of(value));
             r.submit(&settings)?;
             self.latest = LatestRender::Submitted { key, at };
         } else if self.layers.is_some() {

@@ -30,8 +30,10 @@ struct GpuLayer {
     /// The corners of its grid in world space (its rays never leave that box).
     corners: [DVec3; 8],
     colour: [f64; 3],
-    /// Palette index of its label.
+    /// Palette index and value of its label.
     index: u16,
+    value: i64,
+    /// Its parameters but the band's rows (its opacity may change between frames).
     base: LayerParams,
     /// The pixels this frame's camera shows its grid in: x0, y0, x1, y1 (exclusive), or
     /// `None` when it is out of view.
@@ -195,6 +197,7 @@ impl GpuLayers {
                 corners: grid_corners(field),
                 colour: label.colour,
                 index: label.index,
+                value: label.value,
                 base: LayerParams::new(
                     &(*to_map * field.affine),
                     map.dims,
@@ -214,6 +217,17 @@ impl GpuLayers {
                 l.colour = c;
             }
         }
+    }
+
+    /// Give each layer the opacity `opacity_of` its label's value (in (0, 1)).
+    pub(super) fn set_opacity(&mut self, opacity_of: &dyn Fn(i64) -> f64) {
+        for l in &mut self.layers {
+            l.base.alpha = opacity_of(l.value) as f32;
+        }
+    }
+
+    pub(super) fn len(&self) -> usize {
+        self.layers.len()
     }
 
     /// Write the layers' parameters for frame `s` and their descriptor sets (`frame_bufs`: the

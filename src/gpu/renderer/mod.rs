@@ -223,6 +223,33 @@ impl GpuRenderer {
         }
     }
 
+    /// The translucent labels' opacity from now on: `opacity_of` each label value (in (0, 1):
+    /// a label that becomes hidden or opaque needs its fields made again).
+    pub fn set_translucent_opacity(&mut self, opacity_of: &dyn Fn(i64) -> f64) {
+        if let Some(layers) = self.layers.as_mut() {
+            layers.set_opacity(opacity_of);
+        }
+    }
+
+    /// Draw no translucent labels from now on.
+    pub fn clear_translucent(&mut self) -> Result<()> {
+        if self.layers.is_some() && self.in_flight {
+            self.finish()?;
+        }
+        if let Some(mut old) = self.layers.take() {
+            // SAFETY: no frame is in flight.
+            unsafe { self.ctx.device.device_wait_idle()? };
+            old.destroy(&self.ctx);
+        }
+        self.layer_bytes = 0;
+        Ok(())
+    }
+
+    /// How many translucent labels the renderer draws.
+    pub fn translucent_count(&self) -> usize {
+        self.layers.as_ref().map_or(0, |l| l.len())
+    }
+
     /// The pipeline of `stage` for the frame's constants, compiled the first time it is asked for.
     fn pipeline(&mut self, stage: usize, key: VariantKey) -> Result<vk::Pipeline> {
         let index = variant_index(stage, key)
@@ -582,14 +609,7 @@ impl Renderer for GpuRenderer {
         map: &LabelMap,
         to_map: &DMat4,
     ) -> Result<bool> {
-        if self.in_flight {
-            self.finish()?;
-        }
-        if let Some(mut old) = self.layers.take() {
-            // SAFETY: no frame is in flight.
-            unsafe { self.ctx.device.device_wait_idle()? };
-            old.destroy(&self.ctx);
-        }
+        self.clear_translucent()?;
         let uploaded = GpuLayers::upload(&self.ctx, self.set_layout, layers, map, to_map)?;
         self.layer_bytes = uploaded.bytes;
         self.layers = Some(uploaded);
