@@ -1,7 +1,6 @@
 //! Per-label opacity (issue 14 item 2): a translucent label lets the labels inside it show
-//! through by the compositing formula, a hidden label is not drawn, the translucent layers draw
-//! the same over the GPU's opaque frame as over the CPU's, and the clipping planes cut them
-//! too. GPU parts as in `tests/gpu.rs` (validation on; ignored with `TRICAST_SKIP_GPU=1`).
+//! through by the compositing formula, a hidden label is not drawn, the GPU's own passes draw
+//! the translucent layers as the CPU compositor does, and the clipping planes cut them too. GPU parts as in `tests/gpu.rs` (validation on; ignored with `TRICAST_SKIP_GPU=1`).
 
 use glam::{DMat4, DVec3};
 use tricast::analysis::frame_diff;
@@ -309,8 +308,8 @@ fn tricast(args: &[&str]) -> std::process::Output {
         .expect("run tricast")
 }
 
-/// `compare` and `bench` take `--opacity`: the same layers composited over each backend's
-/// opaque frame agree; without an opaque label there is nothing to compare (a one-line error).
+/// `compare` and `bench` take `--opacity`: each backend's frame with its own layers agree;
+/// without an opaque label there is nothing to frame (a one-line error).
 #[test]
 #[cfg_attr(
     skip_gpu,

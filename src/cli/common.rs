@@ -332,7 +332,7 @@ pub fn load_translucent(
     let input = load_input_with_opacity(path, args, opacity, kind, true)?;
     if !input.mask.inside.iter().any(|&v| v) {
         bail!(
-            "{what} --opacity needs at least one opaque label: the translucent ones are composited by the CPU over each backend's opaque frame"
+            "{what} --opacity needs at least one opaque label: it frames and draws the opaque labels' field on each backend, with the translucent ones over it (`tricast render` draws translucent labels alone)"
         );
     }
     let t0 = Instant::now();

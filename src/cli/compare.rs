@@ -96,7 +96,7 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
     let translucent = gpu.translucent_labels();
     if !translucent.is_empty() {
         println!(
-            "translucent:      {} label(s), composited by the CPU over each backend's frame",
+            "translucent:      {} label(s), drawn by each backend (the GPU in its passes 3-4, the CPU reference by its compositor)",
             translucent.len()
         );
     }
