@@ -433,7 +433,7 @@ fn translucent_labels_show_the_label_inside() {
 /// While the fields are made the window shows only the panel's progress: it is redrawn about
 /// ten times a second, not as fast as it can be (egui asks for a repaint after every redraw;
 /// followed, the window was drawn 60+ times a second for as long as the job ran, taking a
-/// large share of the cores from it).
+/// large share of the cores from it), and not while it waits for a render or a composite.
 #[test]
 #[cfg_attr(
     skip_gpu,
@@ -441,27 +441,25 @@ fn translucent_labels_show_the_label_inside() {
 )]
 fn the_window_is_not_redrawn_without_need_while_the_fields_are_made() {
     let d = display();
-    let (ok, stderr) = view(
-        &d,
-        &[
-            "tests/data/dk_atlas_labels_1mm.nii.gz",
-            "--labels",
-            "all",
-            "--frames",
-            "1",
-            "--size",
-            "600x400",
-        ],
-    );
-    assert!(ok, "tricast view failed:\n{stderr}");
-    let line = stderr
-        .lines()
-        .find(|l| l.contains("window frames in"))
-        .unwrap_or_else(|| panic!("no report of the frames:\n{stderr}"));
-    let words: Vec<&str> = line.split_whitespace().collect();
-    let frames: f64 = words[0].parse().expect("frames");
-    let secs: f64 = words[4].parse().expect("seconds");
-    assert!(secs > 1.0, "{line}");
-    // Ten a second, and the first half second after the start drawn at full speed.
-    assert!(frames <= 20.0 * secs + 60.0, "{line}");
+    let atlas = ["tests/data/dk_atlas_labels_1mm.nii.gz", "--labels", "all"];
+    let rest = ["--frames", "1", "--size", "600x400"];
+    // Every label opaque; then the cortex translucent, whose layers over the gray preview are
+    // composited at seconds a frame while the smooth fields are made: the window waits for each
+    // composite rather than redrawing as fast as it can.
+    let translucent = ["--opacity", "0.18", "--opacity", "35-41=1,76-83=1"];
+    for extra in [&[][..], &translucent[..]] {
+        let args: Vec<&str> = atlas.iter().chain(extra).chain(&rest).copied().collect();
+        let (ok, stderr) = view(&d, &args);
+        assert!(ok, "tricast view failed:\n{stderr}");
+        let line = stderr
+            .lines()
+            .find(|l| l.contains("window frames in"))
+            .unwrap_or_else(|| panic!("no report of the frames:\n{stderr}"));
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let frames: f64 = words[0].parse().expect("frames");
+        let secs: f64 = words[4].parse().expect("seconds");
+        assert!(secs > 1.0, "{line}");
+        // Ten a second, and the first half second after the start drawn at full speed.
+        assert!(frames <= 12.0 * secs + 60.0, "{extra:?}: {line}");
+    }
 }

@@ -72,6 +72,8 @@ pub struct ViewLayers {
     job: Option<Receiver<Composited>>,
     /// Set to stop the frame being composited.
     stop: Arc<AtomicBool>,
+    /// Set by the compositing thread when its frame is done (to be collected by `poll`).
+    done: Arc<AtomicBool>,
     count: usize,
     /// The last composited image, until it is copied into the upload buffer.
     finished: Option<Frame>,
@@ -86,6 +88,7 @@ impl ViewLayers {
             translucency: Some(translucency),
             job: None,
             stop: Arc::new(AtomicBool::new(false)),
+            done: Arc::new(AtomicBool::new(false)),
             finished: None,
             upload: None,
         }
@@ -100,9 +103,14 @@ impl ViewLayers {
         self.translucency = Some(translucency);
     }
 
-    /// A frame is being composited.
+    /// A frame is being composited (or is done and not yet collected).
     pub fn busy(&self) -> bool {
         self.job.is_some()
+    }
+
+    /// The frame being composited is done: [`ViewLayers::poll`] collects it at once.
+    pub fn ready(&self) -> bool {
+        self.job.is_some() && self.done.load(Ordering::Acquire)
     }
 
     /// How many translucent labels have a layer.
@@ -133,7 +141,9 @@ impl ViewLayers {
         let (sender, receiver) = channel();
         let s = s.clone();
         self.stop = Arc::new(AtomicBool::new(false));
+        self.done = Arc::new(AtomicBool::new(false));
         let stop = self.stop.clone();
+        let done = self.done.clone();
         std::thread::spawn(move || {
             let t = Instant::now();
             let whole = composite_while(&mut frame, &translucency, &s, &|| {
@@ -147,6 +157,7 @@ impl ViewLayers {
                 ms,
                 whole,
             });
+            done.store(true, Ordering::Release);
         });
         self.job = Some(receiver);
         self.finished = None;

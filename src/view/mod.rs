@@ -157,6 +157,15 @@ impl ApplicationHandler for App {
             el.set_control_flow(ControlFlow::WaitUntil(
                 Instant::now() + Duration::from_millis(4),
             ));
+        } else if r.waiting() {
+            // A render or a composite under way: redraw once it is done, and for the panel's
+            // progress ten times a second.
+            let now = Instant::now();
+            let last = r.presents.back().copied().unwrap_or(r.last_change);
+            if r.render_ready() || now >= last + schedule::JOB_REDRAW {
+                r.window.request_redraw();
+            }
+            el.set_control_flow(ControlFlow::WaitUntil(now + Duration::from_millis(4)));
         } else if let Some(at) = r.job_redraw_at() {
             // A background job: its results and progress are picked up at the next redraw.
             let now = Instant::now();

@@ -50,10 +50,25 @@ impl Running {
         (self.automated() && !self.scene.improving)
             || self.skipped
             || moving
-            || self.renderer.as_ref().is_some_and(|r| r.in_flight())
-            || self.layers.as_ref().is_some_and(|l| l.busy())
             || matches!(self.latest, LatestRender::Finished(_))
-            || self.needs_render()
+            || (self.needs_render() && !self.waiting())
+    }
+
+    /// Is a render in flight, or a composite running? Then the window waits for it (polled,
+    /// see [`Running::render_ready`]) rather than redrawing as fast as it can: each window frame
+    /// takes cores from the render, the composite and the background jobs.
+    pub(super) fn waiting(&self) -> bool {
+        self.renderer.as_ref().is_some_and(|r| r.in_flight())
+            || self.layers.as_ref().is_some_and(|l| l.busy())
+    }
+
+    /// Has the render in flight, or the composite, finished (to be collected by a redraw)?
+    pub(super) fn render_ready(&self) -> bool {
+        let rendered = self
+            .renderer
+            .as_ref()
+            .is_some_and(|r| r.in_flight() && r.is_done().unwrap_or(true));
+        rendered || self.layers.as_ref().is_some_and(|l| l.ready())
     }
 
     /// When to redraw while only a background job runs (its progress on the panel) or its
