@@ -226,6 +226,141 @@ pub fn label_layers(
     })
 }
 
+/// The fields of translucent labels made before, kept for the next selection of the same
+/// labels (the viewer's restyles: a label moved between translucent and opaque makes only the
+/// fields not made yet). A field is found by what it was made from: its kind and its own cropped
+/// mask (dims, affine and voxels), so another file or another label map never matches. Holds at
+/// most [`LayerCache::MAX_BYTES`] of fields, the oldest dropped first.
+#[derive(Debug, Default)]
+pub struct LayerCache {
+    entries: std::collections::VecDeque<CachedLayer>,
+    bytes: usize,
+}
+
+#[derive(Debug)]
+struct CachedLayer {
+    key: u64,
+    kind: FieldKind,
+    mask: Mask,
+    field: Field,
+}
+
+impl LayerCache {
+    /// The most bytes of fields kept.
+    pub const MAX_BYTES: usize = 512 << 20;
+
+    /// [`label_layers`], taking from `cache` the fields it already holds and keeping the new
+    /// ones there; the lock is held only to look up and to insert. Also returns how many fields
+    /// were made (not found).
+    pub fn label_layers(
+        cache: &std::sync::Mutex<LayerCache>,
+        map: LabelMap,
+        affine: DMat4,
+        labels: &[TranslucentLabel],
+        kind: FieldKind,
+        progress: &dyn Progress,
+    ) -> Result<(LabelLayers, usize), Cancelled> {
+        let bounds = index_bounds(&map);
+        let mut layers = Vec::with_capacity(labels.len());
+        let mut made = 0;
+        for &label in labels {
+            check(progress)?;
+            let Some(b) = bounds.get(label.index as usize).copied().flatten() else {
+                continue;
+            };
+            let mask = label_mask(&map, affine, label.index, b);
+            let key = mask_key(&mask);
+            let found = cache.lock().ok().and_then(|c| c.find(key, kind, &mask));
+            let field = match found {
+                Some(f) => f,
+                None => {
+                    let f = Field::from_mask_with(&mask, kind, progress)?;
+                    made += 1;
+                    if let Ok(mut c) = cache.lock() {
+                        c.insert(key, kind, mask, f.clone());
+                    }
+                    f
+                }
+            };
+            layers.push(LabelLayer { label, field });
+        }
+        Ok((
+            LabelLayers {
+                layers,
+                map,
+                affine,
+            },
+            made,
+        ))
+    }
+
+    /// Whether the cache holds the field of every label of `labels` (of `map`) for `kind`.
+    pub fn holds(
+        &self,
+        map: &LabelMap,
+        affine: DMat4,
+        labels: &[TranslucentLabel],
+        kind: FieldKind,
+    ) -> bool {
+        let bounds = index_bounds(map);
+        labels.iter().all(|l| {
+            bounds
+                .get(l.index as usize)
+                .copied()
+                .flatten()
+                .is_none_or(|b| {
+                    let mask = label_mask(map, affine, l.index, b);
+                    self.find(mask_key(&mask), kind, &mask).is_some()
+                })
+        })
+    }
+
+    fn find(&self, key: u64, kind: FieldKind, mask: &Mask) -> Option<Field> {
+        self.entries
+            .iter()
+            .find(|e| {
+                e.key == key
+                    && e.kind == kind
+                    && e.mask.dims == mask.dims
+                    && e.mask.affine == mask.affine
+                    && e.mask.inside == mask.inside
+            })
+            .map(|e| e.field.clone())
+    }
+
+    fn insert(&mut self, key: u64, kind: FieldKind, mask: Mask, field: Field) {
+        let bytes = field.values.bytes() + mask.inside.len();
+        if bytes > Self::MAX_BYTES {
+            return;
+        }
+        while self.bytes + bytes > Self::MAX_BYTES {
+            let Some(old) = self.entries.pop_front() else {
+                break;
+            };
+            self.bytes -= old.field.values.bytes() + old.mask.inside.len();
+        }
+        self.bytes += bytes;
+        self.entries.push_back(CachedLayer {
+            key,
+            kind,
+            mask,
+            field,
+        });
+    }
+}
+
+/// A hash of a mask's dims, affine and voxels (an index; [`LayerCache`] compares the masks too).
+fn mask_key(mask: &Mask) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    mask.dims.hash(&mut h);
+    for v in mask.affine.to_cols_array() {
+        v.to_bits().hash(&mut h);
+    }
+    mask.inside.hash(&mut h);
+    h.finish()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -335,6 +470,74 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A cached field is the one made afresh; a label made before is not made again, another
+    /// kind or a changed mask is.
+    #[test]
+    fn the_cache_gives_the_fields_made_before() {
+        let m = map();
+        let label = |index: u16| TranslucentLabel {
+            index,
+            value: index as i64,
+            colour: [1.0, 0.0, 0.0],
+            opacity: 0.5,
+        };
+        let cache = std::sync::Mutex::new(LayerCache::default());
+        let kind = FieldKind::default();
+        let made = |m: &LabelMap, labels: &[TranslucentLabel], kind| {
+            let (layers, made) = LayerCache::label_layers(
+                &cache,
+                m.clone(),
+                DMat4::IDENTITY,
+                labels,
+                kind,
+                &NoProgress,
+            )
+            .unwrap();
+            (layers.layers, made)
+        };
+        let (first, n) = made(&m, &[label(1)], kind);
+        assert_eq!(n, 1);
+        let (both, n) = made(&m, &[label(1), label(2)], kind);
+        assert_eq!(n, 1, "label 1 was made before");
+        assert_eq!(both[0].field.values.bytes(), first[0].field.values.bytes());
+        let fresh = label_layers(
+            m.clone(),
+            DMat4::IDENTITY,
+            &[label(1), label(2)],
+            kind,
+            &NoProgress,
+        )
+        .unwrap()
+        .layers;
+        for (a, b) in both.iter().zip(&fresh) {
+            assert_eq!(a.field.dims, b.field.dims);
+            for k in 0..a.field.dims[2] {
+                for j in 0..a.field.dims[1] {
+                    for i in 0..a.field.dims[0] {
+                        assert_eq!(a.field.get(i, j, k), b.field.get(i, j, k));
+                    }
+                }
+            }
+        }
+        assert!(cache
+            .lock()
+            .unwrap()
+            .holds(&m, DMat4::IDENTITY, &[label(1), label(2)], kind));
+        let (_, n) = made(&m, &[label(1)], FieldKind::Smooth { margin: 0.3 });
+        assert_eq!(n, 1, "another kind");
+        // One voxel more of label 1: its mask changed, label 2's did not.
+        let mut edited = m.clone();
+        let v = 5 + N * (6 + N * 10);
+        assert_eq!(edited.index[v], 1);
+        edited.index[v + N * N] = 1;
+        assert!(!cache
+            .lock()
+            .unwrap()
+            .holds(&edited, DMat4::IDENTITY, &[label(1)], kind));
+        let (_, n) = made(&edited, &[label(1), label(2)], kind);
+        assert_eq!(n, 1);
     }
 
     /// The layers' memory: the ball's crop (its bounds grown by the margin within the map),

@@ -55,6 +55,7 @@ impl Running {
                     translucency,
                     bounds,
                     seconds,
+                    layers_made: _,
                     last,
                 } => {
                     // Framed on every visible label's surface, not on the opaque ones'.

@@ -5,7 +5,7 @@
 use crate::cpu::composite::Translucency;
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
-use crate::field::label_layers::{check_layers, label_layers};
+use crate::field::label_layers::{check_layers, LayerCache};
 use crate::field::store;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::progress::Progress;
@@ -54,6 +54,9 @@ pub enum Event {
         /// World bounds of every visible label's surface.
         bounds: (DVec3, DVec3),
         seconds: f64,
+        /// How many of the translucent labels' fields were made (the others were made by a
+        /// restyle before: `LayerCache`).
+        layers_made: usize,
         /// False when a better field follows (the fast field shown first).
         last: bool,
     },
@@ -84,6 +87,8 @@ pub struct Jobs {
     status: Arc<Mutex<Status>>,
     /// Requests still running.
     running: Arc<AtomicU64>,
+    /// The translucent labels' fields made so far, for the next restyle.
+    layer_cache: Arc<Mutex<LayerCache>>,
 }
 
 impl Default for Jobs {
@@ -118,6 +123,7 @@ impl Jobs {
             receiver,
             status: Arc::new(Mutex::new(Status::default())),
             running: Arc::new(AtomicU64::new(0)),
+            layer_cache: Arc::default(),
         }
     }
 
@@ -151,6 +157,7 @@ impl Jobs {
             current: self.generation.clone(),
             sender: self.sender.clone(),
             status: self.status.clone(),
+            layer_cache: self.layer_cache.clone(),
         };
         let running = self.running.clone();
         running.fetch_add(1, Ordering::SeqCst);
@@ -496,9 +503,16 @@ fn prepare_styled(
     w.set_stage(Some("styling the labels".into()), 0);
     let selected = select_by_opacity(labels.map.clone(), affine, labels.colours.clone(), opacity)?;
     w.check()?;
+    // The labels whose fields a restyle before made need none now: the preview is for what
+    // is left to make.
+    let layers_ready = selected.translucent.as_ref().is_none_or(|t| {
+        w.layer_cache
+            .lock()
+            .is_ok_and(|c| c.holds(&t.map, t.affine, &t.labels, kind))
+    });
     let visible = match &selected.translucent {
-        Some(t) => t.map.mask(t.affine),
-        None => selected.mask.clone(),
+        Some(t) if !layers_ready => t.map.mask(t.affine),
+        _ => selected.mask.clone(),
     };
     if let Some(preview) = preview_kind(kind, &visible, rayon::current_num_threads()) {
         w.send(styled(w, &selected, preview, false)?);
@@ -511,11 +525,22 @@ fn prepare_styled(
 fn styled(w: &Worker, selected: &Selected, kind: FieldKind, last: bool) -> Result<Event, String> {
     let t = Instant::now();
     let stale = |_| "superseded".to_string();
+    let mut layers_made = 0;
     let translucency = match &selected.translucent {
         None => None,
         Some(t) => Some(Box::new(Translucency::new({
             check_layers(&t.map, &t.labels, kind)?;
-            label_layers(t.map.clone(), t.affine, &t.labels, kind, w).map_err(stale)?
+            let (layers, made) = LayerCache::label_layers(
+                &w.layer_cache,
+                t.map.clone(),
+                t.affine,
+                &t.labels,
+                kind,
+                w,
+            )
+            .map_err(stale)?;
+            layers_made = made;
+            layers
         }))),
     };
     let opaque = match &selected.labels {
@@ -542,6 +567,7 @@ fn styled(w: &Worker, selected: &Selected, kind: FieldKind, last: bool) -> Resul
         translucency,
         bounds,
         seconds: t.elapsed().as_secs_f64(),
+        layers_made,
         last,
     })
 }
@@ -572,6 +598,7 @@ struct Worker {
     current: Arc<AtomicU64>,
     sender: Sender<(u64, Event)>,
     status: Arc<Mutex<Status>>,
+    layer_cache: Arc<Mutex<LayerCache>>,
 }
 
 impl Worker {

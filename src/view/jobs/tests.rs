@@ -374,6 +374,7 @@ fn labels_styled_by_opacity_come_as_an_opaque_field_and_layers() {
             opaque: Some((prepared, opaque)),
             translucency: Some(layers),
             bounds,
+            layers_made: 1,
             ..
         },
     ) = (&events[0], &events[1])
@@ -409,12 +410,26 @@ fn labels_styled_by_opacity_come_as_an_opaque_field_and_layers() {
     let Some(Event::Styled {
         opaque: None,
         translucency: Some(layers),
+        layers_made,
         ..
     }) = events.first()
     else {
         panic!("expected translucent labels only");
     };
     assert_eq!(layers.layers.len(), 1);
+    assert_eq!(*layers_made, 0, "label 2's field was made before");
+    // Both translucent: label 1's field is new.
+    jobs.restyle(labels.clone(), mask.affine, "0.4".parse().unwrap(), kind);
+    let events = wait_for(&jobs, 1, 60);
+    let Some(Event::Styled {
+        translucency: Some(layers),
+        layers_made: 1,
+        ..
+    }) = events.first()
+    else {
+        panic!("expected two translucent labels, one of them made now");
+    };
+    assert_eq!(layers.layers.len(), 2);
     // Every label hidden: a clear error.
     jobs.restyle(labels.clone(), mask.affine, "0".parse().unwrap(), kind);
     let events = wait_for(&jobs, 1, 60);
