@@ -380,3 +380,20 @@ def test_a_translucent_label_shows_the_one_inside_it() -> None:
     assert (img[inside][:, 2] > opaque[inside][:, 2]).all()
     hidden = tricast.render(shell, labels=[1, 2], opacity={1: 0}, **kw)
     assert np.array_equal(hidden, core)
+
+
+def test_translucent_labels_agree_on_the_gpu(gpu: None) -> None:
+    # The GPU draws the translucent labels in its own passes, the CPU reference composites them.
+    shell = ball(32, 11).astype(np.uint8)
+    shell[ball(32, 5)] = 2
+    view = {"size": SIZE, "eye": (15.5, -45.0, 15.5), "target": (15.5, 15.5, 15.5), "fov": 30}
+    for opacity in ({1: 0.3}, {1: 0.3, 2: 0.6}):
+        cpu, dev = (
+            tricast.Scene(shell, labels=[1, 2], opacity=opacity, backend=b, field="gray")
+            for b in ("cpu", "gpu")
+        )
+        a, b = cpu.render(**view), dev.render(**view)
+        drawn = (a[..., :3] != a[0, 0, :3]).any(axis=-1)
+        assert drawn.sum() > 200, opacity
+        differ = (np.abs(a[..., :3].astype(int) - b[..., :3].astype(int)) > 3).any(axis=-1)
+        assert differ.mean() <= 0.01, (opacity, differ.sum())
