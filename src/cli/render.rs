@@ -59,8 +59,16 @@ fn report_device(scene: &Scene) {
         } else {
             String::new()
         };
+        let layers = if d.layer_bytes > 0 {
+            format!(
+                ", translucent labels {:.1} MiB",
+                d.layer_bytes as f64 / 1048576.0
+            )
+        } else {
+            String::new()
+        };
         eprintln!(
-            "device: {} ({}), field bricks {:.1} MiB{label_bricks}",
+            "device: {} ({}), field bricks {:.1} MiB{label_bricks}{layers}",
             d.name,
             d.kind,
             d.field_bytes as f64 / 1048576.0

@@ -293,6 +293,19 @@ mod codes {
             "array<vec4<f32>, {}>",
             crate::render::MAX_CLIP_PLANES
         )));
+        // The translucent labels' lists and the crossings of one layer on a ray.
+        assert_eq!(
+            wgsl_const::<usize>("LAYER_CROSSINGS", "u32"),
+            crate::cpu::composite::LAYER_CROSSINGS
+        );
+        assert_eq!(
+            wgsl_const::<usize>("LAYER_ENTRY_WORDS", "u32"),
+            crate::gpu::renderer::LAYER_ENTRY_WORDS
+        );
+        assert_eq!(
+            wgsl_const::<usize>("MAX_CROSSINGS", "u32"),
+            crate::cpu::MAX_CROSSINGS
+        );
     }
 
     /// Mode, filter and normal codes and the counters' indices, declared on both sides, agree;

@@ -196,15 +196,16 @@ pub trait Renderer {
     fn set_label_colours(&mut self, colours: &[[f64; 3]]) -> anyhow::Result<()>;
     /// Draw the translucent `layers` over every frame from now on, itself (the GPU: passes 3
     /// and 4), with `map` the palette indices of every visible label (for the interfaces) and
-    /// `to_map` world → the map's index space. Returns false when the renderer leaves them to
-    /// the caller, who composites them on the CPU (`cpu::composite`): the default.
+    /// `to_map` world → the map's index space. Returns the bytes they take on the device, or
+    /// `None` when the renderer leaves them to the caller, who composites them on the CPU
+    /// (`cpu::composite`): the default.
     fn draw_translucent(
         &mut self,
         _layers: &[&crate::field::label_layers::LabelLayer],
         _map: &crate::volume::LabelMap,
         _to_map: &glam::DMat4,
-    ) -> anyhow::Result<bool> {
-        Ok(false)
+    ) -> anyhow::Result<Option<usize>> {
+        Ok(None)
     }
     /// Draw `field` from now on (a live edit), keeping what the renderer set up (the device,
     /// its pipelines). Errors for a renderer with labels, whose label bricks the field would

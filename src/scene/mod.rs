@@ -156,6 +156,8 @@ pub struct DeviceSummary {
     pub kind: String,
     pub field_bytes: usize,
     pub label_bytes: usize,
+    /// The translucent labels' bricks and label map, when the GPU draws them.
+    pub layer_bytes: usize,
 }
 
 /// A preprocessed field in a renderer, with the world bounds of the mask it came from.
@@ -398,6 +400,7 @@ fn gpu_renderer(
         kind: r.ctx.info.kind_name().to_string(),
         field_bytes: r.field_bytes,
         label_bytes: r.label_bytes,
+        layer_bytes: 0,
     };
     Ok((r, summary))
 }

@@ -290,9 +290,12 @@ impl Scene {
             .renderer
             .draw_translucent(&layers, &translucency.map, translucency.to_map())
             .map_err(|e| SceneError::Device(format!("{e:#}")))?;
+        if let (Some(d), Some(bytes)) = (self.device.as_mut(), drawn) {
+            d.layer_bytes = bytes;
+        }
         self.translucency = Some(SceneLayers {
             translucency,
-            by_renderer: drawn,
+            by_renderer: drawn.is_some(),
         });
         Ok(self)
     }

@@ -15,7 +15,7 @@ use crate::volume::LabelMap;
 use glam::DMat4;
 
 /// Words per list entry (the shaders' LAYER_ENTRY_WORDS): t, the shaded RGBA8, the opacity.
-pub(super) const LAYER_ENTRY_WORDS: usize = 3;
+pub(crate) const LAYER_ENTRY_WORDS: usize = 3;
 /// Bytes of one pixel's crossing list and count.
 const LIST_BYTES: usize = 4 * (LAYER_ENTRY_WORDS * LAYER_CROSSINGS + 1);
 /// The most bytes the lists of one band take (less where the device binds less).
@@ -161,38 +161,67 @@ impl GpuLayers {
             lists: None,
             bytes: 4 * packed.len(),
         };
+        if let Err(e) = out.add_layers(ctx, set_layout, layers, map, to_map) {
+            out.destroy(ctx);
+            return Err(e);
+        }
+        Ok(out)
+    }
+
+    /// Upload each of `layers` with its own parameters and descriptor set.
+    fn add_layers(
+        &mut self,
+        ctx: &GpuContext,
+        set_layout: vk::DescriptorSetLayout,
+        layers: &[&LabelLayer],
+        map: &LabelMap,
+        to_map: &DMat4,
+    ) -> Result<()> {
+        let dev = &ctx.device;
         for layer in layers {
-            let field = &layer.field;
-            let layout = BrickLayout::new(field);
-            let buffers = FieldBuffers::upload(ctx, field, &layout, None)
-                .with_context(|| format!("translucent label {}", layer.label.value))?;
-            out.bytes += layout.bytes();
+            // First what fails without leaving anything to free (the pool frees its sets).
             let set_layouts = [set_layout];
             // SAFETY: the pool was made for one set per layer.
             let set = unsafe {
                 dev.allocate_descriptor_sets(
                     &vk::DescriptorSetAllocateInfo::default()
-                        .descriptor_pool(pool)
+                        .descriptor_pool(self.pool)
                         .set_layouts(&set_layouts),
                 )?[0]
             };
+            let field = &layer.field;
+            let layout = BrickLayout::new(field);
+            let small = |name, bytes: usize| {
+                Buffer::new(
+                    ctx,
+                    name,
+                    bytes as u64,
+                    vk::BufferUsageFlags::STORAGE_BUFFER,
+                    MemoryLocation::CpuToGpu,
+                )
+            };
+            let mut params = small("layer params", std::mem::size_of::<Params>())?;
+            let mut layer_params = match small("layer", std::mem::size_of::<LayerParams>()) {
+                Ok(b) => b,
+                Err(e) => {
+                    params.destroy(ctx);
+                    return Err(e);
+                }
+            };
+            let buffers = match FieldBuffers::upload(ctx, field, &layout, None) {
+                Ok(b) => b,
+                Err(e) => {
+                    params.destroy(ctx);
+                    layer_params.destroy(ctx);
+                    return Err(e.context(format!("translucent label {}", layer.label.value)));
+                }
+            };
+            self.bytes += layout.bytes();
             let label = layer.label;
-            out.layers.push(GpuLayer {
+            self.layers.push(GpuLayer {
                 field: buffers,
-                params: Buffer::new(
-                    ctx,
-                    "layer params",
-                    std::mem::size_of::<Params>() as u64,
-                    vk::BufferUsageFlags::STORAGE_BUFFER,
-                    MemoryLocation::CpuToGpu,
-                )?,
-                layer_params: Buffer::new(
-                    ctx,
-                    "layer",
-                    std::mem::size_of::<LayerParams>() as u64,
-                    vk::BufferUsageFlags::STORAGE_BUFFER,
-                    MemoryLocation::CpuToGpu,
-                )?,
+                params,
+                layer_params,
                 set,
                 corners: grid_corners(field),
                 colour: label.colour,
@@ -207,7 +236,7 @@ impl GpuLayers {
                 rect: None,
             });
         }
-        Ok(out)
+        Ok(())
     }
 
     /// Give label palette index `i` colour `colours[i]`.

@@ -28,6 +28,8 @@ mod frame_buffers;
 mod layers;
 use frame_buffers::FrameBuffers;
 use layers::GpuLayers;
+#[cfg(test)]
+pub(crate) use layers::LAYER_ENTRY_WORDS;
 
 const BINDINGS: u32 = BINDING_NAMES.len() as u32;
 /// Timestamps: before pass 1 and after each of the passes 1, 2a, 2b, 2c and 3–4 (passes 3
@@ -608,12 +610,12 @@ impl Renderer for GpuRenderer {
         layers: &[&LabelLayer],
         map: &LabelMap,
         to_map: &DMat4,
-    ) -> Result<bool> {
+    ) -> Result<Option<usize>> {
         self.clear_translucent()?;
         let uploaded = GpuLayers::upload(&self.ctx, self.set_layout, layers, map, to_map)?;
         self.layer_bytes = uploaded.bytes;
         self.layers = Some(uploaded);
-        Ok(true)
+        Ok(Some(self.layer_bytes))
     }
 
     fn name(&self) -> String {
