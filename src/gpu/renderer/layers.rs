@@ -104,6 +104,75 @@ fn screen_rect(corners: &[DVec3; 8], s: &RenderSettings) -> Option<[usize; 4]> {
     (x0 < x1 && y0 < y1).then_some([x0 as usize, y0 as usize, x1 as usize, y1 as usize])
 }
 
+/// The voxels `start .. end` of a label map (its index space) that the layers' grids reach.
+pub(super) struct MapCrop {
+    start: [usize; 3],
+    end: [usize; 3],
+}
+
+impl MapCrop {
+    /// The map voxels nearest to any point of the layers' grids (`to_map`: world → map index).
+    fn around(layers: &[&LabelLayer], map: &LabelMap, to_map: &DMat4) -> MapCrop {
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for l in layers {
+            for c in grid_corners(&l.field) {
+                let p = to_map.transform_point3(c);
+                lo = lo.min(p);
+                hi = hi.max(p);
+            }
+        }
+        let start = std::array::from_fn(|a| {
+            let v = (lo[a] - 1.0).floor();
+            if v.is_finite() {
+                v.clamp(0.0, map.dims[a] as f64) as usize
+            } else {
+                0
+            }
+        });
+        let end: [usize; 3] = std::array::from_fn(|a| {
+            let v = (hi[a] + 2.0).ceil();
+            if v.is_finite() {
+                v.clamp(0.0, map.dims[a] as f64) as usize
+            } else {
+                0
+            }
+        });
+        MapCrop {
+            start,
+            end: std::array::from_fn(|a| end[a].max(start[a])),
+        }
+    }
+
+    fn dims(&self) -> [usize; 3] {
+        std::array::from_fn(|a| self.end[a] - self.start[a])
+    }
+
+    fn start_f64(&self) -> DVec3 {
+        DVec3::new(
+            self.start[0] as f64,
+            self.start[1] as f64,
+            self.start[2] as f64,
+        )
+    }
+
+    /// The crop's palette indices, two 16-bit indices per word (the shaders' `layer_map`).
+    fn packed(&self, map: &LabelMap) -> Vec<u32> {
+        let [s, e] = [self.start, self.end];
+        let mut index = Vec::with_capacity(self.dims().iter().product());
+        for k in s[2]..e[2] {
+            for j in s[1]..e[1] {
+                let row = map.dims[0] * (j + map.dims[1] * k);
+                index.extend_from_slice(&map.index[row + s[0]..row + e[0]]);
+            }
+        }
+        index
+            .chunks(2)
+            .map(|p| p[0] as u32 | (p.get(1).copied().unwrap_or(0) as u32) << 16)
+            .collect()
+    }
+}
+
 /// The world corners of `field`'s grid.
 fn grid_corners(field: &Field) -> [DVec3; 8] {
     let hi = DVec3::new(
@@ -144,12 +213,12 @@ impl GpuLayers {
                 None,
             )?
         };
-        let mut packed: Vec<u32> = map
-            .index
-            .chunks(2)
-            .map(|p| p[0] as u32 | (p.get(1).copied().unwrap_or(0) as u32) << 16)
-            .collect();
+        // The map where the layers' rays go (their grids): a crop of it.
+        let crop = MapCrop::around(layers, map, to_map);
+        let mut packed = crop.packed(map);
         packed.push(0);
+        let to_map = DMat4::from_translation(-crop.start_f64()) * *to_map;
+        let to_map = &to_map;
         let mut out = GpuLayers {
             layers: Vec::with_capacity(layers.len()),
             map: super::super::field_buffers::upload(
@@ -161,7 +230,7 @@ impl GpuLayers {
             lists: None,
             bytes: 4 * packed.len(),
         };
-        if let Err(e) = out.add_layers(ctx, set_layout, layers, map, to_map) {
+        if let Err(e) = out.add_layers(ctx, set_layout, layers, &crop, to_map) {
             out.destroy(ctx);
             return Err(e);
         }
@@ -174,7 +243,7 @@ impl GpuLayers {
         ctx: &GpuContext,
         set_layout: vk::DescriptorSetLayout,
         layers: &[&LabelLayer],
-        map: &LabelMap,
+        crop: &MapCrop,
         to_map: &DMat4,
     ) -> Result<()> {
         let dev = &ctx.device;
@@ -229,7 +298,7 @@ impl GpuLayers {
                 value: label.value,
                 base: LayerParams::new(
                     &(*to_map * field.affine),
-                    map.dims,
+                    crop.dims(),
                     label.index,
                     label.opacity,
                 ),
