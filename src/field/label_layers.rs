@@ -2,7 +2,8 @@
 //! to the label's bounding box (plus [`LAYER_MARGIN`] voxels), so a layer costs its own surface,
 //! not another whole grid. The opaque labels keep one union field (`field::Field` of the
 //! remaining selection, [`LabelMap::without`]); the renderers composite the layers' crossings in
-//! front of it (`cpu::composite`). Units as in the parent module.
+//! front of it (`cpu::composite`, the GPU's passes 3–4). [`LayerCache`] keeps the fields made
+//! for the next selection. Units as in the parent module.
 
 use super::{memory, Field, FieldKind};
 use crate::progress::{check, Cancelled, Progress};

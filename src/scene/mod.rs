@@ -171,7 +171,8 @@ pub struct Scene {
     /// `Some` on the GPU backend.
     pub device: Option<DeviceSummary>,
     editable: Option<Editable>,
-    /// The translucent labels, composited over the renderer's frames on the CPU.
+    /// The translucent labels: drawn by the renderer (the GPU) or composited over its frames on
+    /// the CPU.
     translucency: Option<translucent::SceneLayers>,
 }
 

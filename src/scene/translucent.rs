@@ -1,7 +1,7 @@
 //! Per-label opacity: which selected labels are opaque (one union field, as without opacity),
-//! translucent (a field each, composited front to back: `cpu::composite`) or hidden, and the
-//! renderer of a scene whose labels are all translucent (no opaque surface), and the scene of a
-//! selection with translucent labels.
+//! translucent (a field each, composited front to back: by the GPU's own passes, or by
+//! `cpu::composite`) or hidden, and the renderer of a scene whose labels are all translucent (no
+//! opaque surface), and the scene of a selection with translucent labels.
 
 use super::{palette_of, Backend, Scene, SceneError, SceneOptions, Selected};
 use crate::cpu::composite::Translucency;
