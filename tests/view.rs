@@ -373,8 +373,15 @@ fn translucent_labels_show_the_label_inside() {
         assert!(ok, "tricast view failed:\n{stderr}");
         assert!(!stderr.contains("validation error"), "{stderr}");
         let img = image::open(&shot).expect("screenshot").to_rgba8();
-        // The middle of the view (right of the panel): the mean of a 7×7 patch.
-        let (cx, cy) = ((343 + 900) / 2, 300);
+        // The middle of the view (right of the panel, whose width follows its text: the view's
+        // width is the last frame's): the mean of a 7×7 patch.
+        let view_width: u32 = stderr
+            .lines()
+            .find_map(|l| l.strip_prefix("last frame: full at "))
+            .and_then(|rest| rest.split('x').next())
+            .and_then(|w| w.parse().ok())
+            .unwrap_or_else(|| panic!("no full last frame reported:\n{stderr}"));
+        let (cx, cy) = (900 - view_width / 2, 300);
         let mut sum = [0.0; 3];
         for y in cy - 3..=cy + 3 {
             for x in cx - 3..=cx + 3 {

@@ -104,10 +104,8 @@ impl Running {
                 view_size,
                 shown_labels: self.scene.label_set.as_ref(),
                 labels: self.scene.labels.as_deref(),
-                styled: self
-                    .layers
-                    .as_ref()
-                    .map(|l| l.count())
+                styled: Some(self.translucent_count())
+                    .filter(|&n| n > 0)
                     .zip(self.scene.styled_seconds),
                 bounds: self.scene.bounds,
                 forward: self.camera.forward(),
