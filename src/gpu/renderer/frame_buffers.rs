@@ -117,6 +117,10 @@ impl GpuRenderer {
         ];
         bufs.extend(f.by_name());
         write_set(&self.ctx, self.descriptor_set, &bufs)?;
+        if let Some(layers) = self.layers.as_mut() {
+            // Their sets point at the old frame's buffers.
+            layers.sets_written = false;
+        }
         self.frame = Some(f);
         Ok(())
     }

@@ -54,6 +54,9 @@ pub(super) struct GpuLayers {
     map: Buffer,
     pool: vk::DescriptorPool,
     lists: Option<Lists>,
+    /// The descriptor sets point at the frame's buffers and the lists of now (false after
+    /// either is made again).
+    pub(super) sets_written: bool,
     /// Bytes of the layers' fields and the map on the device.
     pub(super) bytes: usize,
 }
@@ -228,6 +231,7 @@ impl GpuLayers {
             )?,
             pool,
             lists: None,
+            sets_written: false,
             bytes: 4 * packed.len(),
         };
         if let Err(e) = out.add_layers(ctx, set_layout, layers, &crop, to_map) {
@@ -328,8 +332,9 @@ impl GpuLayers {
         self.layers.len()
     }
 
-    /// Write the layers' parameters for frame `s` and their descriptor sets (`frame_bufs`: the
-    /// frame's buffers by binding name), making the lists for its size when needed.
+    /// Write the layers' parameters for frame `s`, and their descriptor sets when the frame's
+    /// buffers (`frame_bufs`, by binding name) or the lists were made again; the lists are made
+    /// for the frame's size when needed.
     pub(super) fn prepare(
         &mut self,
         ctx: &GpuContext,
@@ -368,6 +373,7 @@ impl GpuLayers {
                 width: w,
                 band_rows: rows,
             });
+            self.sets_written = false;
         }
         let lists = self.lists.as_ref().context("layer lists")?;
         for l in &mut self.layers {
@@ -381,6 +387,9 @@ impl GpuLayers {
             let mut lp = l.base;
             lp.band_rows = rows as u32;
             l.layer_params.write(bytemuck::bytes_of(&lp))?;
+            if self.sets_written {
+                continue;
+            }
             let own: [(&str, &Buffer); 12] = [
                 ("P", &l.params),
                 ("brick_table", &f.table),
@@ -408,6 +417,7 @@ impl GpuLayers {
                 .collect();
             write_set(ctx, l.set, &all)?;
         }
+        self.sets_written = true;
         Ok(())
     }
 
@@ -429,22 +439,8 @@ impl GpuLayers {
         let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
         let transfer = vk::PipelineStageFlags::TRANSFER;
         let rw = vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE;
-        let barrier = |src: vk::AccessFlags, dst: vk::AccessFlags, src_stage, dst_stage| {
-            let mb = [vk::MemoryBarrier::default()
-                .src_access_mask(src)
-                .dst_access_mask(dst)];
-            // SAFETY: recording into a buffer in the recording state.
-            unsafe {
-                dev.cmd_pipeline_barrier(
-                    cb,
-                    src_stage,
-                    dst_stage,
-                    vk::DependencyFlags::empty(),
-                    &mb,
-                    &[],
-                    &[],
-                )
-            };
+        let barrier = |src, dst, src_stage, dst_stage| {
+            memory_barrier(dev, cb, src, dst, src_stage, dst_stage)
         };
         let rows = lists.band_rows;
         // SAFETY (this block): all handles are live and the command buffer is recording.

@@ -90,6 +90,32 @@ pub struct GpuRenderer {
     pub last_edit_bricks: Option<usize>,
 }
 
+/// Record a global memory barrier into `cb` (in the recording state).
+fn memory_barrier(
+    dev: &ash::Device,
+    cb: vk::CommandBuffer,
+    src: vk::AccessFlags,
+    dst: vk::AccessFlags,
+    src_stage: vk::PipelineStageFlags,
+    dst_stage: vk::PipelineStageFlags,
+) {
+    let mb = [vk::MemoryBarrier::default()
+        .src_access_mask(src)
+        .dst_access_mask(dst)];
+    // SAFETY: the caller records into a command buffer in the recording state.
+    unsafe {
+        dev.cmd_pipeline_barrier(
+            cb,
+            src_stage,
+            dst_stage,
+            vk::DependencyFlags::empty(),
+            &mb,
+            &[],
+            &[],
+        )
+    };
+}
+
 /// Workgroups of pass 1 for a mode: only the pixels it casts.
 fn cast_groups(mode: Mode, w: usize, h: usize) -> (u32, u32) {
     let (gw, gh) = match mode {
@@ -308,22 +334,8 @@ impl GpuRenderer {
         let cb = self.command_buffer;
         let f = self.frame.as_ref().context("frame buffers")?;
         let full_grid = (w.div_ceil(8) as u32, h.div_ceil(8) as u32);
-        let barrier = |src: vk::AccessFlags, dst: vk::AccessFlags, src_stage, dst_stage| {
-            let mb = [vk::MemoryBarrier::default()
-                .src_access_mask(src)
-                .dst_access_mask(dst)];
-            // SAFETY: recording into a buffer in the recording state.
-            unsafe {
-                dev.cmd_pipeline_barrier(
-                    cb,
-                    src_stage,
-                    dst_stage,
-                    vk::DependencyFlags::empty(),
-                    &mb,
-                    &[],
-                    &[],
-                )
-            };
+        let barrier = |src, dst, src_stage, dst_stage| {
+            memory_barrier(dev, cb, src, dst, src_stage, dst_stage)
         };
         let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
         let rw = vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE;
