@@ -52,6 +52,9 @@ struct Params {
     // and in world space (n unit, pointing out of the kept side).
     clip_index: array<vec4<f32>, 6>,
     clip_world: array<vec4<f32>, 6>,
+    // The pixels (x0, y0, x1, y1, exclusive) the passes draw: the whole image, or one tile when
+    // the bricks go through a pool (src/gpu/tiles.rs).
+    tile: vec4<u32>,
 }
 
 // A storage buffer, not a uniform: lavapipe would inline uniform values and compile a shader
@@ -159,6 +162,11 @@ override LABELS: bool = false;
 override BRICK_PARTS: u32 = 1u;
 
 // ---- camera -------------------------------------------------------------------------------
+
+// Is pixel (x, y) in the tile the passes draw?
+fn in_tile(x: u32, y: u32) -> bool {
+    return x >= Q.tile.x && y >= Q.tile.y && x < Q.tile.z && y < Q.tile.w;
+}
 
 fn ray_dir(x: u32, y: u32) -> vec3<f32> {
     let w = f32(Q.width);

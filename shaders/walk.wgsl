@@ -336,6 +336,9 @@ fn world_point(x: u32, y: u32, t: f32) -> vec3<f32> {
 
 // Cast pixel (x, y) and store its pass-1 result and its world hit point.
 fn cast_and_store(x: u32, y: u32) {
+    if !in_tile(x, y) {
+        return;
+    }
     let i = x + Q.width * y;
     let t = cast_pixel(x, y);
     hits[i] = t;

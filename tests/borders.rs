@@ -170,8 +170,8 @@ fn border_faces_on_the_gpu() {
         let mut gpu = GpuRenderer::new(
             &field,
             &GpuOptions {
-                device: None,
                 validation: true,
+                ..GpuOptions::default()
             },
         )
         .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");

@@ -21,7 +21,7 @@ fn field_of(path: &str, kind: FieldKind) -> Field {
 }
 
 fn gpu(field: &Field) -> GpuRenderer {
-    GpuRenderer::new(field, &GpuOptions { device: None, validation: true })
+    GpuRenderer::new(field, &GpuOptions { validation: true, ..GpuOptions::default() })
         .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)")
 }
 
@@ -252,8 +252,8 @@ fn render_reports_device_and_pass_times() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// A field whose bricks exceed the device's largest storage binding is refused with a clear
-/// message before anything is uploaded.
+/// A memory budget or a binding too small for a single brick is refused with a clear message
+/// before anything is uploaded.
 #[test]
 #[cfg_attr(
     skip_gpu,
@@ -261,25 +261,104 @@ fn render_reports_device_and_pass_times() {
 )]
 fn too_large_for_the_device_is_refused() {
     let field = field_of("tests/data/analytic_sphere_64.nii.gz", FieldKind::default());
-    let ctx = std::sync::Arc::new(context_with_binding_limit(None));
-    let max = ctx.info.max_storage_buffer_range as usize;
-    let mut layout = tricast::field::gpu_layout::BrickLayout::new(&field);
-    // One slot more than the four bindings the brick values may be cut into hold.
-    let slots = 4 * (max / (4 * tricast::field::gpu_layout::BRICK_WORDS)) + 1;
-    layout.values = vec![0; slots * tricast::field::gpu_layout::BRICK_WORDS];
-    let err = match GpuRenderer::with_layout(ctx, &field, &layout) {
-        Ok(_) => panic!("a layout over the binding limit must be refused"),
-        Err(e) => e.to_string(),
-    };
-    assert!(err.contains("too large for the device"), "{err}");
+    let layout = tricast::field::gpu_layout::BrickLayout::new(&field);
+    for (budget, binding) in [(Some(1000), None), (None, Some(1000))] {
+        let mut ctx = context_with_binding_limit(binding);
+        if let Some(b) = budget {
+            ctx.info.memory_budget = b;
+        }
+        let err = match GpuRenderer::with_layout(std::sync::Arc::new(ctx), &field, &layout) {
+            Ok(_) => panic!("a budget of no brick must be refused"),
+            Err(e) => e.to_string(),
+        };
+        assert!(err.contains("too large for the device"), "{err}");
+    }
+}
+
+/// Bricks beyond the memory budget: with a budget of 4 MiB (the bunny's gray field has 14.9
+/// MiB of bricks) the frame is drawn tile by tile through a pool, and every mode draws the
+/// image, normals and hits of the unlimited renderer bit for bit, with a clipping plane too,
+/// and with labels (the atlas's label bricks go through the pool with the values).
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn bricks_beyond_the_memory_budget_draw_the_same_frames() {
+    use tricast::field::gpu_layout::BrickLayout;
+    let bunny = field_of("assets/bunny_256.nii.gz", FieldKind::default());
+    let (atlas, labels) = atlas_with_labels("all");
+    for (field, labels, budget) in [(&bunny, None, 4u64 << 20), (&atlas, Some(&labels), 4 << 20)] {
+        let layout = BrickLayout::new(field);
+        let renderer = |budget: Option<u64>| {
+            let mut ctx = context_with_binding_limit(None);
+            if let Some(b) = budget {
+                ctx.info.memory_budget = b;
+            }
+            GpuRenderer::with_layout_and_labels(std::sync::Arc::new(ctx), field, &layout, labels)
+                .expect("renderer")
+        };
+        let (mut whole, mut pooled) = (renderer(None), renderer(Some(budget)));
+        assert_eq!(whole.pool(), None);
+        let (bytes, slots) = pooled.pool().expect("a pool");
+        assert!(
+            bytes as u64 <= budget && slots < layout.slots() / 2,
+            "{bytes} {slots}"
+        );
+        for mode in Mode::ALL {
+            for (filter, normals, clip) in [
+                (Filter::Tricubic, NormalMethod::Gradient, false),
+                (Filter::Trilinear, NormalMethod::Image, false),
+                (Filter::Tricubic, NormalMethod::Gradient, true),
+            ] {
+                let mut s = framed(field, 96);
+                (s.mode, s.filter, s.normals) = (mode, filter, normals);
+                if clip {
+                    let (lo, hi) = field.inside_bounds_world().expect("inside");
+                    let c = (lo + hi) * 0.5;
+                    s.clip =
+                        vec![tricast::render::ClipPlane::new(glam::DVec3::X, c.x).expect("plane")];
+                }
+                let (a, b) = (
+                    whole.render(&s).expect("frame"),
+                    pooled.render(&s).expect("frame"),
+                );
+                let what = format!(
+                    "{} {} {} clip {clip}",
+                    mode.name(),
+                    filter.name(),
+                    normals.name()
+                );
+                assert!(a.hit_count() > 1000, "{what}");
+                assert_eq!(a.stats.pool_tiles, 0, "{what}");
+                assert!(
+                    b.stats.pool_tiles > 1 && b.stats.bricks_streamed > 0,
+                    "{what}: {:?}",
+                    b.stats
+                );
+                assert_eq!(a.stats.rays_cast, b.stats.rays_cast, "{what}");
+                let differ = (0..a.rgba.len())
+                    .filter(|&i| {
+                        a.rgba[i] != b.rgba[i]
+                            || a.normals[i] != b.normals[i]
+                            || a.hits[i].map(|h| h.t) != b.hits[i].map(|h| h.t)
+                            || a.labels.get(i) != b.labels.get(i)
+                    })
+                    .count();
+                assert_eq!(differ, 0, "{what}: {differ} pixels differ");
+            }
+        }
+        assert_eq!(whole.ctx.validation_errors(), 0);
+        assert_eq!(pooled.ctx.validation_errors(), 0);
+    }
 }
 
 /// A validating context whose largest storage binding is `limit` bytes (the device's own when
 /// `None` or when that is smaller).
 fn context_with_binding_limit(limit: Option<u64>) -> tricast::gpu::GpuContext {
     let mut ctx = tricast::gpu::GpuContext::new(&GpuOptions {
-        device: None,
         validation: true,
+        ..GpuOptions::default()
     })
     .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");
     if let Some(limit) = limit {
@@ -361,8 +440,8 @@ fn gpu_labels_match_cpu_on_the_atlas() {
             &field,
             Some(&labels),
             &GpuOptions {
-                device: None,
                 validation: true,
+                ..GpuOptions::default()
             },
         )
         .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");
@@ -470,8 +549,8 @@ fn gpu_label_colours_change_without_a_new_upload() {
         &field,
         Some(&labels),
         &GpuOptions {
-            device: None,
             validation: true,
+            ..GpuOptions::default()
         },
     )
     .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");

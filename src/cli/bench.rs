@@ -4,7 +4,9 @@
 use super::common::{
     input_path, load_field_with_opacity, parse_size, FieldArgs, FieldRequest, MaskArgs, OpacityArgs,
 };
-use super::render::{make_labelled_renderer, Backend, CameraArgs, ClipArgs, BUNNY_VIEW};
+use super::render::{
+    make_labelled_renderer, Backend, CameraArgs, ClipArgs, DeviceArgs, BUNNY_VIEW,
+};
 use anyhow::Result;
 use glam::DVec3;
 use std::path::PathBuf;
@@ -37,9 +39,8 @@ pub struct BenchArgs {
     /// Modes to time; may be given several times [default: all].
     #[arg(long = "mode", value_enum)]
     pub modes: Vec<Mode>,
-    /// Vulkan device: index or name substring.
-    #[arg(long, value_name = "NAME|INDEX")]
-    pub device: Option<String>,
+    #[command(flatten)]
+    pub gpu: DeviceArgs,
     /// Interpolant.
     #[arg(long, value_enum, default_value_t = Filter::Tricubic)]
     pub filter: Filter,
@@ -172,9 +173,7 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     let mut renderers = a
         .backends
         .iter()
-        .map(|&b| {
-            make_labelled_renderer(field.clone(), input.labels.clone(), b, a.device.as_deref())
-        })
+        .map(|&b| make_labelled_renderer(field.clone(), input.labels.clone(), b, &a.gpu))
         .collect::<Result<Vec<_>>>()?;
 
     let [nx, ny, nz] = mask.dims;

@@ -2,7 +2,7 @@
 //! are (SPEC §7). Exits 1 past the thresholds below.
 
 use super::common::{input_path, load_field_with_opacity, FieldRequest, OpacityArgs};
-use super::render::{make_labelled_renderer, Backend, ViewArgs};
+use super::render::{make_labelled_renderer, Backend, DeviceArgs, ViewArgs};
 use anyhow::Result;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -19,9 +19,8 @@ pub struct CompareArgs {
     /// Write a difference image: red where only one backend hit, gray levels ×16 elsewhere.
     #[arg(long, value_name = "DIFF.png")]
     pub diff: Option<PathBuf>,
-    /// Vulkan device: index or name substring.
-    #[arg(long, value_name = "NAME|INDEX")]
-    pub device: Option<String>,
+    #[command(flatten)]
+    pub gpu: DeviceArgs,
     #[command(flatten)]
     pub opacity: OpacityArgs,
     #[command(flatten)]
@@ -67,13 +66,10 @@ pub fn run(a: CompareArgs) -> Result<ExitCode> {
     let field = input.field;
     let settings = a.view.settings(&field)?;
     let to_index = field.world_to_index();
-    let mut gpu = make_labelled_renderer(
-        field.clone(),
-        input.labels.clone(),
-        Backend::Gpu,
-        a.device.as_deref(),
-    )?;
-    let mut cpu = make_labelled_renderer(field, input.labels, Backend::Cpu, None)?;
+    let mut gpu =
+        make_labelled_renderer(field.clone(), input.labels.clone(), Backend::Gpu, &a.gpu)?;
+    let mut cpu =
+        make_labelled_renderer(field, input.labels, Backend::Cpu, &DeviceArgs::default())?;
     if let Some((t, _)) = translucency {
         // The same layers over both: the GPU casts and blends them itself, the CPU reference
         // composites them.

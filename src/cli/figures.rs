@@ -1,6 +1,6 @@
 //! `tricast figures`: the paper's comparisons as PNG close-ups (shown in README.md).
 
-use super::render::{make_renderer, Backend};
+use super::render::{make_renderer, Backend, DeviceArgs};
 use anyhow::{Context, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
@@ -147,7 +147,7 @@ pub fn run(a: FiguresArgs) -> Result<ExitCode> {
                 renderer = Some(make_renderer(
                     Field::from_mask(&mask, f.kind),
                     a.backend,
-                    None,
+                    &DeviceArgs::default(),
                 )?);
                 last_kind = Some(f.kind);
             }

@@ -25,14 +25,25 @@ pub struct BackendArgs {
     /// Which renderer draws the image.
     #[arg(long, value_enum, default_value_t = Backend::Gpu)]
     pub backend: Backend,
+    #[command(flatten)]
+    pub gpu: DeviceArgs,
+}
+
+/// Which Vulkan device, and how much of its memory the bricks may take.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct DeviceArgs {
     /// Vulkan device: index or name substring (see `tricast devices`); default: the best one.
     #[arg(long, value_name = "NAME|INDEX")]
     pub device: Option<String>,
+    /// Device memory (MiB) the field's bricks may take; beyond it they are streamed through a
+    /// pool of that size, tile by tile [default: half the device's memory].
+    #[arg(long, value_name = "MIB")]
+    pub gpu_memory: Option<u64>,
 }
 
 /// The renderer for a field: the CPU reference or the GPU (with the validation layer when
 /// `TRICAST_VALIDATION=1`).
-pub fn make_renderer(field: Field, backend: Backend, device: Option<&str>) -> Result<Scene> {
+pub fn make_renderer(field: Field, backend: Backend, device: &DeviceArgs) -> Result<Scene> {
     make_labelled_renderer(field, None, backend, device)
 }
 
@@ -42,10 +53,11 @@ pub fn make_labelled_renderer(
     field: Field,
     labels: Option<FieldLabels>,
     backend: Backend,
-    device: Option<&str>,
+    device: &DeviceArgs,
 ) -> Result<Scene> {
     let mut opts = SceneOptions::new(field.kind, backend);
-    opts.device = device.map(str::to_string);
+    opts.device = device.device.clone();
+    opts.gpu_memory_mib = device.gpu_memory;
     let scene = Scene::from_field(field, labels, &opts)?;
     report_device(&scene);
     Ok(scene)
@@ -67,8 +79,15 @@ fn report_device(scene: &Scene) {
         } else {
             String::new()
         };
+        let pool = match d.pool {
+            Some((bytes, slots)) => format!(
+                ", streamed through a pool of {:.1} MiB ({slots} bricks; --gpu-memory)",
+                bytes as f64 / 1048576.0
+            ),
+            None => String::new(),
+        };
         eprintln!(
-            "device: {} ({}), field bricks {:.1} MiB{label_bricks}{layers}",
+            "device: {} ({}), field bricks {:.1} MiB{label_bricks}{layers}{pool}",
             d.name,
             d.kind,
             d.field_bytes as f64 / 1048576.0
@@ -267,12 +286,8 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
             )?;
             let field = drawn.field;
             let settings = a.view.settings(&field)?;
-            let renderer = make_labelled_renderer(
-                field,
-                drawn.labels,
-                a.backend.backend,
-                a.backend.device.as_deref(),
-            )?;
+            let renderer =
+                make_labelled_renderer(field, drawn.labels, a.backend.backend, &a.backend.gpu)?;
             (renderer, settings)
         }
     };
@@ -288,8 +303,15 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
         .iter()
         .map(|(n, t)| format!("{n} {t:.1} ms"))
         .collect();
+    let pool = match frame.stats.pool_tiles {
+        0 => String::new(),
+        n => format!(
+            ", {n} tiles, {} bricks streamed",
+            frame.stats.bricks_streamed
+        ),
+    };
     eprintln!(
-        "{}: {}x{} {} {} {} normals in {:.0} ms [{}] ({} rays, {} hits); eye {:.4},{:.4},{:.4} target {:.4},{:.4},{:.4}",
+        "{}: {}x{} {} {} {} normals in {:.0} ms [{}] ({} rays, {} hits{pool}); eye {:.4},{:.4},{:.4} target {:.4},{:.4},{:.4}",
         renderer.name(),
         settings.width,
         settings.height,
@@ -326,7 +348,8 @@ fn translucent_scene(
 ) -> Result<(Scene, RenderSettings)> {
     let input = load_input_with_opacity(path, &a.view.mask, opacity, kind, true)?;
     let mut opts = SceneOptions::new(kind, a.backend.backend);
-    opts.device = a.backend.device.clone();
+    opts.device = a.backend.gpu.device.clone();
+    opts.gpu_memory_mib = a.backend.gpu.gpu_memory;
     let t = Instant::now();
     let selected = Selected {
         mask: input.mask,

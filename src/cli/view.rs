@@ -3,6 +3,7 @@
 use super::common::{
     colour_table, input_path, parse_size, refuse_mask_options, FieldChoice, MaskArgs, OpacityArgs,
 };
+use super::render::DeviceArgs;
 use anyhow::{bail, Result};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -56,9 +57,8 @@ pub struct ViewArgs {
     /// GPU on a GPU and the CPU on a CPU device (lavapipe).
     #[arg(long, value_enum, default_value_t = TranslucentOn::Auto)]
     pub translucent_on: TranslucentOn,
-    /// Vulkan device: index or name substring (see `tricast devices`).
-    #[arg(long, value_name = "NAME|INDEX")]
-    pub device: Option<String>,
+    #[command(flatten)]
+    pub gpu: DeviceArgs,
     /// Automated run: draw N frames once the field is ready (the last at full quality), then exit.
     #[arg(long, value_name = "N")]
     pub frames: Option<u64>,
@@ -159,7 +159,8 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
         colours,
         controls,
         gpu: GpuOptions {
-            device: a.device,
+            device: a.gpu.device,
+            gpu_memory_mib: a.gpu.gpu_memory,
             validation: validation_from_env(),
         },
         size: (a.size.0 as u32, a.size.1 as u32),

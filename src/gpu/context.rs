@@ -19,6 +19,9 @@ pub struct GpuOptions {
     pub device: Option<String>,
     /// Enable the Khronos validation layer; its errors fail [`GpuContext::check_validation`].
     pub validation: bool,
+    /// Device memory (MiB) the field's bricks may take; beyond it they are streamed through a
+    /// pool of this size (`gpu::renderer::brick_pool`). Default: [`DeviceInfo::default_budget`].
+    pub gpu_memory_mib: Option<u64>,
 }
 
 #[derive(Debug, Clone)]
@@ -28,9 +31,20 @@ pub struct DeviceInfo {
     pub kind: vk::PhysicalDeviceType,
     pub api_version: String,
     pub max_storage_buffer_range: u64,
+    /// Bytes of the largest device-local memory heap.
+    pub device_heap: u64,
+    /// Bytes of device memory the field's bricks may take: [`GpuOptions::gpu_memory_mib`], or
+    /// [`DeviceInfo::default_budget`] of the heap.
+    pub memory_budget: u64,
 }
 
 impl DeviceInfo {
+    /// The bricks' budget when none is given: half the largest device-local heap, leaving the
+    /// rest to the frame buffers, the translucent labels and the other programs on the device.
+    pub fn default_budget(&self) -> u64 {
+        self.device_heap / 2
+    }
+
     pub fn kind_name(&self) -> &'static str {
         match self.kind {
             vk::PhysicalDeviceType::DISCRETE_GPU => "discrete GPU",
@@ -160,6 +174,15 @@ fn device_infos(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, Dev
                 .map(|c| c.to_string_lossy().into_owned())
                 .unwrap_or_default();
             let v = p.api_version;
+            // SAFETY: as above.
+            let memory = unsafe { instance.get_physical_device_memory_properties(pd) };
+            let device_heap = memory
+                .memory_heaps_as_slice()
+                .iter()
+                .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+                .map(|h| h.size)
+                .max()
+                .unwrap_or(0);
             (
                 pd,
                 DeviceInfo {
@@ -173,6 +196,8 @@ fn device_infos(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, Dev
                         vk::api_version_patch(v)
                     ),
                     max_storage_buffer_range: p.limits.max_storage_buffer_range as u64,
+                    device_heap,
+                    memory_budget: device_heap / 2,
                 },
             )
         })
@@ -291,7 +316,11 @@ impl GpuContext {
                 .min_by_key(|(_, d)| (rank(d.kind), d.index))
                 .context("no device")?,
         };
-        let (physical, info) = chosen.clone();
+        let (physical, mut info) = chosen.clone();
+        info.memory_budget = match opts.gpu_memory_mib {
+            Some(mib) => mib.saturating_mul(1 << 20),
+            None => info.default_budget(),
+        };
         // SAFETY: physical comes from this instance.
         let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
         let needed = if presentation.is_some() {

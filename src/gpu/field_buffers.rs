@@ -5,9 +5,11 @@
 //! for slot (a label slot is smaller than a value slot, so each label part fits where its
 //! values' part does).
 
+use super::brick_pool::{BrickPool, PoolTargets};
 use super::buffer::Buffer;
 use super::context::GpuContext;
 use super::shaders::MAX_BRICK_PARTS;
+use super::tiles::Tile;
 use crate::field::gpu_layout::{BrickLayout, LabelBricks, BRICK_BITS_WORDS, BRICK_WORDS};
 use crate::field::{Field, FieldLabels};
 use anyhow::{bail, Context, Result};
@@ -41,6 +43,9 @@ pub(super) struct FieldBuffers {
     pub(super) field_dims: [usize; 3],
     pub(super) brick_dims: [usize; 3],
     pub(super) world_to_index: DMat4,
+    /// The brick pool, when the bricks exceed the memory budget or the bindings: the device
+    /// buffers above then hold its slots, and the table its residency.
+    pub(super) pool: Option<BrickPool>,
 }
 
 impl FieldBuffers {
@@ -51,15 +56,24 @@ impl FieldBuffers {
         labels: Option<&FieldLabels>,
     ) -> Result<FieldBuffers> {
         let max = ctx.info.max_storage_buffer_range;
-        let parts = ValueParts::new(layout.values.len() / BRICK_WORDS, max).ok_or_else(|| {
-            anyhow::anyhow!(
-                "volume too large for the device {}: the field needs {:.0} MiB of bricks, the device binds at most {:.0} MiB in each of {} bindings",
+        let label_bricks = labels.map(|l| LabelBricks::new(layout, l));
+        let label_words = label_bricks.as_ref().map_or(0, |lb| lb.words_per_slot);
+        let slots = layout.slots();
+        // Beyond the memory budget or the bindings, the bricks go through a pool of what both
+        // hold.
+        let bindable = MAX_BRICK_PARTS * (max / SLOT_BYTES) as usize;
+        let budget_slots = (ctx.info.memory_budget / BrickPool::slot_bytes(label_words)) as usize;
+        let pool_slots = (slots > budget_slots.min(bindable)).then_some(budget_slots.min(bindable));
+        if pool_slots == Some(0) {
+            bail!(
+                "volume too large for the device {}: the GPU memory budget ({:.1} MiB, --gpu-memory) or its storage binding ({:.0} MiB) holds not one brick",
                 ctx.info.name,
-                (layout.values.len() * 4) as f64 / 1048576.0,
-                max as f64 / 1048576.0,
-                MAX_BRICK_PARTS
-            )
-        })?;
+                ctx.info.memory_budget as f64 / 1048576.0,
+                max as f64 / 1048576.0
+            );
+        }
+        let parts = ValueParts::new(pool_slots.unwrap_or(slots), max)
+            .context("the pool's slots fit the bindings")?;
         if (layout.table.len() * 4) as u64 > max || (layout.cells.len() * 4) as u64 > max {
             bail!(
                 "volume too large for the device {}: the brick table and candidate cells need {:.0} MiB in one binding, the device binds at most {:.0} MiB",
@@ -68,28 +82,37 @@ impl FieldBuffers {
                 max as f64 / 1048576.0
             );
         }
-        let label_bricks = labels.map(|l| LabelBricks::new(layout, l));
         let placeholder = [0u32; 4];
         let colours = palette_data(labels.map_or(&[], |l| &l.colours));
-        let slots = layout.slots();
-        // Room for the slots a live edit adds (`write_slots`): an eighth more, at least 64,
-        // within what the parts can hold.
         let per = parts.slots_per_part as usize;
-        let most = if parts.brick_parts == 1 {
-            (max / SLOT_BYTES) as usize
-        } else {
-            MAX_BRICK_PARTS * per
+        let capacity_slots = match pool_slots {
+            Some(p) => p,
+            None => {
+                // Room for the slots a live edit adds (`write_slots`): an eighth more, at
+                // least 64, within what the parts can hold.
+                let most = if parts.brick_parts == 1 {
+                    (max / SLOT_BYTES) as usize
+                } else {
+                    MAX_BRICK_PARTS * per
+                };
+                (slots + (slots / 8).max(64)).min(most).max(slots)
+            }
         };
-        let capacity_slots = (slots + (slots / 8).max(64)).min(most).max(slots);
         let cell_bytes = (capacity_slots.max(1) * 4 * BRICK_BITS_WORDS) as u64;
-        // (name, contents, buffer size: at least the contents)
+        // In a pool the device starts with no brick resident: room only.
+        let pooled_table = pool_slots.map(|_| BrickPool::initial_table(layout));
+        let pooled = pooled_table.is_some();
+        let table: &[u32] = pooled_table.as_deref().unwrap_or(&layout.table);
+        let (cells, values) = match pooled {
+            true => (&[][..], &[][..]),
+            false => (&layout.cells[..], &layout.values[..]),
+        };
+        let label_words_all = label_bricks
+            .as_ref()
+            .map(|lb| if pooled { &[][..] } else { &lb.words[..] });
         let mut contents: Vec<(&str, &[u8], u64)> = vec![
-            ("brick table", bytemuck::cast_slice(&layout.table), 0),
-            (
-                "brick cells",
-                bytemuck::cast_slice(&layout.cells),
-                cell_bytes,
-            ),
+            ("brick table", bytemuck::cast_slice(table), 0),
+            ("brick cells", bytemuck::cast_slice(cells), cell_bytes),
             ("palette", bytemuck::cast_slice(&colours), 0),
         ];
         // Slots each part holds: all of them in one part, else `per` each (the last ones
@@ -106,18 +129,16 @@ impl FieldBuffers {
             }
         };
         let cut = |words, words_per_slot| part_words(words, words_per_slot, parts, &placeholder);
-        for (part, words) in cut(&layout.values, BRICK_WORDS).into_iter().enumerate() {
+        for (part, words) in cut(values, BRICK_WORDS).into_iter().enumerate() {
             let size = held(part) as u64 * SLOT_BYTES;
             contents.push(("brick values", bytemuck::cast_slice(words), size));
         }
-        let label_parts = match &label_bricks {
-            Some(lb) => cut(&lb.words, lb.words_per_slot),
+        let label_parts = match label_words_all {
+            Some(words) => cut(words, label_words),
             None => vec![&placeholder[..]; MAX_BRICK_PARTS],
         };
         for (part, words) in label_parts.into_iter().enumerate() {
-            let size = label_bricks
-                .as_ref()
-                .map_or(0, |lb| (held(part) * lb.words_per_slot * 4) as u64);
+            let size = (held(part) * label_words * 4) as u64;
             contents.push(("label bricks", bytemuck::cast_slice(words), size));
         }
         let mut buffers = Vec::with_capacity(contents.len());
@@ -133,9 +154,24 @@ impl FieldBuffers {
                 }
             }
         }
+        let pool = match pool_slots {
+            Some(capacity) => {
+                match BrickPool::new(ctx, layout, field.affine, label_bricks.as_ref(), capacity) {
+                    Ok(p) => Some(p),
+                    Err(e) => {
+                        for mut b in buffers {
+                            b.destroy(ctx);
+                        }
+                        return Err(e);
+                    }
+                }
+            }
+            None => None,
+        };
         let mut it = buffers.into_iter();
         let mut next = || it.next().context("uploaded buffers");
         Ok(FieldBuffers {
+            pool,
             table: next()?,
             cells: next()?,
             palette: next()?,
@@ -168,7 +204,8 @@ impl FieldBuffers {
         slots: &[usize],
         labels: Option<&FieldLabels>,
     ) -> Result<bool> {
-        if layout.slots() > self.capacity_slots
+        if self.pool.is_some()
+            || layout.slots() > self.capacity_slots
             || layout.table.len() * 4 != self.table.size as usize
             || labels.map(|l| &l.map.values) != self.label_values.as_ref()
         {
@@ -236,7 +273,39 @@ impl FieldBuffers {
         }
     }
 
+    /// Record the transfers that make `tile`'s bricks resident in the pool (see
+    /// [`BrickPool::make_resident`]); false when nothing needed copying or there is no pool.
+    pub(super) fn make_resident(
+        &mut self,
+        dev: &ash::Device,
+        cb: vk::CommandBuffer,
+        tile: &Tile,
+    ) -> bool {
+        let (brick_parts, per) = (self.brick_parts, self.slots_per_part.max(1) as usize);
+        let part_of = move |s: usize| {
+            if brick_parts == 1 {
+                (0, s)
+            } else {
+                (s / per, s % per)
+            }
+        };
+        let targets = PoolTargets {
+            table: self.table.raw,
+            values: &self.values,
+            cells: self.cells.raw,
+            labels: &self.label_bricks,
+            part_of: &part_of,
+        };
+        match self.pool.as_mut() {
+            Some(pool) => pool.make_resident(dev, cb, tile, &targets),
+            None => false,
+        }
+    }
+
     pub(super) fn destroy(&mut self, ctx: &GpuContext) {
+        if let Some(mut pool) = self.pool.take() {
+            pool.destroy(ctx);
+        }
         for b in [&mut self.table, &mut self.cells, &mut self.palette]
             .into_iter()
             .chain(&mut self.values)

@@ -1,14 +1,17 @@
 //! The Vulkan compute renderer: the field's brick layout in storage buffers; pass 1 casts the
 //! rays, pass 2 fills skipped pixels (hit interpolation, edge re-casts), then normals and
 //! shading. The Vulkan plumbing (`context`, `buffer`) is kept apart from the technique
-//! (`renderer`, `params`, and the shaders in `shaders/`).
+//! (`renderer`, `params`, and the shaders in `shaders/`); a field beyond the device memory budget
+//! is drawn tile by tile through a pool of bricks (`brick_pool`, `tiles`).
 
+mod brick_pool;
 pub mod buffer;
 mod context;
 mod field_buffers;
 mod params;
 mod renderer;
 mod shaders;
+mod tiles;
 #[cfg(test)]
 mod twin_kernels;
 #[cfg(test)]

@@ -1,5 +1,5 @@
-//! The per-frame parameter block of `shaders/common.wgsl` (`Params`): 25 rows of 16 bytes, 13 of
-//! them a vector of three and a named scalar, then the clipping planes (the same layout in
+//! The per-frame parameter block of `shaders/common.wgsl` (`Params`): 26 rows of 16 bytes, 13 of
+//! them a vector of three and a named scalar, then the clipping planes and the tile (the same layout in
 //! std140 and std430; pinned against naga's layout by a test). It is bound as a read-only storage buffer, not a uniform buffer:
 //! lavapipe (Mesa 22.3) inlines uniform-buffer values into the shaders and keeps a compiled
 //! variant per set of values, so a uniform block that changes every frame made memory grow by
@@ -51,6 +51,9 @@ pub struct Params {
     /// world space (unit normal, offset), for the cast and the caps.
     pub clip_index: [[f32; 4]; MAX_CLIP_PLANES],
     pub clip_world: [[f32; 4]; MAX_CLIP_PLANES],
+    /// The pixels (x0, y0, x1, y1, exclusive) the passes draw: the whole image, or one tile of
+    /// it when the bricks go through a pool (`gpu::tiles`).
+    pub tile: [u32; 4],
 }
 
 fn v3(v: DVec3) -> [f32; 3] {
@@ -114,9 +117,13 @@ impl Params {
             label_bits: 0,
             clip_index,
             clip_world,
+            tile: [0, 0, s.width as u32, s.height as u32],
         }
     }
 }
+
+/// Byte offset of [`Params::tile`], which the renderer rewrites between tiles.
+pub const TILE_OFFSET: u64 = std::mem::offset_of!(Params, tile) as u64;
 
 /// A translucent layer's own parameters (`LayerParams` in shaders/common.wgsl): its field
 /// index space → the label map's index space (rows of the affine), the map's size, the layer's
@@ -200,6 +207,7 @@ mod tests {
             label_bits,
             clip_index,
             clip_world,
+            tile,
         );
         assert_eq!(
             rust.as_slice(),

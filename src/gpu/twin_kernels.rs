@@ -189,8 +189,8 @@ fn run_kernel(
 
 fn context() -> GpuContext {
     GpuContext::new(&GpuOptions {
-        device: None,
         validation: true,
+        ..GpuOptions::default()
     })
     .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)")
 }

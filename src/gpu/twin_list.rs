@@ -249,7 +249,11 @@ const TWINS: [Twin; 33] = [
 ];
 
 /// Functions only the GPU has, and why.
-const GPU_ONLY: [(&str, &str); 44] = [
+const GPU_ONLY: [(&str, &str); 45] = [
+    (
+        "in_tile",
+        "the tiles of a frame whose bricks go through the device pool (gpu::tiles); the CPU holds every brick",
+    ),
     (
         "walk_start",
         "the brick-then-cell DDA; the CPU walks cells (traverse::CellWalk)",

@@ -141,6 +141,10 @@ pub struct RenderStats {
     pub rays_cast: u64,
     pub evaluations: u64,
     pub candidate_cells: u64,
+    /// Tiles the frame was drawn in when its bricks go through a device pool (0: every brick
+    /// resident), and the bricks copied into the pool for it.
+    pub pool_tiles: u64,
+    pub bricks_streamed: u64,
 }
 
 impl std::ops::AddAssign for RenderStats {
@@ -148,6 +152,8 @@ impl std::ops::AddAssign for RenderStats {
         self.rays_cast += o.rays_cast;
         self.evaluations += o.evaluations;
         self.candidate_cells += o.candidate_cells;
+        self.pool_tiles += o.pool_tiles;
+        self.bricks_streamed += o.bricks_streamed;
     }
 }
 

@@ -98,6 +98,9 @@ pub struct SceneOptions {
     pub backend: Backend,
     /// Vulkan device: index or name substring (see `tricast devices`); default: the best one.
     pub device: Option<String>,
+    /// Device memory (MiB) the bricks may take before they go through a pool (default: half
+    /// the device's).
+    pub gpu_memory_mib: Option<u64>,
     /// The Khronos validation layer on the GPU (its messages fail the frame).
     pub validation: bool,
     /// Keep the mask and the field for live edits ([`Scene::update_region`]): a byte per
@@ -112,6 +115,7 @@ impl SceneOptions {
             kind,
             backend,
             device: None,
+            gpu_memory_mib: None,
             validation: validation_from_env(),
             editable: false,
         }
@@ -158,6 +162,9 @@ pub struct DeviceSummary {
     pub label_bytes: usize,
     /// The translucent labels' bricks and label map, when the GPU draws them.
     pub layer_bytes: usize,
+    /// The brick pool's bytes and slots, when the bricks exceed the device memory budget and
+    /// are streamed through it.
+    pub pool: Option<(usize, usize)>,
 }
 
 /// A preprocessed field in a renderer, with the world bounds of the mask it came from.
@@ -382,6 +389,7 @@ fn gpu_renderer(
 ) -> Result<(GpuRenderer, DeviceSummary), SceneError> {
     let gpu_opts = GpuOptions {
         device: opts.device.clone(),
+        gpu_memory_mib: opts.gpu_memory_mib,
         validation: opts.validation,
     };
     let device = |e: anyhow::Error| SceneError::Device(format!("{e:#}"));
@@ -402,6 +410,7 @@ fn gpu_renderer(
         field_bytes: r.field_bytes,
         label_bytes: r.label_bytes,
         layer_bytes: 0,
+        pool: r.pool(),
     };
     Ok((r, summary))
 }

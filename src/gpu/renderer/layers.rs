@@ -11,6 +11,7 @@ use crate::cpu::composite::LAYER_CROSSINGS;
 use crate::field::label_layers::LabelLayer;
 use crate::gpu::params::LayerParams;
 use crate::gpu::shaders::{BLEND, LAYER};
+use crate::gpu::tiles::screen_rect;
 use crate::volume::LabelMap;
 use glam::DMat4;
 
@@ -66,45 +67,6 @@ pub(super) struct GpuLayers {
 fn band_rows(w: usize, h: usize, budget: u64) -> usize {
     let rows = (budget / (w * LIST_BYTES) as u64) as usize / 8 * 8;
     rows.clamp(8, h.div_ceil(8) * 8)
-}
-
-/// The pixels (x0, y0, x1, y1, exclusive) whose rays may meet the box of world `corners`, for
-/// `s`'s camera: the projected corners' bounds and a pixel more; the whole image when a corner
-/// is not in front of the eye; `None` when the box is out of view.
-fn screen_rect(corners: &[DVec3; 8], s: &RenderSettings) -> Option<[usize; 4]> {
-    let (w, h) = (s.width, s.height);
-    let cam = s.camera;
-    let (fwd, right, up) = cam.basis();
-    let tan = (cam.fov_y_deg.to_radians() * 0.5).tan();
-    let aspect = w as f64 / h as f64;
-    let depth = |c: DVec3| (c - cam.eye).dot(fwd);
-    let in_front = corners.iter().filter(|&&c| depth(c) > 1e-9).count();
-    if in_front == 0 {
-        return None;
-    }
-    if in_front < 8 {
-        return Some([0, 0, w, h]);
-    }
-    let mut lo = DVec3::splat(f64::INFINITY);
-    let mut hi = DVec3::splat(f64::NEG_INFINITY);
-    for &c in corners {
-        let q = c - cam.eye;
-        let depth = q.dot(fwd);
-        let sx = q.dot(right) / (depth * tan * aspect);
-        let sy = q.dot(up) / (depth * tan);
-        let p = DVec3::new(
-            (sx + 1.0) * 0.5 * w as f64 - 0.5,
-            (1.0 - sy) * 0.5 * h as f64 - 0.5,
-            0.0,
-        );
-        lo = lo.min(p);
-        hi = hi.max(p);
-    }
-    let x0 = (lo.x.floor() - 1.0).max(0.0);
-    let y0 = (lo.y.floor() - 1.0).max(0.0);
-    let x1 = (hi.x.ceil() + 2.0).min(w as f64);
-    let y1 = (hi.y.ceil() + 2.0).min(h as f64);
-    (x0 < x1 && y0 < y1).then_some([x0 as usize, y0 as usize, x1 as usize, y1 as usize])
 }
 
 /// The voxels `start .. end` of a label map (its index space) that the layers' grids reach.
@@ -593,7 +555,6 @@ pub(super) fn write_set(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::render::Camera;
 
     #[test]
     fn bands_hold_whole_workgroups_within_the_budget() {
@@ -602,45 +563,5 @@ mod tests {
         assert_eq!(rows % 8, 0);
         assert!(rows * 1920 * LIST_BYTES <= 64 << 20 && rows >= 8, "{rows}");
         assert_eq!(band_rows(4000, 100, 1 << 10), 8);
-    }
-
-    #[test]
-    fn a_box_in_view_covers_the_pixels_it_projects_to() {
-        let s = RenderSettings::new(
-            100,
-            80,
-            Camera {
-                eye: DVec3::new(0.0, -50.0, 0.0),
-                target: DVec3::ZERO,
-                up: DVec3::Z,
-                fov_y_deg: 30.0,
-            },
-        );
-        let unit: [DVec3; 8] = std::array::from_fn(|c| {
-            DVec3::new((c & 1) as f64, ((c >> 1) & 1) as f64, ((c >> 2) & 1) as f64) * 2.0
-                - DVec3::ONE
-        });
-        let [x0, y0, x1, y1] = screen_rect(&unit, &s).unwrap();
-        // The box's centre is the image's; every ray through a pixel outside misses it.
-        assert!(x0 < 50 && x1 > 50 && y0 < 40 && y1 > 40);
-        let basis = s.camera.basis();
-        for y in 0..80 {
-            for x in 0..100 {
-                let d = s.camera.ray_dir(&basis, x as f64, y as f64, 100, 80);
-                let hits =
-                    crate::cpu::traverse::clip_to_box(s.camera.eye, d, -DVec3::ONE, DVec3::ONE)
-                        .is_some();
-                let inside = (x0..x1).contains(&x) && (y0..y1).contains(&y);
-                assert!(
-                    !hits || inside,
-                    "pixel {x},{y} sees the box outside {x0},{y0}..{x1},{y1}"
-                );
-            }
-        }
-        // Behind the eye: out of view; around the eye: the whole image.
-        let behind = unit.map(|c| c + DVec3::new(0.0, -100.0, 0.0));
-        assert_eq!(screen_rect(&behind, &s), None);
-        let around = unit.map(|c| c * 100.0);
-        assert_eq!(screen_rect(&around, &s), Some([0, 0, 100, 80]));
     }
 }

@@ -3,12 +3,13 @@
 use super::buffer::Buffer;
 use super::context::{GpuContext, GpuOptions};
 use super::field_buffers::FieldBuffers;
-use super::params::Params;
+use super::params::{Params, TILE_OFFSET};
 use super::shaders::{
     binding_of, variant_index, VariantKey, BINDING_NAMES, BLEND, CAST, COUNTERS,
     COUNTER_CANDIDATES, COUNTER_EVALUATIONS, COUNTER_RAYS, FILL, LAYER, MAX_BRICK_PARTS, RECAST,
     SHADE, SHADER_VARIANTS, STAGE_NAMES,
 };
+use super::tiles::Tile;
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
 use crate::field::label_layers::LabelLayer;
@@ -88,6 +89,8 @@ pub struct GpuRenderer {
     /// it uploaded the field whole (a new label value, a layout that outgrew the buffers, no
     /// kept layout).
     pub last_edit_bricks: Option<usize>,
+    /// Tiles and bricks copied of the last recorded frame, when the bricks go through a pool.
+    pooled_frame: (u64, u64),
 }
 
 /// Record a global memory barrier into `cb` (in the recording state).
@@ -124,6 +127,62 @@ fn cast_groups(mode: Mode, w: usize, h: usize) -> (u32, u32) {
         Mode::Coarse3 => (w.div_ceil(3), h.div_ceil(3)),
     };
     (gw.div_ceil(8) as u32, gh.div_ceil(8) as u32)
+}
+
+/// The workgroups (x0, y0, x1, y1, exclusive) of pass 1's grid for a mode whose pixels lie in
+/// `rect` (and a few more: the passes skip pixels outside their tile).
+fn cast_groups_over(mode: Mode, rect: [usize; 4], w: usize, h: usize) -> [u32; 4] {
+    let [x0, y0, x1, y1] = rect;
+    let (gx0, gx1, gy0, gy1) = match mode {
+        Mode::Step | Mode::Full => (x0, x1, y0, y1),
+        Mode::HitInterp | Mode::HitInterpEdges => (x0 / 2, x1.div_ceil(2), y0, y1),
+        // A block's centre is 3b + 1, or the last pixel.
+        Mode::Coarse3 => (
+            (x0 / 3).saturating_sub(1),
+            x1 / 3 + 2,
+            (y0 / 3).saturating_sub(1),
+            y1 / 3 + 2,
+        ),
+    };
+    let all = cast_groups(mode, w, h);
+    [
+        (gx0 / 8) as u32,
+        (gy0 / 8) as u32,
+        (gx1.div_ceil(8) as u32).min(all.0),
+        (gy1.div_ceil(8) as u32).min(all.1),
+    ]
+}
+
+/// Record `dispatch` once (`None`: no pool, the whole image), or once per tile, each tile's
+/// bricks made resident and its rectangle written into the parameters first; the tiles in
+/// reverse when `reverse` (the last tile's bricks are then still in the pool).
+fn dispatch_tiles(
+    dev: &ash::Device,
+    cb: vk::CommandBuffer,
+    field: &mut FieldBuffers,
+    params: vk::Buffer,
+    tiles: &[Tile],
+    reverse: bool,
+    dispatch: impl Fn(Option<&Tile>),
+) {
+    if tiles.is_empty() {
+        dispatch(None);
+        return;
+    }
+    let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
+    let transfer = vk::PipelineStageFlags::TRANSFER;
+    let read = vk::AccessFlags::SHADER_READ;
+    let write = vk::AccessFlags::TRANSFER_WRITE;
+    for k in 0..tiles.len() {
+        let tile = &tiles[if reverse { tiles.len() - 1 - k } else { k }];
+        memory_barrier(dev, cb, read, write, compute, transfer);
+        field.make_resident(dev, cb, tile);
+        let rect = tile.rect.map(|v| v as u32);
+        // SAFETY: recording; the parameters' buffer allows transfers into it.
+        unsafe { dev.cmd_update_buffer(cb, params, TILE_OFFSET, bytemuck::bytes_of(&rect)) };
+        memory_barrier(dev, cb, write, read, transfer, compute);
+        dispatch(Some(tile));
+    }
 }
 
 impl GpuRenderer {
@@ -171,7 +230,8 @@ impl GpuRenderer {
             &ctx,
             "params",
             std::mem::size_of::<Params>() as u64,
-            vk::BufferUsageFlags::STORAGE_BUFFER,
+            // Transfers write the tile of a pooled frame (`dispatch_tiles`).
+            vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
             MemoryLocation::CpuToGpu,
         )?;
 
@@ -231,6 +291,7 @@ impl GpuRenderer {
                 spare,
                 edit_layout: None,
                 last_edit_bricks: None,
+                pooled_frame: (0, 0),
                 params_buffer,
                 frame: None,
                 set_layout,
@@ -273,6 +334,12 @@ impl GpuRenderer {
         Ok(())
     }
 
+    /// Bytes of the brick pool on the device, and its slots, when the bricks exceed the memory
+    /// budget (or the bindings) and are streamed through it.
+    pub fn pool(&self) -> Option<(usize, usize)> {
+        self.field.pool.as_ref().map(|p| (p.bytes(), p.capacity))
+    }
+
     /// How many translucent labels the renderer draws.
     pub fn translucent_count(&self) -> usize {
         self.layers.as_ref().map_or(0, |l| l.len())
@@ -297,8 +364,9 @@ impl GpuRenderer {
                 .stage(vk::ShaderStageFlags::COMPUTE)
                 .module(module)
                 .name(c"main");
-            // Passes 3 and 4 are dispatched over parts of the image (vkCmdDispatchBase).
-            let flags = if stage == LAYER || stage == BLEND {
+            // Passes 3 and 4 are dispatched over parts of the image (vkCmdDispatchBase), and
+            // pass 1 and the shade pass over tiles when the bricks go through a pool.
+            let flags = if [LAYER, BLEND, CAST, SHADE].contains(&stage) {
                 vk::PipelineCreateFlags::DISPATCH_BASE
             } else {
                 vk::PipelineCreateFlags::empty()
@@ -317,7 +385,14 @@ impl GpuRenderer {
         Ok(pipeline)
     }
 
-    fn record(&mut self, w: usize, h: usize, mode: Mode, key: VariantKey) -> Result<()> {
+    fn record(
+        &mut self,
+        w: usize,
+        h: usize,
+        mode: Mode,
+        key: VariantKey,
+        tiles: &[Tile],
+    ) -> Result<()> {
         let interpolates = !matches!(mode, Mode::Full | Mode::Step);
         let cast = self.pipeline(CAST, key)?;
         let shade = self.pipeline(SHADE, key)?;
@@ -330,8 +405,11 @@ impl GpuRenderer {
             Some(_) => Some(self.layer_pipelines(key.filter)?),
             None => None,
         };
-        let dev = &self.ctx.device;
+        let ctx = self.ctx.clone();
+        let dev = &ctx.device;
         let cb = self.command_buffer;
+        let params = self.params_buffer.raw;
+        let field = &mut self.field;
         let f = self.frame.as_ref().context("frame buffers")?;
         let full_grid = (w.div_ceil(8) as u32, h.div_ceil(8) as u32);
         let barrier = |src, dst, src_stage, dst_stage| {
@@ -384,7 +462,13 @@ impl GpuRenderer {
             end_of_pass(0);
             let groups = cast_groups(mode, w, h);
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, cast);
-            dev.cmd_dispatch(cb, groups.0, groups.1, 1);
+            dispatch_tiles(dev, cb, field, params, tiles, false, |tile| match tile {
+                None => dev.cmd_dispatch(cb, groups.0, groups.1, 1),
+                Some(t) => {
+                    let [x0, y0, x1, y1] = cast_groups_over(mode, t.rect, w, h);
+                    dev.cmd_dispatch_base(cb, x0, y0, 0, x1 - x0, y1 - y0, 1);
+                }
+            });
             end_of_pass(1);
             if interpolates {
                 barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
@@ -400,16 +484,36 @@ impl GpuRenderer {
                     compute | vk::PipelineStageFlags::DRAW_INDIRECT,
                 );
                 dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, recast);
-                dev.cmd_dispatch_indirect(cb, f.recast_groups.raw, 0);
+                // Every tile runs the whole queue; its pixels outside the tile return at once.
+                dispatch_tiles(dev, cb, field, params, tiles, true, |_| {
+                    dev.cmd_dispatch_indirect(cb, f.recast_groups.raw, 0)
+                });
             }
             end_of_pass(3);
             barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, shade);
-            dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1);
+            // After a re-cast in reverse, the shade pass starts where it ended.
+            dispatch_tiles(
+                dev,
+                cb,
+                field,
+                params,
+                tiles,
+                !interpolates,
+                |tile| match tile {
+                    None => dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1),
+                    Some(t) => {
+                        let [x0, y0, x1, y1] = t.rect;
+                        let (gx0, gy0) = ((x0 / 8) as u32, (y0 / 8) as u32);
+                        let (gx1, gy1) = (x1.div_ceil(8) as u32, y1.div_ceil(8) as u32);
+                        dev.cmd_dispatch_base(cb, gx0, gy0, 0, gx1 - gx0, gy1 - gy0, 1);
+                    }
+                },
+            );
             end_of_pass(4);
             if let (Some(layers), Some(pipelines)) = (&self.layers, &layer_pipelines) {
                 barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
-                layers.record(&self.ctx, cb, w, h, pipelines)?;
+                layers.record(&ctx, cb, w, h, pipelines)?;
                 end_of_pass(5);
             }
             barrier(
@@ -448,7 +552,14 @@ impl GpuRenderer {
             brick_parts: f.brick_parts,
             ..VariantKey::new(s.mode, s.filter, s.normals, f.label_values.is_some())
         };
-        self.record(w, h, s.mode, key)?;
+        let tiles = match &self.field.pool {
+            Some(pool) => pool.plan(s)?,
+            None => Vec::new(),
+        };
+        let copied = |r: &Self| r.field.pool.as_ref().map_or(0, |p| p.copied);
+        let before = copied(self);
+        self.record(w, h, s.mode, key, &tiles)?;
+        self.pooled_frame = (tiles.len() as u64, copied(self) - before);
         let cbs = [self.command_buffer];
         // SAFETY: the command buffer is fully recorded; the fence is unsignalled (reset by
         // `finish` or never used).
@@ -496,6 +607,8 @@ impl GpuRenderer {
             rays_cast: counters[COUNTER_RAYS] as u64,
             evaluations: counters[COUNTER_EVALUATIONS] as u64,
             candidate_cells: counters[COUNTER_CANDIDATES] as u64,
+            pool_tiles: self.pooled_frame.0,
+            bricks_streamed: self.pooled_frame.1,
         };
         let mut pass_ms = Vec::new();
         if let Some(ms) = self.pass_times() {
