@@ -370,7 +370,8 @@ fn context_with_binding_limit(limit: Option<u64>) -> tricast::gpu::GpuContext {
 
 /// Brick values beyond one binding: with the binding limit lowered so that the atlas's field
 /// takes three of the four value bindings, every mode draws the image and the G-buffer of one
-/// binding, bit for bit (validation on).
+/// binding, bit for bit (validation on); lowered so that four bindings hold two thirds of the
+/// bricks, the bricks go through a pool of four bindings, with the same frames.
 #[test]
 #[cfg_attr(
     skip_gpu,
@@ -391,7 +392,15 @@ fn bricks_beyond_one_binding_draw_the_same_frames() {
         let ctx = std::sync::Arc::new(context_with_binding_limit(limit));
         GpuRenderer::with_layout(ctx, &field, &layout).expect("renderer")
     };
-    let (mut one, mut parts) = (renderer(None), renderer(Some(limit)));
+    // Beyond the four bindings (each a sixth of the slots): a pool of what they hold.
+    let (mut one, mut parts, mut beyond) = (
+        renderer(None),
+        renderer(Some(limit)),
+        renderer(Some(slots.div_ceil(6) * slot_bytes)),
+    );
+    assert_eq!(parts.pool(), None);
+    let (_, pool_slots) = beyond.pool().expect("a pool");
+    assert_eq!(pool_slots as u64, 4 * slots.div_ceil(6));
     for mode in Mode::ALL {
         for (filter, normals) in [
             (Filter::Tricubic, NormalMethod::Gradient),
@@ -399,24 +408,27 @@ fn bricks_beyond_one_binding_draw_the_same_frames() {
         ] {
             let mut s = framed(&field, 96);
             (s.mode, s.filter, s.normals) = (mode, filter, normals);
-            let (a, b) = (
-                one.render(&s).expect("frame"),
-                parts.render(&s).expect("frame"),
-            );
+            let a = one.render(&s).expect("frame");
             let what = format!("{} {} {}", mode.name(), filter.name(), normals.name());
             assert!(a.hit_count() > 1000, "{what}");
-            let differ = (0..a.rgba.len())
-                .filter(|&i| {
-                    a.rgba[i] != b.rgba[i]
-                        || a.normals[i] != b.normals[i]
-                        || a.hits[i].map(|h| h.t) != b.hits[i].map(|h| h.t)
-                })
-                .count();
-            assert_eq!(differ, 0, "{what}: {differ} pixels differ");
+            for b in [
+                parts.render(&s).expect("frame"),
+                beyond.render(&s).expect("frame"),
+            ] {
+                let differ = (0..a.rgba.len())
+                    .filter(|&i| {
+                        a.rgba[i] != b.rgba[i]
+                            || a.normals[i] != b.normals[i]
+                            || a.hits[i].map(|h| h.t) != b.hits[i].map(|h| h.t)
+                    })
+                    .count();
+                assert_eq!(differ, 0, "{what}: {differ} pixels differ");
+            }
         }
     }
-    assert_eq!(one.ctx.validation_errors(), 0);
-    assert_eq!(parts.ctx.validation_errors(), 0);
+    for r in [&one, &parts, &beyond] {
+        assert_eq!(r.ctx.validation_errors(), 0);
+    }
 }
 
 /// Label maps: the atlas with every label, each coloured by its label; the GPU's label rule

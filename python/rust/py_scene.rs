@@ -108,7 +108,7 @@ pub(crate) fn frame_arrays<'py>(
 #[pymethods]
 impl PyScene {
     #[new]
-    #[pyo3(signature = (volume, field, labels, threshold, colors, backend, device, h_weight, h_offset, progress, cancel, editable=false, opacity=None))]
+    #[pyo3(signature = (volume, field, labels, threshold, colors, backend, device, h_weight, h_offset, progress, cancel, editable=false, opacity=None, gpu_memory=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -125,12 +125,14 @@ impl PyScene {
         cancel: Option<&Bound<'_, PyAny>>,
         editable: bool,
         opacity: Option<&Bound<'_, PyAny>>,
+        gpu_memory: Option<u64>,
     ) -> PyResult<PyScene> {
         let kind = parse_kind(field, h_weight, h_offset)?;
         let backend: Backend = choice(backend, "backend")?;
         let selection = selection(labels, threshold, colors, opacity)?;
         let mut opts = SceneOptions::new(kind, backend);
         opts.device = device;
+        opts.gpu_memory_mib = gpu_memory;
         opts.editable = editable;
         let vol = volume.inner.clone();
         let scene = run_cancellable(py, progress, cancel, move |p| {
@@ -145,7 +147,7 @@ impl PyScene {
     /// A scene from a store (`tricast.preprocess`): its own field when `field` is None or
     /// names it, else its mask preprocessed into `field`.
     #[staticmethod]
-    #[pyo3(signature = (path, field, backend, device, editable, progress, cancel))]
+    #[pyo3(signature = (path, field, backend, device, editable, progress, cancel, gpu_memory=None))]
     #[allow(clippy::too_many_arguments)]
     fn open(
         py: Python<'_>,
@@ -156,6 +158,7 @@ impl PyScene {
         editable: bool,
         progress: Option<&Bound<'_, PyAny>>,
         cancel: Option<&Bound<'_, PyAny>>,
+        gpu_memory: Option<u64>,
     ) -> PyResult<PyScene> {
         let backend: Backend = choice(backend, "backend")?;
         let stored_kind = store::info(&path).map_err(store_error)?.kind;
@@ -165,6 +168,7 @@ impl PyScene {
         };
         let mut opts = SceneOptions::new(kind, backend);
         opts.device = device;
+        opts.gpu_memory_mib = gpu_memory;
         opts.editable = editable;
         let with_mask = editable || kind != stored_kind;
         let scene = run_cancellable(py, progress, cancel, move |p| {

@@ -397,3 +397,21 @@ def test_translucent_labels_agree_on_the_gpu(gpu: None) -> None:
         assert drawn.sum() > 200, opacity
         differ = (np.abs(a[..., :3].astype(int) - b[..., :3].astype(int)) > 3).any(axis=-1)
         assert differ.mean() <= 0.01, (opacity, differ.sum())
+
+
+def test_bricks_beyond_the_gpu_memory_budget_draw_the_same_frames(gpu: None) -> None:
+    # The bunny's gray field has 14.9 MiB of bricks: with 4 MiB they go through a pool, tile by
+    # tile, and the frames are the unlimited scene's, bit for bit.
+    kw = {"field": "gray", "backend": "gpu"}
+    vol = tricast.load(BUNNY)
+    whole = tricast.Scene(vol, **kw)
+    pooled = tricast.Scene(vol, gpu_memory=4, **kw)
+    view = {"size": (96, 80)}
+    for mode in ("full", "hit-interp"):
+        a, b = whole.gbuffer(mode=mode, **view), pooled.gbuffer(mode=mode, **view)
+        assert a["hit"].sum() > 1000
+        for key in ("hit", "position", "normal"):
+            assert np.array_equal(a[key], b[key]), (mode, key)
+        assert np.array_equal(whole.render(mode=mode, **view), pooled.render(mode=mode, **view))
+    with pytest.raises(RuntimeError, match="gpu-memory"):
+        tricast.Scene(vol, gpu_memory=0, **kw)

@@ -286,6 +286,15 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
                     ));
                 }
                 let frame = frame.ok_or_else(|| anyhow::anyhow!("--frames must be at least 1"))?;
+                if frame.stats.pool_tiles > 0 {
+                    pass_lines.push(format!(
+                        "{} {w}x{h} {}: drawn in {} tiles through the brick pool, {} bricks streamed per frame",
+                        label(*name),
+                        mode.name(),
+                        frame.stats.pool_tiles,
+                        frame.stats.bricks_streamed
+                    ));
+                }
                 rows.push(Row {
                     mode,
                     ms: median(&times),

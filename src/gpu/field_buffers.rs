@@ -107,9 +107,10 @@ impl FieldBuffers {
             true => (&[][..], &[][..]),
             false => (&layout.cells[..], &layout.values[..]),
         };
-        let label_words_all = label_bricks
-            .as_ref()
-            .map(|lb| if pooled { &[][..] } else { &lb.words[..] });
+        let label_words_all =
+            label_bricks
+                .as_ref()
+                .map(|lb| if pooled { &[][..] } else { &lb.words[..] });
         let mut contents: Vec<(&str, &[u8], u64)> = vec![
             ("brick table", bytemuck::cast_slice(table), 0),
             ("brick cells", bytemuck::cast_slice(cells), cell_bytes),

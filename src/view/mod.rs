@@ -254,6 +254,8 @@ struct Running {
     /// What the display image shows (the latest render's key once it is copied there).
     on_screen: Option<FrameKey>,
     pass_ms: Vec<(&'static str, f64)>,
+    /// The last finished render's counters (the brick pool's tiles and bricks streamed).
+    frame_stats: crate::render::RenderStats,
     /// The image area of the last frame, in physical pixels.
     view_px: (u32, u32),
     presents: VecDeque<Instant>,

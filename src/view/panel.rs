@@ -4,7 +4,7 @@
 use super::controls::Navigation;
 use super::refine::Quality;
 use crate::field::{FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
-use crate::render::{Filter, Mode, NormalMethod, Shading};
+use crate::render::{Filter, Mode, NormalMethod, RenderStats, Shading};
 use crate::volume::{LabelSet, VolumeInfo};
 use egui::{ComboBox, Slider, Ui};
 
@@ -182,6 +182,8 @@ pub struct Readout<'a> {
     pub error: Option<&'a str>,
     pub on_screen: Option<(Quality, (u32, u32))>,
     pub pass_ms: &'a [(&'static str, f64)],
+    /// The last frame's counters: the brick pool's tiles and bricks streamed, when it has one.
+    pub frame_stats: &'a RenderStats,
     pub fps: f64,
     pub last_screenshot: Option<&'a str>,
     pub view_size: (u32, u32),
@@ -421,6 +423,12 @@ pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
         let (gpu, cpu) = super::split_pass_ms(r.pass_ms);
         for (name, ms) in r.pass_ms {
             ui.label(format!("{name}: {ms:.1} ms"));
+        }
+        if r.frame_stats.pool_tiles > 0 {
+            ui.label(format!(
+                "bricks through the pool (--gpu-memory): {} tiles, {} bricks streamed",
+                r.frame_stats.pool_tiles, r.frame_stats.bricks_streamed
+            ));
         }
         ui.label(if cpu > 0.0 {
             format!(

@@ -255,6 +255,7 @@ impl Running {
             gpu_ms
         };
         self.pass_ms = report.pass_ms.clone();
+        self.frame_stats = report.stats;
         if self.layers.is_some() {
             let settings = self.settings(&key);
             let frame = self

@@ -109,6 +109,7 @@ impl Running {
             latest: LatestRender::None,
             on_screen: None,
             pass_ms: Vec::new(),
+            frame_stats: Default::default(),
             view_px: (size.width.max(1), size.height.max(1)),
             presents: VecDeque::new(),
             skipped: false,

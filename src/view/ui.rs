@@ -99,6 +99,7 @@ impl Running {
                 error: self.error.as_deref(),
                 on_screen,
                 pass_ms: &self.pass_ms,
+                frame_stats: &self.frame_stats,
                 fps,
                 last_screenshot: self.last_screenshot.as_deref(),
                 view_size,

@@ -120,6 +120,7 @@ _SCENE_KEYS = (
     "h_weight",
     "h_offset",
     "opacity",
+    "gpu_memory",
 )
 
 

@@ -43,7 +43,9 @@ class Scene:
     draws the surface of those labels' union, each hit coloured by its label, with ``colors`` a
     colour table file (FreeSurfer / Slicer LUT, ITK-SNAP) or a dict ``{label: (r, g, b)}`` in
     [0, 1]. ``backend`` is ``"gpu"`` (Vulkan; the field stays on the device between frames;
-    ``device`` picks one by index or name) or ``"cpu"`` (the f64 reference renderer).
+    ``device`` picks one by index or name; ``gpu_memory`` is the device memory in MiB the
+    bricks may take, default half the device's: beyond it they are streamed through a pool of
+    that size, tile by tile, with the same frames) or ``"cpu"`` (the f64 reference renderer).
 
     The preprocessing runs with the GIL released. ``progress(stage, done, total)`` is called on
     the calling thread as it goes; Ctrl-C, a set ``cancel`` event (e.g. ``threading.Event``) or an
@@ -76,6 +78,7 @@ class Scene:
         h_offset: float | None = None,
         editable: bool = False,
         opacity: float | Mapping[int, float] | None = None,
+        gpu_memory: int | None = None,
     ) -> None:
         vol = _volume(volume)
         self._inner = _tricast.Scene(
@@ -92,6 +95,7 @@ class Scene:
             cancel,
             editable,
             _opacity_arg(opacity),
+            gpu_memory,
         )
         # The scene keeps only the field (in the renderer), not the volume's values.
         self._described = repr(vol)
@@ -106,6 +110,7 @@ class Scene:
         editable: bool = False,
         progress: Progress | None = None,
         cancel: threading.Event | None = None,
+        gpu_memory: int | None = None,
     ) -> Scene:
         """A scene from a store that :func:`preprocess` (or ``tricast preprocess``) wrote, without
         preprocessing again: its own field, labels and colours. ``field`` naming another kind
@@ -121,6 +126,7 @@ class Scene:
             editable,
             progress,
             cancel,
+            gpu_memory,
         )
         scene._described = f"the store {str(path)!r}"
         return scene

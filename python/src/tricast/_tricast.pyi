@@ -51,6 +51,7 @@ class Scene:
         cancel: Any,
         editable: bool = False,
         opacity: float | dict[int, float] | None = None,
+        gpu_memory: int | None = None,
     ) -> None: ...
     @staticmethod
     def open(
@@ -61,6 +62,7 @@ class Scene:
         editable: bool,
         progress: Callable[[str, int, int], object] | None,
         cancel: Any,
+        gpu_memory: int | None = None,
     ) -> Scene: ...
     def update_region(
         self, origin: list[int], size: list[int], inside: npt.NDArray[np.bool_]
