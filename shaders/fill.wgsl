@@ -129,7 +129,7 @@ fn coarse_interpolate(x: u32, y: u32) -> vec4<f32> {
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     Q = P;
-    if id.x >= Q.width || id.y >= Q.height {
+    if id.x >= Q.width || id.y >= Q.height || !in_tile(id.x, id.y) {
         return;
     }
     let i = id.x + Q.width * id.y;

@@ -731,3 +731,66 @@ fn a_live_edit_writes_only_its_bricks() {
         }
     }
 }
+
+/// A frame drawn in bands of rows (`RenderSettings::rows`, as `tricast.dask.render` draws it on
+/// its workers): each band, drawn with `ROWS_HALO` rows more on each side, is the whole frame's
+/// bit for bit, in every mode and with both normal methods, on both backends and through a
+/// brick pool; the rows not drawn are empty.
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn a_frame_drawn_in_bands_of_rows_is_the_whole_frame() {
+    use tricast::field::gpu_layout::BrickLayout;
+    use tricast::render::{background, ROWS_HALO};
+    let field = field_of("tests/data/analytic_torus_64.nii.gz", FieldKind::default());
+    let layout = BrickLayout::new(&field);
+    let mut whole = gpu(&field);
+    let mut ctx = context_with_binding_limit(None);
+    ctx.info.memory_budget = 160 << 10;
+    let mut pooled =
+        GpuRenderer::with_layout(std::sync::Arc::new(ctx), &field, &layout).expect("renderer");
+    assert!(pooled.pool().is_some());
+    let mut cpu = CpuRenderer::new(field.clone());
+    let (w, h) = (90, 84);
+    for mode in Mode::ALL {
+        for normals in [NormalMethod::Gradient, NormalMethod::Image] {
+            let mut s = framed(&field, w);
+            (s.height, s.mode, s.normals) = (h, mode, normals);
+            let renderers: [&mut dyn Renderer; 3] = [&mut whole, &mut pooled, &mut cpu];
+            for r in renderers {
+                let all = r.render(&s).expect("frame");
+                assert!(all.hit_count() > 500);
+                for (a, b) in [(0usize, 30usize), (30, 57), (57, h)] {
+                    let mut band = s.clone();
+                    band.rows = Some((a.saturating_sub(ROWS_HALO), b + ROWS_HALO));
+                    let part = r.render(&band).expect("band");
+                    let what = format!(
+                        "{} {} {} rows {a}..{b}",
+                        r.name(),
+                        mode.name(),
+                        normals.name()
+                    );
+                    for i in 0..w * h {
+                        let y = i / w;
+                        if (a..b).contains(&y) {
+                            assert_eq!(all.rgba[i], part.rgba[i], "{what}: pixel {i}");
+                            assert_eq!(all.normals[i], part.normals[i], "{what}: pixel {i}");
+                            assert_eq!(
+                                all.hits[i].map(|x| x.t),
+                                part.hits[i].map(|x| x.t),
+                                "{what}: pixel {i}"
+                            );
+                        } else if !(a.saturating_sub(ROWS_HALO)..b + ROWS_HALO).contains(&y) {
+                            assert!(part.hits[i].is_none(), "{what}: pixel {i} not drawn");
+                            assert_eq!(part.rgba[i], background(&s.shading), "{what}: pixel {i}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(whole.ctx.validation_errors(), 0);
+    assert_eq!(pooled.ctx.validation_errors(), 0);
+}

@@ -168,6 +168,7 @@ fn _tricast(m: &Bound<'_, PyModule>) -> PyResult<()> {
         tricast::analysis::MIN_COLOUR_AGREEMENT,
     )?;
     m.add("COMPARE_THRESHOLDS", thresholds)?;
+    m.add("ROWS_HALO", tricast::render::ROWS_HALO)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -184,7 +184,7 @@ impl PyScene {
     /// One frame as a dict of arrays: rgba (H, W, 4) uint8 and, with `gbuffer`, hit (H, W) bool,
     /// position and normal (H, W, 3) float64 (world; zero where nothing was hit), label (H, W)
     /// int64.
-    #[pyo3(signature = (width, height, eye, target, up, fov, mode, normals, filter, light, color, background, gbuffer, clip=Vec::new()))]
+    #[pyo3(signature = (width, height, eye, target, up, fov, mode, normals, filter, light, color, background, gbuffer, clip=Vec::new(), rows=None))]
     #[allow(clippy::too_many_arguments)]
     fn frame<'py>(
         &self,
@@ -203,6 +203,7 @@ impl PyScene {
         background: Option<[f64; 3]>,
         gbuffer: bool,
         clip: Vec<[f64; 4]>,
+        rows: Option<(usize, usize)>,
     ) -> PyResult<Bound<'py, PyDict>> {
         if clip.len() > MAX_CLIP_PLANES {
             return Err(value_error(format!(
@@ -225,6 +226,13 @@ impl PyScene {
             return Err(value_error(format!(
                 "image size {width}x{height} must be between 1x1 and 16384x16384"
             )));
+        }
+        if let Some((start, end)) = rows {
+            if start >= end || end > height {
+                return Err(value_error(format!(
+                    "rows {start}..{end}: need start < end <= the height {height}"
+                )));
+            }
         }
         let mode: Mode = choice(mode, "mode")?;
         let normals: NormalMethod = choice(normals, "normals")?;
@@ -266,6 +274,7 @@ impl PyScene {
             settings.filter = filter;
             settings.shading = shading;
             settings.clip = clip;
+            settings.rows = rows;
             scene
                 .render(&settings)
                 .map_err(|e| PyRuntimeError::new_err(format!("{e:#}")))

@@ -139,3 +139,24 @@ def test_render_many_renders_each_mask(client) -> None:
     images = tdask.render_many(masks, client=client, backend="cpu", size=SIZE, field="gray")
     for m, img in zip(masks, images):
         assert np.array_equal(img, tricast.render(m, backend="cpu", size=SIZE, field="gray"))
+
+
+@pytest.mark.parametrize("backend", ["cpu", "gpu"])
+def test_a_frame_drawn_in_bands_on_two_workers_is_the_single_process_frame(
+    tmp_path: Path, client, backend: str
+) -> None:
+    if backend == "gpu" and os.environ.get("TRICAST_SKIP_GPU") == "1":
+        pytest.skip("TRICAST_SKIP_GPU=1 is set")
+    store = tmp_path / "m.tricast"
+    tricast.preprocess(mask(), store, field="gray")
+    one = tricast.Scene.open(store, backend=backend)
+    for mode, normals in (
+        ("full", "gradient"),
+        ("hit-interp-edges", "image"),
+        ("coarse3", "image"),
+    ):
+        view = {"size": (64, 61), "mode": mode, "normals": normals}
+        a = one.render(**view)
+        assert (a[..., :3] != a[0, 0, :3]).any(axis=-1).sum() > 500
+        b = tdask.render(store, client=client, backend=backend, bands=5, **view)
+        assert np.array_equal(a, b), (mode, normals)

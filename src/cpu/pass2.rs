@@ -87,12 +87,19 @@ pub(super) fn render_frame(
         }
     };
 
+    // Only the rows the settings draw (the rest stay empty: no hit, the background).
+    let [_, y0, _, y1] = s.drawn_rect();
+    let drawn = |y: usize| (y0..y1).contains(&y);
+
     // Pass 1: the pixels the mode casts, rows in parallel, left to right for coherence.
     let rows: Vec<(Vec<Px>, RenderStats)> = (0..h)
         .into_par_iter()
         .map(|y| {
             let mut stats = RenderStats::default();
             let mut row = vec![Px::NotCast; w];
+            if !drawn(y) {
+                return (row, stats);
+            }
             let mut hint = None;
             for (x, px) in row.iter_mut().enumerate() {
                 if cast_first(s.mode, x, y, w, h) {
@@ -132,7 +139,7 @@ pub(super) fn render_frame(
             .map(|i| {
                 let mut st = RenderStats::default();
                 let (x, y) = (i % w, i / w);
-                if px[i] != Px::NotCast {
+                if px[i] != Px::NotCast || !drawn(y) {
                     return (hits[i], st);
                 }
                 let interp = match s.mode {

@@ -158,7 +158,7 @@ impl BrickPool {
         (4 * (BRICK_WORDS + BRICK_BITS_WORDS + label_words)) as u64
     }
 
-    /// The tiles of `s`'s image, each needing at most the pool's capacity of bricks.
+    /// The tiles of `s`'s image (the rows it draws), each needing at most the pool's capacity of bricks.
     pub(super) fn plan(&self, s: &RenderSettings) -> Result<Vec<Tile>> {
         let bd = self.brick_dims;
         let rects: Vec<Option<[usize; 4]>> = self
@@ -179,7 +179,7 @@ impl BrickPool {
                 screen_rect(&corners, s)
             })
             .collect();
-        plan_tiles(&rects, s.width, s.height, self.capacity).map_err(|t| {
+        plan_tiles(&rects, s.drawn_rect(), self.capacity).map_err(|t| {
             anyhow::anyhow!(
                 "the bricks seen through {}×{} pixels ({} of them, {:.1} MiB) exceed the GPU memory budget of {:.1} MiB for bricks ({} of them): raise --gpu-memory",
                 t.rect[2] - t.rect[0],

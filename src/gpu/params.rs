@@ -117,7 +117,7 @@ impl Params {
             label_bits: 0,
             clip_index,
             clip_world,
-            tile: [0, 0, s.width as u32, s.height as u32],
+            tile: s.drawn_rect().map(|v| v as u32),
         }
     }
 }

@@ -58,21 +58,20 @@ pub(super) struct Tile {
     pub(super) bricks: Vec<u32>,
 }
 
-/// The tiles of a `width`×`height` image, each needing at most `capacity` of the bricks whose
-/// screen rectangles are `rects` (`None`: out of view): the image whole when it fits, else cut
-/// in halves across its longer side, again and again. `Err` with the smallest tile that does not
+/// The tiles of the image rectangle `root` (x0, y0, x1, y1, exclusive), each needing at most
+/// `capacity` of the bricks whose screen rectangles are `rects` (`None`: out of view): the
+/// rectangle whole when it fits, else cut in halves across its longer side, again and again. `Err` with the smallest tile that does not
 /// fit and its brick count when a tile of [`MIN_TILE`] pixels still needs more.
 pub(super) fn plan_tiles(
     rects: &[Option<[usize; 4]>],
-    width: usize,
-    height: usize,
+    root: [usize; 4],
     capacity: usize,
 ) -> Result<Vec<Tile>, Tile> {
     let all: Vec<u32> = (0..rects.len() as u32)
         .filter(|&b| rects[b as usize].is_some())
         .collect();
     let mut tiles = Vec::new();
-    split(rects, [0, 0, width, height], all, capacity, &mut tiles)?;
+    split(rects, root, all, capacity, &mut tiles)?;
     Ok(tiles)
 }
 
@@ -140,7 +139,7 @@ mod tests {
             })
             .chain([None])
             .collect();
-        let whole = plan_tiles(&rects, 100, 100, 100).unwrap();
+        let whole = plan_tiles(&rects, [0, 0, 100, 100], 100).unwrap();
         assert_eq!(whole.len(), 1);
         assert_eq!(whole[0].rect, [0, 0, 100, 100]);
         assert_eq!(
@@ -148,7 +147,7 @@ mod tests {
             100,
             "the brick out of view is not needed"
         );
-        let tiles = plan_tiles(&rects, 100, 100, 12).unwrap();
+        let tiles = plan_tiles(&rects, [0, 0, 100, 100], 12).unwrap();
         assert!(tiles.len() > 8, "{}", tiles.len());
         let mut covered = vec![0u8; 100 * 100];
         for t in &tiles {
@@ -167,7 +166,7 @@ mod tests {
         assert!(covered.iter().all(|&c| c == 1));
         // Nine bricks over one pixel square: no tile of MIN_TILE pixels holds them in 8.
         let piled = vec![Some([40, 40, 41, 41]); 9];
-        let err = plan_tiles(&piled, 100, 100, 8).unwrap_err();
+        let err = plan_tiles(&piled, [0, 0, 100, 100], 8).unwrap_err();
         assert_eq!(err.bricks.len(), 9);
         assert!(err.rect[2] - err.rect[0] <= MIN_TILE && err.rect[3] - err.rect[1] <= MIN_TILE);
     }

@@ -108,7 +108,18 @@ pub struct RenderSettings {
     /// Clipping planes (at most [`MAX_CLIP_PLANES`]): what they remove is not drawn, and where
     /// they cut the inside the cut face is (a cap).
     pub clip: Vec<ClipPlane>,
+    /// Draw only the image rows `start..end` (`None`: all); the other pixels are left empty
+    /// (no hit, the background colour). A pixel of those rows is the whole frame's, except
+    /// within [`ROWS_HALO`] rows of their ends, where the interpolating modes and image-space
+    /// normals read neighbours that were not drawn: a frame drawn in bands of rows (one per
+    /// worker: `tricast.dask.render`) draws each band with that halo and keeps the band.
+    pub rows: Option<(usize, usize)>,
 }
+
+/// Rows beyond a band that a frame drawn in bands draws and drops (see
+/// [`RenderSettings::rows`]): the coarse mode's fill reads cast pixels up to 3 rows away, the
+/// edge test and image normals 1–2 more.
+pub const ROWS_HALO: usize = 8;
 
 impl RenderSettings {
     pub fn new(width: usize, height: usize, camera: Camera) -> Self {
@@ -122,7 +133,16 @@ impl RenderSettings {
             shading: Shading::default(),
             step_size: 0.05,
             clip: Vec::new(),
+            rows: None,
         }
+    }
+
+    /// The pixels (x0, y0, x1, y1, exclusive) to draw: [`RenderSettings::rows`] of the image,
+    /// clamped to it, or the whole image.
+    pub fn drawn_rect(&self) -> [usize; 4] {
+        let (y0, y1) = self.rows.unwrap_or((0, self.height));
+        let y1 = y1.min(self.height);
+        [0, y0.min(y1), self.width, y1]
     }
 }
 

@@ -26,7 +26,7 @@ import numpy.typing as npt
 
 from . import _tricast
 from ._scene import Scene, _colour_arg, _label_arg
-from ._tricast import COMPARE_THRESHOLDS, CancelledError, __version__
+from ._tricast import COMPARE_THRESHOLDS, ROWS_HALO, CancelledError, __version__
 from ._volume import Colors, Progress, Vec3, Volume, _volume, load
 
 if TYPE_CHECKING:
@@ -34,6 +34,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "COMPARE_THRESHOLDS",
+    "ROWS_HALO",
     "CancelledError",
     "Colors",
     "Progress",

@@ -226,6 +226,7 @@ class Scene:
         background: Sequence[float] | None,
         gbuffer: bool,
         clip: Sequence[Sequence[float]] | None = None,
+        rows: tuple[int, int] | None = None,
     ) -> dict[str, npt.NDArray[Any]]:
         w, h = (int(v) for v in size)
         planes: list[list[float]] = []
@@ -258,6 +259,7 @@ class Scene:
             v3(background),
             gbuffer,
             planes,
+            None if rows is None else (int(rows[0]), int(rows[1])),
         )
 
     def render(
@@ -275,6 +277,7 @@ class Scene:
         background: Sequence[float] | None = None,
         colors: Mapping[int, Sequence[float]] | None = None,
         clip: Sequence[Sequence[float]] | None = None,
+        rows: tuple[int, int] | None = None,
     ) -> npt.NDArray[np.uint8]:
         """One frame as an ``(height, width, 4)`` uint8 RGBA array, row 0 at the top.
 
@@ -288,11 +291,28 @@ class Scene:
         ``clip`` holds up to six planes ``(nx, ny, nz, d)`` (world) each keeping
         ``nx*x + ny*y + nz*z <= d``; where one cuts the inside, the cut face is drawn flat,
         coloured by the label there (as the CLI's ``--clip``). The field is never uploaded again.
+        ``rows=(start, end)`` draws only those rows (the rest is background): each is the whole
+        frame's except within ``ROWS_HALO`` rows of the ends, where the interpolating modes and
+        image normals read neighbours that were not drawn (:func:`tricast.dask.render` draws a
+        frame in bands so, one per task).
         """
         if colors is not None:
             self.set_colors(colors)
         rgba: npt.NDArray[np.uint8] = self._frame(
-            size, eye, target, up, fov, mode, normals, filter, light, color, background, False, clip
+            size,
+            eye,
+            target,
+            up,
+            fov,
+            mode,
+            normals,
+            filter,
+            light,
+            color,
+            background,
+            False,
+            clip,
+            rows,
         )["rgba"]
         return rgba
 

@@ -9,6 +9,7 @@ import numpy.typing as npt
 
 __version__: str
 COMPARE_THRESHOLDS: dict[str, float]
+ROWS_HALO: int
 
 class CancelledError(Exception): ...
 
@@ -88,6 +89,7 @@ class Scene:
         background: list[float] | None,
         gbuffer: bool,
         clip: list[list[float]] = ...,
+        rows: tuple[int, int] | None = None,
     ) -> dict[str, npt.NDArray[Any]]: ...
     def set_colors(self, colors: list[tuple[int, tuple[float, float, float]]]) -> None: ...
     @property

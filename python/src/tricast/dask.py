@@ -12,7 +12,10 @@ cluster works unchanged: pass its ``Client`` — dask-jobqueue's ``SLURMCluster`
 ``KubeCluster``, a ``dask scheduler`` started by hand. A worker that dies mid-run has its chunks
 recomputed by Dask elsewhere; the store is the same.
 
-:func:`render_many` renders many masks (paths or arrays), one task per mask.
+:func:`render_many` renders many masks (paths or arrays), one task per mask. :func:`render` draws
+one frame of a store on several workers, a band of rows each: each worker holds only the bricks
+that its band sees on its device (through a brick pool, ``gpu_memory=``, when they are more than
+it has), and the frame is the one a single process draws, bit for bit.
 """
 
 from __future__ import annotations
@@ -165,6 +168,80 @@ def render_many(
     try:
         futures = [client.submit(_render_one, it, render_kw, pure=False) for it in listed]
         return [f.result() for f in futures]
+    finally:
+        if own:
+            cluster = client.cluster
+            client.close()
+            cluster.close()
+
+
+# Per worker process: the scenes its bands were drawn from, by what opened them.
+_SCENES: dict[tuple[str, str, str | None, int | None, str | None], Any] = {}
+
+
+def _render_band(
+    path: str,
+    opened: dict[str, Any],
+    rows: tuple[int, int],
+    view: dict[str, Any],
+) -> npt.NDArray[np.uint8]:
+    """Rows ``rows`` of the frame, drawn with a halo of ``ROWS_HALO`` rows (runs on a worker)."""
+    from . import ROWS_HALO, Scene
+
+    key = (path, opened["backend"], opened["device"], opened["gpu_memory"], opened["field"])
+    scene = _SCENES.get(key)
+    if scene is None:
+        scene = Scene.open(path, **opened)
+        _SCENES[key] = scene
+    height = int(view["size"][1])
+    start, end = rows
+    drawn = (max(0, start - ROWS_HALO), min(height, end + ROWS_HALO))
+    image: npt.NDArray[np.uint8] = scene.render(rows=drawn, **view)
+    return image[start:end]
+
+
+def render(
+    path: str | PathLike[str],
+    client: Any = None,
+    workers: int = 2,
+    bands: int | None = None,
+    backend: str = "gpu",
+    device: int | str | None = None,
+    gpu_memory: int | None = None,
+    field: str | None = None,
+    **view: Any,
+) -> npt.NDArray[np.uint8]:
+    """One frame of the store at ``path`` (:func:`preprocess`, ``tricast preprocess``) drawn on
+    the cluster (``client``, or a ``LocalCluster`` of ``workers`` processes) in ``bands`` bands of
+    rows (default: two per worker), one task each; ``view`` holds :meth:`Scene.render`'s
+    arguments (``size``, ``eye``, ``mode``, ...). Each worker opens the store once and keeps it for
+    later frames; on the GPU its device holds only the bricks its bands see (``gpu_memory``: the
+    MiB they may take there before they stream through a pool). Each band is drawn with
+    ``ROWS_HALO`` rows more on each side, so the frame equals :meth:`Scene.render` of one process,
+    bit for bit; bands are sort-first (by screen), so no depth composite is needed and every
+    mode, translucent label and clipping plane draws as on one device. Every worker must be able
+    to read the store (a shared file system)."""
+    size = view.get("size", (640, 480))
+    width, height = int(size[0]), int(size[1])
+    if width < 1 or height < 1:
+        raise ValueError(f"image size {width}x{height} must be at least 1x1")
+    view["size"] = (width, height)
+    own = client is None
+    if own:
+        client = _local_client(workers)
+    try:
+        if bands is None:
+            bands = 2 * max(1, len(client.scheduler_info().get("workers", {})) or workers)
+        bands = max(1, min(int(bands), height))
+        edges = [round(k * height / bands) for k in range(bands + 1)]
+        opened = {"backend": backend, "device": device, "gpu_memory": gpu_memory, "field": field}
+        futures = [
+            client.submit(
+                _render_band, str(path), opened, (edges[k], edges[k + 1]), view, pure=False
+            )
+            for k in range(bands)
+        ]
+        return np.concatenate([f.result() for f in futures], axis=0)
     finally:
         if own:
             cluster = client.cluster

@@ -70,7 +70,14 @@ impl GpuRenderer {
                 st | vk::BufferUsageFlags::TRANSFER_DST,
                 MemoryLocation::GpuOnly,
             )?,
-            points: Buffer::new(ctx, "points", 16 * n, st, MemoryLocation::GpuToCpu)?,
+            // Cleared by a transfer when the frame draws only some rows.
+            points: Buffer::new(
+                ctx,
+                "points",
+                16 * n,
+                st | vk::BufferUsageFlags::TRANSFER_DST,
+                MemoryLocation::GpuToCpu,
+            )?,
             normals: Buffer::new(ctx, "normals", 16 * n, st, MemoryLocation::GpuToCpu)?,
             rgba: Buffer::new(
                 ctx,

@@ -155,13 +155,16 @@ fn cast_groups_over(mode: Mode, rect: [usize; 4], w: usize, h: usize) -> [u32; 4
 
 /// Record `dispatch` once (`None`: no pool, the whole image), or once per tile, each tile's
 /// bricks made resident and its rectangle written into the parameters first; the tiles in
-/// reverse when `reverse` (the last tile's bricks are then still in the pool).
+/// reverse when `reverse` (the last tile's bricks are then still in the pool). Then the
+/// parameters' tile is `root` again (the drawn rows), for the passes that follow.
+#[allow(clippy::too_many_arguments)]
 fn dispatch_tiles(
     dev: &ash::Device,
     cb: vk::CommandBuffer,
     field: &mut FieldBuffers,
     params: vk::Buffer,
     tiles: &[Tile],
+    root: [u32; 4],
     reverse: bool,
     dispatch: impl Fn(Option<&Tile>),
 ) {
@@ -183,6 +186,10 @@ fn dispatch_tiles(
         memory_barrier(dev, cb, write, read, transfer, compute);
         dispatch(Some(tile));
     }
+    memory_barrier(dev, cb, read, write, compute, transfer);
+    // SAFETY: as above.
+    unsafe { dev.cmd_update_buffer(cb, params, TILE_OFFSET, bytemuck::bytes_of(&root)) };
+    memory_barrier(dev, cb, write, read, transfer, compute);
 }
 
 impl GpuRenderer {
@@ -385,14 +392,9 @@ impl GpuRenderer {
         Ok(pipeline)
     }
 
-    fn record(
-        &mut self,
-        w: usize,
-        h: usize,
-        mode: Mode,
-        key: VariantKey,
-        tiles: &[Tile],
-    ) -> Result<()> {
+    fn record(&mut self, s: &RenderSettings, key: VariantKey, tiles: &[Tile]) -> Result<()> {
+        let (w, h, mode) = (s.width, s.height, s.mode);
+        let root = s.drawn_rect().map(|v| v as u32);
         let interpolates = !matches!(mode, Mode::Full | Mode::Step);
         let cast = self.pipeline(CAST, key)?;
         let shade = self.pipeline(SHADE, key)?;
@@ -428,6 +430,10 @@ impl GpuRenderer {
             dev.cmd_reset_query_pool(cb, self.query_pool, 0, QUERIES);
             dev.cmd_fill_buffer(cb, f.counters.raw, 0, vk::WHOLE_SIZE, 0);
             dev.cmd_fill_buffer(cb, f.hits.raw, 0, vk::WHOLE_SIZE, NOT_CAST_BITS);
+            if s.rows.is_some() {
+                // The rows not drawn read as misses to the neighbours of those drawn.
+                dev.cmd_fill_buffer(cb, f.points.raw, 0, vk::WHOLE_SIZE, 0);
+            }
             dev.cmd_update_buffer(
                 cb,
                 f.recast_groups.raw,
@@ -462,13 +468,22 @@ impl GpuRenderer {
             end_of_pass(0);
             let groups = cast_groups(mode, w, h);
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, cast);
-            dispatch_tiles(dev, cb, field, params, tiles, false, |tile| match tile {
-                None => dev.cmd_dispatch(cb, groups.0, groups.1, 1),
-                Some(t) => {
-                    let [x0, y0, x1, y1] = cast_groups_over(mode, t.rect, w, h);
-                    dev.cmd_dispatch_base(cb, x0, y0, 0, x1 - x0, y1 - y0, 1);
-                }
-            });
+            dispatch_tiles(
+                dev,
+                cb,
+                field,
+                params,
+                tiles,
+                root,
+                false,
+                |tile| match tile {
+                    None => dev.cmd_dispatch(cb, groups.0, groups.1, 1),
+                    Some(t) => {
+                        let [x0, y0, x1, y1] = cast_groups_over(mode, t.rect, w, h);
+                        dev.cmd_dispatch_base(cb, x0, y0, 0, x1 - x0, y1 - y0, 1);
+                    }
+                },
+            );
             end_of_pass(1);
             if interpolates {
                 barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
@@ -485,7 +500,7 @@ impl GpuRenderer {
                 );
                 dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, recast);
                 // Every tile runs the whole queue; its pixels outside the tile return at once.
-                dispatch_tiles(dev, cb, field, params, tiles, true, |_| {
+                dispatch_tiles(dev, cb, field, params, tiles, root, true, |_| {
                     dev.cmd_dispatch_indirect(cb, f.recast_groups.raw, 0)
                 });
             }
@@ -499,6 +514,7 @@ impl GpuRenderer {
                 field,
                 params,
                 tiles,
+                root,
                 !interpolates,
                 |tile| match tile {
                     None => dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1),
@@ -558,7 +574,7 @@ impl GpuRenderer {
         };
         let copied = |r: &Self| r.field.pool.as_ref().map_or(0, |p| p.copied);
         let before = copied(self);
-        self.record(w, h, s.mode, key, &tiles)?;
+        self.record(s, key, &tiles)?;
         self.pooled_frame = (tiles.len() as u64, copied(self) - before);
         let cbs = [self.command_buffer];
         // SAFETY: the command buffer is fully recorded; the fence is unsignalled (reset by
@@ -668,7 +684,7 @@ impl GpuRenderer {
             .iter()
             .map(|n| DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
             .collect();
-        Ok(Frame {
+        let mut frame = Frame {
             width: w,
             height: h,
             hits,
@@ -677,7 +693,21 @@ impl GpuRenderer {
             labels,
             stats: report.stats,
             timings: report.pass_ms,
-        })
+        };
+        if s.rows.is_some() {
+            // The passes leave the rows they do not draw as they were: empty them.
+            let [_, y0, _, y1] = s.drawn_rect();
+            let empty = crate::render::background(&s.shading);
+            for i in (0..w * h).filter(|i| !(y0..y1).contains(&(i / w))) {
+                frame.hits[i] = None;
+                frame.normals[i] = DVec3::ZERO;
+                frame.rgba[i] = empty;
+                if let Some(l) = frame.labels.get_mut(i) {
+                    *l = 0;
+                }
+            }
+        }
+        Ok(frame)
     }
 
     /// The time of each pass the last frame ran, in milliseconds (passes 3–4 only with
