@@ -306,33 +306,41 @@ fn bricks_beyond_the_memory_budget_draw_the_same_frames() {
             "{bytes} {slots}"
         );
         for mode in Mode::ALL {
-            for (filter, normals, clip) in [
-                (Filter::Tricubic, NormalMethod::Gradient, false),
-                (Filter::Trilinear, NormalMethod::Image, false),
-                (Filter::Tricubic, NormalMethod::Gradient, true),
+            // (filter, normals, a clipping plane through the middle, the eye in the middle)
+            for (filter, normals, clip, within) in [
+                (Filter::Tricubic, NormalMethod::Gradient, false, false),
+                (Filter::Trilinear, NormalMethod::Image, false, false),
+                (Filter::Tricubic, NormalMethod::Gradient, true, false),
+                (Filter::Tricubic, NormalMethod::Gradient, false, true),
             ] {
                 let mut s = framed(field, 96);
                 (s.mode, s.filter, s.normals) = (mode, filter, normals);
+                let (lo, hi) = field.inside_bounds_world().expect("inside");
+                let c = (lo + hi) * 0.5;
                 if clip {
-                    let (lo, hi) = field.inside_bounds_world().expect("inside");
-                    let c = (lo + hi) * 0.5;
                     s.clip =
                         vec![tricast::render::ClipPlane::new(glam::DVec3::X, c.x).expect("plane")];
+                }
+                if within {
+                    // Bricks around and behind the eye: the tiles see only their front parts.
+                    s.camera.eye = c;
+                    s.camera.target = c + (hi - lo) * glam::DVec3::new(0.1, 0.5, 0.05);
                 }
                 let (a, b) = (
                     whole.render(&s).expect("frame"),
                     pooled.render(&s).expect("frame"),
                 );
                 let what = format!(
-                    "{} {} {} clip {clip}",
+                    "{} {} {} clip {clip} eye within {within}",
                     mode.name(),
                     filter.name(),
                     normals.name()
                 );
                 assert!(a.hit_count() > 1000, "{what}");
                 assert_eq!(a.stats.pool_tiles, 0, "{what}");
+                // From within, the bricks in view may fit the pool in one tile.
                 assert!(
-                    b.stats.pool_tiles > 1 && b.stats.bricks_streamed > 0,
+                    b.stats.pool_tiles > usize::from(!within) as u64 && b.stats.bricks_streamed > 0,
                     "{what}: {:?}",
                     b.stats
                 );

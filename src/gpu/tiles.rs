@@ -11,9 +11,10 @@ use glam::DVec3;
 /// Tiles are cut no smaller than this many pixels a side.
 pub(super) const MIN_TILE: usize = 8;
 
-/// The pixels (x0, y0, x1, y1, exclusive) whose rays may meet the box of world `corners`, for
-/// `s`'s camera: the projected corners' bounds and a pixel more; the whole image when a corner
-/// is not in front of the eye; `None` when the box is out of view.
+/// The pixels (x0, y0, x1, y1, exclusive) whose rays may meet the box of world `corners` (the
+/// image of an axis-aligned box under an affine map, corner `c` at bit 1 = x, 2 = y, 4 = z), for
+/// `s`'s camera: the bounds of the projected part of the box in front of the eye, and a pixel
+/// more; the whole image when the eye is in the box; `None` when the box is out of view.
 pub(crate) fn screen_rect(corners: &[DVec3; 8], s: &RenderSettings) -> Option<[usize; 4]> {
     let (w, h) = (s.width, s.height);
     let cam = s.camera;
@@ -25,12 +26,31 @@ pub(crate) fn screen_rect(corners: &[DVec3; 8], s: &RenderSettings) -> Option<[u
     if in_front == 0 {
         return None;
     }
+    let mut points: Vec<DVec3> = corners.to_vec();
     if in_front < 8 {
-        return Some([0, 0, w, h]);
+        // Part of the box is behind the eye: keep the part at depth ≥ ε. What the rays see of
+        // the rest lies in the pixels' cone within ε·√(1 + K²) of the eye (K: the cone's slope
+        // at the image's corners), which the box does not reach when ε is half its distance
+        // from the eye over that.
+        let Some(distance) = distance_to_box(corners, cam.eye) else {
+            return Some([0, 0, w, h]);
+        };
+        let slope = tan * (aspect * aspect + 1.0).sqrt();
+        let eps = 0.5 * distance / (1.0 + slope * slope).sqrt();
+        points.retain(|&c| depth(c) >= eps);
+        for c in 0..8 {
+            for bit in [1, 2, 4] {
+                let (a, b) = (corners[c], corners[c | bit]);
+                let (da, db) = (depth(a), depth(b));
+                if c & bit == 0 && (da < eps) != (db < eps) {
+                    points.push(a + (b - a) * ((eps - da) / (db - da)));
+                }
+            }
+        }
     }
     let mut lo = DVec3::splat(f64::INFINITY);
     let mut hi = DVec3::splat(f64::NEG_INFINITY);
-    for &c in corners {
+    for &c in &points {
         let q = c - cam.eye;
         let depth = q.dot(fwd);
         let sx = q.dot(right) / (depth * tan * aspect);
@@ -48,6 +68,25 @@ pub(crate) fn screen_rect(corners: &[DVec3; 8], s: &RenderSettings) -> Option<[u
     let x1 = (hi.x.ceil() + 2.0).min(w as f64);
     let y1 = (hi.y.ceil() + 2.0).min(h as f64);
     (x0 < x1 && y0 < y1).then_some([x0 as usize, y0 as usize, x1 as usize, y1 as usize])
+}
+
+/// A lower bound of the distance from `p` to the box of `corners` (as for [`screen_rect`]):
+/// the distance in the box's own coordinates (its edges as the unit axes) times the smallest
+/// stretch of its edge map (at least one over the Frobenius norm of the inverse). `None` when
+/// `p` is in the box or the box is flat: then every pixel may see it.
+fn distance_to_box(corners: &[DVec3; 8], p: DVec3) -> Option<f64> {
+    let o = corners[0];
+    let edges = glam::DMat3::from_cols(corners[1] - o, corners[2] - o, corners[4] - o);
+    if edges.determinant().abs() < 1e-12 {
+        return None;
+    }
+    let inv = edges.inverse();
+    let local = inv * (p - o);
+    let gap = (local - local.clamp(DVec3::ZERO, DVec3::ONE)).length();
+    let frobenius =
+        (inv.x_axis.length_squared() + inv.y_axis.length_squared() + inv.z_axis.length_squared())
+            .sqrt();
+    (gap > 0.0).then_some(gap / frobenius)
 }
 
 /// A rectangle of the image (x0, y0, x1, y1, exclusive) and the bricks (indices into the list
@@ -201,6 +240,25 @@ mod tests {
                 assert!(
                     !hits || inside,
                     "pixel {x},{y} sees the box outside {x0},{y0}..{x1},{y1}"
+                );
+            }
+        }
+        // Beside the eye, partly behind it: only the pixels its front part projects onto.
+        let beside = unit.map(|c| c * DVec3::new(2.0, 20.0, 2.0) + DVec3::new(-4.0, -50.0, -2.0));
+        let [bx0, by0, bx1, by1] = screen_rect(&beside, &s).unwrap();
+        assert!(
+            bx1 - bx0 < 100 || by1 - by0 < 80,
+            "{bx0},{by0}..{bx1},{by1}"
+        );
+        let (lo, hi) = (DVec3::new(-6.0, -70.0, -4.0), DVec3::new(-2.0, -30.0, 0.0));
+        for y in 0..80 {
+            for x in 0..100 {
+                let d = s.camera.ray_dir(&basis, x as f64, y as f64, 100, 80);
+                let hits = crate::cpu::traverse::clip_to_box(s.camera.eye, d, lo, hi).is_some();
+                let inside = (bx0..bx1).contains(&x) && (by0..by1).contains(&y);
+                assert!(
+                    !hits || inside,
+                    "pixel {x},{y} sees the box beside the eye outside"
                 );
             }
         }
