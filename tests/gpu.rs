@@ -300,10 +300,10 @@ fn bricks_beyond_the_memory_budget_draw_the_same_frames() {
         };
         let (mut whole, mut pooled) = (renderer(None), renderer(Some(budget)));
         assert_eq!(whole.pool(), None);
-        let (bytes, slots) = pooled.pool().expect("a pool");
+        let pool = pooled.pool().expect("a pool");
         assert!(
-            bytes as u64 <= budget && slots < layout.slots() / 2,
-            "{bytes} {slots}"
+            pool.bytes as u64 <= budget && pool.slots < layout.slots() / 2,
+            "{pool:?}"
         );
         for mode in Mode::ALL {
             // (filter, normals, a clipping plane through the middle, the eye in the middle)
@@ -407,8 +407,8 @@ fn bricks_beyond_one_binding_draw_the_same_frames() {
         renderer(Some(slots.div_ceil(6) * slot_bytes)),
     );
     assert_eq!(parts.pool(), None);
-    let (_, pool_slots) = beyond.pool().expect("a pool");
-    assert_eq!(pool_slots as u64, 4 * slots.div_ceil(6));
+    let pool = beyond.pool().expect("a pool");
+    assert_eq!(pool.slots as u64, 4 * slots.div_ceil(6));
     for mode in Mode::ALL {
         for (filter, normals) in [
             (Filter::Tricubic, NormalMethod::Gradient),

@@ -80,9 +80,10 @@ fn report_device(scene: &Scene) {
             String::new()
         };
         let pool = match d.pool {
-            Some((bytes, slots)) => format!(
-                ", streamed through a pool of {:.1} MiB ({slots} bricks; --gpu-memory)",
-                bytes as f64 / 1048576.0
+            Some(p) => format!(
+                ", streamed through a pool of {:.1} MiB ({} bricks; --gpu-memory)",
+                p.bytes as f64 / 1048576.0,
+                p.slots
             ),
             None => String::new(),
         };

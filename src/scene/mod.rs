@@ -164,7 +164,7 @@ pub struct DeviceSummary {
     pub layer_bytes: usize,
     /// The brick pool's bytes and slots, when the bricks exceed the device memory budget and
     /// are streamed through it.
-    pub pool: Option<(usize, usize)>,
+    pub pool: Option<crate::gpu::PoolSize>,
 }
 
 /// A preprocessed field in a renderer, with the world bounds of the mask it came from.

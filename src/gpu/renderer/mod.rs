@@ -89,8 +89,23 @@ pub struct GpuRenderer {
     /// it uploaded the field whole (a new label value, a layout that outgrew the buffers, no
     /// kept layout).
     pub last_edit_bricks: Option<usize>,
-    /// Tiles and bricks copied of the last recorded frame, when the bricks go through a pool.
-    pooled_frame: (u64, u64),
+    /// The last recorded frame's tiles and bricks copied, when the bricks go through a pool.
+    pooled_frame: PooledFrame,
+}
+
+/// What a frame drawn through the brick pool did.
+#[derive(Debug, Clone, Copy, Default)]
+struct PooledFrame {
+    tiles: u64,
+    bricks_streamed: u64,
+}
+
+/// The brick pool on the device, when the bricks exceed the memory budget or the bindings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PoolSize {
+    pub bytes: usize,
+    /// Bricks it holds at once.
+    pub slots: usize,
 }
 
 /// Record a global memory barrier into `cb` (in the recording state).
@@ -298,7 +313,7 @@ impl GpuRenderer {
                 spare,
                 edit_layout: None,
                 last_edit_bricks: None,
-                pooled_frame: (0, 0),
+                pooled_frame: PooledFrame::default(),
                 params_buffer,
                 frame: None,
                 set_layout,
@@ -343,8 +358,11 @@ impl GpuRenderer {
 
     /// Bytes of the brick pool on the device, and its slots, when the bricks exceed the memory
     /// budget (or the bindings) and are streamed through it.
-    pub fn pool(&self) -> Option<(usize, usize)> {
-        self.field.pool.as_ref().map(|p| (p.bytes(), p.capacity))
+    pub fn pool(&self) -> Option<PoolSize> {
+        self.field.pool.as_ref().map(|p| PoolSize {
+            bytes: p.bytes(),
+            slots: p.capacity,
+        })
     }
 
     /// How many translucent labels the renderer draws.
@@ -575,7 +593,10 @@ impl GpuRenderer {
         let copied = |r: &Self| r.field.pool.as_ref().map_or(0, |p| p.copied);
         let before = copied(self);
         self.record(s, key, &tiles)?;
-        self.pooled_frame = (tiles.len() as u64, copied(self) - before);
+        self.pooled_frame = PooledFrame {
+            tiles: tiles.len() as u64,
+            bricks_streamed: copied(self) - before,
+        };
         let cbs = [self.command_buffer];
         // SAFETY: the command buffer is fully recorded; the fence is unsignalled (reset by
         // `finish` or never used).
@@ -623,8 +644,8 @@ impl GpuRenderer {
             rays_cast: counters[COUNTER_RAYS] as u64,
             evaluations: counters[COUNTER_EVALUATIONS] as u64,
             candidate_cells: counters[COUNTER_CANDIDATES] as u64,
-            pool_tiles: self.pooled_frame.0,
-            bricks_streamed: self.pooled_frame.1,
+            pool_tiles: self.pooled_frame.tiles,
+            bricks_streamed: self.pooled_frame.bricks_streamed,
         };
         let mut pass_ms = Vec::new();
         if let Some(ms) = self.pass_times() {
