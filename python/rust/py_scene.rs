@@ -352,6 +352,17 @@ impl PyScene {
         Ok(self.lock()?.name())
     }
 
+    /// MiB of the device's brick pool when the bricks go through one, else None.
+    #[getter]
+    fn pool_mib(&self) -> PyResult<Option<f64>> {
+        let scene = self.lock()?;
+        Ok(scene
+            .device
+            .as_ref()
+            .and_then(|d| d.pool)
+            .map(|p| p.bytes as f64 / 1048576.0))
+    }
+
     /// World bounds (min, max) of the centres of the voxels inside the mask.
     #[getter]
     fn bounds(&self) -> PyResult<(Xyz, Xyz)> {

@@ -406,6 +406,8 @@ def test_bricks_beyond_the_gpu_memory_budget_draw_the_same_frames(gpu: None) -> 
     vol = tricast.load(BUNNY)
     whole = tricast.Scene(vol, **kw)
     pooled = tricast.Scene(vol, gpu_memory=4, **kw)
+    assert whole.pool_mib is None
+    assert pooled.pool_mib is not None and 3.0 < pooled.pool_mib <= 4.0
     view = {"size": (96, 80)}
     for mode in ("full", "hit-interp"):
         a, b = whole.gbuffer(mode=mode, **view), pooled.gbuffer(mode=mode, **view)

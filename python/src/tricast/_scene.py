@@ -202,6 +202,12 @@ class Scene:
         return self._inner.renderer
 
     @property
+    def pool_mib(self) -> float | None:
+        """MiB of the device's brick pool when the bricks exceed ``gpu_memory`` and stream
+        through one, tile by tile; ``None`` when they are all on the device (or on the CPU)."""
+        return self._inner.pool_mib
+
+    @property
     def field(self) -> str:
         """``"smooth"``, ``"gray"`` or ``"binary"``."""
         return self._inner.field
