@@ -3,7 +3,7 @@
 use super::buffer::Buffer;
 use super::context::{GpuContext, GpuOptions};
 use super::field_buffers::FieldBuffers;
-use super::params::{Params, TILE_OFFSET};
+use super::params::Params;
 use super::shaders::{
     binding_of, variant_index, VariantKey, BINDING_NAMES, BLEND, CAST, COUNTERS,
     COUNTER_CANDIDATES, COUNTER_EVALUATIONS, COUNTER_RAYS, FILL, LAYER, MAX_BRICK_PARTS, RECAST,
@@ -27,10 +27,14 @@ use std::time::Instant;
 mod field_updates;
 mod frame_buffers;
 mod layers;
+mod readback;
+mod tiled;
 use frame_buffers::FrameBuffers;
 use layers::GpuLayers;
 #[cfg(test)]
 pub(crate) use layers::LAYER_ENTRY_WORDS;
+pub use tiled::PoolSize;
+use tiled::{cast_groups_over, dispatch_groups, dispatch_tiles, pixel_groups_over, PooledFrame};
 
 const BINDINGS: u32 = BINDING_NAMES.len() as u32;
 /// Timestamps: before pass 1 and after each of the passes 1, 2a, 2b, 2c and 3–4 (passes 3
@@ -93,21 +97,6 @@ pub struct GpuRenderer {
     pooled_frame: PooledFrame,
 }
 
-/// What a frame drawn through the brick pool did.
-#[derive(Debug, Clone, Copy, Default)]
-struct PooledFrame {
-    tiles: u64,
-    bricks_streamed: u64,
-}
-
-/// The brick pool on the device, when the bricks exceed the memory budget or the bindings.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct PoolSize {
-    pub bytes: usize,
-    /// Bricks it holds at once.
-    pub slots: usize,
-}
-
 /// Record a global memory barrier into `cb` (in the recording state).
 fn memory_barrier(
     dev: &ash::Device,
@@ -132,79 +121,6 @@ fn memory_barrier(
             &[],
         )
     };
-}
-
-/// Workgroups of pass 1 for a mode: only the pixels it casts.
-fn cast_groups(mode: Mode, w: usize, h: usize) -> (u32, u32) {
-    let (gw, gh) = match mode {
-        Mode::Step | Mode::Full => (w, h),
-        Mode::HitInterp | Mode::HitInterpEdges => (w.div_ceil(2), h),
-        Mode::Coarse3 => (w.div_ceil(3), h.div_ceil(3)),
-    };
-    (gw.div_ceil(8) as u32, gh.div_ceil(8) as u32)
-}
-
-/// The workgroups (x0, y0, x1, y1, exclusive) of pass 1's grid for a mode whose pixels lie in
-/// `rect` (and a few more: the passes skip pixels outside their tile).
-fn cast_groups_over(mode: Mode, rect: [usize; 4], w: usize, h: usize) -> [u32; 4] {
-    let [x0, y0, x1, y1] = rect;
-    let (gx0, gx1, gy0, gy1) = match mode {
-        Mode::Step | Mode::Full => (x0, x1, y0, y1),
-        Mode::HitInterp | Mode::HitInterpEdges => (x0 / 2, x1.div_ceil(2), y0, y1),
-        // A block's centre is 3b + 1, or the last pixel.
-        Mode::Coarse3 => (
-            (x0 / 3).saturating_sub(1),
-            x1 / 3 + 2,
-            (y0 / 3).saturating_sub(1),
-            y1 / 3 + 2,
-        ),
-    };
-    let all = cast_groups(mode, w, h);
-    [
-        (gx0 / 8) as u32,
-        (gy0 / 8) as u32,
-        (gx1.div_ceil(8) as u32).min(all.0),
-        (gy1.div_ceil(8) as u32).min(all.1),
-    ]
-}
-
-/// Record `dispatch` once (`None`: no pool, the whole image), or once per tile, each tile's
-/// bricks made resident and its rectangle written into the parameters first; the tiles in
-/// reverse when `reverse` (the last tile's bricks are then still in the pool). Then the
-/// parameters' tile is `root` again (the drawn rows), for the passes that follow.
-#[allow(clippy::too_many_arguments)]
-fn dispatch_tiles(
-    dev: &ash::Device,
-    cb: vk::CommandBuffer,
-    field: &mut FieldBuffers,
-    params: vk::Buffer,
-    tiles: &[Tile],
-    root: [u32; 4],
-    reverse: bool,
-    dispatch: impl Fn(Option<&Tile>),
-) {
-    if tiles.is_empty() {
-        dispatch(None);
-        return;
-    }
-    let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
-    let transfer = vk::PipelineStageFlags::TRANSFER;
-    let read = vk::AccessFlags::SHADER_READ;
-    let write = vk::AccessFlags::TRANSFER_WRITE;
-    for k in 0..tiles.len() {
-        let tile = &tiles[if reverse { tiles.len() - 1 - k } else { k }];
-        memory_barrier(dev, cb, read, write, compute, transfer);
-        field.make_resident(dev, cb, tile);
-        let rect = tile.rect.map(|v| v as u32);
-        // SAFETY: recording; the parameters' buffer allows transfers into it.
-        unsafe { dev.cmd_update_buffer(cb, params, TILE_OFFSET, bytemuck::bytes_of(&rect)) };
-        memory_barrier(dev, cb, write, read, transfer, compute);
-        dispatch(Some(tile));
-    }
-    memory_barrier(dev, cb, read, write, compute, transfer);
-    // SAFETY: as above.
-    unsafe { dev.cmd_update_buffer(cb, params, TILE_OFFSET, bytemuck::bytes_of(&root)) };
-    memory_barrier(dev, cb, write, read, transfer, compute);
 }
 
 impl GpuRenderer {
@@ -484,24 +400,12 @@ impl GpuRenderer {
                 }
             };
             end_of_pass(0);
-            let groups = cast_groups(mode, w, h);
+            // A pass without a pool covers the whole image.
+            let rect_of = |tile: Option<&Tile>| tile.map_or([0, 0, w, h], |t| t.rect);
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, cast);
-            dispatch_tiles(
-                dev,
-                cb,
-                field,
-                params,
-                tiles,
-                root,
-                false,
-                |tile| match tile {
-                    None => dev.cmd_dispatch(cb, groups.0, groups.1, 1),
-                    Some(t) => {
-                        let [x0, y0, x1, y1] = cast_groups_over(mode, t.rect, w, h);
-                        dev.cmd_dispatch_base(cb, x0, y0, 0, x1 - x0, y1 - y0, 1);
-                    }
-                },
-            );
+            dispatch_tiles(dev, cb, field, params, tiles, root, false, |tile| {
+                dispatch_groups(dev, cb, cast_groups_over(mode, rect_of(tile), w, h))
+            });
             end_of_pass(1);
             if interpolates {
                 barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
@@ -526,24 +430,9 @@ impl GpuRenderer {
             barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
             dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, shade);
             // After a re-cast in reverse, the shade pass starts where it ended.
-            dispatch_tiles(
-                dev,
-                cb,
-                field,
-                params,
-                tiles,
-                root,
-                !interpolates,
-                |tile| match tile {
-                    None => dev.cmd_dispatch(cb, full_grid.0, full_grid.1, 1),
-                    Some(t) => {
-                        let [x0, y0, x1, y1] = t.rect;
-                        let (gx0, gy0) = ((x0 / 8) as u32, (y0 / 8) as u32);
-                        let (gx1, gy1) = (x1.div_ceil(8) as u32, y1.div_ceil(8) as u32);
-                        dev.cmd_dispatch_base(cb, gx0, gy0, 0, gx1 - gx0, gy1 - gy0, 1);
-                    }
-                },
-            );
+            dispatch_tiles(dev, cb, field, params, tiles, root, !interpolates, |tile| {
+                dispatch_groups(dev, cb, pixel_groups_over(rect_of(tile)))
+            });
             end_of_pass(4);
             if let (Some(layers), Some(pipelines)) = (&self.layers, &layer_pipelines) {
                 barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
@@ -660,101 +549,6 @@ impl GpuRenderer {
     /// its width and height (for copying into an image without a read-back).
     pub fn rgba_buffer(&self) -> Option<(vk::Buffer, usize, usize)> {
         self.frame.as_ref().map(|f| (f.rgba.raw, f.width, f.height))
-    }
-
-    /// The last finished frame read back (`s`: the settings it was submitted with, `report`:
-    /// what [`GpuRenderer::finish`] gave): hits, normals, colours and labels.
-    pub fn read_frame(&self, s: &RenderSettings, report: FrameReport) -> Result<Frame> {
-        let (w, h) = (s.width, s.height);
-        let f = self.frame.as_ref().context("frame buffers")?;
-        if (f.width, f.height) != (w, h) {
-            bail!(
-                "the finished frame is {}x{}, not {w}x{h}",
-                f.width,
-                f.height
-            );
-        }
-        let points: &[[f32; 4]] = bytemuck::cast_slice(&f.points.read()?[..16 * w * h]);
-        let normals: &[[f32; 4]] = bytemuck::cast_slice(&f.normals.read()?[..16 * w * h]);
-        let rgba: &[[u8; 4]] = bytemuck::cast_slice(&f.rgba.read()?[..4 * w * h]);
-        let eye = s.camera.eye;
-        let hits: Vec<Option<Hit>> = points
-            .iter()
-            .map(|p| {
-                (p[3] > 0.0).then(|| {
-                    let point = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                    Hit {
-                        t: (point - eye).length(),
-                        point,
-                    }
-                })
-            })
-            .collect();
-        let labels = match &self.field.label_values {
-            Some(values) => normals
-                .iter()
-                .zip(&hits)
-                .map(|(n, h): (&[f32; 4], &Option<Hit>)| match h {
-                    Some(_) => values.get(n[3] as usize).copied().unwrap_or(0),
-                    None => 0,
-                })
-                .collect(),
-            None => Vec::new(),
-        };
-        let normals = normals
-            .iter()
-            .map(|n| DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
-            .collect();
-        let mut frame = Frame {
-            width: w,
-            height: h,
-            hits,
-            normals,
-            rgba: rgba.to_vec(),
-            labels,
-            stats: report.stats,
-            timings: report.pass_ms,
-        };
-        if s.rows.is_some() {
-            // The passes leave the rows they do not draw as they were: empty them.
-            let [_, y0, _, y1] = s.drawn_rect();
-            let empty = crate::render::background(&s.shading);
-            for i in (0..w * h).filter(|i| !(y0..y1).contains(&(i / w))) {
-                frame.hits[i] = None;
-                frame.normals[i] = DVec3::ZERO;
-                frame.rgba[i] = empty;
-                if let Some(l) = frame.labels.get_mut(i) {
-                    *l = 0;
-                }
-            }
-        }
-        Ok(frame)
-    }
-
-    /// The time of each pass the last frame ran, in milliseconds (passes 3–4 only with
-    /// translucent layers: their timestamp is written only then).
-    fn pass_times(&self) -> Option<Vec<f64>> {
-        let period = self.ctx.timestamp_period?;
-        let passes = if self.layers.is_some() {
-            TIMED_PASSES
-        } else {
-            TIMED_PASSES - 1
-        };
-        let mut ts = vec![0u64; 2 * (passes + 1)];
-        // SAFETY: the queries were written by the finished submission.
-        unsafe {
-            self.ctx
-                .device
-                .get_query_pool_results(
-                    self.query_pool,
-                    0,
-                    &mut ts,
-                    vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
-                )
-                .ok()?;
-        }
-        let ms = |a: usize| (ts[2 * a + 2].wrapping_sub(ts[2 * a])) as f64 * period * 1e-6;
-        Some((0..passes).map(ms).collect())
     }
 }
 
