@@ -156,7 +156,8 @@ fn pixel_crossings(list: u32, o: vec3<f32>, d: vec3<f32>, dir: vec3<f32>, t_max:
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     Q = P;
-    if id.x >= Q.width || id.y >= Q.height {
+    // Through a pool, only the tile's pixels have their bricks resident.
+    if id.x >= Q.width || id.y >= Q.height || !in_tile(id.x, id.y) {
         return;
     }
     let i = id.x + Q.width * id.y;

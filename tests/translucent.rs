@@ -365,3 +365,65 @@ fn compare_and_bench_take_opacity() {
         assert!(cast > 100.0, "{row}");
     }
 }
+
+/// Translucent labels beyond the GPU memory budget: the small layers stay whole on the device,
+/// the others share one pool, drawn layer by layer and tile by tile; the frames equal those
+/// drawn with every brick on the device, bit for bit (validation on).
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn translucent_labels_beyond_the_memory_budget_draw_the_same_frames() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/dk_atlas_labels_1mm.nii.gz");
+    let vol = tricast::volume::load(&path).expect("atlas");
+    let selection = Selection {
+        labels: Some(LabelSet::All),
+        // The hippocampi opaque, every other label translucent.
+        opacity: "0.5,17=1,53=1".parse().expect("opacity"),
+        ..Selection::default()
+    };
+    let scene_within = |mib: Option<u64>| {
+        let mut opts = SceneOptions::new(FieldKind::default(), Backend::Gpu);
+        opts.validation = true;
+        opts.gpu_memory_mib = mib;
+        Scene::from_volume(&vol, &selection, &opts, &NoProgress).expect("a scene")
+    };
+    let mut whole = scene_within(None);
+    // The whole grid in view (the opaque labels' bounds frame the hippocampi only).
+    let [nx, ny, nz] = vol.dims.map(|n| (n - 1) as f64);
+    let (p, q) = (
+        vol.affine.transform_point3(DVec3::ZERO),
+        vol.affine.transform_point3(DVec3::new(nx, ny, nz)),
+    );
+    let (lo, hi) = (p.min(q), p.max(q));
+    let mut s = RenderSettings::new(96, 80, Camera::framing(lo, hi, 1.0));
+    let a = render(&mut whole, &s);
+    assert_eq!(a.stats.pool_tiles, 0);
+    for mib in [3, 6] {
+        let mut pooled = scene_within(Some(mib));
+        for clip in [false, true] {
+            s.clip = if clip {
+                let c = (lo + hi) * 0.5;
+                vec![ClipPlane::new(DVec3::X, c.x).expect("plane")]
+            } else {
+                Vec::new()
+            };
+            let a = render(&mut whole, &s);
+            let b = render(&mut pooled, &s);
+            let what = format!("{mib} MiB, clipped {clip}");
+            assert!(
+                b.stats.pool_tiles > 1 && b.stats.bricks_streamed > 0,
+                "{what}: {:?}",
+                b.stats
+            );
+            let drawn = a.rgba.iter().filter(|&&p| p != a.rgba[0]).count();
+            assert!(drawn > a.rgba.len() / 8, "{what}: {drawn} pixels drawn");
+            let differ = (0..a.rgba.len())
+                .filter(|&i| a.rgba[i] != b.rgba[i])
+                .count();
+            assert_eq!(differ, 0, "{what}: {differ} pixels differ");
+        }
+    }
+}

@@ -59,6 +59,8 @@ pub(super) struct BrickPool {
     pool_slot: Vec<u32>,
     /// Per pool slot: the stored brick it holds, or NOT_HELD.
     held: Vec<u32>,
+    /// Bricks [`BrickPool::forget`] let go of whose table entries still name a slot.
+    forgotten: Vec<u32>,
     /// Where the search for a slot to reuse starts (slots are reused round the pool).
     cursor: usize,
     /// Per stored brick: the step that last needed it (a tile's bricks are not evicted for
@@ -133,6 +135,7 @@ impl BrickPool {
             chunk_slots,
             label_words,
             held: vec![NOT_HELD; capacity],
+            forgotten: Vec::new(),
             cursor: 0,
             step: 0,
             copied: 0,
@@ -160,9 +163,14 @@ impl BrickPool {
 
     /// The tiles of `s`'s image (the rows it draws), each needing at most the pool's capacity of bricks.
     pub(super) fn plan(&self, s: &RenderSettings) -> Result<Vec<Tile>> {
+        self.plan_over(&self.screen_rects(s), s.drawn_rect())
+    }
+
+    /// The pixels (x0, y0, x1, y1, exclusive) each stored brick covers in `s`'s image, `None`
+    /// out of view.
+    pub(super) fn screen_rects(&self, s: &RenderSettings) -> Vec<Option<[usize; 4]>> {
         let bd = self.brick_dims;
-        let rects: Vec<Option<[usize; 4]>> = self
-            .stored
+        self.stored
             .iter()
             .map(|b| {
                 let i = b.table_index as usize;
@@ -178,8 +186,17 @@ impl BrickPool {
                 });
                 screen_rect(&corners, s)
             })
-            .collect();
-        plan_tiles(&rects, s.drawn_rect(), self.capacity).map_err(|t| {
+            .collect()
+    }
+
+    /// The tiles of the pixels `root` (x0, y0, x1, y1, exclusive), the bricks' rectangles
+    /// `rects` ([`BrickPool::screen_rects`]).
+    pub(super) fn plan_over(
+        &self,
+        rects: &[Option<[usize; 4]>],
+        root: [usize; 4],
+    ) -> Result<Vec<Tile>> {
+        plan_tiles(rects, root, self.capacity).map_err(|t| {
             anyhow::anyhow!(
                 "the bricks seen through {}×{} pixels ({} of them, {:.1} MiB) exceed the GPU memory budget of {:.1} MiB for bricks ({} of them): raise --gpu-memory",
                 t.rect[2] - t.rect[0],
@@ -258,6 +275,11 @@ impl BrickPool {
                 ));
             }
         }
+        for b in std::mem::take(&mut self.forgotten) {
+            if self.pool_slot[b as usize] == NOT_HELD {
+                entries.push((self.stored[b as usize].table_index, NOT_RESIDENT));
+            }
+        }
         self.copied += entering.len() as u64;
         copies.sort_by_key(|(s, d, c)| (*s, *d, c.dst_offset));
         entries.sort_unstable();
@@ -281,6 +303,21 @@ impl BrickPool {
     }
 
     /// A pool slot to fill: a free one, else one whose brick the current tile does not need.
+    /// Forget what the slots hold (a field sharing them wrote them): every brick counts as
+    /// not resident, and the next [`BrickPool::make_resident`] marks the table entries of those
+    /// it held so.
+    pub(super) fn forget(&mut self) {
+        for s in 0..self.capacity {
+            let b = self.held[s];
+            if b != NOT_HELD {
+                self.pool_slot[b as usize] = NOT_HELD;
+                self.forgotten.push(b);
+                self.held[s] = NOT_HELD;
+            }
+        }
+        self.cursor = 0;
+    }
+
     fn free_slot(&mut self) -> usize {
         loop {
             let s = self.cursor;

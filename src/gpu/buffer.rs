@@ -97,6 +97,16 @@ impl Buffer {
             .context("buffer is not host visible")
     }
 
+    /// A second handle to this buffer that does not own it: its `destroy` frees nothing (the
+    /// buffer must outlive it).
+    pub fn view(&self) -> Buffer {
+        Buffer {
+            raw: self.raw,
+            size: self.size,
+            allocation: None,
+        }
+    }
+
     pub fn destroy(&mut self, ctx: &GpuContext) {
         if let Some(a) = self.allocation.take() {
             // SAFETY: the caller has waited for the GPU to finish with the buffer.

@@ -49,11 +49,14 @@ pub(super) struct FieldBuffers {
 }
 
 impl FieldBuffers {
+    /// Upload `field`'s bricks, through a pool when they need more than `budget` bytes of
+    /// device memory (or more than the bindings hold).
     pub(super) fn upload(
         ctx: &GpuContext,
         field: &Field,
         layout: &BrickLayout,
         labels: Option<&FieldLabels>,
+        budget: u64,
     ) -> Result<FieldBuffers> {
         let max = ctx.info.max_storage_buffer_range;
         let label_bricks = labels.map(|l| LabelBricks::new(layout, l));
@@ -62,16 +65,57 @@ impl FieldBuffers {
         // Beyond the memory budget or the bindings, the bricks go through a pool of what both
         // hold.
         let bindable = MAX_BRICK_PARTS * (max / SLOT_BYTES) as usize;
-        let budget_slots = (ctx.info.memory_budget / BrickPool::slot_bytes(label_words)) as usize;
+        let budget_slots = (budget / BrickPool::slot_bytes(label_words)) as usize;
         let pool_slots = (slots > budget_slots.min(bindable)).then_some(budget_slots.min(bindable));
         if pool_slots == Some(0) {
             bail!(
                 "volume too large for the device {}: the GPU memory budget ({:.1} MiB, --gpu-memory) or its storage binding ({:.0} MiB) holds not one brick",
                 ctx.info.name,
-                ctx.info.memory_budget as f64 / 1048576.0,
+                budget as f64 / 1048576.0,
                 max as f64 / 1048576.0
             );
         }
+        Self::upload_with(
+            ctx,
+            field,
+            layout,
+            labels,
+            label_bricks,
+            pool_slots,
+            budget_slots,
+        )
+    }
+
+    /// `field`'s bricks through a pool of `capacity` slots (fewer where the bindings hold
+    /// fewer), whatever the budget.
+    pub(super) fn upload_pooled(
+        ctx: &GpuContext,
+        field: &Field,
+        layout: &BrickLayout,
+        capacity: usize,
+    ) -> Result<FieldBuffers> {
+        let bindable = MAX_BRICK_PARTS * (ctx.info.max_storage_buffer_range / SLOT_BYTES) as usize;
+        let capacity = capacity.min(bindable);
+        if capacity == 0 {
+            bail!("the GPU memory budget holds no brick");
+        }
+        Self::upload_with(ctx, field, layout, None, None, Some(capacity), capacity)
+    }
+
+    /// [`FieldBuffers::upload`] once it is decided whether the bricks go through a pool of
+    /// `pool_slots`; the room for edits stays within `budget_slots`.
+    fn upload_with(
+        ctx: &GpuContext,
+        field: &Field,
+        layout: &BrickLayout,
+        labels: Option<&FieldLabels>,
+        label_bricks: Option<LabelBricks>,
+        pool_slots: Option<usize>,
+        budget_slots: usize,
+    ) -> Result<FieldBuffers> {
+        let max = ctx.info.max_storage_buffer_range;
+        let label_words = label_bricks.as_ref().map_or(0, |lb| lb.words_per_slot);
+        let slots = layout.slots();
         let parts = ValueParts::new(pool_slots.unwrap_or(slots), max)
             .context("the pool's slots fit the bindings")?;
         if (layout.table.len() * 4) as u64 > max || (layout.cells.len() * 4) as u64 > max {
@@ -89,13 +133,16 @@ impl FieldBuffers {
             Some(p) => p,
             None => {
                 // Room for the slots a live edit adds (`write_slots`): an eighth more, at
-                // least 64, within what the parts can hold.
+                // least 64, within what the parts and the budget hold.
                 let most = if parts.brick_parts == 1 {
                     (max / SLOT_BYTES) as usize
                 } else {
                     MAX_BRICK_PARTS * per
                 };
-                (slots + (slots / 8).max(64)).min(most).max(slots)
+                (slots + (slots / 8).max(64))
+                    .min(most)
+                    .min(budget_slots)
+                    .max(slots)
             }
         };
         let cell_bytes = (capacity_slots.max(1) * 4 * BRICK_BITS_WORDS) as u64;
@@ -192,6 +239,74 @@ impl FieldBuffers {
             brick_dims: layout.brick_dims,
             world_to_index: field.world_to_index(),
         })
+    }
+
+    /// `field`'s bricks through the pool of `owner` (another field's, uploaded with
+    /// [`FieldBuffers::upload_pooled`]): a table and a store of its own, the device slots
+    /// shared. Fields that share slots are drawn one after the other, each forgetting what the
+    /// slots held first ([`FieldBuffers::forget_residency`]); the owner must outlive it.
+    pub(super) fn sharing_slots(
+        ctx: &GpuContext,
+        field: &Field,
+        layout: &BrickLayout,
+        owner: &FieldBuffers,
+    ) -> Result<FieldBuffers> {
+        let capacity = owner.pool.as_ref().context("a pool to share")?.capacity;
+        let max = ctx.info.max_storage_buffer_range;
+        if (layout.table.len() * 4) as u64 > max {
+            bail!(
+                "volume too large for the device {}: the brick table needs {:.0} MiB in one binding, the device binds at most {:.0} MiB",
+                ctx.info.name,
+                (layout.table.len() * 4) as f64 / 1048576.0,
+                max as f64 / 1048576.0
+            );
+        }
+        let table_words = BrickPool::initial_table(layout);
+        let mut table = upload(ctx, "brick table", bytemuck::cast_slice(&table_words))?;
+        let pool = match BrickPool::new(ctx, layout, field.affine, None, capacity) {
+            Ok(p) => p,
+            Err(e) => {
+                table.destroy(ctx);
+                return Err(e);
+            }
+        };
+        let views = |bufs: &[Buffer]| bufs.iter().map(Buffer::view).collect::<Vec<_>>();
+        Ok(FieldBuffers {
+            pool: Some(pool),
+            table,
+            cells: owner.cells.view(),
+            palette: owner.palette.view(),
+            values: views(&owner.values),
+            label_bricks: views(&owner.label_bricks),
+            brick_parts: owner.brick_parts,
+            slots_per_part: owner.slots_per_part,
+            capacity_slots: owner.capacity_slots,
+            label_values: None,
+            label_bits: 8,
+            label_bytes: 0,
+            field_dims: field.dims,
+            brick_dims: layout.brick_dims,
+            world_to_index: field.world_to_index(),
+        })
+    }
+
+    /// Forget which bricks the pool's slots hold (another field sharing them wrote them since):
+    /// the next tile copies all its bricks in.
+    pub(super) fn forget_residency(&mut self) {
+        if let Some(pool) = self.pool.as_mut() {
+            pool.forget();
+        }
+    }
+
+    /// Bytes of device memory the bricks take (values, candidate bits, label bricks): the
+    /// pool's slots, or every brick and the room left for edits.
+    pub(super) fn brick_bytes(&self) -> u64 {
+        self.values
+            .iter()
+            .chain(&self.label_bricks)
+            .chain([&self.cells])
+            .map(|b| b.size)
+            .sum()
     }
 
     /// Bring the buffers up to date with `layout` after a live edit ([`BrickLayout::update`]):

@@ -9,6 +9,7 @@
 use super::*;
 use crate::cpu::composite::LAYER_CROSSINGS;
 use crate::field::label_layers::LabelLayer;
+use crate::gpu::brick_pool::BrickPool;
 use crate::gpu::params::LayerParams;
 use crate::gpu::shaders::{BLEND, LAYER};
 use crate::gpu::tiles::screen_rect;
@@ -39,6 +40,8 @@ struct GpuLayer {
     /// The pixels this frame's camera shows its grid in: x0, y0, x1, y1 (exclusive), or
     /// `None` when it is out of view.
     rect: Option<[usize; 4]>,
+    /// When its bricks go through a pool: this frame's tiles in each band of rows.
+    band_tiles: Vec<Vec<Tile>>,
 }
 
 /// The crossing lists of one band of rows.
@@ -60,6 +63,50 @@ pub(super) struct GpuLayers {
     pub(super) sets_written: bool,
     /// Bytes of the layers' fields and the map on the device.
     pub(super) bytes: usize,
+    /// The pixels the frame draws (the pooled layers' tile between their tiles).
+    root: [u32; 4],
+    /// Layers whose bricks go through the shared pool.
+    pooled_layers: usize,
+    /// The last recorded frame's tiles and bricks copied into the layers' pools.
+    pub(super) pooled_frame: PooledFrame,
+}
+
+/// Where the layers' bricks go within a budget: whole on the device, or through one pool the
+/// layers share (drawn one after the other, each layer can use all its slots).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(super) struct Placement {
+    /// Per layer: its bricks whole on the device (else through the pool).
+    pub(super) whole: Vec<bool>,
+    /// Bytes of the shared pool (0 without one).
+    pub(super) pool_bytes: u64,
+}
+
+/// The placement of layers needing `needs` bytes of bricks each (whole) within `budget`: all
+/// whole when they fit; else the smallest whole while they take at most a quarter of the
+/// budget, the rest through a pool of what is left (a tile of a layer needs the bricks of its
+/// pixels through the whole depth, so the pool gets most).
+pub(super) fn placement(needs: &[u64], budget: u64) -> Placement {
+    if needs.iter().sum::<u64>() <= budget {
+        return Placement {
+            whole: vec![true; needs.len()],
+            pool_bytes: 0,
+        };
+    }
+    let mut order: Vec<usize> = (0..needs.len()).collect();
+    order.sort_by_key(|&i| (needs[i], i));
+    let mut whole = vec![false; needs.len()];
+    let mut taken = 0;
+    for i in order {
+        if taken + needs[i] > budget / 4 {
+            break;
+        }
+        taken += needs[i];
+        whole[i] = true;
+    }
+    Placement {
+        whole,
+        pool_bytes: budget - taken,
+    }
 }
 
 /// Rows per band for an image `w` pixels wide and `h` high: a multiple of 8 (the workgroups'
@@ -155,13 +202,15 @@ fn grid_corners(field: &Field) -> [DVec3; 8] {
 
 impl GpuLayers {
     /// Upload `layers` (fields in their own index spaces), and `map` (every visible label's
-    /// palette indices), whose index space is `to_map` from world.
+    /// palette indices), whose index space is `to_map` from world; their bricks within `budget`
+    /// bytes of device memory (through pools where they need more: [`allot`]).
     pub(super) fn upload(
         ctx: &GpuContext,
         set_layout: vk::DescriptorSetLayout,
         layers: &[&LabelLayer],
         map: &LabelMap,
         to_map: &DMat4,
+        budget: u64,
     ) -> Result<GpuLayers> {
         let dev = &ctx.device;
         let count = layers.len().max(1) as u32;
@@ -195,8 +244,11 @@ impl GpuLayers {
             lists: None,
             sets_written: false,
             bytes: 4 * packed.len(),
+            root: [0; 4],
+            pooled_layers: 0,
+            pooled_frame: PooledFrame::default(),
         };
-        if let Err(e) = out.add_layers(ctx, set_layout, layers, &crop, to_map) {
+        if let Err(e) = out.add_layers(ctx, set_layout, layers, &crop, to_map, budget) {
             out.destroy(ctx);
             return Err(e);
         }
@@ -211,9 +263,24 @@ impl GpuLayers {
         layers: &[&LabelLayer],
         crop: &MapCrop,
         to_map: &DMat4,
+        budget: u64,
     ) -> Result<()> {
         let dev = &ctx.device;
-        for layer in layers {
+        let layouts: Vec<BrickLayout> = layers.iter().map(|l| BrickLayout::new(&l.field)).collect();
+        let slot = BrickPool::slot_bytes(0);
+        let needs: Vec<u64> = layouts.iter().map(|l| l.slots() as u64 * slot).collect();
+        let place = placement(&needs, budget);
+        let pool_slots = (place.pool_bytes / slot) as usize;
+        if place.whole.contains(&false) && pool_slots == 0 {
+            bail!(
+                "the translucent labels' bricks ({:.1} MiB) do not fit the {:.1} MiB of the GPU memory budget left beside the opaque labels': raise --gpu-memory",
+                needs.iter().sum::<u64>() as f64 / 1048576.0,
+                budget as f64 / 1048576.0,
+            );
+        }
+        // The layer whose field owns the shared pool's slots.
+        let mut owner: Option<usize> = None;
+        for (k, (layer, layout)) in layers.iter().zip(&layouts).enumerate() {
             // First what fails without leaving anything to free (the pool frees its sets).
             let set_layouts = [set_layout];
             // SAFETY: the pool was made for one set per layer.
@@ -225,13 +292,13 @@ impl GpuLayers {
                 )?[0]
             };
             let field = &layer.field;
-            let layout = BrickLayout::new(field);
             let small = |name, bytes: usize| {
                 Buffer::new(
                     ctx,
                     name,
                     bytes as u64,
-                    vk::BufferUsageFlags::STORAGE_BUFFER,
+                    // Transfers write the tile of a pooled layer (`dispatch_tiles`).
+                    vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
                     MemoryLocation::CpuToGpu,
                 )
             };
@@ -243,7 +310,12 @@ impl GpuLayers {
                     return Err(e);
                 }
             };
-            let buffers = match FieldBuffers::upload(ctx, field, &layout, None) {
+            let uploaded = match owner {
+                _ if place.whole[k] => FieldBuffers::upload(ctx, field, layout, None, needs[k]),
+                None => FieldBuffers::upload_pooled(ctx, field, layout, pool_slots),
+                Some(o) => FieldBuffers::sharing_slots(ctx, field, layout, &self.layers[o].field),
+            };
+            let buffers = match uploaded {
                 Ok(b) => b,
                 Err(e) => {
                     params.destroy(ctx);
@@ -251,7 +323,13 @@ impl GpuLayers {
                     return Err(e.context(format!("translucent label {}", layer.label.value)));
                 }
             };
-            self.bytes += layout.bytes();
+            if place.whole[k] || owner.is_none() {
+                self.bytes += buffers.brick_bytes() as usize;
+            }
+            if !place.whole[k] {
+                owner.get_or_insert(self.layers.len());
+                self.pooled_layers += 1;
+            }
             let label = layer.label;
             self.layers.push(GpuLayer {
                 field: buffers,
@@ -269,6 +347,7 @@ impl GpuLayers {
                     label.opacity,
                 ),
                 rect: None,
+                band_tiles: Vec::new(),
             });
         }
         Ok(())
@@ -338,8 +417,31 @@ impl GpuLayers {
             self.sets_written = false;
         }
         let lists = self.lists.as_ref().context("layer lists")?;
+        let root = s.drawn_rect();
+        self.root = root.map(|v| v as u32);
         for l in &mut self.layers {
             l.rect = screen_rect(&l.corners, s);
+            l.band_tiles.clear();
+            if let (Some(pool), Some(rect)) = (&l.field.pool, l.rect) {
+                // Each band's part of the pixels the layer covers, cut into tiles whose
+                // bricks fit its pool.
+                let bricks = pool.screen_rects(s);
+                for y0 in (0..h).step_by(rows) {
+                    let part = [
+                        rect[0].max(root[0]),
+                        rect[1].max(root[1]).max(y0),
+                        rect[2].min(root[2]),
+                        rect[3].min(root[3]).min(y0 + rows),
+                    ];
+                    let tiles = if part[0] < part[2] && part[1] < part[3] {
+                        pool.plan_over(&bricks, part)
+                            .with_context(|| format!("translucent label {}", l.value))?
+                    } else {
+                        Vec::new()
+                    };
+                    l.band_tiles.push(tiles);
+                }
+            }
             let f = &l.field;
             let mut settings = s.clone();
             settings.shading.colour = l.colour;
@@ -386,7 +488,7 @@ impl GpuLayers {
     /// Record passes 3 and 4 for an image `w` × `h` (after the shade pass; `pipelines`:
     /// the layer pass per brick-part count 1 and [`MAX_BRICK_PARTS`], and the blend pass).
     pub(super) fn record(
-        &self,
+        &mut self,
         ctx: &GpuContext,
         cb: vk::CommandBuffer,
         w: usize,
@@ -395,7 +497,7 @@ impl GpuLayers {
     ) -> Result<()> {
         let dev = &ctx.device;
         let lists = self.lists.as_ref().context("layer lists")?;
-        let Some(first) = self.layers.first() else {
+        let Some(first_set) = self.layers.first().map(|l| l.set) else {
             return Ok(());
         };
         let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
@@ -405,9 +507,17 @@ impl GpuLayers {
             memory_barrier(dev, cb, src, dst, src_stage, dst_stage)
         };
         let rows = lists.band_rows;
+        let copied = |layers: &[GpuLayer]| -> u64 {
+            layers
+                .iter()
+                .filter_map(|l| l.field.pool.as_ref().map(|p| p.copied))
+                .sum()
+        };
+        let copied_before = copied(&self.layers);
+        let mut tiles = 0;
         // SAFETY (this block): all handles are live and the command buffer is recording.
         unsafe {
-            for y0 in (0..h).step_by(rows) {
+            for (band, y0) in (0..h).step_by(rows).enumerate() {
                 let y1 = (y0 + rows).min(h);
                 barrier(
                     vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
@@ -417,7 +527,7 @@ impl GpuLayers {
                 );
                 dev.cmd_fill_buffer(cb, lists.counts.raw, 0, vk::WHOLE_SIZE, 0);
                 barrier(vk::AccessFlags::TRANSFER_WRITE, rw, transfer, compute);
-                for l in &self.layers {
+                for l in &mut self.layers {
                     let Some([rx0, ry0, rx1, ry1]) = l.rect else {
                         continue;
                     };
@@ -440,15 +550,43 @@ impl GpuLayers {
                         &[l.set],
                         &[],
                     );
-                    dev.cmd_dispatch_base(
-                        cb,
-                        gx0 as u32,
-                        gy0 as u32,
-                        0,
-                        (gx1 - gx0) as u32,
-                        (gy1 - gy0) as u32,
-                        1,
-                    );
+                    match l.band_tiles.get(band) {
+                        // Through its pool: tile by tile, each tile's bricks made resident
+                        // first (the shader skips the pixels outside the tile).
+                        Some(band_tiles) if l.field.pool.is_some() => {
+                            if band_tiles.is_empty() {
+                                continue;
+                            }
+                            tiles += band_tiles.len() as u64;
+                            if self.pooled_layers > 1 {
+                                // The layers drawn since wrote the shared slots.
+                                l.field.forget_residency();
+                            }
+                            let params = l.params.raw;
+                            dispatch_tiles(
+                                dev,
+                                cb,
+                                &mut l.field,
+                                params,
+                                band_tiles,
+                                self.root,
+                                false,
+                                |tile| {
+                                    let rect = tile.map_or([0, 0, w, h], |t| t.rect);
+                                    dispatch_groups(dev, cb, pixel_groups_over(rect))
+                                },
+                            );
+                        }
+                        _ => dev.cmd_dispatch_base(
+                            cb,
+                            gx0 as u32,
+                            gy0 as u32,
+                            0,
+                            (gx1 - gx0) as u32,
+                            (gy1 - gy0) as u32,
+                            1,
+                        ),
+                    }
                     barrier(rw, rw, compute, compute);
                 }
                 dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, pipelines.blend);
@@ -457,7 +595,7 @@ impl GpuLayers {
                     vk::PipelineBindPoint::COMPUTE,
                     pipelines.layout,
                     0,
-                    &[first.set],
+                    &[first_set],
                     &[],
                 );
                 dev.cmd_dispatch_base(
@@ -472,6 +610,10 @@ impl GpuLayers {
             }
             barrier(rw, rw, compute, compute);
         }
+        self.pooled_frame = PooledFrame {
+            tiles,
+            bricks_streamed: copied(&self.layers) - copied_before,
+        };
         Ok(())
     }
 
@@ -563,5 +705,24 @@ mod tests {
         assert_eq!(rows % 8, 0);
         assert!(rows * 1920 * LIST_BYTES <= 64 << 20 && rows >= 8, "{rows}");
         assert_eq!(band_rows(4000, 100, 1 << 10), 8);
+    }
+
+    #[test]
+    fn layers_beyond_the_budget_share_one_pool_and_the_smallest_stay_whole() {
+        // They fit: all whole.
+        let all = placement(&[10, 20, 30], 60);
+        assert_eq!((all.whole, all.pool_bytes), (vec![true; 3], 0));
+        // 100 bytes for 10 + 20 + 30 + 40 + 50: the smallest whole within a quarter (10 + 20
+        // > 25: only the 10), the rest through a pool of the other 90.
+        let some = placement(&[30, 10, 50, 20, 40], 100);
+        assert_eq!(some.whole, vec![false, true, false, false, false]);
+        assert_eq!(some.pool_bytes, 90);
+        // Equal needs: ties broken by position, deterministically.
+        let ties = placement(&[8, 8, 8, 8], 24);
+        assert_eq!(ties.whole, vec![false; 4]);
+        assert_eq!(ties.pool_bytes, 24);
+        assert_eq!(placement(&[8, 8, 8, 8], 32).whole, vec![true; 4]);
+        // Nothing left: a pool of nothing (the upload then refuses with one line).
+        assert_eq!(placement(&[1], 0).pool_bytes, 0);
     }
 }

@@ -161,7 +161,8 @@ impl GpuRenderer {
         layout: &BrickLayout,
         labels: Option<&FieldLabels>,
     ) -> Result<GpuRenderer> {
-        let field_buffers = FieldBuffers::upload(&ctx, field, layout, labels)?;
+        let field_buffers =
+            FieldBuffers::upload(&ctx, field, layout, labels, ctx.info.memory_budget)?;
         let label_bytes = field_buffers.label_bytes;
         let dev = &ctx.device;
         let params_buffer = Buffer::new(
@@ -434,7 +435,7 @@ impl GpuRenderer {
                 dispatch_groups(dev, cb, pixel_groups_over(rect_of(tile)))
             });
             end_of_pass(4);
-            if let (Some(layers), Some(pipelines)) = (&self.layers, &layer_pipelines) {
+            if let (Some(layers), Some(pipelines)) = (self.layers.as_mut(), &layer_pipelines) {
                 barrier(vk::AccessFlags::SHADER_WRITE, rw, compute, compute);
                 layers.record(&ctx, cb, w, h, pipelines)?;
                 end_of_pass(5);
@@ -482,9 +483,15 @@ impl GpuRenderer {
         let copied = |r: &Self| r.field.pool.as_ref().map_or(0, |p| p.copied);
         let before = copied(self);
         self.record(s, key, &tiles)?;
+        // The layers' pools count with the field's.
+        let layers = self
+            .layers
+            .as_ref()
+            .map(|l| l.pooled_frame)
+            .unwrap_or_default();
         self.pooled_frame = PooledFrame {
-            tiles: tiles.len() as u64,
-            bricks_streamed: copied(self) - before,
+            tiles: tiles.len() as u64 + layers.tiles,
+            bricks_streamed: copied(self) - before + layers.bricks_streamed,
         };
         let cbs = [self.command_buffer];
         // SAFETY: the command buffer is fully recorded; the fence is unsignalled (reset by
@@ -582,7 +589,13 @@ impl Renderer for GpuRenderer {
         to_map: &DMat4,
     ) -> Result<Option<usize>> {
         self.clear_translucent()?;
-        let uploaded = GpuLayers::upload(&self.ctx, self.set_layout, layers, map, to_map)?;
+        // The layers' bricks share the memory budget with the field's.
+        let budget = self
+            .ctx
+            .info
+            .memory_budget
+            .saturating_sub(self.field.brick_bytes());
+        let uploaded = GpuLayers::upload(&self.ctx, self.set_layout, layers, map, to_map, budget)?;
         self.layer_bytes = uploaded.bytes;
         self.layers = Some(uploaded);
         Ok(Some(self.layer_bytes))
