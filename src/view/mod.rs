@@ -227,18 +227,12 @@ struct Scene {
 
 struct Running {
     // Declared in drop order: everything on the device before the context, the window last.
-    egui_renderer: egui_ash_renderer::Renderer<egui_ash_renderer::allocator::DefaultAllocator>,
-    display: DisplayImage,
-    display_texture: egui::TextureId,
-    presenter: Presenter,
+    gui: GpuUi,
     /// The opaque surface's renderer (`None` when every visible label is translucent).
     renderer: Option<GpuRenderer>,
     /// The translucent labels, composited over the renderer's frames.
     layers: Option<layers::ViewLayers>,
     ctx: Arc<GpuContext>,
-    egui_ctx: egui::Context,
-    egui_state: egui_winit::State,
-    textures_to_free: Vec<egui::TextureId>,
 
     jobs: Jobs,
     scene: Scene,
@@ -267,18 +261,23 @@ struct Running {
     /// `--watch`: the open file followed on disk.
     watch: Option<watch::FileWatch>,
 
-    // Automation.
-    frames_left: Option<u64>,
-    frames_total: u64,
-    screenshot: Option<PathBuf>,
-    orbit_per_frame: f64,
-    exercise_window: bool,
-    initial_size: (u32, u32),
-    /// Resident memory after the first tenth of the automated frames, in bytes.
-    rss_early: Option<u64>,
-    preparing_frames: automation::PreparingFrames,
+    /// `--frames`: the automated run.
+    automation: Option<automation::Automation>,
 
     window: Arc<Window>,
+}
+
+/// The window's side of the GPU: the swapchain, the display image the renders are copied
+/// into, and egui's renderer, context and input state.
+struct GpuUi {
+    egui_renderer: egui_ash_renderer::Renderer<egui_ash_renderer::allocator::DefaultAllocator>,
+    display: DisplayImage,
+    display_texture: egui::TextureId,
+    presenter: Presenter,
+    egui_ctx: egui::Context,
+    egui_state: egui_winit::State,
+    /// egui textures to free once the window frame that used them is done.
+    textures_to_free: Vec<egui::TextureId>,
 }
 
 /// A frame's pass times summed: (on the GPU, on the CPU); the CPU's passes are named

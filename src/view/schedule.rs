@@ -40,7 +40,7 @@ impl LatestRender {
 
 impl Running {
     pub(super) fn automated(&self) -> bool {
-        self.frames_left.is_some()
+        self.automation.is_some()
     }
 
     /// Is there anything to draw or to wait for, besides a background job?
@@ -103,7 +103,7 @@ impl Running {
                 scale: 1.0,
             }
         };
-        if self.automated() && self.frames_left == Some(1) {
+        if self.last_automated_frame() {
             // The last automated frame (the screenshot) is a resting one.
             quality = Quality {
                 mode: self.controls.resting_mode,

@@ -71,16 +71,18 @@ impl Running {
         };
         let now = Instant::now();
         Ok(Running {
-            egui_renderer,
-            display,
-            display_texture,
-            presenter,
+            gui: GpuUi {
+                egui_renderer,
+                display,
+                display_texture,
+                presenter,
+                egui_ctx,
+                egui_state,
+                textures_to_free: Vec::new(),
+            },
             renderer: None,
             layers: None,
             ctx,
-            egui_ctx,
-            egui_state,
-            textures_to_free: Vec::new(),
             jobs,
             scene: Scene {
                 path: Some(o.path.clone()),
@@ -117,14 +119,7 @@ impl Running {
             last_screenshot: None,
             device_name,
             watch: o.watch.then(|| watch::FileWatch::new(&o.path)),
-            frames_left: o.frames,
-            frames_total: o.frames.unwrap_or(0),
-            screenshot: o.screenshot.clone(),
-            orbit_per_frame: o.orbit_per_frame,
-            exercise_window: o.exercise_window,
-            initial_size: o.size,
-            rss_early: None,
-            preparing_frames: Default::default(),
+            automation: automation::Automation::new(o),
             window,
         })
     }

@@ -45,8 +45,8 @@ impl Running {
 
     /// One pass of egui: the panel on the left, the render in the rest, camera input on it.
     pub(super) fn run_ui(&mut self) -> (egui::FullOutput, panel::Requests) {
-        let raw = self.egui_state.take_egui_input(&self.window);
-        let ctx = self.egui_ctx.clone();
+        let raw = self.gui.egui_state.take_egui_input(&self.window);
+        let ctx = self.gui.egui_ctx.clone();
         let status = self.jobs.status();
         let working = status.stage.clone().map(|stage| {
             let secs = status
@@ -83,8 +83,8 @@ impl Running {
         let mut requests = panel::Requests::default();
         let mut controls = self.controls.clone();
         let improving = self.scene.improving;
-        let texture = self.display_texture;
-        let uv = self.display.uv();
+        let texture = self.gui.display_texture;
+        let uv = self.gui.display.uv();
         let has_image = self.on_screen.is_some();
         let mut view_rect = egui::Rect::NOTHING;
         let mut drag = (egui::Vec2::ZERO, egui::Vec2::ZERO, 0.0f32);
