@@ -122,4 +122,111 @@ mod tests {
         assert_eq!((o.of(4), o.of(9), o.of(12)), (0.0, 1.0, 0.0));
         assert_eq!(shown(&labels).collect::<Vec<_>>(), vec![(1, 4), (2, 9)]);
     }
+
+    /// A headless egui window of the list: each call one frame with `events`.
+    struct ListWindow {
+        ctx: egui::Context,
+        labels: FieldLabels,
+        opacity: LabelOpacity,
+        last: Option<egui::FullOutput>,
+    }
+
+    impl ListWindow {
+        fn new() -> ListWindow {
+            let map = LabelMap {
+                dims: [3, 1, 1],
+                index: vec![1, 2, 0],
+                values: vec![0, 4, 9],
+                counts: vec![1, 1, 1],
+            };
+            ListWindow {
+                ctx: egui::Context::default(),
+                labels: FieldLabels::new(map, vec![[0.5; 3]; 3]).unwrap(),
+                opacity: LabelOpacity::default(),
+                last: None,
+            }
+        }
+
+        fn frame(&mut self, events: Vec<egui::Event>) -> LabelEdits {
+            let raw = egui::RawInput {
+                screen_rect: Some(egui::Rect::from_min_size(
+                    egui::Pos2::ZERO,
+                    egui::vec2(640.0, 480.0),
+                )),
+                events,
+                ..Default::default()
+            };
+            let mut edits = LabelEdits::default();
+            let (opacity, labels) = (&mut self.opacity, &self.labels);
+            let out = self.ctx.run_ui(raw, |ui| {
+                edits = label_list(ui, opacity, labels, None);
+            });
+            self.last = Some(out);
+            edits
+        }
+
+        /// Where the last frame drew `text`, top to bottom.
+        fn texts(&self, text: &str) -> Vec<egui::Rect> {
+            fn walk(s: &egui::Shape, text: &str, out: &mut Vec<egui::Rect>) {
+                match s {
+                    egui::Shape::Vec(v) => v.iter().for_each(|s| walk(s, text, out)),
+                    egui::Shape::Text(t) if t.galley.text() == text => {
+                        out.push(egui::Rect::from_min_size(t.pos, t.galley.size()))
+                    }
+                    _ => {}
+                }
+            }
+            let mut out = Vec::new();
+            for c in &self.last.as_ref().expect("a frame").shapes {
+                walk(&c.shape, text, &mut out);
+            }
+            out.sort_by(|a, b| a.min.y.total_cmp(&b.min.y));
+            out
+        }
+
+        /// Click the centre of the `k`-th `text` from the top (pressed in one frame, released
+        /// in the next); the edits of the release.
+        fn click(&mut self, text: &str, k: usize) -> LabelEdits {
+            let at = self.texts(text)[k].center();
+            let button = |pressed| egui::Event::PointerButton {
+                pos: at,
+                button: egui::PointerButton::Primary,
+                pressed,
+                modifiers: egui::Modifiers::NONE,
+            };
+            self.frame(vec![egui::Event::PointerMoved(at), button(true)]);
+            self.frame(vec![button(false)])
+        }
+    }
+
+    #[test]
+    fn the_list_s_clicks_edit_the_opacity() {
+        let mut w = ListWindow::new();
+        w.frame(Vec::new());
+        // One row per label: its checkbox (named by its value) and its "only" button.
+        assert_eq!(w.texts("only").len(), 2);
+        assert_eq!((w.texts("4").len(), w.texts("9").len()), (1, 1));
+
+        // "only" on the second row: label 9 alone.
+        let edits = w.click("only", 1);
+        assert!(edits.opacity && edits.colour.is_none(), "{edits:?}");
+        assert_eq!((w.opacity.of(4), w.opacity.of(9)), (0.0, 1.0));
+
+        // The first row's checkbox shows label 4 again, opaque.
+        let edits = w.click("4", 0);
+        assert!(edits.opacity, "{edits:?}");
+        assert_eq!((w.opacity.of(4), w.opacity.of(9)), (1.0, 1.0));
+        // ... and hides it.
+        w.click("4", 0);
+        assert_eq!(w.opacity.of(4), 0.0);
+
+        w.click("all at 30 %", 0);
+        assert_eq!((w.opacity.of(4), w.opacity.of(9)), (0.3, 0.3));
+        let edits = w.click("all opaque", 0);
+        assert!(edits.opacity);
+        assert_eq!(w.opacity, LabelOpacity::default());
+
+        // A frame without input edits nothing.
+        assert_eq!(w.frame(Vec::new()), LabelEdits::default());
+    }
 }
