@@ -302,7 +302,6 @@ impl BrickPool {
         true
     }
 
-    /// A pool slot to fill: a free one, else one whose brick the current tile does not need.
     /// Forget what the slots hold (a field sharing them wrote them): every brick counts as
     /// not resident, and the next [`BrickPool::make_resident`] marks the table entries of those
     /// it held so.
@@ -318,6 +317,7 @@ impl BrickPool {
         self.cursor = 0;
     }
 
+    /// A pool slot to fill: a free one, else one whose brick the current tile does not need.
     fn free_slot(&mut self) -> usize {
         loop {
             let s = self.cursor;

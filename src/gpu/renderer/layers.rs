@@ -203,7 +203,7 @@ fn grid_corners(field: &Field) -> [DVec3; 8] {
 impl GpuLayers {
     /// Upload `layers` (fields in their own index spaces), and `map` (every visible label's
     /// palette indices), whose index space is `to_map` from world; their bricks within `budget`
-    /// bytes of device memory (through pools where they need more: [`allot`]).
+    /// bytes of device memory (beyond it through one shared pool: [`placement`]).
     pub(super) fn upload(
         ctx: &GpuContext,
         set_layout: vk::DescriptorSetLayout,
