@@ -5,6 +5,9 @@
 //! dispatched over the pixels its grid covers and keeps its crossings in the pixels' lists
 //! (nearest first), then the lists are blended over the opaque frame. The CPU twin is
 //! `cpu::composite`; the lists keep a ray's [`LAYER_CROSSINGS`] nearest crossings, as it does.
+//! Beyond the GPU memory budget the layers' bricks go through one brick pool they share
+//! (`placement`), each layer drawn tile by tile. Files: `map_crop` (the part of the label map
+//! the rays reach), `placement` (whole or pooled).
 
 use super::*;
 use crate::cpu::composite::LAYER_CROSSINGS;
@@ -15,6 +18,11 @@ use crate::gpu::shaders::{BLEND, LAYER};
 use crate::gpu::tiles::screen_rect;
 use crate::volume::LabelMap;
 use glam::DMat4;
+use map_crop::{grid_corners, MapCrop};
+use placement::placement;
+
+mod map_crop;
+mod placement;
 
 /// Words per list entry (the shaders' LAYER_ENTRY_WORDS): t, the shaded RGBA8, the opacity.
 pub(crate) const LAYER_ENTRY_WORDS: usize = 3;
@@ -71,133 +79,11 @@ pub(super) struct GpuLayers {
     pub(super) pooled_frame: PooledFrame,
 }
 
-/// Where the layers' bricks go within a budget: whole on the device, or through one pool the
-/// layers share (drawn one after the other, each layer can use all its slots).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub(super) struct Placement {
-    /// Per layer: its bricks whole on the device (else through the pool).
-    pub(super) whole: Vec<bool>,
-    /// Bytes of the shared pool (0 without one).
-    pub(super) pool_bytes: u64,
-}
-
-/// The placement of layers needing `needs` bytes of bricks each (whole) within `budget`: all
-/// whole when they fit; else the smallest whole while they take at most a quarter of the
-/// budget, the rest through a pool of what is left (a tile of a layer needs the bricks of its
-/// pixels through the whole depth, so the pool gets most).
-pub(super) fn placement(needs: &[u64], budget: u64) -> Placement {
-    if needs.iter().sum::<u64>() <= budget {
-        return Placement {
-            whole: vec![true; needs.len()],
-            pool_bytes: 0,
-        };
-    }
-    let mut order: Vec<usize> = (0..needs.len()).collect();
-    order.sort_by_key(|&i| (needs[i], i));
-    let mut whole = vec![false; needs.len()];
-    let mut taken = 0;
-    for i in order {
-        if taken + needs[i] > budget / 4 {
-            break;
-        }
-        taken += needs[i];
-        whole[i] = true;
-    }
-    Placement {
-        whole,
-        pool_bytes: budget - taken,
-    }
-}
-
 /// Rows per band for an image `w` pixels wide and `h` high: a multiple of 8 (the workgroups'
 /// height), as many as `budget` bytes of lists hold, at least 8, at most the image's.
 fn band_rows(w: usize, h: usize, budget: u64) -> usize {
     let rows = (budget / (w * LIST_BYTES) as u64) as usize / 8 * 8;
     rows.clamp(8, h.div_ceil(8) * 8)
-}
-
-/// The voxels `start .. end` of a label map (its index space) that the layers' grids reach.
-pub(super) struct MapCrop {
-    start: [usize; 3],
-    end: [usize; 3],
-}
-
-impl MapCrop {
-    /// The map voxels nearest to any point of the layers' grids (`to_map`: world → map index).
-    fn around(layers: &[&LabelLayer], map: &LabelMap, to_map: &DMat4) -> MapCrop {
-        let mut lo = DVec3::splat(f64::INFINITY);
-        let mut hi = DVec3::splat(f64::NEG_INFINITY);
-        for l in layers {
-            for c in grid_corners(&l.field) {
-                let p = to_map.transform_point3(c);
-                lo = lo.min(p);
-                hi = hi.max(p);
-            }
-        }
-        let start = std::array::from_fn(|a| {
-            let v = (lo[a] - 1.0).floor();
-            if v.is_finite() {
-                v.clamp(0.0, map.dims[a] as f64) as usize
-            } else {
-                0
-            }
-        });
-        let end: [usize; 3] = std::array::from_fn(|a| {
-            let v = (hi[a] + 2.0).ceil();
-            if v.is_finite() {
-                v.clamp(0.0, map.dims[a] as f64) as usize
-            } else {
-                0
-            }
-        });
-        MapCrop {
-            start,
-            end: std::array::from_fn(|a| end[a].max(start[a])),
-        }
-    }
-
-    fn dims(&self) -> [usize; 3] {
-        std::array::from_fn(|a| self.end[a] - self.start[a])
-    }
-
-    fn start_f64(&self) -> DVec3 {
-        DVec3::new(
-            self.start[0] as f64,
-            self.start[1] as f64,
-            self.start[2] as f64,
-        )
-    }
-
-    /// The crop's palette indices, two 16-bit indices per word (the shaders' `layer_map`).
-    fn packed(&self, map: &LabelMap) -> Vec<u32> {
-        let [s, e] = [self.start, self.end];
-        let mut index = Vec::with_capacity(self.dims().iter().product());
-        for k in s[2]..e[2] {
-            for j in s[1]..e[1] {
-                let row = map.dims[0] * (j + map.dims[1] * k);
-                index.extend_from_slice(&map.index[row + s[0]..row + e[0]]);
-            }
-        }
-        index
-            .chunks(2)
-            .map(|p| p[0] as u32 | (p.get(1).copied().unwrap_or(0) as u32) << 16)
-            .collect()
-    }
-}
-
-/// The world corners of `field`'s grid.
-fn grid_corners(field: &Field) -> [DVec3; 8] {
-    let hi = DVec3::new(
-        (field.dims[0] - 1) as f64,
-        (field.dims[1] - 1) as f64,
-        (field.dims[2] - 1) as f64,
-    );
-    std::array::from_fn(|c| {
-        let pick = |bit: usize, v: f64| if c & bit != 0 { v } else { 0.0 };
-        field
-            .affine
-            .transform_point3(DVec3::new(pick(1, hi.x), pick(2, hi.y), pick(4, hi.z)))
-    })
 }
 
 impl GpuLayers {
@@ -705,24 +591,5 @@ mod tests {
         assert_eq!(rows % 8, 0);
         assert!(rows * 1920 * LIST_BYTES <= 64 << 20 && rows >= 8, "{rows}");
         assert_eq!(band_rows(4000, 100, 1 << 10), 8);
-    }
-
-    #[test]
-    fn layers_beyond_the_budget_share_one_pool_and_the_smallest_stay_whole() {
-        // They fit: all whole.
-        let all = placement(&[10, 20, 30], 60);
-        assert_eq!((all.whole, all.pool_bytes), (vec![true; 3], 0));
-        // 100 bytes for 10 + 20 + 30 + 40 + 50: the smallest whole within a quarter (10 + 20
-        // > 25: only the 10), the rest through a pool of the other 90.
-        let some = placement(&[30, 10, 50, 20, 40], 100);
-        assert_eq!(some.whole, vec![false, true, false, false, false]);
-        assert_eq!(some.pool_bytes, 90);
-        // Equal needs: ties broken by position, deterministically.
-        let ties = placement(&[8, 8, 8, 8], 24);
-        assert_eq!(ties.whole, vec![false; 4]);
-        assert_eq!(ties.pool_bytes, 24);
-        assert_eq!(placement(&[8, 8, 8, 8], 32).whole, vec![true; 4]);
-        // Nothing left: a pool of nothing (the upload then refuses with one line).
-        assert_eq!(placement(&[1], 0).pool_bytes, 0);
     }
 }
