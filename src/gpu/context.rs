@@ -19,8 +19,9 @@ pub struct GpuOptions {
     pub device: Option<String>,
     /// Enable the Khronos validation layer; its errors fail [`GpuContext::check_validation`].
     pub validation: bool,
-    /// Device memory (MiB) the field's bricks may take; beyond it they are streamed through a
-    /// pool of this size (`gpu::renderer::brick_pool`). Default: [`DeviceInfo::default_budget`].
+    /// Device memory (MiB) the bricks may take (the field's, then the translucent labels');
+    /// beyond it they are streamed through a pool of this size (`gpu::brick_pool`). Default:
+    /// [`DeviceInfo::default_budget`].
     pub gpu_memory_mib: Option<u64>,
 }
 
@@ -33,8 +34,8 @@ pub struct DeviceInfo {
     pub max_storage_buffer_range: u64,
     /// Bytes of the largest device-local memory heap.
     pub device_heap: u64,
-    /// Bytes of device memory the field's bricks may take: [`GpuOptions::gpu_memory_mib`], or
-    /// [`DeviceInfo::default_budget`] of the heap.
+    /// Bytes of device memory the bricks (the field's, then the translucent labels') may take:
+    /// [`GpuOptions::gpu_memory_mib`], or [`DeviceInfo::default_budget`] of the heap.
     pub memory_budget: u64,
 }
 
