@@ -118,14 +118,7 @@ impl FieldBuffers {
         let slots = layout.slots();
         let parts = ValueParts::new(pool_slots.unwrap_or(slots), max)
             .context("the pool's slots fit the bindings")?;
-        if (layout.table.len() * 4) as u64 > max || (layout.cells.len() * 4) as u64 > max {
-            bail!(
-                "volume too large for the device {}: the brick table and candidate cells need {:.0} MiB in one binding, the device binds at most {:.0} MiB",
-                ctx.info.name,
-                (layout.table.len().max(layout.cells.len()) * 4) as f64 / 1048576.0,
-                max as f64 / 1048576.0
-            );
-        }
+        fits_one_binding(ctx, layout.table.len().max(layout.cells.len()))?;
         let placeholder = [0u32; 4];
         let colours = palette_data(labels.map_or(&[], |l| &l.colours));
         let per = parts.slots_per_part as usize;
@@ -252,15 +245,7 @@ impl FieldBuffers {
         owner: &FieldBuffers,
     ) -> Result<FieldBuffers> {
         let capacity = owner.pool.as_ref().context("a pool to share")?.capacity;
-        let max = ctx.info.max_storage_buffer_range;
-        if (layout.table.len() * 4) as u64 > max {
-            bail!(
-                "volume too large for the device {}: the brick table needs {:.0} MiB in one binding, the device binds at most {:.0} MiB",
-                ctx.info.name,
-                (layout.table.len() * 4) as f64 / 1048576.0,
-                max as f64 / 1048576.0
-            );
-        }
+        fits_one_binding(ctx, layout.table.len())?;
         let table_words = BrickPool::initial_table(layout);
         let mut table = upload(ctx, "brick table", bytemuck::cast_slice(&table_words))?;
         let pool = match BrickPool::new(ctx, layout, field.affine, None, capacity) {
@@ -494,6 +479,21 @@ pub(super) fn palette_data(colours: &[[f64; 3]]) -> Vec<[f32; 4]> {
         out.push([0.0; 4]);
     }
     out
+}
+
+/// The brick table and the candidate cells are one binding each: `words` (the larger's) must
+/// fit one.
+fn fits_one_binding(ctx: &GpuContext, words: usize) -> Result<()> {
+    let max = ctx.info.max_storage_buffer_range;
+    if (words * 4) as u64 > max {
+        bail!(
+            "volume too large for the device {}: the brick table and candidate cells need {:.0} MiB in one binding, the device binds at most {:.0} MiB",
+            ctx.info.name,
+            (words * 4) as f64 / 1048576.0,
+            max as f64 / 1048576.0
+        );
+    }
+    Ok(())
 }
 
 /// Bytes of one slot's brick values.

@@ -86,6 +86,19 @@ fn band_rows(w: usize, h: usize, budget: u64) -> usize {
     rows.clamp(8, h.div_ceil(8) * 8)
 }
 
+/// The pixels (x0, y0, x1, y1, exclusive) of a layer's screen rectangle `rect` within the drawn
+/// pixels `root` and the band of `rows` rows from `y0`; `None` when empty.
+fn band_part(rect: [usize; 4], root: [u32; 4], y0: usize, rows: usize) -> Option<[usize; 4]> {
+    let root = root.map(|v| v as usize);
+    let part = [
+        rect[0].max(root[0]),
+        rect[1].max(root[1]).max(y0),
+        rect[2].min(root[2]),
+        rect[3].min(root[3]).min(y0 + rows),
+    ];
+    (part[0] < part[2] && part[1] < part[3]).then_some(part)
+}
+
 impl GpuLayers {
     /// Upload `layers` (fields in their own index spaces), and `map` (every visible label's
     /// palette indices), whose index space is `to_map` from world; their bricks within `budget`
@@ -303,8 +316,7 @@ impl GpuLayers {
             self.sets_written = false;
         }
         let lists = self.lists.as_ref().context("layer lists")?;
-        let root = s.drawn_rect();
-        self.root = root.map(|v| v as u32);
+        self.root = s.drawn_rect().map(|v| v as u32);
         for l in &mut self.layers {
             l.rect = screen_rect(&l.corners, s);
             l.band_tiles.clear();
@@ -313,17 +325,11 @@ impl GpuLayers {
                 // bricks fit its pool.
                 let bricks = pool.screen_rects(s);
                 for y0 in (0..h).step_by(rows) {
-                    let part = [
-                        rect[0].max(root[0]),
-                        rect[1].max(root[1]).max(y0),
-                        rect[2].min(root[2]),
-                        rect[3].min(root[3]).min(y0 + rows),
-                    ];
-                    let tiles = if part[0] < part[2] && part[1] < part[3] {
-                        pool.plan_over(&bricks, part)
-                            .with_context(|| format!("translucent label {}", l.value))?
-                    } else {
-                        Vec::new()
+                    let tiles = match band_part(rect, self.root, y0, rows) {
+                        Some(part) => pool
+                            .plan_over(&bricks, part)
+                            .with_context(|| format!("translucent label {}", l.value))?,
+                        None => Vec::new(),
                     };
                     l.band_tiles.push(tiles);
                 }
@@ -414,14 +420,9 @@ impl GpuLayers {
                 dev.cmd_fill_buffer(cb, lists.counts.raw, 0, vk::WHOLE_SIZE, 0);
                 barrier(vk::AccessFlags::TRANSFER_WRITE, rw, transfer, compute);
                 for l in &mut self.layers {
-                    let Some([rx0, ry0, rx1, ry1]) = l.rect else {
+                    let Some(part) = l.rect.and_then(|r| band_part(r, self.root, y0, rows)) else {
                         continue;
                     };
-                    let (gy0, gy1) = ((ry0.max(y0) / 8), ry1.min(y1).div_ceil(8));
-                    if gy0 >= gy1 {
-                        continue;
-                    }
-                    let (gx0, gx1) = (rx0 / 8, rx1.div_ceil(8));
                     let pipeline = if l.field.brick_parts == 1 {
                         pipelines.layer_one_part
                     } else {
@@ -436,43 +437,29 @@ impl GpuLayers {
                         &[l.set],
                         &[],
                     );
-                    match l.band_tiles.get(band) {
-                        // Through its pool: tile by tile, each tile's bricks made resident
-                        // first (the shader skips the pixels outside the tile).
-                        Some(band_tiles) if l.field.pool.is_some() => {
-                            if band_tiles.is_empty() {
-                                continue;
-                            }
-                            tiles += band_tiles.len() as u64;
-                            if self.pooled_layers > 1 {
-                                // The layers drawn since wrote the shared slots.
-                                l.field.forget_residency();
-                            }
-                            let params = l.params.raw;
-                            dispatch_tiles(
-                                dev,
-                                cb,
-                                &mut l.field,
-                                params,
-                                band_tiles,
-                                self.root,
-                                false,
-                                |tile| {
-                                    let rect = tile.map_or([0, 0, w, h], |t| t.rect);
-                                    dispatch_groups(dev, cb, pixel_groups_over(rect))
-                                },
-                            );
-                        }
-                        _ => dev.cmd_dispatch_base(
-                            cb,
-                            gx0 as u32,
-                            gy0 as u32,
-                            0,
-                            (gx1 - gx0) as u32,
-                            (gy1 - gy0) as u32,
-                            1,
-                        ),
+                    // Whole: one dispatch over the part. Through its pool: tile by tile, each
+                    // tile's bricks made resident first (the shader skips the pixels outside
+                    // the tile).
+                    let band_tiles = l.band_tiles.get(band).map_or(&[][..], |t| &t[..]);
+                    tiles += band_tiles.len() as u64;
+                    if !band_tiles.is_empty() && self.pooled_layers > 1 {
+                        // The layers drawn since wrote the shared slots.
+                        l.field.forget_residency();
                     }
+                    let params = l.params.raw;
+                    dispatch_tiles(
+                        dev,
+                        cb,
+                        &mut l.field,
+                        params,
+                        band_tiles,
+                        self.root,
+                        false,
+                        |tile| {
+                            let rect = tile.map_or(part, |t| t.rect);
+                            dispatch_groups(dev, cb, pixel_groups_over(rect))
+                        },
+                    );
                     barrier(rw, rw, compute, compute);
                 }
                 dev.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, pipelines.blend);
