@@ -398,7 +398,8 @@ mod tests {
         let drilled = |i, j, k| slab(i, j, k) && hole(i, j, k);
         let e = smooth_edit([48, 46, 32], slab, drilled, edit, true);
         assert!(e.before > 1.0, "the edit changes the field: {e:?}");
-        assert!(e.whole < 1e-6, "{e:?}");
+        // Equal to the single precision the solver runs in (an ulp at |f| ≈ 10 is 1e-6).
+        assert!(e.whole < 1e-5, "{e:?}");
     }
 
     #[test]

@@ -5,7 +5,7 @@
 
 use super::region_index::{BlockMap, RegionIndex};
 use super::samples::{boundary_edges, BoundaryEdge, EdgeNeighbours};
-use super::stencil::{Dots, EdgeTerm, Scratch, Stencil};
+use super::stencil::{chunk_dots, Dots, EdgeTerm, Real, Scratch, Stencil};
 use crate::field::block_grid::BlockGrid;
 use crate::field::blocks::ActiveBlocks;
 use crate::field::edit::VoxelBox;
@@ -38,7 +38,7 @@ pub(super) struct Band {
     pub(super) inside: Vec<bool>,
     /// σ of each unknown (the constraint `σf ≥ m`): what the solver's loops read, as a number
     /// so that they vectorise.
-    pub(super) sign: Vec<f64>,
+    pub(super) sign: Vec<f32>,
     /// Voxel index -> region index (NONE outside).
     pub(super) index: RegionIndex,
     pub(super) n_unknown: usize,
@@ -247,7 +247,10 @@ impl Band {
             })
             .collect();
         let stencil = Stencil::new(dims, &voxel, n_unknown, n_term, w, edge_terms);
-        let sign = inside[..n_unknown].par_iter().map(|&i| sigma(i)).collect();
+        let sign = inside[..n_unknown]
+            .par_iter()
+            .map(|&i| sigma(i) as f32)
+            .collect();
         let boundary = boundary_edges(mask, &voxel, &index, dims);
         let boundary_neighbours = EdgeNeighbours::new(&boundary, &index, voxel.len(), dims);
         Band {
@@ -320,7 +323,8 @@ impl Band {
     /// `g += c A e_i` restricted to the band: column `i` of the Hessian, by the two Laplacian
     /// stencils and the edge term (found through the region index: the reference the fast
     /// operator of [`Stencil`] is tested against, and the solver's sparse gradient update).
-    pub(super) fn add_column(&self, i: usize, c: f64, g: &mut [f64]) {
+    pub(super) fn add_column<T: Real>(&self, i: usize, c: f64, g: &mut [T]) {
+        let mut add = |j: usize, v: f64| g[j] = g[j] + T::of(v);
         let (w, c0, nu) = (self.w, self.c0, self.n_unknown);
         // Δ e_i at the term voxels t = i and its neighbours, then Δᵀ of that on the band.
         let mut terms = [(i, -c0); 7];
@@ -329,14 +333,14 @@ impl Band {
         }
         for &(t, lt) in &terms {
             if t < nu {
-                g[t] += c * lt * -c0;
+                add(t, c * lt * -c0);
             }
             if t >= self.n_term {
                 continue;
             }
             for (k, j) in self.neighbours(t).into_iter().enumerate() {
                 if j < nu {
-                    g[j] += c * lt * w[k / 2];
+                    add(j, c * lt * w[k / 2]);
                 }
             }
         }
@@ -347,9 +351,9 @@ impl Band {
                 let lw = e.weights[k];
                 if lw != 0.0 {
                     let j = e.neighbours[k] as usize;
-                    g[i] += c * lw;
+                    add(i, c * lw);
                     if j < nu {
-                        g[j] += c * lw;
+                        add(j, c * lw);
                     }
                 }
             }
@@ -367,7 +371,7 @@ impl Band {
         self.stencil
             .gather_full(f, fixed, self.n_unknown, &mut sc.x);
         self.stencil.laplacian(&sc.x, &mut sc.q);
-        self.stencil.laplacian_t(&sc.q, &sc.x, g, None);
+        self.stencil.laplacian_t(&sc.q, &sc.x, g, |_, _| ());
         self.stencil.clear_fixed(self.n_unknown, &mut sc.x);
     }
 
@@ -382,7 +386,13 @@ impl Band {
     ) -> [f64; 4] {
         self.stencil.scatter(p, &mut sc.x);
         self.stencil.laplacian(&sc.x, &mut sc.q);
-        self.stencil.laplacian_t(&sc.q, &sc.x, y, Some((p, dots)))
+        let parts = self
+            .stencil
+            .laplacian_t(&sc.q, &sc.x, y, |y, base| chunk_dots(y, base, p, dots));
+        // In chunk order: the same sums whatever the thread count.
+        parts
+            .iter()
+            .fold([0.0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]))
     }
 
     /// Energy `Σ_T (Δf)² + λ Σ_edges (f_a + f_b)²`, in `sc` (left zero off the unknowns, as

@@ -23,8 +23,9 @@
 //!   & Schöberl 2005: conjugate gradients on the free set, proportioning steps that release
 //!   constraints), multi-threaded with rayon. Expansion is the projected CG step, whose
 //!   projection touches few entries, so the gradient is corrected column by column, and the
-//!   conjugate direction is kept within the new face instead of restarted. The directions and
-//!   their images are single precision (f and the gradient double). Sums are taken per chunk
+//!   conjugate direction is kept within the new face instead of restarted. The iteration runs
+//!   in single precision, in SIMD lanes (`wide`); the gradient from scratch, the energy and
+//!   the rounds are double. Sums are taken per chunk
 //!   and added in chunk order, so the field is the same whatever the thread count. No
 //!   preconditioner: one along grid lines across the band was measured and dropped (the slow
 //!   modes vary along the surface; BENCHMARKS.md).

@@ -1,10 +1,15 @@
 //! The bound-constrained QP of the smooth field on its band, solved by MPRGP.
+//!
+//! The iteration's loops are written on [`wide::f32x8`] (portable SIMD on stable Rust): the
+//! compiler left the same loops on arrays mostly scalar (the selects, the mixed precisions),
+//! and they took two thirds of an iteration.
 
 use super::band::{Band, CHUNK};
 use super::stencil::{Dots, Scratch};
 use super::RoundReport;
 use crate::progress::{check, Cancelled, Progress};
 use rayon::prelude::*;
+use wide::{f32x8, CmpGt, CmpLt, CmpNe};
 
 // ---------------------------------------------------------------------------------------------
 // The bound-constrained QP: min ½ fᵀAf − bᵀf over the band with σf ≥ m, where A is the
@@ -38,71 +43,112 @@ pub(super) fn merge(a: Stats, b: Stats) -> Stats {
     }
 }
 
-/// Entries the step and the stats handle together: each lane keeps its own sums (fixed order,
-/// so the result does not depend on the thread count) and the per-lane loops vectorise.
+/// Entries the step and the stats handle together: one SIMD vector ([`wide::f32x8`]).
 pub(super) const LANES: usize = 8;
 
-/// [`Stats`] accumulated in [`LANES`] interleaved lanes.
+/// Blocks of [`LANES`] entries summed in single precision before the sums are added into
+/// double precision lanes: long enough to keep the loops in SIMD registers, short enough
+/// that the single-precision sums lose nothing the solver steers by.
+pub(super) const SUM_RUN: usize = 32;
+
+/// Per-lane sums in double precision, fed by single-precision runs (see [`SUM_RUN`]); lanes
+/// and runs in a fixed order, so the result does not depend on the thread count.
+#[derive(Clone, Copy, Default)]
+pub(super) struct WideSum {
+    lanes: [f64; LANES],
+}
+
+impl WideSum {
+    #[inline(always)]
+    pub(super) fn add(&mut self, run: f32x8) {
+        let r: [f32; LANES] = run.into();
+        for (lane, v) in self.lanes.iter_mut().zip(r) {
+            *lane += f64::from(v);
+        }
+    }
+
+    pub(super) fn total(&self) -> f64 {
+        lane_sum(&self.lanes)
+    }
+}
+
+/// [`Stats`] accumulated over blocks of [`LANES`] entries.
 #[derive(Clone, Copy)]
 pub(super) struct Lanes {
-    projected: [f64; LANES],
-    chopped: [f64; LANES],
-    reduced: [f64; LANES],
-    m: f64,
-    inv_abar: f64,
+    projected: f32x8,
+    chopped: f32x8,
+    reduced: f32x8,
+    chopped_sum: WideSum,
+    reduced_sum: WideSum,
+    blocks: usize,
+    m: f32x8,
+    inv_abar: f32x8,
 }
 
 impl Lanes {
-    pub(super) fn new(m: f64, inv_abar: f64) -> Lanes {
+    pub(super) fn new(m: f32, inv_abar: f32) -> Lanes {
         Lanes {
-            projected: [0.0; LANES],
-            chopped: [0.0; LANES],
-            reduced: [0.0; LANES],
-            m,
-            inv_abar,
+            projected: f32x8::ZERO,
+            chopped: f32x8::ZERO,
+            reduced: f32x8::ZERO,
+            chopped_sum: WideSum::default(),
+            reduced_sum: WideSum::default(),
+            blocks: 0,
+            m: f32x8::splat(m),
+            inv_abar: f32x8::splat(inv_abar),
         }
     }
 
     /// Add one block of entries: signs `sg`, values `f`, gradients `g`.
     #[inline(always)]
-    pub(super) fn add(&mut self, sg: &[f64; LANES], f: &[f64; LANES], g: &[f64; LANES]) {
-        // Selects only, no branches: whether an entry is free or chopped follows the surface,
-        // which the branch predictor cannot.
-        for l in 0..LANES {
-            let slack = sg[l] * f[l] - self.m;
-            let gz = sg[l] * g[l];
-            let free = slack > 0.0;
-            let chopped = !free & (gz < 0.0);
-            let ga = if free | chopped { g[l].abs() } else { 0.0 };
-            self.projected[l] = if ga > self.projected[l] {
-                ga
-            } else {
-                self.projected[l]
-            };
-            let reduced = slack * self.inv_abar;
-            let gm = if gz < reduced { gz } else { reduced };
-            self.chopped[l] += if chopped { g[l] * g[l] } else { 0.0 };
-            self.reduced[l] += if free { gz * gm } else { 0.0 };
+    pub(super) fn add(&mut self, sg: f32x8, f: f32x8, g: f32x8) {
+        // Masks and blends, no branches: whether an entry is free or chopped follows the
+        // surface, which the branch predictor cannot.
+        let zero = f32x8::ZERO;
+        let slack = sg * f - self.m;
+        let gz = sg * g;
+        let free = slack.cmp_gt(zero);
+        let chopped = !free & gz.cmp_lt(zero);
+        self.projected = self.projected.max((free | chopped).blend(g.abs(), zero));
+        let gm = gz.min(slack * self.inv_abar);
+        self.chopped += chopped.blend(g * g, zero);
+        self.reduced += free.blend(gz * gm, zero);
+        self.blocks += 1;
+        if self.blocks == SUM_RUN {
+            self.flush();
         }
+    }
+
+    fn flush(&mut self) {
+        self.chopped_sum.add(self.chopped);
+        self.reduced_sum.add(self.reduced);
+        (self.chopped, self.reduced, self.blocks) = (f32x8::ZERO, f32x8::ZERO, 0);
     }
 
     /// Add the entries of a block's tail (fewer than [`LANES`]).
-    pub(super) fn add_tail(&mut self, sg: &[f64], f: &[f64], g: &[f64]) {
-        let mut b = ([1.0; LANES], [self.m + 1.0; LANES], [0.0; LANES]);
-        b.0[..sg.len()].copy_from_slice(sg);
-        b.1[..f.len()].copy_from_slice(f);
-        b.2[..g.len()].copy_from_slice(g);
+    pub(super) fn add_tail(&mut self, sg: &[f32], f: &[f32], g: &[f32]) {
         // Padding: free entries with a zero gradient, which add nothing.
-        self.add(&b.0, &b.1, &b.2);
+        let m: [f32; LANES] = self.m.into();
+        self.add(padded(sg, 1.0), padded(f, m[0] + 1.0), padded(g, 0.0));
     }
 
-    pub(super) fn total(&self) -> Stats {
+    pub(super) fn total(mut self) -> Stats {
+        self.flush();
+        let projected: [f32; LANES] = self.projected.into();
         Stats {
-            projected_gradient: self.projected.iter().fold(0.0, |a: f64, &b| a.max(b)),
-            chopped_sq: lane_sum(&self.chopped),
-            reduced_free: lane_sum(&self.reduced),
+            projected_gradient: projected.iter().fold(0.0, |a: f64, &b| a.max(f64::from(b))),
+            chopped_sq: self.chopped_sum.total(),
+            reduced_free: self.reduced_sum.total(),
         }
     }
+}
+
+/// `v` (at most [`LANES`] entries) padded with `fill`.
+#[inline(always)]
+pub(super) fn padded(v: &[f32], fill: f32) -> f32x8 {
+    let mut b = [fill; LANES];
+    b[..v.len()].copy_from_slice(v);
+    f32x8::from(b)
 }
 
 /// The lanes' sum in a fixed order (pairwise).
@@ -119,19 +165,22 @@ pub(super) fn lane_sum(v: &[f64; LANES]) -> f64 {
 }
 
 /// A step that ends this close to a bound lands on it.
-pub(super) const SNAP: f64 = 1e-12;
+pub(super) const SNAP: f32 = 1e-12;
 
-/// The state of MPRGP on one band.
+/// The state of MPRGP on one band, in single precision: the iteration is a few passes over
+/// vectors of the unknowns, and in [`LANES`]-wide SIMD they run 3–4× faster than the same
+/// loops in double precision, which the compiler leaves mostly scalar (BENCHMARKS.md, session
+/// 25). The gradient is computed from scratch in double precision at the start and every
+/// [`REFRESH`] iterations; the field is stored in single precision anyway.
 pub(super) struct Mprgp<'a> {
     pub(super) band: &'a Band,
     pub(super) fixed: &'a [f64],
-    pub(super) m: f64,
+    pub(super) m: f32,
     /// 1/ᾱ, ᾱ ≤ 2/‖A‖ the step of the projected gradient step (for the reduced gradient φ̃).
-    pub(super) inv_abar: f64,
-    pub(super) f: &'a mut [f64],
-    pub(super) g: Vec<f64>,
-    /// The direction and its image, in single precision: they only steer the steps (f and g
-    /// stay double), and half the bytes make the iteration faster where it is bandwidth-bound.
+    pub(super) inv_abar: f32,
+    pub(super) f: Vec<f32>,
+    pub(super) g: Vec<f32>,
+    /// The direction and its image.
     pub(super) p: Vec<f32>,
     pub(super) ap: Vec<f32>,
     /// The operator's scratch for the gradient and the energy, and for the directions (both
@@ -141,16 +190,19 @@ pub(super) struct Mprgp<'a> {
     pub(super) matvecs: usize,
 }
 
+/// Iterations between two gradients computed from scratch (against drift of the recurrences).
+pub(super) const REFRESH: usize = 100;
+
 impl<'a> Mprgp<'a> {
     /// The solver's state at `f` (gradient and direction still to be computed).
-    pub(super) fn new(band: &'a Band, fixed: &'a [f64], f: &'a mut [f64], m: f64) -> Mprgp<'a> {
+    pub(super) fn new(band: &'a Band, fixed: &'a [f64], f: &[f64], m: f64) -> Mprgp<'a> {
         let n = band.n_unknown;
         Mprgp {
             band,
             fixed,
-            m,
-            inv_abar: band.norm_bound() / 1.9,
-            f,
+            m: m as f32,
+            inv_abar: (band.norm_bound() / 1.9) as f32,
+            f: f.par_iter().map(|&v| v as f32).collect(),
             g: vec![0.0; n],
             p: vec![0.0; n],
             ap: vec![0.0; n],
@@ -160,21 +212,32 @@ impl<'a> Mprgp<'a> {
         }
     }
 
-    /// `g = Af − b` from scratch, and the stats.
+    /// The unknowns in double precision.
+    pub(super) fn wide_f(&self) -> Vec<f64> {
+        self.f.par_iter().map(|&v| f64::from(v)).collect()
+    }
+
+    /// `g = Af − b` from scratch (in double precision), and the stats.
     pub(super) fn refresh_gradient(&mut self) -> Stats {
+        let f = self.wide_f();
+        let mut g = vec![0.0; f.len()];
         self.band
-            .gradient(self.f, self.fixed, &mut self.g, &mut self.scratch);
+            .gradient(&f, self.fixed, &mut g, &mut self.scratch);
+        self.g
+            .par_iter_mut()
+            .zip(&g)
+            .for_each(|(out, &v)| *out = v as f32);
         self.matvecs += 1;
         self.stats()
     }
 
     pub(super) fn stats(&self) -> Stats {
-        let (band, m, inv_abar) = (self.band, self.m, self.inv_abar);
-        let (f, g) = (&*self.f, &self.g);
-        let parts: Vec<Stats> = f
+        let (m, inv_abar) = (self.m, self.inv_abar);
+        let parts: Vec<Stats> = self
+            .f
             .par_chunks(CHUNK)
-            .zip(g.par_chunks(CHUNK))
-            .zip(band.sign.par_chunks(CHUNK))
+            .zip(self.g.par_chunks(CHUNK))
+            .zip(self.band.sign.par_chunks(CHUNK))
             .map(|((fc, gc), sc)| {
                 let mut acc = Lanes::new(m, inv_abar);
                 let ((fq, ft), (gq, gt), (sq, st)) = (
@@ -183,7 +246,7 @@ impl<'a> Mprgp<'a> {
                     sc.as_chunks::<LANES>(),
                 );
                 for ((f8, g8), s8) in fq.iter().zip(gq).zip(sq) {
-                    acc.add(s8, f8, g8);
+                    acc.add(f32x8::from(*s8), f32x8::from(*f8), f32x8::from(*g8));
                 }
                 acc.add_tail(st, ft, gt);
                 acc.total()
@@ -197,7 +260,7 @@ impl<'a> Mprgp<'a> {
         self.matvecs += 1;
         let dots = Dots {
             g: &self.g,
-            f: self.f,
+            f: &self.f,
             sign: &self.band.sign,
             m: self.m,
         };
@@ -207,20 +270,64 @@ impl<'a> Mprgp<'a> {
 
     /// p = φ − β p on the free set, 0 on the active set (β = 0: restart).
     pub(super) fn conjugate(&mut self, beta: f64) {
-        let m = self.m;
-        let (f, g) = (&*self.f, &self.g);
+        let (m, beta) = (f32x8::splat(self.m), f32x8::splat(beta as f32));
         self.p
             .par_chunks_mut(CHUNK)
-            .zip(f.par_chunks(CHUNK))
-            .zip(g.par_chunks(CHUNK))
+            .zip(self.f.par_chunks(CHUNK))
+            .zip(self.g.par_chunks(CHUNK))
             .zip(self.band.sign.par_chunks(CHUNK))
             .for_each(|(((pc, fc), gc), sc)| {
-                for (((pv, &fv), &gv), &sg) in pc.iter_mut().zip(fc).zip(gc).zip(sc) {
-                    *pv = if sg * fv > m {
-                        (gv - beta * *pv as f64) as f32
-                    } else {
-                        0.0
-                    };
+                let (pq, pt) = pc.as_chunks_mut::<LANES>();
+                let ((fq, ft), (gq, gt), (sq, st)) = (
+                    fc.as_chunks::<LANES>(),
+                    gc.as_chunks::<LANES>(),
+                    sc.as_chunks::<LANES>(),
+                );
+                let next = |p: f32x8, f: f32x8, g: f32x8, sg: f32x8| {
+                    (sg * f).cmp_gt(m).blend(g - beta * p, f32x8::ZERO)
+                };
+                for (((p8, f8), g8), s8) in pq.iter_mut().zip(fq).zip(gq).zip(sq) {
+                    let p = f32x8::from(*p8);
+                    *p8 = next(p, f32x8::from(*f8), f32x8::from(*g8), f32x8::from(*s8)).into();
+                }
+                if !pt.is_empty() {
+                    let t = pt.len();
+                    let p = padded(pt, 0.0);
+                    let v: [f32; LANES] =
+                        next(p, padded(ft, 0.0), padded(gt, 0.0), padded(st, 1.0)).into();
+                    pt.copy_from_slice(&v[..t]);
+                }
+            });
+    }
+
+    /// The proportioning direction: the chopped gradient β (`g` where an entry is at its
+    /// bound and the gradient would take it off), 0 elsewhere.
+    pub(super) fn chopped_direction(&mut self) {
+        let m = f32x8::splat(self.m);
+        self.p
+            .par_chunks_mut(CHUNK)
+            .zip(self.f.par_chunks(CHUNK))
+            .zip(self.g.par_chunks(CHUNK))
+            .zip(self.band.sign.par_chunks(CHUNK))
+            .for_each(|(((pc, fc), gc), sc)| {
+                let chopped = |f: f32x8, g: f32x8, sg: f32x8| {
+                    let active = !(sg * f).cmp_gt(m);
+                    (active & (sg * g).cmp_lt(f32x8::ZERO)).blend(g, f32x8::ZERO)
+                };
+                let (pq, pt) = pc.as_chunks_mut::<LANES>();
+                let ((fq, ft), (gq, gt), (sq, st)) = (
+                    fc.as_chunks::<LANES>(),
+                    gc.as_chunks::<LANES>(),
+                    sc.as_chunks::<LANES>(),
+                );
+                for (((p8, f8), g8), s8) in pq.iter_mut().zip(fq).zip(gq).zip(sq) {
+                    *p8 = chopped(f32x8::from(*f8), f32x8::from(*g8), f32x8::from(*s8)).into();
+                }
+                if !pt.is_empty() {
+                    let t = pt.len();
+                    let v: [f32; LANES] =
+                        chopped(padded(ft, 0.0), padded(gt, 0.0), padded(st, 1.0)).into();
+                    pt.copy_from_slice(&v[..t]);
                 }
             });
     }
@@ -231,6 +338,12 @@ impl<'a> Mprgp<'a> {
     /// hit: then approximate) and whether a bound was hit.
     pub(super) fn step(&mut self, alpha: f64, beta: Option<f64>) -> (Stats, bool) {
         let (band, m, inv_abar) = (self.band, self.m, self.inv_abar);
+        let k = StepConsts {
+            alpha: f32x8::splat(alpha as f32),
+            beta: f32x8::splat(beta.unwrap_or(0.0) as f32),
+            keep_direction: beta.is_none(),
+            m: f32x8::splat(m),
+        };
         let parts: Vec<(Stats, Vec<(u32, f64)>)> = self
             .f
             .par_chunks_mut(CHUNK)
@@ -243,14 +356,8 @@ impl<'a> Mprgp<'a> {
                 let base = c * CHUNK;
                 let len = fc.len();
                 let sc = &band.sign[base..base + len];
-                let k = StepConsts {
-                    alpha,
-                    beta: beta.unwrap_or(0.0),
-                    keep_direction: beta.is_none(),
-                    m,
-                };
-                // Blocks of lanes (fixed-size arrays: no bounds checks, the accumulators stay
-                // in registers); no branch in the loop. The tail goes through a padded block.
+                // Blocks of lanes in SIMD registers, no branch in the loop; the tail goes
+                // through a padded block.
                 let mut clamps = 0;
                 let (fq, ft) = fc.as_chunks_mut::<LANES>();
                 let (gq, gt) = gc.as_chunks_mut::<LANES>();
@@ -265,7 +372,7 @@ impl<'a> Mprgp<'a> {
                             p: p8,
                             ap: a8,
                         },
-                        s8,
+                        f32x8::from(*s8),
                         &mut acc,
                     );
                 }
@@ -277,8 +384,8 @@ impl<'a> Mprgp<'a> {
                     pad.p[..t].copy_from_slice(pt);
                     pad.ap[..t].copy_from_slice(at);
                     pad.sg[..t].copy_from_slice(st);
-                    let sg = pad.sg;
-                    clamps += k.block(pad.block(), &sg, &mut acc);
+                    let sg = f32x8::from(pad.sg);
+                    clamps += k.block(pad.block(), sg, &mut acc);
                     ft.copy_from_slice(&pad.f[..t]);
                     gt.copy_from_slice(&pad.g[..t]);
                     pt.copy_from_slice(&pad.p[..t]);
@@ -291,7 +398,7 @@ impl<'a> Mprgp<'a> {
                     apc.iter()
                         .enumerate()
                         .filter(|(_, &r)| r != 0.0)
-                        .map(|(o, &r)| ((base + o) as u32, r as f64))
+                        .map(|(o, &r)| ((base + o) as u32, f64::from(r)))
                         .collect()
                 };
                 (acc.total(), clamped)
@@ -312,8 +419,8 @@ impl<'a> Mprgp<'a> {
 
 /// One block of [`Mprgp::step`]'s vectors.
 pub(super) struct Block<'a> {
-    pub(super) f: &'a mut [f64; LANES],
-    pub(super) g: &'a mut [f64; LANES],
+    pub(super) f: &'a mut [f32; LANES],
+    pub(super) g: &'a mut [f32; LANES],
     pub(super) p: &'a mut [f32; LANES],
     /// `(A p)` on entry; the projection correction on return (0 where not clamped).
     pub(super) ap: &'a mut [f32; LANES],
@@ -322,15 +429,15 @@ pub(super) struct Block<'a> {
 /// A chunk's last, partial block padded to [`LANES`] with entries the step leaves unchanged
 /// and the stats ignore (free, zero gradient and direction).
 struct PaddedBlock {
-    f: [f64; LANES],
-    g: [f64; LANES],
+    f: [f32; LANES],
+    g: [f32; LANES],
     p: [f32; LANES],
     ap: [f32; LANES],
-    sg: [f64; LANES],
+    sg: [f32; LANES],
 }
 
 impl PaddedBlock {
-    fn new(m: f64) -> PaddedBlock {
+    fn new(m: f32) -> PaddedBlock {
         PaddedBlock {
             f: [m + 1.0; LANES],
             g: [0.0; LANES],
@@ -350,14 +457,14 @@ impl PaddedBlock {
     }
 }
 
-/// The step's scalars.
+/// The step's scalars, splat.
 #[derive(Clone, Copy)]
 pub(super) struct StepConsts {
-    pub(super) alpha: f64,
+    pub(super) alpha: f32x8,
     /// The next direction `p ← φ − β p`, unless `keep_direction`.
-    pub(super) beta: f64,
+    pub(super) beta: f32x8,
     pub(super) keep_direction: bool,
-    pub(super) m: f64,
+    pub(super) m: f32x8,
 }
 
 impl StepConsts {
@@ -365,33 +472,25 @@ impl StepConsts {
     /// clamped onto their bound, each with the projection correction `sg m − (f − α p)` left
     /// in `ap`.
     #[inline(always)]
-    pub(super) fn block(&self, e: Block, sg: &[f64; LANES], acc: &mut Lanes) -> u32 {
-        let (alpha, m) = (self.alpha, self.m);
-        let mut nf = [0.0; LANES];
-        let mut clamp = [false; LANES];
-        for l in 0..LANES {
-            nf[l] = e.f[l] - alpha * e.p[l] as f64;
-            clamp[l] = (sg[l] * nf[l] - m < SNAP) & (e.p[l] != 0.0);
-            e.f[l] = if clamp[l] { sg[l] * m } else { nf[l] };
-            e.g[l] -= alpha * e.ap[l] as f64;
+    pub(super) fn block(&self, e: Block, sg: f32x8, acc: &mut Lanes) -> u32 {
+        let zero = f32x8::ZERO;
+        let (p, ap) = (f32x8::from(*e.p), f32x8::from(*e.ap));
+        let nf = f32x8::from(*e.f) - self.alpha * p;
+        let clamp = (sg * nf - self.m).cmp_lt(f32x8::splat(SNAP)) & p.cmp_ne(zero);
+        let bound = sg * self.m;
+        let f = clamp.blend(bound, nf);
+        let g = f32x8::from(*e.g) - self.alpha * ap;
+        acc.add(sg, f, g);
+        *e.f = f.into();
+        *e.g = g.into();
+        if !self.keep_direction {
+            *e.p = (sg * f)
+                .cmp_gt(self.m)
+                .blend(g - self.beta * p, zero)
+                .into();
         }
-        acc.add(sg, e.f, e.g);
-        let mut clamps = 0;
-        for l in 0..LANES {
-            let next = if sg[l] * e.f[l] > m {
-                (e.g[l] - self.beta * e.p[l] as f64) as f32
-            } else {
-                0.0
-            };
-            e.p[l] = if self.keep_direction { e.p[l] } else { next };
-            e.ap[l] = if clamp[l] {
-                (sg[l] * m - nf[l]) as f32
-            } else {
-                0.0
-            };
-            clamps += u32::from(clamp[l]);
-        }
-        clamps
+        *e.ap = clamp.blend(bound - nf, zero).into();
+        clamp.move_mask().count_ones()
     }
 }
 
@@ -417,7 +516,7 @@ pub(super) fn solve(
     });
     let mut st = Mprgp::new(band, fixed, f, m);
     let mut rr = RoundReport {
-        initial_energy: band.energy(st.f, fixed, &mut st.scratch),
+        initial_energy: band.energy(f, fixed, &mut st.scratch),
         ..RoundReport::default()
     };
     // Proportioning threshold Γ².
@@ -439,8 +538,7 @@ pub(super) fn solve(
         progress.advance(1);
         rr.iterations += 1;
         since_refresh += 1;
-        if since_refresh >= 100 {
-            // Guard against drift of the recurrences.
+        if since_refresh >= REFRESH {
             stats = st.refresh_gradient();
             st.conjugate(0.0);
             since_refresh = 0;
@@ -461,18 +559,7 @@ pub(super) fn solve(
             rr.expansions += usize::from(hit);
         } else {
             // Proportioning: release constraints along the chopped gradient β.
-            {
-                let (band, mm) = (st.band, st.m);
-                let (fv, gv) = (&*st.f, &st.g);
-                st.p[..n].par_iter_mut().enumerate().for_each(|(u, pv)| {
-                    let sg = band.sigma(u);
-                    *pv = if sg * fv[u] <= mm && sg * gv[u] < 0.0 {
-                        gv[u] as f32
-                    } else {
-                        0.0
-                    };
-                });
-            }
+            st.chopped_direction();
             let [pap, gp, _, _] = st.apply();
             if pap <= 0.0 {
                 break;
@@ -484,8 +571,17 @@ pub(super) fn solve(
         }
     }
     rr.matvecs = st.matvecs;
-    rr.energy = band.energy(st.f, fixed, &mut st.scratch);
-    let f = st.f;
+    // The margin as the solver kept it (in single precision).
+    let m = f64::from(st.m);
+    let Mprgp {
+        f: solution,
+        mut scratch,
+        ..
+    } = st;
+    f.par_iter_mut()
+        .zip(&solution)
+        .for_each(|(out, &v)| *out = f64::from(v));
+    rr.energy = band.energy(f, fixed, &mut scratch);
     rr.max_violation = (0..n)
         .into_par_iter()
         .map(|u| m - band.sigma(u) * f[u])

@@ -10,17 +10,16 @@
 //! The same holds for runs of unknowns, whose neighbours are term voxels.
 
 use super::band::CHUNK;
-use super::mprgp::{lane_sum, LANES};
+use super::mprgp::{padded, WideSum, LANES, SUM_RUN};
 use std::ops::{Add, Mul, Range, Sub};
+use wide::{f32x8, CmpGt};
 
 /// The precision the operator runs in: `f64` for the fields (gradient from scratch, energy),
-/// `f32` for the solver's directions, which only steer the steps (half the bytes per
-/// application: on masks whose vectors outgrow the cache the operator is bandwidth-bound).
+/// `f32` for the solver's iteration (`mprgp`).
 pub(super) trait Real:
     Copy + Default + Send + Sync + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self>
 {
     fn of(v: f64) -> Self;
-    fn wide(self) -> f64;
 }
 
 impl Real for f64 {
@@ -28,20 +27,12 @@ impl Real for f64 {
     fn of(v: f64) -> f64 {
         v
     }
-    #[inline(always)]
-    fn wide(self) -> f64 {
-        self
-    }
 }
 
 impl Real for f32 {
     #[inline(always)]
     fn of(v: f64) -> f32 {
         v as f32
-    }
-    #[inline(always)]
-    fn wide(self) -> f64 {
-        self as f64
     }
 }
 
@@ -89,13 +80,13 @@ struct EdgePair {
     weight: f64,
 }
 
-/// What the operator's products need of the solver's state (see [`Stencil::laplacian_t`]).
+/// What the operator's products need of the solver's state (see [`Band::apply`]).
 pub(super) struct Dots<'a> {
-    pub(super) g: &'a [f64],
-    pub(super) f: &'a [f64],
+    pub(super) g: &'a [f32],
+    pub(super) f: &'a [f32],
     /// σ of each unknown.
-    pub(super) sign: &'a [f64],
-    pub(super) m: f64,
+    pub(super) sign: &'a [f32],
+    pub(super) m: f32,
 }
 
 /// The operator's layout.
@@ -294,21 +285,20 @@ impl Stencil {
             });
     }
 
-    /// `y = Δᵀq` (plus the edge term of `x`, raster order) on the unknowns. With `dots`, also
-    /// `(pᵀy, gᵀp, (gᵀy)_free, (yᵀy)_free)` for the direction `p` (the unknowns of `x`), the last
-    /// two over the free entries (slack `σf − m > 0`) only; summed per chunk in chunk order.
-    pub(super) fn laplacian_t<T: Real>(
+    /// `y = Δᵀq` (plus the edge term of `x`, raster order) on the unknowns; then `per_chunk`
+    /// on each chunk of `y` (its entries, their first index) while it is in the cache, its
+    /// answers in chunk order.
+    pub(super) fn laplacian_t<T: Real, R: Send>(
         &self,
         q: &[T],
         x: &[T],
         y: &mut [T],
-        p: Option<(&[T], &Dots)>,
-    ) -> [f64; 4] {
+        per_chunk: impl Fn(&[T], usize) -> R + Sync,
+    ) -> Vec<R> {
         use rayon::prelude::*;
         let (w, c0) = (self.w.map(T::of), T::of(self.c0));
         let outs = split_by(y, &self.unknown_chunks);
-        let parts: Vec<[f64; 4]> = self
-            .unknown_chunks
+        self.unknown_chunks
             .par_iter()
             .zip(outs)
             .map(|(chunk, out)| {
@@ -328,15 +318,9 @@ impl Stencil {
                     let o = &mut out[e.compact as usize - base];
                     *o = *o + T::of(e.weight) * (x[e.a as usize] + x[e.b as usize]);
                 }
-                match p {
-                    Some((p, dots)) => chunk_dots(out, base, p, dots),
-                    None => [0.0; 4],
-                }
+                per_chunk(out, base)
             })
-            .collect();
-        parts
-            .iter()
-            .fold([0.0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]))
+            .collect()
     }
 
     /// `Σ_T q² + Σ_edges w (x_a + x_b)²` (each edge from its inside unknown).
@@ -396,9 +380,10 @@ fn laplacian_run<T: Real>(x: &[T], r: usize, run: &Run, w: [T; 3], c0: T, dst: &
     }
 }
 
-/// The four products of [`Stencil::laplacian_t`] over one chunk of the unknowns, in
-/// [`LANES`] lanes (independent sums that stay in registers; the loop vectorises).
-fn chunk_dots<T: Real>(y: &[T], base: usize, p: &[T], d: &Dots) -> [f64; 4] {
+/// `(pᵀy, gᵀp, (gᵀy)_free, (yᵀy)_free)` over one chunk of the unknowns (`y`, from index
+/// `base`), the last two over the free entries (slack `σf − m > 0`) only: in SIMD lanes, summed
+/// in single precision over runs of [`SUM_RUN`] blocks and in double precision across them.
+pub(super) fn chunk_dots(y: &[f32], base: usize, p: &[f32], d: &Dots) -> [f64; 4] {
     let len = y.len();
     let (p, g, f, sign) = (
         &p[base..base + len],
@@ -406,56 +391,72 @@ fn chunk_dots<T: Real>(y: &[T], base: usize, p: &[T], d: &Dots) -> [f64; 4] {
         &d.f[base..base + len],
         &d.sign[base..base + len],
     );
-    let mut r = DotLanes::default();
+    let mut r = DotLanes::new(d.m);
     let (yq, yt) = y.as_chunks::<LANES>();
     let (pq, pt) = p.as_chunks::<LANES>();
     let (gq, gt) = g.as_chunks::<LANES>();
     let (fq, ft) = f.as_chunks::<LANES>();
     let (sq, st) = sign.as_chunks::<LANES>();
+    let v = |a: &[f32; LANES]| f32x8::from(*a);
     for ((((y8, p8), g8), f8), s8) in yq.iter().zip(pq).zip(gq).zip(fq).zip(sq) {
-        r.add(y8, p8, g8, f8, s8, d.m);
+        r.add(v(y8), v(p8), v(g8), v(f8), v(s8));
     }
     // The tail padded with zeros, which add nothing.
-    r.add(&pad(yt), &pad(pt), &pad(gt), &pad(ft), &pad(st), d.m);
-    [r.py, r.gp, r.gy, r.yy].map(|lane| lane_sum(&lane))
+    r.add(
+        padded(yt, 0.0),
+        padded(pt, 0.0),
+        padded(gt, 0.0),
+        padded(ft, 0.0),
+        padded(st, 0.0),
+    );
+    r.flush();
+    [r.py, r.gp, r.gy, r.yy].map(|s| s.total())
 }
 
-/// `v` (shorter than [`LANES`]) padded with zeros.
-fn pad<T: Real>(v: &[T]) -> [T; LANES] {
-    let mut b = [T::default(); LANES];
-    b[..v.len()].copy_from_slice(v);
-    b
-}
-
-/// The sums of [`chunk_dots`], one per lane.
-#[derive(Default)]
+/// The sums of [`chunk_dots`].
 struct DotLanes {
-    py: [f64; LANES],
-    gp: [f64; LANES],
-    gy: [f64; LANES],
-    yy: [f64; LANES],
+    run: [f32x8; 4],
+    blocks: usize,
+    py: WideSum,
+    gp: WideSum,
+    gy: WideSum,
+    yy: WideSum,
+    m: f32x8,
 }
 
 impl DotLanes {
-    #[inline(always)]
-    fn add<T: Real>(
-        &mut self,
-        y: &[T; LANES],
-        p: &[T; LANES],
-        g: &[f64; LANES],
-        f: &[f64; LANES],
-        sign: &[f64; LANES],
-        m: f64,
-    ) {
-        for l in 0..LANES {
-            // 1 on the free entries, 0 on the active ones: a product, not a branch.
-            let free = if sign[l] * f[l] > m { 1.0 } else { 0.0 };
-            let (p, y) = (p[l].wide(), y[l].wide());
-            self.py[l] += p * y;
-            self.gp[l] += g[l] * p;
-            self.gy[l] += free * (g[l] * y);
-            self.yy[l] += free * (y * y);
+    fn new(m: f32) -> DotLanes {
+        DotLanes {
+            run: [f32x8::ZERO; 4],
+            blocks: 0,
+            py: WideSum::default(),
+            gp: WideSum::default(),
+            gy: WideSum::default(),
+            yy: WideSum::default(),
+            m: f32x8::splat(m),
         }
+    }
+
+    #[inline(always)]
+    fn add(&mut self, y: f32x8, p: f32x8, g: f32x8, f: f32x8, sign: f32x8) {
+        let free = (sign * f).cmp_gt(self.m);
+        let zero = f32x8::ZERO;
+        self.run[0] += p * y;
+        self.run[1] += g * p;
+        self.run[2] += free.blend(g * y, zero);
+        self.run[3] += free.blend(y * y, zero);
+        self.blocks += 1;
+        if self.blocks == SUM_RUN {
+            self.flush();
+        }
+    }
+
+    fn flush(&mut self) {
+        self.py.add(self.run[0]);
+        self.gp.add(self.run[1]);
+        self.gy.add(self.run[2]);
+        self.yy.add(self.run[3]);
+        (self.run, self.blocks) = ([f32x8::ZERO; 4], 0);
     }
 }
 

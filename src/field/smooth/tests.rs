@@ -1,7 +1,7 @@
 use super::band::*;
 use super::mprgp::*;
 use super::samples::*;
-use super::stencil::Dots;
+use super::stencil::{chunk_dots, Dots};
 use super::*;
 use crate::field::block_grid::BlockGrid;
 use crate::field::blocks::ActiveBlocks;
@@ -359,8 +359,8 @@ fn kernel_times() {
     println!("nearest samples: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     let d = band.signed_distances(&faces, &near);
     let fixed = band.shifted(&d, 0.0, DEFAULT_MARGIN);
-    let mut f = fixed[..band.n_unknown].to_vec();
-    let mut st = Mprgp::new(&band, &fixed, &mut f, DEFAULT_MARGIN);
+    let f = fixed[..band.n_unknown].to_vec();
+    let mut st = Mprgp::new(&band, &fixed, &f, DEFAULT_MARGIN);
     let time = |name: &str, st: &mut Mprgp, k: &dyn Fn(&mut Mprgp)| {
         let mut best = f64::INFINITY;
         for _ in 0..20 {
@@ -389,21 +389,20 @@ fn kernel_times() {
     time("laplacian_t", &mut st, &|st| {
         st.band
             .stencil
-            .laplacian_t(&st.directions.q, &st.directions.x, &mut st.ap, None);
+            .laplacian_t(&st.directions.q, &st.directions.x, &mut st.ap, |_, _| ());
     });
     time("laplacian_t+dots", &mut st, &|st| {
         let dots = Dots {
             g: &st.g,
-            f: st.f,
+            f: &st.f,
             sign: &st.band.sign,
             m: st.m,
         };
-        st.band.stencil.laplacian_t(
-            &st.directions.q,
-            &st.directions.x,
-            &mut st.ap,
-            Some((&st.p, &dots)),
-        );
+        st.band
+            .stencil
+            .laplacian_t(&st.directions.q, &st.directions.x, &mut st.ap, |y, base| {
+                chunk_dots(y, base, &st.p, &dots)
+            });
     });
     time("stats", &mut st, &|st| {
         st.stats();
