@@ -184,8 +184,8 @@ fn a_small_mask_gets_its_smooth_field_without_a_gray_preview() {
 
 #[test]
 fn the_brain_mask_gets_its_smooth_field_first_and_the_bunny_a_preview_on_two_cores() {
-    // Measured on 2 cores: the brain mask's smooth field 1.6 s (within the 2 s wait), the
-    // bunny's 2.9 s (beyond it; its gray field takes under a second).
+    // Measured on 2 cores: the brain mask's smooth field 1.4 s (within the 2 s wait), the
+    // bunny's 2.3 s (beyond it; its gray field takes under a second).
     let smooth = FieldKind::Smooth {
         margin: crate::field::smooth::DEFAULT_MARGIN,
     };
