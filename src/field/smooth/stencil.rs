@@ -130,8 +130,7 @@ impl Stencil {
         let n = voxel.len();
         // Region voxels in raster order, with their class (0 unknown, 1 term, 2 rim) and their
         // index among the unknowns.
-        let mut order: Vec<u32> = (0..n as u32).collect();
-        order.sort_unstable_by_key(|&u| voxel[u as usize]);
+        let order = merge_groups(voxel, [0, n_unknown, n_term, n]);
         let mut raster_of = vec![0u32; n];
         for (r, &u) in order.iter().enumerate() {
             raster_of[u as usize] = r as u32;
@@ -359,6 +358,36 @@ impl Stencil {
             })
             .sum();
         smooth + edges
+    }
+}
+
+/// The indices of `voxel` in the order of its values, where `voxel[bounds[g]..bounds[g + 1]]`
+/// are three ascending groups of distinct values: a merge, linear in the region.
+pub(super) fn merge_groups(voxel: &[u32], bounds: [usize; 4]) -> Vec<u32> {
+    let mut at = [bounds[0], bounds[1], bounds[2]];
+    let mut order = Vec::with_capacity(bounds[3] - bounds[0]);
+    loop {
+        // The group whose next value is least (an exhausted group offers u64::MAX).
+        let next = |g: usize| {
+            if at[g] < bounds[g + 1] {
+                u64::from(voxel[at[g]])
+            } else {
+                u64::MAX
+            }
+        };
+        let (a, b, c) = (next(0), next(1), next(2));
+        let g = if a <= b && a <= c {
+            0
+        } else if b <= c {
+            1
+        } else {
+            2
+        };
+        if next(g) == u64::MAX {
+            return order;
+        }
+        order.push(at[g] as u32);
+        at[g] += 1;
     }
 }
 

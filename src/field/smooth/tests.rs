@@ -537,3 +537,14 @@ fn thin_structures_do_not_depend_on_where_the_rounds_stop() {
     }
     assert!(worst <= 0.3, "{worst} voxel apart");
 }
+
+#[test]
+fn three_ascending_groups_merge_into_raster_order() {
+    use super::stencil::merge_groups;
+    let voxel = [2, 9, 11, 1, 5, 12, 0, 3, 4, 10];
+    let order = merge_groups(&voxel, [0, 3, 6, 10]);
+    let merged: Vec<u32> = order.iter().map(|&u| voxel[u as usize]).collect();
+    assert_eq!(merged, [0, 1, 2, 3, 4, 5, 9, 10, 11, 12]);
+    assert_eq!(merge_groups(&voxel[..3], [0, 3, 3, 3]), [0, 1, 2]);
+    assert!(merge_groups(&[], [0, 0, 0, 0]).is_empty());
+}
