@@ -358,14 +358,28 @@ impl<'a> Mprgp<'a> {
                 let sc = &band.sign[base..base + len];
                 // Blocks of lanes in SIMD registers, no branch in the loop; the tail goes
                 // through a padded block.
-                let mut clamps = 0;
+                // The few clamped entries leave their correction in `ap`: collected per
+                // block from the clamp mask, without a second pass over the chunk.
+                let mut clamped: Vec<(u32, f64)> = Vec::new();
+                let mut collect = |mask: u32, first: usize, ap: &[f32]| {
+                    let mut bits = mask;
+                    while bits != 0 {
+                        let l = bits.trailing_zeros() as usize;
+                        bits &= bits - 1;
+                        if ap[l] != 0.0 {
+                            clamped.push(((base + first + l) as u32, f64::from(ap[l])));
+                        }
+                    }
+                };
                 let (fq, ft) = fc.as_chunks_mut::<LANES>();
                 let (gq, gt) = gc.as_chunks_mut::<LANES>();
                 let (pq, pt) = pc.as_chunks_mut::<LANES>();
                 let (aq, at) = apc.as_chunks_mut::<LANES>();
                 let (sq, st) = sc.as_chunks::<LANES>();
-                for ((((f8, g8), p8), a8), s8) in fq.iter_mut().zip(gq).zip(pq).zip(aq).zip(sq) {
-                    clamps += k.block(
+                for (b, ((((f8, g8), p8), a8), s8)) in
+                    fq.iter_mut().zip(gq).zip(pq).zip(aq).zip(sq).enumerate()
+                {
+                    let mask = k.block(
                         Block {
                             f: f8,
                             g: g8,
@@ -375,6 +389,9 @@ impl<'a> Mprgp<'a> {
                         f32x8::from(*s8),
                         &mut acc,
                     );
+                    if mask != 0 {
+                        collect(mask, b * LANES, a8);
+                    }
                 }
                 if !ft.is_empty() {
                     let t = ft.len();
@@ -385,22 +402,13 @@ impl<'a> Mprgp<'a> {
                     pad.ap[..t].copy_from_slice(at);
                     pad.sg[..t].copy_from_slice(st);
                     let sg = f32x8::from(pad.sg);
-                    clamps += k.block(pad.block(), sg, &mut acc);
+                    let mask = k.block(pad.block(), sg, &mut acc);
                     ft.copy_from_slice(&pad.f[..t]);
                     gt.copy_from_slice(&pad.g[..t]);
                     pt.copy_from_slice(&pad.p[..t]);
                     at.copy_from_slice(&pad.ap[..t]);
+                    collect(mask, len - t, &pad.ap);
                 }
-                // The few clamped entries left their correction in `ap`.
-                let clamped: Vec<(u32, f64)> = if clamps == 0 {
-                    Vec::new()
-                } else {
-                    apc.iter()
-                        .enumerate()
-                        .filter(|(_, &r)| r != 0.0)
-                        .map(|(o, &r)| ((base + o) as u32, f64::from(r)))
-                        .collect()
-                };
                 (acc.total(), clamped)
             })
             .collect();
@@ -468,9 +476,9 @@ pub(super) struct StepConsts {
 }
 
 impl StepConsts {
-    /// Step one block of entries with signs `sg` (accumulated in `acc`); returns how many were
-    /// clamped onto their bound, each with the projection correction `sg m − (f − α p)` left
-    /// in `ap`.
+    /// Step one block of entries with signs `sg` (accumulated in `acc`); returns the mask of
+    /// those clamped onto their bound (bit `l` for lane `l`), each with the projection
+    /// correction `sg m − (f − α p)` left in `ap`.
     #[inline(always)]
     pub(super) fn block(&self, e: Block, sg: f32x8, acc: &mut Lanes) -> u32 {
         let zero = f32x8::ZERO;
@@ -490,7 +498,7 @@ impl StepConsts {
                 .into();
         }
         *e.ap = clamp.blend(bound - nf, zero).into();
-        clamp.move_mask().count_ones()
+        clamp.move_mask() as u32
     }
 }
 
