@@ -343,6 +343,11 @@ fn make_blob_writes_the_same_mask_as_npy_and_zarr() {
     // An existing directory is not replaced.
     let (ok, _, err) = tricast(&["make-blob", "16", "-o", zarr.to_str().unwrap()]);
     assert!(!ok && err.contains("exists"), "{err}");
+    // Another extension would name a file of another format: refused, nothing written.
+    let nifti = d.join("b.nii.gz");
+    let (ok, _, err) = tricast(&["make-blob", "16", "-o", nifti.to_str().unwrap()]);
+    assert!(!ok && err.contains(".npy file or a .zarr"), "{err}");
+    assert!(!nifti.exists());
     let _ = std::fs::remove_dir_all(&d);
 }
 

@@ -41,8 +41,15 @@ pub fn run(a: MakeBlobArgs) -> Result<ExitCode> {
     if !(8..=2048).contains(&n) {
         bail!("size {n} must be between 8 and 2048");
     }
-    if a.output.to_string_lossy().ends_with(".zarr") {
+    let name = a.output.to_string_lossy();
+    if name.ends_with(".zarr") {
         return write_zarr(n, &a.output);
+    }
+    if !name.ends_with(".npy") {
+        bail!(
+            "{}: make-blob writes a NumPy .npy file or a .zarr directory; name the output so",
+            a.output.display()
+        );
     }
     let header = format!("{{'descr': '|u1', 'fortran_order': True, 'shape': ({n}, {n}, {n}), }}");
     let unpadded = 10 + header.len() + 1;
