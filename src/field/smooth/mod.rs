@@ -66,11 +66,12 @@
 //!
 //! Files: `band` (the band, the operator's columns), `stencil` (the operator in a run layout
 //! that vectorises), `boundary` (nearest samples and the boundary values), `samples` (the
-//! surface on the grid edges, area and volume), `region_index`, `mprgp` (the solver); this
-//! file the rounds.
+//! surface on the grid edges, area and volume), `region_index`, `mprgp` (the solver) and
+//! `lanes` (its SIMD lanes and sums); this file the rounds.
 
 mod band;
 mod boundary;
+mod lanes;
 mod mprgp;
 mod region_index;
 mod samples;

@@ -10,7 +10,7 @@
 //! The same holds for runs of unknowns, whose neighbours are term voxels.
 
 use super::band::CHUNK;
-use super::mprgp::{padded, WideSum, LANES, SUM_RUN};
+use super::lanes::{padded, WideSum, LANES, SUM_RUN};
 use std::ops::{Add, Mul, Range, Sub};
 use wide::{f32x8, CmpGt};
 

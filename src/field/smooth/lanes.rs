@@ -1,0 +1,156 @@
+//! The smooth solver's SIMD lanes: blocks of [`LANES`] unknowns as [`wide::f32x8`] (portable
+//! SIMD on stable Rust), the sums over them (single precision within a run of [`SUM_RUN`]
+//! blocks, double precision across, in a fixed order: the same whatever the thread count), and
+//! the solver's stats accumulated that way. Written on `wide` because the compiler left the
+//! same loops on arrays mostly scalar (the selects, the mixed precisions; BENCHMARKS.md,
+//! session 25).
+
+use wide::{f32x8, CmpGt, CmpLt};
+
+/// What the solver steers by, in the z = σf variables: φ is the gradient on the free set, β the
+/// chopped gradient on the active set (the part that would leave the bound), φ̃ the free gradient
+/// reduced to the steps the bounds allow.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Stats {
+    /// ‖gᴾ‖∞: the largest entry of the projected gradient (the stopping test).
+    pub(super) projected_gradient: f64,
+    /// ‖β‖².
+    pub(super) chopped_sq: f64,
+    /// φ̃ᵀφ (with ‖β‖², the proportioning test).
+    pub(super) reduced_free: f64,
+}
+
+pub(super) const NO_STATS: Stats = Stats {
+    projected_gradient: 0.0,
+    chopped_sq: 0.0,
+    reduced_free: 0.0,
+};
+
+pub(super) fn merge(a: Stats, b: Stats) -> Stats {
+    Stats {
+        projected_gradient: a.projected_gradient.max(b.projected_gradient),
+        chopped_sq: a.chopped_sq + b.chopped_sq,
+        reduced_free: a.reduced_free + b.reduced_free,
+    }
+}
+
+/// Entries the step and the stats handle together: one SIMD vector ([`wide::f32x8`]).
+pub(super) const LANES: usize = 8;
+
+/// Blocks of [`LANES`] entries summed in single precision before the sums are added into
+/// double precision lanes: long enough to keep the loops in SIMD registers, short enough
+/// that the single-precision sums lose nothing the solver steers by.
+pub(super) const SUM_RUN: usize = 32;
+
+/// Per-lane sums in double precision, fed by single-precision runs (see [`SUM_RUN`]); lanes
+/// and runs in a fixed order, so the result does not depend on the thread count.
+#[derive(Clone, Copy, Default)]
+pub(super) struct WideSum {
+    lanes: [f64; LANES],
+}
+
+impl WideSum {
+    #[inline(always)]
+    pub(super) fn add(&mut self, run: f32x8) {
+        let r: [f32; LANES] = run.into();
+        for (lane, v) in self.lanes.iter_mut().zip(r) {
+            *lane += f64::from(v);
+        }
+    }
+
+    pub(super) fn total(&self) -> f64 {
+        lane_sum(&self.lanes)
+    }
+}
+
+/// [`Stats`] accumulated over blocks of [`LANES`] entries.
+#[derive(Clone, Copy)]
+pub(super) struct Lanes {
+    projected: f32x8,
+    chopped: f32x8,
+    reduced: f32x8,
+    chopped_sum: WideSum,
+    reduced_sum: WideSum,
+    blocks: usize,
+    m: f32x8,
+    inv_abar: f32x8,
+}
+
+impl Lanes {
+    pub(super) fn new(m: f32, inv_abar: f32) -> Lanes {
+        Lanes {
+            projected: f32x8::ZERO,
+            chopped: f32x8::ZERO,
+            reduced: f32x8::ZERO,
+            chopped_sum: WideSum::default(),
+            reduced_sum: WideSum::default(),
+            blocks: 0,
+            m: f32x8::splat(m),
+            inv_abar: f32x8::splat(inv_abar),
+        }
+    }
+
+    /// Add one block of entries: signs `sg`, values `f`, gradients `g`.
+    #[inline(always)]
+    pub(super) fn add(&mut self, sg: f32x8, f: f32x8, g: f32x8) {
+        // Masks and blends, no branches: whether an entry is free or chopped follows the
+        // surface, which the branch predictor cannot.
+        let zero = f32x8::ZERO;
+        let slack = sg * f - self.m;
+        let gz = sg * g;
+        let free = slack.cmp_gt(zero);
+        let chopped = !free & gz.cmp_lt(zero);
+        self.projected = self.projected.max((free | chopped).blend(g.abs(), zero));
+        let gm = gz.min(slack * self.inv_abar);
+        self.chopped += chopped.blend(g * g, zero);
+        self.reduced += free.blend(gz * gm, zero);
+        self.blocks += 1;
+        if self.blocks == SUM_RUN {
+            self.flush();
+        }
+    }
+
+    fn flush(&mut self) {
+        self.chopped_sum.add(self.chopped);
+        self.reduced_sum.add(self.reduced);
+        (self.chopped, self.reduced, self.blocks) = (f32x8::ZERO, f32x8::ZERO, 0);
+    }
+
+    /// Add the entries of a block's tail (fewer than [`LANES`]).
+    pub(super) fn add_tail(&mut self, sg: &[f32], f: &[f32], g: &[f32]) {
+        // Padding: free entries with a zero gradient, which add nothing.
+        let m: [f32; LANES] = self.m.into();
+        self.add(padded(sg, 1.0), padded(f, m[0] + 1.0), padded(g, 0.0));
+    }
+
+    pub(super) fn total(mut self) -> Stats {
+        self.flush();
+        let projected: [f32; LANES] = self.projected.into();
+        Stats {
+            projected_gradient: projected.iter().fold(0.0, |a: f64, &b| a.max(f64::from(b))),
+            chopped_sq: self.chopped_sum.total(),
+            reduced_free: self.reduced_sum.total(),
+        }
+    }
+}
+
+/// `v` (at most [`LANES`] entries) padded with `fill`.
+#[inline(always)]
+pub(super) fn padded(v: &[f32], fill: f32) -> f32x8 {
+    let mut b = [fill; LANES];
+    b[..v.len()].copy_from_slice(v);
+    f32x8::from(b)
+}
+
+/// The lanes' sum in a fixed order (pairwise).
+fn lane_sum(v: &[f64; LANES]) -> f64 {
+    let mut w = *v;
+    let mut n = LANES;
+    while n > 1 {
+        n /= 2;
+        for l in 0..n {
+            w[l] = w[2 * l] + w[2 * l + 1];
+        }
+    }
+    w[0]
+}
