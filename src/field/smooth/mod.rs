@@ -25,9 +25,8 @@
 //!   projection touches few entries, so the gradient is corrected column by column, and the
 //!   conjugate direction is kept within the new face instead of restarted. The iteration runs
 //!   in single precision, in SIMD lanes (`wide`); the gradient from scratch, the energy and
-//!   the rounds are double. Sums are taken per chunk
-//!   and added in chunk order, so the field is the same whatever the thread count. No
-//!   preconditioner: one along grid lines across the band was measured and dropped (the slow
+//!   the rounds are double. Sums are taken per chunk and added in chunk order, so the field
+//!   is the same whatever the thread count. No preconditioner: one along grid lines across the band was measured and dropped (the slow
 //!   modes vary along the surface; BENCHMARKS.md).
 //! - **Where it works**: the distance and the band are computed on the blocks near the surface
 //!   (`field::blocks`); `g` is exact up to [`super::distance_cap`] and clamped beyond. Every

@@ -63,7 +63,7 @@ impl<'a> Mprgp<'a> {
     }
 
     /// The unknowns in double precision.
-    pub(super) fn wide_f(&self) -> Vec<f64> {
+    fn wide_f(&self) -> Vec<f64> {
         self.f.par_iter().map(|&v| f64::from(v)).collect()
     }
 
@@ -206,10 +206,10 @@ impl<'a> Mprgp<'a> {
                 let base = c * CHUNK;
                 let len = fc.len();
                 let sc = &band.sign[base..base + len];
-                // Blocks of lanes in SIMD registers, no branch in the loop; the tail goes
-                // through a padded block.
-                // The few clamped entries leave their correction in `ap`: collected per
-                // block from the clamp mask, without a second pass over the chunk.
+                // Blocks of lanes in SIMD registers, no branch in the loop but where a block
+                // clamped an entry; the tail goes through a padded block. The few clamped
+                // entries leave their correction in `ap`: collected per block from the clamp
+                // mask, without a second pass over the chunk.
                 let mut clamped: Vec<(u32, f64)> = Vec::new();
                 let mut collect = |mask: u32, first: usize, ap: &[f32]| {
                     let mut bits = mask;
