@@ -38,6 +38,57 @@ impl Band {
         near
     }
 
+    /// [`Band::nearest_samples`] for samples that moved a little along their edges since
+    /// `last` was their answer: the descent from `last`; then the propagation, but only from
+    /// the blocks where a voxel finds a 6-neighbour's answer nearer than its own (where the
+    /// descent stopped in a local minimum: the two sides of a thin structure, the middle of
+    /// a small one). Elsewhere the distance to the moved samples has one minimum near the old
+    /// one, which the descent finds.
+    pub(super) fn nearest_samples_again(&self, samples: &[Sample], last: &[u32]) -> Vec<u32> {
+        let mut near = last.to_vec();
+        self.climb_nearest(samples, &mut near);
+        let flagged = self.inconsistent_blocks(samples, &near);
+        if !flagged.iter().any(|&b| b) {
+            return near;
+        }
+        let mut again = self.propagate_from(samples, Some((&near, &flagged)));
+        self.climb_nearest(samples, &mut again);
+        again
+    }
+
+    /// Per stored block (slot order): whether one of its voxels has a 6-neighbour whose
+    /// sample in `near` is nearer to it than its own.
+    fn inconsistent_blocks(&self, samples: &[Sample], near: &[u32]) -> Vec<bool> {
+        let dist = |u: usize, id: u32| match id {
+            NONE => f64::INFINITY,
+            id => (samples[id as usize].pos - self.position(u)).length_squared(),
+        };
+        let [nx, ny, nz] = self.dims;
+        (0..self.index.stored_blocks().len())
+            .into_par_iter()
+            .map(|slot| {
+                self.index.block_entries(slot).iter().any(|&u| {
+                    if u == NONE {
+                        return false;
+                    }
+                    let u = u as usize;
+                    let own = dist(u, near[u]);
+                    let [i, j, k] = self.coords(u);
+                    let nearer = |a: usize, b: usize, c: usize| {
+                        let w = self.index.at(a, b, c);
+                        w != NONE && dist(u, near[w as usize]) < own
+                    };
+                    (i > 0 && nearer(i - 1, j, k))
+                        || (i + 1 < nx && nearer(i + 1, j, k))
+                        || (j > 0 && nearer(i, j - 1, k))
+                        || (j + 1 < ny && nearer(i, j + 1, k))
+                        || (k > 0 && nearer(i, j, k - 1))
+                        || (k + 1 < nz && nearer(i, j, k + 1))
+                })
+            })
+            .collect()
+    }
+
     /// Each voxel's sample replaced by the nearest of its neighbours on the surface (the samples of
     /// the boundary edges near its edge, `samples::EdgeNeighbours`) while one is nearer: a descent
     /// of the distance over the surface, which near the surface has one minimum (two where both
@@ -75,8 +126,27 @@ impl Band {
     /// For every region voxel, the sample closest to it by closest-point propagation over the
     /// 26-neighbourhood from the samples' edge endpoints.
     pub(super) fn propagate_nearest(&self, samples: &[Sample]) -> Vec<u32> {
+        self.propagate_from(samples, None)
+    }
+
+    /// The propagation from the samples' edge endpoints (`start` None), or from an answer
+    /// `start.0` with only the voxels of the blocks `start.1` flags (and those the endpoints
+    /// improve) as its first sources.
+    fn propagate_from(&self, samples: &[Sample], start: Option<(&[u32], &[bool])>) -> Vec<u32> {
         let n = self.len();
-        let (mut near, mut best) = (vec![NONE; n], vec![f64::INFINITY; n]);
+        let (mut near, mut best) = match start {
+            Some((last, _)) => (
+                last.to_vec(),
+                (0..n)
+                    .into_par_iter()
+                    .map(|u| match last[u] {
+                        NONE => f64::INFINITY,
+                        id => (self.position(u) - samples[id as usize].pos).length_squared(),
+                    })
+                    .collect(),
+            ),
+            None => (vec![NONE; n], vec![f64::INFINITY; n]),
+        };
         for (id, smp) in samples.iter().enumerate() {
             for &u in &smp.ends {
                 if u == NONE {
@@ -107,10 +177,14 @@ impl Band {
             .zip(state.changed.par_chunks_mut(B3))
             .enumerate()
             .for_each(|(slot, (ids, cs))| {
+                let source = |u: usize| match start {
+                    None => true,
+                    Some((last, flagged)) => flagged[slot] || near[u] != last[u],
+                };
                 for (l, &u) in self.index.block_entries(slot).iter().enumerate() {
                     if u != NONE {
                         ids[l] = near[u as usize];
-                        cs[l] = ids[l] != NONE;
+                        cs[l] = ids[l] != NONE && source(u as usize);
                     }
                 }
             });
@@ -121,8 +195,17 @@ impl Band {
         // neighbours that changed in the last pass: the others' it has already weighed, and
         // its own best only falls since, so the result is that of weighing them all (and the
         // passes after the first touch only the moving front, not the whole region).
-        let mut block_changed = vec![true; blocks.len()];
-        let mut todo = vec![true; blocks.len()];
+        let mut block_changed: Vec<bool> = state
+            .changed
+            .par_chunks(B3)
+            .map(|cs| cs.iter().any(|&c| c))
+            .collect();
+        let mut todo = vec![false; blocks.len()];
+        for (&b, _) in blocks.iter().zip(&block_changed).filter(|(_, &c)| c) {
+            for (_, slot) in self.index.blocks_around(b) {
+                todo[slot] = true;
+            }
+        }
         for _ in 0..64 {
             // Block coordinates in slot order: block i is in slot i.
             let updates: Vec<Vec<(u16, u32)>> = blocks

@@ -406,12 +406,13 @@ fn solve_field(
                 shift = next;
             }
             // The first round moves the samples from the voxel faces to the interpolant's
-            // crossings (and gives them normals): find the nearest ones again. Later rounds
+            // crossings (and gives them normals): find the nearest ones again, from the
+            // faces' answer (`Band::nearest_samples_again`). Later rounds
             // move them by small fractions of a voxel along the same edges: keep the
             // assignment (sphere 0.466° against 0.476° with the search every round, and
             // a third of the boundary time on bunny_256).
             if round == 0 {
-                nearest = band.nearest_samples(&samples);
+                nearest = band.nearest_samples_again(&samples, &nearest);
             }
             dist = band.signed_distances(&samples, &nearest);
             let before = std::mem::replace(&mut fixed, band.shifted(&dist, shift, m));

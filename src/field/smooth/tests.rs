@@ -426,9 +426,10 @@ fn kernel_times() {
 
 #[test]
 fn nearest_samples_of_thin_structures_are_the_nearest() {
-    // The nearest samples against brute force on the thin plate and rod: every voxel gets its
-    // nearest face sample; with the samples moved along their edges all but a few (the two
-    // sides of the plate about equally near), a few hundredths of a voxel farther.
+    // The nearest samples against brute force on a sphere of radius 4.5, whose whole inside
+    // is in the band: every voxel gets its nearest face sample; with the samples moved along
+    // their edges all but a few (near the centre, where samples all round are about equally
+    // near), a few hundredths of a voxel farther, found afresh or from the last answer.
     let (_, band, _) = small_case();
     let faces = face_samples(&band);
     let near = band.nearest_samples(&faces);
@@ -437,10 +438,14 @@ fn nearest_samples_of_thin_structures_are_the_nearest() {
         s.pos[s.axis as usize] += 0.3 * ((i % 7) as f64 / 6.0 - 0.5);
     }
     let again = band.nearest_samples(&shifted);
+    // From the last answer (the descent alone gets 96.9 % exact here, up to 0.29 voxel
+    // farther: it stops in local minima inside the small sphere).
+    let moved = band.nearest_samples_again(&shifted, &near);
     // (share exact, largest excess in voxels).
     for (samples, got, (share, excess)) in [
         (&faces, &near, (1.0, 0.0)),
         (&shifted, &again, (0.999, 0.05)),
+        (&shifted, &moved, (0.999, 0.05)),
     ] {
         let mut exact = 0;
         let mut worst: f64 = 0.0;
