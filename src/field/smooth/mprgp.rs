@@ -121,63 +121,47 @@ impl<'a> Mprgp<'a> {
     /// p = φ − β p on the free set, 0 on the active set (β = 0: restart).
     pub(super) fn conjugate(&mut self, beta: f64) {
         let (m, beta) = (f32x8::splat(self.m), f32x8::splat(beta as f32));
-        self.p
-            .par_chunks_mut(CHUNK)
-            .zip(self.f.par_chunks(CHUNK))
-            .zip(self.g.par_chunks(CHUNK))
-            .zip(self.band.sign.par_chunks(CHUNK))
-            .for_each(|(((pc, fc), gc), sc)| {
-                let (pq, pt) = pc.as_chunks_mut::<LANES>();
-                let ((fq, ft), (gq, gt), (sq, st)) = (
-                    fc.as_chunks::<LANES>(),
-                    gc.as_chunks::<LANES>(),
-                    sc.as_chunks::<LANES>(),
-                );
-                let next = |p: f32x8, f: f32x8, g: f32x8, sg: f32x8| {
-                    (sg * f).cmp_gt(m).blend(g - beta * p, f32x8::ZERO)
-                };
-                for (((p8, f8), g8), s8) in pq.iter_mut().zip(fq).zip(gq).zip(sq) {
-                    let p = f32x8::from(*p8);
-                    *p8 = next(p, f32x8::from(*f8), f32x8::from(*g8), f32x8::from(*s8)).into();
-                }
-                if !pt.is_empty() {
-                    let t = pt.len();
-                    let p = padded(pt, 0.0);
-                    let v: [f32; LANES] =
-                        next(p, padded(ft, 0.0), padded(gt, 0.0), padded(st, 1.0)).into();
-                    pt.copy_from_slice(&v[..t]);
-                }
-            });
+        self.set_direction(|p, f, g, sg| (sg * f).cmp_gt(m).blend(g - beta * p, f32x8::ZERO));
     }
 
     /// The proportioning direction: the chopped gradient β (`g` where an entry is at its
     /// bound and the gradient would take it off), 0 elsewhere.
     pub(super) fn chopped_direction(&mut self) {
         let m = f32x8::splat(self.m);
+        self.set_direction(|_, f, g, sg| {
+            let active = !(sg * f).cmp_gt(m);
+            (active & (sg * g).cmp_lt(f32x8::ZERO)).blend(g, f32x8::ZERO)
+        });
+    }
+
+    /// `p ← rule(p, f, g, σ)` block by block (the tail padded: p, f and g 0, σ 1).
+    fn set_direction(&mut self, rule: impl Fn(f32x8, f32x8, f32x8, f32x8) -> f32x8 + Sync) {
         self.p
             .par_chunks_mut(CHUNK)
             .zip(self.f.par_chunks(CHUNK))
             .zip(self.g.par_chunks(CHUNK))
             .zip(self.band.sign.par_chunks(CHUNK))
             .for_each(|(((pc, fc), gc), sc)| {
-                let chopped = |f: f32x8, g: f32x8, sg: f32x8| {
-                    let active = !(sg * f).cmp_gt(m);
-                    (active & (sg * g).cmp_lt(f32x8::ZERO)).blend(g, f32x8::ZERO)
-                };
                 let (pq, pt) = pc.as_chunks_mut::<LANES>();
                 let ((fq, ft), (gq, gt), (sq, st)) = (
                     fc.as_chunks::<LANES>(),
                     gc.as_chunks::<LANES>(),
                     sc.as_chunks::<LANES>(),
                 );
+                let v = |a: &[f32; LANES]| f32x8::from(*a);
                 for (((p8, f8), g8), s8) in pq.iter_mut().zip(fq).zip(gq).zip(sq) {
-                    *p8 = chopped(f32x8::from(*f8), f32x8::from(*g8), f32x8::from(*s8)).into();
+                    *p8 = rule(v(p8), v(f8), v(g8), v(s8)).into();
                 }
                 if !pt.is_empty() {
                     let t = pt.len();
-                    let v: [f32; LANES] =
-                        chopped(padded(ft, 0.0), padded(gt, 0.0), padded(st, 1.0)).into();
-                    pt.copy_from_slice(&v[..t]);
+                    let next: [f32; LANES] = rule(
+                        padded(pt, 0.0),
+                        padded(ft, 0.0),
+                        padded(gt, 0.0),
+                        padded(st, 1.0),
+                    )
+                    .into();
+                    pt.copy_from_slice(&next[..t]);
                 }
             });
     }
