@@ -36,9 +36,6 @@ pub(super) struct Band {
     pub(super) voxel: Vec<u32>,
     /// The mask's value at each region voxel.
     pub(super) inside: Vec<bool>,
-    /// σ of each unknown (the constraint `σf ≥ m`): what the solver's loops read, as a number
-    /// so that they vectorise.
-    pub(super) sign: Vec<f32>,
     /// Voxel index -> region index (NONE outside).
     pub(super) index: RegionIndex,
     pub(super) n_unknown: usize,
@@ -247,10 +244,6 @@ impl Band {
             })
             .collect();
         let stencil = Stencil::new(dims, &voxel, n_unknown, n_term, w, edge_terms);
-        let sign = inside[..n_unknown]
-            .par_iter()
-            .map(|&i| sigma(i) as f32)
-            .collect();
         let boundary = boundary_edges(mask, &voxel, &index, dims);
         let boundary_neighbours = EdgeNeighbours::new(&boundary, &index, voxel.len(), dims);
         Band {
@@ -260,7 +253,6 @@ impl Band {
             c0: 2.0 * (w[0] + w[1] + w[2]),
             voxel,
             inside,
-            sign,
             index,
             n_unknown,
             n_term,

@@ -52,31 +52,55 @@ impl Band {
             return near;
         }
         let mut again = self.propagate_from(samples, Some((&near, &flagged)));
-        self.climb_nearest(samples, &mut again);
+        // Where the propagation kept the descent's answer, that answer is already where
+        // the descent stops.
+        again
+            .par_iter_mut()
+            .zip(&near)
+            .enumerate()
+            .for_each(|(u, (s, &was))| {
+                if *s != was {
+                    *s = self.descend(samples, u, *s);
+                }
+            });
         again
     }
 
     /// Per stored block (slot order): whether one of its voxels has a 6-neighbour whose
     /// sample in `near` is nearer to it than its own.
     fn inconsistent_blocks(&self, samples: &[Sample], near: &[u32]) -> Vec<bool> {
-        let dist = |u: usize, id: u32| match id {
-            NONE => f64::INFINITY,
-            id => (samples[id as usize].pos - self.position(u)).length_squared(),
-        };
         let [nx, ny, nz] = self.dims;
-        (0..self.index.stored_blocks().len())
-            .into_par_iter()
-            .map(|slot| {
-                self.index.block_entries(slot).iter().any(|&u| {
+        let s = self.s;
+        self.index
+            .stored_blocks()
+            .par_iter()
+            .enumerate()
+            .map(|(slot, b)| {
+                let origin = b.map(|c| c * BLOCK);
+                self.index.block_entries(slot).iter().enumerate().any(|(l, &u)| {
                     if u == NONE {
                         return false;
                     }
-                    let u = u as usize;
-                    let own = dist(u, near[u]);
-                    let [i, j, k] = self.coords(u);
+                    // The coordinates from the block's origin: no divisions by the grid's
+                    // dimensions.
+                    let [i, j, k] = [
+                        origin[0] + l % BLOCK,
+                        origin[1] + (l / BLOCK) % BLOCK,
+                        origin[2] + l / (BLOCK * BLOCK),
+                    ];
+                    let p = DVec3::new(i as f64 * s[0], j as f64 * s[1], k as f64 * s[2]);
+                    let dist = |id: u32| match id {
+                        NONE => f64::INFINITY,
+                        id => (samples[id as usize].pos - p).length_squared(),
+                    };
+                    let mine = near[u as usize];
+                    let own = dist(mine);
                     let nearer = |a: usize, b: usize, c: usize| {
                         let w = self.index.at(a, b, c);
-                        w != NONE && dist(u, near[w as usize]) < own
+                        w != NONE && {
+                            let theirs = near[w as usize];
+                            theirs != mine && dist(theirs) < own
+                        }
                     };
                     (i > 0 && nearer(i - 1, j, k))
                         || (i + 1 < nx && nearer(i + 1, j, k))
@@ -99,28 +123,30 @@ impl Band {
     /// normal error, BENCHMARKS.md, session 18). Each voxel on its own: the result does not depend
     /// on the order or the thread count.
     pub(super) fn climb_nearest(&self, samples: &[Sample], near: &mut [u32]) {
-        let graph = &self.boundary_neighbours;
         near.par_iter_mut().enumerate().for_each(|(u, s)| {
-            if *s == NONE {
-                return;
+            if *s != NONE {
+                *s = self.descend(samples, u, *s);
             }
-            let p = self.position(u);
-            let dist = |id: u32| (samples[id as usize].pos - p).length_squared();
-            let (mut best, mut best_d) = (*s, dist(*s));
-            loop {
-                let from = best;
-                for &id in graph.of(from) {
-                    let d = dist(id);
-                    if d < best_d || (d == best_d && id < best) {
-                        (best, best_d) = (id, d);
-                    }
-                }
-                if best == from {
-                    break;
-                }
-            }
-            *s = best;
         });
+    }
+
+    /// [`Band::climb_nearest`]'s descent for region voxel `u` from sample `start`.
+    fn descend(&self, samples: &[Sample], u: usize, start: u32) -> u32 {
+        let p = self.position(u);
+        let dist = |id: u32| (samples[id as usize].pos - p).length_squared();
+        let (mut best, mut best_d) = (start, dist(start));
+        loop {
+            let from = best;
+            for &id in self.boundary_neighbours.of(from) {
+                let d = dist(id);
+                if d < best_d || (d == best_d && id < best) {
+                    (best, best_d) = (id, d);
+                }
+            }
+            if best == from {
+                return best;
+            }
+        }
     }
 
     /// For every region voxel, the sample closest to it by closest-point propagation over the
@@ -134,25 +160,25 @@ impl Band {
     /// improve) as its first sources.
     fn propagate_from(&self, samples: &[Sample], start: Option<(&[u32], &[bool])>) -> Vec<u32> {
         let n = self.len();
-        let (mut near, mut best) = match start {
-            Some((last, _)) => (
-                last.to_vec(),
-                (0..n)
-                    .into_par_iter()
-                    .map(|u| match last[u] {
-                        NONE => f64::INFINITY,
-                        id => (self.position(u) - samples[id as usize].pos).length_squared(),
-                    })
-                    .collect(),
-            ),
-            None => (vec![NONE; n], vec![f64::INFINITY; n]),
+        let mut near = match start {
+            Some((last, _)) => last.to_vec(),
+            None => vec![NONE; n],
         };
+        // The squared distance of each endpoint's current sample, computed when first needed
+        // (NaN: not yet).
+        let mut best = vec![f64::NAN; n];
         for (id, smp) in samples.iter().enumerate() {
             for &u in &smp.ends {
                 if u == NONE {
                     continue;
                 }
                 let u = u as usize;
+                if best[u].is_nan() {
+                    best[u] = match near[u] {
+                        NONE => f64::INFINITY,
+                        s => (self.position(u) - samples[s as usize].pos).length_squared(),
+                    };
+                }
                 let d = (self.position(u) - smp.pos).length_squared();
                 if d < best[u] {
                     best[u] = d;

@@ -90,14 +90,15 @@ impl Lanes {
         }
     }
 
-    /// Add one block of entries: signs `sg`, values `f`, gradients `g`.
+    /// Add one block of entries: values `f` (their signs are σ: see [`sigma_times`]),
+    /// gradients `g`.
     #[inline(always)]
-    pub(super) fn add(&mut self, sg: f32x8, f: f32x8, g: f32x8) {
+    pub(super) fn add(&mut self, f: f32x8, g: f32x8) {
         // Masks and blends, no branches: whether an entry is free or chopped follows the
         // surface, which the branch predictor cannot.
         let zero = f32x8::ZERO;
-        let slack = sg * f - self.m;
-        let gz = sg * g;
+        let slack = f.abs() - self.m;
+        let gz = sigma_times(g, f);
         let free = slack.cmp_gt(zero);
         let chopped = !free & gz.cmp_lt(zero);
         self.projected = self.projected.max((free | chopped).blend(g.abs(), zero));
@@ -117,10 +118,10 @@ impl Lanes {
     }
 
     /// Add the entries of a block's tail (fewer than [`LANES`]).
-    pub(super) fn add_tail(&mut self, sg: &[f32], f: &[f32], g: &[f32]) {
+    pub(super) fn add_tail(&mut self, f: &[f32], g: &[f32]) {
         // Padding: free entries with a zero gradient, which add nothing.
         let m: [f32; LANES] = self.m.into();
-        self.add(padded(sg, 1.0), padded(f, m[0] + 1.0), padded(g, 0.0));
+        self.add(padded(f, m[0] + 1.0), padded(g, 0.0));
     }
 
     pub(super) fn total(mut self) -> Stats {
@@ -132,6 +133,14 @@ impl Lanes {
             reduced_free: self.reduced_sum.total(),
         }
     }
+}
+
+/// `σ x` for entries whose values are `f`: the solver's iterates keep the mask's sign (`σf ≥
+/// m ≥ 0`, a zero signed as σ), so σ is the sign bit of `f` and needs no vector of its own
+/// (a fifth of the bytes the step reads).
+#[inline(always)]
+pub(super) fn sigma_times(x: f32x8, f: f32x8) -> f32x8 {
+    x.flip_signs(f)
 }
 
 /// `v` (at most [`LANES`] entries) padded with `fill`.

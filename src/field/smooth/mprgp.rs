@@ -1,8 +1,8 @@
 //! The bound-constrained QP of the smooth field on its band, solved by MPRGP, its loops on the
 //! SIMD lanes of `lanes`.
 
-use super::band::{Band, CHUNK};
-use super::lanes::{merge, padded, Lanes, Stats, LANES, NO_STATS};
+use super::band::{sigma, Band, CHUNK};
+use super::lanes::{merge, padded, sigma_times, Lanes, Stats, LANES, NO_STATS};
 use super::stencil::{Dots, Scratch};
 use super::RoundReport;
 use crate::progress::{check, Cancelled, Progress};
@@ -52,7 +52,13 @@ impl<'a> Mprgp<'a> {
             fixed,
             m: m as f32,
             inv_abar: (band.norm_bound() / 1.9) as f32,
-            f: f.par_iter().map(|&v| v as f32).collect(),
+            // σ is each entry's sign bit from here on (`lanes::sigma_times`): a feasible f
+            // has it but where f = 0 (a zero margin), which takes σ's sign.
+            f: f
+                .par_iter()
+                .zip(&band.inside[..n])
+                .map(|(&v, &inside)| (v.abs() as f32).copysign(sigma(inside) as f32))
+                .collect(),
             g: vec![0.0; n],
             p: vec![0.0; n],
             ap: vec![0.0; n],
@@ -87,18 +93,13 @@ impl<'a> Mprgp<'a> {
             .f
             .par_chunks(CHUNK)
             .zip(self.g.par_chunks(CHUNK))
-            .zip(self.band.sign.par_chunks(CHUNK))
-            .map(|((fc, gc), sc)| {
+            .map(|(fc, gc)| {
                 let mut acc = Lanes::new(m, inv_abar);
-                let ((fq, ft), (gq, gt), (sq, st)) = (
-                    fc.as_chunks::<LANES>(),
-                    gc.as_chunks::<LANES>(),
-                    sc.as_chunks::<LANES>(),
-                );
-                for ((f8, g8), s8) in fq.iter().zip(gq).zip(sq) {
-                    acc.add(f32x8::from(*s8), f32x8::from(*f8), f32x8::from(*g8));
+                let ((fq, ft), (gq, gt)) = (fc.as_chunks::<LANES>(), gc.as_chunks::<LANES>());
+                for (f8, g8) in fq.iter().zip(gq) {
+                    acc.add(f32x8::from(*f8), f32x8::from(*g8));
                 }
-                acc.add_tail(st, ft, gt);
+                acc.add_tail(ft, gt);
                 acc.total()
             })
             .collect();
@@ -111,7 +112,6 @@ impl<'a> Mprgp<'a> {
         let dots = Dots {
             g: &self.g,
             f: &self.f,
-            sign: &self.band.sign,
             m: self.m,
         };
         self.band
@@ -121,46 +121,36 @@ impl<'a> Mprgp<'a> {
     /// p = φ − β p on the free set, 0 on the active set (β = 0: restart).
     pub(super) fn conjugate(&mut self, beta: f64) {
         let (m, beta) = (f32x8::splat(self.m), f32x8::splat(beta as f32));
-        self.set_direction(|p, f, g, sg| (sg * f).cmp_gt(m).blend(g - beta * p, f32x8::ZERO));
+        self.set_direction(|p, f, g| f.abs().cmp_gt(m).blend(g - beta * p, f32x8::ZERO));
     }
 
     /// The proportioning direction: the chopped gradient β (`g` where an entry is at its
     /// bound and the gradient would take it off), 0 elsewhere.
     pub(super) fn chopped_direction(&mut self) {
         let m = f32x8::splat(self.m);
-        self.set_direction(|_, f, g, sg| {
-            let active = !(sg * f).cmp_gt(m);
-            (active & (sg * g).cmp_lt(f32x8::ZERO)).blend(g, f32x8::ZERO)
+        self.set_direction(|_, f, g| {
+            let active = !f.abs().cmp_gt(m);
+            (active & sigma_times(g, f).cmp_lt(f32x8::ZERO)).blend(g, f32x8::ZERO)
         });
     }
 
-    /// `p ← rule(p, f, g, σ)` block by block (the tail padded: p, f and g 0, σ 1).
-    fn set_direction(&mut self, rule: impl Fn(f32x8, f32x8, f32x8, f32x8) -> f32x8 + Sync) {
+    /// `p ← rule(p, f, g)` block by block (the tail padded with zeros).
+    fn set_direction(&mut self, rule: impl Fn(f32x8, f32x8, f32x8) -> f32x8 + Sync) {
         self.p
             .par_chunks_mut(CHUNK)
             .zip(self.f.par_chunks(CHUNK))
             .zip(self.g.par_chunks(CHUNK))
-            .zip(self.band.sign.par_chunks(CHUNK))
-            .for_each(|(((pc, fc), gc), sc)| {
+            .for_each(|((pc, fc), gc)| {
                 let (pq, pt) = pc.as_chunks_mut::<LANES>();
-                let ((fq, ft), (gq, gt), (sq, st)) = (
-                    fc.as_chunks::<LANES>(),
-                    gc.as_chunks::<LANES>(),
-                    sc.as_chunks::<LANES>(),
-                );
+                let ((fq, ft), (gq, gt)) = (fc.as_chunks::<LANES>(), gc.as_chunks::<LANES>());
                 let v = |a: &[f32; LANES]| f32x8::from(*a);
-                for (((p8, f8), g8), s8) in pq.iter_mut().zip(fq).zip(gq).zip(sq) {
-                    *p8 = rule(v(p8), v(f8), v(g8), v(s8)).into();
+                for ((p8, f8), g8) in pq.iter_mut().zip(fq).zip(gq) {
+                    *p8 = rule(v(p8), v(f8), v(g8)).into();
                 }
                 if !pt.is_empty() {
                     let t = pt.len();
-                    let next: [f32; LANES] = rule(
-                        padded(pt, 0.0),
-                        padded(ft, 0.0),
-                        padded(gt, 0.0),
-                        padded(st, 1.0),
-                    )
-                    .into();
+                    let next: [f32; LANES] =
+                        rule(padded(pt, 0.0), padded(ft, 0.0), padded(gt, 0.0)).into();
                     pt.copy_from_slice(&next[..t]);
                 }
             });
@@ -189,7 +179,6 @@ impl<'a> Mprgp<'a> {
                 let mut acc = Lanes::new(m, inv_abar);
                 let base = c * CHUNK;
                 let len = fc.len();
-                let sc = &band.sign[base..base + len];
                 // Blocks of lanes in SIMD registers, no branch in the loop but where a block
                 // clamped an entry; the tail goes through a padded block. The few clamped
                 // entries leave their correction in `ap`: collected per block from the clamp
@@ -209,9 +198,8 @@ impl<'a> Mprgp<'a> {
                 let (gq, gt) = gc.as_chunks_mut::<LANES>();
                 let (pq, pt) = pc.as_chunks_mut::<LANES>();
                 let (aq, at) = apc.as_chunks_mut::<LANES>();
-                let (sq, st) = sc.as_chunks::<LANES>();
-                for (b, ((((f8, g8), p8), a8), s8)) in
-                    fq.iter_mut().zip(gq).zip(pq).zip(aq).zip(sq).enumerate()
+                for (b, (((f8, g8), p8), a8)) in
+                    fq.iter_mut().zip(gq).zip(pq).zip(aq).enumerate()
                 {
                     let mask = k.block(
                         Block {
@@ -220,7 +208,6 @@ impl<'a> Mprgp<'a> {
                             p: p8,
                             ap: a8,
                         },
-                        f32x8::from(*s8),
                         &mut acc,
                     );
                     if mask != 0 {
@@ -234,9 +221,7 @@ impl<'a> Mprgp<'a> {
                     pad.g[..t].copy_from_slice(gt);
                     pad.p[..t].copy_from_slice(pt);
                     pad.ap[..t].copy_from_slice(at);
-                    pad.sg[..t].copy_from_slice(st);
-                    let sg = f32x8::from(pad.sg);
-                    let mask = k.block(pad.block(), sg, &mut acc);
+                    let mask = k.block(pad.block(), &mut acc);
                     ft.copy_from_slice(&pad.f[..t]);
                     gt.copy_from_slice(&pad.g[..t]);
                     pt.copy_from_slice(&pad.p[..t]);
@@ -275,7 +260,6 @@ struct PaddedBlock {
     g: [f32; LANES],
     p: [f32; LANES],
     ap: [f32; LANES],
-    sg: [f32; LANES],
 }
 
 impl PaddedBlock {
@@ -285,7 +269,6 @@ impl PaddedBlock {
             g: [0.0; LANES],
             p: [0.0; LANES],
             ap: [0.0; LANES],
-            sg: [1.0; LANES],
         }
     }
 
@@ -310,26 +293,23 @@ pub(super) struct StepConsts {
 }
 
 impl StepConsts {
-    /// Step one block of entries with signs `sg` (accumulated in `acc`); returns the mask of
-    /// those clamped onto their bound (bit `l` for lane `l`), each with the projection
-    /// correction `sg m − (f − α p)` left in `ap`.
+    /// Step one block of entries (accumulated in `acc`); returns the mask of those clamped
+    /// onto their bound (bit `l` for lane `l`), each with the projection correction `σm − (f −
+    /// α p)` left in `ap`. σ is the sign of `f` before and after ([`sigma_times`]).
     #[inline(always)]
-    pub(super) fn block(&self, e: Block, sg: f32x8, acc: &mut Lanes) -> u32 {
+    pub(super) fn block(&self, e: Block, acc: &mut Lanes) -> u32 {
         let zero = f32x8::ZERO;
-        let (p, ap) = (f32x8::from(*e.p), f32x8::from(*e.ap));
-        let nf = f32x8::from(*e.f) - self.alpha * p;
-        let clamp = (sg * nf - self.m).cmp_lt(f32x8::splat(SNAP)) & p.cmp_ne(zero);
-        let bound = sg * self.m;
+        let (f0, p, ap) = (f32x8::from(*e.f), f32x8::from(*e.p), f32x8::from(*e.ap));
+        let nf = f0 - self.alpha * p;
+        let clamp = (sigma_times(nf, f0) - self.m).cmp_lt(f32x8::splat(SNAP)) & p.cmp_ne(zero);
+        let bound = self.m.copysign(f0);
         let f = clamp.blend(bound, nf);
         let g = f32x8::from(*e.g) - self.alpha * ap;
-        acc.add(sg, f, g);
+        acc.add(f, g);
         *e.f = f.into();
         *e.g = g.into();
         if !self.keep_direction {
-            *e.p = (sg * f)
-                .cmp_gt(self.m)
-                .blend(g - self.beta * p, zero)
-                .into();
+            *e.p = f.abs().cmp_gt(self.m).blend(g - self.beta * p, zero).into();
         }
         *e.ap = clamp.blend(bound - nf, zero).into();
         clamp.move_mask() as u32

@@ -83,9 +83,8 @@ struct EdgePair {
 /// What the operator's products need of the solver's state (see [`Band::apply`]).
 pub(super) struct Dots<'a> {
     pub(super) g: &'a [f32],
+    /// The unknowns, with the mask's sign (`lanes::sigma_times`).
     pub(super) f: &'a [f32],
-    /// σ of each unknown.
-    pub(super) sign: &'a [f32],
     pub(super) m: f32,
 }
 
@@ -414,21 +413,19 @@ fn laplacian_run<T: Real>(x: &[T], r: usize, run: &Run, w: [T; 3], c0: T, dst: &
 /// in single precision over runs of [`SUM_RUN`] blocks and in double precision across them.
 pub(super) fn chunk_dots(y: &[f32], base: usize, p: &[f32], d: &Dots) -> [f64; 4] {
     let len = y.len();
-    let (p, g, f, sign) = (
+    let (p, g, f) = (
         &p[base..base + len],
         &d.g[base..base + len],
         &d.f[base..base + len],
-        &d.sign[base..base + len],
     );
     let mut r = DotLanes::new(d.m);
     let (yq, yt) = y.as_chunks::<LANES>();
     let (pq, pt) = p.as_chunks::<LANES>();
     let (gq, gt) = g.as_chunks::<LANES>();
     let (fq, ft) = f.as_chunks::<LANES>();
-    let (sq, st) = sign.as_chunks::<LANES>();
     let v = |a: &[f32; LANES]| f32x8::from(*a);
-    for ((((y8, p8), g8), f8), s8) in yq.iter().zip(pq).zip(gq).zip(fq).zip(sq) {
-        r.add(v(y8), v(p8), v(g8), v(f8), v(s8));
+    for (((y8, p8), g8), f8) in yq.iter().zip(pq).zip(gq).zip(fq) {
+        r.add(v(y8), v(p8), v(g8), v(f8));
     }
     // The tail padded with zeros, which add nothing.
     r.add(
@@ -436,7 +433,6 @@ pub(super) fn chunk_dots(y: &[f32], base: usize, p: &[f32], d: &Dots) -> [f64; 4
         padded(pt, 0.0),
         padded(gt, 0.0),
         padded(ft, 0.0),
-        padded(st, 0.0),
     );
     r.flush();
     [r.py, r.gp, r.gy, r.yy].map(|s| s.total())
@@ -467,8 +463,8 @@ impl DotLanes {
     }
 
     #[inline(always)]
-    fn add(&mut self, y: f32x8, p: f32x8, g: f32x8, f: f32x8, sign: f32x8) {
-        let free = (sign * f).cmp_gt(self.m);
+    fn add(&mut self, y: f32x8, p: f32x8, g: f32x8, f: f32x8) {
+        let free = f.abs().cmp_gt(self.m);
         let zero = f32x8::ZERO;
         self.run[0] += p * y;
         self.run[1] += g * p;

@@ -101,7 +101,6 @@ fn sparse_columns_match_the_operator() {
         let dots = Dots {
             g: &zeros,
             f: &zeros,
-            sign: &band.sign,
             m: 0.0,
         };
         // Columns across the band and, where there are any, of unknowns with an edge term.
@@ -395,7 +394,6 @@ fn kernel_times() {
         let dots = Dots {
             g: &st.g,
             f: &st.f,
-            sign: &st.band.sign,
             m: st.m,
         };
         st.band
