@@ -7,7 +7,7 @@ use std::process::Command;
 use tricast::analysis::{frame_diff, HIT_TOLERANCE};
 use tricast::cpu::CpuRenderer;
 use tricast::field::{Field, FieldKind};
-use tricast::gpu::{GpuOptions, GpuRenderer};
+use tricast::gpu::{GpuOptions, GpuRenderer, WarmDevice};
 use tricast::render::{Camera, Filter, Mode, NormalMethod, RenderSettings, Renderer};
 use tricast::volume::{self, MaskRule};
 
@@ -801,4 +801,58 @@ fn a_frame_drawn_in_bands_of_rows_is_the_whole_frame() {
     }
     assert_eq!(whole.ctx.validation_errors(), 0);
     assert_eq!(pooled.ctx.validation_errors(), 0);
+}
+
+/// A device opened and a frame's pipelines compiled before the field exists (what `tricast
+/// render` does while it preprocesses) draws the frames of a renderer made the usual way, bit
+/// for bit: for the stages it compiled ahead (an interpolating mode: all four) and for those a
+/// later frame compiles on first use (another mode and normal method).
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn a_device_warmed_while_the_field_is_made_draws_the_same_frames() {
+    let opts = GpuOptions {
+        validation: true,
+        ..GpuOptions::default()
+    };
+    let warming = WarmDevice::start(
+        &opts,
+        Mode::HitInterpEdges,
+        Filter::Tricubic,
+        NormalMethod::Gradient,
+        false,
+    );
+    let field = field_of("tests/data/analytic_torus_64.nii.gz", FieldKind::default());
+    let warm = warming
+        .finish()
+        .expect("a Vulkan device is required for GPU tests");
+    let mut early = GpuRenderer::on_warm_device(warm, &field, None).expect("renderer");
+    let mut usual = gpu(&field);
+    for (mode, normals) in [
+        (Mode::HitInterpEdges, NormalMethod::Gradient),
+        (Mode::Full, NormalMethod::Image),
+    ] {
+        let mut s = framed(&field, 80);
+        s.mode = mode;
+        s.normals = normals;
+        let (a, b) = (
+            early.render(&s).expect("warm"),
+            usual.render(&s).expect("usual"),
+        );
+        assert_eq!(a.rgba, b.rgba, "{mode:?}");
+        assert!(a.hit_count() > 0, "{mode:?}");
+    }
+    // Dropped unused: its pipelines and device go without a frame.
+    drop(
+        WarmDevice::start(
+            &opts,
+            Mode::Full,
+            Filter::Tricubic,
+            NormalMethod::Gradient,
+            true,
+        )
+        .finish(),
+    );
 }

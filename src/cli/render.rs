@@ -9,7 +9,8 @@ use glam::DVec3;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
-use tricast::field::{Field, FieldLabels};
+use tricast::field::{Field, FieldKind, FieldLabels};
+use tricast::gpu::{WarmDevice, WarmingDevice};
 use tricast::progress::Progress;
 use tricast::render::Renderer;
 use tricast::render::{
@@ -56,10 +57,27 @@ pub fn make_labelled_renderer(
     backend: Backend,
     device: &DeviceArgs,
 ) -> Result<Scene> {
-    let mut opts = SceneOptions::new(field.kind, backend);
+    make_renderer_on(field, labels, backend, device, None)
+}
+
+/// The scene options of `device` on `backend` for a field of `kind`.
+fn scene_options(kind: FieldKind, backend: Backend, device: &DeviceArgs) -> SceneOptions {
+    let mut opts = SceneOptions::new(kind, backend);
     opts.device = device.device.clone();
     opts.gpu_memory_mib = device.gpu_memory;
-    let scene = Scene::from_field(field, labels, &opts)?;
+    opts
+}
+
+/// [`make_labelled_renderer`] on a device opened while the field was made.
+fn make_renderer_on(
+    field: Field,
+    labels: Option<FieldLabels>,
+    backend: Backend,
+    device: &DeviceArgs,
+    warm: Option<WarmingDevice>,
+) -> Result<Scene> {
+    let opts = scene_options(field.kind, backend, device);
+    let scene = Scene::from_field_on(field, labels, &opts, warm)?;
     report_device(&scene);
     Ok(scene)
 }
@@ -278,6 +296,14 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
     let (mut renderer, settings) = match a.opacity.for_input(&path, &a.view.mask)? {
         Some(opacity) => translucent_scene(&path, &a, &opacity, kind)?,
         None => {
+            // The device opens, and the frame's pipelines compile, while the field is made:
+            // neither needs it (on lavapipe together ≈ 0.3 s of one core).
+            let warm = (a.backend.backend == Backend::Gpu).then(|| {
+                let opts = scene_options(kind, a.backend.backend, &a.backend.gpu);
+                let v = &a.view;
+                let labels = v.mask.labels.is_some() || v.mask.label.is_some();
+                WarmDevice::start(&opts.gpu_options(), v.mode, v.filter, v.normals, labels)
+            });
             let drawn = load_field(
                 &path,
                 &a.view.mask,
@@ -289,7 +315,7 @@ pub fn run(a: RenderArgs) -> Result<ExitCode> {
             let field = drawn.field;
             let settings = a.view.settings(&field)?;
             let renderer =
-                make_labelled_renderer(field, drawn.labels, a.backend.backend, &a.backend.gpu)?;
+                make_renderer_on(field, drawn.labels, a.backend.backend, &a.backend.gpu, warm)?;
             (renderer, settings)
         }
     };

@@ -19,7 +19,7 @@ mod twin_list;
 
 pub use buffer::Buffer;
 pub use context::{list_devices, DeviceInfo, GpuContext, GpuOptions, Presentation, WindowHandles};
-pub use renderer::{FrameReport, GpuRenderer, PoolSize};
+pub use renderer::{FrameReport, GpuRenderer, PoolSize, WarmDevice, WarmingDevice};
 
 /// Is the validation layer requested by the environment (`TRICAST_VALIDATION=1`)?
 pub fn validation_from_env() -> bool {

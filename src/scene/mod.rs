@@ -19,7 +19,7 @@ use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
 use crate::field::store::Stored;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
-use crate::gpu::{validation_from_env, GpuContext, GpuOptions, GpuRenderer};
+use crate::gpu::{validation_from_env, GpuContext, GpuOptions, GpuRenderer, WarmingDevice};
 use crate::progress::{Cancelled, Progress};
 use crate::render::{Camera, CameraRequest, Frame, RenderSettings, Renderer, Shading};
 use crate::volume::{palette_for, ColourTable, LabelSet, Mask, MaskRule, Volume, VolumeError};
@@ -118,6 +118,15 @@ impl SceneOptions {
             gpu_memory_mib: None,
             validation: validation_from_env(),
             editable: false,
+        }
+    }
+
+    /// What the GPU backend opens its device with.
+    pub fn gpu_options(&self) -> GpuOptions {
+        GpuOptions {
+            device: self.device.clone(),
+            gpu_memory_mib: self.gpu_memory_mib,
+            validation: self.validation,
         }
     }
 }
@@ -285,6 +294,19 @@ impl Scene {
         labels: Option<FieldLabels>,
         opts: &SceneOptions,
     ) -> Result<Scene, SceneError> {
+        Scene::from_field_on(field, labels, opts, None)
+    }
+
+    /// [`Scene::from_field`] on the GPU backend with a device opened (and a frame's pipelines
+    /// compiled) while the field was made ([`crate::gpu::WarmDevice::start`] with
+    /// [`SceneOptions::gpu_options`]); `None`, the CPU backend and an editable scene (which
+    /// keeps its brick layout) open the device as `from_field` does.
+    pub fn from_field_on(
+        field: Field,
+        labels: Option<FieldLabels>,
+        opts: &SceneOptions,
+        warm: Option<WarmingDevice>,
+    ) -> Result<Scene, SceneError> {
         let Some(bounds) = field.inside_bounds_world() else {
             return Err(SceneError::Input(format!(
                 "the mask has no surface left after preprocessing the {} field (only isolated voxels, which the gray field removes; try the binary field or h weight 0)",
@@ -297,7 +319,7 @@ impl Scene {
         let (renderer, device): (Box<dyn Renderer + Send>, _) = match opts.backend {
             Backend::Cpu => (Box::new(CpuRenderer::with_labels(field, labels)), None),
             Backend::Gpu => {
-                let (r, summary) = gpu_renderer(&field, labels.as_ref(), opts)?;
+                let (r, summary) = gpu_renderer(&field, labels.as_ref(), opts, warm)?;
                 (Box::new(r), Some(summary))
             }
         };
@@ -386,14 +408,14 @@ fn gpu_renderer(
     field: &Field,
     labels: Option<&FieldLabels>,
     opts: &SceneOptions,
+    warm: Option<WarmingDevice>,
 ) -> Result<(GpuRenderer, DeviceSummary), SceneError> {
-    let gpu_opts = GpuOptions {
-        device: opts.device.clone(),
-        gpu_memory_mib: opts.gpu_memory_mib,
-        validation: opts.validation,
-    };
+    let gpu_opts = opts.gpu_options();
     let device = |e: anyhow::Error| SceneError::Device(format!("{e:#}"));
-    let r = if opts.editable {
+    let r = if let Some(warm) = warm.filter(|_| !opts.editable) {
+        let warm = warm.finish().map_err(device)?;
+        GpuRenderer::on_warm_device(warm, field, labels).map_err(device)?
+    } else if opts.editable {
         // Live edits rebuild only the bricks they change: keep the layout.
         let ctx = Arc::new(GpuContext::new(&gpu_opts).map_err(device)?);
         let layout = BrickLayout::new(field);

@@ -327,7 +327,7 @@ fn no_surface_on_gpu(
     opts: &SceneOptions,
 ) -> Result<(crate::gpu::GpuRenderer, super::DeviceSummary), SceneError> {
     let (field, labels) = no_surface(labels).map_err(SceneError::Input)?;
-    super::gpu_renderer(&field, labels.as_ref(), opts)
+    super::gpu_renderer(&field, labels.as_ref(), opts, None)
 }
 
 /// A scene's translucent labels, and whether its renderer draws them (else the scene

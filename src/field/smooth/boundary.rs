@@ -77,38 +77,42 @@ impl Band {
             .enumerate()
             .map(|(slot, b)| {
                 let origin = b.map(|c| c * BLOCK);
-                self.index.block_entries(slot).iter().enumerate().any(|(l, &u)| {
-                    if u == NONE {
-                        return false;
-                    }
-                    // The coordinates from the block's origin: no divisions by the grid's
-                    // dimensions.
-                    let [i, j, k] = [
-                        origin[0] + l % BLOCK,
-                        origin[1] + (l / BLOCK) % BLOCK,
-                        origin[2] + l / (BLOCK * BLOCK),
-                    ];
-                    let p = DVec3::new(i as f64 * s[0], j as f64 * s[1], k as f64 * s[2]);
-                    let dist = |id: u32| match id {
-                        NONE => f64::INFINITY,
-                        id => (samples[id as usize].pos - p).length_squared(),
-                    };
-                    let mine = near[u as usize];
-                    let own = dist(mine);
-                    let nearer = |a: usize, b: usize, c: usize| {
-                        let w = self.index.at(a, b, c);
-                        w != NONE && {
-                            let theirs = near[w as usize];
-                            theirs != mine && dist(theirs) < own
+                self.index
+                    .block_entries(slot)
+                    .iter()
+                    .enumerate()
+                    .any(|(l, &u)| {
+                        if u == NONE {
+                            return false;
                         }
-                    };
-                    (i > 0 && nearer(i - 1, j, k))
-                        || (i + 1 < nx && nearer(i + 1, j, k))
-                        || (j > 0 && nearer(i, j - 1, k))
-                        || (j + 1 < ny && nearer(i, j + 1, k))
-                        || (k > 0 && nearer(i, j, k - 1))
-                        || (k + 1 < nz && nearer(i, j, k + 1))
-                })
+                        // The coordinates from the block's origin: no divisions by the grid's
+                        // dimensions.
+                        let [i, j, k] = [
+                            origin[0] + l % BLOCK,
+                            origin[1] + (l / BLOCK) % BLOCK,
+                            origin[2] + l / (BLOCK * BLOCK),
+                        ];
+                        let p = DVec3::new(i as f64 * s[0], j as f64 * s[1], k as f64 * s[2]);
+                        let dist = |id: u32| match id {
+                            NONE => f64::INFINITY,
+                            id => (samples[id as usize].pos - p).length_squared(),
+                        };
+                        let mine = near[u as usize];
+                        let own = dist(mine);
+                        let nearer = |a: usize, b: usize, c: usize| {
+                            let w = self.index.at(a, b, c);
+                            w != NONE && {
+                                let theirs = near[w as usize];
+                                theirs != mine && dist(theirs) < own
+                            }
+                        };
+                        (i > 0 && nearer(i - 1, j, k))
+                            || (i + 1 < nx && nearer(i + 1, j, k))
+                            || (j > 0 && nearer(i, j - 1, k))
+                            || (j + 1 < ny && nearer(i, j + 1, k))
+                            || (k > 0 && nearer(i, j, k - 1))
+                            || (k + 1 < nz && nearer(i, j, k + 1))
+                    })
             })
             .collect()
     }

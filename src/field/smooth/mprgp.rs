@@ -54,8 +54,7 @@ impl<'a> Mprgp<'a> {
             inv_abar: (band.norm_bound() / 1.9) as f32,
             // σ is each entry's sign bit from here on (`lanes::sigma_times`): a feasible f
             // has it but where f = 0 (a zero margin), which takes σ's sign.
-            f: f
-                .par_iter()
+            f: f.par_iter()
                 .zip(&band.inside[..n])
                 .map(|(&v, &inside)| (v.abs() as f32).copysign(sigma(inside) as f32))
                 .collect(),
@@ -198,9 +197,7 @@ impl<'a> Mprgp<'a> {
                 let (gq, gt) = gc.as_chunks_mut::<LANES>();
                 let (pq, pt) = pc.as_chunks_mut::<LANES>();
                 let (aq, at) = apc.as_chunks_mut::<LANES>();
-                for (b, (((f8, g8), p8), a8)) in
-                    fq.iter_mut().zip(gq).zip(pq).zip(aq).enumerate()
-                {
+                for (b, (((f8, g8), p8), a8)) in fq.iter_mut().zip(gq).zip(pq).zip(aq).enumerate() {
                     let mask = k.block(
                         Block {
                             f: f8,

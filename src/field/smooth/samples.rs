@@ -185,19 +185,28 @@ pub(super) fn face_samples(band: &Band) -> Vec<Sample> {
 /// grid edge the interpolant is the cubic Hermite of the two end values and central-difference
 /// derivatives; its cross derivatives are Hermite interpolations of the first and mixed
 /// differences.
-pub(super) fn edge_samples(band: &Band, f: &BlockGrid<f32>) -> Vec<Sample> {
-    let f = |v: usize| f64::from(f[v]);
-    let [nx, ny, nz] = band.dims;
-    let stride = [1, nx, nx * ny];
-    let n = [nx, ny, nz];
+pub(super) fn edge_samples(band: &Band, grid: &BlockGrid<f32>) -> Vec<Sample> {
+    let n = band.dims;
+    // Offsets from a voxel.
+    let unit = |b: usize, s: isize| {
+        let mut o = [0isize; 3];
+        o[b] = s;
+        o
+    };
+    let plus = |p: [isize; 3], q: [isize; 3]| [p[0] + q[0], p[1] + q[1], p[2] + q[2]];
     band.boundary
         .par_iter()
         .map(|e| {
-            let (v, a) = (e.voxel as usize, e.axis as usize);
+            let a = e.axis as usize;
             let u = e.ends[0] as usize;
             let c = band.coords(u);
-            let sa = stride[a];
-            let w = v + sa;
+            // By coordinates from the edge's first voxel: a voxel index would cost three
+            // divisions per value read.
+            let f = |o: [isize; 3]| {
+                let at = |b: usize| c[b].wrapping_add_signed(o[b]);
+                f64::from(grid.at(at(0), at(1), at(2)))
+            };
+            let (v, w) = ([0isize; 3], unit(a, 1));
             // The stencil reaches one voxel beyond both ends along the edge and across it; at
             // the grid border take the linear crossing, without a normal.
             if (0..3).any(|b| c[b] == 0 || c[b] + 1 + usize::from(b == a) >= n[b]) {
@@ -210,9 +219,10 @@ pub(super) fn edge_samples(band: &Band, f: &BlockGrid<f32>) -> Vec<Sample> {
                     axis: a as u8,
                 };
             }
-            let d1 = |x: usize, st: usize| 0.5 * (f(x + st) - f(x - st));
+            let d1 =
+                |x: [isize; 3], b: usize| 0.5 * (f(plus(x, unit(b, 1))) - f(plus(x, unit(b, -1))));
             let (fa, fb) = (f(v), f(w));
-            let (da, db) = (d1(v, sa), d1(w, sa));
+            let (da, db) = (d1(v, a), d1(w, a));
             let h = |t: f64| {
                 let hw = hermite_weights(t);
                 hw[0][0] * fa + hw[1][0] * fb + hw[0][1] * da + hw[1][1] * db
@@ -229,12 +239,13 @@ pub(super) fn edge_samples(band: &Band, f: &BlockGrid<f32>) -> Vec<Sample> {
                 if b == a {
                     continue;
                 }
-                let sb = stride[b];
-                let mixed = |x: usize| {
-                    0.25 * ((f(x + sa + sb) - f(x + sa - sb)) - (f(x - sa + sb) - f(x - sa - sb)))
+                let (pa, ma, pb, mb) = (unit(a, 1), unit(a, -1), unit(b, 1), unit(b, -1));
+                let mixed = |x: [isize; 3]| {
+                    0.25 * ((f(plus(plus(x, pa), pb)) - f(plus(plus(x, pa), mb)))
+                        - (f(plus(plus(x, ma), pb)) - f(plus(plus(x, ma), mb))))
                 };
-                *gb = hw[0][0] * d1(v, sb)
-                    + hw[1][0] * d1(w, sb)
+                *gb = hw[0][0] * d1(v, b)
+                    + hw[1][0] * d1(w, b)
                     + hw[0][1] * mixed(v)
                     + hw[1][1] * mixed(w);
             }

@@ -5,9 +5,8 @@ use super::context::{GpuContext, GpuOptions};
 use super::field_buffers::FieldBuffers;
 use super::params::Params;
 use super::shaders::{
-    binding_of, variant_index, VariantKey, BINDING_NAMES, BLEND, CAST, COUNTERS,
-    COUNTER_CANDIDATES, COUNTER_EVALUATIONS, COUNTER_RAYS, FILL, LAYER, MAX_BRICK_PARTS, RECAST,
-    SHADE, SHADER_VARIANTS, STAGE_NAMES,
+    binding_of, VariantKey, BINDING_NAMES, CAST, COUNTERS, COUNTER_CANDIDATES, COUNTER_EVALUATIONS,
+    COUNTER_RAYS, FILL, MAX_BRICK_PARTS, RECAST, SHADE, STAGE_NAMES,
 };
 use super::tiles::Tile;
 use crate::field::edit::VoxelBox;
@@ -20,19 +19,21 @@ use anyhow::{bail, Context, Result};
 use ash::vk;
 use glam::{DMat4, DVec3};
 use gpu_allocator::MemoryLocation;
-use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
 mod field_updates;
 mod frame_buffers;
 mod layers;
+mod pipelines;
 mod readback;
 mod tiled;
 use frame_buffers::FrameBuffers;
 use layers::GpuLayers;
 #[cfg(test)]
 pub(crate) use layers::LAYER_ENTRY_WORDS;
+use pipelines::{interpolates, Pipelines};
+pub use pipelines::{WarmDevice, WarmingDevice};
 pub use tiled::PoolSize;
 use tiled::{cast_groups_over, dispatch_groups, dispatch_tiles, pixel_groups_over, PooledFrame};
 
@@ -63,10 +64,7 @@ pub struct GpuRenderer {
     field: FieldBuffers,
     params_buffer: Buffer,
     frame: Option<FrameBuffers>,
-    set_layout: vk::DescriptorSetLayout,
-    pipeline_layout: vk::PipelineLayout,
-    /// Compiled on first use, by index in [`SHADER_VARIANTS`].
-    pipelines: HashMap<usize, vk::Pipeline>,
+    pipelines: Pipelines,
     descriptor_pool: vk::DescriptorPool,
     descriptor_set: vk::DescriptorSet,
     command_pool: vk::CommandPool,
@@ -161,6 +159,32 @@ impl GpuRenderer {
         layout: &BrickLayout,
         labels: Option<&FieldLabels>,
     ) -> Result<GpuRenderer> {
+        let pipelines = Pipelines::new(&ctx)?;
+        Self::with_pipelines(ctx, pipelines, field, layout, labels)
+    }
+
+    /// A renderer on a device opened, and with pipelines compiled, while the field was made
+    /// ([`WarmDevice::start`]).
+    pub fn on_warm_device(
+        mut warm: WarmDevice,
+        field: &Field,
+        labels: Option<&FieldLabels>,
+    ) -> Result<GpuRenderer> {
+        let ctx = warm.ctx.clone();
+        let pipelines = match warm.pipelines.take() {
+            Some(p) => p,
+            None => Pipelines::new(&ctx)?,
+        };
+        Self::with_pipelines(ctx, pipelines, field, &BrickLayout::new(field), labels)
+    }
+
+    fn with_pipelines(
+        ctx: Arc<GpuContext>,
+        pipelines: Pipelines,
+        field: &Field,
+        layout: &BrickLayout,
+        labels: Option<&FieldLabels>,
+    ) -> Result<GpuRenderer> {
         let field_buffers =
             FieldBuffers::upload(&ctx, field, layout, labels, ctx.info.memory_budget)?;
         let label_bytes = field_buffers.label_bytes;
@@ -173,27 +197,9 @@ impl GpuRenderer {
             vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
             MemoryLocation::CpuToGpu,
         )?;
-
-        let bindings: Vec<vk::DescriptorSetLayoutBinding> = (0..BINDINGS)
-            .map(|b| {
-                vk::DescriptorSetLayoutBinding::default()
-                    .binding(b)
-                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
-                    .descriptor_count(1)
-                    .stage_flags(vk::ShaderStageFlags::COMPUTE)
-            })
-            .collect();
         // SAFETY (this block): plain object creation on a live device with valid create infos.
         unsafe {
-            let set_layout = dev.create_descriptor_set_layout(
-                &vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings),
-                None,
-            )?;
-            let layouts = [set_layout];
-            let pipeline_layout = dev.create_pipeline_layout(
-                &vk::PipelineLayoutCreateInfo::default().set_layouts(&layouts),
-                None,
-            )?;
+            let layouts = [pipelines.set_layout];
             let sizes = [vk::DescriptorPoolSize {
                 ty: vk::DescriptorType::STORAGE_BUFFER,
                 descriptor_count: BINDINGS,
@@ -233,9 +239,7 @@ impl GpuRenderer {
                 pooled_frame: PooledFrame::default(),
                 params_buffer,
                 frame: None,
-                set_layout,
-                pipeline_layout,
-                pipelines: HashMap::new(),
+                pipelines,
                 descriptor_pool,
                 descriptor_set,
                 command_pool,
@@ -289,48 +293,13 @@ impl GpuRenderer {
 
     /// The pipeline of `stage` for the frame's constants, compiled the first time it is asked for.
     fn pipeline(&mut self, stage: usize, key: VariantKey) -> Result<vk::Pipeline> {
-        let index = variant_index(stage, key)
-            .with_context(|| format!("no {} shader for {key:?}", STAGE_NAMES[stage]))?;
-        if let Some(p) = self.pipelines.get(&index) {
-            return Ok(*p);
-        }
-        let dev = &self.ctx.device;
-        let code = ash::util::read_spv(&mut std::io::Cursor::new(SHADER_VARIANTS[index].spirv))
-            .context("reading embedded SPIR-V")?;
-        // SAFETY: object creation on a live device with valid create infos; the module is
-        // destroyed once the pipeline holds it.
-        let pipeline = unsafe {
-            let module =
-                dev.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&code), None)?;
-            let stage_info = vk::PipelineShaderStageCreateInfo::default()
-                .stage(vk::ShaderStageFlags::COMPUTE)
-                .module(module)
-                .name(c"main");
-            // Passes 3 and 4 are dispatched over parts of the image (vkCmdDispatchBase), and
-            // pass 1 and the shade pass over tiles when the bricks go through a pool.
-            let flags = if [LAYER, BLEND, CAST, SHADE].contains(&stage) {
-                vk::PipelineCreateFlags::DISPATCH_BASE
-            } else {
-                vk::PipelineCreateFlags::empty()
-            };
-            let info = [vk::ComputePipelineCreateInfo::default()
-                .flags(flags)
-                .stage(stage_info)
-                .layout(self.pipeline_layout)];
-            let p = dev
-                .create_compute_pipelines(vk::PipelineCache::null(), &info, None)
-                .map_err(|(_, e)| anyhow::anyhow!("creating pipeline {}: {e}", STAGE_NAMES[stage]));
-            dev.destroy_shader_module(module, None);
-            p?[0]
-        };
-        self.pipelines.insert(index, pipeline);
-        Ok(pipeline)
+        self.pipelines.get(&self.ctx, stage, key)
     }
 
     fn record(&mut self, s: &RenderSettings, key: VariantKey, tiles: &[Tile]) -> Result<()> {
         let (w, h, mode) = (s.width, s.height, s.mode);
         let root = s.drawn_rect().map(|v| v as u32);
-        let interpolates = !matches!(mode, Mode::Full | Mode::Step);
+        let interpolates = interpolates(mode);
         let cast = self.pipeline(CAST, key)?;
         let shade = self.pipeline(SHADE, key)?;
         let (fill, recast) = if interpolates {
@@ -384,7 +353,7 @@ impl GpuRenderer {
             dev.cmd_bind_descriptor_sets(
                 cb,
                 vk::PipelineBindPoint::COMPUTE,
-                self.pipeline_layout,
+                self.pipelines.layout,
                 0,
                 &[self.descriptor_set],
                 &[],
@@ -595,7 +564,14 @@ impl Renderer for GpuRenderer {
             .info
             .memory_budget
             .saturating_sub(self.field.brick_bytes());
-        let uploaded = GpuLayers::upload(&self.ctx, self.set_layout, layers, map, to_map, budget)?;
+        let uploaded = GpuLayers::upload(
+            &self.ctx,
+            self.pipelines.set_layout,
+            layers,
+            map,
+            to_map,
+            budget,
+        )?;
         self.layer_bytes = uploaded.bytes;
         self.layers = Some(uploaded);
         Ok(Some(self.layer_bytes))
@@ -645,13 +621,7 @@ impl Drop for GpuRenderer {
             ctx.device.destroy_command_pool(self.command_pool, None);
             ctx.device
                 .destroy_descriptor_pool(self.descriptor_pool, None);
-            for p in self.pipelines.values() {
-                ctx.device.destroy_pipeline(*p, None);
-            }
-            ctx.device
-                .destroy_pipeline_layout(self.pipeline_layout, None);
-            ctx.device
-                .destroy_descriptor_set_layout(self.set_layout, None);
+            self.pipelines.destroy(ctx);
         }
     }
 }

@@ -528,7 +528,7 @@ impl GpuRenderer {
             )
         };
         Ok(LayerPipelines {
-            layout: self.pipeline_layout,
+            layout: self.pipelines.layout,
             layer_one_part: self.pipeline(LAYER, key(1))?,
             layer_parts: self.pipeline(LAYER, key(MAX_BRICK_PARTS as u32))?,
             blend: self.pipeline(BLEND, key(1))?,
