@@ -1,5 +1,6 @@
 use super::{Volume, VolumeError};
 use glam::DMat4;
+use rayon::prelude::*;
 
 /// How voxel values become inside/outside.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -109,10 +110,11 @@ impl Mask {
 
 pub(super) fn make_mask(vol: &Volume, rule: MaskRule) -> Result<Mask, VolumeError> {
     let n = vol.len();
-    let mut inside = Vec::with_capacity(n);
-    for i in 0..n {
-        inside.push(rule.holds(vol.voxels.get(i)));
-    }
+    let inside: Vec<bool> = (0..n)
+        .into_par_iter()
+        .with_min_len(1 << 16)
+        .map(|i| rule.holds(vol.voxels.get(i)))
+        .collect();
     let mask = Mask {
         dims: vol.dims,
         inside,

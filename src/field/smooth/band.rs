@@ -7,7 +7,7 @@ use super::region_index::{BlockMap, RegionIndex};
 use super::samples::{boundary_edges, BoundaryEdge, EdgeNeighbours};
 use super::stencil::{chunk_dots, Dots, EdgeTerm, Real, Scratch, Stencil};
 use crate::field::block_grid::BlockGrid;
-use crate::field::blocks::ActiveBlocks;
+use crate::field::blocks::{ActiveBlocks, BLOCK};
 use crate::field::edit::VoxelBox;
 use crate::field::relative_spacing;
 use crate::volume::Mask;
@@ -117,9 +117,7 @@ impl Band {
                 (out, ridges)
             })
             .unzip();
-        for v in unknowns.into_iter().flatten() {
-            level.set(v as usize, 0);
-        }
+        level.set_sorted(&unknowns.concat(), |_| 0);
         for l in 1..=2u8 {
             let level_ref = &level;
             let grow: Vec<Vec<u32>> = (0..nz)
@@ -149,9 +147,7 @@ impl Band {
                     out
                 })
                 .collect();
-            for v in grow.into_iter().flatten() {
-                level.set(v as usize, l);
-            }
+            level.set_sorted(&grow.concat(), |_| l);
         }
         let group = |l: u8| -> Vec<u32> {
             (0..nz)
@@ -179,8 +175,10 @@ impl Band {
         let voxel = [g0, g1, g2].concat();
         drop(level);
         let mut index = RegionIndex::new(blocks, NONE);
-        for (u, &v) in voxel.iter().enumerate() {
-            index.set(v as usize, u as u32);
+        // Each group is in raster order.
+        for group in [0..n_unknown, n_unknown..n_term, n_term..voxel.len()] {
+            let start = group.start;
+            index.set_sorted(&voxel[group], |p| (start + p) as u32);
         }
         // A ridge voxel with no unknown beside it is not in the region.
         let mut ridge: Vec<u32> = ridge_voxels
@@ -297,14 +295,29 @@ impl Band {
         )
     }
 
-    /// Write the region's values (`f` on the band, `fixed` elsewhere) into the dense field.
+    /// Write the region's values (`f` on the band, `fixed` elsewhere) into the field, block
+    /// by block in parallel (every region voxel lies in one of `out`'s stored blocks).
     pub(super) fn write(&self, f: &[f64], fixed: &[f64], out: &mut BlockGrid<f32>) {
-        for (u, &v) in self.voxel.iter().enumerate() {
-            out.set(
-                v as usize,
-                if u < self.n_unknown { f[u] } else { fixed[u] } as f32,
-            );
-        }
+        let [nx, ny, nz] = self.dims;
+        let nu = self.n_unknown;
+        out.for_each_block_mut(|o, block| {
+            for (l, e) in block.iter_mut().enumerate() {
+                let (i, j, k) = (
+                    o[0] + l % BLOCK,
+                    o[1] + (l / BLOCK) % BLOCK,
+                    o[2] + l / (BLOCK * BLOCK),
+                );
+                if i >= nx || j >= ny || k >= nz {
+                    continue;
+                }
+                let u = self.index.at(i, j, k) as usize;
+                if u < nu {
+                    *e = f[u] as f32;
+                } else if u != NONE as usize {
+                    *e = fixed[u] as f32;
+                }
+            }
+        });
     }
 
     /// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of term voxel `u`.

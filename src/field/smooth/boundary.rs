@@ -171,8 +171,19 @@ impl Band {
         // The squared distance of each endpoint's current sample, computed when first needed
         // (NaN: not yet).
         let mut best = vec![f64::NAN; n];
-        for (id, smp) in samples.iter().enumerate() {
-            for &u in &smp.ends {
+        // Each endpoint's distance to its sample in parallel, then the minima in sample order
+        // (the first of equally near samples wins, as in one pass over them).
+        let ends: Vec<[(u32, f64); 2]> = samples
+            .par_iter()
+            .map(|smp| {
+                smp.ends.map(|u| match u {
+                    NONE => (NONE, 0.0),
+                    u => (u, (self.position(u as usize) - smp.pos).length_squared()),
+                })
+            })
+            .collect();
+        for (id, pair) in ends.iter().enumerate() {
+            for &(u, d) in pair {
                 if u == NONE {
                     continue;
                 }
@@ -183,7 +194,6 @@ impl Band {
                         s => (self.position(u) - samples[s as usize].pos).length_squared(),
                     };
                 }
-                let d = (self.position(u) - smp.pos).length_squared();
                 if d < best[u] {
                     best[u] = d;
                     near[u] = id as u32;
@@ -230,12 +240,15 @@ impl Band {
             .par_chunks(B3)
             .map(|cs| cs.iter().any(|&c| c))
             .collect();
-        let mut todo = vec![false; blocks.len()];
-        for (&b, _) in blocks.iter().zip(&block_changed).filter(|(_, &c)| c) {
-            for (_, slot) in self.index.blocks_around(b) {
-                todo[slot] = true;
-            }
-        }
+        // A block is visited when it or one of its 26 neighbours changed (the relation is
+        // symmetric: each block asks its neighbours).
+        let around_changed = |changed: &[bool]| -> Vec<bool> {
+            blocks
+                .par_iter()
+                .map(|&b| self.index.blocks_around(b).iter().any(|&(_, s)| changed[s]))
+                .collect()
+        };
+        let mut todo = around_changed(&block_changed);
         for _ in 0..64 {
             // Block coordinates in slot order: block i is in slot i.
             let updates: Vec<Vec<(u16, u32)>> = blocks
@@ -250,20 +263,11 @@ impl Band {
                     }
                 })
                 .collect();
-            let mut next = vec![false; blocks.len()];
-            let mut any = false;
-            for (&b, up) in blocks.iter().zip(&updates) {
-                if up.is_empty() {
-                    continue;
-                }
-                any = true;
-                for (_, slot) in self.index.blocks_around(b) {
-                    next[slot] = true;
-                }
-            }
-            if !any {
+            let updated: Vec<bool> = updates.par_iter().map(|up| !up.is_empty()).collect();
+            if !updated.contains(&true) {
                 break;
             }
+            let next = around_changed(&updated);
             state
                 .id
                 .par_chunks_mut(B3)

@@ -6,6 +6,9 @@
 
 use super::band::NONE;
 use crate::field::blocks::{ActiveBlocks, BLOCK};
+use rayon::prelude::*;
+
+const B3: usize = BLOCK * BLOCK * BLOCK;
 
 /// A value per voxel of the active blocks, `missing` elsewhere.
 pub(super) struct BlockMap<T> {
@@ -21,7 +24,7 @@ pub(super) struct BlockMap<T> {
 /// Voxel index → region index of the band (`NONE` outside the region).
 pub(super) type RegionIndex = BlockMap<u32>;
 
-impl<T: Copy> BlockMap<T> {
+impl<T: Copy + Send + Sync> BlockMap<T> {
     /// Every entry `missing`, with room in the active blocks of `blocks`.
     pub(super) fn new(blocks: &ActiveBlocks, missing: T) -> BlockMap<T> {
         let mut slot = vec![NONE; blocks.active.len()];
@@ -32,11 +35,13 @@ impl<T: Copy> BlockMap<T> {
                 n += 1;
             }
         }
+        let mut entries = Vec::new();
+        entries.par_extend(rayon::iter::repeat_n(missing, n as usize * B3));
         BlockMap {
             dims: blocks.dims,
             block_dims: blocks.block_dims,
             slot,
-            entries: vec![missing; n as usize * BLOCK * BLOCK * BLOCK],
+            entries,
             missing,
         }
     }
@@ -117,23 +122,53 @@ impl<T: Copy> BlockMap<T> {
 
     /// The `BLOCK³` entries (x fastest) of the block in `slot`.
     pub(super) fn block_entries(&self, slot: usize) -> &[T] {
-        const B3: usize = BLOCK * BLOCK * BLOCK;
         &self.entries[slot * B3..(slot + 1) * B3]
     }
 
-    /// Set voxel `v`'s entry.
+    /// Set the entry of each of `voxels` (voxel indices, ascending) to `value(its position in
+    /// voxels)`, in parallel over the z-rows of blocks: slots are given in block order, z
+    /// slowest, so each row's blocks own one contiguous range of the entries.
     ///
     /// # Panics
-    /// When `v`'s block is not stored: the band is built inside the active blocks.
-    pub(super) fn set(&mut self, v: usize, value: T) {
-        let e = self
-            .entry(v)
-            .expect("region voxel outside the active blocks");
-        self.entries[e] = value;
+    /// When a voxel's block is not stored: the band is built inside the active blocks.
+    pub(super) fn set_sorted(&mut self, voxels: &[u32], value: impl Fn(usize) -> T + Sync) {
+        let [nx, ny, _] = self.dims;
+        let bd = self.block_dims;
+        let per_row = bd[0] * bd[1];
+        let row_voxels = BLOCK * nx * ny;
+        // The first slot of each z-row of blocks, and where its voxels start in `voxels`.
+        let mut first_slot = Vec::with_capacity(bd[2] + 1);
+        let mut stored = 0;
+        for row in self.slot.chunks(per_row) {
+            first_slot.push(stored);
+            stored += row.iter().filter(|&&s| s != NONE).count();
+        }
+        first_slot.push(stored);
+        let mut parts = Vec::with_capacity(bd[2]);
+        let mut rest: &mut [T] = &mut self.entries;
+        for r in 0..bd[2] {
+            let (head, tail) = rest.split_at_mut((first_slot[r + 1] - first_slot[r]) * B3);
+            let from = voxels.partition_point(|&v| (v as usize) < r * row_voxels);
+            let to = voxels.partition_point(|&v| (v as usize) < (r + 1) * row_voxels);
+            parts.push((r, head, from..to));
+            rest = tail;
+        }
+        let slot = &self.slot;
+        parts.into_par_iter().for_each(|(r, entries, range)| {
+            for p in range {
+                let v = voxels[p] as usize;
+                let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
+                let b = i / BLOCK + bd[0] * (j / BLOCK + bd[1] * (k / BLOCK));
+                let s = slot[b];
+                assert!(s != NONE, "region voxel outside the active blocks");
+                let local = i % BLOCK + BLOCK * (j % BLOCK + BLOCK * (k % BLOCK));
+                entries[(s as usize - first_slot[r]) * B3 + local] = value(p);
+            }
+        });
     }
 }
 
-impl<T: Copy> std::ops::Index<usize> for BlockMap<T> {
+impl<T: Copy + Send + Sync> std::ops::Index<usize> for BlockMap<T> {
     type Output = T;
 
     #[inline]
@@ -163,12 +198,12 @@ mod tests {
         for k in 4..13 {
             for j in 5..14 {
                 for i in 5..14 {
-                    let v = i + nx * (j + ny * k);
-                    idx.set(v, set.len() as u32);
-                    set.push(v);
+                    set.push(i + nx * (j + ny * k));
                 }
             }
         }
+        let voxels: Vec<u32> = set.iter().map(|&v| v as u32).collect();
+        idx.set_sorted(&voxels, |p| p as u32);
         for (u, &v) in set.iter().enumerate() {
             assert_eq!(idx[v], u as u32);
             // The same entry through the block's slot (what the propagation reads).

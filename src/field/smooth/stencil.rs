@@ -94,6 +94,8 @@ pub(super) struct Stencil {
     pub(super) raster_len: usize,
     /// Raster index of each region voxel, in the band's grouped order.
     pub(super) raster_of: Vec<u32>,
+    /// The region voxel (grouped order) at each raster index: the inverse of `raster_of`.
+    grouped_of: Vec<u32>,
     term_runs: Vec<Run>,
     term_chunks: Vec<Chunk>,
     unknown_runs: Vec<Run>,
@@ -209,6 +211,7 @@ impl Stencil {
         Stencil {
             raster_len: n,
             raster_of,
+            grouped_of: order,
             term_runs,
             term_chunks,
             unknown_runs,
@@ -252,17 +255,26 @@ impl Stencil {
     /// `x` in raster order from the unknowns `f` and the fixed values `fixed` (grouped order,
     /// read off the unknowns).
     pub(super) fn gather_full(&self, f: &[f64], fixed: &[f64], n_unknown: usize, x: &mut [f64]) {
-        for (u, &r) in self.raster_of.iter().enumerate().skip(n_unknown) {
-            x[r as usize] = fixed[u];
-        }
+        self.set_fixed(n_unknown, x, |u| fixed[u]);
         self.scatter(f, x);
     }
 
     /// Zero `x` off the unknowns (undoes [`Stencil::gather_full`]'s fixed values).
     pub(super) fn clear_fixed(&self, n_unknown: usize, x: &mut [f64]) {
-        for &r in &self.raster_of[n_unknown..] {
-            x[r as usize] = 0.0;
-        }
+        self.set_fixed(n_unknown, x, |_| 0.0);
+    }
+
+    /// `x[r] = value(u)` at the raster index `r` of every region voxel `u` off the unknowns.
+    fn set_fixed(&self, n_unknown: usize, x: &mut [f64], value: impl Fn(usize) -> f64 + Sync) {
+        use rayon::prelude::*;
+        x.par_iter_mut()
+            .zip(&self.grouped_of)
+            .with_min_len(CHUNK)
+            .for_each(|(x, &u)| {
+                if u as usize >= n_unknown {
+                    *x = value(u as usize);
+                }
+            });
     }
 
     /// `q = Δx` at the term voxels.
