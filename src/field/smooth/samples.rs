@@ -152,7 +152,11 @@ impl EdgeNeighbours {
         for len in chunks.iter().flat_map(|(_, lens)| lens) {
             offsets.push(offsets[offsets.len() - 1] + len);
         }
-        let ids = chunks.into_iter().flat_map(|(ids, _)| ids).collect();
+        let ids = chunks
+            .iter()
+            .map(|(ids, _)| ids.as_slice())
+            .collect::<Vec<_>>()
+            .concat();
         EdgeNeighbours { offsets, ids }
     }
 

@@ -11,6 +11,7 @@
 
 use super::band::CHUNK;
 use super::lanes::{padded, WideSum, LANES, SUM_RUN};
+use rayon::prelude::*;
 use std::ops::{Add, Mul, Range, Sub};
 use wide::{f32x8, CmpGt};
 
@@ -148,45 +149,49 @@ impl Stencil {
         };
         let vox = |r: usize| voxel[order[r] as usize] as usize;
         // Raster index of voxel `v` of the region (binary search in raster order).
-        let sorted: Vec<u32> = order.iter().map(|&u| voxel[u as usize]).collect();
+        let sorted: Vec<u32> = order.par_iter().map(|&u| voxel[u as usize]).collect();
         let raster = |v: usize| -> i64 {
             match sorted.binary_search(&(v as u32)) {
                 Ok(r) => r as i64,
                 Err(_) => unreachable!("a stencil neighbour outside the region"),
             }
         };
+        // A run starts where a voxel of the classes up to `max_class` does not continue the
+        // one before it along x; the starts are found, and each run is built, in parallel.
         let runs_of = |max_class: u8| -> Vec<Run> {
-            let mut runs = Vec::new();
-            let mut r = 0;
-            while r < n {
-                if class(r) > max_class {
-                    r += 1;
-                    continue;
-                }
-                let start = r;
-                while r + 1 < n && class(r + 1) <= max_class && vox(r + 1) == vox(r) + 1 {
-                    r += 1;
-                }
-                r += 1;
-                let v = vox(start);
-                let s = start as i64;
-                runs.push(Run {
-                    raster: start as u32,
-                    compact: if max_class == 0 {
-                        order[start]
-                    } else {
-                        u32::MAX
-                    },
-                    len: (r - start) as u32,
-                    offsets: [
-                        (raster(v - nx) - s) as i32,
-                        (raster(v + nx) - s) as i32,
-                        (raster(v - nx * ny) - s) as i32,
-                        (raster(v + nx * ny) - s) as i32,
-                    ],
-                });
-            }
-            runs
+            let member = |r: usize| class(r) <= max_class;
+            let continues = |r: usize| r > 0 && member(r - 1) && vox(r) == vox(r - 1) + 1;
+            let starts: Vec<usize> = (0..n)
+                .into_par_iter()
+                .with_min_len(CHUNK)
+                .filter(|&r| member(r) && !continues(r))
+                .collect();
+            starts
+                .par_iter()
+                .map(|&start| {
+                    let mut r = start + 1;
+                    while r < n && member(r) && continues(r) {
+                        r += 1;
+                    }
+                    let v = vox(start);
+                    let s = start as i64;
+                    Run {
+                        raster: start as u32,
+                        compact: if max_class == 0 {
+                            order[start]
+                        } else {
+                            u32::MAX
+                        },
+                        len: (r - start) as u32,
+                        offsets: [
+                            (raster(v - nx) - s) as i32,
+                            (raster(v + nx) - s) as i32,
+                            (raster(v - nx * ny) - s) as i32,
+                            (raster(v + nx * ny) - s) as i32,
+                        ],
+                    }
+                })
+                .collect()
         };
         let term_runs = runs_of(1);
         let unknown_runs = runs_of(0);
@@ -232,7 +237,6 @@ impl Stencil {
 
     /// Write the unknowns `p` into raster vector `x` (its other entries untouched).
     pub(super) fn scatter<T: Real>(&self, p: &[T], x: &mut [T]) {
-        use rayon::prelude::*;
         let mut parts = Vec::with_capacity(self.unknown_chunks.len());
         let mut rest = x;
         for c in &self.unknown_chunks {
@@ -266,7 +270,6 @@ impl Stencil {
 
     /// `x[r] = value(u)` at the raster index `r` of every region voxel `u` off the unknowns.
     fn set_fixed(&self, n_unknown: usize, x: &mut [f64], value: impl Fn(usize) -> f64 + Sync) {
-        use rayon::prelude::*;
         x.par_iter_mut()
             .zip(&self.grouped_of)
             .with_min_len(CHUNK)
@@ -279,7 +282,6 @@ impl Stencil {
 
     /// `q = Δx` at the term voxels.
     pub(super) fn laplacian<T: Real>(&self, x: &[T], q: &mut [T]) {
-        use rayon::prelude::*;
         let (w, c0) = (self.w.map(T::of), T::of(self.c0));
         let outs = split_by(q, &self.term_chunks);
         self.term_chunks
@@ -305,7 +307,6 @@ impl Stencil {
         y: &mut [T],
         per_chunk: impl Fn(&[T], usize) -> R + Sync,
     ) -> Vec<R> {
-        use rayon::prelude::*;
         let (w, c0) = (self.w.map(T::of), T::of(self.c0));
         let outs = split_by(y, &self.unknown_chunks);
         self.unknown_chunks
@@ -335,7 +336,6 @@ impl Stencil {
 
     /// `Σ_T q² + Σ_edges w (x_a + x_b)²` (each edge from its inside unknown).
     pub(super) fn energy(&self, x: &[f64], q: &[f64]) -> f64 {
-        use rayon::prelude::*;
         let smooth: f64 = self
             .term_chunks
             .par_iter()
