@@ -5,7 +5,7 @@
 
 use super::region_index::{BlockMap, RegionIndex};
 use super::samples::{boundary_edges, BoundaryEdge, EdgeNeighbours};
-use super::stencil::{chunk_dots, Dots, EdgeTerm, Real, Scratch, Stencil};
+use super::stencil::{chunk_dots, Dots, EdgeTerm, Scratch, Stencil};
 use crate::field::block_grid::BlockGrid;
 use crate::field::blocks::{ActiveBlocks, BLOCK};
 use crate::field::edit::VoxelBox;
@@ -326,10 +326,17 @@ impl Band {
     }
 
     /// `g += c A e_i` restricted to the band: column `i` of the Hessian, by the two Laplacian
-    /// stencils and the edge term (found through the region index: the reference the fast
-    /// operator of [`Stencil`] is tested against, and the solver's sparse gradient update).
-    pub(super) fn add_column<T: Real>(&self, i: usize, c: f64, g: &mut [T]) {
-        let mut add = |j: usize, v: f64| g[j] = g[j] + T::of(v);
+    /// stencils and the edge term (found through the region index): the reference the fast
+    /// operator of [`Stencil`] is tested against.
+    #[cfg(test)]
+    pub(super) fn add_column<T: super::stencil::Real>(&self, i: usize, c: f64, g: &mut [T]) {
+        self.column_terms(i, c, |j, v| g[j] = g[j] + T::of(v));
+    }
+
+    /// The terms `(j, v)` of `c A e_i` on the band, in a fixed order (the solver's sparse
+    /// gradient update adds them later, in the same order: the same sums whatever the thread
+    /// count).
+    pub(super) fn column_terms(&self, i: usize, c: f64, mut add: impl FnMut(usize, f64)) {
         let (w, c0, nu) = (self.w, self.c0, self.n_unknown);
         // Δ e_i at the term voxels t = i and its neighbours, then Δᵀ of that on the band.
         let mut terms = [(i, -c0); 7];

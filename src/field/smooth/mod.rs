@@ -84,6 +84,7 @@ use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
 use band::Band;
 use mprgp::solve;
+use rayon::prelude::*;
 use samples::{area, edge_samples, face_samples, line_volume_excess};
 use std::time::Instant;
 
@@ -356,6 +357,7 @@ fn solve_field(
     // touching the border, `tests/borders.rs`.) In a window, the voxels beside the free box
     // keep the old field's values.
     let beyond: Vec<(usize, f64)> = (band.n_unknown..band.len())
+        .into_par_iter()
         .filter_map(|u| {
             let c = band.coords(u);
             match window {

@@ -230,12 +230,21 @@ impl<'a> Mprgp<'a> {
             .collect();
         // In chunk order: the same result whatever the thread count.
         let stats = parts.iter().fold(NO_STATS, |a, p| merge(a, p.0));
-        let mut hit = false;
-        for (_, clamped) in &parts {
-            for &(u, r) in clamped {
-                band.add_column(u as usize, r, &mut self.g);
-                hit = true;
-            }
+        // The columns' terms found in parallel (through the region index: most of their
+        // cost), added in chunk and column order: the same sums whatever the thread count.
+        let terms: Vec<Vec<(u32, f64)>> = parts
+            .par_iter()
+            .map(|(_, clamped)| {
+                let mut out = Vec::new();
+                for &(u, r) in clamped {
+                    band.column_terms(u as usize, r, |j, v| out.push((j as u32, v)));
+                }
+                out
+            })
+            .collect();
+        let hit = parts.iter().any(|(_, clamped)| !clamped.is_empty());
+        for &(j, v) in terms.iter().flatten() {
+            self.g[j as usize] += v as f32;
         }
         (stats, hit)
     }
