@@ -143,8 +143,9 @@ pub struct WarmDevice {
     pub(super) pipelines: Option<Pipelines>,
 }
 
-/// A [`WarmDevice`] being made.
-pub struct WarmingDevice(std::thread::JoinHandle<Result<WarmDevice>>);
+/// A [`WarmDevice`] being made. Dropped unfinished (the command failed before it needed the
+/// device), it waits for the thread: the process must not exit while a driver call runs.
+pub struct WarmingDevice(Option<std::thread::JoinHandle<Result<WarmDevice>>>);
 
 impl WarmDevice {
     /// Open the device of `opts` and compile the stages a frame of `mode`, `filter`, `normals`
@@ -158,7 +159,7 @@ impl WarmDevice {
         labels: bool,
     ) -> WarmingDevice {
         let opts = opts.clone();
-        WarmingDevice(std::thread::spawn(move || {
+        WarmingDevice(Some(std::thread::spawn(move || {
             let ctx = Arc::new(GpuContext::new(&opts)?);
             let mut pipelines = Pipelines::new(&ctx)?;
             let key = VariantKey::new(mode, filter, normals, labels);
@@ -173,16 +174,26 @@ impl WarmDevice {
                 ctx,
                 pipelines: Some(pipelines),
             })
-        }))
+        })))
     }
 }
 
 impl WarmingDevice {
     /// Wait for the device (its error, if opening it or compiling failed).
-    pub fn finish(self) -> Result<WarmDevice> {
-        match self.0.join() {
-            Ok(r) => r,
-            Err(_) => anyhow::bail!("the thread opening the GPU device panicked"),
+    pub fn finish(mut self) -> Result<WarmDevice> {
+        match self.0.take().map(|t| t.join()) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => anyhow::bail!("the thread opening the GPU device panicked"),
+            None => anyhow::bail!("the GPU device was already taken"),
+        }
+    }
+}
+
+impl Drop for WarmingDevice {
+    fn drop(&mut self) {
+        if let Some(t) = self.0.take() {
+            // The device (or its error) is dropped here, on this thread.
+            let _ = t.join();
         }
     }
 }
