@@ -7,7 +7,7 @@
 //! Units: voxel indices (x fastest); block `b` covers voxels `BLOCK·b .. BLOCK·(b+1)`, the last
 //! blocks along each axis possibly partial (their entries beyond the grid are unused).
 
-use super::blocks::{ActiveBlocks, BLOCK};
+use super::blocks::{voxel_in_block, ActiveBlocks, BLOCK};
 use rayon::prelude::*;
 
 /// Entries of one stored block.
@@ -103,16 +103,12 @@ impl<T: Copy + Send + Sync> BlockGrid<T> {
         self.map_stored(|_, i, j, k| value(i, j, k));
     }
 
-    /// Replace every stored entry `v` (inside the grid) by `f(v, i, j, k)`.
-    fn map_stored(&mut self, f: impl Fn(T, usize, usize, usize) -> T + Sync) {
+    /// Replace every stored entry `v` (inside the grid) by `f(v, i, j, k)`, blocks in parallel.
+    pub fn map_stored(&mut self, f: impl Fn(T, usize, usize, usize) -> T + Sync) {
         let dims = self.dims;
         self.for_each_block_mut(|o, block| {
             for (l, e) in block.iter_mut().enumerate() {
-                let (i, j, k) = (
-                    o[0] + l % BLOCK,
-                    o[1] + (l / BLOCK) % BLOCK,
-                    o[2] + l / (BLOCK * BLOCK),
-                );
+                let [i, j, k] = voxel_in_block(o, l);
                 if i < dims[0] && j < dims[1] && k < dims[2] {
                     *e = f(*e, i, j, k);
                 }

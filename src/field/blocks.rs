@@ -14,6 +14,16 @@ use rayon::prelude::*;
 /// Voxels along each edge of a block.
 pub const BLOCK: usize = 8;
 
+/// The voxel coordinates of entry `l` (x fastest) of the block whose first voxel is `origin`.
+#[inline(always)]
+pub fn voxel_in_block(origin: [usize; 3], l: usize) -> [usize; 3] {
+    [
+        origin[0] + l % BLOCK,
+        origin[1] + (l / BLOCK) % BLOCK,
+        origin[2] + l / (BLOCK * BLOCK),
+    ]
+}
+
 /// The active blocks of a mask.
 #[derive(Debug, Clone)]
 pub struct ActiveBlocks {

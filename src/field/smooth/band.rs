@@ -7,7 +7,7 @@ use super::region_index::{BlockMap, RegionIndex};
 use super::samples::{boundary_edges, BoundaryEdge, EdgeNeighbours};
 use super::stencil::{chunk_dots, Dots, EdgeTerm, Scratch, Stencil};
 use crate::field::block_grid::BlockGrid;
-use crate::field::blocks::{ActiveBlocks, BLOCK};
+use crate::field::blocks::ActiveBlocks;
 use crate::field::edit::VoxelBox;
 use crate::field::relative_spacing;
 use crate::volume::Mask;
@@ -298,25 +298,11 @@ impl Band {
     /// Write the region's values (`f` on the band, `fixed` elsewhere) into the field, block
     /// by block in parallel (every region voxel lies in one of `out`'s stored blocks).
     pub(super) fn write(&self, f: &[f64], fixed: &[f64], out: &mut BlockGrid<f32>) {
-        let [nx, ny, nz] = self.dims;
         let nu = self.n_unknown;
-        out.for_each_block_mut(|o, block| {
-            for (l, e) in block.iter_mut().enumerate() {
-                let (i, j, k) = (
-                    o[0] + l % BLOCK,
-                    o[1] + (l / BLOCK) % BLOCK,
-                    o[2] + l / (BLOCK * BLOCK),
-                );
-                if i >= nx || j >= ny || k >= nz {
-                    continue;
-                }
-                let u = self.index.at(i, j, k) as usize;
-                if u < nu {
-                    *e = f[u] as f32;
-                } else if u != NONE as usize {
-                    *e = fixed[u] as f32;
-                }
-            }
+        out.map_stored(|v, i, j, k| match self.index.at(i, j, k) {
+            NONE => v,
+            u if (u as usize) < nu => f[u as usize] as f32,
+            u => fixed[u as usize] as f32,
         });
     }
 

@@ -5,7 +5,7 @@
 
 use super::band::{Band, NONE};
 use super::samples::Sample;
-use crate::field::blocks::BLOCK;
+use crate::field::blocks::{voxel_in_block, BLOCK};
 use glam::DVec3;
 use rayon::prelude::*;
 
@@ -87,11 +87,7 @@ impl Band {
                         }
                         // The coordinates from the block's origin: no divisions by the grid's
                         // dimensions.
-                        let [i, j, k] = [
-                            origin[0] + l % BLOCK,
-                            origin[1] + (l / BLOCK) % BLOCK,
-                            origin[2] + l / (BLOCK * BLOCK),
-                        ];
+                        let [i, j, k] = voxel_in_block(origin, l);
                         let p = DVec3::new(i as f64 * s[0], j as f64 * s[1], k as f64 * s[2]);
                         let dist = |id: u32| match id {
                             NONE => f64::INFINITY,
