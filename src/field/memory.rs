@@ -63,34 +63,39 @@ pub fn preprocessing_peak(
 }
 
 /// Inside voxels with an outside 6-neighbour (or on the grid border): what the smooth field's
-/// band grows with. z-slabs in parallel.
+/// band grows with. Row by row (z-slabs in parallel), each row against its four neighbour
+/// rows as contiguous slices, so the loop vectorises.
 pub fn surface_voxels(mask: &crate::volume::Mask) -> usize {
     use rayon::prelude::*;
     let [nx, ny, nz] = mask.dims;
+    let row = |j: usize, k: usize| &mask.inside[nx * (j + ny * k)..][..nx];
+    let count = |r: &[bool]| r.iter().filter(|&&b| b).count();
     (0..nz)
         .into_par_iter()
         .map(|k| {
-            let mut n = 0;
-            for j in 0..ny {
-                for i in 0..nx {
-                    if !mask.get(i, j, k) {
-                        continue;
+            (0..ny)
+                .map(|j| {
+                    let c = row(j, k);
+                    if j == 0 || k == 0 || j + 1 == ny || k + 1 == nz || nx < 3 {
+                        return count(c);
                     }
-                    let border =
-                        i == 0 || j == 0 || k == 0 || i + 1 == nx || j + 1 == ny || k + 1 == nz;
-                    if border
-                        || !mask.get(i - 1, j, k)
-                        || !mask.get(i + 1, j, k)
-                        || !mask.get(i, j - 1, k)
-                        || !mask.get(i, j + 1, k)
-                        || !mask.get(i, j, k - 1)
-                        || !mask.get(i, j, k + 1)
-                    {
-                        n += 1;
-                    }
-                }
-            }
-            n
+                    let (ym, yp, zm, zp) =
+                        (row(j - 1, k), row(j + 1, k), row(j, k - 1), row(j, k + 1));
+                    // The row's two ends are on the border.
+                    let ends = usize::from(c[0]) + usize::from(c[nx - 1]);
+                    let n = nx - 2;
+                    let (xm, xc, xp) = (&c[..n], &c[1..n + 1], &c[2..]);
+                    let (ym, yp, zm, zp) =
+                        (&ym[1..n + 1], &yp[1..n + 1], &zm[1..n + 1], &zp[1..n + 1]);
+                    let inner: usize = (0..n)
+                        .map(|i| {
+                            let deep = xm[i] & xp[i] & ym[i] & yp[i] & zm[i] & zp[i];
+                            usize::from(xc[i] & !deep)
+                        })
+                        .sum();
+                    ends + inner
+                })
+                .sum::<usize>()
         })
         .sum()
 }
@@ -179,6 +184,45 @@ pub fn check_fits(need: u64, available: Option<(u64, String)>, what: &str) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn surface_voxels_are_the_inside_voxels_with_an_outside_neighbour() {
+        use crate::volume::Mask;
+        use glam::DMat4;
+        // A hashed pattern, dense enough that every case occurs, on shapes down to one
+        // voxel thin along each axis.
+        let inside = |i: usize, j: usize, k: usize| (i * 7 + j * 13 + k * 29 + i * j * k) % 5 != 0;
+        for dims in [[17, 9, 6], [1, 5, 4], [2, 3, 7], [3, 1, 2], [30, 2, 2]] {
+            let m = Mask::from_fn(dims, DMat4::IDENTITY, inside);
+            let [nx, ny, nz] = dims;
+            let mut want = 0;
+            for k in 0..nz {
+                for j in 0..ny {
+                    for i in 0..nx {
+                        let at = |a: isize, b: isize, c: isize| {
+                            a >= 0
+                                && b >= 0
+                                && c >= 0
+                                && (a as usize) < nx
+                                && (b as usize) < ny
+                                && (c as usize) < nz
+                                && m.get(a as usize, b as usize, c as usize)
+                        };
+                        let (a, b, c) = (i as isize, j as isize, k as isize);
+                        let deep = at(a - 1, b, c)
+                            && at(a + 1, b, c)
+                            && at(a, b - 1, c)
+                            && at(a, b + 1, c)
+                            && at(a, b, c - 1)
+                            && at(a, b, c + 1);
+                        want += usize::from(m.get(i, j, k) && !deep);
+                    }
+                }
+            }
+            assert!(want > 0);
+            assert_eq!(surface_voxels(&m), want, "{dims:?}");
+        }
+    }
 
     #[test]
     fn peak_by_phase_and_kind() {

@@ -34,17 +34,43 @@ pub const EMPTY: u32 = 0x8000_0000;
 pub const INSIDE: u32 = 0x4000_0000;
 pub const DISTANCE_MASK: u32 = 0xff;
 
-/// The candidate bits (cell `x + 8(y + 8z)`) of the brick with cell origin `o`.
+/// The candidate bits (cell `x + 8(y + 8z)`) of the brick with cell origin `o`: the brick's
+/// corner values read row by row, each row's signs as a bit mask, and a cell a candidate
+/// where the masks of its four corner rows, at its two corners along x, are neither all set
+/// nor all clear ([`Field::is_candidate_cell`]'s rule, on 9³ values instead of 8 per cell).
 fn candidate_bits(field: &Field, o: [usize; 3], cd: [usize; 3]) -> [u32; BRICK_BITS_WORDS] {
+    let n: [usize; 3] = std::array::from_fn(|a| BRICK.min(cd[a] - o[a]));
+    // Bit x of `outside[ly][lz]`: corner (o + (x, ly, lz)) is outside (f > 0).
+    let mut outside = [[0u16; BRICK + 1]; BRICK + 1];
+    let mut row = [0.0f32; BRICK + 1];
+    for (lz, plane) in outside.iter_mut().enumerate().take(n[2] + 1) {
+        for (ly, mask) in plane.iter_mut().enumerate().take(n[1] + 1) {
+            let row = &mut row[..n[0] + 1];
+            field
+                .values
+                .read_row(o[1] + ly, o[2] + lz, o[0]..o[0] + n[0] + 1, row);
+            *mask = row
+                .iter()
+                .enumerate()
+                .fold(0, |m, (x, &v)| m | (u16::from(v > 0.0) << x));
+        }
+    }
+    let cells = (1u16 << n[0]) - 1;
     let mut bits = [0u32; BRICK_BITS_WORDS];
-    for lz in 0..BRICK.min(cd[2] - o[2]) {
-        for ly in 0..BRICK.min(cd[1] - o[1]) {
-            for lx in 0..BRICK.min(cd[0] - o[0]) {
-                if field.is_candidate_cell(o[0] + lx, o[1] + ly, o[2] + lz) {
-                    let n = lx + BRICK * (ly + BRICK * lz);
-                    bits[n / 32] |= 1 << (n % 32);
-                }
-            }
+    for lz in 0..n[2] {
+        for ly in 0..n[1] {
+            let rows = [
+                outside[lz][ly],
+                outside[lz][ly + 1],
+                outside[lz + 1][ly],
+                outside[lz + 1][ly + 1],
+            ];
+            // Per cell x: all 8 corners outside, or any of them outside.
+            let all = rows.iter().fold(cells, |a, &m| a & m & (m >> 1));
+            let any = rows.iter().fold(0, |a, &m| a | m | (m >> 1)) & cells;
+            let cand = u32::from(any & !all);
+            let at = BRICK * (ly + BRICK * lz);
+            bits[at / 32] |= cand << (at % 32);
         }
     }
     bits
@@ -78,16 +104,18 @@ fn for_each_near(
 /// The stored values of the brick with cell origin `origin` (its apron, clamped at the grid's
 /// border), rows packed as [`ROW_WORDS`] words.
 fn brick_values(field: &Field, origin: [usize; 3], vals: &mut [u32]) {
+    let dims = field.dims;
+    let clamp = |v: usize, a: usize| v.saturating_sub(1).min(dims[a] - 1);
+    // The apron's x range within the grid, read a row at a time; beyond it the border value.
+    let x0 = clamp(origin[0], 0);
+    let x1 = (origin[0] + APRON - 1).min(dims[0]);
+    let mut read = [0.0f32; APRON];
     for qz in 0..APRON {
         for qy in 0..APRON {
-            let mut row = [0.0f64; APRON];
-            for (qx, v) in row.iter_mut().enumerate() {
-                *v = field.get_clamped(
-                    (origin[0] + qx) as isize - 1,
-                    (origin[1] + qy) as isize - 1,
-                    (origin[2] + qz) as isize - 1,
-                );
-            }
+            let (j, k) = (clamp(origin[1] + qy, 1), clamp(origin[2] + qz, 2));
+            field.values.read_row(j, k, x0..x1, &mut read[..x1 - x0]);
+            let row: [f64; APRON] =
+                std::array::from_fn(|qx| f64::from(read[clamp(origin[0] + qx, 0) - x0]));
             let start = ROW_WORDS * (qy + APRON * qz);
             vals[start..start + ROW_WORDS].copy_from_slice(&pack_row(&row));
         }
