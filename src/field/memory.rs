@@ -191,7 +191,8 @@ mod tests {
         use glam::DMat4;
         // A hashed pattern, dense enough that every case occurs, on shapes down to one
         // voxel thin along each axis.
-        let inside = |i: usize, j: usize, k: usize| (i * 7 + j * 13 + k * 29 + i * j * k) % 5 != 0;
+        let inside =
+            |i: usize, j: usize, k: usize| !(i * 7 + j * 13 + k * 29 + i * j * k).is_multiple_of(5);
         for dims in [[17, 9, 6], [1, 5, 4], [2, 3, 7], [3, 1, 2], [30, 2, 2]] {
             let m = Mask::from_fn(dims, DMat4::IDENTITY, inside);
             let [nx, ny, nz] = dims;
