@@ -1,11 +1,11 @@
-//! The smooth solver's SIMD lanes: blocks of [`LANES`] unknowns as [`wide::f32x8`] (portable
-//! SIMD on stable Rust), the sums over them (single precision within a run of [`SUM_RUN`]
-//! blocks, double precision across, in a fixed order: the same whatever the thread count), and
-//! the solver's stats accumulated that way. Written on `wide` because the compiler left the
-//! same loops on arrays mostly scalar (the selects, the mixed precisions; BENCHMARKS.md,
-//! session 25).
+//! The smooth solver's SIMD lanes: blocks of [`LANES`] unknowns as a [`Vector`] (`wide`'s
+//! portable SIMD, or AVX where the CPU has it: `vector`), the sums over them (single precision
+//! within a run of [`SUM_RUN`] blocks, double precision across, in a fixed order: the same
+//! whatever the thread count), and the solver's stats accumulated that way. Written on SIMD
+//! vectors because the compiler left the same loops on arrays mostly scalar (the selects, the
+//! mixed precisions; BENCHMARKS.md, session 25).
 
-use wide::{f32x8, CmpGt, CmpLt};
+use super::vector::Vector;
 
 /// What the solver steers by, in the z = σf variables: φ is the gradient on the free set, β the
 /// chopped gradient on the active set (the part that would leave the bound), φ̃ the free gradient
@@ -34,7 +34,7 @@ pub(super) fn merge(a: Stats, b: Stats) -> Stats {
     }
 }
 
-/// Entries the step and the stats handle together: one SIMD vector ([`wide::f32x8`]).
+/// Entries the step and the stats handle together: one SIMD vector ([`Vector`]).
 pub(super) const LANES: usize = 8;
 
 /// Blocks of [`LANES`] entries summed in single precision before the sums are added into
@@ -51,8 +51,8 @@ pub(super) struct WideSum {
 
 impl WideSum {
     #[inline(always)]
-    pub(super) fn add(&mut self, run: f32x8) {
-        let r: [f32; LANES] = run.into();
+    pub(super) fn add<V: Vector>(&mut self, run: V) {
+        let r = run.store();
         for (lane, v) in self.lanes.iter_mut().zip(r) {
             *lane += f64::from(v);
         }
@@ -65,68 +65,72 @@ impl WideSum {
 
 /// [`Stats`] accumulated over blocks of [`LANES`] entries.
 #[derive(Clone, Copy)]
-pub(super) struct Lanes {
-    projected: f32x8,
-    chopped: f32x8,
-    reduced: f32x8,
+pub(super) struct Lanes<V> {
+    projected: V,
+    chopped: V,
+    reduced: V,
     chopped_sum: WideSum,
     reduced_sum: WideSum,
     blocks: usize,
-    m: f32x8,
-    inv_abar: f32x8,
+    m: V,
+    inv_abar: V,
 }
 
-impl Lanes {
-    pub(super) fn new(m: f32, inv_abar: f32) -> Lanes {
+impl<V: Vector> Lanes<V> {
+    #[inline(always)]
+    pub(super) fn new(m: f32, inv_abar: f32) -> Lanes<V> {
         Lanes {
-            projected: f32x8::ZERO,
-            chopped: f32x8::ZERO,
-            reduced: f32x8::ZERO,
+            projected: V::zero(),
+            chopped: V::zero(),
+            reduced: V::zero(),
             chopped_sum: WideSum::default(),
             reduced_sum: WideSum::default(),
             blocks: 0,
-            m: f32x8::splat(m),
-            inv_abar: f32x8::splat(inv_abar),
+            m: V::splat(m),
+            inv_abar: V::splat(inv_abar),
         }
     }
 
     /// Add one block of entries: values `f` (their signs are σ: see [`sigma_times`]),
     /// gradients `g`.
     #[inline(always)]
-    pub(super) fn add(&mut self, f: f32x8, g: f32x8) {
+    pub(super) fn add(&mut self, f: V, g: V) {
         // Masks and blends, no branches: whether an entry is free or chopped follows the
         // surface, which the branch predictor cannot.
-        let zero = f32x8::ZERO;
+        let zero = V::zero();
         let slack = f.abs() - self.m;
         let gz = sigma_times(g, f);
         let free = slack.cmp_gt(zero);
         let chopped = !free & gz.cmp_lt(zero);
         self.projected = self.projected.max((free | chopped).blend(g.abs(), zero));
         let gm = gz.min(slack * self.inv_abar);
-        self.chopped += chopped.blend(g * g, zero);
-        self.reduced += free.blend(gz * gm, zero);
+        self.chopped = self.chopped + chopped.blend(g * g, zero);
+        self.reduced = self.reduced + free.blend(gz * gm, zero);
         self.blocks += 1;
         if self.blocks == SUM_RUN {
             self.flush();
         }
     }
 
+    #[inline(always)]
     fn flush(&mut self) {
         self.chopped_sum.add(self.chopped);
         self.reduced_sum.add(self.reduced);
-        (self.chopped, self.reduced, self.blocks) = (f32x8::ZERO, f32x8::ZERO, 0);
+        (self.chopped, self.reduced, self.blocks) = (V::zero(), V::zero(), 0);
     }
 
     /// Add the entries of a block's tail (fewer than [`LANES`]).
+    #[inline(always)]
     pub(super) fn add_tail(&mut self, f: &[f32], g: &[f32]) {
         // Padding: free entries with a zero gradient, which add nothing.
-        let m: [f32; LANES] = self.m.into();
+        let m = self.m.store();
         self.add(padded(f, m[0] + 1.0), padded(g, 0.0));
     }
 
+    #[inline(always)]
     pub(super) fn total(mut self) -> Stats {
         self.flush();
-        let projected: [f32; LANES] = self.projected.into();
+        let projected = self.projected.store();
         Stats {
             projected_gradient: projected.iter().fold(0.0, |a: f64, &b| a.max(f64::from(b))),
             chopped_sq: self.chopped_sum.total(),
@@ -139,16 +143,16 @@ impl Lanes {
 /// m ≥ 0`, a zero signed as σ), so σ is the sign bit of `f` and needs no vector of its own
 /// (a fifth of the bytes the step reads).
 #[inline(always)]
-pub(super) fn sigma_times(x: f32x8, f: f32x8) -> f32x8 {
+pub(super) fn sigma_times<V: Vector>(x: V, f: V) -> V {
     x.flip_signs(f)
 }
 
 /// `v` (at most [`LANES`] entries) padded with `fill`.
 #[inline(always)]
-pub(super) fn padded(v: &[f32], fill: f32) -> f32x8 {
+pub(super) fn padded<V: Vector>(v: &[f32], fill: f32) -> V {
     let mut b = [fill; LANES];
     b[..v.len()].copy_from_slice(v);
-    f32x8::from(b)
+    V::load(&b)
 }
 
 /// The lanes' sum in a fixed order (pairwise).

@@ -75,6 +75,7 @@ mod mprgp;
 mod region_index;
 mod samples;
 mod stencil;
+mod vector;
 
 use super::block_grid::BlockGrid;
 use super::blocks::ActiveBlocks;

@@ -4,10 +4,10 @@
 use super::band::{sigma, Band, CHUNK};
 use super::lanes::{merge, padded, sigma_times, Lanes, Stats, LANES, NO_STATS};
 use super::stencil::{Dots, Scratch};
+use super::vector::{self, Kernel, Vector};
 use super::RoundReport;
 use crate::progress::{check, Cancelled, Progress};
 use rayon::prelude::*;
-use wide::{f32x8, CmpGt, CmpLt, CmpNe};
 
 // ---------------------------------------------------------------------------------------------
 // The bound-constrained QP: min ½ fᵀAf − bᵀf over the band with σf ≥ m, where A is the
@@ -92,15 +92,7 @@ impl<'a> Mprgp<'a> {
             .f
             .par_chunks(CHUNK)
             .zip(self.g.par_chunks(CHUNK))
-            .map(|(fc, gc)| {
-                let mut acc = Lanes::new(m, inv_abar);
-                let ((fq, ft), (gq, gt)) = (fc.as_chunks::<LANES>(), gc.as_chunks::<LANES>());
-                for (f8, g8) in fq.iter().zip(gq) {
-                    acc.add(f32x8::from(*f8), f32x8::from(*g8));
-                }
-                acc.add_tail(ft, gt);
-                acc.total()
-            })
+            .map(|(f, g)| vector::run(ChunkStats { f, g, m, inv_abar }))
             .collect();
         parts.into_iter().fold(NO_STATS, merge)
     }
@@ -119,40 +111,25 @@ impl<'a> Mprgp<'a> {
 
     /// p = φ − β p on the free set, 0 on the active set (β = 0: restart).
     pub(super) fn conjugate(&mut self, beta: f64) {
-        let (m, beta) = (f32x8::splat(self.m), f32x8::splat(beta as f32));
-        self.set_direction(|p, f, g| f.abs().cmp_gt(m).blend(g - beta * p, f32x8::ZERO));
+        self.set_direction(DirectionRule::Conjugate {
+            m: self.m,
+            beta: beta as f32,
+        });
     }
 
     /// The proportioning direction: the chopped gradient β (`g` where an entry is at its
     /// bound and the gradient would take it off), 0 elsewhere.
     pub(super) fn chopped_direction(&mut self) {
-        let m = f32x8::splat(self.m);
-        self.set_direction(|_, f, g| {
-            let active = !f.abs().cmp_gt(m);
-            (active & sigma_times(g, f).cmp_lt(f32x8::ZERO)).blend(g, f32x8::ZERO)
-        });
+        self.set_direction(DirectionRule::Chopped { m: self.m });
     }
 
-    /// `p ← rule(p, f, g)` block by block (the tail padded with zeros).
-    fn set_direction(&mut self, rule: impl Fn(f32x8, f32x8, f32x8) -> f32x8 + Sync) {
+    /// `p ← rule(p, f, g)` chunk by chunk.
+    fn set_direction(&mut self, rule: DirectionRule) {
         self.p
             .par_chunks_mut(CHUNK)
             .zip(self.f.par_chunks(CHUNK))
             .zip(self.g.par_chunks(CHUNK))
-            .for_each(|((pc, fc), gc)| {
-                let (pq, pt) = pc.as_chunks_mut::<LANES>();
-                let ((fq, ft), (gq, gt)) = (fc.as_chunks::<LANES>(), gc.as_chunks::<LANES>());
-                let v = |a: &[f32; LANES]| f32x8::from(*a);
-                for ((p8, f8), g8) in pq.iter_mut().zip(fq).zip(gq) {
-                    *p8 = rule(v(p8), v(f8), v(g8)).into();
-                }
-                if !pt.is_empty() {
-                    let t = pt.len();
-                    let next: [f32; LANES] =
-                        rule(padded(pt, 0.0), padded(ft, 0.0), padded(gt, 0.0)).into();
-                    pt.copy_from_slice(&next[..t]);
-                }
-            });
+            .for_each(|((p, f), g)| vector::run(ChunkDirection { rule, p, f, g }));
     }
 
     /// The projected step `f ← P(f − α p)`, `g ← g − α Ap + A r` with `r` the (sparse)
@@ -161,11 +138,12 @@ impl<'a> Mprgp<'a> {
     /// hit: then approximate) and whether a bound was hit.
     pub(super) fn step(&mut self, alpha: f64, beta: Option<f64>) -> (Stats, bool) {
         let (band, m, inv_abar) = (self.band, self.m, self.inv_abar);
-        let k = StepConsts {
-            alpha: f32x8::splat(alpha as f32),
-            beta: f32x8::splat(beta.unwrap_or(0.0) as f32),
+        let scalars = StepScalars {
+            alpha: alpha as f32,
+            beta: beta.unwrap_or(0.0) as f32,
             keep_direction: beta.is_none(),
-            m: f32x8::splat(m),
+            m,
+            inv_abar,
         };
         let parts: Vec<(Stats, Vec<(u32, f64)>)> = self
             .f
@@ -174,58 +152,15 @@ impl<'a> Mprgp<'a> {
             .zip(self.p.par_chunks_mut(CHUNK))
             .zip(self.ap.par_chunks_mut(CHUNK))
             .enumerate()
-            .map(|(c, (((fc, gc), pc), apc))| {
-                let mut acc = Lanes::new(m, inv_abar);
-                let base = c * CHUNK;
-                let len = fc.len();
-                // Blocks of lanes in SIMD registers, no branch in the loop but where a block
-                // clamped an entry; the tail goes through a padded block. The few clamped
-                // entries leave their correction in `ap`: collected per block from the clamp
-                // mask, without a second pass over the chunk.
-                let mut clamped: Vec<(u32, f64)> = Vec::new();
-                let mut collect = |mask: u32, first: usize, ap: &[f32]| {
-                    let mut bits = mask;
-                    while bits != 0 {
-                        let l = bits.trailing_zeros() as usize;
-                        bits &= bits - 1;
-                        if ap[l] != 0.0 {
-                            clamped.push(((base + first + l) as u32, f64::from(ap[l])));
-                        }
-                    }
-                };
-                let (fq, ft) = fc.as_chunks_mut::<LANES>();
-                let (gq, gt) = gc.as_chunks_mut::<LANES>();
-                let (pq, pt) = pc.as_chunks_mut::<LANES>();
-                let (aq, at) = apc.as_chunks_mut::<LANES>();
-                for (b, (((f8, g8), p8), a8)) in fq.iter_mut().zip(gq).zip(pq).zip(aq).enumerate() {
-                    let mask = k.block(
-                        Block {
-                            f: f8,
-                            g: g8,
-                            p: p8,
-                            ap: a8,
-                        },
-                        &mut acc,
-                    );
-                    if mask != 0 {
-                        collect(mask, b * LANES, a8);
-                    }
-                }
-                if !ft.is_empty() {
-                    let t = ft.len();
-                    let mut pad = PaddedBlock::new(m);
-                    pad.f[..t].copy_from_slice(ft);
-                    pad.g[..t].copy_from_slice(gt);
-                    pad.p[..t].copy_from_slice(pt);
-                    pad.ap[..t].copy_from_slice(at);
-                    let mask = k.block(pad.block(), &mut acc);
-                    ft.copy_from_slice(&pad.f[..t]);
-                    gt.copy_from_slice(&pad.g[..t]);
-                    pt.copy_from_slice(&pad.p[..t]);
-                    at.copy_from_slice(&pad.ap[..t]);
-                    collect(mask, len - t, &pad.ap);
-                }
-                (acc.total(), clamped)
+            .map(|(c, (((f, g), p), ap))| {
+                vector::run(ChunkStep {
+                    scalars,
+                    base: c * CHUNK,
+                    f,
+                    g,
+                    p,
+                    ap,
+                })
             })
             .collect();
         // In chunk order: the same result whatever the thread count.
@@ -247,6 +182,172 @@ impl<'a> Mprgp<'a> {
             self.g[j as usize] += v as f32;
         }
         (stats, hit)
+    }
+}
+
+/// The directions [`Mprgp::set_direction`] sets.
+#[derive(Clone, Copy)]
+pub(super) enum DirectionRule {
+    /// p = φ − β p on the free set, 0 on the active set.
+    Conjugate { m: f32, beta: f32 },
+    /// The chopped gradient: `g` where an entry is at its bound and the gradient would take it
+    /// off, 0 elsewhere.
+    Chopped { m: f32 },
+}
+
+impl DirectionRule {
+    #[inline(always)]
+    fn direction<V: Vector>(self, p: V, f: V, g: V) -> V {
+        let zero = V::zero();
+        match self {
+            DirectionRule::Conjugate { m, beta } => f
+                .abs()
+                .cmp_gt(V::splat(m))
+                .blend(g - V::splat(beta) * p, zero),
+            DirectionRule::Chopped { m } => {
+                let active = !f.abs().cmp_gt(V::splat(m));
+                (active & sigma_times(g, f).cmp_lt(zero)).blend(g, zero)
+            }
+        }
+    }
+}
+
+/// [`Mprgp::set_direction`] on one chunk (the tail padded with zeros).
+pub(super) struct ChunkDirection<'a> {
+    pub(super) rule: DirectionRule,
+    pub(super) p: &'a mut [f32],
+    pub(super) f: &'a [f32],
+    pub(super) g: &'a [f32],
+}
+
+impl Kernel for ChunkDirection<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<V: Vector>(self) {
+        let (pq, pt) = self.p.as_chunks_mut::<LANES>();
+        let ((fq, ft), (gq, gt)) = (self.f.as_chunks::<LANES>(), self.g.as_chunks::<LANES>());
+        for ((p8, f8), g8) in pq.iter_mut().zip(fq).zip(gq) {
+            *p8 = self
+                .rule
+                .direction(V::load(p8), V::load(f8), V::load(g8))
+                .store();
+        }
+        if !pt.is_empty() {
+            let t = pt.len();
+            let next = self
+                .rule
+                .direction::<V>(padded(pt, 0.0), padded(ft, 0.0), padded(gt, 0.0))
+                .store();
+            pt.copy_from_slice(&next[..t]);
+        }
+    }
+}
+
+/// [`Mprgp::stats`] on one chunk.
+pub(super) struct ChunkStats<'a> {
+    pub(super) f: &'a [f32],
+    pub(super) g: &'a [f32],
+    pub(super) m: f32,
+    pub(super) inv_abar: f32,
+}
+
+impl Kernel for ChunkStats<'_> {
+    type Output = Stats;
+    #[inline(always)]
+    fn run<V: Vector>(self) -> Stats {
+        let mut acc = Lanes::<V>::new(self.m, self.inv_abar);
+        let ((fq, ft), (gq, gt)) = (self.f.as_chunks::<LANES>(), self.g.as_chunks::<LANES>());
+        for (f8, g8) in fq.iter().zip(gq) {
+            acc.add(V::load(f8), V::load(g8));
+        }
+        acc.add_tail(ft, gt);
+        acc.total()
+    }
+}
+
+/// The step's scalars.
+#[derive(Clone, Copy)]
+pub(super) struct StepScalars {
+    pub(super) alpha: f32,
+    /// The next direction `p ← φ − β p`, unless `keep_direction`.
+    pub(super) beta: f32,
+    pub(super) keep_direction: bool,
+    pub(super) m: f32,
+    pub(super) inv_abar: f32,
+}
+
+/// [`Mprgp::step`] on one chunk of the unknowns (from index `base`): its stats, and its
+/// clamped entries with their projection corrections.
+pub(super) struct ChunkStep<'a> {
+    pub(super) scalars: StepScalars,
+    pub(super) base: usize,
+    pub(super) f: &'a mut [f32],
+    pub(super) g: &'a mut [f32],
+    pub(super) p: &'a mut [f32],
+    pub(super) ap: &'a mut [f32],
+}
+
+impl Kernel for ChunkStep<'_> {
+    type Output = (Stats, Vec<(u32, f64)>);
+    #[inline(always)]
+    fn run<V: Vector>(self) -> Self::Output {
+        let sc = self.scalars;
+        let k = StepConsts::<V> {
+            alpha: V::splat(sc.alpha),
+            beta: V::splat(sc.beta),
+            keep_direction: sc.keep_direction,
+            m: V::splat(sc.m),
+        };
+        let mut acc = Lanes::<V>::new(sc.m, sc.inv_abar);
+        let (base, len) = (self.base, self.f.len());
+        // Blocks of lanes in SIMD registers, no branch in the loop but where a block clamped
+        // an entry; the tail goes through a padded block. The few clamped entries leave their
+        // correction in `ap`: collected per block from the clamp mask, without a second pass
+        // over the chunk.
+        let mut clamped: Vec<(u32, f64)> = Vec::new();
+        let mut collect = |mask: u32, first: usize, ap: &[f32]| {
+            let mut bits = mask;
+            while bits != 0 {
+                let l = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                if ap[l] != 0.0 {
+                    clamped.push(((base + first + l) as u32, f64::from(ap[l])));
+                }
+            }
+        };
+        let (fq, ft) = self.f.as_chunks_mut::<LANES>();
+        let (gq, gt) = self.g.as_chunks_mut::<LANES>();
+        let (pq, pt) = self.p.as_chunks_mut::<LANES>();
+        let (aq, at) = self.ap.as_chunks_mut::<LANES>();
+        for (b, (((f8, g8), p8), a8)) in fq.iter_mut().zip(gq).zip(pq).zip(aq).enumerate() {
+            let mask = k.block(
+                Block {
+                    f: f8,
+                    g: g8,
+                    p: p8,
+                    ap: a8,
+                },
+                &mut acc,
+            );
+            if mask != 0 {
+                collect(mask, b * LANES, a8);
+            }
+        }
+        if !ft.is_empty() {
+            let t = ft.len();
+            let mut pad = PaddedBlock::new(sc.m);
+            pad.f[..t].copy_from_slice(ft);
+            pad.g[..t].copy_from_slice(gt);
+            pad.p[..t].copy_from_slice(pt);
+            pad.ap[..t].copy_from_slice(at);
+            let mask = k.block(pad.block(), &mut acc);
+            ft.copy_from_slice(&pad.f[..t]);
+            gt.copy_from_slice(&pad.g[..t]);
+            pt.copy_from_slice(&pad.p[..t]);
+            at.copy_from_slice(&pad.ap[..t]);
+            collect(mask, len - t, &pad.ap);
+        }
+        (acc.total(), clamped)
     }
 }
 
@@ -290,35 +391,39 @@ impl PaddedBlock {
 
 /// The step's scalars, splat.
 #[derive(Clone, Copy)]
-pub(super) struct StepConsts {
-    pub(super) alpha: f32x8,
+pub(super) struct StepConsts<V> {
+    pub(super) alpha: V,
     /// The next direction `p ← φ − β p`, unless `keep_direction`.
-    pub(super) beta: f32x8,
+    pub(super) beta: V,
     pub(super) keep_direction: bool,
-    pub(super) m: f32x8,
+    pub(super) m: V,
 }
 
-impl StepConsts {
+impl<V: Vector> StepConsts<V> {
     /// Step one block of entries (accumulated in `acc`); returns the mask of those clamped
     /// onto their bound (bit `l` for lane `l`), each with the projection correction `σm − (f −
     /// α p)` left in `ap`. σ is the sign of `f` before and after ([`sigma_times`]).
     #[inline(always)]
-    pub(super) fn block(&self, e: Block, acc: &mut Lanes) -> u32 {
-        let zero = f32x8::ZERO;
-        let (f0, p, ap) = (f32x8::from(*e.f), f32x8::from(*e.p), f32x8::from(*e.ap));
+    pub(super) fn block(&self, e: Block, acc: &mut Lanes<V>) -> u32 {
+        let zero = V::zero();
+        let (f0, p, ap) = (V::load(e.f), V::load(e.p), V::load(e.ap));
         let nf = f0 - self.alpha * p;
-        let clamp = (sigma_times(nf, f0) - self.m).cmp_lt(f32x8::splat(SNAP)) & p.cmp_ne(zero);
+        let clamp = (sigma_times(nf, f0) - self.m).cmp_lt(V::splat(SNAP)) & p.cmp_ne(zero);
         let bound = self.m.copysign(f0);
         let f = clamp.blend(bound, nf);
-        let g = f32x8::from(*e.g) - self.alpha * ap;
+        let g = V::load(e.g) - self.alpha * ap;
         acc.add(f, g);
-        *e.f = f.into();
-        *e.g = g.into();
+        *e.f = f.store();
+        *e.g = g.store();
         if !self.keep_direction {
-            *e.p = f.abs().cmp_gt(self.m).blend(g - self.beta * p, zero).into();
+            *e.p = f
+                .abs()
+                .cmp_gt(self.m)
+                .blend(g - self.beta * p, zero)
+                .store();
         }
-        *e.ap = clamp.blend(bound - nf, zero).into();
-        clamp.move_mask() as u32
+        *e.ap = clamp.blend(bound - nf, zero).store();
+        clamp.move_mask()
     }
 }
 
