@@ -1,6 +1,7 @@
 //! The `tricast` command line: one file per command, over the library.
 
 mod accuracy;
+mod allocator;
 mod bench;
 mod common;
 mod compare;
@@ -78,6 +79,9 @@ pub fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if !matches!(cli.command, Command::View(_)) {
+        allocator::keep_freed_memory();
+    }
     let result = match cli.command {
         Command::Render(a) => render::run(a),
         Command::View(a) => view::run(a),
