@@ -306,11 +306,6 @@ impl Band {
         });
     }
 
-    /// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of term voxel `u`.
-    pub(super) fn neighbours(&self, u: usize) -> [usize; 6] {
-        neighbours6(&self.index, self.dims, self.voxel[u] as usize).map(|w| w as usize)
-    }
-
     /// `g += c A e_i` restricted to the band: column `i` of the Hessian, by the two Laplacian
     /// stencils and the edge term (found through the region index): the reference the fast
     /// operator of [`Stencil`] is tested against.
@@ -324,19 +319,36 @@ impl Band {
     /// count).
     pub(super) fn column_terms(&self, i: usize, c: f64, mut add: impl FnMut(usize, f64)) {
         let (w, c0, nu) = (self.w, self.c0, self.n_unknown);
+        // The region voxels around i by their offsets (−2 ..= 2 per axis): the 25 the two
+        // stencils reach, each looked up once (an unknown lies 2 voxels clear of the border).
+        let [x, y, z] = self.coords(i);
+        let mut near = [UNSEEN; 125];
+        let mut region_at = |d: [isize; 3]| -> usize {
+            let key = (d[0] + 2 + 5 * (d[1] + 2) + 25 * (d[2] + 2)) as usize;
+            if near[key] == UNSEEN {
+                let q = [x, y, z].map(|c| c as isize);
+                near[key] = self.index.at(
+                    (q[0] + d[0]) as usize,
+                    (q[1] + d[1]) as usize,
+                    (q[2] + d[2]) as usize,
+                ) as usize;
+            }
+            near[key]
+        };
         // Δ e_i at the term voxels t = i and its neighbours, then Δᵀ of that on the band.
-        let mut terms = [(i, -c0); 7];
-        for (k, nb) in self.neighbours(i).into_iter().enumerate() {
-            terms[k + 1] = (nb, w[k / 2]);
+        let mut terms = [(i, [0isize; 3], -c0); 7];
+        for (k, step) in STEPS.into_iter().enumerate() {
+            terms[k + 1] = (region_at(step), step, w[k / 2]);
         }
-        for &(t, lt) in &terms {
+        for &(t, at, lt) in &terms {
             if t < nu {
                 add(t, c * lt * -c0);
             }
             if t >= self.n_term {
                 continue;
             }
-            for (k, j) in self.neighbours(t).into_iter().enumerate() {
+            for (k, step) in STEPS.into_iter().enumerate() {
+                let j = region_at([at[0] + step[0], at[1] + step[1], at[2] + step[2]]);
                 if j < nu {
                     add(j, c * lt * w[k / 2]);
                 }
@@ -421,6 +433,19 @@ pub(super) fn sigma(inside: bool) -> f64 {
 
 /// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of voxel `v`, a term voxel (all in
 /// the region; term voxels are at least one voxel from the grid border).
+/// The offsets of the six neighbours (−x, +x, −y, +y, −z, +z), in the order of [`neighbours6`].
+const STEPS: [[isize; 3]; 6] = [
+    [-1, 0, 0],
+    [1, 0, 0],
+    [0, -1, 0],
+    [0, 1, 0],
+    [0, 0, -1],
+    [0, 0, 1],
+];
+
+/// Not looked up yet (no region index is this large).
+const UNSEEN: usize = usize::MAX;
+
 fn neighbours6(index: &RegionIndex, dims: [usize; 3], v: usize) -> [u32; 6] {
     let [nx, ny, _] = dims;
     let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
