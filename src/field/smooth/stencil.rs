@@ -288,12 +288,14 @@ impl Stencil {
             .par_iter()
             .zip(outs)
             .for_each(|(chunk, out)| {
-                let base = chunk.out.start;
-                for run in &self.term_runs[chunk.runs.clone()] {
-                    let r = run.raster as usize;
-                    let dst = &mut out[r - base..r - base + run.len as usize];
-                    laplacian_run(x, r, run, w, c0, dst);
-                }
+                vector::run(TermRuns {
+                    runs: &self.term_runs[chunk.runs.clone()],
+                    base: chunk.out.start,
+                    x,
+                    w,
+                    c0,
+                    out,
+                })
             });
     }
 
@@ -314,11 +316,14 @@ impl Stencil {
             .zip(outs)
             .map(|(chunk, out)| {
                 let base = chunk.out.start;
-                for run in &self.unknown_runs[chunk.runs.clone()] {
-                    let c = run.compact as usize - base;
-                    let dst = &mut out[c..c + run.len as usize];
-                    laplacian_run(q, run.raster as usize, run, w, c0, dst);
-                }
+                vector::run(UnknownRuns {
+                    runs: &self.unknown_runs[chunk.runs.clone()],
+                    base,
+                    q,
+                    w,
+                    c0,
+                    out: &mut *out,
+                });
                 let from = self
                     .edge_pairs
                     .partition_point(|e| (e.compact as usize) < chunk.out.start);
@@ -399,6 +404,53 @@ pub(super) fn merge_groups(voxel: &[u32], bounds: [usize; 4]) -> Vec<u32> {
         }
         order.push(at[g] as u32);
         at[g] += 1;
+    }
+}
+
+/// [`Stencil::laplacian`] on one chunk of term runs (its output from raster index `base`). A
+/// [`Kernel`] without vectors of its own: where [`vector::run`] enables AVX, the loops of
+/// [`laplacian_run`] vectorise 8 lanes wide.
+struct TermRuns<'a, T> {
+    runs: &'a [Run],
+    base: usize,
+    x: &'a [T],
+    w: [T; 3],
+    c0: T,
+    out: &'a mut [T],
+}
+
+impl<T: Real> Kernel for TermRuns<'_, T> {
+    type Output = ();
+    #[inline(always)]
+    fn run<V: Vector>(self) {
+        for run in self.runs {
+            let r = run.raster as usize;
+            let dst = &mut self.out[r - self.base..r - self.base + run.len as usize];
+            laplacian_run(self.x, r, run, self.w, self.c0, dst);
+        }
+    }
+}
+
+/// The Laplacian part of [`Stencil::laplacian_t`] on one chunk of unknown runs (its output
+/// from unknown `base`), as [`TermRuns`].
+struct UnknownRuns<'a, T> {
+    runs: &'a [Run],
+    base: usize,
+    q: &'a [T],
+    w: [T; 3],
+    c0: T,
+    out: &'a mut [T],
+}
+
+impl<T: Real> Kernel for UnknownRuns<'_, T> {
+    type Output = ();
+    #[inline(always)]
+    fn run<V: Vector>(self) {
+        for run in self.runs {
+            let c = run.compact as usize - self.base;
+            let dst = &mut self.out[c..c + run.len as usize];
+            laplacian_run(self.q, run.raster as usize, run, self.w, self.c0, dst);
+        }
     }
 }
 

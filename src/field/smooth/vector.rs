@@ -57,7 +57,7 @@ pub(super) trait Kernel {
 #[inline]
 pub(super) fn run<K: Kernel>(k: K) -> K::Output {
     #[cfg(target_arch = "x86_64")]
-    if avx_available() {
+    if avx_available() && !tests::portable_forced() {
         // SAFETY: the CPU has AVX (checked at run time).
         return unsafe { run_avx(k) };
     }
@@ -253,6 +253,14 @@ mod avx {
     }
 }
 
+#[cfg(not(test))]
+mod tests {
+    #[inline(always)]
+    pub(super) fn portable_forced() -> bool {
+        false
+    }
+}
+
 #[cfg(test)]
 mod tests {
     //! The AVX kernels against the portable ones, bit for bit (where this CPU has AVX; where
@@ -260,6 +268,36 @@ mod tests {
     use super::super::mprgp::{ChunkDirection, ChunkStats, ChunkStep, DirectionRule, StepScalars};
     use super::super::stencil::ChunkDots;
     use super::*;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    /// While set, [`run`] takes the portable kernels on every thread. Tests running meanwhile
+    /// cannot tell: both paths give the same bits.
+    static PORTABLE_ONLY: AtomicBool = AtomicBool::new(false);
+
+    pub(super) fn portable_forced() -> bool {
+        PORTABLE_ONLY.load(Ordering::Relaxed)
+    }
+
+    #[test]
+    fn the_smooth_field_is_the_same_on_both_paths() {
+        use crate::field::{Field, FieldKind};
+        use crate::volume::Mask;
+        use glam::{DMat4, DVec3};
+        note_the_path();
+        let mask = Mask::from_fn([34, 30, 28], DMat4::IDENTITY, |i, j, k| {
+            let p = DVec3::new(i as f64, j as f64, k as f64) - DVec3::new(16.3, 14.6, 13.2);
+            (p / DVec3::new(11.0, 8.5, 7.0)).length() < 1.0
+        });
+        let kind = FieldKind::Smooth {
+            margin: super::super::DEFAULT_MARGIN,
+        };
+        let widest = Field::from_mask(&mask, kind).values.to_dense();
+        PORTABLE_ONLY.store(true, Ordering::Relaxed);
+        let portable = Field::from_mask(&mask, kind).values.to_dense();
+        PORTABLE_ONLY.store(false, Ordering::Relaxed);
+        assert!(widest.iter().any(|v| v.abs() < 0.5), "a surface");
+        assert_eq!(bits(&widest), bits(&portable));
+    }
 
     fn portable<K: Kernel>(k: K) -> K::Output {
         k.run::<wide::f32x8>()
