@@ -106,10 +106,10 @@ pub const MAX_SHIFT: f64 = 0.25;
 pub const DEFAULT_THIN_WEIGHT: f64 = 1.0;
 
 /// Core-seconds of the smooth field per surface voxel, measured with `tricast bench-preprocess
-/// --field smooth --runs 3` on 2 cores (BENCHMARKS.md, session 25): bunny_256 0.038 ms, the
-/// MNI brain mask 0.040, the atlas's labels 0.028; the upper end and a tenth more for this
-/// VM's slow phases.
-const CORE_SECONDS_PER_SURFACE_VOXEL: f64 = 4.4e-5;
+/// --field smooth --runs 1` on 2 cores, a fresh process each (as the viewer's first field;
+/// BENCHMARKS.md, session 27): bunny_256 0.031 ms, the MNI brain mask 0.033–0.035, the atlas's
+/// labels 0.022; the upper end and a tenth more for this VM's slow phases.
+const CORE_SECONDS_PER_SURFACE_VOXEL: f64 = 3.8e-5;
 
 /// A rough forecast of the smooth field's preprocessing time for a mask with `surface_voxels`
 /// (inside voxels with an outside 6-neighbour) on `threads` cores: what the viewer uses to
