@@ -3,8 +3,8 @@
 //!
 //! Why two: `wide::f32x8` picks its instructions when the crate is compiled, so a portable build
 //! (the default x86-64 target: SSE2) runs every 8-lane operation as two 4-lane ones. On a CPU
-//! with AVX the same kernels on 256-bit registers take 0.51 against 0.83 ms for the step and half
-//! the time for the products and the stats (bunny_256; BENCHMARKS.md, session 27). [`Avx`]
+//! with AVX the same kernels on 256-bit registers take 0.49 against 0.83 ms for the step and
+//! about half the time for the products and the stats (bunny_256; BENCHMARKS.md, session 27). [`Avx`]
 //! is that vector, entered only through [`run`] after the CPU was checked, so a build stays
 //! portable. Both give the same bits: the operations are the same IEEE lane-wise ones (no
 //! fused multiply-adds), with the portable vector's semantics for NaN in comparisons and min /
@@ -256,6 +256,7 @@ mod avx {
 #[cfg(not(test))]
 mod tests {
     #[inline(always)]
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     pub(super) fn portable_forced() -> bool {
         false
     }
@@ -274,6 +275,7 @@ mod tests {
     /// cannot tell: both paths give the same bits.
     static PORTABLE_ONLY: AtomicBool = AtomicBool::new(false);
 
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     pub(super) fn portable_forced() -> bool {
         PORTABLE_ONLY.load(Ordering::Relaxed)
     }
