@@ -321,12 +321,11 @@ impl Band {
         let (w, c0, nu) = (self.w, self.c0, self.n_unknown);
         // The region voxels around i by their offsets (−2 ..= 2 per axis): the 25 the two
         // stencils reach, each looked up once (an unknown lies 2 voxels clear of the border).
-        let [x, y, z] = self.coords(i);
+        let q = self.coords(i).map(|c| c as isize);
         let mut near = [UNSEEN; 125];
         let mut region_at = |d: [isize; 3]| -> usize {
             let key = (d[0] + 2 + 5 * (d[1] + 2) + 25 * (d[2] + 2)) as usize;
             if near[key] == UNSEEN {
-                let q = [x, y, z].map(|c| c as isize);
                 near[key] = self.index.at(
                     (q[0] + d[0]) as usize,
                     (q[1] + d[1]) as usize,
@@ -431,8 +430,6 @@ pub(super) fn sigma(inside: bool) -> f64 {
     }
 }
 
-/// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of voxel `v`, a term voxel (all in
-/// the region; term voxels are at least one voxel from the grid border).
 /// The offsets of the six neighbours (−x, +x, −y, +y, −z, +z), in the order of [`neighbours6`].
 const STEPS: [[isize; 3]; 6] = [
     [-1, 0, 0],
@@ -446,6 +443,8 @@ const STEPS: [[isize; 3]; 6] = [
 /// Not looked up yet (no region index is this large).
 const UNSEEN: usize = usize::MAX;
 
+/// Region indices of the 6 neighbours (−x, +x, −y, +y, −z, +z) of voxel `v`, a term voxel (all in
+/// the region; term voxels are at least one voxel from the grid border).
 fn neighbours6(index: &RegionIndex, dims: [usize; 3], v: usize) -> [u32; 6] {
     let [nx, ny, _] = dims;
     let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));

@@ -288,8 +288,9 @@ impl Stencil {
             .par_iter()
             .zip(outs)
             .for_each(|(chunk, out)| {
-                vector::run(TermRuns {
+                vector::run(LaplacianRuns {
                     runs: &self.term_runs[chunk.runs.clone()],
+                    by_unknown: false,
                     base: chunk.out.start,
                     x,
                     w,
@@ -316,10 +317,11 @@ impl Stencil {
             .zip(outs)
             .map(|(chunk, out)| {
                 let base = chunk.out.start;
-                vector::run(UnknownRuns {
+                vector::run(LaplacianRuns {
                     runs: &self.unknown_runs[chunk.runs.clone()],
+                    by_unknown: true,
                     base,
-                    q,
+                    x: q,
                     w,
                     c0,
                     out: &mut *out,
@@ -407,11 +409,14 @@ pub(super) fn merge_groups(voxel: &[u32], bounds: [usize; 4]) -> Vec<u32> {
     }
 }
 
-/// [`Stencil::laplacian`] on one chunk of term runs (its output from raster index `base`). A
-/// [`Kernel`] without vectors of its own: where [`vector::run`] enables AVX, the loops of
-/// [`laplacian_run`] vectorise 8 lanes wide.
-struct TermRuns<'a, T> {
+/// The Laplacian of `x` at one chunk's runs, written into `out` (the chunk's part of the output,
+/// from index `base`): by raster index for [`Stencil::laplacian`]'s term runs, by unknown index
+/// for [`Stencil::laplacian_t`]'s unknown runs. A [`Kernel`] without vectors of its own: where
+/// [`vector::run`] enables AVX, the loops of [`laplacian_run`] vectorise 8 lanes wide.
+struct LaplacianRuns<'a, T> {
     runs: &'a [Run],
+    /// Whether `out` is indexed by unknown (`Run::compact`) rather than by raster index.
+    by_unknown: bool,
     base: usize,
     x: &'a [T],
     w: [T; 3],
@@ -419,37 +424,19 @@ struct TermRuns<'a, T> {
     out: &'a mut [T],
 }
 
-impl<T: Real> Kernel for TermRuns<'_, T> {
+impl<T: Real> Kernel for LaplacianRuns<'_, T> {
     type Output = ();
     #[inline(always)]
     fn run<V: Vector>(self) {
         for run in self.runs {
             let r = run.raster as usize;
-            let dst = &mut self.out[r - self.base..r - self.base + run.len as usize];
+            let o = if self.by_unknown {
+                run.compact as usize
+            } else {
+                r
+            } - self.base;
+            let dst = &mut self.out[o..o + run.len as usize];
             laplacian_run(self.x, r, run, self.w, self.c0, dst);
-        }
-    }
-}
-
-/// The Laplacian part of [`Stencil::laplacian_t`] on one chunk of unknown runs (its output
-/// from unknown `base`), as [`TermRuns`].
-struct UnknownRuns<'a, T> {
-    runs: &'a [Run],
-    base: usize,
-    q: &'a [T],
-    w: [T; 3],
-    c0: T,
-    out: &'a mut [T],
-}
-
-impl<T: Real> Kernel for UnknownRuns<'_, T> {
-    type Output = ();
-    #[inline(always)]
-    fn run<V: Vector>(self) {
-        for run in self.runs {
-            let c = run.compact as usize - self.base;
-            let dst = &mut self.out[c..c + run.len as usize];
-            laplacian_run(self.q, run.raster as usize, run, self.w, self.c0, dst);
         }
     }
 }
