@@ -11,6 +11,7 @@ pub use pass1::{interp_gradient, interp_value, Crossing, RayCaster, RayHit, MAX_
 pub use pass2::image_space_normal;
 pub use traverse::CellGrid;
 
+use crate::field::share::BrickShare;
 use crate::field::{Field, FieldLabels};
 use crate::render::{Frame, RenderSettings, Renderer};
 use std::time::Instant;
@@ -38,6 +39,19 @@ impl CpuRenderer {
         CpuRenderer {
             labels,
             ..CpuRenderer::new(field)
+        }
+    }
+
+    /// A renderer that takes only the cells of `share` as candidates ([`crate::field::share`]).
+    pub fn with_share(
+        field: Field,
+        labels: Option<FieldLabels>,
+        share: &BrickShare,
+    ) -> CpuRenderer {
+        CpuRenderer {
+            grid: CellGrid::new_in(&field, Some(share)),
+            field,
+            labels,
         }
     }
 

@@ -2,6 +2,7 @@
 //! the 3D DDA over cells (Amanatides & Woo) in field index space.
 
 use crate::field::blocks::BLOCK;
+use crate::field::share::BrickShare;
 use crate::field::Field;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -26,6 +27,11 @@ const WORDS: usize = BLOCK * BLOCK * BLOCK / 64;
 
 impl CellGrid {
     pub fn new(field: &Field) -> CellGrid {
+        CellGrid::new_in(field, None)
+    }
+
+    /// The candidate cells of `field` within `share` (all with `None`).
+    pub fn new_in(field: &Field, share: Option<&BrickShare>) -> CellGrid {
         let dims = field.cell_dims();
         let bd = dims.map(|d| d.div_ceil(BLOCK));
         // Only the blocks that hold a candidate are collected (in block order).
@@ -33,6 +39,9 @@ impl CellGrid {
             .into_par_iter()
             .filter_map(|b| {
                 let cb = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])];
+                if share.is_some_and(|s| !s.holds(cb)) {
+                    return None;
+                }
                 let lo = cb.map(|c| c * BLOCK);
                 let hi: [usize; 3] = std::array::from_fn(|a| (lo[a] + BLOCK).min(dims[a]));
                 // The corners of these cells: voxels lo ..= hi.

@@ -18,6 +18,7 @@ pub mod label_layers;
 pub mod labels;
 pub mod memory;
 pub(crate) mod neighbours;
+pub mod share;
 pub mod smooth;
 pub mod store;
 

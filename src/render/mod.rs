@@ -4,6 +4,7 @@
 mod animation;
 mod camera;
 mod clip;
+mod depth_composite;
 mod output;
 mod shading;
 
@@ -13,6 +14,7 @@ pub use clip::{
     cap_plane, cap_tolerance, clip_interval, ClipPlane, IndexPlane, CAP_DEPTH, CAP_TOLERANCE,
     MAX_CLIP_PLANES,
 };
+pub use depth_composite::nearest_of;
 pub use output::{
     gbuffer_npy_bytes, png_bytes, write_atomic, write_gbuffer_npy, write_png, GBUFFER_CHANNELS,
 };

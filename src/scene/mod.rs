@@ -5,6 +5,7 @@
 //! [`Volume`] or a [`Mask`]. Live edits of an editable scene: `edit`.
 
 mod edit;
+mod share;
 mod translucent;
 pub use edit::UpdateReport;
 use edit::{EditLabels, Editable};
@@ -17,10 +18,11 @@ use crate::cpu::composite::composite;
 use crate::cpu::CpuRenderer;
 use crate::field::edit::VoxelBox;
 use crate::field::gpu_layout::BrickLayout;
+use crate::field::share::BrickShare;
 use crate::field::store::Stored;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::gpu::{validation_from_env, GpuContext, GpuOptions, GpuRenderer, WarmingDevice};
-use crate::progress::{Cancelled, Progress};
+use crate::progress::{Cancelled, NoProgress, Progress};
 use crate::render::{Camera, CameraRequest, Frame, RenderSettings, Renderer, Shading};
 use crate::volume::{palette_for, ColourTable, LabelSet, Mask, MaskRule, Volume, VolumeError};
 use glam::DVec3;
@@ -106,6 +108,10 @@ pub struct SceneOptions {
     /// Keep the mask and the field for live edits ([`Scene::update_region`]): a byte per
     /// voxel and the field's values more.
     pub editable: bool,
+    /// Draw only the cells of this share of the field's bricks, as one of several renderers
+    /// whose frames are depth-composited ([`crate::render::nearest_of`]); the frame settings
+    /// this allows are in `scene::share`.
+    pub share: Option<BrickShare>,
 }
 
 impl SceneOptions {
@@ -118,6 +124,7 @@ impl SceneOptions {
             gpu_memory_mib: None,
             validation: validation_from_env(),
             editable: false,
+            share: None,
         }
     }
 
@@ -187,6 +194,8 @@ pub struct Scene {
     /// `Some` on the GPU backend.
     pub device: Option<DeviceSummary>,
     editable: Option<Editable>,
+    /// The share of the bricks it draws, when it draws one.
+    share: Option<share::DrawnShare>,
     /// The translucent labels: drawn by the renderer (the GPU) or composited over its frames on
     /// the CPU.
     translucency: Option<translucent::SceneLayers>,
@@ -313,11 +322,20 @@ impl Scene {
                 opts.kind.name()
             )));
         };
+        if opts.share.is_some() && opts.editable {
+            return Err(SceneError::Input(
+                "a scene that draws a share of the bricks cannot be edited".into(),
+            ));
+        }
         let kind = field.kind;
         let labelled = labels.is_some();
         let palette = palette_of(labels.as_ref());
+        let share = opts.share.map(|_| share::DrawnShare::new(&field));
         let (renderer, device): (Box<dyn Renderer + Send>, _) = match opts.backend {
-            Backend::Cpu => (Box::new(CpuRenderer::with_labels(field, labels)), None),
+            Backend::Cpu => match &opts.share {
+                Some(s) => (Box::new(CpuRenderer::with_share(field, labels, s)), None),
+                None => (Box::new(CpuRenderer::with_labels(field, labels)), None),
+            },
             Backend::Gpu => {
                 let (r, summary) = gpu_renderer(&field, labels.as_ref(), opts, warm)?;
                 (Box::new(r), Some(summary))
@@ -331,6 +349,7 @@ impl Scene {
             palette,
             device,
             editable: None,
+            share,
             translucency: None,
         })
     }
@@ -412,7 +431,15 @@ fn gpu_renderer(
 ) -> Result<(GpuRenderer, DeviceSummary), SceneError> {
     let gpu_opts = opts.gpu_options();
     let device = |e: anyhow::Error| SceneError::Device(format!("{e:#}"));
-    let r = if let Some(warm) = warm.filter(|_| !opts.editable) {
+    let r = if let Some(share) = &opts.share {
+        // Only the bricks near the share's candidate cells go to the device.
+        let ctx = Arc::new(GpuContext::new(&gpu_opts).map_err(device)?);
+        let layout = match BrickLayout::new_in(field, Some(share), &NoProgress) {
+            Ok(l) => l,
+            Err(Cancelled) => unreachable!("NoProgress never cancels"),
+        };
+        GpuRenderer::with_layout_and_labels(ctx, field, &layout, labels).map_err(device)?
+    } else if let Some(warm) = warm.filter(|_| !opts.editable) {
         let warm = warm.finish().map_err(device)?;
         GpuRenderer::on_warm_device(warm, field, labels).map_err(device)?
     } else if opts.editable {
@@ -443,6 +470,13 @@ impl Renderer for Scene {
     }
     /// One frame; the field stays where it is (on the device for the GPU).
     fn render(&mut self, settings: &RenderSettings) -> anyhow::Result<Frame> {
+        if let Some(why) = self
+            .share
+            .as_ref()
+            .and_then(|s| s.refusal(settings, self.translucency.is_some()))
+        {
+            anyhow::bail!("{why}");
+        }
         let mut frame = self.renderer.render(settings)?;
         if let Some(layers) = self.translucency.as_ref().filter(|l| !l.by_renderer) {
             let t = std::time::Instant::now();

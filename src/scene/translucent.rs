@@ -272,6 +272,7 @@ impl Scene {
                 palette: palette_of(labels.as_ref()),
                 device,
                 editable: None,
+                share: None,
                 translucency: None,
             }
         };

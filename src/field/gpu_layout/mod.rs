@@ -6,6 +6,7 @@
 //! the Hermite interpolant with central differences is the Catmull–Rom spline of the stencil,
 //! which the shader evaluates directly (see `interp::ray_poly`).
 
+use super::share::BrickShare;
 use super::{Field, FieldLabels};
 
 mod label_bricks;
@@ -75,6 +76,9 @@ fn candidate_bits(field: &Field, o: [usize; 3], cd: [usize; 3]) -> [u32; BRICK_B
     }
     bits
 }
+
+/// The candidate bits of a brick stored without candidates.
+const NO_CANDIDATES: [u32; BRICK_BITS_WORDS] = [0; BRICK_BITS_WORDS];
 
 /// Call `mark` with every brick (of a grid of `bd` bricks) that a candidate cell of brick `bc`
 /// (its candidate bits `bits`) lies within one cell of: the bricks stored because of it.
@@ -174,6 +178,19 @@ impl BrickLayout {
     /// [`BrickLayout::new`] with progress and cancellation; every step runs in parallel
     /// (cells by z-slab, bricks, slots).
     pub fn new_with(field: &Field, p: &dyn Progress) -> Result<BrickLayout, Cancelled> {
+        BrickLayout::new_in(field, None, p)
+    }
+
+    /// [`BrickLayout::new_with`] with only the cells of `share` as candidates (all with
+    /// `None`): the bricks stored are those near them, and the bricks on the grid's border
+    /// that the surface crosses, without candidates. (A ray from an eye outside the grid
+    /// starts on its border and reads there which side it starts on; a brick not stored
+    /// has one side for all of it.)
+    pub fn new_in(
+        field: &Field,
+        share: Option<&BrickShare>,
+        p: &dyn Progress,
+    ) -> Result<BrickLayout, Cancelled> {
         let cd = field.cell_dims();
         let bd = [
             cd[0].div_ceil(BRICK),
@@ -192,6 +209,14 @@ impl BrickLayout {
                 let mut out = Vec::new();
                 for by in 0..bd[1] {
                     for bx in 0..bd[0] {
+                        let owned = share.is_none_or(|s| s.holds([bx, by, bz]));
+                        let border = [bx, by, bz]
+                            .iter()
+                            .zip(bd)
+                            .any(|(&c, n)| c == 0 || c + 1 == n);
+                        if !owned && !border {
+                            continue;
+                        }
                         let o = [bx * BRICK, by * BRICK, bz * BRICK];
                         let values_near = (0..3).all(|a| o[a] < cd[a])
                             && field.values.stores_any(
@@ -203,7 +228,8 @@ impl BrickLayout {
                         }
                         let bits = candidate_bits(field, o, cd);
                         if bits.iter().any(|&w| w != 0) {
-                            out.push((bx + bd[0] * (by + bd[1] * bz), bits));
+                            let b = bx + bd[0] * (by + bd[1] * bz);
+                            out.push((b, if owned { bits } else { NO_CANDIDATES }));
                         }
                     }
                 }
@@ -219,6 +245,7 @@ impl BrickLayout {
         let mut bits_of = vec![u32::MAX; nb];
         for (n, (b, bits)) in candidates.iter().enumerate() {
             bits_of[*b] = n as u32;
+            near[*b] = true;
             let bc = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])];
             for_each_near(bc, bits, bd, |n| {
                 near[n[0] + bd[0] * (n[1] + bd[1] * n[2])] = true;
