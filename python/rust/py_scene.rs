@@ -11,6 +11,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use std::sync::Mutex;
+use tricast::field::share::{brick_dims, BrickShare};
 use tricast::field::store;
 use tricast::render::{
     CameraRequest, ClipPlane, Filter, Frame, Mode, NormalMethod, RenderSettings, Renderer, Shading,
@@ -102,6 +103,12 @@ pub(crate) fn frame_arrays<'py>(
     )?;
     d.set_item("normal", PyArray1::from_vec(py, normal).reshape([h, w, 3])?)?;
     d.set_item("label", PyArray1::from_vec(py, labels).reshape([h, w])?)?;
+    let depth: Vec<f64> = frame
+        .hits
+        .iter()
+        .map(|p| p.map_or(f64::INFINITY, |p| p.t))
+        .collect();
+    d.set_item("depth", PyArray1::from_vec(py, depth).reshape([h, w])?)?;
     Ok(d)
 }
 
@@ -147,7 +154,7 @@ impl PyScene {
     /// A scene from a store (`tricast.preprocess`): its own field when `field` is None or
     /// names it, else its mask preprocessed into `field`.
     #[staticmethod]
-    #[pyo3(signature = (path, field, backend, device, editable, progress, cancel, gpu_memory=None))]
+    #[pyo3(signature = (path, field, backend, device, editable, progress, cancel, gpu_memory=None, share=None))]
     #[allow(clippy::too_many_arguments)]
     fn open(
         py: Python<'_>,
@@ -159,8 +166,16 @@ impl PyScene {
         progress: Option<&Bound<'_, PyAny>>,
         cancel: Option<&Bound<'_, PyAny>>,
         gpu_memory: Option<u64>,
+        share: Option<(usize, usize)>,
     ) -> PyResult<PyScene> {
         let backend: Backend = choice(backend, "backend")?;
+        if let Some((index, count)) = share {
+            if count == 0 || index >= count {
+                return Err(value_error(format!(
+                    "share {index} of {count}: the index must be below a count of at least 1"
+                )));
+            }
+        }
         let stored_kind = store::info(&path).map_err(store_error)?.kind;
         let kind = match field {
             None => stored_kind,
@@ -173,6 +188,14 @@ impl PyScene {
         let with_mask = editable || kind != stored_kind;
         let scene = run_cancellable(py, progress, cancel, move |p| {
             let stored = store::open(&path, with_mask, p)?;
+            let mut opts = opts;
+            if let Some((index, count)) = share {
+                let dims = brick_dims(&stored.field);
+                opts.share = Some(
+                    BrickShare::slab(dims, index, count)
+                        .map_err(tricast::scene::SceneError::Input)?,
+                );
+            }
             Scene::from_stored(stored, &opts, p)
         })?;
         Ok(PyScene {
@@ -183,7 +206,7 @@ impl PyScene {
 
     /// One frame as a dict of arrays: rgba (H, W, 4) uint8 and, with `gbuffer`, hit (H, W) bool,
     /// position and normal (H, W, 3) float64 (world; zero where nothing was hit), label (H, W)
-    /// int64.
+    /// int64, depth (H, W) float64 (the hit's distance from the eye; infinite for a miss).
     #[pyo3(signature = (width, height, eye, target, up, fov, mode, normals, filter, light, color, background, gbuffer, clip=Vec::new(), rows=None))]
     #[allow(clippy::too_many_arguments)]
     fn frame<'py>(
@@ -361,6 +384,16 @@ impl PyScene {
             .as_ref()
             .and_then(|d| d.pool)
             .map(|p| p.bytes as f64 / 1048576.0))
+    }
+
+    /// MiB of the field's bricks the device holds (its share's with `share`), None on the CPU.
+    #[getter]
+    fn field_mib(&self) -> PyResult<Option<f64>> {
+        let scene = self.lock()?;
+        Ok(scene
+            .device
+            .as_ref()
+            .map(|d| d.field_bytes as f64 / 1048576.0))
     }
 
     /// World bounds (min, max) of the centres of the voxels inside the mask.

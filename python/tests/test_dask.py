@@ -160,3 +160,58 @@ def test_a_frame_drawn_in_bands_on_two_workers_is_the_single_process_frame(
         assert (a[..., :3] != a[0, 0, :3]).any(axis=-1).sum() > 500
         b = tdask.render(store, client=client, backend=backend, bands=5, **view)
         assert np.array_equal(a, b), (mode, normals)
+
+
+@pytest.mark.parametrize("backend", ["cpu", "gpu"])
+def test_a_frame_drawn_from_slabs_of_bricks_composites_to_the_single_process_frame(
+    tmp_path: Path, client, backend: str
+) -> None:
+    if backend == "gpu" and os.environ.get("TRICAST_SKIP_GPU") == "1":
+        pytest.skip("TRICAST_SKIP_GPU=1 is set")
+    store = tmp_path / "m.tricast"
+    tricast.preprocess(mask(), store, field="smooth")
+    one = tricast.Scene.open(store, backend=backend)
+    lo, hi = (np.array(v) for v in one.bounds)
+    centre = (lo + hi) / 2
+    for eye in (None, centre + (hi - lo) * np.array([1.5, -1.2, 0.9])):
+        view = {"size": (64, 61), "eye": eye}
+        a = one.render(**view)
+        background = (a[..., :3] == a[0, 0, :3]).all(axis=-1)
+        assert (~background).sum() > 500
+        b = tdask.render(store, client=client, backend=backend, split="bricks", bands=3, **view)
+        # Each hit is the same root, found from another start within the root finder's
+        # tolerance: at most a step of 1 in a colour.
+        assert np.abs(a.astype(int) - b.astype(int)).max() <= 1
+        # Each slab draws a part of the frame, the others show the background there; on the
+        # GPU each slab's device holds its bricks and their neighbours (on a grid of 6 bricks
+        # across, the middle slab's neighbours are all the ball's bricks).
+        slabs = [tricast.Scene.open(store, backend=backend, share=(k, 3)) for k in range(3)]
+        drawn = [(s.render(**view)[..., :3] != a[0, 0, :3]).any(axis=-1).sum() for s in slabs]
+        assert sum(1 for d in drawn if d > 0) >= 2 and max(drawn) < (~background).sum(), drawn
+        if backend == "gpu":
+            whole, parts = one.field_mib, [s.field_mib for s in slabs]
+            assert whole is not None and all(p is not None and p <= whole for p in parts)
+            assert min(p for p in parts if p is not None) < whole, (whole, parts)
+
+
+def test_a_frame_split_by_bricks_refuses_what_a_slab_cannot_draw(tmp_path: Path, client) -> None:
+    store = tmp_path / "m.tricast"
+    tricast.preprocess(mask(), store, field="gray")
+    for view in ({"mode": "coarse3"}, {"normals": "image"}, {"clip": [(1, 0, 0, 20)]}):
+        with pytest.raises(ValueError, match="split by bricks"):
+            tdask.render(store, client=client, backend="cpu", split="bricks", **view)
+    with pytest.raises(ValueError, match="split must be"):
+        tdask.render(store, client=client, backend="cpu", split="depth")
+    with pytest.raises(ValueError, match="share 3 of 3"):
+        tricast.Scene.open(store, backend="cpu", share=(3, 3))
+    # The eye inside the volume's box: refused by the slab's scene.
+    scene = tricast.Scene.open(store, backend="cpu", share=(0, 2))
+    lo, hi = (np.array(v) for v in scene.bounds)
+    with pytest.raises(RuntimeError, match="inside the volume's box"):
+        scene.render(size=(16, 16), eye=(lo + hi) / 2, target=hi)
+    assert tdask.nearest_of(
+        [
+            (np.zeros((1, 2, 4), np.uint8), np.array([[1.0, np.inf]])),
+            (np.ones((1, 2, 4), np.uint8), np.array([[0.5, np.inf]])),
+        ]
+    ).tolist() == [[[1, 1, 1, 1], [0, 0, 0, 0]]]

@@ -23,7 +23,7 @@ def test_the_readme_example_runs(gpu: None) -> None:
         os.chdir(here)
     image, g, both, front = (scope[k] for k in ("image", "g", "both", "front"))
     assert isinstance(image, np.ndarray) and image.shape == (480, 640, 4)
-    assert isinstance(g, dict) and set(g) == {"hit", "position", "normal", "label"}
+    assert isinstance(g, dict) and set(g) == {"hit", "position", "normal", "label", "depth"}
     assert 0.1 < g["hit"].mean() < 0.9
     assert isinstance(both, np.ndarray) and both.shape == (480, 640, 4)
     assert isinstance(front, np.ndarray) and front.shape == (300, 300, 4)

@@ -111,12 +111,18 @@ class Scene:
         progress: Progress | None = None,
         cancel: threading.Event | None = None,
         gpu_memory: int | None = None,
+        share: tuple[int, int] | None = None,
     ) -> Scene:
         """A scene from a store that :func:`preprocess` (or ``tricast preprocess``) wrote, without
         preprocessing again: its own field, labels and colours. ``field`` naming another kind
-        preprocesses the stored mask into it. ``FileNotFoundError`` when there is no store at
-        ``path``, ``OSError`` for a broken or incomplete one, ``MemoryError`` for one larger than
-        the memory there is."""
+        preprocesses the stored mask into it. ``share=(k, n)`` draws only the surface in slab
+        ``k`` of ``n`` of the field's bricks (cut across the longest axis; on the GPU only the
+        bricks near it are uploaded), for a frame depth-composited from ``n`` such scenes
+        (:func:`tricast.dask.render` with ``split="bricks"``); such a scene draws mode
+        ``"full"`` with gradient normals, without clipping planes, from outside the volume's
+        box, and is not editable. ``FileNotFoundError`` when there is no store at ``path``,
+        ``OSError`` for a broken or incomplete one, ``MemoryError`` for one larger than the memory
+        there is."""
         scene = cls.__new__(cls)
         scene._inner = _tricast.Scene.open(
             path,
@@ -127,6 +133,7 @@ class Scene:
             progress,
             cancel,
             gpu_memory,
+            share,
         )
         scene._described = f"the store {str(path)!r}"
         return scene
@@ -206,6 +213,12 @@ class Scene:
         """MiB of the device's brick pool when the bricks exceed ``gpu_memory`` and stream
         through one, tile by tile; ``None`` when they are all on the device (or on the CPU)."""
         return self._inner.pool_mib
+
+    @property
+    def field_mib(self) -> float | None:
+        """MiB of the field's bricks the device holds (with ``share``, those near its slab);
+        ``None`` on the CPU."""
+        return self._inner.field_mib
 
     @property
     def field(self) -> str:
@@ -322,6 +335,45 @@ class Scene:
         )["rgba"]
         return rgba
 
+    def _depth_layer(
+        self,
+        size: tuple[int, int] = (640, 480),
+        eye: Sequence[float] | None = None,
+        target: Sequence[float] | None = None,
+        up: Sequence[float] | None = None,
+        fov: float = 30.0,
+        mode: str = "full",
+        normals: str = "gradient",
+        filter: str = "tricubic",
+        light: Sequence[float] | None = None,
+        color: Sequence[float] | None = None,
+        background: Sequence[float] | None = None,
+        colors: Mapping[int, Sequence[float]] | None = None,
+        clip: Sequence[Sequence[float]] | None = None,
+        rows: tuple[int, int] | None = None,
+    ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]:
+        """:meth:`render`'s frame and each pixel's depth (the hit's distance from the eye,
+        infinite for a miss): what a sort-last task of :func:`tricast.dask.render` returns."""
+        if colors is not None:
+            self.set_colors(colors)
+        out = self._frame(
+            size,
+            eye,
+            target,
+            up,
+            fov,
+            mode,
+            normals,
+            filter,
+            light,
+            color,
+            background,
+            True,
+            clip,
+            rows,
+        )
+        return out["rgba"], out["depth"]
+
     def gbuffer(
         self,
         size: tuple[int, int] = (640, 480),
@@ -338,8 +390,9 @@ class Scene:
 
         ``hit`` (H, W) bool; ``position`` (H, W, 3) float64, the world hit point; ``normal``
         (H, W, 3) float64, the unit outward world normal; ``label`` (H, W) int64, the label of the
-        hit with ``labels`` (0 for a miss or without labels). Misses have zero position and
-        normal. Arguments as for :meth:`render`.
+        hit with ``labels`` (0 for a miss or without labels); ``depth`` (H, W) float64, the hit's
+        distance from the eye (infinite for a miss). Misses have zero position and normal.
+        Arguments as for :meth:`render`.
         """
         out = self._frame(
             size, eye, target, up, fov, mode, normals, filter, None, None, None, True, clip

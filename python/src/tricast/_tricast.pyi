@@ -64,6 +64,7 @@ class Scene:
         progress: Callable[[str, int, int], object] | None,
         cancel: Any,
         gpu_memory: int | None = None,
+        share: tuple[int, int] | None = None,
     ) -> Scene: ...
     def update_region(
         self, origin: list[int], size: list[int], inside: npt.NDArray[np.bool_]
@@ -102,6 +103,8 @@ class Scene:
     def renderer(self) -> str: ...
     @property
     def pool_mib(self) -> float | None: ...
+    @property
+    def field_mib(self) -> float | None: ...
     @property
     def field(self) -> str: ...
     @property

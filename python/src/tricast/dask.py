@@ -13,9 +13,10 @@ cluster works unchanged: pass its ``Client`` — dask-jobqueue's ``SLURMCluster`
 recomputed by Dask elsewhere; the store is the same.
 
 :func:`render_many` renders many masks (paths or arrays), one task per mask. :func:`render` draws
-one frame of a store on several workers, a band of rows each: each worker holds only the bricks
-that its band sees on its device (through a brick pool, ``gpu_memory=``, when they are more than
-it has), and the frame is the one a single process draws, bit for bit.
+one frame of a store on several workers: a band of rows each (each worker holds only the bricks
+that its band sees on its device, through a brick pool, ``gpu_memory=``, when they are more than
+it has; the frame is the one a single process draws, bit for bit), or a slab of the bricks each,
+depth-composited (each device holds only its slab's bricks, whatever the view).
 """
 
 from __future__ import annotations
@@ -175,8 +176,29 @@ def render_many(
             cluster.close()
 
 
-# Per worker process: the scenes its bands were drawn from, by what opened them.
-_SCENES: dict[tuple[str, str, str | None, int | None, str | None], Any] = {}
+# Per worker process: the scenes its bands and shares were drawn from, by what opened them.
+# (path, backend, device, gpu_memory, field, share)
+_SceneKey = tuple[str, str, str | None, int | None, str | None, tuple[int, int] | None]
+_SCENES: dict[_SceneKey, Any] = {}
+
+
+def _scene(path: str, opened: dict[str, Any], share: tuple[int, int] | None = None) -> Any:
+    """The worker's scene of the store at ``path`` (opened once per worker and kept)."""
+    from . import Scene
+
+    key = (
+        path,
+        opened["backend"],
+        opened["device"],
+        opened["gpu_memory"],
+        opened["field"],
+        share,
+    )
+    scene = _SCENES.get(key)
+    if scene is None:
+        scene = Scene.open(path, share=share, **opened)
+        _SCENES[key] = scene
+    return scene
 
 
 def _render_band(
@@ -186,18 +208,43 @@ def _render_band(
     view: dict[str, Any],
 ) -> npt.NDArray[np.uint8]:
     """Rows ``rows`` of the frame, drawn with a halo of ``ROWS_HALO`` rows (runs on a worker)."""
-    from . import ROWS_HALO, Scene
+    from . import ROWS_HALO
 
-    key = (path, opened["backend"], opened["device"], opened["gpu_memory"], opened["field"])
-    scene = _SCENES.get(key)
-    if scene is None:
-        scene = Scene.open(path, **opened)
-        _SCENES[key] = scene
     height = int(view["size"][1])
     start, end = rows
     drawn = (max(0, start - ROWS_HALO), min(height, end + ROWS_HALO))
-    image: npt.NDArray[np.uint8] = scene.render(rows=drawn, **view)
+    image: npt.NDArray[np.uint8] = _scene(path, opened).render(rows=drawn, **view)
     return image[start:end]
+
+
+def _render_share(
+    path: str,
+    opened: dict[str, Any],
+    share: tuple[int, int],
+    view: dict[str, Any],
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]:
+    """The frame of share ``share`` of the bricks, and each pixel's depth (runs on a worker)."""
+    layer: tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]] = _scene(
+        path, opened, share
+    )._depth_layer(**view)
+    return layer
+
+
+def nearest_of(
+    layers: Sequence[tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]],
+) -> npt.NDArray[np.uint8]:
+    """The depth composite of frames of one view, each ``(rgba, depth)`` (depth infinite where
+    nothing was hit): per pixel the colour of the nearest hit, the first frame's on a tie and
+    where none hit (the background). The rule of the library's ``render::nearest_of``."""
+    if not layers:
+        raise ValueError("no frames to composite")
+    rgba = np.stack([c for c, _ in layers])
+    depth = np.stack([d for _, d in layers])
+    if rgba.shape[:3] != depth.shape:
+        raise ValueError(f"colours of shape {rgba.shape} and depths of shape {depth.shape}")
+    nearest = np.argmin(depth, axis=0)
+    out: npt.NDArray[np.uint8] = np.take_along_axis(rgba, nearest[None, :, :, None], axis=0)[0]
+    return out
 
 
 def render(
@@ -209,32 +256,58 @@ def render(
     device: int | str | None = None,
     gpu_memory: int | None = None,
     field: str | None = None,
+    split: str = "rows",
     **view: Any,
 ) -> npt.NDArray[np.uint8]:
     """One frame of the store at ``path`` (:func:`preprocess`, ``tricast preprocess``) drawn on
-    the cluster (``client``, or a ``LocalCluster`` of ``workers`` processes) in ``bands`` bands of
-    rows (default: two per worker), one task each; ``view`` holds :meth:`Scene.render`'s
-    arguments (``size``, ``eye``, ``mode``, ...). Each worker opens the store once and keeps it for
-    later frames; on the GPU its device holds only the bricks its bands see (``gpu_memory``: the
-    MiB they may take there before they stream through a pool). Each band is drawn with
-    ``ROWS_HALO`` rows more on each side, so the frame equals :meth:`Scene.render` of one process,
-    bit for bit; bands are sort-first (by screen), so no depth composite is needed and every
-    mode, translucent label and clipping plane draws as on one device. Every worker must be able
-    to read the store (a shared file system)."""
+    the cluster (``client``, or a ``LocalCluster`` of ``workers`` processes) in ``bands`` tasks
+    (default: two per worker with ``split="rows"``, one with ``"bricks"``); ``view`` holds
+    :meth:`Scene.render`'s arguments (``size``, ``eye``, ``mode``, ...). Each worker opens the
+    store once and keeps it for later frames. Every worker must be able to read the store (a
+    shared file system).
+
+    ``split="rows"`` (sort-first): each task draws a band of rows, with ``ROWS_HALO`` rows more
+    on each side, so the frame equals :meth:`Scene.render` of one process bit for bit, in every
+    mode, with translucent labels and clipping planes; on the GPU a worker's device holds only
+    the bricks its bands see (``gpu_memory``: the MiB they may take there before they stream
+    through a pool).
+
+    ``split="bricks"`` (sort-last): each task draws the whole frame from its slab of the field's
+    bricks (``Scene.open(share=...)``), its device holding only the bricks near that slab, and
+    the client keeps each pixel's nearest hit (:func:`nearest_of`): the frame of one process
+    within the root finder's tolerance (a colour step of at most 1 in a few pixels). For views
+    of stores whose bricks no one device holds: mode ``"full"``, gradient normals, no clipping
+    planes, from outside the volume's box (``ValueError`` otherwise)."""
     size = view.get("size", (640, 480))
     width, height = int(size[0]), int(size[1])
     if width < 1 or height < 1:
         raise ValueError(f"image size {width}x{height} must be at least 1x1")
+    if split not in ("rows", "bricks"):
+        raise ValueError(f'split must be "rows" or "bricks", not {split!r}')
+    if split == "bricks":
+        drawn = (view.get("mode", "full"), view.get("normals", "gradient"), view.get("clip"))
+        if drawn[:2] != ("full", "gradient") or drawn[2]:
+            raise ValueError(
+                "a frame split by bricks is drawn in mode full with gradient normals and no "
+                f"clipping planes, not mode {drawn[0]!r}, normals {drawn[1]!r}"
+                + (", clipping planes" if drawn[2] else "")
+            )
     view["size"] = (width, height)
     own = client is None
     if own:
         client = _local_client(workers)
     try:
-        if bands is None:
-            bands = 2 * max(1, len(client.scheduler_info().get("workers", {})) or workers)
-        bands = max(1, min(int(bands), height))
-        edges = [round(k * height / bands) for k in range(bands + 1)]
+        present = len(client.scheduler_info().get("workers", {})) or workers
         opened = {"backend": backend, "device": device, "gpu_memory": gpu_memory, "field": field}
+        if split == "bricks":
+            shares = max(1, int(bands) if bands is not None else present)
+            futures = [
+                client.submit(_render_share, str(path), opened, (k, shares), view, pure=False)
+                for k in range(shares)
+            ]
+            return nearest_of([f.result() for f in futures])
+        bands = max(1, min(int(bands) if bands is not None else 2 * present, height))
+        edges = [round(k * height / bands) for k in range(bands + 1)]
         futures = [
             client.submit(
                 _render_band, str(path), opened, (edges[k], edges[k + 1]), view, pure=False
