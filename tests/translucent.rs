@@ -378,20 +378,19 @@ fn translucent_labels_beyond_the_memory_budget_draw_the_same_frames() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data/dk_atlas_labels_1mm.nii.gz");
     let vol = tricast::volume::load(&path).expect("atlas");
-    let selection = Selection {
-        labels: Some(LabelSet::All),
-        // The hippocampi opaque, every other label translucent.
-        opacity: "0.5,17=1,53=1".parse().expect("opacity"),
-        ..Selection::default()
-    };
-    let scene_within = |mib: Option<u64>| {
+    let scene_within = |opaque: &str, mib: Option<u64>| {
+        let selection = Selection {
+            labels: Some(LabelSet::All),
+            // The `opaque` labels opaque, every other label translucent.
+            opacity: format!("0.5,{opaque}").parse().expect("opacity"),
+            ..Selection::default()
+        };
         let mut opts = SceneOptions::new(FieldKind::default(), Backend::Gpu);
         opts.validation = true;
         opts.gpu_memory_mib = mib;
         Scene::from_volume(&vol, &selection, &opts, &NoProgress).expect("a scene")
     };
-    let mut whole = scene_within(None);
-    // The whole grid in view (the opaque labels' bounds frame the hippocampi only).
+    // The whole grid in view (the opaque labels' bounds frame them only).
     let [nx, ny, nz] = vol.dims.map(|n| (n - 1) as f64);
     let (p, q) = (
         vol.affine.transform_point3(DVec3::ZERO),
@@ -399,31 +398,46 @@ fn translucent_labels_beyond_the_memory_budget_draw_the_same_frames() {
     );
     let (lo, hi) = (p.min(q), p.max(q));
     let mut s = RenderSettings::new(96, 80, Camera::framing(lo, hi, 1.0));
-    let a = render(&mut whole, &s);
-    assert_eq!(a.stats.pool_tiles, 0);
-    for mib in [3, 6] {
-        let mut pooled = scene_within(Some(mib));
-        for clip in [false, true] {
-            s.clip = if clip {
-                let c = (lo + hi) * 0.5;
-                vec![ClipPlane::new(DVec3::X, c.x).expect("plane")]
+    // The hippocampi opaque (their field whole at each budget, the layers through a pool);
+    // then the five largest labels opaque too, whose field beyond half of 4 MiB is pooled
+    // within that half, the layers having the other.
+    let hippocampi = "17=1,53=1";
+    let largest = "17=1,53=1,27=1,68=1,26=1,67=1,83=1";
+    for (opaque, budgets) in [(hippocampi, &[3, 6][..]), (largest, &[4][..])] {
+        let mut whole = scene_within(opaque, None);
+        let a = render(&mut whole, &s);
+        assert_eq!(a.stats.pool_tiles, 0);
+        for &mib in budgets {
+            let mut pooled = scene_within(opaque, Some(mib));
+            let field_pool = pooled.device.as_ref().and_then(|d| d.pool);
+            if opaque == largest {
+                let p = field_pool.expect("the opaque field pooled");
+                assert!(p.bytes <= (mib << 20) as usize / 2, "{mib} MiB: {p:?}");
             } else {
-                Vec::new()
-            };
-            let a = render(&mut whole, &s);
-            let b = render(&mut pooled, &s);
-            let what = format!("{mib} MiB, clipped {clip}");
-            assert!(
-                b.stats.pool_tiles > 1 && b.stats.bricks_streamed > 0,
-                "{what}: {:?}",
-                b.stats
-            );
-            let drawn = a.rgba.iter().filter(|&&p| p != a.rgba[0]).count();
-            assert!(drawn > a.rgba.len() / 8, "{what}: {drawn} pixels drawn");
-            let differ = (0..a.rgba.len())
-                .filter(|&i| a.rgba[i] != b.rgba[i])
-                .count();
-            assert_eq!(differ, 0, "{what}: {differ} pixels differ");
+                assert!(field_pool.is_none(), "{mib} MiB: {field_pool:?}");
+            }
+            for clip in [false, true] {
+                s.clip = if clip {
+                    let c = (lo + hi) * 0.5;
+                    vec![ClipPlane::new(DVec3::X, c.x).expect("plane")]
+                } else {
+                    Vec::new()
+                };
+                let a = render(&mut whole, &s);
+                let b = render(&mut pooled, &s);
+                let what = format!("{opaque} opaque, {mib} MiB, clipped {clip}");
+                assert!(
+                    b.stats.pool_tiles > 1 && b.stats.bricks_streamed > 0,
+                    "{what}: {:?}",
+                    b.stats
+                );
+                let drawn = a.rgba.iter().filter(|&&p| p != a.rgba[0]).count();
+                assert!(drawn > a.rgba.len() / 8, "{what}: {drawn} pixels drawn");
+                let differ = (0..a.rgba.len())
+                    .filter(|&i| a.rgba[i] != b.rgba[i])
+                    .count();
+                assert_eq!(differ, 0, "{what}: {differ} pixels differ");
+            }
         }
     }
 }

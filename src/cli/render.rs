@@ -36,9 +36,9 @@ pub struct DeviceArgs {
     /// Vulkan device: index or name substring (see `tricast devices`); default: the best one.
     #[arg(long, value_name = "NAME|INDEX")]
     pub device: Option<String>,
-    /// Device memory (MiB) the bricks may take (the field's, then the translucent labels');
-    /// beyond it they are streamed through a pool of that size, tile by tile [default: half the
-    /// device's memory].
+    /// Device memory (MiB) the bricks may take (the field's, at most half of it beside
+    /// translucent labels, then the translucent labels'); beyond it they are streamed through a
+    /// pool of that size, tile by tile [default: half the device's memory].
     #[arg(long, value_name = "MIB")]
     pub gpu_memory: Option<u64>,
 }

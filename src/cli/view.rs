@@ -151,6 +151,7 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
         },
         ..Controls::default()
     };
+    let layers_beside_field = !opacity.all_opaque();
     let opts = ViewOptions {
         path,
         rule: a.mask.rule(),
@@ -162,6 +163,7 @@ pub fn run(a: ViewArgs) -> Result<ExitCode> {
             device: a.gpu.device,
             gpu_memory_mib: a.gpu.gpu_memory,
             validation: validation_from_env(),
+            layers_beside_field,
         },
         size: (a.size.0 as u32, a.size.1 as u32),
         frames: a.frames,

@@ -23,6 +23,10 @@ pub struct GpuOptions {
     /// beyond it they are streamed through a pool of this size (`gpu::brick_pool`). Default:
     /// [`DeviceInfo::default_budget`].
     pub gpu_memory_mib: Option<u64>,
+    /// Translucent labels will be drawn beside the field: the field's bricks take at most half
+    /// the budget ([`DeviceInfo::field_budget`]), so that a field beyond it, pooled, leaves the
+    /// labels' bricks the other half.
+    pub layers_beside_field: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -37,6 +41,9 @@ pub struct DeviceInfo {
     /// Bytes of device memory the bricks (the field's, then the translucent labels') may take:
     /// [`GpuOptions::gpu_memory_mib`], or [`DeviceInfo::default_budget`] of the heap.
     pub memory_budget: u64,
+    /// Bytes of it the field's bricks may take before they go through a pool: all of it, or
+    /// half with [`GpuOptions::layers_beside_field`].
+    pub field_budget: u64,
 }
 
 impl DeviceInfo {
@@ -199,6 +206,7 @@ fn device_infos(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, Dev
                     max_storage_buffer_range: p.limits.max_storage_buffer_range as u64,
                     device_heap,
                     memory_budget: device_heap / 2,
+                    field_budget: device_heap / 2,
                 },
             )
         })
@@ -321,6 +329,11 @@ impl GpuContext {
         info.memory_budget = match opts.gpu_memory_mib {
             Some(mib) => mib.saturating_mul(1 << 20),
             None => info.default_budget(),
+        };
+        info.field_budget = if opts.layers_beside_field {
+            info.memory_budget / 2
+        } else {
+            info.memory_budget
         };
         // SAFETY: physical comes from this instance.
         let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };

@@ -112,6 +112,9 @@ pub struct SceneOptions {
     /// whose frames are depth-composited ([`crate::render::nearest_of`]); the frame settings
     /// this allows are in `scene::share`.
     pub share: Option<BrickShare>,
+    /// Translucent labels are drawn beside the field (set by [`Scene::from_selected`]): on the
+    /// GPU the field's bricks then take at most half the memory budget.
+    pub(crate) layers_beside_field: bool,
 }
 
 impl SceneOptions {
@@ -125,6 +128,7 @@ impl SceneOptions {
             validation: validation_from_env(),
             editable: false,
             share: None,
+            layers_beside_field: false,
         }
     }
 
@@ -134,6 +138,7 @@ impl SceneOptions {
             device: self.device.clone(),
             gpu_memory_mib: self.gpu_memory_mib,
             validation: self.validation,
+            layers_beside_field: self.layers_beside_field,
         }
     }
 }

@@ -239,6 +239,10 @@ impl Scene {
         }
         check_layers(&translucent.map, &translucent.labels, opts.kind)
             .map_err(SceneError::Memory)?;
+        let opts = &SceneOptions {
+            layers_beside_field: true,
+            ..opts.clone()
+        };
         let translucency = Translucency::new(label_layers(
             translucent.map,
             translucent.affine,
