@@ -5,6 +5,7 @@
 
 use std::path::Path;
 use tricast::field::share::{brick_dims, BrickShare};
+use tricast::field::store::{self, Overwrite};
 use tricast::field::{Field, FieldKind};
 use tricast::progress::NoProgress;
 use tricast::render::{
@@ -19,7 +20,9 @@ fn volume_of(path: &str) -> volume::Volume {
     volume::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(path)).expect("load")
 }
 
-/// The whole scene and its `SHARES` share scenes of `path` (`labels`: a label map, all).
+/// The whole scene and its `SHARES` share scenes of `path` (`labels`: a label map, all), each
+/// share opened from a store of the whole scene's field, with the values of the blocks it
+/// reads only ([`store::open_share`]).
 fn scenes(path: &str, labels: bool, backend: Backend) -> (Scene, Vec<Scene>, [usize; 3]) {
     let vol = volume_of(path);
     let selection = Selection {
@@ -29,17 +32,48 @@ fn scenes(path: &str, labels: bool, backend: Backend) -> (Scene, Vec<Scene>, [us
     let mut opts = SceneOptions::new(FieldKind::default(), backend);
     opts.validation = backend == Backend::Gpu;
     let whole = Scene::from_volume(&vol, &selection, &opts, &NoProgress).expect("scene");
-    // The same field for every share: made once, as a store would hand it over.
     let selected = selection.apply(&vol).expect("selection");
     let field = Field::from_mask(&selected.mask, FieldKind::default());
     let dims = brick_dims(&field);
+    let name = Path::new(path)
+        .file_name()
+        .and_then(|n| n.to_str())
+        .expect("name");
+    let dir = std::env::temp_dir().join(format!(
+        "tricast_shares_{}_{name}_{}",
+        std::process::id(),
+        backend.name()
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (labels, mask) = (selected.labels.as_ref(), &selected.mask);
+    store::write(
+        &dir,
+        &field,
+        mask,
+        labels,
+        path,
+        Overwrite::Never,
+        &NoProgress,
+    )
+    .expect("store");
     let shares = (0..SHARES)
         .map(|k| {
+            let (stored, share) = store::open_share(&dir, k, SHARES, &NoProgress).expect("open");
+            assert_eq!(share, BrickShare::slab(dims, k, SHARES).expect("share"));
+            let (kept, all) = (
+                stored.field.values.stored_blocks(),
+                field.values.stored_blocks(),
+            );
+            assert!(
+                kept < all * 3 / 4,
+                "share {k} of {path}: {kept} of {all} blocks"
+            );
             let mut o = opts.clone();
-            o.share = Some(BrickShare::slab(dims, k, SHARES).expect("share"));
-            Scene::from_field(field.clone(), selected.labels.clone(), &o).expect("share scene")
+            o.share = Some(share);
+            Scene::from_stored(stored, &o, &NoProgress).expect("share scene")
         })
         .collect();
+    std::fs::remove_dir_all(&dir).expect("remove the store");
     (whole, shares, dims)
 }
 

@@ -187,15 +187,25 @@ impl PyScene {
         opts.editable = editable;
         let with_mask = editable || kind != stored_kind;
         let scene = run_cancellable(py, progress, cancel, move |p| {
-            let stored = store::open(&path, with_mask, p)?;
             let mut opts = opts;
-            if let Some((index, count)) = share {
-                let dims = brick_dims(&stored.field);
-                opts.share = Some(
-                    BrickShare::slab(dims, index, count)
-                        .map_err(tricast::scene::SceneError::Input)?,
-                );
-            }
+            let stored = match share {
+                // The share's blocks only: what its renderer reads of the stored field.
+                Some((index, count)) if !with_mask => {
+                    let (stored, share) = store::open_share(&path, index, count, p)?;
+                    opts.share = Some(share);
+                    stored
+                }
+                Some((index, count)) => {
+                    let stored = store::open(&path, with_mask, p)?;
+                    let dims = brick_dims(&stored.field);
+                    opts.share = Some(
+                        BrickShare::slab(dims, index, count)
+                            .map_err(tricast::scene::SceneError::Input)?,
+                    );
+                    stored
+                }
+                None => store::open(&path, with_mask, p)?,
+            };
             Scene::from_stored(stored, &opts, p)
         })?;
         Ok(PyScene {

@@ -20,9 +20,17 @@ pub struct BrickShare {
     pub hi: [usize; 3],
 }
 
+// A brick's cells and a field block's voxels start at the same index (`reads_block`).
+const _: () = assert!(BRICK == super::blocks::BLOCK);
+
 /// Bricks of a field along each axis.
 pub fn brick_dims(field: &Field) -> [usize; 3] {
-    field.cell_dims().map(|d| d.div_ceil(BRICK))
+    brick_dims_of(field.dims)
+}
+
+/// Bricks along each axis of a field of `dims` voxels (its cells, one fewer, in bricks).
+pub fn brick_dims_of(dims: [usize; 3]) -> [usize; 3] {
+    dims.map(|d| d.saturating_sub(1).div_ceil(BRICK))
 }
 
 impl BrickShare {
@@ -55,6 +63,18 @@ impl BrickShare {
     #[inline]
     pub fn holds(&self, b: [usize; 3]) -> bool {
         (0..3).all(|a| self.lo[a] <= b[a] && b[a] < self.hi[a])
+    }
+
+    /// Does a renderer of this share read field block `b` (x y z, of [`BRICK`]³ voxels) of a
+    /// grid of `brick_dims` bricks? The blocks of its bricks and one more on each side (a
+    /// candidate cell's stencil reaches a voxel below it and two above, and a hit rounds at
+    /// most into a neighbouring cell), and those of the bricks on the grid's border and one
+    /// more inward (a ray from an eye outside starts there and reads which side it starts on).
+    pub fn reads_block(&self, brick_dims: [usize; 3], b: [usize; 3]) -> bool {
+        let near_own = (0..3)
+            .all(|a| self.lo[a] < self.hi[a] && self.lo[a] <= b[a] + 1 && b[a] < self.hi[a] + 1);
+        let near_border = (0..3).any(|a| b[a] <= 1 || b[a] + 2 >= brick_dims[a]);
+        near_own || near_border
     }
 
     /// Does the share hold the brick of cell `c`?
@@ -100,5 +120,32 @@ mod tests {
         assert!(BrickShare::slab(dims, 0, 0).is_err());
         let s = BrickShare::slab(dims, 0, 2).unwrap();
         assert!(s.holds_cell([39, 39, 55]) && !s.holds_cell([39, 40, 0]));
+    }
+
+    #[test]
+    fn a_share_reads_the_blocks_of_its_bricks_one_more_and_the_border() {
+        let dims = [8, 20, 9];
+        // Bricks 6 .. 12 along y.
+        let s = BrickShare::slab(dims, 1, 3).unwrap();
+        assert_eq!((s.lo, s.hi), ([0, 6, 0], [8, 13, 9]));
+        let inner = |y| s.reads_block(dims, [4, y, 4]);
+        assert!(!inner(4) && inner(5) && inner(13) && !inner(14));
+        // Near the border: the two outermost blocks on each side.
+        for b in [
+            [1, 3, 4],
+            [6, 3, 4],
+            [4, 18, 4],
+            [4, 3, 1],
+            [4, 3, 7],
+            [4, 19, 8],
+        ] {
+            assert!(s.reads_block(dims, b), "{b:?}");
+        }
+        assert!(!s.reads_block(dims, [2, 3, 2]) && !s.reads_block(dims, [5, 17, 6]));
+        // An empty share reads the border only.
+        let empty = BrickShare::slab([6, 6, 6], 0, 7).unwrap();
+        assert!(empty.lo[0] == empty.hi[0] && !empty.reads_block([6, 6, 6], [3, 3, 3]));
+        assert!(empty.reads_block([6, 6, 6], [3, 1, 3]));
+        assert_eq!(brick_dims_of([17, 16, 2]), [2, 2, 1]);
     }
 }

@@ -16,7 +16,8 @@ recomputed by Dask elsewhere; the store is the same.
 one frame of a store on several workers: a band of rows each (each worker holds only the bricks
 that its band sees on its device, through a brick pool, ``gpu_memory=``, when they are more than
 it has; the frame is the one a single process draws, bit for bit), or a slab of the bricks each,
-depth-composited (each device holds only its slab's bricks, whatever the view).
+depth-composited (each worker reads, and its device holds, only the bricks near its slab,
+whatever the view).
 """
 
 from __future__ import annotations
@@ -273,7 +274,8 @@ def render(
     through a pool).
 
     ``split="bricks"`` (sort-last): each task draws the whole frame from its slab of the field's
-    bricks (``Scene.open(share=...)``), its device holding only the bricks near that slab, and
+    bricks (``Scene.open(share=...)``), reading from the store and holding on its device only
+    the bricks near that slab, and
     the client keeps each pixel's nearest hit (:func:`nearest_of`): the frame of one process
     within the root finder's tolerance (a colour step of at most 1 in a few pixels). For views
     of stores whose bricks no one device holds: mode ``"full"``, gradient normals, no clipping

@@ -6,6 +6,7 @@ use super::{
     block_dims, check_layout, from_rows, Header, StoreError, Stored, ENTRY_CHUNK, FORMAT, VERSION,
 };
 use crate::field::block_grid::{BlockGrid, BLOCK_VOXELS, NO_SLOT};
+use crate::field::share::{brick_dims_of, BrickShare};
 use crate::field::{memory, Field, FieldKind, FieldLabels};
 use crate::progress::Progress;
 use crate::volume::{LabelMap, Mask};
@@ -114,19 +115,36 @@ pub fn info(path: &Path) -> Result<StoreInfo, StoreError> {
 /// Open the store at `path`; its mask too when `with_mask` (live edits, another field kind).
 pub fn open(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<Stored, StoreError> {
     let h = header(path).map_err(|e| named(path, e))?;
-    let need = bytes_to_open(&h, with_mask);
+    let need = bytes_to_open(&h, with_mask, h.stored_blocks);
     let available = memory::available_memory().map_err(StoreError::Io)?;
     memory::check_fits(need, available, "opening the store")
         .map_err(|e| StoreError::Memory(format!("{}: {e}", path.display())))?;
-    read_arrays(path, &h, with_mask, progress)
-        .map_err(|e| StoreError::of(progress, format!("{}: {e}", path.display())))
+    read_arrays(path, &h, with_mask, None, progress).map_err(|e| e.named(path, progress))
 }
 
-/// What opening a store holds in memory.
-fn bytes_to_open(h: &Header, with_mask: bool) -> u64 {
+/// [`open`] for a renderer of one share of the field's bricks: slab `index` of `count`
+/// ([`BrickShare::slab`], returned with the store), without the mask. Its field holds values
+/// only in the blocks that renderer reads ([`BrickShare::reads_block`]); every other block
+/// reads as its table's constant, which no ray of the share reads. The labels come whole.
+pub fn open_share(
+    path: &Path,
+    index: usize,
+    count: usize,
+    progress: &dyn Progress,
+) -> Result<(Stored, BrickShare), StoreError> {
+    let h = header(path).map_err(|e| named(path, e))?;
+    let share = BrickShare::slab(brick_dims_of(h.dims), index, count)
+        .map_err(|e| StoreError::Io(format!("{}: {e}", path.display())))?;
+    let stored = read_arrays(path, &h, false, Some(&share), progress)
+        .map_err(|e| e.named(path, progress))?;
+    Ok((stored, share))
+}
+
+/// What opening a store holds in memory, with `stored` blocks of values.
+fn bytes_to_open(h: &Header, with_mask: bool, stored: usize) -> u64 {
     let blocks: u64 = block_dims(h.dims).iter().map(|&b| b as u64).product();
     let mask_voxels: u64 = h.mask_dims().iter().map(|&d| d as u64).product();
-    4 * (h.stored_blocks as u64) * BLOCK_VOXELS as u64
+    4 * (stored as u64) * BLOCK_VOXELS as u64
         + 8 * blocks
         + if with_mask { mask_voxels } else { 0 }
         + if h.labels.is_some() {
@@ -136,24 +154,50 @@ fn bytes_to_open(h: &Header, with_mask: bool) -> u64 {
         }
 }
 
+/// Why the arrays could not be read: more memory than there is, or anything else.
+enum ReadError {
+    Memory(String),
+    Other(String),
+}
+
+impl ReadError {
+    /// The store error of reading `path`.
+    fn named(self, path: &Path, progress: &dyn Progress) -> StoreError {
+        match self {
+            ReadError::Memory(e) => StoreError::Memory(format!("{}: {e}", path.display())),
+            ReadError::Other(e) => StoreError::of(progress, format!("{}: {e}", path.display())),
+        }
+    }
+}
+
+impl From<String> for ReadError {
+    fn from(e: String) -> ReadError {
+        ReadError::Other(e)
+    }
+}
+
+impl From<&str> for ReadError {
+    fn from(e: &str) -> ReadError {
+        ReadError::Other(e.to_string())
+    }
+}
+
+/// The store's arrays, the field's values only in the blocks `share`'s renderer reads with
+/// a share.
 fn read_arrays(
     path: &Path,
     h: &Header,
     with_mask: bool,
+    share: Option<&BrickShare>,
     progress: &dyn Progress,
-) -> Result<Stored, String> {
+) -> Result<Stored, ReadError> {
     let bd = block_dims(h.dims);
-    let blocks: usize = bd.iter().product();
-    let mask_voxels: usize = h.mask_dims().iter().product();
-    let need = 4 * (h.stored_blocks as u64) * BLOCK_VOXELS as u64
-        + 8 * blocks as u64
-        + if with_mask { mask_voxels as u64 } else { 0 }
-        + if h.labels.is_some() {
-            2 * mask_voxels as u64
-        } else {
-            0
-        };
-    memory::check_fits(need, memory::available_memory()?, "opening the store")?;
+    let fits = |stored: usize| -> Result<(), ReadError> {
+        let need = bytes_to_open(h, with_mask, stored);
+        memory::check_fits(need, memory::available_memory()?, "opening the store")
+            .map_err(ReadError::Memory)
+    };
+    fits(if share.is_some() { 0 } else { h.stored_blocks })?;
     let store = FilesystemStore::new(path)
         .map(Arc::new)
         .map_err(|e| format!("cannot open it: {e}"))?;
@@ -171,9 +215,17 @@ fn read_arrays(
             0
         };
     progress.stage("reading the store", chunks);
-    let slot: Vec<u32> = read_grid(&store, "/field/slot", bd, NO_SLOT, progress)?;
+    let mut slot: Vec<u32> = read_grid(&store, "/field/slot", bd, NO_SLOT, progress)?;
     let constant: Vec<f32> = read_grid(&store, "/field/constant", bd, 0.0, progress)?;
-    let entries = read_entries(&store, h.stored_blocks, progress)?;
+    let entries = match share {
+        None => read_entries(&store, h.stored_blocks, None, progress)?,
+        Some(share) => {
+            let kept =
+                keep_read_blocks(&mut slot, bd, h.stored_blocks, share, brick_dims_of(h.dims))?;
+            fits(kept.iter().filter(|&&k| k).count())?;
+            read_entries(&store, h.stored_blocks, Some(&kept), progress)?
+        }
+    };
     if constant.par_iter().any(|v| !v.is_finite()) || !entries_finite(h.dims, &slot, &entries) {
         return Err("field values that are not finite".into());
     }
@@ -209,7 +261,7 @@ fn read_arrays(
             for &i in &index {
                 match counts.get_mut(i as usize) {
                     Some(c) => *c += 1,
-                    None => return Err(format!("a palette index {i} of {n} labels")),
+                    None => return Err(format!("a palette index {i} of {n} labels").into()),
                 }
             }
             let map = LabelMap {
@@ -227,6 +279,42 @@ fn read_arrays(
         labels,
         source: h.source.clone(),
     })
+}
+
+/// Keep in the block table `slot` (of `bd` blocks, naming `n` stored blocks) only the stored
+/// blocks `share`'s renderer reads (on a grid of `bricks` bricks), numbered again in their
+/// order; which of the `n` are kept.
+fn keep_read_blocks(
+    slot: &mut [u32],
+    bd: [usize; 3],
+    n: usize,
+    share: &BrickShare,
+    bricks: [usize; 3],
+) -> Result<Vec<bool>, String> {
+    let mut kept = vec![false; n];
+    for (i, s) in slot.iter_mut().enumerate() {
+        if *s == NO_SLOT {
+            continue;
+        }
+        let b = [i % bd[0], (i / bd[0]) % bd[1], i / (bd[0] * bd[1])];
+        let k = kept
+            .get_mut(*s as usize)
+            .ok_or_else(|| format!("its block table names block {s} of {n}"))?;
+        if share.reads_block(bricks, b) {
+            *k = true;
+        } else {
+            *s = NO_SLOT;
+        }
+    }
+    let mut renumbered = vec![NO_SLOT; n];
+    let kept_slots = renumbered.iter_mut().zip(&kept).filter(|(_, &k)| k);
+    for (next, (r, _)) in kept_slots.enumerate() {
+        *r = next as u32;
+    }
+    for s in slot.iter_mut().filter(|s| **s != NO_SLOT) {
+        *s = renumbered[*s as usize];
+    }
+    Ok(kept)
 }
 
 /// Are the stored blocks' values on the grid finite? (Entries of a partial block beyond the
@@ -307,10 +395,11 @@ fn read_grid<T: Element + Copy + Send + Sync + zarrs::array::ElementOwned>(
     Ok(out)
 }
 
-/// `field/entries`: `n` stored blocks.
+/// `field/entries`: `n` stored blocks, or of them only the `kept` ones, in their order.
 fn read_entries(
     store: &Arc<FilesystemStore>,
     n: usize,
+    kept: Option<&[bool]>,
     progress: &dyn Progress,
 ) -> Result<Vec<f32>, String> {
     let name = "/field/entries";
@@ -322,24 +411,61 @@ fn read_entries(
             array.shape()
         ));
     }
-    let mut out = vec![0f32; n * BLOCK_VOXELS];
-    out.par_chunks_mut(ENTRY_CHUNK * BLOCK_VOXELS)
+    let chunk = |c: usize| -> Result<Vec<f32>, String> {
+        if progress.cancelled() {
+            return Err("cancelled".to_string());
+        }
+        let idx = [c as u64, 0, 0, 0];
+        let data: Vec<f32> = array
+            .retrieve_chunk_if_exists(&idx)
+            .map_err(|e| format!("{name} chunk {idx:?}: {e}"))?
+            .ok_or_else(|| format!("{name} chunk {idx:?} is missing"))?;
+        if data.len() != ENTRY_CHUNK * BLOCK_VOXELS {
+            return Err(format!("{name} chunk {idx:?} has the wrong size"));
+        }
+        progress.advance(1);
+        Ok(data)
+    };
+    let Some(kept) = kept else {
+        let mut out = vec![0f32; n * BLOCK_VOXELS];
+        out.par_chunks_mut(ENTRY_CHUNK * BLOCK_VOXELS)
+            .enumerate()
+            .try_for_each(|(c, part)| {
+                part.copy_from_slice(&chunk(c)?[..part.len()]);
+                Ok::<(), String>(())
+            })?;
+        return Ok(out);
+    };
+    // Only the chunks that hold a kept block are read; each copies only those, into its part
+    // of the values (allocated once: the kept blocks are all that is held).
+    let per_chunk: Vec<usize> = kept
+        .chunks(ENTRY_CHUNK)
+        .map(|k| k.iter().filter(|&&k| k).count())
+        .collect();
+    let mut out = vec![0f32; per_chunk.iter().sum::<usize>() * BLOCK_VOXELS];
+    let mut parts: Vec<&mut [f32]> = Vec::with_capacity(per_chunk.len());
+    let mut rest = &mut out[..];
+    for &count in &per_chunk {
+        let (part, tail) = rest.split_at_mut(count * BLOCK_VOXELS);
+        parts.push(part);
+        rest = tail;
+    }
+    parts
+        .into_par_iter()
+        .zip(kept.par_chunks(ENTRY_CHUNK))
         .enumerate()
-        .try_for_each(|(c, part)| {
-            if progress.cancelled() {
-                return Err("cancelled".to_string());
+        .try_for_each(|(c, (part, keep))| {
+            if part.is_empty() {
+                progress.advance(1);
+                return Ok(());
             }
-            let idx = [c as u64, 0, 0, 0];
-            let data: Vec<f32> = array
-                .retrieve_chunk_if_exists(&idx)
-                .map_err(|e| format!("{name} chunk {idx:?}: {e}"))?
-                .ok_or_else(|| format!("{name} chunk {idx:?} is missing"))?;
-            if data.len() != ENTRY_CHUNK * BLOCK_VOXELS {
-                return Err(format!("{name} chunk {idx:?} has the wrong size"));
+            let data = chunk(c)?;
+            let blocks = keep.iter().zip(data.chunks_exact(BLOCK_VOXELS));
+            let kept_blocks = blocks.filter(|(&k, _)| k).map(|(_, block)| block);
+            for (dst, block) in part.chunks_exact_mut(BLOCK_VOXELS).zip(kept_blocks) {
+                dst.copy_from_slice(block);
             }
-            part.copy_from_slice(&data[..part.len()]);
-            progress.advance(1);
-            Ok(())
+            Ok::<(), String>(())
         })?;
     Ok(out)
 }
