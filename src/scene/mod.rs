@@ -4,9 +4,12 @@
 //! and the camera that frames the mask. Files are the caller's business: a scene starts from a
 //! [`Volume`] or a [`Mask`]. Live edits of an editable scene: `edit`.
 
+mod device;
 mod edit;
 mod share;
 mod translucent;
+use device::gpu_renderer;
+pub use device::DeviceSummary;
 pub use edit::UpdateReport;
 use edit::{EditLabels, Editable};
 pub use translucent::{
@@ -17,16 +20,14 @@ pub use translucent::{
 use crate::cpu::composite::composite;
 use crate::cpu::CpuRenderer;
 use crate::field::edit::VoxelBox;
-use crate::field::gpu_layout::BrickLayout;
 use crate::field::share::BrickShare;
 use crate::field::store::Stored;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
-use crate::gpu::{validation_from_env, GpuContext, GpuOptions, GpuRenderer, WarmingDevice};
-use crate::progress::{Cancelled, NoProgress, Progress};
+use crate::gpu::{validation_from_env, GpuOptions, WarmingDevice};
+use crate::progress::{Cancelled, Progress};
 use crate::render::{Camera, CameraRequest, Frame, RenderSettings, Renderer, Shading};
 use crate::volume::{palette_for, ColourTable, LabelSet, Mask, MaskRule, Volume, VolumeError};
 use glam::DVec3;
-use std::sync::Arc;
 
 /// Which renderer draws the frames.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -172,20 +173,6 @@ impl From<Cancelled> for SceneError {
     fn from(_: Cancelled) -> Self {
         SceneError::Cancelled
     }
-}
-
-/// The GPU's share of a scene, for messages.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DeviceSummary {
-    pub name: String,
-    pub kind: String,
-    pub field_bytes: usize,
-    pub label_bytes: usize,
-    /// The translucent labels' bricks and label map, when the GPU draws them.
-    pub layer_bytes: usize,
-    /// The brick pool's bytes and slots, when the bricks exceed the device memory budget and
-    /// are streamed through it.
-    pub pool: Option<crate::gpu::PoolSize>,
 }
 
 /// A preprocessed field in a renderer, with the world bounds of the mask it came from.
@@ -425,48 +412,6 @@ fn palette_of(labels: Option<&FieldLabels>) -> Vec<(i64, [f64; 3])> {
             .zip(l.colours.iter().copied())
             .collect()
     })
-}
-
-/// The GPU renderer of `field` (with `labels`) for `opts`, and what it put on the device.
-fn gpu_renderer(
-    field: &Field,
-    labels: Option<&FieldLabels>,
-    opts: &SceneOptions,
-    warm: Option<WarmingDevice>,
-) -> Result<(GpuRenderer, DeviceSummary), SceneError> {
-    let gpu_opts = opts.gpu_options();
-    let device = |e: anyhow::Error| SceneError::Device(format!("{e:#}"));
-    let r = if let Some(share) = &opts.share {
-        // Only the bricks near the share's candidate cells go to the device.
-        let ctx = Arc::new(GpuContext::new(&gpu_opts).map_err(device)?);
-        let layout = match BrickLayout::new_in(field, Some(share), &NoProgress) {
-            Ok(l) => l,
-            Err(Cancelled) => unreachable!("NoProgress never cancels"),
-        };
-        GpuRenderer::with_layout_and_labels(ctx, field, &layout, labels).map_err(device)?
-    } else if let Some(warm) = warm.filter(|_| !opts.editable) {
-        let warm = warm.finish().map_err(device)?;
-        GpuRenderer::on_warm_device(warm, field, labels).map_err(device)?
-    } else if opts.editable {
-        // Live edits rebuild only the bricks they change: keep the layout.
-        let ctx = Arc::new(GpuContext::new(&gpu_opts).map_err(device)?);
-        let layout = BrickLayout::new(field);
-        let mut r =
-            GpuRenderer::with_layout_and_labels(ctx, field, &layout, labels).map_err(device)?;
-        r.keep_layout(layout);
-        r
-    } else {
-        GpuRenderer::with_labels(field, labels, &gpu_opts).map_err(device)?
-    };
-    let summary = DeviceSummary {
-        name: r.ctx.info.name.clone(),
-        kind: r.ctx.info.kind_name().to_string(),
-        field_bytes: r.field_bytes,
-        label_bytes: r.label_bytes,
-        layer_bytes: 0,
-        pool: r.pool(),
-    };
-    Ok((r, summary))
 }
 
 impl Renderer for Scene {
