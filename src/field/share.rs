@@ -1,7 +1,8 @@
 //! A share of a field's cells: the part of the surface one of several renderers draws, for
-//! depth-composited (sort-last) rendering (issue 13 item 5). Each renderer holds the whole
-//! field but takes only the cells of its share as candidates, so its device stores only the
-//! bricks near them; the nearest hit per pixel over all shares
+//! depth-composited (sort-last) rendering (issue 13 item 5). Each renderer holds the field
+//! (or, opened from a store with `store::open_share`, only the blocks it reads:
+//! [`BrickShare::reads_block`]) and takes only the cells of its share as candidates, so its
+//! device stores only the bricks near them; the nearest hit per pixel over all shares
 //! ([`crate::render::nearest_of`]) is then the hit of one renderer drawing every cell, since
 //! each candidate cell's roots depend on that cell's stencil alone.
 //!
