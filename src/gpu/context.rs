@@ -41,9 +41,8 @@ pub struct DeviceInfo {
     /// Bytes of device memory the bricks (the field's, then the translucent labels') may take:
     /// [`GpuOptions::gpu_memory_mib`], or [`DeviceInfo::default_budget`] of the heap.
     pub memory_budget: u64,
-    /// Bytes of it the field's bricks may take before they go through a pool: all of it, or
-    /// half with [`GpuOptions::layers_beside_field`].
-    pub field_budget: u64,
+    /// [`GpuOptions::layers_beside_field`]: the field's bricks take at most half the budget.
+    pub layers_beside_field: bool,
 }
 
 impl DeviceInfo {
@@ -51,6 +50,16 @@ impl DeviceInfo {
     /// rest to the frame buffers, the translucent labels and the other programs on the device.
     pub fn default_budget(&self) -> u64 {
         self.device_heap / 2
+    }
+
+    /// Bytes of the budget the field's bricks may take before they go through a pool: all of
+    /// it, or half beside translucent labels ([`GpuOptions::layers_beside_field`]).
+    pub fn field_budget(&self) -> u64 {
+        if self.layers_beside_field {
+            self.memory_budget / 2
+        } else {
+            self.memory_budget
+        }
     }
 
     pub fn kind_name(&self) -> &'static str {
@@ -206,7 +215,7 @@ fn device_infos(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, Dev
                     max_storage_buffer_range: p.limits.max_storage_buffer_range as u64,
                     device_heap,
                     memory_budget: device_heap / 2,
-                    field_budget: device_heap / 2,
+                    layers_beside_field: false,
                 },
             )
         })
@@ -330,11 +339,7 @@ impl GpuContext {
             Some(mib) => mib.saturating_mul(1 << 20),
             None => info.default_budget(),
         };
-        info.field_budget = if opts.layers_beside_field {
-            info.memory_budget / 2
-        } else {
-            info.memory_budget
-        };
+        info.layers_beside_field = opts.layers_beside_field;
         // SAFETY: physical comes from this instance.
         let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
         let needed = if presentation.is_some() {

@@ -186,7 +186,7 @@ impl GpuRenderer {
         labels: Option<&FieldLabels>,
     ) -> Result<GpuRenderer> {
         let field_buffers =
-            FieldBuffers::upload(&ctx, field, layout, labels, ctx.info.field_budget)?;
+            FieldBuffers::upload(&ctx, field, layout, labels, ctx.info.field_budget())?;
         let label_bytes = field_buffers.label_bytes;
         let dev = &ctx.device;
         let params_buffer = Buffer::new(
