@@ -1,4 +1,5 @@
-//! Fuzz the store reader through `tricast::field::store::open`: a small, sound store is written
+//! Fuzz the store reader through `tricast::field::store::open` and `open_share` (the blocks
+//! of one share of the bricks, for sort-last rendering): a small, sound store is written
 //! once; each input replaces its group header (`zarr.json`: the bytes up to the first NUL) and the
 //! first chunk of its block table (`field/slot/c/0/0/0`: the rest). Opens are checked against a
 //! 64 MiB budget (`TRICAST_MEMORY_LIMIT_MB`), as a lying header may declare a huge grid. A panic,
@@ -45,6 +46,18 @@ fuzz_target!(|data: &[u8]| {
             assert_eq!(s.field.values.dims(), s.field.dims);
             let m = s.mask.expect("asked for the mask");
             assert_eq!(m.inside.len(), m.dims.iter().product::<usize>());
+        }
+        Err(e) => {
+            let m = e.to_string();
+            assert!(!m.contains('\n'), "{m}");
+        }
+    }
+    match store::open_share(p, 1, 2, &NoProgress) {
+        Ok((s, share)) => {
+            assert_eq!(s.field.values.dims(), s.field.dims);
+            assert!(s.mask.is_none());
+            let bd = tricast::field::share::brick_dims(&s.field);
+            assert!((0..3).all(|a| share.lo[a] <= share.hi[a] && share.hi[a] <= bd[a]));
         }
         Err(e) => {
             let m = e.to_string();

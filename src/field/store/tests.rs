@@ -286,6 +286,14 @@ fn a_broken_store_is_a_one_line_error() {
         };
         let e = e.to_string();
         assert!(e.contains(what) && !e.contains('\n'), "{what}: {e}");
+        // A share's blocks only: the same one-line error.
+        if !with_mask {
+            let Err(e) = open_share(p, 0, 2, &NoProgress) else {
+                panic!("a share of {} opened", p.display());
+            };
+            let e = e.to_string();
+            assert!(e.contains(what) && !e.contains('\n'), "share, {what}: {e}");
+        }
     };
 
     let p = fresh("chunk.tricast");
