@@ -233,18 +233,18 @@ class Scene:
 
     def _frame(
         self,
-        size: tuple[int, int],
-        eye: Sequence[float] | None,
-        target: Sequence[float] | None,
-        up: Sequence[float] | None,
-        fov: float,
-        mode: str,
-        normals: str,
-        filter: str,
-        light: Sequence[float] | None,
-        color: Sequence[float] | None,
-        background: Sequence[float] | None,
-        gbuffer: bool,
+        size: tuple[int, int] = (640, 480),
+        eye: Sequence[float] | None = None,
+        target: Sequence[float] | None = None,
+        up: Sequence[float] | None = None,
+        fov: float = 30.0,
+        mode: str = "full",
+        normals: str = "gradient",
+        filter: str = "tricubic",
+        light: Sequence[float] | None = None,
+        color: Sequence[float] | None = None,
+        background: Sequence[float] | None = None,
+        gbuffer: bool = False,
         clip: Sequence[Sequence[float]] | None = None,
         rows: tuple[int, int] | None = None,
     ) -> dict[str, npt.NDArray[Any]]:
@@ -337,42 +337,14 @@ class Scene:
         return rgba
 
     def _depth_layer(
-        self,
-        size: tuple[int, int] = (640, 480),
-        eye: Sequence[float] | None = None,
-        target: Sequence[float] | None = None,
-        up: Sequence[float] | None = None,
-        fov: float = 30.0,
-        mode: str = "full",
-        normals: str = "gradient",
-        filter: str = "tricubic",
-        light: Sequence[float] | None = None,
-        color: Sequence[float] | None = None,
-        background: Sequence[float] | None = None,
-        colors: Mapping[int, Sequence[float]] | None = None,
-        clip: Sequence[Sequence[float]] | None = None,
-        rows: tuple[int, int] | None = None,
+        self, colors: Mapping[int, Sequence[float]] | None = None, **view: Any
     ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]:
-        """:meth:`render`'s frame and each pixel's depth (the hit's distance from the eye,
-        infinite for a miss): what a sort-last task of :func:`tricast.dask.render` returns."""
+        """:meth:`render`'s frame (``view``: its arguments) and each pixel's depth (the hit's
+        distance from the eye, infinite for a miss): what a sort-last task of
+        :func:`tricast.dask.render` returns."""
         if colors is not None:
             self.set_colors(colors)
-        out = self._frame(
-            size,
-            eye,
-            target,
-            up,
-            fov,
-            mode,
-            normals,
-            filter,
-            light,
-            color,
-            background,
-            True,
-            clip,
-            rows,
-        )
+        out = self._frame(gbuffer=True, **view)
         return out["rgba"], out["depth"]
 
     def gbuffer(
