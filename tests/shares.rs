@@ -68,6 +68,14 @@ fn scenes(path: &str, labels: bool, backend: Backend) -> (Scene, Vec<Scene>, [us
                 kept < all * 3 / 4,
                 "share {k} of {path}: {kept} of {all} blocks"
             );
+            // Its labels are those of the box its renderer reads, not the whole map's.
+            if let (Some(l), Some(all)) = (&stored.labels, labels) {
+                let (kept, all) = (l.map.index.len(), all.map.index.len());
+                assert!(
+                    kept < all * 3 / 4,
+                    "share {k} of {path}: the labels of {kept} of {all} voxels"
+                );
+            }
             let mut o = opts.clone();
             o.share = Some(share);
             Scene::from_stored(stored, &o, &NoProgress).expect("share scene")

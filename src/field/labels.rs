@@ -10,15 +10,29 @@ use glam::DVec3;
 /// The label map of a field's mask and a colour per palette index, on the field's grid.
 #[derive(Debug, Clone)]
 pub struct FieldLabels {
-    /// On the mask's (unpadded) grid: field voxel `v` is map voxel `v − PAD`.
+    /// On the mask's (unpadded) grid, or a box of it starting at `origin`: field voxel `v` is
+    /// map voxel `v − PAD − origin`.
     pub map: LabelMap,
     /// RGB in [0, 1] per palette index; `colours[0]` is for a hit with no selected voxel around.
     pub colours: Vec<[f64; 3]>,
+    /// The mask voxel of the map's first voxel: zero when the map is the whole mask's; a box's
+    /// corner for the labels a share's renderer reads (`store::open_share`), which reads as
+    /// unselected beyond the box.
+    pub origin: [usize; 3],
 }
 
 impl FieldLabels {
     /// `colours` needs one entry per palette index of `map` (see `volume::palette_for`).
     pub fn new(map: LabelMap, colours: Vec<[f64; 3]>) -> Result<FieldLabels, String> {
+        FieldLabels::of_box(map, colours, [0; 3])
+    }
+
+    /// [`FieldLabels::new`] for the map of the box of the mask from voxel `origin` on.
+    pub fn of_box(
+        map: LabelMap,
+        colours: Vec<[f64; 3]>,
+        origin: [usize; 3],
+    ) -> Result<FieldLabels, String> {
         if colours.len() != map.values.len() {
             return Err(format!(
                 "{} colours for {} palette indices",
@@ -26,14 +40,19 @@ impl FieldLabels {
                 map.values.len()
             ));
         }
-        Ok(FieldLabels { map, colours })
+        Ok(FieldLabels {
+            map,
+            colours,
+            origin,
+        })
     }
 
-    /// Palette index of field voxel `v` (0 outside the selection or beyond the grid).
+    /// Palette index of field voxel `v` (0 outside the selection or beyond the map).
     #[inline]
     pub fn at(&self, v: [i64; 3]) -> u16 {
         let d = self.map.dims;
-        let m = [v[0] - PAD as i64, v[1] - PAD as i64, v[2] - PAD as i64];
+        let o = self.origin.map(|c| (c + PAD) as i64);
+        let m = [v[0] - o[0], v[1] - o[1], v[2] - o[2]];
         if (0..3).all(|a| m[a] >= 0 && (m[a] as usize) < d[a]) {
             self.map.get(m[0] as usize, m[1] as usize, m[2] as usize)
         } else {

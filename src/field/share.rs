@@ -1,7 +1,8 @@
 //! A share of a field's cells: the part of the surface one of several renderers draws, for
 //! depth-composited (sort-last) rendering (issue 13 item 5). Each renderer holds the field
 //! (or, opened from a store with `store::open_share`, only the blocks it reads:
-//! [`BrickShare::reads_block`]) and takes only the cells of its share as candidates, so its
+//! [`BrickShare::reads_block`], and the labels of a box around its bricks:
+//! [`BrickShare::label_box`]) and takes only the cells of its share as candidates, so its
 //! device stores only the bricks near them; the nearest hit per pixel over all shares
 //! ([`crate::render::nearest_of`]) is then the hit of one renderer drawing every cell, since
 //! each candidate cell's roots depend on that cell's stencil alone.
@@ -76,6 +77,19 @@ impl BrickShare {
             .all(|a| self.lo[a] < self.hi[a] && self.lo[a] <= b[a] + 1 && b[a] < self.hi[a] + 1);
         let near_border = (0..3).any(|a| b[a] <= 1 || b[a] + 2 >= brick_dims[a]);
         near_own || near_border
+    }
+
+    /// The box of field voxels (`lo .. hi`) whose labels a renderer of this share reads, in a
+    /// field of `dims` voxels: its bricks' cells and a brick more on each side (a hit's label
+    /// is that of a voxel within a voxel of its cell, `field::labels::label_rule`). Empty
+    /// when the share is.
+    pub fn label_box(&self, dims: [usize; 3]) -> ([usize; 3], [usize; 3]) {
+        if (0..3).any(|a| self.lo[a] >= self.hi[a]) {
+            return ([0; 3], [0; 3]);
+        }
+        let lo = std::array::from_fn(|a| (self.lo[a] * BRICK).saturating_sub(BRICK).min(dims[a]));
+        let hi = std::array::from_fn(|a| ((self.hi[a] + 1) * BRICK + 1).min(dims[a]));
+        (lo, hi)
     }
 
     /// Does the share hold the brick of cell `c`?

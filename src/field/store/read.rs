@@ -115,7 +115,7 @@ pub fn info(path: &Path) -> Result<StoreInfo, StoreError> {
 /// Open the store at `path`; its mask too when `with_mask` (live edits, another field kind).
 pub fn open(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<Stored, StoreError> {
     let h = header(path).map_err(|e| named(path, e))?;
-    let need = bytes_to_open(&h, with_mask, h.stored_blocks);
+    let need = bytes_to_open(&h, with_mask, h.stored_blocks, labels_box(&h, None));
     let available = memory::available_memory().map_err(StoreError::Io)?;
     memory::check_fits(need, available, "opening the store")
         .map_err(|e| StoreError::Memory(format!("{}: {e}", path.display())))?;
@@ -125,7 +125,8 @@ pub fn open(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<Sto
 /// [`open`] for a renderer of one share of the field's bricks: slab `index` of `count`
 /// ([`BrickShare::slab`], returned with the store), without the mask. Its field holds values
 /// only in the blocks that renderer reads ([`BrickShare::reads_block`]); every other block
-/// reads as its table's constant, which no ray of the share reads. The labels come whole.
+/// reads as its table's constant, which no ray of the share reads. Its labels are those of the
+/// box its renderer reads ([`BrickShare::label_box`]; `FieldLabels::origin`).
 pub fn open_share(
     path: &Path,
     index: usize,
@@ -140,18 +141,40 @@ pub fn open_share(
     Ok((stored, share))
 }
 
-/// What opening a store holds in memory, with `stored` blocks of values.
-fn bytes_to_open(h: &Header, with_mask: bool, stored: usize) -> u64 {
+/// What opening a store holds in memory, with `stored` blocks of values and the labels of
+/// `labels` (a box of the mask's grid).
+fn bytes_to_open(h: &Header, with_mask: bool, stored: usize, labels: GridBox) -> u64 {
     let blocks: u64 = block_dims(h.dims).iter().map(|&b| b as u64).product();
     let mask_voxels: u64 = h.mask_dims().iter().map(|&d| d as u64).product();
     4 * (stored as u64) * BLOCK_VOXELS as u64
         + 8 * blocks
         + if with_mask { mask_voxels } else { 0 }
         + if h.labels.is_some() {
-            2 * mask_voxels
+            2 * labels.voxels()
         } else {
             0
         }
+}
+
+/// The box of the mask's grid whose labels opening the store reads: the whole grid, or the
+/// box a renderer of `share` reads ([`BrickShare::label_box`]).
+fn labels_box(h: &Header, share: Option<&BrickShare>) -> GridBox {
+    let mask = h.mask_dims();
+    match share {
+        None => GridBox {
+            lo: [0; 3],
+            hi: mask,
+        },
+        Some(share) => {
+            let (lo, hi) = share.label_box(h.dims);
+            let to_mask =
+                |v: [usize; 3]| std::array::from_fn(|a| v[a].saturating_sub(h.pad).min(mask[a]));
+            GridBox {
+                lo: to_mask(lo),
+                hi: to_mask(hi),
+            }
+        }
+    }
 }
 
 /// Why the arrays could not be read: more memory than there is, or anything else.
@@ -192,8 +215,9 @@ fn read_arrays(
     progress: &dyn Progress,
 ) -> Result<Stored, ReadError> {
     let bd = block_dims(h.dims);
+    let label_box = labels_box(h, share);
     let fits = |stored: usize| -> Result<(), ReadError> {
-        let need = bytes_to_open(h, with_mask, stored);
+        let need = bytes_to_open(h, with_mask, stored, label_box);
         memory::check_fits(need, memory::available_memory()?, "opening the store")
             .map_err(ReadError::Memory)
     };
@@ -210,7 +234,7 @@ fn read_arrays(
             0
         }
         + if h.labels.is_some() {
-            grid_chunks(h.mask_dims())
+            label_box.chunks(chunk_shape(h.mask_dims()))
         } else {
             0
         };
@@ -255,7 +279,8 @@ fn read_arrays(
     let labels = match &h.labels {
         None => None,
         Some(l) => {
-            let index: Vec<u16> = read_grid(&store, "/labels", mask_dims, 0, progress)?;
+            let index: Vec<u16> =
+                read_grid_box(&store, "/labels", mask_dims, label_box, 0, progress)?;
             let n = l.values.len();
             let mut counts = vec![0usize; n];
             for &i in &index {
@@ -265,12 +290,12 @@ fn read_arrays(
                 }
             }
             let map = LabelMap {
-                dims: mask_dims,
+                dims: label_box.size(),
                 index,
                 values: l.values.clone(),
                 counts,
             };
-            Some(FieldLabels::new(map, l.colours.clone())?)
+            Some(FieldLabels::of_box(map, l.colours.clone(), label_box.lo)?)
         }
     };
     Ok(Stored {
@@ -351,6 +376,67 @@ fn read_grid<T: Element + Copy + Send + Sync + zarrs::array::ElementOwned>(
     fill: T,
     progress: &dyn Progress,
 ) -> Result<Vec<T>, String> {
+    read_grid_box(
+        store,
+        name,
+        dims,
+        GridBox {
+            lo: [0; 3],
+            hi: dims,
+        },
+        fill,
+        progress,
+    )
+}
+
+/// A box `lo .. hi` of voxels (x y z) of a grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct GridBox {
+    lo: [usize; 3],
+    hi: [usize; 3],
+}
+
+impl GridBox {
+    fn size(&self) -> [usize; 3] {
+        std::array::from_fn(|a| self.hi[a].saturating_sub(self.lo[a]))
+    }
+
+    fn voxels(&self) -> u64 {
+        self.size().iter().map(|&n| n as u64).product()
+    }
+
+    /// The chunks (z y x) of a grid's chunks of shape `c` (z y x) that the box meets, along
+    /// each axis (x y z).
+    fn chunk_ranges(&self, c: [usize; 3]) -> [std::ops::Range<usize>; 3] {
+        std::array::from_fn(|a| {
+            if self.voxels() == 0 {
+                0..0
+            } else {
+                self.lo[a] / c[2 - a]..self.hi[a].div_ceil(c[2 - a])
+            }
+        })
+    }
+
+    /// How many chunks of shape `c` it meets.
+    fn chunks(&self, c: [usize; 3]) -> u64 {
+        self.chunk_ranges(c)
+            .iter()
+            .map(|r| r.len() as u64)
+            .product()
+    }
+}
+
+/// The box `b` of the array `name` (z y x) of a grid of `dims` (x y z), x fastest, reading only
+/// the chunks it meets (one z-row of chunks per task); a missing chunk or a shape other than
+/// `dims` is an error.
+fn read_grid_box<T: Element + Copy + Send + Sync + zarrs::array::ElementOwned>(
+    store: &Arc<FilesystemStore>,
+    name: &str,
+    dims: [usize; 3],
+    b: GridBox,
+    fill: T,
+    progress: &dyn Progress,
+) -> Result<Vec<T>, String> {
     let array = Array::open(store.clone(), name).map_err(|e| format!("{name}: {e}"))?;
     let want = [dims[2], dims[1], dims[0]].map(|d| d as u64);
     if array.shape() != want {
@@ -360,13 +446,23 @@ fn read_grid<T: Element + Copy + Send + Sync + zarrs::array::ElementOwned>(
         ));
     }
     let c = chunk_shape(dims);
-    let [nx, ny, nz] = dims;
-    let mut out = vec![fill; nx * ny * nz];
-    // One z-slab of chunks per task.
-    let slabs: Vec<(usize, &mut [T])> = out.chunks_mut(c[0] * nx * ny).enumerate().collect();
-    slabs.into_par_iter().try_for_each(|(cz, slab)| {
-        for cy in 0..ny.div_ceil(c[1]) {
-            for cx in 0..nx.div_ceil(c[2]) {
+    let [bx, by, bz] = b.size();
+    let mut out = vec![fill; bx * by * bz];
+    let [xs, ys, zs] = b.chunk_ranges(c);
+    // The output's z-slabs, one per z-row of chunks: (chunk z, first z, the slab).
+    let mut slabs: Vec<(usize, usize, &mut [T])> = Vec::new();
+    let mut rest = &mut out[..];
+    for cz in zs {
+        let z0 = (cz * c[0]).max(b.lo[2]);
+        let z1 = ((cz + 1) * c[0]).min(b.hi[2]);
+        let (slab, r) = std::mem::take(&mut rest).split_at_mut((z1 - z0) * bx * by);
+        rest = r;
+        slabs.push((cz, z0, slab));
+    }
+    slabs.into_par_iter().try_for_each(|(cz, z0, slab)| {
+        let nz = slab.len() / (bx * by).max(1);
+        for cy in ys.clone() {
+            for cx in xs.clone() {
                 if progress.cancelled() {
                     return Err("cancelled".to_string());
                 }
@@ -378,13 +474,17 @@ fn read_grid<T: Element + Copy + Send + Sync + zarrs::array::ElementOwned>(
                 if data.len() != c[0] * c[1] * c[2] {
                     return Err(format!("{name} chunk {idx:?} has the wrong size"));
                 }
-                let (x0, y0) = (cx * c[2], cy * c[1]);
-                let (sx, sy) = (c[2].min(nx - x0), c[1].min(ny - y0));
-                for z in 0..slab.len() / (nx * ny) {
-                    for y in 0..sy {
-                        let src = &data[(z * c[1] + y) * c[2]..][..sx];
-                        let at = x0 + nx * (y0 + y + ny * z);
-                        slab[at..at + sx].copy_from_slice(src);
+                // The part of the chunk within the box (grid voxels).
+                let x0 = (cx * c[2]).max(b.lo[0]);
+                let x1 = ((cx + 1) * c[2]).min(b.hi[0]);
+                let y0 = (cy * c[1]).max(b.lo[1]);
+                let y1 = ((cy + 1) * c[1]).min(b.hi[1]);
+                for z in z0..z0 + nz {
+                    for y in y0..y1 {
+                        let from =
+                            ((z - cz * c[0]) * c[1] + (y - cy * c[1])) * c[2] + x0 - cx * c[2];
+                        let at = x0 - b.lo[0] + bx * (y - b.lo[1] + by * (z - z0));
+                        slab[at..at + (x1 - x0)].copy_from_slice(&data[from..from + (x1 - x0)]);
                     }
                 }
                 progress.advance(1);

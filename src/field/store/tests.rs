@@ -331,3 +331,84 @@ fn a_broken_store_is_a_one_line_error() {
     expect(&dir, false, "not a tricast store");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_share_reads_the_labels_of_its_box_only() {
+    // A rod of two alternating labels along x, longer than two chunks of the grid: each
+    // share's labels are the whole map's within its box, read across chunk borders, and
+    // unselected beyond it.
+    let dims = [150, 9, 8];
+    let mut index = Vec::new();
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                let inside = (2..7).contains(&j) && (2..6).contains(&k) && (3..147).contains(&i);
+                index.push(if inside { 1 + ((i / 10) % 2) as u16 } else { 0 });
+            }
+        }
+    }
+    let mut counts = vec![0; 3];
+    for &i in &index {
+        counts[i as usize] += 1;
+    }
+    let map = LabelMap {
+        dims,
+        index,
+        values: vec![0, 4, 9],
+        counts,
+    };
+    let mask = map.mask(DMat4::IDENTITY);
+    let labels = FieldLabels::new(map, vec![[0.5; 3], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).unwrap();
+    let field = Field::from_mask(&mask, FieldKind::default());
+    let path = scratch("share-labels").join("rod.tricast");
+    write(
+        &path,
+        &field,
+        &mask,
+        Some(&labels),
+        "a rod",
+        Overwrite::Never,
+        &NoProgress,
+    )
+    .unwrap();
+    let whole = open(&path, false, &NoProgress).unwrap().labels.unwrap();
+    let mut boxes = Vec::new();
+    for k in 0..3 {
+        let (stored, share) = open_share(&path, k, 3, &NoProgress).unwrap();
+        let l = stored.labels.unwrap();
+        let (lo, hi) = share.label_box(field.dims);
+        assert!(l.map.index.len() * 2 < whole.map.index.len(), "share {k}");
+        assert_eq!(l.map.values, whole.map.values);
+        for z in 0..field.dims[2] {
+            for y in 0..field.dims[1] {
+                for x in 0..field.dims[0] {
+                    let v = [x, y, z];
+                    let inside = (0..3).all(|a| lo[a] <= v[a] && v[a] < hi[a]);
+                    let v = v.map(|c| c as i64);
+                    let want = if inside { whole.at(v) } else { 0 };
+                    assert_eq!(l.at(v), want, "share {k}, voxel {v:?}");
+                }
+            }
+        }
+        boxes.push((lo, hi));
+    }
+    // The boxes reach past their shares' bricks and together cover the rod.
+    assert_eq!(boxes[0].0[0], 0);
+    assert_eq!(boxes[2].1[0], field.dims[0]);
+    assert!(boxes[0].1[0] > boxes[1].0[0] && boxes[1].1[0] > boxes[2].0[0]);
+    // A share's labels are not a store's to write.
+    let (stored, _) = open_share(&path, 1, 3, &NoProgress).unwrap();
+    let other = path.with_file_name("again.tricast");
+    let e = write(
+        &other,
+        &field,
+        &mask,
+        stored.labels.as_ref(),
+        "a rod",
+        Overwrite::Never,
+        &NoProgress,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("a share's"), "{e}");
+    assert!(!other.exists());
+}

@@ -238,6 +238,13 @@ impl StoreWriter {
         progress: &dyn Progress,
     ) -> Result<(), StoreError> {
         let map = &labels.map;
+        if labels.origin != [0; 3] || self.mask.as_ref().is_some_and(|m| m.dims != map.dims) {
+            return Err(StoreError::of(
+                progress,
+                "the labels of a box of the mask (a share's) cannot be written as a store's"
+                    .to_string(),
+            ));
+        }
         progress.stage("writing the labels", grid_chunks(map.dims));
         write_grid(
             &self.store,
