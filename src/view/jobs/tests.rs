@@ -1,4 +1,8 @@
+use super::work::preview_kind;
 use super::*;
+use crate::render::Shading;
+use crate::volume;
+use std::path::Path;
 use std::time::Duration;
 
 fn wait_for(jobs: &Jobs, n: usize, seconds: u64) -> Vec<Event> {
