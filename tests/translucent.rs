@@ -441,3 +441,81 @@ fn translucent_labels_beyond_the_memory_budget_draw_the_same_frames() {
         }
     }
 }
+
+/// A renderer whose opaque field took the whole memory budget (through its pool) makes room
+/// for labels that turn translucent later, as the viewer's do: refused before, the same frame
+/// as with every brick resident after.
+#[test]
+#[cfg_attr(
+    skip_gpu,
+    ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
+)]
+fn a_pooled_field_makes_room_for_labels_that_turn_translucent() {
+    use tricast::cpu::composite::Translucency;
+    use tricast::field::gpu_layout::BrickLayout;
+    use tricast::field::label_layers::{label_layers, LabelLayer};
+    use tricast::gpu::{GpuContext, GpuOptions, GpuRenderer};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/dk_atlas_labels_1mm.nii.gz");
+    let vol = tricast::volume::load(&path).expect("atlas");
+    let selection = Selection {
+        labels: Some(LabelSet::All),
+        opacity: "0.5,17=1,53=1,27=1,68=1,26=1,67=1,83=1"
+            .parse()
+            .expect("opacity"),
+        ..Selection::default()
+    };
+    let mut opts = SceneOptions::new(FieldKind::default(), Backend::Gpu);
+    opts.validation = true;
+    let mut whole = Scene::from_volume(&vol, &selection, &opts, &NoProgress).expect("a scene");
+    let selected = selection.apply(&vol).expect("selection");
+    let t = selected.translucent.expect("translucent labels");
+    let translucency = Translucency::new(
+        label_layers(
+            t.map,
+            t.affine,
+            &t.labels,
+            FieldKind::default(),
+            &NoProgress,
+        )
+        .expect("layers"),
+    );
+    let layers: Vec<&LabelLayer> = translucency.layers.iter().map(|l| &l.layer).collect();
+    let field = Field::from_mask(&selected.mask, FieldKind::default());
+    let layout = BrickLayout::new(&field);
+    let ctx = GpuContext::new(&GpuOptions {
+        gpu_memory_mib: Some(4),
+        validation: true,
+        ..GpuOptions::default()
+    })
+    .expect("a device");
+    let labels = selected.labels.as_ref();
+    let mut r =
+        GpuRenderer::with_layout_and_labels(std::sync::Arc::new(ctx), &field, &layout, labels)
+            .expect("a renderer");
+    assert!(r.pool().is_some() && !r.leaves_room_for_layers());
+    let e = r
+        .draw_translucent(&layers, &translucency.map, translucency.to_map())
+        .expect_err("no room beside the field");
+    assert!(e.to_string().contains("do not fit"), "{e}");
+    r.make_room_for_layers(&field, &layout, labels)
+        .expect("room made");
+    assert!(r.leaves_room_for_layers());
+    let pool = r.pool().expect("the field pooled within half the budget");
+    assert!(pool.bytes <= 2 << 20, "{pool:?}");
+    r.draw_translucent(&layers, &translucency.map, translucency.to_map())
+        .expect("the layers beside the field");
+    let [nx, ny, nz] = vol.dims.map(|n| (n - 1) as f64);
+    let (p, q) = (
+        vol.affine.transform_point3(DVec3::ZERO),
+        vol.affine.transform_point3(DVec3::new(nx, ny, nz)),
+    );
+    let s = RenderSettings::new(96, 80, Camera::framing(p.min(q), p.max(q), 1.0));
+    let a = render(&mut whole, &s);
+    let b = r.render(&s).expect("a frame");
+    assert!(b.stats.pool_tiles > 1, "{:?}", b.stats);
+    let differ = (0..a.rgba.len())
+        .filter(|&i| a.rgba[i] != b.rgba[i])
+        .count();
+    assert_eq!(differ, 0, "{differ} pixels differ");
+}

@@ -44,7 +44,7 @@ impl Running {
                     // A field of the mask itself: every shown label is opaque.
                     self.layers = None;
                     let labels = self.scene.labels.clone();
-                    self.install_field(kind, *prepared, labels.as_deref(), last)?;
+                    self.install_field(kind, *prepared, labels.as_deref(), last, false)?;
                     if let Some(r) = self.renderer.as_mut() {
                         r.clear_translucent()?;
                     }
@@ -60,9 +60,12 @@ impl Running {
                 } => {
                     // Framed on every visible label's surface, not on the opaque ones'.
                     let framed = self.home.is_none();
+                    // Labels the GPU draws translucent get half the memory budget.
+                    let beside =
+                        translucency.is_some() && self.controls.translucent_on.gpu(&self.ctx);
                     match opaque {
                         Some((prepared, labels)) => {
-                            self.install_field(kind, *prepared, Some(&labels), last)?;
+                            self.install_field(kind, *prepared, Some(&labels), last, beside)?;
                             // Colours picked while the fields were made.
                             if let (Some(r), Some(l)) =
                                 (self.renderer.as_mut(), self.scene.labels.as_ref())
@@ -149,23 +152,31 @@ impl Running {
         )
     }
 
-    /// Show the field of a job on the renderer (`labels`: the labels it colours by).
+    /// Show the field of a job on the renderer (`labels`: the labels it colours by), its bricks
+    /// within half the memory budget when `beside_layers` (translucent labels drawn beside it).
     fn install_field(
         &mut self,
         kind: crate::field::FieldKind,
         prepared: jobs::Prepared,
         labels: Option<&FieldLabels>,
         last: bool,
+        beside_layers: bool,
     ) -> Result<()> {
+        let (field, layout) = (&prepared.field, &prepared.layout);
         match self.renderer.as_mut() {
-            Some(r) => r.replace_field(&prepared.field, &prepared.layout, labels)?,
+            Some(r) => {
+                r.set_layers_beside_field(beside_layers);
+                r.replace_field(field, layout, labels)?
+            }
             None => {
-                self.renderer = Some(GpuRenderer::with_layout_and_labels(
-                    self.ctx.clone(),
-                    &prepared.field,
-                    &prepared.layout,
-                    labels,
-                )?)
+                let mut r =
+                    GpuRenderer::with_layout_and_labels(self.ctx.clone(), field, layout, labels)?;
+                if beside_layers {
+                    r.make_room_for_layers(field, layout, labels)?;
+                } else {
+                    r.set_layers_beside_field(false);
+                }
+                self.renderer = Some(r);
             }
         }
         // The replaced field's frame buffers are gone: nothing in flight remains.

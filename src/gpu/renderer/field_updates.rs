@@ -22,13 +22,7 @@ impl GpuRenderer {
         if self.in_flight {
             self.finish()?;
         }
-        let new = FieldBuffers::upload(
-            &self.ctx,
-            field,
-            layout,
-            labels,
-            self.ctx.info.field_budget(),
-        )?;
+        let new = FieldBuffers::upload(&self.ctx, field, layout, labels, self.field_budget())?;
         // SAFETY: no frame is in flight; wait for anything else queued that reads the buffers.
         unsafe { self.ctx.device.queue_wait_idle(self.ctx.queue) }?;
         let mut old = std::mem::replace(&mut self.field, new);

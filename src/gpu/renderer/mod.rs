@@ -94,6 +94,10 @@ pub struct GpuRenderer {
     pub last_edit_bricks: Option<usize>,
     /// The last recorded frame's tiles and bricks copied, when the bricks go through a pool.
     pooled_frame: PooledFrame,
+    /// The field's bricks take at most half the memory budget, the layers the rest: from the
+    /// context's [`GpuOptions::layers_beside_field`], or since
+    /// [`GpuRenderer::make_room_for_layers`].
+    layers_beside_field: bool,
 }
 
 /// Record a global memory barrier into `cb` (in the recording state).
@@ -232,6 +236,7 @@ impl GpuRenderer {
                 MemoryLocation::GpuOnly,
             )?;
             Ok(GpuRenderer {
+                layers_beside_field: ctx.info.layers_beside_field,
                 field: field_buffers,
                 layers: None,
                 spare,
@@ -285,6 +290,50 @@ impl GpuRenderer {
             bytes: p.bytes(),
             slots: p.capacity,
         })
+    }
+
+    /// Bytes of the memory budget the field's bricks may take before they go through a pool:
+    /// all of it, or half beside translucent labels.
+    fn field_budget(&self) -> u64 {
+        let budget = self.ctx.info.memory_budget;
+        if self.layers_beside_field {
+            budget / 2
+        } else {
+            budget
+        }
+    }
+
+    /// Whether the field leaves the translucent labels their half of the memory budget: its
+    /// bricks were placed within half of it, or fit there whole.
+    pub fn leaves_room_for_layers(&self) -> bool {
+        self.layers_beside_field
+            || (self.field.pool.is_none()
+                && self.field.brick_bytes() <= self.ctx.info.memory_budget / 2)
+    }
+
+    /// Where the next field's bricks go: within half the memory budget when `beside` (translucent
+    /// labels are drawn beside it), else within all of it.
+    pub fn set_layers_beside_field(&mut self, beside: bool) {
+        self.layers_beside_field = beside;
+    }
+
+    /// Place the field's bricks within half the memory budget from now on, so that translucent
+    /// labels drawn later get the other half (a viewer whose labels turn translucent): `field`
+    /// (with `layout` and `labels`, what the renderer draws) is uploaded again where its
+    /// bricks took more.
+    pub fn make_room_for_layers(
+        &mut self,
+        field: &Field,
+        layout: &BrickLayout,
+        labels: Option<&FieldLabels>,
+    ) -> Result<()> {
+        let placed = self.leaves_room_for_layers();
+        self.layers_beside_field = true;
+        if placed {
+            Ok(())
+        } else {
+            self.replace_field(field, layout, labels)
+        }
     }
 
     /// How many translucent labels the renderer draws.
