@@ -389,7 +389,11 @@ fn every_shader_function_has_a_cpu_twin_or_a_reason() {
 /// CPU twin.
 #[test]
 fn the_kernel_twins_are_run_on_both_sides() {
-    let tests = include_str!("twin_kernels.rs");
+    let tests = [
+        include_str!("twin_kernels.rs"),
+        include_str!("twin_kernels/stencil_reads.rs"),
+    ]
+    .concat();
     for t in TWINS.iter().filter(|t| t.run_by == KERNEL) {
         assert!(TWIN_KERNELS.contains(&format!("{}(", t.name)), "{}", t.name);
         assert!(tests.contains(&format!("{}(", t.name)), "{}", t.name);
