@@ -53,9 +53,10 @@ impl DeviceInfo {
     }
 
     /// Bytes of the budget the field's bricks may take before they go through a pool: all of
-    /// it, or half beside translucent labels ([`GpuOptions::layers_beside_field`]).
-    pub fn field_budget(&self) -> u64 {
-        if self.layers_beside_field {
+    /// it, or half when translucent labels are drawn beside it (`beside_layers`; a new
+    /// renderer takes [`GpuOptions::layers_beside_field`]).
+    pub fn field_budget(&self, beside_layers: bool) -> u64 {
+        if beside_layers {
             self.memory_budget / 2
         } else {
             self.memory_budget

@@ -190,8 +190,9 @@ impl GpuRenderer {
         layout: &BrickLayout,
         labels: Option<&FieldLabels>,
     ) -> Result<GpuRenderer> {
+        let beside = ctx.info.layers_beside_field;
         let field_buffers =
-            FieldBuffers::upload(&ctx, field, layout, labels, ctx.info.field_budget())?;
+            FieldBuffers::upload(&ctx, field, layout, labels, ctx.info.field_budget(beside))?;
         let label_bytes = field_buffers.label_bytes;
         let dev = &ctx.device;
         let params_buffer = Buffer::new(
@@ -236,7 +237,7 @@ impl GpuRenderer {
                 MemoryLocation::GpuOnly,
             )?;
             Ok(GpuRenderer {
-                layers_beside_field: ctx.info.layers_beside_field,
+                layers_beside_field: beside,
                 field: field_buffers,
                 layers: None,
                 spare,
@@ -292,15 +293,9 @@ impl GpuRenderer {
         })
     }
 
-    /// Bytes of the memory budget the field's bricks may take before they go through a pool:
-    /// all of it, or half beside translucent labels.
+    /// Bytes of the memory budget the field's bricks may take before they go through a pool.
     fn field_budget(&self) -> u64 {
-        let budget = self.ctx.info.memory_budget;
-        if self.layers_beside_field {
-            budget / 2
-        } else {
-            budget
-        }
+        self.ctx.info.field_budget(self.layers_beside_field)
     }
 
     /// Whether the field leaves the translucent labels their half of the memory budget: its
@@ -308,7 +303,7 @@ impl GpuRenderer {
     pub fn leaves_room_for_layers(&self) -> bool {
         self.layers_beside_field
             || (self.field.pool.is_none()
-                && self.field.brick_bytes() <= self.ctx.info.memory_budget / 2)
+                && self.field.brick_bytes() <= self.ctx.info.field_budget(true))
     }
 
     /// Where the next field's bricks go: within half the memory budget when `beside` (translucent
