@@ -6,7 +6,7 @@
 //! values' part does).
 
 use super::brick_pool::{BrickPool, PoolTargets};
-use super::buffer::Buffer;
+use super::buffer::{copy_from, upload, upload_sized, Buffer};
 use super::context::GpuContext;
 use super::shaders::MAX_BRICK_PARTS;
 use super::tiles::Tile;
@@ -15,7 +15,6 @@ use crate::field::{Field, FieldLabels};
 use anyhow::{bail, Context, Result};
 use ash::vk;
 use glam::DMat4;
-use gpu_allocator::MemoryLocation;
 
 /// The field on the device: the brick table, the brick values and the candidate-cell bits, and
 /// the labels that colour the hits.
@@ -498,85 +497,6 @@ fn fits_one_binding(ctx: &GpuContext, words: usize) -> Result<()> {
 
 /// Bytes of one slot's brick values.
 const SLOT_BYTES: u64 = (4 * BRICK_WORDS) as u64;
-
-/// A device-local buffer filled through a staging buffer.
-pub(super) fn upload(ctx: &GpuContext, name: &str, data: &[u8]) -> Result<Buffer> {
-    upload_sized(ctx, name, data, 0)
-}
-
-/// [`upload`] into a buffer of `size` bytes (at least the data's; the rest left undefined).
-fn upload_sized(ctx: &GpuContext, name: &str, data: &[u8], size: u64) -> Result<Buffer> {
-    let mut dst = Buffer::new(
-        ctx,
-        name,
-        size.max(data.len() as u64),
-        vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
-        MemoryLocation::GpuOnly,
-    )?;
-    if data.is_empty() {
-        // Room only (a field with no stored brick yet): nothing to copy.
-        return Ok(dst);
-    }
-    let mut staging = Buffer::with_data(ctx, "staging", data, vk::BufferUsageFlags::TRANSFER_SRC)?;
-    let whole = vk::BufferCopy {
-        src_offset: 0,
-        dst_offset: 0,
-        size: staging.size.min(data.len() as u64),
-    };
-    let copied = copy_from(ctx, &staging, &[(dst.raw, whole)]);
-    staging.destroy(ctx);
-    if let Err(e) = copied {
-        dst.destroy(ctx);
-        return Err(e);
-    }
-    Ok(dst)
-}
-
-/// Copy regions of `staging` into device buffers, then make them visible to the compute
-/// shaders; waits for the transfer.
-fn copy_from(
-    ctx: &GpuContext,
-    staging: &Buffer,
-    copies: &[(vk::Buffer, vk::BufferCopy)],
-) -> Result<()> {
-    let dev = &ctx.device;
-    // SAFETY: one-shot command buffer, waited on before anything is freed.
-    unsafe {
-        let (pool, cb) = ctx.command_buffer()?;
-        dev.begin_command_buffer(
-            cb,
-            &vk::CommandBufferBeginInfo::default()
-                .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
-        )?;
-        for (dst, region) in copies {
-            dev.cmd_copy_buffer(cb, staging.raw, *dst, std::slice::from_ref(region));
-        }
-        let mb = [vk::MemoryBarrier::default()
-            .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-            .dst_access_mask(vk::AccessFlags::SHADER_READ)];
-        dev.cmd_pipeline_barrier(
-            cb,
-            vk::PipelineStageFlags::TRANSFER,
-            vk::PipelineStageFlags::COMPUTE_SHADER,
-            vk::DependencyFlags::empty(),
-            &mb,
-            &[],
-            &[],
-        );
-        dev.end_command_buffer(cb)?;
-        let fence = dev.create_fence(&vk::FenceCreateInfo::default(), None)?;
-        let cbs = [cb];
-        dev.queue_submit(
-            ctx.queue,
-            &[vk::SubmitInfo::default().command_buffers(&cbs)],
-            fence,
-        )?;
-        dev.wait_for_fences(&[fence], true, u64::MAX)?;
-        dev.destroy_fence(fence, None);
-        dev.destroy_command_pool(pool, None);
-    }
-    Ok(())
-}
 
 #[cfg(test)]
 mod tests {

@@ -3,9 +3,10 @@
 //! the reference of `stencil`, which applies the operator) and the energy. Units as in the
 //! parent module.
 
+use super::dots::{chunk_dots, Dots};
 use super::region_index::{BlockMap, RegionIndex};
 use super::samples::{boundary_edges, BoundaryEdge, EdgeNeighbours};
-use super::stencil::{chunk_dots, Dots, EdgeTerm, Scratch, Stencil};
+use super::stencil::{EdgeTerm, Scratch, Stencil};
 use crate::field::block_grid::BlockGrid;
 use crate::field::blocks::ActiveBlocks;
 use crate::field::edit::VoxelBox;

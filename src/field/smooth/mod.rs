@@ -64,12 +64,13 @@
 //! sign, at least `margin` from zero (to the single precision the field is stored in).
 //!
 //! Files: `band` (the band, the operator's columns), `stencil` (the operator in a run layout
-//! that vectorises), `boundary` (nearest samples and the boundary values), `samples` (the
+//! that vectorises), `dots` (the products taken with its image), `boundary` (nearest samples and the boundary values), `samples` (the
 //! surface on the grid edges, area and volume), `region_index`, `mprgp` (the solver) and
 //! `lanes` (its SIMD lanes and sums); this file the rounds.
 
 mod band;
 mod boundary;
+mod dots;
 mod lanes;
 mod mprgp;
 mod region_index;

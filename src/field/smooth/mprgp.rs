@@ -2,8 +2,9 @@
 //! SIMD lanes of `lanes`.
 
 use super::band::{sigma, Band, CHUNK};
+use super::dots::Dots;
 use super::lanes::{merge, padded, sigma_times, Lanes, Stats, LANES, NO_STATS};
-use super::stencil::{Dots, Scratch};
+use super::stencil::Scratch;
 use super::vector::{self, Kernel, Vector};
 use super::RoundReport;
 use crate::progress::{check, Cancelled, Progress};

@@ -1,7 +1,7 @@
 use super::band::*;
+use super::dots::{chunk_dots, Dots};
 use super::mprgp::*;
 use super::samples::*;
-use super::stencil::{chunk_dots, Dots};
 use super::*;
 use crate::field::block_grid::BlockGrid;
 use crate::field::blocks::ActiveBlocks;

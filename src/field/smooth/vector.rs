@@ -266,8 +266,8 @@ mod tests {
 mod tests {
     //! The AVX kernels against the portable ones, bit for bit (where this CPU has AVX; where
     //! it has not, both runs take the portable path and the comparison says so).
+    use super::super::dots::ChunkDots;
     use super::super::mprgp::{ChunkDirection, ChunkStats, ChunkStep, DirectionRule, StepScalars};
-    use super::super::stencil::ChunkDots;
     use super::*;
     use std::sync::atomic::{AtomicBool, Ordering};
 

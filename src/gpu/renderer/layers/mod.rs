@@ -134,11 +134,7 @@ impl GpuLayers {
         let to_map = &to_map;
         let mut out = GpuLayers {
             layers: Vec::with_capacity(layers.len()),
-            map: super::super::field_buffers::upload(
-                ctx,
-                "label map",
-                bytemuck::cast_slice(&packed),
-            )?,
+            map: super::super::buffer::upload(ctx, "label map", bytemuck::cast_slice(&packed))?,
             pool,
             lists: None,
             sets_written: false,
