@@ -1,5 +1,6 @@
-//! Fuzz the store reader through `tricast::field::store::open` and `open_share` (the blocks
-//! of one share of the bricks, for sort-last rendering): a small, sound store is written
+//! Fuzz the store reader through `tricast::field::store::open`, `open_share` (the blocks of
+//! one share of the bricks, for sort-last rendering) and `open_mask` (the mask and labels
+//! alone, for another field kind): a small, sound store is written
 //! once; each input replaces its group header (`zarr.json`: the bytes up to the first NUL) and the
 //! first chunk of its block table (`field/slot/c/0/0/0`: the rest). Opens are checked against a
 //! 64 MiB budget (`TRICAST_MEMORY_LIMIT_MB`), as a lying header may declare a huge grid. A panic,
@@ -59,6 +60,13 @@ fuzz_target!(|data: &[u8]| {
             let bd = tricast::field::share::brick_dims(&s.field);
             assert!((0..3).all(|a| share.lo[a] <= share.hi[a] && share.hi[a] <= bd[a]));
         }
+        Err(e) => {
+            let m = e.to_string();
+            assert!(!m.contains('\n'), "{m}");
+        }
+    }
+    match store::open_mask(p, &NoProgress) {
+        Ok(s) => assert_eq!(s.mask.inside.len(), s.mask.dims.iter().product::<usize>()),
         Err(e) => {
             let m = e.to_string();
             assert!(!m.contains('\n'), "{m}");

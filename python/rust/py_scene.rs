@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use std::sync::Mutex;
-use tricast::field::share::{brick_dims, BrickShare};
+use tricast::field::share::{brick_dims, brick_dims_of, BrickShare};
 use tricast::field::store;
 use tricast::render::{
     CameraRequest, ClipPlane, Filter, Frame, Mode, NormalMethod, RenderSettings, Renderer, Shading,
@@ -185,26 +185,31 @@ impl PyScene {
         opts.device = device;
         opts.gpu_memory_mib = gpu_memory;
         opts.editable = editable;
-        let with_mask = editable || kind != stored_kind;
         let scene = run_cancellable(py, progress, cancel, move |p| {
             let mut opts = opts;
+            let slab = |dims, (index, count)| {
+                BrickShare::slab(dims, index, count).map_err(tricast::scene::SceneError::Input)
+            };
+            if kind != stored_kind {
+                // The mask made into another kind: the stored field is not read.
+                let stored = store::open_mask(&path, p)?;
+                let padded = stored.mask.dims.map(|d| d + 2 * tricast::field::PAD);
+                opts.share = share.map(|s| slab(brick_dims_of(padded), s)).transpose()?;
+                return Scene::from_mask(stored.mask, stored.labels, &opts, p);
+            }
             let stored = match share {
                 // The share's blocks only: what its renderer reads of the stored field.
-                Some((index, count)) if !with_mask => {
+                Some((index, count)) if !editable => {
                     let (stored, share) = store::open_share(&path, index, count, p)?;
                     opts.share = Some(share);
                     stored
                 }
-                Some((index, count)) => {
-                    let stored = store::open(&path, with_mask, p)?;
-                    let dims = brick_dims(&stored.field);
-                    opts.share = Some(
-                        BrickShare::slab(dims, index, count)
-                            .map_err(tricast::scene::SceneError::Input)?,
-                    );
+                Some(s) => {
+                    let stored = store::open(&path, editable, p)?;
+                    opts.share = Some(slab(brick_dims(&stored.field), s)?);
                     stored
                 }
-                None => store::open(&path, with_mask, p)?,
+                None => store::open(&path, editable, p)?,
             };
             Scene::from_stored(stored, &opts, p)
         })?;

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import threading
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pytest
 from conftest import ball
 
 import tricast
+import tricast.dask
 
 SIZE = (64, 48)
 
@@ -44,13 +46,26 @@ def test_a_stored_scene_draws_what_a_fresh_one_draws(
 
 
 def test_another_field_comes_from_the_stored_mask(tmp_path: Path) -> None:
-    a = ball()
-    path = tmp_path / "ball.tricast"
-    tricast.preprocess(a, path, field="binary")
+    a = two_labels()
+    path = tmp_path / "labels.tricast"
+    tricast.preprocess(a, path, field="binary", labels="all")
+    # The stored field is not read for another kind: without its values it still opens.
+    shutil.rmtree(path / "field" / "entries" / "c")
+    with pytest.raises(OSError, match="missing"):
+        tricast.Scene.open(path, backend="cpu")
     gray = tricast.Scene.open(path, field="gray", backend="cpu")
     assert gray.field == "gray"
-    fresh = tricast.Scene(a, field="gray", backend="cpu")
+    fresh = tricast.Scene(a, field="gray", labels="all", backend="cpu")
+    assert gray.colors == fresh.colors
     assert np.array_equal(gray.render(size=SIZE), fresh.render(size=SIZE))
+    # Shares of the bricks of the field made again draw the whole frame between them.
+    view = {"size": SIZE, "mode": "full"}
+    frames = []
+    for k in range(2):
+        share = tricast.Scene.open(path, field="gray", backend="cpu", share=(k, 2))
+        g = share.gbuffer(**view)
+        frames.append((share.render(**view), g["depth"]))
+    assert np.array_equal(tricast.dask.nearest_of(frames), fresh.render(**view))
 
 
 def test_a_stored_scene_can_be_edited(tmp_path: Path) -> None:

@@ -423,37 +423,40 @@ pub fn load_field(
     refuse_mask_options(path, args)?;
     let t = Instant::now();
     let stored_kind = store::info(path).map_err(anyhow::Error::msg)?.kind;
-    let again = explicit && stored_kind != kind;
     let bars = super::progress::Bars::stderr();
-    let stored = store::open(path, with_mask || again, &bars).map_err(anyhow::Error::msg)?;
+    if !explicit || stored_kind == kind {
+        let stored = store::open(path, with_mask, &bars).map_err(anyhow::Error::msg)?;
+        drop(bars);
+        if verbose {
+            eprintln!(
+                "opened the store {} ({} field of {}, {} stored blocks) in {:.0} ms",
+                path.display(),
+                stored_kind.name(),
+                stored.source,
+                stored.field.values.stored_blocks(),
+                t.elapsed().as_secs_f64() * 1e3
+            );
+        }
+        return Ok(Drawn {
+            field: stored.field,
+            labels: stored.labels,
+            mask: stored.mask,
+        });
+    }
+    // Another kind: the mask made into it again; the stored field is not read.
+    let stored = store::open_mask(path, &bars).map_err(anyhow::Error::msg)?;
     drop(bars);
     if verbose {
         eprintln!(
-            "opened the store {} ({} field of {}, {} stored blocks) in {:.0} ms",
+            "the store {} holds the {} field of {}: preprocessing its mask (read in {:.0} ms) into the {} field",
             path.display(),
             stored_kind.name(),
             stored.source,
-            stored.field.values.stored_blocks(),
-            t.elapsed().as_secs_f64() * 1e3
-        );
-    }
-    let mask = match stored.mask {
-        Some(mask) if again => mask,
-        mask => {
-            return Ok(Drawn {
-                field: stored.field,
-                labels: stored.labels,
-                mask,
-            })
-        }
-    };
-    if verbose {
-        eprintln!(
-            "the store holds the {} field: preprocessing its mask into the {} field",
-            stored_kind.name(),
+            t.elapsed().as_secs_f64() * 1e3,
             kind.name()
         );
     }
+    let mask = stored.mask;
     // As for a file: the preprocessing's memory, checked before it starts.
     let surface = memory::surface_voxels(&mask);
     memory::check_preprocessing(mask.dims, 1, kind, stored.labels.is_some(), Some(surface))

@@ -115,15 +115,15 @@ class Scene:
     ) -> Scene:
         """A scene from a store that :func:`preprocess` (or ``tricast preprocess``) wrote, without
         preprocessing again: its own field, labels and colours. ``field`` naming another kind
-        preprocesses the stored mask into it. ``share=(k, n)`` draws only the surface in slab
-        ``k`` of ``n`` of the field's bricks (cut across the longest axis): only the values of
-        the blocks near it (and near the grid's border) are read from the store, and on the GPU
-        only the bricks near it are uploaded, for a frame depth-composited from ``n`` such scenes
-        (:func:`tricast.dask.render` with ``split="bricks"``); such a scene draws mode
-        ``"full"`` with gradient normals, without clipping planes, from outside the volume's
-        box, and is not editable. ``FileNotFoundError`` when there is no store at ``path``,
-        ``OSError`` for a broken or incomplete one, ``MemoryError`` for one larger than the memory
-        there is."""
+        preprocesses the stored mask into it (the stored field is then not read). ``share=(k, n)``
+        draws only the surface in slab ``k`` of ``n`` of the field's bricks (cut across the longest
+        axis): only the values of the blocks near it (and near the grid's border) are read from the
+        store, and on the GPU only the bricks near it are uploaded, for a frame depth-composited
+        from ``n`` such scenes (:func:`tricast.dask.render` with ``split="bricks"``); such a scene
+        draws mode ``"full"`` with gradient normals, without clipping planes, from outside the
+        volume's box, and is not editable. ``FileNotFoundError`` when there is no store at
+        ``path``, ``OSError`` for a broken or incomplete one, ``MemoryError`` for one larger than
+        the memory there is."""
         scene = cls.__new__(cls)
         scene._inner = _tricast.Scene.open(
             path,

@@ -41,7 +41,7 @@ mod arrays;
 mod read;
 mod write;
 
-pub use read::{info, is_store, open, open_share, StoreInfo};
+pub use read::{info, is_store, open, open_mask, open_share, StoreInfo, StoredMask};
 pub use write::{write, ChunkedWriter, Overwrite, StoreWriter};
 
 use super::blocks::BLOCK;

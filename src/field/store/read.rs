@@ -112,14 +112,54 @@ pub fn info(path: &Path) -> Result<StoreInfo, StoreError> {
     })
 }
 
-/// Open the store at `path`; its mask too when `with_mask` (live edits, another field kind).
+/// Open the store at `path`; its mask too when `with_mask` (live edits).
 pub fn open(path: &Path, with_mask: bool, progress: &dyn Progress) -> Result<Stored, StoreError> {
     let h = header(path).map_err(|e| named(path, e))?;
-    let need = bytes_to_open(&h, with_mask, h.stored_blocks, labels_box(&h, None));
+    let need = bytes_to_open(&h, Some(h.stored_blocks), with_mask, labels_box(&h, None));
+    check_memory(path, need)?;
+    read_arrays(path, &h, with_mask, None, progress).map_err(|e| e.named(path, progress))
+}
+
+/// What preprocessing a store's mask into another field kind needs: the mask and its labels,
+/// without the stored field ([`open_mask`]).
+#[derive(Debug, Clone)]
+pub struct StoredMask {
+    /// The mask on its own (unpadded) grid.
+    pub mask: Mask,
+    pub labels: Option<FieldLabels>,
+    /// The kind of the field the store holds.
+    pub stored_kind: FieldKind,
+    /// The file the store was made from.
+    pub source: String,
+}
+
+/// Open the mask and the labels of the store at `path`, not its field: for a field of another
+/// kind, made from the mask again, the stored one would only take memory and time.
+pub fn open_mask(path: &Path, progress: &dyn Progress) -> Result<StoredMask, StoreError> {
+    let h = header(path).map_err(|e| named(path, e))?;
+    let label_box = labels_box(&h, None);
+    check_memory(path, bytes_to_open(&h, None, true, label_box))?;
+    let read = || -> Result<StoredMask, ReadError> {
+        let store = open_group(path)?;
+        progress.stage(
+            "reading the store's mask",
+            grid_chunks(h.mask_dims()) + label_chunks(&h, label_box),
+        );
+        Ok(StoredMask {
+            mask: read_mask(&store, &h, progress)?,
+            labels: read_labels(&store, &h, label_box, progress)?,
+            stored_kind: h.field.into(),
+            source: h.source.clone(),
+        })
+    };
+    read().map_err(|e| e.named(path, progress))
+}
+
+/// Refuse to open what `need` bytes would not fit.
+fn check_memory(path: &Path, need: u64) -> Result<(), StoreError> {
     let available = memory::available_memory().map_err(StoreError::Io)?;
     memory::check_fits(need, available, "opening the store")
-        .map_err(|e| StoreError::Memory(format!("{}: {e}", path.display())))?;
-    read_arrays(path, &h, with_mask, None, progress).map_err(|e| e.named(path, progress))
+        .map_err(|e| StoreError::Memory(format!("{}: {e}", path.display())))
 }
 
 /// [`open`] for a renderer of one share of the field's bricks: slab `index` of `count`
@@ -141,14 +181,15 @@ pub fn open_share(
     Ok((stored, share))
 }
 
-/// What opening a store holds in memory, with `stored` blocks of values and the labels of
-/// `labels` (a box of the mask's grid).
-fn bytes_to_open(h: &Header, with_mask: bool, stored: usize, labels: GridBox) -> u64 {
+/// What opening a store holds in memory: the field with `stored` blocks of values and its
+/// block tables (`None`: no field), the mask when `with_mask`, and the labels of `labels` (a
+/// box of the mask's grid).
+fn bytes_to_open(h: &Header, stored: Option<usize>, with_mask: bool, labels: GridBox) -> u64 {
     let blocks: u64 = block_dims(h.dims).iter().map(|&b| b as u64).product();
     let mask_voxels: u64 = h.mask_dims().iter().map(|&d| d as u64).product();
-    4 * (stored as u64) * BLOCK_VOXELS as u64
-        + 8 * blocks
-        + if with_mask { mask_voxels } else { 0 }
+    stored.map_or(0, |stored| {
+        4 * (stored as u64) * BLOCK_VOXELS as u64 + 8 * blocks
+    }) + if with_mask { mask_voxels } else { 0 }
         + if h.labels.is_some() {
             2 * labels.voxels()
         } else {
@@ -214,40 +255,73 @@ fn read_arrays(
     share: Option<&BrickShare>,
     progress: &dyn Progress,
 ) -> Result<Stored, ReadError> {
-    let bd = block_dims(h.dims);
     let label_box = labels_box(h, share);
-    let fits = |stored: usize| -> Result<(), ReadError> {
-        let need = bytes_to_open(h, with_mask, stored, label_box);
-        memory::check_fits(need, memory::available_memory()?, "opening the store")
-            .map_err(ReadError::Memory)
-    };
-    fits(if share.is_some() { 0 } else { h.stored_blocks })?;
-    let store = FilesystemStore::new(path)
-        .map(Arc::new)
-        .map_err(|e| format!("cannot open it: {e}"))?;
-
-    let chunks = 2 * grid_chunks(bd)
+    let store = open_group(path)?;
+    let chunks = 2 * grid_chunks(block_dims(h.dims))
         + h.stored_blocks.div_ceil(ENTRY_CHUNK) as u64
         + if with_mask {
             grid_chunks(h.mask_dims())
         } else {
             0
         }
-        + if h.labels.is_some() {
-            label_box.chunks(chunk_shape(h.mask_dims()))
-        } else {
-            0
-        };
+        + label_chunks(h, label_box);
     progress.stage("reading the store", chunks);
-    let mut slot: Vec<u32> = read_grid(&store, "/field/slot", bd, NO_SLOT, progress)?;
-    let constant: Vec<f32> = read_grid(&store, "/field/constant", bd, 0.0, progress)?;
+    let field = read_field(&store, h, with_mask, share, label_box, progress)?;
+    let mask = if with_mask {
+        Some(read_mask(&store, h, progress)?)
+    } else {
+        None
+    };
+    Ok(Stored {
+        field,
+        mask,
+        labels: read_labels(&store, h, label_box, progress)?,
+        source: h.source.clone(),
+    })
+}
+
+/// The store's Zarr group on disk.
+fn open_group(path: &Path) -> Result<Arc<FilesystemStore>, ReadError> {
+    FilesystemStore::new(path)
+        .map(Arc::new)
+        .map_err(|e| format!("cannot open it: {e}").into())
+}
+
+/// The chunks of the labels' box `b` (none without labels).
+fn label_chunks(h: &Header, b: GridBox) -> u64 {
+    match h.labels {
+        Some(_) => b.chunks(chunk_shape(h.mask_dims())),
+        None => 0,
+    }
+}
+
+/// The stored field, its values only in the blocks `share`'s renderer reads with a share; the
+/// memory checked again once a share knows its blocks (`with_mask` and `label_box`: what else
+/// the opening holds).
+fn read_field(
+    store: &Arc<FilesystemStore>,
+    h: &Header,
+    with_mask: bool,
+    share: Option<&BrickShare>,
+    label_box: GridBox,
+    progress: &dyn Progress,
+) -> Result<Field, ReadError> {
+    let bd = block_dims(h.dims);
+    let fits = |stored: usize| -> Result<(), ReadError> {
+        let need = bytes_to_open(h, Some(stored), with_mask, label_box);
+        memory::check_fits(need, memory::available_memory()?, "opening the store")
+            .map_err(ReadError::Memory)
+    };
+    fits(if share.is_some() { 0 } else { h.stored_blocks })?;
+    let mut slot: Vec<u32> = read_grid(store, "/field/slot", bd, NO_SLOT, progress)?;
+    let constant: Vec<f32> = read_grid(store, "/field/constant", bd, 0.0, progress)?;
     let entries = match share {
-        None => read_entries(&store, h.stored_blocks, None, progress)?,
+        None => read_entries(store, h.stored_blocks, None, progress)?,
         Some(share) => {
             let kept =
                 keep_read_blocks(&mut slot, bd, h.stored_blocks, share, brick_dims_of(h.dims))?;
             fits(kept.iter().filter(|&&k| k).count())?;
-            read_entries(&store, h.stored_blocks, Some(&kept), progress)?
+            read_entries(store, h.stored_blocks, Some(&kept), progress)?
         }
     };
     if constant.par_iter().any(|v| !v.is_finite()) || !entries_finite(h.dims, &slot, &entries) {
@@ -255,55 +329,64 @@ fn read_arrays(
     }
     let values = BlockGrid::from_parts(h.dims, slot, constant, entries)
         .map_err(|e| format!("its block table: {e}"))?;
-    let field = Field {
+    Ok(Field {
         dims: h.dims,
         values,
         affine: from_rows(&h.affine),
         kind: h.field.into(),
         boundary_shifts: h.boundary_shifts.clone(),
-    };
-    let mask_dims = h.mask_dims();
-    let mask = if with_mask {
-        let inside: Vec<u8> = read_grid(&store, "/mask", mask_dims, 0, progress)?;
-        if inside.par_iter().any(|&v| v > 1) {
-            return Err("a mask with values other than 0 and 1".into());
-        }
-        Some(Mask {
-            dims: mask_dims,
-            inside: inside.into_par_iter().map(|v| v == 1).collect(),
-            affine: from_rows(&h.mask_affine),
-        })
-    } else {
-        None
-    };
-    let labels = match &h.labels {
-        None => None,
-        Some(l) => {
-            let index: Vec<u16> =
-                read_grid_box(&store, "/labels", mask_dims, label_box, 0, progress)?;
-            let n = l.values.len();
-            let mut counts = vec![0usize; n];
-            for &i in &index {
-                match counts.get_mut(i as usize) {
-                    Some(c) => *c += 1,
-                    None => return Err(format!("a palette index {i} of {n} labels").into()),
-                }
-            }
-            let map = LabelMap {
-                dims: label_box.size(),
-                index,
-                values: l.values.clone(),
-                counts,
-            };
-            Some(FieldLabels::of_box(map, l.colours.clone(), label_box.lo)?)
-        }
-    };
-    Ok(Stored {
-        field,
-        mask,
-        labels,
-        source: h.source.clone(),
     })
+}
+
+/// The store's mask, every value 0 or 1.
+fn read_mask(
+    store: &Arc<FilesystemStore>,
+    h: &Header,
+    progress: &dyn Progress,
+) -> Result<Mask, ReadError> {
+    let mask_dims = h.mask_dims();
+    let inside: Vec<u8> = read_grid(store, "/mask", mask_dims, 0, progress)?;
+    if inside.par_iter().any(|&v| v > 1) {
+        return Err("a mask with values other than 0 and 1".into());
+    }
+    Ok(Mask {
+        dims: mask_dims,
+        inside: inside.into_par_iter().map(|v| v == 1).collect(),
+        affine: from_rows(&h.mask_affine),
+    })
+}
+
+/// The labels of the box `label_box` of the mask's grid (`None` without labels), every palette
+/// index in range.
+fn read_labels(
+    store: &Arc<FilesystemStore>,
+    h: &Header,
+    label_box: GridBox,
+    progress: &dyn Progress,
+) -> Result<Option<FieldLabels>, ReadError> {
+    let Some(l) = &h.labels else {
+        return Ok(None);
+    };
+    let index: Vec<u16> = read_grid_box(store, "/labels", h.mask_dims(), label_box, 0, progress)?;
+    let n = l.values.len();
+    let mut counts = vec![0usize; n];
+    for &i in &index {
+        match counts.get_mut(i as usize) {
+            Some(c) => *c += 1,
+            None => return Err(format!("a palette index {i} of {n} labels").into()),
+        }
+    }
+    let map = LabelMap {
+        dims: label_box.size(),
+        index,
+        values: l.values.clone(),
+        counts,
+    };
+    Ok(Some(FieldLabels::of_box(
+        map,
+        l.colours.clone(),
+        label_box.lo,
+    )?))
 }
 
 /// Keep in the block table `slot` (of `bd` blocks, naming `n` stored blocks) only the stored

@@ -149,6 +149,61 @@ fn a_store_gives_back_the_field_mask_and_labels() {
 }
 
 #[test]
+fn the_mask_opens_without_the_field() {
+    let dir = scratch("mask-only");
+    let (mask, labels) = labelled();
+    let field = Field::from_mask(&mask, FieldKind::default());
+    let path = dir.join("gray.tricast");
+    write(
+        &path,
+        &field,
+        &mask,
+        Some(&labels),
+        "two labels",
+        Overwrite::Never,
+        &NoProgress,
+    )
+    .unwrap();
+    let whole = open(&path, true, &NoProgress).unwrap();
+    let rec = Recorder::new(None);
+    let back = open_mask(&path, &rec).unwrap();
+    let (m, w) = (&back.mask, whole.mask.as_ref().unwrap());
+    assert_eq!((m.dims, &m.inside, m.affine), (w.dims, &w.inside, w.affine));
+    let (l, wl) = (
+        back.labels.as_ref().unwrap(),
+        whole.labels.as_ref().unwrap(),
+    );
+    assert_eq!(
+        (&l.map.index, &l.map.values, &l.map.counts, &l.colours),
+        (&wl.map.index, &wl.map.values, &wl.map.counts, &wl.colours)
+    );
+    assert_eq!(l.origin, wl.origin);
+    assert_eq!(back.stored_kind, FieldKind::default());
+    assert_eq!(back.source, "two labels");
+    // Its one stage reads the mask's and the labels' chunks, and nothing else.
+    let chunks = 2 * arrays::grid_chunks(mask.dims);
+    assert_eq!(
+        rec.stages(),
+        vec![("reading the store's mask".to_string(), chunks, chunks)]
+    );
+    // Its field is never read: without its values and block tables the mask still opens.
+    for gone in ["field/entries", "field/slot", "field/constant"] {
+        std::fs::remove_dir_all(path.join(gone).join("c")).unwrap();
+    }
+    assert!(open(&path, true, &NoProgress).is_err());
+    let again = open_mask(&path, &NoProgress).unwrap();
+    assert_eq!(again.mask.inside, mask.inside);
+    // A broken mask is still a one-line error.
+    std::fs::write(path.join("mask/c/0/0/0"), b"not zstd").unwrap();
+    let e = open_mask(&path, &NoProgress).unwrap_err().to_string();
+    assert!(
+        e.contains("/mask chunk [0, 0, 0]") && !e.contains('\n'),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn a_chunked_store_holds_the_whole_masks_field() {
     let dir = scratch("chunked");
     let (mask, _) = labelled();
