@@ -75,14 +75,8 @@ fn smooth_meshes_meet_the_bars_on_the_shared_sphere_and_torus() {
         );
         assert_eq!(e.open_edges, 0, "{name}");
         assert!(e.mean_position <= 0.02, "{name}: {}", e.mean_position);
-        // Bar 0.5°. The torus's vertex normals are at 0.504° (its rendered normals at 0.485°
-        // in the accuracy suite): the smooth field's, which issue 11 owns; held here.
-        let normal_bar = if name.contains("torus") { 0.51 } else { 0.5 };
-        assert!(
-            e.mean_normal_deg <= normal_bar,
-            "{name}: {}",
-            e.mean_normal_deg
-        );
+        // Issue 15's bars (the torus's vertex normals: 0.498°).
+        assert!(e.mean_normal_deg <= 0.5, "{name}: {}", e.mean_normal_deg);
         assert!(e.volume_error.abs() <= 0.003, "{name}: {}", e.volume_error);
     }
 }
