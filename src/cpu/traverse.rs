@@ -2,28 +2,26 @@
 //! the 3D DDA over cells (Amanatides & Woo) in field index space.
 
 use crate::field::blocks::BLOCK;
+use crate::field::candidates::{candidate_blocks, cell_block_dims, CELL_WORDS};
 use crate::field::share::BrickShare;
 use crate::field::Field;
 use glam::DVec3;
-use rayon::prelude::*;
 
 /// Per-cell flag: can the surface pass through this cell ([`Field::is_candidate_cell`])? Kept
-/// per block of [`BLOCK`]³ cells, as bits, only for the blocks that hold a candidate cell: a
-/// block whose corners all lie in blocks of the field holding one value each, all of one sign,
-/// holds none. Memory and time grow with the surface, not with the grid.
+/// per block of [`BLOCK`]³ cells, as bits, only for the blocks that hold a candidate cell
+/// (`field::candidates`). Memory and time grow with the surface, not with the grid.
 #[derive(Debug, Clone)]
 pub struct CellGrid {
     pub dims: [usize; 3],
     block_dims: [usize; 3],
     /// Per block of cells: its first word in `bits`, or [`NO_BITS`] when it holds no candidate.
     first: Vec<u32>,
-    /// [`WORDS`] words of bits per block that holds a candidate (cell `i + 8 (j + 8 k)` of the
+    /// [`CELL_WORDS`] words of bits per block that holds a candidate (cell `i + 8 (j + 8 k)` of the
     /// block: bit `n % 64` of word `n / 64`).
     bits: Vec<u64>,
 }
 
 const NO_BITS: u32 = u32::MAX;
-const WORDS: usize = BLOCK * BLOCK * BLOCK / 64;
 
 impl CellGrid {
     pub fn new(field: &Field) -> CellGrid {
@@ -32,46 +30,17 @@ impl CellGrid {
 
     /// The candidate cells of `field` within `share` (all with `None`).
     pub fn new_in(field: &Field, share: Option<&BrickShare>) -> CellGrid {
-        let dims = field.cell_dims();
-        let bd = dims.map(|d| d.div_ceil(BLOCK));
-        // Only the blocks that hold a candidate are collected (in block order).
-        let held: Vec<(usize, [u64; WORDS])> = (0..bd[0] * bd[1] * bd[2])
-            .into_par_iter()
-            .filter_map(|b| {
-                let cb = [b % bd[0], (b / bd[0]) % bd[1], b / (bd[0] * bd[1])];
-                if share.is_some_and(|s| !s.holds(cb)) {
-                    return None;
-                }
-                let lo = cb.map(|c| c * BLOCK);
-                let hi: [usize; 3] = std::array::from_fn(|a| (lo[a] + BLOCK).min(dims[a]));
-                // The corners of these cells: voxels lo ..= hi.
-                if !field.values.stores_any(lo, hi) && one_sign(field, lo, hi) {
-                    return None;
-                }
-                let mut words = [0u64; WORDS];
-                let mut any = false;
-                for k in lo[2]..hi[2] {
-                    for j in lo[1]..hi[1] {
-                        for i in lo[0]..hi[0] {
-                            if field.is_candidate_cell(i, j, k) {
-                                let n = (i - lo[0]) + BLOCK * ((j - lo[1]) + BLOCK * (k - lo[2]));
-                                words[n / 64] |= 1 << (n % 64);
-                                any = true;
-                            }
-                        }
-                    }
-                }
-                any.then_some((b, words))
-            })
-            .collect();
+        let held = candidate_blocks(field, |cb| share.is_none_or(|s| s.holds(cb)));
+        let bd = cell_block_dims(field);
         let mut first = vec![NO_BITS; bd[0] * bd[1] * bd[2]];
-        let mut bits = Vec::with_capacity(held.len() * WORDS);
-        for (b, w) in &held {
-            first[*b] = u32::try_from(bits.len()).expect("fewer than 2³² words of candidate bits");
-            bits.extend_from_slice(w);
+        let mut bits = Vec::with_capacity(held.len() * CELL_WORDS);
+        for block in &held {
+            first[block.index] =
+                u32::try_from(bits.len()).expect("fewer than 2³² words of candidate bits");
+            bits.extend_from_slice(&block.bits);
         }
         CellGrid {
-            dims,
+            dims: field.cell_dims(),
             block_dims: bd,
             first,
             bits,
@@ -94,20 +63,6 @@ impl CellGrid {
     pub fn candidate_count(&self) -> usize {
         self.bits.iter().map(|w| w.count_ones() as usize).sum()
     }
-}
-
-/// Do the field's blocks under the voxels `lo ..= hi` (none of them stored) share one sign?
-fn one_sign(field: &Field, lo: [usize; 3], hi: [usize; 3]) -> bool {
-    let corners = field.dims.map(|d| d - 1);
-    let probe = |a: usize, x: usize| x.min(corners[a]);
-    let sign = |i, j, k| field.get(probe(0, i), probe(1, j), probe(2, k)) > 0.0;
-    let first = sign(lo[0], lo[1], lo[2]);
-    // One voxel in each block the box touches.
-    let steps = |a: usize| {
-        let (l, h) = (lo[a], hi[a].min(corners[a]));
-        (l / BLOCK..=h / BLOCK).map(move |b| (b * BLOCK).max(l))
-    };
-    steps(2).all(|k| steps(1).all(|j| steps(0).all(|i| sign(i, j, k) == first)))
 }
 
 /// The parameter interval `[t0, t1]` (t0 ≥ 0) where `origin + t·dir` lies in the box `[lo, hi]`.

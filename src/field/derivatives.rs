@@ -8,7 +8,12 @@ use crate::interp::{CellCoefficients, ORDERS};
 /// `[f, f_x, f_y, f_z, f_xy, f_xz, f_yz, f_xyz]` at voxel (i, j, k) by central differences.
 pub fn corner_derivatives(field: &Field, i: usize, j: usize, k: usize) -> [f64; 8] {
     let (i, j, k) = (i as isize, j as isize, k as isize);
-    let f = |a: isize, b: isize, c: isize| field.get_clamped(i + a, j + b, k + c);
+    derivatives_of(|a, b, c| field.get_clamped(i + a, j + b, k + c))
+}
+
+/// [`corner_derivatives`] from the values `f(a, b, c)` at the voxel's offsets (−1 ..= 1 per axis).
+#[inline(always)]
+fn derivatives_of(f: impl Fn(isize, isize, isize) -> f64) -> [f64; 8] {
     // Taps of the central difference (shift(+1) − shift(−1))/2, or the identity.
     fn taps(differentiated: usize) -> &'static [(isize, f64)] {
         if differentiated == 1 {
@@ -32,13 +37,26 @@ pub fn corner_derivatives(field: &Field, i: usize, j: usize, k: usize) -> [f64; 
     out
 }
 
-/// The 8 corners' derivative records of cell (i, j, k) (corners (i..=i+1, j..=j+1, k..=k+1)).
+/// The 8 corners' derivative records of cell (i, j, k) (corners (i..=i+1, j..=j+1, k..=k+1)),
+/// each as [`corner_derivatives`] gives it: from the cell's 4³ voxels (indices clamped), read
+/// once instead of 27 times a corner.
 pub fn cell_coefficients(field: &Field, i: usize, j: usize, k: usize) -> CellCoefficients {
-    let mut c = [[0.0; 8]; 8];
-    for (n, rec) in c.iter_mut().enumerate() {
-        *rec = corner_derivatives(field, i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2));
+    let (i, j, k) = (i as isize, j as isize, k as isize);
+    let mut v = [[[0.0f64; 4]; 4]; 4];
+    for (c, plane) in v.iter_mut().enumerate() {
+        for (b, row) in plane.iter_mut().enumerate() {
+            for (a, x) in row.iter_mut().enumerate() {
+                let o = |d: usize| d as isize - 1;
+                *x = field.get_clamped(i + o(a), j + o(b), k + o(c));
+            }
+        }
     }
-    c
+    std::array::from_fn(|n| {
+        let corner = [n & 1, (n >> 1) & 1, n >> 2].map(|d| d as isize + 1);
+        derivatives_of(|a, b, c| {
+            v[(corner[2] + c) as usize][(corner[1] + b) as usize][(corner[0] + a) as usize]
+        })
+    })
 }
 
 #[cfg(test)]
@@ -122,5 +140,20 @@ mod tests {
         // At x = 0 the clamped stencil gives (f(1) − f(0))/2 = 1.
         assert_eq!(corner_derivatives(&f, 0, 2, 2)[1], 1.0);
         assert_eq!(corner_derivatives(&f, 3, 2, 2)[1], 2.0);
+    }
+
+    #[test]
+    fn a_cells_coefficients_are_its_corners_derivatives() {
+        let f = poly_field(|x, y, z| (x * 1.3 - y).sin() + (z * 0.7).cos() * x);
+        for c in [[0, 0, 0], [2, 1, 3], [4, 4, 4], [0, 4, 2]] {
+            let got = cell_coefficients(&f, c[0], c[1], c[2]);
+            for (n, rec) in got.iter().enumerate() {
+                let corner = [c[0] + (n & 1), c[1] + ((n >> 1) & 1), c[2] + (n >> 2)];
+                assert_eq!(
+                    *rec,
+                    corner_derivatives(&f, corner[0], corner[1], corner[2])
+                );
+            }
+        }
     }
 }

@@ -8,6 +8,7 @@
 
 pub mod block_grid;
 pub mod blocks;
+pub mod candidates;
 pub mod chunked;
 mod combine;
 mod derivatives;

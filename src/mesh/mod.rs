@@ -15,6 +15,7 @@ mod write;
 pub use decimate::Decimation;
 pub use write::{write_mesh, MeshFormat};
 
+use crate::field::candidates::candidate_cells;
 use crate::field::{cell_coefficients, Field};
 use crate::interp::{tricubic_gradient, CellCoefficients};
 use glam::DVec3;
@@ -104,18 +105,8 @@ fn project(field: &Field, start: DVec3) -> (DVec3, DVec3) {
 impl Mesh {
     /// The mesh of `field`'s zero set (see the module doc).
     pub fn from_field(field: &Field) -> Mesh {
-        let [cx, cy, cz] = field.cell_dims();
         // Candidate cells in raster order: vertex i belongs to cells[i].
-        let cells: Vec<[usize; 3]> = (0..cz)
-            .into_par_iter()
-            .flat_map_iter(|k| {
-                (0..cy).flat_map(move |j| {
-                    (0..cx)
-                        .filter(move |&i| field.is_candidate_cell(i, j, k))
-                        .map(move |i| [i, j, k])
-                })
-            })
-            .collect();
+        let cells = candidate_cells(field);
         let placed: Vec<(DVec3, DVec3)> = cells
             .par_iter()
             .map(|&c| {
@@ -128,53 +119,47 @@ impl Mesh {
             .enumerate()
             .map(|(i, &c)| (c, i as u32))
             .collect();
-        let [nx, ny, nz] = field.dims;
-        let triangles: Vec<[u32; 3]> = (1..nz)
-            .into_par_iter()
-            .flat_map_iter(|k| {
-                let (id, placed) = (&id, &placed);
-                (1..ny).flat_map(move |j| {
-                    (1..nx).flat_map(move |i| {
-                        let mut out = Vec::new();
-                        let v = [i, j, k];
-                        let here = inside(field.get(i, j, k));
-                        for a in 0..3 {
-                            let mut w = v;
-                            w[a] += 1;
-                            if w[a] >= field.dims[a] || inside(field.get(w[0], w[1], w[2])) == here
-                            {
-                                continue;
-                            }
-                            let (b, c) = ((a + 1) % 3, (a + 2) % 3);
-                            let cell = |sb: usize, sc: usize| {
-                                let mut q = v;
-                                q[b] -= sb;
-                                q[c] -= sc;
-                                id.get(&q).copied()
-                            };
-                            // Counter-clockwise about +a (b × c = a).
-                            let quad = [cell(0, 0), cell(1, 0), cell(1, 1), cell(0, 1)];
-                            let Some(mut q) = quad.into_iter().collect::<Option<Vec<u32>>>() else {
-                                continue;
-                            };
-                            // Outward is +a when the inside is at the lower end.
-                            if !here {
-                                q.reverse();
-                            }
-                            let pos = |t: u32| placed[t as usize].0;
-                            if (pos(q[0]) - pos(q[2])).length_squared()
-                                <= (pos(q[1]) - pos(q[3])).length_squared()
-                            {
-                                out.push([q[0], q[1], q[2]]);
-                                out.push([q[0], q[2], q[3]]);
-                            } else {
-                                out.push([q[0], q[1], q[3]]);
-                                out.push([q[1], q[2], q[3]]);
-                            }
-                        }
-                        out
-                    })
-                })
+        // Each grid edge from voxel v along an axis whose ends differ in sign is an edge of cell
+        // v, a candidate: the quads are found from the candidates, in their raster order.
+        let triangles: Vec<[u32; 3]> = cells
+            .par_iter()
+            .flat_map_iter(|&v| {
+                let mut out = Vec::new();
+                let here = inside(field.get(v[0], v[1], v[2]));
+                for a in 0..3 {
+                    let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+                    let mut w = v;
+                    w[a] += 1;
+                    if v[b] == 0 || v[c] == 0 || inside(field.get(w[0], w[1], w[2])) == here {
+                        continue;
+                    }
+                    let cell = |sb: usize, sc: usize| {
+                        let mut q = v;
+                        q[b] -= sb;
+                        q[c] -= sc;
+                        id.get(&q).copied()
+                    };
+                    // Counter-clockwise about +a (b × c = a).
+                    let quad = [cell(0, 0), cell(1, 0), cell(1, 1), cell(0, 1)];
+                    let Some(mut q) = quad.into_iter().collect::<Option<Vec<u32>>>() else {
+                        continue;
+                    };
+                    // Outward is +a when the inside is at the lower end.
+                    if !here {
+                        q.reverse();
+                    }
+                    let pos = |t: u32| placed[t as usize].0;
+                    if (pos(q[0]) - pos(q[2])).length_squared()
+                        <= (pos(q[1]) - pos(q[3])).length_squared()
+                    {
+                        out.push([q[0], q[1], q[2]]);
+                        out.push([q[0], q[2], q[3]]);
+                    } else {
+                        out.push([q[0], q[1], q[3]]);
+                        out.push([q[1], q[2], q[3]]);
+                    }
+                }
+                out
             })
             .collect();
         let (positions, normals) = placed.into_iter().unzip();
