@@ -34,10 +34,12 @@
 //! way never (`write`). Its field comes whole ([`StoreWriter::finish`]) or chunk by chunk
 //! ([`StoreWriter::chunked`], `field::chunked`), from this process or from elsewhere (Dask).
 //!
-//! Files: `write` (the writer, the destination rules), `arrays` (the Zarr arrays: grids
-//! chunk by chunk, the stored blocks' values), `read` (opening, every value checked).
+//! Files: `write` (the writer, the destination rules), `arrays` (the Zarr arrays as the
+//! writer makes them: grids chunk by chunk, the stored blocks' values), `read` (opening, every
+//! value checked) and `chunks` (reading the arrays chunk by chunk).
 
 mod arrays;
+mod chunks;
 mod read;
 mod write;
 
