@@ -47,19 +47,8 @@ pub fn candidate_blocks(
             if !field.values.stores_any(lo, hi) && one_sign(field, lo, hi) {
                 return None;
             }
-            let mut bits = [0u64; CELL_WORDS];
-            let mut any = false;
-            for k in lo[2]..hi[2] {
-                for j in lo[1]..hi[1] {
-                    for i in lo[0]..hi[0] {
-                        if field.is_candidate_cell(i, j, k) {
-                            let n = (i - lo[0]) + BLOCK * ((j - lo[1]) + BLOCK * (k - lo[2]));
-                            bits[n / 64] |= 1 << (n % 64);
-                            any = true;
-                        }
-                    }
-                }
-            }
+            let bits = candidate_bits(field, lo, hi);
+            let any = bits.iter().any(|&w| w != 0);
             any.then_some(CandidateBlock { index: b, bits })
         })
         .collect()
@@ -86,6 +75,44 @@ pub fn candidate_cells(field: &Field) -> Vec<[usize; 3]> {
         .collect();
     cells.par_sort_unstable_by_key(|c| [c[2], c[1], c[0]]);
     cells
+}
+
+/// The candidate bits of the cells `lo .. hi` (at most [`BLOCK`] per axis): the signs of their
+/// corners, voxels `lo ..= hi`, read by rows into one bit mask per row (bit x: outside), then
+/// each cell's eight corners compared by masks of four rows.
+fn candidate_bits(field: &Field, lo: [usize; 3], hi: [usize; 3]) -> [u64; CELL_WORDS] {
+    let n: [usize; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
+    let mut outside = [[0u16; BLOCK + 1]; BLOCK + 1];
+    let mut row = [0.0f32; BLOCK + 1];
+    for (k, plane) in outside.iter_mut().enumerate().take(n[2] + 1) {
+        for (j, mask) in plane.iter_mut().enumerate().take(n[1] + 1) {
+            let r = &mut row[..=n[0]];
+            field.values.read_row(lo[1] + j, lo[2] + k, lo[0]..hi[0] + 1, r);
+            *mask = r
+                .iter()
+                .enumerate()
+                .fold(0, |m, (i, &v)| m | (u16::from(v > 0.0) << i));
+        }
+    }
+    let cells = (1u16 << n[0]) - 1;
+    let mut bits = [0u64; CELL_WORDS];
+    for k in 0..n[2] {
+        for j in 0..n[1] {
+            let rows = [
+                outside[k][j],
+                outside[k][j + 1],
+                outside[k + 1][j],
+                outside[k + 1][j + 1],
+            ];
+            let all = rows.iter().fold(u16::MAX, |m, &r| m & r);
+            let any = rows.iter().fold(0, |m, &r| m | r);
+            // Cell i's corners are bits i and i + 1 of the four rows.
+            let mixed = (any | (any >> 1)) & !(all & (all >> 1)) & cells;
+            let n0 = BLOCK * (j + BLOCK * k);
+            bits[n0 / 64] |= u64::from(mixed) << (n0 % 64);
+        }
+    }
+    bits
 }
 
 /// Do the field's blocks under the voxels `lo ..= hi` (none of them stored) share one sign?

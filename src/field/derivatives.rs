@@ -3,7 +3,7 @@
 //! At the outermost grid layer indices are clamped (one-sided differences).
 
 use super::Field;
-use crate::interp::{CellCoefficients, ORDERS};
+use crate::interp::{CellCoefficients, HermiteTensor, ORDERS};
 
 /// `[f, f_x, f_y, f_z, f_xy, f_xz, f_yz, f_xyz]` at voxel (i, j, k) by central differences.
 pub fn corner_derivatives(field: &Field, i: usize, j: usize, k: usize) -> [f64; 8] {
@@ -37,12 +37,25 @@ fn derivatives_of(f: impl Fn(isize, isize, isize) -> f64) -> [f64; 8] {
     out
 }
 
-/// The 8 corners' derivative records of cell (i, j, k) (corners (i..=i+1, j..=j+1, k..=k+1)),
-/// each as [`corner_derivatives`] gives it: from the cell's 4³ voxels (indices clamped), read
-/// once instead of 27 times a corner.
-pub fn cell_coefficients(field: &Field, i: usize, j: usize, k: usize) -> CellCoefficients {
-    let (i, j, k) = (i as isize, j as isize, k as isize);
+/// The 4³ voxels of cell (i, j, k)'s stencil, `v[z][y][x]` for voxel (i − 1 + x, j − 1 + y,
+/// k − 1 + z), indices clamped to the grid; away from the grid's border by rows of the block
+/// grid.
+fn cell_values(field: &Field, i: usize, j: usize, k: usize) -> [[[f64; 4]; 4]; 4] {
     let mut v = [[[0.0f64; 4]; 4]; 4];
+    let d = field.dims;
+    if i >= 1 && j >= 1 && k >= 1 && i + 2 < d[0] && j + 2 < d[1] && k + 2 < d[2] {
+        let mut row = [0.0f32; 4];
+        for (c, plane) in v.iter_mut().enumerate() {
+            for (b, out) in plane.iter_mut().enumerate() {
+                field
+                    .values
+                    .read_row(j + b - 1, k + c - 1, i - 1..i + 3, &mut row);
+                *out = row.map(f64::from);
+            }
+        }
+        return v;
+    }
+    let (i, j, k) = (i as isize, j as isize, k as isize);
     for (c, plane) in v.iter_mut().enumerate() {
         for (b, row) in plane.iter_mut().enumerate() {
             for (a, x) in row.iter_mut().enumerate() {
@@ -51,12 +64,61 @@ pub fn cell_coefficients(field: &Field, i: usize, j: usize, k: usize) -> CellCoe
             }
         }
     }
+    v
+}
+
+/// The 8 corners' derivative records of cell (i, j, k) (corners (i..=i+1, j..=j+1, k..=k+1)),
+/// each as [`corner_derivatives`] gives it: from the cell's 4³ voxels (indices clamped), read
+/// once instead of 27 times a corner.
+pub fn cell_coefficients(field: &Field, i: usize, j: usize, k: usize) -> CellCoefficients {
+    let v = cell_values(field, i, j, k);
     std::array::from_fn(|n| {
         let corner = [n & 1, (n >> 1) & 1, n >> 2].map(|d| d as isize + 1);
         derivatives_of(|a, b, c| {
             v[(corner[2] + c) as usize][(corner[1] + b) as usize][(corner[0] + a) as usize]
         })
     })
+}
+
+/// [`HermiteTensor::new`] of [`cell_coefficients`], the differences taken one axis at a time
+/// (≈ 100 operations instead of ≈ 220; equal to rounding, tested): for the meshes, which make
+/// the tensor of every cell they project in.
+pub fn cell_tensor(field: &Field, i: usize, j: usize, k: usize) -> HermiteTensor {
+    let v = cell_values(field, i, j, k);
+    // At the corners' positions 1 and 2 of an axis: the value (order 0) and the central
+    // difference (order 1).
+    let diff = |a: f64, b: f64| 0.5 * (b - a);
+    // Along x: x[z][y][2 · corner + order].
+    let mut x = [[[0.0; 4]; 4]; 4];
+    for z in 0..4 {
+        for y in 0..4 {
+            let r = &v[z][y];
+            x[z][y] = [r[1], diff(r[0], r[2]), r[2], diff(r[1], r[3])];
+        }
+    }
+    // Along y: y[z][2 · corner + order][x].
+    let mut y = [[[0.0; 4]; 4]; 4];
+    for z in 0..4 {
+        for e in 0..4 {
+            let c = |b: usize| x[z][b][e];
+            let col = [c(1), diff(c(0), c(2)), c(2), diff(c(1), c(3))];
+            for (slot, value) in col.into_iter().enumerate() {
+                y[z][slot][e] = value;
+            }
+        }
+    }
+    // Along z: t[2 · corner + order][y][x].
+    let mut t = [[[0.0; 4]; 4]; 4];
+    for b in 0..4 {
+        for e in 0..4 {
+            let c = |z: usize| y[z][b][e];
+            let col = [c(1), diff(c(0), c(2)), c(2), diff(c(1), c(3))];
+            for (slot, value) in col.into_iter().enumerate() {
+                t[slot][b][e] = value;
+            }
+        }
+    }
+    HermiteTensor::from_array(t)
 }
 
 #[cfg(test)]
@@ -76,6 +138,36 @@ mod tests {
             }
         }
         Field::from_values(dims, &values, DMat4::IDENTITY, FieldKind::Binary)
+    }
+
+    #[test]
+    fn a_cells_tensor_is_that_of_its_coefficients() {
+        let mut seed = 17u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let dims = [7, 6, 5];
+        let values: Vec<f32> = (0..7 * 6 * 5).map(|_| next() as f32).collect();
+        let field = Field::from_values(dims, &values, DMat4::IDENTITY, FieldKind::Binary);
+        // Every cell, the ones at the border (clamped) too.
+        for k in 0..4 {
+            for j in 0..5 {
+                for i in 0..6 {
+                    let want = HermiteTensor::new(&cell_coefficients(&field, i, j, k));
+                    let got = cell_tensor(&field, i, j, k);
+                    for n in 0..64 {
+                        let (a, b) = (got.entry(n), want.entry(n));
+                        assert!(
+                            (a - b).abs() < 1e-15,
+                            "cell {i} {j} {k} entry {n}: {a} vs {b}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

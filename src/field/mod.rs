@@ -24,7 +24,7 @@ pub mod smooth;
 pub mod store;
 
 pub use combine::{combine, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
-pub use derivatives::{cell_coefficients, corner_derivatives};
+pub use derivatives::{cell_coefficients, cell_tensor, corner_derivatives};
 pub use distance::{signed_distance, signed_distance_sparse, signed_distance_with};
 pub use labels::{label_rule, FieldLabels};
 pub use neighbours::{

@@ -7,7 +7,7 @@ mod tricubic;
 mod trilinear;
 
 pub use tricubic::{
-    hermite_weights, hermite_weights_derivative, tricubic_gradient, tricubic_value,
+    hermite_weights, hermite_weights_derivative, tricubic_gradient, tricubic_value, HermiteTensor,
 };
 pub use trilinear::{trilinear_gradient, trilinear_value};
 
@@ -23,5 +23,6 @@ pub const ORDERS: [[usize; 3]; 8] = [
     [1, 1, 1],
 ];
 
-/// Per derivative order (in [`ORDERS`]), the values at the cell's 8 corners; corner `c` is at offset (c & 1, (c >> 1) & 1, c >> 2).
+/// Per corner of the cell, its 8 values in derivative order ([`ORDERS`]); corner `c` is at offset
+/// (c & 1, (c >> 1) & 1, c >> 2).
 pub type CellCoefficients = [[f64; 8]; 8];

@@ -77,6 +77,79 @@ pub fn tricubic_gradient(c: &CellCoefficients, p: DVec3) -> (f64, DVec3) {
     )
 }
 
+/// A cell's Hermite data as a 4×4×4 tensor `t[z][y][x]`, each index `2 · corner + order` along
+/// its axis, so that [`HermiteTensor::value_gradient`] contracts one axis at a time: ≈ 200
+/// multiplications for the value and gradient against [`tricubic_gradient`]'s ≈ 800. For many
+/// evaluations in one cell (the mesh's projections, `mesh`); CPU only, no shader twin, equal to
+/// [`tricubic_gradient`] to rounding (tested).
+#[derive(Debug, Clone, Copy)]
+pub struct HermiteTensor([[[f64; 4]; 4]; 4]);
+
+impl HermiteTensor {
+    pub fn new(c: &CellCoefficients) -> HermiteTensor {
+        let mut t = [[[0.0; 4]; 4]; 4];
+        for (n, rec) in c.iter().enumerate() {
+            let (a, b, d) = (n & 1, (n >> 1) & 1, n >> 2);
+            for (slot, o) in ORDERS.iter().enumerate() {
+                t[2 * d + o[2]][2 * b + o[1]][2 * a + o[0]] = rec[slot];
+            }
+        }
+        HermiteTensor(t)
+    }
+
+    /// From the tensor itself, `t[z][y][x]` (see the type's doc).
+    pub fn from_array(t: [[[f64; 4]; 4]; 4]) -> HermiteTensor {
+        HermiteTensor(t)
+    }
+
+    /// Entry `x + 4 (y + 4 z)`.
+    pub fn entry(&self, n: usize) -> f64 {
+        self.0[n / 16][(n / 4) % 4][n % 4]
+    }
+
+    /// [`tricubic_gradient`]: the value and gradient at local point `p`.
+    #[inline]
+    pub fn value_gradient(&self, p: DVec3) -> (f64, DVec3) {
+        let flat = |w: [[f64; 2]; 2]| [w[0][0], w[0][1], w[1][0], w[1][1]];
+        let (wx, wy, wz) = (
+            flat(hermite_weights(p.x)),
+            flat(hermite_weights(p.y)),
+            flat(hermite_weights(p.z)),
+        );
+        let (dx, dy, dz) = (
+            flat(hermite_weights_derivative(p.x)),
+            flat(hermite_weights_derivative(p.y)),
+            flat(hermite_weights_derivative(p.z)),
+        );
+        // Over z: the plane weighted by the basis and by its derivative.
+        let mut plane = [[0.0; 4]; 4];
+        let mut plane_dz = [[0.0; 4]; 4];
+        for (z, slab) in self.0.iter().enumerate() {
+            for y in 0..4 {
+                for x in 0..4 {
+                    plane[y][x] += slab[y][x] * wz[z];
+                    plane_dz[y][x] += slab[y][x] * dz[z];
+                }
+            }
+        }
+        // Over y: rows for the value (and d/dx), d/dy and d/dz.
+        let (mut row, mut row_dy, mut row_dz) = ([0.0; 4], [0.0; 4], [0.0; 4]);
+        for y in 0..4 {
+            for x in 0..4 {
+                row[x] += plane[y][x] * wy[y];
+                row_dy[x] += plane[y][x] * dy[y];
+                row_dz[x] += plane_dz[y][x] * wy[y];
+            }
+        }
+        let dot =
+            |a: &[f64; 4], b: &[f64; 4]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
+        (
+            dot(&row, &wx),
+            DVec3::new(dot(&row, &dx), dot(&row_dy, &wx), dot(&row_dz, &wx)),
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -172,6 +245,31 @@ mod tests {
                     poly_eval(&a, p, [0, 0, 1]),
                 );
                 assert!((g - want).length() < 1e-11);
+            }
+        }
+    }
+
+    #[test]
+    fn the_tensor_gives_the_gradient_of_the_interpolant() {
+        let mut rng = Lcg(13);
+        for _ in 0..20 {
+            let mut c = [[0.0; 8]; 8];
+            for rec in c.iter_mut() {
+                for v in rec.iter_mut() {
+                    *v = rng.next();
+                }
+            }
+            let t = HermiteTensor::new(&c);
+            for _ in 0..20 {
+                let p = DVec3::new(
+                    rng.next() * 0.5 + 0.5,
+                    rng.next() * 0.5 + 0.5,
+                    rng.next() * 0.5 + 0.5,
+                );
+                let (v, g) = t.value_gradient(p);
+                let (want_v, want_g) = tricubic_gradient(&c, p);
+                assert!((v - want_v).abs() < 1e-13, "{v} vs {want_v}");
+                assert!((g - want_g).length() < 1e-12, "{g} vs {want_g}");
             }
         }
     }

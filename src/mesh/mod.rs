@@ -16,8 +16,8 @@ pub use decimate::Decimation;
 pub use write::{write_mesh, MeshFormat};
 
 use crate::field::candidates::candidate_cells;
-use crate::field::{cell_coefficients, Field};
-use crate::interp::{tricubic_gradient, CellCoefficients};
+use crate::field::{cell_tensor, Field};
+use crate::interp::HermiteTensor;
 use glam::DVec3;
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -69,21 +69,43 @@ fn surface_nets_point(field: &Field, c: [usize; 3]) -> DVec3 {
     base + sum / count.max(1.0)
 }
 
+/// How many cells' tensors a projecting thread keeps: a 4×4×4 neighbourhood of cells, each in
+/// the slot of the low two bits of its coordinates (consecutive points of a mesh lie in the
+/// same few cells, so most projections find theirs made).
+const CACHE_SIDE: usize = 4;
+
+/// The [`HermiteTensor`]s of the cells a thread projected in last, by cell.
+struct CellCache {
+    cells: Vec<[usize; 3]>,
+    tensors: Vec<HermiteTensor>,
+}
+
+impl CellCache {
+    fn new() -> CellCache {
+        let n = CACHE_SIDE * CACHE_SIDE * CACHE_SIDE;
+        CellCache {
+            cells: vec![[usize::MAX; 3]; n],
+            tensors: vec![HermiteTensor::new(&[[0.0; 8]; 8]); n],
+        }
+    }
+
+    fn tensor(&mut self, field: &Field, cell: [usize; 3]) -> &HermiteTensor {
+        let m = CACHE_SIDE - 1;
+        let slot = (cell[0] & m) + CACHE_SIDE * ((cell[1] & m) + CACHE_SIDE * (cell[2] & m));
+        if self.cells[slot] != cell {
+            self.cells[slot] = cell;
+            self.tensors[slot] = cell_tensor(field, cell[0], cell[1], cell[2]);
+        }
+        &self.tensors[slot]
+    }
+}
+
 /// Newton steps from `start` (field index coordinates) onto the interpolant's zero set; the
 /// point and the gradient there.
-fn project(field: &Field, start: DVec3) -> (DVec3, DVec3) {
-    let mut cache: Option<([usize; 3], CellCoefficients)> = None;
+fn project(field: &Field, cache: &mut CellCache, start: DVec3) -> (DVec3, DVec3) {
     let mut eval = |p: DVec3| {
         let (cell, local) = field.locate(p);
-        let coeffs = match &cache {
-            Some((c, k)) if *c == cell => *k,
-            _ => {
-                let k = cell_coefficients(field, cell[0], cell[1], cell[2]);
-                cache = Some((cell, k));
-                k
-            }
-        };
-        tricubic_gradient(&coeffs, local)
+        cache.tensor(field, cell).value_gradient(local)
     };
     let mut p = start;
     let (mut v, mut g) = eval(p);
@@ -102,6 +124,41 @@ fn project(field: &Field, start: DVec3) -> (DVec3, DVec3) {
     (p, g)
 }
 
+/// The candidate cells (raster order) by row of cells: a cell's index in the list.
+struct CellIndex<'a> {
+    cells: &'a [[usize; 3]],
+    /// The cells of row `j + rows_y · k` are `cells[start[r] .. start[r + 1]]`.
+    start: Vec<usize>,
+    rows_y: usize,
+}
+
+impl CellIndex<'_> {
+    fn new<'a>(cells: &'a [[usize; 3]], field: &Field) -> CellIndex<'a> {
+        let cd = field.cell_dims();
+        let mut start = vec![0usize; cd[1] * cd[2] + 1];
+        for c in cells {
+            start[c[1] + cd[1] * c[2] + 1] += 1;
+        }
+        for r in 1..start.len() {
+            start[r] += start[r - 1];
+        }
+        CellIndex {
+            cells,
+            start,
+            rows_y: cd[1],
+        }
+    }
+
+    fn id(&self, c: [usize; 3]) -> Option<u32> {
+        let r = c[1] + self.rows_y * c[2];
+        let (s, e) = (self.start[r], self.start[r + 1]);
+        let i = self.cells[s..e]
+            .binary_search_by_key(&c[0], |q| q[0])
+            .ok()?;
+        Some((s + i) as u32)
+    }
+}
+
 impl Mesh {
     /// The mesh of `field`'s zero set (see the module doc).
     pub fn from_field(field: &Field) -> Mesh {
@@ -109,16 +166,12 @@ impl Mesh {
         let cells = candidate_cells(field);
         let placed: Vec<(DVec3, DVec3)> = cells
             .par_iter()
-            .map(|&c| {
-                let (p, g) = project(field, surface_nets_point(field, c));
+            .map_init(CellCache::new, |cache, &c| {
+                let (p, g) = project(field, cache, surface_nets_point(field, c));
                 (field.to_world(p), field.normal_to_world(g))
             })
             .collect();
-        let id: HashMap<[usize; 3], u32> = cells
-            .iter()
-            .enumerate()
-            .map(|(i, &c)| (c, i as u32))
-            .collect();
+        let index = CellIndex::new(&cells, field);
         // Each grid edge from voxel v along an axis whose ends differ in sign is an edge of cell
         // v, a candidate: the quads are found from the candidates, in their raster order.
         let triangles: Vec<[u32; 3]> = cells
@@ -137,7 +190,7 @@ impl Mesh {
                         let mut q = v;
                         q[b] -= sb;
                         q[c] -= sc;
-                        id.get(&q).copied()
+                        index.id(q)
                     };
                     // Counter-clockwise about +a (b × c = a).
                     let quad = [cell(0, 0), cell(1, 0), cell(1, 1), cell(0, 1)];
@@ -174,31 +227,44 @@ impl Mesh {
     /// set like the vertices: the flat triangles' distance to the curved surface (what makes a
     /// convex shape's mesh enclose too little) falls fourfold.
     pub fn refined(&self, field: &Field) -> Mesh {
-        // Midpoint ids in the order the edges are met: the result does not depend on threads.
+        // Every triangle's three edges by their ends, sorted: the two sides of an edge are
+        // neighbours, and midpoint ids follow the edges' order (whatever the thread count).
         let first = self.positions.len() as u32;
-        let mut ids: HashMap<(u32, u32), u32> = HashMap::new();
-        let mut edges: Vec<(u32, u32)> = Vec::new();
-        let mut mid = |a: u32, b: u32| -> u32 {
-            let key = (a.min(b), a.max(b));
-            *ids.entry(key).or_insert_with(|| {
-                edges.push(key);
-                first + edges.len() as u32 - 1
+        let key = |a: u32, b: u32| (u64::from(a.min(b)) << 32) | u64::from(a.max(b));
+        let mut sides: Vec<(u64, usize)> = self
+            .triangles
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(t, tri)| {
+                (0..3).map(move |e| (key(tri[e], tri[(e + 1) % 3]), 3 * t + e))
             })
-        };
+            .collect();
+        sides.par_sort_unstable();
+        let mut edges: Vec<u64> = Vec::new();
+        let mut midpoint = vec![0u32; sides.len()];
+        for &(k, side) in &sides {
+            if edges.last() != Some(&k) {
+                edges.push(k);
+            }
+            midpoint[side] = first + edges.len() as u32 - 1;
+        }
+        drop(sides);
         let triangles: Vec<[u32; 3]> = self
             .triangles
-            .iter()
-            .flat_map(|&[a, b, c]| {
-                let (ab, bc, ca) = (mid(a, b), mid(b, c), mid(c, a));
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(t, &[a, b, c])| {
+                let [ab, bc, ca] = [0, 1, 2].map(|e| midpoint[3 * t + e]);
                 [[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]
             })
             .collect();
         let to_index = field.world_to_index();
         let added: Vec<(DVec3, DVec3)> = edges
             .par_iter()
-            .map(|&(a, b)| {
-                let m = (self.positions[a as usize] + self.positions[b as usize]) * 0.5;
-                let (p, g) = project(field, to_index.transform_point3(m));
+            .map_init(CellCache::new, |cache, &k| {
+                let (a, b) = ((k >> 32) as usize, (k & 0xffff_ffff) as usize);
+                let m = (self.positions[a] + self.positions[b]) * 0.5;
+                let (p, g) = project(field, cache, to_index.transform_point3(m));
                 (field.to_world(p), field.normal_to_world(g))
             })
             .collect();
@@ -283,7 +349,7 @@ mod tests {
             let q = to_index.transform_point3(*p);
             let (cell, local) = field.locate(q);
             let v = crate::interp::tricubic_value(
-                &cell_coefficients(&field, cell[0], cell[1], cell[2]),
+                &crate::field::cell_coefficients(&field, cell[0], cell[1], cell[2]),
                 local,
             );
             assert!(v.abs() < 1e-6, "{v} at {q}");
