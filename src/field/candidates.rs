@@ -77,17 +77,21 @@ pub fn candidate_cells(field: &Field) -> Vec<[usize; 3]> {
     cells
 }
 
-/// The candidate bits of the cells `lo .. hi` (at most [`BLOCK`] per axis): the signs of their
-/// corners, voxels `lo ..= hi`, read by rows into one bit mask per row (bit x: outside), then
-/// each cell's eight corners compared by masks of four rows.
-fn candidate_bits(field: &Field, lo: [usize; 3], hi: [usize; 3]) -> [u64; CELL_WORDS] {
+/// The candidate bits of the cells `lo .. hi` (at most [`BLOCK`] per axis; cell `lo + (x, y, z)`
+/// is bit `x + B (y + B z)`): the signs of their corners, voxels `lo ..= hi`, read by rows into
+/// one bit mask per row (bit x: outside), then each cell's eight corners compared by the masks
+/// of its four corner rows ([`Field::is_candidate_cell`]'s rule on (B + 1)³ values instead of 8
+/// per cell). The GPU bricks' candidate bits too (`gpu_layout`).
+pub(super) fn candidate_bits(field: &Field, lo: [usize; 3], hi: [usize; 3]) -> [u64; CELL_WORDS] {
     let n: [usize; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
     let mut outside = [[0u16; BLOCK + 1]; BLOCK + 1];
     let mut row = [0.0f32; BLOCK + 1];
     for (k, plane) in outside.iter_mut().enumerate().take(n[2] + 1) {
         for (j, mask) in plane.iter_mut().enumerate().take(n[1] + 1) {
             let r = &mut row[..=n[0]];
-            field.values.read_row(lo[1] + j, lo[2] + k, lo[0]..hi[0] + 1, r);
+            field
+                .values
+                .read_row(lo[1] + j, lo[2] + k, lo[0]..hi[0] + 1, r);
             *mask = r
                 .iter()
                 .enumerate()

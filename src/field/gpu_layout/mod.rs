@@ -35,46 +35,13 @@ pub const EMPTY: u32 = 0x8000_0000;
 pub const INSIDE: u32 = 0x4000_0000;
 pub const DISTANCE_MASK: u32 = 0xff;
 
-/// The candidate bits (cell `x + 8(y + 8z)`) of the brick with cell origin `o`: the brick's
-/// corner values read row by row, each row's signs as a bit mask, and a cell a candidate
-/// where the masks of its four corner rows, at its two corners along x, are neither all set
-/// nor all clear ([`Field::is_candidate_cell`]'s rule, on 9³ values instead of 8 per cell).
+/// The candidate bits (cell `x + 8(y + 8z)`) of the brick with cell origin `o`
+/// ([`super::candidates::candidate_bits`]: a brick is a block of cells), as 32-bit words.
 fn candidate_bits(field: &Field, o: [usize; 3], cd: [usize; 3]) -> [u32; BRICK_BITS_WORDS] {
-    let n: [usize; 3] = std::array::from_fn(|a| BRICK.min(cd[a] - o[a]));
-    // Bit x of `outside[ly][lz]`: corner (o + (x, ly, lz)) is outside (f > 0).
-    let mut outside = [[0u16; BRICK + 1]; BRICK + 1];
-    let mut row = [0.0f32; BRICK + 1];
-    for (lz, plane) in outside.iter_mut().enumerate().take(n[2] + 1) {
-        for (ly, mask) in plane.iter_mut().enumerate().take(n[1] + 1) {
-            let row = &mut row[..n[0] + 1];
-            field
-                .values
-                .read_row(o[1] + ly, o[2] + lz, o[0]..o[0] + n[0] + 1, row);
-            *mask = row
-                .iter()
-                .enumerate()
-                .fold(0, |m, (x, &v)| m | (u16::from(v > 0.0) << x));
-        }
-    }
-    let cells = (1u16 << n[0]) - 1;
-    let mut bits = [0u32; BRICK_BITS_WORDS];
-    for lz in 0..n[2] {
-        for ly in 0..n[1] {
-            let rows = [
-                outside[lz][ly],
-                outside[lz][ly + 1],
-                outside[lz + 1][ly],
-                outside[lz + 1][ly + 1],
-            ];
-            // Per cell x: all 8 corners outside, or any of them outside.
-            let all = rows.iter().fold(cells, |a, &m| a & m & (m >> 1));
-            let any = rows.iter().fold(0, |a, &m| a | m | (m >> 1)) & cells;
-            let cand = u32::from(any & !all);
-            let at = BRICK * (ly + BRICK * lz);
-            bits[at / 32] |= cand << (at % 32);
-        }
-    }
-    bits
+    const _: () = assert!(BRICK == super::blocks::BLOCK);
+    let hi: [usize; 3] = std::array::from_fn(|a| (o[a] + BRICK).min(cd[a]));
+    let bits = super::candidates::candidate_bits(field, o, hi);
+    std::array::from_fn(|w| (bits[w / 2] >> (32 * (w % 2))) as u32)
 }
 
 /// The candidate bits of a brick stored without candidates.
