@@ -194,3 +194,77 @@ fn the_mesh_command_writes_each_format() {
     assert!(!out.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The vertex positions of a binary PLY that `tricast mesh` wrote (x y z nx ny nz as f32).
+fn ply_positions(path: &Path) -> Vec<[u32; 3]> {
+    let bytes = std::fs::read(path).expect("mesh file");
+    let end = b"end_header\n";
+    let at = bytes
+        .windows(end.len())
+        .position(|w| w == end)
+        .expect("a PLY header")
+        + end.len();
+    let header = String::from_utf8_lossy(&bytes[..at]);
+    let count: usize = header
+        .lines()
+        .find_map(|l| l.strip_prefix("element vertex "))
+        .expect("a vertex count")
+        .parse()
+        .expect("a number");
+    (0..count)
+        .map(|v| {
+            std::array::from_fn(|a| {
+                let o = at + 24 * v + 4 * a;
+                u32::from_le_bytes(bytes[o..o + 4].try_into().expect("four bytes"))
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn each_label_gets_a_mesh_sharing_the_vertices_where_labels_touch() {
+    let dir = std::env::temp_dir().join(format!("tricast-label-meshes-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let input = data("dk_atlas_labels_1mm.nii.gz");
+    let out = dir.join("m.ply");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "mesh",
+            input.to_str().expect("path"),
+            "-o",
+            out.to_str().expect("path"),
+        ];
+        args.extend_from_slice(extra);
+        Command::new(env!("CARGO_BIN_EXE_tricast"))
+            .args(args)
+            .output()
+            .expect("run tricast")
+    };
+    // Two cortical labels of the atlas that touch.
+    let o = run(&["--labels", "5,32", "--each-label", "--refine", "0"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("meshed 2 labels"), "{err}");
+    let (a, b) = (dir.join("m_5.ply"), dir.join("m_32.ply"));
+    let (pa, pb) = (ply_positions(&a), ply_positions(&b));
+    let set: std::collections::HashSet<_> = pa.iter().collect();
+    let shared = pb.iter().filter(|p| set.contains(p)).count();
+    assert!(shared > 100, "{shared} shared vertices");
+    assert!(shared < pa.len().min(pb.len()) / 2, "{shared}");
+    assert!(!out.exists(), "no union mesh is written");
+    // No label map, or decimation: refused before anything is written.
+    for (extra, says) in [
+        (&["--each-label"][..], "needs a label map"),
+        (
+            &["--labels", "5,32", "--each-label", "--decimate", "100"][..],
+            "not decimated",
+        ),
+    ] {
+        std::fs::remove_file(&a).ok();
+        let o = run(extra);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(says), "{err}");
+        assert!(!a.exists());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,13 +1,16 @@
 //! `tricast mesh [FILE] -o OUT.{ply,stl,obj}`: a triangle mesh of the field's zero set (the
-//! smooth field by default), in world coordinates of the file's affine.
+//! smooth field by default), in world coordinates of the file's affine; with `--each-label`,
+//! one per label, sharing their vertices where labels touch.
 
-use super::common::{input_path, load_field, FieldArgs, FieldChoice, MaskArgs};
-use anyhow::Result;
-use std::path::PathBuf;
+use super::common::{input_path, load_field, load_input, FieldArgs, FieldChoice, MaskArgs};
+use anyhow::{bail, Result};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
-use tricast::field::{DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
-use tricast::mesh::{write_mesh, Mesh, MeshFormat};
+use tricast::field::label_layers::label_fields_peak;
+use tricast::field::{memory, store, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use tricast::mesh::{label_meshes, write_mesh, Mesh, MeshFormat};
+use tricast::volume::Mask;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct MeshArgs {
@@ -33,6 +36,12 @@ pub struct MeshArgs {
     /// spacing).
     #[arg(long, default_value_t = 0.05, value_name = "VOXELS")]
     pub max_error: f64,
+    /// A mesh per selected label instead of one of their union, each in OUT with `_VALUE`
+    /// before its extension (`-o brain.ply`: brain_17.ply, brain_53.ply, …); where two labels
+    /// touch, their meshes share the interface's vertices (the same positions in both files).
+    /// Needs a label map: `--labels`, or a store made with labels.
+    #[arg(long)]
+    pub each_label: bool,
     #[command(flatten)]
     pub mask: MaskArgs,
 }
@@ -49,6 +58,9 @@ pub fn run(a: MeshArgs) -> Result<ExitCode> {
         h_offset: DEFAULT_H_OFFSET,
     };
     let kind = field_args.kind()?;
+    if a.each_label {
+        return each_label(&a, &path, kind, field_args.explicit());
+    }
     // (Its labels are not used: the mesh is of the selection's union.)
     let field = load_field(&path, &a.mask, kind, field_args.explicit(), false, true)?.field;
     let t = Instant::now();
@@ -83,4 +95,77 @@ pub fn run(a: MeshArgs) -> Result<ExitCode> {
         mesh.volume()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// `--each-label`: the label map (of the file, or the store's), a field per label, a mesh per
+/// label.
+fn each_label(a: &MeshArgs, path: &Path, kind: FieldKind, explicit: bool) -> Result<ExitCode> {
+    if a.decimate.is_some() {
+        bail!("--each-label meshes are not decimated: simplified one by one, the meshes of touching labels would no longer share their vertices");
+    }
+    let (mask, labels, kind) = if store::is_store(path) {
+        super::common::refuse_mask_options(path, &a.mask)?;
+        let bars = super::progress::Bars::stderr();
+        let stored = store::open_mask(path, &bars).map_err(anyhow::Error::msg)?;
+        let kind = if explicit { kind } else { stored.stored_kind };
+        (stored.mask, stored.labels, kind)
+    } else {
+        let input = load_input(path, &a.mask, kind, true)?;
+        (input.mask, input.labels, kind)
+    };
+    let Some(FieldLabels { map, origin, .. }) = labels else {
+        bail!(
+            "{}: --each-label needs a label map: select labels with --labels (for instance --labels all)",
+            path.display()
+        );
+    };
+    debug_assert_eq!(origin, [0; 3], "the whole mask's labels");
+    let Mask { affine, .. } = mask;
+    let indices: Vec<u16> = (1..map.values.len() as u16).collect();
+    memory::check_fits(
+        label_fields_peak(&map, &indices, kind),
+        memory::available_memory().map_err(anyhow::Error::msg)?,
+        &format!(
+            "a {} field for each of {} labels",
+            kind.name(),
+            indices.len()
+        ),
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let t = Instant::now();
+    let bars = super::progress::Bars::stderr();
+    let meshes = label_meshes(&map, affine, kind, a.refine, &bars)?;
+    drop(bars);
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    let triangles: usize = meshes.iter().map(|m| m.mesh.triangles.len()).sum();
+    eprintln!(
+        "meshed {} labels ({triangles} triangles, their fields included) in {ms:.0} ms",
+        meshes.len()
+    );
+    for m in &meshes {
+        let out = label_path(&a.output, m.value);
+        write_mesh(&out, &m.mesh)?;
+        eprintln!(
+            "wrote {}: label {}, {} vertices, {} triangles, enclosed volume {:.6e}",
+            out.display(),
+            m.value,
+            m.mesh.positions.len(),
+            m.mesh.triangles.len(),
+            m.mesh.volume()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `dir/name.ext` → `dir/name_VALUE.ext`.
+fn label_path(output: &Path, value: i64) -> PathBuf {
+    let stem = output
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = match output.extension() {
+        Some(ext) => format!("{stem}_{value}.{}", ext.to_string_lossy()),
+        None => format!("{stem}_{value}"),
+    };
+    output.with_file_name(name)
 }

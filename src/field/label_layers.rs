@@ -126,16 +126,23 @@ fn index_surfaces(map: &LabelMap) -> Vec<usize> {
         )
 }
 
-/// Peak bytes of [`label_layers`] for `labels` of `map`: the fields made so far (each kept, at
-/// four bytes per active voxel) plus the largest crop's own preprocessing
-/// ([`memory::preprocessing_peak`]), plus the map the compositor keeps (two bytes per voxel).
+/// Peak bytes of [`label_layers`] for `labels` of `map`: [`label_fields_peak`] of their
+/// palette indices.
 pub fn layers_peak(map: &LabelMap, labels: &[TranslucentLabel], kind: FieldKind) -> u64 {
+    let indices: Vec<u16> = labels.iter().map(|l| l.index).collect();
+    label_fields_peak(map, &indices, kind)
+}
+
+/// Peak bytes of a field of `kind` for each palette index of `indices` of `map`: the fields
+/// made so far (each kept, at four bytes per active voxel) plus the largest crop's own
+/// preprocessing ([`memory::preprocessing_peak`]), plus the map (two bytes per voxel).
+pub fn label_fields_peak(map: &LabelMap, indices: &[u16], kind: FieldKind) -> u64 {
     let bounds = index_bounds(map);
     let surfaces = index_surfaces(map);
     let mut kept = 0u64;
     let mut largest = 0u64;
-    for label in labels {
-        let i = label.index as usize;
+    for &index in indices {
+        let i = index as usize;
         let Some(b) = bounds.get(i).copied().flatten() else {
             continue;
         };

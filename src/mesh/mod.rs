@@ -10,9 +10,11 @@
 //! few dozen lines, and the projection onto this interpolant is what no mesh crate does.
 
 mod decimate;
+mod labels;
 mod write;
 
 pub use decimate::Decimation;
+pub use labels::{label_meshes, LabelMesh};
 pub use write::{write_mesh, MeshFormat};
 
 use crate::field::candidates::candidate_cells;
@@ -74,39 +76,42 @@ fn surface_nets_point(field: &Field, c: [usize; 3]) -> DVec3 {
 /// same few cells, so most projections find theirs made).
 const CACHE_SIDE: usize = 4;
 
-/// The [`HermiteTensor`]s of the cells a thread projected in last, by cell.
+/// The [`HermiteTensor`]s of the cells a thread projected in last, by field (an id the caller
+/// gives: two fields' cells are in use at once between two labels, `labels`) and cell.
 struct CellCache {
-    cells: Vec<[usize; 3]>,
+    cells: Vec<(u16, [usize; 3])>,
     tensors: Vec<HermiteTensor>,
 }
 
 impl CellCache {
     fn new() -> CellCache {
-        let n = CACHE_SIDE * CACHE_SIDE * CACHE_SIDE;
+        // A neighbourhood of cells for each of two fields (by the id's parity).
+        let n = 2 * CACHE_SIDE * CACHE_SIDE * CACHE_SIDE;
         CellCache {
-            cells: vec![[usize::MAX; 3]; n],
+            cells: vec![(u16::MAX, [usize::MAX; 3]); n],
             tensors: vec![HermiteTensor::new(&[[0.0; 8]; 8]); n],
         }
     }
 
-    fn tensor(&mut self, field: &Field, cell: [usize; 3]) -> &HermiteTensor {
+    /// The value and gradient (field index space) of `field`, of id `id`, at index point `p`.
+    fn value_gradient(&mut self, id: u16, field: &Field, p: DVec3) -> (f64, DVec3) {
+        let (cell, local) = field.locate(p);
         let m = CACHE_SIDE - 1;
-        let slot = (cell[0] & m) + CACHE_SIDE * ((cell[1] & m) + CACHE_SIDE * (cell[2] & m));
-        if self.cells[slot] != cell {
-            self.cells[slot] = cell;
+        let parity = usize::from(id & 1);
+        let slot = (cell[0] & m)
+            + CACHE_SIDE * ((cell[1] & m) + CACHE_SIDE * ((cell[2] & m) + CACHE_SIDE * parity));
+        if self.cells[slot] != (id, cell) {
+            self.cells[slot] = (id, cell);
             self.tensors[slot] = cell_tensor(field, cell[0], cell[1], cell[2]);
         }
-        &self.tensors[slot]
+        self.tensors[slot].value_gradient(local)
     }
 }
 
-/// Newton steps from `start` (field index coordinates) onto the interpolant's zero set; the
-/// point and the gradient there.
-fn project(field: &Field, cache: &mut CellCache, start: DVec3) -> (DVec3, DVec3) {
-    let mut eval = |p: DVec3| {
-        let (cell, local) = field.locate(p);
-        cache.tensor(field, cell).value_gradient(local)
-    };
+/// Newton steps from `start` onto the zero set of the function `eval` gives the value and
+/// gradient of (each point at most [`MAX_MOVE`] from the start); the point and the gradient
+/// there.
+fn newton(start: DVec3, mut eval: impl FnMut(DVec3) -> (f64, DVec3)) -> (DVec3, DVec3) {
     let mut p = start;
     let (mut v, mut g) = eval(p);
     for _ in 0..PROJECTION_STEPS {
@@ -124,6 +129,61 @@ fn project(field: &Field, cache: &mut CellCache, start: DVec3) -> (DVec3, DVec3)
     (p, g)
 }
 
+/// [`newton`] onto `field`'s zero set from `start` (field index coordinates).
+fn project(field: &Field, cache: &mut CellCache, start: DVec3) -> (DVec3, DVec3) {
+    newton(start, |p| cache.value_gradient(0, field, p))
+}
+
+/// The two triangles of the quad `q` (corners in turn), split along its shorter diagonal.
+fn split_quad(q: [u32; 4], pos: impl Fn(u32) -> DVec3) -> [[u32; 3]; 2] {
+    if (pos(q[0]) - pos(q[2])).length_squared() <= (pos(q[1]) - pos(q[3])).length_squared() {
+        [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]
+    } else {
+        [[q[0], q[1], q[3]], [q[1], q[2], q[3]]]
+    }
+}
+
+/// Every edge of `triangles` once, by its ends (`min << 32 | max`), in sorted order, and per
+/// side (`3 t + e`: triangle t's edge from its corner e to corner e + 1) the index of its
+/// edge. Sorted, not hashed: the result does not depend on the thread count.
+fn edges_of(triangles: &[[u32; 3]]) -> (Vec<u64>, Vec<u32>) {
+    let key = |a: u32, b: u32| (u64::from(a.min(b)) << 32) | u64::from(a.max(b));
+    let mut sides: Vec<(u64, usize)> = triangles
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(t, tri)| (0..3).map(move |e| (key(tri[e], tri[(e + 1) % 3]), 3 * t + e)))
+        .collect();
+    sides.par_sort_unstable();
+    let mut edges: Vec<u64> = Vec::new();
+    let mut edge_of_side = vec![0u32; sides.len()];
+    for &(k, side) in &sides {
+        if edges.last() != Some(&k) {
+            edges.push(k);
+        }
+        edge_of_side[side] = edges.len() as u32 - 1;
+    }
+    (edges, edge_of_side)
+}
+
+/// The two vertices of an edge of [`edges_of`].
+fn edge_ends(k: u64) -> [usize; 2] {
+    [(k >> 32) as usize, (k & 0xffff_ffff) as usize]
+}
+
+/// Each triangle split in four at its edges' midpoints, edge `e`'s midpoint being vertex
+/// `first + e` (`edge_of_side` from [`edges_of`]): triangle t's children are 4t .. 4t + 4,
+/// turning as it does.
+fn split_in_four(triangles: &[[u32; 3]], edge_of_side: &[u32], first: u32) -> Vec<[u32; 3]> {
+    triangles
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(t, &[a, b, c])| {
+            let [ab, bc, ca] = [0, 1, 2].map(|e| first + edge_of_side[3 * t + e]);
+            [[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]
+        })
+        .collect()
+}
+
 /// The candidate cells (raster order) by row of cells: a cell's index in the list.
 struct CellIndex<'a> {
     cells: &'a [[usize; 3]],
@@ -133,8 +193,8 @@ struct CellIndex<'a> {
 }
 
 impl CellIndex<'_> {
-    fn new<'a>(cells: &'a [[usize; 3]], field: &Field) -> CellIndex<'a> {
-        let cd = field.cell_dims();
+    /// `cells` in raster order on a grid of `cd` cells.
+    fn new(cells: &[[usize; 3]], cd: [usize; 3]) -> CellIndex<'_> {
         let mut start = vec![0usize; cd[1] * cd[2] + 1];
         for c in cells {
             start[c[1] + cd[1] * c[2] + 1] += 1;
@@ -171,7 +231,7 @@ impl Mesh {
                 (field.to_world(p), field.normal_to_world(g))
             })
             .collect();
-        let index = CellIndex::new(&cells, field);
+        let index = CellIndex::new(&cells, field.cell_dims());
         // Each grid edge from voxel v along an axis whose ends differ in sign is an edge of cell
         // v, a candidate: the quads are found from the candidates, in their raster order.
         let triangles: Vec<[u32; 3]> = cells
@@ -202,15 +262,7 @@ impl Mesh {
                         q.reverse();
                     }
                     let pos = |t: u32| placed[t as usize].0;
-                    if (pos(q[0]) - pos(q[2])).length_squared()
-                        <= (pos(q[1]) - pos(q[3])).length_squared()
-                    {
-                        out.push([q[0], q[1], q[2]]);
-                        out.push([q[0], q[2], q[3]]);
-                    } else {
-                        out.push([q[0], q[1], q[3]]);
-                        out.push([q[1], q[2], q[3]]);
-                    }
+                    out.extend(split_quad([q[0], q[1], q[2], q[3]], pos));
                 }
                 out
             })
@@ -227,42 +279,14 @@ impl Mesh {
     /// set like the vertices: the flat triangles' distance to the curved surface (what makes a
     /// convex shape's mesh enclose too little) falls fourfold.
     pub fn refined(&self, field: &Field) -> Mesh {
-        // Every triangle's three edges by their ends, sorted: the two sides of an edge are
-        // neighbours, and midpoint ids follow the edges' order (whatever the thread count).
         let first = self.positions.len() as u32;
-        let key = |a: u32, b: u32| (u64::from(a.min(b)) << 32) | u64::from(a.max(b));
-        let mut sides: Vec<(u64, usize)> = self
-            .triangles
-            .par_iter()
-            .enumerate()
-            .flat_map_iter(|(t, tri)| {
-                (0..3).map(move |e| (key(tri[e], tri[(e + 1) % 3]), 3 * t + e))
-            })
-            .collect();
-        sides.par_sort_unstable();
-        let mut edges: Vec<u64> = Vec::new();
-        let mut midpoint = vec![0u32; sides.len()];
-        for &(k, side) in &sides {
-            if edges.last() != Some(&k) {
-                edges.push(k);
-            }
-            midpoint[side] = first + edges.len() as u32 - 1;
-        }
-        drop(sides);
-        let triangles: Vec<[u32; 3]> = self
-            .triangles
-            .par_iter()
-            .enumerate()
-            .flat_map_iter(|(t, &[a, b, c])| {
-                let [ab, bc, ca] = [0, 1, 2].map(|e| midpoint[3 * t + e]);
-                [[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]
-            })
-            .collect();
+        let (edges, edge_of_side) = edges_of(&self.triangles);
+        let triangles = split_in_four(&self.triangles, &edge_of_side, first);
         let to_index = field.world_to_index();
         let added: Vec<(DVec3, DVec3)> = edges
             .par_iter()
             .map_init(CellCache::new, |cache, &k| {
-                let (a, b) = ((k >> 32) as usize, (k & 0xffff_ffff) as usize);
+                let [a, b] = edge_ends(k);
                 let m = (self.positions[a] + self.positions[b]) * 0.5;
                 let (p, g) = project(field, cache, to_index.transform_point3(m));
                 (field.to_world(p), field.normal_to_world(g))

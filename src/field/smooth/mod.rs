@@ -348,6 +348,7 @@ fn solve_field(
     let mut shift = window_shift(0).unwrap_or(0.0);
 
     // Round 0: Euclidean distance to the faces between inside and outside voxels.
+    progress.stage("smooth field: nearest faces", 0);
     let faces = face_samples(&band);
     let mut nearest = band.nearest_samples(&faces);
     let mut dist = band.signed_distances(&faces, &nearest);
