@@ -162,21 +162,9 @@ fn the_mesh_command_writes_each_format() {
     // Decimation: the count it reached, and a bad bound refused before anything is written.
     let out = dir.join("d.ply");
     let run = |extra: &[&str]| {
-        let mut args = vec![
-            "mesh",
-            input.to_str().expect("path"),
-            "-o",
-            out.to_str().expect("path"),
-            "--refine",
-            "0",
-            "--decimate",
-            "1000",
-        ];
+        let mut args = vec!["--refine", "0", "--decimate", "1000"];
         args.extend_from_slice(extra);
-        Command::new(env!("CARGO_BIN_EXE_tricast"))
-            .args(args)
-            .output()
-            .expect("run tricast")
+        tricast_mesh(&input, &out, &args)
     };
     let o = run(&["--max-error=0.2"]);
     let err = String::from_utf8_lossy(&o.stderr);
@@ -193,6 +181,21 @@ fn the_mesh_command_writes_each_format() {
     );
     assert!(!out.exists());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `tricast mesh INPUT -o OUT EXTRA…`.
+fn tricast_mesh(input: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "mesh",
+        input.to_str().expect("path"),
+        "-o",
+        out.to_str().expect("path"),
+    ];
+    args.extend_from_slice(extra);
+    Command::new(env!("CARGO_BIN_EXE_tricast"))
+        .args(args)
+        .output()
+        .expect("run tricast")
 }
 
 /// The vertex positions of a binary PLY that `tricast mesh` wrote (x y z nx ny nz as f32).
@@ -227,19 +230,7 @@ fn each_label_gets_a_mesh_sharing_the_vertices_where_labels_touch() {
     std::fs::create_dir_all(&dir).expect("dir");
     let input = data("dk_atlas_labels_1mm.nii.gz");
     let out = dir.join("m.ply");
-    let run = |extra: &[&str]| {
-        let mut args = vec![
-            "mesh",
-            input.to_str().expect("path"),
-            "-o",
-            out.to_str().expect("path"),
-        ];
-        args.extend_from_slice(extra);
-        Command::new(env!("CARGO_BIN_EXE_tricast"))
-            .args(args)
-            .output()
-            .expect("run tricast")
-    };
+    let run = |extra: &[&str]| tricast_mesh(&input, &out, extra);
     // Two cortical labels of the atlas that touch.
     let o = run(&["--labels", "5,32", "--each-label", "--refine", "0"]);
     let err = String::from_utf8_lossy(&o.stderr);

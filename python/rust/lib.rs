@@ -45,10 +45,7 @@ fn mesh<'py>(
     progress: Option<&Bound<'_, PyAny>>,
     cancel: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let kind = parse_kind(field, None, None)?;
-    if refine > 3 {
-        return Err(value_error("refine must be 0 to 3"));
-    }
+    let kind = mesh_kind(field, refine)?;
     let selection = selection(labels, threshold, None, None)?;
     let vol = volume.inner.clone();
     let m = run_cancellable(py, progress, cancel, move |p| {
@@ -65,6 +62,19 @@ fn mesh<'py>(
         }
         Ok(m)
     })?;
+    mesh_dict(py, &m)
+}
+
+/// The field kind of a mesh's `field` argument, and its `refine` checked.
+fn mesh_kind(field: &str, refine: u32) -> PyResult<tricast::field::FieldKind> {
+    if refine > 3 {
+        return Err(value_error("refine must be 0 to 3"));
+    }
+    parse_kind(field, None, None)
+}
+
+/// `vertices`, `normals` (N, 3) float64 and `faces` (M, 3) int64 of `m`.
+fn mesh_dict<'py>(py: Python<'py>, m: &tricast::mesh::Mesh) -> PyResult<Bound<'py, PyDict>> {
     let flat = |v: &[DVec3]| -> Vec<f64> { v.iter().flat_map(|p| p.to_array()).collect() };
     let d = PyDict::new(py);
     let (nv, nt) = (m.positions.len(), m.triangles.len());
@@ -83,6 +93,55 @@ fn mesh<'py>(
         .map(|&i| i64::from(i))
         .collect();
     d.set_item("faces", PyArray1::from_vec(py, faces).reshape([nt, 3])?)?;
+    Ok(d)
+}
+
+/// A mesh per selected label (`tricast mesh --each-label`), by label value, each as [`mesh`]
+/// gives it; where labels touch, their meshes share the interface's vertices.
+#[pyfunction]
+#[pyo3(signature = (volume, field, labels, refine, progress, cancel))]
+fn label_meshes<'py>(
+    py: Python<'py>,
+    volume: &PyVolume,
+    field: &str,
+    labels: Option<&Bound<'_, PyAny>>,
+    refine: u32,
+    progress: Option<&Bound<'_, PyAny>>,
+    cancel: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let kind = mesh_kind(field, refine)?;
+    let selection = selection(labels, None, None, None)?;
+    let vol = volume.inner.clone();
+    let meshes = run_cancellable(py, progress, cancel, move |p| {
+        let selected = selection.apply(&vol)?;
+        let Some(labels) = selected.labels else {
+            return Err(SceneError::Input(
+                "a mesh per label needs labels (labels=\"all\" or a list of values)".into(),
+            ));
+        };
+        let indices: Vec<u16> = (1..labels.map.values.len() as u16).collect();
+        tricast::field::memory::check_fits(
+            tricast::field::label_layers::label_fields_peak(&labels.map, &indices, kind),
+            tricast::field::memory::available_memory().map_err(SceneError::Input)?,
+            &format!(
+                "a {} field for each of {} labels",
+                kind.name(),
+                indices.len()
+            ),
+        )
+        .map_err(SceneError::Memory)?;
+        Ok(tricast::mesh::label_meshes(
+            &labels.map,
+            selected.mask.affine,
+            kind,
+            refine,
+            p,
+        )?)
+    })?;
+    let d = PyDict::new(py);
+    for m in &meshes {
+        d.set_item(m.value, mesh_dict(py, &m.mesh)?)?;
+    }
     Ok(d)
 }
 
@@ -150,6 +209,7 @@ fn _tricast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScene>()?;
     m.add_function(wrap_pyfunction!(load, m)?)?;
     m.add_function(wrap_pyfunction!(mesh, m)?)?;
+    m.add_function(wrap_pyfunction!(label_meshes, m)?)?;
     m.add_function(wrap_pyfunction!(preprocess, m)?)?;
     m.add_function(wrap_pyfunction!(chunks::chunk_plan, m)?)?;
     m.add_function(wrap_pyfunction!(chunks::chunk_field, m)?)?;

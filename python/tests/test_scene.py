@@ -332,6 +332,31 @@ def test_a_mesh_of_the_surface() -> None:
         tricast.mesh(np.zeros((8, 8, 8)))
 
 
+def test_a_mesh_per_label_shares_the_interface() -> None:
+    # A ball in two labels, cut at z = 15.5 (array axes z, y, x).
+    r = 10.3
+    labels = np.where(ball(40, r), 1 + (np.mgrid[:40, :40, :40][0] > 15), 0).astype(np.uint8)
+    meshes = tricast.label_meshes(labels, refine=0)
+    assert sorted(meshes) == [1, 2]
+    vertices = [{tuple(p) for p in meshes[k]["vertices"]} for k in (1, 2)]
+    shared = vertices[0] & vertices[1]
+    assert len(shared) > 200
+    # The interface lies on the cut (but where it meets the sphere, on the sphere), the rest
+    # on the sphere.
+    c = np.array([19.5 + 0.1, 19.5 - 0.2, 19.5 + 0.3])  # conftest's ball centre, (x, y, z)
+    cut = np.array([p for p in shared if np.linalg.norm(np.array(p[:2]) - c[:2]) < r - 2])
+    off = np.abs(cut[:, 2] - 15.5)
+    assert len(cut) > 100 and off.mean() < 0.08 and off.max() < 0.3
+    outer = np.array([p for p in vertices[0] | vertices[1] if p not in shared])
+    assert np.abs(np.linalg.norm(outer - c, axis=1) - r).mean() < 0.1
+    for k in (1, 2):
+        v, f = meshes[k]["vertices"], meshes[k]["faces"]
+        a, b, cc = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        assert np.einsum("ij,ij->i", a, np.cross(b, cc)).sum() > 0  # turned outwards
+    with pytest.raises(ValueError, match="label 7"):
+        tricast.label_meshes(labels, labels=[7])
+
+
 def test_clipping_planes_cut_and_cap() -> None:
     # The ball cut through its centre (keep z <= centre): seen from above, the cap is a flat
     # disc facing up, nothing is drawn above the plane, and the CLI's G-buffer agrees.

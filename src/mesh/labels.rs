@@ -20,7 +20,9 @@
 //! Units: map voxel indices (the map's grid, x fastest) inside; world coordinates of the
 //! map's affine out, as [`Mesh`].
 
-use super::{edge_ends, edges_of, newton, split_in_four, split_quad, CellCache, CellIndex, Mesh};
+use super::{
+    edge_ends, edge_quad, edges_of, newton, split_in_four, split_quad, CellCache, CellIndex, Mesh,
+};
 use crate::field::label_layers::{index_bounds, label_mask};
 use crate::field::{Field, FieldKind};
 use crate::progress::{check, Cancelled, Progress};
@@ -204,27 +206,18 @@ fn surface_nets(padded: &Padded, fields: &Fields) -> Shared {
             let mut out = Vec::new();
             let here = padded.at(v);
             for a in 0..3 {
-                let (b, c) = ((a + 1) % 3, (a + 2) % 3);
                 let mut w = v;
                 w[a] += 1;
                 let there = padded.at(w);
-                if there == here || v[b] == 0 || v[c] == 0 {
+                if there == here {
                     continue;
                 }
-                let cell = |sb: usize, sc: usize| {
-                    let mut q = v;
-                    q[b] -= sb;
-                    q[c] -= sc;
-                    index.id(q)
-                };
-                // Counter-clockwise about +a (b × c = a): facing away from the lower end.
-                let (Some(q0), Some(q1), Some(q2), Some(q3)) =
-                    (cell(0, 0), cell(1, 0), cell(1, 1), cell(0, 1))
-                else {
+                // Counter-clockwise about +a: facing away from the lower end.
+                let Some(q) = edge_quad(&index, v, a) else {
                     continue;
                 };
                 let pos = |t: u32| positions[t as usize];
-                for tri in split_quad([q0, q1, q2, q3], pos) {
+                for tri in split_quad(q, pos) {
                     out.push((tri, [here, there]));
                 }
             }

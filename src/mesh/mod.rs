@@ -134,6 +134,23 @@ fn project(field: &Field, cache: &mut CellCache, start: DVec3) -> (DVec3, DVec3)
     newton(start, |p| cache.value_gradient(0, field, p))
 }
 
+/// The quad of the cells around the grid edge from voxel `v` along axis `a` (cells `v`, `v −
+/// e_b`, `v − e_b − e_c`, `v − e_c`, b and c the next axes), counter-clockwise about +a; `None`
+/// at the grid's low border or where a cell is not in `index`.
+fn edge_quad(index: &CellIndex, v: [usize; 3], a: usize) -> Option<[u32; 4]> {
+    let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+    if v[b] == 0 || v[c] == 0 {
+        return None;
+    }
+    let cell = |sb: usize, sc: usize| {
+        let mut q = v;
+        q[b] -= sb;
+        q[c] -= sc;
+        index.id(q)
+    };
+    Some([cell(0, 0)?, cell(1, 0)?, cell(1, 1)?, cell(0, 1)?])
+}
+
 /// The two triangles of the quad `q` (corners in turn), split along its shorter diagonal.
 fn split_quad(q: [u32; 4], pos: impl Fn(u32) -> DVec3) -> [[u32; 3]; 2] {
     if (pos(q[0]) - pos(q[2])).length_squared() <= (pos(q[1]) - pos(q[3])).length_squared() {
@@ -240,21 +257,12 @@ impl Mesh {
                 let mut out = Vec::new();
                 let here = inside(field.get(v[0], v[1], v[2]));
                 for a in 0..3 {
-                    let (b, c) = ((a + 1) % 3, (a + 2) % 3);
                     let mut w = v;
                     w[a] += 1;
-                    if v[b] == 0 || v[c] == 0 || inside(field.get(w[0], w[1], w[2])) == here {
+                    if inside(field.get(w[0], w[1], w[2])) == here {
                         continue;
                     }
-                    let cell = |sb: usize, sc: usize| {
-                        let mut q = v;
-                        q[b] -= sb;
-                        q[c] -= sc;
-                        index.id(q)
-                    };
-                    // Counter-clockwise about +a (b × c = a).
-                    let quad = [cell(0, 0), cell(1, 0), cell(1, 1), cell(0, 1)];
-                    let Some(mut q) = quad.into_iter().collect::<Option<Vec<u32>>>() else {
+                    let Some(mut q) = edge_quad(&index, v, a) else {
                         continue;
                     };
                     // Outward is +a when the inside is at the lower end.
@@ -262,7 +270,7 @@ impl Mesh {
                         q.reverse();
                     }
                     let pos = |t: u32| placed[t as usize].0;
-                    out.extend(split_quad([q[0], q[1], q[2], q[3]], pos));
+                    out.extend(split_quad(q, pos));
                 }
                 out
             })

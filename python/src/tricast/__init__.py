@@ -42,6 +42,7 @@ __all__ = [
     "Vec3",
     "Volume",
     "__version__",
+    "label_meshes",
     "load",
     "mesh",
     "preprocess",
@@ -106,6 +107,27 @@ def mesh(
     vol = _volume(volume)
     return _tricast.mesh(
         vol._inner, field, _label_arg(labels), threshold, int(refine), progress, cancel
+    )
+
+
+def label_meshes(
+    volume: Volume | npt.ArrayLike,
+    labels: str | Sequence[int] = "all",
+    field: str = "smooth",
+    refine: int = 1,
+    progress: Progress | None = None,
+    cancel: threading.Event | None = None,
+) -> dict[int, dict[str, npt.NDArray[Any]]]:
+    """A mesh per label, as ``tricast mesh --each-label`` writes them: by label value, each a
+    dict like :func:`mesh` returns, closed and turned outwards from its label.
+
+    Where two labels touch, the interface is the same triangles in both meshes (turned the other
+    way), on vertices with the same coordinates: vertices between two labels lie where their two
+    fields agree, those on the outside on the surface of the labels' union.
+    """
+    vol = _volume(volume)
+    return _tricast.label_meshes(
+        vol._inner, field, _label_arg(labels), int(refine), progress, cancel
     )
 
 

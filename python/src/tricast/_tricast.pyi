@@ -121,6 +121,14 @@ def mesh(
     progress: Callable[[str, int, int], object] | None,
     cancel: Any,
 ) -> dict[str, npt.NDArray[Any]]: ...
+def label_meshes(
+    volume: Volume,
+    field: str,
+    labels: str | list[int] | None,
+    refine: int,
+    progress: Callable[[str, int, int], object] | None,
+    cancel: Any,
+) -> dict[int, dict[str, npt.NDArray[Any]]]: ...
 def preprocess(
     volume: Volume,
     path: str | PathLike[str],
