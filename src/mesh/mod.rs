@@ -201,7 +201,8 @@ fn split_in_four(triangles: &[[u32; 3]], edge_of_side: &[u32], first: u32) -> Ve
         .collect()
 }
 
-/// The candidate cells (raster order) by row of cells: a cell's index in the list.
+/// Cells in raster order (the candidates, or a label map's mixed cells) by row of cells: a
+/// cell's index in the list.
 struct CellIndex<'a> {
     cells: &'a [[usize; 3]],
     /// The cells of row `j + rows_y · k` are `cells[start[r] .. start[r + 1]]`.
