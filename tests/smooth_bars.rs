@@ -92,7 +92,9 @@ fn smooth_field_bars_on_the_torus() {
 
 /// A thin tube (issue 11: vessels and airways are 2–5 voxels across): the off-grid capsule of
 /// radius 3.2 of `tricast accuracy --builtin` keeps its volume within ±1 % and its surface within
-/// 0.065 voxel on average (with the rim's shift alone on its ridge: +1.23 %, 0.074 voxel).
+/// 0.065 voxel on average (with the rim's shift alone on its ridge: +1.23 %, 0.074 voxel), and
+/// its side and caps are not flattened (mean normal error ≤ 2.0°: 2.3° without the curvature
+/// source).
 #[test]
 fn a_thin_tube_keeps_its_volume() {
     use glam::DVec3;
@@ -116,6 +118,42 @@ fn a_thin_tube_keeps_its_volume() {
         m.position.mean <= 0.065,
         "mean position error {:.4} voxel",
         m.position.mean
+    );
+    assert!(
+        m.normal.mean <= 2.0,
+        "mean normal error {:.3}°",
+        m.normal.mean
+    );
+}
+
+/// Tight curvature (issue 11): the off-grid rotated ellipsoid 12 × 8 × 6 of `tricast accuracy
+/// --builtin`, whose tips have a radius of curvature of 3 voxels. Without the curvature source
+/// the solve pulls the tips in by 0.2 voxel against the flanks (1.7° mean normal error).
+#[test]
+fn an_ellipsoids_tips_are_not_pulled_in() {
+    use glam::{DMat3, DVec3, EulerRot};
+    let r = DMat3::from_euler(EulerRot::ZYX, 0.61, 0.37, -0.83);
+    let shape = Shape::Ellipsoid {
+        centre: DVec3::new(24.31, 23.77, 24.42),
+        axes: [r.x_axis, r.y_axis, r.z_axis],
+        radii: DVec3::new(12.0, 8.0, 6.0),
+    };
+    let field = smooth_field(&tricast::analysis::voxelize(&shape, [48, 48, 48]));
+    let vol = enclosed_volume(&field, Filter::Tricubic, 3);
+    let rel = (vol - shape.volume()) / shape.volume();
+    let m = close_up_errors(field, &shape);
+    eprintln!(
+        "ellipsoid 12×8×6: normal {:.3}° / p95 {:.3}°, position {:.4} voxel, volume {:+.3} %",
+        m.normal.mean,
+        m.normal.p95,
+        m.position.mean,
+        100.0 * rel
+    );
+    assert!(rel.abs() <= 0.005, "volume {:+.3} %", 100.0 * rel);
+    assert!(
+        m.normal.mean <= 1.5,
+        "mean normal error {:.3}°",
+        m.normal.mean
     );
 }
 

@@ -46,6 +46,9 @@ pub(super) struct Band {
     pub(super) lambda: f64,
     /// The operator's layout.
     pub(super) stencil: Stencil,
+    /// How thin the structure on each unknown's side of the surface is ([`thinness`]; 0 off
+    /// the surface).
+    pub(super) thin: Vec<f32>,
     /// Region indices of the fixed ridge voxels (see [`is_ridge`]), ascending.
     pub(super) ridge: Vec<u32>,
     /// The grid edges between inside and outside voxels of the region, where every round
@@ -257,6 +260,7 @@ impl Band {
             n_term,
             lambda,
             stencil,
+            thin,
             ridge,
             boundary,
             boundary_neighbours,
@@ -375,14 +379,29 @@ impl Band {
         (2.0 * self.c0).powi(2) + 12.0 * self.lambda
     }
 
-    /// `g = A f − b`: the gradient of ½E at the unknowns `f` with the fixed values `fixed`.
-    /// `sc.x` is left zero off the unknowns again, so the same scratch serves [`Band::apply`].
-    pub(super) fn gradient(&self, f: &[f64], fixed: &[f64], g: &mut [f64], sc: &mut Scratch<f64>) {
+    /// `g = A f − b − c`: the gradient of ½E at the unknowns `f` with the fixed values
+    /// `fixed` and the source `c` (one entry per unknown, or empty: none; see
+    /// [`super::target`]). `sc.x` is left zero off the unknowns again, so the same scratch
+    /// serves [`Band::apply`].
+    pub(super) fn gradient(
+        &self,
+        f: &[f64],
+        fixed: &[f64],
+        source: &[f64],
+        g: &mut [f64],
+        sc: &mut Scratch<f64>,
+    ) {
         self.stencil
             .gather_full(f, fixed, self.n_unknown, &mut sc.x);
         self.stencil.laplacian(&sc.x, &mut sc.q);
         self.stencil.laplacian_t(&sc.q, &sc.x, g, |_, _| ());
         self.stencil.clear_fixed(self.n_unknown, &mut sc.x);
+        if !source.is_empty() {
+            g.par_iter_mut()
+                .zip(source)
+                .with_min_len(CHUNK)
+                .for_each(|(g, c)| *g -= c);
+        }
     }
 
     /// `y = A p` for a direction `p` on the unknowns, with `(pᵀy, gᵀp, (gᵀy)_free,
@@ -405,15 +424,28 @@ impl Band {
             .fold([0.0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]))
     }
 
-    /// Energy `Σ_T (Δf)² + λ Σ_edges (f_a + f_b)²`, in `sc` (left zero off the unknowns, as
-    /// [`Band::gradient`] leaves it).
-    pub(super) fn energy(&self, f: &[f64], fixed: &[f64], sc: &mut Scratch<f64>) -> f64 {
+    /// Energy `Σ_T (Δf)² + λ Σ_edges (f_a + f_b)² − 2 cᵀf` (`c`: the source, as in
+    /// [`Band::gradient`]), in `sc` (left zero off the unknowns, as [`Band::gradient`] leaves
+    /// it).
+    pub(super) fn energy(
+        &self,
+        f: &[f64],
+        fixed: &[f64],
+        source: &[f64],
+        sc: &mut Scratch<f64>,
+    ) -> f64 {
         self.stencil
             .gather_full(f, fixed, self.n_unknown, &mut sc.x);
         self.stencil.laplacian(&sc.x, &mut sc.q);
         let e = self.stencil.energy(&sc.x, &sc.q);
         self.stencil.clear_fixed(self.n_unknown, &mut sc.x);
-        e
+        // In chunk order: the same sum whatever the thread count.
+        let work: Vec<f64> = source
+            .par_chunks(CHUNK)
+            .zip(f.par_chunks(CHUNK))
+            .map(|(c, f)| c.iter().zip(f).map(|(c, f)| c * f).sum())
+            .collect();
+        e - 2.0 * work.iter().sum::<f64>()
     }
 }
 

@@ -13,6 +13,13 @@
 //!   the smallest spacing. Its Hessian on the band is the bi-Laplacian `Δ²`, which is also that
 //!   of the full-Hessian energy `Σ f_ab²` with forward mixed differences (the issue found both
 //!   give the same figures: on the band they are the same operator).
+//! - **Curvature source** (`target`): from the second solve on, the energy is `Σ_t (Δf − τ)²`
+//!   with τ the Laplacian of the distance to a surface with the last zero set's principal
+//!   curvatures, averaged along the surface (its linear part, soft-thresholded against the
+//!   estimate's noise, enters the gradient). Without it the optimum is biharmonic, which the
+//!   distance field of a sphere is and that of a tube or a tip is not: their caps and tips
+//!   were pulled in (the ellipsoid 12 × 8 × 6: 1.73° → 1.34° mean normal error; BENCHMARKS.md,
+//!   session 33).
 //! - **Thin structures**: where the structure on one side of the surface is about one voxel
 //!   thick (a plate, a rod of radius ≈ 1: no voxel on that side within 2 voxels is deeper than
 //!   1–1.5, see `band::thinness`), curvature alone would hug the voxel centres and draw it at half its
@@ -64,9 +71,10 @@
 //! sign, at least `margin` from zero (to the single precision the field is stored in).
 //!
 //! Files: `band` (the band, the operator's columns), `stencil` (the operator in a run layout
-//! that vectorises), `dots` (the products taken with its image), `boundary` (nearest samples and the boundary values), `samples` (the
-//! surface on the grid edges, area and volume), `region_index`, `mprgp` (the solver) and
-//! `lanes` (its SIMD lanes and sums); this file the rounds.
+//! that vectorises), `dots` (the products taken with its image), `boundary` (nearest samples
+//! and the boundary values), `samples` (the surface on the grid edges, area and volume),
+//! `target` (the curvature source), `region_index`, `mprgp` (the solver) and `lanes` (its
+//! SIMD lanes and sums); this file the rounds.
 
 mod band;
 mod boundary;
@@ -76,6 +84,7 @@ mod mprgp;
 mod region_index;
 mod samples;
 mod stencil;
+mod target;
 mod vector;
 
 use super::block_grid::BlockGrid;
@@ -85,7 +94,7 @@ use super::{box_counts_sparse, distance_cap, signed_distance_sparse, signed_dist
 use crate::progress::{check, Cancelled, NoProgress, Progress};
 use crate::volume::Mask;
 use band::Band;
-use mprgp::solve;
+use mprgp::{solve, Stop};
 use rayon::prelude::*;
 use samples::{area, edge_samples, face_samples, line_volume_excess};
 use std::time::Instant;
@@ -149,6 +158,9 @@ pub struct SmoothOptions {
     /// Iteration cap of the earlier solves (their zero set only feeds the next round's
     /// boundary, and each round starts from the last one's solution).
     pub intermediate_iterations: usize,
+    /// Weight of the curvature source from the last zero set (`target`: it keeps tips and
+    /// thin tubes from being pulled in) in the solves after the first; 0 turns it off.
+    pub curvature_source: f64,
 }
 
 impl Default for SmoothOptions {
@@ -165,6 +177,7 @@ impl Default for SmoothOptions {
             intermediate_iterations: 60,
             extrapolation: MAX_EXTRAPOLATION_RATIO,
             whole_grid: false,
+            curvature_source: 1.0,
         }
     }
 }
@@ -382,6 +395,9 @@ fn solve_field(
 
     // The rims (fixed voxels) of the last rounds before extrapolation, oldest first.
     let mut history: Vec<Vec<f64>> = Vec::new();
+    // The curvature source of the next solve (none in the first: the voxel faces' zero set
+    // has the terraces' curvature).
+    let mut source: Vec<f64> = Vec::new();
     for round in 0..=opts.rounds {
         let t = Instant::now();
         let last = round == opts.rounds;
@@ -394,7 +410,11 @@ fn solve_field(
             &format!("smooth field: solve {}/{}", round + 1, opts.rounds + 1),
             cap as u64,
         );
-        let mut rr = solve(&band, &fixed, &mut f, m, tol, cap, progress)?;
+        let stop = Stop {
+            tolerance: tol,
+            iterations: cap,
+        };
+        let mut rr = solve(&band, &fixed, &source, &mut f, m, stop, progress)?;
         rr.shift = shift;
         report.solve_seconds += t.elapsed().as_secs_f64();
         let tb = Instant::now();
@@ -420,6 +440,16 @@ fn solve_field(
                 nearest = band.nearest_samples_again(&samples, &nearest);
             }
             dist = band.signed_distances(&samples, &nearest);
+            if opts.curvature_source > 0.0 {
+                source = target::curvature_source(
+                    &band,
+                    &out,
+                    &samples,
+                    &nearest,
+                    &dist,
+                    opts.curvature_source,
+                );
+            }
             let before = std::mem::replace(&mut fixed, band.shifted(&dist, shift, m));
             band.move_start(&mut f, &fixed, &before);
             if opts.extrapolation > 0.0 {

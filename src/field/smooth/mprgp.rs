@@ -26,6 +26,8 @@ pub(super) const SNAP: f32 = 1e-12;
 pub(super) struct Mprgp<'a> {
     pub(super) band: &'a Band,
     pub(super) fixed: &'a [f64],
+    /// The source per unknown (empty: none; [`Band::gradient`]).
+    pub(super) source: &'a [f64],
     pub(super) m: f32,
     /// 1/ᾱ, ᾱ ≤ 2/‖A‖ the step of the projected gradient step (for the reduced gradient φ̃).
     pub(super) inv_abar: f32,
@@ -46,11 +48,18 @@ pub(super) const REFRESH: usize = 100;
 
 impl<'a> Mprgp<'a> {
     /// The solver's state at `f` (gradient and direction still to be computed).
-    pub(super) fn new(band: &'a Band, fixed: &'a [f64], f: &[f64], m: f64) -> Mprgp<'a> {
+    pub(super) fn new(
+        band: &'a Band,
+        fixed: &'a [f64],
+        source: &'a [f64],
+        f: &[f64],
+        m: f64,
+    ) -> Mprgp<'a> {
         let n = band.n_unknown;
         Mprgp {
             band,
             fixed,
+            source,
             m: m as f32,
             inv_abar: (band.norm_bound() / 1.9) as f32,
             // σ is each entry's sign bit from here on (`lanes::sigma_times`): a feasible f
@@ -78,7 +87,7 @@ impl<'a> Mprgp<'a> {
         let f = self.wide_f();
         let mut g = vec![0.0; f.len()];
         self.band
-            .gradient(&f, self.fixed, &mut g, &mut self.scratch);
+            .gradient(&f, self.fixed, self.source, &mut g, &mut self.scratch);
         self.g
             .par_iter_mut()
             .zip(&g)
@@ -428,6 +437,13 @@ impl<V: Vector> StepConsts<V> {
     }
 }
 
+/// When a solve stops: at a projected gradient of at most `tolerance`, or after `iterations`.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Stop {
+    pub(super) tolerance: f64,
+    pub(super) iterations: usize,
+}
+
 /// Solve the QP by MPRGP from `f` (projected onto the constraints first); `f` holds the
 /// solution on return. The expansion step is the projected CG step (its projection is sparse,
 /// so the gradient is updated column by column), after which the conjugate direction is kept
@@ -435,12 +451,16 @@ impl<V: Vector> StepConsts<V> {
 pub(super) fn solve(
     band: &Band,
     fixed: &[f64],
+    source: &[f64],
     f: &mut [f64],
     m: f64,
-    tol: f64,
-    max_iter: usize,
+    stop: Stop,
     progress: &dyn Progress,
 ) -> Result<RoundReport, Cancelled> {
+    let Stop {
+        tolerance: tol,
+        iterations: max_iter,
+    } = stop;
     let n = band.n_unknown;
     f.par_iter_mut().enumerate().for_each(|(u, v)| {
         let sg = band.sigma(u);
@@ -448,9 +468,9 @@ pub(super) fn solve(
             *v = sg * m;
         }
     });
-    let mut st = Mprgp::new(band, fixed, f, m);
+    let mut st = Mprgp::new(band, fixed, source, f, m);
     let mut rr = RoundReport {
-        initial_energy: band.energy(f, fixed, &mut st.scratch),
+        initial_energy: band.energy(f, fixed, source, &mut st.scratch),
         ..RoundReport::default()
     };
     // Proportioning threshold Γ².
@@ -515,7 +535,7 @@ pub(super) fn solve(
     f.par_iter_mut()
         .zip(&solution)
         .for_each(|(out, &v)| *out = f64::from(v));
-    rr.energy = band.energy(f, fixed, &mut scratch);
+    rr.energy = band.energy(f, fixed, source, &mut scratch);
     rr.max_violation = (0..n)
         .into_par_iter()
         .map(|u| m - band.sigma(u) * f[u])

@@ -8,6 +8,14 @@ use crate::field::blocks::ActiveBlocks;
 use crate::field::{pad_mask, signed_distance};
 use glam::{DMat4, DVec3};
 
+/// A solve's stopping rule.
+fn stop(tolerance: f64, iterations: usize) -> Stop {
+    Stop {
+        tolerance,
+        iterations,
+    }
+}
+
 fn wall() -> Mask {
     pad_mask(
         &Mask::from_fn([16, 12, 12], DMat4::IDENTITY, |i, _, _| i >= 8),
@@ -153,7 +161,16 @@ fn solver_keeps_the_constraints_and_reaches_the_optimum() {
     let m = DEFAULT_MARGIN;
     let fixed = band.shifted(&d, 0.0, m);
     let mut f = fixed[..band.n_unknown].to_vec();
-    let rr = solve(&band, &fixed, &mut f, m, 1e-9, 20_000, &NoProgress).unwrap();
+    let rr = solve(
+        &band,
+        &fixed,
+        &[],
+        &mut f,
+        m,
+        stop(1e-9, 20_000),
+        &NoProgress,
+    )
+    .unwrap();
     assert!(rr.projected_gradient <= 1e-9, "{rr:?}");
     assert!(rr.max_violation <= 0.0);
     assert!(rr.energy < 0.5 * rr.initial_energy, "{rr:?}");
@@ -164,14 +181,14 @@ fn solver_keeps_the_constraints_and_reaches_the_optimum() {
     let step = 1.0 / band.norm_bound();
     let mut grad = vec![0.0; band.n_unknown];
     for _ in 0..60_000 {
-        band.gradient(&h, &fixed, &mut grad, &mut sc);
+        band.gradient(&h, &fixed, &[], &mut grad, &mut sc);
         for u in 0..band.n_unknown {
             let sg = band.sigma(u);
             let v = h[u] - step * grad[u];
             h[u] = if sg * v < m { sg * m } else { v };
         }
     }
-    let e_pg = band.energy(&h, &fixed, &mut sc);
+    let e_pg = band.energy(&h, &fixed, &[], &mut sc);
     assert!(
         (e_pg - rr.energy).abs() <= 1e-6 * rr.energy && rr.energy <= e_pg * (1.0 + 1e-9),
         "MPRGP {} vs projected gradient {e_pg}",
@@ -256,7 +273,16 @@ fn a_new_shift_moves_the_start_with_it() {
     let margin = DEFAULT_MARGIN;
     let fixed = band.shifted(&d, 0.0, margin);
     let mut f = fixed[..band.n_unknown].to_vec();
-    solve(&band, &fixed, &mut f, margin, 1e-10, 20_000, &NoProgress).unwrap();
+    solve(
+        &band,
+        &fixed,
+        &[],
+        &mut f,
+        margin,
+        stop(1e-10, 20_000),
+        &NoProgress,
+    )
+    .unwrap();
     let shifted = band.shifted(&d, 0.1, margin);
     let mut moved = f.clone();
     band.move_start(&mut moved, &shifted, &fixed);
@@ -265,18 +291,26 @@ fn a_new_shift_moves_the_start_with_it() {
     let best = solve(
         &band,
         &shifted,
+        &[],
         &mut optimum,
         margin,
-        1e-10,
-        20_000,
+        stop(1e-10, 20_000),
         &NoProgress,
     )
     .unwrap()
     .energy;
     let excess = |mut f: Vec<f64>| {
-        solve(&band, &shifted, &mut f, margin, 1.0, 0, &NoProgress)
-            .unwrap()
-            .initial_energy
+        solve(
+            &band,
+            &shifted,
+            &[],
+            &mut f,
+            margin,
+            stop(1.0, 0),
+            &NoProgress,
+        )
+        .unwrap()
+        .initial_energy
             - best
     };
     let (moved, kept) = (excess(moved), excess(f));
@@ -359,7 +393,7 @@ fn kernel_times() {
     let d = band.signed_distances(&faces, &near);
     let fixed = band.shifted(&d, 0.0, DEFAULT_MARGIN);
     let f = fixed[..band.n_unknown].to_vec();
-    let mut st = Mprgp::new(&band, &fixed, &f, DEFAULT_MARGIN);
+    let mut st = Mprgp::new(&band, &fixed, &[], &f, DEFAULT_MARGIN);
     let time = |name: &str, st: &mut Mprgp, k: &dyn Fn(&mut Mprgp)| {
         let mut best = f64::INFINITY;
         for _ in 0..20 {
@@ -413,7 +447,16 @@ fn kernel_times() {
     // the kernels' minima: the solve's vectors together outgrow the cache, and its steps clamp).
     let mut f = fixed[..band.n_unknown].to_vec();
     let t = Instant::now();
-    let rr = solve(&band, &fixed, &mut f, DEFAULT_MARGIN, 0.0, 60, &NoProgress).unwrap();
+    let rr = solve(
+        &band,
+        &fixed,
+        &[],
+        &mut f,
+        DEFAULT_MARGIN,
+        stop(0.0, 60),
+        &NoProgress,
+    )
+    .unwrap();
     println!(
         "solve: {:.2} ms per iteration ({} iterations, {} expansions)",
         t.elapsed().as_secs_f64() * 1e3 / rr.iterations as f64,
