@@ -103,51 +103,61 @@ pub(super) fn voxel_curvatures(
     Some([carry(0.5 * h + half_gap), carry(0.5 * h - half_gap)])
 }
 
-/// Each sample's principal curvatures: its edge's two voxels' ([`voxel_curvatures`]) weighted
-/// by how near the crossing lies to each, then `passes` averages over the samples' surface
-/// neighbours. `None` where neither voxel has them, and on thin structures (a one-voxel plate
-/// or rod: its level sets are not parallel surfaces, and the edge term places its crossings).
+/// Each sample's principal curvatures: those of its edge's voxel nearer the crossing
+/// ([`voxel_curvatures`]), then `passes` averages over the samples' surface neighbours; NaN
+/// where the voxel has none, and on thin structures (a one-voxel plate or rod: its level sets
+/// are not parallel surfaces, and the edge term places its crossings). Single precision: the
+/// passes read each sample's ≈ 30 neighbours, and 8 bytes a sample keep them in the cache.
 fn sample_curvatures(
     band: &Band,
     grid: &BlockGrid<f32>,
     samples: &[Sample],
     passes: usize,
-) -> Vec<Option<[f64; 2]>> {
+) -> Vec<[f32; 2]> {
+    const UNKNOWN: [f32; 2] = [f32::NAN; 2];
     let s = band.s;
-    let thin = |smp: &Sample| {
-        smp.ends
-            .iter()
-            .any(|&u| band.thin.get(u as usize).is_some_and(|&t| t > 0.0))
-    };
-    let mut k: Vec<Option<[f64; 2]>> = samples
+    let thin: Vec<bool> = samples
         .par_iter()
         .map(|smp| {
-            if thin(smp) {
-                return None;
+            smp.ends
+                .iter()
+                .any(|&u| band.thin.get(u as usize).is_some_and(|&t| t > 0.0))
+        })
+        .collect();
+    let mut k: Vec<[f32; 2]> = samples
+        .par_iter()
+        .zip(&thin)
+        .map(|(smp, &thin)| {
+            if thin {
+                return UNKNOWN;
             }
             let a = smp.axis as usize;
             let [u, w] = smp.ends.map(|e| e as usize);
-            let t = ((smp.pos[a] - band.position(u)[a]) / s[a]).clamp(0.0, 1.0);
-            let ku = voxel_curvatures(grid, band.coords(u), s);
-            let kw = voxel_curvatures(grid, band.coords(w), s);
-            match (ku, kw) {
-                (Some(p), Some(q)) => Some([0, 1].map(|i| (1.0 - t) * p[i] + t * q[i])),
-                (p, q) => p.or(q),
-            }
+            let t = (smp.pos[a] - band.position(u)[a]) / s[a];
+            let near = if t <= 0.5 { u } else { w };
+            voxel_curvatures(grid, band.coords(near), s).map_or(UNKNOWN, |k| k.map(|v| v as f32))
         })
         .collect();
     for _ in 0..passes {
         k = (0..samples.len())
             .into_par_iter()
             .map(|e| {
+                if thin[e] {
+                    return UNKNOWN;
+                }
                 let around = band.boundary_neighbours.of(e as u32);
-                let known = std::iter::once(&k[e])
-                    .chain(around.iter().map(|&id| &k[id as usize]))
-                    .flatten();
-                let (sum, n) = known.fold(([0.0; 2], 0usize), |(sum, n), v| {
-                    ([sum[0] + v[0], sum[1] + v[1]], n + 1)
-                });
-                (n > 0 && !thin(&samples[e])).then(|| sum.map(|v| v / n as f64))
+                let (mut sum, mut n) = ([0.0f32; 2], 0u32);
+                for v in std::iter::once(&k[e]).chain(around.iter().map(|&id| &k[id as usize])) {
+                    if !v[0].is_nan() {
+                        sum = [sum[0] + v[0], sum[1] + v[1]];
+                        n += 1;
+                    }
+                }
+                if n == 0 {
+                    UNKNOWN
+                } else {
+                    sum.map(|v| v / n as f32)
+                }
             })
             .collect();
     }
@@ -177,7 +187,10 @@ pub(super) fn curvature_source(
         .into_par_iter()
         .map(|u| match nearest[u] {
             NONE => 0.0,
-            id => k[id as usize].map_or(0.0, |k| distance_laplacian(k, dist[u])),
+            id => match k[id as usize] {
+                [k1, _] if k1.is_nan() => 0.0,
+                k => distance_laplacian(k.map(f64::from), dist[u]),
+            },
         })
         .collect();
     let mut tau = vec![0.0; band.stencil.raster_len];
