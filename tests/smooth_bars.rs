@@ -34,6 +34,15 @@ fn close_up_errors(field: Field, shape: &Shape) -> Measurement {
     )
 }
 
+/// The smooth field of `shape` voxelized on a 48³ grid: its close-up errors and its enclosed
+/// volume's relative error.
+fn voxelized_errors(shape: &Shape) -> (Measurement, f64) {
+    let field = smooth_field(&tricast::analysis::voxelize(shape, [48, 48, 48]));
+    let vol = enclosed_volume(&field, Filter::Tricubic, 3);
+    let rel = (vol - shape.volume()) / shape.volume();
+    (close_up_errors(field, shape), rel)
+}
+
 fn check(name: &str) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
     let mask = volume::load(&dir.join(format!("{name}.nii.gz")))
@@ -103,10 +112,7 @@ fn a_thin_tube_keeps_its_volume() {
         b: DVec3::new(36.8, 31.4, 27.3),
         radius: 3.2,
     };
-    let field = smooth_field(&tricast::analysis::voxelize(&shape, [48, 48, 48]));
-    let vol = enclosed_volume(&field, Filter::Tricubic, 3);
-    let rel = (vol - shape.volume()) / shape.volume();
-    let m = close_up_errors(field, &shape);
+    let (m, rel) = voxelized_errors(&shape);
     eprintln!(
         "capsule r3.2: normal {:.3}°, position {:.4} voxel, volume {:+.3} %",
         m.normal.mean,
@@ -138,10 +144,7 @@ fn an_ellipsoids_tips_are_not_pulled_in() {
         axes: [r.x_axis, r.y_axis, r.z_axis],
         radii: DVec3::new(12.0, 8.0, 6.0),
     };
-    let field = smooth_field(&tricast::analysis::voxelize(&shape, [48, 48, 48]));
-    let vol = enclosed_volume(&field, Filter::Tricubic, 3);
-    let rel = (vol - shape.volume()) / shape.volume();
-    let m = close_up_errors(field, &shape);
+    let (m, rel) = voxelized_errors(&shape);
     eprintln!(
         "ellipsoid 12×8×6: normal {:.3}° / p95 {:.3}°, position {:.4} voxel, volume {:+.3} %",
         m.normal.mean,
