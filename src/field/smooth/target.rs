@@ -34,13 +34,13 @@ use rayon::prelude::*;
 /// along the surface). `tricast accuracy --builtin`: 3 passes keep the terraces' curvature
 /// (shared sphere 0.44° → 0.76° without the threshold), 20 smooth a tip away (BENCHMARKS.md,
 /// session 33).
-pub(super) const SMOOTHING_PASSES: usize = 8;
+const SMOOTHING_PASSES: usize = 8;
 
 /// Source entries smaller than this are noise of the curvature estimate (1 / voxel³).
-pub(super) const SOURCE_THRESHOLD: f64 = 0.01;
+const SOURCE_THRESHOLD: f64 = 0.01;
 
 /// The distance (voxels) to a centre of curvature below which τ stops growing.
-pub(super) const MIN_CENTRE_DISTANCE: f64 = 1.0;
+const MIN_CENTRE_DISTANCE: f64 = 1.0;
 
 /// A level set's curvature is carried to the zero level along the normal (`κ₀ = κ / (1 − κ c)`
 /// at level `c`); the divisor is held at least this.
@@ -49,11 +49,7 @@ const MIN_CARRY: f64 = 0.5;
 /// The principal curvatures (larger first) of the level set of `grid` through voxel `c`,
 /// carried along the normal to the zero level (`f / |∇f|` away), from central differences;
 /// `None` at the grid border or where the gradient vanishes.
-pub(super) fn voxel_curvatures(
-    grid: &BlockGrid<f32>,
-    c: [usize; 3],
-    s: [f64; 3],
-) -> Option<[f64; 2]> {
+fn voxel_curvatures(grid: &BlockGrid<f32>, c: [usize; 3], s: [f64; 3]) -> Option<[f64; 2]> {
     let dims = grid.dims();
     if (0..3).any(|a| c[a] == 0 || c[a] + 1 >= dims[a]) {
         return None;
@@ -166,7 +162,7 @@ fn sample_curvatures(
 
 /// `τ = Σᵢ κᵢ / (1 + κᵢ d)` at signed distance `d` from a foot point of principal curvatures
 /// `k`, `1 + κᵢ d` held at `|κᵢ|` [`MIN_CENTRE_DISTANCE`] near a centre of curvature.
-pub(super) fn distance_laplacian(k: [f64; 2], d: f64) -> f64 {
+fn distance_laplacian(k: [f64; 2], d: f64) -> f64 {
     k.iter()
         .map(|&ki| ki / (1.0 + ki * d).max(ki.abs() * MIN_CENTRE_DISTANCE).max(1e-3))
         .sum()
