@@ -247,3 +247,43 @@ def test_a_paint_stroke_updates_the_surface_without_a_rebuild(shown, qtbot) -> N
     d = np.abs(after[..., :3].astype(int) - fresh[..., :3].astype(int)).max(axis=-1)
     close = d <= 8
     assert close.mean() > 0.99, close.mean()  # measured: 99.8 %
+
+
+def test_mesh_layers_one_per_label_in_napari_s_world(make_napari_viewer, qtbot) -> None:
+    from napari.layers import Surface
+
+    from tricast._napari_widget import SurfaceWidget
+    from tricast.napari_view import label_colours
+
+    viewer = make_napari_viewer(show=True)
+    data = two_labels()
+    layer = viewer.add_labels(data, scale=(2.0, 1.0, 1.0), translate=(5.0, 0.0, 0.0), name="two")
+    widget = SurfaceWidget(viewer)
+    qtbot.addWidget(widget)
+    widget.add_meshes()
+    widget.wait(60)
+    assert widget.error is None, widget.error
+    assert sorted(widget.mesh_layers) == [1, 2]
+    assert [lay.name for lay in viewer.layers if isinstance(lay, Surface)] == [
+        "two label 1",
+        "two label 2",
+    ]
+    assert widget.scene is None  # meshing builds no scene
+    colours = label_colours(layer, [1, 2])
+    for value, surface in widget.mesh_layers.items():
+        vertices, faces = surface.data[0], surface.data[1]
+        # Closed: every edge is shared by two triangles.
+        edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1)
+        _, counts = np.unique(edges, axis=0, return_counts=True)
+        assert (counts == 2).all(), value
+        # In napari's world (z, y, x): the label's voxel centres scaled and translated, the
+        # surface within a voxel of them.
+        step = np.array([2.0, 1.0, 1.0])
+        centres = np.argwhere(data == value) * step + np.array([5.0, 0.0, 0.0])
+        assert (vertices.min(0) >= centres.min(0) - step).all(), value
+        assert (vertices.max(0) <= centres.max(0) + step).all(), value
+        # The enclosed volume is the voxels' (2 world units each) within 2 %.
+        v0, v1, v2 = (vertices[faces[:, k]] for k in range(3))
+        enclosed = abs(np.einsum("ij,ij->i", v0, np.cross(v1, v2)).sum()) / 6.0
+        assert enclosed == pytest.approx(2.0 * (data == value).sum(), rel=0.02), value
+        np.testing.assert_allclose(surface.vertex_colors[:, :3], [colours[value]] * len(vertices))

@@ -9,6 +9,10 @@ A Labels layer's scene is editable: each paint stroke, fill or polygon (napari's
 event) brings the surface up to date within the bounding box of what changed (``Scene.
 update_region``: the smooth field solved again near it), without building the scene again.
 Undo and redo do not emit that event: build again after them.
+
+"Add mesh layers" meshes the chosen layer's field on the same kind of thread and adds napari
+Surface layers: one per label of a Labels layer (in the label's colour; labels that touch share
+the vertices of their interface), one for an Image layer.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import os
 import tempfile
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -39,7 +43,7 @@ from qtpy.QtWidgets import (
     QWidget,
 )
 
-from . import CancelledError, Scene
+from . import CancelledError, Scene, label_meshes, mesh
 from .napari_view import CameraView, camera_view, label_colours, layer_volume
 
 if TYPE_CHECKING:
@@ -96,6 +100,10 @@ class SurfaceWidget(QWidget):
         self.last_image: npt.NDArray[np.uint8] | None = None
         self.error: str | None = None
         self._scene_layer: Any = None
+        # The layer the running job works on.
+        self._job_layer: Any = None
+        #: The Surface layers "Add mesh layers" made last, by label value (0: an Image layer).
+        self.mesh_layers: dict[int, Any] = {}
         # The box of the paint strokes not yet applied to the scene.
         self._painted_box: tuple[slice, ...] | None = None
         self._job: threading.Thread | None = None
@@ -119,6 +127,11 @@ class SurfaceWidget(QWidget):
         self.light_box = QComboBox()
         self.light_box.addItems(["headlight", "from above"])
         self.build_button = QPushButton("Show surface")
+        self.mesh_button = QPushButton("Add mesh layers")
+        self.mesh_button.setToolTip(
+            "Surface layers of the field's zero set: one per label (labels that touch share "
+            "their interface's vertices), one for an Image layer"
+        )
         self.cancel_button = QPushButton("Cancel")
         self.cancel_button.setEnabled(False)
         self.progress_bar = QProgressBar()
@@ -145,6 +158,7 @@ class SurfaceWidget(QWidget):
         form.addRow("light", self.light_box)
         buttons = QHBoxLayout()
         buttons.addWidget(self.build_button)
+        buttons.addWidget(self.mesh_button)
         buttons.addWidget(self.cancel_button)
         save = QHBoxLayout()
         save.addWidget(self.save_width)
@@ -166,6 +180,7 @@ class SurfaceWidget(QWidget):
         self._poll_timer.timeout.connect(self._poll)
 
         self.build_button.clicked.connect(self.build)
+        self.mesh_button.clicked.connect(self.add_meshes)
         self.cancel_button.clicked.connect(self._cancel.set)
         self.save_button.clicked.connect(self._ask_save)
         self.layer_box.currentIndexChanged.connect(self._layer_chosen)
@@ -242,20 +257,25 @@ class SurfaceWidget(QWidget):
             args["threshold"] = float(self.threshold_spin.value())
         return args
 
-    def build(self) -> None:
-        """Preprocess the chosen layer on a thread; the frame follows when it is ready."""
+    def _prepared(self) -> tuple[Any, Any, dict[str, Any]] | None:
+        """The chosen layer, its volume and the scene's arguments; ``None`` (with the reason in
+        the status line) when there is nothing to do."""
         if self._job is not None:
-            return
+            return None
         layer = self._layer()
         if layer is None:
             self._set_status("no Labels or Image layer to show")
-            return
+            return None
         try:
             volume = layer_volume(layer.data, layer.scale, layer.translate)
             args = self._scene_args(layer)
         except ValueError as e:
             self._set_status(str(e), error=True)
-            return
+            return None
+        return layer, volume, args
+
+    def _run(self, layer: Any, make: Callable[[], dict[str, Any]]) -> None:
+        """Run ``make`` on a thread; its answer lands in ``_job_result`` for :meth:`_poll`."""
         self._cancel.clear()
         self._job_result = {}
         self._progress = ("starting", 0, 0)
@@ -263,24 +283,49 @@ class SurfaceWidget(QWidget):
 
         def work() -> None:
             try:
-                self._job_result["scene"] = Scene(
-                    volume,
-                    progress=self._report,
-                    cancel=self._cancel,
-                    **args,
-                )
+                self._job_result.update(make())
             except CancelledError:
                 self._job_result["error"] = "cancelled"
             except (ValueError, OSError, MemoryError, RuntimeError) as e:
                 self._job_result["error"] = str(e)
             self._job_result["seconds"] = time.perf_counter() - started
 
-        self._scene_layer = layer
-        self._job = threading.Thread(target=work, name="tricast-scene", daemon=True)
+        self._job_layer = layer
+        self._job = threading.Thread(target=work, name="tricast-job", daemon=True)
         self._job.start()
         self.build_button.setEnabled(False)
+        self.mesh_button.setEnabled(False)
         self.cancel_button.setEnabled(True)
         self._poll_timer.start(POLL_MS)
+
+    def build(self) -> None:
+        """Preprocess the chosen layer on a thread; the frame follows when it is ready."""
+        prepared = self._prepared()
+        if prepared is None:
+            return
+        layer, volume, args = prepared
+        self._run(
+            layer,
+            lambda: {"scene": Scene(volume, progress=self._report, cancel=self._cancel, **args)},
+        )
+
+    def add_meshes(self) -> None:
+        """Mesh the chosen layer's field on a thread; Surface layers follow when they are ready
+        (one per label of a Labels layer, in its colour; one for an Image layer)."""
+        prepared = self._prepared()
+        if prepared is None:
+            return
+        layer, volume, args = prepared
+        field, labels = args["field"], args.get("labels")
+        hooks: dict[str, Any] = {"progress": self._report, "cancel": self._cancel}
+
+        def make() -> dict[str, Any]:
+            if labels is not None:
+                meshes = label_meshes(volume, labels=labels, field=field, **hooks)
+                return {"meshes": meshes, "colors": args["colors"]}
+            return {"meshes": {0: mesh(volume, field=field, threshold=args["threshold"], **hooks)}}
+
+        self._run(layer, make)
 
     def _report(self, stage: str, done: int, total: int) -> None:
         self._progress = (stage, done, total)
@@ -301,10 +346,15 @@ class SurfaceWidget(QWidget):
         self._job = None
         self._poll_timer.stop()
         self.build_button.setEnabled(True)
+        self.mesh_button.setEnabled(True)
         self.cancel_button.setEnabled(False)
         if "error" in self._job_result:
             self._set_status(self._job_result["error"], error=True)
             return
+        if "meshes" in self._job_result:
+            self._add_surfaces(self._job_layer, self._job_result)
+            return
+        self._scene_layer = self._job_layer
         self.scene = self._job_result["scene"]
         colormap = getattr(getattr(self._scene_layer, "events", None), "colormap", None)
         if colormap is not None and self.scene.colors:
@@ -317,6 +367,29 @@ class SurfaceWidget(QWidget):
             f"{self._job_result['seconds']:.1f} s on {self.scene.renderer}"
         )
         self.render_now(full=True)
+
+    def _add_surfaces(self, layer: Any, result: dict[str, Any]) -> None:
+        """napari Surface layers of ``result``'s meshes, in napari's world ``(z, y, x)``: the
+        meshes are in the volume's world ``(x, y, z)``, which the layer's scale and translate
+        made (:func:`layer_volume`)."""
+        colors: dict[int, tuple[float, float, float]] = result.get("colors", {})
+        self.mesh_layers = {}
+        triangles = 0
+        for value, m in sorted(result["meshes"].items()):
+            vertices = np.ascontiguousarray(m["vertices"][:, ::-1])
+            rgb = colors.get(value, (0.85, 0.82, 0.75))
+            name = f"{layer.name} label {value}" if colors else f"{layer.name} surface"
+            self.mesh_layers[value] = self.viewer.add_surface(
+                (vertices, m["faces"]),
+                vertex_colors=np.tile([*rgb, 1.0], (len(vertices), 1)),
+                shading="smooth",
+                name=name,
+            )
+            triangles += len(m["faces"])
+        self._set_status(
+            f"{len(self.mesh_layers)} mesh layer(s) of {layer.name}, {triangles} triangles, in "
+            f"{result['seconds']:.1f} s"
+        )
 
     def _painted(self, event: Any) -> None:
         """A paint stroke on the Labels layer: its box is kept, and the surface brought up to
