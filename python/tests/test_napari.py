@@ -282,8 +282,9 @@ def test_mesh_layers_one_per_label_in_napari_s_world(make_napari_viewer, qtbot) 
         centres = np.argwhere(data == value) * step + np.array([5.0, 0.0, 0.0])
         assert (vertices.min(0) >= centres.min(0) - step).all(), value
         assert (vertices.max(0) <= centres.max(0) + step).all(), value
-        # The enclosed volume is the voxels' (2 world units each) within 2 %.
+        # The enclosed volume is the voxels' (2 world units each) within 2 %, and positive:
+        # the triangles turn counter-clockwise seen from outside in napari's axes too.
         v0, v1, v2 = (vertices[faces[:, k]] for k in range(3))
-        enclosed = abs(np.einsum("ij,ij->i", v0, np.cross(v1, v2)).sum()) / 6.0
+        enclosed = np.einsum("ij,ij->i", v0, np.cross(v1, v2)).sum() / 6.0
         assert enclosed == pytest.approx(2.0 * (data == value).sum(), rel=0.02), value
         np.testing.assert_allclose(surface.vertex_colors[:, :3], [colours[value]] * len(vertices))

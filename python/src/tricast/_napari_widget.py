@@ -371,7 +371,8 @@ class SurfaceWidget(QWidget):
     def _add_surfaces(self, layer: Any, result: dict[str, Any]) -> None:
         """napari Surface layers of ``result``'s meshes, in napari's world ``(z, y, x)``: the
         meshes are in the volume's world ``(x, y, z)``, which the layer's scale and translate
-        made (:func:`layer_volume`)."""
+        made (:func:`layer_volume`). Reversing the axes mirrors the mesh, so each triangle's
+        corners are reversed too: counter-clockwise seen from outside, as napari shades them."""
         colors: dict[int, tuple[float, float, float]] = result.get("colors", {})
         self.mesh_layers = {}
         triangles = 0
@@ -380,7 +381,7 @@ class SurfaceWidget(QWidget):
             rgb = colors.get(value, (0.85, 0.82, 0.75))
             name = f"{layer.name} label {value}" if colors else f"{layer.name} surface"
             self.mesh_layers[value] = self.viewer.add_surface(
-                (vertices, m["faces"]),
+                (vertices, np.ascontiguousarray(m["faces"][:, ::-1])),
                 vertex_colors=np.tile([*rgb, 1.0], (len(vertices), 1)),
                 shading="smooth",
                 name=name,
