@@ -56,11 +56,7 @@ fn mesh<'py>(
                 "the mask has no surface left after preprocessing".into(),
             ));
         }
-        let mut m = tricast::mesh::Mesh::from_field(&f);
-        for _ in 0..refine {
-            m = m.refined(&f);
-        }
-        Ok(m)
+        Ok(tricast::mesh::Mesh::from_field_refined(&f, refine))
     })?;
     mesh_dict(py, &m)
 }
@@ -119,17 +115,7 @@ fn label_meshes<'py>(
                 "a mesh per label needs labels (labels=\"all\" or a list of values)".into(),
             ));
         };
-        let indices: Vec<u16> = (1..labels.map.values.len() as u16).collect();
-        tricast::field::memory::check_fits(
-            tricast::field::label_layers::label_fields_peak(&labels.map, &indices, kind),
-            tricast::field::memory::available_memory().map_err(SceneError::Input)?,
-            &format!(
-                "a {} field for each of {} labels",
-                kind.name(),
-                indices.len()
-            ),
-        )
-        .map_err(SceneError::Memory)?;
+        tricast::mesh::check_label_meshes_fit(&labels.map, kind).map_err(SceneError::Memory)?;
         Ok(tricast::mesh::label_meshes(
             &labels.map,
             selected.mask.affine,

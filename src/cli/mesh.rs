@@ -7,9 +7,10 @@ use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
-use tricast::field::label_layers::label_fields_peak;
-use tricast::field::{memory, store, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
-use tricast::mesh::{label_meshes, write_mesh, Mesh, MeshFormat};
+use tricast::field::{store, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use tricast::mesh::{
+    check_label_meshes_fit, label_mesh_path, label_meshes, write_mesh, Mesh, MeshFormat,
+};
 use tricast::volume::Mask;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -26,7 +27,7 @@ pub struct MeshArgs {
     /// Times each triangle is split in four with the new vertices on the surface (0: the
     /// surface-nets mesh, one vertex per surface cell; each level: 4× the triangles, the flat
     /// triangles' distance to the surface ÷ 4).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(0..=3))]
+    #[arg(long, default_value_t = tricast::mesh::DEFAULT_REFINE, value_parser = clap::value_parser!(u32).range(0..=3))]
     pub refine: u32,
     /// Simplify to at most this many triangles (meshoptimizer's edge collapses, keeping a
     /// subset of the vertices on the surface), unless `--max-error` stops it first.
@@ -64,10 +65,7 @@ pub fn run(a: MeshArgs) -> Result<ExitCode> {
     // (Its labels are not used: the mesh is of the selection's union.)
     let field = load_field(&path, &a.mask, kind, field_args.explicit(), false, true)?.field;
     let t = Instant::now();
-    let mut mesh = Mesh::from_field(&field);
-    for _ in 0..a.refine {
-        mesh = mesh.refined(&field);
-    }
+    let mut mesh = Mesh::from_field_refined(&field, a.refine);
     let ms = t.elapsed().as_secs_f64() * 1e3;
     let meshed = mesh.triangles.len();
     if let Some(target) = a.decimate {
@@ -121,17 +119,7 @@ fn each_label(a: &MeshArgs, path: &Path, kind: FieldKind, explicit: bool) -> Res
     };
     debug_assert_eq!(origin, [0; 3], "the whole mask's labels");
     let Mask { affine, .. } = mask;
-    let indices: Vec<u16> = (1..map.values.len() as u16).collect();
-    memory::check_fits(
-        label_fields_peak(&map, &indices, kind),
-        memory::available_memory().map_err(anyhow::Error::msg)?,
-        &format!(
-            "a {} field for each of {} labels",
-            kind.name(),
-            indices.len()
-        ),
-    )
-    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    check_label_meshes_fit(&map, kind).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let t = Instant::now();
     let bars = super::progress::Bars::stderr();
     let meshes = label_meshes(&map, affine, kind, a.refine, &bars)?;
@@ -143,7 +131,7 @@ fn each_label(a: &MeshArgs, path: &Path, kind: FieldKind, explicit: bool) -> Res
         meshes.len()
     );
     for m in &meshes {
-        let out = label_path(&a.output, m.value);
+        let out = label_mesh_path(&a.output, m.value);
         write_mesh(&out, &m.mesh)?;
         eprintln!(
             "wrote {}: label {}, {} vertices, {} triangles, enclosed volume {:.6e}",
@@ -155,17 +143,4 @@ fn each_label(a: &MeshArgs, path: &Path, kind: FieldKind, explicit: bool) -> Res
         );
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// `dir/name.ext` → `dir/name_VALUE.ext`.
-fn label_path(output: &Path, value: i64) -> PathBuf {
-    let stem = output
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let name = match output.extension() {
-        Some(ext) => format!("{stem}_{value}.{}", ext.to_string_lossy()),
-        None => format!("{stem}_{value}"),
-    };
-    output.with_file_name(name)
 }

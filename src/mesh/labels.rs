@@ -23,7 +23,8 @@
 use super::{
     edge_ends, edge_quad, edges_of, newton, split_in_four, split_quad, CellCache, CellIndex, Mesh,
 };
-use crate::field::label_layers::{index_bounds, label_mask};
+use crate::field::label_layers::{index_bounds, label_fields_peak, label_mask};
+use crate::field::memory;
 use crate::field::{Field, FieldKind};
 use crate::progress::{check, Cancelled, Progress};
 use crate::volume::{LabelMap, Mask};
@@ -134,6 +135,21 @@ impl Padded<'_> {
     fn corners(&self, c: [usize; 3]) -> [u16; 8] {
         std::array::from_fn(|n| self.at([c[0] + (n & 1), c[1] + ((n >> 1) & 1), c[2] + (n >> 2)]))
     }
+}
+
+/// Whether [`label_meshes`]' fields (one per selected label of `map`, of `kind`) fit in the
+/// memory available: the one-line error when they do not.
+pub fn check_label_meshes_fit(map: &LabelMap, kind: FieldKind) -> Result<(), String> {
+    let indices: Vec<u16> = (1..map.values.len() as u16).collect();
+    memory::check_fits(
+        label_fields_peak(map, &indices, kind),
+        memory::available_memory()?,
+        &format!(
+            "a {} field for each of {} labels",
+            kind.name(),
+            indices.len()
+        ),
+    )
 }
 
 /// The mesh of each selected label of `map` (`affine`: its index → world) with at least one

@@ -14,8 +14,8 @@ mod labels;
 mod write;
 
 pub use decimate::Decimation;
-pub use labels::{label_meshes, LabelMesh};
-pub use write::{write_mesh, MeshFormat};
+pub use labels::{check_label_meshes_fit, label_meshes, LabelMesh};
+pub use write::{label_mesh_path, write_mesh, MeshFormat};
 
 use crate::field::candidates::candidate_cells;
 use crate::field::{cell_tensor, Field};
@@ -30,6 +30,8 @@ const PROJECTION_STEPS: usize = 12;
 const PROJECTION_TOLERANCE: f64 = 1e-9;
 /// A vertex moves at most this far (voxels) from where surface nets put it.
 const MAX_MOVE: f64 = 1.0;
+/// Times each triangle is split in four by default ([`Mesh::refined`]): the CLI's, the viewer's.
+pub const DEFAULT_REFINE: u32 = 1;
 
 /// A triangle mesh in world coordinates with a unit normal per vertex.
 #[derive(Debug, Clone, Default)]
@@ -282,6 +284,11 @@ impl Mesh {
             normals,
             triangles,
         }
+    }
+
+    /// [`Mesh::from_field`] [`Mesh::refined`] `refine` times.
+    pub fn from_field_refined(field: &Field, refine: u32) -> Mesh {
+        (0..refine).fold(Mesh::from_field(field), |m, _| m.refined(field))
     }
 
     /// Each triangle split in four at its edges' midpoints, each midpoint moved onto the zero

@@ -7,7 +7,7 @@ use super::Mesh;
 use crate::render::write_atomic;
 use anyhow::{bail, Result};
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MeshFormat {
@@ -102,6 +102,20 @@ fn obj(mesh: &Mesh) -> Vec<u8> {
         let _ = writeln!(s, "f {a}//{a} {b}//{b} {c}//{c}");
     }
     s.into_bytes()
+}
+
+/// Where label `value`'s mesh goes for an output named `output`: `dir/name.ext` →
+/// `dir/name_VALUE.ext`.
+pub fn label_mesh_path(output: &Path, value: i64) -> PathBuf {
+    let stem = output
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = match output.extension() {
+        Some(ext) => format!("{stem}_{value}.{}", ext.to_string_lossy()),
+        None => format!("{stem}_{value}"),
+    };
+    output.with_file_name(name)
 }
 
 /// Write `mesh` to `path` in the format its extension names.

@@ -10,7 +10,7 @@
 //! and its methods are split by concern: `setup` (the start), `schedule` (which frame when),
 //! `scene_jobs` (the volume, its fields and the jobs' results), `ui` (shortcuts and panel
 //! requests; the shortcuts' one table is `keys`), `redraw` (window events and a frame),
-//! `screenshot`, `automation` (`--frames`).
+//! `screenshot`, `mesh_export` (the panel's "save mesh"), `automation` (`--frames`).
 
 mod automation;
 pub mod clip_panel;
@@ -20,6 +20,7 @@ pub mod jobs;
 pub mod keys;
 pub mod label_panel;
 pub mod layers;
+pub mod mesh_export;
 pub mod panel;
 mod present;
 mod redraw;
@@ -257,6 +258,9 @@ struct Running {
     skipped: bool,
     error: Option<String>,
     last_screenshot: Option<String>,
+    /// The mesh being saved, and the last save's outcome.
+    mesh_job: Option<mesh_export::MeshJob>,
+    last_mesh: Option<String>,
     device_name: String,
     /// `--watch`: the open file followed on disk.
     watch: Option<watch::FileWatch>,

@@ -112,6 +112,7 @@ pub struct Controls {
     pub label_opacity: crate::scene::LabelOpacity,
     /// Where the translucent labels are cast and blended.
     pub translucent_on: super::layers::LayersOn,
+    pub mesh: super::mesh_export::MeshControls,
 }
 
 impl Default for Controls {
@@ -138,6 +139,7 @@ impl Default for Controls {
             clip: Vec::new(),
             label_opacity: crate::scene::LabelOpacity::default(),
             translucent_on: super::layers::LayersOn::Auto,
+            mesh: Default::default(),
         }
     }
 }
@@ -195,6 +197,7 @@ pub struct Readout<'a> {
     /// The mask's world bounds and the camera's viewing direction (for the clipping planes).
     pub bounds: Option<(glam::DVec3, glam::DVec3)>,
     pub forward: glam::DVec3,
+    pub mesh: super::mesh_export::MeshReadout<'a>,
 }
 
 /// What the user asked for in this frame besides setting changes.
@@ -204,6 +207,8 @@ pub struct Requests {
     pub reset_camera: bool,
     pub preset: Option<usize>,
     pub screenshot: bool,
+    /// Save the surface as a mesh file.
+    pub save_mesh: bool,
     pub open: Option<String>,
     /// Show these labels (`Some(None)`: back to the plain mask).
     pub labels: Option<Option<LabelSet>>,
@@ -459,6 +464,8 @@ pub fn panel(ui: &mut Ui, c: &mut Controls, r: &Readout) -> Requests {
         if let Some(p) = r.last_screenshot {
             ui.label(p);
         }
+        ui.separator();
+        q.save_mesh = super::mesh_export::mesh_section(ui, &mut c.mesh, &r.mesh);
 
         ui.separator();
         ui.label("Open a file (or drop one on the window)");

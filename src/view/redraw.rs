@@ -28,6 +28,7 @@ impl Running {
     /// Draw one window frame if the GPU is ready for one; never blocks on a render.
     pub(super) fn redraw(&mut self) -> Result<bool> {
         self.apply_job_events()?;
+        self.poll_mesh_save();
         let size = self.window.inner_size();
         if size.width == 0 || size.height == 0 {
             return Ok(true);

@@ -75,7 +75,8 @@ impl Running {
     /// results wait to be picked up (by the redraw), not before; `None` when neither.
     pub(super) fn job_redraw_at(&self) -> Option<Instant> {
         let last = self.presents.back().copied().unwrap_or(self.last_change);
-        (self.jobs.busy() || self.scene.improving).then_some(last + JOB_REDRAW)
+        (self.jobs.busy() || self.scene.improving || self.mesh_job.is_some())
+            .then_some(last + JOB_REDRAW)
     }
 
     /// Is there anything to draw: opaque labels on the renderer, or translucent ones?

@@ -117,6 +117,8 @@ impl Running {
             skipped: false,
             error: None,
             last_screenshot: None,
+            mesh_job: None,
+            last_mesh: None,
             device_name,
             watch: o.watch.then(|| watch::FileWatch::new(&o.path)),
             automation: automation::Automation::new(o),

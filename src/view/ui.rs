@@ -110,6 +110,12 @@ impl Running {
                     .zip(self.scene.styled_seconds),
                 bounds: self.scene.bounds,
                 forward: self.camera.forward(),
+                mesh: mesh_export::MeshReadout {
+                    working: self.mesh_job.as_ref().map(mesh_export::MeshJob::status),
+                    last: self.last_mesh.as_deref(),
+                    labels: self.scene.labels.is_some(),
+                    not_ready: self.mesh_not_ready(),
+                },
             };
             egui::Panel::left("panel")
                 .default_size(300.0)
@@ -220,6 +226,9 @@ impl Running {
         }
         if q.label_edits.opacity {
             self.restyle_if_split_changed();
+        }
+        if q.save_mesh {
+            self.start_mesh_save();
         }
         if q.screenshot {
             if let Err(e) = self.save_screenshot() {

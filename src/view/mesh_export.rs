@@ -1,0 +1,594 @@
+//! The panel's "save mesh": the surface shown, or a mesh per visible label, written as PLY, STL
+//! or OBJ (`crate::mesh`) under a new name in the working directory, never replacing a file. It
+//! runs on a thread of its own beside the preprocessing jobs, which a save neither waits for nor
+//! makes stale; closing the window cancels it.
+
+use crate::field::{Field, FieldKind, FieldLabels};
+use crate::mesh::{
+    check_label_meshes_fit, label_mesh_path, label_meshes, write_mesh, Mesh, MeshFormat,
+    DEFAULT_REFINE,
+};
+use crate::progress::Progress;
+use crate::scene::LabelOpacity;
+use crate::volume::LabelMap;
+use egui::Ui;
+use glam::DMat4;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{channel, Receiver, TryRecvError};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// What to mesh.
+pub enum MeshSource {
+    /// The field on screen.
+    Field(Arc<Field>),
+    /// A field of `kind` of the union of `map`'s labels (`affine`: its index → world): the
+    /// visible labels when some are translucent, as the field on screen holds the opaque ones
+    /// only.
+    Union {
+        map: LabelMap,
+        affine: DMat4,
+        kind: FieldKind,
+    },
+    /// A mesh per label of `map`, touching labels sharing their interface's vertices.
+    EachLabel {
+        map: LabelMap,
+        affine: DMat4,
+        kind: FieldKind,
+    },
+}
+
+pub struct MeshRequest {
+    pub source: MeshSource,
+    pub format: MeshFormat,
+    /// The files are `STEM-N.EXT` (a mesh per label: `STEM-N_VALUE.EXT`) for the first N that
+    /// names no existing file.
+    pub stem: PathBuf,
+}
+
+/// What a save wrote.
+#[derive(Debug, Clone)]
+pub struct MeshSaved {
+    pub files: Vec<PathBuf>,
+    pub triangles: usize,
+    pub seconds: f64,
+}
+
+impl MeshSaved {
+    /// One line for the panel.
+    pub fn summary(&self) -> String {
+        let first = self.files.first().map(|p| p.display().to_string());
+        match (self.files.len(), first) {
+            (1, Some(f)) => format!(
+                "saved {f}: {} triangles in {:.1} s",
+                self.triangles, self.seconds
+            ),
+            (n, Some(f)) => format!(
+                "saved {n} label meshes ({f}, …): {} triangles in {:.1} s",
+                self.triangles, self.seconds
+            ),
+            (_, None) => "no mesh written".to_string(),
+        }
+    }
+}
+
+fn extension(format: MeshFormat) -> &'static str {
+    match format {
+        MeshFormat::Ply => "ply",
+        MeshFormat::Stl => "stl",
+        MeshFormat::Obj => "obj",
+    }
+}
+
+/// Mesh `req.source` and write it (see [`MeshRequest::stem`]). Errors are one line.
+pub fn save_mesh(req: &MeshRequest, progress: &dyn Progress) -> Result<MeshSaved, String> {
+    let t = Instant::now();
+    let stale = |_| "cancelled".to_string();
+    let meshes: Vec<(Option<i64>, Mesh)> = match &req.source {
+        MeshSource::Field(field) => vec![(None, field_mesh(field, progress)?)],
+        MeshSource::Union { map, affine, kind } => {
+            let field =
+                Field::from_owned_mask_with(map.mask(*affine), *kind, progress).map_err(stale)?;
+            vec![(None, field_mesh(&field, progress)?)]
+        }
+        MeshSource::EachLabel { map, affine, kind } => {
+            check_label_meshes_fit(map, *kind)?;
+            label_meshes(map, *affine, *kind, DEFAULT_REFINE, progress)
+                .map_err(stale)?
+                .into_iter()
+                .map(|m| (Some(m.value), m.mesh))
+                .collect()
+        }
+    };
+    if meshes.iter().all(|(_, m)| m.triangles.is_empty()) {
+        return Err("nothing to mesh: the field has no surface".to_string());
+    }
+    let values: Vec<i64> = meshes.iter().filter_map(|(v, _)| *v).collect();
+    let base = free_base(&req.stem, extension(req.format), &values);
+    let mut files = Vec::with_capacity(meshes.len());
+    for (value, mesh) in &meshes {
+        let path = value.map_or_else(|| base.clone(), |v| label_mesh_path(&base, v));
+        write_mesh(&path, mesh).map_err(|e| format!("{e:#}"))?;
+        files.push(path);
+    }
+    Ok(MeshSaved {
+        files,
+        triangles: meshes.iter().map(|(_, m)| m.triangles.len()).sum(),
+        seconds: t.elapsed().as_secs_f64(),
+    })
+}
+
+fn field_mesh(field: &Field, progress: &dyn Progress) -> Result<Mesh, String> {
+    if field.inside_bounds_world().is_none() {
+        return Err("nothing to mesh: the field has no surface".to_string());
+    }
+    progress.stage("meshing", 0);
+    Ok(Mesh::from_field_refined(field, DEFAULT_REFINE))
+}
+
+/// `STEM-N.EXT` for the first N such that neither it nor any of its label files
+/// (`STEM-N_VALUE.EXT` for each of `values`) exists.
+fn free_base(stem: &Path, ext: &str, values: &[i64]) -> PathBuf {
+    let named = |n: u64| {
+        let mut name = stem.as_os_str().to_owned();
+        name.push(format!("-{n}.{ext}"));
+        PathBuf::from(name)
+    };
+    (1..)
+        .map(named)
+        .find(|base| {
+            let taken = if values.is_empty() {
+                base.exists()
+            } else {
+                values.iter().any(|&v| label_mesh_path(base, v).exists())
+            };
+            !taken
+        })
+        .unwrap_or_else(|| named(0))
+}
+
+/// The stem of the files saved from `input` (`brain.nii.gz` → `brain-mesh`), in the working
+/// directory.
+pub fn stem_for(input: Option<&Path>) -> PathBuf {
+    let name = input
+        .and_then(|p| p.file_name())
+        .map(|n| n.to_string_lossy().into_owned())
+        .and_then(|n| n.split('.').next().map(str::to_string))
+        .filter(|n| !n.is_empty())
+        .unwrap_or_else(|| "tricast".to_string());
+    PathBuf::from(format!("{name}-mesh"))
+}
+
+/// A save running on its own thread.
+pub struct MeshJob {
+    receiver: Receiver<Result<MeshSaved, String>>,
+    progress: Arc<JobProgress>,
+    since: Instant,
+}
+
+#[derive(Default)]
+struct JobProgress {
+    cancel: AtomicBool,
+    stage: Mutex<String>,
+}
+
+impl Progress for JobProgress {
+    fn stage(&self, name: &str, _total: u64) {
+        if let Ok(mut s) = self.stage.lock() {
+            *s = name.to_string();
+        }
+    }
+    fn advance(&self, _n: u64) {}
+    fn cancelled(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed)
+    }
+}
+
+impl MeshJob {
+    pub fn start(req: MeshRequest) -> MeshJob {
+        let (sender, receiver) = channel();
+        let progress = Arc::new(JobProgress::default());
+        let p = progress.clone();
+        std::thread::spawn(move || {
+            // The receiver is gone when the window closed: nothing to report to.
+            let _ = sender.send(save_mesh(&req, p.as_ref()));
+        });
+        MeshJob {
+            receiver,
+            progress,
+            since: Instant::now(),
+        }
+    }
+
+    /// The save's outcome once it is done.
+    pub fn poll(&self) -> Option<Result<MeshSaved, String>> {
+        match self.receiver.try_recv() {
+            Ok(r) => Some(r),
+            Err(TryRecvError::Empty) => None,
+            Err(TryRecvError::Disconnected) => Some(Err("the mesh thread stopped".to_string())),
+        }
+    }
+
+    /// What it is doing, for the panel.
+    pub fn status(&self) -> String {
+        let stage = self
+            .progress
+            .stage
+            .lock()
+            .map(|s| s.clone())
+            .unwrap_or_default();
+        let stage = if stage.is_empty() { "meshing" } else { &stage };
+        format!("{stage} … {:.1} s", self.since.elapsed().as_secs_f64())
+    }
+}
+
+impl Drop for MeshJob {
+    fn drop(&mut self) {
+        self.progress.cancel.store(true, Ordering::Relaxed);
+    }
+}
+
+/// The panel's mesh settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshControls {
+    pub format: MeshFormat,
+    /// A mesh per visible label instead of one of their union.
+    pub each_label: bool,
+}
+
+impl Default for MeshControls {
+    fn default() -> Self {
+        MeshControls {
+            format: MeshFormat::Ply,
+            each_label: false,
+        }
+    }
+}
+
+/// What the mesh section shows.
+pub struct MeshReadout<'a> {
+    /// The running save's status.
+    pub working: Option<String>,
+    /// The last save's outcome.
+    pub last: Option<&'a str>,
+    /// Labels are shown (a mesh per label is possible).
+    pub labels: bool,
+    /// Why nothing can be saved now, if so.
+    pub not_ready: Option<&'static str>,
+}
+
+/// The mesh section of the panel; true when "save mesh" was clicked.
+pub fn mesh_section(ui: &mut Ui, c: &mut MeshControls, r: &MeshReadout) -> bool {
+    ui.label("Mesh of the surface (in the working directory)");
+    let mut save = false;
+    ui.horizontal(|ui| {
+        egui::ComboBox::from_id_salt("mesh format")
+            .selected_text(extension(c.format))
+            .show_ui(ui, |ui| {
+                for f in [MeshFormat::Ply, MeshFormat::Stl, MeshFormat::Obj] {
+                    ui.selectable_value(&mut c.format, f, extension(f));
+                }
+            });
+        ui.add_enabled(
+            r.labels,
+            egui::Checkbox::new(&mut c.each_label, "one per label"),
+        );
+        let ready = r.not_ready.is_none() && r.working.is_none();
+        let button = ui.add_enabled(ready, egui::Button::new("save mesh"));
+        save = button.clicked();
+        if let Some(why) = r.not_ready {
+            button.on_disabled_hover_text(why);
+        }
+    });
+    if let Some(w) = &r.working {
+        ui.horizontal(|ui| {
+            ui.spinner();
+            ui.label(w);
+        });
+    } else if let Some(last) = r.last {
+        ui.label(last);
+    }
+    save
+}
+
+/// What the viewer shows, for a save to mesh.
+pub struct OnScreen<'a> {
+    /// The field on the GPU and its kind (`None` when every visible label is translucent).
+    pub field: Option<(&'a Arc<Field>, FieldKind)>,
+    pub labels: Option<&'a FieldLabels>,
+    /// The labels' opacity the fields were made for.
+    pub styled: &'a LabelOpacity,
+    /// The mask's index → world.
+    pub affine: DMat4,
+}
+
+impl OnScreen<'_> {
+    /// The surface on screen: the field's, or with labels shown, the visible labels' (their
+    /// union, or one mesh each), in fields of the kind on screen (`kind` without one).
+    pub fn mesh_source(&self, each_label: bool, kind: FieldKind) -> Result<MeshSource, String> {
+        let kind = self.field.map_or(kind, |(_, k)| k);
+        let affine = self.affine;
+        let visible = match self.labels {
+            None => None,
+            Some(l) if l.origin != [0; 3] => {
+                return Err("the labels shown are a box of the volume's".to_string())
+            }
+            Some(l) => {
+                let hidden: Vec<u16> = (1..l.map.values.len())
+                    .filter(|&i| self.styled.of(l.map.values[i]) <= 0.0)
+                    .map(|i| i as u16)
+                    .collect();
+                Some(if hidden.is_empty() {
+                    l.map.clone()
+                } else {
+                    l.map.without(&hidden)
+                })
+            }
+        };
+        Ok(match visible {
+            Some(map) if each_label => MeshSource::EachLabel { map, affine, kind },
+            Some(map) if !self.styled.all_opaque() => MeshSource::Union { map, affine, kind },
+            _ => MeshSource::Field(self.field.ok_or("no surface shown")?.0.clone()),
+        })
+    }
+}
+
+impl super::Running {
+    /// Why no mesh can be saved now, if so.
+    pub(super) fn mesh_not_ready(&self) -> Option<&'static str> {
+        let sc = &self.scene;
+        if sc.improving {
+            Some("the final field is still being computed")
+        } else if sc.mask.is_none() || (sc.field.is_none() && sc.labels.is_none()) {
+            Some("no surface shown")
+        } else {
+            None
+        }
+    }
+
+    /// Start saving what the panel asks for (its outcome on the panel once done).
+    pub(super) fn start_mesh_save(&mut self) {
+        match self.mesh_request() {
+            Ok(req) => self.mesh_job = Some(MeshJob::start(req)),
+            Err(e) => self.last_mesh = Some(format!("mesh not saved: {e}")),
+        }
+    }
+
+    fn mesh_request(&self) -> Result<MeshRequest, String> {
+        let sc = &self.scene;
+        let shown = OnScreen {
+            field: sc.field.as_ref().map(|(f, k, _)| (f, *k)),
+            labels: sc.labels.as_deref(),
+            styled: &sc.styled,
+            affine: sc.mask.as_ref().ok_or("no volume open")?.affine,
+        };
+        Ok(MeshRequest {
+            source: shown.mesh_source(self.controls.mesh.each_label, self.controls.field_kind())?,
+            format: self.controls.mesh.format,
+            stem: stem_for(sc.path.as_deref()),
+        })
+    }
+
+    /// Pick up a finished save.
+    pub(super) fn poll_mesh_save(&mut self) {
+        let Some(outcome) = self.mesh_job.as_ref().and_then(MeshJob::poll) else {
+            return;
+        };
+        self.mesh_job = None;
+        let line = match outcome {
+            Ok(saved) => saved.summary(),
+            Err(e) => format!("mesh not saved: {e}"),
+        };
+        eprintln!("{line}");
+        self.last_mesh = Some(line);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::NoProgress;
+    use crate::volume::Mask;
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("tricast-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// Two boxes side by side along x, labels 3 and 7, touching.
+    fn two_labels() -> LabelMap {
+        let dims = [16, 10, 10];
+        let mut index = vec![0u16; dims.iter().product()];
+        for k in 2..8 {
+            for j in 2..8 {
+                for i in 2..14 {
+                    index[i + dims[0] * (j + dims[1] * k)] = if i < 8 { 1 } else { 2 };
+                }
+            }
+        }
+        let mut counts = vec![0; 3];
+        for &l in &index {
+            counts[l as usize] += 1;
+        }
+        LabelMap {
+            dims,
+            index,
+            values: vec![0, 3, 7],
+            counts,
+        }
+    }
+
+    fn ply_counts(path: &Path) -> (usize, usize) {
+        let bytes = std::fs::read(path).unwrap();
+        let text = String::from_utf8_lossy(&bytes[..300.min(bytes.len())]).into_owned();
+        let count = |what: &str| -> usize {
+            let line = text.lines().find(|l| l.starts_with(what)).unwrap();
+            line.rsplit(' ').next().unwrap().parse().unwrap()
+        };
+        (count("element vertex"), count("element face"))
+    }
+
+    #[test]
+    fn the_field_on_screen_is_saved_as_the_mesh_command_makes_it_under_a_new_name() {
+        let dir = temp_dir("view-mesh");
+        let map = two_labels();
+        let field = Arc::new(Field::from_mask(
+            &map.mask(DMat4::IDENTITY),
+            FieldKind::Binary,
+        ));
+        let expected = Mesh::from_field_refined(&field, DEFAULT_REFINE);
+        let req = MeshRequest {
+            source: MeshSource::Field(field),
+            format: MeshFormat::Ply,
+            stem: dir.join("boxes-mesh"),
+        };
+        let first = save_mesh(&req, &NoProgress).unwrap();
+        assert_eq!(first.files, vec![dir.join("boxes-mesh-1.ply")]);
+        assert_eq!(first.triangles, expected.triangles.len());
+        assert_eq!(
+            ply_counts(&first.files[0]),
+            (expected.positions.len(), expected.triangles.len())
+        );
+        // Saved again: a second file, the first untouched.
+        let before = std::fs::read(&first.files[0]).unwrap();
+        let second = save_mesh(&req, &NoProgress).unwrap();
+        assert_eq!(second.files, vec![dir.join("boxes-mesh-2.ply")]);
+        assert_eq!(std::fs::read(&first.files[0]).unwrap(), before);
+        assert!(second.summary().contains("boxes-mesh-2.ply"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_mesh_per_label_shares_the_interface_and_takes_no_existing_name() {
+        let dir = temp_dir("view-label-mesh");
+        let map = two_labels();
+        // A file of the first name's label 7 exists: the save moves on to N = 2.
+        std::fs::write(dir.join("atlas-mesh-1_7.stl"), b"keep").unwrap();
+        let req = MeshRequest {
+            source: MeshSource::EachLabel {
+                map: map.clone(),
+                affine: DMat4::IDENTITY,
+                kind: FieldKind::Binary,
+            },
+            format: MeshFormat::Stl,
+            stem: dir.join("atlas-mesh"),
+        };
+        let saved = save_mesh(&req, &NoProgress).unwrap();
+        assert_eq!(
+            saved.files,
+            vec![
+                dir.join("atlas-mesh-2_3.stl"),
+                dir.join("atlas-mesh-2_7.stl")
+            ]
+        );
+        assert_eq!(
+            std::fs::read(dir.join("atlas-mesh-1_7.stl")).unwrap(),
+            b"keep"
+        );
+        let expected =
+            label_meshes(&map, DMat4::IDENTITY, FieldKind::Binary, 1, &NoProgress).unwrap();
+        for (file, m) in saved.files.iter().zip(&expected) {
+            // Binary STL: 80-byte header, u32 count, 50 bytes per triangle.
+            let bytes = std::fs::read(file).unwrap();
+            let n = u32::from_le_bytes(bytes[80..84].try_into().unwrap()) as usize;
+            assert_eq!(n, m.mesh.triangles.len());
+            assert_eq!(bytes.len(), 84 + 50 * n);
+        }
+        // The union of the two labels: one closed surface, smaller than the two boxes' meshes.
+        let union = MeshRequest {
+            source: MeshSource::Union {
+                map,
+                affine: DMat4::IDENTITY,
+                kind: FieldKind::Binary,
+            },
+            format: MeshFormat::Obj,
+            stem: dir.join("atlas-mesh"),
+        };
+        let u = save_mesh(&union, &NoProgress).unwrap();
+        assert_eq!(u.files, vec![dir.join("atlas-mesh-1.obj")]);
+        assert!(u.triangles < saved.triangles);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn no_surface_is_a_one_line_error_and_writes_nothing() {
+        let dir = temp_dir("view-mesh-empty");
+        let mask = Mask {
+            dims: [6, 6, 6],
+            inside: vec![false; 216],
+            affine: DMat4::IDENTITY,
+        };
+        let req = MeshRequest {
+            source: MeshSource::Field(Arc::new(Field::from_mask(&mask, FieldKind::Binary))),
+            format: MeshFormat::Ply,
+            stem: dir.join("empty-mesh"),
+        };
+        let e = save_mesh(&req, &NoProgress).unwrap_err();
+        assert!(e.contains("no surface"), "{e}");
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_source_is_the_visible_surface() {
+        let map = two_labels();
+        let field = Arc::new(Field::from_mask(
+            &map.mask(DMat4::IDENTITY),
+            FieldKind::Binary,
+        ));
+        let labels = FieldLabels::new(map.clone(), vec![[1.0; 3]; 3]).unwrap();
+        let mut styled = LabelOpacity::default();
+        let shown = |styled: &LabelOpacity, each: bool| {
+            OnScreen {
+                field: Some((&field, FieldKind::Binary)),
+                labels: Some(&labels),
+                styled,
+                affine: DMat4::IDENTITY,
+            }
+            .mesh_source(each, FieldKind::default())
+            .unwrap()
+        };
+        // Every label opaque: the field on screen, or each label in a field of its kind.
+        assert!(matches!(shown(&styled, false), MeshSource::Field(f) if Arc::ptr_eq(&f, &field)));
+        match shown(&styled, true) {
+            MeshSource::EachLabel { map: m, kind, .. } => {
+                assert_eq!(m.index, map.index);
+                assert_eq!(kind, FieldKind::Binary);
+            }
+            _ => panic!("a mesh per label"),
+        }
+        // Label 3 translucent, 7 hidden: the field on screen lacks 3, the save has it, not 7.
+        styled.set(3, 0.5);
+        styled.set(7, 0.0);
+        for each in [false, true] {
+            let (MeshSource::Union { map: m, .. } | MeshSource::EachLabel { map: m, .. }) =
+                shown(&styled, each)
+            else {
+                panic!("the visible labels' map");
+            };
+            assert_eq!(m.counts[1], map.counts[1]);
+            assert_eq!(m.counts[2], 0);
+            assert_eq!(m.index.iter().filter(|&&l| l == 2).count(), 0);
+        }
+        // No field and no labels: nothing to save.
+        let none = OnScreen {
+            field: None,
+            labels: None,
+            styled: &styled,
+            affine: DMat4::IDENTITY,
+        };
+        assert!(none.mesh_source(false, FieldKind::Binary).is_err());
+    }
+
+    #[test]
+    fn stems_come_from_the_input_name() {
+        assert_eq!(
+            stem_for(Some(Path::new("/data/brain.nii.gz"))),
+            PathBuf::from("brain-mesh")
+        );
+        assert_eq!(stem_for(None), PathBuf::from("tricast-mesh"));
+    }
+}
