@@ -14,6 +14,8 @@ pub enum KeyAction {
     /// Preset view `n` of the six axis views (+x −x +y −y +z −z).
     Preset(usize),
     Screenshot,
+    /// The panel's "save mesh".
+    SaveMesh,
 }
 
 /// An axis of the fly motion ([`Motion`]).
@@ -115,6 +117,10 @@ pub const SHORTCUTS: &[Shortcut] = &[
         input: Input::Press(&[(Key::P, KeyAction::Screenshot)]),
         what: "screenshot",
     },
+    Shortcut {
+        input: Input::Press(&[(Key::M, KeyAction::SaveMesh)]),
+        what: "save the surface as a mesh",
+    },
 ];
 
 impl Shortcut {
@@ -204,7 +210,7 @@ mod tests {
     fn the_panel_lists_what_the_keys_do() {
         let labels: Vec<String> = SHORTCUTS.iter().map(Shortcut::label).collect();
         for want in [
-            "F", "S W", "A D", "Q E", "Shift", "R", "1 … 6", "P", "wheel",
+            "F", "S W", "A D", "Q E", "Shift", "R", "1 … 6", "P", "M", "wheel",
         ] {
             assert!(labels.iter().any(|l| l == want), "{want} in {labels:?}");
         }
@@ -217,6 +223,7 @@ mod tests {
             pressed_actions(|k| k == Key::F || k == Key::P),
             vec![KeyAction::ToggleNavigation, KeyAction::Screenshot]
         );
+        assert_eq!(pressed_actions(|k| k == Key::M), vec![KeyAction::SaveMesh]);
         assert!(pressed_actions(|k| k == Key::X).is_empty());
     }
 

@@ -26,6 +26,7 @@ impl Running {
                 }
                 KeyAction::ResetCamera => q.reset_camera = true,
                 KeyAction::Screenshot => q.screenshot = true,
+                KeyAction::SaveMesh => q.save_mesh = true,
                 KeyAction::Preset(n) => q.preset = Some(n),
             }
         }
@@ -166,6 +167,7 @@ impl Running {
         let keys = self.keys(&ctx);
         requests.reset_camera |= keys.reset_camera;
         requests.screenshot |= keys.screenshot;
+        requests.save_mesh |= keys.save_mesh;
         requests.preset = requests.preset.or(keys.preset);
         self.camera.navigation = self.controls.navigation;
         self.camera.fov_y_deg = self.controls.fov;
@@ -227,8 +229,11 @@ impl Running {
         if q.label_edits.opacity {
             self.restyle_if_split_changed();
         }
-        if q.save_mesh {
-            self.start_mesh_save();
+        if q.save_mesh && self.mesh_job.is_none() {
+            match self.mesh_not_ready() {
+                None => self.start_mesh_save(),
+                Some(why) => self.last_mesh = Some(format!("mesh not saved: {why}")),
+            }
         }
         if q.screenshot {
             if let Err(e) = self.save_screenshot() {
