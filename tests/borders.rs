@@ -1,7 +1,7 @@
 //! Masks that touch the volume's border are closed there (issue 14 item 3): a box filling the
 //! volume up to two of its sides shows its border faces where the voxels end — halfway between
 //! the last voxel layer and the outside the padding adds — flat and facing out, on both backends,
-//! in every mode, with every field and both normal methods. GPU parts as in `tests/gpu.rs`
+//! in every mode, with every field and both normal methods. GPU parts as in `tests/gpu/main.rs`
 //! (validation on; ignored when built with `TRICAST_SKIP_GPU=1`).
 
 use glam::{DMat4, DVec3};

@@ -84,7 +84,7 @@ fn check_png(path: &Path, w: u32, h: u32) {
 fn render_default_volume_writes_png() {
     let s = Scratch::new("render_default");
     let png = s.path("out.png");
-    // The CPU backend: these tests must not need a Vulkan device (tests/gpu.rs covers the GPU).
+    // The CPU backend: these tests must not need a Vulkan device (tests/gpu/ covers the GPU).
     let out = tricast(&[
         "render".as_ref(),
         "--backend".as_ref(),

@@ -1,7 +1,7 @@
 //! Clipping planes with capped cut faces (issue 14 item 1): a sphere cut through its centre shows
 //! a flat disc of the sphere's radius facing out of the kept side, nothing beyond the plane is
 //! drawn, and the GPU draws what the CPU reference draws in every mode, with labels colouring
-//! the caps. GPU parts as in `tests/gpu.rs` (validation on; ignored with `TRICAST_SKIP_GPU=1`).
+//! the caps. GPU parts as in `tests/gpu/main.rs` (validation on; ignored with `TRICAST_SKIP_GPU=1`).
 
 use glam::{DMat4, DVec3};
 use tricast::analysis::frame_diff;

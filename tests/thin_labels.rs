@@ -3,7 +3,7 @@
 //! at grazing angles, on both backends, with both normal methods and the smooth and binary
 //! fields: every hit's normal faces the eye (a normal facing away is what draws a face dark),
 //! and the thin label's stripe shows in its own colour on both faces. GPU parts as in
-//! `tests/gpu.rs` (validation on; ignored when built with `TRICAST_SKIP_GPU=1`).
+//! `tests/gpu/main.rs` (validation on; ignored when built with `TRICAST_SKIP_GPU=1`).
 
 use std::path::Path;
 use std::process::Command;

@@ -1,6 +1,6 @@
 //! Per-label opacity (issue 14 item 2): a translucent label lets the labels inside it show
 //! through by the compositing formula, a hidden label is not drawn, the GPU's own passes draw
-//! the translucent layers as the CPU compositor does, and the clipping planes cut them too. GPU parts as in `tests/gpu.rs` (validation on; ignored with `TRICAST_SKIP_GPU=1`).
+//! the translucent layers as the CPU compositor does, and the clipping planes cut them too. GPU parts as in `tests/gpu/main.rs` (validation on; ignored with `TRICAST_SKIP_GPU=1`).
 
 use glam::{DMat4, DVec3};
 use tricast::analysis::frame_diff;

@@ -24,7 +24,7 @@ const SHADERS: [&str; 11] = {
 };
 
 /// Where a twin pair runs on the same cases: the test kernels of shaders/twins.wgsl
-/// (`gpu::twin_kernels`), or whole frames compared with the CPU renderer (tests/gpu.rs,
+/// (`gpu::twin_kernels`), or whole frames compared with the CPU renderer (tests/gpu/,
 /// tests/clipping.rs, tests/labels.rs).
 const KERNEL: &str = "the twin kernel (gpu::twin_kernels)";
 const FRAMES: &str = "whole frames against the CPU renderer";
@@ -294,7 +294,7 @@ const GPU_ONLY: [(&str, &str); 45] = [
     ),
     (
         "label_word",
-        "label brick access across the bindings (FieldBuffers' parts; tests/gpu.rs label_bricks_beyond_one_binding_draw_the_same_frames checks the frames against one binding)",
+        "label brick access across the bindings (FieldBuffers' parts; tests/gpu/bricks.rs label_bricks_beyond_one_binding_draw_the_same_frames checks the frames against one binding)",
     ),
     ("row_start", "brick layout access"),
     ("stencil_row", "half-float unpacking of a stored row"),
