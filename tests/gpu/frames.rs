@@ -364,10 +364,7 @@ fn a_frame_drawn_in_bands_of_rows_is_the_whole_frame() {
     ignore = "TRICAST_SKIP_GPU=1 was set when the tests were built"
 )]
 fn a_device_warmed_while_the_field_is_made_draws_the_same_frames() {
-    let opts = GpuOptions {
-        validation: true,
-        ..GpuOptions::default()
-    };
+    let opts = validating();
     let warming = WarmDevice::start(
         &opts,
         Mode::HitInterpEdges,

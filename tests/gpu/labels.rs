@@ -22,15 +22,7 @@ fn gpu_labels_match_cpu_on_the_atlas() {
             labels.map.values.resize(300, 0);
             labels.colours.resize(300, [0.0; 3]);
         }
-        let mut g = GpuRenderer::with_labels(
-            &field,
-            Some(&labels),
-            &GpuOptions {
-                validation: true,
-                ..GpuOptions::default()
-            },
-        )
-        .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");
+        let mut g = gpu_with_labels(&field, Some(&labels));
         let cpu = CpuRenderer::with_labels(field.clone(), Some(labels.clone()));
         let to_index = field.world_to_index();
         for mode in Mode::ALL {
@@ -71,15 +63,7 @@ fn gpu_labels_match_cpu_on_the_atlas() {
 )]
 fn gpu_label_colours_change_without_a_new_upload() {
     let (field, labels) = atlas_with_labels("3,17");
-    let mut g = GpuRenderer::with_labels(
-        &field,
-        Some(&labels),
-        &GpuOptions {
-            validation: true,
-            ..GpuOptions::default()
-        },
-    )
-    .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");
+    let mut g = gpu_with_labels(&field, Some(&labels));
     let mut cpu = CpuRenderer::with_labels(field.clone(), Some(labels.clone()));
     let s = framed(&field, 96);
     let before = g.render(&s).expect("gpu frame");

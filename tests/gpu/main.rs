@@ -26,7 +26,20 @@ pub fn field_of(path: &str, kind: FieldKind) -> Field {
 }
 
 pub fn gpu(field: &Field) -> GpuRenderer {
-    GpuRenderer::new(field, &GpuOptions { validation: true, ..GpuOptions::default() })
+    gpu_with_labels(field, None)
+}
+
+/// The options of every GPU test: the validation layer on.
+pub fn validating() -> GpuOptions {
+    GpuOptions {
+        validation: true,
+        ..GpuOptions::default()
+    }
+}
+
+/// A validating renderer of `field` whose hits take `labels`' colours.
+pub fn gpu_with_labels(field: &Field, labels: Option<&tricast::field::FieldLabels>) -> GpuRenderer {
+    GpuRenderer::with_labels(field, labels, &validating())
         .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)")
 }
 
@@ -38,10 +51,7 @@ pub fn framed(field: &Field, size: usize) -> RenderSettings {
 /// A validating context whose largest storage binding is `limit` bytes (the device's own when
 /// `None` or when that is smaller).
 pub fn context_with_binding_limit(limit: Option<u64>) -> tricast::gpu::GpuContext {
-    let mut ctx = tricast::gpu::GpuContext::new(&GpuOptions {
-        validation: true,
-        ..GpuOptions::default()
-    })
+    let mut ctx = tricast::gpu::GpuContext::new(&validating())
     .expect("a Vulkan device is required for GPU tests (set TRICAST_SKIP_GPU=1 to skip them explicitly)");
     if let Some(limit) = limit {
         let max = &mut ctx.info.max_storage_buffer_range;
