@@ -23,7 +23,7 @@ use crate::py_scene::*;
 use crate::py_volume::*;
 use crate::worker::*;
 use glam::DVec3;
-use numpy::{PyArray1, PyArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
@@ -131,6 +131,75 @@ fn label_meshes<'py>(
     Ok(d)
 }
 
+/// Write a mesh (`vertices`, `normals` (N, 3) in world x, y, z; `faces` (M, 3) vertex indices)
+/// to `path` with `tricast mesh`'s writers: binary PLY, binary STL or OBJ by its extension, under
+/// a temporary name renamed into place. An existing file is replaced only with `overwrite`.
+#[pyfunction]
+#[pyo3(signature = (path, vertices, normals, faces, overwrite))]
+fn write_mesh(
+    py: Python<'_>,
+    path: PathBuf,
+    vertices: PyReadonlyArray2<'_, f64>,
+    normals: PyReadonlyArray2<'_, f64>,
+    faces: PyReadonlyArray2<'_, i64>,
+    overwrite: bool,
+) -> PyResult<()> {
+    tricast::mesh::MeshFormat::of(&path).map_err(|e| value_error(format!("{e:#}")))?;
+    if !overwrite && path.exists() {
+        return Err(pyo3::exceptions::PyFileExistsError::new_err(format!(
+            "{}: exists (overwrite=True replaces it)",
+            path.display()
+        )));
+    }
+    let (v, n, f) = (vertices.as_array(), normals.as_array(), faces.as_array());
+    if v.ncols() != 3 || n.ncols() != 3 || f.ncols() != 3 {
+        return Err(value_error(
+            "vertices, normals and faces must each have 3 columns",
+        ));
+    }
+    if n.nrows() != v.nrows() {
+        return Err(value_error(format!(
+            "{} normals for {} vertices",
+            n.nrows(),
+            v.nrows()
+        )));
+    }
+    if v.nrows() > u32::MAX as usize {
+        return Err(value_error(
+            "more vertices than the formats index (2³² − 1)",
+        ));
+    }
+    if v.iter().chain(n.iter()).any(|x| !x.is_finite()) {
+        return Err(value_error("vertices and normals must be finite"));
+    }
+    let vertex = |i: i64| {
+        u32::try_from(i)
+            .ok()
+            .filter(|&i| (i as usize) < v.nrows())
+            .ok_or_else(|| {
+                value_error(format!(
+                    "face index {i} is not a vertex (0 … {})",
+                    v.nrows() as i64 - 1
+                ))
+            })
+    };
+    let triangles = f
+        .rows()
+        .into_iter()
+        .map(|r| Ok([vertex(r[0])?, vertex(r[1])?, vertex(r[2])?]))
+        .collect::<PyResult<Vec<[u32; 3]>>>()?;
+    let row = |a: &numpy::ndarray::ArrayView2<'_, f64>, i: usize| {
+        DVec3::new(a[[i, 0]], a[[i, 1]], a[[i, 2]])
+    };
+    let mesh = tricast::mesh::Mesh {
+        positions: (0..v.nrows()).map(|i| row(&v, i)).collect(),
+        normals: (0..n.nrows()).map(|i| row(&n, i)).collect(),
+        triangles,
+    };
+    py.detach(|| tricast::mesh::write_mesh(&path, &mesh))
+        .map_err(|e| pyo3::exceptions::PyOSError::new_err(format!("{e:#}")))
+}
+
 /// Preprocess `volume` and write the field, the mask and the labels as a store at `path`
 /// (`tricast preprocess`); the destination is checked before the preprocessing.
 #[pyfunction]
@@ -196,6 +265,7 @@ fn _tricast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load, m)?)?;
     m.add_function(wrap_pyfunction!(mesh, m)?)?;
     m.add_function(wrap_pyfunction!(label_meshes, m)?)?;
+    m.add_function(wrap_pyfunction!(write_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(preprocess, m)?)?;
     m.add_function(wrap_pyfunction!(chunks::chunk_plan, m)?)?;
     m.add_function(wrap_pyfunction!(chunks::chunk_field, m)?)?;

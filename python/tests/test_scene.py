@@ -357,6 +357,44 @@ def test_a_mesh_per_label_shares_the_interface() -> None:
         tricast.label_meshes(labels, labels=[7])
 
 
+def test_meshes_are_written_as_the_mesh_command_writes_them(tmp_path: Path) -> None:
+    m = tricast.mesh(ball(24, 6.3), field="gray", refine=0)
+    v, n, f = m["vertices"], m["normals"], m["faces"]
+    ply = tmp_path / "ball.ply"
+    tricast.write_mesh(ply, m)
+    data = ply.read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode()
+    assert f"element vertex {len(v)}" in header and f"element face {len(f)}" in header
+    xyz = np.frombuffer(data, dtype="<f4", count=6 * len(v), offset=end).reshape(-1, 6)
+    assert np.allclose(xyz[:, :3], v, atol=1e-5) and np.allclose(xyz[:, 3:], n, atol=1e-6)
+    faces = np.frombuffer(data, dtype=np.uint8, offset=end + 24 * len(v)).reshape(-1, 13)
+    assert (faces[:, 0] == 3).all()
+    assert np.array_equal(faces[:, 1:].copy().view("<i4"), f)
+    stl = tmp_path / "ball.stl"
+    tricast.write_mesh(stl, m)
+    raw = stl.read_bytes()
+    assert int.from_bytes(raw[80:84], "little") == len(f) and len(raw) == 84 + 50 * len(f)
+    obj = tmp_path / "ball.obj"
+    tricast.write_mesh(obj, m)
+    lines = obj.read_text().splitlines()
+    assert sum(line.startswith("v ") for line in lines) == len(v)
+    assert sum(line.startswith("f ") for line in lines) == len(f)
+    # Nothing replaced unless asked; nothing left behind by a refused or failed write.
+    with pytest.raises(FileExistsError, match="overwrite"):
+        tricast.write_mesh(ply, {**m, "faces": f[:10]})
+    assert ply.read_bytes() == data
+    tricast.write_mesh(ply, {**m, "faces": f[:10]}, overwrite=True)
+    assert "element face 10\n" in ply.read_bytes()[:400].decode(errors="replace")
+    with pytest.raises(ValueError, match="unknown mesh format"):
+        tricast.write_mesh(tmp_path / "ball.vtk", m)
+    with pytest.raises(ValueError, match="is not a vertex"):
+        tricast.write_mesh(tmp_path / "bad.ply", {**m, "faces": f + len(v)})
+    with pytest.raises(ValueError, match="normals for"):
+        tricast.write_mesh(tmp_path / "bad.ply", {**m, "normals": n[:-1]})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ball.obj", "ball.ply", "ball.stl"]
+
+
 def test_clipping_planes_cut_and_cap() -> None:
     # The ball cut through its centre (keep z <= centre): seen from above, the cap is a flat
     # disc facing up, nothing is drawn above the plane, and the CLI's G-buffer agrees.

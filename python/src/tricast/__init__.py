@@ -47,6 +47,7 @@ __all__ = [
     "mesh",
     "preprocess",
     "render",
+    "write_mesh",
 ]
 
 
@@ -129,6 +130,29 @@ def label_meshes(
     return _tricast.label_meshes(
         vol._inner, field, _label_arg(labels), int(refine), progress, cancel
     )
+
+
+def write_mesh(
+    path: str | PathLike[str],
+    mesh: dict[str, npt.NDArray[Any]],
+    overwrite: bool = False,
+) -> None:
+    """Write a mesh as :func:`mesh` returns it (``vertices``, ``normals``, ``faces``) to ``path``
+    with ``tricast mesh``'s writers: binary PLY, binary STL or OBJ text by the extension, in the
+    mesh's world coordinates.
+
+    The file is written under a temporary name and renamed into place, so an interrupted write
+    leaves no partial file. An existing ``path`` raises ``FileExistsError`` unless ``overwrite``
+    is set; an unknown extension, mismatched arrays or a face index that is not a vertex raise
+    ``ValueError``.
+    """
+    vertices = np.ascontiguousarray(mesh["vertices"], dtype=np.float64)
+    normals = np.ascontiguousarray(mesh["normals"], dtype=np.float64)
+    faces = np.ascontiguousarray(mesh["faces"], dtype=np.int64)
+    for name, a in (("vertices", vertices), ("normals", normals), ("faces", faces)):
+        if a.ndim != 2:
+            raise ValueError(f"{name} must be an (N, 3) array, not of shape {a.shape}")
+    _tricast.write_mesh(path, vertices, normals, faces, overwrite)
 
 
 _SCENE_KEYS = (

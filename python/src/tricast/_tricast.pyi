@@ -129,6 +129,13 @@ def label_meshes(
     progress: Callable[[str, int, int], object] | None,
     cancel: Any,
 ) -> dict[int, dict[str, npt.NDArray[Any]]]: ...
+def write_mesh(
+    path: str | PathLike[str],
+    vertices: npt.NDArray[np.float64],
+    normals: npt.NDArray[np.float64],
+    faces: npt.NDArray[np.int64],
+    overwrite: bool,
+) -> None: ...
 def preprocess(
     volume: Volume,
     path: str | PathLike[str],
