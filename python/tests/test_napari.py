@@ -288,3 +288,44 @@ def test_mesh_layers_one_per_label_in_napari_s_world(make_napari_viewer, qtbot) 
         enclosed = np.einsum("ij,ij->i", v0, np.cross(v1, v2)).sum() / 6.0
         assert enclosed == pytest.approx(2.0 * (data == value).sum(), rel=0.02), value
         np.testing.assert_allclose(surface.vertex_colors[:, :3], [colours[value]] * len(vertices))
+
+
+def test_a_surface_layer_saves_as_the_mesh_it_was_made_from(
+    make_napari_viewer, qtbot, tmp_path
+) -> None:
+    from tricast._napari_widget import SurfaceWidget
+
+    viewer = make_napari_viewer(show=True)
+    data = two_labels()
+    viewer.add_labels(data, scale=(2.0, 1.0, 1.0), translate=(5.0, 0.0, 0.0), name="two")
+    widget = SurfaceWidget(viewer)
+    qtbot.addWidget(widget)
+    widget.add_meshes()
+    widget.wait(60)
+    assert widget.error is None, widget.error
+    surface = widget.mesh_layers[2]
+    # Saved through napari's writer machinery, picking tricast's writer by extension.
+    out = tmp_path / "label2.ply"
+    assert surface.save(str(out), plugin="tricast") == [str(out)]
+    raw = out.read_bytes()
+    end = raw.index(b"end_header\n") + len(b"end_header\n")
+    vertices = surface.data[0]
+    assert f"element vertex {len(vertices)}".encode() in raw[:end]
+    rows = np.frombuffer(raw, dtype="<f4", count=6 * len(vertices), offset=end).reshape(-1, 6)
+    # The file is in world x, y, z: the label's own mesh, as tricast.label_meshes made it.
+    meshes = tricast.label_meshes(layer_volume(data, (2.0, 1.0, 1.0), (5.0, 0.0, 0.0)))
+    np.testing.assert_allclose(rows[:, :3], meshes[2]["vertices"], atol=1e-4)
+    written = np.frombuffer(raw, dtype=np.uint8, offset=end + 24 * len(vertices)).reshape(-1, 13)
+    np.testing.assert_array_equal(written[:, 1:].copy().view("<i4"), meshes[2]["faces"])
+    # Normals from the triangles: close to the field's gradient normals, unit, outward.
+    normals = rows[:, 3:].astype(np.float64)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+    agree = (normals * meshes[2]["normals"]).sum(axis=1)
+    assert np.median(agree) > 0.99 and (agree > 0.5).all()
+    # STL and OBJ too; a rotated layer is refused with a one-line error.
+    for ext in ("stl", "obj"):
+        assert surface.save(str(tmp_path / f"label2.{ext}"), plugin="tricast")
+    from tricast._napari_writer import surface_mesh
+
+    with pytest.raises(ValueError, match="rotate"):
+        surface_mesh(surface.data, {"rotate": [[0, 1, 0], [-1, 0, 0], [0, 0, 1]]})
