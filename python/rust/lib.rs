@@ -115,6 +115,8 @@ fn label_meshes<'py>(
                 "a mesh per label needs labels (labels=\"all\" or a list of values)".into(),
             ));
         };
+        // A malformed memory limit is a bad argument; too little memory, a MemoryError.
+        tricast::field::memory::available_memory().map_err(SceneError::Input)?;
         tricast::mesh::check_label_meshes_fit(&labels.map, kind).map_err(SceneError::Memory)?;
         Ok(tricast::mesh::label_meshes(
             &labels.map,

@@ -17,21 +17,30 @@ pub enum MeshFormat {
 }
 
 impl MeshFormat {
+    pub const ALL: [MeshFormat; 3] = [MeshFormat::Ply, MeshFormat::Stl, MeshFormat::Obj];
+
+    /// The file name extension that names it (lower case, no dot).
+    pub fn extension(self) -> &'static str {
+        match self {
+            MeshFormat::Ply => "ply",
+            MeshFormat::Stl => "stl",
+            MeshFormat::Obj => "obj",
+        }
+    }
+
     /// By the file name's extension.
     pub fn of(path: &Path) -> Result<MeshFormat> {
         let ext = path
             .extension()
             .map(|e| e.to_string_lossy().to_ascii_lowercase())
             .unwrap_or_default();
-        Ok(match ext.as_str() {
-            "ply" => MeshFormat::Ply,
-            "stl" => MeshFormat::Stl,
-            "obj" => MeshFormat::Obj,
-            _ => bail!(
+        match MeshFormat::ALL.into_iter().find(|f| f.extension() == ext) {
+            Some(f) => Ok(f),
+            None => bail!(
                 "{}: unknown mesh format (expected .ply, .stl or .obj)",
                 path.display()
             ),
-        })
+        }
     }
 }
 

@@ -73,14 +73,6 @@ impl MeshSaved {
     }
 }
 
-fn extension(format: MeshFormat) -> &'static str {
-    match format {
-        MeshFormat::Ply => "ply",
-        MeshFormat::Stl => "stl",
-        MeshFormat::Obj => "obj",
-    }
-}
-
 /// Mesh `req.source` and write it (see [`MeshRequest::stem`]). Errors are one line.
 pub fn save_mesh(req: &MeshRequest, progress: &dyn Progress) -> Result<MeshSaved, String> {
     let t = Instant::now();
@@ -105,7 +97,7 @@ pub fn save_mesh(req: &MeshRequest, progress: &dyn Progress) -> Result<MeshSaved
         return Err("nothing to mesh: the field has no surface".to_string());
     }
     let values: Vec<i64> = meshes.iter().filter_map(|(v, _)| *v).collect();
-    let base = free_base(&req.stem, extension(req.format), &values);
+    let base = free_base(&req.stem, req.format.extension(), &values);
     let mut files = Vec::with_capacity(meshes.len());
     for (value, mesh) in &meshes {
         let path = value.map_or_else(|| base.clone(), |v| label_mesh_path(&base, v));
@@ -264,10 +256,10 @@ pub fn mesh_section(ui: &mut Ui, c: &mut MeshControls, r: &MeshReadout) -> bool 
     let mut save = false;
     ui.horizontal(|ui| {
         egui::ComboBox::from_id_salt("mesh format")
-            .selected_text(extension(c.format))
+            .selected_text(c.format.extension())
             .show_ui(ui, |ui| {
-                for f in [MeshFormat::Ply, MeshFormat::Stl, MeshFormat::Obj] {
-                    ui.selectable_value(&mut c.format, f, extension(f));
+                for f in MeshFormat::ALL {
+                    ui.selectable_value(&mut c.format, f, f.extension());
                 }
             });
         ui.add_enabled(
