@@ -185,7 +185,7 @@ fn gpu_shares_composite_to_the_whole_frame_and_hold_fewer_bricks() {
 }
 
 /// What a share cannot draw exactly is refused with a one-line reason; a share scene cannot
-/// be made editable.
+/// be made editable, nor meshed.
 #[test]
 fn shares_refuse_what_they_cannot_draw_exactly() {
     let vol = volume_of("assets/bunny_64.nii.gz");
@@ -221,6 +221,8 @@ fn shares_refuse_what_they_cannot_draw_exactly() {
         let e = scene.render(&s).expect_err("refused").to_string();
         assert!(e.contains(says) && !e.contains('\n'), "{e}");
     }
+    let e = scene.mesh(0, &NoProgress).expect_err("no mesh").to_string();
+    assert!(e.contains("share") && !e.contains('\n'), "{e}");
     opts.editable = true;
     let e = Scene::from_field(field, None, &opts)
         .err()

@@ -63,14 +63,23 @@ fn mesh<'py>(
 
 /// The field kind of a mesh's `field` argument, and its `refine` checked.
 fn mesh_kind(field: &str, refine: u32) -> PyResult<tricast::field::FieldKind> {
-    if refine > 3 {
-        return Err(value_error("refine must be 0 to 3"));
-    }
+    check_refine(refine)?;
     parse_kind(field, None, None)
 }
 
+/// A mesh's `refine` (times each triangle is split in four) checked.
+pub(crate) fn check_refine(refine: u32) -> PyResult<()> {
+    if refine > 3 {
+        return Err(value_error("refine must be 0 to 3"));
+    }
+    Ok(())
+}
+
 /// `vertices`, `normals` (N, 3) float64 and `faces` (M, 3) int64 of `m`.
-fn mesh_dict<'py>(py: Python<'py>, m: &tricast::mesh::Mesh) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn mesh_dict<'py>(
+    py: Python<'py>,
+    m: &tricast::mesh::Mesh,
+) -> PyResult<Bound<'py, PyDict>> {
     let flat = |v: &[DVec3]| -> Vec<f64> { v.iter().flat_map(|p| p.to_array()).collect() };
     let d = PyDict::new(py);
     let (nv, nt) = (m.positions.len(), m.triangles.len());

@@ -201,6 +201,21 @@ def test_an_image_layer_is_thresholded_with_its_scale(make_napari_viewer, qtbot)
         assert hi[a] - lo[a] == pytest.approx(19.0, abs=1.1), (a, lo, hi)
     img = widget.frame((64, 64))
     assert (img[..., :3].max(axis=-1) > 60).mean() > 0.2
+    # Its mesh layer comes from the scene's field, without preprocessing the layer again.
+    stages: list[str] = []
+    report = widget._report
+    widget._report = lambda stage, done, total: (stages.append(stage), report(stage, done, total))
+    widget.add_meshes()
+    widget.wait(60)
+    assert widget.error is None, widget.error
+    assert set(stages) <= {"meshing"}, stages
+    surface = widget.mesh_layers[0]
+    assert np.array_equal(surface.data[0], widget.scene.mesh()["vertices"][:, ::-1])
+    # A new threshold is another surface: preprocessed from the layer.
+    widget.threshold_spin.setValue(95.0)
+    widget.add_meshes()
+    widget.wait(60)
+    assert len(widget.mesh_layers[0].data[0]) < len(surface.data[0])
 
 
 def test_paint_boxes_bound_what_changed() -> None:

@@ -357,6 +357,35 @@ def test_a_mesh_per_label_shares_the_interface() -> None:
         tricast.label_meshes(labels, labels=[7])
 
 
+@pytest.mark.parametrize("backend", ["cpu", "gpu"])
+def test_a_scene_meshes_the_surface_it_draws(backend: str, request) -> None:
+    if backend == "gpu":
+        request.getfixturevalue("gpu")
+    labels = np.where(ball(32, 10), 1 + (np.mgrid[:32, :32, :32][2] > 15), 0).astype(np.uint8)
+    kw: dict = {"field": "gray", "backend": backend}
+
+    def same(a: dict, b: dict) -> bool:
+        return all(np.array_equal(a[k], b[k]) for k in ("vertices", "normals", "faces"))
+
+    union = tricast.mesh(labels, labels="all", field="gray")
+    scene = tricast.Scene(labels, labels="all", editable=True, **kw)
+    assert same(scene.mesh(), union)
+    # Translucent label 2: the field drawn holds label 1 only, the mesh both; hidden: label 1.
+    assert same(tricast.Scene(labels, labels="all", opacity={2: 0.3}, **kw).mesh(), union)
+    one = tricast.mesh(labels, labels=[1], field="gray", refine=0)
+    assert not same(one, tricast.mesh(labels, labels="all", field="gray", refine=0))
+    hidden = tricast.Scene(labels, labels="all", opacity={2: 0.0}, **kw)
+    assert same(hidden.mesh(refine=0), one)
+    # After an edit, the edited surface: a new label-2 box beside the ball.
+    box = np.full((4, 4, 4), 2, dtype=np.uint8)
+    scene.update_region((1, 1, 1), box)
+    edited = labels.copy()
+    edited[1:5, 1:5, 1:5] = 2
+    assert same(scene.mesh(refine=0), tricast.mesh(edited, labels="all", field="gray", refine=0))
+    with pytest.raises(ValueError, match="refine"):
+        scene.mesh(refine=4)
+
+
 def test_meshes_are_written_as_the_mesh_command_writes_them(tmp_path: Path) -> None:
     m = tricast.mesh(ball(24, 6.3), field="gray", refine=0)
     v, n, f = m["vertices"], m["normals"], m["faces"]

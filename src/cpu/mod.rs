@@ -14,18 +14,21 @@ pub use traverse::CellGrid;
 use crate::field::share::BrickShare;
 use crate::field::{Field, FieldLabels};
 use crate::render::{Frame, RenderSettings, Renderer};
+use std::sync::Arc;
 use std::time::Instant;
 
-/// The CPU reference renderer over one preprocessed field.
+/// The CPU reference renderer over one preprocessed field (shared with the scene that keeps it:
+/// `scene::Scene::mesh`).
 pub struct CpuRenderer {
-    pub field: Field,
+    pub field: Arc<Field>,
     pub grid: CellGrid,
     /// When set, every hit is coloured by its label (`field::labels`).
     pub labels: Option<FieldLabels>,
 }
 
 impl CpuRenderer {
-    pub fn new(field: Field) -> CpuRenderer {
+    pub fn new(field: impl Into<Arc<Field>>) -> CpuRenderer {
+        let field = field.into();
         let grid = CellGrid::new(&field);
         CpuRenderer {
             field,
@@ -35,7 +38,7 @@ impl CpuRenderer {
     }
 
     /// A renderer that colours each hit by its label.
-    pub fn with_labels(field: Field, labels: Option<FieldLabels>) -> CpuRenderer {
+    pub fn with_labels(field: impl Into<Arc<Field>>, labels: Option<FieldLabels>) -> CpuRenderer {
         CpuRenderer {
             labels,
             ..CpuRenderer::new(field)
@@ -44,10 +47,11 @@ impl CpuRenderer {
 
     /// A renderer that takes only the cells of `share` as candidates ([`crate::field::share`]).
     pub fn with_share(
-        field: Field,
+        field: impl Into<Arc<Field>>,
         labels: Option<FieldLabels>,
         share: &BrickShare,
     ) -> CpuRenderer {
+        let field = field.into();
         CpuRenderer {
             grid: CellGrid::new_in(&field, Some(share)),
             field,

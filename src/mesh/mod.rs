@@ -11,10 +11,12 @@
 
 mod decimate;
 mod labels;
+mod source;
 mod write;
 
 pub use decimate::Decimation;
 pub use labels::{check_label_meshes_fit, label_meshes, LabelMesh};
+pub use source::{MeshError, MeshSource, SourceMesh};
 pub use write::{label_mesh_path, write_mesh, MeshFormat};
 
 use crate::field::candidates::candidate_cells;
@@ -34,7 +36,7 @@ const MAX_MOVE: f64 = 1.0;
 pub const DEFAULT_REFINE: u32 = 1;
 
 /// A triangle mesh in world coordinates with a unit normal per vertex.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Mesh {
     pub positions: Vec<DVec3>,
     pub normals: Vec<DVec3>,

@@ -4,17 +4,17 @@
 
 use super::{Scene, SceneError};
 use crate::field::edit::VoxelBox;
-use crate::field::{Field, FieldLabels, PAD};
+use crate::field::{FieldLabels, PAD};
 use crate::progress::{Cancelled, Progress};
 use crate::volume::{default_colour, Mask, MAX_SELECTED_LABELS};
 use std::collections::HashMap;
+use std::sync::Arc;
 use std::time::Instant;
 
-/// What an editable scene keeps: the mask on the field's grid (padded by [`PAD`]), the field,
-/// and with labels the label map and colours.
+/// What an editable scene keeps beside its field: the mask on the field's grid (padded by
+/// [`PAD`]), and with labels the label map and colours.
 pub(super) struct Editable {
     pub(super) padded: Mask,
-    pub(super) field: Field,
     pub(super) labels: Option<EditLabels>,
 }
 
@@ -167,9 +167,11 @@ impl Scene {
         labels: Option<FieldLabels>,
         progress: &dyn Progress,
     ) -> Result<UpdateReport, SceneError> {
-        let Some(ed) = self.editable.as_mut() else {
+        let (Some(ed), Some(field)) = (self.editable.as_mut(), self.field.as_mut()) else {
             return Err(SceneError::Input("the scene was not made editable".into()));
         };
+        // A copy only when the CPU renderer shares the field; it takes a copy of the edit anyway.
+        let field = Arc::make_mut(field);
         let t = Instant::now();
         let [nx, ny, _] = ed.padded.dims;
         // Swap the box's rows with `box_values`: afterwards it holds the old mask there.
@@ -188,7 +190,7 @@ impl Scene {
             lo: origin.map(|x| x + PAD),
             hi: [0, 1, 2].map(|a| origin[a] + size[a] + PAD),
         };
-        let recomputed = match ed.field.update_region(&ed.padded, changed, progress) {
+        let recomputed = match field.update_region(&ed.padded, changed, progress) {
             Ok(r) => r,
             Err(Cancelled) => {
                 // The field was left as it was: so are the mask and the labels.
@@ -199,7 +201,7 @@ impl Scene {
         if let (Some(new), Some(el)) = (labels, ed.labels.as_mut()) {
             el.labels = new;
         }
-        let Some(bounds) = ed.field.inside_bounds_world() else {
+        let Some(bounds) = field.inside_bounds_world() else {
             return Err(SceneError::Input(
                 "the edit leaves no surface: the scene keeps the edited mask but still draws the one before".into(),
             ));
@@ -208,7 +210,7 @@ impl Scene {
         let t = Instant::now();
         let labels = ed.labels.as_ref().map(|l| &l.labels);
         self.renderer
-            .update_field(&ed.field, &recomputed, labels)
+            .update_field(field, &recomputed, labels)
             .map_err(|e| SceneError::Device(format!("{e:#}")))?;
         if let Some(l) = labels {
             self.palette = l

@@ -6,6 +6,7 @@
 
 mod device;
 mod edit;
+mod mesh;
 mod share;
 mod translucent;
 use device::gpu_renderer;
@@ -24,10 +25,12 @@ use crate::field::share::BrickShare;
 use crate::field::store::Stored;
 use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::gpu::{validation_from_env, GpuOptions, WarmingDevice};
+use crate::mesh::MeshError;
 use crate::progress::{Cancelled, Progress};
 use crate::render::{Camera, CameraRequest, Frame, RenderSettings, Renderer, Shading};
 use crate::volume::{palette_for, ColourTable, LabelSet, Mask, MaskRule, Volume, VolumeError};
 use glam::DVec3;
+use std::sync::Arc;
 
 /// Which renderer draws the frames.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -169,6 +172,16 @@ impl From<VolumeError> for SceneError {
     }
 }
 
+impl From<MeshError> for SceneError {
+    fn from(e: MeshError) -> Self {
+        match e {
+            MeshError::Memory(why) => SceneError::Memory(why),
+            MeshError::NoSurface => SceneError::Input(e.to_string()),
+            MeshError::Cancelled => SceneError::Cancelled,
+        }
+    }
+}
+
 impl From<Cancelled> for SceneError {
     fn from(_: Cancelled) -> Self {
         SceneError::Cancelled
@@ -178,6 +191,9 @@ impl From<Cancelled> for SceneError {
 /// A preprocessed field in a renderer, with the world bounds of the mask it came from.
 pub struct Scene {
     renderer: Box<dyn Renderer + Send>,
+    /// The field drawn, kept on the host (shared with the CPU renderer) for [`Scene::mesh`] and
+    /// the edits; `None` when no label is opaque.
+    field: Option<Arc<Field>>,
     bounds: (DVec3, DVec3),
     kind: FieldKind,
     labelled: bool,
@@ -232,10 +248,9 @@ impl Scene {
             let padded = pad_mask(&mask, PAD);
             drop(mask);
             let field = Field::from_padded_mask_with(padded.clone(), opts.kind, progress)?;
-            let mut scene = Scene::from_field(field.clone(), labels.clone(), opts)?;
+            let mut scene = Scene::from_field(field, labels.clone(), opts)?;
             scene.editable = Some(Editable {
                 padded,
-                field,
                 labels: labels.map(|labels| EditLabels {
                     labels,
                     takes_new: true,
@@ -275,10 +290,9 @@ impl Scene {
             if field.kind != opts.kind {
                 return Scene::from_mask(mask, labels, opts, progress);
             }
-            let mut scene = Scene::from_field(field.clone(), labels.clone(), opts)?;
+            let mut scene = Scene::from_field(field, labels.clone(), opts)?;
             scene.editable = Some(Editable {
                 padded: pad_mask(&mask, PAD),
-                field,
                 labels: labels.map(|labels| EditLabels {
                     labels,
                     takes_new: true,
@@ -323,10 +337,17 @@ impl Scene {
         let labelled = labels.is_some();
         let palette = palette_of(labels.as_ref());
         let share = opts.share.map(|_| share::DrawnShare::new(&field));
+        let field = Arc::new(field);
         let (renderer, device): (Box<dyn Renderer + Send>, _) = match opts.backend {
             Backend::Cpu => match &opts.share {
-                Some(s) => (Box::new(CpuRenderer::with_share(field, labels, s)), None),
-                None => (Box::new(CpuRenderer::with_labels(field, labels)), None),
+                Some(s) => (
+                    Box::new(CpuRenderer::with_share(field.clone(), labels, s)),
+                    None,
+                ),
+                None => (
+                    Box::new(CpuRenderer::with_labels(field.clone(), labels)),
+                    None,
+                ),
             },
             Backend::Gpu => {
                 let (r, summary) = gpu_renderer(&field, labels.as_ref(), opts, warm)?;
@@ -335,6 +356,7 @@ impl Scene {
         };
         Ok(Scene {
             renderer,
+            field: Some(field),
             bounds,
             kind,
             labelled,
@@ -355,6 +377,11 @@ impl Scene {
                 .map(|l| (l.layer.label.value, l.layer.label.opacity))
                 .collect()
         })
+    }
+
+    /// The field drawn (the opaque labels' with labels); `None` when no label is opaque.
+    pub fn field(&self) -> Option<&Field> {
+        self.field.as_deref()
     }
 
     /// World bounds of the voxels inside the mask: (min, max) of their centres.
@@ -439,6 +466,7 @@ impl Renderer for Scene {
     }
     fn replace_field(&mut self, field: &Field) -> anyhow::Result<()> {
         self.renderer.replace_field(field)?;
+        self.field = Some(Arc::new(field.clone()));
         self.editable = None;
         Ok(())
     }
@@ -450,6 +478,7 @@ impl Renderer for Scene {
         labels: Option<&FieldLabels>,
     ) -> anyhow::Result<()> {
         self.renderer.update_field(field, changed, labels)?;
+        self.field = Some(Arc::new(field.clone()));
         self.editable = None;
         Ok(())
     }

@@ -270,6 +270,7 @@ impl Scene {
             };
             Scene {
                 renderer,
+                field: None,
                 bounds,
                 kind: opts.kind,
                 labelled: true,

@@ -4,13 +4,9 @@
 //! makes stale; closing the window cancels it.
 
 use crate::field::{Field, FieldKind, FieldLabels};
-use crate::mesh::{
-    check_label_meshes_fit, label_mesh_path, label_meshes, write_mesh, Mesh, MeshFormat,
-    DEFAULT_REFINE,
-};
+use crate::mesh::{label_mesh_path, write_mesh, MeshFormat, MeshSource, DEFAULT_REFINE};
 use crate::progress::Progress;
 use crate::scene::LabelOpacity;
-use crate::volume::LabelMap;
 use egui::Ui;
 use glam::DMat4;
 use std::path::{Path, PathBuf};
@@ -18,26 +14,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{channel, Receiver, TryRecvError};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
-
-/// What to mesh.
-pub enum MeshSource {
-    /// The field on screen.
-    Field(Arc<Field>),
-    /// A field of `kind` of the union of `map`'s labels (`affine`: its index → world): the
-    /// visible labels when some are translucent, as the field on screen holds the opaque ones
-    /// only.
-    Union {
-        map: LabelMap,
-        affine: DMat4,
-        kind: FieldKind,
-    },
-    /// A mesh per label of `map`, touching labels sharing their interface's vertices.
-    EachLabel {
-        map: LabelMap,
-        affine: DMat4,
-        kind: FieldKind,
-    },
-}
 
 pub struct MeshRequest {
     pub source: MeshSource,
@@ -76,47 +52,25 @@ impl MeshSaved {
 /// Mesh `req.source` and write it (see [`MeshRequest::stem`]). Errors are one line.
 pub fn save_mesh(req: &MeshRequest, progress: &dyn Progress) -> Result<MeshSaved, String> {
     let t = Instant::now();
-    let stale = |_| "cancelled".to_string();
-    let meshes: Vec<(Option<i64>, Mesh)> = match &req.source {
-        MeshSource::Field(field) => vec![(None, field_mesh(field, progress)?)],
-        MeshSource::Union { map, affine, kind } => {
-            let field =
-                Field::from_owned_mask_with(map.mask(*affine), *kind, progress).map_err(stale)?;
-            vec![(None, field_mesh(&field, progress)?)]
-        }
-        MeshSource::EachLabel { map, affine, kind } => {
-            check_label_meshes_fit(map, *kind)?;
-            label_meshes(map, *affine, *kind, DEFAULT_REFINE, progress)
-                .map_err(stale)?
-                .into_iter()
-                .map(|m| (Some(m.value), m.mesh))
-                .collect()
-        }
-    };
-    if meshes.iter().all(|(_, m)| m.triangles.is_empty()) {
-        return Err("nothing to mesh: the field has no surface".to_string());
-    }
-    let values: Vec<i64> = meshes.iter().filter_map(|(v, _)| *v).collect();
+    let meshes = req
+        .source
+        .meshes(DEFAULT_REFINE, progress)
+        .map_err(|e| e.to_string())?;
+    let values: Vec<i64> = meshes.iter().filter_map(|m| m.value).collect();
     let base = free_base(&req.stem, req.format.extension(), &values);
     let mut files = Vec::with_capacity(meshes.len());
-    for (value, mesh) in &meshes {
-        let path = value.map_or_else(|| base.clone(), |v| label_mesh_path(&base, v));
-        write_mesh(&path, mesh).map_err(|e| format!("{e:#}"))?;
+    for m in &meshes {
+        let path = m
+            .value
+            .map_or_else(|| base.clone(), |v| label_mesh_path(&base, v));
+        write_mesh(&path, &m.mesh).map_err(|e| format!("{e:#}"))?;
         files.push(path);
     }
     Ok(MeshSaved {
         files,
-        triangles: meshes.iter().map(|(_, m)| m.triangles.len()).sum(),
+        triangles: meshes.iter().map(|m| m.mesh.triangles.len()).sum(),
         seconds: t.elapsed().as_secs_f64(),
     })
-}
-
-fn field_mesh(field: &Field, progress: &dyn Progress) -> Result<Mesh, String> {
-    if field.inside_bounds_world().is_none() {
-        return Err("nothing to mesh: the field has no surface".to_string());
-    }
-    progress.stage("meshing", 0);
-    Ok(Mesh::from_field_refined(field, DEFAULT_REFINE))
 }
 
 /// `STEM-N.EXT` for the first N such that neither it nor any of its label files
@@ -380,8 +334,9 @@ impl super::Running {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::{label_meshes, Mesh};
     use crate::progress::NoProgress;
-    use crate::volume::Mask;
+    use crate::volume::{LabelMap, Mask};
 
     fn temp_dir(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("tricast-{name}-{}", std::process::id()));

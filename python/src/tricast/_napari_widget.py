@@ -12,7 +12,8 @@ Undo and redo do not emit that event: build again after them.
 
 "Add mesh layers" meshes the chosen layer's field on the same kind of thread and adds napari
 Surface layers: one per label of a Labels layer (in the label's colour; labels that touch share
-the vertices of their interface), one for an Image layer.
+the vertices of their interface), one for an Image layer: from the scene shown when it was made
+of the same data, field and threshold (no preprocessing), else from the layer's data.
 """
 
 from __future__ import annotations
@@ -100,6 +101,8 @@ class SurfaceWidget(QWidget):
         self.last_image: npt.NDArray[np.uint8] | None = None
         self.error: str | None = None
         self._scene_layer: Any = None
+        # The layer, its data and the (field, threshold) the scene was made of.
+        self._scene_made: tuple[Any, Any, tuple[str, float | None]] | None = None
         # The layer the running job works on.
         self._job_layer: Any = None
         #: The Surface layers "Add mesh layers" made last, by label value (0: an Image layer).
@@ -304,9 +307,13 @@ class SurfaceWidget(QWidget):
         if prepared is None:
             return
         layer, volume, args = prepared
+        made = (layer, layer.data, (args["field"], args.get("threshold")))
         self._run(
             layer,
-            lambda: {"scene": Scene(volume, progress=self._report, cancel=self._cancel, **args)},
+            lambda: {
+                "scene": Scene(volume, progress=self._report, cancel=self._cancel, **args),
+                "made": made,
+            },
         )
 
     def add_meshes(self) -> None:
@@ -319,10 +326,25 @@ class SurfaceWidget(QWidget):
         field, labels = args["field"], args.get("labels")
         hooks: dict[str, Any] = {"progress": self._report, "cancel": self._cancel}
 
+        made = self._scene_made
+        scene = self.scene
+        if (
+            scene is not None
+            and made is not None
+            and made[0] is layer
+            and made[1] is layer.data
+            and made[2] == (field, args.get("threshold"))
+        ):
+            shown = scene  # the surface on screen: meshed from its field, not preprocessed again
+        else:
+            shown = None
+
         def make() -> dict[str, Any]:
             if labels is not None:
                 meshes = label_meshes(volume, labels=labels, field=field, **hooks)
                 return {"meshes": meshes, "colors": args["colors"]}
+            if shown is not None:
+                return {"meshes": {0: shown.mesh(**hooks)}}
             return {"meshes": {0: mesh(volume, field=field, threshold=args["threshold"], **hooks)}}
 
         self._run(layer, make)
@@ -356,6 +378,7 @@ class SurfaceWidget(QWidget):
             return
         self._scene_layer = self._job_layer
         self.scene = self._job_result["scene"]
+        self._scene_made = self._job_result["made"]
         colormap = getattr(getattr(self._scene_layer, "events", None), "colormap", None)
         if colormap is not None and self.scene.colors:
             colormap.connect(self._recolour)

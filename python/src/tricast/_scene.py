@@ -177,6 +177,21 @@ class Scene:
             return self._inner.update_labels(origin, size, flat.astype(np.int64, copy=False))
         return self._inner.update_region(origin, size, flat.astype(np.bool_, copy=False))
 
+    def mesh(
+        self,
+        refine: int = 1,
+        progress: Progress | None = None,
+        cancel: threading.Event | None = None,
+    ) -> dict[str, npt.NDArray[Any]]:
+        """A closed triangle mesh of the surface the scene draws, as :func:`tricast.mesh` returns
+        it (``vertices``, ``normals``, ``faces``, world ``(x, y, z)``), from the field the scene
+        holds: nothing is preprocessed again, and after :meth:`update_region` it is the edited
+        surface. With translucent labels it is the surface of every visible label (a field of
+        them is made, since the one drawn holds the opaque labels only); hidden labels are left
+        out. For a mesh per label use :func:`tricast.label_meshes`. ``ValueError`` when there is
+        no surface."""
+        return self._inner.mesh(int(refine), progress, cancel)
+
     def set_colors(self, colors: Mapping[int, Sequence[float]]) -> None:
         """New colours ``{label: (r, g, b)}`` in [0, 1] for some of the selected labels; the others
         keep theirs. Nothing is preprocessed or uploaded again. ``ValueError`` for a label outside

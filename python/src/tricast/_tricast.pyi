@@ -66,6 +66,12 @@ class Scene:
         gpu_memory: int | None = None,
         share: tuple[int, int] | None = None,
     ) -> Scene: ...
+    def mesh(
+        self,
+        refine: int,
+        progress: Callable[[str, int, int], object] | None,
+        cancel: Any,
+    ) -> dict[str, npt.NDArray[Any]]: ...
     def update_region(
         self, origin: list[int], size: list[int], inside: npt.NDArray[np.bool_]
     ) -> tuple[float, float]: ...

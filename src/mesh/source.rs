@@ -1,0 +1,109 @@
+//! What a mesh is made of where the field drawn is not the whole answer: the field on screen, a
+//! field of the union of a label map's labels (the visible ones, when some are translucent and
+//! the field drawn holds only the opaque ones), or a mesh per label. The viewer's "save mesh"
+//! and the scene's `mesh` both go through [`MeshSource::meshes`].
+
+use super::{check_label_meshes_fit, label_meshes, Mesh};
+use crate::field::{memory, Field, FieldKind};
+use crate::progress::{Cancelled, Progress};
+use crate::volume::LabelMap;
+use glam::DMat4;
+use std::sync::Arc;
+
+/// What to mesh.
+pub enum MeshSource {
+    /// A field made already.
+    Field(Arc<Field>),
+    /// A field of `kind` made of the union of `map`'s labels (`affine`: its index → world).
+    Union {
+        map: LabelMap,
+        affine: DMat4,
+        kind: FieldKind,
+    },
+    /// A mesh per label of `map`, touching labels sharing their interface's vertices.
+    EachLabel {
+        map: LabelMap,
+        affine: DMat4,
+        kind: FieldKind,
+    },
+}
+
+/// Why no mesh was made.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MeshError {
+    /// The fields to make need more memory than the machine has (one line).
+    Memory(String),
+    /// The field has no surface.
+    NoSurface,
+    Cancelled,
+}
+
+impl std::fmt::Display for MeshError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            MeshError::Memory(why) => f.write_str(why),
+            MeshError::NoSurface => f.write_str("nothing to mesh: the field has no surface"),
+            MeshError::Cancelled => f.write_str("cancelled"),
+        }
+    }
+}
+
+impl From<Cancelled> for MeshError {
+    fn from(_: Cancelled) -> Self {
+        MeshError::Cancelled
+    }
+}
+
+/// A mesh with the label it is of (`None`: a field's or a union's).
+pub struct SourceMesh {
+    pub value: Option<i64>,
+    pub mesh: Mesh,
+}
+
+impl MeshSource {
+    /// The meshes, each triangle split `refine` times ([`Mesh::from_field_refined`]): one for a
+    /// field or a union, one per label with a voxel for `EachLabel`. Errors when the fields to
+    /// make do not fit in memory, and when no mesh has a triangle.
+    pub fn meshes(
+        &self,
+        refine: u32,
+        progress: &dyn Progress,
+    ) -> Result<Vec<SourceMesh>, MeshError> {
+        let of_field = |field: &Field| {
+            if field.inside_bounds_world().is_none() {
+                return Err(MeshError::NoSurface);
+            }
+            progress.stage("meshing", 0);
+            Ok(vec![SourceMesh {
+                value: None,
+                mesh: Mesh::from_field_refined(field, refine),
+            }])
+        };
+        let meshes = match self {
+            MeshSource::Field(field) => of_field(field)?,
+            MeshSource::Union { map, affine, kind } => {
+                memory::check_preprocessing(map.dims, 2, *kind, false, None)
+                    .map_err(MeshError::Memory)?;
+                of_field(&Field::from_owned_mask_with(
+                    map.mask(*affine),
+                    *kind,
+                    progress,
+                )?)?
+            }
+            MeshSource::EachLabel { map, affine, kind } => {
+                check_label_meshes_fit(map, *kind).map_err(MeshError::Memory)?;
+                label_meshes(map, *affine, *kind, refine, progress)?
+                    .into_iter()
+                    .map(|m| SourceMesh {
+                        value: Some(m.value),
+                        mesh: m.mesh,
+                    })
+                    .collect()
+            }
+        };
+        if meshes.iter().all(|m| m.mesh.triangles.is_empty()) {
+            return Err(MeshError::NoSurface);
+        }
+        Ok(meshes)
+    }
+}
