@@ -115,9 +115,13 @@ fn check(backend: Backend) {
             assert_eq!(a.hits, b.hits, "{kind:?} on {backend:?}");
             assert_eq!(a.rgba, b.rgba, "{kind:?} on {backend:?}");
             // The scene keeps the edited field on the host: its mesh is the fresh one's.
-            let mesh = scene.mesh(0, &NoProgress).expect("mesh");
+            let mesh = scene.mesh(0, None, &NoProgress).expect("mesh");
             assert!(!mesh.triangles.is_empty());
-            assert_eq!(mesh, fresh.mesh(0, &NoProgress).expect("mesh"), "{kind:?}");
+            assert_eq!(
+                mesh,
+                fresh.mesh(0, None, &NoProgress).expect("mesh"),
+                "{kind:?}"
+            );
         }
         // The edit shows: the frame differs from the one before it.
         assert_ne!(a.rgba, before.rgba, "{kind:?}: the edit changed nothing");

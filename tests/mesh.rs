@@ -176,7 +176,7 @@ fn the_mesh_command_writes_each_format() {
     let o = run(&["--max-error=-1"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        !o.status.success() && err.contains("--max-error must be a number"),
+        !o.status.success() && err.contains("--max-error: the largest deviation must be a number"),
         "{err}"
     );
     assert!(!out.exists());

@@ -221,7 +221,10 @@ fn shares_refuse_what_they_cannot_draw_exactly() {
         let e = scene.render(&s).expect_err("refused").to_string();
         assert!(e.contains(says) && !e.contains('\n'), "{e}");
     }
-    let e = scene.mesh(0, &NoProgress).expect_err("no mesh").to_string();
+    let e = scene
+        .mesh(0, None, &NoProgress)
+        .expect_err("no mesh")
+        .to_string();
     assert!(e.contains("share") && !e.contains('\n'), "{e}");
     opts.editable = true;
     let e = Scene::from_field(field, None, &opts)

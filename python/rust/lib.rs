@@ -33,7 +33,7 @@ use tricast::scene::SceneError;
 /// A triangle mesh of the field's zero set (`tricast mesh`): vertices and normals (N, 3)
 /// float64 in world x, y, z; faces (M, 3) int64, counter-clockwise seen from outside.
 #[pyfunction]
-#[pyo3(signature = (volume, field, labels, threshold, refine, progress, cancel))]
+#[pyo3(signature = (volume, field, labels, threshold, refine, decimate, max_error, progress, cancel))]
 #[allow(clippy::too_many_arguments)]
 fn mesh<'py>(
     py: Python<'py>,
@@ -42,10 +42,13 @@ fn mesh<'py>(
     labels: Option<&Bound<'_, PyAny>>,
     threshold: Option<f64>,
     refine: u32,
+    decimate: Option<usize>,
+    max_error: f64,
     progress: Option<&Bound<'_, PyAny>>,
     cancel: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let kind = mesh_kind(field, refine)?;
+    let decimate = decimation(decimate, max_error)?;
     let selection = selection(labels, threshold, None, None)?;
     let vol = volume.inner.clone();
     let m = run_cancellable(py, progress, cancel, move |p| {
@@ -56,7 +59,9 @@ fn mesh<'py>(
                 "the mask has no surface left after preprocessing".into(),
             ));
         }
-        Ok(tricast::mesh::Mesh::from_field_refined(&f, refine))
+        let source = tricast::mesh::MeshSource::Field(std::sync::Arc::new(f));
+        let mut meshes = source.meshes(refine, decimate, p)?;
+        Ok(meshes.swap_remove(0).mesh)
     })?;
     mesh_dict(py, &m)
 }
@@ -65,6 +70,16 @@ fn mesh<'py>(
 fn mesh_kind(field: &str, refine: u32) -> PyResult<tricast::field::FieldKind> {
     check_refine(refine)?;
     parse_kind(field, None, None)
+}
+
+/// A mesh's simplification: at most `target` triangles, at most `max_error` voxels off.
+pub(crate) fn decimation(
+    target: Option<usize>,
+    max_error: f64,
+) -> PyResult<Option<tricast::mesh::DecimateTo>> {
+    target
+        .map(|t| tricast::mesh::DecimateTo::new(t, max_error).map_err(value_error))
+        .transpose()
 }
 
 /// A mesh's `refine` (times each triangle is split in four) checked.

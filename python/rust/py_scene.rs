@@ -4,7 +4,7 @@ use crate::args::*;
 use crate::errors::*;
 use crate::py_volume::*;
 use crate::worker::*;
-use crate::{check_refine, mesh_dict};
+use crate::{check_refine, decimation, mesh_dict};
 use glam::DVec3;
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::PyRuntimeError;
@@ -364,18 +364,21 @@ impl PyScene {
     /// A closed mesh of the surface the scene draws (`tricast mesh` of its field; with
     /// translucent labels, of every visible label), as `mesh` returns it, made on a worker
     /// thread with the GIL released.
-    #[pyo3(signature = (refine, progress, cancel))]
+    #[pyo3(signature = (refine, decimate, max_error, progress, cancel))]
     fn mesh<'py>(
         &self,
         py: Python<'py>,
         refine: u32,
+        decimate: Option<usize>,
+        max_error: f64,
         progress: Option<&Bound<'_, PyAny>>,
         cancel: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         check_refine(refine)?;
+        let decimate = decimation(decimate, max_error)?;
         let source = self.lock()?.mesh_source().map_err(scene_error)?;
         let mesh = run_cancellable(py, progress, cancel, move |p| {
-            let mut meshes = source.meshes(refine, p)?;
+            let mut meshes = source.meshes(refine, decimate, p)?;
             Ok(meshes.swap_remove(0).mesh)
         })?;
         mesh_dict(py, &mesh)

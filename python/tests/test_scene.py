@@ -384,6 +384,17 @@ def test_a_scene_meshes_the_surface_it_draws(backend: str, request) -> None:
     assert same(scene.mesh(refine=0), tricast.mesh(edited, labels="all", field="gray", refine=0))
     with pytest.raises(ValueError, match="refine"):
         scene.mesh(refine=4)
+    # Simplified: at most the count asked, its vertices among the full mesh's (on the surface).
+    full = scene.mesh()
+    fewer = scene.mesh(decimate=len(full["faces"]) // 4)
+    assert len(full["faces"]) // 8 < len(fewer["faces"]) <= len(full["faces"]) // 4
+    on_surface = {tuple(p) for p in full["vertices"]}
+    assert all(tuple(p) in on_surface for p in fewer["vertices"])
+    assert same(
+        fewer, tricast.mesh(edited, labels="all", field="gray", decimate=len(full["faces"]) // 4)
+    )
+    with pytest.raises(ValueError, match="largest deviation"):
+        scene.mesh(decimate=100, max_error=-1.0)
 
 
 def test_meshes_are_written_as_the_mesh_command_writes_them(tmp_path: Path) -> None:

@@ -9,7 +9,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 use tricast::field::{store, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 use tricast::mesh::{
-    check_label_meshes_fit, label_mesh_path, label_meshes, write_mesh, Mesh, MeshFormat,
+    check_label_meshes_fit, label_mesh_path, label_meshes, write_mesh, DecimateTo, Mesh,
+    MeshFormat, EACH_LABEL_NOT_DECIMATED,
 };
 use tricast::volume::Mask;
 
@@ -35,7 +36,7 @@ pub struct MeshArgs {
     pub decimate: Option<usize>,
     /// The largest deviation the simplification may introduce, in voxels (of the smallest
     /// spacing).
-    #[arg(long, default_value_t = 0.05, value_name = "VOXELS")]
+    #[arg(long, default_value_t = tricast::mesh::DEFAULT_MAX_ERROR_VOXELS, value_name = "VOXELS", requires = "decimate")]
     pub max_error: f64,
     /// A mesh per selected label instead of one of their union, each in OUT with `_VALUE`
     /// before its extension (`-o brain.ply`: brain_17.ply, brain_53.ply, …); where two labels
@@ -49,9 +50,11 @@ pub struct MeshArgs {
 
 pub fn run(a: MeshArgs) -> Result<ExitCode> {
     MeshFormat::of(&a.output)?; // fail before the preprocessing
-    if !(a.max_error.is_finite() && a.max_error >= 0.0) {
-        anyhow::bail!("--max-error must be a number ≥ 0, not {}", a.max_error);
-    }
+    let decimate = a
+        .decimate
+        .map(|target| DecimateTo::new(target, a.max_error))
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("--max-error: {e}"))?;
     let path = input_path(a.file.as_deref())?;
     let field_args = FieldArgs {
         field: a.field,
@@ -68,12 +71,10 @@ pub fn run(a: MeshArgs) -> Result<ExitCode> {
     let mut mesh = Mesh::from_field_refined(&field, a.refine);
     let ms = t.elapsed().as_secs_f64() * 1e3;
     let meshed = mesh.triangles.len();
-    if let Some(target) = a.decimate {
-        let voxel = tricast::volume::spacing_of(&field.affine)
-            .into_iter()
-            .fold(f64::INFINITY, f64::min);
+    if let Some(to) = decimate {
         let t = Instant::now();
-        let (fewer, d) = mesh.decimated(target, a.max_error * voxel);
+        let (fewer, d) = mesh.decimated_to(to, &field.affine);
+        let voxel = tricast::volume::smallest_spacing(&field.affine);
         eprintln!(
             "decimated {} -> {} triangles in {:.0} ms, largest deviation {:.4} voxel",
             d.before,
@@ -99,7 +100,7 @@ pub fn run(a: MeshArgs) -> Result<ExitCode> {
 /// label.
 fn each_label(a: &MeshArgs, path: &Path, kind: FieldKind, explicit: bool) -> Result<ExitCode> {
     if a.decimate.is_some() {
-        bail!("--each-label meshes are not decimated: simplified one by one, the meshes of touching labels would no longer share their vertices");
+        bail!("--each-label: {EACH_LABEL_NOT_DECIMATED}");
     }
     let (mask, labels, kind) = if store::is_store(path) {
         super::common::refuse_mask_options(path, &a.mask)?;

@@ -4,7 +4,36 @@
 //! units). Units: world coordinates, as the mesh.
 
 use super::Mesh;
+use crate::volume::smallest_spacing;
+use glam::DMat4;
 use meshopt::{SimplifyOptions, VertexDataAdapter};
+
+/// The deviation a simplification may introduce by default (`tricast mesh --max-error`), in
+/// voxels of the smallest spacing.
+pub const DEFAULT_MAX_ERROR_VOXELS: f64 = 0.05;
+
+/// A simplification asked for: at most `target` triangles, unless a deviation over
+/// `max_error_voxels` (voxels of the smallest spacing) would be needed first.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecimateTo {
+    pub target: usize,
+    pub max_error_voxels: f64,
+}
+
+impl DecimateTo {
+    /// Errors (one line) for a largest deviation that is not a number ≥ 0.
+    pub fn new(target: usize, max_error_voxels: f64) -> Result<DecimateTo, String> {
+        if !(max_error_voxels.is_finite() && max_error_voxels >= 0.0) {
+            return Err(format!(
+                "the largest deviation must be a number of voxels ≥ 0, not {max_error_voxels}"
+            ));
+        }
+        Ok(DecimateTo {
+            target,
+            max_error_voxels,
+        })
+    }
+}
 
 /// What [`Mesh::decimated`] did.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -17,6 +46,12 @@ pub struct Decimation {
 }
 
 impl Mesh {
+    /// [`Mesh::decimated`] as `to` asks, its deviation in voxels of `affine` (a field's or a
+    /// mask's index → world, whose world the mesh is in).
+    pub fn decimated_to(&self, to: DecimateTo, affine: &DMat4) -> (Mesh, Decimation) {
+        self.decimated(to.target, to.max_error_voxels * smallest_spacing(affine))
+    }
+
     /// At most `target` triangles (fewer where the error allows, more where `max_error`, in world
     /// units, stops the simplifier first), with the vertices that are kept.
     pub fn decimated(&self, target: usize, max_error: f64) -> (Mesh, Decimation) {

@@ -14,9 +14,9 @@ mod labels;
 mod source;
 mod write;
 
-pub use decimate::Decimation;
+pub use decimate::{DecimateTo, Decimation, DEFAULT_MAX_ERROR_VOXELS};
 pub use labels::{check_label_meshes_fit, label_meshes, LabelMesh};
-pub use source::{MeshError, MeshSource, SourceMesh};
+pub use source::{MeshError, MeshSource, SourceMesh, EACH_LABEL_NOT_DECIMATED};
 pub use write::{label_mesh_path, write_mesh, MeshFormat};
 
 use crate::field::candidates::candidate_cells;

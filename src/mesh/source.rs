@@ -3,12 +3,15 @@
 //! the field drawn holds only the opaque ones), or a mesh per label. The viewer's "save mesh"
 //! and the scene's `mesh` both go through [`MeshSource::meshes`].
 
-use super::{check_label_meshes_fit, label_meshes, Mesh};
+use super::{check_label_meshes_fit, label_meshes, DecimateTo, Mesh};
 use crate::field::{memory, Field, FieldKind};
 use crate::progress::{Cancelled, Progress};
 use crate::volume::LabelMap;
 use glam::DMat4;
 use std::sync::Arc;
+
+/// Why meshes per label are not simplified.
+pub const EACH_LABEL_NOT_DECIMATED: &str = "meshes per label are not decimated: simplified one by one, the meshes of touching labels would no longer share their vertices";
 
 /// What to mesh.
 pub enum MeshSource {
@@ -35,6 +38,8 @@ pub enum MeshError {
     Memory(String),
     /// The field has no surface.
     NoSurface,
+    /// What was asked cannot be made (one line).
+    Refused(String),
     Cancelled,
 }
 
@@ -43,6 +48,7 @@ impl std::fmt::Display for MeshError {
         match self {
             MeshError::Memory(why) => f.write_str(why),
             MeshError::NoSurface => f.write_str("nothing to mesh: the field has no surface"),
+            MeshError::Refused(why) => f.write_str(why),
             MeshError::Cancelled => f.write_str("cancelled"),
         }
     }
@@ -61,23 +67,34 @@ pub struct SourceMesh {
 }
 
 impl MeshSource {
-    /// The meshes, each triangle split `refine` times ([`Mesh::from_field_refined`]): one for a
-    /// field or a union, one per label with a voxel for `EachLabel`. Errors when the fields to
-    /// make do not fit in memory, and when no mesh has a triangle.
+    /// The meshes, each triangle split `refine` times ([`Mesh::from_field_refined`]) and then
+    /// simplified as `decimate` asks: one for a field or a union, one per label with a voxel
+    /// for `EachLabel`. Errors when the fields to make do not fit in memory, when no mesh has a
+    /// triangle, and for meshes per label to simplify (simplified one by one, touching labels
+    /// would no longer share their interface's vertices).
     pub fn meshes(
         &self,
         refine: u32,
+        decimate: Option<DecimateTo>,
         progress: &dyn Progress,
     ) -> Result<Vec<SourceMesh>, MeshError> {
+        if let (Some(_), MeshSource::EachLabel { .. }) = (decimate, self) {
+            return Err(MeshError::Refused(EACH_LABEL_NOT_DECIMATED.to_string()));
+        }
         let of_field = |field: &Field| {
             if field.inside_bounds_world().is_none() {
                 return Err(MeshError::NoSurface);
             }
             progress.stage("meshing", 0);
-            Ok(vec![SourceMesh {
-                value: None,
-                mesh: Mesh::from_field_refined(field, refine),
-            }])
+            let mesh = Mesh::from_field_refined(field, refine);
+            let mesh = match decimate {
+                Some(to) => {
+                    progress.stage("simplifying", 0);
+                    mesh.decimated_to(to, &field.affine).0
+                }
+                None => mesh,
+            };
+            Ok(vec![SourceMesh { value: None, mesh }])
         };
         let meshes = match self {
             MeshSource::Field(field) => of_field(field)?,

@@ -176,7 +176,7 @@ impl From<MeshError> for SceneError {
     fn from(e: MeshError) -> Self {
         match e {
             MeshError::Memory(why) => SceneError::Memory(why),
-            MeshError::NoSurface => SceneError::Input(e.to_string()),
+            MeshError::NoSurface | MeshError::Refused(_) => SceneError::Input(e.to_string()),
             MeshError::Cancelled => SceneError::Cancelled,
         }
     }

@@ -4,7 +4,10 @@
 //! makes stale; closing the window cancels it.
 
 use crate::field::{Field, FieldKind, FieldLabels};
-use crate::mesh::{label_mesh_path, write_mesh, MeshFormat, MeshSource, DEFAULT_REFINE};
+use crate::mesh::{
+    label_mesh_path, write_mesh, DecimateTo, MeshFormat, MeshSource, DEFAULT_MAX_ERROR_VOXELS,
+    DEFAULT_REFINE,
+};
 use crate::progress::Progress;
 use crate::scene::LabelOpacity;
 use egui::Ui;
@@ -18,6 +21,8 @@ use std::time::Instant;
 pub struct MeshRequest {
     pub source: MeshSource,
     pub format: MeshFormat,
+    /// Simplify the mesh (not meshes per label).
+    pub decimate: Option<DecimateTo>,
     /// The files are `STEM-N.EXT` (a mesh per label: `STEM-N_VALUE.EXT`) for the first N that
     /// names no existing file.
     pub stem: PathBuf,
@@ -54,7 +59,7 @@ pub fn save_mesh(req: &MeshRequest, progress: &dyn Progress) -> Result<MeshSaved
     let t = Instant::now();
     let meshes = req
         .source
-        .meshes(DEFAULT_REFINE, progress)
+        .meshes(DEFAULT_REFINE, req.decimate, progress)
         .map_err(|e| e.to_string())?;
     let values: Vec<i64> = meshes.iter().filter_map(|m| m.value).collect();
     let base = free_base(&req.stem, req.format.extension(), &values);
@@ -181,6 +186,9 @@ pub struct MeshControls {
     pub format: MeshFormat,
     /// A mesh per visible label instead of one of their union.
     pub each_label: bool,
+    /// Simplify the mesh (of one surface) to at most `triangles`.
+    pub decimate: bool,
+    pub triangles: usize,
 }
 
 impl Default for MeshControls {
@@ -188,7 +196,19 @@ impl Default for MeshControls {
         MeshControls {
             format: MeshFormat::Ply,
             each_label: false,
+            decimate: false,
+            triangles: 100_000,
         }
+    }
+}
+
+impl MeshControls {
+    /// The simplification asked for, when one is.
+    pub fn decimation(&self) -> Option<DecimateTo> {
+        self.decimate.then_some(DecimateTo {
+            target: self.triangles,
+            max_error_voxels: DEFAULT_MAX_ERROR_VOXELS,
+        })
     }
 }
 
@@ -219,6 +239,20 @@ pub fn mesh_section(ui: &mut Ui, c: &mut MeshControls, r: &MeshReadout) -> bool 
         ui.add_enabled(
             r.labels,
             egui::Checkbox::new(&mut c.each_label, "one per label"),
+        );
+        ui.add_enabled(
+            !(r.labels && c.each_label),
+            egui::Checkbox::new(&mut c.decimate, "simplify to"),
+        )
+        .on_hover_text(format!(
+            "meshoptimizer's edge collapses, at most {DEFAULT_MAX_ERROR_VOXELS} voxel from the surface (not for meshes per label)"
+        ));
+        ui.add_enabled(
+            c.decimate && !(r.labels && c.each_label),
+            egui::DragValue::new(&mut c.triangles)
+                .range(100..=100_000_000)
+                .speed(1000.0)
+                .suffix(" triangles"),
         );
         let ready = r.not_ready.is_none() && r.working.is_none();
         let button = ui.add_enabled(ready, egui::Button::new("save mesh"));
@@ -309,9 +343,15 @@ impl super::Running {
             styled: &sc.styled,
             affine: sc.mask.as_ref().ok_or("no volume open")?.affine,
         };
+        let source =
+            shown.mesh_source(self.controls.mesh.each_label, self.controls.field_kind())?;
+        // Meshes per label are not simplified (the panel greys the choice out).
+        let decimate = (self.controls.mesh.decimation())
+            .filter(|_| !matches!(source, MeshSource::EachLabel { .. }));
         Ok(MeshRequest {
-            source: shown.mesh_source(self.controls.mesh.each_label, self.controls.field_kind())?,
+            source,
             format: self.controls.mesh.format,
+            decimate,
             stem: stem_for(sc.path.as_deref()),
         })
     }
@@ -390,6 +430,7 @@ mod tests {
         let req = MeshRequest {
             source: MeshSource::Field(field),
             format: MeshFormat::Ply,
+            decimate: None,
             stem: dir.join("boxes-mesh"),
         };
         let first = save_mesh(&req, &NoProgress).unwrap();
@@ -421,6 +462,7 @@ mod tests {
                 kind: FieldKind::Binary,
             },
             format: MeshFormat::Stl,
+            decimate: None,
             stem: dir.join("atlas-mesh"),
         };
         let saved = save_mesh(&req, &NoProgress).unwrap();
@@ -452,11 +494,76 @@ mod tests {
                 kind: FieldKind::Binary,
             },
             format: MeshFormat::Obj,
+            decimate: None,
             stem: dir.join("atlas-mesh"),
         };
         let u = save_mesh(&union, &NoProgress).unwrap();
         assert_eq!(u.files, vec![dir.join("atlas-mesh-1.obj")]);
         assert!(u.triangles < saved.triangles);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_simplified_save_keeps_its_vertices_on_the_surface() {
+        let dir = temp_dir("view-mesh-decimated");
+        let ball = Mask::from_fn(
+            [24; 3],
+            DMat4::from_scale(glam::DVec3::splat(0.5)),
+            |i, j, k| {
+                let d = glam::DVec3::new(i as f64, j as f64, k as f64) - glam::DVec3::splat(11.7);
+                d.length() <= 8.3
+            },
+        );
+        let field = Arc::new(Field::from_mask(&ball, FieldKind::default()));
+        let full = Mesh::from_field_refined(&field, DEFAULT_REFINE);
+        let controls = MeshControls {
+            decimate: true,
+            triangles: full.triangles.len() / 4,
+            ..MeshControls::default()
+        };
+        let req = MeshRequest {
+            source: MeshSource::Field(field.clone()),
+            format: MeshFormat::Ply,
+            decimate: controls.decimation(),
+            stem: dir.join("ball-mesh"),
+        };
+        let saved = save_mesh(&req, &NoProgress).unwrap();
+        assert!(saved.triangles <= controls.triangles, "{}", saved.triangles);
+        assert!(
+            saved.triangles > controls.triangles / 2,
+            "{}",
+            saved.triangles
+        );
+        let (vertices, faces) = ply_counts(&saved.files[0]);
+        assert_eq!(faces, saved.triangles);
+        // The vertices kept are a subset of the full mesh's, so on its zero set.
+        assert!(vertices < full.positions.len() / 3, "{vertices}");
+        let on_surface: std::collections::HashSet<[u64; 3]> = full
+            .positions
+            .iter()
+            .map(|p| p.to_array().map(f64::to_bits))
+            .collect();
+        let kept = req
+            .source
+            .meshes(DEFAULT_REFINE, req.decimate, &NoProgress)
+            .unwrap();
+        assert_eq!(kept[0].mesh.positions.len(), vertices);
+        assert!(kept[0]
+            .mesh
+            .positions
+            .iter()
+            .all(|p| on_surface.contains(&p.to_array().map(f64::to_bits))));
+        // Meshes per label are refused, not simplified one by one.
+        let each = MeshSource::EachLabel {
+            map: two_labels(),
+            affine: DMat4::IDENTITY,
+            kind: FieldKind::Binary,
+        };
+        let e = each
+            .meshes(0, controls.decimation(), &NoProgress)
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("not decimated"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -471,6 +578,7 @@ mod tests {
         let req = MeshRequest {
             source: MeshSource::Field(Arc::new(Field::from_mask(&mask, FieldKind::Binary))),
             format: MeshFormat::Ply,
+            decimate: None,
             stem: dir.join("empty-mesh"),
         };
         let e = save_mesh(&req, &NoProgress).unwrap_err();

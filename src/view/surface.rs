@@ -24,10 +24,7 @@ pub fn surface_distance(field: &Field, p: DVec3) -> f64 {
 
 /// The smallest voxel spacing: the world length of the field's unit.
 pub(super) fn voxel_size(field: &Field) -> f64 {
-    crate::volume::spacing_of(&field.affine)
-        .iter()
-        .copied()
-        .fold(f64::INFINITY, f64::min)
+    crate::volume::smallest_spacing(&field.affine)
 }
 
 #[cfg(test)]

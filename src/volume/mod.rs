@@ -174,6 +174,11 @@ pub fn spacing_of(affine: &DMat4) -> [f64; 3] {
     ]
 }
 
+/// The smallest of [`spacing_of`]: the world length of a field's unit (one voxel).
+pub fn smallest_spacing(affine: &DMat4) -> f64 {
+    spacing_of(affine).into_iter().fold(f64::INFINITY, f64::min)
+}
+
 /// World position of the centre of voxel `(i, j, k)` (fractional indices allowed).
 pub fn index_to_world(affine: &DMat4, p: DVec3) -> DVec3 {
     affine.transform_point3(p)

@@ -95,6 +95,8 @@ def mesh(
     labels: str | Sequence[int] | None = None,
     threshold: float | None = None,
     refine: int = 1,
+    decimate: int | None = None,
+    max_error: float = 0.05,
     progress: Progress | None = None,
     cancel: threading.Event | None = None,
 ) -> dict[str, npt.NDArray[Any]]:
@@ -102,12 +104,23 @@ def mesh(
 
     Returns ``vertices`` and ``normals`` (N, 3) float64 in world ``(x, y, z)`` and ``faces``
     (M, 3) int64, counter-clockwise seen from outside. Vertices lie on the tricubic interpolant's
-    zero set; ``refine`` splits every triangle in four that many times. For napari's Surface layer
-    (axes ``z, y, x``) pass ``(vertices[:, ::-1], faces)``. Preprocessing as for :class:`Scene`.
+    zero set; ``refine`` splits every triangle in four that many times. ``decimate=N`` then
+    simplifies to at most N triangles (``--decimate``: meshoptimizer's edge collapses, the kept
+    vertices still on the surface) unless that would move the surface more than ``max_error``
+    voxels (of the smallest spacing). For napari's Surface layer (axes ``z, y, x``) pass
+    ``(vertices[:, ::-1], faces)``. Preprocessing as for :class:`Scene`.
     """
     vol = _volume(volume)
     return _tricast.mesh(
-        vol._inner, field, _label_arg(labels), threshold, int(refine), progress, cancel
+        vol._inner,
+        field,
+        _label_arg(labels),
+        threshold,
+        int(refine),
+        None if decimate is None else int(decimate),
+        float(max_error),
+        progress,
+        cancel,
     )
 
 

@@ -180,6 +180,8 @@ class Scene:
     def mesh(
         self,
         refine: int = 1,
+        decimate: int | None = None,
+        max_error: float = 0.05,
         progress: Progress | None = None,
         cancel: threading.Event | None = None,
     ) -> dict[str, npt.NDArray[Any]]:
@@ -188,9 +190,15 @@ class Scene:
         holds: nothing is preprocessed again, and after :meth:`update_region` it is the edited
         surface. With translucent labels it is the surface of every visible label (a field of
         them is made, since the one drawn holds the opaque labels only); hidden labels are left
-        out. For a mesh per label use :func:`tricast.label_meshes`. ``ValueError`` when there is
-        no surface."""
-        return self._inner.mesh(int(refine), progress, cancel)
+        out. ``decimate`` and ``max_error`` simplify it as :func:`tricast.mesh` does. For a mesh
+        per label use :func:`tricast.label_meshes`. ``ValueError`` when there is no surface."""
+        return self._inner.mesh(
+            int(refine),
+            None if decimate is None else int(decimate),
+            float(max_error),
+            progress,
+            cancel,
+        )
 
     def set_colors(self, colors: Mapping[int, Sequence[float]]) -> None:
         """New colours ``{label: (r, g, b)}`` in [0, 1] for some of the selected labels; the others

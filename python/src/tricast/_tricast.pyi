@@ -69,6 +69,8 @@ class Scene:
     def mesh(
         self,
         refine: int,
+        decimate: int | None,
+        max_error: float,
         progress: Callable[[str, int, int], object] | None,
         cancel: Any,
     ) -> dict[str, npt.NDArray[Any]]: ...
@@ -124,6 +126,8 @@ def mesh(
     labels: str | list[int] | None,
     threshold: float | None,
     refine: int,
+    decimate: int | None,
+    max_error: float,
     progress: Callable[[str, int, int], object] | None,
     cancel: Any,
 ) -> dict[str, npt.NDArray[Any]]: ...
