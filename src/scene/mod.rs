@@ -7,12 +7,14 @@
 mod device;
 mod edit;
 mod mesh;
+mod selection;
 mod share;
 mod translucent;
 use device::gpu_renderer;
 pub use device::DeviceSummary;
 pub use edit::UpdateReport;
 use edit::{EditLabels, Editable};
+pub use selection::{Selected, Selection};
 pub use translucent::{
     no_surface, select_by_opacity, split_by_opacity, LabelOpacity, NoOpaqueSurface, OpacitySplit,
     Translucent,
@@ -27,8 +29,8 @@ use crate::field::{memory, pad_mask, Field, FieldKind, FieldLabels, PAD};
 use crate::gpu::{validation_from_env, GpuOptions, WarmingDevice};
 use crate::mesh::MeshError;
 use crate::progress::{Cancelled, Progress};
-use crate::render::{Camera, CameraRequest, Frame, RenderSettings, Renderer, Shading};
-use crate::volume::{palette_for, ColourTable, LabelSet, Mask, MaskRule, Volume, VolumeError};
+use crate::render::{Camera, CameraRequest, Frame, RenderSettings, Renderer};
+use crate::volume::{LabelSet, Mask, Volume, VolumeError};
 use glam::DVec3;
 use std::sync::Arc;
 
@@ -47,53 +49,6 @@ impl Backend {
             Backend::Gpu => "gpu",
             Backend::Cpu => "cpu",
         }
-    }
-}
-
-/// Which voxels are inside, and the labels that colour the surface.
-#[derive(Debug, Clone, Default)]
-pub struct Selection {
-    /// Inside for a plain mask; ignored when `labels` is set.
-    pub rule: MaskRule,
-    /// A label map: the surface of the union of these labels, each hit coloured by its label.
-    pub labels: Option<LabelSet>,
-    /// Colours for the labels (those it lacks get the default palette).
-    pub colours: Option<ColourTable>,
-    /// Opacity per label (with `labels`): translucent labels get a field each.
-    pub opacity: LabelOpacity,
-}
-
-/// A selection applied to a volume.
-pub struct Selected {
-    /// Inside: the opaque labels (every selected one when none is translucent); it may be
-    /// empty when `translucent` holds every visible label.
-    pub mask: Mask,
-    pub labels: Option<FieldLabels>,
-    /// The labels drawn translucent, if any.
-    pub translucent: Option<Translucent>,
-}
-
-impl Selection {
-    /// The mask (and label map) of `vol`. Errors: an empty mask, an absent label, a label map
-    /// of non-integer values.
-    pub fn apply(&self, vol: &Volume) -> Result<Selected, VolumeError> {
-        let Some(set) = &self.labels else {
-            if !self.opacity.all_opaque() {
-                return Err(VolumeError::new(
-                    &vol.source,
-                    "--opacity needs --labels (or --label): it is per label",
-                ));
-            }
-            return Ok(Selected {
-                mask: vol.mask(self.rule)?,
-                labels: None,
-                translucent: None,
-            });
-        };
-        let map = vol.label_map(set)?;
-        let colours = palette_for(&map, self.colours.as_ref(), Shading::default().colour);
-        select_by_opacity(map, vol.affine, colours, &self.opacity)
-            .map_err(|e| VolumeError::new(&vol.source, e))
     }
 }
 
@@ -507,7 +462,7 @@ impl Renderer for Scene {
 mod tests {
     use super::*;
     use crate::progress::NoProgress;
-    use crate::volume::Voxels;
+    use crate::volume::{MaskRule, Voxels};
     use glam::DMat4;
 
     fn ball(n: usize, r: f64) -> Volume {

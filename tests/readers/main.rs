@@ -24,6 +24,7 @@ mod metaimage;
 mod nifti;
 mod npy;
 mod nrrd;
+mod nrrd_hostile;
 mod raw;
 mod shipped;
 
@@ -473,7 +474,10 @@ fn formats_under_the_wrong_name() {
     let b = small_ball();
     let (mh, mb) = metaimage::small_mha(true);
     let files: Vec<Vec<u8>> = vec![
-        cat(&[nrrd::small_nrrd_header("gzip").as_bytes(), &gzip(&b)]),
+        cat(&[
+            nrrd_hostile::small_nrrd_header("gzip").as_bytes(),
+            &gzip(&b),
+        ]),
         cat(&[mh.as_bytes(), &mb]),
         npy::npy("|u1", false, &[8, 8, 8], &b, 1),
         gzip(&b),
