@@ -211,6 +211,14 @@ def test_an_image_layer_is_thresholded_with_its_scale(make_napari_viewer, qtbot)
     assert set(stages) <= {"meshing"}, stages
     surface = widget.mesh_layers[0]
     assert np.array_equal(surface.data[0], widget.scene.mesh()["vertices"][:, ::-1])
+    # Simplified on request, to at most the triangles asked for.
+    full = len(surface.data[1])
+    widget.simplify_spin.setValue(full // 4)
+    widget.add_meshes()
+    widget.wait(60)
+    assert widget.error is None, widget.error
+    assert full // 8 < len(widget.mesh_layers[0].data[1]) <= full // 4
+    widget.simplify_spin.setValue(0)
     # A new threshold is another surface: preprocessed from the layer.
     widget.threshold_spin.setValue(95.0)
     widget.add_meshes()

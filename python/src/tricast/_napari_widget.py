@@ -13,7 +13,8 @@ Undo and redo do not emit that event: build again after them.
 "Add mesh layers" meshes the chosen layer's field on the same kind of thread and adds napari
 Surface layers: one per label of a Labels layer (in the label's colour; labels that touch share
 the vertices of their interface), one for an Image layer: from the scene shown when it was made
-of the same data, field and threshold (no preprocessing), else from the layer's data.
+of the same data, field and threshold (no preprocessing), else from the layer's data; simplified
+to the "mesh" box's count of triangles unless it says "all" (Image layers only).
 """
 
 from __future__ import annotations
@@ -135,6 +136,16 @@ class SurfaceWidget(QWidget):
             "Surface layers of the field's zero set: one per label (labels that touch share "
             "their interface's vertices), one for an Image layer"
         )
+        self.simplify_spin = QSpinBox()
+        self.simplify_spin.setRange(0, 100_000_000)
+        self.simplify_spin.setSingleStep(10_000)
+        self.simplify_spin.setSpecialValueText("all")
+        self.simplify_spin.setSuffix(" triangles")
+        self.simplify_spin.setToolTip(
+            "Image layers: simplify the mesh to at most this many triangles (meshoptimizer's "
+            "edge collapses, at most 0.05 voxel off the surface); 'all' keeps every triangle. "
+            "Meshes per label are not simplified: their shared interfaces would part"
+        )
         self.cancel_button = QPushButton("Cancel")
         self.cancel_button.setEnabled(False)
         self.progress_bar = QProgressBar()
@@ -159,6 +170,7 @@ class SurfaceWidget(QWidget):
         form.addRow("backend", self.backend_box)
         form.addRow("normals", self.normals_box)
         form.addRow("light", self.light_box)
+        form.addRow("mesh", self.simplify_spin)
         buttons = QHBoxLayout()
         buttons.addWidget(self.build_button)
         buttons.addWidget(self.mesh_button)
@@ -230,6 +242,7 @@ class SurfaceWidget(QWidget):
         is_labels = isinstance(layer, Labels)
         self.labels_edit.setEnabled(is_labels)
         self.threshold_spin.setEnabled(layer is not None and not is_labels)
+        self.simplify_spin.setEnabled(layer is not None and not is_labels)
         if layer is not None and not is_labels:
             lo, hi = (float(v) for v in layer.contrast_limits)
             self.threshold_spin.setValue((lo + hi) / 2)
@@ -325,6 +338,8 @@ class SurfaceWidget(QWidget):
         layer, volume, args = prepared
         field, labels = args["field"], args.get("labels")
         hooks: dict[str, Any] = {"progress": self._report, "cancel": self._cancel}
+        if labels is None and self.simplify_spin.value() > 0:
+            hooks["decimate"] = self.simplify_spin.value()
 
         made = self._scene_made
         scene = self.scene
