@@ -3,7 +3,7 @@
 //! the field drawn holds only the opaque ones), or a mesh per label. The viewer's "save mesh"
 //! and the scene's `mesh` both go through [`MeshSource::meshes`].
 
-use super::{check_label_meshes_fit, label_meshes, DecimateTo, Mesh};
+use super::{check_label_meshes_fit, label_meshes, DecimateTo, Decimation, Mesh};
 use crate::field::{memory, Field, FieldKind};
 use crate::progress::{Cancelled, Progress};
 use crate::volume::LabelMap;
@@ -64,6 +64,8 @@ impl From<Cancelled> for MeshError {
 pub struct SourceMesh {
     pub value: Option<i64>,
     pub mesh: Mesh,
+    /// What the simplification did, when one was asked for.
+    pub decimation: Option<Decimation>,
 }
 
 impl MeshSource {
@@ -87,14 +89,19 @@ impl MeshSource {
             }
             progress.stage("meshing", 0);
             let mesh = Mesh::from_field_refined(field, refine);
-            let mesh = match decimate {
+            let (mesh, decimation) = match decimate {
                 Some(to) => {
                     progress.stage("simplifying", 0);
-                    mesh.decimated_to(to, &field.affine).0
+                    let (fewer, d) = mesh.decimated_to(to, &field.affine);
+                    (fewer, Some(d))
                 }
-                None => mesh,
+                None => (mesh, None),
             };
-            Ok(vec![SourceMesh { value: None, mesh }])
+            Ok(vec![SourceMesh {
+                value: None,
+                mesh,
+                decimation,
+            }])
         };
         let meshes = match self {
             MeshSource::Field(field) => of_field(field)?,
@@ -114,6 +121,7 @@ impl MeshSource {
                     .map(|m| SourceMesh {
                         value: Some(m.value),
                         mesh: m.mesh,
+                        decimation: None,
                     })
                     .collect()
             }

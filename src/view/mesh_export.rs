@@ -33,7 +33,16 @@ pub struct MeshRequest {
 pub struct MeshSaved {
     pub files: Vec<PathBuf>,
     pub triangles: usize,
+    /// What the simplification did, when the save simplified.
+    pub simplified: Option<Simplified>,
     pub seconds: f64,
+}
+
+/// A save's simplification: the triangles before it and the count asked for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Simplified {
+    pub before: usize,
+    pub asked: usize,
 }
 
 impl MeshSaved {
@@ -42,8 +51,19 @@ impl MeshSaved {
         let first = self.files.first().map(|p| p.display().to_string());
         match (self.files.len(), first) {
             (1, Some(f)) => format!(
-                "saved {f}: {} triangles in {:.1} s",
-                self.triangles, self.seconds
+                "saved {f}: {} triangles{} in {:.1} s",
+                self.triangles,
+                self.simplified.map_or(String::new(), |s| {
+                    let bound = if self.triangles > s.asked {
+                        format!(
+                            ": fewer would move the surface over {DEFAULT_MAX_ERROR_VOXELS} voxel"
+                        )
+                    } else {
+                        String::new()
+                    };
+                    format!(" (simplified from {}{bound})", s.before)
+                }),
+                self.seconds
             ),
             (n, Some(f)) => format!(
                 "saved {n} label meshes ({f}, …): {} triangles in {:.1} s",
@@ -74,6 +94,14 @@ pub fn save_mesh(req: &MeshRequest, progress: &dyn Progress) -> Result<MeshSaved
     Ok(MeshSaved {
         files,
         triangles: meshes.iter().map(|m| m.mesh.triangles.len()).sum(),
+        simplified: meshes
+            .iter()
+            .find_map(|m| m.decimation)
+            .zip(req.decimate)
+            .map(|(d, to)| Simplified {
+                before: d.before,
+                asked: to.target,
+            }),
         seconds: t.elapsed().as_secs_f64(),
     })
 }
@@ -240,26 +268,29 @@ pub fn mesh_section(ui: &mut Ui, c: &mut MeshControls, r: &MeshReadout) -> bool 
             r.labels,
             egui::Checkbox::new(&mut c.each_label, "one per label"),
         );
-        ui.add_enabled(
-            !(r.labels && c.each_label),
-            egui::Checkbox::new(&mut c.decimate, "simplify to"),
-        )
-        .on_hover_text(format!(
-            "meshoptimizer's edge collapses, at most {DEFAULT_MAX_ERROR_VOXELS} voxel from the surface (not for meshes per label)"
-        ));
-        ui.add_enabled(
-            c.decimate && !(r.labels && c.each_label),
-            egui::DragValue::new(&mut c.triangles)
-                .range(100..=100_000_000)
-                .speed(1000.0)
-                .suffix(" triangles"),
-        );
         let ready = r.not_ready.is_none() && r.working.is_none();
         let button = ui.add_enabled(ready, egui::Button::new("save mesh"));
         save = button.clicked();
         if let Some(why) = r.not_ready {
             button.on_disabled_hover_text(why);
         }
+    });
+    ui.horizontal(|ui| {
+        let one_surface = !(r.labels && c.each_label);
+        ui.add_enabled(
+            one_surface,
+            egui::Checkbox::new(&mut c.decimate, "simplify to"),
+        )
+        .on_hover_text(format!(
+            "meshoptimizer's edge collapses, at most {DEFAULT_MAX_ERROR_VOXELS} voxel from the surface (not for meshes per label)"
+        ));
+        ui.add_enabled(
+            c.decimate && one_surface,
+            egui::DragValue::new(&mut c.triangles)
+                .range(100..=100_000_000)
+                .speed(1000.0)
+                .suffix(" triangles"),
+        );
     });
     if let Some(w) = &r.working {
         ui.horizontal(|ui| {
@@ -529,6 +560,31 @@ mod tests {
         };
         let saved = save_mesh(&req, &NoProgress).unwrap();
         assert!(saved.triangles <= controls.triangles, "{}", saved.triangles);
+        let simplified = Simplified {
+            before: full.triangles.len(),
+            asked: controls.triangles,
+        };
+        assert_eq!(saved.simplified, Some(simplified));
+        assert!(
+            saved.summary().contains("simplified from"),
+            "{}",
+            saved.summary()
+        );
+        assert!(!saved.summary().contains("fewer"), "{}", saved.summary());
+        // Stopped by the bound short of the count asked: the panel says why.
+        let stopped = MeshSaved {
+            triangles: 50,
+            simplified: Some(Simplified {
+                asked: 10,
+                ..simplified
+            }),
+            ..saved.clone()
+        };
+        assert!(
+            stopped.summary().contains("fewer would move the surface"),
+            "{}",
+            stopped.summary()
+        );
         assert!(
             saved.triangles > controls.triangles / 2,
             "{}",
