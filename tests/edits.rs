@@ -4,6 +4,7 @@
 
 use std::path::Path;
 use tricast::field::{smooth::DEFAULT_MARGIN, FieldKind};
+use tricast::mesh::MeshOptions;
 use tricast::progress::{NoProgress, Progress};
 use tricast::render::{CameraRequest, Frame, RenderSettings, Renderer};
 use tricast::scene::{Backend, Scene, SceneError, SceneOptions};
@@ -115,11 +116,15 @@ fn check(backend: Backend) {
             assert_eq!(a.hits, b.hits, "{kind:?} on {backend:?}");
             assert_eq!(a.rgba, b.rgba, "{kind:?} on {backend:?}");
             // The scene keeps the edited field on the host: its mesh is the fresh one's.
-            let mesh = scene.mesh(0, None, &NoProgress).expect("mesh");
+            let mesh = scene
+                .mesh(&MeshOptions::refined(0), &NoProgress)
+                .expect("mesh");
             assert!(!mesh.triangles.is_empty());
             assert_eq!(
                 mesh,
-                fresh.mesh(0, None, &NoProgress).expect("mesh"),
+                fresh
+                    .mesh(&MeshOptions::refined(0), &NoProgress)
+                    .expect("mesh"),
                 "{kind:?}"
             );
         }

@@ -183,6 +183,37 @@ fn the_mesh_command_writes_each_format() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn the_mesh_command_clips_and_caps() {
+    let dir = std::env::temp_dir().join(format!("tricast-clipped-mesh-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let input = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/bunny_64.nii.gz");
+    let (whole, cut) = (dir.join("whole.ply"), dir.join("cut.ply"));
+    let o = tricast_mesh(&input, &whole, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Keep x ≤ 0.3 (world; the bunny spans −4.8 … 4.8 in x).
+    let o = tricast_mesh(&input, &cut, &["--clip", "1,0,0,0.3"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let xs = |p: &Path| -> Vec<f32> {
+        ply_positions(p)
+            .iter()
+            .map(|v| f32::from_bits(v[0]))
+            .collect()
+    };
+    let (all, kept) = (xs(&whole), xs(&cut));
+    assert!(all.iter().any(|&x| x > 1.0));
+    assert!(
+        kept.iter().all(|&x| x <= 0.3 + 1e-5),
+        "a vertex past the plane"
+    );
+    // The cap: vertices on the plane, more than the rim alone.
+    let on_plane = kept.iter().filter(|&&x| (x - 0.3).abs() < 1e-5).count();
+    assert!(on_plane > 500, "{on_plane} vertices on the cap");
+    let bad = tricast_mesh(&input, &cut, &["--clip", "0,0,0,1"]);
+    assert!(!bad.status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `tricast mesh INPUT -o OUT EXTRA…`.
 fn tricast_mesh(input: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
@@ -249,6 +280,10 @@ fn each_label_gets_a_mesh_sharing_the_vertices_where_labels_touch() {
         (
             &["--labels", "5,32", "--each-label", "--decimate", "100"][..],
             "not decimated",
+        ),
+        (
+            &["--labels", "5,32", "--each-label", "--clip", "1,0,0,0"][..],
+            "not clipped",
         ),
     ] {
         std::fs::remove_file(&a).ok();

@@ -7,6 +7,7 @@ use std::path::Path;
 use tricast::field::share::{brick_dims, BrickShare};
 use tricast::field::store::{self, Overwrite};
 use tricast::field::{Field, FieldKind};
+use tricast::mesh::MeshOptions;
 use tricast::progress::NoProgress;
 use tricast::render::{
     nearest_of, CameraRequest, ClipPlane, Frame, Mode, NormalMethod, RenderSettings, Renderer,
@@ -222,7 +223,7 @@ fn shares_refuse_what_they_cannot_draw_exactly() {
         assert!(e.contains(says) && !e.contains('\n'), "{e}");
     }
     let e = scene
-        .mesh(0, None, &NoProgress)
+        .mesh(&MeshOptions::refined(0), &NoProgress)
         .expect_err("no mesh")
         .to_string();
     assert!(e.contains("share") && !e.contains('\n'), "{e}");

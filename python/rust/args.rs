@@ -7,6 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use tricast::field::{smooth, FieldKind, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
+use tricast::render::{ClipPlane, MAX_CLIP_PLANES};
 use tricast::scene::{LabelOpacity, Selection};
 use tricast::volume::{self, ColourTable, LabelSet, MaskRule};
 
@@ -175,4 +176,25 @@ pub(crate) fn choice<T: ValueEnum>(s: &str, what: &str) -> PyResult<T> {
 
 pub(crate) fn vec3(v: Option<[f64; 3]>) -> Option<DVec3> {
     v.map(DVec3::from_array)
+}
+
+/// Clipping planes `(nx, ny, nz, d)` (world; each keeps `n·x ≤ d`), at most
+/// [`MAX_CLIP_PLANES`].
+pub(crate) fn clip_planes(clip: &[[f64; 4]]) -> PyResult<Vec<ClipPlane>> {
+    if clip.len() > MAX_CLIP_PLANES {
+        return Err(value_error(format!(
+            "{} clipping planes: at most {MAX_CLIP_PLANES}",
+            clip.len()
+        )));
+    }
+    clip.iter()
+        .map(|&[x, y, z, d]| {
+            ClipPlane::new(DVec3::new(x, y, z), d).ok_or_else(|| {
+                value_error(format!(
+                    "clipping plane {:?}: needs a non-zero normal and finite numbers",
+                    [x, y, z, d]
+                ))
+            })
+        })
+        .collect()
 }

@@ -33,7 +33,7 @@ use tricast::scene::SceneError;
 /// A triangle mesh of the field's zero set (`tricast mesh`): vertices and normals (N, 3)
 /// float64 in world x, y, z; faces (M, 3) int64, counter-clockwise seen from outside.
 #[pyfunction]
-#[pyo3(signature = (volume, field, labels, threshold, refine, decimate, max_error, progress, cancel))]
+#[pyo3(signature = (volume, field, labels, threshold, refine, clip, decimate, max_error, progress, cancel))]
 #[allow(clippy::too_many_arguments)]
 fn mesh<'py>(
     py: Python<'py>,
@@ -42,13 +42,14 @@ fn mesh<'py>(
     labels: Option<&Bound<'_, PyAny>>,
     threshold: Option<f64>,
     refine: u32,
+    clip: Vec<[f64; 4]>,
     decimate: Option<usize>,
     max_error: f64,
     progress: Option<&Bound<'_, PyAny>>,
     cancel: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let kind = mesh_kind(field, refine)?;
-    let decimate = decimation(decimate, max_error)?;
+    let opts = mesh_options(refine, &clip, decimate, max_error)?;
     let selection = selection(labels, threshold, None, None)?;
     let vol = volume.inner.clone();
     let m = run_cancellable(py, progress, cancel, move |p| {
@@ -60,7 +61,7 @@ fn mesh<'py>(
             ));
         }
         let source = tricast::mesh::MeshSource::Field(std::sync::Arc::new(f));
-        let mut meshes = source.meshes(refine, decimate, p)?;
+        let mut meshes = source.meshes(&opts, p)?;
         Ok(meshes.swap_remove(0).mesh)
     })?;
     mesh_dict(py, &m)
@@ -72,18 +73,27 @@ fn mesh_kind(field: &str, refine: u32) -> PyResult<tricast::field::FieldKind> {
     parse_kind(field, None, None)
 }
 
-/// A mesh's simplification: at most `target` triangles, at most `max_error` voxels off.
-pub(crate) fn decimation(
-    target: Option<usize>,
+/// How a mesh is made: refined, clipped by `clip`'s planes and capped, simplified to at most
+/// `decimate` triangles at most `max_error` voxels off; each checked.
+pub(crate) fn mesh_options(
+    refine: u32,
+    clip: &[[f64; 4]],
+    decimate: Option<usize>,
     max_error: f64,
-) -> PyResult<Option<tricast::mesh::DecimateTo>> {
-    target
+) -> PyResult<tricast::mesh::MeshOptions> {
+    check_refine(refine)?;
+    let decimate = decimate
         .map(|t| tricast::mesh::DecimateTo::new(t, max_error).map_err(value_error))
-        .transpose()
+        .transpose()?;
+    Ok(tricast::mesh::MeshOptions {
+        refine,
+        clip: clip_planes(clip)?,
+        decimate,
+    })
 }
 
 /// A mesh's `refine` (times each triangle is split in four) checked.
-pub(crate) fn check_refine(refine: u32) -> PyResult<()> {
+fn check_refine(refine: u32) -> PyResult<()> {
     if refine > 3 {
         return Err(value_error("refine must be 0 to 3"));
     }

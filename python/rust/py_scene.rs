@@ -4,7 +4,7 @@ use crate::args::*;
 use crate::errors::*;
 use crate::py_volume::*;
 use crate::worker::*;
-use crate::{check_refine, decimation, mesh_dict};
+use crate::{mesh_dict, mesh_options};
 use glam::DVec3;
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::PyRuntimeError;
@@ -15,8 +15,7 @@ use std::sync::Mutex;
 use tricast::field::share::{brick_dims, brick_dims_of, BrickShare};
 use tricast::field::store;
 use tricast::render::{
-    CameraRequest, ClipPlane, Filter, Frame, Mode, NormalMethod, RenderSettings, Renderer, Shading,
-    MAX_CLIP_PLANES,
+    CameraRequest, Filter, Frame, Mode, NormalMethod, RenderSettings, Renderer, Shading,
 };
 use tricast::scene::{Backend, Scene, SceneOptions};
 
@@ -244,23 +243,7 @@ impl PyScene {
         clip: Vec<[f64; 4]>,
         rows: Option<(usize, usize)>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        if clip.len() > MAX_CLIP_PLANES {
-            return Err(value_error(format!(
-                "{} clipping planes: at most {MAX_CLIP_PLANES}",
-                clip.len()
-            )));
-        }
-        let clip: Vec<ClipPlane> = clip
-            .iter()
-            .map(|&[x, y, z, d]| {
-                ClipPlane::new(DVec3::new(x, y, z), d).ok_or_else(|| {
-                    value_error(format!(
-                        "clipping plane {:?}: needs a non-zero normal and finite numbers",
-                        [x, y, z, d]
-                    ))
-                })
-            })
-            .collect::<PyResult<_>>()?;
+        let clip = clip_planes(&clip)?;
         if !(1..=16384).contains(&width) || !(1..=16384).contains(&height) {
             return Err(value_error(format!(
                 "image size {width}x{height} must be between 1x1 and 16384x16384"
@@ -364,21 +347,22 @@ impl PyScene {
     /// A closed mesh of the surface the scene draws (`tricast mesh` of its field; with
     /// translucent labels, of every visible label), as `mesh` returns it, made on a worker
     /// thread with the GIL released.
-    #[pyo3(signature = (refine, decimate, max_error, progress, cancel))]
+    #[pyo3(signature = (refine, clip, decimate, max_error, progress, cancel))]
+    #[allow(clippy::too_many_arguments)]
     fn mesh<'py>(
         &self,
         py: Python<'py>,
         refine: u32,
+        clip: Vec<[f64; 4]>,
         decimate: Option<usize>,
         max_error: f64,
         progress: Option<&Bound<'_, PyAny>>,
         cancel: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        check_refine(refine)?;
-        let decimate = decimation(decimate, max_error)?;
+        let opts = mesh_options(refine, &clip, decimate, max_error)?;
         let source = self.lock()?.mesh_source().map_err(scene_error)?;
         let mesh = run_cancellable(py, progress, cancel, move |p| {
-            let mut meshes = source.meshes(refine, decimate, p)?;
+            let mut meshes = source.meshes(&opts, p)?;
             Ok(meshes.swap_remove(0).mesh)
         })?;
         mesh_dict(py, &mesh)

@@ -395,6 +395,17 @@ def test_a_scene_meshes_the_surface_it_draws(backend: str, request) -> None:
     )
     with pytest.raises(ValueError, match="largest deviation"):
         scene.mesh(decimate=100, max_error=-1.0)
+    # Clipped by the plane z <= 15.5 (world z is the last array axis here: x): capped.
+    half = scene.mesh(clip=[(0.0, 0.0, 1.0, 15.5)], refine=0)
+    assert same(
+        half, tricast.mesh(edited, labels="all", field="gray", clip=[(0, 0, 1, 15.5)], refine=0)
+    )
+    z = half["vertices"][:, 2]
+    assert z.max() <= 15.5 + 1e-9 and (np.abs(z - 15.5) < 1e-9).sum() > 50
+    cap = np.abs(z - 15.5) < 1e-9
+    assert np.allclose(half["normals"][cap & (np.abs(half["normals"][:, 2]) > 0.999)][:, 2], 1.0)
+    with pytest.raises(ValueError, match="clipping plane"):
+        scene.mesh(clip=[(0.0, 0.0, 0.0, 1.0)])
 
 
 def test_meshes_are_written_as_the_mesh_command_writes_them(tmp_path: Path) -> None:

@@ -3,6 +3,7 @@
 //! one per label, sharing their vertices where labels touch.
 
 use super::common::{input_path, load_field, load_input, FieldArgs, FieldChoice, MaskArgs};
+use super::render::ClipArgs;
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -10,7 +11,7 @@ use std::time::Instant;
 use tricast::field::{store, FieldKind, FieldLabels, DEFAULT_H_OFFSET, DEFAULT_H_WEIGHT};
 use tricast::mesh::{
     check_label_meshes_fit, label_mesh_path, label_meshes, write_mesh, DecimateTo, Mesh,
-    MeshFormat, EACH_LABEL_NOT_DECIMATED,
+    MeshFormat, EACH_LABEL_NOT_CLIPPED, EACH_LABEL_NOT_DECIMATED,
 };
 use tricast::volume::Mask;
 
@@ -44,6 +45,10 @@ pub struct MeshArgs {
     /// Needs a label map: `--labels`, or a store made with labels.
     #[arg(long)]
     pub each_label: bool,
+    /// Keep what the planes keep, closed by flat caps where they cut the inside (as `render`
+    /// draws the cut faces).
+    #[command(flatten)]
+    pub clip: ClipArgs,
     #[command(flatten)]
     pub mask: MaskArgs,
 }
@@ -62,13 +67,17 @@ pub fn run(a: MeshArgs) -> Result<ExitCode> {
         h_offset: DEFAULT_H_OFFSET,
     };
     let kind = field_args.kind()?;
+    let planes = a.clip.planes()?;
     if a.each_label {
+        if !planes.is_empty() {
+            bail!("--each-label: {EACH_LABEL_NOT_CLIPPED}");
+        }
         return each_label(&a, &path, kind, field_args.explicit());
     }
     // (Its labels are not used: the mesh is of the selection's union.)
     let field = load_field(&path, &a.mask, kind, field_args.explicit(), false, true)?.field;
     let t = Instant::now();
-    let mut mesh = Mesh::from_field_refined(&field, a.refine);
+    let mut mesh = Mesh::from_field_clipped(&field, &planes, a.refine);
     let ms = t.elapsed().as_secs_f64() * 1e3;
     let meshed = mesh.triangles.len();
     if let Some(to) = decimate {

@@ -9,6 +9,7 @@
 //! `f > 0`); triangles turn counter-clockwise seen from outside. Hand-written: surface nets are a
 //! few dozen lines, and the projection onto this interpolant is what no mesh crate does.
 
+mod clipped;
 mod decimate;
 mod labels;
 mod source;
@@ -16,7 +17,10 @@ mod write;
 
 pub use decimate::{DecimateTo, Decimation, DEFAULT_MAX_ERROR_VOXELS};
 pub use labels::{check_label_meshes_fit, label_meshes, LabelMesh};
-pub use source::{MeshError, MeshSource, SourceMesh, EACH_LABEL_NOT_DECIMATED};
+pub use source::{
+    MeshError, MeshOptions, MeshSource, SourceMesh, EACH_LABEL_NOT_CLIPPED,
+    EACH_LABEL_NOT_DECIMATED,
+};
 pub use write::{label_mesh_path, write_mesh, MeshFormat};
 
 use crate::field::candidates::candidate_cells;

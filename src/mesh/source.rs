@@ -3,12 +3,49 @@
 //! the field drawn holds only the opaque ones), or a mesh per label. The viewer's "save mesh"
 //! and the scene's `mesh` both go through [`MeshSource::meshes`].
 
-use super::{check_label_meshes_fit, label_meshes, DecimateTo, Decimation, Mesh};
+use super::{check_label_meshes_fit, label_meshes, DecimateTo, Decimation, Mesh, DEFAULT_REFINE};
 use crate::field::{memory, Field, FieldKind};
 use crate::progress::{Cancelled, Progress};
+use crate::render::ClipPlane;
 use crate::volume::LabelMap;
 use glam::DMat4;
 use std::sync::Arc;
+
+/// How a mesh is made of its field.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshOptions {
+    /// Times each triangle is split in four ([`Mesh::refined`]).
+    pub refine: u32,
+    /// What the clipping planes keep, capped where they cut the inside
+    /// ([`Mesh::from_field_clipped`]).
+    pub clip: Vec<ClipPlane>,
+    /// Then simplified so.
+    pub decimate: Option<DecimateTo>,
+}
+
+impl MeshOptions {
+    /// Refined `refine` times, neither clipped nor simplified.
+    pub fn refined(refine: u32) -> MeshOptions {
+        MeshOptions {
+            refine,
+            ..MeshOptions::default()
+        }
+    }
+}
+
+impl Default for MeshOptions {
+    fn default() -> Self {
+        MeshOptions {
+            refine: DEFAULT_REFINE,
+            clip: Vec::new(),
+            decimate: None,
+        }
+    }
+}
+
+/// Why meshes per label are not clipped.
+pub const EACH_LABEL_NOT_CLIPPED: &str =
+    "meshes per label are not clipped: the whole labels are meshed, or clip the union";
 
 /// Why meshes per label are not simplified.
 pub const EACH_LABEL_NOT_DECIMATED: &str = "meshes per label are not decimated: simplified one by one, the meshes of touching labels would no longer share their vertices";
@@ -69,27 +106,31 @@ pub struct SourceMesh {
 }
 
 impl MeshSource {
-    /// The meshes, each triangle split `refine` times ([`Mesh::from_field_refined`]) and then
-    /// simplified as `decimate` asks: one for a field or a union, one per label with a voxel
-    /// for `EachLabel`. Errors when the fields to make do not fit in memory, when no mesh has a
-    /// triangle, and for meshes per label to simplify (simplified one by one, touching labels
-    /// would no longer share their interface's vertices).
+    /// The meshes as `opts` asks: one for a field or a union, one per label with a voxel for
+    /// `EachLabel`. Errors when the fields to make do not fit in memory, when no mesh has a
+    /// triangle, and for meshes per label to clip or simplify (simplified one by one, touching
+    /// labels would no longer share their interface's vertices).
     pub fn meshes(
         &self,
-        refine: u32,
-        decimate: Option<DecimateTo>,
+        opts: &MeshOptions,
         progress: &dyn Progress,
     ) -> Result<Vec<SourceMesh>, MeshError> {
-        if let (Some(_), MeshSource::EachLabel { .. }) = (decimate, self) {
-            return Err(MeshError::Refused(EACH_LABEL_NOT_DECIMATED.to_string()));
+        if let MeshSource::EachLabel { .. } = self {
+            if opts.decimate.is_some() {
+                return Err(MeshError::Refused(EACH_LABEL_NOT_DECIMATED.to_string()));
+            }
+            if !opts.clip.is_empty() {
+                return Err(MeshError::Refused(EACH_LABEL_NOT_CLIPPED.to_string()));
+            }
         }
+        let refine = opts.refine;
         let of_field = |field: &Field| {
             if field.inside_bounds_world().is_none() {
                 return Err(MeshError::NoSurface);
             }
             progress.stage("meshing", 0);
-            let mesh = Mesh::from_field_refined(field, refine);
-            let (mesh, decimation) = match decimate {
+            let mesh = Mesh::from_field_clipped(field, &opts.clip, refine);
+            let (mesh, decimation) = match opts.decimate {
                 Some(to) => {
                     progress.stage("simplifying", 0);
                     let (fewer, d) = mesh.decimated_to(to, &field.affine);

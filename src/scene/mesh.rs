@@ -2,7 +2,7 @@
 //! `Scene.mesh()` returns.
 
 use super::{Scene, SceneError};
-use crate::mesh::{DecimateTo, Mesh, MeshError, MeshSource};
+use crate::mesh::{Mesh, MeshError, MeshOptions, MeshSource};
 use crate::progress::Progress;
 
 impl Scene {
@@ -26,16 +26,11 @@ impl Scene {
         }
     }
 
-    /// A closed mesh of the surface the scene draws, as `tricast mesh` makes it (each triangle
-    /// split `refine` times, [`Mesh::from_field_refined`], then simplified as `decimate`
-    /// asks), of [`Scene::mesh_source`]. Errors for a scene that draws a share of the bricks.
-    pub fn mesh(
-        &self,
-        refine: u32,
-        decimate: Option<DecimateTo>,
-        progress: &dyn Progress,
-    ) -> Result<Mesh, SceneError> {
-        let mut meshes = self.mesh_source()?.meshes(refine, decimate, progress)?;
+    /// A closed mesh of the surface the scene draws, as `tricast mesh` makes it with `opts`
+    /// (refined, clipped and capped, simplified), of [`Scene::mesh_source`]. Errors for a scene
+    /// that draws a share of the bricks.
+    pub fn mesh(&self, opts: &MeshOptions, progress: &dyn Progress) -> Result<Mesh, SceneError> {
+        let mut meshes = self.mesh_source()?.meshes(opts, progress)?;
         Ok(meshes.swap_remove(0).mesh)
     }
 }
@@ -102,7 +97,7 @@ mod tests {
         );
         assert_eq!(
             scene(&vol, &sel, kind, false)
-                .mesh(1, None, &NoProgress)
+                .mesh(&MeshOptions::refined(1), &NoProgress)
                 .unwrap(),
             expected
         );
@@ -113,7 +108,7 @@ mod tests {
         };
         assert_eq!(
             scene(&vol, &labelled, kind, false)
-                .mesh(1, None, &NoProgress)
+                .mesh(&MeshOptions::refined(1), &NoProgress)
                 .unwrap(),
             expected
         );
@@ -141,23 +136,28 @@ mod tests {
         assert_ne!(union, label_1);
         // The field drawn holds label 1 only; the mesh is of both visible labels.
         let translucent = scene(&vol, &opacity("2=0.3"), kind, false);
-        assert_eq!(translucent.mesh(1, None, &NoProgress).unwrap(), union);
+        assert_eq!(
+            translucent
+                .mesh(&MeshOptions::refined(1), &NoProgress)
+                .unwrap(),
+            union
+        );
         assert_eq!(
             scene(&vol, &opacity("1=0.5,2=0.3"), kind, false)
-                .mesh(1, None, &NoProgress)
+                .mesh(&MeshOptions::refined(1), &NoProgress)
                 .unwrap(),
             union
         );
         // A hidden label is left out.
         assert_eq!(
             scene(&vol, &opacity("2=0"), kind, false)
-                .mesh(1, None, &NoProgress)
+                .mesh(&MeshOptions::refined(1), &NoProgress)
                 .unwrap(),
             label_1
         );
         assert_eq!(
             scene(&vol, &opacity("1=0.4,2=0"), kind, false)
-                .mesh(1, None, &NoProgress)
+                .mesh(&MeshOptions::refined(1), &NoProgress)
                 .unwrap(),
             label_1
         );
@@ -169,7 +169,7 @@ mod tests {
         let kind = FieldKind::default();
         let sel = Selection::default();
         let mut s = scene(&vol, &sel, kind, true);
-        let before = s.mesh(0, None, &NoProgress).unwrap();
+        let before = s.mesh(&MeshOptions::refined(0), &NoProgress).unwrap();
         // Fill a 4³ box beside the ball.
         let (origin, size) = ([1, 1, 1], [4, 4, 4]);
         s.update_region(origin, size, &[true; 64], &NoProgress)
@@ -183,7 +183,7 @@ mod tests {
                 }
             }
         }
-        let after = s.mesh(0, None, &NoProgress).unwrap();
+        let after = s.mesh(&MeshOptions::refined(0), &NoProgress).unwrap();
         assert_ne!(after, before);
         assert_eq!(
             after,

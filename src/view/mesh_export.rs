@@ -5,8 +5,8 @@
 
 use crate::field::{Field, FieldKind, FieldLabels};
 use crate::mesh::{
-    label_mesh_path, write_mesh, DecimateTo, MeshFormat, MeshSource, DEFAULT_MAX_ERROR_VOXELS,
-    DEFAULT_REFINE,
+    label_mesh_path, write_mesh, DecimateTo, MeshFormat, MeshOptions, MeshSource,
+    DEFAULT_MAX_ERROR_VOXELS,
 };
 use crate::progress::Progress;
 use crate::scene::LabelOpacity;
@@ -21,8 +21,9 @@ use std::time::Instant;
 pub struct MeshRequest {
     pub source: MeshSource,
     pub format: MeshFormat,
-    /// Simplify the mesh (not meshes per label).
-    pub decimate: Option<DecimateTo>,
+    /// Refined, clipped (the planes on screen) and simplified so; meshes per label are
+    /// neither clipped nor simplified.
+    pub options: MeshOptions,
     /// The files are `STEM-N.EXT` (a mesh per label: `STEM-N_VALUE.EXT`) for the first N that
     /// names no existing file.
     pub stem: PathBuf,
@@ -79,7 +80,7 @@ pub fn save_mesh(req: &MeshRequest, progress: &dyn Progress) -> Result<MeshSaved
     let t = Instant::now();
     let meshes = req
         .source
-        .meshes(DEFAULT_REFINE, req.decimate, progress)
+        .meshes(&req.options, progress)
         .map_err(|e| e.to_string())?;
     let values: Vec<i64> = meshes.iter().filter_map(|m| m.value).collect();
     let base = free_base(&req.stem, req.format.extension(), &values);
@@ -97,7 +98,7 @@ pub fn save_mesh(req: &MeshRequest, progress: &dyn Progress) -> Result<MeshSaved
         simplified: meshes
             .iter()
             .find_map(|m| m.decimation)
-            .zip(req.decimate)
+            .zip(req.options.decimate)
             .map(|(d, to)| Simplified {
                 before: d.before,
                 asked: to.target,
@@ -376,13 +377,19 @@ impl super::Running {
         };
         let source =
             shown.mesh_source(self.controls.mesh.each_label, self.controls.field_kind())?;
-        // Meshes per label are not simplified (the panel greys the choice out).
-        let decimate = (self.controls.mesh.decimation())
-            .filter(|_| !matches!(source, MeshSource::EachLabel { .. }));
+        // Meshes per label are whole labels, not simplified (the panel greys the choice out).
+        let options = match source {
+            MeshSource::EachLabel { .. } => MeshOptions::default(),
+            _ => MeshOptions {
+                clip: super::clip_panel::planes(&self.controls.clip),
+                decimate: self.controls.mesh.decimation(),
+                ..MeshOptions::default()
+            },
+        };
         Ok(MeshRequest {
             source,
             format: self.controls.mesh.format,
-            decimate,
+            options,
             stem: stem_for(sc.path.as_deref()),
         })
     }
@@ -405,7 +412,7 @@ impl super::Running {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::{label_meshes, Mesh};
+    use crate::mesh::{label_meshes, Mesh, DEFAULT_REFINE};
     use crate::progress::NoProgress;
     use crate::volume::{LabelMap, Mask};
 
@@ -461,7 +468,7 @@ mod tests {
         let req = MeshRequest {
             source: MeshSource::Field(field),
             format: MeshFormat::Ply,
-            decimate: None,
+            options: MeshOptions::default(),
             stem: dir.join("boxes-mesh"),
         };
         let first = save_mesh(&req, &NoProgress).unwrap();
@@ -493,7 +500,7 @@ mod tests {
                 kind: FieldKind::Binary,
             },
             format: MeshFormat::Stl,
-            decimate: None,
+            options: MeshOptions::default(),
             stem: dir.join("atlas-mesh"),
         };
         let saved = save_mesh(&req, &NoProgress).unwrap();
@@ -525,7 +532,7 @@ mod tests {
                 kind: FieldKind::Binary,
             },
             format: MeshFormat::Obj,
-            decimate: None,
+            options: MeshOptions::default(),
             stem: dir.join("atlas-mesh"),
         };
         let u = save_mesh(&union, &NoProgress).unwrap();
@@ -555,7 +562,10 @@ mod tests {
         let req = MeshRequest {
             source: MeshSource::Field(field.clone()),
             format: MeshFormat::Ply,
-            decimate: controls.decimation(),
+            options: MeshOptions {
+                decimate: controls.decimation(),
+                ..MeshOptions::default()
+            },
             stem: dir.join("ball-mesh"),
         };
         let saved = save_mesh(&req, &NoProgress).unwrap();
@@ -599,10 +609,7 @@ mod tests {
             .iter()
             .map(|p| p.to_array().map(f64::to_bits))
             .collect();
-        let kept = req
-            .source
-            .meshes(DEFAULT_REFINE, req.decimate, &NoProgress)
-            .unwrap();
+        let kept = req.source.meshes(&req.options, &NoProgress).unwrap();
         assert_eq!(kept[0].mesh.positions.len(), vertices);
         assert!(kept[0]
             .mesh
@@ -616,7 +623,13 @@ mod tests {
             kind: FieldKind::Binary,
         };
         let e = each
-            .meshes(0, controls.decimation(), &NoProgress)
+            .meshes(
+                &MeshOptions {
+                    decimate: controls.decimation(),
+                    ..MeshOptions::refined(0)
+                },
+                &NoProgress,
+            )
             .err()
             .unwrap();
         assert!(e.to_string().contains("not decimated"), "{e}");
@@ -634,7 +647,7 @@ mod tests {
         let req = MeshRequest {
             source: MeshSource::Field(Arc::new(Field::from_mask(&mask, FieldKind::Binary))),
             format: MeshFormat::Ply,
-            decimate: None,
+            options: MeshOptions::default(),
             stem: dir.join("empty-mesh"),
         };
         let e = save_mesh(&req, &NoProgress).unwrap_err();

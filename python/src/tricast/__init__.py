@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _tricast
-from ._scene import Scene, _colour_arg, _label_arg
+from ._scene import Scene, _clip_arg, _colour_arg, _label_arg
 from ._tricast import COMPARE_THRESHOLDS, ROWS_HALO, CancelledError, __version__
 from ._volume import Colors, Progress, Vec3, Volume, _volume, load
 
@@ -95,6 +95,7 @@ def mesh(
     labels: str | Sequence[int] | None = None,
     threshold: float | None = None,
     refine: int = 1,
+    clip: Sequence[Sequence[float]] | None = None,
     decimate: int | None = None,
     max_error: float = 0.05,
     progress: Progress | None = None,
@@ -104,7 +105,10 @@ def mesh(
 
     Returns ``vertices`` and ``normals`` (N, 3) float64 in world ``(x, y, z)`` and ``faces``
     (M, 3) int64, counter-clockwise seen from outside. Vertices lie on the tricubic interpolant's
-    zero set; ``refine`` splits every triangle in four that many times. ``decimate=N`` then
+    zero set; ``refine`` splits every triangle in four that many times. ``clip`` holds up to six
+    planes ``(nx, ny, nz, d)`` (world) each keeping ``nx·x + ny·y + nz·z ≤ d``, as ``--clip``:
+    the mesh is then of what they keep, closed by flat caps where they cut the inside (the cap's
+    vertices on the plane with its normal). ``decimate=N`` then
     simplifies to at most N triangles (``--decimate``: meshoptimizer's edge collapses, the kept
     vertices still on the surface) unless that would move the surface more than ``max_error``
     voxels (of the smallest spacing). For napari's Surface layer (axes ``z, y, x``) pass
@@ -117,6 +121,7 @@ def mesh(
         _label_arg(labels),
         threshold,
         int(refine),
+        _clip_arg(clip),
         None if decimate is None else int(decimate),
         float(max_error),
         progress,

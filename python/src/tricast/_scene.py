@@ -28,6 +28,16 @@ def _colour_arg(colors: Colors | None) -> str | dict[int, tuple[float, ...]] | N
     return str(colors)
 
 
+def _clip_arg(clip: Sequence[Sequence[float]] | None) -> list[list[float]]:
+    planes: list[list[float]] = []
+    for plane in clip or []:
+        values = [float(x) for x in plane]
+        if len(values) != 4:
+            raise ValueError(f"a clipping plane is (nx, ny, nz, d), not {plane!r}")
+        planes.append(values)
+    return planes
+
+
 def _opacity_arg(opacity: float | Mapping[int, float] | None) -> float | dict[int, float] | None:
     if opacity is None or isinstance(opacity, (int, float)):
         return opacity
@@ -180,6 +190,7 @@ class Scene:
     def mesh(
         self,
         refine: int = 1,
+        clip: Sequence[Sequence[float]] | None = None,
         decimate: int | None = None,
         max_error: float = 0.05,
         progress: Progress | None = None,
@@ -190,10 +201,12 @@ class Scene:
         holds: nothing is preprocessed again, and after :meth:`update_region` it is the edited
         surface. With translucent labels it is the surface of every visible label (a field of
         them is made, since the one drawn holds the opaque labels only); hidden labels are left
-        out. ``decimate`` and ``max_error`` simplify it as :func:`tricast.mesh` does. For a mesh
-        per label use :func:`tricast.label_meshes`. ``ValueError`` when there is no surface."""
+        out. ``clip``, ``decimate`` and ``max_error`` cut and simplify it as :func:`tricast.mesh`
+        does. For a mesh per label use :func:`tricast.label_meshes`. ``ValueError`` when there
+        is no surface."""
         return self._inner.mesh(
             int(refine),
+            _clip_arg(clip),
             None if decimate is None else int(decimate),
             float(max_error),
             progress,
@@ -272,12 +285,7 @@ class Scene:
         rows: tuple[int, int] | None = None,
     ) -> dict[str, npt.NDArray[Any]]:
         w, h = (int(v) for v in size)
-        planes: list[list[float]] = []
-        for plane in clip or []:
-            values = [float(x) for x in plane]
-            if len(values) != 4:
-                raise ValueError(f"a clipping plane is (nx, ny, nz, d), not {plane!r}")
-            planes.append(values)
+        planes = _clip_arg(clip)
 
         def v3(v: Sequence[float] | None) -> list[float] | None:
             if v is None:

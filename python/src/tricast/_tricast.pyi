@@ -69,6 +69,7 @@ class Scene:
     def mesh(
         self,
         refine: int,
+        clip: list[list[float]],
         decimate: int | None,
         max_error: float,
         progress: Callable[[str, int, int], object] | None,
@@ -126,6 +127,7 @@ def mesh(
     labels: str | list[int] | None,
     threshold: float | None,
     refine: int,
+    clip: list[list[float]],
     decimate: int | None,
     max_error: float,
     progress: Callable[[str, int, int], object] | None,
