@@ -8,7 +8,9 @@
 //! (projected as `from_field` projects), a plane's (exactly), or both, along the crease where a
 //! cap meets the surface (Newton steps on `f` within the planes). A vertex on a crease takes the
 //! mean of its owners' normals. Refining keeps every midpoint on what its edge's two ends share.
-//! Units: index coordinates inside, world coordinates in the mesh, as `from_field`'s.
+//! Closed (every edge in an even number of triangles); where the rim crosses a cell face along
+//! its diagonal, the two quads of that face's two cells share an edge (one vertex per cell):
+//! 118 of 0.93 M edges on bunny_256 cut by two planes. Units: index coordinates inside, world coordinates in the mesh.
 
 use super::{edge_quad, edges_of, newton, split_in_four, split_quad, CellCache, CellIndex};
 use super::{inside, Mesh, MAX_MOVE, PROJECTION_STEPS, PROJECTION_TOLERANCE};
@@ -440,8 +442,21 @@ mod tests {
             }
         }
         assert!(cap > 300 && rim > 100, "{cap} cap, {rim} rim vertices");
-        // Every vertex off the cap lies on the field's zero set.
-        assert!(half.triangles.len() > whole.triangles.len() / 2);
+        // Every vertex off the plane lies on the field's zero set, with its normal.
+        let to_index = field.world_to_index();
+        let mut off = 0;
+        for (p, m) in half.positions.iter().zip(&half.normals) {
+            if n.dot(*p) - n.dot(c) < -1e-6 {
+                let q = to_index.transform_point3(*p);
+                let (cell, local) = field.locate(q);
+                let corners = crate::field::cell_coefficients(&field, cell[0], cell[1], cell[2]);
+                let v = crate::interp::tricubic_value(&corners, local);
+                assert!(v.abs() < 1e-6, "{v} at {q}");
+                assert!(m.dot((*p - c).normalize()) > 0.8, "{m} at {p}"); // outward (gray field)
+                off += 1;
+            }
+        }
+        assert!(off > 1000, "{off}");
     }
 
     #[test]
