@@ -7,10 +7,11 @@
 //! that own the crossings of its cell's edges (the one of largest value there): the field's
 //! (projected as `from_field` projects), a plane's (exactly), or both, along the crease where a
 //! cap meets the surface (Newton steps on `f` within the planes). A vertex on a crease takes the
-//! mean of its owners' normals. Refining keeps every midpoint on what its edge's two ends share.
-//! Closed (every edge in an even number of triangles); where the rim crosses a cell face along
-//! its diagonal, the two quads of that face's two cells share an edge (one vertex per cell):
-//! 118 of 0.93 M edges on bunny_256 cut by two planes. Units: index coordinates inside, world coordinates in the mesh.
+//! mean of its owners' normals. A cell gets a vertex per sheet of `F`'s zero set in it (faces
+//! whose corners are inside and outside by turns paired by their bilinear saddle, alike from
+//! both sides), so the mesh is closed with every edge in exactly two triangles, also where a
+//! cap's rim crosses a face diagonally. Refining keeps every midpoint on what its edge's two ends share. Units: index
+//! coordinates inside, world coordinates in the mesh.
 
 use super::{edge_quad, edges_of, newton, split_in_four, split_quad, CellCache, CellIndex};
 use super::{inside, Mesh, MAX_MOVE, PROJECTION_STEPS, PROJECTION_TOLERANCE};
@@ -49,6 +50,29 @@ impl IndexPlane {
     fn value(&self, p: DVec3) -> f64 {
         self.normal.dot(p) + self.offset
     }
+}
+
+/// A cell edge with no sign change of `F`.
+const NO_SHEET: u8 = u8::MAX;
+
+/// The sheets of `F`'s zero set in one cell ([`Clipped::sheets`]).
+struct CellSheets {
+    sheet_of_edge: [u8; 12],
+    count: u8,
+}
+
+/// The corners (bit 0: x, bit 1: y, bit 2: z) at the ends of cell edge `e` (`4 axis + k`, bit 0
+/// of `k` the start's offset along the next axis, bit 1 along the one after).
+fn edge_corners(e: usize) -> (usize, usize) {
+    let (axis, k) = (e / 4, e % 4);
+    let start = ((k & 1) << ((axis + 1) % 3)) | (((k >> 1) & 1) << ((axis + 2) % 3));
+    (start, start | 1 << axis)
+}
+
+/// The cell edge from corner `q` along `axis`.
+fn edge_from(q: usize, axis: usize) -> usize {
+    let bit = |a: usize| (q >> a) & 1;
+    4 * axis + (bit((axis + 1) % 3) | bit((axis + 2) % 3) << 1)
 }
 
 /// The field and its planes.
@@ -141,32 +165,105 @@ impl Clipped<'_> {
         at(a) + t * (at(b) - at(a))
     }
 
-    /// Cell `c`'s vertex before projection (the mean of `F`'s edge crossings, linear in its
-    /// corner values) and the owners of those crossings.
-    fn start(&self, c: [usize; 3]) -> (DVec3, Owners) {
+    /// Cell `c`'s sheets: which of its twelve edges (edge `4 axis + k`, `k` the start's offsets
+    /// along the next two axes) each sign change of `F` belongs to, and how many sheets there
+    /// are. Two crossings on one face belong to one sheet; a face with four (its corners inside
+    /// and outside by turns) pairs them as the face's bilinear saddle says, the same from both
+    /// cells that share the face, so each sheet gets its own vertex and the mesh stays
+    /// 2-manifold where a cap's rim crosses the face.
+    fn sheets(&self, c: [usize; 3]) -> CellSheets {
         let node = |n: usize| [c[0] + (n & 1), c[1] + ((n >> 1) & 1), c[2] + (n >> 2)];
         let values: [f64; 8] = std::array::from_fn(|n| self.node(node(n)));
+        let crosses = |e: usize| {
+            let (a, b) = edge_corners(e);
+            inside(values[a]) != inside(values[b])
+        };
+        let mut parent: [u8; 12] = std::array::from_fn(|e| e as u8);
+        fn root(parent: &mut [u8; 12], e: usize) -> usize {
+            let mut r = e;
+            while parent[r] as usize != r {
+                r = parent[r] as usize;
+            }
+            parent[e] = r as u8;
+            r
+        }
+        let mut join = |x: usize, y: usize| {
+            let (rx, ry) = (root(&mut parent, x), root(&mut parent, y));
+            parent[rx.max(ry)] = rx.min(ry) as u8;
+        };
+        for ax in 0..3 {
+            let (u, w) = ((ax + 1) % 3, (ax + 2) % 3);
+            for side in 0..2 {
+                let q00 = side << ax;
+                let (q10, q01) = (q00 | 1 << u, q00 | 1 << w);
+                let q11 = q10 | q01;
+                let (eu0, eu1) = (edge_from(q00, u), edge_from(q01, u));
+                let (ew0, ew1) = (edge_from(q00, w), edge_from(q10, w));
+                let cut: Vec<usize> = [eu0, ew1, eu1, ew0]
+                    .into_iter()
+                    .filter(|&e| crosses(e))
+                    .collect();
+                match cut.len() {
+                    2 => join(cut[0], cut[1]),
+                    4 => {
+                        let [f00, f10, f01, f11] = [q00, q10, q01, q11].map(|q| values[q]);
+                        let den = f00 + f11 - f10 - f01;
+                        let saddle = if den.abs() > 1e-30 {
+                            (f00 * f11 - f10 * f01) / den
+                        } else {
+                            0.25 * (f00 + f10 + f01 + f11)
+                        };
+                        if inside(saddle) == inside(f00) {
+                            // q00 and q11 meet across the face: the curves wrap q10 and q01.
+                            join(eu0, ew1);
+                            join(ew0, eu1);
+                        } else {
+                            join(eu0, ew0);
+                            join(eu1, ew1);
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let mut sheet_of_edge = [NO_SHEET; 12];
+        let mut roots: Vec<usize> = Vec::new();
+        for (e, sheet) in sheet_of_edge.iter_mut().enumerate() {
+            if crosses(e) {
+                let r = root(&mut parent, e);
+                let i = roots.iter().position(|&x| x == r).unwrap_or_else(|| {
+                    roots.push(r);
+                    roots.len() - 1
+                });
+                *sheet = i as u8;
+            }
+        }
+        CellSheets {
+            sheet_of_edge,
+            count: roots.len() as u8,
+        }
+    }
+
+    /// Sheet `sheet`'s vertex of cell `c` before projection (the mean of its edges' crossings
+    /// of `F`, linear in the corner values) and the owners of those crossings.
+    fn start(&self, c: [usize; 3], sheets: &CellSheets, sheet: u8) -> (DVec3, Owners) {
+        let node = |n: usize| [c[0] + (n & 1), c[1] + ((n >> 1) & 1), c[2] + (n >> 2)];
         let offset = |n: usize| DVec3::new((n & 1) as f64, ((n >> 1) & 1) as f64, (n >> 2) as f64);
         let (mut sum, mut count, mut owners) = (DVec3::ZERO, 0.0f64, 0);
-        for a in 0..8 {
-            for axis in 0..3 {
-                let b = a | (1 << axis);
-                let (fa, fb) = (values[a], values[b]);
-                if b == a || inside(fa) == inside(fb) {
-                    continue;
-                }
-                let t = (fa / (fa - fb)).clamp(0.0, 1.0);
-                sum += offset(a).lerp(offset(b), t);
-                count += 1.0;
-                let owner = (0..=self.planes.len())
-                    .max_by(|&x, &y| {
-                        let vx = self.owner_value(x, node(a), node(b), t);
-                        let vy = self.owner_value(y, node(a), node(b), t);
-                        vx.total_cmp(&vy)
-                    })
-                    .unwrap_or(0);
-                owners |= 1 << owner;
-            }
+        for e in (0..12).filter(|&e| sheets.sheet_of_edge[e] == sheet) {
+            let (a, b) = edge_corners(e);
+            let (fa, fb) = (self.node(node(a)), self.node(node(b)));
+            let t = (fa / (fa - fb)).clamp(0.0, 1.0);
+            sum += offset(a).lerp(offset(b), t);
+            count += 1.0;
+            let owner = (0..=self.planes.len())
+                .max_by(|&x, &y| {
+                    let vx = self.owner_value(x, node(a), node(b), t);
+                    let vy = self.owner_value(y, node(a), node(b), t);
+                    vx.total_cmp(&vy)
+                })
+                .unwrap_or(0);
+            owners |= 1 << owner;
         }
         (point_of(c) + sum / count.max(1.0), owners)
     }
@@ -297,15 +394,34 @@ impl Mesh {
 impl Clipped<'_> {
     fn mesh(&self) -> OwnedMesh {
         let cells = self.cells();
-        let placed: Vec<(DVec3, DVec3, Owners)> = cells
+        let sheets: Vec<CellSheets> = cells.par_iter().map(|&c| self.sheets(c)).collect();
+        // Cell i's sheets are vertices first[i] ..
+        let mut first = Vec::with_capacity(cells.len() + 1);
+        first.push(0u32);
+        for s in &sheets {
+            first.push(first[first.len() - 1] + u32::from(s.count));
+        }
+        let vertices: Vec<(usize, u8)> = (0..cells.len())
+            .flat_map(|i| (0..sheets[i].count).map(move |k| (i, k)))
+            .collect();
+        let placed: Vec<(DVec3, DVec3, Owners)> = vertices
             .par_iter()
-            .map_init(CellCache::new, |cache, &c| {
-                let (start, owners) = self.start(c);
+            .map_init(CellCache::new, |cache, &(i, k)| {
+                let (start, owners) = self.start(cells[i], &sheets[i], k);
                 let (p, n) = self.project(cache, start, owners);
                 (p, n, owners)
             })
             .collect();
         let index = CellIndex::new(&cells, self.field.cell_dims());
+        // The vertex of the sheet of grid edge (v, axis a) in each of the four cells around it.
+        let vertex_of = |q: [u32; 4], a: usize| -> [u32; 4] {
+            std::array::from_fn(|n| {
+                // edge_quad's order: cells (0,0), (1,0), (1,1), (0,1) below along b and c.
+                let k = [0, 1, 3, 2][n];
+                let cell = q[n] as usize;
+                first[cell] + u32::from(sheets[cell].sheet_of_edge[4 * a + k])
+            })
+        };
         let triangles: Vec<[u32; 3]> = cells
             .par_iter()
             .flat_map_iter(|&v| {
@@ -317,9 +433,10 @@ impl Clipped<'_> {
                     if inside(self.node(w)) == here {
                         continue;
                     }
-                    let Some(mut q) = edge_quad(&index, v, a) else {
+                    let Some(q) = edge_quad(&index, v, a) else {
                         continue;
                     };
+                    let mut q = vertex_of(q, a);
                     if !here {
                         q.reverse();
                     }
@@ -417,12 +534,9 @@ mod tests {
         // Tilted, through the centre: the kept half encloses half the ball's mesh's volume.
         let n = DVec3::new(1.0, 0.4, -0.3).normalize();
         let half = Mesh::from_field_clipped(&field, &[plane(n, n.dot(c))], 1);
-        // Closed: every edge in an even number of triangles. Where the rim crosses a cell face
-        // along its diagonal, two quads of the same two cells share an edge (one vertex per
-        // cell): a few per cut.
-        let (odd, shared) = edge_uses(&half);
-        assert_eq!(odd, 0);
-        assert!(shared <= 12, "{shared} edges in four triangles");
+        // Closed and 2-manifold: every edge in two triangles, also where the rim crosses a cell
+        // face along its diagonal (each of the face's two sheets its own vertex).
+        assert_eq!(edge_uses(&half), (0, 0));
         let ratio = half.volume() / whole.volume();
         assert!((ratio - 0.5).abs() < 0.003, "{ratio}");
         // The cap: vertices on the plane with its normal, within the ball's radius; the rim's
@@ -466,7 +580,7 @@ mod tests {
         let whole = Mesh::from_field_refined(&field, 0);
         let quarter =
             Mesh::from_field_clipped(&field, &[plane(DVec3::X, c2.x), plane(DVec3::Y, c2.y)], 0);
-        assert_eq!(edge_uses(&quarter).0, 0);
+        assert_eq!(edge_uses(&quarter), (0, 0));
         let ratio = quarter.volume() / whole.volume();
         assert!((ratio - 0.25).abs() < 0.006, "{ratio}");
         // Vertices on both planes: the crease line x = c.x, y = c.y.
@@ -492,7 +606,7 @@ mod tests {
         let field = ball(30, r, c, spacing);
         let whole = Mesh::from_field_refined(&field, 1);
         let cut = Mesh::from_field_clipped(&field, &[plane(-DVec3::Z, -(c.z + 3.0))], 1);
-        assert_eq!(edge_uses(&cut).0, 0);
+        assert_eq!(edge_uses(&cut), (0, 0));
         // Kept: the cap above z = c.z + 3, its volume that of the spherical cap (of the whole
         // mesh's effective radius).
         let re = (whole.volume() * 3.0 / (4.0 * PI)).cbrt();
